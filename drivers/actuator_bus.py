@@ -1,0 +1,128 @@
+"""Encoder and servo-amplifier drivers on the actuator CAN bus (python-can).
+
+``EncoderDriver`` reads ENCODER_COUNTS frames and publishes ``EncoderAngles``;
+frames with other IDs are ignored and counted; error frames and undecodable
+frames are counted by reason and never produce a sample.
+
+``ServoDriver`` sends one DAC_COMMAND per tick (it is also the DAC node's
+watchdog heartbeat), clamped to +-10 V with an optional slew limit, and sends 0 V
+on ``safe()`` and on ``close()``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import can
+
+from drivers.can_codec import ActuatorBusCodec, CanDecodeError, DacCommand, EncoderAngleTracker
+from drivers.ports import Health, PortBase
+from drivers.signals import EncoderAngles, ServoCommand
+
+MAX_FRAMES_PER_READ = 256
+
+
+class EncoderDriver(PortBase):
+    """Throttle-arm and steering-wheel angles from the encoder node's frames."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        codec: ActuatorBusCodec,
+        tracker: EncoderAngleTracker,
+        stale_after_s: float = 0.1,
+    ) -> None:
+        super().__init__()
+        self.bus, self.codec, self.tracker = bus, codec, tracker
+        self.health = Health("encoders", stale_after_s)
+        self.other_frames = 0
+        self.latest: EncoderAngles | None = None
+
+    def read(self, t: float) -> list[EncoderAngles]:
+        out: list[EncoderAngles] = []
+        for _ in range(MAX_FRAMES_PER_READ):
+            try:
+                msg = self.bus.recv(0.0)
+            except can.CanError as exc:
+                self.health.reject("bus_error")
+                self.health.error = str(exc)
+                break
+            if msg is None:
+                break
+            if msg.is_error_frame:
+                self.health.reject("error_frame")
+                continue
+            if msg.arbitration_id != self.codec.encoder_id:
+                self.other_frames += 1
+                continue
+            try:
+                counts = self.codec.decode_encoder_counts(msg)
+            except CanDecodeError as exc:
+                self.health.reject(exc.reason)
+                continue
+            except Exception:  # cantools may raise its own errors on garbled payloads
+                self.health.reject("malformed")
+                continue
+            lost_before = self.tracker.lost_frames
+            throttle_deg, steering_deg = self.tracker.update(counts)
+            if self.tracker.lost_frames != lost_before:
+                self.health.reject("lost_frames", self.tracker.lost_frames - lost_before)
+            self.health.good(t)
+            self.health.error = None
+            sample = EncoderAngles(t, throttle_deg, steering_deg, counts.sequence)
+            out.append(sample)
+        if out:
+            self.latest = out[-1]
+        self.health.update(t)
+        return out
+
+
+class ServoDriver(PortBase):
+    """Servo-amplifier commands as DAC_COMMAND frames."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        codec: ActuatorBusCodec,
+        slew_limit_v_per_s: float | None = None,
+        stale_after_s: float = 0.1,
+    ) -> None:
+        super().__init__()
+        self.bus, self.codec = bus, codec
+        self.slew_limit = slew_limit_v_per_s
+        self.health = Health("servo", stale_after_s)
+        self.sequence = 0
+        self.last_sent = ServoCommand.zero()
+        self._last_t: float | None = None
+
+    def _slew(self, t: float, target: float, previous: float) -> float:
+        if self.slew_limit is None or self._last_t is None:
+            return target
+        step = self.slew_limit * max(0.0, t - self._last_t)
+        return max(previous - step, min(previous + step, target))
+
+    def write(self, t: float, command: ServoCommand, enable: bool = True) -> None:
+        tv = self.codec.clamp_volts(command.throttle_volts)
+        sv = self.codec.clamp_volts(command.steering_volts)
+        tv = self._slew(t, tv, self.last_sent.throttle_volts)
+        sv = self._slew(t, sv, self.last_sent.steering_volts)
+        self.sequence = (self.sequence + 1) % 256
+        msg = self.codec.encode_dac_command(DacCommand(tv, sv, self.sequence, enable), timestamp=t)
+        try:
+            self.bus.send(msg)
+        except can.CanError as exc:
+            self.health.reject("send_failed")
+            self.health.error = str(exc)
+            return
+        self.health.good(t)
+        self.health.error = None
+        self.last_sent = ServoCommand(tv, sv)
+        self._last_t = t
+
+    def safe(self, t: float) -> None:
+        """0 V on both axes, immediately (no slew limit: zero torque is the safe command)."""
+        self._last_t = None
+        self.write(t if math.isfinite(t) else 0.0, ServoCommand.zero(), enable=False)
+
+    def _close(self) -> None:
+        self.safe(self._last_t or 0.0)

@@ -1,0 +1,154 @@
+"""CAN frames of the actuator bus, encoded and decoded from ``configs/boat.dbc``.
+
+The frames are described once, in the DBC file, and cantools does the bit
+layout and scaling (DESIGN.md).  This module adds the project's own parts:
+
+* 24-bit up/down counter wrap: counts are turned into angles by accumulating the
+  signed difference between successive counts modulo 2^24, so the angle stays
+  continuous when the counter wraps in either direction (Sec. 4.3: "24-bit
+  up/down counters"); 0.008675 deg/pulse by default (Table 4-1).
+* the zero reference (counts at throttle neutral / wheel centred), taken from the
+  first frame (the power-up procedure puts both there) or given in the config;
+* the frame sequence counter, so lost frames are counted;
+* DAC commands clamped to +-10 V before encoding.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+import cantools
+
+COUNTER_MODULUS = 1 << 24
+HALF_COUNTER = 1 << 23
+DEFAULT_DBC = Path(__file__).resolve().parents[1] / "configs" / "boat.dbc"
+
+
+class CanDecodeError(ValueError):
+    """A frame that does not decode; ``reason`` is the counter key."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        self.reason = reason
+        super().__init__(f"{reason}: {detail}")
+
+
+@dataclass(frozen=True, slots=True)
+class EncoderCounts:
+    throttle_count: int
+    steering_count: int
+    sequence: int
+
+
+@dataclass(frozen=True, slots=True)
+class DacCommand:
+    throttle_volts: float
+    steering_volts: float
+    sequence: int
+    enable: bool
+
+
+class ActuatorBusCodec:
+    """Encode/decode the frames of the DBC; pure (no bus)."""
+
+    def __init__(self, dbc_path: Path | str = DEFAULT_DBC) -> None:
+        self.db = cantools.database.load_file(str(dbc_path))
+        self._enc = self.db.get_message_by_name("ENCODER_COUNTS")
+        self._cmd = self.db.get_message_by_name("DAC_COMMAND")
+        self._status = self.db.get_message_by_name("DAC_STATUS")
+        self.encoder_id = self._enc.frame_id
+        self.command_id = self._cmd.frame_id
+        self.status_id = self._status.frame_id
+        self.volt_lsb = float(self._cmd.get_signal_by_name("throttle_volts").scale)
+
+    def encode_encoder_counts(self, counts: EncoderCounts, timestamp: float = 0.0) -> can.Message:
+        data = self._enc.encode(
+            {
+                "throttle_count": counts.throttle_count % COUNTER_MODULUS,
+                "steering_count": counts.steering_count % COUNTER_MODULUS,
+                "sequence": counts.sequence % 256,
+            }
+        )
+        return can.Message(arbitration_id=self.encoder_id, data=data, is_extended_id=False, timestamp=timestamp)
+
+    def decode_encoder_counts(self, msg: can.Message) -> EncoderCounts:
+        if msg.is_error_frame:
+            raise CanDecodeError("error_frame", "CAN error frame")
+        if msg.is_remote_frame:
+            raise CanDecodeError("remote_frame", "remote frame carries no data")
+        if msg.dlc < self._enc.length or len(msg.data) < self._enc.length:
+            raise CanDecodeError("short_frame", f"ENCODER_COUNTS needs {self._enc.length} bytes, got {len(msg.data)}")
+        values = self._enc.decode(bytes(msg.data[: self._enc.length]), decode_choices=False, scaling=False)
+        return EncoderCounts(int(values["throttle_count"]), int(values["steering_count"]), int(values["sequence"]))
+
+    def clamp_volts(self, volts: float) -> float:
+        if not math.isfinite(volts):
+            return 0.0
+        return max(-10.0, min(10.0 - self.volt_lsb, volts))
+
+    def encode_dac_command(self, command: DacCommand, timestamp: float = 0.0) -> can.Message:
+        data = self._cmd.encode(
+            {
+                "throttle_volts": self.clamp_volts(command.throttle_volts),
+                "steering_volts": self.clamp_volts(command.steering_volts),
+                "sequence": command.sequence % 256,
+                "enable": 1 if command.enable else 0,
+            },
+            strict=False,
+        )
+        return can.Message(arbitration_id=self.command_id, data=data, is_extended_id=False, timestamp=timestamp)
+
+    def decode_dac_command(self, msg: can.Message) -> DacCommand:
+        if msg.is_error_frame or msg.is_remote_frame or len(msg.data) < self._cmd.length:
+            raise CanDecodeError("short_frame", "DAC_COMMAND frame malformed")
+        values = self._cmd.decode(bytes(msg.data[: self._cmd.length]), decode_choices=False)
+        return DacCommand(
+            float(values["throttle_volts"]), float(values["steering_volts"]), int(values["sequence"]), bool(values["enable"])
+        )
+
+
+def signed_count_delta(new: int, old: int) -> int:
+    """Difference of two 24-bit counter readings, in (-2^23, 2^23]: the counter's wrap undone."""
+    d = (new - old) % COUNTER_MODULUS
+    return d - COUNTER_MODULUS if d > HALF_COUNTER else d
+
+
+class EncoderAngleTracker:
+    """Counts -> continuous angles (deg) with wrap handling, zero reference and lost-frame detection."""
+
+    def __init__(
+        self,
+        deg_per_pulse: float,
+        zero_counts: tuple[int, int] | None = None,
+    ) -> None:
+        self.deg_per_pulse = deg_per_pulse
+        self.zero_counts = zero_counts
+        self._last: EncoderCounts | None = None
+        self._pulses = [0, 0]
+        self.lost_frames = 0
+        self.wraps = 0
+
+    def update(self, counts: EncoderCounts) -> tuple[float, float]:
+        last = self._last
+        if last is None:
+            if self.zero_counts is None:
+                self.zero_counts = (counts.throttle_count, counts.steering_count)
+            self._pulses = [
+                signed_count_delta(counts.throttle_count, self.zero_counts[0]),
+                signed_count_delta(counts.steering_count, self.zero_counts[1]),
+            ]
+        else:
+            gap = (counts.sequence - last.sequence) % 256
+            if gap > 1:
+                self.lost_frames += gap - 1
+            for i, (new, old) in enumerate(
+                ((counts.throttle_count, last.throttle_count), (counts.steering_count, last.steering_count))
+            ):
+                delta = signed_count_delta(new, old)
+                if (old + delta) != new:  # crossed 0 <-> 2^24 - 1
+                    self.wraps += 1
+                self._pulses[i] += delta
+        self._last = counts
+        return self._pulses[0] * self.deg_per_pulse, self._pulses[1] * self.deg_per_pulse

@@ -1,0 +1,996 @@
+"""The pure NMEA 0183 codec of the GPS driver: bytes in -> typed samples out, and back (no I/O).
+
+The same code runs against the real receiver (a serial port), the simulated receiver
+(which formats sentences with the ``format_*`` functions below) and replay of a
+recorded byte stream, so all three exercise the path that meets the real device
+(DESIGN.md, "Drivers: codec + transport").  Three parts, kept apart as in pynmea2:
+
+``NmeaFramer`` -- bytes -> sentence strings.  Framing rules:
+
+* A sentence starts at a ``$`` (or ``!``, the encapsulation leader) and ends at CR,
+  LF or CRLF (CR-only and LF-only receivers exist; an empty line is nothing).
+* Bytes outside a sentence (terminal noise, NUL padding, comments) are counted in
+  ``garbage_bytes`` and dropped.
+* A ``$`` or ``!`` inside a line restarts the sentence there (``$$GPGGA...``, or a
+  sentence whose end was lost and the next one ran into it); the discarded part is
+  counted in ``garbage_bytes``.
+* A line longer than ``max_length`` characters (default 100, counted from the leader,
+  line end excluded; NMEA's own limit is 82 with CRLF, but high-precision receivers
+  emit ~90) is dropped whole up to the next line end and counted in ``overlong_lines``.
+  While it is being dropped a leader does not restart it.
+* A line holding a byte >= 0x80 is dropped and counted in ``non_ascii_lines``.
+  Other control bytes inside a line (NUL, TAB...) are passed on; the decoder rejects
+  the line as "malformed".  (A NUL does not change an XOR checksum, so only this
+  check stops a NUL-padded line from passing.)
+
+``NmeaDecoder`` -- one sentence -> samples of :mod:`drivers.signals`.  Stricter than
+pynmea2, which accepts missing checksums, leading/trailing whitespace, a missing
+``$`` and silently hands back the raw string when a field does not convert.  Here a
+line is either turned into samples or rejected with exactly one reason, counted in
+``counters.rejected[reason]``; ``decode`` never raises on bad input.  Reasons:
+
+``no_checksum``   no ``*`` checksum delimiter (a checksum is REQUIRED).
+``bad_checksum``  the ``*HH`` field is not two hex digits (either case), or does not
+                  match the XOR of the characters between the leader and ``*``.
+``malformed``     not starting with ``$``/``!``, a non-printable or reserved character
+                  (``$ ! *``) inside, a bad address field, a wrong field count, a
+                  non-numeric number (``nan``, ``1e3`` and ``1.5`` satellites included), an
+                  unknown hemisphere, status, mode or unit letter.
+``unsupported``   valid checksum, but a sentence this stack does not use (GSV, GLL,
+                  proprietary ``$P...``, encapsulated ``!...``, queries...).
+``out_of_range``  a number outside its domain: latitude > 90, longitude > 180, minutes
+                  >= 60, hour 24+, minute 60+, second 61+, month 13, day 32, a negative
+                  speed or coordinate, a course or heading outside [0, 360], a fix
+                  quality > 9, or a position outside the UTM range of the projection.
+``no_fix``        the receiver says it has none: GGA quality 0, RMC status V, RMC/VTG
+                  mode N, GNS modes all N, or an empty latitude/longitude.
+``low_quality``   GGA/GNS fix quality < ``min_fix_quality`` or HDOP > ``max_hdop``.
+``empty``         the sentence is well formed but carries no value (``$GPHDT,,T``,
+                  a VTG without speed, a ZDA before the receiver knows the time).
+
+Sentences decoded (talker-agnostic: GP, GN, GL, GA, GB, BD, GQ, HE, IN, II... all go),
+with the field layouts pynmea2 declares for them:
+
+* GGA and GNS -> GpsFix.  GNS's quality is that of its best constellation mode letter
+  (R 4, F 5, P 3, D 2, A 1, E 6...).  A receiver sending both gives one fix per epoch:
+  the second of a GGA/GNS pair with the same UTC time is accepted but not emitted
+  (``counters.duplicates``).
+* RMC -> GpsVelocity, and a GpsFix (satellites/HDOP None, quality from the NMEA 2.3 mode
+  letter, 1 without one) as long as no GGA/GNS with a valid checksum has been seen.
+  An accepted RMC (status A) sets the date; a V one is not trusted with it.
+* VTG -> GpsVelocity (km/h field preferred, knots otherwise; no time field, so
+  ``receiver_time`` is None).  HDT -> GpsHeading.
+* ZDA -> sets the date, no sample.  GSA -> accepted and counted, no sample yet.
+
+A fix's ``receiver_time`` is the sentence's UTC time of day on the last date seen in
+RMC or ZDA, rolled over a midnight that falls between the two (more than 12 h apart),
+or ``None`` until a date has been seen.  Speeds: 1 kn = 1852/3600 m/s.
+
+``format_*`` / ``with_checksum`` -- the simulated receiver's output, character for
+character what a u-blox-style NMEA 2.3+ receiver emits (ddmm.mmmmm, hhmmss.ss, ddmmyy,
+mode indicator ``A``), without the CR/LF the transport appends.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+import re
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import UTC, date, datetime, timedelta
+from functools import reduce
+from typing import Final, NamedTuple
+
+import pynmea2
+
+from drivers.geo import ProjectionError, UtmProjection
+from drivers.signals import GpsFix, GpsHeading, GpsVelocity
+
+__all__ = [
+    "KNOT_MPS",
+    "REJECT_REASONS",
+    "DecoderCounters",
+    "GpsSample",
+    "NmeaDecoder",
+    "NmeaFramer",
+    "RejectInfo",
+    "format_gga",
+    "format_hdt",
+    "format_rmc",
+    "format_vtg",
+    "format_zda",
+    "nmea_checksum",
+    "with_checksum",
+]
+
+KNOT_MPS: Final[float] = 1852.0 / 3600.0
+"""One international knot in m/s."""
+
+KMH_MPS: Final[float] = 1.0 / 3.6
+
+REJECT_REASONS: Final[tuple[str, ...]] = (
+    "no_checksum",
+    "bad_checksum",
+    "malformed",
+    "unsupported",
+    "out_of_range",
+    "no_fix",
+    "low_quality",
+    "empty",
+)
+
+GpsSample = GpsFix | GpsVelocity | GpsHeading
+
+_UTC: Final = UTC
+_ONE_DAY: Final = timedelta(days=1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Framing
+# ---------------------------------------------------------------------------------------------
+
+_EOL_RE: Final = re.compile(rb"[\r\n]")
+_LEADER_SPLIT_RE: Final = re.compile(rb"(?=[$!])")
+
+
+class NmeaFramer:
+    """Cut a receiver's byte stream into sentences; keeps a partial line across :meth:`feed` calls.
+
+    Counters (plain ints, read them freely): ``bytes_in``, ``lines_out``, ``garbage_bytes``,
+    ``overlong_lines``, ``non_ascii_lines``.  See the module docstring for the rules.
+    """
+
+    __slots__ = (
+        "_dropping",
+        "_line",
+        "bytes_in",
+        "garbage_bytes",
+        "lines_out",
+        "max_length",
+        "non_ascii_lines",
+        "overlong_lines",
+    )
+
+    def __init__(self, max_length: int = 100) -> None:
+        if max_length < 2:
+            raise ValueError(f"max_length must be at least 2 characters, got {max_length!r}")
+        self.max_length = max_length
+        self.bytes_in = 0
+        self.lines_out = 0
+        self.garbage_bytes = 0
+        self.overlong_lines = 0
+        self.non_ascii_lines = 0
+        self._line = bytearray()  # the sentence in progress: empty, or a leader + <= max_length-1 bytes
+        self._dropping = False  # inside an overlong line, until the next line end
+
+    @property
+    def pending(self) -> int:
+        """Bytes of the unfinished sentence held for the next :meth:`feed`."""
+        return len(self._line)
+
+    def reset(self) -> None:
+        """Forget the unfinished sentence (e.g. after reopening the port); counters are kept."""
+        self._line.clear()
+        self._dropping = False
+
+    def feed(self, data: bytes) -> list[str]:
+        """Add received bytes; return the sentences they complete (leader included, no CR/LF)."""
+        self.bytes_in += len(data)
+        out: list[str] = []
+        pos = 0
+        n = len(data)
+        while pos < n:
+            m = _EOL_RE.search(data, pos)
+            if m is None:
+                self._absorb(data[pos:])
+                break
+            end = m.start()
+            if end > pos:
+                self._absorb(data[pos:end])
+            self._end_of_line(out)
+            pos = end + 1
+        return out
+
+    def _absorb(self, chunk: bytes) -> None:
+        """Add bytes that contain no line end."""
+        if self._dropping:
+            return
+        line = self._line
+        pieces = _LEADER_SPLIT_RE.split(chunk)
+        head = pieces[0]  # bytes before the first leader in this chunk (may be empty)
+        if head:
+            if line:
+                line += head
+                if len(line) > self.max_length:
+                    self._start_dropping()
+                    return
+            else:
+                self.garbage_bytes += len(head)
+        for piece in pieces[1:]:  # each starts with a leader
+            if line:
+                self.garbage_bytes += len(line)  # restarted at this leader
+                line.clear()
+            line += piece
+            if len(line) > self.max_length:
+                self._start_dropping()
+                return
+
+    def _start_dropping(self) -> None:
+        self.overlong_lines += 1
+        self._line.clear()
+        self._dropping = True
+
+    def _end_of_line(self, out: list[str]) -> None:
+        if self._dropping:
+            self._dropping = False
+            return
+        line = self._line
+        if not line:
+            return
+        if line.isascii():
+            out.append(line.decode("ascii"))
+            self.lines_out += 1
+        else:
+            self.non_ascii_lines += 1
+        line.clear()
+
+
+# ---------------------------------------------------------------------------------------------
+# Decoding
+# ---------------------------------------------------------------------------------------------
+
+
+class _Reject(Exception):
+    """Internal: the line is rejected for ``reason``; ``detail`` names what was wrong."""
+
+    __slots__ = ("detail", "reason")
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(reason, detail)
+        self.reason = reason
+        self.detail = detail
+
+
+@dataclass(frozen=True, slots=True)
+class RejectInfo:
+    """The last rejected line, for a health display or a log message."""
+
+    reason: str
+    detail: str
+    line: str
+    t: float
+
+
+@dataclass(slots=True)
+class DecoderCounters:
+    """What the decoder did with every line: ``accepted[sentence_type]``, ``rejected[reason]``.
+
+    ``duplicates`` counts GGA/GNS fixes not emitted because the other of the two sentence
+    types already gave a fix for the same receiver epoch (both are accepted).
+    """
+
+    accepted: Counter[str] = field(default_factory=Counter)
+    rejected: Counter[str] = field(default_factory=Counter)
+    duplicates: int = 0
+    last_reject: RejectInfo | None = None
+
+    @property
+    def total_accepted(self) -> int:
+        return sum(self.accepted.values())
+
+    @property
+    def total_rejected(self) -> int:
+        return sum(self.rejected.values())
+
+
+_HEX_DIGITS: Final = frozenset("0123456789ABCDEFabcdef")
+_ADDRESS_RE: Final = re.compile(r"[A-Z0-9]{5}")
+_NUMBER_RE: Final = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)")
+_COORD_RE: Final = re.compile(r"(\d*)(\d\d(?:\.\d*)?)")  # (degrees)(minutes), unsigned
+_TIME_RE: Final = re.compile(r"(\d\d)(\d\d)(\d\d(?:\.\d+)?)")
+_DATE_RE: Final = re.compile(r"(\d\d)(\d\d)(\d\d)")
+_YEAR_RE: Final = re.compile(r"\d{4}")
+
+# Mode indicator (NMEA 2.3+ RMC/VTG/GLL, one per constellation in GNS) -> GGA fix-quality code.
+_MODE_QUALITY: Final[dict[str, int]] = {
+    "A": 1,  # autonomous
+    "D": 2,  # differential / SBAS
+    "P": 3,  # precise
+    "R": 4,  # RTK fixed
+    "F": 5,  # RTK float
+    "E": 6,  # estimated (dead reckoning)
+    "M": 7,  # manual input
+    "S": 8,  # simulator
+    "N": 0,  # no fix
+}
+_GNS_MODE_PRIORITY: Final = "RFPDAEMS"  # the best constellation mode decides the quality
+
+
+def _pynmea2_fields(sentence_type: str) -> dict[str, int]:
+    """Field name -> index, from the sentence as pynmea2 declares it."""
+    cls = pynmea2.TalkerSentence.sentence_types[sentence_type]
+    return dict(cls.name_to_idx)
+
+
+_GGA: Final = _pynmea2_fields("GGA")
+_GNS: Final = _pynmea2_fields("GNS")
+_RMC: Final = _pynmea2_fields("RMC")
+_VTG: Final = _pynmea2_fields("VTG")
+_HDT: Final = _pynmea2_fields("HDT")
+_ZDA: Final = _pynmea2_fields("ZDA")
+
+
+class _PositionLayout(NamedTuple):
+    """Where GGA and GNS keep the fields of a fix (indices into pynmea2's data list)."""
+
+    timestamp: int
+    lat: int
+    lat_dir: int
+    lon: int
+    lon_dir: int
+    num_sats: int
+    hdop: int
+    altitude: int
+    altitude_units: int  # -1: the sentence has no unit field (GNS)
+
+
+_GGA_LAYOUT: Final = _PositionLayout(
+    timestamp=_GGA["timestamp"],
+    lat=_GGA["lat"],
+    lat_dir=_GGA["lat_dir"],
+    lon=_GGA["lon"],
+    lon_dir=_GGA["lon_dir"],
+    num_sats=_GGA["num_sats"],
+    hdop=_GGA["horizontal_dil"],
+    altitude=_GGA["altitude"],
+    altitude_units=_GGA["altitude_units"],
+)
+_GNS_LAYOUT: Final = _PositionLayout(
+    timestamp=_GNS["timestamp"],
+    lat=_GNS["lat"],
+    lat_dir=_GNS["lat_dir"],
+    lon=_GNS["lon"],
+    lon_dir=_GNS["lon_dir"],
+    num_sats=_GNS["num_sats"],
+    hdop=_GNS["hdop"],
+    altitude=_GNS["altitude"],
+    altitude_units=-1,
+)
+
+_SENTENCE_CLASSES: Final[dict[str, type[pynmea2.TalkerSentence]]] = {
+    name: pynmea2.TalkerSentence.sentence_types[name]
+    for name in ("GGA", "GNS", "RMC", "VTG", "HDT", "ZDA", "GSA")
+}
+
+# Field counts accepted per sentence (older NMEA versions have fewer fields; the gpsd corpus
+# holds 13-field GGAs without the DGPS station id, 11-field pre-2.3 RMCs, 8-field VTGs).
+_FIELD_COUNTS: Final[dict[str, frozenset[int]]] = {
+    "GGA": frozenset({13, 14}),
+    "GNS": frozenset({12, 13}),  # 13 = NMEA 4.1 navigational status
+    "RMC": frozenset({11, 12, 13}),  # 12 = NMEA 2.3 mode, 13 = NMEA 4.1 navigational status
+    "VTG": frozenset({8, 9}),  # 9 = NMEA 2.3 mode
+    "HDT": frozenset({2}),
+    "ZDA": frozenset({6}),
+    "GSA": frozenset({17, 18}),  # 18 = NMEA 4.1 system id
+}
+
+
+def nmea_checksum(body: str) -> int:
+    """XOR of the characters between the leader and ``*`` (NMEA 0183 checksum)."""
+    return reduce(operator.xor, body.encode("ascii"), 0)
+
+
+def _number(s: str, what: str) -> float:
+    if _NUMBER_RE.fullmatch(s) is None:
+        raise _Reject("malformed", f"{what} {s!r} is not a number")
+    return float(s)
+
+
+def _nonneg(s: str, what: str) -> float:
+    v = _number(s, what)
+    if v < 0.0:
+        raise _Reject("out_of_range", f"{what} {s!r} is negative")
+    return v
+
+
+def _angle(s: str, what: str) -> float:
+    """A bearing in degrees in [0, 360]; 360 is reported as 0."""
+    v = _number(s, what)
+    if not 0.0 <= v <= 360.0:
+        raise _Reject("out_of_range", f"{what} {s!r} is outside [0, 360] deg")
+    return 0.0 if v == 360.0 else v
+
+
+def _count(s: str, what: str) -> int | None:
+    if not s:
+        return None
+    if not s.isdigit():
+        if s[:1] == "-" and s[1:].isdigit():
+            raise _Reject("out_of_range", f"{what} {s!r} is negative")
+        raise _Reject("malformed", f"{what} {s!r} is not a whole number")
+    return int(s)
+
+
+def _coordinate(
+    value: str, hemisphere: str, max_deg: float, positive: str, negative: str, what: str
+) -> float:
+    """``(d)ddmm.mmmm`` + hemisphere letter -> signed degrees."""
+    m = _COORD_RE.fullmatch(value)
+    if m is None:
+        if value[:1] == "-" and _NUMBER_RE.fullmatch(value) is not None:
+            raise _Reject("out_of_range", f"{what} {value!r} is negative (the sign is the hemisphere's)")
+        raise _Reject("malformed", f"{what} {value!r} is not (d)ddmm.mmm")
+    deg_text, min_text = m.groups()
+    minutes = float(min_text)
+    if minutes >= 60.0:
+        raise _Reject("out_of_range", f"{what} {value!r} has minutes >= 60")
+    deg = (int(deg_text) if deg_text else 0) + minutes / 60.0
+    if deg > max_deg:
+        raise _Reject("out_of_range", f"{what} {value!r} is beyond {max_deg:g} deg")
+    if hemisphere == positive:
+        return deg
+    if hemisphere == negative:
+        return -deg
+    raise _Reject("malformed", f"{what} hemisphere {hemisphere!r} is not {positive} or {negative}")
+
+
+def _time_of_day(s: str) -> float | None:
+    """``hhmmss(.sss)`` -> seconds since midnight UTC; None if empty.  ss = 60 (leap second) passes."""
+    if not s:
+        return None
+    m = _TIME_RE.fullmatch(s)
+    if m is None:
+        raise _Reject("malformed", f"time {s!r} is not hhmmss.ss")
+    hh, mm, ss = int(m[1]), int(m[2]), float(m[3])
+    if hh > 23 or mm > 59 or ss >= 61.0:
+        raise _Reject("out_of_range", f"time {s!r} is not a time of day")
+    return hh * 3600.0 + mm * 60.0 + ss
+
+
+def _check_date(year: int, month: int, day: int, text: str) -> date:
+    try:
+        return date(year, month, day)
+    except ValueError:
+        raise _Reject("out_of_range", f"date {text!r} is not a calendar date") from None
+
+
+def _rmc_date(s: str) -> date | None:
+    """``ddmmyy`` -> date (years 80-99 -> 19yy, 00-79 -> 20yy); None if empty."""
+    if not s:
+        return None
+    m = _DATE_RE.fullmatch(s)
+    if m is None:
+        raise _Reject("malformed", f"date {s!r} is not ddmmyy")
+    yy = int(m[3])
+    return _check_date(yy + (1900 if yy >= 80 else 2000), int(m[2]), int(m[1]), s)
+
+
+def _utc(day: date, tod: float) -> datetime:
+    # timedelta rounds to the microsecond; a leap second 23:59:60 lands on the next midnight,
+    # the nearest instant a datetime can hold.
+    return datetime(day.year, day.month, day.day, tzinfo=_UTC) + timedelta(seconds=tod)
+
+
+def _mode(s: str, what: str) -> str:
+    if s and s not in _MODE_QUALITY:
+        raise _Reject("malformed", f"{what} mode indicator {s!r} is not one of ADEFMNPRS")
+    if s == "N":
+        raise _Reject("no_fix", f"{what} mode indicator N (no fix)")
+    return s
+
+
+class NmeaDecoder:
+    """Turn checked NMEA sentences into :class:`GpsFix`, :class:`GpsVelocity`, :class:`GpsHeading`.
+
+    ``projection`` gives the fixes' ``x``/``y`` (UTM easting/northing in the run's zone);
+    with ``None`` they are NaN.  Fixes with a GGA/GNS quality below ``min_fix_quality``, or
+    an HDOP above ``max_hdop`` (when the sentence reports one), are rejected "low_quality".
+
+    State kept between lines: the last date (from RMC or ZDA), whether a GGA/GNS has been
+    seen (then RMC stops giving fixes), and the epoch of the last GGA/GNS fix.
+
+    Cost per decode, median of ``timeit`` over 7 x 20 000 calls on a moving position
+    (``python -m drivers.nmea`` prints it; CPython 3.11.7, the development VM):
+
+    =================================  =======
+    GGA, with a UtmProjection          29 us   (of which ``UtmProjection.to_xy`` ~16 us)
+    GGA, ``projection=None``           9.5 us
+    RMC after a GGA (velocity only)    10.6 us
+    RMC, no GGA (velocity + fix)       30 us   (to_xy again)
+    VTG                                5.4 us
+    HDT                                3.9 us
+    GSV (rejected "unsupported")       3.8 us
+    =================================  =======
+
+    The codec's own share is ~10 us; the rest is the ``utm`` package's numpy scalar path.
+    A one-entry memo skips the projection when the position repeats (boat at rest, the
+    GGA and GNS of one epoch).
+    """
+
+    __slots__ = (
+        "_date",
+        "_date_tod",
+        "_handlers",
+        "_last_fix_epoch",
+        "_midnight",
+        "_seen_position_sentence",
+        "_xy_key",
+        "_xy_value",
+        "counters",
+        "max_hdop",
+        "min_fix_quality",
+        "projection",
+    )
+
+    def __init__(
+        self,
+        projection: UtmProjection | None,
+        *,
+        min_fix_quality: int = 1,
+        max_hdop: float | None = None,
+    ) -> None:
+        if min_fix_quality < 1:
+            raise ValueError(f"min_fix_quality must be >= 1 (0 means no fix), got {min_fix_quality!r}")
+        if max_hdop is not None and not max_hdop > 0.0:
+            raise ValueError(f"max_hdop must be positive or None, got {max_hdop!r}")
+        self.projection = projection
+        self.min_fix_quality = min_fix_quality
+        self.max_hdop = max_hdop
+        self.counters = DecoderCounters()
+        self._handlers: dict[str, Callable[[list[str], float], list[GpsSample]]] = {
+            "GGA": self._gga,
+            "GNS": self._gns,
+            "RMC": self._rmc,
+            "VTG": self._vtg,
+            "HDT": self._hdt,
+            "ZDA": self._zda,
+            "GSA": self._gsa,
+        }
+        self._date: date | None = None
+        self._date_tod: float = 0.0
+        self._midnight: datetime | None = None
+        self._seen_position_sentence = False
+        self._last_fix_epoch: tuple[str, float] | None = None
+        self._xy_key: tuple[float, float] | None = None
+        self._xy_value: tuple[float, float] = (math.nan, math.nan)
+
+    @property
+    def last_date(self) -> date | None:
+        """The UTC date last reported by RMC or ZDA."""
+        return self._date
+
+    def decode(self, line: str, t: float) -> list[GpsSample]:
+        """Samples from one sentence (``$...*HH``, CR/LF optional), stamped with receive time ``t``.
+
+        Returns [] for a rejected line (counted in ``counters.rejected``) and for accepted
+        sentences that carry no sample (ZDA, GSA).  Never raises on bad input.
+        """
+        try:
+            sentence_type, data = self._check(line)
+            samples = self._handlers[sentence_type](data, t)
+        except _Reject as r:
+            self._reject(r.reason, r.detail, line, t)
+            return []
+        except Exception as e:  # noqa: BLE001 - bad input must never take the loop down
+            self._reject("malformed", f"unexpected {type(e).__name__}: {e}", line, t)
+            return []
+        self.counters.accepted[sentence_type] += 1
+        return samples
+
+    def _reject(self, reason: str, detail: str, line: str, t: float) -> None:
+        self.counters.rejected[reason] += 1
+        self.counters.last_reject = RejectInfo(
+            reason, detail, line if isinstance(line, str) else repr(line), t
+        )
+
+    def _check(self, line: str) -> tuple[str, list[str]]:
+        """Framing and checksum strictness; returns (sentence type, data fields) or raises _Reject."""
+        if line[-1:] in ("\n", "\r"):
+            line = line.rstrip("\r\n")
+        if not line:
+            raise _Reject("malformed", "empty line")
+        leader = line[0]
+        if leader != "$" and leader != "!":
+            raise _Reject("malformed", "does not start with $ or !")
+        star = line.rfind("*")
+        if star < 0:
+            raise _Reject("no_checksum", "no *HH checksum")
+        hh = line[star + 1 :]
+        if len(hh) != 2 or hh[0] not in _HEX_DIGITS or hh[1] not in _HEX_DIGITS:
+            raise _Reject("bad_checksum", f"checksum field {hh!r} is not two hex digits")
+        body = line[1:star]
+        if not (body.isascii() and body.isprintable()):
+            raise _Reject("malformed", "non-printable character inside the sentence")
+        if "$" in body or "!" in body or "*" in body:
+            raise _Reject("malformed", "reserved character ($ ! *) inside the sentence")
+        computed = reduce(operator.xor, body.encode("ascii"), 0)
+        if computed != int(hh, 16):
+            raise _Reject("bad_checksum", f"checksum {hh} does not match the computed {computed:02X}")
+        # The checksum holds: from here on the line is what the receiver sent.
+        comma = body.find(",")
+        address = body if comma < 0 else body[:comma]
+        if leader == "!":
+            raise _Reject("unsupported", f"encapsulation sentence !{address}")
+        if address[:1] == "P":
+            raise _Reject("unsupported", f"proprietary sentence ${address}")
+        if _ADDRESS_RE.fullmatch(address) is None:
+            raise _Reject("malformed", f"address field {address!r} is not talker + 3-letter type")
+        sentence_type = address[2:]
+        counts = _FIELD_COUNTS.get(sentence_type)
+        if counts is None:
+            raise _Reject("unsupported", f"sentence type {sentence_type} is not used")
+        if comma < 0:
+            raise _Reject("malformed", f"{sentence_type} without data fields")
+        # pynmea2's sentence class for the type, built as pynmea2.parse() builds it once its
+        # regex and checksum pass; both steps are done (more strictly) above.  Calling parse()
+        # itself would repeat them for ~3 us a sentence, 10 % of the 30 us budget of a GGA.
+        msg = _SENTENCE_CLASSES[sentence_type](address[:2], sentence_type, body[comma + 1 :].split(","))
+        data: list[str] = msg.data
+        if len(data) not in counts:
+            raise _Reject("malformed", f"{sentence_type} with {len(data)} fields")
+        if sentence_type in ("GGA", "GNS"):
+            self._seen_position_sentence = True
+        return sentence_type, data
+
+    # -- helpers ------------------------------------------------------------------------------
+
+    def _receiver_time(self, tod: float | None) -> datetime | None:
+        """Time of day on the last date seen, rolled over a midnight between the two sentences."""
+        midnight = self._midnight
+        if tod is None or midnight is None:
+            return None
+        delta = tod - self._date_tod
+        if delta < -43200.0:  # e.g. GGA 00:00:00 after the RMC of 23:59:59 gave the date
+            midnight += _ONE_DAY
+        elif delta > 43200.0:  # a late GGA 23:59:59 after the RMC of 00:00:00
+            midnight -= _ONE_DAY
+        return midnight + timedelta(seconds=tod)
+
+    def _remember_date(self, day: date, tod: float) -> None:
+        if day != self._date:
+            self._date = day
+            self._midnight = datetime(day.year, day.month, day.day, tzinfo=_UTC)
+        self._date_tod = tod
+
+    def _xy(self, lat: float, lon: float) -> tuple[float, float]:
+        if self.projection is None:
+            return math.nan, math.nan
+        key = (lat, lon)
+        if key != self._xy_key:  # a one-entry memo: GGA+GNS of one epoch, a boat at rest
+            try:
+                self._xy_value = self.projection.to_xy(lat, lon)
+            except ProjectionError as e:
+                raise _Reject("out_of_range", str(e)) from None
+            self._xy_key = key
+        return self._xy_value
+
+    def _check_quality(self, quality: int, hdop: float | None, what: str) -> None:
+        if quality < self.min_fix_quality:
+            raise _Reject("low_quality", f"{what} fix quality {quality} < {self.min_fix_quality}")
+        if self.max_hdop is not None and hdop is not None and hdop > self.max_hdop:
+            raise _Reject("low_quality", f"{what} HDOP {hdop:g} > {self.max_hdop:g}")
+
+    def _position_fix(
+        self, what: str, d: list[str], at: _PositionLayout, quality: int, t: float
+    ) -> list[GpsSample]:
+        lat_s = d[at.lat]
+        lon_s = d[at.lon]
+        if not lat_s or not lon_s:
+            raise _Reject("no_fix", f"{what} without latitude/longitude")
+        lat = _coordinate(lat_s, d[at.lat_dir], 90.0, "N", "S", "latitude")
+        lon = _coordinate(lon_s, d[at.lon_dir], 180.0, "E", "W", "longitude")
+        tod = _time_of_day(d[at.timestamp])
+        satellites = _count(d[at.num_sats], "satellites")
+        hdop_s = d[at.hdop]
+        hdop = _nonneg(hdop_s, "HDOP") if hdop_s else None
+        alt_s = d[at.altitude]
+        altitude = _number(alt_s, "altitude") if alt_s else None
+        if alt_s and at.altitude_units >= 0 and d[at.altitude_units] != "M":
+            raise _Reject("malformed", f"altitude unit {d[at.altitude_units]!r} is not M")
+        self._check_quality(quality, hdop, what)
+        x, y = self._xy(lat, lon)
+        if tod is not None:
+            epoch = self._last_fix_epoch
+            self._last_fix_epoch = (what, tod)
+            if epoch is not None and epoch[1] == tod and epoch[0] != what:
+                self.counters.duplicates += 1  # the GGA and the GNS of one epoch: one fix
+                return []
+        return [GpsFix(t, self._receiver_time(tod), lat, lon, x, y, quality, satellites, hdop, altitude)]
+
+    # -- sentences ----------------------------------------------------------------------------
+
+    def _gga(self, d: list[str], t: float) -> list[GpsSample]:
+        q = d[_GGA["gps_qual"]]
+        if not q:
+            raise _Reject("no_fix", "GGA without fix quality")
+        if not q.isdigit():
+            raise _Reject("malformed", f"GGA fix quality {q!r} is not a digit")
+        quality = int(q)
+        if quality == 0:
+            raise _Reject("no_fix", "GGA fix quality 0")
+        if quality > 9:
+            raise _Reject("out_of_range", f"GGA fix quality {q!r} > 9")
+        return self._position_fix("GGA", d, _GGA_LAYOUT, quality, t)
+
+    def _gns(self, d: list[str], t: float) -> list[GpsSample]:
+        modes = d[_GNS["mode_indicator"]]
+        if not modes:
+            raise _Reject("no_fix", "GNS without mode indicator")
+        if any(c not in _MODE_QUALITY for c in modes):
+            raise _Reject("malformed", f"GNS mode indicator {modes!r} is not made of ADEFMNPRS")
+        for c in _GNS_MODE_PRIORITY:
+            if c in modes:
+                quality = _MODE_QUALITY[c]
+                break
+        else:
+            raise _Reject("no_fix", f"GNS mode indicator {modes!r}")
+        return self._position_fix("GNS", d, _GNS_LAYOUT, quality, t)
+
+    def _rmc(self, d: list[str], t: float) -> list[GpsSample]:
+        status = d[_RMC["status"]]
+        if status == "V":
+            raise _Reject("no_fix", "RMC status V (receiver warning)")
+        if status != "A":
+            raise _Reject("malformed", f"RMC status {status!r} is not A or V")
+        mode = _mode(d[_RMC["mode_indicator"]], "RMC") if len(d) > _RMC["mode_indicator"] else ""
+        lat_s, lon_s = d[_RMC["lat"]], d[_RMC["lon"]]
+        if not lat_s or not lon_s:
+            raise _Reject("no_fix", "RMC without latitude/longitude")
+        lat = _coordinate(lat_s, d[_RMC["lat_dir"]], 90.0, "N", "S", "latitude")
+        lon = _coordinate(lon_s, d[_RMC["lon_dir"]], 180.0, "E", "W", "longitude")
+        tod = _time_of_day(d[_RMC["timestamp"]])
+        day = _rmc_date(d[_RMC["datestamp"]])
+        speed_s = d[_RMC["spd_over_grnd"]]
+        speed_kn = _nonneg(speed_s, "speed") if speed_s else None
+        course_s = d[_RMC["true_course"]]
+        course = _angle(course_s, "course") if course_s else None
+        receiver_time = _utc(day, tod) if day is not None and tod is not None else None
+        out: list[GpsSample] = []
+        if not self._seen_position_sentence:  # no GGA/GNS from this receiver: RMC is the fix
+            quality = _MODE_QUALITY[mode] if mode else 1
+            if quality >= self.min_fix_quality:
+                x, y = self._xy(lat, lon)
+                out.append(GpsFix(t, receiver_time, lat, lon, x, y, quality, None, None, None))
+        if speed_kn is not None:
+            out.append(GpsVelocity(t, receiver_time, speed_kn * KNOT_MPS, course))
+        if receiver_time is not None:  # accepted: now (and only now) the date is remembered
+            assert day is not None and tod is not None
+            self._remember_date(day, tod)
+        return out
+
+    def _vtg(self, d: list[str], t: float) -> list[GpsSample]:
+        if len(d) > _VTG["faa_mode"]:
+            _mode(d[_VTG["faa_mode"]], "VTG")
+        for name, unit in (
+            ("true_track_sym", "T"),
+            ("mag_track_sym", "M"),
+            ("spd_over_grnd_kts_sym", "N"),
+            ("spd_over_grnd_kmph_sym", "K"),
+        ):
+            sym = d[_VTG[name]]
+            if sym and sym != unit:
+                raise _Reject("malformed", f"VTG unit {sym!r} where {unit} belongs")
+        kmh = d[_VTG["spd_over_grnd_kmph"]]
+        knots = d[_VTG["spd_over_grnd_kts"]]
+        if kmh:
+            speed = _nonneg(kmh, "speed km/h") * KMH_MPS
+        elif knots:
+            speed = _nonneg(knots, "speed kn") * KNOT_MPS
+        else:
+            raise _Reject("empty", "VTG without speed")
+        course_s = d[_VTG["true_track"]]
+        course = _angle(course_s, "course") if course_s else None
+        return [GpsVelocity(t, None, speed, course)]
+
+    def _hdt(self, d: list[str], t: float) -> list[GpsSample]:
+        heading_s = d[_HDT["heading"]]
+        if not heading_s:
+            raise _Reject("empty", "HDT without heading")
+        if d[_HDT["hdg_true"]] != "T":
+            raise _Reject("malformed", f"HDT reference {d[_HDT['hdg_true']]!r} is not T")
+        return [GpsHeading(t, _angle(heading_s, "heading"))]
+
+    def _zda(self, d: list[str], t: float) -> list[GpsSample]:
+        ts, dd, mm, yyyy = (d[_ZDA[n]] for n in ("timestamp", "day", "month", "year"))
+        if not (ts and dd and mm and yyyy):
+            raise _Reject("empty", "ZDA without time or date")
+        tod = _time_of_day(ts)
+        if not (dd.isdigit() and mm.isdigit() and _YEAR_RE.fullmatch(yyyy)):
+            raise _Reject("malformed", f"ZDA date {dd!r},{mm!r},{yyyy!r} is not dd,mm,yyyy")
+        day = _check_date(int(yyyy), int(mm), int(dd), f"{dd},{mm},{yyyy}")
+        assert tod is not None
+        self._remember_date(day, tod)
+        return []
+
+    def _gsa(self, d: list[str], t: float) -> list[GpsSample]:
+        return []  # DOPs and satellites used: accepted, not turned into a sample yet
+
+
+# ---------------------------------------------------------------------------------------------
+# Formatting (the simulated receiver)
+# ---------------------------------------------------------------------------------------------
+
+_TALKER_RE: Final = re.compile(r"[A-Z0-9]{2}")
+
+
+def with_checksum(body: str) -> str:
+    """``GPGGA,...`` -> ``$GPGGA,...*HH`` (uppercase hex).  No CR/LF."""
+    if not (body.isascii() and body.isprintable()) or any(c in body for c in "$!*"):
+        raise ValueError(f"NMEA body must be printable ASCII without $ ! *: {body!r}")
+    return f"${body}*{nmea_checksum(body):02X}"
+
+
+def _talker(talker: str) -> str:
+    if _TALKER_RE.fullmatch(talker) is None:
+        raise ValueError(f"talker must be two uppercase letters or digits, got {talker!r}")
+    return talker
+
+
+def _rounded_utc(utc: datetime) -> datetime:
+    """UTC rounded to the centisecond that hhmmss.ss shows (carry into the date included)."""
+    if utc.tzinfo is None or utc.utcoffset() is None:
+        raise ValueError("utc must be a timezone-aware datetime")
+    u = utc.astimezone(_UTC) + timedelta(microseconds=5000)
+    return u.replace(microsecond=u.microsecond - u.microsecond % 10000)
+
+
+def _hhmmss(u: datetime) -> str:
+    return f"{u.hour:02d}{u.minute:02d}{u.second:02d}.{u.microsecond // 10000:02d}"
+
+
+def _ddmm(
+    value_deg: float, deg_digits: int, decimals: int, max_deg: float, positive: str, negative: str, what: str
+) -> str:
+    """Signed degrees -> ``ddmm.mmmmm,N`` with the minutes rounded (and carried) as a receiver does."""
+    if not (math.isfinite(value_deg) and -max_deg <= value_deg <= max_deg):
+        raise ValueError(f"{what} {value_deg!r} is outside [-{max_deg:g}, {max_deg:g}] deg")
+    if not 0 <= decimals <= 10:
+        raise ValueError(f"decimals must be in [0, 10], got {decimals!r}")
+    scale = 10**decimals
+    units = round(abs(value_deg) * 60.0 * scale)  # whole 10^-decimals arc-minutes: carries by itself
+    deg, rest = divmod(units, 60 * scale)
+    minutes, frac = divmod(rest, scale)
+    text = f"{deg:0{deg_digits}d}{minutes:02d}" + (f".{frac:0{decimals}d}" if decimals else "")
+    return f"{text},{negative if value_deg < 0.0 and units else positive}"
+
+
+def _speed_knots(speed_mps: float) -> float:
+    if not (math.isfinite(speed_mps) and speed_mps >= 0.0):
+        raise ValueError(f"speed_mps {speed_mps!r} must be finite and >= 0")
+    return speed_mps / KNOT_MPS + 0.0  # + 0.0: never "-0.000"
+
+
+def _bearing(deg: float | None, decimals: int = 2) -> str:
+    """Compass bearing -> ``ddd.dd`` in [0, 360), empty for None."""
+    if deg is None:
+        return ""
+    if not math.isfinite(deg):
+        raise ValueError(f"bearing {deg!r} is not finite")
+    scale = 10**decimals
+    units = round((deg % 360.0) * scale) % (360 * scale)  # 359.996 -> 0.00, not 360.00
+    whole, frac = divmod(units, scale)
+    return f"{whole}.{frac:0{decimals}d}" if decimals else f"{whole}"
+
+
+def format_gga(
+    utc: datetime,
+    latitude_deg: float,
+    longitude_deg: float,
+    *,
+    fix_quality: int = 1,
+    satellites: int = 10,
+    hdop: float = 0.9,
+    altitude_m: float = 0.0,
+    geoid_separation_m: float = 0.0,
+    talker: str = "GP",
+    decimals: int = 5,
+) -> str:
+    """``$GPGGA,hhmmss.ss,ddmm.mmmmm,N,dddmm.mmmmm,E,q,ss,h.h,a.a,M,g.g,M,,*HH``."""
+    if not 0 <= fix_quality <= 9:
+        raise ValueError(f"fix_quality {fix_quality!r} is not in 0..9")
+    if not 0 <= satellites <= 99:
+        raise ValueError(f"satellites {satellites!r} is not in 0..99")
+    if not (math.isfinite(hdop) and hdop >= 0.0):
+        raise ValueError(f"hdop {hdop!r} must be finite and >= 0")
+    if not (math.isfinite(altitude_m) and math.isfinite(geoid_separation_m)):
+        raise ValueError("altitude_m and geoid_separation_m must be finite")
+    u = _rounded_utc(utc)
+    lat = _ddmm(latitude_deg, 2, decimals, 90.0, "N", "S", "latitude")
+    lon = _ddmm(longitude_deg, 3, decimals, 180.0, "E", "W", "longitude")
+    return with_checksum(
+        f"{_talker(talker)}GGA,{_hhmmss(u)},{lat},{lon},{fix_quality},{satellites:02d},{hdop:.1f},"
+        f"{altitude_m + 0.0:.1f},M,{geoid_separation_m + 0.0:.1f},M,,"
+    )
+
+
+def format_rmc(
+    utc: datetime,
+    latitude_deg: float,
+    longitude_deg: float,
+    speed_mps: float,
+    course_compass_deg: float | None,
+    *,
+    valid: bool = True,
+    talker: str = "GP",
+    decimals: int = 5,
+) -> str:
+    """``$GPRMC,hhmmss.ss,A,ddmm.mmmmm,N,dddmm.mmmmm,E,s.sss,c.cc,ddmmyy,,,A*HH``.
+
+    With ``valid=False`` the receiver's no-fix form: status V, empty position, speed and
+    course, mode N (the date and time are still sent).
+    """
+    u = _rounded_utc(utc)
+    date_s = f"{u.day:02d}{u.month:02d}{u.year % 100:02d}"
+    if not valid:
+        return with_checksum(f"{_talker(talker)}RMC,{_hhmmss(u)},V,,,,,,,{date_s},,,N")
+    lat = _ddmm(latitude_deg, 2, decimals, 90.0, "N", "S", "latitude")
+    lon = _ddmm(longitude_deg, 3, decimals, 180.0, "E", "W", "longitude")
+    knots = _speed_knots(speed_mps)
+    return with_checksum(
+        f"{_talker(talker)}RMC,{_hhmmss(u)},A,{lat},{lon},{knots:.3f},{_bearing(course_compass_deg)},{date_s},,,A"
+    )
+
+
+def format_vtg(speed_mps: float, course_compass_deg: float | None, *, talker: str = "GP") -> str:
+    """``$GPVTG,c.cc,T,,M,s.sss,N,k.kkk,K,A*HH`` (no magnetic course: a GPS does not know it)."""
+    knots = _speed_knots(speed_mps)
+    kmh = speed_mps * 3.6 + 0.0
+    return with_checksum(
+        f"{_talker(talker)}VTG,{_bearing(course_compass_deg)},T,,M,{knots:.3f},N,{kmh:.3f},K,A"
+    )
+
+
+def format_hdt(heading_compass_deg: float, *, talker: str = "HE", decimals: int = 2) -> str:
+    """``$HEHDT,h.hh,T*HH`` (true heading of a GPS compass)."""
+    return with_checksum(f"{_talker(talker)}HDT,{_bearing(heading_compass_deg, decimals)},T")
+
+
+def format_zda(utc: datetime, talker: str = "GP") -> str:
+    """``$GPZDA,hhmmss.ss,dd,mm,yyyy,00,00*HH`` (local zone 00:00)."""
+    u = _rounded_utc(utc)
+    return with_checksum(f"{_talker(talker)}ZDA,{_hhmmss(u)},{u.day:02d},{u.month:02d},{u.year:04d},00,00")
+
+
+# ---------------------------------------------------------------------------------------------
+# Benchmark: ``python -m drivers.nmea`` (from the repository root) prints the decode costs.
+# ---------------------------------------------------------------------------------------------
+
+
+def _benchmark(number: int = 20000, repeat: int = 7) -> dict[str, float]:
+    """Median cost in microseconds of one decode per sentence type (a moving boat: no memo hits)."""
+    import itertools
+    import statistics
+    import timeit
+
+    utc = datetime(2024, 3, 18, 13, 28, 20, 600000, tzinfo=_UTC)
+    projection = UtmProjection.for_origin(41.57, -93.75)
+
+    def cost(lines: list[str], decoder: NmeaDecoder) -> float:
+        cycle = itertools.cycle(lines)
+        decoder.decode(lines[0], 0.0)
+        runs = timeit.repeat(lambda: decoder.decode(next(cycle), 0.0), number=number, repeat=repeat)
+        return statistics.median(runs) / number * 1e6
+
+    lats = [41.5749702 + i * 1e-5 for i in range(64)]
+    gga = [format_gga(utc, lat, -93.75055864, altitude_m=278.0) for lat in lats]
+    rmc = [format_rmc(utc, lat, -93.75055864, 1.5, 92.3) for lat in lats]
+    with_gga = NmeaDecoder(projection)
+    with_gga.decode(gga[0], 0.0)
+    return {
+        "GGA": cost(gga, NmeaDecoder(projection)),
+        "GGA (projection=None)": cost(gga, NmeaDecoder(None)),
+        "RMC (after a GGA: velocity only)": cost(rmc, with_gga),
+        "RMC (no GGA: velocity + fix)": cost(rmc, NmeaDecoder(projection)),
+        "VTG": cost([format_vtg(1.5 + i * 0.01, 92.3) for i in range(64)], with_gga),
+        "HDT": cost([format_hdt(92.3 + i * 0.01) for i in range(64)], with_gga),
+        "GSV (unsupported)": cost(
+            ["$GPGSV,3,1,11,01,78,221,47,03,09,042,00,04,05,242,00,06,04,149,00*70"], with_gga
+        ),
+    }
+
+
+if __name__ == "__main__":
+    for name, us in _benchmark().items():
+        print(f"{name:34s} {us:6.1f} us")

@@ -1,0 +1,128 @@
+"""Device ports: what the loop sees of each device, whatever the backend.
+
+A port (GPS, gyro, encoders, servo amplifiers) is opened and closed safely any
+number of times (and is a context manager), is read or written once per tick
+with the loop time passed in, and publishes its health: state, the age of its
+last good sample, and counters of what it accepted and rejected, by reason.
+
+Backends split a pure codec (bytes in -> samples out; commands in -> frames out)
+from a transport (serial port, CAN bus, in-memory queue, recorded log), so the
+same codec runs on the boat, in the lockstep simulation and in replay
+(DESIGN.md, "Drivers").
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+from drivers.signals import EncoderAngles, GpsFix, GpsHeading, GpsVelocity, GyroSample, ServoCommand
+
+CONNECTING, OK, STALE, ERROR = "connecting", "ok", "stale", "error"
+
+
+@dataclass
+class Health:
+    """Health of one driver.  ``state`` is derived from the sample age at ``update``."""
+
+    name: str
+    stale_after_s: float
+    state: str = CONNECTING
+    last_good_t: float | None = None
+    accepted: int = 0
+    rejected: Counter[str] = field(default_factory=Counter)
+    error: str | None = None
+
+    def good(self, t: float) -> None:
+        self.accepted += 1
+        self.last_good_t = t
+
+    def reject(self, reason: str, count: int = 1) -> None:
+        self.rejected[reason] += count
+
+    def age(self, t: float) -> float:
+        return math.inf if self.last_good_t is None else t - self.last_good_t
+
+    def update(self, t: float) -> str:
+        if self.error is not None:
+            self.state = ERROR
+        elif self.last_good_t is None:
+            self.state = CONNECTING
+        else:
+            self.state = OK if self.age(t) <= self.stale_after_s else STALE
+        return self.state
+
+    def snapshot(self, t: float) -> dict[str, object]:
+        age = self.age(t)
+        return {
+            "state": self.update(t),
+            "age_s": None if math.isinf(age) else round(age, 4),
+            "accepted": self.accepted,
+            "rejected": dict(self.rejected),
+            "error": self.error,
+        }
+
+
+@runtime_checkable
+class Port(Protocol):
+    health: Health
+
+    def open(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class GpsPort(Port, Protocol):
+    def read(self, t: float) -> list[GpsFix | GpsVelocity | GpsHeading]: ...
+
+
+class GyroPort(Port, Protocol):
+    def read(self, t: float) -> list[GyroSample]: ...
+
+
+class EncoderPort(Port, Protocol):
+    def read(self, t: float) -> list[EncoderAngles]: ...
+
+
+class ServoPort(Port, Protocol):
+    def write(self, t: float, command: ServoCommand) -> None: ...
+
+    def safe(self, t: float) -> None:
+        """Command 0 V on both axes now (used on close, on exceptions, on signals)."""
+        ...
+
+
+class PortBase:
+    """Open/close bookkeeping shared by every driver; subclasses implement _open/_close."""
+
+    health: Health
+
+    def __init__(self) -> None:
+        self.is_open = False
+
+    def open(self) -> None:
+        if not self.is_open:
+            self._open()
+            self.is_open = True
+
+    def close(self) -> None:
+        if self.is_open:
+            try:
+                self._close()
+            finally:
+                self.is_open = False
+
+    def _open(self) -> None:
+        pass
+
+    def _close(self) -> None:
+        pass
+
+    def __enter__(self) -> "PortBase":
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,100 @@
+"""The config file's schema: one frozen dataclass tree, each part owned by the module it configures.
+
+``load_config(path)`` reads a TOML file (following its ``base`` chain) with
+``hil.configuration``'s strict rules.  The shipped ``configs/default.toml``
+documents every field, its unit and its source.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from hil.configuration import ConfigError, build, read_toml
+from hil.sim.disturbances import SeaStateParams
+from hil.sim.world import SimParams
+from observers.common import MeasurementPolicy
+from observers.heading_reference import HeadingAidingParams
+from observers.smo import SmoChannelParams
+from supervisor.supervisor import SupervisorParams
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_CONFIG = REPO_ROOT / "configs" / "default.toml"
+DEFAULT_MISSION = REPO_ROOT / "configs" / "missions" / "default.plan"
+
+
+@dataclass(frozen=True, slots=True)
+class LoopParams:
+    rate_hz: float = field(default=100.0, metadata={"range": (1.0, 2000.0)})
+    overrun_warn_s: float = field(default=0.005, metadata={"range": (0.0, 1.0)})
+
+
+@dataclass(frozen=True, slots=True)
+class SmoConfig:
+    xy: SmoChannelParams = field(default_factory=SmoChannelParams)
+    psi: SmoChannelParams = field(default_factory=SmoChannelParams)
+    measurement_policy: MeasurementPolicy = "new"
+    substeps: int = field(default=1, metadata={"range": (1, 1000)})
+    max_update_gap_s: float = field(default=0.5, metadata={"range": (0.01, 10.0)})
+
+
+@dataclass(frozen=True, slots=True)
+class ObserversConfig:
+    feed_controllers: Literal["smo"] = "smo"
+    smo: SmoConfig = field(default_factory=SmoConfig)
+    heading: HeadingAidingParams = field(default_factory=HeadingAidingParams)
+
+
+@dataclass(frozen=True, slots=True)
+class DriversConfig:
+    gps_min_fix_quality: int = field(default=1, metadata={"range": (0, 9)})
+    gps_max_hdop: float = field(default=5.0, metadata={"range": (0.1, 99.0)})
+    gyro_bias_window_s: float = field(default=5.0, metadata={"range": (0.1, 600.0)})
+    servo_slew_v_per_s: float | None = None
+    dbc: str = "boat.dbc"  # relative to configs/
+
+
+@dataclass(frozen=True, slots=True)
+class SeaStates:
+    sea_state_0: SeaStateParams = field(default_factory=SeaStateParams)
+    sea_state_1: SeaStateParams = field(default_factory=SeaStateParams)
+    sea_state_2: SeaStateParams = field(default_factory=SeaStateParams)
+    sea_state_3: SeaStateParams = field(default_factory=SeaStateParams)
+    sea_state_4: SeaStateParams = field(default_factory=SeaStateParams)
+
+    def get(self, n: int) -> SeaStateParams:
+        return (self.sea_state_0, self.sea_state_1, self.sea_state_2, self.sea_state_3, self.sea_state_4)[n]
+
+
+@dataclass(frozen=True, slots=True)
+class ScenarioConfig:
+    """The headless run's operator script and defaults."""
+
+    sea_state: int = field(default=2, metadata={"range": (0, 4)})
+    seed: int = 1
+    arm_at_s: float = field(default=1.0, metadata={"range": (0.0, 3600.0)})
+    start_after_armed_s: float = field(default=6.0, metadata={"range": (0.0, 3600.0)})
+    duration_s: float = field(default=900.0, metadata={"range": (1.0, 86400.0)})
+    stop_after_done_s: float = field(default=10.0, metadata={"range": (0.0, 3600.0)})
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    loop: LoopParams = field(default_factory=LoopParams)
+    drivers: DriversConfig = field(default_factory=DriversConfig)
+    observers: ObserversConfig = field(default_factory=ObserversConfig)
+    supervisor: SupervisorParams = field(default_factory=SupervisorParams)
+    sim: SimParams = field(default_factory=SimParams)
+    disturbances: SeaStates = field(default_factory=SeaStates)
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+
+
+def load_config(path: Path | str | None = None) -> Config:
+    """Load and validate a config file; raises ConfigError with a one-line message."""
+    p = Path(path) if path is not None else DEFAULT_CONFIG
+    data = read_toml(p)
+    return build(Config, data, str(p))
+
+
+__all__ = ["Config", "ConfigError", "load_config", "DEFAULT_CONFIG", "DEFAULT_MISSION"]

@@ -1,0 +1,149 @@
+"""Strict TOML configuration loading into frozen dataclasses.
+
+A config file is read with ``tomllib`` and mapped onto a tree of frozen
+dataclasses (the schema, ``hil.config_schema``).  Every key must be known, every
+value must have the declared type, and every numeric field may declare a range
+with ``field(metadata={"range": (lo, hi)})``.  A mistake raises ``ConfigError``
+whose one-line message names the file and the dotted key, e.g.::
+
+    configs/boat.toml: observers.smo.xy.phi: expected a number, got 'abc'
+
+A config file may name a ``base`` file (relative to itself); its tables are
+merged over the base's, key by key, so a field-day config only states what
+differs from ``configs/default.toml``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from pathlib import Path
+from typing import Any, TypeVar, get_args, get_origin, get_type_hints
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A user error in a config file: one line, naming the file and the key."""
+
+    def __init__(self, source: str, where: str, message: str) -> None:
+        self.source = source
+        self.where = where
+        self.message = message
+        super().__init__(f"{source}: {where}: {message}" if where else f"{source}: {message}")
+
+
+def _type_name(tp: Any) -> str:
+    return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(tp, str(tp))
+
+
+def _convert(value: Any, tp: Any, where: str, source: str, meta: typing.Mapping[str, Any]) -> Any:
+    origin = get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        options = [a for a in get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        return _convert(value, options[0], where, source, meta)
+    if origin is typing.Literal:
+        allowed = get_args(tp)
+        if value not in allowed:
+            raise ConfigError(source, where, f"expected one of {', '.join(repr(a) for a in allowed)}, got {value!r}")
+        return value
+    if origin is tuple:
+        args = get_args(tp)
+        if not isinstance(value, list):
+            raise ConfigError(source, where, f"expected a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(v, args[0], f"{where}[{i}]", source, meta) for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(source, where, f"expected a list of {len(args)} values, got {len(value)}")
+        return tuple(_convert(v, a, f"{where}[{i}]", source, meta) for i, (v, a) in enumerate(zip(value, args)))
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(source, where, f"expected a table, got {value!r}")
+        return build(tp, value, source, where)  # type: ignore[arg-type]
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(source, where, f"expected a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(source, where, f"expected a finite number, got {value!r}")
+    elif tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(source, where, f"expected an integer, got {value!r}")
+    elif tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(source, where, f"expected true or false, got {value!r}")
+    elif tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(source, where, f"expected a string, got {value!r}")
+    rng = meta.get("range")
+    if rng is not None and isinstance(value, (int, float)):
+        lo, hi = rng
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            raise ConfigError(source, where, f"{value!r} is outside the allowed range [{lo}, {hi}]")
+    return value
+
+
+def build(cls: type[T], data: dict[str, Any], source: str, where: str = "") -> T:
+    """Build dataclass ``cls`` from a mapping, strictly (unknown keys and wrong types are errors)."""
+    hints = get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    for key in data:
+        if key not in fields:
+            path = f"{where}.{key}" if where else key
+            raise ConfigError(source, path, f"unknown key (known keys: {', '.join(sorted(fields))})")
+    kwargs: dict[str, Any] = {}
+    for name, f in fields.items():
+        path = f"{where}.{name}" if where else name
+        if name in data:
+            kwargs[name] = _convert(data[name], hints[name], path, source, f.metadata)
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ConfigError(source, path, "missing required key")
+    obj = cls(**kwargs)
+    validate = getattr(obj, "validate", None)
+    if callable(validate):
+        problem = validate()
+        if problem:
+            raise ConfigError(source, where or "(top level)", problem)
+    return obj
+
+
+def deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """Tables merged key by key; any other value in ``over`` replaces the base's."""
+    merged = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = deep_merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def read_toml(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """Read a TOML file, following its ``base`` chain; errors name the file."""
+    source = str(path)
+    if path.resolve() in _seen:
+        raise ConfigError(source, "base", "the base chain loops back to this file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(source, "", "file not found") from None
+    except OSError as exc:
+        raise ConfigError(source, "", f"cannot read the file ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(source, "", "the file is not UTF-8 text") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(source, "", f"not valid TOML: {exc}") from None
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ConfigError(source, "base", f"expected a file name, got {base!r}")
+    parent = read_toml((path.parent / base), _seen + (path.resolve(),))
+    return deep_merge(parent, data)

@@ -1,0 +1,122 @@
+"""The fixed-rate control loop: read -> update -> write, with swappable time policies.
+
+Modelled on ros2_control's controller manager: each cycle calls
+``read(t, period)``, ``update(t, period)`` and ``write(t, period)`` on the
+cycle object with the time and the measured period passed in explicitly, so
+nothing below the loop reads a clock of its own.
+
+How the loop waits is a ``Clock`` policy:
+
+* ``LockstepClock``: simulated time; the next tick starts as soon as the last
+  one ended (as fast as the machine allows) and time advances by exactly one
+  period, so runs are deterministic.  Tests and headless runs use it.
+* ``WallClock``: real time (``time.monotonic``); sleeps until each tick's
+  scheduled start (coarse sleep, then a short spin for the last 0.3 ms) and
+  reports lateness.  The boat and live simulation use it.
+
+Hooks run before ``read`` (the simulated world advances its physics there).
+The loop measures each cycle's cost (read + update + write, not the hooks) with
+``perf_counter_ns``.
+"""
+
+from __future__ import annotations
+
+import time
+from array import array
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+
+class Cycle(Protocol):
+    def read(self, t: float, period: float) -> None: ...
+
+    def update(self, t: float, period: float) -> None: ...
+
+    def write(self, t: float, period: float) -> None: ...
+
+
+class Clock(Protocol):
+    def start(self) -> None: ...
+
+    def wait_until(self, t: float) -> float:
+        """Block until run time ``t``; return the actual run time."""
+        ...
+
+
+class LockstepClock:
+    """Simulated time: returns immediately, time is what the loop says."""
+
+    def start(self) -> None:
+        pass
+
+    def wait_until(self, t: float) -> float:
+        return t
+
+
+class WallClock:
+    """Real time from time.monotonic, with a short spin before each deadline."""
+
+    spin_s = 0.0003
+
+    def __init__(self) -> None:
+        self._t0 = 0.0
+
+    def start(self) -> None:
+        self._t0 = time.monotonic()
+
+    def now(self) -> float:
+        return time.monotonic() - self._t0
+
+    def wait_until(self, t: float) -> float:
+        while True:
+            remaining = t - self.now()
+            if remaining <= 0.0:
+                return self.now()
+            if remaining > self.spin_s:
+                time.sleep(remaining - self.spin_s)
+
+
+@dataclass
+class LoopStats:
+    ticks: int
+    cost_us: array  # per-tick cycle cost
+    lateness_us: array  # per-tick start lateness (0 in lockstep)
+    wall_time_s: float
+
+
+class Loop:
+    """Runs ``cycle`` at ``rate_hz`` until ``should_stop(t)`` or ``max_ticks``."""
+
+    def __init__(self, rate_hz: float, clock: Clock, cycle: Cycle) -> None:
+        self.period = 1.0 / rate_hz
+        self.clock = clock
+        self.cycle = cycle
+        self.before_read: list[Callable[[float], None]] = []
+
+    def run(self, should_stop: Callable[[float], bool], max_ticks: int) -> LoopStats:
+        cost = array("d")
+        late = array("d")
+        clock, cycle, hooks = self.clock, self.cycle, self.before_read
+        perf = time.perf_counter_ns
+        wall0 = time.perf_counter()
+        clock.start()
+        last_t = 0.0
+        k = 0
+        while k < max_ticks:
+            scheduled = k * self.period
+            t = clock.wait_until(scheduled)
+            late.append((t - scheduled) * 1e6)
+            t = scheduled if isinstance(clock, LockstepClock) else t
+            period = self.period if k == 0 else t - last_t
+            for hook in hooks:
+                hook(scheduled)
+            c0 = perf()
+            cycle.read(t, period)
+            cycle.update(t, period)
+            cycle.write(t, period)
+            cost.append((perf() - c0) * 1e-3)
+            last_t = t
+            k += 1
+            if should_stop(t):
+                break
+        return LoopStats(k, cost, late, time.perf_counter() - wall0)

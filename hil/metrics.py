@@ -1,0 +1,143 @@
+"""Run metrics against the simulator's truth: tracking, observers, initial heading, loop cost.
+
+Only the simulation harness uses this (the core never sees the truth).
+
+* Tracking metrics are taken while the chart is in Tracking: the cross-track
+  error of the TRUE position from the active segment's line, the heading error
+  of the TRUE heading from the psi_d the heading SMC tracks (the reference
+  model's output), and the surge-speed error of the TRUE speed along the segment
+  from the desired profile.  The raw LOS angle's error is kept beside it.
+* Observer metrics are taken from the start of the initial-heading leg (when the
+  boat moves) for X, Y, X', Y', and from the moment the initial heading is known
+  for psi and psi'.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from dataclasses import dataclass, field
+
+from drivers.signals import wrap_pi
+from hil.runtime import Core
+from hil.sim.world import Truth
+
+
+def _rms(sum_sq: float, n: int) -> float | None:
+    return round(math.sqrt(sum_sq / n), 6) if n else None
+
+
+@dataclass
+class _ObserverErrors:
+    pos_sq: float = 0.0
+    vel_sq: float = 0.0
+    n_xy: int = 0
+    psi_sq: float = 0.0
+    r_sq: float = 0.0
+    n_psi: int = 0
+    vel_peak: float = 0.0
+
+
+@dataclass
+class RunMetrics:
+    xte_sq: float = 0.0
+    xte_max: float = 0.0
+    hdg_sq: float = 0.0
+    los_sq: float = 0.0
+    speed_sq: float = 0.0
+    n_track: int = 0
+    observers: dict[str, _ObserverErrors] = field(default_factory=dict)
+    leg_start_true_psi: float | None = None
+    estimated_leg_psi0: float | None = None
+    waypoints_reached: int = 0
+    approach_xte_max: float = 0.0
+
+    def update(self, core: Core, truth: Truth) -> None:
+        out = core.state.output
+        if out is None:
+            return
+        state = out.state
+        if state == "InitialHeading" and self.leg_start_true_psi is None:
+            self.leg_start_true_psi = truth.psi
+        if out.initial_psi_offset is not None:
+            self.estimated_leg_psi0 = out.initial_psi_offset  # psi at the leg's start (psi_rel = 0 there)
+        g = out.guidance
+        if g is not None and g.waypoint_reached is not None:
+            self.waypoints_reached += 1
+        # Segment 0 is the approach from where the initial-heading leg ended to waypoint 0 (often a
+        # U-turn); the route's legs start at waypoint 0.  The approach is reported on its own.
+        if state == "Tracking" and g is not None and out.psi_d is not None and not g.complete and g.segment == 0:
+            self.approach_xte_max = max(self.approach_xte_max, abs(g.cross_track_m))
+        elif state == "Tracking" and g is not None and out.psi_d is not None and not g.complete:
+            gs = core.supervisor._guidance
+            assert gs is not None
+            tx, ty = g.tangent
+            dx, dy = truth.x - gs.start_x, truth.y - gs.start_y
+            xte = tx * dy - ty * dx
+            self.xte_sq += xte * xte
+            self.xte_max = max(self.xte_max, abs(xte))
+            e = wrap_pi(truth.psi - out.psi_d)
+            self.hdg_sq += e * e
+            e_los = wrap_pi(truth.psi - g.psi_d)
+            self.los_sq += e_los * e_los
+            sp = truth.vx * tx + truth.vy * ty - g.surge_speed_d
+            self.speed_sq += sp * sp
+            self.n_track += 1
+        moving = state in ("InitialHeading", "Tracking", "Done")
+        heading_known = core.heading.known
+        for name, est in core.state.estimates.items():
+            errs = self.observers.setdefault(name, _ObserverErrors())
+            if moving:
+                ex, ey = est.positions[0] - truth.x, est.positions[1] - truth.y
+                evx, evy = est.rates[0] - truth.vx, est.rates[1] - truth.vy
+                errs.pos_sq += ex * ex + ey * ey
+                ev2 = evx * evx + evy * evy
+                errs.vel_sq += ev2
+                errs.vel_peak = max(errs.vel_peak, math.sqrt(ev2))
+                errs.n_xy += 1
+            if moving and heading_known and state != "InitialHeading":
+                ep = wrap_pi(est.positions[2] - truth.psi)
+                er = est.rates[2] - truth.r
+                errs.psi_sq += ep * ep
+                errs.r_sq += er * er
+                errs.n_psi += 1
+
+    def summary(self) -> dict[str, object]:
+        init: dict[str, float | None] = {"true_deg": None, "estimated_deg": None, "error_deg": None}
+        if self.leg_start_true_psi is not None:
+            init["true_deg"] = round(math.degrees(self.leg_start_true_psi), 4)
+        if self.estimated_leg_psi0 is not None and self.leg_start_true_psi is not None:
+            init["estimated_deg"] = round(math.degrees(wrap_pi(self.estimated_leg_psi0)), 4)
+            init["error_deg"] = round(math.degrees(wrap_pi(self.estimated_leg_psi0 - self.leg_start_true_psi)), 4)
+        n = self.n_track
+        tracking = {
+            "cross_track_rms_m": _rms(self.xte_sq, n),
+            "cross_track_max_m": round(self.xte_max, 6) if n else None,
+            "heading_error_rms_deg": round(math.degrees(math.sqrt(self.hdg_sq / n)), 6) if n else None,
+            "heading_error_vs_los_rms_deg": round(math.degrees(math.sqrt(self.los_sq / n)), 6) if n else None,
+            "surge_speed_error_rms_mps": _rms(self.speed_sq, n),
+            "samples": n,
+            "approach_cross_track_max_m": round(self.approach_xte_max, 6),
+        }
+        observers = {}
+        for name, e in self.observers.items():
+            observers[name] = {
+                "position_rmse_m": _rms(e.pos_sq, e.n_xy),
+                "velocity_rmse_mps": _rms(e.vel_sq, e.n_xy),
+                "velocity_peak_mps": round(e.vel_peak, 6),
+                "heading_rmse_deg": round(math.degrees(math.sqrt(e.psi_sq / e.n_psi)), 6) if e.n_psi else None,
+                "yaw_rate_rmse_dps": round(math.degrees(math.sqrt(e.r_sq / e.n_psi)), 6) if e.n_psi else None,
+            }
+        return {"initial_heading": init, "tracking": tracking, "observers": observers}
+
+
+def percentile(values: list[float], q: float) -> float:
+    if not values:
+        return math.nan
+    s = sorted(values)
+    idx = min(len(s) - 1, max(0, math.ceil(q / 100.0 * len(s)) - 1))
+    return s[idx]
+
+
+def median(values: list[float]) -> float:
+    return statistics.median(values) if values else math.nan

@@ -1,0 +1,256 @@
+"""The core: drivers -> observers -> supervisor -> controllers -> drivers, once per tick.
+
+``Core`` is the cycle the loop runs (``hil.loop``).  It owns the ports, the
+heading reference (integrated gyro), the observers and the supervisor, and
+nothing else: it never reads the simulator's truth.  ``build_sim_core`` wires
+it to the simulated boat (in-memory serial links and a python-can ``virtual``
+bus), so the simulation exercises the same codecs and drivers as the boat.
+
+Operator events (arm, start, estop, reset, disarm) arrive through
+``Core.post_event``; they are consumed at the next tick's update.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import can
+
+from drivers.actuator_bus import EncoderDriver, ServoDriver
+from drivers.can_codec import ActuatorBusCodec, EncoderAngleTracker
+from drivers.geo import UtmProjection
+from drivers.gps import GpsDriver
+from drivers.gyro import GyroBiasEstimator, GyroDriver, MavlinkGyroCodec
+from drivers.signals import GpsFix, GpsHeading, GpsVelocity, ServoCommand
+from drivers.transports import MemoryByteLink, open_can_bus
+from hil.config_schema import REPO_ROOT, Config
+from hil.sim.randomness import RandomSource
+from hil.sim.world import SimWorld, start_pose
+from observers.common import Measurement, ObserverEstimate
+from observers.heading_reference import HeadingReference
+from observers.smo import SlidingModeObserver, SmoParams
+from supervisor.controllers import RateEstimator
+from supervisor.mission import LocalPath, Mission
+from supervisor.supervisor import Fix, Supervisor, SupervisorInputs, SupervisorOutput
+
+NEG_INF = float("-inf")
+
+
+def build_smo(cfg: Config) -> SlidingModeObserver:
+    c = cfg.observers.smo
+    return SlidingModeObserver(
+        SmoParams(
+            channels=(c.xy, c.xy, c.psi),
+            angle_channels=(False, False, True),
+            measurement_policy=c.measurement_policy,
+            substeps=c.substeps,
+            max_update_gap_s=c.max_update_gap_s,
+        )
+    )
+
+
+@dataclass
+class CoreState:
+    """What the core knows at the end of a tick (read by metrics, the UI, the recorder)."""
+
+    t: float = 0.0
+    last_fix: GpsFix | None = None
+    estimates: dict[str, ObserverEstimate] = field(default_factory=dict)
+    output: SupervisorOutput | None = None
+    command: ServoCommand = field(default_factory=ServoCommand.zero)
+    throttle_deg: float | None = None
+    steering_deg: float | None = None
+
+
+class Core:
+    """The boat's control stack as a read/update/write cycle."""
+
+    def __init__(
+        self,
+        cfg: Config,
+        path: LocalPath,
+        gps: GpsDriver,
+        gyro: GyroDriver,
+        encoders: EncoderDriver,
+        servo: ServoDriver,
+    ) -> None:
+        self.cfg = cfg
+        self.gps, self.gyro, self.encoders, self.servo = gps, gyro, encoders, servo
+        self.observers: dict[str, SlidingModeObserver] = {"smo": build_smo(cfg)}
+        self.feed = cfg.observers.feed_controllers
+        self.supervisor = Supervisor(cfg.supervisor, path)
+        self.heading = HeadingReference(cfg.observers.heading, nominal_period_s=1.0 / cfg.sim.gyro.rate_hz)
+        self.bias = GyroBiasEstimator(cfg.drivers.gyro_bias_window_s)
+        self.throttle_rate = RateEstimator()
+        self.steering_rate = RateEstimator()
+        self.state = CoreState()
+        self.rest_turn_rate: float | None = None
+        self.transitions: list[dict[str, object]] = []
+        self.failsafe_events: list[dict[str, object]] = []
+        self._pending_events: list[str] = []
+        self._gps_samples: list[object] = []
+        self._gyro_samples: list[object] = []
+        self._encoder_samples: list[object] = []
+        self._xy = (0.0, 0.0)
+        self._xy_t = NEG_INF
+        self._observers_started = False
+        self._hdt_t = 0.0
+        self._cog_t = 0.0
+
+    def post_event(self, name: str) -> None:
+        self._pending_events.append(name)
+
+    # ---------------------------------------------------------------- cycle
+    def read(self, t: float, period: float) -> None:
+        self._gps_samples = self.gps.read(t)
+        self._gyro_samples = self.gyro.read(t)
+        self._encoder_samples = self.encoders.read(t)
+
+    def update(self, t: float, period: float) -> None:
+        st = self.state
+        st.t = t
+        new_fixes: list[Fix] = []
+        in_armed = self.supervisor.chart.active == "Armed"
+        for s in self._gps_samples:
+            if isinstance(s, GpsFix):
+                st.last_fix = s
+                self._xy, self._xy_t = (s.x, s.y), t
+                new_fixes.append(Fix(t, s.x, s.y))
+            elif isinstance(s, GpsHeading):
+                if in_armed and not self.bias.ready:
+                    self.heading.add_rest_hdt(s)
+                self.heading.add_hdt(s, min(0.5, t - self._hdt_t))
+                self._hdt_t = t
+            elif isinstance(s, GpsVelocity):
+                self.heading.add_cog(s, min(0.5, t - self._cog_t))
+                self._cog_t = t
+        for g in self._gyro_samples:
+            if in_armed:
+                self.bias.add(g)  # type: ignore[arg-type]
+            self.heading.add(g)  # type: ignore[arg-type]
+        for e in self._encoder_samples:
+            st.throttle_deg = e.throttle_deg  # type: ignore[attr-defined]
+            st.steering_deg = e.steering_deg  # type: ignore[attr-defined]
+            self.throttle_rate.update(e.t, e.throttle_deg)  # type: ignore[attr-defined]
+            self.steering_rate.update(e.t, e.steering_deg)  # type: ignore[attr-defined]
+
+        # Observers: both always run on the same measurements (X, Y from GPS, psi from the gyro).
+        if not self._observers_started and st.last_fix is not None:
+            for obs in self.observers.values():
+                obs.reset((self._xy[0], self._xy[1], self.heading.psi))
+            self._observers_started = True
+        psi_t = self.heading.last_t if self.heading.integrating else NEG_INF
+        meas = Measurement((self._xy[0], self._xy[1], self.heading.psi), (self._xy_t, self._xy_t, psi_t))
+        if self._observers_started:
+            for name, obs in self.observers.items():
+                st.estimates[name] = obs.step(t, period, meas)
+        est = st.estimates.get(self.feed)
+
+        events = frozenset(self._pending_events)
+        self._pending_events.clear()
+        inputs = SupervisorInputs(
+            t=t,
+            dt=period,
+            events=events,
+            position=(est.positions[0], est.positions[1]) if est else None,
+            velocity=(est.rates[0], est.rates[1]) if est else None,
+            psi=est.positions[2] if est else None,
+            psi_rate=est.rates[2] if est else None,
+            psi_rel=self.heading.psi_rel,
+            new_fixes=tuple(new_fixes),
+            throttle_deg=st.throttle_deg,
+            throttle_rate=self.throttle_rate.rate,
+            steering_deg=st.steering_deg,
+            steering_rate=self.steering_rate.rate,
+            gps_age_s=self.gps.health.age(t),
+            gyro_age_s=self.gyro.health.age(t),
+            encoder_age_s=self.encoders.health.age(t),
+            bias_ready=self.bias.ready,
+        )
+        out = self.supervisor.step(inputs)
+        st.output = out
+        st.command = out.command
+        if out.transition is not None:
+            tr = out.transition
+            self.transitions.append({"t": round(tr.t, 6), "from": tr.source, "to": tr.target, "cause": tr.cause})
+            if tr.target == "Armed":
+                self.bias.reset()
+                self.heading.clear_rest()
+            elif tr.target == "InitialHeading":
+                # Rest bias: mean gyro rate minus what the boat really turned (HDT), when HDT is there.
+                turned = self.heading.rest_turn_rate(self.cfg.drivers.gyro_bias_window_s)
+                self.rest_turn_rate = turned
+                self.heading.start((self.bias.bias or 0.0) - (turned or 0.0))
+        for ev in out.failsafe_events:
+            self.failsafe_events.append({"t": round(ev.t, 6), "condition": ev.condition, "action": ev.action})
+        if out.initial_psi_offset is not None:
+            self.heading.offset = out.initial_psi_offset
+            for obs in self.observers.values():
+                obs.shift_position(2, out.initial_psi_offset)
+
+    def write(self, t: float, period: float) -> None:
+        self.servo.write(t, self.state.command)
+
+    def close(self) -> None:
+        """Actuators safe first, then the ports."""
+        try:
+            self.servo.safe(self.state.t)
+        finally:
+            for port in (self.servo, self.encoders, self.gyro, self.gps):
+                port.close()
+
+
+_channel_ids = itertools.count()
+
+
+@dataclass
+class SimHarness:
+    core: Core
+    world: SimWorld
+    buses: tuple[can.BusABC, can.BusABC]
+    projection: UtmProjection
+
+    def close(self) -> None:
+        self.core.close()
+        for bus in self.buses:
+            bus.shutdown()
+
+
+def build_sim_core(cfg: Config, mission: Mission, sea_state: int, seed: int) -> SimHarness:
+    """The core wired to the simulated boat through in-memory serial links and a virtual CAN bus."""
+    projection = mission.projection()
+    path = mission.to_local(projection)
+    rng = RandomSource(seed)
+    channel = f"hil-sim-{next(_channel_ids)}"
+    sim_bus = open_can_bus("virtual", channel)
+    core_bus = open_can_bus("virtual", channel)
+    codec = ActuatorBusCodec(REPO_ROOT / "configs" / cfg.drivers.dbc)
+    gps_link, gyro_link = MemoryByteLink(), MemoryByteLink()
+    wp0 = (path.waypoints[0].x, path.waypoints[0].y)
+    home = projection.to_xy(*mission.home) if mission.home is not None else None
+    start_xy, start_psi = start_pose(cfg.sim, wp0, home, rng)
+    world = SimWorld(
+        cfg.sim, cfg.disturbances.get(sea_state), projection, start_xy, start_psi, rng, gps_link, gyro_link, sim_bus, codec
+    )
+    fs = cfg.supervisor.failsafe
+    gps = GpsDriver(
+        gps_link,
+        projection,
+        min_fix_quality=cfg.drivers.gps_min_fix_quality,
+        max_hdop=cfg.drivers.gps_max_hdop,
+        stale_after_s=fs.gps_stale_s,
+    )
+    gyro = GyroDriver(gyro_link, MavlinkGyroCodec(), stale_after_s=fs.gyro_stale_s)
+    tracker = EncoderAngleTracker(cfg.sim.throttle_axis.deg_per_pulse)
+    encoders = EncoderDriver(core_bus, codec, tracker, stale_after_s=fs.encoder_stale_s)
+    servo = ServoDriver(core_bus, codec, slew_limit_v_per_s=cfg.drivers.servo_slew_v_per_s)
+    for port in (gps, gyro, encoders, servo):
+        port.open()
+    core = Core(cfg, path, gps, gyro, encoders, servo)
+    return SimHarness(core, world, (sim_bus, core_bus), projection)
+
+
+def finite_or_none(x: float) -> float | None:
+    return x if math.isfinite(x) else None

@@ -1,0 +1,238 @@
+"""Simulated devices that speak the real wire formats.
+
+* GPS receiver: NMEA 0183 GGA, RMC, VTG (and HDT, as the Hemisphere V101 GPS
+  compass of Table 4-1 emits) at 10 Hz with correct checksums, lat/lon rounded to
+  the receiver's 1e-5 arc-minute resolution, delivered after a processing latency
+  and at the serial line's baud rate (bytes take time).  Position error = white
+  noise + first-order Gauss-Markov bias + rare one-fix multipath spikes; speed and
+  course from Doppler with white noise; occasional missed fixes (dropouts).
+* Gyro: yaw rate at 100 Hz as MAVLink HIGHRES_IMU (FRD axes), white noise, a
+  constant bias drawn per run, ADC quantization, a small latency.
+* Encoder node: the two 24-bit counters as ENCODER_COUNTS CAN frames at 100 Hz on
+  its own clock phase, with a sequence counter and rare lost frames; the counters
+  start at an arbitrary value (they are not zeroed at power-up).
+* DAC node: applies DAC_COMMAND frames after a small latency (16-bit, +-10 V) and
+  zeroes its outputs when commands stop for 200 ms (``actuators.Dac``).
+
+All randomness comes from the run's one ``RandomSource``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from datetime import datetime, timedelta, timezone
+
+import can
+from pymavlink.dialects.v20 import common as mavlink
+
+from drivers.can_codec import ActuatorBusCodec, CanDecodeError, EncoderCounts
+from drivers.geo import UtmProjection
+from drivers.gyro import encode_highres_imu
+from drivers.nmea import format_gga, format_hdt, format_rmc, format_vtg
+from drivers.signals import psi_to_compass_deg
+from drivers.transports import MemoryByteLink
+from hil.sim.actuators import Dac, Encoder
+from hil.sim.randomness import RandomSource
+
+
+@dataclass(frozen=True, slots=True)
+class GpsSimParams:
+    rate_hz: float = field(default=10.0, metadata={"range": (0.1, 50.0)})
+    white_sigma_m: float = field(default=0.1, metadata={"range": (0.0, 100.0)})
+    bias_sigma_m: float = field(default=0.5, metadata={"range": (0.0, 100.0)})
+    bias_tau_s: float = field(default=60.0, metadata={"range": (0.1, 1e5)})
+    spike_probability: float = field(default=0.002, metadata={"range": (0.0, 1.0)})
+    spike_min_m: float = field(default=3.0, metadata={"range": (0.0, 1000.0)})
+    spike_max_m: float = field(default=8.0, metadata={"range": (0.0, 1000.0)})
+    doppler_sigma_mps: float = field(default=0.05, metadata={"range": (0.0, 10.0)})
+    heading_sigma_deg: float = field(default=0.3, metadata={"range": (0.0, 90.0)})  # V101 class GPS compass, estimate
+    emit_hdt: bool = True
+    dropout_probability: float = field(default=0.001, metadata={"range": (0.0, 1.0)})
+    latency_s: float = field(default=0.05, metadata={"range": (0.0, 2.0)})
+    baud: int = field(default=38400, metadata={"range": (1200, 921600)})
+    satellites: int = field(default=11, metadata={"range": (0, 64)})
+    hdop: float = field(default=0.9, metadata={"range": (0.1, 99.0)})
+    minute_decimals: int = field(default=5, metadata={"range": (3, 7)})
+    talker: str = "GP"
+    start_utc: str = "2024-06-15T14:00:00+00:00"
+
+
+@dataclass(frozen=True, slots=True)
+class GyroSimParams:
+    rate_hz: float = field(default=100.0, metadata={"range": (1.0, 1000.0)})
+    noise_sigma_deg_s: float = field(default=0.05, metadata={"range": (0.0, 10.0)})
+    bias_max_deg_s: float = field(default=0.2, metadata={"range": (0.0, 10.0)})
+    lsb_deg_s: float = field(default=0.01, metadata={"range": (0.0, 1.0)})  # 16-bit ADC over +-327 deg/s
+    latency_s: float = field(default=0.002, metadata={"range": (0.0, 1.0)})
+    phase_s: float = field(default=0.004, metadata={"range": (0.0, 1.0)})
+
+
+@dataclass(frozen=True, slots=True)
+class EncoderNodeParams:
+    rate_hz: float = field(default=100.0, metadata={"range": (1.0, 1000.0)})
+    frame_loss_probability: float = field(default=1e-4, metadata={"range": (0.0, 1.0)})
+    phase_s: float = field(default=0.002, metadata={"range": (0.0, 1.0)})
+    random_counter_start: bool = True  # counters power up at an arbitrary value, sometimes near the wrap
+
+
+@dataclass(frozen=True, slots=True)
+class DacNodeParams:
+    latency_s: float = field(default=0.001, metadata={"range": (0.0, 0.1)})
+    watchdog_s: float = field(default=0.2, metadata={"range": (0.01, 5.0)})
+    bits: int = field(default=16, metadata={"range": (8, 24)})
+
+
+class SimGps:
+    """A GPS receiver on a serial line, emitting NMEA bytes into a MemoryByteLink."""
+
+    def __init__(self, params: GpsSimParams, projection: UtmProjection, rng: RandomSource, link: MemoryByteLink):
+        self.p, self.projection, self.rng, self.link = params, projection, rng, link
+        self.period = 1.0 / params.rate_hz
+        self.next_t = 0.0
+        self.start_utc = datetime.fromisoformat(params.start_utc).astimezone(timezone.utc)
+        self.bias = [params.bias_sigma_m * rng.normal(), params.bias_sigma_m * rng.normal()]
+        self._bias_a = math.exp(-self.period / params.bias_tau_s)
+        self._bias_b = params.bias_sigma_m * math.sqrt(1.0 - self._bias_a**2)
+        self.fixes_sent = 0
+        self.spikes = 0
+        self.dropouts = 0
+        self.silent_until = -math.inf  # fault injection: receiver loses its fix
+        self.jump_xy = (0.0, 0.0)  # fault injection: position offset
+
+    def sample(self, t: float, x: float, y: float, vx: float, vy: float, psi: float) -> None:
+        p, rng = self.p, self.rng
+        self.next_t += self.period
+        for i in range(2):
+            self.bias[i] = self._bias_a * self.bias[i] + self._bias_b * rng.normal()
+        ex = p.white_sigma_m * rng.normal() + self.bias[0] + self.jump_xy[0]
+        ey = p.white_sigma_m * rng.normal() + self.bias[1] + self.jump_xy[1]
+        if rng.uniform() < p.spike_probability:
+            mag = rng.uniform(p.spike_min_m, p.spike_max_m)
+            ang = rng.uniform(0.0, 2.0 * math.pi)
+            ex += mag * math.cos(ang)
+            ey += mag * math.sin(ang)
+            self.spikes += 1
+        mvx = vx + p.doppler_sigma_mps * rng.normal()
+        mvy = vy + p.doppler_sigma_mps * rng.normal()
+        hdt_noise = p.heading_sigma_deg * rng.normal()
+        dropped = rng.uniform() < p.dropout_probability
+        if dropped or t < self.silent_until:
+            self.dropouts += 1
+            return
+        lat, lon = self.projection.to_latlon(x + ex, y + ey)
+        utc = self.start_utc + timedelta(seconds=round(t, 3))
+        speed = math.hypot(mvx, mvy)
+        course = math.degrees(math.atan2(mvx, mvy)) % 360.0
+        sentences = [
+            format_gga(utc, lat, lon, satellites=p.satellites, hdop=p.hdop, talker=p.talker, decimals=p.minute_decimals),
+            format_rmc(utc, lat, lon, speed, course, talker=p.talker, decimals=p.minute_decimals),
+            format_vtg(speed, course, talker=p.talker),
+        ]
+        if p.emit_hdt:
+            sentences.append(format_hdt((psi_to_compass_deg(psi) + hdt_noise) % 360.0))
+        deliver = t + p.latency_s
+        seconds_per_byte = 10.0 / p.baud  # 8N1: 10 bits a byte
+        for s in sentences:
+            data = (s + "\r\n").encode("ascii")
+            deliver += len(data) * seconds_per_byte
+            self.link.write(data, deliver)
+        self.fixes_sent += 1
+
+
+class SimGyro:
+    """Yaw-rate gyro emitting MAVLink HIGHRES_IMU into a MemoryByteLink."""
+
+    def __init__(self, params: GyroSimParams, rng: RandomSource, link: MemoryByteLink):
+        self.p, self.rng, self.link = params, rng, link
+        self.period = 1.0 / params.rate_hz
+        self.next_t = params.phase_s
+        self.bias = math.radians(rng.uniform(-params.bias_max_deg_s, params.bias_max_deg_s))
+        self.sigma = math.radians(params.noise_sigma_deg_s)
+        self.lsb = math.radians(params.lsb_deg_s)
+        self._mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.silent_until = -math.inf
+
+    def sample(self, t: float, yaw_rate: float) -> None:
+        self.next_t += self.period
+        measured = yaw_rate + self.bias + self.sigma * self.rng.normal()
+        if self.lsb > 0:
+            measured = round(measured / self.lsb) * self.lsb
+        if t < self.silent_until:
+            return
+        self.link.write(encode_highres_imu(self._mav, int(round(t * 1e6)), measured), t + self.p.latency_s)
+
+
+class SimEncoderNode:
+    """The CAN node that counts both encoders and reports them at 100 Hz."""
+
+    def __init__(
+        self,
+        params: EncoderNodeParams,
+        deg_per_pulse: tuple[float, float],
+        rng: RandomSource,
+        bus: can.BusABC,
+        codec: ActuatorBusCodec,
+    ):
+        self.p, self.rng, self.bus, self.codec = params, rng, bus, codec
+        self.period = 1.0 / params.rate_hz
+        self.next_t = params.phase_s
+        starts = (
+            (int(rng.uniform(0, 1 << 24)), int(rng.uniform(0, 1 << 24))) if params.random_counter_start else (0, 0)
+        )
+        self.encoders = (Encoder(deg_per_pulse[0], starts[0]), Encoder(deg_per_pulse[1], starts[1]))
+        self.sequence = 0
+        self.frames_lost = 0
+        self.silent_until = -math.inf
+        self.jump_deg = (0.0, 0.0)  # fault injection
+
+    def sample(self, t: float, throttle_deg: float, steering_deg: float) -> None:
+        self.next_t += self.period
+        self.sequence = (self.sequence + 1) % 256
+        lost = self.rng.uniform() < self.p.frame_loss_probability
+        if lost or t < self.silent_until:
+            self.frames_lost += 1
+            return
+        counts = EncoderCounts(
+            self.encoders[0].count(throttle_deg + self.jump_deg[0]),
+            self.encoders[1].count(steering_deg + self.jump_deg[1]),
+            self.sequence,
+        )
+        self.bus.send(self.codec.encode_encoder_counts(counts, timestamp=t))
+
+
+class SimDacNode:
+    """The DAC node: takes DAC_COMMAND frames from the bus and drives the two servo amplifiers."""
+
+    def __init__(self, params: DacNodeParams, bus: can.BusABC, codec: ActuatorBusCodec):
+        self.p, self.bus, self.codec = params, bus, codec
+        self.dac = Dac(bits=params.bits, watchdog_s=params.watchdog_s)
+        self.pending: list[tuple[float, float, float, bool]] = []
+        self.frames_received = 0
+        self.frames_rejected = 0
+
+    def poll(self, t: float) -> None:
+        """Take every frame on the bus; each applies ``latency_s`` after ``t``."""
+        while True:
+            msg = self.bus.recv(0.0)
+            if msg is None:
+                return
+            if msg.arbitration_id != self.codec.command_id:
+                continue
+            try:
+                cmd = self.codec.decode_dac_command(msg)
+            except (CanDecodeError, Exception):
+                self.frames_rejected += 1
+                continue
+            self.frames_received += 1
+            self.pending.append((t + self.p.latency_s, cmd.throttle_volts, cmd.steering_volts, cmd.enable))
+
+    def outputs(self, t: float) -> tuple[float, float]:
+        pending = self.pending
+        while pending and pending[0][0] <= t:
+            apply_t, tv, sv, enable = pending.pop(0)
+            if enable:
+                self.dac.command(apply_t, tv, sv)
+            else:
+                self.dac.command(apply_t, 0.0, 0.0)
+        return self.dac.output_at(t)

@@ -1,0 +1,169 @@
+"""The simulated boat: hull, servo axes, outboard, environment and devices, advanced in lockstep.
+
+``SimWorld.advance_to(t)`` integrates the physics at ``physics_dt`` from the
+previous time to ``t``; devices sample on their own clocks as the physics passes
+their times, and their bytes/frames go out on the transports with realistic
+delivery times.  Commands written by the loop at tick ``t`` reach the DAC node
+through the CAN bus and apply after its latency, so the loop always sees the
+effect of a command one physics step late at the earliest, as on the boat.
+
+``truth()`` is what a perfect observer would know; only the metrics and the
+tests read it, never the control stack.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import can
+
+from drivers.can_codec import ActuatorBusCodec
+from drivers.geo import UtmProjection
+from drivers.transports import MemoryByteLink
+from hil.sim.actuators import OutboardParams, Outboard, ServoAxis, ServoAxisParams
+from hil.sim.devices import (
+    DacNodeParams,
+    EncoderNodeParams,
+    GpsSimParams,
+    GyroSimParams,
+    SimDacNode,
+    SimEncoderNode,
+    SimGps,
+    SimGyro,
+)
+from hil.sim.disturbances import Environment, SeaStateParams, WindageParams
+from hil.sim.hull import Hull, HullParams, HullState
+from hil.sim.randomness import RandomSource
+
+
+def _throttle_axis_default() -> ServoAxisParams:
+    return ServoAxisParams(min_deg=-60.0, max_deg=60.0)
+
+
+def _steering_axis_default() -> ServoAxisParams:
+    return ServoAxisParams(min_deg=-140.0, max_deg=140.0, load_spring_nm_per_rad=2.0)
+
+
+@dataclass(frozen=True, slots=True)
+class SimParams:
+    physics_dt_s: float = field(default=0.002, metadata={"range": (1e-4, 0.05)})
+    hull: HullParams = field(default_factory=HullParams)
+    throttle_axis: ServoAxisParams = field(default_factory=_throttle_axis_default)
+    steering_axis: ServoAxisParams = field(default_factory=_steering_axis_default)
+    outboard: OutboardParams = field(default_factory=OutboardParams)
+    windage: WindageParams = field(default_factory=WindageParams)
+    gps: GpsSimParams = field(default_factory=GpsSimParams)
+    gyro: GyroSimParams = field(default_factory=GyroSimParams)
+    encoder_node: EncoderNodeParams = field(default_factory=EncoderNodeParams)
+    dac_node: DacNodeParams = field(default_factory=DacNodeParams)
+    start_heading_deg: float | None = None  # psi at start (deg, CCW from east); None: drawn from the seed
+    start_offset_m: float = field(default=40.0, metadata={"range": (0.0, 10000.0)})  # from wp 0 when no home
+
+
+@dataclass(frozen=True, slots=True)
+class Truth:
+    t: float
+    x: float
+    y: float
+    psi: float
+    vx: float
+    vy: float
+    r: float
+    u: float
+    throttle_deg: float
+    steering_deg: float
+    thrust_n: float
+    throttle_volts: float
+    steering_volts: float
+
+
+class SimWorld:
+    """The boat and its devices; ``advance_to`` is called by the loop before each read."""
+
+    def __init__(
+        self,
+        params: SimParams,
+        sea: SeaStateParams,
+        projection: UtmProjection,
+        start_xy: tuple[float, float],
+        start_psi: float,
+        rng: RandomSource,
+        gps_link: MemoryByteLink,
+        gyro_link: MemoryByteLink,
+        bus: can.BusABC,
+        codec: ActuatorBusCodec,
+    ) -> None:
+        self.p = params
+        self.rng = rng
+        self.hull = Hull(params.hull, HullState(x=start_xy[0], y=start_xy[1], psi=start_psi))
+        self.throttle = ServoAxis(params.throttle_axis)
+        self.steering = ServoAxis(params.steering_axis)
+        self.outboard = Outboard(params.outboard, params.hull.max_thrust_n)
+        self.env = Environment(sea, params.windage, params.hull.length_m, rng)
+        self.gps = SimGps(params.gps, projection, rng, gps_link)
+        self.gyro = SimGyro(params.gyro, rng, gyro_link)
+        self.encoders = SimEncoderNode(
+            params.encoder_node, (params.throttle_axis.deg_per_pulse, params.steering_axis.deg_per_pulse), rng, bus, codec
+        )
+        self.dac = SimDacNode(params.dac_node, bus, codec)
+        self.t = 0.0
+        self._volts = (0.0, 0.0)
+        # First samples are due at t = 0 (+ phase); the devices already hold next_t.
+
+    def advance_to(self, t_end: float) -> None:
+        dt = self.p.physics_dt_s
+        self.dac.poll(self.t)
+        hull, env = self.hull, self.env
+        gps, gyro, enc = self.gps, self.gyro, self.encoders
+        while self.t + 0.5 * dt < t_end:
+            t = self.t
+            tv, sv = self.dac.outputs(t)
+            self._volts = (tv, sv)
+            self.throttle.step(dt, tv)
+            self.steering.step(dt, sv)
+            thrust = self.outboard.step(dt, self.throttle.angle_deg)
+            steer = self.outboard.steer_rad(self.steering.angle_deg)
+            current = env.step_current(dt)
+            st = hull.state
+            tau = env.forces(dt, st.psi, st.u, st.v)
+            hull.step(dt, thrust, steer, tau, current)
+            self.t = t + dt
+            ts = self.t
+            if ts >= enc.next_t - 1e-9:
+                enc.sample(ts, self.throttle.angle_deg, self.steering.angle_deg)
+            if ts >= gyro.next_t - 1e-9:
+                gyro.sample(ts, hull.state.r)
+            if ts >= gps.next_t - 1e-9:
+                vx, vy = hull.ground_velocity(current)
+                gps.sample(ts, st.x, st.y, vx, vy, st.psi)
+
+    def truth(self) -> Truth:
+        st = self.hull.state
+        vx, vy = self.hull.ground_velocity(self.env.current_xy)
+        return Truth(
+            self.t,
+            st.x,
+            st.y,
+            st.psi,
+            vx,
+            vy,
+            st.r,
+            st.u,
+            self.throttle.angle_deg,
+            self.steering.angle_deg,
+            self.outboard.thrust_n,
+            self._volts[0],
+            self._volts[1],
+        )
+
+
+def start_pose(
+    params: SimParams, wp0: tuple[float, float], home: tuple[float, float] | None, rng: RandomSource
+) -> tuple[tuple[float, float], float]:
+    """Start position (home, or ``start_offset_m`` from waypoint 0) and heading (given or from the seed)."""
+    psi = math.radians(params.start_heading_deg) if params.start_heading_deg is not None else rng.uniform(-math.pi, math.pi)
+    if home is not None:
+        return home, psi
+    ang = rng.uniform(-math.pi, math.pi)
+    return (wp0[0] + params.start_offset_m * math.cos(ang), wp0[1] + params.start_offset_m * math.sin(ang)), psi

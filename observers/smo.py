@@ -1,0 +1,142 @@
+"""Sliding-mode observer (SMO) for N measured positions (Sec. 3.3 and Sec. 4.2).
+
+For channel i = 1..N with measured position y_i, estimates xhat_i (position) and
+xhat_{i+N} (rate).  Line by line:
+
+* Eq. 4-22 / 3-18 (sliding surface):  s_i = xhat_i - y_i      (wrapped for psi)
+* Eq. 4-21a / 3-24a:  xhat_i'     = xhat_{i+N} - K_i     sat(s_i / phi_i)
+* Eq. 4-26 / 3-24b:   xhat_{i+N}' = fhat_{i+N} - K_{i+N} sat(s_i / phi_i)
+  (sat for sgn, Sec. 4.2 last paragraph; fhat = 0 in Tables 4-2/4-3)
+* Eq. 4-24 / 3-26:    K_i     = eta_i + |x~_{i+N}|_upper_bound
+* Eq. 4-28 / 3-27:    K_{i+N} = F_{i+N} K_i / |x~_{i+N}|_desired_accuracy
+
+Inside the boundary layer the observer is linear with gains K_i/phi_i and
+K_{i+N}/phi_i (a second-order filter with w_n^2 = K_{i+N}/phi_i and
+2 zeta w_n = K_i/phi_i); outside it the corrections saturate at K_i and
+K_{i+N}, which is what bounds the effect of a GPS spike.
+
+How a measurement slower than the step is used is ``measurement_policy`` (see
+``observers.common``); ``substeps`` integrates the stiff Table 4-3 gains with a
+smaller explicit-Euler step.  Pure-Python floats: for N = 3 a numpy call costs
+more than the arithmetic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from observers.common import Measurement, MeasurementPolicy, ObserverEstimate, sat, surface
+
+
+@dataclass(frozen=True, slots=True)
+class SmoChannelParams:
+    """One channel's design values, named as in Table 4-3."""
+
+    eta: float = field(default=0.01, metadata={"range": (0.0, 1e6)})
+    rate_error_upper_bound: float = field(default=0.1, metadata={"range": (0.0, 1e6)})  # |x~_{i+N}|_upper bound
+    rate_error_desired: float = field(default=0.001, metadata={"range": (1e-9, 1e6)})  # |x~_{i+N}|_desired accuracy
+    model_error_bound: float = field(default=0.3, metadata={"range": (0.0, 1e6)})  # F_{i+N}
+    phi: float = field(default=0.001, metadata={"range": (1e-9, 1e6)})  # boundary-layer thickness phi_i
+    f_hat: float = 0.0  # nominal fhat_{i+N}; 0 as in Table 4-3
+
+    @property
+    def k_position(self) -> float:
+        """K_i of Eq. 4-24."""
+        return self.eta + self.rate_error_upper_bound
+
+    @property
+    def k_rate(self) -> float:
+        """K_{i+N} of Eq. 4-28."""
+        return self.model_error_bound * self.k_position / self.rate_error_desired
+
+
+@dataclass(frozen=True, slots=True)
+class SmoParams:
+    channels: tuple[SmoChannelParams, ...]
+    angle_channels: tuple[bool, ...]
+    measurement_policy: MeasurementPolicy = "new"
+    substeps: int = 1
+    max_update_gap_s: float = 0.5
+
+
+@dataclass(frozen=True, slots=True)
+class SmoState:
+    positions: tuple[float, ...]
+    rates: tuple[float, ...]
+    last_times: tuple[float, ...]  # time of the last measurement used, per channel
+    anchors: tuple[float, ...]  # the last measurement values (for hold/predict)
+
+
+def smo_init(n: int, positions: tuple[float, ...] | None = None) -> SmoState:
+    """Zero initial rates; positions zero unless given (Sec. 4.4: 'converging from zero')."""
+    pos = positions if positions is not None else (0.0,) * n
+    return SmoState(pos, (0.0,) * n, (float("-inf"),) * n, pos)
+
+
+def smo_step(state: SmoState, t: float, dt: float, meas: Measurement, params: SmoParams) -> tuple[SmoState, ObserverEstimate]:
+    """One observer step of length dt ending at t (pure)."""
+    positions = list(state.positions)
+    rates = list(state.rates)
+    last_times = list(state.last_times)
+    anchors = list(state.anchors)
+    surfaces = [0.0] * len(positions)
+    policy = params.measurement_policy
+    for i, ch in enumerate(params.channels):
+        angle = params.angle_channels[i]
+        y, ty = meas.values[i], meas.times[i]
+        fresh = ty > last_times[i]
+        k1, k2, phi, fhat = ch.k_position, ch.k_rate, ch.phi, ch.f_hat
+        x, v = positions[i], rates[i]
+        if policy == "new":
+            x += v * dt
+            v += fhat * dt
+            s = surface(x, y, angle)
+            if fresh:
+                gap = dt if last_times[i] == float("-inf") else min(ty - last_times[i], params.max_update_gap_s)
+                sw = sat(s / phi)
+                x -= k1 * sw * gap
+                v -= k2 * sw * gap
+                last_times[i] = ty
+        else:
+            if fresh:
+                anchors[i] = y
+                last_times[i] = ty
+            h = dt / params.substeps
+            s = 0.0
+            for _ in range(params.substeps):
+                target = anchors[i]
+                if policy == "predict" and last_times[i] != float("-inf"):
+                    target = anchors[i] + v * (t - last_times[i])
+                s = surface(x, target, angle)
+                sw = sat(s / phi)
+                x += h * (v - k1 * sw)
+                v += h * (fhat - k2 * sw)
+        positions[i], rates[i], surfaces[i] = x, v, s
+    new_state = SmoState(tuple(positions), tuple(rates), tuple(last_times), tuple(anchors))
+    return new_state, ObserverEstimate(t, new_state.positions, new_state.rates, tuple(surfaces))
+
+
+class SlidingModeObserver:
+    """Stateful wrapper around the pure ``smo_step``."""
+
+    name = "smo"
+
+    def __init__(self, params: SmoParams) -> None:
+        self.params = params
+        self.state = smo_init(len(params.channels))
+
+    def reset(self, positions: tuple[float, ...] | None = None) -> None:
+        self.state = smo_init(len(self.params.channels), positions)
+
+    def shift_position(self, channel: int, delta: float) -> None:
+        """Add ``delta`` to one channel's position estimate and anchor (a new constant of integration)."""
+        st = self.state
+        pos = list(st.positions)
+        anchors = list(st.anchors)
+        pos[channel] += delta
+        anchors[channel] += delta
+        self.state = SmoState(tuple(pos), st.rates, st.last_times, tuple(anchors))
+
+    def step(self, t: float, dt: float, measurement: Measurement) -> ObserverEstimate:
+        self.state, est = smo_step(self.state, t, dt, measurement, self.params)
+        return est

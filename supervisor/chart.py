@@ -1,0 +1,193 @@
+"""A small Stateflow-like chart engine: the chart is data, the behaviour is named.
+
+States have a parent (hierarchy), optional ``entry``/``during``/``exit``
+actions, and an ``initial`` child for composite states.  Transitions have a
+source, a target, and any of: an event name, a guard name, a temporal guard
+``after_s`` (seconds since the source was entered), and a ``cause`` recorded in
+the transition log.  A transition whose source is a composite state applies to
+all of its descendants (e.g. Operating --estop--> Recovery).
+
+Guards and actions are *names* resolved on a context object (``guard_<name>``,
+``action_<name>`` methods), so the table can be printed, drawn (Mermaid, from
+this same data) and tested without running anything.
+
+Semantics per ``step(t, events)``: at most one transition fires per step
+(like a Stateflow chart with one super-step); transitions are tried from the
+innermost active state outward, in table order, so a child's own transitions
+win over its ancestors' unless the ancestor's is listed with ``priority``
+(failsafes are, so an e-stop always wins).  Exit actions run innermost first,
+then entry actions outermost first; then the new active leaf's ``during``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True, slots=True)
+class StateSpec:
+    name: str
+    parent: str | None = None
+    initial: str | None = None
+    entry: str | None = None
+    during: str | None = None
+    exit: str | None = None
+    doc: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class TransitionSpec:
+    source: str
+    target: str
+    event: str | None = None
+    guard: str | None = None
+    after_s: float | None = None
+    cause: str = ""
+    priority: bool = False
+
+    def label(self) -> str:
+        parts = []
+        if self.event:
+            parts.append(self.event)
+        if self.after_s is not None:
+            parts.append(f"after({self.after_s:g} s)")
+        if self.guard:
+            parts.append(f"[{self.guard}]")
+        return " ".join(parts) or self.cause
+
+
+@dataclass(frozen=True, slots=True)
+class TransitionRecord:
+    t: float
+    source: str
+    target: str
+    cause: str
+
+
+@dataclass
+class Chart:
+    states: tuple[StateSpec, ...]
+    transitions: tuple[TransitionSpec, ...]
+    initial: str
+    active: str = ""
+    entered_at: dict[str, float] = field(default_factory=dict)
+    _by_name: dict[str, StateSpec] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self._by_name = {s.name: s for s in self.states}
+        for s in self.states:
+            if s.parent is not None and s.parent not in self._by_name:
+                raise ValueError(f"state {s.name}: unknown parent {s.parent}")
+        for tr in self.transitions:
+            for end in (tr.source, tr.target):
+                if end not in self._by_name:
+                    raise ValueError(f"transition {tr.source}->{tr.target}: unknown state {end}")
+
+    def lineage(self, name: str) -> list[str]:
+        """[name, parent, grandparent, ...]."""
+        out = []
+        cur: str | None = name
+        while cur is not None:
+            out.append(cur)
+            cur = self._by_name[cur].parent
+        return out
+
+    def _leaf(self, name: str) -> str:
+        spec = self._by_name[name]
+        while spec.initial is not None:
+            spec = self._by_name[spec.initial]
+        return spec.name
+
+    def in_state(self, name: str) -> bool:
+        return name in self.lineage(self.active)
+
+    def start(self, t: float, ctx: Any) -> None:
+        leaf = self._leaf(self.initial)
+        for name in reversed(self.lineage(leaf)):
+            self._enter(name, t, ctx)
+        self.active = leaf
+
+    def _run(self, ctx: Any, action: str | None, t: float) -> None:
+        if action:
+            getattr(ctx, f"action_{action}")(t)
+
+    def _enter(self, name: str, t: float, ctx: Any) -> None:
+        self.entered_at[name] = t
+        self._run(ctx, self._by_name[name].entry, t)
+
+    def time_in(self, name: str, t: float) -> float:
+        return t - self.entered_at.get(name, t)
+
+    def _enabled(self, tr: TransitionSpec, t: float, events: frozenset[str], ctx: Any) -> bool:
+        if tr.event is not None and tr.event not in events:
+            return False
+        if tr.after_s is not None and self.time_in(tr.source, t) < tr.after_s:
+            return False
+        if tr.guard is not None and not getattr(ctx, f"guard_{tr.guard}")(t):
+            return False
+        return True
+
+    def step(self, t: float, events: frozenset[str], ctx: Any) -> TransitionRecord | None:
+        lineage = self.lineage(self.active)
+        chosen: TransitionSpec | None = None
+        for tr in self.transitions:  # priority transitions of any active ancestor first
+            if tr.priority and tr.source in lineage and tr.target not in lineage and self._enabled(tr, t, events, ctx):
+                chosen = tr
+                break
+        if chosen is None:
+            for name in lineage:
+                for tr in self.transitions:
+                    if tr.source == name and not tr.priority and self._enabled(tr, t, events, ctx):
+                        chosen = tr
+                        break
+                if chosen is not None:
+                    break
+        record = None
+        if chosen is not None:
+            record = self._fire(chosen, t, ctx)
+        self._run(ctx, self._by_name[self.active].during, t)
+        return record
+
+    def _fire(self, tr: TransitionSpec, t: float, ctx: Any) -> TransitionRecord:
+        source_leaf = self.active
+        target_leaf = self._leaf(tr.target)
+        old = self.lineage(source_leaf)
+        new = self.lineage(target_leaf)
+        common = next((n for n in old if n in new and n != tr.target and n != tr.source), None)
+        if tr.source == tr.target:
+            common = self._by_name[tr.source].parent
+        for name in old:
+            if name == common:
+                break
+            self._run(ctx, self._by_name[name].exit, t)
+        entering = []
+        for name in new:
+            if name == common:
+                break
+            entering.append(name)
+        for name in reversed(entering):
+            self._enter(name, t, ctx)
+        self.active = target_leaf
+        return TransitionRecord(t, source_leaf, target_leaf, tr.cause or tr.label())
+
+    def to_mermaid(self) -> str:
+        """A Mermaid stateDiagram-v2 of the chart, from the same data the engine runs."""
+        lines = ["stateDiagram-v2"]
+        children: dict[str | None, list[StateSpec]] = {}
+        for s in self.states:
+            children.setdefault(s.parent, []).append(s)
+
+        def emit(parent: str | None, indent: str) -> None:
+            for s in children.get(parent, []):
+                if s.name in children:
+                    lines.append(f"{indent}state {s.name} {{")
+                    if s.initial:
+                        lines.append(f"{indent}    [*] --> {s.initial}")
+                    emit(s.name, indent + "    ")
+                    lines.append(f"{indent}}}")
+        emit(None, "    ")
+        lines.append(f"    [*] --> {self.initial}")
+        for tr in self.transitions:
+            lines.append(f"    {tr.source} --> {tr.target}: {tr.label()}")
+        return "\n".join(lines) + "\n"

@@ -1,0 +1,244 @@
+"""The sliding-mode controllers of Sec. 4.1.3 and 4.1.4, as pure steps.
+
+Nominal input gains and their uncertainty (Eqs. 4-3a/b, 4-12a/b):
+    b_hat = sqrt(b_min b_max),  beta = sqrt(b_max / b_min)
+
+Surge-speed SMC (Eqs. 4-5a, 4-6a, 4-7, 4-8a, 4-9a), on the speed along the
+active segment xbar_dot and its desired profile (xbar_dot_d, xbar_ddot_d):
+    x~_s  = integral (xbar_dot - xbar_dot_d) dt                       (4-5a)
+    s_1   = (d/dt + lambda_s)^2 integral x~_s dt
+          = (xbar_dot - xbar_dot_d) + 2 lambda_s x~_s + lambda_s^2 integral x~_s   (4-6a)
+    u_1eq = [ -fhat_s + xbar_ddot_d - 2 lambda_s x~_s' - lambda_s^2 x~_s ] / b_hat_1   (4-8a)
+    k_1   = beta_1 (eta_s + F_s) + |beta_1 - 1| |fhat_s + 2 lambda_s x~_s' + lambda_s^2 x~_s - xbar_ddot_d|   (4-9a)
+    u_1   = u_1eq - (k_1 / b_hat_1) sat(s_1 / Phi_1)                  (4-7 with sat)
+
+Heading SMC (Eqs. 4-5b, 4-6b, 4-7, 4-8b, 4-9b), heading error wrapped to (-pi, pi]:
+    x~_h  = psi - psi_d                                              (4-5b)
+    s_2   = x~_h' + lambda_h x~_h                                     (4-6b)
+    u_2eq = [ -fhat_h + psi_ddot_d - lambda_h x~_h' ] / b_hat_2       (4-8b)
+    k_2   = beta_2 (eta_h + F_h) + |beta_2 - 1| |fhat_h + lambda_h x~_h' - psi_ddot_d|   (4-9b)
+    u_2   = u_2eq - (k_2 / b_hat_2) sat(s_2 / Phi_2)
+
+Generic SMC of the throttle arm and the steering wheel on encoder feedback
+(Eqs. 4-11 to 4-19), used for point-to-point moves, prescribed profiles, the
+recovery deceleration profile and, in the cascade, to follow the angle the
+tracking SMCs ask for:
+    x~    = theta - theta_d                                          (4-14)
+    s     = x~' + lambda x~                                          (4-13)
+    u_eq  = [ -fhat + theta_ddot_d - lambda x~' ] / b_hat            (4-16, with the desired acceleration)
+    k     = beta (eta + F) + |beta - 1| |fhat + lambda x~' - theta_ddot_d|   (4-18)
+    u     = u_eq - (k / b_hat) sat(s / phi)                          (4-19)
+
+Every output saturates (the servo voltages at +-10 V, Sec. 4.1.2).  Where the
+tracking SMC's u is an actuator angle (the cascade), it also saturates at the
+actuator's safe envelope.  The surge SMC's integrators stop integrating while
+the output is saturated in the direction of the error (conditional
+integration), so a long saturation does not wind them up.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from drivers.signals import wrap_pi
+from observers.common import sat
+
+
+@dataclass(frozen=True, slots=True)
+class SmcOutput:
+    u: float
+    u_eq: float
+    s: float
+    k: float
+    saturated: bool
+
+
+def nominal_gain(b_min: float, b_max: float) -> tuple[float, float]:
+    """(b_hat, beta) of Eqs. 4-3a/b and 4-12a/b."""
+    return math.sqrt(b_min * b_max), math.sqrt(b_max / b_min)
+
+
+def _bounds_problem(b_min: float, b_max: float, u_min: float, u_max: float) -> str | None:
+    if not 0.0 < b_min <= b_max:
+        return f"need 0 < b_min ({b_min}) <= b_max ({b_max})"
+    if u_min >= u_max:
+        return f"output_min ({u_min}) must be below output_max ({u_max})"
+    return None
+
+
+@dataclass(frozen=True, slots=True)
+class SurgeSmcParams:
+    lambda_s: float = field(default=0.15, metadata={"range": (0.0, 100.0)})
+    eta: float = field(default=0.02, metadata={"range": (0.0, 100.0)})
+    model_error_bound: float = field(default=0.1, metadata={"range": (0.0, 100.0)})  # F_s
+    b_min: float = 0.03
+    b_max: float = 0.09
+    phi: float = field(default=1.0, metadata={"range": (1e-6, 100.0)})
+    f_hat: float = 0.0
+    output_offset: float = 0.0  # added to u (e.g. the throttle dead band in the cascade)
+    output_min: float = -10.0
+    output_max: float = 10.0
+
+    def validate(self) -> str | None:
+        return _bounds_problem(self.b_min, self.b_max, self.output_min, self.output_max)
+
+
+@dataclass(frozen=True, slots=True)
+class SurgeSmcState:
+    x_s: float = 0.0  # x~_s = integral of the speed error (4-5a)
+    x_s_int: float = 0.0  # integral of x~_s
+
+
+def surge_smc_step(
+    state: SurgeSmcState, speed: float, speed_d: float, accel_d: float, p: SurgeSmcParams, dt: float
+) -> tuple[SurgeSmcState, SmcOutput]:
+    b_hat, beta = nominal_gain(p.b_min, p.b_max)
+    lam = p.lambda_s
+    e = speed - speed_d  # x~_s'
+    x_s, x_s_int = state.x_s, state.x_s_int
+    s = e + 2.0 * lam * x_s + lam * lam * x_s_int
+    u_eq = (-p.f_hat + accel_d - 2.0 * lam * e - lam * lam * x_s) / b_hat
+    k = beta * (p.eta + p.model_error_bound) + abs(beta - 1.0) * abs(p.f_hat + 2.0 * lam * e + lam * lam * x_s - accel_d)
+    u_raw = u_eq - (k / b_hat) * sat(s / p.phi) + p.output_offset
+    u = min(p.output_max, max(p.output_min, u_raw))
+    saturated = u != u_raw
+    # Conditional integration: hold the integrators when saturated and the error would push further.
+    if not (saturated and ((u_raw > p.output_max and e < 0.0) or (u_raw < p.output_min and e > 0.0))):
+        x_s_int += x_s * dt
+        x_s += e * dt
+    return SurgeSmcState(x_s, x_s_int), SmcOutput(u, u_eq, s, k, saturated)
+
+
+@dataclass(frozen=True, slots=True)
+class HeadingSmcParams:
+    lambda_h: float = field(default=0.5, metadata={"range": (0.0, 100.0)})
+    eta: float = field(default=0.01, metadata={"range": (0.0, 100.0)})
+    model_error_bound: float = field(default=0.04, metadata={"range": (0.0, 100.0)})  # F_h
+    b_min: float = 0.0004
+    b_max: float = 0.0016
+    phi: float = field(default=0.1, metadata={"range": (1e-6, 100.0)})
+    f_hat: float = 0.0
+    output_min: float = -10.0
+    output_max: float = 10.0
+
+    def validate(self) -> str | None:
+        return _bounds_problem(self.b_min, self.b_max, self.output_min, self.output_max)
+
+
+def heading_smc_step(
+    psi: float, psi_rate: float, psi_d: float, psi_rate_d: float, psi_accel_d: float, p: HeadingSmcParams
+) -> SmcOutput:
+    b_hat, beta = nominal_gain(p.b_min, p.b_max)
+    lam = p.lambda_h
+    e = wrap_pi(psi - psi_d)  # x~_h, wrapped where it is compared
+    ed = psi_rate - psi_rate_d
+    s = ed + lam * e
+    u_eq = (-p.f_hat + psi_accel_d - lam * ed) / b_hat
+    k = beta * (p.eta + p.model_error_bound) + abs(beta - 1.0) * abs(p.f_hat + lam * ed - psi_accel_d)
+    u_raw = u_eq - (k / b_hat) * sat(s / p.phi)
+    u = min(p.output_max, max(p.output_min, u_raw))
+    return SmcOutput(u, u_eq, s, k, u != u_raw)
+
+
+@dataclass(frozen=True, slots=True)
+class GenericSmcParams:
+    lambda_gen: float = field(default=8.0, metadata={"range": (0.0, 1000.0)})
+    eta: float = field(default=20.0, metadata={"range": (0.0, 1e6)})
+    model_error_bound: float = field(default=200.0, metadata={"range": (0.0, 1e6)})  # F_gen, deg/s^2
+    b_min: float = 100.0  # deg/s^2 per volt
+    b_max: float = 400.0
+    phi: float = field(default=20.0, metadata={"range": (1e-6, 1e6)})  # deg/s
+    f_hat: float = 0.0
+    output_min: float = -10.0
+    output_max: float = 10.0
+
+    def validate(self) -> str | None:
+        return _bounds_problem(self.b_min, self.b_max, self.output_min, self.output_max)
+
+
+def generic_smc_step(
+    theta: float, theta_rate: float, theta_d: float, theta_rate_d: float, theta_accel_d: float, p: GenericSmcParams
+) -> SmcOutput:
+    b_hat, beta = nominal_gain(p.b_min, p.b_max)
+    lam = p.lambda_gen
+    e = theta - theta_d
+    ed = theta_rate - theta_rate_d
+    s = ed + lam * e
+    u_eq = (-p.f_hat + theta_accel_d - lam * ed) / b_hat
+    k = beta * (p.eta + p.model_error_bound) + abs(beta - 1.0) * abs(p.f_hat + lam * ed - theta_accel_d)
+    u_raw = u_eq - (k / b_hat) * sat(s / p.phi)
+    u = min(p.output_max, max(p.output_min, u_raw))
+    return SmcOutput(u, u_eq, s, k, u != u_raw)
+
+
+@dataclass(frozen=True, slots=True)
+class ProfileState:
+    position: float
+    velocity: float
+    acceleration: float
+
+
+def rate_limited_profile(
+    state: ProfileState, target: float, max_velocity: float, max_accel: float, dt: float
+) -> ProfileState:
+    """A smooth move toward ``target`` within velocity and acceleration limits (trapezoidal velocity).
+
+    Used for the recovery deceleration profile (throttle arm back to neutral,
+    Sec. 4.1.1/4.1.4), for the cascade's setpoints, and for point-to-point moves.
+    It brakes in time: the velocity never exceeds sqrt(2 a |distance|), so it
+    arrives without overshoot.
+    """
+    err = target - state.position
+    v = state.velocity
+    v_brake = math.sqrt(2.0 * max_accel * abs(err)) if max_accel > 0 else max_velocity
+    v_target = math.copysign(min(max_velocity, v_brake), err) if err != 0.0 else 0.0
+    dv = max(-max_accel * dt, min(max_accel * dt, v_target - v))
+    v_new = v + dv
+    pos = state.position + 0.5 * (v + v_new) * dt
+    if (target - pos) * err <= 0.0:  # reached or crossed the target
+        return ProfileState(target, 0.0, 0.0)
+    return ProfileState(pos, v_new, dv / dt if dt > 0 else 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class HeadingReferenceParams:
+    """Second-order reference model for psi_d with rate and acceleration limits (Fossen 2021, Sec. 12.1)."""
+
+    natural_frequency: float = field(default=0.6, metadata={"range": (0.01, 20.0)})
+    damping_ratio: float = field(default=1.0, metadata={"range": (0.1, 5.0)})
+    max_rate_deg_s: float = field(default=15.0, metadata={"range": (0.1, 360.0)})
+    max_accel_deg_s2: float = field(default=10.0, metadata={"range": (0.1, 3600.0)})
+
+
+def heading_reference_step(
+    state: ProfileState, psi_target: float, p: HeadingReferenceParams, dt: float
+) -> ProfileState:
+    """psi_d, psi_d', psi_d'' smoothly following the guidance's heading (wrapped error)."""
+    wn, zeta = p.natural_frequency, p.damping_ratio
+    r_max, a_max = math.radians(p.max_rate_deg_s), math.radians(p.max_accel_deg_s2)
+    err = wrap_pi(psi_target - state.position)
+    acc = wn * wn * err - 2.0 * zeta * wn * state.velocity
+    acc = max(-a_max, min(a_max, acc))
+    vel = max(-r_max, min(r_max, state.velocity + acc * dt))
+    pos = wrap_pi(state.position + vel * dt)
+    return ProfileState(pos, vel, acc)
+
+
+class RateEstimator:
+    """Angle rate from successive samples: finite difference through a first-order low-pass."""
+
+    def __init__(self, cutoff_hz: float = 15.0) -> None:
+        self.tau = 1.0 / (2.0 * math.pi * cutoff_hz)
+        self.rate = 0.0
+        self._last: tuple[float, float] | None = None
+
+    def update(self, t: float, angle: float) -> float:
+        if self._last is not None:
+            dt = t - self._last[0]
+            if dt > 0.0:
+                raw = (angle - self._last[1]) / dt
+                alpha = dt / (self.tau + dt)
+                self.rate += alpha * (raw - self.rate)
+        self._last = (t, angle)
+        return self.rate

@@ -1,0 +1,304 @@
+"""Guidance: desired heading and surge speed along a waypoint path (dissertation Sec. 4.1.2).
+
+What it computes every tick, for the surge-speed and heading controllers of
+Sec. 4.1.3 (which track ``\\dot{\\bar x}_{i_d}`` and ``psi_d``, Eqs. 4-5a, 4-5b):
+
+* Segments and circles of acceptance (Fig. 4-2).  The path is the boat's position
+  when guidance starts -> waypoint 0 -> waypoint 1 -> ...  On segment i the
+  along-track coordinate ``xbar`` is the projection of the boat onto the
+  segment, measured from its start.  "Once the vessel enters a circle of
+  acceptance, the guidance system will shift its tracking focus to the
+  subsequent segment", also when the segment is not completed.  Optionally
+  (``switch_on_passing``) the switch also happens when ``xbar`` passes the
+  segment length, so a boat that misses a small circle does not turn back.
+  After the last waypoint the guidance reports ``complete``.
+
+* Heading: variable-radius line of sight.  A circle of radius
+  ``R = max(R_min, k_R |e|)`` around the boat (``e`` the signed cross-track
+  error, positive LEFT of the segment direction) meets the segment's line at
+  the LOS point ahead of the boat, a lookahead ``delta = sqrt(R^2 - e^2)``
+  along the line, so ``psi_d = wrap_pi(alpha_path + atan2(-e, delta))``.
+  The radius grows with the error, so far from the path the boat heads back
+  at a bounded intercept angle, at most atan(1/sqrt(k_R^2 - 1)) = 41.8 deg
+  off the path direction for k_R = 1.5, instead of perpendicularly.
+
+* Surge speed: the per-segment profile of Fig. 4-3 (accelerate, cruise, slow
+  to the maneuvering speed at the waypoint), as a function of ``xbar`` in
+  ``[0, L]``::
+
+      v_d = min(V_cruise, sqrt(v_start^2 + 2 a xbar), sqrt(V_maneu^2 + 2 d (L - xbar)))
+
+  ``v_start`` is the desired speed when the segment was entered (at least
+  ``V_maneu`` on every segment after the first, so ``v_d >= V_maneu``
+  mid-route; on the first segment it is the boat's speed at start, possibly
+  zero).  The desired acceleration along the segment is
+  ``a_d = (dv_d/dxbar) * dxbar/dt = (dv_d/dxbar) * v_d`` on the active branch:
+  ``+a`` accelerating, ``0`` cruising, ``-d`` decelerating.  A boat at rest at
+  the start gets ``v_d = 0`` with ``a_d = +a``: a consistent reference
+  (``xbar = a t^2 / 2``) that a controller with acceleration feed-forward
+  follows; in the dissertation the initial-heading leg (Sec. 4.1.1) leaves
+  the boat moving anyway.  ``V_cruise`` is the mission's cruise speed for
+  the leg (QGC DO_CHANGE_SPEED / cruiseSpeed), else ``LosParams.v_cruise_mps``;
+  the maneuvering speed used on a leg is ``min(V_maneu, V_cruise)``.  After
+  the last waypoint the deceleration branch continues past it, without the
+  ``V_maneu`` floor, to rest ``V_maneu^2 / (2 d)`` metres beyond it, along the
+  extended last segment, so the reference never jumps; the supervisor decides
+  what to do on ``complete``.
+
+Degenerate segments (shorter than 1 m, e.g. a boat starting on waypoint 0 or a
+repeated waypoint) are skipped and count as reached.
+
+Everything here is pure: ``los_step(state, path, x, y, params)`` returns the new
+state and the output and does no I/O.  It uses only ``math`` on floats
+because it runs every tick at 100 Hz.  Measured cost per step (CPython 3.11.7
+on the development machine, ``timeit`` of 200 000 ``los_step`` calls on the
+default 7-waypoint plan): about 3.2 us mid-segment and about 4.4 us on a step
+that switches segment, i.e. under 0.05 % of a 10 ms tick.  NaN
+positions give NaN outputs (no exception in the loop); the failsafe rules
+judge the fix.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from drivers.signals import wrap_pi
+from supervisor.mission import LocalPath
+
+MIN_SEGMENT_LENGTH_M = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class LosParams:
+    """Guidance parameters (radii in m, speeds in m/s, accelerations in m/s^2)."""
+
+    min_radius_m: float = 12.0
+    radius_gain: float = 1.5
+    v_cruise_mps: float = 3.0
+    v_maneuver_mps: float = 1.5
+    accel_mps2: float = 0.3
+    decel_mps2: float = 0.3
+    switch_on_passing: bool = True
+
+    def __post_init__(self) -> None:
+        positive = {
+            "min_radius_m": self.min_radius_m,
+            "v_cruise_mps": self.v_cruise_mps,
+            "v_maneuver_mps": self.v_maneuver_mps,
+            "accel_mps2": self.accel_mps2,
+            "decel_mps2": self.decel_mps2,
+        }
+        for name, value in positive.items():
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"LosParams.{name} must be a finite number > 0, got {value!r}")
+        if not (math.isfinite(self.radius_gain) and self.radius_gain > 1.0):
+            # With k_R <= 1 the circle stops meeting the path once k_R |e| > R_min.
+            raise ValueError(f"LosParams.radius_gain must be > 1, got {self.radius_gain!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class GuidanceState:
+    """Which segment is tracked: from (start_x, start_y) to ``path.waypoints[segment]``.
+
+    ``v_start`` is the desired speed when that segment was entered (the start of its
+    acceleration branch).  When ``complete`` the last segment stays the reference.
+    """
+
+    segment: int
+    start_x: float
+    start_y: float
+    v_start: float
+    complete: bool
+
+
+@dataclass(frozen=True, slots=True)
+class GuidanceOutput:
+    """Desired state for the controllers, and the geometry it came from.
+
+    ``tangent`` is the unit vector of the segment, so ``xbar_dot = vx*tx + vy*ty``.
+    ``waypoint_reached`` is the index of the (last) waypoint reached on this step.
+    """
+
+    psi_d: float
+    surge_speed_d: float
+    surge_accel_d: float
+    along_track_m: float
+    cross_track_m: float
+    segment: int
+    segment_length_m: float
+    path_angle: float
+    tangent: tuple[float, float]
+    lookahead_m: float
+    waypoint_reached: int | None
+    complete: bool
+
+
+def start_guidance(path: LocalPath, x: float, y: float, v_now: float) -> GuidanceState:
+    """Start tracking ``path`` from the boat's position (x, y) moving at ``v_now`` m/s."""
+    if not path.waypoints:
+        raise ValueError("the path has no waypoints")
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise ValueError(f"start position ({x!r}, {y!r}) is not finite")
+    v = v_now if math.isfinite(v_now) and v_now > 0.0 else 0.0
+    return GuidanceState(segment=0, start_x=x, start_y=y, v_start=v, complete=False)
+
+
+def _speed_profile(
+    xbar: float, length: float, v_start: float, v_cruise: float, v_maneu: float,
+    accel: float, decel: float, floor: bool,
+) -> tuple[float, float]:
+    """Fig. 4-3: (v_d, a_d) at along-track ``xbar`` of a segment of ``length``."""
+    v = v_cruise
+    a_d = 0.0
+    v_acc = math.sqrt(v_start * v_start + 2.0 * accel * xbar) if xbar > 0.0 else v_start
+    if v_acc < v:
+        v, a_d = v_acc, accel
+    v_dec_sq = v_maneu * v_maneu + 2.0 * decel * (length - xbar)
+    if floor and v_dec_sq < v_maneu * v_maneu:
+        v_dec, dec_slope = v_maneu, 0.0  # overshoot mid-route: hold V_maneu
+    elif v_dec_sq > 0.0:
+        v_dec, dec_slope = math.sqrt(v_dec_sq), -decel
+    else:
+        v_dec, dec_slope = 0.0, 0.0  # past the final stop point
+    if v_dec < v:
+        v, a_d = v_dec, dec_slope
+    return v, a_d
+
+
+def los_step(
+    state: GuidanceState, path: LocalPath, x: float, y: float, params: LosParams
+) -> tuple[GuidanceState, GuidanceOutput]:
+    """One guidance update at boat position (x, y): segment switching, LOS heading, speed profile."""
+    wps = path.waypoints
+    last = len(wps) - 1
+    seg = state.segment
+    sx = state.start_x
+    sy = state.start_y
+    v_start = state.v_start
+    complete = state.complete
+    reached: int | None = None
+    carry: float | None = None  # desired speed at a switch, the next segment's v_start
+
+    while True:
+        wp = wps[seg]
+        v_cruise = wp.cruise_speed_mps if wp.cruise_speed_mps is not None else params.v_cruise_mps
+        v_maneu = params.v_maneuver_mps if params.v_maneuver_mps < v_cruise else v_cruise
+        if carry is not None:
+            v_start = carry if carry > v_maneu else v_maneu
+            carry = None
+        dx = wp.x - sx
+        dy = wp.y - sy
+        length = math.hypot(dx, dy)
+        if length < MIN_SEGMENT_LENGTH_M:
+            if complete:
+                return _complete_degenerate(state, path, x, y, params, reached)
+            reached = seg
+            if seg == last:
+                complete = True
+                state = GuidanceState(seg, sx, sy, v_start, True)
+                return _complete_degenerate(state, path, x, y, params, reached)
+            carry = v_start
+            sx, sy = wp.x, wp.y
+            seg += 1
+            continue
+        tx = dx / length
+        ty = dy / length
+        px = x - sx
+        py = y - sy
+        xbar = px * tx + py * ty
+        e = tx * py - ty * px  # > 0: boat left of the path direction
+        if complete:
+            break
+        if math.hypot(x - wp.x, y - wp.y) <= wp.acceptance_radius_m or (
+            params.switch_on_passing and xbar >= length
+        ):
+            reached = seg
+            if seg == last:
+                complete = True
+                break
+            carry, _ = _speed_profile(
+                xbar, length, v_start, v_cruise, v_maneu, params.accel_mps2, params.decel_mps2, True
+            )
+            sx, sy = wp.x, wp.y
+            seg += 1
+            continue
+        break
+
+    radius = params.radius_gain * abs(e)
+    if radius < params.min_radius_m:
+        radius = params.min_radius_m
+    delta_sq = radius * radius - e * e
+    delta = math.sqrt(delta_sq) if delta_sq > 0.0 else 0.0
+    alpha = math.atan2(ty, tx)
+    psi_d = wrap_pi(alpha + math.atan2(-e, delta))
+    v_d, a_d = _speed_profile(
+        xbar, length, v_start, v_cruise, v_maneu, params.accel_mps2, params.decel_mps2, not complete
+    )
+    if seg != state.segment or complete != state.complete:
+        state = GuidanceState(seg, sx, sy, v_start, complete)
+    return state, GuidanceOutput(
+        psi_d=psi_d,
+        surge_speed_d=v_d,
+        surge_accel_d=a_d,
+        along_track_m=xbar,
+        cross_track_m=e,
+        segment=seg,
+        segment_length_m=length,
+        path_angle=alpha,
+        tangent=(tx, ty),
+        lookahead_m=delta,
+        waypoint_reached=reached,
+        complete=complete,
+    )
+
+
+def _complete_degenerate(
+    state: GuidanceState, path: LocalPath, x: float, y: float, params: LosParams, reached: int | None
+) -> tuple[GuidanceState, GuidanceOutput]:
+    """Completed on a last segment shorter than 1 m: steer along the last real leg of the path
+    (or hold east if there is none) and stop; rare, so not optimised."""
+    wps = path.waypoints
+    end = wps[-1]
+    ax, ay = state.start_x, state.start_y
+    for k in range(len(wps) - 1, 0, -1):
+        if math.hypot(wps[k].x - wps[k - 1].x, wps[k].y - wps[k - 1].y) >= MIN_SEGMENT_LENGTH_M:
+            ax, ay = wps[k - 1].x, wps[k - 1].y
+            end = wps[k]
+            break
+    dx = end.x - ax
+    dy = end.y - ay
+    length = math.hypot(dx, dy)
+    if length >= MIN_SEGMENT_LENGTH_M:
+        tx, ty = dx / length, dy / length
+    else:
+        tx, ty, length = 1.0, 0.0, 0.0
+        ax, ay = end.x, end.y
+    px = x - ax
+    py = y - ay
+    xbar = px * tx + py * ty
+    e = tx * py - ty * px
+    radius = max(params.min_radius_m, params.radius_gain * abs(e))
+    delta = math.sqrt(max(radius * radius - e * e, 0.0))
+    alpha = math.atan2(ty, tx)
+    v_cruise = end.cruise_speed_mps if end.cruise_speed_mps is not None else params.v_cruise_mps
+    v_maneu = min(params.v_maneuver_mps, v_cruise)
+    v_d, a_d = _speed_profile(
+        xbar, length, state.v_start, v_cruise, v_maneu, params.accel_mps2, params.decel_mps2, False
+    )
+    if length == 0.0:
+        v_d, a_d = 0.0, 0.0
+    return state, GuidanceOutput(
+        psi_d=wrap_pi(alpha + math.atan2(-e, delta)),
+        surge_speed_d=v_d,
+        surge_accel_d=a_d,
+        along_track_m=xbar,
+        cross_track_m=e,
+        segment=state.segment,
+        segment_length_m=length,
+        path_angle=alpha,
+        tangent=(tx, ty),
+        lookahead_m=delta,
+        waypoint_reached=reached,
+        complete=True,
+    )

@@ -1,0 +1,401 @@
+"""Missions: QGroundControl ``.plan`` files -> waypoints in the run's local ENU frame.
+
+The dissertation's path planner hands the guidance a "desired trajectory ...
+constructed by sequentially connecting a set of waypoints" (Sec. 4.1.2,
+Fig. 4-2), each with a circle of acceptance.  Here the waypoints come from a
+mission planned in QGroundControl and saved as its JSON ``.plan`` file, and are
+projected into the local frame of the run (Sec. 4.3: GPS fixes go to UTM; the
+zone of the mission's first waypoint is kept for the whole run, see
+:mod:`drivers.geo`).
+
+Supported plan content (everything else is rejected with a :class:`MissionError`
+that names the item and the field, so an operator never runs a mission that
+means something other than what the file says):
+
+* ``mission.items``: ``SimpleItem`` s with
+
+  - command 16, ``MAV_CMD_NAV_WAYPOINT``: ``params[1]`` acceptance radius (m;
+    0 or null -> the default), ``params[4]`` latitude, ``params[5]``
+    longitude.  Hold time (``params[0]``), pass radius (``params[2]``), yaw
+    (``params[3]``) and altitude (``params[6]``) mean nothing to a surface
+    boat and are ignored.  ``frame`` must be a global frame.
+  - command 178, ``MAV_CMD_DO_CHANGE_SPEED``: ``params[1]`` speed in m/s for the
+    legs that follow (-1 or 0: unchanged); ``params[0]`` speed type 0 or 1.
+
+* ``mission.cruiseSpeed``: the cruise speed before any DO_CHANGE_SPEED.
+* ``mission.plannedHomePosition``: ``[lat, lon, alt]`` (optional).
+* ``geoFence.polygons``: ``{"polygon": [[lat, lon], ...], "inclusion": bool}``.
+  Geofence circles are not supported and are rejected rather than dropped.
+
+This module does file I/O (``load_plan``) and validation only; the guidance
+(:mod:`supervisor.guidance`) works on the :class:`LocalPath` it produces.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from drivers.geo import UtmProjection
+
+MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_DO_CHANGE_SPEED = 178
+
+DEFAULT_ACCEPTANCE_RADIUS_M = 5.0
+MAX_SPEED_MPS = 10.0
+
+# MAV_FRAME values whose x/y are latitude/longitude in degrees (GLOBAL, GLOBAL_RELATIVE_ALT,
+# GLOBAL_INT, GLOBAL_RELATIVE_ALT_INT, GLOBAL_TERRAIN_ALT, GLOBAL_TERRAIN_ALT_INT).
+_GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+
+_COMMAND_NAMES = {
+    16: "NAV_WAYPOINT",
+    17: "NAV_LOITER_UNLIM",
+    19: "NAV_LOITER_TIME",
+    20: "NAV_RETURN_TO_LAUNCH",
+    21: "NAV_LAND",
+    22: "NAV_TAKEOFF",
+    112: "CONDITION_DELAY",
+    177: "DO_JUMP",
+    178: "DO_CHANGE_SPEED",
+    183: "DO_SET_SERVO",
+    201: "DO_SET_ROI",
+    206: "DO_SET_CAM_TRIGG_DIST",
+}
+
+
+class MissionError(ValueError):
+    """A mission that cannot be used, with where in the file the problem is.
+
+    ``str(err)`` is a single line ``"{path}: {where}: {message}"`` for the CLI.
+    """
+
+    def __init__(self, path: str, where: str, message: str) -> None:
+        self.path = str(path)
+        self.where = where
+        self.message = " ".join(str(message).split())  # always one line
+        super().__init__(f"{self.path}: {self.where}: {self.message}")
+
+
+@dataclass(frozen=True, slots=True)
+class Waypoint:
+    """One NAV_WAYPOINT.  ``cruise_speed_mps`` is the speed in force on the leg that ends here
+    (None when the plan sets none: the guidance then uses its own default)."""
+
+    latitude_deg: float
+    longitude_deg: float
+    acceptance_radius_m: float
+    cruise_speed_mps: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class GeofencePolygon:
+    """A geofence polygon; ``vertices`` are (latitude_deg, longitude_deg), the boat must stay
+    inside when ``inclusion`` and outside otherwise."""
+
+    vertices: tuple[tuple[float, float], ...]
+    inclusion: bool
+
+    def to_local(self, projection: UtmProjection) -> tuple[tuple[float, float], ...]:
+        """The vertices as (x, y) in the run's local frame."""
+        return tuple(projection.to_xy(lat, lon) for lat, lon in self.vertices)
+
+
+@dataclass(frozen=True, slots=True)
+class LocalWaypoint:
+    """A waypoint in the local ENU frame (x = UTM easting, y = UTM northing, metres)."""
+
+    x: float
+    y: float
+    acceptance_radius_m: float
+    cruise_speed_mps: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class LocalPath:
+    """The desired trajectory of Fig. 4-2: waypoints connected in order."""
+
+    waypoints: tuple[LocalWaypoint, ...]
+
+    @property
+    def total_length_m(self) -> float:
+        """Sum of the leg lengths from the first waypoint to the last."""
+        wps = self.waypoints
+        return sum(math.hypot(b.x - a.x, b.y - a.y) for a, b in zip(wps, wps[1:]))
+
+
+@dataclass(frozen=True, slots=True)
+class Mission:
+    """A validated mission as read from a plan file."""
+
+    waypoints: tuple[Waypoint, ...]
+    geofence: tuple[GeofencePolygon, ...]
+    home: tuple[float, float] | None
+    source: str
+
+    def projection(self) -> UtmProjection:
+        """The UTM zone (and hemisphere) of the first waypoint, kept for the whole run."""
+        first = self.waypoints[0]
+        return UtmProjection.for_origin(first.latitude_deg, first.longitude_deg)
+
+    def to_local(self, projection: UtmProjection | None = None) -> LocalPath:
+        """The waypoints in ``projection`` (default: :meth:`projection`)."""
+        proj = projection if projection is not None else self.projection()
+        local = []
+        for wp in self.waypoints:
+            x, y = proj.to_xy(wp.latitude_deg, wp.longitude_deg)
+            local.append(LocalWaypoint(x, y, wp.acceptance_radius_m, wp.cruise_speed_mps))
+        return LocalPath(tuple(local))
+
+
+# ----------------------------------------------------------------------------------------------
+# Loading and parsing
+
+
+def load_plan(path: str | Path, default_acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M) -> Mission:
+    """Read and validate a QGroundControl ``.plan`` file.  Raises :class:`MissionError`."""
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig")  # tolerate a BOM
+    except FileNotFoundError:
+        raise MissionError(source, "file", "no such file") from None
+    except IsADirectoryError:
+        raise MissionError(source, "file", "is a directory, not a plan file") from None
+    except UnicodeDecodeError as exc:
+        raise MissionError(source, "file", f"not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:
+        raise MissionError(source, "file", f"cannot read: {exc.strerror or exc}") from None
+    return parse_plan(text, source, default_acceptance_radius_m)
+
+
+def parse_plan(
+    text: str, source: str, default_acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M
+) -> Mission:
+    """Validate the text of a QGroundControl ``.plan`` file; ``source`` names it in errors."""
+    if not (math.isfinite(default_acceptance_radius_m) and default_acceptance_radius_m > 0.0):
+        raise ValueError(f"default_acceptance_radius_m must be > 0, got {default_acceptance_radius_m!r}")
+    p = _Parser(source)
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        where = f"line {exc.lineno} column {exc.colno}"
+        raise MissionError(source, where, f"not valid JSON: {exc.msg}") from None
+    except RecursionError:
+        raise MissionError(source, "file", "not valid JSON: nested too deeply") from None
+
+    top = p.obj(doc, "(top level)")
+    file_type = top.get("fileType")
+    if file_type != "Plan":
+        p.fail("fileType", f'must be "Plan", got {_show(file_type)}')
+
+    mission = p.obj(p.required(top, "mission", ""), "mission")
+    waypoints = _parse_items(p, mission, default_acceptance_radius_m)
+    home = _parse_home(p, mission)
+    geofence = _parse_geofence(p, top)
+    return Mission(waypoints=waypoints, geofence=geofence, home=home, source=source)
+
+
+def _parse_items(p: "_Parser", mission: dict[str, Any], default_radius: float) -> tuple[Waypoint, ...]:
+    speed: float | None = None
+    if mission.get("cruiseSpeed") is not None:
+        speed = p.speed(mission["cruiseSpeed"], "mission.cruiseSpeed")
+
+    items = p.required(mission, "items", "mission")
+    if not isinstance(items, list):
+        p.fail("mission.items", f"must be a list of mission items, got {_kind(items)}")
+
+    waypoints: list[Waypoint] = []
+    for i, raw in enumerate(items):
+        where = f"mission.items[{i}]"
+        item = p.obj(raw, where)
+        item_type = item.get("type")
+        if item_type == "ComplexItem":
+            kind = item.get("complexItemType")
+            what = f" ({_show(kind)})" if kind is not None else ""
+            p.fail(
+                f"{where}.type",
+                f"ComplexItem{what} is not supported; convert it to waypoints in QGroundControl",
+            )
+        if item_type != "SimpleItem":
+            p.fail(f"{where}.type", f'must be "SimpleItem", got {_show(item_type)}')
+
+        command = p.required(item, "command", where)
+        if isinstance(command, bool) or not isinstance(command, int):
+            p.fail(f"{where}.command", f"must be an integer MAV_CMD, got {_show(command)}")
+        auto = item.get("autoContinue", True)
+        if not isinstance(auto, bool):
+            p.fail(f"{where}.autoContinue", f"must be true or false, got {_show(auto)}")
+        if not auto:
+            p.fail(f"{where}.autoContinue", "false (stop at this item) is not supported")
+
+        params = p.required(item, "params", where)
+        if not isinstance(params, list) or len(params) != 7:
+            got = f"{len(params)} entries" if isinstance(params, list) else _kind(params)
+            p.fail(f"{where}.params", f"must be a list of 7 numbers or nulls, got {got}")
+        for k, value in enumerate(params):
+            if value is not None and not _is_number(value):
+                p.fail(f"{where}.params[{k}]", f"must be a number or null, got {_show(value)}")
+
+        if command == MAV_CMD_NAV_WAYPOINT:
+            frame = item.get("frame", 3)
+            if isinstance(frame, bool) or frame not in _GLOBAL_FRAMES:
+                p.fail(
+                    f"{where}.frame",
+                    f"{_show(frame)} is not a global (latitude/longitude) MAV_FRAME; use 0, 3 or 10",
+                )
+            lat = p.latitude(params[4], f"{where}.params[4]")
+            lon = p.longitude(params[5], f"{where}.params[5]")
+            radius = params[1]
+            if radius is None or radius == 0:
+                radius_m = default_radius
+            else:
+                radius_m = float(radius)
+                if not math.isfinite(radius_m) or radius_m < 0.0:
+                    p.fail(
+                        f"{where}.params[1]",
+                        f"acceptance radius {_show(radius)} m must be a finite number >= 0 (0: default)",
+                    )
+            waypoints.append(Waypoint(lat, lon, radius_m, speed))
+        elif command == MAV_CMD_DO_CHANGE_SPEED:
+            speed_type = params[0]
+            if speed_type is not None and speed_type not in (0, 1):
+                p.fail(
+                    f"{where}.params[0]",
+                    f"speed type {_show(speed_type)} is not supported (0 airspeed or 1 ground speed)",
+                )
+            new_speed = params[1]
+            if new_speed is None:
+                p.fail(f"{where}.params[1]", "speed is missing (null); use -1 for unchanged")
+            if new_speed not in (-1, 0):
+                speed = p.speed(new_speed, f"{where}.params[1]")
+        else:
+            name = _COMMAND_NAMES.get(command)
+            label = f"{command} ({name})" if name else str(command)
+            p.fail(
+                f"{where}.command",
+                f"command {label} is not supported; only 16 (NAV_WAYPOINT) and 178 (DO_CHANGE_SPEED)",
+            )
+
+    if len(waypoints) < 2:
+        found = len(waypoints)
+        p.fail("mission.items", f"a mission needs at least 2 waypoints (NAV_WAYPOINT), found {found}")
+    return tuple(waypoints)
+
+
+def _parse_home(p: "_Parser", mission: dict[str, Any]) -> tuple[float, float] | None:
+    raw = mission.get("plannedHomePosition")
+    if raw is None:
+        return None
+    where = "mission.plannedHomePosition"
+    if not isinstance(raw, list) or len(raw) not in (2, 3):
+        p.fail(where, f"must be [latitude, longitude, altitude], got {_show(raw)}")
+    return p.latitude(raw[0], f"{where}[0]"), p.longitude(raw[1], f"{where}[1]")
+
+
+def _parse_geofence(p: "_Parser", top: dict[str, Any]) -> tuple[GeofencePolygon, ...]:
+    raw = top.get("geoFence")
+    if raw is None:
+        return ()
+    fence = p.obj(raw, "geoFence")
+    circles = fence.get("circles", [])
+    if not isinstance(circles, list):
+        p.fail("geoFence.circles", f"must be a list, got {_kind(circles)}")
+    if circles:
+        p.fail("geoFence.circles", "geofence circles are not supported; draw the fence as a polygon")
+    polygons = fence.get("polygons", [])
+    if not isinstance(polygons, list):
+        p.fail("geoFence.polygons", f"must be a list, got {_kind(polygons)}")
+    out: list[GeofencePolygon] = []
+    for i, raw_poly in enumerate(polygons):
+        where = f"geoFence.polygons[{i}]"
+        poly = p.obj(raw_poly, where)
+        inclusion = p.required(poly, "inclusion", where)
+        if not isinstance(inclusion, bool):
+            p.fail(f"{where}.inclusion", f"must be true or false, got {_show(inclusion)}")
+        vertices_raw = p.required(poly, "polygon", where)
+        if not isinstance(vertices_raw, list) or len(vertices_raw) < 3:
+            got = f"{len(vertices_raw)} vertices" if isinstance(vertices_raw, list) else _kind(vertices_raw)
+            p.fail(f"{where}.polygon", f"must be a list of at least 3 [latitude, longitude], got {got}")
+        vertices: list[tuple[float, float]] = []
+        for k, vertex in enumerate(vertices_raw):
+            vwhere = f"{where}.polygon[{k}]"
+            if not isinstance(vertex, list) or len(vertex) != 2:
+                p.fail(vwhere, f"must be [latitude, longitude], got {_show(vertex)}")
+            vertices.append((p.latitude(vertex[0], f"{vwhere}[0]"), p.longitude(vertex[1], f"{vwhere}[1]")))
+        out.append(GeofencePolygon(tuple(vertices), inclusion))
+    return tuple(out)
+
+
+class _Parser:
+    """Field checks that raise MissionError for one source."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, where: str, message: str) -> Any:
+        raise MissionError(self.source, where, message)
+
+    def obj(self, value: Any, where: str) -> dict[str, Any]:
+        if not isinstance(value, dict):
+            self.fail(where, f"must be a JSON object, got {_kind(value)}")
+        return value
+
+    def required(self, obj: dict[str, Any], key: str, where: str) -> Any:
+        if key not in obj:
+            self.fail(f"{where}.{key}" if where else key, "is missing")
+        return obj[key]
+
+    def number(self, value: Any, where: str, what: str) -> float:
+        if value is None:
+            self.fail(where, f"{what} is missing (null)")
+        if not _is_number(value):
+            self.fail(where, f"{what} must be a number, got {_show(value)}")
+        number = float(value)
+        if not math.isfinite(number):
+            self.fail(where, f"{what} must be finite, got {_show(value)}")
+        return number
+
+    def latitude(self, value: Any, where: str) -> float:
+        lat = self.number(value, where, "latitude")
+        if not -90.0 <= lat <= 90.0:
+            self.fail(where, f"latitude {_show(value)} deg is outside [-90, 90] deg")
+        if not -80.0 <= lat <= 84.0:
+            self.fail(where, f"latitude {_show(value)} deg is outside the UTM range [-80, 84] deg")
+        return lat
+
+    def longitude(self, value: Any, where: str) -> float:
+        lon = self.number(value, where, "longitude")
+        if not -180.0 <= lon <= 180.0:
+            self.fail(where, f"longitude {_show(value)} deg is outside [-180, 180] deg")
+        return lon
+
+    def speed(self, value: Any, where: str) -> float:
+        speed = self.number(value, where, "speed")
+        if not 0.0 < speed <= MAX_SPEED_MPS:
+            self.fail(where, f"speed {_show(value)} m/s is outside (0, {MAX_SPEED_MPS:g}] m/s")
+        return speed
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _kind(value: Any) -> str:
+    if value is None:
+        return "null"
+    return {dict: "an object", list: "a list", str: "a string", bool: "a boolean"}.get(
+        type(value), "a number" if _is_number(value) else type(value).__name__
+    )
+
+
+def _show(value: Any) -> str:
+    """A short one-line rendering of a JSON value for messages."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    text = json.dumps(value) if isinstance(value, (str, list, dict)) else repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."

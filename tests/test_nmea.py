@@ -1,0 +1,883 @@
+"""Tests of drivers/nmea.py: framing, strict decoding, formatting, and real receiver logs.
+
+The corpus tests read /work/shared/corpus/nmea (see /work/shared/corpus/SOURCES.md):
+``*.log`` and ``*.log.chk`` are gpsd's regression logs and gpsd's own output for them
+(ntpsec/gpsd, test/daemon/, snapshot 46977faa8f94eb036ca68c24a3fc0d233732e707,
+BSD-2-Clause), except ``data.log``, which is pynmea2's example log (Knio/pynmea2,
+examples/data.log, MIT); ``nmea_log.txt`` is a Blue Robotics ArduSub NMEA log
+(clydemcqueen/ardusub_log_tools, testing/nmea_log.txt, MIT).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import operator
+import re
+from datetime import UTC, date, datetime, timedelta
+from functools import reduce
+from pathlib import Path
+
+import pynmea2
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from drivers.geo import UtmProjection
+from drivers.nmea import (
+    KNOT_MPS,
+    REJECT_REASONS,
+    GpsSample,
+    NmeaDecoder,
+    NmeaFramer,
+    format_gga,
+    format_hdt,
+    format_rmc,
+    format_vtg,
+    format_zda,
+    with_checksum,
+)
+from drivers.signals import GpsFix, GpsHeading, GpsVelocity
+
+T0 = datetime(2024, 3, 18, 13, 28, 20, 600000, tzinfo=UTC)
+CORPUS = Path(__file__).resolve().parents[2] / "shared" / "corpus"
+NMEA_CORPUS = CORPUS / "nmea"
+
+# A real sentence (pynmea2's documentation example) and its checksum.
+PYNMEA2_GGA = "$GPGGA,184353.07,1929.045,S,02410.506,E,1,04,2.6,100.00,M,-33.9,M,,0000*6D"
+
+
+def xor_checksum(body: str) -> int:
+    """Independent of the module under test."""
+    return reduce(operator.xor, body.encode("ascii"), 0)
+
+
+def fixes(samples: list[GpsSample]) -> list[GpsFix]:
+    return [s for s in samples if isinstance(s, GpsFix)]
+
+
+def velocities(samples: list[GpsSample]) -> list[GpsVelocity]:
+    return [s for s in samples if isinstance(s, GpsVelocity)]
+
+
+def one_fix(samples: list[GpsSample]) -> GpsFix:
+    assert len(samples) == 1 and isinstance(samples[0], GpsFix), samples
+    return samples[0]
+
+
+def one_velocity(samples: list[GpsSample]) -> GpsVelocity:
+    assert len(samples) == 1 and isinstance(samples[0], GpsVelocity), samples
+    return samples[0]
+
+
+def fix_and_velocity(samples: list[GpsSample]) -> tuple[GpsFix, GpsVelocity]:
+    assert len(samples) == 2 and isinstance(samples[0], GpsFix) and isinstance(samples[1], GpsVelocity), (
+        samples
+    )
+    return samples[0], samples[1]
+
+
+def minutes_tolerance_deg(decimals: int) -> float:
+    """Half a unit of the last minute digit, in degrees, plus float slack."""
+    return 0.5 * 10.0**-decimals / 60.0 + 1e-12
+
+
+latitudes = st.floats(min_value=-80.0, max_value=84.0, allow_nan=False)
+longitudes = st.floats(min_value=-180.0, max_value=180.0, allow_nan=False)
+utc_times = st.datetimes(
+    min_value=datetime(2000, 1, 1), max_value=datetime(2079, 12, 31), timezones=st.just(UTC)
+)
+
+
+# ---------------------------------------------------------------------------------------------
+# Formatting and round trips
+# ---------------------------------------------------------------------------------------------
+
+
+def test_with_checksum_reproduces_a_real_receiver_sentence() -> None:
+    assert with_checksum(PYNMEA2_GGA[1:-3]) == PYNMEA2_GGA
+
+
+def test_with_checksum_refuses_reserved_characters() -> None:
+    for body in ("$GPGGA,1", "GPGGA,1*00", "GPGGA,\r\n", "GPGGA,é"):
+        with pytest.raises(ValueError):
+            with_checksum(body)
+
+
+def test_format_gga_matches_the_receiver_layout_exactly() -> None:
+    s = format_gga(T0, 41.5749702, -93.75055864, fix_quality=2, satellites=9, hdop=1.0, altitude_m=278.02)
+    body = "GPGGA,132820.60,4134.49821,N,09345.03352,W,2,09,1.0,278.0,M,0.0,M,,"
+    assert s == f"${body}*{xor_checksum(body):02X}"
+
+
+def test_format_rmc_vtg_hdt_zda_match_the_receiver_layout_exactly() -> None:
+    rmc = format_rmc(T0, -33.5, 151.25, 5.0 * KNOT_MPS, 92.3)
+    assert rmc[: rmc.index("*")] == "$GPRMC,132820.60,A,3330.00000,S,15115.00000,E,5.000,92.30,180324,,,A"
+    vtg = format_vtg(5.0 * KNOT_MPS, None, talker="GN")
+    assert vtg[: vtg.index("*")] == "$GNVTG,,T,,M,5.000,N,9.260,K,A"
+    hdt = format_hdt(7.125)
+    assert hdt[: hdt.index("*")] in ("$HEHDT,7.12,T", "$HEHDT,7.13,T")
+    assert format_zda(T0)[: format_zda(T0).index("*")] == "$GPZDA,132820.60,18,03,2024,00,00"
+    invalid = format_rmc(T0, 0.0, 0.0, 0.0, None, valid=False)
+    assert invalid[: invalid.index("*")] == "$GPRMC,132820.60,V,,,,,,,180324,,,N"
+
+
+def test_formatted_sentences_pass_pynmea2_strict_checksum() -> None:
+    for s in (
+        format_gga(T0, 12.3, -45.6),
+        format_rmc(T0, 12.3, -45.6, 3.0, 181.0),
+        format_vtg(3.0, 181.0),
+        format_hdt(181.0),
+        format_zda(T0),
+    ):
+        assert pynmea2.parse(s, check=True).render(dollar=True, newline=False).upper() == s.upper()
+
+
+@pytest.mark.parametrize(
+    ("lat", "lon"),
+    [
+        (41.5749702, -93.75055864),  # Iowa: N, W
+        (-33.8567844, 151.2152967),  # Sydney: S, E
+        (-54.8019, -68.3030),  # Ushuaia: S, W
+        (64.1466, -21.9426),  # Reykjavik
+        (0.0, 0.0),
+        (0.0000001, -0.0000001),  # rounds to 0 minutes: never "-0"
+        (-0.5, 179.9999999),  # rounds to 180 deg
+        (83.99, -179.99),
+        (-79.99, 6.0),
+    ],
+)
+def test_gga_round_trip_recovers_position_in_every_hemisphere(lat: float, lon: float) -> None:
+    decoder = NmeaDecoder(None)
+    fix = one_fix(decoder.decode(format_gga(T0, lat, lon, satellites=7, hdop=1.3, altitude_m=-12.5), 1.0))
+    assert abs(fix.latitude_deg - lat) <= minutes_tolerance_deg(5)
+    assert abs(fix.longitude_deg - lon) <= minutes_tolerance_deg(5)
+    assert (fix.fix_quality, fix.satellites, fix.hdop, fix.altitude_m) == (1, 7, 1.3, -12.5)
+    assert fix.t == 1.0
+    assert math.isnan(fix.x) and math.isnan(fix.y)
+
+
+@settings(max_examples=300, deadline=None)
+@given(lat=latitudes, lon=longitudes, decimals=st.integers(0, 8), utc=utc_times)
+def test_gga_round_trip_is_within_half_a_minute_digit(
+    lat: float, lon: float, decimals: int, utc: datetime
+) -> None:
+    decoder = NmeaDecoder(None)
+    decoder.decode(format_zda(utc), 0.0)
+    fix = one_fix(decoder.decode(format_gga(utc, lat, lon, decimals=decimals), 0.0))
+    assert abs(fix.latitude_deg - lat) <= minutes_tolerance_deg(decimals)
+    assert abs(fix.longitude_deg - lon) <= minutes_tolerance_deg(decimals)
+    expected_time = (utc + timedelta(microseconds=5000)).replace(microsecond=0) + timedelta(
+        microseconds=(utc + timedelta(microseconds=5000)).microsecond // 10000 * 10000
+    )
+    assert fix.receiver_time == expected_time
+
+
+@settings(max_examples=200, deadline=None)
+@given(lat=latitudes, lon=longitudes, decimals=st.integers(1, 8))
+def test_formatted_minutes_are_quantized_to_the_decimals_asked(lat: float, lon: float, decimals: int) -> None:
+    fields = format_gga(T0, lat, lon, decimals=decimals).split(",")
+    for value in (fields[2], fields[4]):
+        whole, frac = value.split(".")
+        assert len(frac) == decimals
+        assert int(whole[-2:]) < 60
+    assert len(fields[2].split(".")[0]) == 4 and len(fields[4].split(".")[0]) == 5
+    fix = one_fix(NmeaDecoder(None).decode(format_gga(T0, lat, lon, decimals=decimals), 0.0))
+    for deg in (fix.latitude_deg, fix.longitude_deg):
+        units = abs(deg) * 60.0 * 10**decimals
+        assert abs(units - round(units)) < 1e-3
+
+
+@pytest.mark.parametrize(
+    ("lat", "lon", "lat_text", "lon_text"),
+    [
+        (12 + 59.999996 / 60, 0.0, "1300.00000,N", "00000.00000,E"),
+        (-(12 + 59.999996 / 60), -(179 + 59.999996 / 60), "1300.00000,S", "18000.00000,W"),
+        (44.9999999999, 9.99999999999, "4500.00000,N", "01000.00000,E"),
+        (12 + 59.999994 / 60, 0.0, "1259.99999,N", "00000.00000,E"),
+    ],
+)
+def test_minute_rounding_carries_into_the_next_degree(
+    lat: float, lon: float, lat_text: str, lon_text: str
+) -> None:
+    fields = format_gga(T0, lat, lon).split(",")
+    assert ",".join(fields[2:4]) == lat_text
+    assert ",".join(fields[4:6]) == lon_text
+
+
+def test_time_rounding_carries_into_the_next_day() -> None:
+    rmc = format_rmc(datetime(2023, 12, 31, 23, 59, 59, 996000, tzinfo=UTC), 1.0, 1.0, 0.0, 0.0)
+    assert rmc.split(",")[1] == "000000.00" and rmc.split(",")[9] == "010124"
+
+
+def test_course_rounding_wraps_to_zero_not_360() -> None:
+    assert format_vtg(1.0, 359.996).split(",")[1] == "0.00"
+    assert format_vtg(1.0, -90.0).split(",")[1] == "270.00"
+
+
+def test_formatters_refuse_naive_times_and_impossible_values() -> None:
+    with pytest.raises(ValueError):
+        format_gga(datetime(2024, 1, 1), 1.0, 1.0)
+    with pytest.raises(ValueError):
+        format_gga(T0, 90.5, 1.0)
+    with pytest.raises(ValueError):
+        format_gga(T0, 1.0, math.nan)
+    with pytest.raises(ValueError):
+        format_vtg(-0.1, 0.0)
+    with pytest.raises(ValueError):
+        format_hdt(10.0, talker="he")
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    lat=latitudes,
+    lon=longitudes,
+    speed=st.floats(min_value=0.0, max_value=60.0),
+    course=st.one_of(st.none(), st.floats(min_value=0.0, max_value=359.99)),
+    utc=utc_times,
+)
+def test_rmc_round_trip_gives_velocity_fix_and_time(
+    lat: float, lon: float, speed: float, course: float | None, utc: datetime
+) -> None:
+    decoder = NmeaDecoder(None)
+    fix, velocity = fix_and_velocity(decoder.decode(format_rmc(utc, lat, lon, speed, course), 2.0))
+    assert abs(fix.latitude_deg - lat) <= minutes_tolerance_deg(5)
+    assert abs(fix.longitude_deg - lon) <= minutes_tolerance_deg(5)
+    assert (fix.fix_quality, fix.satellites, fix.hdop) == (1, None, None)
+    assert abs(velocity.speed_mps - speed) <= 0.0005 * KNOT_MPS + 1e-12
+    if course is None:
+        assert velocity.course_compass_deg is None
+    else:
+        assert velocity.course_compass_deg is not None
+        assert abs((velocity.course_compass_deg - course + 180.0) % 360.0 - 180.0) <= 0.005 + 1e-9
+    assert fix.receiver_time == velocity.receiver_time
+    assert fix.receiver_time is not None and abs((fix.receiver_time - utc).total_seconds()) <= 0.005
+    assert decoder.last_date == fix.receiver_time.date()
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    speed=st.floats(min_value=0.0, max_value=60.0),
+    course=st.one_of(st.none(), st.floats(min_value=0.0, max_value=359.99)),
+)
+def test_vtg_round_trip_gives_velocity(speed: float, course: float | None) -> None:
+    velocity = one_velocity(NmeaDecoder(None).decode(format_vtg(speed, course), 0.0))
+    assert abs(velocity.speed_mps - speed) <= 0.0005 / 3.6 + 1e-12  # from the km/h field
+    assert (velocity.course_compass_deg is None) == (course is None)
+
+
+@settings(max_examples=200, deadline=None)
+@given(heading=st.floats(min_value=0.0, max_value=359.994))
+def test_hdt_round_trip_gives_heading(heading: float) -> None:
+    [sample] = NmeaDecoder(None).decode(format_hdt(heading), 0.5)
+    assert isinstance(sample, GpsHeading) and sample.t == 0.5
+    assert abs(sample.heading_compass_deg - heading) <= 0.005 + 1e-9
+
+
+def test_gga_fix_is_projected_with_the_decoders_projection() -> None:
+    projection = UtmProjection.for_origin(-33.85, 151.21)
+    fix = one_fix(NmeaDecoder(projection).decode(format_gga(T0, -33.8567844, 151.2152967, decimals=7), 0.0))
+    assert (fix.x, fix.y) == projection.to_xy(fix.latitude_deg, fix.longitude_deg)
+    assert 330_000 < fix.x < 340_000 and 6_250_000 < fix.y < 6_260_000
+
+
+# ---------------------------------------------------------------------------------------------
+# Decoder semantics
+# ---------------------------------------------------------------------------------------------
+
+
+def test_talker_does_not_matter() -> None:
+    decoder = NmeaDecoder(None)
+    for talker in ("GP", "GN", "GL", "GA", "GB", "BD", "GQ", "HE", "IN", "II"):
+        assert len(fixes(decoder.decode(format_gga(T0, 10.0, 20.0, talker=talker), 0.0))) == 1
+    assert decoder.counters.accepted["GGA"] == 10
+
+
+def test_gga_receiver_time_needs_a_date_from_rmc_or_zda() -> None:
+    decoder = NmeaDecoder(None)
+    before = one_fix(decoder.decode(format_gga(T0, 10.0, 20.0), 0.0))
+    assert before.receiver_time is None
+    assert decoder.decode(format_zda(T0), 0.0) == []
+    assert decoder.counters.accepted["ZDA"] == 1
+    after = one_fix(decoder.decode(format_gga(T0 + timedelta(seconds=1), 10.0, 20.0), 0.0))
+    assert after.receiver_time == datetime(2024, 3, 18, 13, 28, 21, 600000, tzinfo=UTC)
+    assert after.receiver_time.tzinfo is not None and after.receiver_time.utcoffset() == timedelta(0)
+
+
+def test_gga_receiver_time_rolls_over_midnight_after_the_dating_rmc() -> None:
+    decoder = NmeaDecoder(None)
+    decoder.decode(
+        format_rmc(datetime(2024, 2, 28, 23, 59, 59, 500000, tzinfo=UTC), 1.0, 1.0, 0.0, None), 0.0
+    )
+    fix = one_fix(
+        decoder.decode(format_gga(datetime(2024, 2, 29, 0, 0, 0, 100000, tzinfo=UTC), 1.0, 1.0), 0.0)
+    )
+    assert fix.receiver_time == datetime(2024, 2, 29, 0, 0, 0, 100000, tzinfo=UTC)
+    decoder.decode(format_zda(datetime(2024, 3, 1, 0, 0, 0, 200000, tzinfo=UTC)), 0.0)
+    late = one_fix(
+        decoder.decode(format_gga(datetime(2024, 2, 29, 23, 59, 59, 900000, tzinfo=UTC), 1.0, 1.0), 0.0)
+    )
+    assert late.receiver_time == datetime(2024, 2, 29, 23, 59, 59, 900000, tzinfo=UTC)
+
+
+def test_a_leap_second_lands_on_the_next_minute() -> None:
+    decoder = NmeaDecoder(None)
+    decoder.decode(format_zda(datetime(2016, 12, 31, 23, 59, 59, tzinfo=UTC)), 0.0)
+    fix = one_fix(decoder.decode(gga_with(time="235960.00"), 0.0))
+    assert fix.receiver_time == datetime(2017, 1, 1, tzinfo=UTC)
+
+
+def test_rmc_gives_a_fix_only_until_the_receiver_sends_gga() -> None:
+    decoder = NmeaDecoder(None)
+    rmc = format_rmc(T0, 10.0, 20.0, 1.0, 45.0)
+    assert [type(s) for s in decoder.decode(rmc, 0.0)] == [GpsFix, GpsVelocity]
+    decoder.decode(format_gga(T0, 10.0, 20.0), 0.0)
+    assert [type(s) for s in decoder.decode(rmc, 0.0)] == [GpsVelocity]
+
+
+def test_rmc_mode_indicator_sets_the_fallback_fix_quality() -> None:
+    body = format_rmc(T0, 10.0, 20.0, 1.0, 45.0)[1:-3]
+    fix, _ = fix_and_velocity(NmeaDecoder(None).decode(with_checksum(body[:-1] + "D"), 0.0))
+    assert fix.fix_quality == 2
+    # Below min_fix_quality the fallback fix is dropped and the velocity stays.
+    one_velocity(NmeaDecoder(None, min_fix_quality=2).decode(with_checksum(body), 0.0))
+
+
+def test_gns_gives_a_fix_with_quality_from_its_best_constellation_mode() -> None:
+    line = "$GNGNS,120213.000,5957.0062,N,01100.6429,E,NDD,11,1.3,168.9,39.5,,,V*57"
+    fix = one_fix(NmeaDecoder(None).decode(line, 0.0))
+    assert fix.fix_quality == 2 and fix.satellites == 11 and fix.hdop == 1.3 and fix.altitude_m == 168.9
+    assert abs(fix.latitude_deg - (59 + 57.0062 / 60)) < 1e-12
+
+
+def test_gga_and_gns_of_one_epoch_give_one_fix() -> None:
+    decoder = NmeaDecoder(None)
+    gga = "$GPGGA,120213.000,5957.0062,N,01100.6429,E,2,11,1.3,168.9,M,39.5,M,,*"
+    gga = with_checksum(gga[1:-1])
+    gns = "$GNGNS,120213.000,5957.0062,N,01100.6429,E,NDD,11,1.3,168.9,39.5,,,V*57"
+    assert len(decoder.decode(gga, 0.0)) == 1
+    assert decoder.decode(gns, 0.0) == []
+    assert decoder.counters.duplicates == 1
+    assert decoder.counters.accepted == {"GGA": 1, "GNS": 1}
+
+
+def test_vtg_prefers_the_kmh_field_and_falls_back_to_knots() -> None:
+    kmh = one_velocity(NmeaDecoder(None).decode(with_checksum("GPVTG,10.0,T,,M,5.2,N,9.6,K,A"), 0.0))
+    assert kmh.speed_mps == pytest.approx(9.6 / 3.6)
+    kn = one_velocity(NmeaDecoder(None).decode(with_checksum("GPVTG,10.0,T,,M,5.2,N,,K,A"), 0.0))
+    assert kn.speed_mps == pytest.approx(5.2 * 1852 / 3600)
+
+
+def test_course_field_empty_gives_none() -> None:
+    v = one_velocity(NmeaDecoder(None).decode(with_checksum("GPVTG,,T,,M,0.004,N,0.008,K,A"), 0.0))
+    assert v.course_compass_deg is None and v.vx == 0.0
+
+
+def test_gsa_is_accepted_without_samples() -> None:
+    decoder = NmeaDecoder(None)
+    assert decoder.decode("$GPGSA,A,3,01,,,,13,20,22,,,,28,,3.1,2.1,2.0*3A", 0.0) == []
+    assert decoder.counters.accepted == {"GSA": 1} and not decoder.counters.rejected
+
+
+def test_trailing_crlf_is_tolerated() -> None:
+    assert len(NmeaDecoder(None).decode(PYNMEA2_GGA + "\r\n", 0.0)) == 1
+
+
+# ---------------------------------------------------------------------------------------------
+# Checksums and reject reasons
+# ---------------------------------------------------------------------------------------------
+
+
+def test_checksum_is_required() -> None:
+    decoder = NmeaDecoder(None)
+    assert decoder.decode(PYNMEA2_GGA[:-3], 0.0) == []
+    assert decoder.counters.rejected == {"no_checksum": 1}
+
+
+def test_wrong_checksum_is_rejected() -> None:
+    decoder = NmeaDecoder(None)
+    assert decoder.decode(PYNMEA2_GGA[:-2] + "6E", 0.0) == []
+    assert decoder.decode(PYNMEA2_GGA[:-1], 0.0) == []  # one hex digit
+    assert decoder.decode(PYNMEA2_GGA[:-2] + "+D", 0.0) == []  # int() would accept "+D"
+    assert decoder.counters.rejected == {"bad_checksum": 3}
+
+
+def test_lowercase_checksum_hex_is_accepted() -> None:
+    decoder = NmeaDecoder(None)
+    assert len(fixes(decoder.decode(PYNMEA2_GGA[:-2] + "6d", 0.0))) == 1
+    assert decoder.counters.accepted == {"GGA": 1}
+
+
+def gga_with(**changes: str) -> str:
+    """A valid GGA (checksum recomputed) with some fields replaced by raw text."""
+    names = [
+        "time",
+        "lat",
+        "ns",
+        "lon",
+        "ew",
+        "q",
+        "sats",
+        "hdop",
+        "alt",
+        "altu",
+        "geo",
+        "geou",
+        "age",
+        "sta",
+    ]
+    fields = dict(
+        zip(
+            names,
+            [
+                "132820.60",
+                "4134.49821",
+                "N",
+                "09345.03352",
+                "W",
+                "1",
+                "10",
+                "0.9",
+                "278.0",
+                "M",
+                "-31.4",
+                "M",
+                "",
+                "",
+            ],
+        )
+    )
+    fields.update(changes)
+    return with_checksum("GPGGA," + ",".join(fields[n] for n in names))
+
+
+def rmc_with(**changes: str) -> str:
+    names = ["time", "status", "lat", "ns", "lon", "ew", "speed", "course", "date", "mv", "mvd", "mode"]
+    fields = dict(
+        zip(
+            names,
+            [
+                "132820.60",
+                "A",
+                "4134.49821",
+                "N",
+                "09345.03352",
+                "W",
+                "1.500",
+                "92.30",
+                "180324",
+                "",
+                "",
+                "A",
+            ],
+        )
+    )
+    fields.update(changes)
+    return with_checksum("GPRMC," + ",".join(fields[n] for n in names))
+
+
+REJECTED_LINES: list[tuple[str, str, dict]] = [
+    ("no_checksum", PYNMEA2_GGA[:-3], {}),
+    ("no_checksum", "$GPHDT,123.4,T", {}),
+    ("bad_checksum", PYNMEA2_GGA[:-2] + "00", {}),
+    ("bad_checksum", "$GPHDT,123.4,T*7", {}),
+    ("malformed", "GPHDT,123.4,T*00", {}),
+    ("malformed", "", {}),
+    ("malformed", with_checksum("GPGGA,132820.60,4134.49821,N")[:-3] + "\t*00", {}),
+    ("malformed", gga_with(time="13x820.60"), {}),
+    ("malformed", gga_with(lat="41a4.49821"), {}),
+    ("malformed", gga_with(ns="X"), {}),
+    ("malformed", gga_with(q="A"), {}),
+    ("malformed", gga_with(sats="1.5"), {}),
+    ("malformed", gga_with(hdop="nan"), {}),
+    ("malformed", gga_with(alt="1e3"), {}),
+    ("malformed", gga_with(altu="F"), {}),
+    ("malformed", with_checksum("GPGGA,132820.60,4134.49821,N,09345.03352,W,1,10,0.9"), {}),  # field count
+    ("malformed", with_checksum("GPHDT,123.4,T,X"), {}),
+    ("malformed", with_checksum("GPHDT,123.4,M"), {}),
+    ("malformed", with_checksum("GPHDT"), {}),
+    ("malformed", with_checksum("gpHDT,123.4,T"), {}),
+    ("malformed", rmc_with(status="X"), {}),
+    ("malformed", rmc_with(mode="Z"), {}),
+    ("malformed", rmc_with(date="18032"), {}),
+    ("malformed", with_checksum("GPVTG,10.0,T,,M,5.2,N,9.6,X,A"), {}),
+    ("malformed", with_checksum("GPZDA,132820.60,18,03,24,00,00"), {}),
+    ("unsupported", "$GPGSV,3,1,11,01,78,221,47,03,09,042,00,04,05,242,00,06,04,149,00*70", {}),
+    ("unsupported", "$GPGLL,4527.458,S,16709.165,E,225309,A*3E", {}),
+    ("unsupported", "$PGRME,9.1,M,15.0,M,12.0,M*21", {}),
+    ("unsupported", "!AIVDM,1,1,,B,177KQJ5000G?tO`K>RA1wUbN0TKH,0*5C", {}),
+    ("unsupported", with_checksum("GPXYZ,1,2,3"), {}),
+    ("out_of_range", gga_with(lat="9100.00000"), {}),
+    ("out_of_range", gga_with(lat="8960.00000"), {}),
+    ("out_of_range", gga_with(lon="18100.00000"), {}),
+    ("out_of_range", gga_with(lon="-09345.03352"), {}),
+    ("out_of_range", gga_with(time="252820.60"), {}),
+    ("out_of_range", gga_with(time="136020.60"), {}),
+    ("out_of_range", gga_with(sats="-1"), {}),
+    ("out_of_range", gga_with(hdop="-0.5"), {}),
+    ("out_of_range", rmc_with(date="181324"), {}),  # month 13
+    ("out_of_range", rmc_with(date="300224"), {}),  # 30 February
+    ("out_of_range", rmc_with(speed="-1.0"), {}),
+    ("out_of_range", rmc_with(course="360.5"), {}),
+    ("out_of_range", with_checksum("GPVTG,10.0,T,,M,-5.2,N,,K,A"), {}),
+    ("out_of_range", with_checksum("HEHDT,-1.0,T"), {}),
+    ("out_of_range", with_checksum("GPZDA,132820.60,18,13,2024,00,00"), {}),
+    ("out_of_range", gga_with(lat="8500.00000"), {"projection": UtmProjection(15, True)}),  # not UTM
+    ("no_fix", gga_with(q="0"), {}),
+    ("no_fix", gga_with(lat="", ns=""), {}),
+    ("no_fix", rmc_with(status="V"), {}),
+    ("no_fix", rmc_with(mode="N"), {}),
+    ("no_fix", with_checksum("GPVTG,,T,,M,,N,,K,N"), {}),
+    ("no_fix", "$GNGNS,053229.438,,,,,NNNN,00,,,0.0,,0000*63", {}),
+    ("no_fix", format_rmc(T0, 1.0, 1.0, 0.0, None, valid=False), {}),
+    ("low_quality", gga_with(q="1"), {"min_fix_quality": 2}),
+    ("low_quality", gga_with(hdop="2.6"), {"max_hdop": 2.5}),
+    ("empty", with_checksum("GPHDT,,T"), {}),
+    ("empty", "$GPHDT,,*4F", {}),
+    ("empty", with_checksum("GPVTG,,T,,M,,N,,K"), {}),
+    ("empty", with_checksum("GPZDA,,,,,,"), {}),
+]
+
+
+@pytest.mark.parametrize(
+    ("reason", "line", "options"), REJECTED_LINES, ids=[f"{r}:{ln[:24]}" for r, ln, _ in REJECTED_LINES]
+)
+def test_each_reject_reason_is_produced_counted_and_yields_no_sample(
+    reason: str, line: str, options: dict
+) -> None:
+    options = dict(options)
+    decoder = NmeaDecoder(options.pop("projection", None), **options)
+    assert decoder.decode(line, 3.0) == []
+    assert decoder.counters.rejected == {reason: 1}
+    assert not decoder.counters.accepted
+    assert decoder.counters.last_reject is not None
+    assert decoder.counters.last_reject.reason == reason and decoder.counters.last_reject.line == line
+    assert not decoder.counters.last_reject.detail.startswith("unexpected")
+
+
+def test_every_documented_reject_reason_has_a_concrete_line() -> None:
+    assert {r for r, _, _ in REJECTED_LINES} == set(REJECT_REASONS)
+
+
+def test_the_same_fields_are_accepted_when_valid() -> None:
+    """The reject table's templates are themselves accepted (so each row isolates one defect)."""
+    decoder = NmeaDecoder(UtmProjection(15, True))
+    assert len(fixes(decoder.decode(gga_with(), 0.0))) == 1
+    assert len(velocities(decoder.decode(rmc_with(), 0.0))) == 1
+    assert decoder.counters.accepted == {"GGA": 1, "RMC": 1}
+
+
+def test_a_rejected_rmc_does_not_change_the_remembered_date() -> None:
+    decoder = NmeaDecoder(None)
+    decoder.decode(rmc_with(date="170324"), 0.0)
+    decoder.decode(rmc_with(date="181324"), 0.0)
+    decoder.decode(rmc_with(date="190324", status="V"), 0.0)
+    assert decoder.last_date == date(2024, 3, 17)
+
+
+# ---------------------------------------------------------------------------------------------
+# Framer
+# ---------------------------------------------------------------------------------------------
+
+GGA_LINE = format_gga(T0, 41.5749702, -93.75055864)
+RMC_LINE = format_rmc(T0, 41.5749702, -93.75055864, 1.5, 92.3)
+
+
+def test_framer_keeps_partial_lines_across_feeds() -> None:
+    data = (GGA_LINE + "\r\n" + RMC_LINE + "\r\n").encode()
+    for cut in range(len(data) + 1):
+        framer = NmeaFramer()
+        assert framer.feed(data[:cut]) + framer.feed(data[cut:]) == [GGA_LINE, RMC_LINE]
+    framer = NmeaFramer()
+    assert [line for b in data for line in framer.feed(bytes([b]))] == [GGA_LINE, RMC_LINE]
+    assert framer.bytes_in == len(data) and framer.lines_out == 2 and framer.garbage_bytes == 0
+
+
+def test_framer_counts_and_drops_garbage_and_nul_between_sentences() -> None:
+    framer = NmeaFramer()
+    out = framer.feed(b"foobar\r\n\x00\x00" + GGA_LINE.encode() + b"\r\n\x00\x00\x00junk")
+    assert out == [GGA_LINE]
+    assert framer.garbage_bytes == 6 + 2 + 3 + 4
+
+
+def test_framer_passes_nul_inside_a_line_on_and_the_decoder_rejects_it() -> None:
+    # NUL does not change an XOR checksum, so only the printable check stops this line.
+    padded = GGA_LINE[:20] + "\x00\x00" + GGA_LINE[20:]
+    [line] = NmeaFramer().feed(padded.encode() + b"\n")
+    decoder = NmeaDecoder(None)
+    assert decoder.decode(line, 0.0) == [] and decoder.counters.rejected == {"malformed": 1}
+
+
+def test_framer_restarts_at_a_dollar_inside_a_line() -> None:
+    framer = NmeaFramer()
+    assert framer.feed(b"$" + GGA_LINE.encode() + b"\r\n") == [GGA_LINE]  # "$$GPGGA,..."
+    assert framer.garbage_bytes == 1
+    lost_end = "$GPGSA,A,1,,,,,"
+    assert framer.feed((lost_end + RMC_LINE + "\r\n").encode()) == [RMC_LINE]
+    assert framer.garbage_bytes == 1 + len(lost_end)
+
+
+def test_framer_drops_overlong_lines_whole() -> None:
+    framer = NmeaFramer(max_length=len(GGA_LINE))
+    too_long = GGA_LINE + "X"
+    out = framer.feed((too_long + "$GPGGA,inside\r\n" + GGA_LINE + "\r\n").encode())
+    assert out == [GGA_LINE]  # the exact limit passes; the "$" past the limit did not restart
+    assert framer.overlong_lines == 1
+    out = framer.feed(too_long.encode()) + framer.feed(b"$GPHDT,1.0,T*") + framer.feed(b"00\r\n")
+    assert out == [] and framer.overlong_lines == 2  # nor in a later feed
+    default = NmeaFramer()
+    assert default.feed(("$GPTXT," + "A" * 94 + "\r\n").encode()) == []  # 101 characters
+    assert default.feed(("$GPTXT," + "A" * 93 + "\r\n").encode()) == ["$GPTXT," + "A" * 93]
+    assert default.overlong_lines == 1
+
+
+def test_framer_accepts_cr_only_lf_only_and_crlf_endings() -> None:
+    for eol in (b"\r", b"\n", b"\r\n", b"\n\r", b"\r\r\n"):
+        framer = NmeaFramer()
+        assert framer.feed(GGA_LINE.encode() + eol + RMC_LINE.encode() + eol) == [GGA_LINE, RMC_LINE]
+        assert framer.garbage_bytes == 0
+
+
+def test_framer_rejects_lines_with_non_ascii_bytes() -> None:
+    framer = NmeaFramer()
+    bad = GGA_LINE.encode()[:30] + b"\xe9" + GGA_LINE.encode()[30:]
+    assert framer.feed(bad + b"\r\n" + RMC_LINE.encode() + b"\r\n") == [RMC_LINE]
+    assert framer.non_ascii_lines == 1
+
+
+def test_framer_reset_forgets_the_partial_line() -> None:
+    framer = NmeaFramer()
+    framer.feed(GGA_LINE.encode()[:40])
+    assert framer.pending == 40
+    framer.reset()
+    assert framer.feed(GGA_LINE.encode()[40:] + b"\r\n") == []
+
+
+# ---------------------------------------------------------------------------------------------
+# Properties
+# ---------------------------------------------------------------------------------------------
+
+NMEA_ALPHABET = b"$!*,.\r\n\x00GPNARMCVTHDZSE0123456789-"
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    st.lists(
+        st.one_of(st.binary(max_size=64), st.lists(st.sampled_from(NMEA_ALPHABET), max_size=64).map(bytes)),
+        max_size=8,
+    )
+)
+def test_random_bytes_never_raise_and_frame_to_clean_lines(chunks: list[bytes]) -> None:
+    framer = NmeaFramer(max_length=60)
+    decoder = NmeaDecoder(UtmProjection(15, True))
+    for chunk in chunks:
+        for line in framer.feed(chunk):
+            assert line[0] in "$!" and "\r" not in line and "\n" not in line
+            assert len(line) <= 60 and line.isascii()
+            samples = decoder.decode(line, 0.0)
+            assert isinstance(samples, list)
+    for reason in decoder.counters.rejected:
+        assert reason in REJECT_REASONS
+    last = decoder.counters.last_reject
+    assert last is None or not last.detail.startswith("unexpected")
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.text(alphabet="$*,.0123456789ABCDEFGHNPRSTVWZ-", max_size=90))
+def test_random_text_lines_never_raise(text: str) -> None:
+    decoder = NmeaDecoder(None)
+    for candidate in (text, "$GPGGA," + text, "$GPRMC," + text, "$GPVTG," + text):
+        assert isinstance(decoder.decode(candidate, 0.0), list)
+        assert isinstance(
+            decoder.decode(with_checksum(candidate.lstrip("$").replace("$", "").replace("*", "")), 0.0), list
+        )
+        last = decoder.counters.last_reject
+        assert last is None or not last.detail.startswith("unexpected"), last
+
+
+def _only_hex_case_differs(original: str, flipped: str) -> bool:
+    star = original.rindex("*")
+    return original[:star] == flipped[:star] and original[star:].upper() == flipped[star:].upper()
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(lat=latitudes, lon=longitudes, utc=utc_times, kind=st.sampled_from(["GGA", "RMC"]))
+def test_a_single_flipped_bit_is_never_accepted_as_a_different_fix(
+    lat: float, lon: float, utc: datetime, kind: str
+) -> None:
+    line = format_gga(utc, lat, lon) if kind == "GGA" else format_rmc(utc, lat, lon, 2.0, 10.0)
+    [original] = fixes(NmeaDecoder(None).decode(line, 0.0))
+    raw = line.encode() + b"\r\n"
+    for i in range(len(line)):
+        for bit in range(8):
+            flipped = bytearray(raw)
+            flipped[i] ^= 1 << bit
+            framer = NmeaFramer()
+            decoder = NmeaDecoder(None)
+            got = [s for out in framer.feed(bytes(flipped)) for s in fixes(decoder.decode(out, 0.0))]
+            # Also straight into the decoder, bypassing the framer's own defences.
+            direct = fixes(NmeaDecoder(None).decode(flipped[:-2].decode("latin-1"), 0.0))
+            for fix in got + direct:
+                assert fix == original
+                assert _only_hex_case_differs(line, flipped[:-2].decode("latin-1"))
+
+
+@settings(max_examples=60, deadline=None)
+@given(lat=latitudes, lon=longitudes, utc=utc_times)
+def test_truncating_a_valid_sentence_anywhere_never_yields_a_sample(
+    lat: float, lon: float, utc: datetime
+) -> None:
+    for line in (format_gga(utc, lat, lon), format_rmc(utc, lat, lon, 2.0, 10.0), format_vtg(2.0, 10.0)):
+        decoder = NmeaDecoder(None)
+        for cut in range(len(line)):
+            assert decoder.decode(line[:cut], 0.0) == []
+            assert NmeaFramer().feed(line[:cut].encode() + b"\r\n") in ([], [line[:cut]])
+        assert not decoder.counters.accepted
+        assert decoder.decode(line, 0.0) != []
+
+
+# ---------------------------------------------------------------------------------------------
+# The real corpus: gpsd's regression logs (see the module docstring and SOURCES.md)
+# ---------------------------------------------------------------------------------------------
+
+
+def corpus_logs() -> list[Path]:
+    return sorted(NMEA_CORPUS.glob("*.log")) if NMEA_CORPUS.is_dir() else []
+
+
+def require_corpus() -> None:
+    if not NMEA_CORPUS.is_dir():
+        pytest.skip(f"corpus folder {NMEA_CORPUS} is missing")
+
+
+def log_bytes(path: Path) -> bytes:
+    """The log without its ``#`` comment lines (gpsd's header: Name, Chipset, Date...)."""
+    return b"".join(ln for ln in path.read_bytes().splitlines(keepends=True) if not ln.startswith(b"#"))
+
+
+def has_valid_fix_sentence(data: bytes) -> bool:
+    """Independent of the decoder: a GGA with quality > 0 or an RMC with status A, checksum valid."""
+    for raw in re.split(rb"[\r\n]+", data):
+        m = re.search(
+            rb"\$(..(?:GGA,[^,]*,\d[\d.]*,[NS],\d[\d.]*,[EW],[1-9]|RMC,[^,]*,A,\d)[^*$]*)\*([0-9A-Fa-f]{2})$",
+            raw,
+        )
+        if m and xor_checksum(m[1].decode()) == int(m[2], 16):
+            return True
+    return False
+
+
+def decode_log(path: Path, chunk: int = 7) -> tuple[NmeaFramer, NmeaDecoder, list[tuple[str, list]]]:
+    framer = NmeaFramer()
+    decoder = NmeaDecoder(None)
+    data = log_bytes(path) + b"\n"
+    results = []
+    for i in range(0, len(data), chunk):
+        for line in framer.feed(data[i : i + chunk]):
+            before = decoder.counters.total_rejected
+            samples = decoder.decode(line, 0.0)
+            if decoder.counters.total_rejected != before:
+                last = decoder.counters.last_reject
+                assert last is not None and not last.detail.startswith("unexpected"), (path.name, last)
+            results.append((line, samples))
+    return framer, decoder, results
+
+
+@pytest.mark.parametrize("path", corpus_logs(), ids=lambda p: p.name)
+def test_corpus_log_decodes_without_exception_and_yields_fixes(path: Path) -> None:
+    framer, decoder, results = decode_log(path)
+    n_fixes = sum(len(fixes(samples)) for _, samples in results)
+    assert framer.lines_out == len(results) > 0
+    if has_valid_fix_sentence(log_bytes(path)):
+        assert n_fixes >= 1, (path.name, decoder.counters)
+    for fix in (f for _, samples in results for f in fixes(samples)):
+        assert -90.0 <= fix.latitude_deg <= 90.0 and -180.0 <= fix.longitude_deg <= 180.0
+
+
+def test_corpus_is_present_or_skipped() -> None:
+    require_corpus()
+    assert len(corpus_logs()) >= 10
+
+
+def read_gpsd_check(path: Path) -> tuple[set[str], dict[str, list[dict]]]:
+    """gpsd's .chk: the sentences it accepted (echoed), and its TPV reports keyed by time of day."""
+    echoed: set[str] = set()
+    tpvs: dict[str, list[dict]] = {}
+    for line in path.read_text(encoding="ascii", errors="replace").splitlines():
+        if line.startswith('{"class":"TPV"'):
+            report = json.loads(line)
+            if "time" in report and "lat" in report:
+                tpvs.setdefault(report["time"][11:], []).append(report)
+        elif line[:1] in "$!":
+            echoed.add(line.rstrip("\r"))
+    return echoed, tpvs
+
+
+def gpsd_time_of_day(hhmmss: str) -> str:
+    return f"{hhmmss[0:2]}:{hhmmss[2:4]}:{hhmmss[4:6]}.{(hhmmss[7:10] + '000')[:3]}Z"
+
+
+def gll_times(data: bytes) -> set[str]:
+    return {m.decode() for m in re.findall(rb"GLL,[^,]*,[NS]?,[^,]*,[EW]?,(\d{6}(?:\.\d+)?)", data)}
+
+
+def test_corpus_agrees_with_gpsd_on_every_fix() -> None:
+    """Fixes we decode match gpsd's TPV reports (position to 1e-8 deg, full UTC time), and every
+    sentence we turn into a sample was accepted by gpsd too (it is echoed in the .chk)."""
+    require_corpus()
+    compared = timed = 0
+    for path in corpus_logs():
+        check = path.with_name(path.name + ".chk")
+        if not check.exists():
+            continue
+        echoed, tpvs = read_gpsd_check(check)
+        gll = gll_times(log_bytes(path))
+        for line, samples in decode_log(path, chunk=4096)[2]:
+            if samples:
+                assert line in echoed, (path.name, "we accepted what gpsd rejected", line)
+            for fix in fixes(samples):
+                hhmmss = line.split(",")[1]
+                reports = tpvs.get(gpsd_time_of_day(hhmmss), [])
+                if not reports:
+                    continue
+                if hhmmss not in gll:  # gpsd lets a GLL of the same second overwrite the cycle's position
+                    compared += 1
+                    assert any(
+                        abs(r["lat"] - fix.latitude_deg) <= 1e-8 and abs(r["lon"] - fix.longitude_deg) <= 1e-8
+                        for r in reports
+                    ), (path.name, line, fix, reports[:1])
+                if fix.receiver_time is not None:
+                    timed += 1
+                    iso = (
+                        fix.receiver_time.strftime("%Y-%m-%dT%H:%M:%S.")
+                        + f"{fix.receiver_time.microsecond // 1000:03d}Z"
+                    )
+                    assert iso in {r["time"] for r in reports}, (path.name, line, iso)
+    assert compared > 200 and timed > 200, (compared, timed)
+
+
+def test_corpus_known_defects_get_the_right_reasons() -> None:
+    """What the gpsd logs hold on purpose: firefly-II's GGAs carry wrong checksums (gpsd drops
+    them too), gp-320fw's cold boot has glued, truncated and NUL-padded lines."""
+    require_corpus()
+    _, firefly, _ = decode_log(NMEA_CORPUS / "firefly-II.log")
+    assert firefly.counters.rejected["bad_checksum"] == 23 and "GGA" not in firefly.counters.accepted
+    assert firefly.counters.accepted["RMC"] == 23  # so RMC supplies the fixes
+    framer, coldboot, _ = decode_log(NMEA_CORPUS / "gp-320fw-2019-04-07-coldboot.log")
+    assert framer.overlong_lines >= 1 and framer.garbage_bytes > 0
+    for reason in ("bad_checksum", "no_checksum", "no_fix", "malformed"):
+        assert coldboot.counters.rejected[reason] >= 1, (reason, coldboot.counters)
+    st_framer, _, _ = decode_log(NMEA_CORPUS / "st-teseo-liv4f.log")
+    assert st_framer.garbage_bytes > 0  # its "$$" leaders
+
+
+def test_ardusub_log_empty_hdt_is_rejected_as_empty() -> None:
+    """nmea_log.txt: a logger's text lines; the NMEA is after ' - '. Its HDTs are '$GPHDT,,*4F'."""
+    require_corpus()
+    decoder = NmeaDecoder(None)
+    n_fix = 0
+    for text in (NMEA_CORPUS / "nmea_log.txt").read_text().splitlines():
+        if " - $" in text:
+            n_fix += len(fixes(decoder.decode(text.split(" - ", 1)[1], 0.0)))
+    assert decoder.counters.rejected["empty"] >= 10
+    assert decoder.counters.accepted["RMC"] >= 10 and n_fix >= 10
