@@ -69,7 +69,8 @@ class ActuatorBusCodec:
                 "throttle_count": counts.throttle_count % COUNTER_MODULUS,
                 "steering_count": counts.steering_count % COUNTER_MODULUS,
                 "sequence": counts.sequence % 256,
-            }
+            },
+            strict=False,  # every value is reduced into its field's range above
         )
         return can.Message(arbitration_id=self.encoder_id, data=data, is_extended_id=False, timestamp=timestamp)
 

@@ -35,6 +35,7 @@ class SmoConfig:
     xy: SmoChannelParams = field(default_factory=SmoChannelParams)
     psi: SmoChannelParams = field(default_factory=SmoChannelParams)
     measurement_policy: MeasurementPolicy = "new"
+    nominal_model: Literal["zero", "coordinated_turn"] = "zero"
     substeps: int = field(default=1, metadata={"range": (1, 1000)})
     max_update_gap_s: float = field(default=0.5, metadata={"range": (0.01, 10.0)})
 

@@ -40,13 +40,15 @@ def _type_name(tp: Any) -> str:
     return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(tp, str(tp))
 
 
-def _convert(value: Any, tp: Any, where: str, source: str, meta: typing.Mapping[str, Any]) -> Any:
+def _convert(
+    value: Any, tp: Any, where: str, source: str, meta: typing.Mapping[str, Any], default: Any = None
+) -> Any:
     origin = get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         options = [a for a in get_args(tp) if a is not type(None)]
         if value is None:
             return None
-        return _convert(value, options[0], where, source, meta)
+        return _convert(value, options[0], where, source, meta, default)
     if origin is typing.Literal:
         allowed = get_args(tp)
         if value not in allowed:
@@ -64,7 +66,7 @@ def _convert(value: Any, tp: Any, where: str, source: str, meta: typing.Mapping[
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ConfigError(source, where, f"expected a table, got {value!r}")
-        return build(tp, value, source, where)  # type: ignore[arg-type]
+        return build(tp, value, source, where, default)  # type: ignore[arg-type]
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(source, where, f"expected a number, got {value!r}")
@@ -88,8 +90,12 @@ def _convert(value: Any, tp: Any, where: str, source: str, meta: typing.Mapping[
     return value
 
 
-def build(cls: type[T], data: dict[str, Any], source: str, where: str = "") -> T:
-    """Build dataclass ``cls`` from a mapping, strictly (unknown keys and wrong types are errors)."""
+def build(cls: type[T], data: dict[str, Any], source: str, where: str = "", defaults: Any = None) -> T:
+    """Build dataclass ``cls`` from a mapping, strictly (unknown keys and wrong types are errors).
+
+    Keys the mapping leaves out keep the values of ``defaults`` (an instance of ``cls``), else the
+    field's own default: a table that sets one key of a nested preset changes only that key.
+    """
     hints = get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     for key in data:
@@ -99,10 +105,21 @@ def build(cls: type[T], data: dict[str, Any], source: str, where: str = "") -> T
     kwargs: dict[str, Any] = {}
     for name, f in fields.items():
         path = f"{where}.{name}" if where else name
+        if defaults is not None:
+            default = getattr(defaults, name)
+        elif f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        else:
+            default = dataclasses.MISSING
         if name in data:
-            kwargs[name] = _convert(data[name], hints[name], path, source, f.metadata)
-        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            sub_default = default if dataclasses.is_dataclass(default) else None
+            kwargs[name] = _convert(data[name], hints[name], path, source, f.metadata, sub_default)
+        elif default is dataclasses.MISSING:
             raise ConfigError(source, path, "missing required key")
+        else:
+            kwargs[name] = default
     obj = cls(**kwargs)
     validate = getattr(obj, "validate", None)
     if callable(validate):

@@ -2,7 +2,9 @@
 
 Only the simulation harness uses this (the core never sees the truth).
 
-* Tracking metrics are taken while the chart is in Tracking: the cross-track
+* Tracking metrics are taken while the chart is in Tracking, on the route's legs
+  (from waypoint 0 on; the approach from where the initial-heading leg ended to
+  waypoint 0 is often a U-turn and is reported on its own): the cross-track
   error of the TRUE position from the active segment's line, the heading error
   of the TRUE heading from the psi_d the heading SMC tracks (the reference
   model's output), and the surge-speed error of the TRUE speed along the segment
@@ -51,6 +53,8 @@ class RunMetrics:
     estimated_leg_psi0: float | None = None
     waypoints_reached: int = 0
     approach_xte_max: float = 0.0
+    approach_hdg_sq: float = 0.0
+    n_approach: int = 0
 
     def update(self, core: Core, truth: Truth) -> None:
         out = core.state.output
@@ -68,6 +72,9 @@ class RunMetrics:
         # U-turn); the route's legs start at waypoint 0.  The approach is reported on its own.
         if state == "Tracking" and g is not None and out.psi_d is not None and not g.complete and g.segment == 0:
             self.approach_xte_max = max(self.approach_xte_max, abs(g.cross_track_m))
+            e = wrap_pi(truth.psi - out.psi_d)
+            self.approach_hdg_sq += e * e
+            self.n_approach += 1
         elif state == "Tracking" and g is not None and out.psi_d is not None and not g.complete:
             gs = core.supervisor._guidance
             assert gs is not None
@@ -80,7 +87,10 @@ class RunMetrics:
             self.hdg_sq += e * e
             e_los = wrap_pi(truth.psi - g.psi_d)
             self.los_sq += e_los * e_los
-            sp = truth.vx * tx + truth.vy * ty - g.surge_speed_d
+            if core.cfg.supervisor.surge_speed_source == "along_track":
+                sp = truth.vx * tx + truth.vy * ty - g.surge_speed_d
+            else:
+                sp = truth.vx * math.cos(truth.psi) + truth.vy * math.sin(truth.psi) - g.surge_speed_d
             self.speed_sq += sp * sp
             self.n_track += 1
         moving = state in ("InitialHeading", "Tracking", "Done")
@@ -118,6 +128,9 @@ class RunMetrics:
             "surge_speed_error_rms_mps": _rms(self.speed_sq, n),
             "samples": n,
             "approach_cross_track_max_m": round(self.approach_xte_max, 6),
+            "approach_heading_error_rms_deg": round(math.degrees(math.sqrt(self.approach_hdg_sq / self.n_approach)), 6)
+            if self.n_approach
+            else None,
         }
         observers = {}
         for name, e in self.observers.items():

@@ -30,6 +30,7 @@ from hil.sim.randomness import RandomSource
 from hil.sim.world import SimWorld, start_pose
 from observers.common import Measurement, ObserverEstimate
 from observers.heading_reference import HeadingReference
+from observers.nominal_models import NOMINAL_MODELS
 from observers.smo import SlidingModeObserver, SmoParams
 from supervisor.controllers import RateEstimator
 from supervisor.mission import LocalPath, Mission
@@ -47,6 +48,7 @@ def build_smo(cfg: Config) -> SlidingModeObserver:
             measurement_policy=c.measurement_policy,
             substeps=c.substeps,
             max_update_gap_s=c.max_update_gap_s,
+            nominal_model=NOMINAL_MODELS[c.nominal_model],
         )
     )
 
@@ -224,8 +226,8 @@ def build_sim_core(cfg: Config, mission: Mission, sea_state: int, seed: int) -> 
     path = mission.to_local(projection)
     rng = RandomSource(seed)
     channel = f"hil-sim-{next(_channel_ids)}"
-    sim_bus = open_can_bus("virtual", channel)
-    core_bus = open_can_bus("virtual", channel)
+    sim_bus = open_can_bus("memory", channel)
+    core_bus = open_can_bus("memory", channel)
     codec = ActuatorBusCodec(REPO_ROOT / "configs" / cfg.drivers.dbc)
     gps_link, gyro_link = MemoryByteLink(), MemoryByteLink()
     wp0 = (path.waypoints[0].x, path.waypoints[0].y)

@@ -23,6 +23,7 @@ more than the arithmetic.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from observers.common import Measurement, MeasurementPolicy, ObserverEstimate, sat, surface
@@ -57,6 +58,9 @@ class SmoParams:
     measurement_policy: MeasurementPolicy = "new"
     substeps: int = 1
     max_update_gap_s: float = 0.5
+    # A nominal model fhat(positions, rates) -> accelerations, replacing the channels' constant
+    # f_hat (Eq. 4-20's fhat_{o_j+3}); None keeps the constants (0 in Tables 4-2, 4-3).
+    nominal_model: Callable[[Sequence[float], Sequence[float]], Sequence[float]] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,11 +85,13 @@ def smo_step(state: SmoState, t: float, dt: float, meas: Measurement, params: Sm
     anchors = list(state.anchors)
     surfaces = [0.0] * len(positions)
     policy = params.measurement_policy
+    fhats = params.nominal_model(positions, rates) if params.nominal_model is not None else None
     for i, ch in enumerate(params.channels):
         angle = params.angle_channels[i]
         y, ty = meas.values[i], meas.times[i]
         fresh = ty > last_times[i]
-        k1, k2, phi, fhat = ch.k_position, ch.k_rate, ch.phi, ch.f_hat
+        k1, k2, phi = ch.k_position, ch.k_rate, ch.phi
+        fhat = fhats[i] if fhats is not None else ch.f_hat
         x, v = positions[i], rates[i]
         if policy == "new":
             x += v * dt

@@ -12,7 +12,8 @@ active segment xbar_dot and its desired profile (xbar_dot_d, xbar_ddot_d):
     k_1   = beta_1 (eta_s + F_s) + |beta_1 - 1| |fhat_s + 2 lambda_s x~_s' + lambda_s^2 x~_s - xbar_ddot_d|   (4-9a)
     u_1   = u_1eq - (k_1 / b_hat_1) sat(s_1 / Phi_1)                  (4-7 with sat)
 
-Heading SMC (Eqs. 4-5b, 4-6b, 4-7, 4-8b, 4-9b), heading error wrapped to (-pi, pi]:
+Heading SMC (Eqs. 4-5b, 4-6b, 4-7, 4-8b, 4-9b), heading error wrapped to (-pi, pi]
+(optionally with the integral surface and the nominal yaw model, see HeadingSmcParams):
     x~_h  = psi - psi_d                                              (4-5b)
     s_2   = x~_h' + lambda_h x~_h                                     (4-6b)
     u_2eq = [ -fhat_h + psi_ddot_d - lambda_h x~_h' ] / b_hat_2       (4-8b)
@@ -28,6 +29,9 @@ tracking SMCs ask for:
     u_eq  = [ -fhat + theta_ddot_d - lambda x~' ] / b_hat            (4-16, with the desired acceleration)
     k     = beta (eta + F) + |beta - 1| |fhat + lambda x~' - theta_ddot_d|   (4-18)
     u     = u_eq - (k / b_hat) sat(s / phi)                          (4-19)
+  and, by default, with the integral surface of Eq. 4-6a's form in place of 4-13
+  (see ``GenericSmcParams``): s = x~' + 2 lambda x~ + lambda^2 integral x~,
+  u_eq = [ -fhat + theta_ddot_d - 2 lambda x~' - lambda^2 x~ ] / b_hat.
 
 Every output saturates (the servo voltages at +-10 V, Sec. 4.1.2).  Where the
 tracking SMC's u is an actuator angle (the cascade), it also saturates at the
@@ -112,13 +116,31 @@ def surge_smc_step(
 
 @dataclass(frozen=True, slots=True)
 class HeadingSmcParams:
-    lambda_h: float = field(default=0.5, metadata={"range": (0.0, 100.0)})
+    """Heading SMC; u is the wheel angle (deg) in the cascade, volts in the direct structure.
+
+    b (rad/s^2 of yaw acceleration per unit of u) measured on the simulated hull, wheel deg ->
+    initial yaw acceleration: 0.0017 at 1.5 m/s, 0.0027 at 2 m/s, 0.0051 at 3 m/s.  The default
+    b_min, b_max put b_hat below that on purpose: 1/b_hat is the loop gain, and a higher one
+    was measured to track the turns better (scheduling b_hat with speed^2 was tried and did not).
+    """
+
+    lambda_h: float = field(default=0.3, metadata={"range": (0.0, 100.0)})
     eta: float = field(default=0.01, metadata={"range": (0.0, 100.0)})
-    model_error_bound: float = field(default=0.04, metadata={"range": (0.0, 100.0)})  # F_h
-    b_min: float = 0.0004
-    b_max: float = 0.0016
+    model_error_bound: float = field(default=0.03, metadata={"range": (0.0, 100.0)})  # F_h
+    b_min: float = 0.0008
+    b_max: float = 0.0033
     phi: float = field(default=0.1, metadata={"range": (1e-6, 100.0)})
     f_hat: float = 0.0
+    # Nominal yaw model on the reference: fhat_h = f_hat - psi_d' / T (first-order Nomoto, T the
+    # yaw time constant), so a steady turn gets its wheel angle from u_eq instead of from an error.
+    # 0 disables it (fhat_h = f_hat, as in the dissertation).
+    yaw_time_constant_s: float = field(default=1.5, metadata={"range": (0.0, 100.0)})
+    # Integral surface s_2 = x~_h' + 2 lambda x~_h + lambda^2 integral x~_h (Eq. 4-6a's form) instead of
+    # Eq. 4-6b: wind and current put a steady yaw moment on the boat, which Eq. 4-6b can only answer
+    # with a steady heading error.  The integral runs only while |x~_h| < integral_window_deg (not in
+    # the middle of a turn) and the output is not saturated.
+    integral_surface: bool = True
+    integral_window_deg: float = field(default=15.0, metadata={"range": (0.0, 180.0)})
     output_min: float = -10.0
     output_max: float = 10.0
 
@@ -126,30 +148,63 @@ class HeadingSmcParams:
         return _bounds_problem(self.b_min, self.b_max, self.output_min, self.output_max)
 
 
+@dataclass(frozen=True, slots=True)
+class HeadingSmcState:
+    error_integral: float = 0.0  # integral of x~_h (rad s), with integral_surface
+
+
 def heading_smc_step(
-    psi: float, psi_rate: float, psi_d: float, psi_rate_d: float, psi_accel_d: float, p: HeadingSmcParams
-) -> SmcOutput:
+    state: HeadingSmcState,
+    psi: float,
+    psi_rate: float,
+    psi_d: float,
+    psi_rate_d: float,
+    psi_accel_d: float,
+    p: HeadingSmcParams,
+    dt: float,
+) -> tuple[HeadingSmcState, SmcOutput]:
     b_hat, beta = nominal_gain(p.b_min, p.b_max)
     lam = p.lambda_h
     e = wrap_pi(psi - psi_d)  # x~_h, wrapped where it is compared
     ed = psi_rate - psi_rate_d
-    s = ed + lam * e
-    u_eq = (-p.f_hat + psi_accel_d - lam * ed) / b_hat
-    k = beta * (p.eta + p.model_error_bound) + abs(beta - 1.0) * abs(p.f_hat + lam * ed - psi_accel_d)
+    if p.integral_surface:
+        s = ed + 2.0 * lam * e + lam * lam * state.error_integral
+        shaped = 2.0 * lam * ed + lam * lam * e
+    else:
+        s = ed + lam * e
+        shaped = lam * ed
+    f_hat = p.f_hat - (psi_rate_d / p.yaw_time_constant_s if p.yaw_time_constant_s > 0.0 else 0.0)
+    u_eq = (-f_hat + psi_accel_d - shaped) / b_hat
+    k = beta * (p.eta + p.model_error_bound) + abs(beta - 1.0) * abs(f_hat + shaped - psi_accel_d)
     u_raw = u_eq - (k / b_hat) * sat(s / p.phi)
     u = min(p.output_max, max(p.output_min, u_raw))
-    return SmcOutput(u, u_eq, s, k, u != u_raw)
+    saturated = u != u_raw
+    new_state = state
+    if p.integral_surface and not saturated and abs(e) < math.radians(p.integral_window_deg):
+        new_state = HeadingSmcState(state.error_integral + e * dt)
+    return new_state, SmcOutput(u, u_eq, s, k, saturated)
 
 
 @dataclass(frozen=True, slots=True)
 class GenericSmcParams:
-    lambda_gen: float = field(default=8.0, metadata={"range": (0.0, 1000.0)})
-    eta: float = field(default=20.0, metadata={"range": (0.0, 1e6)})
-    model_error_bound: float = field(default=200.0, metadata={"range": (0.0, 1e6)})  # F_gen, deg/s^2
-    b_min: float = 100.0  # deg/s^2 per volt
-    b_max: float = 400.0
-    phi: float = field(default=20.0, metadata={"range": (1e-6, 1e6)})  # deg/s
+    """Generic SMC of one servo axis (angles in deg, rates in deg/s, b in deg/s^2 per volt).
+
+    ``integral_surface`` replaces Eq. 4-13's s = x~' + lambda x~ by the surge SMC's form
+    (d/dt + lambda)^2 integral x~ = x~' + 2 lambda x~ + lambda^2 integral x~ (Eq. 4-6a).  Measured
+    reason: with the encoder read at 100 Hz over CAN, the proportional gain that breaks the
+    gearhead's static friction (about 0.65 V) within 1 deg makes the velocity loop ring at ~10 Hz
+    (a +-10 V limit cycle); a gain low enough to be stable leaves a ~20 deg dead zone.  The
+    integral term removes the friction offset at a velocity-loop bandwidth the sampling allows.
+    """
+
+    lambda_gen: float = field(default=3.0, metadata={"range": (0.0, 1000.0)})
+    eta: float = field(default=10.0, metadata={"range": (0.0, 1e6)})
+    model_error_bound: float = field(default=300.0, metadata={"range": (0.0, 1e6)})  # F_gen, deg/s^2
+    b_min: float = 200.0  # deg/s^2 per volt
+    b_max: float = 600.0
+    phi: float = field(default=140.0, metadata={"range": (1e-6, 1e6)})  # deg/s
     f_hat: float = 0.0
+    integral_surface: bool = True
     output_min: float = -10.0
     output_max: float = 10.0
 
@@ -157,19 +212,41 @@ class GenericSmcParams:
         return _bounds_problem(self.b_min, self.b_max, self.output_min, self.output_max)
 
 
+@dataclass(frozen=True, slots=True)
+class GenericSmcState:
+    error_integral: float = 0.0  # integral of x~ (used with integral_surface)
+
+
 def generic_smc_step(
-    theta: float, theta_rate: float, theta_d: float, theta_rate_d: float, theta_accel_d: float, p: GenericSmcParams
-) -> SmcOutput:
+    state: GenericSmcState,
+    theta: float,
+    theta_rate: float,
+    theta_d: float,
+    theta_rate_d: float,
+    theta_accel_d: float,
+    p: GenericSmcParams,
+    dt: float,
+) -> tuple[GenericSmcState, SmcOutput]:
     b_hat, beta = nominal_gain(p.b_min, p.b_max)
     lam = p.lambda_gen
     e = theta - theta_d
     ed = theta_rate - theta_rate_d
-    s = ed + lam * e
-    u_eq = (-p.f_hat + theta_accel_d - lam * ed) / b_hat
-    k = beta * (p.eta + p.model_error_bound) + abs(beta - 1.0) * abs(p.f_hat + lam * ed - theta_accel_d)
+    if p.integral_surface:
+        ei = state.error_integral
+        s = ed + 2.0 * lam * e + lam * lam * ei
+        shaped = 2.0 * lam * ed + lam * lam * e  # s' - x~'' without the plant
+    else:
+        s = ed + lam * e
+        shaped = lam * ed
+    u_eq = (-p.f_hat + theta_accel_d - shaped) / b_hat
+    k = beta * (p.eta + p.model_error_bound) + abs(beta - 1.0) * abs(p.f_hat + shaped - theta_accel_d)
     u_raw = u_eq - (k / b_hat) * sat(s / p.phi)
     u = min(p.output_max, max(p.output_min, u_raw))
-    return SmcOutput(u, u_eq, s, k, u != u_raw)
+    saturated = u != u_raw
+    new_state = state
+    if p.integral_surface and not (saturated and (u_raw > p.output_max) == (e < 0.0)):
+        new_state = GenericSmcState(state.error_integral + e * dt)
+    return new_state, SmcOutput(u, u_eq, s, k, saturated)
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,14 +286,19 @@ class HeadingReferenceParams:
     damping_ratio: float = field(default=1.0, metadata={"range": (0.1, 5.0)})
     max_rate_deg_s: float = field(default=15.0, metadata={"range": (0.1, 360.0)})
     max_accel_deg_s2: float = field(default=10.0, metadata={"range": (0.1, 3600.0)})
+    # The boat cannot turn tighter than this at full lock (about 9 m on the simulated hull at any
+    # speed), so the reference never asks for a yaw rate above speed / radius.
+    min_turn_radius_m: float = field(default=10.0, metadata={"range": (0.0, 1000.0)})
 
 
 def heading_reference_step(
-    state: ProfileState, psi_target: float, p: HeadingReferenceParams, dt: float
+    state: ProfileState, psi_target: float, p: HeadingReferenceParams, dt: float, speed: float | None = None
 ) -> ProfileState:
     """psi_d, psi_d', psi_d'' smoothly following the guidance's heading (wrapped error)."""
     wn, zeta = p.natural_frequency, p.damping_ratio
     r_max, a_max = math.radians(p.max_rate_deg_s), math.radians(p.max_accel_deg_s2)
+    if speed is not None and p.min_turn_radius_m > 0.0:
+        r_max = min(r_max, max(abs(speed), 0.5) / p.min_turn_radius_m)
     err = wrap_pi(psi_target - state.position)
     acc = wn * wn * err - 2.0 * zeta * wn * state.velocity
     acc = max(-a_max, min(a_max, acc))

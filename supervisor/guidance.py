@@ -39,7 +39,9 @@ Sec. 4.1.3 (which track ``\\dot{\\bar x}_{i_d}`` and ``psi_d``, Eqs. 4-5a, 4-5b)
   follows; in the dissertation the initial-heading leg (Sec. 4.1.1) leaves
   the boat moving anyway.  ``V_cruise`` is the mission's cruise speed for
   the leg (QGC DO_CHANGE_SPEED / cruiseSpeed), else ``LosParams.v_cruise_mps``;
-  the maneuvering speed used on a leg is ``min(V_maneu, V_cruise)``.  After
+  the maneuvering speed used on a leg is ``min(V_maneu, V_cruise)``.  Mid-route
+the deceleration reaches V_maneu at the circle of acceptance (where the boat
+starts the turn), not at the waypoint itself.  After
   the last waypoint the deceleration branch continues past it, without the
   ``V_maneu`` floor, to rest ``V_maneu^2 / (2 d)`` metres beyond it, along the
   extended last segment, so the reference never jumps; the supervisor decides
@@ -146,9 +148,15 @@ def start_guidance(path: LocalPath, x: float, y: float, v_now: float) -> Guidanc
 
 def _speed_profile(
     xbar: float, length: float, v_start: float, v_cruise: float, v_maneu: float,
-    accel: float, decel: float, floor: bool,
+    accel: float, decel: float, floor: bool, short_m: float = 0.0,
 ) -> tuple[float, float]:
-    """Fig. 4-3: (v_d, a_d) at along-track ``xbar`` of a segment of ``length``."""
+    """Fig. 4-3: (v_d, a_d) at along-track ``xbar`` of a segment of ``length``.
+
+    Mid-route (``floor``) the deceleration reaches V_maneu ``short_m`` before the
+    waypoint, at the circle of acceptance where the turn begins, not at its centre.
+    """
+    if floor:
+        length -= short_m
     v = v_cruise
     a_d = 0.0
     v_acc = math.sqrt(v_start * v_start + 2.0 * accel * xbar) if xbar > 0.0 else v_start
@@ -218,7 +226,8 @@ def los_step(
                 complete = True
                 break
             carry, _ = _speed_profile(
-                xbar, length, v_start, v_cruise, v_maneu, params.accel_mps2, params.decel_mps2, True
+                xbar, length, v_start, v_cruise, v_maneu, params.accel_mps2, params.decel_mps2, True,
+                wp.acceptance_radius_m,
             )
             sx, sy = wp.x, wp.y
             seg += 1
@@ -233,7 +242,8 @@ def los_step(
     alpha = math.atan2(ty, tx)
     psi_d = wrap_pi(alpha + math.atan2(-e, delta))
     v_d, a_d = _speed_profile(
-        xbar, length, v_start, v_cruise, v_maneu, params.accel_mps2, params.decel_mps2, not complete
+        xbar, length, v_start, v_cruise, v_maneu, params.accel_mps2, params.decel_mps2,
+        not complete, wps[seg].acceptance_radius_m if seg != last else 0.0,
     )
     if seg != state.segment or complete != state.complete:
         state = GuidanceState(seg, sx, sy, v_start, complete)

@@ -35,8 +35,10 @@ from drivers.signals import ServoCommand, wrap_pi
 from supervisor.chart import Chart, StateSpec, TransitionRecord, TransitionSpec
 from supervisor.controllers import (
     GenericSmcParams,
+    GenericSmcState,
     HeadingReferenceParams,
     HeadingSmcParams,
+    HeadingSmcState,
     ProfileState,
     SurgeSmcParams,
     SurgeSmcState,
@@ -87,6 +89,11 @@ def _recovery_motion() -> AxisMotionParams:
 @dataclass(frozen=True, slots=True)
 class SupervisorParams:
     structure: Literal["cascade", "direct"] = "cascade"
+    # The speed the surge SMC controls in Tracking: "along_track" is the dissertation's xbar_dot (the
+    # velocity projected on the active segment, Sec. 4.1.2); it drops by cos(turn angle) the instant
+    # the segment switches, and the SMC then opens the throttle in the middle of the turn.
+    # "heading_axis" projects the velocity on the boat's heading instead (its surge speed over ground).
+    surge_speed_source: Literal["heading_axis", "along_track"] = "heading_axis"
     initial_heading_duration_s: float = field(default=10.0, metadata={"range": (2.0, 120.0)})
     initial_heading_speed_mps: float = field(default=2.5, metadata={"range": (0.3, 8.0)})
     initial_heading_accel_mps2: float = field(default=0.5, metadata={"range": (0.01, 5.0)})
@@ -131,6 +138,20 @@ TRANSITIONS: tuple[TransitionSpec, ...] = (
 
 def build_chart() -> Chart:
     return Chart(STATES, TRANSITIONS, initial="Operating")
+
+
+class _Axis:
+    """One servo axis under the generic SMC: its setpoint profile and its controller state."""
+
+    def __init__(self, smc: GenericSmcParams, motion: AxisMotionParams) -> None:
+        self.smc, self.motion = smc, motion
+        self.profile = ProfileState(0.0, 0.0, 0.0)
+        self.smc_state = GenericSmcState()
+
+    def restart(self, position: float, velocity: float) -> None:
+        """A new move starts from where the axis is; the integral of the old one is dropped."""
+        self.profile = ProfileState(position, velocity, 0.0)
+        self.smc_state = GenericSmcState()
 
 
 @dataclass(frozen=True, slots=True)
@@ -188,8 +209,12 @@ class Supervisor:
         self.failsafe_action = Action.NONE
         self._inputs: SupervisorInputs | None = None
         self._surge = SurgeSmcState()
-        self._throttle_profile = ProfileState(0.0, 0.0, 0.0)
-        self._steering_profile = ProfileState(0.0, 0.0, 0.0)
+        self._heading_smc = HeadingSmcState()
+        self._axes = {
+            "throttle": _Axis(params.throttle_smc, params.throttle_motion),
+            "steering": _Axis(params.steering_smc, params.steering_motion),
+        }
+        self._dt = 0.0
         self._psi_ref = ProfileState(0.0, 0.0, 0.0)
         self._guidance: GuidanceState | None = None
         self._guidance_out: GuidanceOutput | None = None
@@ -251,7 +276,7 @@ class Supervisor:
             i is not None
             and i.throttle_deg is not None
             and abs(i.throttle_deg) <= self.p.neutral_tolerance_deg
-            and abs(self._throttle_profile.position) < 1e-9
+            and abs(self._axes["throttle"].profile.position) < 1e-9
         )
 
     # ---------------------------------------------------------------- actions
@@ -260,8 +285,8 @@ class Supervisor:
 
     def action_arm(self, t: float) -> None:
         i = self._inputs
-        self._throttle_profile = ProfileState(i.throttle_deg if i and i.throttle_deg is not None else 0.0, 0.0, 0.0)
-        self._steering_profile = ProfileState(i.steering_deg if i and i.steering_deg is not None else 0.0, 0.0, 0.0)
+        self._axes["throttle"].restart(i.throttle_deg if i and i.throttle_deg is not None else 0.0, 0.0)
+        self._axes["steering"].restart(i.steering_deg if i and i.steering_deg is not None else 0.0, 0.0)
 
     def action_start_leg(self, t: float) -> None:
         self._leg = []
@@ -280,6 +305,7 @@ class Supervisor:
         self._guidance = start_guidance(self.path, i.position[0], i.position[1], v)
         psi = self._absolute_psi(i)
         self._psi_ref = ProfileState(psi if psi is not None else 0.0, i.psi_rate or 0.0, 0.0)
+        self._heading_smc = HeadingSmcState()
 
     def action_start_stopping(self, t: float) -> None:
         self._sync_throttle_profile()
@@ -290,11 +316,12 @@ class Supervisor:
     def _sync_throttle_profile(self) -> None:
         """Start the deceleration profile where the arm is; keep its motion only if it already heads to neutral."""
         i = self._inputs
-        theta = i.throttle_deg if i and i.throttle_deg is not None else self._throttle_profile.position
+        ax = self._axes["throttle"]
+        theta = i.throttle_deg if i and i.throttle_deg is not None else ax.profile.position
         rate = i.throttle_rate if i else 0.0
         limit = self.p.recovery_motion.max_rate_deg_s
         toward_neutral = rate * theta < 0.0
-        self._throttle_profile = ProfileState(theta, max(-limit, min(limit, rate)) if toward_neutral else 0.0, 0.0)
+        ax.restart(theta, max(-limit, min(limit, rate)) if toward_neutral else 0.0)
 
     def _absolute_psi(self, i: SupervisorInputs) -> float | None:
         """The observer's psi; on the tick the leg's fit completes, the runtime has not yet applied
@@ -324,6 +351,7 @@ class Supervisor:
     # ------------------------------------------------------------------ step
     def step(self, i: SupervisorInputs) -> SupervisorOutput:
         self._inputs = i
+        self._dt = i.dt
         t = i.t
         if "estop" in i.events:
             self.estop_latched = True
@@ -370,21 +398,17 @@ class Supervisor:
 
     # --------------------------------------------------------------- control
     def _axis_volts(self, axis: str, theta: float | None, rate: float, target: float, recovery: bool = False) -> float:
+        """Generic SMC (Eqs. 4-11..4-19) driving one servo along a rate-limited profile to ``target``."""
+        ax = self._axes[axis]
         if theta is None:
             return 0.0
-        if axis == "throttle":
-            motion = self.p.recovery_motion if recovery else self.p.throttle_motion
-            prof = rate_limited_profile(self._throttle_profile, target, motion.max_rate_deg_s, motion.max_accel_deg_s2, self._inputs.dt)  # type: ignore[union-attr]
-            self._throttle_profile = prof
-            smc = self.p.throttle_smc
-            self._outputs["throttle_sp"] = prof.position
-        else:
-            motion = self.p.steering_motion
-            prof = rate_limited_profile(self._steering_profile, target, motion.max_rate_deg_s, motion.max_accel_deg_s2, self._inputs.dt)  # type: ignore[union-attr]
-            self._steering_profile = prof
-            smc = self.p.steering_smc
-            self._outputs["steering_sp"] = prof.position
-        return generic_smc_step(theta, rate, prof.position, prof.velocity, prof.acceleration, smc).u
+        motion = self.p.recovery_motion if recovery else ax.motion
+        ax.profile = rate_limited_profile(ax.profile, target, motion.max_rate_deg_s, motion.max_accel_deg_s2, self._dt)
+        self._outputs[f"{axis}_sp"] = ax.profile.position
+        ax.smc_state, out = generic_smc_step(
+            ax.smc_state, theta, rate, ax.profile.position, ax.profile.velocity, ax.profile.acceleration, ax.smc, self._dt
+        )
+        return out.u
 
     def _control(self, state: str, i: SupervisorInputs) -> ServoCommand:
         if state in ("Idle", "Safe"):
@@ -425,12 +449,17 @@ class Supervisor:
         self._guidance_out = g
         if g.complete:
             self.mission_complete = True
-        speed = i.velocity[0] * g.tangent[0] + i.velocity[1] * g.tangent[1]
+        if self.p.surge_speed_source == "along_track":
+            speed = i.velocity[0] * g.tangent[0] + i.velocity[1] * g.tangent[1]
+        else:
+            speed = i.velocity[0] * math.cos(psi) + i.velocity[1] * math.sin(psi)
         throttle_cmd = self._surge_command(speed, g.surge_speed_d, g.surge_accel_d, i)
-        self._psi_ref = heading_reference_step(self._psi_ref, g.psi_d, self.p.heading_reference, i.dt)
+        self._psi_ref = heading_reference_step(self._psi_ref, g.psi_d, self.p.heading_reference, i.dt, speed)
         ref = self._psi_ref
         self._outputs["psi_d"] = ref.position
-        out = heading_smc_step(psi, i.psi_rate, ref.position, ref.velocity, ref.acceleration, self.p.heading)
+        self._heading_smc, out = heading_smc_step(
+            self._heading_smc, psi, i.psi_rate, ref.position, ref.velocity, ref.acceleration, self.p.heading, i.dt
+        )
         if self.p.structure == "direct":
             return ServoCommand(throttle_cmd, out.u)
         return ServoCommand(throttle_cmd, self._axis_volts("steering", i.steering_deg, i.steering_rate, out.u))

@@ -265,15 +265,17 @@ def test_speed_profile_accelerates_cruises_and_decelerates_along_a_segment() -> 
     assert at(0.0).surge_accel_d == pytest.approx(0.3)
     assert at(5.0).surge_speed_d == pytest.approx(math.sqrt(2 * 0.3 * 5))
     assert at(5.0).surge_accel_d == pytest.approx(0.3)
-    # cruise from 15 m (3^2 / 0.6) to 300 - (9 - 2.25) / 0.6 = 288.75 m
+    # cruise from 15 m (3^2 / 0.6) to (300 - 1) - (9 - 2.25) / 0.6 = 287.75 m: V_maneu is
+    # reached at the circle of acceptance (radius 1 m), where the turn starts
     assert at(16.0).surge_speed_d == pytest.approx(3.0)
     assert at(150.0).surge_speed_d == pytest.approx(3.0)
     assert at(150.0).surge_accel_d == 0.0
-    assert at(288.0).surge_speed_d == pytest.approx(3.0)
-    # deceleration branch: v = sqrt(V_m^2 + 2 d (L - xbar)), a_d = -d
-    assert at(295.0).surge_speed_d == pytest.approx(math.sqrt(1.5**2 + 2 * 0.3 * 5))
-    assert at(295.0).surge_accel_d == pytest.approx(-0.3)
-    assert at(298.9).surge_speed_d == pytest.approx(math.sqrt(1.5**2 + 2 * 0.3 * 1.1))
+    assert at(287.5).surge_speed_d == pytest.approx(3.0)
+    # deceleration branch: v = sqrt(V_m^2 + 2 d (L - R_accept - xbar)), a_d = -d
+    assert at(294.0).surge_speed_d == pytest.approx(math.sqrt(1.5**2 + 2 * 0.3 * 5))
+    assert at(294.0).surge_accel_d == pytest.approx(-0.3)
+    assert at(297.9).surge_speed_d == pytest.approx(math.sqrt(1.5**2 + 2 * 0.3 * 1.1))
+    assert at(298.95).surge_speed_d == pytest.approx(math.sqrt(1.5**2 + 2 * 0.3 * 0.05))
     xs = [float(x) for x in range(0, 299)]
     speeds = [at(x).surge_speed_d for x in xs]
     peak = speeds.index(max(speeds))
@@ -300,7 +302,7 @@ def test_short_segment_has_a_triangular_profile_below_cruise() -> None:
     assert state.segment == 1
     _, mid = los_step(state, path, 105.0, 0.0, params)
     assert mid.surge_speed_d < 3.0
-    v_peak = min(math.sqrt(state.v_start**2 + 2 * 0.3 * 5), math.sqrt(1.5**2 + 2 * 0.3 * 5))
+    v_peak = min(math.sqrt(state.v_start**2 + 2 * 0.3 * 5), math.sqrt(1.5**2 + 2 * 0.3 * (5 - 1)))
     assert mid.surge_speed_d == pytest.approx(v_peak)
 
 
@@ -318,9 +320,10 @@ def test_speed_carries_over_a_switch_without_dropping_below_the_entry_speed() ->
     assert before.segment == 0
     state, after = los_step(state, path, 190.5, 0.0, params)
     assert after.waypoint_reached == 0
-    # the new segment starts at the speed the old one asked for at the switch, not at V_maneu
-    assert after.surge_speed_d == pytest.approx(math.sqrt(1.5**2 + 2 * 0.3 * 9.5))
-    assert before.surge_speed_d - 0.1 < after.surge_speed_d < before.surge_speed_d
+    # the old segment slowed to V_maneu at the circle of acceptance; the new one starts there
+    assert before.surge_speed_d == pytest.approx(math.sqrt(1.5**2 + 2 * 0.3 * 0.1))
+    assert after.surge_speed_d == pytest.approx(1.5)
+    assert before.surge_speed_d - 0.1 < after.surge_speed_d <= before.surge_speed_d
     assert state.v_start == pytest.approx(after.surge_speed_d)
 
 

@@ -57,7 +57,10 @@ class SimParams:
     gyro: GyroSimParams = field(default_factory=GyroSimParams)
     encoder_node: EncoderNodeParams = field(default_factory=EncoderNodeParams)
     dac_node: DacNodeParams = field(default_factory=DacNodeParams)
-    start_heading_deg: float | None = None  # psi at start (deg, CCW from east); None: drawn from the seed
+    # psi at start (deg, CCW from east).  None: the operator has pointed the boat roughly at waypoint 0,
+    # within +-start_heading_spread_deg, drawn from the seed.
+    start_heading_deg: float | None = None
+    start_heading_spread_deg: float = field(default=45.0, metadata={"range": (0.0, 180.0)})
     start_offset_m: float = field(default=40.0, metadata={"range": (0.0, 10000.0)})  # from wp 0 when no home
 
 
@@ -116,25 +119,32 @@ class SimWorld:
         self.dac.poll(self.t)
         hull, env = self.hull, self.env
         gps, gyro, enc = self.gps, self.gyro, self.encoders
-        while self.t + 0.5 * dt < t_end:
-            t = self.t
-            tv, sv = self.dac.outputs(t)
-            self._volts = (tv, sv)
-            self.throttle.step(dt, tv)
-            self.steering.step(dt, sv)
-            thrust = self.outboard.step(dt, self.throttle.angle_deg)
-            steer = self.outboard.steer_rad(self.steering.angle_deg)
-            current = env.step_current(dt)
+        throttle, steering, outboard = self.throttle, self.steering, self.outboard
+        # Current, wind and wave forces change over seconds (gusts tau ~5 s, wave periods >= 1.5 s):
+        # they are evaluated once per call (one control tick) and held over the physics sub-steps.
+        span = t_end - self.t
+        if span > 0.5 * dt:
+            current = env.step_current(span)
             st = hull.state
-            tau = env.forces(dt, st.psi, st.u, st.v)
+            tau = env.forces(span, st.psi, st.u, st.v)
+        else:
+            current, tau = env.current_xy, (0.0, 0.0, 0.0)
+        while self.t + 0.5 * dt < t_end:
+            tv, sv = self.dac.outputs(self.t)
+            self._volts = (tv, sv)
+            throttle.step(dt, tv)
+            steering.step(dt, sv)
+            thrust = outboard.step(dt, throttle.angle_deg)
+            steer = outboard.steer_rad(steering.angle_deg)
             hull.step(dt, thrust, steer, tau, current)
-            self.t = t + dt
+            self.t += dt
             ts = self.t
             if ts >= enc.next_t - 1e-9:
-                enc.sample(ts, self.throttle.angle_deg, self.steering.angle_deg)
+                enc.sample(ts, throttle.angle_deg, steering.angle_deg)
             if ts >= gyro.next_t - 1e-9:
                 gyro.sample(ts, hull.state.r)
             if ts >= gps.next_t - 1e-9:
+                st = hull.state
                 vx, vy = hull.ground_velocity(current)
                 gps.sample(ts, st.x, st.y, vx, vy, st.psi)
 
@@ -162,8 +172,14 @@ def start_pose(
     params: SimParams, wp0: tuple[float, float], home: tuple[float, float] | None, rng: RandomSource
 ) -> tuple[tuple[float, float], float]:
     """Start position (home, or ``start_offset_m`` from waypoint 0) and heading (given or from the seed)."""
-    psi = math.radians(params.start_heading_deg) if params.start_heading_deg is not None else rng.uniform(-math.pi, math.pi)
     if home is not None:
-        return home, psi
-    ang = rng.uniform(-math.pi, math.pi)
-    return (wp0[0] + params.start_offset_m * math.cos(ang), wp0[1] + params.start_offset_m * math.sin(ang)), psi
+        start = home
+    else:
+        ang = rng.uniform(-math.pi, math.pi)
+        start = (wp0[0] + params.start_offset_m * math.cos(ang), wp0[1] + params.start_offset_m * math.sin(ang))
+    spread = math.radians(params.start_heading_spread_deg)
+    jitter = rng.uniform(-spread, spread)
+    if params.start_heading_deg is not None:
+        return start, math.radians(params.start_heading_deg)
+    toward = math.atan2(wp0[1] - start[1], wp0[0] - start[0]) if start != wp0 else 0.0
+    return start, math.atan2(math.sin(toward + jitter), math.cos(toward + jitter))
