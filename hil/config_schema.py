@@ -30,19 +30,39 @@ class LoopParams:
     overrun_warn_s: float = field(default=0.005, metadata={"range": (0.0, 1.0)})
 
 
+def _smo_xy_tuned() -> SmoChannelParams:
+    """X, Y: K_1 = 1.4 m/s, K_4 = 2.0 m/s^2; inside the boundary layer w_n = 2 rad/s, zeta = 0.7."""
+    return SmoChannelParams(eta=0.01, rate_error_upper_bound=1.39, rate_error_desired=0.7, model_error_bound=1.0, phi=0.5)
+
+
+def _smo_psi_tuned() -> SmoChannelParams:
+    """psi from the integrated gyro at 100 Hz: w_n = 10 rad/s inside the boundary layer."""
+    return SmoChannelParams(eta=0.01, rate_error_upper_bound=0.5, rate_error_desired=0.05, model_error_bound=0.5, phi=0.05)
+
+
 @dataclass(frozen=True, slots=True)
 class SmoConfig:
-    xy: SmoChannelParams = field(default_factory=SmoChannelParams)
-    psi: SmoChannelParams = field(default_factory=SmoChannelParams)
+    """The SMO preset; the defaults are the tuned preset (Table 4-3 is configs/observers/smo_table_4_3.toml)."""
+
+    xy: SmoChannelParams = field(default_factory=_smo_xy_tuned)
+    psi: SmoChannelParams = field(default_factory=_smo_psi_tuned)
     measurement_policy: MeasurementPolicy = "new"
-    nominal_model: Literal["zero", "coordinated_turn"] = "zero"
+    nominal_model: Literal["zero", "coordinated_turn"] = "coordinated_turn"
     substeps: int = field(default=1, metadata={"range": (1, 1000)})
     max_update_gap_s: float = field(default=0.5, metadata={"range": (0.01, 10.0)})
+
+
+def table_4_3_channel() -> SmoChannelParams:
+    """Table 4-3 of the dissertation (SMO): eta 0.01, |x~|_ub 0.1, |x~|_desired 0.001, F 0.3, phi 0.001."""
+    return SmoChannelParams(eta=0.01, rate_error_upper_bound=0.1, rate_error_desired=0.001, model_error_bound=0.3, phi=0.001)
 
 
 @dataclass(frozen=True, slots=True)
 class ObserversConfig:
     feed_controllers: Literal["smo"] = "smo"
+    # Also run the SMO with Table 4-3's values on the same measurements (reported as smo_table_4_3,
+    # never feeding the controllers), with the configured measurement policy and fhat = 0.
+    table_4_3_alongside: bool = True
     smo: SmoConfig = field(default_factory=SmoConfig)
     heading: HeadingAidingParams = field(default_factory=HeadingAidingParams)
 

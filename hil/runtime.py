@@ -25,7 +25,7 @@ from drivers.gps import GpsDriver
 from drivers.gyro import GyroBiasEstimator, GyroDriver, MavlinkGyroCodec
 from drivers.signals import GpsFix, GpsHeading, GpsVelocity, ServoCommand
 from drivers.transports import MemoryByteLink, open_can_bus
-from hil.config_schema import REPO_ROOT, Config
+from hil.config_schema import REPO_ROOT, Config, table_4_3_channel
 from hil.sim.randomness import RandomSource
 from hil.sim.world import SimWorld, start_pose
 from observers.common import Measurement, ObserverEstimate
@@ -39,16 +39,18 @@ from supervisor.supervisor import Fix, Supervisor, SupervisorInputs, SupervisorO
 NEG_INF = float("-inf")
 
 
-def build_smo(cfg: Config) -> SlidingModeObserver:
+def build_smo(cfg: Config, table_4_3: bool = False) -> SlidingModeObserver:
+    """The configured SMO, or (``table_4_3``) the same with Table 4-3's gains and fhat = 0."""
     c = cfg.observers.smo
+    xy, psi = (table_4_3_channel(), table_4_3_channel()) if table_4_3 else (c.xy, c.psi)
     return SlidingModeObserver(
         SmoParams(
-            channels=(c.xy, c.xy, c.psi),
+            channels=(xy, xy, psi),
             angle_channels=(False, False, True),
             measurement_policy=c.measurement_policy,
             substeps=c.substeps,
             max_update_gap_s=c.max_update_gap_s,
-            nominal_model=NOMINAL_MODELS[c.nominal_model],
+            nominal_model=None if table_4_3 else NOMINAL_MODELS[c.nominal_model],
         )
     )
 
@@ -81,6 +83,8 @@ class Core:
         self.cfg = cfg
         self.gps, self.gyro, self.encoders, self.servo = gps, gyro, encoders, servo
         self.observers: dict[str, SlidingModeObserver] = {"smo": build_smo(cfg)}
+        if cfg.observers.table_4_3_alongside:
+            self.observers["smo_table_4_3"] = build_smo(cfg, table_4_3=True)
         self.feed = cfg.observers.feed_controllers
         self.supervisor = Supervisor(cfg.supervisor, path)
         self.heading = HeadingReference(cfg.observers.heading, nominal_period_s=1.0 / cfg.sim.gyro.rate_hz)

@@ -44,7 +44,7 @@ from drivers.signals import GpsHeading, GpsVelocity, GyroSample, compass_deg_to_
 @dataclass(frozen=True, slots=True)
 class HeadingAidingParams:
     aiding: Literal["none", "hdt", "cog", "auto"] = "auto"  # auto: HDT when fresh, else COG
-    hdt_bandwidth_rad_s: float = field(default=0.1, metadata={"range": (1e-4, 10.0)})
+    hdt_bandwidth_rad_s: float = field(default=0.4, metadata={"range": (1e-4, 10.0)})
     cog_bandwidth_rad_s: float = field(default=0.02, metadata={"range": (1e-4, 10.0)})
     damping_ratio: float = field(default=0.8, metadata={"range": (0.1, 5.0)})
     hdt_stale_s: float = field(default=1.0, metadata={"range": (0.05, 60.0)})

@@ -80,6 +80,10 @@ class SurgeSmcParams:
     b_max: float = 0.09
     phi: float = field(default=1.0, metadata={"range": (1e-6, 100.0)})
     f_hat: float = 0.0
+    # Nominal drag: fhat_s = f_hat - c xbar_dot |xbar_dot| (quadratic hull resistance over mass, 1/m),
+    # so the throttle that holds a speed comes from u_eq rather than from the integrators alone.
+    # 0 gives fhat_s = f_hat, as in the dissertation.
+    drag_coefficient_per_m: float = field(default=0.05, metadata={"range": (0.0, 10.0)})
     output_offset: float = 0.0  # added to u (e.g. the throttle dead band in the cascade)
     output_min: float = -10.0
     output_max: float = 10.0
@@ -102,8 +106,9 @@ def surge_smc_step(
     e = speed - speed_d  # x~_s'
     x_s, x_s_int = state.x_s, state.x_s_int
     s = e + 2.0 * lam * x_s + lam * lam * x_s_int
-    u_eq = (-p.f_hat + accel_d - 2.0 * lam * e - lam * lam * x_s) / b_hat
-    k = beta * (p.eta + p.model_error_bound) + abs(beta - 1.0) * abs(p.f_hat + 2.0 * lam * e + lam * lam * x_s - accel_d)
+    f_hat = p.f_hat - p.drag_coefficient_per_m * speed * abs(speed)
+    u_eq = (-f_hat + accel_d - 2.0 * lam * e - lam * lam * x_s) / b_hat
+    k = beta * (p.eta + p.model_error_bound) + abs(beta - 1.0) * abs(f_hat + 2.0 * lam * e + lam * lam * x_s - accel_d)
     u_raw = u_eq - (k / b_hat) * sat(s / p.phi) + p.output_offset
     u = min(p.output_max, max(p.output_min, u_raw))
     saturated = u != u_raw

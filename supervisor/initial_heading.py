@@ -12,7 +12,8 @@ which treats x and y alike and is exact for every heading.  The sense along the
 line comes from the displacement over time (the line has no arrow of its own).
 
 Quality gate (from the config): enough fixes, a minimum distance run along the
-line, and a maximum RMS of the perpendicular residuals.
+line, and a maximum RMS of the perpendicular residuals.  Fixes taken below a
+minimum speed (the start of the leg, still accelerating) are not used.
 """
 
 from __future__ import annotations
@@ -26,6 +27,9 @@ class HeadingFitGate:
     min_fixes: int = field(default=20, metadata={"range": (2, 100000)})
     min_distance_m: float = field(default=10.0, metadata={"range": (0.0, 10000.0)})
     max_residual_rms_m: float = field(default=1.5, metadata={"range": (0.0, 1000.0)})
+    # Fixes taken while the boat is still slower than this are left out of the fit: at a crawl the
+    # current's drift, not the heading, sets the course over ground.
+    min_speed_mps: float = field(default=1.5, metadata={"range": (0.0, 20.0)})
 
 
 @dataclass(frozen=True, slots=True)

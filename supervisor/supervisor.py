@@ -12,7 +12,8 @@ What each state commands (Sec. 4.1, 4.1.4):
 * Armed: both axes held at neutral/centre by the generic SMC; the gyro bias is
   measured at rest.
 * InitialHeading: the surge SMC tracks a speed ramp to the leg's cruise speed
-  while the wheel is held centred; the fixes are recorded and fitted
+  while the heading SMC holds the gyro's relative heading (the boat runs
+  straight along its initial orientation); the fixes are recorded and fitted
   (``supervisor.initial_heading``) when the leg's time is up.
 * Tracking: LOS guidance (``supervisor.guidance``) -> a heading reference model
   -> heading SMC, and the speed profile -> surge SMC, on observer estimates.
@@ -95,7 +96,7 @@ class SupervisorParams:
     # "heading_axis" projects the velocity on the boat's heading instead (its surge speed over ground).
     surge_speed_source: Literal["heading_axis", "along_track"] = "heading_axis"
     initial_heading_duration_s: float = field(default=10.0, metadata={"range": (2.0, 120.0)})
-    initial_heading_speed_mps: float = field(default=2.5, metadata={"range": (0.3, 8.0)})
+    initial_heading_speed_mps: float = field(default=3.0, metadata={"range": (0.3, 8.0)})
     initial_heading_accel_mps2: float = field(default=0.5, metadata={"range": (0.01, 5.0)})
     heading_fit_gate: HeadingFitGate = field(default_factory=HeadingFitGate)
     neutral_tolerance_deg: float = field(default=1.0, metadata={"range": (0.01, 20.0)})
@@ -289,6 +290,7 @@ class Supervisor:
         self._axes["steering"].restart(i.steering_deg if i and i.steering_deg is not None else 0.0, 0.0)
 
     def action_start_leg(self, t: float) -> None:
+        self._heading_smc = HeadingSmcState()
         self._leg = []
         self._fit = None
         self._fit_reported = False
@@ -369,8 +371,10 @@ class Supervisor:
         )
         self.failsafe_action = action if self.chart.in_state("Operating") else Action.NONE
         if self.chart.active == "InitialHeading":
-            for fix in i.new_fixes:
-                self._leg.append((fix.t, fix.x, fix.y, i.psi_rel))
+            speed = math.hypot(*i.velocity) if i.velocity else 0.0
+            if speed >= self.p.heading_fit_gate.min_speed_mps:
+                for fix in i.new_fixes:
+                    self._leg.append((fix.t, fix.x, fix.y, i.psi_rel))
         record = self.chart.step(t, i.events, self)
         self._outputs = {}
         self._guidance_out = None
@@ -427,7 +431,13 @@ class Supervisor:
             accel_d = self.p.initial_heading_accel_mps2 if self._leg_speed_d < self.p.initial_heading_speed_mps else 0.0
             speed = math.hypot(*i.velocity) if i.velocity else 0.0
             throttle_cmd = self._surge_command(speed, self._leg_speed_d, accel_d, i)
-            return ServoCommand(throttle_cmd, self._axis_volts("steering", i.steering_deg, i.steering_rate, 0.0))
+            # "Forcing the boat to move along the direction of its initial orientation" (Sec. 4.1.1):
+            # hold the gyro's relative heading at 0; the absolute heading is not known yet.
+            self._heading_smc, hold = heading_smc_step(
+                self._heading_smc, i.psi_rel, i.psi_rate or 0.0, 0.0, 0.0, 0.0, self.p.heading, i.dt
+            )
+            wheel = self._axis_volts("steering", i.steering_deg, i.steering_rate, hold.u)
+            return ServoCommand(throttle_cmd, wheel)
         if state == "Tracking":
             return self._track(i)
         return ServoCommand.zero()

@@ -60,7 +60,7 @@ class SimParams:
     # psi at start (deg, CCW from east).  None: the operator has pointed the boat roughly at waypoint 0,
     # within +-start_heading_spread_deg, drawn from the seed.
     start_heading_deg: float | None = None
-    start_heading_spread_deg: float = field(default=45.0, metadata={"range": (0.0, 180.0)})
+    start_heading_spread_deg: float = field(default=20.0, metadata={"range": (0.0, 180.0)})
     start_offset_m: float = field(default=40.0, metadata={"range": (0.0, 10000.0)})  # from wp 0 when no home
 
 

@@ -1,0 +1,31 @@
+# The two commands of the README: `make run` (the main job) and `make test` (the suite).
+# Both install what they need first, into .venv, from the project's own files.
+
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: install run test sim bench clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	@touch $(STAMP)
+
+# The main job: the simulated boat (headless until the terminal UI lands).
+run: $(STAMP)
+	$(BIN)/hil sim --headless
+
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+# Long sweep: the default mission over sea states 0-3 and seeds 1-5 (README, "Numbers").
+bench: $(STAMP)
+	$(BIN)/python -m hil.bench_missions --seeds 1 2 3 4 5 --sea-states 0 1 2 3
+
+clean:
+	rm -rf $(VENV) *.egg-info .pytest_cache

@@ -1,0 +1,76 @@
+"""Sweep the default mission over sea states and seeds and print the table the README quotes.
+
+    python -m hil.bench_missions [--seeds 1 2 3 4 5] [--sea-states 0 1 2 3] [--config FILE]
+                                 [--mission FILE] [--json FILE] [--jobs N]
+
+Each run is the same headless simulation as ``hil sim --headless``.  With
+``--jobs 1`` (the default) the runs are sequential so the realtime factors and
+tick costs are not disturbed by each other.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from hil.config_schema import DEFAULT_MISSION, load_config
+from hil.simulate import run_headless
+from supervisor.mission import load_plan
+
+
+def _one(args: tuple[str | None, str, int, int]) -> dict[str, object]:
+    config, mission, seed, sea = args
+    cfg = load_config(config)
+    return run_headless(cfg, load_plan(mission), seed=seed, sea_state=sea, duration_s=cfg.scenario.duration_s)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m hil.bench_missions", description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
+    ap.add_argument("--sea-states", type=int, nargs="+", default=[0, 1, 2, 3])
+    ap.add_argument("--config", default=None)
+    ap.add_argument("--mission", default=str(DEFAULT_MISSION))
+    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--jobs", type=int, default=1)
+    a = ap.parse_args(argv)
+    jobs = [(a.config, a.mission, seed, sea) for sea in a.sea_states for seed in a.seeds]
+    if a.jobs > 1:
+        with ProcessPoolExecutor(a.jobs) as pool:
+            results = list(pool.map(_one, jobs))
+    else:
+        results = [_one(j) for j in jobs]
+    header = (
+        f"{'sea':>3} {'seed':>4} {'done':>5} {'xte rms':>8} {'xte max':>8} {'hdg rms':>8} {'spd rms':>8} "
+        f"{'init hdg':>8} {'smo vel':>8} {'x rt':>6} {'tick med':>8} {'tick p99':>8}"
+    )
+    print(header)
+    for r in results:
+        tr, ih, lp = r["tracking"], r["initial_heading"], r["loop"]  # type: ignore[index]
+        smo = r["observers"]["smo"]  # type: ignore[index]
+        print(
+            f"{r['sea_state']:>3} {r['seed']:>4} {str(r['mission_complete']):>5} "
+            f"{tr['cross_track_rms_m']:>8.2f} {tr['cross_track_max_m']:>8.2f} {tr['heading_error_rms_deg']:>8.2f} "
+            f"{tr['surge_speed_error_rms_mps']:>8.3f} {ih['error_deg']:>8.2f} {smo['velocity_rmse_mps']:>8.3f} "
+            f"{r['realtime_factor']:>6.1f} {lp['tick_us_median']:>8.1f} {lp['tick_us_p99']:>8.1f}"
+        )
+    for sea in a.sea_states:
+        rs = [r for r in results if r["sea_state"] == sea]
+        worst = lambda key: max(r["tracking"][key] for r in rs)  # type: ignore[index]  # noqa: E731
+        print(
+            f"sea state {sea}: complete {sum(bool(r['mission_complete']) for r in rs)}/{len(rs)}, "
+            f"worst xte rms {worst('cross_track_rms_m'):.2f} m, worst heading rms {worst('heading_error_rms_deg'):.2f} deg, "
+            f"worst |initial heading error| {max(abs(r['initial_heading']['error_deg']) for r in rs):.2f} deg, "  # type: ignore[index]
+            f"worst smo velocity rmse {max(r['observers']['smo']['velocity_rmse_mps'] for r in rs):.3f} m/s"  # type: ignore[index]
+        )
+    rts = [float(r["realtime_factor"]) for r in results]  # type: ignore[arg-type]
+    print(f"realtime factor: median {statistics.median(rts):.1f}x, min {min(rts):.1f}x")
+    if a.json is not None:
+        a.json.write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
+    return 0 if all(r["mission_complete"] for r in results) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
