@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from pathlib import Path
 
@@ -91,8 +92,13 @@ def _print_brief(s: dict) -> None:
     print("\n".join(lines))
 
 
+def _sigterm(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt  # unwinds through the loop's finally: actuators to 0 V, ports closed
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    signal.signal(signal.SIGTERM, _sigterm)
     try:
         if args.command == "sim":
             return _run_sim(args)

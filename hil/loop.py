@@ -17,6 +17,11 @@ How the loop waits is a ``Clock`` policy:
 Hooks run before ``read`` (the simulated world advances its physics there).
 The loop measures each cycle's cost (read + update + write, not the hooks) with
 ``perf_counter_ns``.
+
+An exception escaping a cycle does not end the loop: the cycle's ``fault``
+makes the actuators safe and records it, and the loop goes on ticking (so the
+DAC heartbeat and the recorder keep running) unless ``max_consecutive_faults``
+cycles in a row have failed, when it re-raises.
 """
 
 from __future__ import annotations
@@ -33,6 +38,10 @@ class Cycle(Protocol):
     def update(self, t: float, period: float) -> None: ...
 
     def write(self, t: float, period: float) -> None: ...
+
+    def fault(self, t: float, exc: BaseException) -> None:
+        """An exception escaped read/update/write: make the actuators safe and record it."""
+        ...
 
 
 class Clock(Protocol):
@@ -87,11 +96,13 @@ class LoopStats:
 class Loop:
     """Runs ``cycle`` at ``rate_hz`` until ``should_stop(t)`` or ``max_ticks``."""
 
-    def __init__(self, rate_hz: float, clock: Clock, cycle: Cycle) -> None:
+    def __init__(self, rate_hz: float, clock: Clock, cycle: Cycle, max_consecutive_faults: int = 100) -> None:
         self.period = 1.0 / rate_hz
         self.clock = clock
         self.cycle = cycle
         self.before_read: list[Callable[[float], None]] = []
+        self.max_consecutive_faults = max_consecutive_faults
+        self.faults = 0
 
     def run(self, should_stop: Callable[[float], bool], max_ticks: int) -> LoopStats:
         cost = array("d")
@@ -102,6 +113,7 @@ class Loop:
         clock.start()
         last_t = 0.0
         k = 0
+        consecutive = 0
         while k < max_ticks:
             scheduled = k * self.period
             t = clock.wait_until(scheduled)
@@ -111,9 +123,17 @@ class Loop:
             for hook in hooks:
                 hook(scheduled)
             c0 = perf()
-            cycle.read(t, period)
-            cycle.update(t, period)
-            cycle.write(t, period)
+            try:
+                cycle.read(t, period)
+                cycle.update(t, period)
+                cycle.write(t, period)
+                consecutive = 0
+            except Exception as exc:  # a bug, not bad input: the drivers reject bad input themselves
+                self.faults += 1
+                consecutive += 1
+                cycle.fault(t, exc)
+                if consecutive >= self.max_consecutive_faults:
+                    raise
             cost.append((perf() - c0) * 1e-3)
             last_t = t
             k += 1

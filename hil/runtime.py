@@ -95,6 +95,7 @@ class Core:
         self.rest_turn_rate: float | None = None
         self.transitions: list[dict[str, object]] = []
         self.failsafe_events: list[dict[str, object]] = []
+        self.faults: list[dict[str, object]] = []
         self._pending_events: list[str] = []
         self._gps_samples: list[object] = []
         self._gyro_samples: list[object] = []
@@ -198,6 +199,16 @@ class Core:
 
     def write(self, t: float, period: float) -> None:
         self.servo.write(t, self.state.command)
+
+    def fault(self, t: float, exc: BaseException) -> None:
+        """An exception escaped the cycle: 0 V on both servos now, and record what happened."""
+        self.state.command = ServoCommand.zero()
+        self.faults.append({"t": round(t, 6), "error": f"{type(exc).__name__}: {exc}"})
+        self.post_event("fault")  # the supervisor latches Recovery (throttle back to neutral) if it still runs
+        try:
+            self.servo.safe(t)
+        except Exception as send_exc:  # the bus itself is failing; the DAC watchdog zeroes the outputs
+            self.faults.append({"t": round(t, 6), "error": f"safe command not sent: {send_exc}"})
 
     def close(self) -> None:
         """Actuators safe first, then the ports."""

@@ -98,6 +98,8 @@ def run_headless(
         "realtime_factor": round(sim_time / wall, 2) if wall > 0 else None,
         "events": core.transitions,
         "failsafes": core.failsafe_events,
+        "faults": core.faults[:100],
+        "fault_count": len(core.faults),
         "seed": seed,
         "sea_state": sea_state,
         "sensors": {

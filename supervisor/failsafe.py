@@ -63,6 +63,7 @@ class FailsafeInputs:
     gyro_age_s: float
     encoder_age_s: float
     armed: bool  # the rules on sensors apply once the boat is armed
+    software_fault: bool = False  # an exception escaped the control cycle
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,6 +82,7 @@ def _outside(value: float | None, lo: float, hi: float) -> bool:
 
 RULES: tuple[Rule, ...] = (
     Rule("estop", Action.RECOVERY, lambda i, p: i.estop, doc="operator e-stop (UI key, hardware line, remote)"),
+    Rule("software_fault", Action.RECOVERY, lambda i, p: i.software_fault, doc="an exception in the control cycle"),
     Rule(
         "throttle_envelope",
         Action.RECOVERY,

@@ -226,6 +226,7 @@ class Supervisor:
         self._psi_offset: float | None = None
         self.mission_complete = False
         self.estop_latched = False
+        self.fault_latched = False
         self.refused: tuple[str, ...] = ()
         self._command = ServoCommand.zero()
         self._outputs: dict[str, float | None] = {}
@@ -357,8 +358,11 @@ class Supervisor:
         t = i.t
         if "estop" in i.events:
             self.estop_latched = True
+        if "fault" in i.events:
+            self.fault_latched = True
         if "reset" in i.events and self.chart.in_state("Safe"):
             self.estop_latched = False
+            self.fault_latched = False
             self.failsafes.reset()
         if not self._started:
             self.chart.start(t, self)
@@ -366,7 +370,15 @@ class Supervisor:
         armed = not (self.chart.in_state("Idle") or self.chart.in_state("Safe") or self.chart.in_state("Recovery"))
         action, fs_events = self.failsafes.update(
             FailsafeInputs(
-                t, self.estop_latched, i.throttle_deg, i.steering_deg, i.gps_age_s, i.gyro_age_s, i.encoder_age_s, armed
+                t,
+                self.estop_latched,
+                i.throttle_deg,
+                i.steering_deg,
+                i.gps_age_s,
+                i.gyro_age_s,
+                i.encoder_age_s,
+                armed,
+                self.fault_latched,
             )
         )
         self.failsafe_action = action if self.chart.in_state("Operating") else Action.NONE

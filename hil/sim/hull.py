@@ -115,6 +115,11 @@ class Hull:
         self._xu = p.surge_linear_damping
         self._xuu = max(0.0, (p.max_thrust_n - self._xu * p.top_speed_mps) / p.top_speed_mps**2)
         self._mass = m
+        mi = self._minv
+        self._k = (
+            self._xu, self._xuu, m, self._yvv, self._nrr, p.thruster_x_m, p.min_damping_speed_mps,
+            *self._n_per_speed, mi[0][0], mi[1][1], mi[1][2], mi[2][1], mi[2][2],
+        )
 
     def surge_drag(self, u: float) -> float:
         """Surge damping force at surge speed u (N), positive opposing forward motion."""
@@ -131,27 +136,26 @@ class Hull:
         """Advance by dt with the given thrust, steering angle, environmental forces and current."""
         st = self.state
         u, v, r = st.u, st.v, st.r
-        sd, cd = math.sin(steer_rad), math.cos(steer_rad)
-        fx = thrust_n * cd + tau_env[0] - self.surge_drag(u) + self._mass * v * r
-        fy_thrust = -thrust_n * sd
-        fy = fy_thrust + tau_env[1] - self._yvv * abs(v) * v
-        fn = self.params.thruster_x_m * fy_thrust + tau_env[2] - self._nrr * abs(r) * r
-        speed = max(math.hypot(u, v), self.params.min_damping_speed_mps)
-        nyv, nyr, nnv, nnr = self._n_per_speed
-        fy -= speed * (nyv * v + nyr * r)
-        fn -= speed * (nnv * v + nnr * r)
-        mi = self._minv
-        du = mi[0][0] * fx
-        dv = mi[1][1] * fy + mi[1][2] * fn
-        dr = mi[2][1] * fy + mi[2][2] * fn
-        u += du * dt
-        v += dv * dt
-        r += dr * dt
+        xu, xuu, mass, yvv, nrr, x_p, u_min, nyv, nyr, nnv, nnr, m00, m11, m12, m21, m22 = self._k
+        fy_thrust = -thrust_n * math.sin(steer_rad)
+        fx = thrust_n * math.cos(steer_rad) + tau_env[0] - (xu + xuu * abs(u)) * u + mass * v * r
+        speed = math.sqrt(u * u + v * v)
+        if speed < u_min:
+            speed = u_min
+        fy = fy_thrust + tau_env[1] - yvv * abs(v) * v - speed * (nyv * v + nyr * r)
+        fn = x_p * fy_thrust + tau_env[2] - nrr * abs(r) * r - speed * (nnv * v + nnr * r)
+        u += m00 * fx * dt
+        v += (m11 * fy + m12 * fn) * dt
+        r += (m21 * fy + m22 * fn) * dt
         psi = st.psi + r * dt
         c, s = math.cos(psi), math.sin(psi)
         st.x += (u * c - v * s + current_xy[0]) * dt
         st.y += (u * s + v * c + current_xy[1]) * dt
-        st.psi = math.atan2(math.sin(psi), math.cos(psi))
+        if psi > math.pi:
+            psi -= 2.0 * math.pi
+        elif psi <= -math.pi:
+            psi += 2.0 * math.pi
+        st.psi = psi
         st.u, st.v, st.r = u, v, r
 
     def ground_velocity(self, current_xy: tuple[float, float]) -> tuple[float, float]:

@@ -1,0 +1,98 @@
+"""The command line: exit codes and one-line messages for bad input (no tracebacks)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_PLAN = REPO / "configs" / "missions" / "default.plan"
+
+
+def run_hil(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "hil", *args], cwd=cwd, capture_output=True, text=True, timeout=300
+    )
+
+
+def assert_bad_input(proc: subprocess.CompletedProcess[str], *needles: str) -> None:
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+
+
+def test_missing_config_file_exits_2_naming_the_file(tmp_path: Path) -> None:
+    missing = tmp_path / "nope.toml"
+    assert_bad_input(run_hil("sim", "--headless", "--config", str(missing)), str(missing), "file not found")
+
+
+def test_unknown_config_key_exits_2_naming_the_dotted_key(tmp_path: Path) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('base = "%s"\n[supervisor.guidance]\nmin_radius = 3.0\n' % (REPO / "configs" / "default.toml"))
+    assert_bad_input(run_hil("sim", "--headless", "--config", str(cfg)), str(cfg), "supervisor.guidance.min_radius")
+
+
+def test_mistyped_config_field_exits_2_naming_the_field(tmp_path: Path) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[loop]\nrate_hz = "fast"\n')
+    assert_bad_input(run_hil("sim", "--headless", "--config", str(cfg)), "loop.rate_hz", "expected a number")
+
+
+def test_config_value_out_of_range_exits_2(tmp_path: Path) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[scenario]\nsea_state = 7\n")
+    assert_bad_input(run_hil("sim", "--headless", "--config", str(cfg)), "scenario.sea_state", "range")
+
+
+def test_malformed_plan_exits_2_naming_the_line(tmp_path: Path) -> None:
+    plan = tmp_path / "bad.plan"
+    plan.write_text('{"fileType": "Plan", "mission": {"items": [}')
+    assert_bad_input(run_hil("sim", "--headless", "--mission", str(plan)), str(plan), "line 1")
+
+
+def test_waypoint_with_latitude_95_exits_2_naming_the_item(tmp_path: Path) -> None:
+    doc = json.loads(DEFAULT_PLAN.read_text())
+    doc["mission"]["items"][2]["params"][4] = 95.0
+    plan = tmp_path / "lat95.plan"
+    plan.write_text(json.dumps(doc))
+    assert_bad_input(run_hil("sim", "--headless", "--mission", str(plan)), "mission.items[2].params[4]", "95")
+
+
+def test_bad_sea_state_argument_exits_2() -> None:
+    assert_bad_input(run_hil("sim", "--headless", "--sea-state", "9"), "sea-state")
+
+
+def test_unwritable_summary_path_exits_2(tmp_path: Path) -> None:
+    target = tmp_path / "no" / "such" / "dir" / "s.json"
+    proc = run_hil("sim", "--headless", "--duration", "2", "--summary-json", str(target))
+    assert_bad_input(proc, str(target))
+
+
+def test_a_run_too_short_to_finish_exits_1_and_says_why(tmp_path: Path) -> None:
+    out = tmp_path / "s.json"
+    proc = run_hil("sim", "--headless", "--duration", "20", "--summary-json", str(out))
+    assert proc.returncode == 1, proc.stderr
+    summary = json.loads(out.read_text())
+    assert summary["mission_complete"] is False
+    assert summary["final_state"] == "Tracking"
+    assert [e["to"] for e in summary["events"]] == ["Armed", "InitialHeading", "Tracking"]
+
+
+@pytest.mark.parametrize("field", ["mission_complete", "final_state", "waypoints_reached", "waypoints_total",
+                                   "initial_heading", "tracking", "observers", "loop", "sim_time_s",
+                                   "wall_time_s", "realtime_factor", "events"])
+def test_summary_json_has_the_documented_fields(tmp_path: Path, field: str) -> None:
+    out = tmp_path / "s.json"
+    run_hil("sim", "--headless", "--duration", "25", "--summary-json", str(out))
+    summary = json.loads(out.read_text())
+    assert field in summary
+    assert set(summary["observers"]["smo"]) >= {
+        "position_rmse_m", "velocity_rmse_mps", "heading_rmse_deg", "yaw_rate_rmse_dps"
+    }

@@ -1,0 +1,74 @@
+"""The whole stack on simulated time: missions complete, runs are deterministic, faults end safe.
+
+The numbers of the README come from ``make bench``; these tests hold looser bounds over a few
+seeds and sea states so that they stay quick and still fail when the loop breaks.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from hil.config_schema import DEFAULT_MISSION, load_config
+from hil.simulate import WALL_CLOCK_FIELDS, run_headless
+from supervisor.mission import load_plan
+
+
+@pytest.fixture(scope="module")
+def cfg():  # type: ignore[no-untyped-def]
+    return load_config()
+
+
+@pytest.fixture(scope="module")
+def mission():  # type: ignore[no-untyped-def]
+    return load_plan(DEFAULT_MISSION)
+
+
+@pytest.mark.parametrize("seed,sea_state", [(1, 0), (2, 2), (4, 3)])
+def test_default_mission_completes_with_bounded_tracking_errors(cfg, mission, seed: int, sea_state: int) -> None:
+    s = run_headless(cfg, mission, seed=seed, sea_state=sea_state, duration_s=900.0)
+    assert s["mission_complete"] is True
+    assert s["final_state"] == "Done"
+    assert s["waypoints_reached"] == s["waypoints_total"] == 7
+    tr = s["tracking"]
+    assert tr["cross_track_rms_m"] < 2.5
+    assert tr["heading_error_rms_deg"] < 8.0
+    assert s["observers"]["smo"]["velocity_rmse_mps"] < 0.3
+    if sea_state <= 2:
+        assert abs(s["initial_heading"]["error_deg"]) < 3.5
+    assert s["fault_count"] == 0
+    assert [e["to"] for e in s["events"]] == ["Armed", "InitialHeading", "Tracking", "Done"]
+
+
+def test_same_seed_gives_the_same_run_bit_for_bit(cfg, mission) -> None:
+    a = run_headless(cfg, mission, seed=7, sea_state=2, duration_s=60.0)
+    b = run_headless(cfg, mission, seed=7, sea_state=2, duration_s=60.0)
+    for key in WALL_CLOCK_FIELDS:
+        a.pop(key)
+        b.pop(key)
+    assert a == b
+
+
+def test_different_seeds_give_different_runs(cfg, mission) -> None:
+    a = run_headless(cfg, mission, seed=7, sea_state=2, duration_s=30.0)
+    b = run_headless(cfg, mission, seed=8, sea_state=2, duration_s=30.0)
+    assert a["observers"] != b["observers"]
+
+
+def test_an_exception_in_the_cycle_zeroes_the_servos_and_ends_in_recovery(cfg, mission, monkeypatch) -> None:
+    from supervisor import guidance
+
+    calls = {"n": 0}
+    real = guidance.los_step
+
+    def flaky(*args, **kwargs):  # type: ignore[no-untyped-def]
+        calls["n"] += 1
+        if calls["n"] == 500:  # five seconds into Tracking
+            raise RuntimeError("injected guidance bug")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr("supervisor.supervisor.los_step", flaky)
+    s = run_headless(cfg, mission, seed=1, sea_state=0, duration_s=80.0)
+    assert s["fault_count"] == 1
+    assert "injected guidance bug" in s["faults"][0]["error"]
+    assert [e["to"] for e in s["events"]][-2:] == ["Recovery", "Safe"]
+    assert any(f["condition"] == "software_fault" for f in s["failsafes"])

@@ -1,0 +1,271 @@
+"""Tests for supervisor.failsafe: the rules table, debouncing (hold_s), release (clear_s), severity."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from supervisor.failsafe import (
+    RULES,
+    Action,
+    EnvelopeParams,
+    FailsafeInputs,
+    FailsafeMonitor,
+    FailsafeParams,
+    Rule,
+    age,
+)
+
+
+def inputs(t: float, **kw) -> FailsafeInputs:
+    base = dict(
+        t=t,
+        estop=False,
+        throttle_deg=0.0,
+        steering_deg=0.0,
+        gps_age_s=0.05,
+        gyro_age_s=0.01,
+        encoder_age_s=0.01,
+        armed=True,
+    )
+    base.update(kw)
+    return FailsafeInputs(**base)
+
+
+def monitor(**kw) -> FailsafeMonitor:
+    return FailsafeMonitor(FailsafeParams(**kw))
+
+
+def test_all_clear_is_no_action():
+    act, events = monitor().update(inputs(0.0))
+    assert act is Action.NONE
+    assert events == []
+
+
+def test_estop_is_active_on_the_same_update():
+    m = monitor()
+    m.update(inputs(0.0))
+    act, events = m.update(inputs(0.01, estop=True))
+    assert act is Action.RECOVERY
+    assert [(e.t, e.condition, e.action) for e in events] == [(0.01, "estop", "recovery")]
+
+
+def test_estop_applies_even_when_disarmed():
+    act, _ = monitor().update(inputs(0.0, estop=True, armed=False))
+    assert act is Action.RECOVERY
+
+
+@pytest.mark.parametrize(
+    "field, value, rule",
+    [
+        ("throttle_deg", 57.5, "throttle_envelope"),
+        ("throttle_deg", -20.5, "throttle_envelope"),
+        ("steering_deg", 131.0, "steering_envelope"),
+        ("steering_deg", -131.0, "steering_envelope"),
+    ],
+)
+def test_envelope_breach_without_hold_is_immediate(field, value, rule):
+    act, events = monitor(envelope_hold_s=0.0).update(inputs(0.0, **{field: value}))
+    assert act is Action.RECOVERY
+    assert [e.condition for e in events] == [rule]
+
+
+@pytest.mark.parametrize("field, value", [("throttle_deg", 57.0), ("throttle_deg", -20.0), ("steering_deg", 130.0)])
+def test_envelope_edges_are_inside(field, value):
+    act, _ = monitor().update(inputs(0.0, **{field: value}))
+    assert act is Action.NONE
+
+
+def test_envelope_with_unknown_angle_is_not_a_breach():
+    act, _ = monitor().update(inputs(0.0, throttle_deg=None, steering_deg=None))
+    assert act is Action.NONE
+
+
+def test_envelope_breach_waits_for_hold_s():
+    m = monitor(envelope_hold_s=0.5)
+    t = 0.0
+    act, events = m.update(inputs(t, throttle_deg=60.0))
+    assert act is Action.NONE and events == []
+    for n in range(1, 50):  # 0.01 .. 0.49 s into the breach
+        act, events = m.update(inputs(n * 0.01, throttle_deg=60.0))
+        assert act is Action.NONE, n
+        assert events == []
+    act, events = m.update(inputs(0.5, throttle_deg=60.0))
+    assert act is Action.RECOVERY
+    assert [e.condition for e in events] == ["throttle_envelope"]
+
+
+def test_envelope_hold_restarts_when_the_breach_clears():
+    m = monitor(envelope_hold_s=0.5)
+    m.update(inputs(0.0, throttle_deg=60.0))
+    m.update(inputs(0.4, throttle_deg=60.0))
+    m.update(inputs(0.45, throttle_deg=10.0))  # back inside: the debounce restarts
+    act, _ = m.update(inputs(0.5, throttle_deg=60.0))
+    assert act is Action.NONE
+    act, _ = m.update(inputs(0.99, throttle_deg=60.0))
+    assert act is Action.NONE
+    act, _ = m.update(inputs(1.0, throttle_deg=60.0))
+    assert act is Action.RECOVERY
+
+
+def test_custom_envelope():
+    env = EnvelopeParams(throttle_min_deg=-5.0, throttle_max_deg=30.0)
+    act, _ = monitor(envelope=env).update(inputs(0.0, throttle_deg=31.0))
+    assert act is Action.RECOVERY
+
+
+@pytest.mark.parametrize(
+    "field, value, rule",
+    [("gps_age_s", 1.5, "gps_stale"), ("gyro_age_s", 0.3, "gyro_stale"), ("encoder_age_s", 0.3, "encoder_stale")],
+)
+def test_stale_sensor_rules_only_when_armed(field, value, rule):
+    disarmed, ev_d = monitor().update(inputs(0.0, armed=False, **{field: value}))
+    assert disarmed is Action.NONE and ev_d == []
+    armed, ev_a = monitor().update(inputs(0.0, armed=True, **{field: value}))
+    assert armed is Action.RECOVERY
+    assert [e.condition for e in ev_a] == [rule]
+
+
+def test_stale_thresholds_are_strict_greater_than():
+    act, _ = monitor(gps_stale_s=1.0).update(inputs(0.0, gps_age_s=1.0))
+    assert act is Action.NONE
+    act, _ = monitor(gps_stale_s=1.0).update(inputs(0.0, gps_age_s=1.0001))
+    assert act is Action.RECOVERY
+
+
+def test_never_received_sensor_is_stale_once_armed():
+    assert age(None, 5.0) == math.inf
+    assert age(4.2, 5.0) == pytest.approx(0.8)
+    act, _ = monitor().update(inputs(0.0, gps_age_s=age(None, 0.0)))
+    assert act is Action.RECOVERY
+
+
+def test_rule_stays_active_until_clear_for_clear_s():
+    m = monitor()
+    m.update(inputs(0.0, estop=True))
+    for t in (0.25, 0.5, 0.75, 1.2):  # clear since t = 0.25; clear_s = 1.0
+        act, _ = m.update(inputs(t))
+        assert act is Action.RECOVERY, t
+        assert "estop" in m.active
+    act, _ = m.update(inputs(1.25))
+    assert act is Action.NONE
+    assert m.active == {}
+
+
+def test_clear_timer_restarts_when_condition_returns():
+    m = monitor()
+    m.update(inputs(0.0, estop=True))
+    m.update(inputs(0.5))  # clear from 0.5
+    act, events = m.update(inputs(1.0, estop=True))  # back before 1.5
+    assert act is Action.RECOVERY
+    assert events == []  # still the same activation: no new event
+    m.update(inputs(1.2))  # clear from 1.2
+    act, _ = m.update(inputs(1.6))  # 1.1 s after the first clearing, only 0.4 s after the second
+    assert act is Action.RECOVERY
+    act, _ = m.update(inputs(2.2))
+    assert act is Action.NONE
+
+
+def test_custom_clear_s():
+    rule = Rule("flag", Action.WARN, lambda i, p: i.estop, clear_s=0.0)
+    m = FailsafeMonitor(FailsafeParams(), rules=(rule,))
+    assert m.update(inputs(0.0, estop=True))[0] is Action.WARN
+    assert m.update(inputs(0.01))[0] is Action.NONE  # released on the first clear tick
+
+
+def _ranked_rules():
+    return (
+        Rule("warn", Action.WARN, lambda i, p: i.throttle_deg is not None and i.throttle_deg > 1.0, clear_s=0.0),
+        Rule("hold", Action.HOLD, lambda i, p: i.steering_deg is not None and i.steering_deg > 1.0, clear_s=0.0),
+        Rule("recover", Action.RECOVERY, lambda i, p: i.estop, clear_s=0.0),
+    )
+
+
+@pytest.mark.parametrize(
+    "throttle, steering, estop, expected",
+    [
+        (0.0, 0.0, False, Action.NONE),
+        (5.0, 0.0, False, Action.WARN),
+        (0.0, 5.0, False, Action.HOLD),
+        (5.0, 5.0, False, Action.HOLD),
+        (5.0, 0.0, True, Action.RECOVERY),
+        (5.0, 5.0, True, Action.RECOVERY),
+    ],
+)
+def test_most_severe_action_wins(throttle, steering, estop, expected):
+    m = FailsafeMonitor(FailsafeParams(), rules=_ranked_rules())
+    act, _ = m.update(inputs(0.0, throttle_deg=throttle, steering_deg=steering, estop=estop))
+    assert act is expected
+
+
+def test_action_ranking():
+    assert Action.NONE < Action.WARN < Action.HOLD < Action.RECOVERY
+
+
+def test_severity_drops_when_the_worst_rule_releases():
+    m = FailsafeMonitor(FailsafeParams(), rules=_ranked_rules())
+    assert m.update(inputs(0.0, throttle_deg=5.0, estop=True))[0] is Action.RECOVERY
+    assert m.update(inputs(0.01, throttle_deg=5.0))[0] is Action.WARN
+
+
+def test_events_list_each_rule_once_when_it_becomes_active():
+    m = monitor()
+    act, events = m.update(inputs(0.0, estop=True, throttle_deg=80.0, gps_age_s=5.0))
+    assert act is Action.RECOVERY
+    assert [e.condition for e in events] == ["estop", "throttle_envelope", "gps_stale"]  # table order
+    assert all(e.t == 0.0 and e.action == "recovery" for e in events)
+    for n in range(1, 20):  # still active: no repeats
+        _, events = m.update(inputs(n * 0.01, estop=True, throttle_deg=80.0, gps_age_s=5.0))
+        assert events == []
+    _, events = m.update(inputs(0.2, estop=True, throttle_deg=80.0, gps_age_s=5.0, steering_deg=140.0))
+    assert [e.condition for e in events] == ["steering_envelope"]  # only the new one
+
+
+def test_event_again_after_release_and_reactivation():
+    m = monitor()
+    m.update(inputs(0.0, estop=True))
+    m.update(inputs(0.1))
+    m.update(inputs(1.2))  # released (clear since 0.1 for 1.1 s)
+    assert m.active == {}
+    _, events = m.update(inputs(1.3, estop=True))
+    assert [e.condition for e in events] == ["estop"]
+
+
+def test_reset_clears_everything():
+    m = monitor(envelope_hold_s=0.5)
+    m.update(inputs(0.0, estop=True, throttle_deg=70.0))
+    m.reset()
+    assert m.active == {}
+    act, events = m.update(inputs(0.1, throttle_deg=70.0))
+    assert act is Action.NONE  # the hold restarts after reset
+    assert events == []
+
+
+def test_rules_table_names_and_actions():
+    names = [r.name for r in RULES]
+    assert {"estop", "throttle_envelope", "steering_envelope", "gps_stale", "gyro_stale", "encoder_stale"} <= set(names)
+    assert names[0] == "estop"
+    assert len(set(names)) == len(names)
+    assert all(r.action is Action.RECOVERY for r in RULES)
+    assert all(r.doc for r in RULES)
+
+
+def test_envelope_validate():
+    assert EnvelopeParams().validate() is None
+    assert EnvelopeParams(throttle_min_deg=10.0, throttle_max_deg=5.0).validate() is not None
+    assert "neutral" in EnvelopeParams(throttle_min_deg=1.0, throttle_max_deg=5.0).validate()
+
+
+@pytest.mark.xfail(
+    reason="BUG (minor): supervisor/failsafe.py:142 (FailsafeMonitor.update) compares t - cleared >= clear_s without the 1e-9 "
+    "tolerance that hold_s gets (line 135), so with t = n * 0.01 a rule cleared at t = 0.16 is still "
+    "active at t = 1.16 (1.16 - 0.16 = 0.9999999999999999) and releases one tick late",
+    strict=True,
+)
+def test_clear_s_releases_exactly_clear_s_after_clearing_on_a_tick_grid():
+    m = monitor()
+    m.update(inputs(15 * 0.01, estop=True))
+    m.update(inputs(16 * 0.01))  # clear from t = 0.16
+    act, _ = m.update(inputs(116 * 0.01))  # exactly clear_s = 1.0 later on the 100 Hz grid
+    assert act is Action.NONE
