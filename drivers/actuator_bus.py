@@ -52,7 +52,7 @@ class EncoderDriver(PortBase):
             if msg.is_error_frame:
                 self.health.reject("error_frame")
                 continue
-            if msg.arbitration_id != self.codec.encoder_id:
+            if msg.arbitration_id != self.codec.encoder_id or msg.is_extended_id:
                 self.other_frames += 1
                 continue
             try:

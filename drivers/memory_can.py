@@ -50,11 +50,16 @@ class MemoryCanBus(BusABC):
                 bus._queue.append(msg)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        """Never blocks (the lockstep loop polls); applies the filters itself so that a frame the filters
+        drop does not hide a matching one queued behind it from ``recv(0)``."""
         if not self._open:
             raise can.CanOperationError("the memory bus is shut down")
-        if self._queue:
-            return self._queue.popleft(), False
-        return None, False
+        queue = self._queue
+        while queue:
+            msg = queue.popleft()
+            if self._matches_filters(msg):
+                return msg, True
+        return None, True
 
     def shutdown(self) -> None:
         if self._open:

@@ -114,8 +114,9 @@ class Config:
 def load_config(path: Path | str | None = None) -> Config:
     """Load and validate a config file; raises ConfigError with a one-line message."""
     p = Path(path) if path is not None else DEFAULT_CONFIG
-    data = read_toml(p)
-    return build(Config, data, str(p))
+    origins: dict[str, str] = {}
+    data = read_toml(p, origins=origins)
+    return build(Config, data, str(p), origins=origins)
 
 
 __all__ = ["Config", "ConfigError", "load_config", "DEFAULT_CONFIG", "DEFAULT_MISSION"]

@@ -40,15 +40,33 @@ def _type_name(tp: Any) -> str:
     return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(tp, str(tp))
 
 
+Origins = dict[str, str]  # dotted key path -> the file that set it (for error messages)
+
+
+def _source_of(origins: Origins | None, where: str, fallback: str) -> str:
+    """The file that set ``where`` (or its nearest table), so an error points at the right file."""
+    if origins:
+        path = where
+        while path:
+            if path in origins:
+                return origins[path]
+            path = path.rpartition(".")[0]
+            if "[" in path:
+                path = path.split("[", 1)[0]
+    return fallback
+
+
 def _convert(
-    value: Any, tp: Any, where: str, source: str, meta: typing.Mapping[str, Any], default: Any = None
+    value: Any, tp: Any, where: str, source: str, meta: typing.Mapping[str, Any], default: Any = None,
+    origins: Origins | None = None,
 ) -> Any:
+    source = _source_of(origins, where.split("[", 1)[0], source)
     origin = get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         options = [a for a in get_args(tp) if a is not type(None)]
         if value is None:
             return None
-        return _convert(value, options[0], where, source, meta, default)
+        return _convert(value, options[0], where, source, meta, default, origins)
     if origin is typing.Literal:
         allowed = get_args(tp)
         if value not in allowed:
@@ -66,7 +84,7 @@ def _convert(
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ConfigError(source, where, f"expected a table, got {value!r}")
-        return build(tp, value, source, where, default)  # type: ignore[arg-type]
+        return build(tp, value, source, where, default, origins)  # type: ignore[arg-type]
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(source, where, f"expected a number, got {value!r}")
@@ -90,7 +108,10 @@ def _convert(
     return value
 
 
-def build(cls: type[T], data: dict[str, Any], source: str, where: str = "", defaults: Any = None) -> T:
+def build(
+    cls: type[T], data: dict[str, Any], source: str, where: str = "", defaults: Any = None,
+    origins: Origins | None = None,
+) -> T:
     """Build dataclass ``cls`` from a mapping, strictly (unknown keys and wrong types are errors).
 
     Keys the mapping leaves out keep the values of ``defaults`` (an instance of ``cls``), else the
@@ -101,7 +122,9 @@ def build(cls: type[T], data: dict[str, Any], source: str, where: str = "", defa
     for key in data:
         if key not in fields:
             path = f"{where}.{key}" if where else key
-            raise ConfigError(source, path, f"unknown key (known keys: {', '.join(sorted(fields))})")
+            raise ConfigError(
+                _source_of(origins, path, source), path, f"unknown key (known keys: {', '.join(sorted(fields))})"
+            )
     kwargs: dict[str, Any] = {}
     for name, f in fields.items():
         path = f"{where}.{name}" if where else name
@@ -115,9 +138,9 @@ def build(cls: type[T], data: dict[str, Any], source: str, where: str = "", defa
             default = dataclasses.MISSING
         if name in data:
             sub_default = default if dataclasses.is_dataclass(default) else None
-            kwargs[name] = _convert(data[name], hints[name], path, source, f.metadata, sub_default)
+            kwargs[name] = _convert(data[name], hints[name], path, source, f.metadata, sub_default, origins)
         elif default is dataclasses.MISSING:
-            raise ConfigError(source, path, "missing required key")
+            raise ConfigError(_source_of(origins, where, source), path, "missing required key")
         else:
             kwargs[name] = default
     obj = cls(**kwargs)
@@ -125,7 +148,7 @@ def build(cls: type[T], data: dict[str, Any], source: str, where: str = "", defa
     if callable(validate):
         problem = validate()
         if problem:
-            raise ConfigError(source, where or "(top level)", problem)
+            raise ConfigError(_source_of(origins, where, source), where or "(top level)", problem)
     return obj
 
 
@@ -140,8 +163,20 @@ def deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return merged
 
 
-def read_toml(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
-    """Read a TOML file, following its ``base`` chain; errors name the file."""
+def _record_origins(data: dict[str, Any], source: str, origins: Origins, prefix: str = "") -> None:
+    for key, value in data.items():
+        path = f"{prefix}.{key}" if prefix else key
+        origins[path] = source
+        if isinstance(value, dict):
+            _record_origins(value, source, origins, path)
+
+
+def read_toml(path: Path, _seen: tuple[Path, ...] = (), origins: Origins | None = None) -> dict[str, Any]:
+    """Read a TOML file, following its ``base`` chain; errors name the file.
+
+    ``origins``, when given, is filled with the file that set each dotted key (the last one in the
+    chain wins, as the merge does).
+    """
     source = str(path)
     if path.resolve() in _seen:
         raise ConfigError(source, "base", "the base chain loops back to this file")
@@ -158,9 +193,9 @@ def read_toml(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(source, "", f"not valid TOML: {exc}") from None
     base = data.pop("base", None)
-    if base is None:
-        return data
-    if not isinstance(base, str):
+    if base is not None and not isinstance(base, str):
         raise ConfigError(source, "base", f"expected a file name, got {base!r}")
-    parent = read_toml((path.parent / base), _seen + (path.resolve(),))
-    return deep_merge(parent, data)
+    parent = read_toml((path.parent / base), _seen + (path.resolve(),), origins) if base is not None else {}
+    if origins is not None:
+        _record_origins(data, source, origins)
+    return deep_merge(parent, data) if parent else data

@@ -26,6 +26,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
+from drivers.signals import wrap_pi
 from observers.common import Measurement, MeasurementPolicy, ObserverEstimate, sat, surface
 
 
@@ -104,19 +105,25 @@ def smo_step(state: SmoState, t: float, dt: float, meas: Measurement, params: Sm
                 v -= k2 * sw * gap
                 last_times[i] = ty
         else:
-            if fresh:
-                anchors[i] = y
-                last_times[i] = ty
+            # Integrate over (t - dt, t] against the measurement known at the start of the step; a
+            # measurement received at t takes effect from t on (causal: no step ahead of its time).
             h = dt / params.substeps
+            t_sub = t - dt
             s = 0.0
             for _ in range(params.substeps):
                 target = anchors[i]
                 if policy == "predict" and last_times[i] != float("-inf"):
-                    target = anchors[i] + v * (t - last_times[i])
+                    target = anchors[i] + v * (t_sub - last_times[i])
                 s = surface(x, target, angle)
                 sw = sat(s / phi)
                 x += h * (v - k1 * sw)
                 v += h * (fhat - k2 * sw)
+                t_sub += h
+            if fresh:
+                anchors[i] = y
+                last_times[i] = ty
+        if angle:
+            x = wrap_pi(x)
         positions[i], rates[i], surfaces[i] = x, v, s
     new_state = SmoState(tuple(positions), tuple(rates), tuple(last_times), tuple(anchors))
     return new_state, ObserverEstimate(t, new_state.positions, new_state.rates, tuple(surfaces))

@@ -154,9 +154,10 @@ class Chart:
         target_leaf = self._leaf(tr.target)
         old = self.lineage(source_leaf)
         new = self.lineage(target_leaf)
-        common = next((n for n in old if n in new and n != tr.target and n != tr.source), None)
-        if tr.source == tr.target:
-            common = self._by_name[tr.source].parent
+        # The transition's domain: the innermost state that is a proper ancestor of both its source and
+        # its target (external semantics: source and target themselves are exited and entered again).
+        target_ancestors = self.lineage(tr.target)[1:]
+        common = next((n for n in self.lineage(tr.source)[1:] if n in target_ancestors), None)
         for name in old:
             if name == common:
                 break
@@ -186,6 +187,8 @@ class Chart:
                         lines.append(f"{indent}    [*] --> {s.initial}")
                     emit(s.name, indent + "    ")
                     lines.append(f"{indent}}}")
+                else:
+                    lines.append(f"{indent}{s.name}")  # declared where it belongs, also without transitions
         emit(None, "    ")
         lines.append(f"    [*] --> {self.initial}")
         for tr in self.transitions:

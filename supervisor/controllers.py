@@ -209,6 +209,9 @@ class GenericSmcParams:
     b_max: float = 600.0
     phi: float = field(default=140.0, metadata={"range": (1e-6, 1e6)})  # deg/s
     f_hat: float = 0.0
+    # Nominal Coulomb friction of the gearhead: fhat_gen = f_hat - c sgn(theta_d') while the profile
+    # moves (deg/s^2), so a slow profile (the recovery's) does not stick and then lurch.  0 disables it.
+    coulomb_friction_deg_s2: float = field(default=200.0, metadata={"range": (0.0, 1e5)})
     integral_surface: bool = True
     output_min: float = -10.0
     output_max: float = 10.0
@@ -243,8 +246,13 @@ def generic_smc_step(
     else:
         s = ed + lam * e
         shaped = lam * ed
-    u_eq = (-p.f_hat + theta_accel_d - shaped) / b_hat
-    k = beta * (p.eta + p.model_error_bound) + abs(beta - 1.0) * abs(p.f_hat + shaped - theta_accel_d)
+    f_hat = p.f_hat
+    if theta_rate_d > 1e-6:
+        f_hat -= p.coulomb_friction_deg_s2
+    elif theta_rate_d < -1e-6:
+        f_hat += p.coulomb_friction_deg_s2
+    u_eq = (-f_hat + theta_accel_d - shaped) / b_hat
+    k = beta * (p.eta + p.model_error_bound) + abs(beta - 1.0) * abs(f_hat + shaped - theta_accel_d)
     u_raw = u_eq - (k / b_hat) * sat(s / p.phi)
     u = min(p.output_max, max(p.output_min, u_raw))
     saturated = u != u_raw
@@ -268,18 +276,29 @@ def rate_limited_profile(
 
     Used for the recovery deceleration profile (throttle arm back to neutral,
     Sec. 4.1.1/4.1.4), for the cascade's setpoints, and for point-to-point moves.
-    It brakes in time: the velocity never exceeds sqrt(2 a |distance|), so it
-    arrives without overshoot.
+    It brakes in time, in discrete time: the speed never exceeds the largest
+    speed from which steps of ``max_accel * dt`` stop it within the remaining
+    distance, v_b = a dt (sqrt(1/4 + 2 |e| / (a dt^2)) - 1/2), so it arrives
+    without overshoot and its last step into the target is within the limits.
     """
     err = target - state.position
     v = state.velocity
-    v_brake = math.sqrt(2.0 * max_accel * abs(err)) if max_accel > 0 else max_velocity
-    v_target = math.copysign(min(max_velocity, v_brake), err) if err != 0.0 else 0.0
-    dv = max(-max_accel * dt, min(max_accel * dt, v_target - v))
+    adt = max_accel * dt
+    if err == 0.0:  # at the target: only the last of the speed is left to take off, within the limit
+        if v == 0.0:
+            return ProfileState(target, 0.0, 0.0)
+        dv = max(-adt, min(adt, -v))
+        return ProfileState(target, v + dv, dv / dt if dt > 0 else 0.0)
+    if max_accel > 0.0 and dt > 0.0:
+        v_brake = adt * (math.sqrt(0.25 + 2.0 * abs(err) / (adt * dt)) - 0.5)
+    else:
+        v_brake = max_velocity
+    v_target = math.copysign(min(max_velocity, v_brake), err)
+    dv = max(-adt, min(adt, v_target - v))
     v_new = v + dv
-    pos = state.position + 0.5 * (v + v_new) * dt
-    if (target - pos) * err <= 0.0:  # reached or crossed the target
-        return ProfileState(target, 0.0, 0.0)
+    pos = state.position + v_new * dt
+    if (target - pos) * err <= 0.0:  # reached: hold the target; any speed left decays next step
+        pos = target
     return ProfileState(pos, v_new, dv / dt if dt > 0 else 0.0)
 
 

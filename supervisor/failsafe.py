@@ -139,7 +139,7 @@ class FailsafeMonitor:
                 self._since.pop(rule.name, None)
                 if rule.name in self.active:
                     cleared = self._clear_since.setdefault(rule.name, t)
-                    if t - cleared >= rule.clear_s:
+                    if t - cleared >= rule.clear_s - 1e-9:
                         del self.active[rule.name]
                         self._clear_since.pop(rule.name, None)
         worst = max(self.active.values(), default=Action.NONE)

@@ -308,11 +308,6 @@ def test_encoder_driver_ignores_and_counts_frames_with_other_ids(codec, bus_pair
     assert sum(drv.health.rejected.values()) == 0
 
 
-@pytest.mark.xfail(
-    reason="BUG: EncoderDriver.read (drivers/actuator_bus.py:55) compares only arbitration_id, so an "
-    "extended-ID frame 0x00000101 is decoded as the standard-ID ENCODER_COUNTS frame 0x101",
-    strict=True,
-)
 def test_encoder_driver_ignores_extended_id_frame_with_the_same_number(codec, bus_pair):
     hil, node = bus_pair
     drv = EncoderDriver(hil, codec, EncoderAngleTracker(DEG_PER_PULSE))
@@ -506,7 +501,7 @@ def test_corpus_log_through_encoder_driver_counts_other_ids_and_error_frames(cod
                 sent += 1
                 if sent % 200 == 0:
                     samples += drv.read(float(sent))
-        while hil._queue:
+        for _ in range(n_frames // 256 + 2):  # a read takes at most 256 frames
             samples += drv.read(float(sent))
         assert sent == n_frames
         assert samples == []  # no corpus frame has ID 0x101
@@ -536,7 +531,7 @@ def test_encoder_frames_interleaved_with_real_traffic_are_all_decoded(codec):
                     replay.send(enc_frame(counter + 10 * k, 0, k))
                     k += 1
                     samples += drv.read(i * 0.001)
-        while hil._queue:
+        for _ in range(12974 // 256 + 2):
             samples += drv.read(99.0)
         assert k == 130
         assert len(samples) == 130

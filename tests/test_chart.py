@@ -390,13 +390,6 @@ def test_transition_to_the_parent_composite_re_enters_it():
     assert chart.time_in("P", 2.5) == pytest.approx(0.5)
 
 
-@pytest.mark.xfail(
-    reason="BUG: supervisor/chart.py:157 (Chart._fire) takes the common ancestor from the active leaf's "
-    "and the target leaf's lineages, so for B -> R (R two levels up, initial path R/P/A) it picks P, a "
-    "descendant of the target: only B is exited and A entered; R and P are neither exited nor re-entered "
-    "(no entry/exit actions, their after_s timers keep running), unlike B -> P, which re-enters P",
-    strict=True,
-)
 def test_transition_to_the_grandparent_composite_re_enters_it():
     chart, ctx = deep_chart()
     chart.step(1.0, ev("go"), ctx)

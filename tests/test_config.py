@@ -296,12 +296,6 @@ def test_invalid_toml_in_base_names_the_base(tmp_path):
     assert "not valid TOML" in err.message
 
 
-@pytest.mark.xfail(
-    reason="BUG: hil/config_schema.py:98 (load_config) builds the merged base chain with the LEAF file as "
-    "the source, so a wrong value that is in the base file is reported as '<leaf>.toml: loop.rate_hz: ...' "
-    "and points the user at a file that does not contain the mistake",
-    strict=True,
-)
 def test_wrong_value_in_the_base_file_is_reported_against_the_base(tmp_path):
     root = write(tmp_path / "root.toml", '[loop]\nrate_hz = "fast"\n')
     leaf = write(tmp_path / "leaf.toml", 'base = "root.toml"\n[supervisor.heading]\nlambda_h = 0.4\n')

@@ -253,7 +253,7 @@ def test_heading_smc_output_is_clamped():
 # ----------------------------------------------------------------------------- generic SMC
 def _generic_params(**kw) -> GenericSmcParams:
     base = dict(lambda_gen=2.0, eta=1.0, model_error_bound=3.0, b_min=100.0, b_max=400.0, phi=10.0,
-                f_hat=0.0, integral_surface=False, output_min=-10.0, output_max=10.0)
+                f_hat=0.0, coulomb_friction_deg_s2=0.0, integral_surface=False, output_min=-10.0, output_max=10.0)
     base.update(kw)
     return GenericSmcParams(**base)
 
@@ -360,7 +360,8 @@ def test_rate_limited_profile_reaches_target_without_overshoot(target, vmax, ama
     traj = _run_profile(target, vmax, amax, dt)
     final = traj[-1]
     assert final.position == target  # exactly, not approximately
-    assert final.velocity == 0.0 and final.acceleration == 0.0
+    assert final.velocity == 0.0
+    assert abs(final.acceleration) <= amax + 1e-9  # the step that took off the last of the speed
     sign = math.copysign(1.0, target)
     for a, b in zip(traj, traj[1:]):
         assert sign * b.position <= sign * target  # never beyond the target
@@ -376,7 +377,7 @@ def test_rate_limited_profile_never_exceeds_max_velocity(target, vmax, amax, dt)
 @pytest.mark.parametrize("target, vmax, amax, dt", PROFILE_CASES)
 def test_rate_limited_profile_acceleration_within_limit_before_arrival(target, vmax, amax, dt):
     traj = _run_profile(target, vmax, amax, dt)
-    for a, b in zip(traj[:-1], traj[1:-1]):  # every step except the arrival
+    for a, b in zip(traj, traj[1:]):  # every step, the arrival included
         assert abs(b.velocity - a.velocity) / dt <= amax + 1e-6
         assert abs(b.acceleration) <= amax + 1e-9
 
@@ -393,14 +394,6 @@ def test_rate_limited_profile_stays_at_target():
     assert rate_limited_profile(st, 12.0, 60.0, 400.0, 0.01) == ProfileState(12.0, 0.0, 0.0)
 
 
-@pytest.mark.xfail(
-    reason="BUG: supervisor/controllers.py:282-291 rate_limited_profile brakes on the continuous curve "
-    "v <= sqrt(2 a d) one step late, arrives with leftover speed (e.g. 1.2 deg/s with a = 8 deg/s^2, "
-    "24 deg/s with the 60 deg/s / 400 deg/s^2 defaults) and then snaps the velocity to 0 in one step: "
-    "a deceleration of 120 (resp. ~2400) deg/s^2, far above max_accel, and the docstring's "
-    "'velocity never exceeds sqrt(2 a |distance|)' does not hold",
-    strict=True,
-)
 @pytest.mark.parametrize("target, vmax, amax, dt", [(30.0, 8.0, 8.0, 0.01), (30.0, 60.0, 400.0, 0.01)])
 def test_rate_limited_profile_arrival_step_respects_max_accel(target, vmax, amax, dt):
     traj = _run_profile(target, vmax, amax, dt)
@@ -492,3 +485,19 @@ def test_rate_estimator_ignores_repeated_timestamp():
     r1 = est.update(0.01, 0.01)
     r2 = est.update(0.01, 5.0)  # dt = 0: no update
     assert r2 == r1
+
+
+def test_generic_smc_coulomb_feedforward_pushes_in_the_direction_of_the_profile():
+    # fhat_gen = -c sgn(theta_d'): u_eq gains +c / b_hat when the profile moves forward, -c / b_hat backward.
+    p0 = _generic_params()
+    pc = _generic_params(coulomb_friction_deg_s2=200.0)
+    b_hat = math.sqrt(100.0 * 400.0)
+    args = dict(theta=1.0, theta_rate=0.0, theta_d=1.0, theta_accel_d=0.0, dt=0.01)
+    _, fwd0 = generic_smc_step(GenericSmcState(), theta_rate_d=5.0, p=p0, **args)
+    _, fwdc = generic_smc_step(GenericSmcState(), theta_rate_d=5.0, p=pc, **args)
+    _, backc = generic_smc_step(GenericSmcState(), theta_rate_d=-5.0, p=pc, **args)
+    _, still = generic_smc_step(GenericSmcState(), theta_rate_d=0.0, p=pc, **args)
+    assert fwdc.u_eq - fwd0.u_eq == pytest.approx(200.0 / b_hat)
+    _, back0 = generic_smc_step(GenericSmcState(), theta_rate_d=-5.0, p=p0, **args)
+    assert backc.u_eq - back0.u_eq == pytest.approx(-200.0 / b_hat)
+    assert still.u_eq == pytest.approx(0.0)

@@ -257,12 +257,6 @@ def test_envelope_validate():
     assert "neutral" in EnvelopeParams(throttle_min_deg=1.0, throttle_max_deg=5.0).validate()
 
 
-@pytest.mark.xfail(
-    reason="BUG (minor): supervisor/failsafe.py:142 (FailsafeMonitor.update) compares t - cleared >= clear_s without the 1e-9 "
-    "tolerance that hold_s gets (line 135), so with t = n * 0.01 a rule cleared at t = 0.16 is still "
-    "active at t = 1.16 (1.16 - 0.16 = 0.9999999999999999) and releases one tick late",
-    strict=True,
-)
 def test_clear_s_releases_exactly_clear_s_after_clearing_on_a_tick_grid():
     m = monitor()
     m.update(inputs(15 * 0.01, estop=True))

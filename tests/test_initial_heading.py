@@ -34,10 +34,6 @@ def angle_error_deg(a: float, b: float) -> float:
 HEADINGS = list(range(-180, 181, 15))
 
 
-def test_heading_grid_includes_the_hard_cases():
-    assert {90, -90, 180, -180, 0} <= set(HEADINGS)
-
-
 @pytest.mark.parametrize("heading_deg", HEADINGS)
 def test_fit_recovers_heading_with_gaussian_noise(heading_deg):
     ts, xs, ys = leg(heading_deg, noise_m=0.1, seed=1000 + heading_deg)

@@ -320,12 +320,6 @@ def test_calm_sea_gives_no_current():
     assert env.current_xy == (0.0, 0.0)
 
 
-@pytest.mark.xfail(
-    reason="BUG: Environment.forces (hil/sim/disturbances.py:126) computes air forces only when the TRUE "
-    "wind speed is > 0, but they depend on the RELATIVE wind: a boat under way in calm air (or in a gust "
-    "lull clamped to 0) feels no air drag, and the force jumps when the wind goes from 1e-9 m/s to 0",
-    strict=True,
-)
 def test_air_drag_of_a_moving_boat_is_continuous_as_the_wind_goes_to_zero():
     # u = 2 m/s in still air: X = -0.5 * 1.225 * 2^2 * 1.4 * 0.7 = -2.401 N
     calm = Environment(SeaStateParams(), WindageParams(), 4.9, RandomSource(1))

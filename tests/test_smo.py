@@ -69,7 +69,14 @@ def test_first_step_hand_worked_table_4_3(policy):
     # y = 0.0005 inside the boundary layer phi = 0.001: s = 0 - 0.0005, sat(s/phi) = -0.5.
     # xhat'  = xhat_rate - K_1 sat = 0 + 0.11 * 0.5   -> xhat  = 0.01 * 0.055 = 0.00055
     # rate'  = 0 - K_4 sat = 33 * 0.5 = 16.5          -> rate  = 0.01 * 16.5 = 0.165
-    st, est = smo_step(smo_init(1), 0.01, 0.01, Measurement((0.0005,), (0.01,)), params(TABLE_4_3, policy=policy))
+    # hold/predict are causal: a measurement received at t acts from t on, i.e. in the next step;
+    # the first step (at the anchor 0 where the state starts) leaves the state at rest.
+    p = params(TABLE_4_3, policy=policy)
+    m = Measurement((0.0005,), (0.01,))
+    st, est = smo_step(smo_init(1), 0.01, 0.01, m, p)
+    if policy != "new":
+        assert est.positions[0] == 0.0 and est.rates[0] == 0.0
+        st, est = smo_step(st, 0.02, 0.01, m, p)
     assert est.positions[0] == pytest.approx(0.00055)
     assert est.rates[0] == pytest.approx(0.165)
     assert est.surfaces[0] == pytest.approx(-0.0005)
@@ -108,7 +115,8 @@ def test_hold_policy_keeps_correcting_against_the_held_measurement():
 def test_substeps_split_the_step():
     st = SmoState((0.0,), (0.0,), (NEG_INF,), (0.0,))
     p = params(TABLE_4_3, policy="hold", substeps=2)
-    _, est = smo_step(st, 0.01, 0.01, Measurement((0.0005,), (0.01,)), p)
+    st, _ = smo_step(st, 0.01, 0.01, Measurement((0.0005,), (0.01,)), p)  # takes effect from t = 0.01
+    _, est = smo_step(st, 0.02, 0.01, Measurement((0.0005,), (0.01,)), p)
     # h = 0.005; substep 1: s = -0.0005 -> x = 0.005*0.055 = 0.000275, v = 0.005*16.5 = 0.0825
     # substep 2: s = 0.000275 - 0.0005 = -0.000225, sat = -0.225
     #   x = 0.000275 + 0.005*(0.0825 + 0.11*0.225) = 0.000275 + 0.005*0.10725 = 0.00081125
@@ -203,13 +211,6 @@ def test_hold_policy_lags_the_ramp():
     assert -0.025 < mean < -0.01  # behind the ramp, by at most half a fix interval of travel
 
 
-@pytest.mark.xfail(
-    reason="BUG: observers/smo.py:113-116 (hold/predict branch) compares the state at the START of the "
-    "step (t - dt, and each substep) with the measurement extrapolated to the END of the step (t); the "
-    "'predict' estimate therefore leads a ramp by rate*dt (0.005 m at 0.5 m/s, dt = 0.01) while 'new' "
-    "is exact. The extrapolation should use each substep's time",
-    strict=True,
-)
 def test_predict_policy_is_unbiased_on_a_ramp():
     _, pos_err = _track_ramp("predict")
     mean = sum(pos_err) / len(pos_err)
@@ -287,7 +288,8 @@ def test_observer_reset_and_step_match_pure_function():
     p = params(TABLE_4_3, n=2, policy="hold")
     obs = SlidingModeObserver(p)
     m = Measurement((0.0005, -0.0005), (0.01, 0.01))
-    est = obs.step(0.01, 0.01, m)
+    obs.step(0.01, 0.01, m)  # hold is causal: the measurement acts from the next step
+    est = obs.step(0.02, 0.01, m)
     assert est.positions == pytest.approx((0.00055, -0.00055))
     assert est.rates == pytest.approx((0.165, -0.165))
     obs.reset()

@@ -199,12 +199,6 @@ def test_set_filters_after_open_applies(buses):
     assert rx.recv(0.005) is None
 
 
-@pytest.mark.xfail(
-    reason="BUG (lockstep polling): MemoryCanBus._recv_internal (drivers/memory_can.py:56) returns "
-    "filtered=False, so BusABC.recv(0.0) gives None after one filtered-out frame while a matching "
-    "frame is still queued; a driver polling recv(0.0) until None is delayed a tick",
-    strict=True,
-)
 def test_recv_zero_timeout_returns_matching_frame_queued_behind_filtered_one(buses):
     ch = channel()
     tx = buses(ch)

@@ -99,6 +99,7 @@ class SimGps:
         self.dropouts = 0
         self.silent_until = -math.inf  # fault injection: receiver loses its fix
         self.jump_xy = (0.0, 0.0)  # fault injection: position offset
+        self._line_free_at = -math.inf  # the serial line is busy until the last epoch's bytes are out
 
     def sample(self, t: float, x: float, y: float, vx: float, vy: float, psi: float) -> None:
         p, rng = self.p, self.rng
@@ -131,12 +132,13 @@ class SimGps:
         ]
         if p.emit_hdt:
             sentences.append(format_hdt((psi_to_compass_deg(psi) + hdt_noise) % 360.0))
-        deliver = t + p.latency_s
+        deliver = max(t + p.latency_s, self._line_free_at)
         seconds_per_byte = 10.0 / p.baud  # 8N1: 10 bits a byte
         for s in sentences:
             data = (s + "\r\n").encode("ascii")
             deliver += len(data) * seconds_per_byte
             self.link.write(data, deliver)
+        self._line_free_at = deliver
         self.fixes_sent += 1
 
 
@@ -217,7 +219,7 @@ class SimDacNode:
             msg = self.bus.recv(0.0)
             if msg is None:
                 return
-            if msg.arbitration_id != self.codec.command_id:
+            if msg.arbitration_id != self.codec.command_id or msg.is_extended_id:
                 continue
             try:
                 cmd = self.codec.decode_dac_command(msg)

@@ -123,15 +123,15 @@ class Environment:
         wv = self.windage
         self.wind_speed = max(0.0, self.sea.wind_mean_mps + self._gust.step(dt))
         fx = fy = fn = 0.0
-        if self.wind_speed > 0.0:
-            # Wind blowing FROM compass direction d moves air toward d + 180; in ENU the air velocity is:
-            d = math.radians(self.sea.wind_direction_deg)
-            wx, wy = -self.wind_speed * math.sin(d), -self.wind_speed * math.cos(d)
-            c, s = math.cos(psi), math.sin(psi)
-            # Air velocity relative to the boat, in the body frame.
-            urw = (wx * c + wy * s) - u
-            vrw = (-wx * s + wy * c) - v
-            vr2 = urw * urw + vrw * vrw
+        # Wind blowing FROM compass direction d moves air toward d + 180; in ENU the air velocity is:
+        d = math.radians(self.sea.wind_direction_deg)
+        wx, wy = -self.wind_speed * math.sin(d), -self.wind_speed * math.cos(d)
+        c, s = math.cos(psi), math.sin(psi)
+        # Air velocity relative to the boat, in the body frame (in calm air, the boat's own air drag).
+        urw = (wx * c + wy * s) - u
+        vrw = (-wx * s + wy * c) - v
+        vr2 = urw * urw + vrw * vrw
+        if vr2 > 0.0:
             gamma = math.atan2(vrw, urw)  # direction the relative wind blows toward, body frame
             q = 0.5 * RHO_AIR * vr2
             fx = q * wv.frontal_area_m2 * wv.cx * math.cos(gamma)

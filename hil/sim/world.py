@@ -139,11 +139,12 @@ class SimWorld:
             hull.step(dt, thrust, steer, tau, current)
             self.t += dt
             ts = self.t
-            if ts >= enc.next_t - 1e-9:
+            # "while": a device faster than the physics step still sends at its own rate.
+            while ts >= enc.next_t - 1e-9:
                 enc.sample(ts, throttle.angle_deg, steering.angle_deg)
-            if ts >= gyro.next_t - 1e-9:
+            while ts >= gyro.next_t - 1e-9:
                 gyro.sample(ts, hull.state.r)
-            if ts >= gps.next_t - 1e-9:
+            while ts >= gps.next_t - 1e-9:
                 st = hull.state
                 vx, vy = hull.ground_velocity(current)
                 gps.sample(ts, st.x, st.y, vx, vy, st.psi)
