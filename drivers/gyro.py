@@ -35,10 +35,12 @@ class MavlinkGyroCodec:
         self._parser.robust_parsing = True
         self.raw_scale_rad_s = raw_scale_rad_s
         self.rejected: dict[str, int] = {}
+        self.rejected_total = 0
         self.other_messages = 0
 
     def _reject(self, reason: str) -> None:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
+        self.rejected_total += 1
 
     def decode(self, data: bytes, t: float) -> list[GyroSample]:
         out: list[GyroSample] = []
@@ -104,13 +106,14 @@ class GyroDriver(PortBase):
         out: list[GyroSample] = []
         if data:
             self.bytes_in += len(data)
-            before = dict(self.codec.rejected)
+            rejected_before = self.codec.rejected_total
             out = self.codec.decode(data, t)
-            for reason, n in self.codec.rejected.items():
-                if n != before.get(reason, 0):
-                    self.health.reject(reason, n - before.get(reason, 0))
-            for _ in out:
-                self.health.good(t)
+            if self.codec.rejected_total != rejected_before:
+                self.health.rejected.clear()
+                self.health.rejected.update(self.codec.rejected)
+            if out:
+                self.health.accepted += len(out)
+                self.health.last_good_t = t
         self.health.update(t)
         return out
 

@@ -62,7 +62,7 @@ class ObserversConfig:
     feed_controllers: Literal["smo"] = "smo"
     # Also run the SMO with Table 4-3's values on the same measurements (reported as smo_table_4_3,
     # never feeding the controllers), with the configured measurement policy and fhat = 0.
-    table_4_3_alongside: bool = True
+    table_4_3_alongside: bool = False
     smo: SmoConfig = field(default_factory=SmoConfig)
     heading: HeadingAidingParams = field(default_factory=HeadingAidingParams)
 

@@ -73,9 +73,17 @@ class Chart:
     active: str = ""
     entered_at: dict[str, float] = field(default_factory=dict)
     _by_name: dict[str, StateSpec] = field(default_factory=dict)
+    _lineages: dict[str, list[str]] = field(default_factory=dict)
+    _by_source: dict[str, list[TransitionSpec]] = field(default_factory=dict)
+    _priority: list[TransitionSpec] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self._by_name = {s.name: s for s in self.states}
+        for tr in self.transitions:
+            if tr.priority:
+                self._priority.append(tr)
+            else:
+                self._by_source.setdefault(tr.source, []).append(tr)
         for s in self.states:
             if s.parent is not None and s.parent not in self._by_name:
                 raise ValueError(f"state {s.name}: unknown parent {s.parent}")
@@ -85,12 +93,16 @@ class Chart:
                     raise ValueError(f"transition {tr.source}->{tr.target}: unknown state {end}")
 
     def lineage(self, name: str) -> list[str]:
-        """[name, parent, grandparent, ...]."""
+        """[name, parent, grandparent, ...] (computed once per state: the chart is static)."""
+        cached = self._lineages.get(name)
+        if cached is not None:
+            return cached
         out = []
         cur: str | None = name
         while cur is not None:
             out.append(cur)
             cur = self._by_name[cur].parent
+        self._lineages[name] = out
         return out
 
     def _leaf(self, name: str) -> str:
@@ -131,14 +143,14 @@ class Chart:
     def step(self, t: float, events: frozenset[str], ctx: Any) -> TransitionRecord | None:
         lineage = self.lineage(self.active)
         chosen: TransitionSpec | None = None
-        for tr in self.transitions:  # priority transitions of any active ancestor first
-            if tr.priority and tr.source in lineage and tr.target not in lineage and self._enabled(tr, t, events, ctx):
+        for tr in self._priority:  # priority transitions of any active ancestor first
+            if tr.source in lineage and tr.target not in lineage and self._enabled(tr, t, events, ctx):
                 chosen = tr
                 break
         if chosen is None:
             for name in lineage:
-                for tr in self.transitions:
-                    if tr.source == name and not tr.priority and self._enabled(tr, t, events, ctx):
+                for tr in self._by_source.get(name, ()):
+                    if self._enabled(tr, t, events, ctx):
                         chosen = tr
                         break
                 if chosen is not None:
