@@ -36,12 +36,7 @@ class GpsDriver(PortBase):
         self.latest_fix: GpsFix | None = None
 
     def read(self, t: float) -> list[GpsSample]:
-        try:
-            data = self.source.read(t)
-        except OSError as exc:
-            self.health.error = str(exc)
-            self.health.update(t)
-            return []
+        data = self._read_source(self.source, t)
         out: list[GpsSample] = []
         if data:
             rejected_before = sum(self.decoder.counters.rejected.values())

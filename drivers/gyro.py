@@ -97,12 +97,7 @@ class GyroDriver(PortBase):
         self.bytes_in = 0
 
     def read(self, t: float) -> list[GyroSample]:
-        try:
-            data = self.source.read(t)
-        except OSError as exc:
-            self.health.error = str(exc)
-            self.health.update(t)
-            return []
+        data = self._read_source(self.source, t)
         out: list[GyroSample] = []
         if data:
             self.bytes_in += len(data)

@@ -18,6 +18,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
+from drivers.transports import ByteSource
 from drivers.signals import EncoderAngles, GpsFix, GpsHeading, GpsVelocity, GyroSample, ServoCommand
 
 CONNECTING, OK, STALE, ERROR = "connecting", "ok", "stale", "error"
@@ -113,6 +114,16 @@ class PortBase:
                 self._close()
             finally:
                 self.is_open = False
+
+    def _read_source(self, source: ByteSource, t: float) -> bytes:
+        """Bytes from a transport; an OS error (unplugged port) goes to health, never up the loop."""
+        try:
+            data = source.read(t)
+        except OSError as exc:
+            self.health.error = str(exc)
+            return b""
+        self.health.error = None
+        return data
 
     def _open(self) -> None:
         pass

@@ -63,6 +63,24 @@ def nominal_gain(b_min: float, b_max: float) -> tuple[float, float]:
     return math.sqrt(b_min * b_max), math.sqrt(b_max / b_min)
 
 
+def _sliding_law(
+    s: float, shaped: float, f_hat: float, accel_d: float, p: "SurgeSmcParams | HeadingSmcParams | GenericSmcParams",
+    offset: float = 0.0,
+) -> tuple[float, SmcOutput]:
+    """Eqs. 4-7/4-8/4-9 (and 4-15/4-16/4-18) shared by the three SMCs, sat(s/phi) for sgn(s).
+
+    ``shaped`` is the surface's own feedback term (lambda x~' for Eq. 4-6b/4-13, 2 lambda x~' +
+    lambda^2 x~ for the (d/dt + lambda)^2 surfaces), so u_eq = (-fhat + x_d'' - shaped) / b_hat and
+    k = beta (eta + F) + |beta - 1| |fhat + shaped - x_d''|.  Returns the unclamped u and the output.
+    """
+    b_hat, beta = nominal_gain(p.b_min, p.b_max)
+    u_eq = (-f_hat + accel_d - shaped) / b_hat
+    k = beta * (p.eta + p.model_error_bound) + abs(beta - 1.0) * abs(f_hat + shaped - accel_d)
+    u_raw = u_eq - (k / b_hat) * sat(s / p.phi) + offset
+    u = min(p.output_max, max(p.output_min, u_raw))
+    return u_raw, SmcOutput(u, u_eq, s, k, u != u_raw)
+
+
 def _bounds_problem(b_min: float, b_max: float, u_min: float, u_max: float) -> str | None:
     if not 0.0 < b_min <= b_max:
         return f"need 0 < b_min ({b_min}) <= b_max ({b_max})"
@@ -101,22 +119,17 @@ class SurgeSmcState:
 def surge_smc_step(
     state: SurgeSmcState, speed: float, speed_d: float, accel_d: float, p: SurgeSmcParams, dt: float
 ) -> tuple[SurgeSmcState, SmcOutput]:
-    b_hat, beta = nominal_gain(p.b_min, p.b_max)
     lam = p.lambda_s
     e = speed - speed_d  # x~_s'
     x_s, x_s_int = state.x_s, state.x_s_int
     s = e + 2.0 * lam * x_s + lam * lam * x_s_int
     f_hat = p.f_hat - p.drag_coefficient_per_m * speed * abs(speed)
-    u_eq = (-f_hat + accel_d - 2.0 * lam * e - lam * lam * x_s) / b_hat
-    k = beta * (p.eta + p.model_error_bound) + abs(beta - 1.0) * abs(f_hat + 2.0 * lam * e + lam * lam * x_s - accel_d)
-    u_raw = u_eq - (k / b_hat) * sat(s / p.phi) + p.output_offset
-    u = min(p.output_max, max(p.output_min, u_raw))
-    saturated = u != u_raw
+    u_raw, out = _sliding_law(s, 2.0 * lam * e + lam * lam * x_s, f_hat, accel_d, p, p.output_offset)
     # Conditional integration: hold the integrators when saturated and the error would push further.
-    if not (saturated and ((u_raw > p.output_max and e < 0.0) or (u_raw < p.output_min and e > 0.0))):
+    if not (out.saturated and ((u_raw > p.output_max and e < 0.0) or (u_raw < p.output_min and e > 0.0))):
         x_s_int += x_s * dt
         x_s += e * dt
-    return SurgeSmcState(x_s, x_s_int), SmcOutput(u, u_eq, s, k, saturated)
+    return SurgeSmcState(x_s, x_s_int), out
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,7 +181,6 @@ def heading_smc_step(
     p: HeadingSmcParams,
     dt: float,
 ) -> tuple[HeadingSmcState, SmcOutput]:
-    b_hat, beta = nominal_gain(p.b_min, p.b_max)
     lam = p.lambda_h
     e = wrap_pi(psi - psi_d)  # x~_h, wrapped where it is compared
     ed = psi_rate - psi_rate_d
@@ -179,15 +191,11 @@ def heading_smc_step(
         s = ed + lam * e
         shaped = lam * ed
     f_hat = p.f_hat - (psi_rate_d / p.yaw_time_constant_s if p.yaw_time_constant_s > 0.0 else 0.0)
-    u_eq = (-f_hat + psi_accel_d - shaped) / b_hat
-    k = beta * (p.eta + p.model_error_bound) + abs(beta - 1.0) * abs(f_hat + shaped - psi_accel_d)
-    u_raw = u_eq - (k / b_hat) * sat(s / p.phi)
-    u = min(p.output_max, max(p.output_min, u_raw))
-    saturated = u != u_raw
+    _, out = _sliding_law(s, shaped, f_hat, psi_accel_d, p)
     new_state = state
-    if p.integral_surface and not saturated and abs(e) < math.radians(p.integral_window_deg):
+    if p.integral_surface and not out.saturated and abs(e) < math.radians(p.integral_window_deg):
         new_state = HeadingSmcState(state.error_integral + e * dt)
-    return new_state, SmcOutput(u, u_eq, s, k, saturated)
+    return new_state, out
 
 
 @dataclass(frozen=True, slots=True)
@@ -235,7 +243,6 @@ def generic_smc_step(
     p: GenericSmcParams,
     dt: float,
 ) -> tuple[GenericSmcState, SmcOutput]:
-    b_hat, beta = nominal_gain(p.b_min, p.b_max)
     lam = p.lambda_gen
     e = theta - theta_d
     ed = theta_rate - theta_rate_d
@@ -251,15 +258,11 @@ def generic_smc_step(
         f_hat -= p.coulomb_friction_deg_s2
     elif theta_rate_d < -1e-6:
         f_hat += p.coulomb_friction_deg_s2
-    u_eq = (-f_hat + theta_accel_d - shaped) / b_hat
-    k = beta * (p.eta + p.model_error_bound) + abs(beta - 1.0) * abs(f_hat + shaped - theta_accel_d)
-    u_raw = u_eq - (k / b_hat) * sat(s / p.phi)
-    u = min(p.output_max, max(p.output_min, u_raw))
-    saturated = u != u_raw
+    u_raw, out = _sliding_law(s, shaped, f_hat, theta_accel_d, p)
     new_state = state
-    if p.integral_surface and not (saturated and (u_raw > p.output_max) == (e < 0.0)):
+    if p.integral_surface and not (out.saturated and (u_raw > p.output_max) == (e < 0.0)):
         new_state = GenericSmcState(state.error_integral + e * dt)
-    return new_state, SmcOutput(u, u_eq, s, k, saturated)
+    return new_state, out
 
 
 @dataclass(frozen=True, slots=True)
