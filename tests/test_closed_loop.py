@@ -72,3 +72,17 @@ def test_an_exception_in_the_cycle_zeroes_the_servos_and_ends_in_recovery(cfg, m
     assert "injected guidance bug" in s["faults"][0]["error"]
     assert [e["to"] for e in s["events"]][-2:] == ["Recovery", "Safe"]
     assert any(f["condition"] == "software_fault" for f in s["failsafes"])
+
+
+def test_direct_structure_runs_the_throttle_out_of_its_envelope_and_recovers_safely(mission) -> None:
+    # The dissertation's direct structure (SMC volts straight to a torque-mode servo amplifier) cannot
+    # hold the throttle arm: the envelope failsafe must catch it and bring the arm back to neutral.
+    from hil.config_schema import REPO_ROOT
+
+    cfg = load_config(REPO_ROOT / "configs" / "controllers" / "direct.toml")
+    assert cfg.supervisor.structure == "direct"
+    s = run_headless(cfg, mission, seed=1, sea_state=0, duration_s=40.0)
+    assert s["mission_complete"] is False
+    assert s["final_state"] == "Safe"
+    assert s["failsafes"][0]["condition"] == "throttle_envelope"
+    assert [e["to"] for e in s["events"]][-2:] == ["Recovery", "Safe"]
