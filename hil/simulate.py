@@ -107,6 +107,7 @@ def run_headless(
             "gps_spikes": world.gps.spikes,
             "gps_dropouts": world.gps.dropouts,
             "encoder_frames_lost": world.encoders.frames_lost,
+            "gyro_messages_lost": world.gyro.dropouts,
             "gyro_bias_true_dps": round(world.gyro.bias * 57.29577951308232, 6),
             "gyro_bias_at_rest_dps": round((core.bias.bias or 0.0) * 57.29577951308232, 6),
             "rest_turn_rate_hdt_dps": None if core.rest_turn_rate is None else round(core.rest_turn_rate * 57.29577951308232, 6),

@@ -7,7 +7,8 @@
   noise + first-order Gauss-Markov bias + rare one-fix multipath spikes; speed and
   course from Doppler with white noise; occasional missed fixes (dropouts).
 * Gyro: yaw rate at 100 Hz as MAVLink HIGHRES_IMU (FRD axes), white noise, a
-  constant bias drawn per run, ADC quantization, a small latency.
+  constant bias drawn per run, ADC quantization, a small latency, rare lost
+  messages.
 * Encoder node: the two 24-bit counters as ENCODER_COUNTS CAN frames at 100 Hz on
   its own clock phase, with a sequence counter and rare lost frames; the counters
   start at an arbitrary value (they are not zeroed at power-up).
@@ -66,6 +67,7 @@ class GyroSimParams:
     lsb_deg_s: float = field(default=0.01, metadata={"range": (0.0, 1.0)})  # 16-bit ADC over +-327 deg/s
     latency_s: float = field(default=0.002, metadata={"range": (0.0, 1.0)})
     phase_s: float = field(default=0.004, metadata={"range": (0.0, 1.0)})
+    dropout_probability: float = field(default=1e-4, metadata={"range": (0.0, 1.0)})  # a message lost on the line
 
 
 @dataclass(frozen=True, slots=True)
@@ -154,13 +156,15 @@ class SimGyro:
         self.lsb = math.radians(params.lsb_deg_s)
         self._mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self.silent_until = -math.inf
+        self.dropouts = 0
 
     def sample(self, t: float, yaw_rate: float) -> None:
         self.next_t += self.period
         measured = yaw_rate + self.bias + self.sigma * self.rng.normal()
         if self.lsb > 0:
             measured = round(measured / self.lsb) * self.lsb
-        if t < self.silent_until:
+        if self.rng.uniform() < self.p.dropout_probability or t < self.silent_until:
+            self.dropouts += 1
             return
         self.link.write(encode_highres_imu(self._mav, int(round(t * 1e6)), measured), t + self.p.latency_s)
 
