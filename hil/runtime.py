@@ -13,7 +13,6 @@ Operator events (arm, start, estop, reset, disarm) arrive through
 from __future__ import annotations
 
 import itertools
-import math
 from dataclasses import dataclass, field
 
 import can
@@ -193,7 +192,7 @@ class Core:
         for ev in out.failsafe_events:
             self.failsafe_events.append({"t": round(ev.t, 6), "condition": ev.condition, "action": ev.action})
         if out.initial_psi_offset is not None:
-            self.heading.offset = out.initial_psi_offset
+            self.heading.set_initial_heading(out.initial_psi_offset)
             for obs in self.observers.values():
                 obs.shift_position(2, out.initial_psi_offset)
 
@@ -268,6 +267,3 @@ def build_sim_core(cfg: Config, mission: Mission, sea_state: int, seed: int) -> 
     core = Core(cfg, path, gps, gyro, encoders, servo)
     return SimHarness(core, world, (sim_bus, core_bus), projection)
 
-
-def finite_or_none(x: float) -> float | None:
-    return x if math.isfinite(x) else None

@@ -14,7 +14,6 @@ encoder data.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Callable
@@ -150,6 +149,3 @@ class FailsafeMonitor:
         self._clear_since.clear()
         self.active.clear()
 
-
-def age(last_t: float | None, t: float) -> float:
-    return math.inf if last_t is None else t - last_t

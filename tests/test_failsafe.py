@@ -14,8 +14,8 @@ from supervisor.failsafe import (
     FailsafeMonitor,
     FailsafeParams,
     Rule,
-    age,
 )
+from drivers.ports import Health
 
 
 def inputs(t: float, **kw) -> FailsafeInputs:
@@ -135,9 +135,12 @@ def test_stale_thresholds_are_strict_greater_than():
 
 
 def test_never_received_sensor_is_stale_once_armed():
-    assert age(None, 5.0) == math.inf
-    assert age(4.2, 5.0) == pytest.approx(0.8)
-    act, _ = monitor().update(inputs(0.0, gps_age_s=age(None, 0.0)))
+    # The core passes Health.age: infinite until the first good sample, then the time since it.
+    h = Health("gps", 1.0)
+    assert h.age(5.0) == math.inf
+    h.good(4.2)
+    assert h.age(5.0) == pytest.approx(0.8)
+    act, _ = monitor().update(inputs(0.0, gps_age_s=Health("gps", 1.0).age(0.0)))
     assert act is Action.RECOVERY
 
 
