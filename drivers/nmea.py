@@ -58,8 +58,10 @@ with the field layouts pynmea2 declares for them:
 * RMC -> GpsVelocity, and a GpsFix (satellites/HDOP None, quality from the NMEA 2.3 mode
   letter, 1 without one) as long as no GGA/GNS with a valid checksum has been seen.
   An accepted RMC (status A) sets the date; a V one is not trusted with it.
-* VTG -> GpsVelocity (km/h field preferred, knots otherwise; no time field, so
-  ``receiver_time`` is None).  HDT -> GpsHeading.
+* VTG -> GpsVelocity (knots field preferred, km/h when knots is empty; no time field, so
+  ``receiver_time`` is None).  Knots, as gpsd does: RMC has only knots, so the RMC and the
+  VTG of one epoch then give the same speed instead of two differently rounded ones
+  (``5.8,N,10.7,K`` is 2.984 m/s in knots and 2.972 m/s in km/h).  HDT -> GpsHeading.
 * ZDA -> sets the date, no sample.  GSA -> accepted and counted, no sample yet.
 
 A fix's ``receiver_time`` is the sentence's UTC time of day on the last date seen in
@@ -774,10 +776,10 @@ class NmeaDecoder:
                 raise _Reject("malformed", f"VTG unit {sym!r} where {unit} belongs")
         kmh = d[_VTG["spd_over_grnd_kmph"]]
         knots = d[_VTG["spd_over_grnd_kts"]]
-        if kmh:
-            speed = _nonneg(kmh, "speed km/h") * KMH_MPS
-        elif knots:
+        if knots:  # as RMC (knots only) and gpsd: one rounding for both velocity sentences
             speed = _nonneg(knots, "speed kn") * KNOT_MPS
+        elif kmh:
+            speed = _nonneg(kmh, "speed km/h") * KMH_MPS
         else:
             raise _Reject("empty", "VTG without speed")
         course_s = d[_VTG["true_track"]]

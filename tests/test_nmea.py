@@ -262,7 +262,7 @@ def test_rmc_round_trip_gives_velocity_fix_and_time(
 )
 def test_vtg_round_trip_gives_velocity(speed: float, course: float | None) -> None:
     velocity = one_velocity(NmeaDecoder(None).decode(format_vtg(speed, course), 0.0))
-    assert abs(velocity.speed_mps - speed) <= 0.0005 / 3.6 + 1e-12  # from the km/h field
+    assert abs(velocity.speed_mps - speed) <= 0.0005 * KNOT_MPS + 1e-12  # from the knots field
     assert (velocity.course_compass_deg is None) == (course is None)
 
 
@@ -361,11 +361,15 @@ def test_gga_and_gns_of_one_epoch_give_one_fix() -> None:
     assert decoder.counters.accepted == {"GGA": 1, "GNS": 1}
 
 
-def test_vtg_prefers_the_kmh_field_and_falls_back_to_knots() -> None:
-    kmh = one_velocity(NmeaDecoder(None).decode(with_checksum("GPVTG,10.0,T,,M,5.2,N,9.6,K,A"), 0.0))
+def test_vtg_takes_the_knots_field_as_rmc_and_gpsd_do_and_falls_back_to_kmh() -> None:
+    # bundg_zeus_9.log: "5.8,N,10.7,K" is 2.984 m/s in knots, 2.972 m/s in km/h; the RMC of the
+    # same epoch says 5.8 kn, and gpsd reports 2.984.
+    kn = one_velocity(NmeaDecoder(None).decode(with_checksum("GPVTG,235.1,T,233.7,M,5.8,N,10.7,K,A"), 0.0))
+    assert abs(kn.speed_mps - 5.8 * 1852 / 3600) < 1e-12
+    rmc = one_velocity(NmeaDecoder(None).decode(rmc_with(speed="5.8"), 0.0)[1:])
+    assert rmc.speed_mps == kn.speed_mps
+    kmh = one_velocity(NmeaDecoder(None).decode(with_checksum("GPVTG,10.0,T,,M,,N,9.6,K,A"), 0.0))
     assert kmh.speed_mps == pytest.approx(9.6 / 3.6)
-    kn = one_velocity(NmeaDecoder(None).decode(with_checksum("GPVTG,10.0,T,,M,5.2,N,,K,A"), 0.0))
-    assert kn.speed_mps == pytest.approx(5.2 * 1852 / 3600)
 
 
 def test_course_field_empty_gives_none() -> None:
