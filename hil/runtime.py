@@ -91,7 +91,8 @@ class Core:
         self.throttle_rate = RateEstimator()
         self.steering_rate = RateEstimator()
         self.state = CoreState()
-        self.rest_turn_rate: float | None = None
+        self.rest_bias_source: str | None = None  # how the bias the integration starts with was measured
+        self.rest_bias: float | None = None
         self.transitions: list[dict[str, object]] = []
         self.failsafe_events: list[dict[str, object]] = []
         self.faults: list[dict[str, object]] = []
@@ -133,8 +134,9 @@ class Core:
                 self.heading.add_cog(s, min(0.5, t - self._cog_t))
                 self._cog_t = t
         for g in self._gyro_samples:
-            if in_armed:
+            if in_armed and not self.bias.ready:
                 self.bias.add(g)  # type: ignore[arg-type]
+                self.heading.add_rest_gyro(g)  # type: ignore[arg-type]
             self.heading.add(g)  # type: ignore[arg-type]
         for e in self._encoder_samples:
             st.throttle_deg = e.throttle_deg  # type: ignore[attr-defined]
@@ -185,10 +187,11 @@ class Core:
                 self.bias.reset()
                 self.heading.clear_rest()
             elif tr.target == "InitialHeading":
-                # Rest bias: mean gyro rate minus what the boat really turned (HDT), when HDT is there.
-                turned = self.heading.rest_turn_rate(self.cfg.drivers.gyro_bias_window_s)
-                self.rest_turn_rate = turned
-                self.heading.start((self.bias.bias or 0.0) - (turned or 0.0))
+                # Rest bias against HDT when the GPS is a compass, else the mean rate at rest.
+                hdt_bias = self.heading.rest_bias_hdt(self.cfg.drivers.gyro_bias_window_s)
+                self.rest_bias_source = "hdt" if hdt_bias is not None else "mean_rate"
+                self.rest_bias = hdt_bias if hdt_bias is not None else (self.bias.bias or 0.0)
+                self.heading.start(self.rest_bias)
         for ev in out.failsafe_events:
             self.failsafe_events.append({"t": round(ev.t, 6), "condition": ev.condition, "action": ev.action})
         if out.initial_psi_offset is not None:

@@ -17,8 +17,12 @@ water "at rest" is not still: wind turns a drifting boat and waves yaw it, and a
 0.5 deg/s error in b is 150 deg after five minutes.  So:
 
 * if the GPS is a GPS compass (HDT, like the Hemisphere V101 of Table 4-1), the
-  rest-window bias subtracts the HDT heading's least-squares slope over the same
-  window (what the boat really turned);
+  bias is the least-squares slope of d(t) = integral of gyro dt - psi_HDT(t) over
+  the rest window: the boat's real turning (wind, wave yaw) is in both terms and
+  cancels sample by sample, so d(t) = b t + noise whatever the boat does.  (The
+  mean rate minus the HDT heading's own slope does not cancel it: with waves of
+  a 3.5 s period in a 5 s window the two differ by degrees per second.)  Without
+  HDT the bias is the mean rate over the window (``drivers.gyro.GyroBiasEstimator``);
 * with ``aiding`` enabled, a second-order complementary filter keeps psi and b
   on a drift-free reference once the initial heading is known:
 
@@ -72,31 +76,46 @@ class HeadingReference:
         self._hdt_t = float("-inf")
         self.aiding_source = "none"
         self.rejected_innovations = 0
-        # Rest-window record of HDT (for the bias) while Armed.
-        self._rest_hdt: list[tuple[float, float]] = []
+        # Rest window while Armed: the raw gyro's integral, and (t, integral, psi_HDT) at each HDT.
+        self._rest_hdt: list[tuple[float, float, float]] = []
+        self._rest_integral = 0.0
+        self._rest_last: tuple[float, float | None, float] | None = None
 
     # ------------------------------------------------------------------ bias at rest
+    def add_rest_gyro(self, sample: GyroSample) -> None:
+        """Integrate the raw gyro over the rest window (the first term of d(t))."""
+        if self._rest_last is not None:
+            last_t, last_device_t, last_rate = self._rest_last
+            dt = self._sample_dt(sample.device_time_s, last_device_t)
+            self._rest_integral += 0.5 * (sample.yaw_rate + last_rate) * dt
+        self._rest_last = (sample.t, sample.device_time_s, sample.yaw_rate)
+
     def add_rest_hdt(self, sample: GpsHeading) -> None:
+        """One point of d(t) = integral of gyro - psi_HDT (psi_HDT unwrapped)."""
+        if self._rest_last is None:
+            return  # no gyro integral to compare with yet
         psi = compass_deg_to_psi(sample.heading_compass_deg)
         if self._rest_hdt:
-            psi = self._rest_hdt[-1][1] + wrap_pi(psi - self._rest_hdt[-1][1])  # unwrap
-        self._rest_hdt.append((sample.t, psi))
+            psi = self._rest_hdt[-1][2] + wrap_pi(psi - self._rest_hdt[-1][2])  # unwrap
+        self._rest_hdt.append((sample.t, self._rest_integral, psi))
 
     def clear_rest(self) -> None:
         self._rest_hdt = []
+        self._rest_integral = 0.0
+        self._rest_last = None
 
-    def rest_turn_rate(self, window_s: float, expected_rate_hz: float = 10.0) -> float | None:
-        """Least-squares slope of HDT over the rest window (rad/s), if HDT covered most of it."""
+    def rest_bias_hdt(self, window_s: float, expected_rate_hz: float = 10.0) -> float | None:
+        """The gyro bias (rad/s) from the rest window against HDT, if HDT covered most of the window."""
         pts = self._rest_hdt
         if len(pts) < 0.8 * window_s * expected_rate_hz or len(pts) < 3:
             return None
         n = len(pts)
         mt = sum(p[0] for p in pts) / n
-        mp = sum(p[1] for p in pts) / n
+        md = sum(p[1] - p[2] for p in pts) / n
         stt = sum((p[0] - mt) ** 2 for p in pts)
         if stt <= 0.0:
             return None
-        return sum((p[0] - mt) * (p[1] - mp) for p in pts) / stt
+        return sum((p[0] - mt) * (p[1] - p[2] - md) for p in pts) / stt
 
     # ------------------------------------------------------------------ integration
     def start(self, bias: float) -> None:
@@ -109,17 +128,19 @@ class HeadingReference:
     def add(self, sample: GyroSample) -> None:
         rate = sample.yaw_rate - self.bias
         if self.integrating:
-            dt = self.nominal_period_s
-            if sample.device_time_s is not None and self._last_device_t is not None:
-                measured = sample.device_time_s - self._last_device_t
-                if 0.0 < measured <= self.max_gap_s:
-                    dt = measured
-                else:
-                    self.gaps += 1
-            self.psi_rel += 0.5 * (rate + self.last_rate) * dt
+            self.psi_rel += 0.5 * (rate + self.last_rate) * self._sample_dt(sample.device_time_s, self._last_device_t)
             self._last_device_t = sample.device_time_s
         self.last_rate = rate
         self.last_t = sample.t
+
+    def _sample_dt(self, device_t: float | None, last_device_t: float | None) -> float:
+        """The IMU's own sample interval; the nominal period when it is unknown or a gap (counted)."""
+        if device_t is not None and last_device_t is not None:
+            measured = device_t - last_device_t
+            if 0.0 < measured <= self.max_gap_s:
+                return measured
+            self.gaps += 1
+        return self.nominal_period_s
 
     def set_initial_heading(self, psi0: float) -> None:
         """psi at the start of the leg (psi_rel = 0 there), from the leg's fit."""
