@@ -10,7 +10,6 @@ examples/data.log, MIT); ``nmea_log.txt`` is a Blue Robotics ArduSub NMEA log
 
 from __future__ import annotations
 
-import json
 import math
 import operator
 import re
@@ -38,6 +37,7 @@ from drivers.nmea import (
     with_checksum,
 )
 from drivers.signals import GpsFix, GpsHeading, GpsVelocity
+from hil.check_nmea import decode_capture, read_capture
 
 T0 = datetime(2024, 3, 18, 13, 28, 20, 600000, tzinfo=UTC)
 CORPUS = Path(__file__).resolve().parents[2] / "shared" / "corpus"
@@ -741,7 +741,9 @@ def test_truncating_a_valid_sentence_anywhere_never_yields_a_sample(
 
 
 # ---------------------------------------------------------------------------------------------
-# The real corpus: gpsd's regression logs (see the module docstring and SOURCES.md)
+# The real corpus: gpsd's regression logs (see the module docstring and SOURCES.md).  Reading a
+# log (comment lines, logger prefixes) is hil/check_nmea.py's; the comparison with gpsd's
+# .chk files is tests/test_check_nmea.py's.
 # ---------------------------------------------------------------------------------------------
 
 
@@ -755,8 +757,8 @@ def require_corpus() -> None:
 
 
 def log_bytes(path: Path) -> bytes:
-    """The log without its ``#`` comment lines (gpsd's header: Name, Chipset, Date...)."""
-    return b"".join(ln for ln in path.read_bytes().splitlines(keepends=True) if not ln.startswith(b"#"))
+    """The receiver bytes of a log, without gpsd's ``#`` header (Name, Chipset, Date...)."""
+    return read_capture(path).data
 
 
 def has_valid_fix_sentence(data: bytes) -> bool:
@@ -772,9 +774,10 @@ def has_valid_fix_sentence(data: bytes) -> bool:
 
 
 def decode_log(path: Path, chunk: int = 7) -> tuple[NmeaFramer, NmeaDecoder, list[tuple[str, list]]]:
+    """Feed the log in ``chunk``-byte pieces (sentences cut anywhere), decoding every line."""
     framer = NmeaFramer()
     decoder = NmeaDecoder(None)
-    data = log_bytes(path) + b"\n"
+    data = log_bytes(path)
     results = []
     for i in range(0, len(data), chunk):
         for line in framer.feed(data[i : i + chunk]):
@@ -798,66 +801,19 @@ def test_corpus_log_decodes_without_exception_and_yields_fixes(path: Path) -> No
         assert -90.0 <= fix.latitude_deg <= 90.0 and -180.0 <= fix.longitude_deg <= 180.0
 
 
+@pytest.mark.parametrize("path", corpus_logs(), ids=lambda p: p.name)
+def test_corpus_log_decodes_the_same_fed_in_pieces_or_line_by_line(path: Path) -> None:
+    """The framer's partial-line state across feeds changes nothing (7-byte pieces vs lines)."""
+    _, pieces, results = decode_log(path)
+    whole = decode_capture(read_capture(path))
+    assert [line for line, _ in results] == [s.text for s in whole.sentences]
+    assert [samples for _, samples in results] == [list(s.samples) for s in whole.sentences]
+    assert pieces.counters.rejected == whole.decoder.counters.rejected
+
+
 def test_corpus_is_present_or_skipped() -> None:
     require_corpus()
     assert len(corpus_logs()) >= 10
-
-
-def read_gpsd_check(path: Path) -> tuple[set[str], dict[str, list[dict]]]:
-    """gpsd's .chk: the sentences it accepted (echoed), and its TPV reports keyed by time of day."""
-    echoed: set[str] = set()
-    tpvs: dict[str, list[dict]] = {}
-    for line in path.read_text(encoding="ascii", errors="replace").splitlines():
-        if line.startswith('{"class":"TPV"'):
-            report = json.loads(line)
-            if "time" in report and "lat" in report:
-                tpvs.setdefault(report["time"][11:], []).append(report)
-        elif line[:1] in "$!":
-            echoed.add(line.rstrip("\r"))
-    return echoed, tpvs
-
-
-def gpsd_time_of_day(hhmmss: str) -> str:
-    return f"{hhmmss[0:2]}:{hhmmss[2:4]}:{hhmmss[4:6]}.{(hhmmss[7:10] + '000')[:3]}Z"
-
-
-def gll_times(data: bytes) -> set[str]:
-    return {m.decode() for m in re.findall(rb"GLL,[^,]*,[NS]?,[^,]*,[EW]?,(\d{6}(?:\.\d+)?)", data)}
-
-
-def test_corpus_agrees_with_gpsd_on_every_fix() -> None:
-    """Fixes we decode match gpsd's TPV reports (position to 1e-8 deg, full UTC time), and every
-    sentence we turn into a sample was accepted by gpsd too (it is echoed in the .chk)."""
-    require_corpus()
-    compared = timed = 0
-    for path in corpus_logs():
-        check = path.with_name(path.name + ".chk")
-        if not check.exists():
-            continue
-        echoed, tpvs = read_gpsd_check(check)
-        gll = gll_times(log_bytes(path))
-        for line, samples in decode_log(path, chunk=4096)[2]:
-            if samples:
-                assert line in echoed, (path.name, "we accepted what gpsd rejected", line)
-            for fix in fixes(samples):
-                hhmmss = line.split(",")[1]
-                reports = tpvs.get(gpsd_time_of_day(hhmmss), [])
-                if not reports:
-                    continue
-                if hhmmss not in gll:  # gpsd lets a GLL of the same second overwrite the cycle's position
-                    compared += 1
-                    assert any(
-                        abs(r["lat"] - fix.latitude_deg) <= 1e-8 and abs(r["lon"] - fix.longitude_deg) <= 1e-8
-                        for r in reports
-                    ), (path.name, line, fix, reports[:1])
-                if fix.receiver_time is not None:
-                    timed += 1
-                    iso = (
-                        fix.receiver_time.strftime("%Y-%m-%dT%H:%M:%S.")
-                        + f"{fix.receiver_time.microsecond // 1000:03d}Z"
-                    )
-                    assert iso in {r["time"] for r in reports}, (path.name, line, iso)
-    assert compared > 200 and timed > 200, (compared, timed)
 
 
 def test_corpus_known_defects_get_the_right_reasons() -> None:
@@ -878,10 +834,9 @@ def test_corpus_known_defects_get_the_right_reasons() -> None:
 def test_ardusub_log_empty_hdt_is_rejected_as_empty() -> None:
     """nmea_log.txt: a logger's text lines; the NMEA is after ' - '. Its HDTs are '$GPHDT,,*4F'."""
     require_corpus()
-    decoder = NmeaDecoder(None)
-    n_fix = 0
-    for text in (NMEA_CORPUS / "nmea_log.txt").read_text().splitlines():
-        if " - $" in text:
-            n_fix += len(fixes(decoder.decode(text.split(" - ", 1)[1], 0.0)))
-    assert decoder.counters.rejected["empty"] >= 10
-    assert decoder.counters.accepted["RMC"] >= 10 and n_fix >= 10
+    decoded = decode_capture(read_capture(NMEA_CORPUS / "nmea_log.txt"))
+    counters = decoded.decoder.counters
+    n_fix = sum(len(fixes(list(s.samples))) for s in decoded.sentences)
+    assert counters.rejected == {"empty": 129}
+    assert {s.text for s in decoded.sentences if not s.accepted} == {"$GPHDT,,*4F"}
+    assert counters.accepted == {"RMC": 129, "GGA": 16} and n_fix >= 10
