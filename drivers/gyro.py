@@ -1,111 +1,433 @@
-"""Yaw-rate gyro as MAVLink (an autopilot board used as the IMU), decoded with pymavlink.
+"""Yaw-rate gyro drivers: MAVLink IMU messages (pymavlink) and a plain line protocol for a bare rate gyro.
 
-Accepted messages and their units (MAVLink common.xml):
+A gyro driver is a pure codec (bytes -> :class:`~drivers.signals.GyroSample`) on a byte
+transport (``drivers.transports.ByteSource``: an in-memory link, a serial port, a UDP
+socket).  :class:`GyroDriver` takes either codec below; both satisfy :class:`GyroCodec`.
+Every sample is the yaw rate about the ENU z axis (up), rad/s, positive counter-clockwise
+(this project's psi convention, as in the dissertation), stamped with the loop time of the
+read that completed it and, when the device sends one, its own clock.
 
-* HIGHRES_IMU (105): ``zgyro`` in rad/s, float;
-* SCALED_IMU / SCALED_IMU2 / SCALED_IMU3 (26/116/129): ``zgyro`` in mrad/s, int16;
-* RAW_IMU (27): ``zgyro`` in raw sensor units; needs ``raw_scale_rad_s`` from the config.
+MAVLink (an autopilot board used as the IMU): :class:`MavlinkGyroCodec`
+----------------------------------------------------------------------
 
-MAVLink body axes are FRD (z down), so a positive ``zgyro`` is a clockwise
-(starboard) turn; this project's psi is CCW (ENU, z up, as in the dissertation),
-hence ``yaw_rate = -zgyro``.
+Parsed by pymavlink (``MAVLink.parse_char`` with ``robust_parsing``), MAVLink v1 (0xFE) and
+v2 (0xFD) frames alike, in any mix.  Messages giving samples and their units (MAVLink
+common.xml, as shipped with pymavlink, ``fieldunits_by_name``):
 
-Bias: the gyro's constant bias is estimated as the mean rate over a window at
-rest (while Armed) by ``GyroBiasEstimator`` and removed by whoever integrates.
+* HIGHRES_IMU (105): ``zgyro`` float, rad/s; ``time_usec`` us.  Only when bit 5
+  (``HIGHRES_IMU_UPDATED_ZGYRO`` = 32) of ``fields_updated`` is set: otherwise ``zgyro``
+  is not a new reading and the message is rejected ``zgyro_not_updated``.
+* SCALED_IMU / SCALED_IMU2 / SCALED_IMU3 (26/116/129): ``zgyro`` int16, mrad/s;
+  ``time_boot_ms`` ms.
+* RAW_IMU (27): ``zgyro`` int16 in the sensor's raw units; ``time_usec`` us.  The spec says
+  the raw values carry no scaling (common.xml now labels the field mrad/s and notes that
+  on ArduPilot RAW_IMU is identical to SCALED_IMU), so the scale is never guessed: it comes
+  from ``raw_scale_rad_s`` (rad/s per count; :data:`ARDUPILOT_RAW_IMU_SCALE_RAD_S` = 0.001
+  for ArduPilot).  Without it RAW_IMU is rejected ``raw_imu_without_scale``.
+
+MAVLink body axes are FRD (z down), so a positive ``zgyro`` is a clockwise (starboard)
+turn: ``yaw_rate = -zgyro``.
+
+One IMU only: an autopilot may send several IMUs (SCALED_IMU2/3, HIGHRES_IMU ``id`` > 0)
+whose biases differ; mixing them would make the bias estimate and the integrated heading
+jump.  The codec locks onto the first stream that gives a sample (sender system and
+component, message type, IMU ``id``), exposed as ``stream``; IMU messages of other
+streams are counted in ``other_imu_messages``.  Pass ``messages`` to restrict the
+message types used.
+
+Bad input (``decode`` never raises).  Rejects are counted in ``rejected[reason]``:
+
+``bad_crc``                the frame's CRC does not match (pymavlink's check, with the
+                           message's CRC_EXTRA); no sample.
+``garbage``                a run of bytes outside any MAVLink frame.
+``unknown_message``        a frame whose message id this dialect (common) does not define:
+                           its CRC cannot be checked (pymavlink returns ``UNKNOWN_<id>``).
+``malformed``              any other frame pymavlink could not decode, or a parser error
+                           (the parser is then restarted).
+``raw_imu_without_scale``  RAW_IMU without ``raw_scale_rad_s``.
+``zgyro_not_updated``      HIGHRES_IMU whose ``fields_updated`` lacks the z-gyro bit.
+``out_of_range``           a rate that is not finite or above ``max_rate_rad_s`` (20 rad/s).
+
+Other messages (HEARTBEAT, ATTITUDE...) are not rejects: they are counted in
+``other_messages``.  Message loss: every MAVLink frame carries a sequence number that its
+sender increments per message (all message types), so a gap of ``d`` (1 < d <= 128, modulo
+256) in the sequence of one (system, component) means ``d - 1`` messages lost on the way,
+counted in ``lost_messages``; a frame dropped for a bad CRC is also lost, so it is counted
+in both.  A step of 0 or of more than 128 (a duplicate, a reordered datagram, a sender that
+restarted) is not loss: counted in ``sequence_resets``, and tracking restarts there.
+
+Plain serial line protocol for a bare rate gyro: :class:`LineGyroCodec`
+------------------------------------------------------------------------
+
+For a microcontroller that reads an analog yaw-rate sensor and prints one line per
+sample (NMEA 0183 framing and checksum, so any terminal or NMEA tool can read it)::
+
+    $GYR,<device_time_ms>,<yaw_rate_deg_s>,<temperature_c>*HH<CR><LF>
+
+``device_time_ms``  the microcontroller's clock, ms since its boot: decimal digits,
+                    0 .. 4294967295 (a uint32 counter; it wraps).
+``yaw_rate_deg_s``  the yaw rate in deg/s, decimal with optional sign and fraction
+                    (``-12.345``; no exponent, no ``nan``), |rate| <= 1000 deg/s.
+                    **Positive is clockwise seen from above** (the bow swinging to
+                    starboard), as NMEA's rate of turn (ROT) and MAVLink's FRD z axis;
+                    the codec converts: ``yaw_rate = -radians(yaw_rate_deg_s)``.
+``temperature_c``   the sensor's temperature in deg C, same number syntax, -60 .. 150;
+                    empty when the device has no thermometer (kept in
+                    ``last_temperature_c``, not in the sample).
+``HH``              two hex digits (either case): XOR of every character between ``$``
+                    and ``*``, as NMEA 0183.  Required.
+
+Lines end in CR LF (CR or LF alone is accepted).  :func:`format_gyr_line` writes the
+line the simulated device sends (rate to 0.001 deg/s, temperature to 0.1 deg C).
+Framing is :class:`drivers.nmea.NmeaFramer`'s (partial lines are kept across reads; a
+``$`` restarts a sentence), with ``max_line`` (default 82, NMEA's limit) characters.
+Rejects, by reason:
+
+``garbage_bytes``  bytes outside a sentence (counted in bytes, not lines).
+``overlong``       a line longer than ``max_line``, dropped whole.
+``non_ascii``      a line holding a byte >= 0x80.
+``no_checksum``    no ``*``.
+``bad_checksum``   ``*HH`` is not two hex digits, or does not match.
+``malformed``      a reserved or non-printable character inside, a wrong field count, a
+                   field that is not a number of the syntax above.
+``out_of_range``   a field outside its range above.
+
+A checksum-valid sentence of another type (``$GPGGA``...) is counted in
+``other_messages``.  The line protocol has no sequence number, so ``lost_messages`` stays
+0: a lost line shows only as the rejects above or as the gap in ``device_time_s``.
+
+Bias
+----
+
+The gyro's constant bias is the mean rate over a window at rest (while Armed), estimated by
+:class:`GyroBiasEstimator` (window ``drivers.gyro_bias_window_s`` in the config) and
+removed by whoever integrates (``observers/heading_reference.py``).
 """
 
 from __future__ import annotations
 
 import math
+import re
+from collections.abc import Collection
+from typing import Final, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from drivers.nmea import NmeaFramer, nmea_checksum, with_checksum
 from drivers.ports import Health, PortBase
 from drivers.signals import GyroSample
 from drivers.transports import ByteSource
 
-SCALED_IDS = {"SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3"}
+# rad/s per unit of ``zgyro``, by message (None: the configured raw scale)
+GYRO_MESSAGE_SCALES: Final[dict[str, float | None]] = {
+    "HIGHRES_IMU": 1.0,  # rad/s
+    "SCALED_IMU": 1e-3,  # mrad/s
+    "SCALED_IMU2": 1e-3,
+    "SCALED_IMU3": 1e-3,
+    "RAW_IMU": None,  # raw sensor units
+}
+SCALED_IDS = frozenset(n for n, s in GYRO_MESSAGE_SCALES.items() if s == 1e-3)
+ARDUPILOT_RAW_IMU_SCALE_RAD_S: Final = 1e-3
+"""ArduPilot sends RAW_IMU identical to SCALED_IMU (common.xml, RAW_IMU description): mrad/s."""
+HIGHRES_IMU_UPDATED_ZGYRO: Final = 32  # common.xml, HIGHRES_IMU_UPDATED_FLAGS
+MAX_RATE_RAD_S: Final = 20.0  # ~1150 deg/s: beyond any yaw-rate sensor's range
+MAX_SEQUENCE_STEP: Final = 128  # a larger step of the 8-bit sequence is a reset, not a loss
 
 
-class MavlinkGyroCodec:
-    """Bytes -> GyroSample; pure apart from pymavlink's parser state."""
+class GyroCodec(Protocol):
+    """What :class:`GyroDriver` needs of a codec."""
 
-    def __init__(self, raw_scale_rad_s: float | None = None) -> None:
-        self._parser = mavlink.MAVLink(None)
-        self._parser.robust_parsing = True
-        self.raw_scale_rad_s = raw_scale_rad_s
+    rejected: dict[str, int]
+    rejected_total: int
+    other_messages: int
+    lost_messages: int
+
+    def decode(self, data: bytes, t: float) -> list[GyroSample]: ...
+
+
+class _Counters:
+    """Reject counters shared by the codecs."""
+
+    def __init__(self) -> None:
         self.rejected: dict[str, int] = {}
         self.rejected_total = 0
         self.other_messages = 0
+        self.lost_messages = 0
 
-    def _reject(self, reason: str) -> None:
-        self.rejected[reason] = self.rejected.get(reason, 0) + 1
-        self.rejected_total += 1
+    def _reject(self, reason: str, count: int = 1) -> None:
+        self.rejected[reason] = self.rejected.get(reason, 0) + count
+        self.rejected_total += count
+
+
+def _bad_data_reason(reason: str) -> str:
+    r = reason.lower()
+    if "crc" in r:
+        return "bad_crc"
+    if "prefix" in r:
+        return "garbage"
+    return "malformed"
+
+
+class MavlinkGyroCodec(_Counters):
+    """MAVLink bytes -> GyroSample; pure apart from pymavlink's parser state.  See the module docstring."""
+
+    def __init__(
+        self,
+        raw_scale_rad_s: float | None = None,
+        *,
+        messages: Collection[str] | None = None,
+        max_rate_rad_s: float = MAX_RATE_RAD_S,
+    ) -> None:
+        super().__init__()
+        if raw_scale_rad_s is not None and not (math.isfinite(raw_scale_rad_s) and raw_scale_rad_s > 0.0):
+            raise ValueError(f"raw_scale_rad_s must be a positive number or None, got {raw_scale_rad_s!r}")
+        unknown = set(messages or ()) - set(GYRO_MESSAGE_SCALES)
+        if unknown:
+            raise ValueError(f"messages {sorted(unknown)} are not gyro messages ({', '.join(GYRO_MESSAGE_SCALES)})")
+        self.raw_scale_rad_s = raw_scale_rad_s
+        self.max_rate_rad_s = max_rate_rad_s
+        self._scales = {n: s for n, s in GYRO_MESSAGE_SCALES.items() if messages is None or n in messages}
+        self._parser = self._new_parser()
+        self._last_seq: dict[tuple[int, int], int] = {}
+        self.stream: tuple[int, int, str, int] | None = None  # (system, component, message, IMU id)
+        self.other_imu_messages = 0
+        self.sequence_resets = 0
+
+    @staticmethod
+    def _new_parser() -> mavlink.MAVLink:
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        return parser
+
+    def _messages(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        """Every message the parser completes with these bytes (the loop of ``parse_buffer``, guarded)."""
+        out: list[mavlink.MAVLink_message] = []
+        chunk = data
+        while True:
+            try:
+                msg = self._parser.parse_char(chunk)
+            except Exception:  # noqa: BLE001 - robust parsing should not raise; if it does, start over
+                self._reject("malformed")
+                self._parser = self._new_parser()
+                return out
+            if msg is None:
+                return out
+            out.append(msg)
+            chunk = b""
+
+    def _track_sequence(self, msg: mavlink.MAVLink_message) -> None:
+        key = (msg.get_srcSystem(), msg.get_srcComponent())
+        seq = msg.get_seq()
+        last = self._last_seq.get(key)
+        self._last_seq[key] = seq
+        if last is None:
+            return
+        step = (seq - last) % 256
+        if 1 <= step <= MAX_SEQUENCE_STEP:
+            self.lost_messages += step - 1
+        else:
+            self.sequence_resets += 1
 
     def decode(self, data: bytes, t: float) -> list[GyroSample]:
         out: list[GyroSample] = []
-        try:
-            messages = self._parser.parse_buffer(data) or []
-        except mavlink.MAVError:
-            self._reject("malformed")
-            return out
-        for msg in messages:
+        for msg in self._messages(data):
             name = msg.get_type()
             if name == "BAD_DATA":
-                self._reject("bad_crc" if "crc" in str(getattr(msg, "reason", "")).lower() else "malformed")
+                self._reject(_bad_data_reason(str(getattr(msg, "reason", ""))))
                 continue
-            if hasattr(msg, "time_usec"):
-                device_time: float | None = float(msg.time_usec) * 1e-6
-            elif hasattr(msg, "time_boot_ms"):
-                device_time = float(msg.time_boot_ms) * 1e-3
-            else:
-                device_time = None
-            if name == "HIGHRES_IMU":
-                rate = float(msg.zgyro)
-            elif name in SCALED_IDS:
-                rate = float(msg.zgyro) * 1e-3
-            elif name == "RAW_IMU":
+            if name.startswith("UNKNOWN_"):
+                self._reject("unknown_message")  # header unverified: not trusted with the sequence either
+                continue
+            self._track_sequence(msg)
+            if name not in self._scales:
+                self.other_messages += 1
+                continue
+            stream = (msg.get_srcSystem(), msg.get_srcComponent(), name, int(getattr(msg, "id", 0) or 0))
+            if self.stream is not None and stream != self.stream:
+                self.other_imu_messages += 1
+                continue
+            scale = self._scales[name]
+            if scale is None:
                 if self.raw_scale_rad_s is None:
                     self._reject("raw_imu_without_scale")
                     continue
-                rate = float(msg.zgyro) * self.raw_scale_rad_s
-            else:
-                self.other_messages += 1
+                scale = self.raw_scale_rad_s
+            if name == "HIGHRES_IMU" and not (msg.fields_updated & HIGHRES_IMU_UPDATED_ZGYRO):
+                self._reject("zgyro_not_updated")
                 continue
-            if not math.isfinite(rate) or abs(rate) > 20.0:
+            rate = float(msg.zgyro) * scale
+            if not (math.isfinite(rate) and abs(rate) <= self.max_rate_rad_s):
                 self._reject("out_of_range")
                 continue
+            device_time = float(msg.time_boot_ms) * 1e-3 if name in SCALED_IDS else float(msg.time_usec) * 1e-6
+            self.stream = stream
             out.append(GyroSample(t, -rate, device_time))  # FRD z-down -> ENU z-up
         return out
 
 
 def encode_highres_imu(mav: mavlink.MAVLink, time_usec: int, yaw_rate_ccw: float) -> bytes:
-    """The bytes an autopilot sends for one HIGHRES_IMU sample (used by the simulated gyro)."""
+    """The bytes an autopilot sends for one HIGHRES_IMU sample (used by the simulated gyro).
+
+    Advances ``mav.seq`` as ``MAVLink.send`` does (``pack`` alone does not), so that a
+    receiver sees consecutive sequence numbers and can count the messages lost between them.
+    """
     msg = mav.highres_imu_encode(
         time_usec, 0.0, 0.0, -9.80665, 0.0, 0.0, -yaw_rate_ccw, 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 20.0, 0b0000000111111
     )
-    return msg.pack(mav)
+    data = msg.pack(mav)
+    mav.seq = (mav.seq + 1) % 256
+    return data
+
+
+# ---------------------------------------------------------------------------------------------
+# The line protocol of a bare rate gyro
+# ---------------------------------------------------------------------------------------------
+
+GYR_SENTENCE: Final = "GYR"
+GYR_FIELDS: Final = 4  # GYR, time, rate, temperature
+MAX_LINE_RATE_DEG_S: Final = 1000.0
+TEMPERATURE_RANGE_C: Final = (-60.0, 150.0)
+DEVICE_TIME_MODULUS_MS: Final = 1 << 32
+_HEX: Final = frozenset("0123456789ABCDEFabcdef")
+_DECIMAL_RE: Final = re.compile(r"[+-]?\d+(?:\.\d+)?")
+
+
+class _LineReject(Exception):
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+def _decimal(text: str) -> float:
+    if _DECIMAL_RE.fullmatch(text) is None:
+        raise _LineReject("malformed")
+    return float(text)
+
+
+class LineGyroCodec(_Counters):
+    """``$GYR,<ms>,<deg/s clockwise>,<deg C>*HH`` lines -> GyroSample.  See the module docstring."""
+
+    def __init__(self, max_line: int = 82, max_rate_deg_s: float = MAX_LINE_RATE_DEG_S) -> None:
+        super().__init__()
+        self._framer = NmeaFramer(max_length=max_line)
+        self.max_rate_deg_s = max_rate_deg_s
+        self.last_temperature_c: float | None = None
+
+    def decode(self, data: bytes, t: float) -> list[GyroSample]:
+        framer = self._framer
+        before = (framer.garbage_bytes, framer.overlong_lines, framer.non_ascii_lines)
+        lines = framer.feed(data)
+        for reason, b, a in zip(
+            ("garbage_bytes", "overlong", "non_ascii"),
+            before,
+            (framer.garbage_bytes, framer.overlong_lines, framer.non_ascii_lines),
+        ):
+            if a != b:
+                self._reject(reason, a - b)
+        out: list[GyroSample] = []
+        for line in lines:
+            try:
+                sample = self._sample(line, t)
+            except _LineReject as r:
+                self._reject(r.reason)
+                continue
+            except Exception:  # noqa: BLE001 - bad input must never take the loop down
+                self._reject("malformed")
+                continue
+            if sample is not None:
+                out.append(sample)
+        return out
+
+    def _sample(self, line: str, t: float) -> GyroSample | None:
+        star = line.rfind("*")
+        if star < 0:
+            raise _LineReject("no_checksum")
+        hh = line[star + 1 :]
+        if len(hh) != 2 or hh[0] not in _HEX or hh[1] not in _HEX:
+            raise _LineReject("bad_checksum")
+        body = line[1:star]
+        if not body.isprintable() or "$" in body or "!" in body or "*" in body:
+            raise _LineReject("malformed")
+        if nmea_checksum(body) != int(hh, 16):
+            raise _LineReject("bad_checksum")
+        fields = body.split(",")
+        if line[0] != "$" or fields[0] != GYR_SENTENCE:
+            self.other_messages += 1
+            return None
+        if len(fields) != GYR_FIELDS:
+            raise _LineReject("malformed")
+        _, time_ms, rate_text, temp_text = fields
+        if not (time_ms.isascii() and time_ms.isdigit()):
+            raise _LineReject("malformed")
+        ms = int(time_ms)
+        rate_cw = _decimal(rate_text)
+        temperature = _decimal(temp_text) if temp_text else None
+        if ms >= DEVICE_TIME_MODULUS_MS or abs(rate_cw) > self.max_rate_deg_s:
+            raise _LineReject("out_of_range")
+        if temperature is not None and not TEMPERATURE_RANGE_C[0] <= temperature <= TEMPERATURE_RANGE_C[1]:
+            raise _LineReject("out_of_range")
+        self.last_temperature_c = temperature
+        return GyroSample(t, -math.radians(rate_cw), ms * 1e-3)  # clockwise on the wire -> CCW (ENU)
+
+
+def format_gyr_line(device_time_ms: int, yaw_rate_ccw: float, temperature_c: float | None = None) -> bytes:
+    """The line the bare rate gyro sends for one sample: ``yaw_rate_ccw`` in rad/s, CCW positive (ENU).
+
+    The wire carries deg/s clockwise-positive to 0.001 deg/s; the device time wraps at 2^32 ms.
+    """
+    rate_cw = -math.degrees(yaw_rate_ccw)
+    if not (math.isfinite(rate_cw) and abs(rate_cw) <= MAX_LINE_RATE_DEG_S):
+        raise ValueError(f"yaw rate {yaw_rate_ccw!r} rad/s is outside the line protocol's +-1000 deg/s")
+    temp = "" if temperature_c is None else f"{temperature_c:.1f}"
+    body = f"{GYR_SENTENCE},{device_time_ms % DEVICE_TIME_MODULUS_MS},{rate_cw:.3f},{temp}"
+    return (with_checksum(body) + "\r\n").encode("ascii")
+
+
+# ---------------------------------------------------------------------------------------------
+# Driver and bias
+# ---------------------------------------------------------------------------------------------
 
 
 class GyroDriver(PortBase):
-    """Gyro samples from a byte transport carrying MAVLink."""
+    """Gyro samples from a byte transport, decoded by a :class:`GyroCodec` (MAVLink or line protocol).
 
-    def __init__(self, source: ByteSource, codec: MavlinkGyroCodec, stale_after_s: float = 0.1) -> None:
+    ``health.rejected`` mirrors the codec's ``rejected`` plus ``lost_messages`` (when any).
+    Opening/closing the driver opens/closes the transport when it has ``open``/``close``
+    (a serial port, a UDP socket); a transport error goes to ``health.error``.
+    """
+
+    def __init__(self, source: ByteSource, codec: GyroCodec, stale_after_s: float = 0.1) -> None:
         super().__init__()
         self.source, self.codec = source, codec
         self.health = Health("gyro", stale_after_s)
         self.bytes_in = 0
+        self._seen = (0, 0)
+
+    def _open(self) -> None:
+        opener = getattr(self.source, "open", None)
+        if callable(opener):
+            opener()
+
+    def _close(self) -> None:
+        closer = getattr(self.source, "close", None)
+        if callable(closer):
+            closer()
 
     def read(self, t: float) -> list[GyroSample]:
         data = self._read_source(self.source, t)
         out: list[GyroSample] = []
         if data:
             self.bytes_in += len(data)
-            rejected_before = self.codec.rejected_total
-            out = self.codec.decode(data, t)
-            if self.codec.rejected_total != rejected_before:
-                self.health.rejected.clear()
-                self.health.rejected.update(self.codec.rejected)
+            codec = self.codec
+            out = codec.decode(data, t)
+            seen = (codec.rejected_total, codec.lost_messages)
+            if seen != self._seen:
+                self._seen = seen
+                rejected = self.health.rejected
+                rejected.clear()
+                rejected.update(codec.rejected)
+                if codec.lost_messages:
+                    rejected["lost_messages"] = codec.lost_messages
             if out:
                 self.health.accepted += len(out)
                 self.health.last_good_t = t
@@ -114,14 +436,26 @@ class GyroDriver(PortBase):
 
 
 class GyroBiasEstimator:
-    """Mean yaw rate over a window of samples taken at rest (Armed, throttle neutral)."""
+    """Mean yaw rate over a window of samples taken at rest (Armed, throttle neutral).
+
+    The window opens at the first sample added (its ``t``) and closes with the first sample
+    at least ``window_s`` later (to 1 ns, so that loop times built by adding periods do not
+    add a sample); the bias is then the mean of every sample added, both ends included, and
+    later samples are ignored until :meth:`reset`.  Non-finite rates are skipped (counted in
+    ``skipped``).
+    """
+
+    TIME_TOLERANCE_S: Final = 1e-9
 
     def __init__(self, window_s: float) -> None:
+        if not (math.isfinite(window_s) and window_s >= 0.0):
+            raise ValueError(f"window_s must be a non-negative number of seconds, got {window_s!r}")
         self.window_s = window_s
         self._sum = 0.0
         self._n = 0
         self._t0: float | None = None
         self.bias: float | None = None
+        self.skipped = 0
 
     def reset(self) -> None:
         self._sum, self._n, self._t0, self.bias = 0.0, 0, None, None
@@ -129,12 +463,20 @@ class GyroBiasEstimator:
     def add(self, sample: GyroSample) -> None:
         if self.bias is not None:
             return
+        if not (math.isfinite(sample.yaw_rate) and math.isfinite(sample.t)):
+            self.skipped += 1
+            return
         if self._t0 is None:
             self._t0 = sample.t
         self._sum += sample.yaw_rate
         self._n += 1
-        if sample.t - self._t0 >= self.window_s and self._n > 0:
+        if sample.t - self._t0 >= self.window_s - self.TIME_TOLERANCE_S:
             self.bias = self._sum / self._n
+
+    @property
+    def samples(self) -> int:
+        """Samples in the window so far."""
+        return self._n
 
     @property
     def ready(self) -> bool:
