@@ -1,0 +1,312 @@
+"""Recorded logs as sources: ArduPilot DataFlash logs (GPS, gyro) and python-can CAN logs (encoders).
+
+Replay and offline analysis read the same typed samples as the live drivers
+(:mod:`drivers.signals`), decoded by the libraries that wrote or documented the formats.
+The conformance data are in ``/work/shared/corpus`` (provenance and licences in
+``/work/shared/corpus/SOURCES.md``): ``mavlink/test.BIN`` (pymavlink's ArduPlane test log)
+with pymavlink's expected dump ``test.BIN.py3.dumped``, and python-can's and SavvyCAN's CAN
+logs in ``can/``.
+
+DataFlash (``.BIN``): :class:`DataFlashLog`
+    Read with pymavlink's ``DFReader_binary`` (the reader ``mavutil.mavlink_connection``
+    picks for a ``.bin`` path).  Yields, in log order:
+
+    * GPS (instance ``gps_instance``) -> :class:`GpsFix` and :class:`GpsVelocity`.
+      ``Lat``/``Lng`` deg (stored as int32 1e-7 deg), ``Alt`` m, ``HDop``, ``NSats``,
+      ``Spd`` m/s and ``GCrs`` deg clockwise from north; ``x``/``y`` through
+      :class:`drivers.geo.UtmProjection` (the zone of the first fix unless one is given).
+      ``fix_quality`` is GGA's: ArduPilot ``Status`` 2 (2D) and 3 (3D) -> 1, 4 (DGPS) -> 2,
+      5 (RTK float) -> 5, 6 (RTK fixed) -> 4; status 0/1 (no GPS, no fix) gives no sample
+      (``rejected["no_fix"]``).  ``receiver_time`` is the GPS's own time (``GWk`` weeks +
+      ``GMS`` ms since 1980-01-06) minus the 18 s GPS-UTC offset in force since 2017-01-01
+      (``GPS_UTC_OFFSET_S``; older logs would need the offset of their date).
+    * IMU (instance ``imu_instance``: ``IMU``/``IMU2``/``IMU3`` in older logs, the ``I``
+      column in newer ones) -> :class:`GyroSample` with ``yaw_rate = -GyrZ`` (ArduPilot logs
+      body rates in rad/s, FRD axes; the project's yaw rate is ENU, CCW positive).  A sample
+      logged with ``GH`` = 0 (gyro unhealthy) is rejected ``gyro_unhealthy``; a rate that is
+      not finite or above 20 rad/s ``out_of_range``.
+
+    Every sample's ``t`` is the message's ``TimeUS`` (``TimeMS`` in old logs) in seconds:
+    the autopilot's clock since boot, the time the message was logged.  The IMU's
+    ``device_time_s`` is the same.
+
+CAN logs (ASC, BLF, TRC, candump ``.log``, and whatever else ``can.LogReader`` reads):
+    :func:`can_log_frames` yields ``(t, can.Message)`` for every recorded frame, ``t`` being
+    the frame's timestamp as python-can's reader gives it (seconds; ASC relative to the
+    measurement start, BLF/candump/TRC as recorded).  :class:`EncoderLog` feeds them through
+    :meth:`drivers.can_codec.ActuatorBusCodec.decode_encoder_counts` (``configs/boat.dbc``)
+    and yields ``(t, EncoderCounts)``: frames with other IDs (or extended IDs) are counted in
+    ``other_frames``, error frames in ``error_frames``, and frames with the encoder ID that do
+    not decode in ``rejected`` by the codec's reason (``error_frame``, ``remote_frame``,
+    ``short_frame``; ``malformed`` for anything else).
+
+Bad input: a file that is missing, not a regular file, unreadable, empty where the format
+cannot be, not of its format, or corrupt past what the reader can skip raises
+:class:`LogSourceError` with one line naming the file (``"<path>: <what is wrong>"``), a
+user error for the CLI to print without a traceback.  Samples before a corrupt point of a
+CAN log have been yielded by then; pymavlink skips corrupt DataFlash records by itself
+(its indexer reports them on stderr).  Bad records inside a readable log are counted, never
+raised.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import Counter
+from collections.abc import Iterator
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+from typing import Final
+
+import can
+
+from drivers.can_codec import ActuatorBusCodec, CanDecodeError, EncoderCounts
+from drivers.geo import ProjectionError, UtmProjection
+from drivers.gyro import MAX_RATE_RAD_S
+from drivers.signals import GpsFix, GpsVelocity, GyroSample
+
+GPS_EPOCH: Final = datetime(1980, 1, 6, tzinfo=UTC)
+GPS_UTC_OFFSET_S: Final = 18  # leap seconds between GPS time and UTC since 2017-01-01 (IERS Bulletin C)
+ARDUPILOT_GPS_STATUS_TO_GGA_QUALITY: Final[dict[int, int]] = {2: 1, 3: 1, 4: 2, 5: 5, 6: 4}
+DATAFLASH_MAGIC: Final = bytes([0xA3, 0x95, 0x80])  # record header (0xA3 0x95) + the first record: FMT (128)
+
+
+class LogSourceError(ValueError):
+    """A log that cannot be read: one line, naming the file."""
+
+    def __init__(self, path: str | os.PathLike[str], message: str) -> None:
+        self.path = str(path)
+        self.message = message
+        super().__init__(f"{self.path}: {message}")
+
+
+def _check_file(path: str | os.PathLike[str]) -> Path:
+    """The path of a regular, readable file, or LogSourceError saying what it is not."""
+    p = Path(path)
+    try:
+        p.stat()
+    except FileNotFoundError:
+        raise LogSourceError(p, "file not found") from None
+    except OSError as exc:
+        raise LogSourceError(p, f"cannot read the file ({exc.strerror or exc})") from None
+    if not p.is_file():
+        raise LogSourceError(p, "not a regular file")
+    if not os.access(p, os.R_OK):
+        raise LogSourceError(p, "cannot read the file (permission denied)")
+    return p
+
+
+def _head(p: Path, n: int) -> bytes:
+    try:
+        with p.open("rb") as f:
+            return f.read(n)
+    except OSError as exc:
+        raise LogSourceError(p, f"cannot read the file ({exc.strerror or exc})") from None
+
+
+# ---------------------------------------------------------------------------------------------
+# ArduPilot DataFlash
+# ---------------------------------------------------------------------------------------------
+
+
+def _instance(name: str, base: str, msg: object) -> int | None:
+    """Sensor instance of a DataFlash message: the ``I`` column, else the name's digit (IMU2 -> 1)."""
+    if name == base:
+        return int(getattr(msg, "I", 0))
+    suffix = name[len(base) :]
+    return int(suffix) - 1 if suffix.isdigit() else None
+
+
+def _message_time(msg: object) -> float | None:
+    us = getattr(msg, "TimeUS", None)
+    if us is not None:
+        return float(us) * 1e-6
+    ms = getattr(msg, "TimeMS", None)
+    return None if ms is None else float(ms) * 1e-3
+
+
+class DataFlashLog:
+    """GPS fixes/velocities and gyro samples of an ArduPilot DataFlash log, in log order.
+
+    Iterating opens the file again each time; counters (``counts`` of what was yielded,
+    ``rejected`` by reason) restart with each iteration.  ``projection`` is the one given,
+    or after iterating the zone of the first fix.
+    """
+
+    GPS_NAMES: Final = ("GPS", "GPS2", "GPS3")
+    IMU_NAMES: Final = ("IMU", "IMU2", "IMU3")
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        projection: UtmProjection | None = None,
+        *,
+        gps_instance: int = 0,
+        imu_instance: int = 0,
+    ) -> None:
+        self.path = _check_file(path)
+        head = _head(self.path, len(DATAFLASH_MAGIC))
+        if not head:
+            raise LogSourceError(self.path, "empty file")
+        if head != DATAFLASH_MAGIC:
+            raise LogSourceError(self.path, "not an ArduPilot DataFlash log (no 0xA3 0x95 FMT record at the start)")
+        self.projection = projection
+        self.gps_instance = gps_instance
+        self.imu_instance = imu_instance
+        self.counts: Counter[str] = Counter()
+        self.rejected: Counter[str] = Counter()
+
+    def __iter__(self) -> Iterator[GpsFix | GpsVelocity | GyroSample]:
+        from pymavlink import DFReader  # imported here: pymavlink's mavutil pulls in a lot
+
+        self.counts.clear()
+        self.rejected.clear()
+        try:
+            log = DFReader.DFReader_binary(str(self.path))
+        except Exception as exc:  # noqa: BLE001 - whatever the reader raises, it is this file's fault
+            raise LogSourceError(self.path, f"not a readable DataFlash log ({type(exc).__name__}: {exc})") from None
+        wanted = set(self.GPS_NAMES + self.IMU_NAMES)
+        try:
+            while True:
+                try:
+                    msg = log.recv_match(type=wanted)
+                except Exception as exc:  # noqa: BLE001
+                    raise LogSourceError(
+                        self.path, f"corrupt DataFlash log after {sum(self.counts.values())} samples ({exc})"
+                    ) from None
+                if msg is None:
+                    return
+                name = msg.get_type()
+                if name.startswith("GPS"):
+                    if _instance(name, "GPS", msg) == self.gps_instance:
+                        yield from self._gps(msg)
+                elif _instance(name, "IMU", msg) == self.imu_instance:
+                    sample = self._imu(msg)
+                    if sample is not None:
+                        yield sample
+        finally:
+            log.close()
+
+    def _gps(self, msg: object) -> list[GpsFix | GpsVelocity]:
+        t = _message_time(msg)
+        quality = ARDUPILOT_GPS_STATUS_TO_GGA_QUALITY.get(int(getattr(msg, "Status", 0)))
+        if t is None:
+            self.rejected["no_time"] += 1
+            return []
+        if quality is None:
+            self.rejected["no_fix"] += 1
+            return []
+        lat, lon = float(getattr(msg, "Lat")), float(getattr(msg, "Lng"))
+        try:
+            if self.projection is None:
+                self.projection = UtmProjection.for_origin(lat, lon)
+            x, y = self.projection.to_xy(lat, lon)
+        except ProjectionError:
+            self.rejected["out_of_range"] += 1
+            return []
+        week, ms = int(getattr(msg, "GWk", 0)), int(getattr(msg, "GMS", 0))
+        utc = (
+            GPS_EPOCH + timedelta(weeks=week, milliseconds=ms) - timedelta(seconds=GPS_UTC_OFFSET_S) if week > 0 else None
+        )
+        alt = getattr(msg, "Alt", None)
+        hdop = getattr(msg, "HDop", None)
+        sats = getattr(msg, "NSats", None)
+        fix = GpsFix(
+            t,
+            utc,
+            lat,
+            lon,
+            x,
+            y,
+            quality,
+            None if sats is None else int(sats),
+            None if hdop is None else float(hdop),
+            None if alt is None else float(alt),
+        )
+        out: list[GpsFix | GpsVelocity] = [fix]
+        self.counts["gps_fix"] += 1
+        speed, course = getattr(msg, "Spd", None), getattr(msg, "GCrs", None)
+        if speed is not None and math.isfinite(float(speed)) and float(speed) >= 0.0:
+            crs = None if course is None or not math.isfinite(float(course)) else float(course) % 360.0
+            out.append(GpsVelocity(t, utc, float(speed), crs))
+            self.counts["gps_velocity"] += 1
+        return out
+
+    def _imu(self, msg: object) -> GyroSample | None:
+        t = _message_time(msg)
+        if t is None:
+            self.rejected["no_time"] += 1
+            return None
+        if int(getattr(msg, "GH", 1)) == 0:
+            self.rejected["gyro_unhealthy"] += 1
+            return None
+        rate = float(getattr(msg, "GyrZ"))
+        if not (math.isfinite(rate) and abs(rate) <= MAX_RATE_RAD_S):
+            self.rejected["out_of_range"] += 1
+            return None
+        self.counts["gyro"] += 1
+        return GyroSample(t, -rate, t)  # FRD z-down -> ENU z-up
+
+
+# ---------------------------------------------------------------------------------------------
+# CAN logs
+# ---------------------------------------------------------------------------------------------
+
+
+def can_log_frames(path: str | os.PathLike[str]) -> Iterator[tuple[float, can.Message]]:
+    """Every frame of a CAN log as ``(timestamp s, can.Message)``, read by python-can's ``LogReader``.
+
+    Raises LogSourceError (naming the file) when the file is missing or unreadable, of a
+    format python-can does not read, or corrupt (after yielding the frames before the
+    corrupt point).
+    """
+    p = _check_file(path)
+    n = 0
+    try:
+        with can.LogReader(p) as reader:
+            for msg in reader:
+                n += 1
+                yield float(msg.timestamp), msg
+    except ValueError as exc:
+        if n == 0 and "unknown log format" in str(exc):
+            raise LogSourceError(p, f"not a CAN log format python-can reads ({p.suffix or 'no suffix'})") from None
+        raise LogSourceError(p, f"corrupt CAN log at frame {n + 1} ({type(exc).__name__}: {exc})") from None
+    except Exception as exc:  # noqa: BLE001 - struct.error, BLFParseError, OSError...: the file is bad
+        raise LogSourceError(p, f"corrupt CAN log at frame {n + 1} ({type(exc).__name__}: {exc})") from None
+
+
+class EncoderLog:
+    """ENCODER_COUNTS of a CAN log as ``(t, EncoderCounts)``; every other frame counted.
+
+    Counters (restart with each iteration): ``frames`` read, ``encoder_frames`` decoded,
+    ``other_frames`` (other or extended IDs), ``error_frames``, ``rejected`` by reason.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], codec: ActuatorBusCodec | None = None) -> None:
+        self.path = _check_file(path)
+        self.codec = codec if codec is not None else ActuatorBusCodec()
+        self.frames = self.encoder_frames = self.other_frames = self.error_frames = 0
+        self.rejected: Counter[str] = Counter()
+
+    def __iter__(self) -> Iterator[tuple[float, EncoderCounts]]:
+        self.frames = self.encoder_frames = self.other_frames = self.error_frames = 0
+        self.rejected.clear()
+        codec = self.codec
+        for t, msg in can_log_frames(self.path):
+            self.frames += 1
+            if msg.is_error_frame:
+                self.error_frames += 1
+            elif msg.arbitration_id != codec.encoder_id or msg.is_extended_id:
+                self.other_frames += 1
+                continue
+            try:
+                counts = codec.decode_encoder_counts(msg)  # error frames are refused here, by reason
+            except CanDecodeError as exc:
+                self.rejected[exc.reason] += 1
+                continue
+            except Exception:  # noqa: BLE001 - cantools' own errors on a garbled payload
+                self.rejected["malformed"] += 1
+                continue
+            self.encoder_frames += 1
+            yield t, counts
