@@ -77,6 +77,62 @@ class DriversConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class SerialPortConfig:
+    """A serial line (pyserial).  ``device`` may be any pyserial URL (``/dev/serial/by-id/...``,
+    ``/dev/ttyUSB0``, ``loop://``); a by-id path survives re-plugging, so reconnects find the device."""
+
+    device: str = ""
+    baudrate: int = field(default=19200, metadata={"range": (300, 4_000_000)})
+    bytesize: int = field(default=8, metadata={"range": (5, 8)})
+    parity: Literal["N", "E", "O", "M", "S"] = "N"
+    stopbits: Literal[1, 2] = 1
+
+
+def _gps_serial() -> SerialPortConfig:
+    """Hemisphere V101: NMEA 0183 at 19200 baud by default (set to 10 Hz GGA/RMC/VTG/HDT)."""
+    return SerialPortConfig(device="/dev/serial/by-id/usb-Hemisphere_V101-if00-port0", baudrate=19200)
+
+
+def _gyro_serial() -> SerialPortConfig:
+    return SerialPortConfig(device="/dev/serial/by-id/usb-ArduPilot_IMU-if00", baudrate=115200)
+
+
+@dataclass(frozen=True, slots=True)
+class GpsPortConfig:
+    serial: SerialPortConfig = field(default_factory=_gps_serial)
+
+
+@dataclass(frozen=True, slots=True)
+class GyroPortConfig:
+    """The yaw-rate gyro: MAVLink from an autopilot board used as the IMU, or the plain line protocol
+    of ``drivers.gyro`` (a bare rate gyro behind a microcontroller); over a serial line or UDP."""
+
+    protocol: Literal["mavlink", "line"] = "mavlink"
+    transport: Literal["serial", "udp"] = "serial"
+    serial: SerialPortConfig = field(default_factory=_gyro_serial)
+    udp_bind: str = "127.0.0.1:14551"  # loopback only: the IMU link is not reachable from the network
+    raw_imu_scale_rad_s: float | None = None  # RAW_IMU counts -> rad/s (board specific); None: RAW_IMU unused
+
+
+@dataclass(frozen=True, slots=True)
+class CanPortConfig:
+    """The actuator CAN bus (encoder node and DAC node, frames per ``drivers.dbc``)."""
+
+    interface: Literal["socketcan", "slcan", "virtual"] = "socketcan"
+    channel: str = "can0"  # socketcan: the netdev; slcan: the serial device of the adapter
+    bitrate: int = field(default=500_000, metadata={"range": (10_000, 1_000_000)})
+
+
+@dataclass(frozen=True, slots=True)
+class PortsConfig:
+    """Where the boat's devices are (``hil run``); ``hil sim --wire`` replaces only the names."""
+
+    gps: GpsPortConfig = field(default_factory=GpsPortConfig)
+    gyro: GyroPortConfig = field(default_factory=GyroPortConfig)
+    can: CanPortConfig = field(default_factory=CanPortConfig)
+
+
+@dataclass(frozen=True, slots=True)
 class SeaStates:
     sea_state_0: SeaStateParams = field(default_factory=SeaStateParams)
     sea_state_1: SeaStateParams = field(default_factory=SeaStateParams)
@@ -104,6 +160,7 @@ class ScenarioConfig:
 class Config:
     loop: LoopParams = field(default_factory=LoopParams)
     drivers: DriversConfig = field(default_factory=DriversConfig)
+    ports: PortsConfig = field(default_factory=PortsConfig)
     observers: ObserversConfig = field(default_factory=ObserversConfig)
     supervisor: SupervisorParams = field(default_factory=SupervisorParams)
     sim: SimParams = field(default_factory=SimParams)

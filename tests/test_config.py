@@ -85,7 +85,7 @@ def test_unknown_key_names_the_dotted_key_and_lists_known_keys(tmp_path):
 def test_unknown_top_level_table(tmp_path):
     err = load_error(write(tmp_path / "c.toml", "[controller]\nx = 1\n"))
     assert err.where == "controller"
-    assert "known keys: disturbances, drivers, loop, observers, scenario, sim, supervisor" in str(err)
+    assert "known keys: disturbances, drivers, loop, observers, ports, scenario, sim, supervisor" in str(err)
 
 
 def test_wrong_type_expected_a_number(tmp_path):
