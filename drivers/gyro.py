@@ -391,7 +391,8 @@ def format_gyr_line(device_time_ms: int, yaw_rate_ccw: float, temperature_c: flo
 class GyroDriver(PortBase):
     """Gyro samples from a byte transport, decoded by a :class:`GyroCodec` (MAVLink or line protocol).
 
-    ``health.rejected`` mirrors the codec's ``rejected`` plus ``lost_messages`` (when any).
+    ``health.rejected`` gains what the codec's ``rejected`` and ``lost_messages`` gain (beside
+    whatever the transport reports there).
     Opening/closing the driver opens/closes the transport when it has ``open``/``close``
     (a serial port, a UDP socket); a transport error goes to ``health.error``.
     """
@@ -402,6 +403,7 @@ class GyroDriver(PortBase):
         self.health = Health("gyro", stale_after_s)
         self.bytes_in = 0
         self._seen = (0, 0)
+        self._codec_seen: dict[str, int] = {}
 
     def _open(self) -> None:
         opener = getattr(self.source, "open", None)
@@ -413,6 +415,17 @@ class GyroDriver(PortBase):
         if callable(closer):
             closer()
 
+    def _absorb_codec_counts(self) -> None:
+        """Add what the codec's running totals gained to the health (which also holds the transport's counts)."""
+        totals = dict(self.codec.rejected)
+        totals["lost_messages"] = self.codec.lost_messages
+        seen, rejected = self._codec_seen, self.health.rejected
+        for reason, total in totals.items():
+            gained = total - seen.get(reason, 0)
+            if gained > 0:
+                rejected[reason] += gained
+                seen[reason] = total
+
     def read(self, t: float) -> list[GyroSample]:
         data = self._read_source(self.source, t)
         out: list[GyroSample] = []
@@ -423,11 +436,7 @@ class GyroDriver(PortBase):
             seen = (codec.rejected_total, codec.lost_messages)
             if seen != self._seen:
                 self._seen = seen
-                rejected = self.health.rejected
-                rejected.clear()
-                rejected.update(codec.rejected)
-                if codec.lost_messages:
-                    rejected["lost_messages"] = codec.lost_messages
+                self._absorb_codec_counts()
             if out:
                 self.health.accepted += len(out)
                 self.health.last_good_t = t

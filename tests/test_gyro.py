@@ -548,6 +548,17 @@ def test_gyro_driver_reads_samples_at_delivery_time_and_counts_rejects_and_losse
     assert drv.bytes_in == link.bytes_written
 
 
+def test_gyro_driver_adds_codec_rejects_beside_what_the_transport_counted():
+    link = MemoryByteLink()
+    drv = GyroDriver(link, LineGyroCodec())
+    drv.health.reject("read_error")  # as PortBase records a transport's failure
+    link.write(b"$GYR,1,2.0,3.0*00\r\n", 0.0)
+    link.write(b"$GYR,2,2.0,3.0\r\n", 0.01)
+    drv.read(0.0)
+    drv.read(0.01)
+    assert drv.health.rejected == {"read_error": 1, "bad_checksum": 1, "no_checksum": 1}
+
+
 def test_gyro_driver_with_the_line_codec():
     link = MemoryByteLink()
     link.write(format_gyr_line(10, 0.2), 0.01)
