@@ -26,6 +26,9 @@ DataFlash (``.BIN``): :class:`DataFlashLog`
       logged with ``GH`` = 0 (gyro unhealthy) is rejected ``gyro_unhealthy``; a rate that is
       not finite or above 20 rad/s ``out_of_range``.
 
+    A file that starts as a DataFlash log but holds no valid record, or whose formats the
+    reader refuses, raises LogSourceError; DFReader's complaints on stdout are swallowed.
+
     Every sample's ``t`` is the message's ``TimeUS`` (``TimeMS`` in old logs) in seconds:
     the autopilot's clock since boot, the time the message was logged.  The IMU's
     ``device_time_s`` is the same.
@@ -51,6 +54,8 @@ raised.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import os
 from collections import Counter
@@ -163,9 +168,13 @@ class DataFlashLog:
         self.counts.clear()
         self.rejected.clear()
         try:
-            log = DFReader.DFReader_binary(str(self.path))
+            with contextlib.redirect_stdout(io.StringIO()):  # DFReader prints format complaints to stdout
+                log = DFReader.DFReader_binary(str(self.path))
         except Exception as exc:  # noqa: BLE001 - whatever the reader raises, it is this file's fault
             raise LogSourceError(self.path, f"not a readable DataFlash log ({type(exc).__name__}: {exc})") from None
+        if not sum(getattr(log, "counts", None) or [1]):  # the reader's index found no record at all
+            log.close()
+            raise LogSourceError(self.path, "not a readable DataFlash log (no valid record)")
         wanted = set(self.GPS_NAMES + self.IMU_NAMES)
         try:
             while True:

@@ -201,6 +201,24 @@ def test_directory_empty_file_and_other_format_are_refused(tmp_path):
         _one_line_naming(e.value, p)
 
 
+def test_dataflash_header_followed_by_garbage_is_refused(tmp_path, capsys):
+    p = tmp_path / "garbage.BIN"
+    p.write_bytes(bytes([0xA3, 0x95, 0x80]) + bytes(range(256)) * 12)
+    with pytest.raises(LogSourceError, match="not a readable DataFlash log") as e:
+        list(DataFlashLog(p))
+    _one_line_naming(e.value, p)
+    assert capsys.readouterr().out == ""  # pymavlink's complaints do not reach stdout
+
+
+def test_unreadable_file_is_refused(tmp_path, monkeypatch):
+    p = tmp_path / "locked.BIN"
+    p.write_bytes(b"\xa3\x95\x80")
+    monkeypatch.setattr("drivers.log_sources.os.access", lambda path, mode: False)  # as for a 0600 file of another user
+    with pytest.raises(LogSourceError, match="permission denied") as e:
+        DataFlashLog(p)
+    _one_line_naming(e.value, p)
+
+
 @needs_bin
 def test_dumped_text_is_not_a_dataflash_log():
     with pytest.raises(LogSourceError, match="not an ArduPilot DataFlash log"):
