@@ -13,6 +13,8 @@ XOR loop, independently of drivers.nmea.
 from __future__ import annotations
 
 import math
+import os
+import select
 import struct
 
 import pytest
@@ -569,6 +571,32 @@ def test_gyro_driver_with_the_line_codec():
     assert [round(s.yaw_rate, 5) for s in out] == [0.2, -0.2]
     assert drv.health.rejected == {"bad_checksum": 1}
     assert drv.health.accepted == 2
+
+
+@pytest.mark.parametrize("protocol", ["mavlink", "line"])
+def test_gyro_driver_over_a_serial_port_on_a_pseudo_terminal(protocol):
+    serial_link = pytest.importorskip("drivers.serial_link")
+    master, slave = os.openpty()
+    link = serial_link.SerialByteLink(os.ttyname(slave), 115200)
+    if protocol == "mavlink":
+        w = Wire()
+        drv = GyroDriver(link, MavlinkGyroCodec())
+        data = w.highres(-0.1, time_usec=1) + w.heartbeat() + w.highres(-0.2, time_usec=2)
+    else:
+        drv = GyroDriver(link, LineGyroCodec())
+        data = format_gyr_line(1, 0.1) + b"noise" + format_gyr_line(2, 0.2)
+    try:
+        drv.open()
+        os.write(master, data)
+        out: list[GyroSample] = []
+        while len(out) < 2 and select.select([slave], [], [], 2.0)[0]:
+            out += drv.read(0.0)
+        assert [s.yaw_rate for s in out] == pytest.approx([0.1, 0.2], abs=math.radians(0.0005))
+        assert drv.bytes_in == len(data)
+    finally:
+        drv.close()
+        os.close(master)
+        os.close(slave)
 
 
 class _Unplugged:
