@@ -13,6 +13,7 @@ Operator events (arm, start, estop, reset, disarm) arrive through
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import can
@@ -21,11 +22,12 @@ from drivers.actuator_bus import EncoderDriver, ServoDriver
 from drivers.can_codec import ActuatorBusCodec, EncoderAngleTracker
 from drivers.geo import UtmProjection
 from drivers.gps import GpsDriver
-from drivers.gyro import GyroBiasEstimator, GyroDriver, MavlinkGyroCodec
+from drivers.gyro import GyroBiasEstimator, GyroCodec, GyroDriver, LineGyroCodec, MavlinkGyroCodec
 from drivers.signals import GpsFix, GpsHeading, GpsVelocity, ServoCommand
-from drivers.transports import MemoryByteLink, open_can_bus
+from drivers.transports import ByteSource, MemoryByteLink, open_can_bus
 from hil.config_schema import REPO_ROOT, Config, table_4_3_channel
 from hil.sim.randomness import RandomSource
+from hil.sim.devices import ByteSink
 from hil.sim.world import SimWorld, start_pose
 from observers.common import Measurement, ObserverEstimate
 from observers.heading_reference import HeadingReference
@@ -224,49 +226,85 @@ class Core:
 _channel_ids = itertools.count()
 
 
-@dataclass
-class SimHarness:
-    core: Core
-    world: SimWorld
-    buses: tuple[can.BusABC, can.BusABC]
-    projection: UtmProjection
-
-    def close(self) -> None:
-        self.core.close()
-        for bus in self.buses:
-            bus.shutdown()
-
-
-def build_sim_core(cfg: Config, mission: Mission, sea_state: int, seed: int) -> SimHarness:
-    """The core wired to the simulated boat through in-memory serial links and a virtual CAN bus."""
-    projection = mission.projection()
-    path = mission.to_local(projection)
-    rng = RandomSource(seed)
-    channel = f"hil-sim-{next(_channel_ids)}"
-    sim_bus = open_can_bus("memory", channel)
-    core_bus = open_can_bus("memory", channel)
-    codec = ActuatorBusCodec(REPO_ROOT / "configs" / cfg.drivers.dbc)
-    gps_link, gyro_link = MemoryByteLink(), MemoryByteLink()
-    wp0 = (path.waypoints[0].x, path.waypoints[0].y)
-    home = projection.to_xy(*mission.home) if mission.home is not None else None
-    start_xy, start_psi = start_pose(cfg.sim, wp0, home, rng)
-    world = SimWorld(
-        cfg.sim, cfg.disturbances.get(sea_state), projection, start_xy, start_psi, rng, gps_link, gyro_link, sim_bus, codec
-    )
+def build_core(
+    cfg: Config, path: LocalPath, projection: UtmProjection, gps_source: ByteSource, gyro_source: ByteSource,
+    bus: can.BusABC,
+) -> Core:
+    """The drivers on the given transports, and the core on them: the same code on the boat, in the
+    lockstep simulation (in-memory links) and on the wire (pseudo-terminals, SLCAN, UDP)."""
     fs = cfg.supervisor.failsafe
+    codec = ActuatorBusCodec(REPO_ROOT / "configs" / cfg.drivers.dbc)
     gps = GpsDriver(
-        gps_link,
+        gps_source,
         projection,
         min_fix_quality=cfg.drivers.gps_min_fix_quality,
         max_hdop=cfg.drivers.gps_max_hdop,
         stale_after_s=fs.gps_stale_s,
     )
-    gyro = GyroDriver(gyro_link, MavlinkGyroCodec(), stale_after_s=fs.gyro_stale_s)
+    gyro_cfg = cfg.ports.gyro
+    gyro_codec: GyroCodec = (
+        MavlinkGyroCodec(raw_scale_rad_s=gyro_cfg.raw_imu_scale_rad_s) if gyro_cfg.protocol == "mavlink" else LineGyroCodec()
+    )
+    gyro = GyroDriver(gyro_source, gyro_codec, stale_after_s=fs.gyro_stale_s)
     tracker = EncoderAngleTracker(cfg.sim.throttle_axis.deg_per_pulse)
-    encoders = EncoderDriver(core_bus, codec, tracker, stale_after_s=fs.encoder_stale_s)
-    servo = ServoDriver(core_bus, codec, slew_limit_v_per_s=cfg.drivers.servo_slew_v_per_s)
+    encoders = EncoderDriver(bus, codec, tracker, stale_after_s=fs.encoder_stale_s)
+    servo = ServoDriver(bus, codec, slew_limit_v_per_s=cfg.drivers.servo_slew_v_per_s)
     for port in (gps, gyro, encoders, servo):
         port.open()
-    core = Core(cfg, path, gps, gyro, encoders, servo)
-    return SimHarness(core, world, (sim_bus, core_bus), projection)
+    return Core(cfg, path, gps, gyro, encoders, servo)
 
+
+@dataclass
+class SimHarness:
+    """The core and the simulated boat it is wired to; ``pump(now)`` moves bytes on real wires."""
+
+    core: Core
+    world: SimWorld
+    buses: tuple[can.BusABC, ...]
+    projection: UtmProjection
+    closers: list[Callable[[], None]] = field(default_factory=list)
+    pump: Callable[[float], None] | None = None
+
+    def advance_to(self, t: float) -> None:
+        self.world.advance_to(t)
+        if self.pump is not None:
+            self.pump(t)
+
+    def close(self) -> None:
+        try:
+            self.core.close()
+        finally:
+            for bus in self.buses:
+                bus.shutdown()
+            for close in self.closers:
+                close()
+
+
+def build_world(
+    cfg: Config, mission: Mission, sea_state: int, seed: int, gps_sink: ByteSink, gyro_sink: ByteSink,
+    sim_bus: can.BusABC,
+) -> tuple[SimWorld, LocalPath, UtmProjection]:
+    """The simulated boat in the mission's UTM zone, writing its devices' bytes to the given sinks."""
+    projection = mission.projection()
+    path = mission.to_local(projection)
+    rng = RandomSource(seed)
+    codec = ActuatorBusCodec(REPO_ROOT / "configs" / cfg.drivers.dbc)
+    wp0 = (path.waypoints[0].x, path.waypoints[0].y)
+    home = projection.to_xy(*mission.home) if mission.home is not None else None
+    start_xy, start_psi = start_pose(cfg.sim, wp0, home, rng)
+    world = SimWorld(
+        cfg.sim, cfg.disturbances.get(sea_state), projection, start_xy, start_psi, rng, gps_sink, gyro_sink, sim_bus,
+        codec, gyro_protocol=cfg.ports.gyro.protocol,
+    )
+    return world, path, projection
+
+
+def build_sim_core(cfg: Config, mission: Mission, sea_state: int, seed: int) -> SimHarness:
+    """The core wired to the simulated boat through in-memory serial links and an in-memory CAN bus."""
+    channel = f"hil-sim-{next(_channel_ids)}"
+    sim_bus = open_can_bus("memory", channel)
+    core_bus = open_can_bus("memory", channel)
+    gps_link, gyro_link = MemoryByteLink(), MemoryByteLink()
+    world, path, projection = build_world(cfg, mission, sea_state, seed, gps_link, gyro_link, sim_bus)
+    core = build_core(cfg, path, projection, gps_link, gyro_link, core_bus)
+    return SimHarness(core, world, (sim_bus, core_bus), projection)

@@ -47,15 +47,19 @@ def run_headless(
     sea_state: int,
     duration_s: float,
     realtime: bool = False,
+    harness: SimHarness | None = None,
 ) -> dict[str, object]:
-    harness: SimHarness = build_sim_core(cfg, mission, sea_state, seed)
+    """Run the operator's script to the end of the mission; ``harness`` (e.g. the wire harness of
+    ``hil.wire``) replaces the in-memory one, and is closed at the end either way."""
+    if harness is None:
+        harness = build_sim_core(cfg, mission, sea_state, seed)
     core, world = harness.core, harness.world
     metrics = RunMetrics()
     script = OperatorScript(cfg.scenario.arm_at_s, cfg.scenario.start_after_armed_s)
     done_since: list[float] = []
 
     def before_read(t: float) -> None:
-        world.advance_to(t)
+        harness.advance_to(t)
         for ev in script.events(t):
             core.post_event(ev)
 

@@ -23,19 +23,27 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta, timezone
+from typing import Protocol
 
 import can
 from pymavlink.dialects.v20 import common as mavlink
 
 from drivers.can_codec import ActuatorBusCodec, CanDecodeError, EncoderCounts
 from drivers.geo import UtmProjection
-from drivers.gyro import encode_highres_imu
+from drivers.gyro import encode_highres_imu, format_gyr_line
 from drivers.nmea import format_gga, format_hdt, format_rmc, format_vtg
 from drivers.signals import psi_to_compass_deg
-from drivers.transports import MemoryByteLink
 from hil.sim.actuators import Dac, Encoder
 from hil.sim.randomness import RandomSource
 
+
+
+
+class ByteSink(Protocol):
+    """Where a simulated serial device writes: bytes with the time their last byte reaches the host
+    (``drivers.transports.MemoryByteLink`` in lockstep, ``hil.sim.wire_links.FdByteWriter`` on a pty)."""
+
+    def write(self, data: bytes, deliver_at: float) -> None: ...
 
 @dataclass(frozen=True, slots=True)
 class GpsSimParams:
@@ -86,9 +94,9 @@ class DacNodeParams:
 
 
 class SimGps:
-    """A GPS receiver on a serial line, emitting NMEA bytes into a MemoryByteLink."""
+    """A GPS receiver on a serial line, emitting NMEA bytes into a ByteSink."""
 
-    def __init__(self, params: GpsSimParams, projection: UtmProjection, rng: RandomSource, link: MemoryByteLink):
+    def __init__(self, params: GpsSimParams, projection: UtmProjection, rng: RandomSource, link: ByteSink):
         self.p, self.projection, self.rng, self.link = params, projection, rng, link
         self.period = 1.0 / params.rate_hz
         self.next_t = 0.0
@@ -145,10 +153,11 @@ class SimGps:
 
 
 class SimGyro:
-    """Yaw-rate gyro emitting MAVLink HIGHRES_IMU into a MemoryByteLink."""
+    """Yaw-rate gyro emitting MAVLink HIGHRES_IMU, or the line protocol of ``drivers.gyro``, into a ByteSink."""
 
-    def __init__(self, params: GyroSimParams, rng: RandomSource, link: MemoryByteLink):
+    def __init__(self, params: GyroSimParams, rng: RandomSource, link: ByteSink, protocol: str = "mavlink"):
         self.p, self.rng, self.link = params, rng, link
+        self.protocol = protocol
         self.period = 1.0 / params.rate_hz
         self.next_t = params.phase_s
         self.bias = math.radians(rng.uniform(-params.bias_max_deg_s, params.bias_max_deg_s))
@@ -166,7 +175,11 @@ class SimGyro:
         if self.rng.uniform() < self.p.dropout_probability or t < self.silent_until:
             self.dropouts += 1
             return
-        self.link.write(encode_highres_imu(self._mav, int(round(t * 1e6)), measured), t + self.p.latency_s)
+        if self.protocol == "line":
+            data = format_gyr_line(int(round(t * 1e3)), measured)
+        else:
+            data = encode_highres_imu(self._mav, int(round(t * 1e6)), measured)
+        self.link.write(data, t + self.p.latency_s)
 
 
 class SimEncoderNode:

@@ -20,9 +20,9 @@ import can
 
 from drivers.can_codec import ActuatorBusCodec
 from drivers.geo import UtmProjection
-from drivers.transports import MemoryByteLink
 from hil.sim.actuators import OutboardParams, Outboard, ServoAxis, ServoAxisParams
 from hil.sim.devices import (
+    ByteSink,
     DacNodeParams,
     EncoderNodeParams,
     GpsSimParams,
@@ -92,10 +92,11 @@ class SimWorld:
         start_xy: tuple[float, float],
         start_psi: float,
         rng: RandomSource,
-        gps_link: MemoryByteLink,
-        gyro_link: MemoryByteLink,
+        gps_link: ByteSink,
+        gyro_link: ByteSink,
         bus: can.BusABC,
         codec: ActuatorBusCodec,
+        gyro_protocol: str = "mavlink",
     ) -> None:
         self.p = params
         self.rng = rng
@@ -105,7 +106,7 @@ class SimWorld:
         self.outboard = Outboard(params.outboard, params.hull.max_thrust_n)
         self.env = Environment(sea, params.windage, params.hull.length_m, rng)
         self.gps = SimGps(params.gps, projection, rng, gps_link)
-        self.gyro = SimGyro(params.gyro, rng, gyro_link)
+        self.gyro = SimGyro(params.gyro, rng, gyro_link, gyro_protocol)
         self.encoders = SimEncoderNode(
             params.encoder_node, (params.throttle_axis.deg_per_pulse, params.steering_axis.deg_per_pulse), rng, bus, codec
         )
