@@ -575,7 +575,7 @@ def test_gyro_driver_with_the_line_codec():
 
 @pytest.mark.parametrize("protocol", ["mavlink", "line"])
 def test_gyro_driver_over_a_serial_port_on_a_pseudo_terminal(protocol):
-    serial_link = pytest.importorskip("drivers.serial_link")
+    serial_link = pytest.importorskip("drivers.serial_link", exc_type=ImportError)  # another engineer's module
     master, slave = os.openpty()
     link = serial_link.SerialByteLink(os.ttyname(slave), 115200)
     if protocol == "mavlink":
