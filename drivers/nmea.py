@@ -35,7 +35,7 @@ line is either turned into samples or rejected with exactly one reason, counted 
 ``malformed``     not starting with ``$``/``!``, a non-printable or reserved character
                   (``$ ! *``) inside, a bad address field, a wrong field count, a
                   non-numeric number (``nan``, ``1e3`` and ``1.5`` satellites included), an
-                  unknown hemisphere, status, mode or unit letter.
+                  unknown hemisphere, status, mode, navigational status or unit letter.
 ``unsupported``   valid checksum, but a sentence this stack does not use (GSV, GLL,
                   proprietary ``$P...``, encapsulated ``!...``, queries...).
 ``out_of_range``  a number outside its domain: latitude > 90, longitude > 180, minutes
@@ -55,6 +55,9 @@ with the field layouts pynmea2 declares for them:
   (R 4, F 5, P 3, D 2, A 1, E 6...).  A receiver sending both gives one fix per epoch:
   the second of a GGA/GNS pair with the same UTC time is accepted but not emitted
   (``counters.duplicates``).
+* The NMEA 4.1 navigational status (RMC's and GNS's 13th field) must be S, C, U or V (V: the
+  equipment gives no status, which u-blox, Furuno and Telit receivers send with valid fixes);
+  it is checked, not used.
 * RMC -> GpsVelocity, and a GpsFix (satellites/HDOP None, quality from the NMEA 2.3 mode
   letter, 1 without one) as long as no GGA/GNS with a valid checksum has been seen.
   An accepted RMC (status A) sets the date; a V one is not trusted with it.
@@ -475,6 +478,17 @@ def _utc(day: date, tod: float) -> datetime:
     return datetime(day.year, day.month, day.day, tzinfo=_UTC) + timedelta(seconds=tod)
 
 
+_NAV_STATUS: Final = frozenset({"", "S", "C", "U", "V"})  # NMEA 4.1: safe, caution, unsafe, no status
+_RMC_NAV_STATUS: Final = _RMC["nav_status"]
+_GNS_NAV_STATUS: Final = 12  # the 13th field; pynmea2's GNS stops at the 12th
+
+
+def _check_nav_status(d: list[str], index: int, what: str) -> None:
+    """The NMEA 4.1 navigational status, when present, must be one of its letters (it is not used)."""
+    if len(d) > index and d[index] not in _NAV_STATUS:
+        raise _Reject("malformed", f"{what} navigational status {d[index]!r} is not S, C, U or V")
+
+
 def _mode(s: str, what: str) -> str:
     if s and s not in _MODE_QUALITY:
         raise _Reject("malformed", f"{what} mode indicator {s!r} is not one of ADEFMNPRS")
@@ -717,6 +731,7 @@ class NmeaDecoder:
         return self._position_fix("GGA", d, _GGA_LAYOUT, quality, t)
 
     def _gns(self, d: list[str], t: float) -> list[GpsSample]:
+        _check_nav_status(d, _GNS_NAV_STATUS, "GNS")
         modes = d[_GNS["mode_indicator"]]
         if not modes:
             raise _Reject("no_fix", "GNS without mode indicator")
@@ -737,6 +752,7 @@ class NmeaDecoder:
         if status != "A":
             raise _Reject("malformed", f"RMC status {status!r} is not A or V")
         mode = _mode(d[_RMC["mode_indicator"]], "RMC") if len(d) > _RMC["mode_indicator"] else ""
+        _check_nav_status(d, _RMC_NAV_STATUS, "RMC")
         lat_s, lon_s = d[_RMC["lat"]], d[_RMC["lon"]]
         if not lat_s or not lon_s:
             raise _Reject("no_fix", "RMC without latitude/longitude")

@@ -350,6 +350,13 @@ def test_gns_gives_a_fix_with_quality_from_its_best_constellation_mode() -> None
     assert abs(fix.latitude_deg - (59 + 57.0062 / 60)) < 1e-12
 
 
+def test_navigational_status_v_means_no_status_and_the_fix_is_kept() -> None:
+    """NMEA 4.1's 13th field of RMC (and GNS): u-blox, Furuno and Telit send V with valid fixes."""
+    for status in ("S", "C", "U", "V"):
+        fix, _ = fix_and_velocity(NmeaDecoder(None).decode(with_checksum(rmc_with()[1:-3] + "," + status), 0.0))
+        assert fix.fix_quality == 1
+
+
 def test_gga_and_gns_of_one_epoch_give_one_fix() -> None:
     decoder = NmeaDecoder(None)
     gga = "$GPGGA,120213.000,5957.0062,N,01100.6429,E,2,11,1.3,168.9,M,39.5,M,,*"
@@ -506,6 +513,8 @@ REJECTED_LINES: list[tuple[str, str, dict]] = [
     ("malformed", rmc_with(date="18032"), {}),
     ("malformed", with_checksum("GPVTG,10.0,T,,M,5.2,N,9.6,X,A"), {}),
     ("malformed", with_checksum("GPZDA,132820.60,18,03,24,00,00"), {}),
+    ("malformed", with_checksum(rmc_with()[1:-3] + ",X"), {}),  # NMEA 4.1 navigational status
+    ("malformed", "$GNGNS,120213.000,5957.0062,N,01100.6429,E,NDD,11,1.3,168.9,39.5,,,A*40", {}),
     ("unsupported", "$GPGSV,3,1,11,01,78,221,47,03,09,042,00,04,05,242,00,06,04,149,00*70", {}),
     ("unsupported", "$GPGLL,4527.458,S,16709.165,E,225309,A*3E", {}),
     ("unsupported", "$PGRME,9.1,M,15.0,M,12.0,M*21", {}),
