@@ -669,11 +669,92 @@ def test_framer_reset_forgets_the_partial_line() -> None:
 # ---------------------------------------------------------------------------------------------
 # Properties
 # ---------------------------------------------------------------------------------------------
+#
+# What the issue asks of bad input, each as a property over generated sentences: random bytes,
+# truncation at every position, flipped bits (the checksum's included), fields out of range,
+# empty fields, junk in numeric fields, very long lines.  Every decode is checked by
+# ``decode_counted``: nothing raises past the decoder, and every line is either accepted or
+# rejected with exactly one reason, counted once, with no sample.
 
 NMEA_ALPHABET = b"$!*,.\r\n\x00GPNARMCVTHDZSE0123456789-"
+SENTENCE_TYPES = ("GGA", "RMC", "VTG", "HDT", "ZDA")
 
 
-@settings(max_examples=400, deadline=None)
+def decode_counted(decoder: NmeaDecoder, line: str) -> list[GpsSample]:
+    """``decoder.decode(line)``, checking the accounting of that one line."""
+    accepted = dict(decoder.counters.accepted)
+    rejected = dict(decoder.counters.rejected)
+    samples = decoder.decode(line, 0.0)
+    new_accepted = {k: n - accepted.get(k, 0) for k, n in decoder.counters.accepted.items()}
+    new_rejected = {k: n - rejected.get(k, 0) for k, n in decoder.counters.rejected.items()}
+    new_accepted = {k: n for k, n in new_accepted.items() if n}
+    new_rejected = {k: n for k, n in new_rejected.items() if n}
+    if new_rejected:
+        [(reason, n)] = new_rejected.items()  # exactly one reason...
+        assert n == 1 and not new_accepted and samples == [], (line, new_rejected, new_accepted, samples)
+        assert reason in REJECT_REASONS
+        last = decoder.counters.last_reject
+        assert last is not None and last.reason == reason and last.line == line
+        assert not last.detail.startswith("unexpected"), last  # a planned reject, not a caught crash
+    else:
+        assert len(new_accepted) == 1 and sum(new_accepted.values()) == 1, (line, new_accepted)
+    return samples
+
+
+def reject_reason(line: str, **options: object) -> str | None:
+    """The reason a fresh decoder rejects ``line`` with (None: accepted)."""
+    decoder = NmeaDecoder(None, **options)  # type: ignore[arg-type]
+    decode_counted(decoder, line)
+    return None if not decoder.counters.rejected else next(iter(decoder.counters.rejected))
+
+
+def fields_of(line: str) -> list[str]:
+    """``$GPGGA,a,b*HH`` -> ``["GPGGA", "a", "b"]``."""
+    return line[1 : line.rindex("*")].split(",")
+
+
+def with_fields(line: str, changes: dict[int, str]) -> str:
+    """The sentence with some fields replaced, checksum recomputed."""
+    fields = fields_of(line)
+    for i, value in changes.items():
+        fields[i] = value
+    return with_checksum(",".join(fields))
+
+
+def valid_sentence(kind: str, utc: datetime, lat: float, lon: float, speed: float, course: float) -> str:
+    return {
+        "GGA": lambda: format_gga(utc, lat, lon),
+        "RMC": lambda: format_rmc(utc, lat, lon, speed, course),
+        "VTG": lambda: format_vtg(speed, course),
+        "HDT": lambda: format_hdt(course),
+        "ZDA": lambda: format_zda(utc),
+    }[kind]()
+
+
+valid_sentences = st.builds(
+    valid_sentence,
+    st.sampled_from(SENTENCE_TYPES),
+    utc_times,
+    latitudes,
+    longitudes,
+    st.floats(min_value=0.0, max_value=60.0),
+    st.floats(min_value=0.0, max_value=359.99),
+)
+
+# The fields (index in fields_of) each sentence needs for its sample; a GGA/RMC without one of
+# its position fields, or a GGA without fix quality / an RMC without status, gives no fix.
+POSITION_FIELDS = {"GGA": {2, 3, 4, 5, 6}, "RMC": {2, 3, 4, 5, 6}}
+# Numeric fields the decoder reads (VTG's km/h only when knots is empty).
+NUMERIC_FIELDS = {
+    "GGA": (1, 2, 4, 6, 7, 8, 9),
+    "RMC": (1, 3, 5, 7, 8, 9),
+    "VTG": (1, 5),
+    "HDT": (1,),
+    "ZDA": (1, 2, 3, 4),
+}
+
+
+@settings(max_examples=300, deadline=None)
 @given(
     st.lists(
         st.one_of(st.binary(max_size=64), st.lists(st.sampled_from(NMEA_ALPHABET), max_size=64).map(bytes)),
@@ -687,25 +768,20 @@ def test_random_bytes_never_raise_and_frame_to_clean_lines(chunks: list[bytes]) 
         for line in framer.feed(chunk):
             assert line[0] in "$!" and "\r" not in line and "\n" not in line
             assert len(line) <= 60 and line.isascii()
-            samples = decoder.decode(line, 0.0)
-            assert isinstance(samples, list)
-    for reason in decoder.counters.rejected:
-        assert reason in REJECT_REASONS
-    last = decoder.counters.last_reject
-    assert last is None or not last.detail.startswith("unexpected")
+            for fix in fixes(decode_counted(decoder, line)):  # only from a sentence whose checksum holds
+                star = line.rindex("*")
+                assert int(line[star + 1 :], 16) == xor_checksum(line[1:star])
+                assert -90.0 <= fix.latitude_deg <= 90.0 and -180.0 <= fix.longitude_deg <= 180.0
+    assert framer.bytes_in == sum(len(c) for c in chunks)
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=300, deadline=None)
 @given(st.text(alphabet="$*,.0123456789ABCDEFGHNPRSTVWZ-", max_size=90))
 def test_random_text_lines_never_raise(text: str) -> None:
     decoder = NmeaDecoder(None)
     for candidate in (text, "$GPGGA," + text, "$GPRMC," + text, "$GPVTG," + text):
-        assert isinstance(decoder.decode(candidate, 0.0), list)
-        assert isinstance(
-            decoder.decode(with_checksum(candidate.lstrip("$").replace("$", "").replace("*", "")), 0.0), list
-        )
-        last = decoder.counters.last_reject
-        assert last is None or not last.detail.startswith("unexpected"), last
+        decode_counted(decoder, candidate)
+        decode_counted(decoder, with_checksum(candidate.lstrip("$").replace("$", "").replace("*", "")))
 
 
 def _only_hex_case_differs(original: str, flipped: str) -> bool:
@@ -727,26 +803,162 @@ def test_a_single_flipped_bit_is_never_accepted_as_a_different_fix(
             flipped[i] ^= 1 << bit
             framer = NmeaFramer()
             decoder = NmeaDecoder(None)
-            got = [s for out in framer.feed(bytes(flipped)) for s in fixes(decoder.decode(out, 0.0))]
+            got = [s for out in framer.feed(bytes(flipped)) for s in fixes(decode_counted(decoder, out))]
             # Also straight into the decoder, bypassing the framer's own defences.
-            direct = fixes(NmeaDecoder(None).decode(flipped[:-2].decode("latin-1"), 0.0))
+            direct = fixes(decode_counted(NmeaDecoder(None), flipped[:-2].decode("latin-1")))
             for fix in got + direct:
                 assert fix == original
                 assert _only_hex_case_differs(line, flipped[:-2].decode("latin-1"))
 
 
 @settings(max_examples=60, deadline=None)
-@given(lat=latitudes, lon=longitudes, utc=utc_times)
-def test_truncating_a_valid_sentence_anywhere_never_yields_a_sample(
-    lat: float, lon: float, utc: datetime
+@given(line=valid_sentences)
+def test_a_flipped_checksum_bit_is_rejected_as_bad_checksum_unless_it_only_changes_case(line: str) -> None:
+    expected = NmeaDecoder(None).decode(line, 0.0)
+    star = line.rindex("*")
+    for i in (star + 1, star + 2):
+        for bit in range(8):
+            flipped = bytearray(line.encode("latin-1"))
+            flipped[i] ^= 1 << bit
+            text = flipped.decode("latin-1")
+            decoder = NmeaDecoder(None)
+            samples = decode_counted(decoder, text)
+            if _only_hex_case_differs(line, text):  # "*6d" for "*6D": the same checksum
+                assert samples == expected and not decoder.counters.rejected
+            else:
+                assert decoder.counters.rejected == {"bad_checksum": 1}, (line, text)
+            # Through the framer: non-ASCII is dropped there (counted), a "$" restarts the line.
+            framer, framed = NmeaFramer(), NmeaDecoder(None)
+            via_framer = [x for out in framer.feed(bytes(flipped) + b"\r\n") for x in decode_counted(framed, out)]
+            assert via_framer == (expected if _only_hex_case_differs(line, text) else [])
+            assert framer.lines_out + framer.non_ascii_lines >= 1
+
+
+@settings(max_examples=60, deadline=None)
+@given(line=valid_sentences)
+def test_truncating_a_valid_sentence_anywhere_never_yields_a_sample(line: str) -> None:
+    decoder = NmeaDecoder(None)
+    for cut in range(len(line)):
+        assert decode_counted(decoder, line[:cut]) == []
+        assert NmeaFramer().feed(line[:cut].encode() + b"\r\n") in ([], [line[:cut]])
+        # A sentence whose end was lost runs into the next one: the framer restarts there.
+        framer = NmeaFramer()
+        assert framer.feed((line[:cut] + line + "\r\n").encode()) == [line]
+        assert framer.garbage_bytes == cut
+    assert not decoder.counters.accepted
+    assert decoder.counters.total_rejected == len(line)
+    whole = NmeaDecoder(None)
+    samples = decode_counted(whole, line)
+    assert whole.counters.accepted and (samples or line[3:6] == "ZDA")  # ZDA only sets the date
+
+
+def out_of_range_fields() -> st.SearchStrategy[tuple[str, dict[int, str]]]:
+    """(sentence type, fields to replace) with one value outside its domain, by the NMEA format."""
+    minutes = st.integers(0, 5999999).map(lambda m: f"{m // 100000:02d}.{m % 100000:05d}")
+    bad_minutes = st.integers(6000000, 9999999).map(lambda m: f"{m // 100000:02d}.{m % 100000:05d}")
+    lat = st.one_of(
+        st.builds(lambda d, m: f"{d:02d}{m}", st.integers(91, 99), minutes),  # latitude 91..99
+        st.builds(lambda m: f"90{m}", minutes.filter(lambda m: float(m) > 0)),  # just past the pole
+        st.builds(lambda d, m: f"{d:02d}{m}", st.integers(0, 89), bad_minutes),  # minutes >= 60
+    )
+    lon = st.one_of(
+        st.builds(lambda d, m: f"{d:03d}{m}", st.integers(181, 999), minutes),
+        st.builds(lambda m: f"180{m}", minutes.filter(lambda m: float(m) > 0)),
+        st.builds(lambda d, m: f"{d:03d}{m}", st.integers(0, 179), bad_minutes),
+    )
+    hhmmss = st.one_of(
+        st.builds(lambda h, rest: f"{h:02d}{rest}", st.integers(24, 99), st.just("0000.00")),  # hour 24+
+        st.builds(lambda m: f"12{m:02d}00.00", st.integers(60, 99)),  # minute 60+
+        st.builds(lambda s: f"1200{s:02d}.00", st.integers(61, 99)),  # second 61+ (60: a leap second)
+    )
+    ddmmyy = st.one_of(
+        st.builds(lambda m: f"15{m:02d}24", st.one_of(st.just(0), st.integers(13, 99))),  # month 13
+        st.builds(lambda d: f"{d:02d}0324", st.one_of(st.just(0), st.integers(32, 99))),  # day 32
+    )
+    negative = st.floats(min_value=-999.0, max_value=-0.001).map(lambda v: f"{v:.3f}")
+    beyond_circle = st.floats(min_value=360.01, max_value=999.0).map(lambda v: f"{v:.2f}")
+    return st.one_of(
+        st.tuples(st.just("GGA"), lat.map(lambda v: {2: v})),
+        st.tuples(st.just("GGA"), lon.map(lambda v: {4: v})),
+        st.tuples(st.just("GGA"), hhmmss.map(lambda v: {1: v})),
+        st.tuples(st.just("GGA"), st.integers(10, 99).map(lambda q: {6: str(q)})),  # fix quality > 9
+        st.tuples(st.just("GGA"), st.integers(1, 99).map(lambda n: {7: f"-{n}"})),  # satellites
+        st.tuples(st.just("GGA"), negative.map(lambda v: {8: v})),  # HDOP
+        st.tuples(st.just("RMC"), lat.map(lambda v: {3: v})),
+        st.tuples(st.just("RMC"), lon.map(lambda v: {5: v})),
+        st.tuples(st.just("RMC"), hhmmss.map(lambda v: {1: v})),
+        st.tuples(st.just("RMC"), ddmmyy.map(lambda v: {9: v})),
+        st.tuples(st.just("RMC"), negative.map(lambda v: {7: v})),  # speed
+        st.tuples(st.just("RMC"), beyond_circle.map(lambda v: {8: v})),  # course
+        st.tuples(st.just("VTG"), beyond_circle.map(lambda v: {1: v})),
+        st.tuples(st.just("VTG"), negative.map(lambda v: {5: v})),
+        st.tuples(st.just("HDT"), st.one_of(beyond_circle, negative).map(lambda v: {1: v})),
+        st.tuples(st.just("ZDA"), hhmmss.map(lambda v: {1: v})),
+        st.tuples(st.just("ZDA"), st.one_of(st.just(0), st.integers(13, 99)).map(lambda m: {3: f"{m:02d}"})),
+        st.tuples(st.just("ZDA"), st.one_of(st.just(0), st.integers(32, 99)).map(lambda d: {2: f"{d:02d}"})),
+    )
+
+
+@settings(max_examples=300, deadline=None)
+@given(change=out_of_range_fields(), utc=utc_times, lat=latitudes, lon=longitudes)
+def test_a_field_out_of_range_is_rejected_as_out_of_range(
+    change: tuple[str, dict[int, str]], utc: datetime, lat: float, lon: float
 ) -> None:
-    for line in (format_gga(utc, lat, lon), format_rmc(utc, lat, lon, 2.0, 10.0), format_vtg(2.0, 10.0)):
-        decoder = NmeaDecoder(None)
-        for cut in range(len(line)):
-            assert decoder.decode(line[:cut], 0.0) == []
-            assert NmeaFramer().feed(line[:cut].encode() + b"\r\n") in ([], [line[:cut]])
-        assert not decoder.counters.accepted
-        assert decoder.decode(line, 0.0) != []
+    kind, fields = change
+    line = with_fields(valid_sentence(kind, utc, lat, lon, 2.0, 10.0), fields)
+    assert reject_reason(line) == "out_of_range", line
+
+
+@settings(max_examples=300, deadline=None)
+@given(line=valid_sentences, data=st.data())
+def test_empty_fields_never_give_a_fix_without_a_position(line: str, data: st.DataObject) -> None:
+    kind = line[3:6]
+    n = len(fields_of(line))
+    blank = data.draw(st.sets(st.integers(1, n - 1), min_size=1), label="blanked fields")
+    blanked = with_fields(line, dict.fromkeys(blank, ""))
+    decoder = NmeaDecoder(None)
+    samples = decode_counted(decoder, blanked)
+    if blank & POSITION_FIELDS.get(kind, set()):
+        assert not fixes(samples), blanked
+    if kind == "HDT" and 1 in blank:
+        assert decoder.counters.rejected == {"empty": 1}  # "$GPHDT,,T"
+    if kind == "VTG" and {5, 7} <= blank:
+        assert samples == []
+    if kind == "ZDA" and blank & {1, 2, 3, 4}:
+        assert decoder.counters.rejected == {"empty": 1}
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    line=valid_sentences,
+    data=st.data(),
+    junk=st.text(alphabet="0123456789.eEnaiNfx -", min_size=1, max_size=10).filter(
+        lambda t: re.search(r"[a-zA-Z ]", t) is not None
+    ),
+)
+def test_junk_in_a_numeric_field_is_rejected_as_malformed(line: str, data: st.DataObject, junk: str) -> None:
+    index = data.draw(st.sampled_from(NUMERIC_FIELDS[line[3:6]]), label="field")
+    changed = with_fields(line, {index: junk})  # "nan", "1e3", "12a4", "4 5"...
+    assert reject_reason(changed) == "malformed", changed
+
+
+@settings(max_examples=100, deadline=None)
+@given(line=valid_sentences, extra=st.integers(1, 200), next_line=valid_sentences)
+def test_very_long_lines_are_dropped_whole_and_the_next_sentence_survives(
+    line: str, extra: int, next_line: str
+) -> None:
+    # Six more fields than any layout has, the last one long: straight into the decoder it is
+    # a wrong field count; in the framer, past max_length, it is dropped whole and counted.
+    long_line = with_checksum(",".join(fields_of(line)) + ",9" * 6 + "9" * extra)
+    assert reject_reason(long_line) == "malformed"
+    framer = NmeaFramer(max_length=len(line))
+    out = framer.feed((long_line + "\r\n" + next_line + "\r\n").encode())
+    fits = len(next_line) <= len(line)
+    assert out == ([next_line] if fits else []) and framer.overlong_lines == (1 if fits else 2)
+    default = NmeaFramer()
+    huge = "$GPTXT," + "A" * (100 + extra) + "*00"
+    assert default.feed((huge + "\r\n" + next_line + "\r\n").encode()) == [next_line]
+    assert default.overlong_lines == 1 and default.lines_out == 1
 
 
 # ---------------------------------------------------------------------------------------------
