@@ -19,7 +19,7 @@ import pytest
 from drivers.actuator_bus import EncoderDriver, ServoDriver
 from drivers.can_codec import ActuatorBusCodec, EncoderAngleTracker
 from drivers.geo import UtmProjection
-from drivers.gyro import MavlinkGyroCodec
+from drivers.gyro import LineGyroCodec, MavlinkGyroCodec
 from drivers.memory_can import MemoryCanBus
 from drivers.nmea import NmeaDecoder, NmeaFramer
 from drivers.signals import GpsFix, GpsHeading, GpsVelocity, ServoCommand
@@ -274,6 +274,31 @@ def test_sim_gyro_quantizes_to_its_lsb():
     steps = np.array([s.yaw_rate / lsb for s in out])
     assert np.abs(steps - np.round(steps)).max() < 1e-3  # whole LSBs (float32 on the wire)
     assert len(set(np.round(steps))) > 20
+
+
+def test_sim_gyro_lost_messages_show_as_sequence_gaps_to_the_driver():
+    link = MemoryByteLink()
+    gyro = SimGyro(GyroSimParams(dropout_probability=0.1), RandomSource(9), link)
+    codec = MavlinkGyroCodec()
+    samples = []
+    for k in range(500):
+        t = k * gyro.period
+        gyro.sample(t, 0.0)
+        samples += codec.decode(link.read(t + 1.0), t)
+    assert 25 <= gyro.dropouts <= 80  # binomial(500, 0.1): mean 50, sd 6.7
+    assert len(samples) == 500 - gyro.dropouts
+    # Every loss between the first and the last received message is seen in the sequence numbers.
+    assert gyro.dropouts - 2 <= codec.lost_messages <= gyro.dropouts
+
+
+def test_sim_gyro_speaks_the_line_protocol_when_asked():
+    link = MemoryByteLink()
+    gyro = SimGyro(GyroSimParams(noise_sigma_deg_s=0.0, bias_max_deg_s=0.0), RandomSource(3), link, protocol="line")
+    gyro.sample(0.25, math.radians(12.5))
+    data = link.read(1.0)
+    assert data.startswith(b"$GYR,250,-12.500,") and data.endswith(b"\r\n")
+    (s,) = LineGyroCodec().decode(data, 1.0)
+    assert s.yaw_rate == pytest.approx(math.radians(12.5), abs=math.radians(0.001))
 
 
 def test_sim_gyro_latency_and_device_time():

@@ -172,13 +172,15 @@ class SimGyro:
         measured = yaw_rate + self.bias + self.sigma * self.rng.normal()
         if self.lsb > 0:
             measured = round(measured / self.lsb) * self.lsb
-        if self.rng.uniform() < self.p.dropout_probability or t < self.silent_until:
-            self.dropouts += 1
-            return
+        # Encoded before the loss is drawn: a lost MAVLink message still took its sequence number,
+        # so the driver sees the gap as the real link would show it.
         if self.protocol == "line":
             data = format_gyr_line(int(round(t * 1e3)), measured)
         else:
             data = encode_highres_imu(self._mav, int(round(t * 1e6)), measured)
+        if self.rng.uniform() < self.p.dropout_probability or t < self.silent_until:
+            self.dropouts += 1
+            return
         self.link.write(data, t + self.p.latency_s)
 
 
