@@ -2,14 +2,21 @@
 
 The transport gives bytes (a serial port, an in-memory link, a recorded log);
 ``drivers.nmea`` frames and parses them (checksum required) and converts to UTM
-with the run's fixed projection.  Rejects are counted by reason in the health.
+with the run's fixed projection.  Rejects are counted by reason in the health,
+together with the transport's faults (an unplugged serial port shows as health
+state ``error`` naming the port, and the reconnect in the link's counters).
+
+The driver owns its byte link: ``open()``/``close()`` open and close it when it
+has those methods (``SerialByteLink``, ``MemoryByteLink``).
 """
 
 from __future__ import annotations
 
+from collections import Counter
+
 from drivers.geo import UtmProjection
 from drivers.nmea import NmeaDecoder, NmeaFramer
-from drivers.ports import Health, PortBase
+from drivers.ports import Health, PortBase, absorb_counts
 from drivers.signals import GpsFix, GpsHeading, GpsVelocity
 from drivers.transports import ByteSource
 
@@ -34,20 +41,26 @@ class GpsDriver(PortBase):
         self.decoder = NmeaDecoder(projection, min_fix_quality=min_fix_quality, max_hdop=max_hdop)
         self.health = Health("gps", stale_after_s)
         self.latest_fix: GpsFix | None = None
+        self._decoder_rejects_seen: Counter[str] = Counter()
 
     def read(self, t: float) -> list[GpsSample]:
         data = self._read_source(self.source, t)
         out: list[GpsSample] = []
         if data:
-            rejected_before = sum(self.decoder.counters.rejected.values())
+            rejected_before = self.decoder.counters.total_rejected
             for line in self.framer.feed(data):
                 out.extend(self.decoder.decode(line, t))
-            if sum(self.decoder.counters.rejected.values()) != rejected_before:
-                self.health.rejected.clear()
-                self.health.rejected.update(self.decoder.counters.rejected)
+            if self.decoder.counters.total_rejected != rejected_before:
+                absorb_counts(self.health.rejected, self._decoder_rejects_seen, self.decoder.counters.rejected)
             for sample in out:
                 if isinstance(sample, GpsFix):
                     self.latest_fix = sample
                     self.health.good(t)
         self.health.update(t)
         return out
+
+    def _open(self) -> None:
+        self._open_transport(self.source)
+
+    def _close(self) -> None:
+        self._close_transport(self.source)

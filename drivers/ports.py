@@ -9,12 +9,20 @@ Backends split a pure codec (bytes in -> samples out; commands in -> frames out)
 from a transport (serial port, CAN bus, in-memory queue, recorded log), so the
 same codec runs on the boat, in the lockstep simulation and in replay
 (DESIGN.md, "Drivers").
+
+Faults never leave a port: a transport that raises ``OSError`` on read is
+recorded in the health (``error``, ``rejected["read_error"]``), and a transport
+that reports its own state (``error`` while down, ``faults`` by reason: the
+reconnecting serial link and CAN bus) has it copied into the health on every
+read, so a port whose device is unplugged shows state ``error`` with the reason
+and its counters, and recovers by itself when the transport reconnects.
 """
 
 from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -22,6 +30,16 @@ from drivers.transports import ByteSource
 from drivers.signals import EncoderAngles, GpsFix, GpsHeading, GpsVelocity, GyroSample, ServoCommand
 
 CONNECTING, OK, STALE, ERROR = "connecting", "ok", "stale", "error"
+_ABSENT = object()
+
+
+def absorb_counts(into: Counter[str], seen: Counter[str], counts: Mapping[str, int]) -> None:
+    """Add to ``into`` what ``counts`` (a running total kept elsewhere) gained since ``seen``; update ``seen``."""
+    for reason, total in counts.items():
+        gained = total - seen[reason]
+        if gained > 0:
+            into[reason] += gained
+            seen[reason] = total
 
 
 @dataclass
@@ -102,6 +120,7 @@ class PortBase:
 
     def __init__(self) -> None:
         self.is_open = False
+        self._transport_faults_seen: Counter[str] = Counter()
 
     def open(self) -> None:
         if not self.is_open:
@@ -116,14 +135,51 @@ class PortBase:
                 self.is_open = False
 
     def _read_source(self, source: ByteSource, t: float) -> bytes:
-        """Bytes from a transport; an OS error (unplugged port) goes to health, never up the loop."""
+        """Bytes from a transport; an OS error (unplugged port) goes to health, never up the loop.
+
+        A transport that reports its own faults (``error``/``faults``, e.g. ``SerialByteLink``)
+        has them copied into the health here.
+        """
         try:
             data = source.read(t)
         except OSError as exc:
             self.health.error = str(exc)
+            self.health.reject("read_error")
             return b""
         self.health.error = None
+        self._sync_transport(source)
         return data
+
+    def _sync_transport(self, transport: object) -> None:
+        """Copy a transport's ``error`` (while it is down) and new ``faults`` counts into the health.
+
+        Transports without these attributes (``MemoryByteLink``, a bare ``can.BusABC``) leave the
+        health as the driver set it.
+        """
+        error = getattr(transport, "error", _ABSENT)
+        if error is not _ABSENT:
+            self.health.error = error if error is None else str(error)
+        faults = getattr(transport, "faults", None)
+        if faults:
+            absorb_counts(self.health.rejected, self._transport_faults_seen, faults)
+
+    def _open_transport(self, transport: object) -> None:
+        """Open a transport the port owns (a byte link), if it has an ``open``; never raises past the port."""
+        opener = getattr(transport, "open", None)
+        if callable(opener):
+            try:
+                opener()
+            except OSError as exc:
+                self.health.error = str(exc)
+                self.health.reject("open_failed")
+
+    def _close_transport(self, transport: object) -> None:
+        closer = getattr(transport, "close", None)
+        if callable(closer):
+            try:
+                closer()
+            except OSError:
+                pass
 
     def _open(self) -> None:
         pass

@@ -1,23 +1,41 @@
-"""In-memory transports: a byte link with delivery times, and the CAN bus factory.
+"""Transports: the byte-link protocol, the in-memory byte link, reconnect bookkeeping, the CAN bus factory.
 
-``MemoryByteLink`` stands in for a serial line in the lockstep simulation: the
-writer (a simulated device) queues bytes with the time their last byte reaches
-the receiver (device latency plus serialization at the configured baud rate),
-and the reader (a driver) takes whatever has arrived by the loop time it passes
-in.  Real serial ports (pyserial on a pty or a USB adapter) have the same
-``read(now) -> bytes`` shape.
+``ByteSource`` is what a byte driver (GPS, gyro) reads: ``read(now) -> bytes``,
+whatever has arrived, never blocking.  Backends:
+
+* ``MemoryByteLink`` (here) stands in for a serial line in the lockstep
+  simulation: the writer (a simulated device) queues bytes with the time their
+  last byte reaches the receiver (device latency plus serialization at the
+  configured baud rate), and the reader (a driver) takes whatever has arrived
+  by the loop time it passes in.
+* ``drivers.serial_link.SerialByteLink``: a real serial port (pyserial: a USB
+  adapter, a pty, ``loop://``) that reconnects by itself.
+
+A transport that can fail without raising reports it through two optional
+attributes the drivers pick up into their health (``drivers.ports.PortBase``):
+``error`` (``str`` naming the port while it is down, else ``None``) and
+``faults`` (a ``Counter`` of what went wrong, by reason).  ``Reconnecting`` is
+the shared bookkeeping of the two reconnecting transports (serial and CAN):
+state, error, counters, and an exponential back-off between open attempts so a
+missing device is retried without hammering it and without blocking the loop.
 
 CAN uses python-can itself: ``open_can_bus`` builds a ``can.Bus`` from an
-interface name and channel (``virtual`` in process for tests and simulation;
-``slcan``/``socketcan`` on the boat).
+interface name and channel (``memory``/``virtual`` in process for tests and
+simulation; ``slcan``/``socketcan`` on the boat).  ``drivers.can_link`` wraps it
+in a reconnecting bus.  ``write_nonblocking`` is the one non-blocking
+``os.write`` used by every fd writer (serial link, simulated wire devices).
 """
 
 from __future__ import annotations
 
-from collections import deque
-from typing import Protocol
+import errno
+import os
+from collections import Counter, deque
+from typing import Callable, Protocol
 
 import can
+
+CONNECTING, OK, ERROR, CLOSED = "connecting", "ok", "error", "closed"
 
 
 class ByteSource(Protocol):
@@ -25,13 +43,22 @@ class ByteSource(Protocol):
 
 
 class MemoryByteLink:
-    """A one-way byte pipe whose chunks become readable at their delivery time."""
+    """A one-way byte pipe whose chunks become readable at their delivery time.
+
+    ``close()`` drops what is queued and ignores writes until ``open()``, as a
+    closed serial port hears nothing; a new link is open.
+    """
 
     def __init__(self) -> None:
         self._chunks: deque[tuple[float, bytes]] = deque()
         self.bytes_written = 0
+        self.bytes_dropped = 0
+        self.is_open = True
 
     def write(self, data: bytes, deliver_at: float) -> None:
+        if not self.is_open:
+            self.bytes_dropped += len(data)
+            return
         self._chunks.append((deliver_at, data))
         self.bytes_written += len(data)
 
@@ -47,12 +74,173 @@ class MemoryByteLink:
     def pending(self) -> int:
         return len(self._chunks)
 
+    def open(self) -> None:
+        self.is_open = True
+
+    def close(self) -> None:
+        self.is_open = False
+        self.bytes_dropped += sum(len(data) for _, data in self._chunks)
+        self._chunks.clear()
+
+
+_WOULD_BLOCK = (errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR)
+
+
+def write_nonblocking(fd: int, data: bytes | memoryview) -> int:
+    """One ``os.write`` on a non-blocking fd: the bytes it took, 0 when it would block.
+
+    Other OS errors (EIO of a hung-up tty, EPIPE, EBADF...) propagate as ``OSError``.
+    """
+    try:
+        return os.write(fd, data)
+    except OSError as exc:
+        if exc.errno in _WOULD_BLOCK:
+            return 0
+        raise
+
+
+class Backoff:
+    """Exponential back-off between attempts: ``initial_s``, doubling, capped at ``max_s``."""
+
+    def __init__(self, initial_s: float = 0.1, max_s: float = 2.0, factor: float = 2.0) -> None:
+        if not (initial_s > 0.0 and max_s >= initial_s and factor >= 1.0):
+            raise ValueError(f"back-off needs 0 < initial_s <= max_s and factor >= 1, got {initial_s}, {max_s}, {factor}")
+        self.initial_s, self.max_s, self.factor = initial_s, max_s, factor
+        self.delay_s = initial_s
+        self.next_attempt_at = -float("inf")
+
+    def due(self, now: float) -> bool:
+        return now >= self.next_attempt_at
+
+    def failed(self, now: float) -> None:
+        """Schedule the next attempt ``delay_s`` from now, then lengthen the delay."""
+        self.next_attempt_at = now + self.delay_s
+        self.delay_s = min(self.max_s, self.delay_s * self.factor)
+
+    def reset(self) -> None:
+        self.delay_s = self.initial_s
+
+
+class Reconnecting:
+    """State, error and counters of a transport that reopens itself; subclasses do the I/O.
+
+    Subclasses implement ``_do_open()`` (raise on failure; must not block) and
+    ``_do_close()`` (must not raise), and call ``_fault(reason, exc)`` when the
+    open device fails and ``_proven()`` when it delivered data (which resets the
+    back-off: a device that opens and fails at once is retried ever more slowly).
+
+    ``state``: ``connecting`` (no attempt yet), ``ok`` (open), ``error`` (down,
+    reopening on later calls once the back-off allows), ``closed`` (by ``close()``;
+    only ``open()`` reopens).  ``error``: why it is down, naming the device, or
+    ``None`` while ok.  ``faults``: counts by reason (``open_failed`` and the
+    subclass's reasons).  ``reconnects``: successful opens after a fault.
+    """
+
+    def __init__(self, name: str, backoff_initial_s: float, backoff_max_s: float, clock: Callable[[], float]) -> None:
+        self.name = name
+        self.clock = clock
+        self.backoff = Backoff(backoff_initial_s, backoff_max_s)
+        self.state = CONNECTING
+        self.error: str | None = None
+        self.last_error: str | None = None
+        self.faults: Counter[str] = Counter()
+        self.opens = 0
+        self.reconnects = 0
+        self.open_failures = 0
+        self._had_fault = False
+
+    @property
+    def is_up(self) -> bool:
+        return self.state == OK
+
+    def open(self) -> bool:
+        """Open now, ignoring the back-off (also after ``close()``).  True when open; never raises."""
+        if self.state == OK:
+            return True
+        return self._attempt()
+
+    def close(self) -> None:
+        """Close and stay closed until ``open()``; never raises."""
+        if self.state == OK:
+            self._do_close()
+        self.state = CLOSED
+        self.error = None
+
+    def _ensure_open(self) -> bool:
+        """Open, reopening when the back-off allows; True when the device is usable now."""
+        if self.state == OK:
+            return True
+        if self.state == CLOSED or not self.backoff.due(self.clock()):
+            return False
+        return self._attempt()
+
+    def _attempt(self) -> bool:
+        try:
+            self._do_open()
+        except Exception as exc:  # noqa: BLE001 - any open failure is a reason to retry later, never to raise
+            self._do_close()
+            self.open_failures += 1
+            self.faults["open_failed"] += 1
+            self._down(f"{self.name}: cannot open: {exc}")
+            return False
+        self.opens += 1
+        if self._had_fault:
+            self.reconnects += 1
+        self.state = OK
+        self.error = None
+        return True
+
+    def _fault(self, reason: str, exc: BaseException | str) -> None:
+        """The open device failed: close it, count the reason, reopen later."""
+        self._do_close()
+        self.faults[reason] += 1
+        self._down(f"{self.name}: {reason}: {exc}")
+
+    def _down(self, message: str) -> None:
+        self.state = ERROR
+        self.error = self.last_error = message
+        self._had_fault = True
+        self.backoff.failed(self.clock())
+
+    def _proven(self) -> None:
+        self.backoff.reset()
+
+    def _do_open(self) -> None:
+        raise NotImplementedError
+
+    def _do_close(self) -> None:
+        raise NotImplementedError
+
+    def status(self) -> dict[str, object]:
+        return {
+            "state": self.state,
+            "error": self.error,
+            "last_error": self.last_error,
+            "faults": dict(self.faults),
+            "opens": self.opens,
+            "reconnects": self.reconnects,
+            "open_failures": self.open_failures,
+            "retry_in_s": max(0.0, round(self.backoff.next_attempt_at - self.clock(), 3)) if self.state == ERROR else None,
+        }
+
+
+# python-can's slcan interface sleeps 2 s after opening the port (for adapters that reset on open) and
+# reads with a 1 ms serial timeout; neither may happen inside the control loop.
+_NONBLOCKING_DEFAULTS: dict[str, dict[str, object]] = {"slcan": {"sleep_after_open": 0.0, "timeout": 0.0}}
+
 
 def open_can_bus(interface: str, channel: str, bitrate: int | None = None, **kwargs: object) -> can.BusABC:
-    """A python-can bus; ``virtual`` needs no hardware.  Errors name the interface and channel."""
+    """A python-can bus; ``memory``/``virtual`` need no hardware.  Errors name the interface and channel.
+
+    ``slcan`` is opened without python-can's 2 s post-open sleep and with a 0 s serial
+    read timeout unless the caller says otherwise, so opening it and ``recv(0)`` never block.
+    """
+    for key, value in _NONBLOCKING_DEFAULTS.get(interface, {}).items():
+        kwargs.setdefault(key, value)
     try:
         if bitrate is not None and interface != "virtual":
             return can.Bus(interface=interface, channel=channel, bitrate=bitrate, **kwargs)
         return can.Bus(interface=interface, channel=channel, **kwargs)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         raise OSError(f"CAN interface {interface!r} channel {channel!r}: {exc}") from exc
+
