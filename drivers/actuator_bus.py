@@ -7,6 +7,16 @@ frames are counted by reason and never produce a sample.
 ``ServoDriver`` sends one DAC_COMMAND per tick (it is also the DAC node's
 watchdog heartbeat), clamped to +-10 V with an optional slew limit, and sends 0 V
 on ``safe()`` and on ``close()``.
+
+Faults never leave either driver.  A bus that raises is counted (``bus_error``;
+``garbled`` for a line the interface could not parse, which python-can's slcan
+raises as ``ValueError``; ``send_failed``) and shown in ``health.error``.  On a
+``drivers.can_link.ReconnectingCanBus`` the health also mirrors the bus: state
+``error`` with the bus's reason while it is down (``recv`` gives nothing and
+``send`` fails until it reconnects), and the bus's fault counters (``open_failed``,
+``bus_error``, ``garbled``, ``bus_off``, ``error_passive``) among the rejects.  When
+the commands stop reaching the DAC node (bus down, loop dead) the node's own
+200 ms watchdog zeroes the outputs.
 """
 
 from __future__ import annotations
@@ -43,9 +53,9 @@ class EncoderDriver(PortBase):
         for _ in range(MAX_FRAMES_PER_READ):
             try:
                 msg = self.bus.recv(0.0)
-            except can.CanError as exc:
-                self.health.reject("bus_error")
-                self.health.error = str(exc)
+            except Exception as exc:  # noqa: BLE001 - nothing a bus raises may stop the loop
+                self.health.reject("garbled" if isinstance(exc, (ValueError, IndexError)) else "bus_error")
+                self.health.error = f"{type(exc).__name__}: {exc}"
                 break
             if msg is None:
                 break
@@ -73,6 +83,7 @@ class EncoderDriver(PortBase):
             out.append(sample)
         if out:
             self.latest = out[-1]
+        self._sync_transport(self.bus)
         self.health.update(t)
         return out
 
@@ -110,12 +121,15 @@ class ServoDriver(PortBase):
         msg = self.codec.encode_dac_command(DacCommand(tv, sv, self.sequence, enable), timestamp=t)
         try:
             self.bus.send(msg)
-        except can.CanError as exc:
+        except Exception as exc:  # noqa: BLE001 - CanError, or whatever a failing interface raises
             self.health.reject("send_failed")
-            self.health.error = str(exc)
+            self._sync_transport(self.bus)
+            if self.health.error is None:  # the bus is up (or reports nothing): say what failed
+                self.health.error = f"{type(exc).__name__}: {exc}"
             return
         self.health.good(t)
         self.health.error = None
+        self._sync_transport(self.bus)
         self.last_sent = ServoCommand(tv, sv)
         self._last_t = t
 

@@ -1,0 +1,238 @@
+"""A reconnecting CAN bus: python-can's ``recv``/``send``/``shutdown`` that never blocks the loop.
+
+``ReconnectingCanBus(interface, channel, bitrate, **kwargs)`` builds its bus with
+``drivers.transports.open_can_bus`` (any python-can interface: ``memory``,
+``virtual``, ``slcan`` on a CANable or a pty, ``socketcan``...) and stands in for a
+``can.BusABC`` in ``EncoderDriver`` and ``ServoDriver`` (which may share one).
+
+Faults:
+
+* A ``CanError``/``OSError`` (or any other exception) from the bus -- the USB
+  adapter unplugged, its pty gone -- shuts the bus down, sets ``error`` (naming
+  interface and channel), counts ``faults["bus_error"]`` and goes to state
+  ``error``.  Later ``recv``/``send`` calls reopen it with exponential back-off
+  (``backoff_initial_s`` doubling to ``backoff_max_s``, reset once the reopened bus
+  has carried a frame).  The attempt is the interface's constructor: for
+  ``slcan`` that is a non-blocking open of the serial port and four short writes
+  (``open_can_bus`` turns python-can's 2 s post-open sleep off); an interface
+  whose constructor blocks would block here too.
+* While down, ``recv`` returns ``None`` at once (whatever its timeout) and ``send``
+  raises ``can.CanOperationError`` -- which the drivers count as ``send_failed``.
+  ``send`` passes a ``send_timeout_s`` write timeout (5 ms) so a full transmit
+  buffer cannot stall the loop; a timeout is counted (``send_timeouts``) and raised,
+  but it is not a reason to reconnect.
+* A line python-can cannot parse (slcan raises ``ValueError``/``IndexError`` on a
+  garbled line) is counted as ``faults["garbled"]`` and skipped.
+* ``bus.state`` is read every ``state_poll_s`` (interfaces without error-state
+  support always say ACTIVE): ERROR (bus-off) counts ``faults["bus_off"]`` and
+  restarts the bus, as a CAN controller needs after bus-off; entering PASSIVE
+  counts ``faults["error_passive"]`` and is shown in ``bus_state``.
+* Error frames are passed on (the encoder driver counts them as rejects) and
+  counted in ``error_frames``.
+
+python-can's slcan returns ``None`` from ``recv`` for every line that is not a frame
+(the adapter's ``z``/``\\r`` acknowledgements), so a frame queued behind an ack
+would wait one tick; ``recv`` therefore retries (a bounded number of times)
+while the serial port still has bytes waiting.
+
+Filters given to ``set_filters`` are re-applied on every reopen.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+import can
+import serial
+
+from drivers.transports import OK, Reconnecting, open_can_bus
+
+BusFactory = Callable[..., can.BusABC]
+
+MAX_SKIPS_PER_RECV = 64  # garbled lines / non-frame lines skipped in one recv call
+
+
+class ReconnectingCanBus(Reconnecting):
+    """A python-can bus that reopens itself with back-off and never raises from ``recv``."""
+
+    def __init__(
+        self,
+        interface: str,
+        channel: str,
+        bitrate: int | None = None,
+        *,
+        backoff_initial_s: float = 0.1,
+        backoff_max_s: float = 2.0,
+        clock: Callable[[], float] = time.monotonic,
+        send_timeout_s: float = 0.005,
+        state_poll_s: float = 0.25,
+        bus_factory: BusFactory = open_can_bus,
+        **bus_kwargs: Any,
+    ) -> None:
+        super().__init__(f"CAN {interface} {channel}", backoff_initial_s, backoff_max_s, clock)
+        self.interface, self.channel, self.bitrate = interface, channel, bitrate
+        self.channel_info = f"reconnecting {interface} channel {channel!r}"
+        self.send_timeout_s = send_timeout_s
+        self.state_poll_s = state_poll_s
+        self._factory = bus_factory
+        self._kwargs = bus_kwargs
+        self._filters: can.typechecking.CanFilters | None = bus_kwargs.pop("can_filters", None)
+        self.bus: can.BusABC | None = None
+        self.bus_state: str | None = None  # "active" | "passive" (while up), None while down
+        self.frames_received = 0
+        self.frames_sent = 0
+        self.error_frames = 0
+        self.send_timeouts = 0
+        self._next_state_poll = 0.0
+
+    # -- the BusABC subset the drivers use --------------------------------------------------
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The next frame, or ``None`` (nothing there, or the bus is down); never raises."""
+        if not self._ensure_open():
+            return None
+        self._poll_bus_state()
+        bus = self.bus
+        if bus is None:
+            return None
+        wait = timeout
+        for _ in range(MAX_SKIPS_PER_RECV):
+            try:
+                msg = bus.recv(wait)
+            except (ValueError, IndexError):  # python-can could not parse what the adapter sent
+                self.faults["garbled"] += 1
+                wait = 0.0
+                continue
+            except Exception as exc:  # noqa: BLE001 - CanError, OSError, SerialException...: the bus failed
+                self._fault("bus_error", exc)
+                return None
+            if msg is not None:
+                self.frames_received += 1
+                if msg.is_error_frame:
+                    self.error_frames += 1
+                self._proven()
+                return msg
+            if not _bytes_waiting(bus):
+                return None
+            wait = 0.0
+        return None
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Send, or raise ``can.CanOperationError`` (bus down, or the send failed); never blocks long."""
+        if not self._ensure_open():
+            raise can.CanOperationError(f"{self.name}: bus down: {self.error}")
+        self._poll_bus_state()
+        bus = self.bus
+        if bus is None:
+            raise can.CanOperationError(f"{self.name}: bus down: {self.error}")
+        limit = self.send_timeout_s if timeout is None else min(timeout, self.send_timeout_s)
+        try:
+            bus.send(msg, timeout=limit)
+        except Exception as exc:  # noqa: BLE001
+            if _is_timeout(exc):
+                self.send_timeouts += 1
+                raise can.CanOperationError(f"{self.name}: send timed out: {exc}") from exc
+            self._fault("bus_error", exc)
+            raise can.CanOperationError(f"{self.name}: send failed: {exc}") from exc
+        self.frames_sent += 1
+        self._proven()
+
+    def shutdown(self) -> None:
+        """Shut the bus down; it stays down until ``open()``."""
+        self.close()
+
+    def set_filters(self, filters: can.typechecking.CanFilters | None = None) -> None:
+        self._filters = filters
+        if self.bus is not None:
+            self.bus.set_filters(filters)
+
+    @property
+    def filters(self) -> can.typechecking.CanFilters | None:
+        return self._filters
+
+    def __enter__(self) -> "ReconnectingCanBus":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.shutdown()
+
+    def status(self) -> dict[str, object]:
+        out = super().status()
+        out.update(
+            interface=self.interface,
+            channel=self.channel,
+            bus_state=self.bus_state,
+            frames_received=self.frames_received,
+            frames_sent=self.frames_sent,
+            error_frames=self.error_frames,
+            send_timeouts=self.send_timeouts,
+        )
+        return out
+
+    # -- Reconnecting -----------------------------------------------------------------------
+
+    def _do_open(self) -> None:
+        bus = self._factory(self.interface, self.channel, self.bitrate, **self._kwargs)
+        self.bus = bus
+        if self._filters is not None:
+            bus.set_filters(self._filters)
+        self.bus_state = "active"
+        self._next_state_poll = self.clock() + self.state_poll_s
+
+    def _do_close(self) -> None:
+        bus, self.bus, self.bus_state = self.bus, None, None
+        if bus is None:
+            return
+        try:
+            bus.shutdown()
+        except Exception:  # noqa: BLE001 - slcan writes "C" on shutdown, which fails on a vanished port
+            port = getattr(bus, "serialPortOrig", None)  # ... and then leaves its serial port open
+            if port is not None:
+                try:
+                    port.close()
+                except Exception:  # noqa: BLE001
+                    pass
+
+    # -- internals --------------------------------------------------------------------------
+
+    def _poll_bus_state(self) -> None:
+        if self.state != OK or self.bus is None:
+            return
+        now = self.clock()
+        if now < self._next_state_poll:
+            return
+        self._next_state_poll = now + self.state_poll_s
+        try:
+            state = self.bus.state
+        except Exception as exc:  # noqa: BLE001
+            self._fault("bus_error", exc)
+            return
+        if state is can.BusState.ERROR:
+            self._fault("bus_off", "controller is bus-off")
+        elif state is can.BusState.PASSIVE:
+            if self.bus_state != "passive":
+                self.faults["error_passive"] += 1
+            self.bus_state = "passive"
+        else:
+            self.bus_state = "active"
+
+
+def _bytes_waiting(bus: can.BusABC) -> bool:
+    """Whether a serial-line interface (slcan) still holds unread bytes after returning ``None``."""
+    port = getattr(bus, "serialPortOrig", None)
+    if port is None:
+        return False
+    try:
+        return bool(port.in_waiting)
+    except Exception:  # noqa: BLE001 - the next recv reports a failing port
+        return False
+
+
+def _is_timeout(exc: BaseException) -> bool:
+    seen: BaseException | None = exc
+    while seen is not None:
+        if isinstance(seen, (TimeoutError, can.CanTimeoutError, serial.SerialTimeoutException)):
+            return True
+        seen = seen.__cause__
+    return False
