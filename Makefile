@@ -6,11 +6,12 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test sim bench clean
+.PHONY: install run test sim bench bench-drivers clean
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml scripts/install-system-packages
+	@scripts/install-system-packages
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
@@ -26,6 +27,10 @@ test: $(STAMP)
 # Long sweep: the default mission over sea states 0-3 and seeds 1-5 (README, "Numbers").
 bench: $(STAMP)
 	$(BIN)/python -m hil.bench_missions --seeds 1 2 3 4 5 --sea-states 0 1 2 3
+
+# Driver decode cost and the drivers' share of a 100 Hz tick (README, "Drivers").
+bench-drivers: $(STAMP)
+	$(BIN)/python -m hil.bench_drivers
 
 clean:
 	rm -rf $(VENV) *.egg-info .pytest_cache
