@@ -18,9 +18,10 @@ Faults:
   whose constructor blocks would block here too.
 * While down, ``recv`` returns ``None`` at once (whatever its timeout) and ``send``
   raises ``can.CanOperationError`` -- which the drivers count as ``send_failed``.
-  ``send`` passes a ``send_timeout_s`` write timeout (5 ms) so a full transmit
-  buffer cannot stall the loop; a timeout is counted (``send_timeouts``) and raised,
-  but it is not a reason to reconnect.
+  ``send`` passes a ``send_timeout_s`` timeout (5 ms) to interfaces that take one
+  (socketcan waits on the socket that long at most; slcan never waits, see below); a
+  timeout or a full transmit buffer is counted (``send_timeouts``) and raised, but it
+  is not a reason to reconnect.
 * A line python-can cannot parse (slcan raises ``ValueError``/``IndexError`` on a
   garbled line) is counted as ``faults["garbled"]`` and skipped.
 * ``bus.state`` is read every ``state_poll_s`` (interfaces without error-state
@@ -29,6 +30,18 @@ Faults:
   counts ``faults["error_passive"]`` and is shown in ``bus_state``.
 * Error frames are passed on (the encoder driver counts them as rejects) and
   counted in ``error_frames``.
+
+``NonBlockingSlcanBus`` is python-can's slcan interface with one change, the write:
+python-can writes each line with pyserial's write timeout and then ``tcdrain``s; a
+full transmit buffer blocks for the timeout (forever without one) and, on a busy
+machine, pyserial raises its write timeout even after a line went out whole (it
+checks the clock between the write and the return: measured here under load, one
+send in a few hundred).  This class queues each line and writes it with one
+non-blocking ``os.write`` (the rest of a partial write goes out on the next send or
+recv); when more than ``max_tx_bytes`` are waiting the send raises
+``can.CanTimeoutError`` (a transient: counted in ``send_timeouts``, no reconnect).
+``open_can_bus("slcan", ...)`` builds this class.  Everything else -- the commands on
+open and close, the parsing of received lines -- is python-can's.
 
 python-can's slcan returns ``None`` from ``recv`` for every line that is not a frame
 (the adapter's ``z``/``\\r`` acknowledgements), so a frame queued behind an ack
@@ -45,8 +58,9 @@ from typing import Any, Callable
 
 import can
 import serial
+from can.interfaces.slcan import slcanBus
 
-from drivers.transports import OK, Reconnecting, open_can_bus
+from drivers.transports import OK, Reconnecting, open_can_bus, write_nonblocking
 
 BusFactory = Callable[..., can.BusABC]
 
@@ -236,3 +250,47 @@ def _is_timeout(exc: BaseException) -> bool:
             return True
         seen = seen.__cause__
     return False
+
+
+class NonBlockingSlcanBus(slcanBus):
+    """python-can's slcan bus whose line writes never block (see the module docstring)."""
+
+    def __init__(self, channel: str, *args: Any, max_tx_bytes: int = 4096, **kwargs: Any) -> None:
+        self._tx = bytearray()
+        self.max_tx_bytes = max_tx_bytes
+        self.tx_dropped = 0
+        super().__init__(channel, *args, **kwargs)
+
+    def _write(self, string: str) -> None:
+        fd = getattr(self.serialPortOrig, "fd", None)
+        if not isinstance(fd, int):  # a pyserial URL handler (loop://...): python-can's own write
+            super()._write(string)
+            return
+        self._flush_tx()
+        line = string.encode() + self.LINE_TERMINATOR
+        if len(self._tx) + len(line) > self.max_tx_bytes:
+            self.tx_dropped += 1
+            waiting = len(self._tx)
+            raise can.CanTimeoutError(f"slcan {self.serialPortOrig.port}: transmit buffer full ({waiting} bytes waiting)")
+        self._tx += line
+        self._flush_tx()
+
+    def _flush_tx(self) -> None:
+        if not self._tx:
+            return
+        fd = getattr(self.serialPortOrig, "fd", None)
+        if not isinstance(fd, int):
+            return
+        try:
+            n = write_nonblocking(fd, self._tx)
+        except OSError as exc:
+            raise can.CanOperationError(f"Could not write to serial device: {exc}") from exc
+        del self._tx[:n]
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        self._flush_tx()
+        return super()._recv_internal(timeout)
+
+    @property
+    def tx_pending(self) -> int:
+        return len(self._tx)

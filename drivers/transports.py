@@ -133,7 +133,8 @@ class Reconnecting:
     reopening on later calls once the back-off allows), ``closed`` (by ``close()``;
     only ``open()`` reopens).  ``error``: why it is down, naming the device, or
     ``None`` while ok.  ``faults``: counts by reason (``open_failed`` and the
-    subclass's reasons).  ``reconnects``: successful opens after a fault.
+    subclass's reasons).  ``reconnects``: successful opens after the open device
+failed (not the first open, however many attempts it took, nor ``open()`` after ``close()``).
     """
 
     def __init__(self, name: str, backoff_initial_s: float, backoff_max_s: float, clock: Callable[[], float]) -> None:
@@ -194,12 +195,12 @@ class Reconnecting:
         """The open device failed: close it, count the reason, reopen later."""
         self._do_close()
         self.faults[reason] += 1
+        self._had_fault = True
         self._down(f"{self.name}: {reason}: {exc}")
 
     def _down(self, message: str) -> None:
         self.state = ERROR
         self.error = self.last_error = message
-        self._had_fault = True
         self.backoff.failed(self.clock())
 
     def _proven(self) -> None:
@@ -232,12 +233,18 @@ _NONBLOCKING_DEFAULTS: dict[str, dict[str, object]] = {"slcan": {"sleep_after_op
 def open_can_bus(interface: str, channel: str, bitrate: int | None = None, **kwargs: object) -> can.BusABC:
     """A python-can bus; ``memory``/``virtual`` need no hardware.  Errors name the interface and channel.
 
-    ``slcan`` is opened without python-can's 2 s post-open sleep and with a 0 s serial
-    read timeout unless the caller says otherwise, so opening it and ``recv(0)`` never block.
+    ``slcan`` is python-can's slcan interface with non-blocking line writes
+    (``drivers.can_link.NonBlockingSlcanBus``), opened without python-can's 2 s post-open
+    sleep and with a 0 s serial read timeout unless the caller says otherwise, so opening
+    it, ``send`` and ``recv(0)`` never block.
     """
     for key, value in _NONBLOCKING_DEFAULTS.get(interface, {}).items():
         kwargs.setdefault(key, value)
     try:
+        if interface == "slcan":
+            from drivers.can_link import NonBlockingSlcanBus  # here: drivers.can_link imports this module
+
+            return NonBlockingSlcanBus(channel, bitrate=bitrate, **kwargs)
         if bitrate is not None and interface != "virtual":
             return can.Bus(interface=interface, channel=channel, bitrate=bitrate, **kwargs)
         return can.Bus(interface=interface, channel=channel, **kwargs)

@@ -42,6 +42,8 @@ from hil.sim.wire_links import FdByteWriter, PtyDevice, open_raw_pty
 from test_port_contracts import StallMeter
 
 RATE_HZ = 100.0
+TICK = 1.0 / RATE_HZ
+LATE = 0.1  # margin for wall-clock ticks that run late on a busy machine (bounds below are not timing tests)
 UNPLUG_AT, REPLUG_AT, END_AT = 0.5, 0.9, 2.0
 DEG_PER_PULSE = 0.008675
 _ids = itertools.count()
@@ -88,7 +90,7 @@ def run_loop(cycle: object) -> None:
     loop = Loop(RATE_HZ, WallClock(), cycle)  # type: ignore[arg-type]
     stats = loop.run(lambda t: t >= END_AT, max_ticks=int(END_AT * RATE_HZ) + 50)
     assert loop.faults == 0
-    assert stats.ticks >= END_AT * RATE_HZ * 0.5  # the loop ran (late ticks are merged, not counted here)
+    assert stats.ticks >= END_AT * RATE_HZ * 0.5  # the loop ran (fewer ticks only if it ran very late)
 
 
 def outage_ticks(ticks: list[Tick]) -> list[Tick]:
@@ -168,10 +170,10 @@ def test_gps_driver_reconnects_to_a_replugged_port_without_stalling_the_loop(tmp
         assert all(cycle.link.port in (k.error or "") for k in outage)
 
         reopened = [k for k in ticks if k.t >= REPLUG_AT and k.error is None]
-        assert reopened and reopened[0].t < REPLUG_AT + 0.2 + 0.02  # back-off at most 0.2 s
+        assert reopened and reopened[0].t < REPLUG_AT + 0.2 + LATE  # back-off at most 0.2 s
         assert all(k.state in ("stale", "ok") for k in reopened)  # up again, waiting for a fix
         back = next(k.t for k in reopened if k.samples)
-        assert back < reopened[0].t + 0.25  # the next whole epoch (10 Hz, 50 ms latency)
+        assert back < reopened[0].t + 0.1 + 0.05 + 0.05 + LATE  # next GGA: 10 Hz, 50 ms latency, 38400 Bd
         assert all(k.state == "ok" for k in ticks if k.t >= back)
         fixes_after = sum(1 for k in ticks if k.t >= back and k.samples)
         assert fixes_after >= 5
@@ -206,7 +208,8 @@ class CanCycle:
         self.dac_params = DacNodeParams()
         self.dac = SimDacNode(self.dac_params, self.sim_buses[2], self.codec)
         self.bus = ReconnectingCanBus("slcan", self.adapter.path, 500_000, backoff_initial_s=0.05, backoff_max_s=0.2)
-        self.encoders = EncoderDriver(self.bus, self.codec, EncoderAngleTracker(DEG_PER_PULSE), stale_after_s=0.1)
+        tracker = EncoderAngleTracker(DEG_PER_PULSE)
+        self.encoders = EncoderDriver(self.bus, self.codec, tracker, stale_after_s=0.3)  # robust to a slow tick
         self.servo = ServoDriver(self.bus, self.codec)
         self.meter = StallMeter()
         self.ticks: list[Tick] = []
@@ -260,7 +263,7 @@ def test_can_drivers_reconnect_to_a_replugged_slcan_adapter_without_stalling_the
         assert outage and all(k.state == "error" and k.samples == 0 for k in outage)
         assert all("slcan" in (k.error or "") for k in outage)
         back = next(k.t for k in ticks if k.t >= REPLUG_AT and k.samples)
-        assert back < REPLUG_AT + 0.2 + 0.1
+        assert back < REPLUG_AT + 0.2 + 2 * TICK + LATE  # back-off, then the adapter opens, frames flow
         late = [k for k in ticks if k.t >= back + 0.05]
         assert late and all(k.state == "ok" for k in late)
         assert sum(k.samples for k in late) >= 0.5 * len(late)  # 100 Hz frames flow again
@@ -277,7 +280,7 @@ def test_can_drivers_reconnect_to_a_replugged_slcan_adapter_without_stalling_the
         # commands drive it again after the reconnect.
         watchdog = cycle.dac_params.watchdog_s
         t_cmd = max(k.last_command_t for k in ticks if k.t < REPLUG_AT)  # the last command before the cut
-        assert UNPLUG_AT - 0.05 <= t_cmd <= UNPLUG_AT + 0.01
+        assert UNPLUG_AT - 2 * TICK - LATE <= t_cmd <= UNPLUG_AT + LATE
         held = [k for k in ticks if t_cmd < k.t <= t_cmd + watchdog]
         zeroed = [k for k in ticks if t_cmd + watchdog < k.t < REPLUG_AT]
         assert held and all(k.outputs == pytest.approx((3.0, -1.0), abs=1e-3) for k in held)

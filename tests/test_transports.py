@@ -738,7 +738,9 @@ def test_slcan_adapter_unplug_fails_the_host_and_plug_comes_back_closed(adapter_
     adapter.unplug()
     with pytest.raises(serial.SerialException):
         term.read(10)
-    adapter.poll()  # unplugged: nothing to do, nothing raised
+    node.send(can.Message(arbitration_id=0x101, is_extended_id=False, data=b""))
+    adapter.poll()  # unplugged: nothing raised, and the frame does not wait for the replug
+    assert adapter.dropped_closed == 1
     adapter.plug()
     assert not adapter.is_open and adapter.bitrate == adapter.default_bitrate
 
@@ -941,6 +943,40 @@ def test_encoder_driver_on_a_raw_slcan_bus_counts_a_garbled_line_instead_of_rais
         assert driver.health.rejected == {"garbled": 1} and "ValueError" in driver.health.error
     finally:
         host.shutdown()
+        adapter.close()
+        side.shutdown()
+        node.shutdown()
+
+
+def test_slcan_send_never_blocks_on_a_full_line_and_the_queued_lines_arrive_whole():
+    ch = channel()
+    side, node = MemoryCanBus(ch), MemoryCanBus(ch)
+    adapter = SimSlcanAdapter(side)
+    bus = ReconnectingCanBus("slcan", adapter.path, 500000)
+    try:
+        assert bus.open()
+        frame = can.Message(arbitration_id=0x201, is_extended_id=False, data=bytes(range(6)))
+        sent = 0
+        t0 = time.monotonic()
+        for _ in range(5000):  # 110 kB of lines; the adapter reads none of it for now
+            try:
+                bus.send(frame)
+                sent += 1
+            except can.CanOperationError:
+                pass
+        assert time.monotonic() - t0 < 5.0  # a blocking write would wait forever here
+        assert bus.send_timeouts == 5000 - sent > 0 and bus.state == "ok" and not bus.faults
+        got = 0
+        deadline = time.monotonic() + 5.0
+        while got < sent and time.monotonic() < deadline:
+            adapter.poll()
+            bus.recv(0.0)  # flushes the lines still queued in the bus
+            while (m := node.recv(0.0)) is not None:
+                assert bytes(m.data) == bytes(range(6))
+                got += 1
+        assert got == sent and not adapter.garbled  # every line that was accepted arrived, none torn
+    finally:
+        bus.shutdown()
         adapter.close()
         side.shutdown()
         node.shutdown()

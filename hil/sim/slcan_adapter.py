@@ -49,7 +49,8 @@ from the bus are drained and counted in ``dropped_closed``.  A host that has not
 opened the pty (the master reads EIO) gets nothing: frames are counted in
 ``dropped_no_host``, as a CDC-ACM adapter's data is dropped by a closed tty.
 
-``unplug()`` closes the pty (the host's port fails); ``plug()`` makes a new pty
+``unplug()`` closes the pty (the host's port fails; until ``plug()`` the frames on the
+bus are drained and counted in ``dropped_closed``); ``plug()`` makes a new pty
 (re-pointing ``link_path``, see ``hil.sim.wire_links.PtyDevice``) and resets the
 adapter to its power-up state (closed, default bitrate, no timestamps).
 """
@@ -214,7 +215,8 @@ class SimSlcanAdapter:
     def poll(self) -> None:
         """Read the host's commands, move frames both ways within the bus capacity, write replies."""
         now = self.clock()
-        if self.pty.master_fd is None:
+        if self.pty.master_fd is None:  # unplugged: the adapter is not on the bus
+            self._drain_bus()
             return
         self._read_host(now)
         self._forward(now)

@@ -7,7 +7,8 @@ serial port -- in real time: ``flush(now)`` writes, in order, the queued chunks 
 ``deliver_at <= now``.  Writes never block (the fd is made non-blocking): a partial
 write keeps the rest for the next flush, EAGAIN (the reader is not keeping up) waits
 for the next flush, and the queue is bounded (``max_pending_bytes``; the oldest
-chunks are dropped and counted, as a UART without flow control overwrites).  A peer
+chunks are dropped and counted, as a UART without flow control overwrites).  With
+no fd (``set_fd(None)``: the cable is out) chunks falling due are dropped.  A peer
 that has gone away (EIO, EPIPE, EBADF...) is counted in ``write_errors`` by errno name,
 the chunks due are dropped, and nothing is raised.  ``set_fd`` moves the writer to a
 new fd (the device plugged in again).
@@ -137,7 +138,7 @@ class FdByteWriter:
         self.set_fd(fd)
 
     def set_fd(self, fd: int | None) -> None:
-        """Write to ``fd`` from now on (``None``: nowhere; queued bytes wait, bounded)."""
+        """Write to ``fd`` from now on (``None``: unplugged; chunks falling due are dropped and counted)."""
         if fd is not None:
             _set_nonblocking(fd)
         self.fd = fd
@@ -157,8 +158,9 @@ class FdByteWriter:
         chunks = self._chunks
         written = 0
         while chunks and chunks[0][0] <= now:
-            if self.fd is None:
-                break
+            if self.fd is None:  # no cable: what the device sends now is lost
+                self._drop_head()
+                continue
             data = chunks[0][1]
             view = memoryview(data)[self._head_offset:]
             try:
