@@ -13,7 +13,7 @@ Faults:
   ``error``.  Later ``recv``/``send`` calls reopen it with exponential back-off
   (``backoff_initial_s`` doubling to ``backoff_max_s``, reset once the reopened bus
   has carried a frame).  The attempt is the interface's constructor: for
-  ``slcan`` that is a non-blocking open of the serial port and four short writes
+  ``slcan`` that is a non-blocking open of the serial port and five short writes
   (``open_can_bus`` turns python-can's 2 s post-open sleep off); an interface
   whose constructor blocks would block here too.
 * While down, ``recv`` returns ``None`` at once (whatever its timeout) and ``send``
@@ -35,8 +35,8 @@ Faults:
 python-can writes each line with pyserial's write timeout and then ``tcdrain``s; a
 full transmit buffer blocks for the timeout (forever without one) and, on a busy
 machine, pyserial raises its write timeout even after a line went out whole (it
-checks the clock between the write and the return: measured here under load, one
-send in a few hundred).  This class queues each line and writes it with one
+checks the clock between the write and the return: with five CPU-bound processes
+on this 2-core machine, 7 of 15 runs of 240 sends hit it, about one send in 500).  This class queues each line and writes it with one
 non-blocking ``os.write`` (the rest of a partial write goes out on the next send or
 recv); when more than ``max_tx_bytes`` are waiting the send raises
 ``can.CanTimeoutError`` (a transient: counted in ``send_timeouts``, no reconnect).

@@ -25,6 +25,8 @@ cannot be queued, or are pending when the port fails, are dropped and counted in
 ``bytes_dropped``.  Bytes written while the port is closed are lost, as on a wire.
 
 ``PortBase._read_source`` copies ``error`` and ``faults`` into the driver's health.
+Settings that cannot be right (a bytesize of 9, parity "X", an empty port name) raise
+``ValueError`` at construction: they are configuration errors, not device faults.
 """
 
 from __future__ import annotations

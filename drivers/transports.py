@@ -39,7 +39,16 @@ CONNECTING, OK, ERROR, CLOSED = "connecting", "ok", "error", "closed"
 
 
 class ByteSource(Protocol):
+    """What a byte driver reads: the bytes that have arrived by ``now``, never blocking."""
+
     def read(self, now: float) -> bytes: ...
+
+
+class ByteSink(Protocol):
+    """What a simulated device writes into: bytes whose last byte reaches the reader at ``deliver_at``
+    (``MemoryByteLink`` in lockstep, ``hil.sim.wire_links.FdByteWriter`` on a real pty)."""
+
+    def write(self, data: bytes, deliver_at: float) -> None: ...
 
 
 class MemoryByteLink:

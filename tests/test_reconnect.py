@@ -34,7 +34,7 @@ from drivers.gps import GpsDriver
 from drivers.serial_link import SerialByteLink
 from drivers.signals import GpsFix, ServoCommand
 from drivers.transports import open_can_bus
-from hil.loop import Loop, WallClock
+from hil.loop import Cycle, Loop, WallClock
 from hil.sim.devices import DacNodeParams, EncoderNodeParams, GpsSimParams, SimDacNode, SimEncoderNode, SimGps
 from hil.sim.randomness import RandomSource
 from hil.sim.slcan_adapter import SimSlcanAdapter
@@ -63,17 +63,17 @@ class Tick:
 class Script:
     """Unplug and replug once, at fixed loop times."""
 
-    unplug: object
-    replug: object
+    unplug: Callable[[], object]
+    replug: Callable[[], object]
     done: set[str] = field(default_factory=set)
 
     def run(self, t: float) -> None:
         if t >= UNPLUG_AT and "unplug" not in self.done:
             self.done.add("unplug")
-            self.unplug()  # type: ignore[operator]
+            self.unplug()
         if t >= REPLUG_AT and "replug" not in self.done:
             self.done.add("replug")
-            self.replug()  # type: ignore[operator]
+            self.replug()
 
 
 def elsewhere(replug: Callable[[], str]) -> str:
@@ -86,8 +86,8 @@ def elsewhere(replug: Callable[[], str]) -> str:
         os.close(master)
 
 
-def run_loop(cycle: object) -> None:
-    loop = Loop(RATE_HZ, WallClock(), cycle)  # type: ignore[arg-type]
+def run_loop(cycle: Cycle) -> None:
+    loop = Loop(RATE_HZ, WallClock(), cycle)
     stats = loop.run(lambda t: t >= END_AT, max_ticks=int(END_AT * RATE_HZ) + 50)
     assert loop.faults == 0
     assert stats.ticks >= END_AT * RATE_HZ * 0.5  # the loop ran (fewer ticks only if it ran very late)

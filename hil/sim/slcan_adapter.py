@@ -37,12 +37,14 @@ bits plus the worst-case stuff bits for an 11-bit ID, 67 + 8n plus stuffing for 
 29-bit ID (ISO 11898-1, including the 3-bit interframe space) -- charged to a
 token bucket that holds at most ``burst_window_s`` of bus time.  So the adapter
 never forwards more frames than a real bus at that bitrate could carry (about
-1 750 eight-byte frames/s at 500 kbit/s, 3 500 at 1 Mbit/s), while the frames the
+3 700 eight-byte standard frames/s at 500 kbit/s, 7 400 at 1 Mbit/s), while the frames the
 simulation queued between two polls (at most ``burst_window_s`` apart) still go
 out at once.  Frames of the simulated nodes beyond that wait in their senders'
-queue (as under arbitration) and are taken when the bus has time for them; the
-host's frames wait in a transmit FIFO of ``queue_limit`` frames, beyond which a
-transmit command is answered BEL and counted (``overruns``, flag bit 1).
+queue (as under arbitration) and are taken when the bus has time for them.  The
+host's frames wait in a transmit FIFO of ``queue_limit`` frames; while it is full
+the adapter reads no more from the pty, so the host's lines wait in the pty as they
+would behind a USB endpoint that NAKs (a transmit command that still finds the FIFO
+full is answered BEL and counted in ``overruns``, flag bit 1).
 
 While the channel is closed (before ``O``, after ``C``) nothing is forwarded: frames
 from the bus are drained and counted in ``dropped_closed``.  A host that has not
