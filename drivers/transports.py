@@ -44,13 +44,6 @@ class ByteSource(Protocol):
     def read(self, now: float) -> bytes: ...
 
 
-class ByteSink(Protocol):
-    """What a simulated device writes into: bytes whose last byte reaches the reader at ``deliver_at``
-    (``MemoryByteLink`` in lockstep, ``hil.sim.wire_links.FdByteWriter`` on a real pty)."""
-
-    def write(self, data: bytes, deliver_at: float) -> None: ...
-
-
 class MemoryByteLink:
     """A one-way byte pipe whose chunks become readable at their delivery time.
 

@@ -111,7 +111,7 @@ class GpsCycle:
         self.projection = UtmProjection.for_origin(*origin)
         self.xy = self.projection.to_xy(*origin)
         params = GpsSimParams(dropout_probability=0.0, spike_probability=0.0)
-        self.device = SimGps(params, self.projection, RandomSource(5), self.writer)  # type: ignore[arg-type]
+        self.device = SimGps(params, self.projection, RandomSource(5), self.writer)
         self.link = SerialByteLink(self.pty.path, params.baud, backoff_initial_s=0.05, backoff_max_s=0.2)
         self.driver = GpsDriver(self.link, self.projection, stale_after_s=0.3)
         self.meter = StallMeter()
