@@ -2,6 +2,8 @@
 
     hil sim --headless [--config FILE] [--mission FILE] [--seed N] [--sea-state 0..4]
                        [--duration SECONDS] [--summary-json FILE] [--realtime]
+    hil sim --wire [--headless] [--link-dir DIR] [--devices-only] [...]   (hil.wire)
+    hil check-nmea LOG [--chk CHK] [--json FILE]    (hil.check_nmea)
 
 Exit codes: 0 the mission completed; 1 it did not (or ended in Recovery/Safe);
 2 bad input (config, mission, arguments), with one line on stderr naming the
@@ -40,6 +42,18 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--duration", type=float, default=None, metavar="SECONDS")
     sim.add_argument("--summary-json", type=Path, default=None, metavar="FILE")
     sim.add_argument("--realtime", action="store_true", help="run on the wall clock instead of lockstep time")
+    sim.add_argument(
+        "--wire", action="store_true",
+        help="real time, the devices on pseudo-terminals / SLCAN / UDP, read through the boat's own drivers",
+    )
+    sim.add_argument("--link-dir", type=Path, default=None, metavar="DIR",
+                     help="with --wire: where the stable device names (gps, gyro, can) are made")
+    sim.add_argument("--devices-only", action="store_true",
+                     help="with --wire: serve the simulated devices only; another program reads them")
+    from hil import check_nmea
+
+    check = sub.add_parser("check-nmea", help="decode an NMEA capture and compare it with gpsd's expected output")
+    check_nmea.configure_parser(check)
     return p
 
 
@@ -56,7 +70,24 @@ def _run_sim(args: argparse.Namespace) -> int:
     duration = args.duration if args.duration is not None else cfg.scenario.duration_s
     if not args.headless:
         print("hil: the terminal UI is not built yet; running headless", file=sys.stderr)
-    summary = run_headless(cfg, mission, seed=seed, sea_state=sea, duration_s=duration, realtime=args.realtime)
+    if (args.link_dir or args.devices_only) and not args.wire:
+        print("hil: --link-dir and --devices-only need --wire", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    harness = None
+    if args.wire:
+        from hil import wire
+
+        if args.devices_only:
+            served = wire.run_devices_only(
+                cfg, mission, sea, seed, duration, link_dir=args.link_dir, on_ready=lambda n: _print_ports(n, cfg)
+            )
+            print(json.dumps(served))
+            return EXIT_OK
+        harness, devices, _ = wire.build_wire_harness(cfg, mission, sea, seed, link_dir=args.link_dir)
+        _print_ports(devices.names(cfg), cfg)
+    summary = run_headless(
+        cfg, mission, seed=seed, sea_state=sea, duration_s=duration, realtime=args.realtime, harness=harness,
+    )
     text = json.dumps(summary, indent=2)
     if args.summary_json is not None:
         try:
@@ -66,6 +97,14 @@ def _run_sim(args: argparse.Namespace) -> int:
             return EXIT_BAD_INPUT
     _print_brief(summary)
     return EXIT_OK if summary["mission_complete"] else EXIT_INCOMPLETE
+
+
+def _print_ports(names: dict[str, str], cfg) -> None:
+    """The simulated devices' port names, one per line, for another program to open."""
+    g = cfg.ports
+    print(f"gps  {names['gps']}  (NMEA 0183, {g.gps.serial.baudrate} baud)", flush=True)
+    print(f"gyro {names['gyro']}  ({g.gyro.protocol})", flush=True)
+    print(f"can  {names['can']}  (SLCAN adapter, {g.can.bitrate} bit/s: python-can interface 'slcan')", flush=True)
 
 
 def _print_brief(s: dict) -> None:
@@ -102,6 +141,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "sim":
             return _run_sim(args)
+        if args.command == "check-nmea":
+            from hil import check_nmea
+
+            return check_nmea.run(args)
     except (ConfigError, MissionError) as exc:
         print(f"hil: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -264,6 +264,8 @@ class SimHarness:
     projection: UtmProjection
     closers: list[Callable[[], None]] = field(default_factory=list)
     pump: Callable[[float], None] | None = None
+    # Real wires (ptys, SLCAN at its bitrate, UDP) run in real time: such a harness needs the wall clock.
+    needs_wall_clock: bool = False
 
     def advance_to(self, t: float) -> None:
         self.world.advance_to(t)

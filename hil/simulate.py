@@ -53,6 +53,7 @@ def run_headless(
     ``hil.wire``) replaces the in-memory one, and is closed at the end either way."""
     if harness is None:
         harness = build_sim_core(cfg, mission, sea_state, seed)
+    realtime = realtime or harness.needs_wall_clock
     core, world = harness.core, harness.world
     metrics = RunMetrics()
     script = OperatorScript(cfg.scenario.arm_at_s, cfg.scenario.start_after_armed_s)
