@@ -273,13 +273,14 @@ class SimHarness:
             self.pump(t)
 
     def close(self) -> None:
+        """The core first (actuators to 0 V, ports closed), then the wires in ``closers`` order, then the buses."""
         try:
             self.core.close()
         finally:
-            for bus in self.buses:
-                bus.shutdown()
             for close in self.closers:
                 close()
+            for bus in self.buses:
+                bus.shutdown()
 
 
 def build_world(

@@ -162,9 +162,24 @@ def build_wire_harness(
         for close in closers:
             close()
         raise
-    closers.insert(0, lambda: _close_sources(gps_source, gyro_source))
-    harness = SimHarness(core, world, (bus,), projection, closers, devices.pump, needs_wall_clock=True)  # type: ignore[arg-type]
+    # On close the core's last frame (0 V, disabled) is on its way through the adapter: let it reach
+    # the DAC node before the cable is pulled, as it would on the boat's adapter.
+    # The host's bus is shut down (python-can sends the adapter "C") only after that.
+    closers[:0] = [lambda: _close_sources(gps_source, gyro_source), lambda: _deliver_last_frames(devices, world),
+                   bus.shutdown]
+    harness = SimHarness(core, world, (), projection, closers, devices.pump, needs_wall_clock=True)  # type: ignore[arg-type]
     return harness, devices, wire_cfg
+
+
+def _deliver_last_frames(devices: WireDevices, world: SimWorld, span_s: float = 0.02) -> None:
+    """Pump the SLCAN adapter for ``span_s`` of real time so the frames the host wrote reach the bus."""
+    import time
+
+    end = time.monotonic() + span_s
+    while time.monotonic() < end:
+        devices.slcan.poll()
+        time.sleep(0.002)
+    world.dac.poll(world.t)
 
 
 def _close_sources(*sources: object) -> None:

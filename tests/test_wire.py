@@ -107,3 +107,47 @@ def _free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+CHILD = r"""
+import json, signal, sys
+from pathlib import Path
+from hil.cli import _sigterm
+from hil.config_schema import DEFAULT_MISSION, load_config
+from hil.simulate import run_headless
+from hil.wire import build_wire_harness
+from supervisor.mission import load_plan
+
+signal.signal(signal.SIGTERM, _sigterm)
+cfg, mission = load_config(None), load_plan(DEFAULT_MISSION)
+harness, devices, _ = build_wire_harness(cfg, mission, 2, 1, link_dir=Path(sys.argv[1]))
+world = harness.world
+volts_before = []
+harness.closers.insert(0, lambda: volts_before.append(world.dac.outputs(world.t)))
+print("ready", flush=True)
+try:
+    run_headless(cfg, mission, seed=1, sea_state=2, duration_s=120.0, harness=harness)
+except KeyboardInterrupt:
+    pass
+# Well inside the DAC's 200 ms watchdog: only the core's own 0 V command can have zeroed it.
+after = world.dac.outputs(world.t + 0.05)
+print(json.dumps({"before": volts_before[0], "after": after, "t": world.t}), flush=True)
+"""
+
+
+def test_sigterm_sends_zero_volts_to_the_dac_over_slcan(tmp_path: Path) -> None:
+    import signal
+
+    proc = subprocess.Popen([sys.executable, "-c", CHILD, str(tmp_path / "dev")], cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+        time.sleep(9.5)  # armed at 1 s, leg started at 7 s: the throttle is commanded open
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        proc.kill()
+    result = json.loads(out.strip().splitlines()[-1])
+    assert result["t"] > 8.0, err
+    assert result["before"][0] != 0.0  # the amplifiers were driven when the signal came
+    assert result["after"] == [0.0, 0.0]
