@@ -74,14 +74,20 @@ class ActuatorBusCodec:
         )
         return can.Message(arbitration_id=self.encoder_id, data=data, is_extended_id=False, timestamp=timestamp)
 
-    def decode_encoder_counts(self, msg: can.Message) -> EncoderCounts:
+    @staticmethod
+    def _payload(msg: can.Message, frame: cantools.database.Message) -> bytes:
+        """The frame's data bytes, or CanDecodeError with the reason: an error frame, a remote frame,
+        or fewer bytes (DLC or data) than the DBC frame holds."""
         if msg.is_error_frame:
             raise CanDecodeError("error_frame", "CAN error frame")
         if msg.is_remote_frame:
             raise CanDecodeError("remote_frame", "remote frame carries no data")
-        if msg.dlc < self._enc.length or len(msg.data) < self._enc.length:
-            raise CanDecodeError("short_frame", f"ENCODER_COUNTS needs {self._enc.length} bytes, got {len(msg.data)}")
-        values = self._enc.decode(bytes(msg.data[: self._enc.length]), decode_choices=False, scaling=False)
+        if msg.dlc < frame.length or len(msg.data) < frame.length:
+            raise CanDecodeError("short_frame", f"{frame.name} needs {frame.length} bytes, got {len(msg.data)}")
+        return bytes(msg.data[: frame.length])
+
+    def decode_encoder_counts(self, msg: can.Message) -> EncoderCounts:
+        values = self._enc.decode(self._payload(msg, self._enc), decode_choices=False, scaling=False)
         return EncoderCounts(int(values["throttle_count"]), int(values["steering_count"]), int(values["sequence"]))
 
     def clamp_volts(self, volts: float) -> float:
@@ -102,9 +108,7 @@ class ActuatorBusCodec:
         return can.Message(arbitration_id=self.command_id, data=data, is_extended_id=False, timestamp=timestamp)
 
     def decode_dac_command(self, msg: can.Message) -> DacCommand:
-        if msg.is_error_frame or msg.is_remote_frame or len(msg.data) < self._cmd.length:
-            raise CanDecodeError("short_frame", "DAC_COMMAND frame malformed")
-        values = self._cmd.decode(bytes(msg.data[: self._cmd.length]), decode_choices=False)
+        values = self._cmd.decode(self._payload(msg, self._cmd), decode_choices=False)
         return DacCommand(
             float(values["throttle_volts"]), float(values["steering_volts"]), int(values["sequence"]), bool(values["enable"])
         )

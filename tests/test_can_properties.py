@@ -279,11 +279,6 @@ def test_bus_error_is_counted_and_the_next_read_goes_on():
     bus.shutdown()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="drivers/can_codec.py ActuatorBusCodec.decode_dac_command (lines 105-106) gives every reject the "
-    "reason 'short_frame', also an error frame or a remote frame of full length",
-)
 @FAST
 @given(st.one_of(error_frames(), remote_frames()))
 def test_decode_dac_command_rejects_error_and_remote_frames_by_their_own_reason(msg):
@@ -292,12 +287,6 @@ def test_decode_dac_command_rejects_error_and_remote_frames_by_their_own_reason(
     assert exc.value.reason == ("error_frame" if msg.is_error_frame else "remote_frame")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=ValueError,
-    reason="drivers/actuator_bus.py EncoderDriver.read (line 46) catches only can.CanError around bus.recv; "
-    "python-can's slcan raises ValueError on a garbled line, which leaves the driver",
-)
 def test_garbled_slcan_line_does_not_raise_past_the_encoder_driver():
     """python-can's slcan raises ValueError from recv() on a line it cannot parse (a real adapter on a
     noisy USB serial line): int("XYZ", 16) in SlcanBus._recv_internal.  Shown on pyserial's loop://."""
