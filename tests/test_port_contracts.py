@@ -266,10 +266,19 @@ def test_close_then_reopen_delivers_what_is_sent_after_reopening(byte_backend):
     assert read_until(byte_backend, 18) == b"$after reopening\r\n"
 
 
-def test_a_peer_that_goes_away_gives_an_error_state_and_comes_back(byte_backend):
-    if not byte_backend.can_lose_peer:
-        pytest.skip(f"{byte_backend.name} has no device end that can go away")
-    assert isinstance(byte_backend, PtyBackend)
+@pytest.fixture
+def pty_backend(tmp_path: Path) -> Iterator[PtyBackend]:
+    """The one byte backend with a device end that can go away (memory and loop:// have none)."""
+    backend = PtyBackend(tmp_path)
+    try:
+        yield backend
+    finally:
+        backend.close()
+
+
+def test_a_peer_that_goes_away_gives_an_error_state_and_comes_back(pty_backend):
+    byte_backend = pty_backend
+    assert byte_backend.can_lose_peer
     link = byte_backend.link
     byte_backend.feed(b"$one\r\n")
     assert read_until(byte_backend, 6) == b"$one\r\n"
