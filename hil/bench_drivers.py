@@ -1,17 +1,19 @@
 """Driver cost: decode cost per NMEA sentence and per CAN frame, and the drivers' share of a tick.
 
-    python -m hil.bench_drivers [--seconds S] [--json FILE]
+    python -m hil.bench_drivers [--seconds S] [--wire-seconds S] [--json FILE]
 
 1. Codec cost (median of repeated timings, microseconds): one NMEA sentence of
    each type through ``drivers.nmea.NmeaDecoder`` (``drivers.nmea._benchmark``),
    one ENCODER_COUNTS frame through ``ActuatorBusCodec.decode_encoder_counts``
    plus the counter tracker, one DAC_COMMAND encode.
-2. The drivers in the loop: the default simulated mission on the lockstep clock
-   (GPS at 10 Hz with GGA/RMC/VTG/HDT, gyro MAVLink at 100 Hz, encoders at
-   100 Hz, one DAC command per 100 Hz tick), timing ``Core.read`` (the GPS,
-   gyro and encoder drivers) and ``Core.write`` (the servo driver) each tick with
-   ``perf_counter_ns``: median and p99 per tick, and the mean as a share of the
-   10 ms period.
+2. The drivers in the loop: the default simulated mission (GPS at 10 Hz with
+   GGA/RMC/VTG/HDT, gyro MAVLink at 100 Hz, encoders at 100 Hz, one DAC command
+   per 100 Hz tick), timing ``Core.read`` (the GPS, gyro and encoder drivers)
+   and ``Core.write`` (the servo driver) each tick with ``perf_counter_ns``:
+   median and p99 per tick, and the mean as a share of the 10 ms period.  Once
+   on in-memory transports (lockstep), once on the wire (``hil.wire``: pyserial
+   on pseudo-terminals, python-can's slcan through the simulated adapter, in
+   real time), where the system calls and the SLCAN text protocol add their cost.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from pathlib import Path
 from drivers.can_codec import ActuatorBusCodec, DacCommand, EncoderAngleTracker, EncoderCounts
 from drivers.nmea import _benchmark as nmea_benchmark
 from hil.config_schema import DEFAULT_MISSION, REPO_ROOT, load_config
+from hil.loop import LockstepClock, WallClock
 from hil.runtime import build_sim_core
 from hil.simulate import OperatorScript
 from supervisor.mission import load_plan
@@ -57,19 +60,29 @@ def _percentile(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
 
 
-def drivers_in_the_loop(seconds: float, seed: int = 1, sea_state: int = 2) -> dict[str, float]:
+def drivers_in_the_loop(seconds: float, seed: int = 1, sea_state: int = 2, wire: bool = False) -> dict[str, float]:
+    """Time the drivers each tick over ``seconds`` of the default mission (lockstep, or real time on the wire)."""
     cfg = load_config(None)
-    harness = build_sim_core(cfg, load_plan(DEFAULT_MISSION), sea_state, seed)
-    core, world = harness.core, harness.world
+    mission = load_plan(DEFAULT_MISSION)
+    if wire:
+        from hil.wire import build_wire_harness
+
+        harness = build_wire_harness(cfg, mission, sea_state, seed)[0]
+    else:
+        harness = build_sim_core(cfg, mission, sea_state, seed)
+    core = harness.core
     script = OperatorScript(cfg.scenario.arm_at_s, cfg.scenario.start_after_armed_s)
     period = 1.0 / cfg.loop.rate_hz
+    clock = WallClock() if harness.needs_wall_clock else LockstepClock()
     read_us: list[float] = []
     write_us: list[float] = []
     try:
+        clock.start()
         for k in range(int(seconds * cfg.loop.rate_hz)):
-            t = k * period
-            world.advance_to(t)
-            for event in script.events(t):
+            scheduled = k * period
+            t = clock.wait_until(scheduled)
+            harness.advance_to(scheduled)
+            for event in script.events(scheduled):
                 core.post_event(event)
             t0 = time.perf_counter_ns()
             core.read(t, period)
@@ -80,11 +93,15 @@ def drivers_in_the_loop(seconds: float, seed: int = 1, sea_state: int = 2) -> di
             t3 = time.perf_counter_ns()
             read_us.append((t1 - t0) / 1e3)
             write_us.append((t3 - t2) / 1e3)
+        health = {name: port.health.snapshot(t) for name, port in
+                  (("gps", core.gps), ("gyro", core.gyro), ("encoders", core.encoders))}
     finally:
         harness.close()
     total = [r + w for r, w in zip(read_us, write_us)]
     return {
+        "transports": "pty + slcan (real time)" if wire else "in-memory (lockstep)",
         "ticks": len(total),
+        "samples_accepted": ", ".join(f"{n} {h['accepted']}" for n, h in health.items()),
         "read_us_median": round(statistics.median(read_us), 2),
         "read_us_p99": round(_percentile(read_us, 0.99), 2),
         "write_us_median": round(statistics.median(write_us), 2),
@@ -97,12 +114,14 @@ def drivers_in_the_loop(seconds: float, seed: int = 1, sea_state: int = 2) -> di
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m hil.bench_drivers", description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=120.0, help="simulated seconds of the in-loop measurement")
+    ap.add_argument("--wire-seconds", type=float, default=30.0, help="real seconds of the measurement on the wire")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args(argv)
     result = {
         "nmea_decode_us": {k: round(v, 2) for k, v in nmea_benchmark().items()},
         "can_codec_us": {k: round(v, 2) for k, v in can_codec_costs().items()},
         "drivers_in_loop": drivers_in_the_loop(a.seconds),
+        "drivers_on_the_wire": drivers_in_the_loop(a.wire_seconds, wire=True),
     }
     for section, values in result.items():
         print(section)
