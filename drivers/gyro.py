@@ -274,9 +274,22 @@ def encode_highres_imu(mav: mavlink.MAVLink, time_usec: int, yaw_rate_ccw: float
     msg = mav.highres_imu_encode(
         time_usec, 0.0, 0.0, -9.80665, 0.0, 0.0, -yaw_rate_ccw, 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 20.0, 0b0000000111111
     )
+    return pack_message(mav, msg)
+
+
+def pack_message(mav: mavlink.MAVLink, msg: mavlink.MAVLink_message) -> bytes:
+    """``msg`` packed with ``mav``'s next sequence number (what ``MAVLink.send`` does without a file)."""
     data = msg.pack(mav)
     mav.seq = (mav.seq + 1) % 256
     return data
+
+
+def encode_heartbeat(mav: mavlink.MAVLink) -> bytes:
+    """The 1 Hz HEARTBEAT an autopilot board sends (a surface boat, ArduPilot), used by the simulated IMU."""
+    msg = mav.heartbeat_encode(
+        mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, mavlink.MAV_STATE_ACTIVE
+    )
+    return pack_message(mav, msg)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -30,7 +30,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from drivers.can_codec import ActuatorBusCodec, CanDecodeError, EncoderCounts
 from drivers.geo import UtmProjection
-from drivers.gyro import encode_highres_imu, format_gyr_line
+from drivers.gyro import encode_heartbeat, encode_highres_imu, format_gyr_line
 from drivers.nmea import format_gga, format_hdt, format_rmc, format_vtg
 from drivers.signals import psi_to_compass_deg
 from hil.sim.actuators import Dac, Encoder
@@ -164,6 +164,7 @@ class SimGyro:
         self.sigma = math.radians(params.noise_sigma_deg_s)
         self.lsb = math.radians(params.lsb_deg_s)
         self._mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self._next_heartbeat_t = params.phase_s
         self.silent_until = -math.inf
         self.dropouts = 0
 
@@ -177,6 +178,9 @@ class SimGyro:
         if self.protocol == "line":
             data = format_gyr_line(int(round(t * 1e3)), measured)
         else:
+            if t >= self._next_heartbeat_t:  # an autopilot board also sends its 1 Hz HEARTBEAT
+                self._next_heartbeat_t += 1.0
+                self.link.write(encode_heartbeat(self._mav), t + self.p.latency_s)
             data = encode_highres_imu(self._mav, int(round(t * 1e6)), measured)
         if self.rng.uniform() < self.p.dropout_probability or t < self.silent_until:
             self.dropouts += 1
