@@ -3,7 +3,11 @@
     hil sim --headless [--config FILE] [--mission FILE] [--seed N] [--sea-state 0..4]
                        [--duration SECONDS] [--summary-json FILE] [--realtime]
     hil sim --wire [--headless] [--link-dir DIR] [--devices-only] [...]   (hil.wire)
+    hil replay LOG [--headless] [--summary-json FILE] [--speed X] [--config FILE]   (hil.replay)
     hil check-nmea LOG [--chk CHK] [--json FILE]    (hil.check_nmea)
+
+Every run writes a field log (MCAP, ``hil.field_log``) to logs/<UTC start>.mcap, or ``--log FILE``;
+``--no-log`` turns it off.
 
 Exit codes: 0 the mission completed; 1 it did not (or ended in Recovery/Safe);
 2 bad input (config, mission, arguments), with one line on stderr naming the
@@ -50,11 +54,39 @@ def _parser() -> argparse.ArgumentParser:
                      help="with --wire: where the stable device names (gps, gyro, can) are made")
     sim.add_argument("--devices-only", action="store_true",
                      help="with --wire: serve the simulated devices only; another program reads them")
+    _log_arguments(sim)
+    rp = sub.add_parser("replay", help="replay a field log through the drivers, observers, supervisor, controllers")
+    rp.add_argument("log_file", type=Path, metavar="LOG")
+    rp.add_argument("--headless", action="store_true", help="no UI: replay and print a summary")
+    rp.add_argument("--summary-json", type=Path, default=None, metavar="FILE")
+    rp.add_argument("--speed", type=float, default=None, metavar="X", help="pace the replay at X times real time")
+    rp.add_argument("--config", type=Path, default=None,
+                    help="replace the recorded config (other gains: what they would have done on the same data)")
+    _log_arguments(rp)
     from hil import check_nmea
 
     check = sub.add_parser("check-nmea", help="decode an NMEA capture and compare it with gpsd's expected output")
     check_nmea.configure_parser(check)
     return p
+
+
+def _log_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--log", type=Path, default=None, metavar="FILE",
+                   help="the field log (MCAP; default logs/<UTC start time>.mcap)")
+    p.add_argument("--no-log", action="store_true", help="do not record a field log")
+
+
+def _open_log(args: argparse.Namespace):
+    """The run's field log, or None with --no-log.  A log that cannot be created is reported on
+    stderr and in the summary; the run goes on without it."""
+    from hil.field_log import LogWriter, default_log_path
+
+    if args.no_log:
+        return None
+    log = LogWriter(args.log or default_log_path())
+    if log.error is not None:
+        print(f"hil: {log.error}; the run goes on WITHOUT a field log", file=sys.stderr)
+    return log
 
 
 def _run_sim(args: argparse.Namespace) -> int:
@@ -73,30 +105,78 @@ def _run_sim(args: argparse.Namespace) -> int:
     if (args.link_dir or args.devices_only) and not args.wire:
         print("hil: --link-dir and --devices-only need --wire", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if args.wire and args.devices_only:
+        from hil import wire
+
+        served = wire.run_devices_only(
+            cfg, mission, sea, seed, duration, link_dir=args.link_dir, on_ready=lambda n: _print_ports(n, cfg)
+        )
+        print(json.dumps(served))
+        return EXIT_OK
+    log = _open_log(args)
     harness = None
     if args.wire:
         from hil import wire
 
-        if args.devices_only:
-            served = wire.run_devices_only(
-                cfg, mission, sea, seed, duration, link_dir=args.link_dir, on_ready=lambda n: _print_ports(n, cfg)
-            )
-            print(json.dumps(served))
-            return EXIT_OK
-        harness, devices, _ = wire.build_wire_harness(cfg, mission, sea, seed, link_dir=args.link_dir)
+        harness, devices, _ = wire.build_wire_harness(cfg, mission, sea, seed, link_dir=args.link_dir, log=log)
         _print_ports(devices.names(cfg), cfg)
     summary = run_headless(
         cfg, mission, seed=seed, sea_state=sea, duration_s=duration, realtime=args.realtime, harness=harness,
+        log=log, command=" ".join(["hil", *sys.argv[1:]]) if sys.argv else "hil sim",
     )
-    text = json.dumps(summary, indent=2)
-    if args.summary_json is not None:
-        try:
-            args.summary_json.write_text(text + "\n", encoding="utf-8")
-        except OSError as exc:
-            print(f"hil: {args.summary_json}: cannot write the summary ({exc.strerror})", file=sys.stderr)
-            return EXIT_BAD_INPUT
+    if not _write_summary(args.summary_json, summary):
+        return EXIT_BAD_INPUT
     _print_brief(summary)
     return EXIT_OK if summary["mission_complete"] else EXIT_INCOMPLETE
+
+
+def _run_replay(args: argparse.Namespace) -> int:
+    from hil.field_log import LogReadError
+    from hil.replay import ReplayError, replay_log
+
+    if args.speed is not None and not args.speed > 0:
+        print(f"hil: --speed must be positive, got {args.speed}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if not args.headless:
+        print("hil: the terminal UI is not built yet; replaying headless", file=sys.stderr)
+    cfg = load_config(args.config) if args.config is not None else None
+    if not args.log_file.is_file():
+        print(f"hil: {args.log_file}: no such log", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    log = _open_log(args)
+    try:
+        summary = replay_log(args.log_file, config=cfg, speed=args.speed, out_log=log)
+    except (LogReadError, ReplayError) as exc:
+        print(f"hil: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    finally:
+        log_status = log.close() if log is not None else None
+    summary["log_path"] = log_status.path if log_status is not None else None
+    if not _write_summary(args.summary_json, summary):
+        return EXIT_BAD_INPUT
+    div = summary["divergence"]
+    print(f"replayed {summary['ticks']} ticks ({summary['replayed_time_s']} s) in {summary['wall_time_s']} s "
+          f"= {summary['replay_speed_x']}x; final_state={summary['final_state']}; config {summary['config']}")
+    if div["exact"]:
+        print("divergence: 0 (estimates, commands and transitions reproduced exactly)")
+    else:
+        worst = sorted(((v if v is not None else float("inf")), k) for k, v in div["max_abs"].items())[-5:]
+        print("divergence: " + ", ".join(f"{k} {v:.6g}" for v, k in reversed(worst))
+              + f"; transition mismatches {div['transition_mismatches']}")
+    if cfg is None and not div["exact"]:
+        return EXIT_INCOMPLETE  # the recorded config did not reproduce the run: a defect to look at
+    return EXIT_OK
+
+
+def _write_summary(path: Path | None, summary: dict) -> bool:
+    if path is None:
+        return True
+    try:
+        path.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    except OSError as exc:
+        print(f"hil: {path}: cannot write the summary ({exc.strerror})", file=sys.stderr)
+        return False
+    return True
 
 
 def _print_ports(names: dict[str, str], cfg) -> None:
@@ -123,6 +203,12 @@ def _print_brief(s: dict) -> None:
             f"observer {name}: position {o['position_rmse_m']} m, velocity {o['velocity_rmse_mps']} m/s, "
             f"heading {o['heading_rmse_deg']} deg, yaw rate {o['yaw_rate_rmse_dps']} deg/s"
         )
+    log = s.get("log")
+    if log is not None:
+        if log["ok"]:
+            lines.append(f"field log: {log['path']} ({log['messages_written']} messages, {log['bytes_written']} bytes)")
+        else:
+            lines.append(f"FIELD LOG FAILED: {log['error']} ({log['messages_lost']} messages not recorded)")
     lp = s["loop"]
     lines.append(
         f"loop: {lp['ticks']} ticks at {lp['rate_hz']} Hz, tick {lp['tick_us_median']} us median / "
@@ -141,6 +227,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "sim":
             return _run_sim(args)
+        if args.command == "replay":
+            return _run_replay(args)
         if args.command == "check-nmea":
             from hil import check_nmea
 

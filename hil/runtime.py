@@ -15,6 +15,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 import can
 
@@ -24,8 +25,10 @@ from drivers.geo import UtmProjection
 from drivers.gps import GpsDriver
 from drivers.gyro import GyroBiasEstimator, GyroCodec, GyroDriver, LineGyroCodec, MavlinkGyroCodec
 from drivers.signals import GpsFix, GpsHeading, GpsVelocity, ServoCommand
+from drivers.log_transports import TapByteSource, TapCanBus, frame_to_dict
 from drivers.transports import ByteSource, MemoryByteLink, open_can_bus
 from hil.config_schema import REPO_ROOT, Config, table_4_3_channel
+from hil.field_log import encode_bytes
 from hil.sim.randomness import RandomSource
 from hil.sim.devices import ByteSink
 from hil.sim.world import SimWorld, start_pose
@@ -38,6 +41,14 @@ from supervisor.mission import LocalPath, Mission
 from supervisor.supervisor import Fix, Supervisor, SupervisorInputs, SupervisorOutput
 
 NEG_INF = float("-inf")
+
+
+class FieldLogLike(Protocol):
+    """What the core records into (``hil.field_log.LogWriter``): ``put`` never blocks."""
+
+    error: str | None
+
+    def put(self, topic: str, t: float, payload: dict[str, Any]) -> None: ...
 
 
 def build_smo(cfg: Config, table_4_3: bool = False) -> SlidingModeObserver:
@@ -98,7 +109,13 @@ class Core:
         self.transitions: list[dict[str, object]] = []
         self.failsafe_events: list[dict[str, object]] = []
         self.faults: list[dict[str, object]] = []
-        self._pending_events: list[str] = []
+        self.log_events: list[dict[str, object]] = []  # the field log's trouble (disk full...), once
+        self._pending_events: list[str] = []  # the operator's (recorded as such, replayed)
+        self._internal_events: list[str] = []  # the core's own (a fault): not replayed, they recur
+        self.log: FieldLogLike | None = None
+        self._now = 0.0  # the tick being run (for the transport taps)
+        self._log_error_reported = False
+        self._next_health_t = 0.0
         self._gps_samples: list[object] = []
         self._gyro_samples: list[object] = []
         self._encoder_samples: list[object] = []
@@ -109,10 +126,14 @@ class Core:
         self._cog_t = 0.0
 
     def post_event(self, name: str) -> None:
+        """An operator action (arm, start, estop, reset, disarm); consumed at the next tick's update."""
         self._pending_events.append(name)
 
     # ---------------------------------------------------------------- cycle
     def read(self, t: float, period: float) -> None:
+        self._now = t
+        if self.log is not None:
+            self.log.put("/tick", t, {"t": t, "period": period})
         self._gps_samples = self.gps.read(t)
         self._gyro_samples = self.gyro.read(t)
         self._encoder_samples = self.encoders.read(t)
@@ -122,9 +143,13 @@ class Core:
         st.t = t
         new_fixes: list[Fix] = []
         in_armed = self.supervisor.chart.active == "Armed"
+        log = self.log
         for s in self._gps_samples:
             if isinstance(s, GpsFix):
                 st.last_fix = s
+                if log is not None:
+                    log.put("/gps/fix", t, {"t": t, "x": s.x, "y": s.y, "lat": s.latitude_deg, "lon": s.longitude_deg,
+                                            "quality": s.fix_quality, "satellites": s.satellites, "hdop": s.hdop})
                 self._xy, self._xy_t = (s.x, s.y), t
                 new_fixes.append(Fix(t, s.x, s.y))
             elif isinstance(s, GpsHeading):
@@ -158,8 +183,10 @@ class Core:
                 st.estimates[name] = obs.step(t, period, meas)
         est = st.estimates.get(self.feed)
 
-        events = frozenset(self._pending_events)
+        operator_events = list(self._pending_events)
+        events = frozenset(operator_events + self._internal_events)
         self._pending_events.clear()
+        self._internal_events.clear()
         inputs = SupervisorInputs(
             t=t,
             dt=period,
@@ -201,14 +228,64 @@ class Core:
             for obs in self.observers.values():
                 obs.shift_position(2, out.initial_psi_offset)
 
+        if self.log is not None:
+            self._record(t, operator_events)
+
+    def _record(self, t: float, operator_events: list[str]) -> None:
+        """This tick's derived signals and events, into the field log (``hil.field_log`` topics)."""
+        log, st = self.log, self.state
+        assert log is not None
+        if operator_events:
+            log.put("/events/operator", t, {"t": t, "events": operator_events})
+        for name, est in st.estimates.items():
+            log.put(f"/estimates/{name}", t, {"t": t, "positions": list(est.positions), "rates": list(est.rates)})
+        out = st.output
+        if out is not None:
+            g = out.guidance
+            log.put("/control", t, {
+                "t": t, "state": out.state,
+                "throttle_volts": out.command.throttle_volts, "steering_volts": out.command.steering_volts,
+                "throttle_deg": st.throttle_deg, "steering_deg": st.steering_deg,
+                "throttle_setpoint_deg": out.throttle_setpoint_deg, "steering_setpoint_deg": out.steering_setpoint_deg,
+                "psi_d": out.psi_d, "speed": out.speed, "speed_d": out.speed_d,
+                "los_psi_d": g.psi_d if g else None, "cross_track_m": g.cross_track_m if g else None,
+                "along_track_m": g.along_track_m if g else None, "segment": g.segment if g else None,
+                "psi_rel": self.heading.psi_rel, "psi_known": self.heading.known,
+            })
+            if out.transition is not None:
+                log.put("/events/transition", t, self.transitions[-1])
+            for ev in out.failsafe_events:
+                log.put("/events/failsafe", t, {"t": round(ev.t, 6), "condition": ev.condition, "action": ev.action})
+            if out.heading_fit is not None:
+                f = out.heading_fit
+                log.put("/events/heading_fit", t, {
+                    "t": t, "heading": f.heading, "n": f.n, "distance_m": f.distance_m,
+                    "residual_rms_m": f.residual_rms_m, "failed_checks": list(f.failed_checks),
+                    "psi_offset": out.initial_psi_offset,
+                })
+        if t >= self._next_health_t:
+            self._next_health_t = t + 1.0
+            log.put("/health", t, {"t": t, **self.health_snapshot(t)})
+        error = getattr(log, "error", None)
+        if error is not None and not self._log_error_reported:
+            self._log_error_reported = True
+            self.log_events.append({"t": round(t, 6), "error": error})
+
+    def health_snapshot(self, t: float) -> dict[str, object]:
+        return {name: port.health.snapshot(t) for name, port in
+                (("gps", self.gps), ("gyro", self.gyro), ("encoders", self.encoders), ("servo", self.servo))}
+
     def write(self, t: float, period: float) -> None:
+        self._now = t
         self.servo.write(t, self.state.command)
 
     def fault(self, t: float, exc: BaseException) -> None:
         """An exception escaped the cycle: 0 V on both servos now, and record what happened."""
         self.state.command = ServoCommand.zero()
         self.faults.append({"t": round(t, 6), "error": f"{type(exc).__name__}: {exc}"})
-        self.post_event("fault")  # the supervisor latches Recovery (throttle back to neutral) if it still runs
+        if self.log is not None:
+            self.log.put("/events/fault", t, self.faults[-1])
+        self._internal_events.append("fault")  # the supervisor latches Recovery (throttle back to neutral)
         try:
             self.servo.safe(t)
         except Exception as send_exc:  # the bus itself is failing; the DAC watchdog zeroes the outputs
@@ -228,10 +305,17 @@ _channel_ids = itertools.count()
 
 def build_core(
     cfg: Config, path: LocalPath, projection: UtmProjection, gps_source: ByteSource, gyro_source: ByteSource,
-    bus: can.BusABC,
+    bus: can.BusABC, log: FieldLogLike | None = None,
 ) -> Core:
     """The drivers on the given transports, and the core on them: the same code on the boat, in the
-    lockstep simulation (in-memory links) and on the wire (pseudo-terminals, SLCAN, UDP)."""
+    lockstep simulation (in-memory links), on the wire (pseudo-terminals, SLCAN, UDP) and in replay.
+
+    With ``log``, every transport is tapped (``drivers.log_transports``): the bytes and frames the
+    drivers are handed are recorded at the tick that read them, and the core records its ticks."""
+    if log is not None:
+        gps_source = TapByteSource(gps_source, lambda now, data: log.put("/raw/gps", now, {"t": now, "data": encode_bytes(data)}))
+        gyro_source = TapByteSource(gyro_source, lambda now, data: log.put("/raw/gyro", now, {"t": now, "data": encode_bytes(data)}))
+        bus = TapCanBus(bus, lambda direction, msg: log.put("/raw/can", core._now, frame_to_dict(core._now, direction, msg)))  # type: ignore[assignment]
     fs = cfg.supervisor.failsafe
     codec = ActuatorBusCodec(REPO_ROOT / "configs" / cfg.drivers.dbc)
     gps = GpsDriver(
@@ -251,7 +335,9 @@ def build_core(
     servo = ServoDriver(bus, codec, slew_limit_v_per_s=cfg.drivers.servo_slew_v_per_s)
     for port in (gps, gyro, encoders, servo):
         port.open()
-    return Core(cfg, path, gps, gyro, encoders, servo)
+    core = Core(cfg, path, gps, gyro, encoders, servo)
+    core.log = log
+    return core
 
 
 @dataclass
@@ -302,12 +388,14 @@ def build_world(
     return world, path, projection
 
 
-def build_sim_core(cfg: Config, mission: Mission, sea_state: int, seed: int) -> SimHarness:
+def build_sim_core(
+    cfg: Config, mission: Mission, sea_state: int, seed: int, log: FieldLogLike | None = None
+) -> SimHarness:
     """The core wired to the simulated boat through in-memory serial links and an in-memory CAN bus."""
     channel = f"hil-sim-{next(_channel_ids)}"
     sim_bus = open_can_bus("memory", channel)
     core_bus = open_can_bus("memory", channel)
     gps_link, gyro_link = MemoryByteLink(), MemoryByteLink()
     world, path, projection = build_world(cfg, mission, sea_state, seed, gps_link, gyro_link, sim_bus)
-    core = build_core(cfg, path, projection, gps_link, gyro_link, core_bus)
+    core = build_core(cfg, path, projection, gps_link, gyro_link, core_bus, log=log)
     return SimHarness(core, world, (sim_bus, core_bus), projection)

@@ -9,10 +9,14 @@ against truth, loop cost, events).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
 
 from hil.config_schema import Config
+from hil.field_log import LogWriter
 from hil.loop import LockstepClock, Loop, WallClock
 from hil.metrics import RunMetrics, median, percentile
 from hil.runtime import SimHarness, build_sim_core
@@ -48,13 +52,21 @@ def run_headless(
     duration_s: float,
     realtime: bool = False,
     harness: SimHarness | None = None,
+    log: LogWriter | None = None,
+    command: str = "hil sim --headless",
 ) -> dict[str, object]:
     """Run the operator's script to the end of the mission; ``harness`` (e.g. the wire harness of
-    ``hil.wire``) replaces the in-memory one, and is closed at the end either way."""
+    ``hil.wire``) replaces the in-memory one, and is closed at the end either way.
+
+    With ``log`` (a ``hil.field_log.LogWriter``; the harness must have been built with it, so its
+    transports are tapped) the run, config, mission and the simulator's truth are recorded too,
+    and the log is closed at the end; the summary gives ``log_path`` and the log's status."""
     if harness is None:
-        harness = build_sim_core(cfg, mission, sea_state, seed)
+        harness = build_sim_core(cfg, mission, sea_state, seed, log=log)
     realtime = realtime or harness.needs_wall_clock
     core, world = harness.core, harness.world
+    if log is not None:
+        record_run_header(log, cfg, mission, command=command, seed=seed, sea_state=sea_state)
     metrics = RunMetrics()
     script = OperatorScript(cfg.scenario.arm_at_s, cfg.scenario.start_after_armed_s)
     done_since: list[float] = []
@@ -65,7 +77,11 @@ def run_headless(
             core.post_event(ev)
 
     def should_stop(t: float) -> bool:
-        metrics.update(core, world.truth())
+        truth = world.truth()
+        metrics.update(core, truth)
+        if log is not None:
+            log.put("/truth", t, {"t": t, "x": truth.x, "y": truth.y, "psi": truth.psi, "vx": truth.vx, "vy": truth.vy,
+                                  "r": truth.r, "throttle_deg": truth.throttle_deg, "steering_deg": truth.steering_deg})
         state = core.supervisor.chart.active
         if state in ("Done", "Safe"):
             if not done_since:
@@ -81,7 +97,9 @@ def run_headless(
         stats = loop.run(should_stop, max_ticks)
     finally:
         harness.close()
+        log_status = log.close() if log is not None else None
     wall = time.perf_counter() - wall0
+    lateness = list(stats.lateness_us)
     sim_time = stats.ticks / cfg.loop.rate_hz
     sup = core.supervisor
     final_state = sup.chart.active
@@ -97,12 +115,18 @@ def run_headless(
             "ticks": stats.ticks,
             "tick_us_median": round(median(costs), 2),
             "tick_us_p99": round(percentile(costs, 99.0), 2),
+            "lateness_us_median": round(median(lateness), 2),
+            "lateness_us_p99": round(percentile(lateness, 99.0), 2),
+            "lateness_us_max": round(max(lateness), 2) if lateness else 0.0,
         },
         "sim_time_s": round(sim_time, 6),
         "wall_time_s": round(wall, 3),
         "realtime_factor": round(sim_time / wall, 2) if wall > 0 else None,
         "events": core.transitions,
         "failsafes": core.failsafe_events,
+        "log_path": log_status.path if log_status is not None else None,
+        "log": dataclasses.asdict(log_status) if log_status is not None else None,
+        "log_events": core.log_events,
         "faults": core.faults[:100],
         "fault_count": len(core.faults),
         "seed": seed,
@@ -130,4 +154,21 @@ def run_headless(
     return summary
 
 
-WALL_CLOCK_FIELDS = ("wall_time_s", "realtime_factor", "loop")
+def record_run_header(
+    log: LogWriter, cfg: Config, mission: Mission, *, command: str, seed: int | None, sea_state: int | None
+) -> None:
+    """What the run was: the command, seed and sea state, the full config, and the mission's text."""
+    log.put("/run", 0.0, {
+        "command": command, "seed": seed, "sea_state": sea_state,
+        "start_utc": datetime.now(timezone.utc).isoformat(timespec="milliseconds"),
+    })
+    log.put("/config", 0.0, dataclasses.asdict(cfg))
+    try:
+        text = Path(mission.source).read_text(encoding="utf-8-sig")
+    except OSError:
+        text = ""
+    log.put("/mission", 0.0, {"source": mission.source, "text": text})
+
+
+# Fields that depend on the machine and the moment, not on the seed and config (and the log's name).
+WALL_CLOCK_FIELDS = ("wall_time_s", "realtime_factor", "loop", "log_path", "log")

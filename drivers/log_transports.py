@@ -1,0 +1,155 @@
+"""Transports for field logs: taps that record what crosses a transport, and replay transports.
+
+Recording sits between a driver and its transport, so what is logged is exactly
+what the driver was handed, at the tick it was handed it:
+
+* ``TapByteSource(source, record)``: ``read(now)`` passes the source's bytes on
+  and calls ``record(now, data)`` for every non-empty read;
+* ``TapCanBus(bus, record)``: ``recv`` and ``send`` pass through, and every frame
+  received (``rx``) or sent (``tx``) is recorded with the loop time of the tick.
+
+Every other attribute (``error``, ``faults``, ``status``, ``open``, ``close``...)
+is the wrapped transport's, so drivers and health see no difference.
+
+Replay feeds the same drivers from the log (``hil.replay`` owns the reading):
+
+* ``ReplayByteSource``: ``read(now)`` returns the recorded chunks whose tick
+  time is <= now, in order;
+* ``ReplayCanBus``: ``recv`` returns the recorded received frames due by the
+  current tick (``set_time``); ``send`` drives nothing (no hardware in replay),
+  it keeps the frames so replay can compare them with the recorded ones.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import can
+
+from drivers.transports import ByteSource
+
+ByteRecord = Callable[[float, bytes], None]
+FrameRecord = Callable[[str, can.Message], None]
+
+
+class TapByteSource:
+    """A byte transport whose reads are also recorded."""
+
+    def __init__(self, source: ByteSource, record: ByteRecord) -> None:
+        self._source = source
+        self._record = record
+
+    def read(self, now: float) -> bytes:
+        data = self._source.read(now)
+        if data:
+            self._record(now, data)
+        return data
+
+    def __getattr__(self, name: str) -> Any:  # error, faults, status(), open(), close()...
+        return getattr(self._source, name)
+
+
+class TapCanBus:
+    """A CAN bus (python-can ``BusABC`` or ``ReconnectingCanBus``) whose frames are also recorded."""
+
+    def __init__(self, bus: Any, record: FrameRecord) -> None:
+        self._bus = bus
+        self._record = record
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        msg = self._bus.recv(timeout)
+        if msg is not None:
+            self._record("rx", msg)
+        return msg
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._bus.send(msg, timeout)
+        self._record("tx", msg)
+
+    def shutdown(self) -> None:
+        self._bus.shutdown()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._bus, name)
+
+
+def frame_to_dict(t: float, direction: str, msg: can.Message) -> dict[str, Any]:
+    return {
+        "t": t,
+        "direction": direction,
+        "id": msg.arbitration_id,
+        "extended": msg.is_extended_id,
+        "remote": msg.is_remote_frame,
+        "error": msg.is_error_frame,
+        "dlc": msg.dlc,
+        "data": bytes(msg.data).hex(),
+        "timestamp": msg.timestamp,
+    }
+
+
+def frame_from_dict(d: dict[str, Any]) -> can.Message:
+    return can.Message(
+        timestamp=float(d["timestamp"]),
+        arbitration_id=int(d["id"]),
+        is_extended_id=bool(d["extended"]),
+        is_remote_frame=bool(d["remote"]),
+        is_error_frame=bool(d["error"]),
+        dlc=int(d["dlc"]),
+        data=bytes.fromhex(d["data"]),
+    )
+
+
+class ReplayByteSource:
+    """Recorded byte chunks, handed out at the tick they were read at."""
+
+    def __init__(self) -> None:
+        self._chunks: deque[tuple[float, bytes]] = deque()
+        self.error: str | None = None
+
+    def push(self, t: float, data: bytes) -> None:
+        self._chunks.append((t, data))
+
+    def read(self, now: float) -> bytes:
+        chunks = self._chunks
+        out = []
+        while chunks and chunks[0][0] <= now:
+            out.append(chunks.popleft()[1])
+        return b"".join(out)
+
+    def open(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+class ReplayCanBus:
+    """Recorded received frames for the encoder driver; sent frames kept, never driven."""
+
+    def __init__(self) -> None:
+        self._rx: deque[tuple[float, can.Message]] = deque()
+        self.sent: list[can.Message] = []
+        self.now = float("-inf")
+
+    def push(self, t: float, msg: can.Message) -> None:
+        self._rx.append((t, msg))
+
+    def set_time(self, now: float) -> None:
+        self.now = now
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        if self._rx and self._rx[0][0] <= self.now:
+            return self._rx.popleft()[1]
+        return None
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.sent.append(msg)
+
+    def take_sent(self) -> list[can.Message]:
+        sent, self.sent = self.sent, []
+        return sent
+
+    def shutdown(self) -> None:
+        pass

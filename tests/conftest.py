@@ -1,0 +1,20 @@
+"""Test-session settings: runs started by the tests write their field logs to a temporary folder,
+not to the checkout's logs/ (``hil.field_log.default_log_path`` reads ``HIL_LOGS_DIR``)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+
+import pytest
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _field_logs_in_a_temporary_folder(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    old = os.environ.get("HIL_LOGS_DIR")
+    os.environ["HIL_LOGS_DIR"] = str(tmp_path_factory.mktemp("field-logs"))
+    yield
+    if old is None:
+        os.environ.pop("HIL_LOGS_DIR", None)
+    else:
+        os.environ["HIL_LOGS_DIR"] = old

@@ -1,0 +1,143 @@
+"""Field logs (hil.field_log, hil.replay): record a run, replay it exactly, survive a crash and a bad disk."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+import pytest
+
+from hil.config_schema import DEFAULT_MISSION, load_config
+from hil.field_log import LogReadError, LogWriter, read_log
+from hil.replay import replay_log
+from hil.simulate import run_headless
+from supervisor.mission import load_plan
+
+REPO = Path(__file__).resolve().parents[1]
+SHORT_S = 40.0  # armed at 1 s, leg 7-17 s, then tracking: every part of the chart but Done
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    path = tmp_path_factory.mktemp("logs") / "run.mcap"
+    cfg = load_config(None)
+    log = LogWriter(path)
+    summary = run_headless(cfg, load_plan(DEFAULT_MISSION), seed=3, sea_state=2, duration_s=SHORT_S, log=log)
+    return path, summary
+
+
+def topics(path: Path) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for m in read_log(path):
+        counts[m.topic] = counts.get(m.topic, 0) + 1
+    return counts
+
+
+def test_the_log_holds_raw_traffic_ticks_estimates_events_config_and_mission(recorded) -> None:
+    path, summary = recorded
+    assert summary["log_path"] == str(path) and summary["log"]["ok"] and summary["log"]["messages_lost"] == 0
+    n = topics(path)
+    ticks = int(SHORT_S * 100)
+    assert n["/tick"] == ticks
+    assert n["/raw/gps"] >= SHORT_S * 10 * 0.95  # one read per fix at 10 Hz (a few ticks read two)
+    assert n["/raw/gyro"] >= ticks * 0.95
+    assert n["/raw/can"] >= 2 * ticks * 0.99  # encoder frames received + DAC commands sent
+    assert n["/estimates/smo"] > 0 and n["/control"] == ticks and n["/truth"] == ticks
+    assert n["/events/transition"] == len(summary["events"]) == 3
+    assert n["/events/operator"] == 2  # arm, start
+    assert n["/config"] == n["/mission"] == n["/run"] == 1
+    header = {m.topic: m.payload for m in read_log(path, {"/config", "/mission"})}
+    assert header["/config"]["loop"]["rate_hz"] == 100.0
+    assert json.loads(header["/mission"]["text"])["fileType"] == "Plan"
+
+
+def test_replay_with_the_recorded_config_reproduces_the_run_exactly(recorded) -> None:
+    path, summary = recorded
+    result = replay_log(path)
+    div = result["divergence"]
+    assert div["exact"] and div["transition_mismatches"] == 0
+    assert div["ticks_compared"] == int(SHORT_S * 100)
+    assert set(div["max_abs"]) >= {"estimates.smo.rate[0]", "control.steering_volts", "control.throttle_volts"}
+    assert all(v == 0.0 for v in div["max_abs"].values())
+    assert [(e["from"], e["to"]) for e in result["events"]] == [(e["from"], e["to"]) for e in summary["events"]]
+
+
+def test_replay_with_other_gains_runs_and_differs(recorded, tmp_path: Path) -> None:
+    path, _ = recorded
+    other = tmp_path / "other.toml"
+    other.write_text(f'base = "{REPO / "configs" / "default.toml"}"\n[supervisor.heading]\nlambda_h = 0.6\n')
+    result = replay_log(path, config=load_config(other))
+    div = result["divergence"]
+    assert not div["exact"]
+    assert div["max_abs"]["control.steering_volts"] > 0.1  # a different heading controller
+    assert div["max_abs"]["estimates.smo.rate[0]"] == 0.0  # on the same data, the observer is unchanged
+
+
+def test_the_replay_writes_its_own_log_and_that_replays_too(recorded, tmp_path: Path) -> None:
+    path, _ = recorded
+    second = tmp_path / "replay.mcap"
+    log = LogWriter(second)
+    replay_log(path, out_log=log)
+    log.close()
+    assert topics(second)["/tick"] == int(SHORT_S * 100)
+    assert replay_log(second)["divergence"]["exact"]
+
+
+def test_a_run_killed_with_sigkill_leaves_a_log_readable_to_within_a_second(tmp_path: Path) -> None:
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hil", "sim", "--headless", "--realtime", "--duration", "60", "--log", str(path)],
+        cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.monotonic() + 20
+        while not (path.exists() and path.stat().st_size > 0) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(4.0)
+        kill_wall = time.time()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        proc.kill()
+    run = next(m.payload for m in read_log(path, {"/run"}))
+    start = datetime.fromisoformat(run["start_utc"]).timestamp()
+    last_tick = max(m.payload["t"] for m in read_log(path, {"/tick"}))
+    # The run's clock started a little after start_utc was taken, so this bound is conservative.
+    assert start + last_tick >= kill_wall - 1.0, (start, last_tick, kill_wall)
+    with pytest.raises(LogReadError):  # the strict reader says the file was cut short
+        list(read_log(path, strict=True))
+
+
+def test_an_unwritable_log_folder_and_a_full_disk_leave_the_run_going(tmp_path: Path) -> None:
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("x")
+    for target in (blocker / "run.mcap", Path("/dev/full")):
+        out = tmp_path / "summary.json"
+        proc = subprocess.run(
+            [sys.executable, "-m", "hil", "sim", "--headless", "--duration", "30", "--log", str(target),
+             "--summary-json", str(out)],
+            cwd=REPO, capture_output=True, text=True, timeout=120,
+        )
+        assert "Traceback" not in proc.stderr
+        summary = json.loads(out.read_text())
+        assert summary["sim_time_s"] == 30.0 and summary["final_state"] == "Tracking"  # the run went on
+        assert summary["log"]["ok"] is False and str(target) in summary["log"]["error"]
+        assert summary["log_events"] and str(target) in summary["log_events"][0]["error"]
+
+
+def test_a_missing_or_foreign_file_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(LogReadError, match="no such log"):
+        list(read_log(tmp_path / "nope.mcap"))
+    foreign = tmp_path / "foreign.mcap"
+    foreign.write_bytes(b"$GPGGA,not an mcap file\r\n")
+    with pytest.raises(LogReadError, match="not an MCAP log"):
+        list(read_log(foreign))
+    proc = subprocess.run([sys.executable, "-m", "hil", "replay", str(foreign), "--headless", "--no-log"],
+                          cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "not an MCAP log" in proc.stderr and "Traceback" not in proc.stderr
