@@ -17,8 +17,11 @@ K_{i+N}, which is what bounds the effect of a GPS spike.
 
 How a measurement slower than the step is used is ``measurement_policy`` (see
 ``observers.common``); ``substeps`` integrates the stiff Table 4-3 gains with a
-smaller explicit-Euler step.  Pure-Python floats: for N = 3 a numpy call costs
-more than the arithmetic.
+smaller explicit-Euler step.  The channel step (Eq. 4-21a, the policies) is
+``observers.sliding.step_channel``, shared with the STO; this module supplies the
+rate law (Eq. 4-26: no learned term, switching -K_{i+N} sat(s_i/phi_i)).
+Pure-Python floats: for N = 3 a numpy call costs more than the arithmetic
+(``hil.bench_observers`` measures both).
 """
 
 from __future__ import annotations
@@ -26,8 +29,8 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from drivers.signals import wrap_pi
-from observers.common import Measurement, MeasurementPolicy, ObserverEstimate, sat, surface
+from observers.common import Measurement, MeasurementPolicy, ObserverEstimate
+from observers.sliding import step_channels
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,6 +53,13 @@ class SmoChannelParams:
     def k_rate(self) -> float:
         """K_{i+N} of Eq. 4-28."""
         return self.model_error_bound * self.k_position / self.rate_error_desired
+
+    # The rate law of ``observers.sliding`` (Eq. 4-26 / 3-24b): no learned term, switching -K_{i+N} sat.
+    def learned(self, x: float, v: float, memory: None) -> float:
+        return 0.0
+
+    def correct(self, sw: float, s: float, x: float, v: float, h: float, memory: None) -> tuple[float, None]:
+        return -self.k_rate * sw, None
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,53 +89,14 @@ def smo_init(n: int, positions: tuple[float, ...] | None = None) -> SmoState:
 
 
 def smo_step(state: SmoState, t: float, dt: float, meas: Measurement, params: SmoParams) -> tuple[SmoState, ObserverEstimate]:
-    """One observer step of length dt ending at t (pure)."""
-    positions = list(state.positions)
-    rates = list(state.rates)
-    last_times = list(state.last_times)
-    anchors = list(state.anchors)
-    surfaces = [0.0] * len(positions)
-    policy = params.measurement_policy
-    fhats = params.nominal_model(positions, rates) if params.nominal_model is not None else None
-    for i, ch in enumerate(params.channels):
-        angle = params.angle_channels[i]
-        y, ty = meas.values[i], meas.times[i]
-        fresh = ty > last_times[i]
-        k1, k2, phi = ch.k_position, ch.k_rate, ch.phi
-        fhat = fhats[i] if fhats is not None else ch.f_hat
-        x, v = positions[i], rates[i]
-        if policy == "new":
-            x += v * dt
-            v += fhat * dt
-            s = surface(x, y, angle)
-            if fresh:
-                gap = dt if last_times[i] == float("-inf") else min(ty - last_times[i], params.max_update_gap_s)
-                sw = sat(s / phi)
-                x -= k1 * sw * gap
-                v -= k2 * sw * gap
-                last_times[i] = ty
-        else:
-            # Integrate over (t - dt, t] against the measurement known at the start of the step; a
-            # measurement received at t takes effect from t on (causal: no step ahead of its time).
-            h = dt / params.substeps
-            t_sub = t - dt
-            s = 0.0
-            for _ in range(params.substeps):
-                target = anchors[i]
-                if policy == "predict" and last_times[i] != float("-inf"):
-                    target = anchors[i] + v * (t_sub - last_times[i])
-                s = surface(x, target, angle)
-                sw = sat(s / phi)
-                x += h * (v - k1 * sw)
-                v += h * (fhat - k2 * sw)
-                t_sub += h
-            if fresh:
-                anchors[i] = y
-                last_times[i] = ty
-        if angle:
-            x = wrap_pi(x)
-        positions[i], rates[i], surfaces[i] = x, v, s
-    new_state = SmoState(tuple(positions), tuple(rates), tuple(last_times), tuple(anchors))
+    """One observer step of length dt ending at t (pure); the channel step is ``observers.sliding``'s."""
+    n = len(params.channels)
+    x, v, last_times, anchors, surfaces, _ = step_channels(
+        state.positions, state.rates, state.last_times, state.anchors, (None,) * n, t, dt, meas, params.channels,
+        tuple(ch.f_hat for ch in params.channels), params.angle_channels, params.nominal_model,
+        params.measurement_policy, params.substeps, params.max_update_gap_s,
+    )
+    new_state = SmoState(tuple(x), tuple(v), tuple(last_times), tuple(anchors))
     return new_state, ObserverEstimate(t, new_state.positions, new_state.rates, tuple(surfaces))
 
 
