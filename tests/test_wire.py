@@ -20,6 +20,8 @@ from drivers.nmea import NmeaDecoder, NmeaFramer
 from drivers.serial_link import SerialByteLink
 from drivers.signals import GpsFix
 from hil.config_schema import DEFAULT_MISSION, load_config
+from hil.field_log import LogWriter
+from hil.replay import replay_log
 from hil.simulate import run_headless
 from hil.wire import build_wire_harness
 from supervisor.mission import load_plan
@@ -37,12 +39,17 @@ def _config(tmp_path: Path, extra: str = ""):
 def test_the_core_flies_the_leg_through_ptys_slcan_and_udp(tmp_path: Path, gyro: str) -> None:
     extra = "" if gyro == "serial" else f'[ports.gyro]\ntransport = "udp"\nudp_bind = "127.0.0.1:{_free_udp_port()}"\n'
     cfg = _config(tmp_path, extra)
-    harness, devices, wire_cfg = build_wire_harness(cfg, load_plan(DEFAULT_MISSION), 2, 1, link_dir=tmp_path / "dev")
+    log = LogWriter(tmp_path / "wire.mcap")
+    harness, devices, wire_cfg = build_wire_harness(
+        cfg, load_plan(DEFAULT_MISSION), 2, 1, link_dir=tmp_path / "dev", log=log
+    )
     names = devices.names(cfg)
     assert Path(names["gps"]).is_symlink() and os.readlink(names["gps"]).startswith("/dev/pts/")
     assert wire_cfg.ports.can.interface == "slcan" and wire_cfg.ports.can.channel == names["can"]
     assert wire_cfg.ports.gps.serial.baudrate == cfg.ports.gps.serial.baudrate  # only the names change
-    summary = run_headless(cfg, load_plan(DEFAULT_MISSION), seed=1, sea_state=2, duration_s=9.0, harness=harness)
+    summary = run_headless(
+        cfg, load_plan(DEFAULT_MISSION), seed=1, sea_state=2, duration_s=9.0, harness=harness, log=log
+    )
     health = summary["health"]
     # The rates of the real devices arrive through the real transports: GPS 10 Hz, gyro and encoders 100 Hz.
     assert health["gps"]["state"] == "ok" and health["gps"]["accepted"] >= 80
@@ -61,6 +68,9 @@ def test_the_core_flies_the_leg_through_ptys_slcan_and_udp(tmp_path: Path, gyro:
     assert [e["to"] for e in summary["events"]] == ["Armed", "InitialHeading"]
     assert world.throttle.angle_deg > 10.0  # past the neutral dead band
     assert not Path(names["gps"]).exists()  # closed: the device names are gone
+    # A wall-clock run on real transports replays exactly: the bytes and frames at their ticks.
+    assert summary["log"]["ok"]
+    assert replay_log(tmp_path / "wire.mcap")["divergence"]["exact"]
 
 
 def test_devices_only_serve_a_reader_that_is_not_us(tmp_path: Path) -> None:
