@@ -1,0 +1,340 @@
+"""The flexible third link of Chapter 3's spherical robot: the plant the observers were validated on.
+
+A reduced model (Sec. 3.1-3.2) of the protruding part of the third link, of length
+l(t) = 2 r(t), clamped at the end of the second link and carrying the payload at its
+tip.  Out-of-plane (vertical) deflection u(z, t) = sum_i Phi_i(z) q_i(t) (Eq. 3-10,
+q_1, q_2) and in-plane deflection v(z, t) = sum_i Phi_i(z) q_{i+2}(t) (Eq. 3-11, q_3,
+q_4), with Phi_i the clamped-free beam eigenfunctions of the current length (Young and
+Felgar 1949), normalised so that int_0^l Phi_i^2 dz = l (Phi_i(l) = +-2).  The assumed-
+modes method (Meirovitch 1967) on Table 3-1's data gives, per plane,
+
+    M(l) q'' + C q' + K(l) q = Q,
+    M = rho A l I + m_p Phi(l) Phi(l)^T,   K = (EI / l^3) diag(beta_1^4, beta_2^4),
+    C = diag(c_33, c_44) (out of plane), diag(c_55, c_66) (in plane)   (Eq. 3-13)
+
+with Q = -g (rho A int Phi dz + m_p Phi(l)) out of plane (gravity: the sag) and
+Q = -(rho A int Phi (rho_0 + z) dz + m_p Phi(l) (rho_0 + l)) theta_1''
+    -(rho A int Phi dz + m_p Phi(l)) 2 l' theta_1'           in plane
+(the tangential acceleration of the link's points as the arm turns about k_1, rho_0 =
+L_2 the radius of the clamp, and the Coriolis term of the sliding link).  This gives
+the natural frequencies the dissertation quotes (Sec. 3.5: 2.38 / 25.96 Hz at
+l = 0.9 m, 4.40 / 55.78 Hz at 0.61 m) and the static sag of Eq. 3-37 (q_1 = -0.0238 at
+l = 0.9 m).  Left out (the reduced model): the terms of l' in the modal equations
+other than the Coriolis force, the centrifugal stiffening (theta_1' ~ 0.4 rad/s against
+w_1 >= 15 rad/s), the payload's rotary inertia, and the feedback of the flexible motion
+on the rigid joints.
+
+The rigid joints follow the maneuver of Fig. 3-13 exactly: the end-effector along the
+straight line x_0 = 1.19 m from A (1.19, 0, 0) to B (1.19, 0.879, 0), to C (1.19,
+-0.879, 0) and back to A, by inverse kinematics theta_1 = atan2(y, 1.19),
+l = sqrt(1.19^2 + y^2) - L_2, with a quintic time scaling of y on each leg; it starts
+from the arm's state of Eq. 3-36 (theta_1 = 9.4 deg, r = 0.315 m) with a joint-space
+quintic to A.  The rigid-body sliding-mode controller of Sec. 3.4 that tracks these
+trajectories in the dissertation (Figs. 3-14, 3-15: tracking errors too small to see)
+is not simulated.  ``free`` is the first data set of Sec. 3.5: controller off, link
+fully protruded, released from Eq. 3-34's initial deflection.
+
+Measurement (Eq. 3-15).  Two strain gauges per plane at fixed points of the link,
+``gauge_from_tip_m`` from the tip, read the surface strain eps = R_3 u''(z) (plus
+white noise, optionally a 4th-order Butterworth low-pass as in Sec. 3.6); the measured
+modal coordinates are Eq. 3-15 written for the strains,
+    q_m = [Phi_1''(z_a) Phi_2''(z_a); Phi_1''(z_b) Phi_2''(z_b)]^-1 (eps_a, eps_b) / R_3,
+with the mode shapes of the current length (known from the prismatic joint's encoder).
+``measurement = "tip_load"`` is the dissertation's own description instead: one gauge
+per plane gives the equivalent concentrated tip load P = EI u''(z_a) / (l - z_a), whose
+static deflection u(z) = P z^2 (3 l - z) / (6 EI) at L_m1 = l/2, L_m2 = l goes through
+Eq. 3-15 as written; with one strain per plane q_2m is then a fixed multiple of q_1m.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+from scipy.signal import butter, sosfilt
+
+LinkScenario = Literal["free", "maneuver"]
+
+
+@dataclass(frozen=True, slots=True)
+class LinkParams:
+    """Table 3-1 (robot arm data and material properties) and the measurement chain."""
+
+    g: float = 9.81
+    second_link_m: float = 0.58  # L_2: the radius of the clamp from the k_1 axis
+    third_link_m: float = 0.93  # L_3
+    radius_m: float = 0.003175  # R_3
+    max_protrusion_m: float = 0.9  # 2 r_max
+    youngs_modulus_pa: float = 68.95e9
+    density_kg_m3: float = 2712.68
+    payload_kg: float = 0.083
+    damping: tuple[float, float, float, float] = (0.1, 1.0, 0.1, 1.0)  # c_33 .. c_66, N s
+    # Measurement: gauges at fixed points of the link, measured from its tip (must stay protruded).
+    gauge_from_tip_m: tuple[float, float] = (0.6, 0.3)
+    strain_noise: float = field(default=5e-7, metadata={"range": (0.0, 1.0)})  # RMS, strain
+    strain_filter_hz: float | None = None  # Sec. 3.6: 40 Hz 4th-order Butterworth on the gauges
+    measurement: Literal["two_gauges", "tip_load"] = "two_gauges"
+    sample_hz: float = field(default=10000.0, metadata={"range": (100.0, 1e6)})
+    # The maneuver of Fig. 3-13 (leg durations, s) and the start of Eq. 3-36.
+    leg_s: tuple[float, float, float] = (3.0, 6.0, 3.0)
+    to_start_s: float = 1.0
+    dwell_s: float = 0.5
+    line_x_m: float = 1.19
+    line_y_m: float = 0.879
+
+    @property
+    def ei(self) -> float:
+        return self.youngs_modulus_pa * math.pi * self.radius_m**4 / 4.0
+
+    @property
+    def rho_a(self) -> float:
+        return self.density_kg_m3 * math.pi * self.radius_m**2
+
+
+# ------------------------------------------------------------------ mode shapes
+def _beta() -> tuple[float, float]:
+    """beta_i l of the clamped-free beam: cos(b) cosh(b) + 1 = 0."""
+    f = lambda b: math.cos(b) * math.cosh(b) + 1.0  # noqa: E731
+    return brentq(f, 1.0, 2.5), brentq(f, 4.0, 5.5)
+
+
+BETA = _beta()
+
+
+def mode_shape(i: int, xi: np.ndarray | float, derivative: int = 0) -> np.ndarray | float:
+    """phi_i(xi) (or its 2nd derivative in xi) of the clamped-free beam, xi = z / l; Phi_i(z) = phi_i(z/l)."""
+    b = BETA[i]
+    sig = (math.cosh(b) + math.cos(b)) / (math.sinh(b) + math.sin(b))
+    x = b * np.asarray(xi, dtype=float)
+    if derivative == 0:
+        return np.cosh(x) - np.cos(x) - sig * (np.sinh(x) - np.sin(x))
+    if derivative == 2:
+        return b * b * (np.cosh(x) + np.cos(x) - sig * (np.sinh(x) + np.sin(x)))
+    raise ValueError("derivative must be 0 or 2")
+
+
+def _integrals(n: int = 20001) -> tuple[np.ndarray, np.ndarray]:
+    """int_0^1 phi_i dxi and int_0^1 xi phi_i dxi."""
+    xi = np.linspace(0.0, 1.0, n)
+    a = np.array([np.trapezoid(mode_shape(i, xi), xi) for i in range(2)])
+    b = np.array([np.trapezoid(xi * mode_shape(i, xi), xi) for i in range(2)])
+    return a, b
+
+
+_A, _B = _integrals()
+_TIP = np.array([float(mode_shape(0, 1.0)), float(mode_shape(1, 1.0))])
+
+
+def modal_matrices(p: LinkParams, length: float) -> tuple[np.ndarray, np.ndarray]:
+    """M(l), K(l) of one plane (the assumed-modes method, module docstring)."""
+    m = p.rho_a * length * np.eye(2) + p.payload_kg * np.outer(_TIP, _TIP)
+    k = p.ei / length**3 * np.diag([BETA[0] ** 4, BETA[1] ** 4])
+    return m, k
+
+
+def natural_frequencies_hz(p: LinkParams, length: float) -> tuple[float, float]:
+    m, k = modal_matrices(p, length)
+    w2 = np.sort(np.linalg.eigvals(np.linalg.solve(m, k)).real)
+    return float(math.sqrt(w2[0]) / (2 * math.pi)), float(math.sqrt(w2[1]) / (2 * math.pi))
+
+
+def static_deflection(p: LinkParams, length: float) -> np.ndarray:
+    """(q_1, q_2) of the sag under gravity (Eq. 3-37's initial state is this at l = 0.9 m)."""
+    _, k = modal_matrices(p, length)
+    return np.linalg.solve(k, _gravity_force(p, length))
+
+
+def _gravity_force(p: LinkParams, length: float) -> np.ndarray:
+    return -p.g * (p.rho_a * length * _A + p.payload_kg * _TIP)
+
+
+# ------------------------------------------------------------------- the maneuver
+def _quintic(s: float) -> tuple[float, float, float]:
+    """10 s^3 - 15 s^4 + 6 s^5 and its first two derivatives in s, s in [0, 1]."""
+    s = min(max(s, 0.0), 1.0)
+    return (s**3 * (10 - 15 * s + 6 * s * s), 30 * s * s * (1 - s) ** 2, 60 * s * (1 - s) * (1 - 2 * s))
+
+
+@dataclass(frozen=True, slots=True)
+class JointState:
+    theta: float
+    theta_d: float
+    theta_dd: float
+    length: float  # l = 2 r
+    length_d: float
+    length_dd: float
+
+
+class Maneuver:
+    """theta_1(t), l(t) of Fig. 3-13's A-B-C-A path (from Eq. 3-36's start), or fixed (``free``)."""
+
+    def __init__(self, p: LinkParams, scenario: LinkScenario) -> None:
+        self.p = p
+        self.scenario = scenario
+        legs = [(0.0, p.line_y_m), (p.line_y_m, -p.line_y_m), (-p.line_y_m, 0.0)]
+        self.legs: list[tuple[float, float, float, float]] = []  # (t0, duration, y0, y1)
+        t = p.to_start_s
+        for (y0, y1), dur in zip(legs, p.leg_s):
+            t += p.dwell_s
+            self.legs.append((t, dur, y0, y1))
+            t += dur
+        self.duration = t + p.dwell_s
+
+    def start(self) -> JointState:
+        if self.scenario == "free":
+            return JointState(0.0, 0.0, 0.0, self.p.max_protrusion_m, 0.0, 0.0)
+        return JointState(math.radians(9.4), 0.0, 0.0, 2 * 0.315, 0.0, 0.0)  # Eq. 3-36
+
+    def at(self, t: float) -> JointState:
+        p = self.p
+        if self.scenario == "free":
+            return self.start()
+        a_len = p.line_x_m - p.second_link_m  # l at A
+        if t < p.to_start_s:  # joint-space quintic from Eq. 3-36's state to A
+            s0 = self.start()
+            h, hd, hdd = _quintic(t / p.to_start_s)
+            T = p.to_start_s
+            dth, dl = 0.0 - s0.theta, a_len - s0.length
+            return JointState(s0.theta + dth * h, dth * hd / T, dth * hdd / T**2,
+                              s0.length + dl * h, dl * hd / T, dl * hdd / T**2)
+        y, yd, ydd = 0.0, 0.0, 0.0
+        for t0, dur, y0, y1 in self.legs:
+            if t >= t0:
+                h, hd, hdd = _quintic((t - t0) / dur)
+                y, yd, ydd = y0 + (y1 - y0) * h, (y1 - y0) * hd / dur, (y1 - y0) * hdd / dur**2
+                if t >= t0 + dur:
+                    yd = ydd = 0.0
+        x0 = p.line_x_m
+        r2 = x0 * x0 + y * y
+        rho = math.sqrt(r2)
+        theta = math.atan2(y, x0)
+        theta_d = x0 * yd / r2
+        theta_dd = x0 * (ydd * r2 - 2.0 * y * yd * yd) / (r2 * r2)
+        length = rho - p.second_link_m
+        length_d = y * yd / rho
+        length_dd = (yd * yd + y * ydd) / rho - (y * yd) ** 2 / rho**3
+        return JointState(theta, theta_d, theta_dd, length, length_d, length_dd)
+
+
+# ---------------------------------------------------------------------- the run
+@dataclass
+class LinkRun:
+    """A simulated run sampled at ``sample_hz``: truth, what the observers measure, the joints."""
+
+    t: np.ndarray  # (n,)
+    q: np.ndarray  # (n, 4) true q_1..q_4
+    q_dot: np.ndarray  # (n, 4)
+    q_measured: np.ndarray  # (n, 4) q_1m..q_4m (Eq. 3-15)
+    length: np.ndarray  # (n,) l = 2 r
+    theta: np.ndarray  # (n,)
+
+
+def initial_state(scenario: LinkScenario) -> np.ndarray:
+    """(q_1..q_4, q_1'..q_4') at t = 0: Eq. 3-34 (free) or Eq. 3-36 (maneuver)."""
+    q = np.zeros(8)
+    q[0] = 0.02
+    if scenario == "free":
+        q[1] = -0.005
+    return q
+
+
+def _rhs_factory(p: LinkParams, man: Maneuver):
+    """The modal equations of both planes as x' = f(t, x), x = (q_1..q_4, q_1'..q_4'), in floats.
+
+    M^-1 by Sherman-Morrison: M = a I + m_p t t^T  ->  M^-1 = (I - m_p t t^T / (a + m_p t.t)) / a."""
+    c1, c2, c3, c4 = p.damping
+    t1, t2 = float(_TIP[0]), float(_TIP[1])
+    a1, a2 = float(_A[0]), float(_A[1])
+    b1, b2 = float(_B[0]), float(_B[1])
+    k1, k2 = p.ei * BETA[0] ** 4, p.ei * BETA[1] ** 4
+    mp, ra, g, rho0 = p.payload_kg, p.rho_a, p.g, p.second_link_m
+    tt = t1 * t1 + t2 * t2
+
+    def rhs(t: float, x: np.ndarray) -> list[float]:
+        js = man.at(t)
+        ell = js.length
+        am = ra * ell
+        kk = 1.0 / ell**3
+        q1, q2, q3, q4, v1, v2, v3, v4 = (float(e) for e in x)
+        # out of plane: gravity
+        f1 = -g * (am * a1 + mp * t1) - c1 * v1 - k1 * kk * q1
+        f2 = -g * (am * a2 + mp * t2) - c2 * v2 - k2 * kk * q2
+        # in plane: the tangential acceleration of the turning arm and the Coriolis force of the sliding link
+        tip_r = mp * (rho0 + ell)
+        p1_1 = ra * (rho0 * ell * a1 + ell * ell * b1) + tip_r * t1
+        p1_2 = ra * (rho0 * ell * a2 + ell * ell * b2) + tip_r * t2
+        cor = 2.0 * js.length_d * js.theta_d
+        f3 = -p1_1 * js.theta_dd - (am * a1 + mp * t1) * cor - c3 * v3 - k1 * kk * q3
+        f4 = -p1_2 * js.theta_dd - (am * a2 + mp * t2) * cor - c4 * v4 - k2 * kk * q4
+        w = mp / (am + mp * tt)
+        d_out = w * (t1 * f1 + t2 * f2)
+        d_in = w * (t1 * f3 + t2 * f4)
+        return [v1, v2, v3, v4, (f1 - t1 * d_out) / am, (f2 - t2 * d_out) / am, (f3 - t1 * d_in) / am,
+                (f4 - t2 * d_in) / am]
+
+    return rhs
+
+
+def curvature_matrices(p: LinkParams, length: np.ndarray) -> np.ndarray:
+    """d^2 Phi_i / dz^2 at the two gauges for each length: (n, 2, 2), rows gauge a, b; columns mode 1, 2."""
+    length = np.asarray(length, dtype=float)
+    c = np.empty(length.shape + (2, 2))
+    for row, d in enumerate(p.gauge_from_tip_m):
+        xi = 1.0 - d / length
+        for i in range(2):
+            c[..., row, i] = mode_shape(i, xi, 2) / length**2
+    return c
+
+
+def measure(p: LinkParams, q: np.ndarray, length: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """q_m from the gauges (Eq. 3-15), for every sample; q is (n, 4), length (n,)."""
+    c = curvature_matrices(p, length)
+    eps = np.empty_like(q)  # strains: out of plane (gauge a, b), in plane (gauge a, b)
+    eps[:, :2] = p.radius_m * np.einsum("kij,kj->ki", c, q[:, :2])
+    eps[:, 2:] = p.radius_m * np.einsum("kij,kj->ki", c, q[:, 2:])
+    eps += p.strain_noise * rng.standard_normal(eps.shape)
+    if p.strain_filter_hz is not None:
+        sos = butter(4, p.strain_filter_hz, fs=p.sample_hz, output="sos")
+        eps = sosfilt(sos, eps - eps[0], axis=0) + eps[0]  # the filter starts settled on the first reading
+    kappa = eps / p.radius_m  # u'' = eps / R_3
+    out = np.empty_like(q)
+    if p.measurement == "two_gauges":
+        inv = np.linalg.inv(c)
+        out[:, :2] = np.einsum("kij,kj->ki", inv, kappa[:, :2])
+        out[:, 2:] = np.einsum("kij,kj->ki", inv, kappa[:, 2:])
+        return out
+    length = np.asarray(length, dtype=float)
+    z_a = length - p.gauge_from_tip_m[0]
+    lm = np.stack([length / 2.0, length], axis=1)  # L_m1, L_m2
+    phi = np.empty(length.shape + (2, 2))
+    for row in range(2):
+        for i in range(2):
+            phi[:, row, i] = mode_shape(i, lm[:, row] / length)
+    shape = lm * lm * (3.0 * length[:, None] - lm) / 6.0 / (length - z_a)[:, None]  # u(L_m) / u''(z_a)
+    inv = np.linalg.inv(phi)
+    for plane in (0, 2):
+        u = shape * kappa[:, plane, None]  # the tip load's static deflection at L_m1, L_m2
+        out[:, plane : plane + 2] = np.einsum("kij,kj->ki", inv, u)
+    return out
+
+
+def simulate(p: LinkParams, scenario: LinkScenario, seed: int = 1, duration_s: float | None = None) -> LinkRun:
+    """Integrate the modal equations (DOP853) and sample truth and measurements at ``sample_hz``."""
+    man = Maneuver(p, scenario)
+    dur = duration_s if duration_s is not None else (3.0 if scenario == "free" else man.duration)
+    n = int(round(dur * p.sample_hz)) + 1
+    t = np.arange(n) / p.sample_hz
+    sol = solve_ivp(_rhs_factory(p, man), (0.0, t[-1]), initial_state(scenario), method="DOP853",
+                    t_eval=t, rtol=1e-10, atol=1e-12)
+    if not sol.success:
+        raise RuntimeError(f"link integration failed: {sol.message}")
+    x = sol.y.T
+    joints = [man.at(float(tk)) for tk in t]
+    length = np.array([j.length for j in joints])
+    theta = np.array([j.theta for j in joints])
+    rng = np.random.default_rng(seed)
+    return LinkRun(t, x[:, :4], x[:, 4:], measure(p, x[:, :4], length, rng), length, theta)
