@@ -117,7 +117,8 @@ def _flatten_into(out: dict[str, str], key: str, v: Any, byte_fields: frozenset[
 def byte_fields(topic: str) -> frozenset[str]:
     """The top-level fields the topic's JSON schema marks as base64 bytes."""
     props = TOPICS.get(schema_topic(topic), {}).get("properties", {})
-    return frozenset(k for k, s in props.items() if isinstance(s, dict) and s.get("contentEncoding") == "base64")
+    return frozenset(k for k, s in props.items()
+                     if isinstance(s, dict) and s.get("contentEncoding") == "base64")
 
 
 @dataclass
@@ -224,7 +225,8 @@ def export_csv(log: Path | str, out_dir: Path | str, *, progress_stream: IO[str]
 
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
-    p.add_argument("log_file", type=Path, metavar="LOG", help="a field log (MCAP) written by hil sim / run / replay")
+    p.add_argument("log_file", type=Path, metavar="LOG",
+                   help="a field log (MCAP) written by hil sim / run / replay")
     p.add_argument("--csv", type=Path, required=True, metavar="DIR", dest="csv_dir",
                    help="write one CSV per topic into DIR (created if needed)")
 
@@ -238,6 +240,7 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     files = result.files
     rows = sum(f.rows for f in files)
-    tail = "" if result.extent.complete else " (the log ends without its footer: a crashed run, exported to its last complete chunk)"
+    tail = "" if result.extent.complete else (
+        " (the log ends without its footer: a crashed run, exported to its last complete chunk)")
     print(f"hil export: {len(files)} CSV files, {rows} rows, in {args.csv_dir}{tail}")
     return EXIT_OK

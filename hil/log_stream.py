@@ -142,7 +142,8 @@ class Progress:
             width = 30
             filled = int(round(frac * width))
             bar = "#" * filled + "." * (width - filled)
-            text = f"{self.label} [{bar}] {100 * frac:5.1f}% of {mb:.1f} MB, {ext.span_s / 60:.1f} min of log, {elapsed:.0f} s"
+            text = (f"{self.label} [{bar}] {100 * frac:5.1f}% of {mb:.1f} MB, "
+                    f"{ext.span_s / 60:.1f} min of log, {elapsed:.0f} s")
         else:
             text = f"{self.label} {self.messages} messages of {mb:.1f} MB, {elapsed:.0f} s"
         self.stream.write("\r" + text + "\x1b[K")
@@ -231,7 +232,7 @@ class Envelope:
 
     def points(self) -> tuple[np.ndarray, np.ndarray]:
         """The kept points, in time order."""
-        b = np.frombuffer(self._buckets, dtype=float).reshape(-1, 4) if len(self._buckets) else np.empty((0, 4))
+        b = np.frombuffer(self._buckets, dtype=float).reshape(-1, 4) if self._buckets else np.empty((0, 4))
         if self._n:
             b = np.vstack([b, [[self._tmin, self._vmin, self._tmax, self._vmax]]])
         if not len(b):
