@@ -4,6 +4,8 @@
                        [--duration SECONDS] [--summary-json FILE] [--realtime]
     hil sim --wire [--headless] [--link-dir DIR] [--devices-only] [...]   (hil.wire)
     hil replay LOG [--headless] [--summary-json FILE] [--speed X] [--config FILE]   (hil.replay)
+    hil report LOG -o DIR          (hil.report)       hil export LOG --csv DIR   (hil.export)
+    hil bench observers [...]      (hil.bench_observers)
     hil check-nmea LOG [--chk CHK] [--json FILE]    (hil.check_nmea)
 
 Every run writes a field log (MCAP, ``hil.field_log``) to logs/<UTC start>.mcap, or ``--log FILE``;
@@ -17,6 +19,7 @@ file and the field or line, and no traceback.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import signal
 import sys
@@ -34,7 +37,7 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_BAD_INPUT)
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p = _Parser(prog="hil", description="Hardware-in-the-loop stack for the autonomous 16-ft boat.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     sim = sub.add_parser("sim", help="run the simulated boat")
@@ -63,10 +66,24 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("--config", type=Path, default=None,
                     help="replace the recorded config (other gains: what they would have done on the same data)")
     _log_arguments(rp)
-    from hil import check_nmea
+    # Commands whose modules are heavy (matplotlib, scipy) get their arguments only when invoked,
+    # so `hil sim` and `hil --help` do not pay for importing them.
+    invoked = next((a for a in (argv or []) if not a.startswith("-")), None)
 
-    check = sub.add_parser("check-nmea", help="decode an NMEA capture and compare it with gpsd's expected output")
-    check_nmea.configure_parser(check)
+    def lazy(parser: argparse.ArgumentParser, name: str, module: str) -> None:
+        if invoked == name:
+            importlib.import_module(module).configure_parser(parser)
+        else:
+            parser.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+
+    lazy(sub.add_parser("report", help="figures, summary.json and index.html from a field log"), "report", "hil.report")
+    lazy(sub.add_parser("export", help="one CSV per signal of a field log (MATLAB, pandas)"), "export", "hil.export")
+    bench = sub.add_parser("bench", help="benchmarks")
+    bench_sub = bench.add_subparsers(dest="bench", required=True, parser_class=_Parser)
+    lazy(bench_sub.add_parser("observers", help="every estimator on the same simulated runs, against truth"),
+         "bench", "hil.bench_observers")
+    lazy(sub.add_parser("check-nmea", help="decode an NMEA capture and compare it with gpsd's expected output"),
+         "check-nmea", "hil.check_nmea")
     return p
 
 
@@ -222,13 +239,22 @@ def _sigterm(signum: int, frame: object) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = _parser(argv).parse_args(argv)
     signal.signal(signal.SIGTERM, _sigterm)
     try:
         if args.command == "sim":
             return _run_sim(args)
         if args.command == "replay":
             return _run_replay(args)
+        if args.command in ("report", "export"):
+            from hil import export, report
+
+            return (report if args.command == "report" else export).run(args)
+        if args.command == "bench":
+            from hil import bench_observers
+
+            return bench_observers.run(args)
         if args.command == "check-nmea":
             from hil import check_nmea
 
