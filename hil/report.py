@@ -88,16 +88,20 @@ DEG = 180.0 / math.pi
 # Okabe & Ito (2008), colour-blind safe.
 BLACK, ORANGE, SKY, GREEN, YELLOW, BLUE, VERMILLION, PURPLE = (
     "#000000", "#E69F00", "#56B4E9", "#009E73", "#F0E442", "#0072B2", "#D55E00", "#CC79A7")
-TRUTH_STYLE = {"color": BLACK, "linestyle": "-", "linewidth": 1.1}
+TRUTH_STYLE = {"color": BLACK, "linestyle": "-", "linewidth": 1.1, "zorder": 5}
 MEASURED_STYLE = {"color": ORANGE, "linestyle": ":", "linewidth": 1.4, "marker": "o", "markersize": 3.5,
-                  "markerfacecolor": "none"}
+                  "markerfacecolor": "none", "zorder": 2}
 DESIRED_STYLE = {"color": ORANGE, "linestyle": "-", "linewidth": 2.0}
-OBSERVER_STYLES = (
-    {"color": BLUE, "linestyle": "--", "linewidth": 1.2, "marker": "s", "markersize": 3.5},
-    {"color": VERMILLION, "linestyle": "-.", "linewidth": 1.2, "marker": "^", "markersize": 4.0},
-    {"color": GREEN, "linestyle": (0, (5, 1, 1, 1, 1, 1)), "linewidth": 1.2, "marker": "D", "markersize": 3.5},
-    {"color": PURPLE, "linestyle": (0, (3, 1)), "linewidth": 1.2, "marker": "v", "markersize": 4.0},
-)
+_OBSERVER_LINES = ((BLUE, "--"), (VERMILLION, "-."), (GREEN, (0, (5, 1, 1, 1, 1, 1))), (PURPLE, (0, (3, 1))),
+                   (SKY, (0, (1, 1))), ("#666666", (0, (6, 2))))
+_OBSERVER_MARKERS = ("s", "^", "D", "v", "o", "x", "P", "*", "<", ">")
+# 30 distinct (colour, line style, marker) combinations, one per observer; the first (the controllers'
+# feed) is drawn over the others, which are translucent so a chattering estimate does not hide the rest.
+OBSERVER_STYLES = tuple(
+    {"color": c, "linestyle": ls, "linewidth": 1.2, "marker": _OBSERVER_MARKERS[i % len(_OBSERVER_MARKERS)],
+     "markersize": 4.0, "zorder": 4 if i == 0 else 3, "alpha": 1.0 if i == 0 else 0.7}
+    for i, (c, ls) in enumerate(_OBSERVER_LINES[k % len(_OBSERVER_LINES)] for k in range(30)))
+
 STATE_STYLES = {  # chart state -> (colour, hatch)
     "Idle": ("#BBBBBB", ""), "Armed": (YELLOW, ".."), "InitialHeading": (SKY, "//"), "Tracking": (GREEN, ""),
     "Done": (BLUE, "\\\\"), "Recovery": (ORANGE, "xx"), "Safe": (VERMILLION, "++"),
@@ -314,8 +318,8 @@ class _Collector:
             elif topic in HEADER_TOPICS:
                 self.add_header(m)
         for name in estimates:
-            if name not in self.obs_stats:
-                self.observers.append(name)
+            if name not in self.obs_stats:  # the controllers' feed first: it is drawn over the others
+                self.observers.insert(0 if name == self._feed else len(self.observers), name)
                 self.obs_stats[name] = _ObserverStats()
 
         state_before = self.state
@@ -434,7 +438,7 @@ class _Collector:
         self.s(p + "y_rate").add(t, float(rates[1]))
         self.s(p + "psi_rate").add(t, float(rates[2]) * DEG)
         st = self.obs_stats[name]
-        moving = state in MOVING_STATES
+        moving = state is None or state in MOVING_STATES  # no chart (an import): every sample
         psi_known = bool(control and control.get("psi_known"))
         psi_window = moving and psi_known and state != "InitialHeading"
         e = f"err.{name}."

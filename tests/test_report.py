@@ -245,14 +245,19 @@ def test_export_pads_rows_when_a_field_first_appears_later(tmp_path: Path) -> No
 
 
 # ------------------------------------------------------------------------------------------ other logs
-def test_report_without_truth_uses_the_measurements(recorded, tmp_path: Path) -> None:
-    """A field log (no simulator): tracking from the controllers' view, errors against the measurements."""
-    field = tmp_path / "field.mcap"
-    w = LogWriter(field)
-    for m in read_log(recorded[0]):
-        if m.topic != "/truth":
+def _without(src: Path, dst: Path, drop: tuple[str, ...]) -> Path:
+    """A copy of the log without the topics that start with one of ``drop``."""
+    w = LogWriter(dst)
+    for m in read_log(src):
+        if not m.topic.startswith(drop):
             w.put(m.topic, m.log_time_ns * 1e-9, m.payload)
     w.close()
+    return dst
+
+
+def test_report_without_truth_uses_the_measurements(recorded, tmp_path: Path) -> None:
+    """A field log (no simulator): tracking from the controllers' view, errors against the measurements."""
+    field = _without(recorded[0], tmp_path / "field.mcap", ("/truth",))
     out = tmp_path / "report"
     s = report.make_report(field, out, max_points=300, dpi=60)
     assert s["has_truth"] is False
@@ -262,6 +267,21 @@ def test_report_without_truth_uses_the_measurements(recorded, tmp_path: Path) ->
     assert s["observers"]["smo"]["vs_measurements"]["heading_rms_deg"] is not None
     assert s["initial_heading"]["true_deg"] is None and s["initial_heading"]["estimated_deg"] is not None
     assert [f["file"] for f in s["figures"]] == list(FIGURES)
+
+
+def test_report_of_observers_only_skips_the_controller_figures_and_says_why(recorded, tmp_path: Path) -> None:
+    """As an import replays a capture: ticks, fixes and estimates, no controllers, chart or truth."""
+    log = _without(recorded[0], tmp_path / "import.mcap", ("/truth", "/control", "/events"))
+    s = report.make_report(log, tmp_path / "report", max_points=200, dpi=50)
+    drawn = {f["file"] for f in s["figures"]}
+    skipped = {f["file"]: f["reason"] for f in s["figures_skipped"]}
+    assert drawn == {"trajectory.png"} | {f for f in FIGURES if f.startswith("observer_")}
+    assert set(skipped) == {"initial_heading.png", "surge_speed.png", "actuators.png", "tracking.png",
+                            "timeline.png"}
+    assert all(skipped.values())
+    page = (tmp_path / "report" / "index.html").read_text()
+    assert all(f in page for f in skipped)
+    assert s["states"]["final"] is None and s["observers"]["smo"]["vs_measurements"]["position_samples"] > 0
 
 
 def test_a_log_cut_short_by_a_crash_still_reports_and_exports(recorded, tmp_path: Path) -> None:
