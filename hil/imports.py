@@ -479,8 +479,11 @@ class _Grid:
     """The tick grid: ``due(T)`` runs every tick before a record's time T (skipping long idle stretches)
     and says when to push the record; ``finish`` runs the ticks that read the last ones."""
 
-    def __init__(self, pipeline: _Pipeline) -> None:
+    def __init__(self, pipeline: _Pipeline, speed: float | None = None) -> None:
         self.p = pipeline
+        self.speed = speed  # pace the ticks at this many times real time (None: as fast as it goes)
+        self._wall0: float | None = None
+        self._t0 = 0.0
         self.period = pipeline.period
         self.origin = 0.0
         self.k = 0
@@ -511,9 +514,16 @@ class _Grid:
         return T
 
     def step(self) -> None:
-        self.p.tick(self.next_t)
+        t = self.next_t
+        self.p.tick(t)
         self.k += 1
         self._unread = False
+        if self.speed is not None:
+            if self._wall0 is None:
+                self._wall0, self._t0 = time.perf_counter(), t
+            ahead = (t - self._t0) / self.speed - (time.perf_counter() - self._wall0)
+            if ahead > 0:
+                time.sleep(ahead)
 
     def finish(self, pending: Callable[[], bool] | None = None, max_extra: int = 100_000) -> None:
         """Ticks until every record pushed has been read (at least one tick at or after the last)."""
@@ -921,11 +931,13 @@ def replay_import(
     kind: str | None = None,
     nmea_pacing: NmeaPacing = "auto",
     nmea_rate_hz: float | None = None,
+    speed: float | None = None,
 ) -> dict[str, Any]:
     """Replay a recording from the field through the drivers and observers; the summary (module docstring).
 
     ``config`` defaults to ``configs/default.toml``; ``kind`` (``nmea``, ``can``, ``dataflash``,
-    ``tlog``) to :func:`detect_kind`.  Raises FieldImportError (one line, naming the file)."""
+    ``tlog``) to :func:`detect_kind`; ``speed`` paces the ticks at that many times real time (as
+    ``hil replay --speed``).  Raises FieldImportError (one line, naming the file)."""
     p = Path(path)
     if kind is None:
         kind = detect_kind(p)
@@ -937,9 +949,11 @@ def replay_import(
             raise FieldImportError(p, "empty file")
     if nmea_pacing not in ("auto", "prefix", "receiver", "rate"):
         raise FieldImportError(p, f"unknown nmea pacing {nmea_pacing!r} (auto, prefix, receiver, rate)")
+    if speed is not None and not (math.isfinite(speed) and speed > 0):
+        raise FieldImportError(p, f"replay speed must be positive, got {speed!r}")
     cfg = config if config is not None else load_config()
     pipe = _Pipeline(cfg, out_log)
-    grid = _Grid(pipe)
+    grid = _Grid(pipe, speed)
     if out_log is not None:
         out_log.put("/run", 0.0, {
             "command": f"hil replay {p}", "seed": None, "sea_state": None,
@@ -984,6 +998,30 @@ def replay_import(
     }
 
 
+def format_summary(s: dict[str, Any]) -> str:
+    """A few lines for the terminal: what was read, what the drivers made of it, where the observer ended."""
+    fmt = s.get("format")
+    lines = [f"imported {s['file']} ({s['kind']}{', ' + fmt if fmt and fmt != s['kind'] else ''}"
+             f"{', paced by ' + s['pacing'] if s.get('pacing') else ''}): {s['ticks']} ticks, "
+             f"{s['duration_s']} s in {s['wall_time_s']} s; {s['fixes']} fixes"]
+    for name, src in s["sources"].items():
+        got = ", ".join(f"{k} {src[k]}" for k in ("fixes", "velocities", "headings", "samples", "encoder_samples",
+                                                   "frames_read", "other_frames") if src.get(k))
+        rejected = ", ".join(f"{k} {v}" for k, v in src.get("rejected", {}).items()) or "none"
+        lines.append(f"  {name}: {got or 'nothing'}; rejected: {rejected}")
+    for name, e in s["estimates"].items():
+        if not e.get("started"):
+            lines.append(f"  {name}: not started (no fix)")
+            continue
+        f, inn, dop = e["final"], e["position_innovation"], e["speed_vs_receiver"]
+        lines.append(f"  {name}: final x={f['x']} y={f['y']} psi={f['psi_rad']} rad speed={f['speed_mps']} m/s; "
+                     f"innovation rms {inn['rms_m']} m max {inn['max_m']} m; "
+                     f"speed vs receiver rms {dop['rms_mps']} m/s")
+    if s.get("log_path"):
+        lines.append(f"  field log: {s['log_path']}")
+    return "\n".join(lines)
+
+
 def _fix_dict(fix: GpsFix | None) -> dict[str, Any] | None:
     if fix is None:
         return None
@@ -1000,4 +1038,4 @@ def is_import(path: str | os.PathLike[str]) -> bool:
         return False
 
 
-__all__ = ["FieldImportError", "KINDS", "MAX_GAP_S", "detect_kind", "is_import", "replay_import"]
+__all__ = ["FieldImportError", "KINDS", "MAX_GAP_S", "detect_kind", "format_summary", "is_import", "replay_import"]

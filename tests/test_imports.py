@@ -39,7 +39,7 @@ from drivers.signals import GpsFix
 from hil.check_nmea import decode_capture, read_capture
 from hil.config_schema import REPO_ROOT, Config, load_config
 from hil.field_log import LogWriter, decode_bytes, read_log
-from hil.imports import FieldImportError, detect_kind, is_import, replay_import
+from hil.imports import FieldImportError, detect_kind, format_summary, is_import, replay_import
 
 CORPUS = Path(__file__).resolve().parents[2] / "shared" / "corpus"
 NMEA = CORPUS / "nmea"
@@ -472,6 +472,8 @@ def test_out_log_records_the_field_logs_topics(tmp_path, cfg):
     assert by_topic["/gps/fix"] == s["fixes"]
     assert by_topic["/estimates/smo"] > 0 and by_topic["/health"] > 0
     assert raw == read_capture(path).data  # exactly the bytes the driver was handed
+    text = format_summary({**s, "log_path": status.path})
+    assert str(path) in text and f"{s['fixes']} fixes" in text and status.path in text
 
 
 # ------------------------------------------------------------------------------------------
@@ -501,6 +503,8 @@ def test_unknown_formats_are_one_line_errors(tmp_path):
     (tmp_path / "notes.md").write_text("# field day\nno data here\n")
     assert "unknown format" in _one_line_error(tmp_path / "notes.md")
     assert "unknown import kind" in _one_line_error(tmp_path / "notes.md", kind="video")
+    assert "nmea pacing" in _one_line_error(tmp_path / "notes.md", kind="nmea", nmea_pacing="gps")
+    assert "speed" in _one_line_error(tmp_path / "notes.md", kind="nmea", speed=0.0)
 
 
 def test_a_field_log_of_this_stack_is_sent_to_hil_replay(tmp_path):
