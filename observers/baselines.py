@@ -102,6 +102,8 @@ class KalmanChannelParams:
     accel_psd: float = field(default=0.2, metadata={"range": (1e-12, 1e9)})  # q, (unit/s^2)^2 / Hz
     measurement_sigma: float = field(default=0.3, metadata={"range": (1e-12, 1e9)})  # sqrt(R)
     initial_rate_sigma: float = field(default=5.0, metadata={"range": (1e-12, 1e9)})  # sqrt(P_vv) at reset
+    # sqrt(P_pp) at reset; None: the measurement's sigma (reset at a measured position, as the core does)
+    initial_position_sigma: float | None = None
 
 
 class KalmanChannel:
@@ -114,7 +116,9 @@ class KalmanChannel:
 
     def reset(self, position: float) -> None:
         self.position, self.rate = position, 0.0
-        self.p00, self.p01, self.p11 = self.r, 0.0, self.p.initial_rate_sigma**2
+        p0 = self.p.initial_position_sigma
+        self.p00 = self.r if p0 is None else p0 * p0
+        self.p01, self.p11 = 0.0, self.p.initial_rate_sigma**2
 
     def predict(self, dt: float) -> None:
         q = self.p.accel_psd

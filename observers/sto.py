@@ -170,7 +170,7 @@ class StoChannelParams:
         if m == 1:
             return 0, 0.0
         z = ((v if self.rule_input == "rate" else x) - self.rule_center) / self.rule_span
-        z = 1.0 if z > 1.0 else -1.0 if z < -1.0 else z
+        z = 1.0 if z >= 1.0 else z if z > -1.0 else -1.0  # NaN (a diverged estimate) -> -1, never raises
         u = (z + 1.0) * 0.5 * (m - 1)
         i = int(u)
         if i >= m - 1:
