@@ -12,8 +12,8 @@ What it measures, each in a child process (``python -m hil ...``, the installed 
   1-minute and on a long (default 60-minute, ``--long-minutes``) log, without recording
   (``--no-log``) and recording the replay's own log (``--log``), so that memory staying flat
   from the short to the long log can be seen.  The long log is recorded here, under the work
-  directory (``/tmp/bench_logs_*`` unless ``--work-dir``), and deleted at the end unless
-  ``--keep``: it is never committed;
+  directory (``/tmp/bench_logs_*`` unless ``--work-dir``), and deleted at the end (unless
+  ``--keep`` or ``--work-dir``): it is never committed;
 * **loop lateness** on the wall clock, ``hil sim --headless --realtime --duration 60`` with
   ``--log X`` and with ``--no-log``: the summary's ``loop.lateness_us_median/p99/max``.
 

@@ -750,7 +750,7 @@ def _import_can(p: Path, pipe: _Pipeline, grid: _Grid) -> dict[str, Any]:
     assert enc is not None
     last = pipe.last_encoder
     return {
-        "format": p.suffix.lower().lstrip(".") or "can",
+        "format": {".log": "candump", "": "can"}.get(p.suffix.lower(), p.suffix.lower().lstrip(".")),
         "input": {"frames": frames},
         "sources": {"encoders": {
             "driver": "drivers.actuator_bus.EncoderDriver",
