@@ -75,7 +75,7 @@ from hil.log_stream import (
     scan_extent,
     stream,
 )
-from supervisor.initial_heading import HeadingFitGate, fit_heading
+from supervisor.initial_heading import HeadingFit, HeadingFitGate, fit_heading
 from supervisor.mission import LocalPath, Mission, MissionError, parse_plan
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
@@ -349,6 +349,18 @@ class _Collector:
         if control is not None:
             self._add_control(t, control, truth, estimates.get(self._feed))
 
+    def finish(self) -> None:
+        """A log with transitions but no /control (no per-tick state): the states from the transitions."""
+        kept = self.transitions.kept
+        if self.state_segments or not kept or self.first_t is None:
+            return
+        self.state_segments = [(self.first_t, str(kept[0].get("from")))]
+        self.state_segments += [(float(e.get("t", 0.0)), str(e.get("to"))) for e in kept]
+        end = self.last_t + self.last_period
+        for (t0, st), nxt in zip(self.state_segments, self.state_segments[1:] + [(end, "")]):
+            self.state_time[st] = self.state_time.get(st, 0.0) + max(0.0, nxt[0] - t0)
+        self.state = self.state_segments[-1][1]
+
     def _add_truth(self, t: float, truth: dict[str, Any]) -> tuple[float, float]:
         x, y = self.local(float(truth["x"]), float(truth["y"]))
         psi = float(truth["psi"])
@@ -547,6 +559,7 @@ def collect(log: Path | str, *, max_points: int = DEFAULT_MAX_POINTS, extent: Lo
     col = _Collector(max_points)
     for tick, group in _ticks(stream(log, label="report", progress_stream=progress_stream, extent=extent), col):
         col.add_tick(tick, group)
+    col.finish()
     return col
 
 
@@ -645,7 +658,7 @@ def build_summary(col: _Collector, extent: LogExtent) -> dict[str, Any]:
     }
 
 
-def _refit(col: _Collector) -> Any:
+def _refit(col: _Collector) -> HeadingFit | None:
     """The leg's fit redone on the reconstructed fixes (None without a leg)."""
     if col.leg is None or not col.leg.rows:
         return None

@@ -19,7 +19,7 @@ from hil import export, report
 from hil.config_schema import DEFAULT_MISSION, load_config
 from hil.export import csv_name, flatten
 from hil.field_log import LogWriter, read_log
-from hil.log_stream import Envelope, Stride, scan_extent
+from hil.log_stream import Envelope, Stride, scan_extent, stream
 from hil.simulate import run_headless
 from supervisor.mission import load_plan
 
@@ -245,10 +245,12 @@ def test_export_pads_rows_when_a_field_first_appears_later(tmp_path: Path) -> No
 
 
 # ------------------------------------------------------------------------------------------ other logs
-def _without(src: Path, dst: Path, drop: tuple[str, ...]) -> Path:
-    """A copy of the log without the topics that start with one of ``drop``."""
+def _without(src: Path, dst: Path, drop: tuple[str, ...], until_s: float = SIM_S) -> Path:
+    """A copy of the log's first ``until_s`` seconds without the topics that start with one of ``drop``."""
     w = LogWriter(dst)
     for m in read_log(src):
+        if m.log_time_ns > until_s * 1e9:
+            break
         if not m.topic.startswith(drop):
             w.put(m.topic, m.log_time_ns * 1e-9, m.payload)
     w.close()
@@ -257,7 +259,7 @@ def _without(src: Path, dst: Path, drop: tuple[str, ...]) -> Path:
 
 def test_report_without_truth_uses_the_measurements(recorded, tmp_path: Path) -> None:
     """A field log (no simulator): tracking from the controllers' view, errors against the measurements."""
-    field = _without(recorded[0], tmp_path / "field.mcap", ("/truth",))
+    field = _without(recorded[0], tmp_path / "field.mcap", ("/truth",), until_s=25.0)  # leg 7-17 s, waypoint 0 by 25 s
     out = tmp_path / "report"
     s = report.make_report(field, out, max_points=300, dpi=60)
     assert s["has_truth"] is False
@@ -271,7 +273,7 @@ def test_report_without_truth_uses_the_measurements(recorded, tmp_path: Path) ->
 
 def test_report_of_observers_only_skips_the_controller_figures_and_says_why(recorded, tmp_path: Path) -> None:
     """As an import replays a capture: ticks, fixes and estimates, no controllers, chart or truth."""
-    log = _without(recorded[0], tmp_path / "import.mcap", ("/truth", "/control", "/events"))
+    log = _without(recorded[0], tmp_path / "import.mcap", ("/truth", "/control", "/events"), until_s=12.0)
     s = report.make_report(log, tmp_path / "report", max_points=200, dpi=50)
     drawn = {f["file"] for f in s["figures"]}
     skipped = {f["file"]: f["reason"] for f in s["figures_skipped"]}
@@ -282,6 +284,17 @@ def test_report_of_observers_only_skips_the_controller_figures_and_says_why(reco
     page = (tmp_path / "report" / "index.html").read_text()
     assert all(f in page for f in skipped)
     assert s["states"]["final"] is None and s["observers"]["smo"]["vs_measurements"]["position_samples"] > 0
+
+
+def test_chart_states_come_from_the_transitions_when_the_log_has_no_control(recorded, reported,
+                                                                             tmp_path: Path) -> None:
+    log = _without(recorded[0], tmp_path / "events_only.mcap", ("/truth", "/control"))
+    col = report.collect(log, max_points=100)
+    s = report.build_summary(col, scan_extent(log))
+    full = json.loads((reported[0] / "summary.json").read_text())["states"]
+    assert s["states"]["final"] == full["final"]
+    assert s["states"]["time_in_state_s"] == pytest.approx(full["time_in_state_s"])
+    assert [st for _, st in col.state_segments] == ["Idle", "Armed", "InitialHeading", "Tracking"]
 
 
 def test_a_log_cut_short_by_a_crash_still_reports_and_exports(recorded, tmp_path: Path) -> None:
@@ -335,10 +348,11 @@ class _Tty(io.StringIO):
         return True
 
 
-def test_progress_bar_on_a_terminal_only(recorded, tmp_path: Path) -> None:
+def test_progress_bar_on_a_terminal_only(recorded) -> None:
     tty, pipe = _Tty(), io.StringIO()
-    export.export_csv(recorded[0], tmp_path / "a", progress_stream=tty)
-    export.export_csv(recorded[0], tmp_path / "b", progress_stream=pipe)
+    n_tty = sum(1 for _ in stream(recorded[0], {"/tick"}, label="x", progress_stream=tty))
+    n_pipe = sum(1 for _ in stream(recorded[0], {"/tick"}, label="x", progress_stream=pipe))
+    assert n_tty == n_pipe == int(SIM_S * 100)
     assert "100.0%" in tty.getvalue() and "\r" in tty.getvalue() and tty.getvalue().endswith("\n")
     assert pipe.getvalue() == ""
 
