@@ -65,6 +65,12 @@ def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     rp.add_argument("--speed", type=float, default=None, metavar="X", help="pace the replay at X times real time")
     rp.add_argument("--config", type=Path, default=None,
                     help="replace the recorded config (other gains: what they would have done on the same data)")
+    rp.add_argument("--kind", choices=("nmea", "can", "dataflash", "tlog"), default=None,
+                    help="a recording from another tool: its format (default: from its extension and content)")
+    rp.add_argument("--nmea-pacing", choices=("auto", "prefix", "receiver", "rate"), default="auto",
+                    help="NMEA capture: pace by the logger's prefix, the receiver's UTC, or --nmea-rate")
+    rp.add_argument("--nmea-rate", type=float, default=None, metavar="HZ",
+                    help="NMEA capture without times: one epoch every 1/HZ s (default sim.gps.rate_hz)")
     _log_arguments(rp)
     # Commands whose modules are heavy (matplotlib, scipy) get their arguments only when invoked,
     # so `hil sim` and `hil --help` do not pay for importing them.
@@ -93,14 +99,15 @@ def _log_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-log", action="store_true", help="do not record a field log")
 
 
-def _open_log(args: argparse.Namespace):
+def _open_log(args: argparse.Namespace, real_time: bool = False):
     """The run's field log, or None with --no-log.  A log that cannot be created is reported on
-    stderr and in the summary; the run goes on without it."""
+    stderr and in the summary; the run goes on without it.  Only a run that keeps real time gets
+    a queue that never waits (``hil.field_log.LogWriter``'s backpressure)."""
     from hil.field_log import LogWriter, default_log_path
 
     if args.no_log:
         return None
-    log = LogWriter(args.log or default_log_path())
+    log = LogWriter(args.log or default_log_path(), backpressure=not real_time)
     if log.error is not None:
         print(f"hil: {log.error}; the run goes on WITHOUT a field log", file=sys.stderr)
     return log
@@ -130,7 +137,7 @@ def _run_sim(args: argparse.Namespace) -> int:
         )
         print(json.dumps(served))
         return EXIT_OK
-    log = _open_log(args)
+    log = _open_log(args, real_time=args.realtime or args.wire)
     harness = None
     if args.wire:
         from hil import wire
@@ -160,7 +167,11 @@ def _run_replay(args: argparse.Namespace) -> int:
     if not args.log_file.is_file():
         print(f"hil: {args.log_file}: no such log", file=sys.stderr)
         return EXIT_BAD_INPUT
-    log = _open_log(args)
+    from hil.imports import is_import
+
+    if is_import(args.log_file):
+        return _run_import(args, cfg)
+    log = _open_log(args, real_time=args.speed is not None)
     try:
         summary = replay_log(args.log_file, config=cfg, speed=args.speed, out_log=log)
     except (LogReadError, ReplayError) as exc:
@@ -182,6 +193,31 @@ def _run_replay(args: argparse.Namespace) -> int:
               + f"; transition mismatches {div['transition_mismatches']}")
     if cfg is None and not div["exact"]:
         return EXIT_INCOMPLETE  # the recorded config did not reproduce the run: a defect to look at
+    return EXIT_OK
+
+
+def _run_import(args: argparse.Namespace, cfg) -> int:
+    """``hil replay`` of a recording from another tool (NMEA, CAN log, DataFlash, tlog): drivers and observers."""
+    from hil.imports import FieldImportError, detect_kind, format_summary, replay_import
+
+    try:
+        kind = args.kind or detect_kind(args.log_file)  # bad input: one line, before a log is created
+    except FieldImportError as exc:
+        print(f"hil: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    log = _open_log(args, real_time=args.speed is not None)
+    try:
+        summary = replay_import(args.log_file, config=cfg, out_log=log, kind=kind, speed=args.speed,
+                                nmea_pacing=args.nmea_pacing, nmea_rate_hz=args.nmea_rate)
+    except FieldImportError as exc:
+        print(f"hil: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    finally:
+        log_status = log.close() if log is not None else None
+    summary["log_path"] = log_status.path if log_status is not None else None
+    if not _write_summary(args.summary_json, summary):
+        return EXIT_BAD_INPUT
+    print(format_summary(summary))
     return EXIT_OK
 
 

@@ -21,8 +21,9 @@ Topics (``TOPICS`` holds their schemas):
   ``/config`` (the full config, every field), ``/mission`` (the .plan text);
 * the simulator's truth, when there is one: ``/truth``.
 
-Writing never blocks the loop: ``LogWriter.put`` appends to an unbounded
-queue; a thread encodes, writes, and closes a chunk (``Writer.flush``) every
+Writing never blocks a real-time loop: ``LogWriter.put`` appends to an unbounded
+queue (with ``backpressure``, for lockstep runs and headless replays that have no
+real time to keep, a bounded one that waits for the writer); a thread encodes, writes, and closes a chunk (``Writer.flush``) every
 ``flush_interval_s`` (0.5 s), so a run killed with SIGKILL leaves a file
 readable up to about half a second before the kill.  If the file cannot be
 written (disk full, folder gone), the writer stops writing (what is already
@@ -128,13 +129,17 @@ class LogStatus:
 class LogWriter:
     """An MCAP field log written by a background thread; ``put`` never blocks."""
 
-    def __init__(self, path: Path, *, flush_interval_s: float = 0.5) -> None:
+    def __init__(self, path: Path, *, flush_interval_s: float = 0.5, backpressure: bool = False,
+                 max_queued: int = 50_000) -> None:
+        """``backpressure``: a lockstep run or a headless replay (no real time to keep) waits for the
+        writer when ``max_queued`` messages are queued, so memory stays bounded however fast it runs;
+        a real-time run never waits (its queue is unbounded: a stalled disk costs memory, not ticks)."""
         self.path = Path(path)
         self.flush_interval_s = flush_interval_s
         self.error: str | None = None
         self.messages_written = 0
         self.messages_lost = 0
-        self._queue: queue.SimpleQueue[object] = queue.SimpleQueue()
+        self._queue: queue.Queue[object] = queue.Queue(maxsize=max_queued if backpressure else 0)
         self._file = None
         self._writer: Writer | None = None
         self._channels: dict[str, int] = {}

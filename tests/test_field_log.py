@@ -138,6 +138,11 @@ def test_a_missing_or_foreign_file_is_a_clear_error(tmp_path: Path) -> None:
     foreign.write_bytes(b"$GPGGA,not an mcap file\r\n")
     with pytest.raises(LogReadError, match="not an MCAP log"):
         list(read_log(foreign))
-    proc = subprocess.run([sys.executable, "-m", "hil", "replay", str(foreign), "--headless", "--no-log"],
+    # hil replay takes other tools' recordings too (hil.imports): an NMEA capture is one of them,
+    # a file of no known kind is a clear one-line error.
+    binary = tmp_path / "picture.mcap"
+    binary.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(range(256)) * 4)
+    proc = subprocess.run([sys.executable, "-m", "hil", "replay", str(binary), "--headless", "--no-log"],
                           cwd=REPO, capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2 and "not an MCAP log" in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.returncode == 2 and str(binary) in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
