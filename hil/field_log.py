@@ -11,12 +11,14 @@ Topics (``TOPICS`` holds their schemas):
 * raw traffic, recorded by the transport taps of ``drivers.log_transports`` at
   the tick that read it: ``/raw/gps`` and ``/raw/gyro`` (bytes, base64),
   ``/raw/can`` (each frame received or sent: id, flags, data hex, direction);
-* the loop: ``/tick`` (t, period, cost of the previous tick);
+* the loop: ``/tick`` (t, period);
+* decoded measurements: ``/gps/fix``, ``/gps/velocity`` (the receiver's Doppler speed
+  and course), ``/gps/heading`` (HDT), ``/gyro`` (the tick's last yaw rate, the bias);
 * derived: ``/estimates/<observer>``, ``/control`` (chart state, guidance,
   controller outputs, command volts, actuator angles), ``/health`` (1 Hz);
 * events: ``/events/transition``, ``/events/failsafe``, ``/events/operator``
   (the operator's actions, as the core consumed them), ``/events/fault``,
-  ``/events/log`` (the recorder's own trouble);
+  ``/events/heading_fit``, ``/events/log`` (the recorder's own trouble);
 * the run: ``/run`` (what was run: command, seed, sea state, start UTC),
   ``/config`` (the full config, every field), ``/mission`` (the .plan text);
 * the simulator's truth, when there is one: ``/truth``.
@@ -78,9 +80,24 @@ TOPICS: dict[str, dict[str, Any]] = {
         "t": _NUM, "direction": {"enum": ["rx", "tx"]}, "id": _NUM, "extended": {"type": "boolean"},
         "remote": {"type": "boolean"}, "error": {"type": "boolean"}, "dlc": _NUM, "data": _STR, "timestamp": _NUM,
     }),
-    "/tick": _obj({"t": _NUM, "period": _NUM, "k": _NUM}),
+    "/tick": _obj({"t": _NUM, "period": _NUM}),
+    "/gps/fix": _obj({"t": _NUM, "x": _NUM, "y": _NUM, "lat": _NUM, "lon": _NUM, "quality": _NUM,
+                      "satellites": _NUM_OR_NULL, "hdop": _NUM_OR_NULL}),
+    "/gps/velocity": _obj({"t": _NUM, "speed_mps": _NUM, "course_compass_deg": _NUM_OR_NULL}),
+    "/gps/heading": _obj({"t": _NUM, "heading_compass_deg": _NUM}),
+    "/gyro": _obj({"t": _NUM, "yaw_rate": _NUM, "bias": _NUM, "samples": _NUM}),
     "/estimates": _obj({"t": _NUM, "positions": _VEC3, "rates": _VEC3}),
-    "/control": _obj({"t": _NUM, "state": _STR, "throttle_volts": _NUM, "steering_volts": _NUM}),
+    "/control": _obj({
+        "t": _NUM, "state": _STR, "throttle_volts": _NUM, "steering_volts": _NUM,
+        "throttle_deg": _NUM_OR_NULL, "steering_deg": _NUM_OR_NULL, "throttle_setpoint_deg": _NUM_OR_NULL,
+        "steering_setpoint_deg": _NUM_OR_NULL, "psi_d": _NUM_OR_NULL, "speed": _NUM_OR_NULL,
+        "speed_d": _NUM_OR_NULL, "los_psi_d": _NUM_OR_NULL, "cross_track_m": _NUM_OR_NULL,
+        "along_track_m": _NUM_OR_NULL, "segment": _NUM_OR_NULL, "guidance_complete": {"type": ["boolean", "null"]},
+        "psi_rel": _NUM, "psi_known": {"type": "boolean"},
+    }),
+    "/events/heading_fit": _obj({"t": _NUM, "heading": _NUM, "n": _NUM, "distance_m": _NUM,
+                                 "residual_rms_m": _NUM, "failed_checks": {"type": "array", "items": _STR},
+                                 "psi_offset": _NUM_OR_NULL}),
     "/health": _obj({"t": _NUM}),
     "/truth": _obj({"t": _NUM, "x": _NUM, "y": _NUM, "psi": _NUM, "vx": _NUM, "vy": _NUM, "r": _NUM}),
     "/events/transition": _obj({"t": _NUM, "from": _STR, "to": _STR, "cause": _STR}),

@@ -153,11 +153,15 @@ class Core:
                 self._xy, self._xy_t = (s.x, s.y), t
                 new_fixes.append(Fix(t, s.x, s.y))
             elif isinstance(s, GpsHeading):
+                if log is not None:
+                    log.put("/gps/heading", t, {"t": t, "heading_compass_deg": s.heading_compass_deg})
                 if in_armed and not self.bias.ready:
                     self.heading.add_rest_hdt(s)
                 self.heading.add_hdt(s, min(0.5, t - self._hdt_t))
                 self._hdt_t = t
             elif isinstance(s, GpsVelocity):
+                if log is not None:
+                    log.put("/gps/velocity", t, {"t": t, "speed_mps": s.speed_mps, "course_compass_deg": s.course_compass_deg})
                 self.heading.add_cog(s, min(0.5, t - self._cog_t))
                 self._cog_t = t
         for g in self._gyro_samples:
@@ -165,6 +169,10 @@ class Core:
                 self.bias.add(g)  # type: ignore[arg-type]
                 self.heading.add_rest_gyro(g)  # type: ignore[arg-type]
             self.heading.add(g)  # type: ignore[arg-type]
+        if log is not None and self._gyro_samples:
+            last = self._gyro_samples[-1]
+            log.put("/gyro", t, {"t": t, "yaw_rate": last.yaw_rate, "bias": self.heading.bias,  # type: ignore[attr-defined]
+                                 "samples": len(self._gyro_samples)})
         for e in self._encoder_samples:
             st.throttle_deg = e.throttle_deg  # type: ignore[attr-defined]
             st.steering_deg = e.steering_deg  # type: ignore[attr-defined]
@@ -250,6 +258,7 @@ class Core:
                 "psi_d": out.psi_d, "speed": out.speed, "speed_d": out.speed_d,
                 "los_psi_d": g.psi_d if g else None, "cross_track_m": g.cross_track_m if g else None,
                 "along_track_m": g.along_track_m if g else None, "segment": g.segment if g else None,
+                "guidance_complete": g.complete if g else None,
                 "psi_rel": self.heading.psi_rel, "psi_known": self.heading.known,
             })
             if out.transition is not None:
