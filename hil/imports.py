@@ -119,10 +119,7 @@ from drivers.signals import GpsFix, GpsHeading, GpsVelocity, GyroSample, compass
 from hil.check_nmea import Capture, InputError, read_capture
 from hil.config_schema import REPO_ROOT, Config, load_config
 from hil.field_log import encode_bytes
-from hil.runtime import FieldLogLike, build_smo
-from observers.common import Measurement, ObserverEstimate
-from observers.heading_reference import HeadingReference
-from observers.smo import SlidingModeObserver
+from hil.estimation import Estimation, FieldLogLike
 
 Kind = Literal["nmea", "can", "dataflash", "tlog"]
 KINDS: Final[tuple[str, ...]] = ("nmea", "can", "dataflash", "tlog")
@@ -284,11 +281,10 @@ class _Pipeline:
         self.gyro: Any = None  # GyroDriver or _SampleQueue
         self.encoders: EncoderDriver | None = None
         self.bus: ReplayCanBus | None = None  # its clock follows the ticks
-        self.heading = HeadingReference(cfg.observers.heading, nominal_period_s=1.0 / cfg.sim.gyro.rate_hz)
-        self.observers: dict[str, SlidingModeObserver] = {"smo": build_smo(cfg)}
-        if cfg.observers.table_4_3_alongside:
-            self.observers["smo_table_4_3"] = build_smo(cfg, table_4_3=True)
-        self.estimates: dict[str, ObserverEstimate] = {}
+        self.estimation = Estimation(cfg, log)  # the core's measurement processing, shared
+        self.heading = self.estimation.heading
+        self.observers = self.estimation.observers
+        self.estimates = self.estimation.estimates
         self.innovation = {name: _Innovation() for name in self.observers}
         self.residual: dict[str, float] = {}  # |estimate - fix| at the tick of the last fix
         self.doppler = {name: _Innovation() for name in self.observers}  # |speed - the receiver's own speed|
@@ -301,11 +297,7 @@ class _Pipeline:
         self.first_fix: GpsFix | None = None
         self.last_encoder: Any = None
         self.initial_source: str | None = None
-        self._xy = (0.0, 0.0)
-        self._xy_t = _NEG_INF
-        self._started = False
-        self._hdt_t = 0.0
-        self._cog_t = 0.0
+        self._hdt_seen_t = _NEG_INF
         self._next_health_t = 0.0
 
     # -------------------------------------------------------------- ports (as hil.runtime.build_core)
@@ -370,65 +362,47 @@ class _Pipeline:
         gyro_samples = self.gyro.read(t) if self.gyro is not None else []
         encoder_samples = self.encoders.read(t) if self.encoders is not None else []
         heading = self.heading
-        new_fix: GpsFix | None = None
+        # The constant of integration of psi, before the samples are used: the first HDT, else the
+        # first course over ground from a boat that moves (without a fresh HDT).
         doppler: float | None = None
         for s in gps_samples:
             if isinstance(s, GpsFix):
                 self.counts["fixes"] += 1
-                new_fix = s
                 if self.first_fix is None:
                     self.first_fix = s
-                if log is not None:
-                    log.put("/gps/fix", t, {
-                        "t": t, "x": s.x, "y": s.y, "lat": s.latitude_deg, "lon": s.longitude_deg,
-                        "quality": s.fix_quality, "satellites": s.satellites, "hdop": s.hdop,
-                    })
-                self._xy, self._xy_t = (s.x, s.y), t
             elif isinstance(s, GpsHeading):
                 self.counts["headings"] += 1
                 self._initial_heading(compass_deg_to_psi(s.heading_compass_deg), "hdt")
-                heading.add_hdt(s, min(0.5, t - self._hdt_t))
-                self._hdt_t = t
+                self._hdt_seen_t = t
             elif isinstance(s, GpsVelocity):
                 self.counts["velocities"] += 1
                 doppler = s.speed_mps
                 if (s.course_compass_deg is not None and s.speed_mps >= heading.p.cog_min_speed_mps
-                        and t - self._hdt_t > heading.p.hdt_stale_s):
+                        and t - self._hdt_seen_t > heading.p.hdt_stale_s):
                     self._initial_heading(compass_deg_to_psi(s.course_compass_deg), "cog")
-                heading.add_cog(s, min(0.5, t - self._cog_t))
-                self._cog_t = t
-        for g in gyro_samples:
-            self.counts["gyro_samples"] += 1
-            if not heading.integrating:
-                heading.start(0.0)
-            heading.add(g)
+        fixes = self.estimation.take_gps(t, gps_samples)
+        new_fix = fixes[-1] if fixes else None
+        self.counts["gyro_samples"] += len(gyro_samples)
+        if gyro_samples and not heading.integrating:
+            heading.start(0.0)
+        self.estimation.take_gyro(t, gyro_samples)
         if encoder_samples:
             self.counts["encoder_samples"] += len(encoder_samples)
             self.last_encoder = encoder_samples[-1]
         if new_fix is not None:
             self.last_fix = new_fix
-        if not self._started and self.last_fix is not None:
-            for obs in self.observers.values():
-                obs.reset((self._xy[0], self._xy[1], heading.psi))
-            self._started = True
-        if self._started:
-            psi_t = heading.last_t if heading.integrating else _NEG_INF
-            meas = Measurement((self._xy[0], self._xy[1], heading.psi), (self._xy_t, self._xy_t, psi_t))
-            for name, obs in self.observers.items():
-                prev = self.estimates.get(name)
-                if new_fix is not None and prev is not None:
-                    px = prev.positions[0] + prev.rates[0] * period
-                    py = prev.positions[1] + prev.rates[1] * period
-                    self.innovation[name].add(math.hypot(new_fix.x - px, new_fix.y - py))
-                est = obs.step(t, period, meas)
-                self.estimates[name] = est
-                if new_fix is not None:
-                    self.residual[name] = math.hypot(est.positions[0] - new_fix.x, est.positions[1] - new_fix.y)
-                if doppler is not None:
-                    self.doppler[name].add(abs(math.hypot(est.rates[0], est.rates[1]) - doppler))
-                if log is not None:
-                    log.put(f"/estimates/{name}", t,
-                            {"t": t, "positions": list(est.positions), "rates": list(est.rates)})
+        previous = dict(self.estimates)
+        self.estimation.step_observers(t, period)
+        for name, est in self.estimates.items():
+            prev = previous.get(name)
+            if new_fix is not None and prev is not None:
+                px = prev.positions[0] + prev.rates[0] * period
+                py = prev.positions[1] + prev.rates[1] * period
+                self.innovation[name].add(math.hypot(new_fix.x - px, new_fix.y - py))
+            if new_fix is not None:
+                self.residual[name] = math.hypot(est.positions[0] - new_fix.x, est.positions[1] - new_fix.y)
+            if doppler is not None:
+                self.doppler[name].add(abs(math.hypot(est.rates[0], est.rates[1]) - doppler))
         if log is not None and t >= self._next_health_t:
             self._next_health_t = t + 1.0
             log.put("/health", t, {"t": t, **self.health(t)})
@@ -440,12 +414,8 @@ class _Pipeline:
         h = self.heading
         if h.offset is not None:
             return
-        offset = psi_ref - h.psi_rel
-        h.set_initial_heading(offset)
+        self.estimation.set_initial_heading(psi_ref - h.psi_rel)
         self.initial_source = source
-        if self._started:
-            for obs in self.observers.values():
-                obs.shift_position(2, offset)
 
     def health(self, t: float) -> dict[str, Any]:
         return {name: port.health.snapshot(t) for name, port in

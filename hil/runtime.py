@@ -15,7 +15,6 @@ from __future__ import annotations
 import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
 
 import can
 
@@ -24,47 +23,22 @@ from drivers.can_codec import ActuatorBusCodec, EncoderAngleTracker
 from drivers.geo import UtmProjection
 from drivers.gps import GpsDriver
 from drivers.gyro import GyroBiasEstimator, GyroCodec, GyroDriver, LineGyroCodec, MavlinkGyroCodec
-from drivers.signals import GpsFix, GpsHeading, GpsVelocity, ServoCommand
+from drivers.signals import GpsFix, ServoCommand
 from drivers.log_transports import TapByteSource, TapCanBus, frame_to_dict
 from drivers.transports import ByteSource, MemoryByteLink, open_can_bus
-from hil.config_schema import REPO_ROOT, Config, table_4_3_channel
+from hil.config_schema import REPO_ROOT, Config
+from hil.estimation import Estimation, FieldLogLike, build_smo  # noqa: F401 - build_smo re-exported
 from hil.field_log import encode_bytes
 from hil.sim.randomness import RandomSource
 from hil.sim.devices import ByteSink
 from hil.sim.world import SimWorld, start_pose
-from observers.common import Measurement, ObserverEstimate
+from observers.common import ObserverEstimate
 from observers.heading_reference import HeadingReference
-from observers.nominal_models import NOMINAL_MODELS
-from observers.smo import SlidingModeObserver, SmoParams
+from observers.smo import SlidingModeObserver
 from supervisor.controllers import RateEstimator
 from supervisor.mission import LocalPath, Mission
 from supervisor.supervisor import Fix, Supervisor, SupervisorInputs, SupervisorOutput
 
-NEG_INF = float("-inf")
-
-
-class FieldLogLike(Protocol):
-    """What the core records into (``hil.field_log.LogWriter``): ``put`` never blocks."""
-
-    error: str | None
-
-    def put(self, topic: str, t: float, payload: dict[str, Any]) -> None: ...
-
-
-def build_smo(cfg: Config, table_4_3: bool = False) -> SlidingModeObserver:
-    """The configured SMO, or (``table_4_3``) the same with Table 4-3's gains and fhat = 0."""
-    c = cfg.observers.smo
-    xy, psi = (table_4_3_channel(), table_4_3_channel()) if table_4_3 else (c.xy, c.psi)
-    return SlidingModeObserver(
-        SmoParams(
-            channels=(xy, xy, psi),
-            angle_channels=(False, False, True),
-            measurement_policy=c.measurement_policy,
-            substeps=c.substeps,
-            max_update_gap_s=c.max_update_gap_s,
-            nominal_model=None if table_4_3 else NOMINAL_MODELS[c.nominal_model],
-        )
-    )
 
 
 @dataclass
@@ -94,16 +68,13 @@ class Core:
     ) -> None:
         self.cfg = cfg
         self.gps, self.gyro, self.encoders, self.servo = gps, gyro, encoders, servo
-        self.observers: dict[str, SlidingModeObserver] = {"smo": build_smo(cfg)}
-        if cfg.observers.table_4_3_alongside:
-            self.observers["smo_table_4_3"] = build_smo(cfg, table_4_3=True)
+        self.estimation = Estimation(cfg)
         self.feed = cfg.observers.feed_controllers
         self.supervisor = Supervisor(cfg.supervisor, path)
-        self.heading = HeadingReference(cfg.observers.heading, nominal_period_s=1.0 / cfg.sim.gyro.rate_hz)
         self.bias = GyroBiasEstimator(cfg.drivers.gyro_bias_window_s)
         self.throttle_rate = RateEstimator()
         self.steering_rate = RateEstimator()
-        self.state = CoreState()
+        self.state = CoreState(estimates=self.estimation.estimates)
         self.rest_bias_source: str | None = None  # how the bias the integration starts with was measured
         self.rest_bias: float | None = None
         self.transitions: list[dict[str, object]] = []
@@ -112,18 +83,30 @@ class Core:
         self.log_events: list[dict[str, object]] = []  # the field log's trouble (disk full...), once
         self._pending_events: list[str] = []  # the operator's (recorded as such, replayed)
         self._internal_events: list[str] = []  # the core's own (a fault): not replayed, they recur
-        self.log: FieldLogLike | None = None
+        self._log: FieldLogLike | None = None
         self._now = 0.0  # the tick being run (for the transport taps)
         self._log_error_reported = False
         self._next_health_t = 0.0
         self._gps_samples: list[object] = []
         self._gyro_samples: list[object] = []
         self._encoder_samples: list[object] = []
-        self._xy = (0.0, 0.0)
-        self._xy_t = NEG_INF
-        self._observers_started = False
-        self._hdt_t = 0.0
-        self._cog_t = 0.0
+
+    @property
+    def heading(self) -> HeadingReference:
+        return self.estimation.heading
+
+    @property
+    def observers(self) -> dict[str, SlidingModeObserver]:
+        return self.estimation.observers
+
+    @property
+    def log(self) -> FieldLogLike | None:
+        return self._log
+
+    @log.setter
+    def log(self, log: FieldLogLike | None) -> None:
+        self._log = log
+        self.estimation.log = log
 
     def post_event(self, name: str) -> None:
         """An operator action (arm, start, estop, reset, disarm); consumed at the next tick's update."""
@@ -143,53 +126,26 @@ class Core:
         st.t = t
         new_fixes: list[Fix] = []
         in_armed = self.supervisor.chart.active == "Armed"
-        log = self.log
-        for s in self._gps_samples:
-            if isinstance(s, GpsFix):
-                st.last_fix = s
-                if log is not None:
-                    log.put("/gps/fix", t, {"t": t, "x": s.x, "y": s.y, "lat": s.latitude_deg, "lon": s.longitude_deg,
-                                            "quality": s.fix_quality, "satellites": s.satellites, "hdop": s.hdop})
-                self._xy, self._xy_t = (s.x, s.y), t
-                new_fixes.append(Fix(t, s.x, s.y))
-            elif isinstance(s, GpsHeading):
-                if log is not None:
-                    log.put("/gps/heading", t, {"t": t, "heading_compass_deg": s.heading_compass_deg})
-                if in_armed and not self.bias.ready:
-                    self.heading.add_rest_hdt(s)
-                self.heading.add_hdt(s, min(0.5, t - self._hdt_t))
-                self._hdt_t = t
-            elif isinstance(s, GpsVelocity):
-                if log is not None:
-                    log.put("/gps/velocity", t, {"t": t, "speed_mps": s.speed_mps, "course_compass_deg": s.course_compass_deg})
-                self.heading.add_cog(s, min(0.5, t - self._cog_t))
-                self._cog_t = t
-        for g in self._gyro_samples:
-            if in_armed and not self.bias.ready:
+        at_rest = in_armed and not self.bias.ready  # the bias window (Armed, until the bias is measured)
+        for fix in self.estimation.take_gps(t, self._gps_samples, at_rest=at_rest):  # type: ignore[arg-type]
+            st.last_fix = fix
+            new_fixes.append(Fix(t, fix.x, fix.y))
+        rest_samples = 0
+        if in_armed:
+            for g in self._gyro_samples:
+                if self.bias.ready:
+                    break
                 self.bias.add(g)  # type: ignore[arg-type]
-                self.heading.add_rest_gyro(g)  # type: ignore[arg-type]
-            self.heading.add(g)  # type: ignore[arg-type]
-        if log is not None and self._gyro_samples:
-            last = self._gyro_samples[-1]
-            log.put("/gyro", t, {"t": t, "yaw_rate": last.yaw_rate, "bias": self.heading.bias,  # type: ignore[attr-defined]
-                                 "samples": len(self._gyro_samples)})
+                rest_samples += 1
+        self.estimation.take_gyro(t, self._gyro_samples, at_rest=rest_samples)  # type: ignore[arg-type]
         for e in self._encoder_samples:
             st.throttle_deg = e.throttle_deg  # type: ignore[attr-defined]
             st.steering_deg = e.steering_deg  # type: ignore[attr-defined]
             self.throttle_rate.update(e.t, e.throttle_deg)  # type: ignore[attr-defined]
             self.steering_rate.update(e.t, e.steering_deg)  # type: ignore[attr-defined]
 
-        # Observers: both always run on the same measurements (X, Y from GPS, psi from the gyro).
-        if not self._observers_started and st.last_fix is not None:
-            for obs in self.observers.values():
-                obs.reset((self._xy[0], self._xy[1], self.heading.psi))
-            self._observers_started = True
-        psi_t = self.heading.last_t if self.heading.integrating else NEG_INF
-        meas = Measurement((self._xy[0], self._xy[1], self.heading.psi), (self._xy_t, self._xy_t, psi_t))
-        if self._observers_started:
-            for name, obs in self.observers.items():
-                st.estimates[name] = obs.step(t, period, meas)
-        est = st.estimates.get(self.feed)
+        # Observers: all run on the same measurements (X, Y from GPS, psi from the gyro).
+        est = self.estimation.step_observers(t, period).get(self.feed)
 
         operator_events = list(self._pending_events)
         events = frozenset(operator_events + self._internal_events)
@@ -232,9 +188,7 @@ class Core:
         for ev in out.failsafe_events:
             self.failsafe_events.append({"t": round(ev.t, 6), "condition": ev.condition, "action": ev.action})
         if out.initial_psi_offset is not None:
-            self.heading.set_initial_heading(out.initial_psi_offset)
-            for obs in self.observers.values():
-                obs.shift_position(2, out.initial_psi_offset)
+            self.estimation.set_initial_heading(out.initial_psi_offset)
 
         if self.log is not None:
             self._record(t, operator_events)
@@ -245,8 +199,6 @@ class Core:
         assert log is not None
         if operator_events:
             log.put("/events/operator", t, {"t": t, "events": operator_events})
-        for name, est in st.estimates.items():
-            log.put(f"/estimates/{name}", t, {"t": t, "positions": list(est.positions), "rates": list(est.rates)})
         out = st.output
         if out is not None:
             g = out.guidance
