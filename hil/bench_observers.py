@@ -28,20 +28,24 @@ Metrics: RMSE and peak error of X, Y (m), psi (deg), X', Y' (m/s), psi' (deg/s);
 summary); ``convergence_s``: a second copy of each estimator starts at t = 60 s (in
 Tracking, at cruise speed) from zero rates (positions at the measurement), and this is
 the time until its velocity stays within 0.1 m/s of the copy that has run since the
-start (both see the same measurements, so what is left is the transient from zero);
+start (both see the same measurements, so what is left is the transient from zero), as
+a 1 s running mean; none for an estimator whose velocity RMSE exceeds 0.5 m/s;
 ``smoothness``: RMS of the second difference of the X', Y' estimates from tick to tick
 (m/s); ``spike_response_mps`` (scenario ``spikes``): the peak difference of the velocity
 estimate between the recording and the same recording with the spike fixes replaced by
-the previous fix's error (``despiked``), i.e. what the spikes alone did; ``step_us``: the median cost of one ``step`` (timeit on 3000 recorded ticks, 7
-repeats), with the pure-Python observers and the numpy variants of this module
-(``numpy_smo``, ``numpy_sto``) side by side.
+the previous fix's error (``despiked``), i.e. what the spikes alone did; ``step_us``:
+the median cost of one ``step`` (timeit on the last 3000 recorded ticks, 9 passes that go
+round the estimators in turn, so a change of the machine's load hits them all alike),
+with the pure-Python observers and the numpy variants of this module (``numpy_smo``,
+``numpy_sto``) side by side.
 
 Link (``--plant link``): ``hil.sim.flexible_link``, scenarios ``free`` (Eq. 3-34,
 link fully protruded) and ``maneuver`` (Fig. 3-13 from Eq. 3-36), q_m from the strain
 gauges (Eq. 3-15) at 10 kHz, every estimator from zero (Eq. 3-35) with Tables 3-2 / 3-3
 (``configs/observers/link_tables_3_2_3_3.toml``) and fhat = 0; scored on q_1..q_4 and
 their rates from t = 0.1 s on; convergence: the time until the q_1' estimate of the run from zero stays
-within 5 % of the true q_1' RMS of a run started at the true q(0).
+within 5 % of the true q_1' RMS of a run started at the true q(0) (10 ms running mean); none if
+the q_1' RMSE exceeds half the true q_1' RMS.
 
 Estimators: ``sto`` (``observers.sto``, tuned boat preset, fhat = 0), ``smo`` (the
 configured SMO's gains with fhat = 0, as the dissertation), ``kf``, ``alpha_beta``,
@@ -98,7 +102,9 @@ CORE_ESTIMATORS = ("sto", "smo", "kf", "alpha_beta", "levant", "finite_differenc
 PRESETS = REPO_ROOT / "configs" / "observers"
 COLD_START_S = 60.0
 COLD_TOLERANCE = 0.1  # m/s: a cold-started copy has converged when it agrees with the running one this well
+COLD_ERROR_BOUND = 0.5  # m/s: an estimator with a larger velocity RMSE has no convergence time (it tracks nothing)
 LINK_COLD_TOLERANCE = 0.05  # of the RMS of the true q_1'
+LINK_COLD_ERROR_BOUND = 0.5  # of the RMS of the true q_1': a larger q_1' RMSE has no convergence time
 LINK_SCORE_FROM_S = 0.1  # the link's errors are scored from here on (both Table observers converge sooner)
 DROPOUT = (120.0, 5.0)  # start, length (s)
 NEG_INF = float("-inf")
@@ -307,7 +313,10 @@ def record_boat_run(scenario: str, seed: int, duration_s: float | None = None, b
         moving = state in ("InitialHeading", "Tracking", "Done")
         ticks.append(Tick(
             t, rec.dt if rec.meas is not None else 1.0 / cfg.loop.rate_hz, rec.meas, rec.reset_to, rec.shifts, list(velocities),
-            (tr.x, tr.y, tr.psi, tr.vx, tr.vy, tr.r), moving, moving and core.heading.known and state != "InitialHeading",
+            # psi is scored once the initial heading is known, from the tick after its shift_position (the
+            # estimate of the shift's own tick is the one before the constant of integration arrived)
+            (tr.x, tr.y, tr.psi, tr.vx, tr.vy, tr.r), moving,
+            moving and core.heading.known and state != "InitialHeading" and not rec.shifts,
             core.state.estimates.get("smo"),
         ))
         rec.meas, rec.reset_to, rec.shifts = None, None, []
@@ -496,7 +505,9 @@ def score_boat(ticks: list[Tick], trace: Trace, cold: Trace | None) -> dict[str,
     }
     if cold is not None and trace.diverged_at is None and cold.diverged_at is None:
         gap = np.hypot(cold.rates[:, 0] - trace.rates[:, 0], cold.rates[:, 1] - trace.rates[:, 1])
-        out["convergence_s"] = _round(convergence_time(t, gap, np.zeros_like(gap), COLD_START_S, COLD_TOLERANCE, 1.0), 2)
+        tracks = (out["velocity_rmse_mps"] or math.inf) < COLD_ERROR_BOUND  # else it converges to nothing
+        out["convergence_s"] = (
+            _round(convergence_time(t, gap, np.zeros_like(gap), COLD_START_S, COLD_TOLERANCE, 1.0), 2) if tracks else None)
     return out
 
 
@@ -546,9 +557,10 @@ def score_link(run: flexible_link.LinkRun, trace: Trace, warm: Trace | None = No
         out[f"q{i + 1}_rate_peak"] = _round(_peak(ev[:, i]), 5)
     out["rate_rmse"] = _round(_rms(np.sqrt(np.sum(ev * ev, axis=1))), 5)
     if warm is not None and trace.diverged_at is None and warm.diverged_at is None:
-        tol = LINK_COLD_TOLERANCE * float(np.sqrt(np.mean(run.q_dot[:, 0] ** 2)))
-        out["convergence_s"] = _round(
-            convergence_time(run.t, trace.rates[:, 0], warm.rates[:, 0], 0.0, tol, 0.01), 4)
+        rms1 = float(np.sqrt(np.mean(run.q_dot[:, 0] ** 2)))
+        tracks = (out["q1_rate_rmse"] or math.inf) < LINK_COLD_ERROR_BOUND * rms1
+        out["convergence_s"] = _round(convergence_time(
+            run.t, trace.rates[:, 0], warm.rates[:, 0], 0.0, LINK_COLD_TOLERANCE * rms1, 0.01), 4) if tracks else None
     else:
         out["convergence_s"] = None
     out["smoothness"] = _round(_rms(d2), 7)
@@ -656,35 +668,43 @@ class NumpySto(NumpySmo):
         return ObserverEstimate(t, tuple(self.x.tolist()), tuple(self.v.tolist()), tuple(s.tolist()))
 
 
-def step_cost_us(factory: Factory, steps: list[tuple[float, float, Measurement]], start: tuple[float, ...],
-                 repeat: int = 7) -> float | None:
-    """Median over ``repeat`` runs of the mean cost of one ``step`` over ``steps`` (microseconds);
-    None for an estimator that raises on them."""
-    est = factory()
+def step_costs_us(factories: dict[str, Factory], steps: list[tuple[float, float, Measurement]],
+                  start: tuple[float, ...], repeat: int = 9) -> dict[str, float | None]:
+    """Median over ``repeat`` timed passes (timeit, one pass = every step once) of the mean cost of one
+    ``step``, in microseconds; the passes go round the estimators in turn, so a change of the machine's
+    load hits them all alike.  None for an estimator that raises on the steps."""
+    instances = {name: f() for name, f in factories.items()}
+    times: dict[str, list[float] | None] = {name: [] for name in instances}
 
-    def run() -> None:
-        est.reset(start)
-        for t, dt, m in steps:
-            est.step(t, dt, m)
+    def one_pass(est: Any) -> Callable[[], None]:
+        def run() -> None:
+            est.reset(start)
+            for t, dt, m in steps:
+                est.step(t, dt, m)
+        return run
 
-    try:
-        times = timeit.repeat(run, number=1, repeat=repeat)
-    except (ArithmeticError, ValueError):
-        return None
-    return statistics.median(times) / len(steps) * 1e6
+    for _ in range(repeat):
+        for name, est in instances.items():
+            if times[name] is None:
+                continue
+            try:
+                times[name].append(timeit.timeit(one_pass(est), number=1))  # type: ignore[union-attr]
+            except (ArithmeticError, ValueError):
+                times[name] = None
+    return {name: None if ts is None else statistics.median(ts) / len(steps) * 1e6 for name, ts in times.items()}
 
 
 def boat_costs(ticks: list[Tick], factories: dict[str, Factory], cfg: Config, n: int = 3000) -> dict[str, float | None]:
     """Cost of one step of each estimator on the last ``n`` recorded ticks (N = 3), and of the numpy variants."""
     steps = [(tk.t, tk.dt, tk.meas) for tk in ticks if tk.meas is not None][-n:]
     start = steps[0][2].values  # type: ignore[union-attr]
-    out = {name: _round(step_cost_us(f, steps, start), 2) for name, f in factories.items()}  # type: ignore[arg-type]
     smo_cfg = cfg.observers.smo
     smo_p = SmoParams((smo_cfg.xy, smo_cfg.xy, smo_cfg.psi), (False, False, True))
     sto_p = factories["sto"]().params
-    out["numpy_smo"] = _round(step_cost_us(lambda: NumpySmo(smo_p), steps, start), 2)  # type: ignore[arg-type]
-    out["numpy_sto"] = _round(step_cost_us(lambda: NumpySto(sto_p), steps, start), 2)  # type: ignore[arg-type]
-    return out
+    timed = dict(factories)
+    timed["numpy_smo"] = lambda: NumpySmo(smo_p)
+    timed["numpy_sto"] = lambda: NumpySto(sto_p)
+    return {k: _round(v, 2) for k, v in step_costs_us(timed, steps, start).items()}  # type: ignore[arg-type]
 
 
 # ---------------------------------------------------------------------------- report
@@ -779,7 +799,7 @@ def run_link(scenarios: list[str], seeds: list[int], cost: bool, duration_s: flo
                 n = min(3000, len(run.t))
                 steps = [(float(run.t[k]), float(run.t[1] - run.t[0]),
                           Measurement(tuple(run.q_measured[k].tolist()), (float(run.t[k]),) * 4)) for k in range(n)]
-                costs = {name: _round(step_cost_us(f, steps, (0.0,) * 4), 2) for name, f in factories.items()}
+                costs = {k: _round(v, 2) for k, v in step_costs_us(factories, steps, (0.0,) * 4).items()}
         table = {name: _mean_over_seeds(rs) for name, rs in per_est.items()}
         for name, us in costs.items():
             table[name]["step_us"] = us

@@ -315,3 +315,10 @@ def test_nominal_model_feeds_the_rate_channels():
     # X' = 2, Y' = 0, r = 0.5 -> fhat = (0, 1.0, 0): Y' grows by 1.0 * 0.1
     assert est.rates == pytest.approx((2.0, 0.1, 0.5))
     assert est.positions == pytest.approx((0.2, 0.0, 0.05))
+
+
+def test_smo_rate_law_of_the_shared_channel_step():
+    # observers.sliding calls the channel's rate law: the SMO learns nothing and switches with -K_{i+N} sat.
+    assert TUNED.learned(1.0, 2.0, None) == 0.0
+    dv, memory = TUNED.correct(0.4, 0.2, 1.0, 2.0, 0.1, None)
+    assert dv == pytest.approx(-TUNED.k_rate * 0.4) and memory is None

@@ -49,6 +49,7 @@ Eq. 3-15 as written; with one strain per plane q_2m is then a fixed multiple of 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -242,7 +243,7 @@ def initial_state(scenario: LinkScenario) -> np.ndarray:
     return q
 
 
-def _rhs_factory(p: LinkParams, man: Maneuver):
+def _rhs_factory(p: LinkParams, man: Maneuver) -> Callable[[float, np.ndarray], list[float]]:
     """The modal equations of both planes as x' = f(t, x), x = (q_1..q_4, q_1'..q_4'), in floats.
 
     M^-1 by Sherman-Morrison: M = a I + m_p t t^T  ->  M^-1 = (I - m_p t t^T / (a + m_p t.t)) / a."""
