@@ -17,6 +17,7 @@ from hil.sim.world import SimParams
 from observers.common import MeasurementPolicy
 from observers.heading_reference import HeadingAidingParams
 from observers.smo import SmoChannelParams
+from observers.sto import StoBoatConfig
 from supervisor.supervisor import SupervisorParams
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -59,11 +60,13 @@ def table_4_3_channel() -> SmoChannelParams:
 
 @dataclass(frozen=True, slots=True)
 class ObserversConfig:
-    feed_controllers: Literal["smo"] = "smo"
+    # Both observers always run on the same measurements; this one feeds the controllers.
+    feed_controllers: Literal["smo", "sto"] = "smo"
     # Also run the SMO with Table 4-3's values on the same measurements (reported as smo_table_4_3,
     # never feeding the controllers), with the configured measurement policy and fhat = 0.
     table_4_3_alongside: bool = False
     smo: SmoConfig = field(default_factory=SmoConfig)
+    sto: StoBoatConfig = field(default_factory=StoBoatConfig)
     heading: HeadingAidingParams = field(default_factory=HeadingAidingParams)
 
 

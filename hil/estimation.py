@@ -27,6 +27,9 @@ from observers.common import Measurement, ObserverEstimate
 from observers.heading_reference import HeadingReference
 from observers.nominal_models import NOMINAL_MODELS
 from observers.smo import SlidingModeObserver, SmoParams
+from observers.sto import SelfTuningObserver, boat_sto
+
+Observer = SlidingModeObserver | SelfTuningObserver
 
 NEG_INF = float("-inf")
 
@@ -55,10 +58,10 @@ def build_smo(cfg: Config, table_4_3: bool = False) -> SlidingModeObserver:
     )
 
 
-def build_observers(cfg: Config) -> dict[str, SlidingModeObserver]:
-    """Every observer the config runs, by name (the one named by ``observers.feed_controllers`` feeds
-    the controllers; the others run alongside on the same measurements)."""
-    observers = {"smo": build_smo(cfg)}
+def build_observers(cfg: Config) -> dict[str, Observer]:
+    """Every observer the config runs, by name: the SMO and the STO always (the one named by
+    ``observers.feed_controllers`` feeds the controllers), Table 4-3's SMO when asked."""
+    observers: dict[str, Observer] = {"smo": build_smo(cfg), "sto": boat_sto(cfg.observers.sto)}
     if cfg.observers.table_4_3_alongside:
         observers["smo_table_4_3"] = build_smo(cfg, table_4_3=True)
     return observers

@@ -27,14 +27,13 @@ from drivers.signals import GpsFix, ServoCommand
 from drivers.log_transports import TapByteSource, TapCanBus, frame_to_dict
 from drivers.transports import ByteSource, MemoryByteLink, open_can_bus
 from hil.config_schema import REPO_ROOT, Config
-from hil.estimation import Estimation, FieldLogLike, build_smo  # noqa: F401 - build_smo re-exported
+from hil.estimation import Estimation, FieldLogLike, Observer, build_smo  # noqa: F401 - build_smo re-exported
 from hil.field_log import encode_bytes
 from hil.sim.randomness import RandomSource
 from hil.sim.devices import ByteSink
 from hil.sim.world import SimWorld, start_pose
 from observers.common import ObserverEstimate
 from observers.heading_reference import HeadingReference
-from observers.smo import SlidingModeObserver
 from supervisor.controllers import RateEstimator
 from supervisor.mission import LocalPath, Mission
 from supervisor.supervisor import Fix, Supervisor, SupervisorInputs, SupervisorOutput
@@ -96,7 +95,7 @@ class Core:
         return self.estimation.heading
 
     @property
-    def observers(self) -> dict[str, SlidingModeObserver]:
+    def observers(self) -> dict[str, Observer]:
         return self.estimation.observers
 
     @property

@@ -272,7 +272,7 @@ def test_table_4_3_observer_runs_alongside_when_the_config_asks(tmp_path):
     cfg_file.write_text(f'base = "{REPO_ROOT / "configs" / "default.toml"}"\n[observers]\ntable_4_3_alongside = true\n')
     r = Recorder()
     s = replay_import(NMEA / "ublox-zed-f9p-nmea.log", config=load_config(cfg_file), out_log=r)
-    assert set(s["estimates"]) == {"smo", "smo_table_4_3"}
+    assert set(s["estimates"]) == {"smo", "sto", "smo_table_4_3"}  # the SMO and the STO always run
     assert len(r.topic("/estimates/smo_table_4_3")) == len(r.topic("/estimates/smo"))
 
 

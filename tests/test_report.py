@@ -148,7 +148,7 @@ def test_summary_statistics_from_the_log_match_the_run_s_own_metrics(reported, r
               "approach_cross_track_max_m", "approach_heading_error_rms_deg"):
         assert trk[k] == pytest.approx(run["tracking"][k], rel=1e-3, abs=1e-6), k
     assert trk["samples"] == pytest.approx(run["tracking"]["samples"], abs=2)
-    assert set(s["observers"]) == set(run["observers"]) == {"smo", "smo_table_4_3"}
+    assert set(s["observers"]) == set(run["observers"]) == {"smo", "sto", "smo_table_4_3"}
     for name, o in s["observers"].items():
         for k in ("position_rmse_m", "velocity_rmse_mps", "heading_rmse_deg", "yaw_rate_rmse_dps"):
             assert o[k] == pytest.approx(run["observers"][name][k], rel=1e-6, abs=1e-6), (name, k)
