@@ -51,8 +51,9 @@ Estimators: ``sto`` (``observers.sto``, tuned boat preset, fhat = 0), ``smo`` (t
 configured SMO's gains with fhat = 0, as the dissertation), ``kf``, ``alpha_beta``,
 ``levant``, ``finite_difference``, ``receiver`` (``observers.baselines``), and for
 reference ``smo_configured`` (the core's SMO, coordinated-turn fhat), ``smo_table_4_3``,
-``sto_table_4_2``, and the STO's literal readings ``sto_literal_4_25``,
-``sto_literal_constant`` (``observers.sto``'s docstring) with the tuned gains.
+``sto_table_4_2``, the STO's literal readings ``sto_literal_4_25``,
+``sto_literal_constant`` (``observers.sto``'s docstring) with the tuned gains, and
+``sto_gentle`` (the tuned STO with F = 0.25 m/s^2 on X, Y: ``GENTLE_XY``).
 Baseline presets (``BOAT_BASELINES``, ``LINK_BASELINES``) were picked for the lowest
 velocity RMSE on seed 101 of ``noisy`` (boat) and of ``free`` (link), seeds that no table
 uses, by the one-parameter sweeps in their comments.
@@ -155,6 +156,11 @@ LINK_BASELINES = BaselinePresets(
 )
 
 
+# The STO designed gentler than the SMO (F = 0.25 m/s^2 < the boat's accelerations), for reference: the
+# design with which Sec. 4.4's "smoother, immune to spikes" shows up (tests/test_sto.py).
+GENTLE_XY = {"model_error_bound": 0.25, "rate_error_upper_bound": 1.0, "learning_fraction": 0.5}
+
+
 def load_sto_preset(path: Path) -> StoBoatConfig:
     """The ``[observers.sto]`` table of a config file (following ``base``) as a ``StoBoatConfig``."""
     data = read_toml(path)
@@ -210,6 +216,8 @@ def boat_estimators(cfg: Config) -> dict[str, Factory]:
     out["sto_table_4_2"] = lambda: boat_sto(table_4_2)
     out["sto_literal_4_25"] = literal("literal_4_25")
     out["sto_literal_constant"] = literal("literal_constant")
+    gentle = replace(sto_cfg, xy=replace(sto_cfg.xy, **GENTLE_XY))  # type: ignore[arg-type]
+    out["sto_gentle"] = lambda: boat_sto(gentle)
     return out
 
 
