@@ -93,7 +93,7 @@ TOPICS: dict[str, dict[str, Any]] = {
         "steering_setpoint_deg": _NUM_OR_NULL, "psi_d": _NUM_OR_NULL, "speed": _NUM_OR_NULL,
         "speed_d": _NUM_OR_NULL, "los_psi_d": _NUM_OR_NULL, "cross_track_m": _NUM_OR_NULL,
         "along_track_m": _NUM_OR_NULL, "segment": _NUM_OR_NULL, "guidance_complete": {"type": ["boolean", "null"]},
-        "psi_rel": _NUM, "psi_known": {"type": "boolean"},
+        "psi_rel": _NUM, "psi_known": {"type": "boolean"}, "initial_heading_applied": {"type": "boolean"},
     }),
     "/events/heading_fit": _obj({"t": _NUM, "heading": _NUM, "n": _NUM, "distance_m": _NUM,
                                  "residual_rms_m": _NUM, "failed_checks": {"type": "array", "items": _STR},

@@ -95,6 +95,7 @@ class RunMetrics:
             self.n_track += 1
         moving = state in ("InitialHeading", "Tracking", "Done")
         heading_known = core.heading.known
+        shifting = out.initial_psi_offset is not None
         for name, est in core.state.estimates.items():
             errs = self.observers.setdefault(name, _ObserverErrors())
             if moving:
@@ -105,7 +106,9 @@ class RunMetrics:
                 errs.vel_sq += ev2
                 errs.vel_peak = max(errs.vel_peak, math.sqrt(ev2))
                 errs.n_xy += 1
-            if moving and heading_known and state != "InitialHeading":
+            # psi is scored from the tick after the initial heading is applied: on that tick the estimate
+            # is still the one from before the shift (the core shifts the observers after the supervisor).
+            if moving and heading_known and state != "InitialHeading" and not shifting:
                 ep = wrap_pi(est.positions[2] - truth.psi)
                 er = est.rates[2] - truth.r
                 errs.psi_sq += ep * ep

@@ -451,7 +451,9 @@ class _Collector:
         self.s(p + "psi_rate").add(t, float(rates[2]) * DEG)
         st = self.obs_stats[name]
         moving = state is None or state in MOVING_STATES  # no chart (an import): every sample
-        psi_known = bool(control and control.get("psi_known"))
+        # psi is compared from the tick after the initial heading is applied (hil.metrics does the same):
+        # on that tick the recorded estimate predates the shift.
+        psi_known = bool(control and control.get("psi_known") and not control.get("initial_heading_applied"))
         psi_window = moving and psi_known and state != "InitialHeading"
         e = f"err.{name}."
         if truth is not None and truth_xy is not None:

@@ -211,6 +211,8 @@ class Core:
                 "along_track_m": g.along_track_m if g else None, "segment": g.segment if g else None,
                 "guidance_complete": g.complete if g else None,
                 "psi_rel": self.heading.psi_rel, "psi_known": self.heading.known,
+                # The tick the initial heading is applied: the estimates recorded this tick predate it.
+                "initial_heading_applied": out.initial_psi_offset is not None,
             })
             if out.transition is not None:
                 log.put("/events/transition", t, self.transitions[-1])
