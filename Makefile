@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test sim bench bench-drivers bench-logs clean
+.PHONY: install run test sim bench bench-drivers bench-logs bench-observers clean
 
 install: $(STAMP)
 
@@ -27,6 +27,11 @@ test: $(STAMP)
 # Long sweep: the default mission over sea states 0-3 and seeds 1-5 (README, "Numbers").
 bench: $(STAMP)
 	$(BIN)/python -m hil.bench_missions --seeds 1 2 3 4 5 --sea-states 0 1 2 3
+
+# Every estimator (STO, SMO, KF, alpha-beta, Levant, finite difference, receiver) against truth.
+bench-observers: $(STAMP)
+	$(BIN)/hil bench observers --seeds 3
+	$(BIN)/hil bench observers --plant link --seeds 3
 
 # Field-log numbers: replay speed, replay memory for 1-minute and 1-hour logs, log size, lateness.
 bench-logs: $(STAMP)
