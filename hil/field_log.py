@@ -18,7 +18,8 @@ Topics (``TOPICS`` holds their schemas):
   controller outputs, command volts, actuator angles), ``/health`` (1 Hz);
 * events: ``/events/transition``, ``/events/failsafe``, ``/events/operator``
   (the operator's actions, as the core consumed them), ``/events/fault``,
-  ``/events/heading_fit``, ``/events/log`` (the recorder's own trouble);
+  ``/events/heading_fit`` (the recorder's own trouble cannot go into the file it
+  failed to write: it goes to stderr, the summary's ``log`` and ``log_events``);
 * the run: ``/run`` (what was run: command, seed, sea state, start UTC),
   ``/config`` (the full config, every field), ``/mission`` (the .plan text);
 * the simulator's truth, when there is one: ``/truth``.
@@ -104,7 +105,6 @@ TOPICS: dict[str, dict[str, Any]] = {
     "/events/failsafe": _obj({"t": _NUM, "condition": _STR, "action": _STR}),
     "/events/operator": _obj({"t": _NUM, "events": {"type": "array", "items": _STR}}),
     "/events/fault": _obj({"t": _NUM, "error": _STR}),
-    "/events/log": _obj({"t": _NUM, "error": _STR}),
 }
 
 
