@@ -173,7 +173,7 @@ def _run_replay(args: argparse.Namespace) -> int:
         return _run_import(args, cfg)
     log = _open_log(args, real_time=args.speed is not None)
     try:
-        summary = replay_log(args.log_file, config=cfg, speed=args.speed, out_log=log)
+        summary = replay_log(args.log_file, config=cfg, speed=args.speed, out_log=log, progress=sys.stderr.isatty())
     except (LogReadError, ReplayError) as exc:
         print(f"hil: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

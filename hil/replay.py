@@ -34,6 +34,7 @@ from drivers.log_transports import ReplayByteSource, ReplayCanBus, frame_from_di
 from hil.config_schema import Config
 from hil.configuration import ConfigError, build
 from hil.field_log import LogMessage, LogWriter, decode_bytes, read_log
+from hil.log_stream import stream
 from hil.runtime import Core, build_core
 from supervisor.mission import MissionError, parse_plan
 
@@ -150,8 +151,10 @@ def replay_log(
     speed: float | None = None,
     out_log: LogWriter | None = None,
     on_tick: Callable[[Core, float], None] | None = None,
+    progress: bool = False,
 ) -> dict[str, Any]:
-    """Replay ``path``; ``config`` replaces the recorded one; ``speed`` paces it (x real time)."""
+    """Replay ``path``; ``config`` replaces the recorded one; ``speed`` paces it (x real time);
+    ``progress`` draws a progress bar on stderr (``hil.log_stream``; only on a terminal)."""
     p = Path(path)
     header = read_header(p)
     recorded = recorded_config(p, header)
@@ -179,7 +182,8 @@ def replay_log(
     wall0 = time.perf_counter()
     recorded_transitions = 0
     try:
-        for tick in _ticks(read_log(p)):
+        messages = stream(p, label="hil replay") if progress else read_log(p)
+        for tick in _ticks(messages):
             t = tick.t
             if n_ticks == 0:
                 t_first = t

@@ -146,3 +146,18 @@ def test_a_missing_or_foreign_file_is_a_clear_error(tmp_path: Path) -> None:
                           cwd=REPO, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and str(binary) in proc.stderr and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_replay_draws_a_progress_bar_on_a_terminal_and_replays_the_same(recorded, monkeypatch) -> None:
+    import io
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    path, _ = recorded
+    terminal = Terminal()
+    monkeypatch.setattr(sys, "stderr", terminal)
+    result = replay_log(path, progress=True)
+    assert result["divergence"]["exact"]
+    assert "hil replay [" in terminal.getvalue() and "100.0%" in terminal.getvalue()
