@@ -50,7 +50,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from mcap.exceptions import McapError
 from mcap.stream_reader import StreamReader
@@ -281,23 +281,29 @@ class LogMessage:
     payload: dict[str, Any]
 
 
+def open_log(path: Path) -> BinaryIO:
+    """The log opened for reading at its start, after checking it is MCAP; ``LogReadError`` (one
+    line naming the file) when it is missing, unreadable or something else."""
+    try:
+        f = open(path, "rb")  # noqa: SIM115 - the caller closes it
+    except FileNotFoundError:
+        raise LogReadError(f"{path}: no such log") from None
+    except OSError as exc:
+        raise LogReadError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    if f.read(5) != b"\x89MCAP":
+        f.close()
+        raise LogReadError(f"{path}: not an MCAP log")
+    f.seek(0)
+    return f
+
+
 def read_log(path: Path | str, topics: set[str] | None = None, *, strict: bool = False) -> Iterator[LogMessage]:
     """The log's messages in file order (the order they were recorded), streamed.
 
     A crashed run's file ends without a footer, possibly inside a chunk: reading
     stops at the last complete record (``strict`` raises instead)."""
     p = Path(path)
-    try:
-        f = open(p, "rb")  # noqa: SIM115
-    except FileNotFoundError:
-        raise LogReadError(f"{p}: no such log") from None
-    except OSError as exc:
-        raise LogReadError(f"{p}: cannot read ({exc.strerror or exc})") from None
-    with f:
-        head = f.read(8)
-        if head[:5] != b"\x89MCAP":
-            raise LogReadError(f"{p}: not an MCAP log")
-        f.seek(0)
+    with open_log(p) as f:
         channels: dict[int, str] = {}
         reader = StreamReader(f, skip_magic=False)
         try:

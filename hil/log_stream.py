@@ -32,7 +32,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from hil.field_log import LogMessage, LogReadError, read_log
+from hil.field_log import LogMessage, LogReadError, open_log, read_log
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _OP_FOOTER, _OP_MESSAGE, _OP_CHUNK, _OP_DATA_END = 0x02, 0x05, 0x06, 0x0F
@@ -67,13 +67,7 @@ def scan_extent(path: Path | str) -> LogExtent:
     Raises ``LogReadError`` (one line naming the file) when the file is missing, unreadable or
     not MCAP; a truncated tail just ends the scan."""
     p = Path(path)
-    try:
-        f = open(p, "rb")  # noqa: SIM115
-    except FileNotFoundError:
-        raise LogReadError(f"{p}: no such log") from None
-    except OSError as exc:
-        raise LogReadError(f"{p}: cannot read ({exc.strerror or exc})") from None
-    with f:
+    with open_log(p) as f:
         size = os.fstat(f.fileno()).st_size
         if f.read(8) != MCAP_MAGIC:
             raise LogReadError(f"{p}: not an MCAP log")
