@@ -1,0 +1,321 @@
+"""The cockpit's drawing: a braille canvas, line plots, the map, and gauge text.
+
+Drawn with Textual's own ``Static`` and Rich text (no plotting library): a braille cell holds
+2 x 4 dots, so an 80-column terminal gives 160 dots across, and a redraw is a few hundred
+microseconds of pure Python (the plots redraw at 5 Hz).  Colours are Okabe-Ito (safe for the
+common colour-vision deficiencies), and every series is also named in its legend, so nothing is
+told by colour alone.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from rich.text import Text
+from textual.widgets import Static
+
+from hil.ui.state import CockpitState, fmt_value
+
+# Okabe-Ito
+ORANGE, SKY, GREEN, YELLOW, BLUE, VERMILLION, PURPLE, GREY = (
+    "#E69F00", "#56B4E9", "#009E73", "#F0E442", "#0072B2", "#D55E00", "#CC79A7", "#999999")
+MEASURED, SMO, STO, DESIRED, ACTUAL = YELLOW, SKY, ORANGE, PURPLE, SKY
+
+_BITS = ((0x01, 0x08), (0x02, 0x10), (0x04, 0x20), (0x40, 0x80))
+
+
+class BrailleCanvas:
+    """``w`` x ``h`` cells of braille dots (2 x 4 each); the last colour drawn in a cell wins."""
+
+    def __init__(self, w: int, h: int) -> None:
+        self.w, self.h = max(1, w), max(1, h)
+        self.dots = [0] * (self.w * self.h)
+        self.colour: list[str | None] = [None] * (self.w * self.h)
+        self.chars: dict[int, tuple[str, str]] = {}  # cell -> (character, style) drawn over the dots
+
+    @property
+    def px(self) -> int:
+        return self.w * 2
+
+    @property
+    def py(self) -> int:
+        return self.h * 4
+
+    def dot(self, x: float, y: float, colour: str) -> None:
+        """A dot at pixel (x, y); y grows downwards; outside is ignored."""
+        xi, yi = int(x), int(y)
+        if 0 <= xi < self.px and 0 <= yi < self.py:
+            i = (yi >> 2) * self.w + (xi >> 1)
+            self.dots[i] |= _BITS[yi & 3][xi & 1]
+            self.colour[i] = colour
+
+    def line(self, x0: float, y0: float, x1: float, y1: float, colour: str) -> None:
+        n = int(max(abs(x1 - x0), abs(y1 - y0))) + 1
+        if n > 4 * (self.px + self.py):  # far outside: clip by sampling only the visible range
+            n = 4 * (self.px + self.py)
+        for k in range(n + 1):
+            f = k / n
+            self.dot(x0 + (x1 - x0) * f, y0 + (y1 - y0) * f, colour)
+
+    def char(self, x: float, y: float, ch: str, style: str) -> None:
+        xi, yi = int(x) >> 1, int(y) >> 2
+        if 0 <= xi < self.w and 0 <= yi < self.h and x >= 0 and y >= 0:
+            self.chars[yi * self.w + xi] = (ch, style)
+
+    def rows(self) -> list[Text]:
+        out = []
+        for r in range(self.h):
+            t = Text(no_wrap=True, overflow="crop")
+            for c in range(self.w):
+                i = r * self.w + c
+                if i in self.chars:
+                    ch, style = self.chars[i]
+                    t.append(ch, style)
+                elif self.dots[i]:
+                    t.append(chr(0x2800 + self.dots[i]), self.colour[i] or "")
+                else:
+                    t.append(" ")
+            out.append(t)
+        return out
+
+
+def _join(lines: list[Text]) -> Text:
+    out = Text("\n").join(lines)
+    out.no_wrap = True
+    out.overflow = "crop"
+    return out
+
+
+def _nice_range(lo: float, hi: float) -> tuple[float, float]:
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return -1.0, 1.0
+    if hi - lo < 1e-9:
+        pad = max(abs(hi) * 0.05, 0.5)
+        return lo - pad, hi + pad
+    pad = (hi - lo) * 0.05
+    return lo - pad, hi + pad
+
+
+def _fmt_axis(v: float) -> str:
+    a = abs(v)
+    if a >= 1e4:
+        return f"{v:.3g}"
+    if a >= 100:
+        return f"{v:.0f}"
+    if a >= 10:
+        return f"{v:.1f}"
+    return f"{v:.2f}"
+
+
+class LinePlot(Static):
+    """Series of ``CockpitState.series`` against core time, over the last ``span_s`` seconds."""
+
+    DEFAULT_CSS = "LinePlot { height: 1fr; min-height: 5; }"
+
+    def __init__(self, title: str, series: Sequence[tuple[str, str, str]], *, unit: str = "",
+                 scale: float = 1.0, span_s: float = 60.0, wrap_deg: bool = False, id: str | None = None) -> None:
+        super().__init__(id=id)
+        self.title, self.series_spec, self.unit = title, list(series), unit
+        self.scale, self.span_s, self.wrap_deg = scale, span_s, wrap_deg
+
+    def draw(self, state: CockpitState) -> None:
+        w, h = self.content_size.width, self.content_size.height
+        if w < 12 or h < 3:
+            return
+        self.update(self.render_text(state, w, h))
+
+    def render_text(self, state: CockpitState, w: int, h: int) -> Text:
+        age = state.snapshot_age()
+        head = Text(no_wrap=True, overflow="crop")
+        head.append(self.title, "bold")
+        if self.unit:
+            head.append(f" [{self.unit}]", "dim")
+        data = []
+        t_end = None
+        for key, _, _ in self.series_spec:
+            s = state.series.get(key)
+            if s is not None and len(s):
+                t_end = s.t[-1] if t_end is None else max(t_end, s.t[-1])
+        for key, label, colour in self.series_spec:
+            s = state.series.get(key)
+            ts, vs = s.window(t_end, self.span_s) if (s is not None and t_end is not None) else ([], [])
+            vs2 = [None if v is None else v * self.scale for v in vs]
+            if self.wrap_deg:
+                vs2 = [None if v is None else (v + 180.0) % 360.0 - 180.0 for v in vs2]
+            data.append((ts, vs2, label, colour))
+            last = next((v for v in reversed(vs2) if v is not None), None)
+            head.append("  ")
+            head.append(f"{label} ", colour)
+            head.append(fmt_value(last, ".2f", age))
+        lines = [head]
+        body_h = h - 1
+        plot_w = w - 8
+        vals = [v for _, vs, _, _ in data for v in vs if v is not None]
+        if not vals or t_end is None or body_h < 1:
+            for i in range(body_h):
+                lines.append(Text("--" if i == body_h // 2 else "", "dim"))
+            return _join(lines)
+        lo, hi = _nice_range(min(vals), max(vals))
+        cv = BrailleCanvas(plot_w, body_h)
+        t0 = t_end - self.span_s
+        sx = (cv.px - 1) / self.span_s
+        sy = (cv.py - 1) / (hi - lo)
+        if lo < 0 < hi:  # the zero line, dotted
+            y0 = (hi - 0.0) * sy
+            for x in range(0, cv.px, 4):
+                cv.dot(x, y0, GREY)
+        for ts, vs, _, colour in data:
+            prev = None
+            for t, v in zip(ts, vs):
+                if v is None:
+                    prev = None
+                    continue
+                p = ((t - t0) * sx, (hi - v) * sy)
+                if prev is not None and abs(p[0] - prev[0]) < cv.px / 4 and not (
+                        self.wrap_deg and abs(p[1] - prev[1]) > cv.py / 2):
+                    cv.line(prev[0], prev[1], p[0], p[1], colour)
+                else:
+                    cv.dot(p[0], p[1], colour)
+                prev = p
+        rows = cv.rows()
+        for i, row in enumerate(rows):
+            label = _fmt_axis(hi) if i == 0 else _fmt_axis(lo) if i == len(rows) - 1 else ""
+            lines.append(Text(f"{label:>7} ", "dim") + row)
+        return _join(lines)
+
+
+class MapView(Static):
+    """The mission (waypoints, legs, acceptance circles), the track, and the boat with its heading."""
+
+    DEFAULT_CSS = "MapView { height: 1fr; }"
+
+    def draw(self, state: CockpitState) -> None:
+        w, h = self.content_size.width, self.content_size.height
+        if w < 10 or h < 4:
+            return
+        self.update(self.render_text(state, w, h))
+
+    def render_text(self, state: CockpitState, w: int, h: int) -> Text:
+        wps = [tuple(p) for p in (state.mission.get("waypoints") or [])]
+        track = list(state.track)
+        est = _boat_pose(state)
+        pts = [(x, y) for x, y, *_ in wps] + track[-400:] + ([est[:2]] if est else [])
+        head = Text("Map", style="bold", no_wrap=True, overflow="crop")
+        head.append("  wpt ", "dim")
+        head.append("o", ORANGE)
+        head.append("  track ", "dim")
+        head.append("⠿", SKY)
+        head.append("  boat ", "dim")
+        head.append("@", f"bold {YELLOW}")
+        seg = state.get("guidance", "segment")
+        if seg is not None:
+            head.append(f"  leg {seg}", "dim")
+        if not pts:
+            return _join([head] + [Text("--" if i == h // 2 else "", "dim") for i in range(h - 1)])
+        cv = BrailleCanvas(w, h - 1)
+        xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+        r_max = max((p[2] for p in wps if len(p) > 2), default=0.0)
+        x0, x1 = min(xs) - r_max, max(xs) + r_max
+        y0, y1 = min(ys) - r_max, max(ys) + r_max
+        span = max(x1 - x0, y1 - y0, 10.0) * 1.08
+        # braille dots are about square (a cell is 1:2, 2 x 4 dots): one scale for both axes
+        scale = min((cv.px - 1) / span, (cv.py - 1) / span * 1.0)
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+
+        def to_px(x: float, y: float) -> tuple[float, float]:
+            return (cv.px / 2 + (x - cx) * scale, cv.py / 2 - (y - cy) * scale)
+
+        gf = state.mission.get("geofence")
+        if gf:
+            ring = [to_px(x, y) for x, y in gf] + [to_px(*gf[0])]
+            for a, b in zip(ring, ring[1:]):
+                cv.line(a[0], a[1], b[0], b[1], VERMILLION)
+        for a, b in zip(wps, wps[1:]):
+            pa, pb = to_px(a[0], a[1]), to_px(b[0], b[1])
+            cv.line(pa[0], pa[1], pb[0], pb[1], GREY)
+        for wp in wps:
+            if len(wp) > 2 and wp[2] > 0:
+                r = wp[2] * scale
+                n = max(12, int(r * 6))
+                px, py = to_px(wp[0], wp[1])
+                for k in range(n):
+                    a = 2 * math.pi * k / n
+                    cv.dot(px + r * math.cos(a), py + r * math.sin(a), ORANGE)
+        prev = None
+        for p in track:
+            q = to_px(*p)
+            if prev is not None:
+                cv.line(prev[0], prev[1], q[0], q[1], SKY)
+            prev = q
+        for i, wp in enumerate(wps):
+            px, py = to_px(wp[0], wp[1])
+            cv.char(px, py, "o" if i else "H", f"bold {ORANGE}")
+        if est is not None:
+            bx, by = to_px(est[0], est[1])
+            if est[2] is not None:
+                L = max(6.0, min(cv.px, cv.py) / 6)
+                cv.line(bx, by, bx + L * math.cos(est[2]), by - L * math.sin(est[2]), YELLOW)
+            cv.char(bx, by, "@", f"bold {YELLOW}")
+        scale_m = _nice_scale(span / 4)
+        foot = f"{scale_m:g} m = {scale_m * scale / 2:.0f} cols"
+        rows = cv.rows()
+        rows[-1] = Text(foot[: w], "dim") if len(rows) > 1 else rows[-1]
+        return _join([head] + rows)
+
+
+def _nice_scale(x: float) -> float:
+    if x <= 0:
+        return 1.0
+    e = 10 ** math.floor(math.log10(x))
+    for m in (1, 2, 5, 10):
+        if m * e >= x:
+            return m * e
+    return 10 * e
+
+
+def _boat_pose(state: CockpitState) -> tuple[float, float, float | None] | None:
+    ests = state.get("estimates") or {}
+    e = ests.get("smo") or next(iter(ests.values()), None)
+    if e and e.get("x") is not None and e.get("y") is not None:
+        psi = e.get("psi") if state.get("heading_known") is not False else None
+        return e["x"], e["y"], psi
+    m = state.get("measured") or {}
+    if m.get("x") is not None and m.get("y") is not None:
+        return m["x"], m["y"], m.get("psi")
+    return None
+
+
+def gauge(value: float | None, lo: float, hi: float, width: int, env: tuple[float, float] | None = None,
+          setpoint: float | None = None, stale: str | None = None) -> Text:
+    """A horizontal scale ``lo..hi``: ``[`` ``]`` the envelope, ``|`` zero, ``^`` the setpoint,
+    ``#`` the value (``<``/``>`` when off the scale)."""
+    width = max(5, width)
+    cells = ["-"] * width
+
+    def pos(v: float) -> int:
+        return int(round((v - lo) / (hi - lo) * (width - 1)))
+
+    if lo < 0 < hi:
+        cells[pos(0.0)] = "|"
+    if env is not None:
+        for v, ch in ((env[0], "["), (env[1], "]")):
+            if lo <= v <= hi:
+                cells[pos(v)] = ch
+    styles = ["dim"] * width
+    if setpoint is not None and lo <= setpoint <= hi:
+        cells[pos(setpoint)] = "^"
+        styles[pos(setpoint)] = f"bold {PURPLE}"
+    if value is not None and stale is None:
+        if value < lo:
+            cells[0], styles[0] = "<", f"bold {VERMILLION}"
+        elif value > hi:
+            cells[-1], styles[-1] = ">", f"bold {VERMILLION}"
+        else:
+            p = pos(value)
+            out_env = env is not None and not env[0] <= value <= env[1]
+            cells[p], styles[p] = "#", f"bold {VERMILLION if out_env else SKY}"
+    t = Text(no_wrap=True, overflow="crop")
+    for ch, st in zip(cells, styles):
+        t.append(ch, st)
+    return t
