@@ -254,8 +254,8 @@ class CockpitApp(App[int]):
         Binding("space", "play_pause", "Play/Pause"),
         Binding("plus,equals_sign", "speed(2.0)", "Faster", key_display="+"),
         Binding("minus", "speed(0.5)", "Slower", key_display="-"),
-        Binding("right", "seek(10)", "+10s", key_display="→"),
-        Binding("left", "seek(-10)", "-10s", key_display="←"),
+        Binding("right", "seek(10)", "+10s", key_display="→", priority=True),
+        Binding("left", "seek(-10)", "-10s", key_display="←", priority=True),
         Binding("1", "tab('overview')", "Overview", show=False),
         Binding("2", "tab('plots')", "Plots", show=False),
         Binding("3", "tab('observers')", "Observers", show=False),
@@ -375,9 +375,13 @@ class CockpitApp(App[int]):
                     args[k.strip()] = v.strip()
             return (name.strip(), args) if name.strip() else "empty mode"
         try:
-            name, args = parse_mode_spec(spec)
+            parsed = parse_mode_spec(spec)
         except Exception as exc:  # the parser's message is for the operator
             return str(exc)
+        if isinstance(parsed, dict):  # {"mode": NAME, ...}: the event's args as they are
+            args = dict(parsed)
+            return str(args.pop("mode")), args
+        name, args = parsed
         return name, dict(args)
 
     # ---------------------------------------------------------- actions

@@ -119,8 +119,8 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, ready: Any = 
         try:
             from supervisor.modes import parse_mode_spec
 
-            name, margs = parse_mode_spec(spec["mode"])
-            core.post_event("mode", {"mode": name, **margs})
+            parsed = parse_mode_spec(spec["mode"])
+            core.post_event("mode", dict(parsed) if isinstance(parsed, dict) else {"mode": parsed[0], **parsed[1]})
         except Exception as exc:  # noqa: BLE001 - reported, the run goes on in the default mode
             print(f"hil: --mode {spec['mode']!r} not applied: {exc}", file=sys.stderr, flush=True)
     server = CoreServer(core, Path(spec["socket"]), kind=spec["kind"], rate_hz=cfg.loop.rate_hz,

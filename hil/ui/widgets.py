@@ -226,9 +226,8 @@ class MapView(Static):
         def to_px(x: float, y: float) -> tuple[float, float]:
             return (cv.px / 2 + (x - cx) * scale, cv.py / 2 - (y - cy) * scale)
 
-        gf = state.mission.get("geofence")
-        if gf:
-            ring = [to_px(x, y) for x, y in gf] + [to_px(*gf[0])]
+        for poly in _polygons(state.mission.get("geofence")):
+            ring = [to_px(v[0], v[1]) for v in poly] + [to_px(poly[0][0], poly[0][1])]
             for a, b in zip(ring, ring[1:]):
                 cv.line(a[0], a[1], b[0], b[1], VERMILLION)
         for a, b in zip(wps, wps[1:]):
@@ -262,6 +261,17 @@ class MapView(Static):
         rows = cv.rows()
         rows[-1] = Text(foot[: w], "dim") if len(rows) > 1 else rows[-1]
         return _join([head] + rows)
+
+
+def _polygons(gf: object) -> list[list[list[float]]]:
+    """The geofence's polygons: a list of [x, y] vertices, or a list of {"vertices": [...]}."""
+    if not isinstance(gf, list) or not gf:
+        return []
+    if all(isinstance(p, dict) for p in gf):
+        return [p["vertices"] for p in gf if isinstance(p.get("vertices"), list) and len(p["vertices"]) >= 3]
+    if all(isinstance(v, (list, tuple)) and len(v) >= 2 for v in gf) and len(gf) >= 3:
+        return [gf]  # type: ignore[list-item]
+    return []
 
 
 def _nice_scale(x: float) -> float:

@@ -1,0 +1,332 @@
+"""Pilot tests of the cockpit (``hil.ui.app``): the e-stop in every situation, arming
+confirm / cancel / refusal, the modal cancelling itself, STALE display, replay controls.
+
+Live tests run the real socket server (``hil.ui.server``) on a stand-in core ticking at 100 Hz in
+a thread (``hil.ui.testing``); every wait is on a condition with a generous timeout."""
+
+from __future__ import annotations
+
+import asyncio
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+from textual.command import CommandPalette
+from textual.widgets import Input
+
+from hil.ui.app import CockpitApp, ConfirmScreen, LiveSource, TextPromptScreen, screen_text
+from hil.ui.replay_source import ReplaySource
+from hil.ui.state import CockpitState
+from hil.ui.testing import FakeCore, ThreadedLoop, fixed_snapshot
+
+TIMEOUT = 20.0
+
+
+async def until(pilot, cond: Callable[[], bool], timeout: float = TIMEOUT) -> None:
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout
+    while not cond():
+        if loop.time() > deadline:
+            raise AssertionError("condition not met in time")
+        await pilot.pause(0.02)
+
+
+def run(coro) -> None:
+    asyncio.run(coro)
+
+
+@pytest.fixture
+def sock_path():
+    with tempfile.TemporaryDirectory(prefix="hil-ui-") as d:
+        yield Path(d) / "core.sock"
+
+
+async def _live(sock_path: Path, body, core: FakeCore | None = None, size=(100, 30)) -> None:
+    with ThreadedLoop(sock_path, core=core) as loop:
+        app = CockpitApp(LiveSource(sock_path))
+        async with app.run_test(size=size) as pilot:
+            await until(pilot, lambda: app.state.snapshot is not None)
+            await body(app, pilot, loop.core)
+
+
+async def _estop_reaches_core(app, pilot, core: FakeCore, key: str) -> None:
+    await pilot.press(key)
+    await until(pilot, lambda: core.supervisor.chart.active in ("Recovery", "Safe"))
+    assert ("estop", None) in core.posted
+    await until(pilot, lambda: any(m.get("state") in ("Recovery", "Safe") for m in app.state.estops))
+
+
+@pytest.mark.parametrize("key", ["f9", "ctrl+e"])
+def test_estop_plain(sock_path, key):
+    async def body(app, pilot, core):
+        await _estop_reaches_core(app, pilot, core, key)
+        await until(pilot, lambda: app.state.state_name in ("Recovery", "Safe"))
+    run(_live(sock_path, body))
+
+
+@pytest.mark.parametrize("key", ["f9", "ctrl+e"])
+def test_estop_with_the_arm_modal_open(sock_path, key):
+    async def body(app, pilot, core):
+        await pilot.press("a")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen))
+        await _estop_reaches_core(app, pilot, core, key)
+        assert ("arm", None) not in core.posted
+        await until(pilot, lambda: not isinstance(app.screen, ConfirmScreen))  # cancelled itself
+        assert ("arm", None) not in core.posted
+    run(_live(sock_path, body))
+
+
+@pytest.mark.parametrize("key", ["f9", "ctrl+e"])
+def test_estop_with_the_command_palette_open(sock_path, key):
+    async def body(app, pilot, core):
+        await pilot.press("ctrl+p")
+        await until(pilot, lambda: isinstance(app.screen, CommandPalette))
+        await pilot.press("a", "r")  # typing into the palette's input
+        await _estop_reaches_core(app, pilot, core, key)
+    run(_live(sock_path, body))
+
+
+@pytest.mark.parametrize("key", ["f9", "ctrl+e"])
+def test_estop_with_a_text_input_focused(sock_path, key):
+    async def body(app, pilot, core):
+        await pilot.press("m")
+        await until(pilot, lambda: isinstance(app.screen, TextPromptScreen))
+        assert isinstance(app.focused, Input)
+        await pilot.press("x")
+        await _estop_reaches_core(app, pilot, core, key)
+        assert isinstance(app.focused, Input)
+        assert "e" not in app.focused.value[len("tracking"):]  # ctrl+e is not the input's "end"+e
+    run(_live(sock_path, body))
+
+
+def _replay_source() -> ReplaySource:
+    frames = [fixed_snapshot(0.1 * k) for k in range(600)]
+    for f in frames:
+        f["available"] = []
+    return ReplaySource(frames=frames, events=[], mission=FakeCore().mission_snapshot())
+
+
+@pytest.mark.parametrize("key", ["f9", "ctrl+e"])
+def test_estop_in_replay_stops_playback_and_sends_nothing(key):
+    async def main():
+        src = _replay_source()
+        app = CockpitApp(src)
+        async with app.run_test(size=(100, 30)) as pilot:
+            await until(pilot, lambda: src.rt > src.t_start)  # playing
+            await pilot.press(key)
+            await pilot.pause()
+            assert not src.playing
+            rt = src.rt
+            await pilot.pause(0.3)
+            assert src.rt == rt
+            assert any("playback stopped" in line for line in app.state.events)
+            await pilot.press("a")  # no command path in replay
+            await pilot.pause()
+            assert not isinstance(app.screen, ConfirmScreen)
+            assert src.refused_commands == 0 and app.state.available == []
+    run(main())
+
+
+def test_replay_play_pause_speed_seek():
+    async def main():
+        src = _replay_source()
+        app = CockpitApp(src)
+        async with app.run_test(size=(100, 30)) as pilot:
+            await pilot.press("space")
+            assert not src.playing
+            await pilot.press("right")
+            assert src.rt == pytest.approx(src.t_start + 10.0)
+            assert app.state.get("t") == pytest.approx(10.0)
+            await pilot.press("left")
+            assert src.rt == pytest.approx(src.t_start)
+            assert len(app.state.series["speed"]) == 1  # histories rebuilt for the earlier time
+            await pilot.press("plus")
+            assert src.speed == 2.0
+            await pilot.press("minus", "minus")
+            assert src.speed == 0.5
+            await pilot.press("space")
+            await until(pilot, lambda: src.rt > src.t_start)
+    run(main())
+
+
+def test_arm_confirm_with_y_and_focus_on_cancel(sock_path):
+    async def body(app, pilot, core):
+        await pilot.press("a")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen))
+        assert app.focused is not None and app.focused.id == "cancel"
+        await pilot.press("a")  # the opening key again does not confirm
+        await pilot.pause(0.1)
+        assert ("arm", None) not in core.posted and isinstance(app.screen, ConfirmScreen)
+        await pilot.press("y")
+        await until(pilot, lambda: core.supervisor.chart.active == "Armed")
+        assert ("arm", None) in core.posted
+    run(_live(sock_path, body))
+
+
+@pytest.mark.parametrize("how", ["enter", "escape"])
+def test_arm_cancel(sock_path, how):
+    async def body(app, pilot, core):
+        await pilot.press("a")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen))
+        await pilot.press(how)  # enter presses the focused Cancel
+        await until(pilot, lambda: not isinstance(app.screen, ConfirmScreen))
+        await pilot.pause(0.1)
+        assert ("arm", None) not in core.posted and core.supervisor.chart.active == "Idle"
+    run(_live(sock_path, body))
+
+
+def test_refused_arm_shows_the_failed_checks_by_name(sock_path):
+    core = FakeCore()
+    core.fail_arm = ("gps_fresh", "throttle_in_envelope")
+
+    async def body(app, pilot, core):
+        await pilot.press("a")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen))
+        await pilot.press("y")
+        await until(pilot, lambda: app.state.last_refused == ["gps_fresh", "throttle_in_envelope"])
+        assert core.supervisor.chart.active == "Idle"
+        assert any("REFUSED: gps_fresh, throttle_in_envelope" in line for line in app.state.events)
+        notes = [n.message for n in app._notifications]
+        assert any("gps_fresh" in m and "throttle_in_envelope" in m for m in notes)
+        app.redraw_all()
+        await pilot.pause()
+        assert "refused: gps_fresh, throttle_in_envelope" in screen_text(app)
+    run(_live(sock_path, body, core=core))
+
+
+def test_confirm_modal_cancels_itself_when_the_state_changes(sock_path):
+    async def body(app, pilot, core):
+        await pilot.press("a")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen))
+        core.post_event("estop")  # another e-stop source (the remote one), underneath the modal
+        await until(pilot, lambda: not isinstance(app.screen, ConfirmScreen))
+        await pilot.press("y")  # too late: nothing to confirm
+        await pilot.pause(0.1)
+        assert ("arm", None) not in core.posted
+        assert any("cancelled" in n.message for n in app._notifications)
+    run(_live(sock_path, body))
+
+
+def test_actions_offered_only_when_the_state_allows(sock_path):
+    async def body(app, pilot, core):
+        await pilot.press("s")  # start is not possible in Idle
+        await pilot.pause(0.1)
+        assert not isinstance(app.screen, ConfirmScreen)
+        texts = [t for t, _, _ in app.available_commands()]
+        assert "Arm..." in texts and "Start mission..." not in texts and "E-STOP" in texts
+        assert any(t.startswith("Mode: ") for t in texts)
+    run(_live(sock_path, body))
+
+
+def test_mode_change_through_the_prompt(sock_path):
+    async def body(app, pilot, core):
+        await pilot.press("m")
+        await until(pilot, lambda: isinstance(app.screen, TextPromptScreen))
+        inp = app.screen.query_one(Input)
+        inp.value = "point_to_point:throttle_deg=20,steering_deg=-10"
+        await pilot.press("enter")
+        await until(pilot, lambda: any(name == "mode" for name, _ in core.posted))
+        args = next(a for n, a in core.posted if n == "mode")
+        assert args["mode"] == "point_to_point"
+        assert float(args["throttle_deg"]) == 20.0 and float(args["steering_deg"]) == -10.0
+    run(_live(sock_path, body))
+
+
+class _StaticSource:
+    """A source whose state the test sets; its clock is the test's."""
+
+    replay = False
+
+    def __init__(self) -> None:
+        self.now = 100.0
+        self.state = CockpitState(source="live", clock=lambda: self.now)
+        self.sent: list[tuple[str, object]] = []
+
+    def start(self, app) -> None:
+        pass
+
+    async def stop(self) -> None:
+        pass
+
+    def tick(self) -> None:
+        pass
+
+    def send_event(self, name, args=None, **extra) -> bool:
+        self.sent.append((name, args))
+        return True
+
+    def estop(self, pressed_mono_ns: int) -> bool:
+        return self.send_event("estop")
+
+    def load_mission(self, path: str) -> bool:
+        return True
+
+
+def test_dashes_before_the_first_sample():
+    async def main():
+        src = _StaticSource()
+        app = CockpitApp(src, timers=False)
+        async with app.run_test(size=(80, 24)) as pilot:
+            app.redraw_all()
+            await pilot.pause()
+            text = screen_text(app)
+            assert text.splitlines()[0].strip().startswith("--")
+            assert "GPS --" in text and "gps --" in text and "psi         --" in text
+    run(main())
+
+
+def test_stale_when_a_sensor_stops():
+    async def main():
+        src = _StaticSource()
+        st = src.state
+        app = CockpitApp(src, timers=False)
+        async with app.run_test(size=(80, 24)) as pilot:
+            st.ingest({"type": "hello", "core": "sim", "mission": {"waypoints": []}}, now=src.now)
+            st.ingest({"type": "snapshot", "data": fixed_snapshot(10.0)}, now=src.now)
+            app.redraw_all()
+            await pilot.pause()
+            assert "gps 0.05s" in screen_text(app)
+            # the GPS stops: the core reports it stale with its age
+            st.ingest({"type": "snapshot", "data": fixed_snapshot(13.2, gps_age=3.2, gps_state="stale")}, now=src.now)
+            app.redraw_all()
+            await pilot.pause()
+            assert "gps STALE 3.2s" in screen_text(app)
+            # the core stops talking: every value is as old as the last snapshot
+            src.now += 4.0
+            app.redraw_all()
+            await pilot.pause()
+            text = screen_text(app)
+            assert "STALE 4.0s" in text.splitlines()[0]
+            assert "STALE 4.0s" in text.split("Tracking", 1)[1]
+    run(main())
+
+
+def test_estop_without_a_link_is_shown_and_sent_on_reconnect(sock_path):
+    async def main():
+        app = CockpitApp(LiveSource(sock_path))
+        async with app.run_test(size=(80, 24)) as pilot:
+            await pilot.press("f9")
+            await pilot.pause()
+            assert any("E-STOP NOT SENT" in line for line in app.state.events)
+            with ThreadedLoop(sock_path) as loop:
+                await until(pilot, lambda: loop.core.supervisor.chart.active in ("Recovery", "Safe"))
+    run(main())
+
+
+def test_layout_fits_80x24():
+    async def main():
+        src = _StaticSource()
+        src.state.ingest({"type": "hello", "core": "sim", "mission": FakeCore().mission_snapshot()}, now=src.now)
+        for k in range(100):
+            src.state.ingest({"type": "snapshot", "data": fixed_snapshot(0.1 * k)}, now=src.now)
+        app = CockpitApp(src, timers=False)
+        async with app.run_test(size=(80, 24)) as pilot:
+            for tab in ("1", "2", "3"):
+                await pilot.press(tab)
+                app.redraw_all()
+                await pilot.pause()
+                lines = screen_text(app).splitlines()
+                assert len(lines) == 24
+                assert "TRACKING" in lines[0] and "E-STOP" in lines[-1]
+    run(main())
