@@ -11,8 +11,16 @@ MAVLink (an autopilot board used as the IMU): :class:`MavlinkGyroCodec`
 ----------------------------------------------------------------------
 
 Parsed by pymavlink (``MAVLink.parse_char`` with ``robust_parsing``), MAVLink v1 (0xFE) and
-v2 (0xFD) frames alike, in any mix.  Messages giving samples and their units (MAVLink
-common.xml, as shipped with pymavlink, ``fieldunits_by_name``):
+v2 (0xFD) frames alike, in any mix.  One shortcut, which changes no result: while pymavlink's
+parser holds no partial frame, the complete unsigned frames of the gyro messages at the start
+of a read are checked and unpacked by the codec itself with pymavlink's own definitions of
+those messages (CRC_EXTRA, payload layout, zero padding of a truncated v2 payload), without
+the parser's byte-at-a-time state machine and message objects (~4 us a message instead of
+~20); the first frame that is anything else (another message, a bad CRC, a signature, a
+partial frame, garbage) and everything after it go to ``parse_char``.  The simulated gyro's
+encoder has the same shortcut (:func:`encode_highres_imu`, byte for byte ``pack``'s output).
+Messages giving samples and their units (MAVLink common.xml, as shipped with pymavlink,
+``fieldunits_by_name``):
 
 * HIGHRES_IMU (105): ``zgyro`` float, rad/s; ``time_usec`` us.  Only when bit 5
   (``HIGHRES_IMU_UPDATED_ZGYRO`` = 32) of ``fields_updated`` is set: otherwise ``zgyro``
@@ -108,8 +116,9 @@ from __future__ import annotations
 
 import math
 import re
+import struct
 from collections.abc import Collection
-from typing import Final, Protocol
+from typing import Final, NamedTuple, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -132,6 +141,50 @@ ARDUPILOT_RAW_IMU_SCALE_RAD_S: Final = 1e-3
 HIGHRES_IMU_UPDATED_ZGYRO: Final = 32  # common.xml, HIGHRES_IMU_UPDATED_FLAGS
 MAX_RATE_RAD_S: Final = 20.0  # ~1150 deg/s: beyond any yaw-rate sensor's range
 MAX_SEQUENCE_STEP: Final = 128  # a larger step of the 8-bit sequence is a reset, not a loss
+
+# The frame headers after the magic byte, as pymavlink's ``mav20_unpacker``/``mav10_unpacker``:
+# v2 (len, incompat, compat, seq, system, component, msgid low 16 bits, msgid high 8 bits), v1
+# (len, seq, system, component, msgid).
+_V2_HEADER: Final = struct.Struct("<BBBBBBHB")
+_V1_HEADER: Final = struct.Struct("<BBBBB")
+_V2_HEADER_LEN: Final = 10
+_V1_HEADER_LEN: Final = 6
+
+
+def _crc16(buf: bytes) -> int:
+    """MAVLink's CRC-16/MCRF4XX of ``buf`` (pymavlink's ``x25crc``, without its object)."""
+    fast = mavlink.mcrf4xx
+    return fast(buf, 0xFFFF) if fast is not None else mavlink.x25crc(buf).crc
+
+
+class _ImuLayout(NamedTuple):
+    """Where a gyro message's fields lie in its payload, from pymavlink's definition of it."""
+
+    name: str
+    unpacker: struct.Struct
+    crc_extra: bytes  # the CRC_EXTRA byte appended to the checked bytes
+    zgyro: int  # indices into the unpacked payload
+    time: int  # time_usec or time_boot_ms
+    fields_updated: int  # -1: no such field
+    imu_id: int  # -1: no such field
+    no_imu_id: int  # the IMU id without the field: what ``getattr(msg, "id", 0)`` gives (the class's message id)
+
+
+def _imu_layout(name: str) -> _ImuLayout:
+    cls = mavlink.mavlink_map[getattr(mavlink, f"MAVLINK_MSG_ID_{name}")]
+    assert all(n == 1 for n in cls.lengths), f"{name} has array fields"
+
+    def index(field: str) -> int:
+        return cls.orders[cls.fieldnames.index(field)] if field in cls.fieldnames else -1
+
+    return _ImuLayout(
+        name, cls.unpacker, bytes((cls.crc_extra,)), index("zgyro"),
+        index("time_boot_ms" if name in SCALED_IDS else "time_usec"), index("fields_updated"), index("id"),
+        int(getattr(cls, "id", 0) or 0),
+    )
+
+
+_HIGHRES_IMU: Final = mavlink.MAVLink_highres_imu_message
 
 
 class GyroCodec(Protocol):
@@ -187,6 +240,7 @@ class MavlinkGyroCodec(_Counters):
         self.raw_scale_rad_s = raw_scale_rad_s
         self.max_rate_rad_s = max_rate_rad_s
         self._scales = {n: s for n, s in GYRO_MESSAGE_SCALES.items() if messages is None or n in messages}
+        self._layouts = {getattr(mavlink, f"MAVLINK_MSG_ID_{n}"): _imu_layout(n) for n in self._scales}
         self._parser = self._new_parser()
         self._last_seq: dict[tuple[int, int], int] = {}
         self.stream: tuple[int, int, str, int] | None = None  # (system, component, message, IMU id)
@@ -215,9 +269,8 @@ class MavlinkGyroCodec(_Counters):
             out.append(msg)
             chunk = b""
 
-    def _track_sequence(self, msg: mavlink.MAVLink_message) -> None:
-        key = (msg.get_srcSystem(), msg.get_srcComponent())
-        seq = msg.get_seq()
+    def _track_sequence(self, system: int, component: int, seq: int) -> None:
+        key = (system, component)
         last = self._last_seq.get(key)
         self._last_seq[key] = seq
         if last is None:
@@ -230,6 +283,12 @@ class MavlinkGyroCodec(_Counters):
 
     def decode(self, data: bytes, t: float) -> list[GyroSample]:
         out: list[GyroSample] = []
+        if self._parser.buf_len() == 0:
+            taken = self._plain_frames(data, t, out)
+            if taken:
+                data = data[taken:]
+        if not data:
+            return out
         for msg in self._messages(data):
             name = msg.get_type()
             if name == "BAD_DATA":
@@ -238,31 +297,86 @@ class MavlinkGyroCodec(_Counters):
             if name.startswith("UNKNOWN_"):
                 self._reject("unknown_message")  # header unverified: not trusted with the sequence either
                 continue
-            self._track_sequence(msg)
+            system, component = msg.get_srcSystem(), msg.get_srcComponent()
+            self._track_sequence(system, component, msg.get_seq())
             if name not in self._scales:
                 self.other_messages += 1
                 continue
-            stream = (msg.get_srcSystem(), msg.get_srcComponent(), name, int(getattr(msg, "id", 0) or 0))
-            if self.stream is not None and stream != self.stream:
-                self.other_imu_messages += 1
-                continue
-            scale = self._scales[name]
-            if scale is None:
-                if self.raw_scale_rad_s is None:
-                    self._reject("raw_imu_without_scale")
-                    continue
-                scale = self.raw_scale_rad_s
-            if name == "HIGHRES_IMU" and not (msg.fields_updated & HIGHRES_IMU_UPDATED_ZGYRO):
-                self._reject("zgyro_not_updated")
-                continue
-            rate = float(msg.zgyro) * scale
-            if not (math.isfinite(rate) and abs(rate) <= self.max_rate_rad_s):
-                self._reject("out_of_range")
-                continue
-            device_time = float(msg.time_boot_ms) * 1e-3 if name in SCALED_IDS else float(msg.time_usec) * 1e-6
-            self.stream = stream
-            out.append(GyroSample(t, -rate, device_time))  # FRD z-down -> ENU z-up
+            time_raw = msg.time_boot_ms if name in SCALED_IDS else msg.time_usec
+            self._imu_sample(
+                name, system, component, int(getattr(msg, "id", 0) or 0), msg.zgyro, time_raw,
+                getattr(msg, "fields_updated", 0), t, out,
+            )
         return out
+
+    def _plain_frames(self, data: bytes, t: float, out: list[GyroSample]) -> int:
+        """The shortcut of the module docstring: decode the complete unsigned frames of the gyro
+        messages at the start of ``data`` (the parser holding nothing); returns the bytes taken."""
+        layouts = self._layouts
+        pos, n = 0, len(data)
+        while pos < n:
+            magic = data[pos]
+            if magic == mavlink.PROTOCOL_MARKER_V2:
+                if n - pos < _V2_HEADER_LEN:
+                    break
+                mlen, incompat, _compat, seq, system, component, id_low, id_high = _V2_HEADER.unpack_from(data, pos + 1)
+                if incompat:
+                    break  # signed (or not a valid frame): the parser's
+                msg_id = id_low | (id_high << 16)
+                header_len = _V2_HEADER_LEN
+            elif magic == mavlink.PROTOCOL_MARKER_V1:
+                if n - pos < _V1_HEADER_LEN:
+                    break
+                mlen, seq, system, component, msg_id = _V1_HEADER.unpack_from(data, pos + 1)
+                header_len = _V1_HEADER_LEN
+            else:
+                break
+            layout = layouts.get(msg_id)
+            end = pos + header_len + mlen + 2
+            if layout is None or end > n:
+                break
+            crc_at = end - 2
+            if _crc16(data[pos + 1 : crc_at] + layout.crc_extra) != data[crc_at] | (data[crc_at + 1] << 8):
+                break  # the parser rejects it, with pymavlink's reason
+            payload = data[pos + header_len : crc_at]
+            size = layout.unpacker.size
+            if len(payload) < size:
+                payload += bytes(size - len(payload))  # a v2 payload's trailing zeros are not sent
+            values = layout.unpacker.unpack(payload[:size])
+            pos = end
+            self._track_sequence(system, component, seq)
+            self._imu_sample(
+                layout.name, system, component, int(values[layout.imu_id] or 0) if layout.imu_id >= 0 else layout.no_imu_id,
+                values[layout.zgyro], values[layout.time],
+                values[layout.fields_updated] if layout.fields_updated >= 0 else 0, t, out,
+            )
+        return pos
+
+    def _imu_sample(
+        self, name: str, system: int, component: int, imu_id: int, zgyro: float, time_raw: int,
+        fields_updated: int, t: float, out: list[GyroSample],
+    ) -> None:
+        """One gyro message of the accepted types (its sequence already tracked): a sample, or why not."""
+        stream = (system, component, name, imu_id)
+        if self.stream is not None and stream != self.stream:
+            self.other_imu_messages += 1
+            return
+        scale = self._scales[name]
+        if scale is None:
+            if self.raw_scale_rad_s is None:
+                self._reject("raw_imu_without_scale")
+                return
+            scale = self.raw_scale_rad_s
+        if name == "HIGHRES_IMU" and not (fields_updated & HIGHRES_IMU_UPDATED_ZGYRO):
+            self._reject("zgyro_not_updated")
+            return
+        rate = float(zgyro) * scale
+        if not (math.isfinite(rate) and abs(rate) <= self.max_rate_rad_s):
+            self._reject("out_of_range")
+            return
+        device_time = float(time_raw) * 1e-3 if name in SCALED_IDS else float(time_raw) * 1e-6
+        self.stream = stream
+        out.append(GyroSample(t, -rate, device_time))  # FRD z-down -> ENU z-up
 
 
 def encode_highres_imu(mav: mavlink.MAVLink, time_usec: int, yaw_rate_ccw: float) -> bytes:
@@ -270,11 +384,30 @@ def encode_highres_imu(mav: mavlink.MAVLink, time_usec: int, yaw_rate_ccw: float
 
     Advances ``mav.seq`` as ``MAVLink.send`` does (``pack`` alone does not), so that a
     receiver sees consecutive sequence numbers and can count the messages lost between them.
+    Packed by :func:`_pack_v2` (``pack``'s bytes without its message object) unless ``mav`` signs.
     """
-    msg = mav.highres_imu_encode(
+    fields = (
         time_usec, 0.0, 0.0, -9.80665, 0.0, 0.0, -yaw_rate_ccw, 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 20.0, 0b0000000111111
     )
-    return pack_message(mav, msg)
+    if mav.signing.sign_outgoing or type(mav) is not mavlink.MAVLink:
+        return pack_message(mav, mav.highres_imu_encode(*fields))
+    data = _pack_v2(mav, _HIGHRES_IMU, _HIGHRES_IMU.unpacker.pack(*fields, 0))  # id = 0, the default
+    mav.seq = (mav.seq + 1) % 256
+    return data
+
+
+def _pack_v2(mav: mavlink.MAVLink, cls: type[mavlink.MAVLink_message], payload: bytes) -> bytes:
+    """An unsigned MAVLink v2 frame of ``payload`` with ``mav``'s sequence number and ids: what
+    pymavlink's ``MAVLink_message._pack`` writes (trailing zeros of the payload cut, one kept)."""
+    size = len(payload)
+    while size > 1 and payload[size - 1] == 0:
+        size -= 1
+    msg_id = cls.id
+    frame = struct.pack(
+        "<BBBBBBBHB", mavlink.PROTOCOL_MARKER_V2, size, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+        msg_id & 0xFFFF, msg_id >> 16,
+    ) + payload[:size]
+    return frame + struct.pack("<H", _crc16(frame[1:] + bytes((cls.crc_extra,))))
 
 
 def pack_message(mav: mavlink.MAVLink, msg: mavlink.MAVLink_message) -> bytes:

@@ -387,6 +387,64 @@ def test_garbage_without_frame_markers_never_hides_a_message_whatever_the_read_s
 
 
 @FAST
+@given(st.lists(st.tuples(st.floats(-25.0, 25.0, width=32), st.integers(0, 2**63)), max_size=20), st.integers(0, 255))
+def test_encode_highres_imu_writes_the_bytes_pymavlink_packs(samples, seq):
+    mine, ref = Wire().mav, Wire().mav
+    mine.seq = ref.seq = seq
+    for rate, time_usec in samples:
+        msg = ref.highres_imu_encode(time_usec, 0.0, 0.0, -9.80665, 0.0, 0.0, -rate, 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0,
+                                     20.0, 0b111111)
+        expected = msg.pack(ref)
+        ref.seq = (ref.seq + 1) % 256
+        assert encode_highres_imu(mine, time_usec, rate) == expected
+        assert mine.seq == ref.seq
+
+
+def _codec_outcome(codec: MavlinkGyroCodec, reads: list[bytes]) -> tuple[object, ...]:
+    samples = [(s.t, s.yaw_rate, s.device_time_s) for i, r in enumerate(reads) for s in codec.decode(r, float(i))]
+    return (samples, dict(codec.rejected), codec.other_messages, codec.lost_messages, codec.sequence_resets,
+            codec.other_imu_messages, codec.stream)
+
+
+@FAST
+@given(st.lists(st.tuples(st.sampled_from(["highres", "scaled", "raw", "v1", "heartbeat", "junk", "corrupt", "gap"]),
+                          st.floats(-5.0, 5.0, width=32), st.integers(0, 255)), max_size=30),
+       st.sampled_from([None, ("SCALED_IMU",), ("HIGHRES_IMU", "RAW_IMU")]))
+def test_the_whole_frame_shortcut_changes_no_result(items, messages):
+    """The shortcut for whole frames (module docstring) against pymavlink's parser alone, on the same reads."""
+    w, w1 = Wire(), Wire(dialect=mavlink1)
+    frames = []
+    for kind, rate, n in items:
+        if kind == "highres":
+            frames.append(w.highres(-rate, time_usec=n * 1000, fields_updated=0b111111 if n % 7 else 0))
+        elif kind == "scaled":
+            frames.append(w.send(w.mav.scaled_imu_encode(n, 0, 0, 0, 0, 0, int(rate * 1000), 0, 0, 0, 0)))
+        elif kind == "raw":
+            frames.append(w.send(w.mav.raw_imu_encode(n, 0, 0, 0, 0, 0, int(rate * 1000), 0, 0, 0, n % 2, 0)))
+        elif kind == "v1":
+            frames.append(w1.send(w1.mav.highres_imu_encode(n, 0, 0, 0, 0, 0, rate, 0, 0, 0, 0, 0, 0, 0, 0b111111)))
+        elif kind == "heartbeat":
+            frames.append(w.send(w.mav.heartbeat_encode(10, 3, 0, 0, 4)))
+        elif kind == "junk":
+            frames.append(bytes([n, (n * 7) % 256, 0xFD])[: 1 + n % 3])
+        elif kind == "corrupt":
+            f = bytearray(w.highres(-rate))
+            f[n % len(f)] ^= 1 + n % 255
+            frames.append(bytes(f))
+        else:
+            w.mav.seq = n
+    stream = b"".join(frames)
+    kw = {"raw_scale_rad_s": 1e-3, "messages": messages}
+    parser_only = MavlinkGyroCodec(**kw)
+    parser_only._plain_frames = lambda data, t, out: 0  # type: ignore[method-assign]  # the shortcut off
+    for reads in (frames, [stream], [stream[i : i + 5] for i in range(0, len(stream), 5)]):
+        shortcut = MavlinkGyroCodec(**kw)
+        reference = MavlinkGyroCodec(**kw)
+        reference._plain_frames = parser_only._plain_frames  # type: ignore[method-assign]
+        assert _codec_outcome(shortcut, reads) == _codec_outcome(reference, reads)
+
+
+@FAST
 @given(st.lists(st.one_of(st.binary(max_size=80), st.floats(-5, 5, width=32)), max_size=20))
 def test_any_bytes_never_raise(items):
     w = Wire()
