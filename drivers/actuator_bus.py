@@ -6,7 +6,11 @@ frames are counted by reason and never produce a sample.
 
 ``ServoDriver`` sends one DAC_COMMAND per tick (it is also the DAC node's
 watchdog heartbeat), clamped to +-10 V with an optional slew limit, and sends 0 V
-on ``safe()`` and on ``close()``.
+on ``safe()`` and on ``close()``.  The DAC node answers each command it accepts
+with DAC_STATUS (the sequence it acknowledges, its watchdog, the hardware e-stop
+input line); the encoder driver, which reads the shared bus, hands those frames
+to ``ServoDriver.take_status``, and ``ack_age`` tells how long ago the node last
+acknowledged one of the recent commands (the ``dac_silent`` failsafe).
 
 Faults never leave either driver.  A bus that raises is counted (``bus_error``;
 ``garbled`` for a line the interface could not parse, which python-can's slcan
@@ -25,7 +29,9 @@ import math
 
 import can
 
-from drivers.can_codec import ActuatorBusCodec, CanDecodeError, DacCommand, EncoderAngleTracker
+from collections.abc import Callable
+
+from drivers.can_codec import ActuatorBusCodec, CanDecodeError, DacCommand, DacStatus, EncoderAngleTracker
 from drivers.ports import Health, PortBase
 from drivers.signals import EncoderAngles, ServoCommand
 
@@ -41,12 +47,14 @@ class EncoderDriver(PortBase):
         codec: ActuatorBusCodec,
         tracker: EncoderAngleTracker,
         stale_after_s: float = 0.1,
+        on_status: Callable[[float, can.Message], None] | None = None,
     ) -> None:
         super().__init__()
         self.bus, self.codec, self.tracker = bus, codec, tracker
         self.health = Health("encoders", stale_after_s)
         self.other_frames = 0
         self.latest: EncoderAngles | None = None
+        self.on_status = on_status  # DAC_STATUS frames go there (ServoDriver.take_status)
 
     def read(self, t: float) -> list[EncoderAngles]:
         out: list[EncoderAngles] = []
@@ -63,7 +71,10 @@ class EncoderDriver(PortBase):
                 self.health.reject("error_frame")
                 continue
             if msg.arbitration_id != self.codec.encoder_id or msg.is_extended_id:
-                self.other_frames += 1
+                if msg.arbitration_id == self.codec.status_id and not msg.is_extended_id and self.on_status:
+                    self.on_status(t, msg)
+                else:
+                    self.other_frames += 1
                 continue
             try:
                 counts = self.codec.decode_encoder_counts(msg)
@@ -105,6 +116,9 @@ class ServoDriver(PortBase):
         self.sequence = 0
         self.last_sent = ServoCommand.zero()
         self._last_t: float | None = None
+        self.last_status: DacStatus | None = None
+        self.last_ack_t: float | None = None
+        self.status_rejected = 0
 
     def _slew(self, t: float, target: float, previous: float) -> float:
         if self.slew_limit is None or self._last_t is None:
@@ -132,6 +146,30 @@ class ServoDriver(PortBase):
         self._sync_transport(self.bus)
         self.last_sent = ServoCommand(tv, sv)
         self._last_t = t
+
+    # A status acknowledging one of the last ACK_WINDOW commands counts; an older one is stale.
+    ACK_WINDOW = 16
+
+    def take_status(self, t: float, msg: can.Message) -> None:
+        """A DAC_STATUS frame from the node (read at ``t`` by the encoder driver)."""
+        try:
+            status = self.codec.decode_dac_status(msg)
+        except Exception:  # noqa: BLE001 - CanDecodeError, or cantools' own on a garbled payload
+            self.status_rejected += 1
+            self.health.reject("status_malformed")
+            return
+        self.last_status = status
+        if (self.sequence - status.acked_sequence) % 256 < self.ACK_WINDOW:
+            self.last_ack_t = t
+
+    def ack_age(self, t: float) -> float:
+        """Seconds since the DAC node last acknowledged a recent command (inf: never)."""
+        return math.inf if self.last_ack_t is None else t - self.last_ack_t
+
+    @property
+    def estop_input(self) -> bool:
+        """The hardware e-stop line, as the DAC node last reported it."""
+        return self.last_status is not None and self.last_status.estop_input
 
     def safe(self, t: float) -> None:
         """0 V on both axes, immediately (no slew limit: zero torque is the safe command)."""

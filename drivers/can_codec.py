@@ -50,6 +50,15 @@ class DacCommand:
     enable: bool
 
 
+@dataclass(frozen=True, slots=True)
+class DacStatus:
+    throttle_volts: float
+    steering_volts: float
+    acked_sequence: int
+    watchdog_tripped: bool
+    estop_input: bool
+
+
 class ActuatorBusCodec:
     """Encode/decode the frames of the DBC; pure (no bus)."""
 
@@ -111,6 +120,26 @@ class ActuatorBusCodec:
         values = self._cmd.decode(self._payload(msg, self._cmd), decode_choices=False)
         return DacCommand(
             float(values["throttle_volts"]), float(values["steering_volts"]), int(values["sequence"]), bool(values["enable"])
+        )
+
+    def encode_dac_status(self, status: DacStatus, timestamp: float = 0.0) -> can.Message:
+        data = self._status.encode(
+            {
+                "throttle_volts": self.clamp_volts(status.throttle_volts),
+                "steering_volts": self.clamp_volts(status.steering_volts),
+                "acked_sequence": status.acked_sequence % 256,
+                "watchdog_tripped": 1 if status.watchdog_tripped else 0,
+                "estop_input": 1 if status.estop_input else 0,
+            },
+            strict=False,
+        )
+        return can.Message(arbitration_id=self.status_id, data=data, is_extended_id=False, timestamp=timestamp)
+
+    def decode_dac_status(self, msg: can.Message) -> DacStatus:
+        values = self._status.decode(self._payload(msg, self._status), decode_choices=False)
+        return DacStatus(
+            float(values["throttle_volts"]), float(values["steering_volts"]), int(values["acked_sequence"]),
+            bool(values["watchdog_tripped"]), bool(values["estop_input"]),
         )
 
 

@@ -2,7 +2,11 @@
 
     hil sim --headless [--config FILE] [--mission FILE] [--seed N] [--sea-state 0..4]
                        [--duration SECONDS] [--summary-json FILE] [--realtime]
+    hil sim --headless [...] [--mode SPEC] [--inject KIND@T[+DURATION]]...   (supervisor.modes, hil.faults)
+    hil sim [...]                  the core in its own process and the terminal UI (hil.ui)
     hil sim --wire [--headless] [--link-dir DIR] [--devices-only] [...]   (hil.wire)
+    hil run --config FILE          the boat: the core on the real ports, and the UI (hil.ui)
+    hil ui [--socket PATH]         attach a UI to a running core      hil estop [--socket PATH]
     hil replay LOG [--headless] [--summary-json FILE] [--speed X] [--config FILE]   (hil.replay)
     hil report LOG -o DIR          (hil.report)       hil export LOG --csv DIR   (hil.export)
     hil bench observers [...]      (hil.bench_observers)
@@ -57,7 +61,23 @@ def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
                      help="with --wire: where the stable device names (gps, gyro, can) are made")
     sim.add_argument("--devices-only", action="store_true",
                      help="with --wire: serve the simulated devices only; another program reads them")
+    sim.add_argument("--mode", default=None, metavar="SPEC",
+                     help="the control mode the operator starts, NAME[:key=value,...] (supervisor.modes), "
+                          "e.g. point_to_point:throttle_deg=20,steering_deg=-10 (default tracking)")
+    sim.add_argument("--inject", action="append", default=[], metavar="KIND@T[+DURATION]",
+                     help="inject a fault at T s for DURATION s (repeatable; hil.faults lists the kinds)")
+    _socket_argument(sim)
     _log_arguments(sim)
+    run = sub.add_parser("run", help="the boat: the core on the configured ports, and the terminal UI")
+    run.add_argument("--config", type=Path, required=True, help="the boat's TOML config")
+    run.add_argument("--mission", type=Path, default=None, help="QGroundControl .plan")
+    run.add_argument("--headless", action="store_true", help="no UI on this terminal (attach one with hil ui)")
+    _socket_argument(run)
+    _log_arguments(run)
+    ui = sub.add_parser("ui", help="attach the terminal UI to a running core")
+    _socket_argument(ui)
+    estop = sub.add_parser("estop", help="send an e-stop to a running core (a remote e-stop)")
+    _socket_argument(estop)
     rp = sub.add_parser("replay", help="replay a field log through the drivers, observers, supervisor, controllers")
     rp.add_argument("log_file", type=Path, metavar="LOG")
     rp.add_argument("--headless", action="store_true", help="no UI: replay and print a summary")
@@ -93,6 +113,11 @@ def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     return p
 
 
+def _socket_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--socket", type=Path, default=None, metavar="PATH",
+                   help="the core's Unix socket (default hil.ui.protocol.DEFAULT_SOCKET)")
+
+
 def _log_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log", type=Path, default=None, metavar="FILE",
                    help="the field log (MCAP; default logs/<UTC start time>.mcap)")
@@ -124,8 +149,6 @@ def _run_sim(args: argparse.Namespace) -> int:
     seed = args.seed if args.seed is not None else cfg.scenario.seed
     sea = args.sea_state if args.sea_state is not None else cfg.scenario.sea_state
     duration = args.duration if args.duration is not None else cfg.scenario.duration_s
-    if not args.headless:
-        print("hil: the terminal UI is not built yet; running headless", file=sys.stderr)
     if (args.link_dir or args.devices_only) and not args.wire:
         print("hil: --link-dir and --devices-only need --wire", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -137,6 +160,19 @@ def _run_sim(args: argparse.Namespace) -> int:
         )
         print(json.dumps(served))
         return EXIT_OK
+    if not args.headless and not args.devices_only:
+        from hil.ui import launch
+
+        return launch.main_sim(args)
+    from hil.faults import FaultSpecError, parse_injections
+    from supervisor.modes import ModeError, parse_mode_spec
+
+    try:
+        mode = parse_mode_spec(args.mode) if args.mode is not None else None
+        injections = parse_injections(args.inject)
+    except (ModeError, FaultSpecError) as exc:
+        print(f"hil: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     log = _open_log(args, real_time=args.realtime or args.wire)
     harness = None
     if args.wire:
@@ -146,7 +182,7 @@ def _run_sim(args: argparse.Namespace) -> int:
         _print_ports(devices.names(cfg), cfg)
     summary = run_headless(
         cfg, mission, seed=seed, sea_state=sea, duration_s=duration, realtime=args.realtime, harness=harness,
-        log=log, command=" ".join(["hil", *sys.argv[1:]]) if sys.argv else "hil sim",
+        log=log, command=" ".join(["hil", *sys.argv[1:]]) if sys.argv else "hil sim", mode=mode, injections=injections,
     )
     if not _write_summary(args.summary_json, summary):
         return EXIT_BAD_INPUT
@@ -161,8 +197,6 @@ def _run_replay(args: argparse.Namespace) -> int:
     if args.speed is not None and not args.speed > 0:
         print(f"hil: --speed must be positive, got {args.speed}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    if not args.headless:
-        print("hil: the terminal UI is not built yet; replaying headless", file=sys.stderr)
     cfg = load_config(args.config) if args.config is not None else None
     if not args.log_file.is_file():
         print(f"hil: {args.log_file}: no such log", file=sys.stderr)
@@ -171,6 +205,10 @@ def _run_replay(args: argparse.Namespace) -> int:
 
     if is_import(args.log_file):
         return _run_import(args, cfg)
+    if not args.headless:
+        from hil.ui import launch
+
+        return launch.main_replay_ui(args)
     log = _open_log(args, real_time=args.speed is not None)
     try:
         summary = replay_log(args.log_file, config=cfg, speed=args.speed, out_log=log, progress=sys.stderr.isatty())
@@ -283,6 +321,10 @@ def main(argv: list[str] | None = None) -> int:
             return _run_sim(args)
         if args.command == "replay":
             return _run_replay(args)
+        if args.command in ("run", "ui", "estop"):
+            from hil.ui import launch
+
+            return {"run": launch.main_run, "ui": launch.main_ui, "estop": launch.main_estop}[args.command](args)
         if args.command in ("report", "export"):
             from hil import export, report
 

@@ -81,7 +81,10 @@ TOPICS: dict[str, dict[str, Any]] = {
         "t": _NUM, "direction": {"enum": ["rx", "tx"]}, "id": _NUM, "extended": {"type": "boolean"},
         "remote": {"type": "boolean"}, "error": {"type": "boolean"}, "dlc": _NUM, "data": _STR, "timestamp": _NUM,
     }),
-    "/tick": _obj({"t": _NUM, "period": _NUM}),
+    # late_s: the tick's lateness (the loop's, plus an injected overrun); operator_age_s: since the UI's
+    # last heartbeat (present while a UI is attached); geofence_breach: an injected breach.  Replayed.
+    "/tick": _obj({"t": _NUM, "period": _NUM, "late_s": _NUM, "operator_age_s": _NUM_OR_NULL,
+                   "geofence_breach": {"type": "boolean"}}),
     "/gps/fix": _obj({"t": _NUM, "x": _NUM, "y": _NUM, "lat": _NUM, "lon": _NUM, "quality": _NUM,
                       "satellites": _NUM_OR_NULL, "hdop": _NUM_OR_NULL}),
     "/gps/velocity": _obj({"t": _NUM, "speed_mps": _NUM, "course_compass_deg": _NUM_OR_NULL}),
@@ -103,7 +106,9 @@ TOPICS: dict[str, dict[str, Any]] = {
     "/truth": _obj({"t": _NUM, "x": _NUM, "y": _NUM, "psi": _NUM, "vx": _NUM, "vy": _NUM, "r": _NUM}),
     "/events/transition": _obj({"t": _NUM, "from": _STR, "to": _STR, "cause": _STR}),
     "/events/failsafe": _obj({"t": _NUM, "condition": _STR, "action": _STR}),
-    "/events/operator": _obj({"t": _NUM, "events": {"type": "array", "items": _STR}}),
+    "/events/operator": _obj({"t": _NUM, "events": {"type": "array", "items": _STR},
+                              "args": {"type": "object"}}),  # args: per event (mode: its arguments)
+    "/events/refusal": _obj({"t": _NUM, "event": _STR, "reasons": {"type": "array", "items": _STR}}),
     "/events/fault": _obj({"t": _NUM, "error": _STR}),
 }
 

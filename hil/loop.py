@@ -101,6 +101,8 @@ class Loop:
         self.clock = clock
         self.cycle = cycle
         self.before_read: list[Callable[[float], None]] = []
+        # Told each tick's lateness (s, 0 in lockstep) before the hooks: the core's overrun failsafe.
+        self.on_lateness: Callable[[float], None] | None = None
         self.max_consecutive_faults = max_consecutive_faults
         self.faults = 0
 
@@ -119,6 +121,8 @@ class Loop:
             t = clock.wait_until(scheduled)
             late.append((t - scheduled) * 1e6)
             t = scheduled if isinstance(clock, LockstepClock) else t
+            if self.on_lateness is not None:
+                self.on_lateness(t - scheduled)
             period = self.period if k == 0 else t - last_t
             for hook in hooks:
                 hook(scheduled)

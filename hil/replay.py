@@ -35,7 +35,7 @@ from hil.config_schema import Config
 from hil.configuration import ConfigError, build
 from hil.field_log import LogMessage, LogWriter, decode_bytes, read_log
 from hil.log_stream import stream
-from hil.runtime import Core, build_core
+from hil.runtime import Core, build_core, build_geofence
 from supervisor.mission import MissionError, parse_plan
 
 HEADER_TOPICS = ("/run", "/config", "/mission")
@@ -88,6 +88,10 @@ class _Tick:
     gyro: list[bytes] = field(default_factory=list)
     can_rx: list[dict[str, Any]] = field(default_factory=list)
     operator: list[str] = field(default_factory=list)
+    operator_args: dict[str, dict[str, Any]] = field(default_factory=dict)
+    late_s: float = 0.0
+    operator_age_s: float | None = None
+    geofence_breach: bool = False
     recorded: dict[str, dict[str, Any]] = field(default_factory=dict)  # derived signals of this tick
     transitions: list[dict[str, Any]] = field(default_factory=list)
     passthrough: list[LogMessage] = field(default_factory=list)  # truth: copied into the replay's log
@@ -101,7 +105,8 @@ def _ticks(messages: Iterator[LogMessage]) -> Iterator[_Tick]:
         if topic == "/tick":
             if tick is not None:
                 yield tick
-            tick = _Tick(float(p["t"]), float(p["period"]))
+            tick = _Tick(float(p["t"]), float(p["period"]), late_s=float(p.get("late_s", 0.0)),
+                         operator_age_s=p.get("operator_age_s"), geofence_breach=bool(p.get("geofence_breach", False)))
             continue
         if tick is None:
             continue
@@ -114,6 +119,7 @@ def _ticks(messages: Iterator[LogMessage]) -> Iterator[_Tick]:
                 tick.can_rx.append(p)
         elif topic == "/events/operator":
             tick.operator.extend(p["events"])
+            tick.operator_args.update(p.get("args") or {})
         elif topic == "/events/transition":
             tick.transitions.append(p)
         elif topic.startswith("/estimates/") or topic == "/control":
@@ -169,7 +175,8 @@ def replay_log(
     projection = mission.projection()
     path_local = mission.to_local(projection)
     gps_src, gyro_src, bus = ReplayByteSource(), ReplayByteSource(), ReplayCanBus()
-    core = build_core(cfg, path_local, projection, gps_src, gyro_src, bus, log=out_log)  # type: ignore[arg-type]
+    core = build_core(cfg, path_local, projection, gps_src, gyro_src, bus, log=out_log,  # type: ignore[arg-type]
+                      geofence=build_geofence(cfg, mission, projection))
     if out_log is not None:
         run = dict(header.get("/run") or {})
         out_log.put("/run", 0.0, {**run, "command": f"hil replay {p}", "replay_of": str(p)})
@@ -195,7 +202,8 @@ def replay_log(
                 bus.push(t, frame_from_dict(frame))
             bus.set_time(t)
             for event in tick.operator:
-                core.post_event(event)
+                core.post_event(event, tick.operator_args.get(event))
+            core.replay_tick_inputs(t, tick.late_s, tick.operator_age_s, tick.geofence_breach)
             before = len(core.transitions)
             try:  # as hil.loop.Loop runs a cycle: an exception makes the actuators safe and is recorded
                 core.read(t, tick.period)

@@ -6,15 +6,19 @@ nothing else: it never reads the simulator's truth.  ``build_sim_core`` wires
 it to the simulated boat (in-memory serial links and a python-can ``virtual``
 bus), so the simulation exercises the same codecs and drivers as the boat.
 
-Operator events (arm, start, estop, reset, disarm) arrive through
-``Core.post_event``; they are consumed at the next tick's update.
+Operator events (arm, start, resume, mode, estop, reset, disarm) arrive through
+``Core.post_event``; they are consumed at the next tick's update, so an e-stop
+posted before a tick's read is acted on in that tick.  ``Core.snapshot`` is what
+a UI (``hil.ui``) or any other client is shown: plain JSON-able data.
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import can
 
@@ -36,6 +40,7 @@ from observers.common import ObserverEstimate
 from observers.heading_reference import HeadingReference
 from supervisor.controllers import RateEstimator
 from supervisor.mission import LocalPath, Mission
+from supervisor.failsafe import AngleJumpDetector, Geofence, GpsJumpDetector
 from supervisor.supervisor import Fix, Supervisor, SupervisorInputs, SupervisorOutput
 
 
@@ -64,12 +69,24 @@ class Core:
         gyro: GyroDriver,
         encoders: EncoderDriver,
         servo: ServoDriver,
+        geofence: Geofence | None = None,
     ) -> None:
         self.cfg = cfg
         self.gps, self.gyro, self.encoders, self.servo = gps, gyro, encoders, servo
         self.estimation = Estimation(cfg)
         self.feed = cfg.observers.feed_controllers
-        self.supervisor = Supervisor(cfg.supervisor, path)
+        self.supervisor = Supervisor(cfg.supervisor, path, geofence)
+        fs = cfg.supervisor.failsafe
+        self.gps_jumps = GpsJumpDetector(fs.gps_jump_m)
+        self.encoder_jumps = AngleJumpDetector(fs.encoder_max_rate_deg_s, fs.encoder_jump_margin_deg)
+        self._gyro_max_rate = math.radians(fs.gyro_max_rate_deg_s)
+        self._gps_rejects_seen = {"no_fix": 0, "low_quality": 0}
+        self.gps_status = "ok"  # the receiver's latest word: "ok", "no_fix", "low_quality"
+        # The tick's lateness (s): set by the loop (hil.loop.Loop) before each tick, plus what a
+        # fault injection adds (hil.faults); recorded, and replayed from the log.
+        self.lateness_s = 0.0
+        self.injected_lateness_s = 0.0
+        self.injected_geofence_breach = False
         self.bias = GyroBiasEstimator(cfg.drivers.gyro_bias_window_s)
         self.throttle_rate = RateEstimator()
         self.steering_rate = RateEstimator()
@@ -78,9 +95,14 @@ class Core:
         self.rest_bias: float | None = None
         self.transitions: list[dict[str, object]] = []
         self.failsafe_events: list[dict[str, object]] = []
+        self.refusals: list[dict[str, Any]] = []  # operator events the supervisor refused, with reasons
         self.faults: list[dict[str, object]] = []
         self.log_events: list[dict[str, object]] = []  # the field log's trouble (disk full...), once
         self._pending_events: list[str] = []  # the operator's (recorded as such, replayed)
+        self._pending_args: dict[str, dict[str, Any]] = {}  # arguments of this tick's events (mode)
+        self.operator_link_expected = False  # a UI is attached: the presence failsafe watches it
+        self.operator_last_seen_t: float | None = None
+        self._replayed_operator_age: tuple[float | None] | None = None  # replay: the recorded age
         self._internal_events: list[str] = []  # the core's own (a fault): not replayed, they recur
         self._log: FieldLogLike | None = None
         self._now = 0.0  # the tick being run (for the transport taps)
@@ -107,15 +129,52 @@ class Core:
         self._log = log
         self.estimation.log = log
 
-    def post_event(self, name: str) -> None:
-        """An operator action (arm, start, estop, reset, disarm); consumed at the next tick's update."""
+    def post_event(self, name: str, args: dict[str, Any] | None = None) -> None:
+        """An operator action, consumed at the next tick's update.
+
+        ``name`` is one of ``supervisor.supervisor.OPERATOR_EVENTS`` (arm, disarm, start, resume,
+        mode, estop, reset); ``mode`` carries ``args`` (``{"mode": NAME, ...}``, see
+        ``supervisor.modes``).  Unknown names are refused by the supervisor and recorded as such."""
         self._pending_events.append(name)
+        if args is not None:
+            self._pending_args[name] = dict(args)
+
+    def operator_seen(self, t: float) -> None:
+        """The operator's UI is alive (its heartbeat reached the core at time ``t``).  The first
+        call turns the operator-presence failsafe on for the rest of the run."""
+        self.operator_link_expected = True
+        self.operator_last_seen_t = t
 
     # ---------------------------------------------------------------- cycle
+    def set_lateness(self, lateness_s: float) -> None:
+        """How late this tick started (``hil.loop.Loop.on_lateness``)."""
+        self.lateness_s = lateness_s
+
+    def replay_tick_inputs(self, t: float, late_s: float, operator_age_s: float | None, geofence_breach: bool) -> None:
+        """A replayed tick's inputs that are not in the raw traffic (``hil.replay``): its lateness,
+        the operator's link age, an injected geofence breach, as recorded in its /tick."""
+        self.lateness_s, self.injected_lateness_s = late_s, 0.0
+        self.operator_link_expected = operator_age_s is not None
+        self._replayed_operator_age = (operator_age_s,)  # as recorded, bit for bit
+        self.injected_geofence_breach = geofence_breach
+
+    def operator_age_s(self, t: float) -> float | None:
+        """Seconds since the operator's UI was last heard, or None when no UI is attached."""
+        if self._replayed_operator_age is not None:
+            return self._replayed_operator_age[0]
+        if not self.operator_link_expected or self.operator_last_seen_t is None:
+            return None
+        return t - self.operator_last_seen_t
+
     def read(self, t: float, period: float) -> None:
         self._now = t
         if self.log is not None:
-            self.log.put("/tick", t, {"t": t, "period": period})
+            tick: dict[str, Any] = {"t": t, "period": period, "late_s": self.lateness_s + self.injected_lateness_s}
+            if self.operator_link_expected:
+                tick["operator_age_s"] = self.operator_age_s(t)
+            if self.injected_geofence_breach:
+                tick["geofence_breach"] = True
+            self.log.put("/tick", t, tick)
         self._gps_samples = self.gps.read(t)
         self._gyro_samples = self.gyro.read(t)
         self._encoder_samples = self.encoders.read(t)
@@ -126,9 +185,15 @@ class Core:
         new_fixes: list[Fix] = []
         in_armed = self.supervisor.chart.active == "Armed"
         at_rest = in_armed and not self.bias.ready  # the bias window (Armed, until the bias is measured)
+        previous = st.estimates.get(self.feed)
+        velocity = (previous.rates[0], previous.rates[1]) if previous is not None else None
         for fix in self.estimation.take_gps(t, self._gps_samples, at_rest=at_rest):  # type: ignore[arg-type]
             st.last_fix = fix
             new_fixes.append(Fix(t, fix.x, fix.y))
+            self.gps_jumps.add(t, fix.x, fix.y, velocity)
+        self._update_gps_status(bool(new_fixes))
+        gyro_implausible = any(abs(g.yaw_rate) > self._gyro_max_rate for g in self._gyro_samples)  # type: ignore[attr-defined]
+        encoder_implausible = False
         rest_samples = 0
         if in_armed:
             for g in self._gyro_samples:
@@ -142,13 +207,17 @@ class Core:
             st.steering_deg = e.steering_deg  # type: ignore[attr-defined]
             self.throttle_rate.update(e.t, e.throttle_deg)  # type: ignore[attr-defined]
             self.steering_rate.update(e.t, e.steering_deg)  # type: ignore[attr-defined]
+            if self.encoder_jumps.add(e.t, e.throttle_deg, e.steering_deg):  # type: ignore[attr-defined]
+                encoder_implausible = True
 
         # Observers: all run on the same measurements (X, Y from GPS, psi from the gyro).
         est = self.estimation.step_observers(t, period).get(self.feed)
 
         operator_events = list(self._pending_events)
+        event_args = self._pending_args
         events = frozenset(operator_events + self._internal_events)
         self._pending_events.clear()
+        self._pending_args = {}
         self._internal_events.clear()
         inputs = SupervisorInputs(
             t=t,
@@ -168,6 +237,17 @@ class Core:
             gyro_age_s=self.gyro.health.age(t),
             encoder_age_s=self.encoders.health.age(t),
             bias_ready=self.bias.ready,
+            event_args=event_args,
+            gps_status=self.gps_status,
+            gps_glitch_age_s=self.gps_jumps.age(t),
+            gyro_implausible=gyro_implausible,
+            encoder_implausible=encoder_implausible,
+            dac_ack_age_s=self.servo.ack_age(t),
+            estop_line=self.servo.estop_input,
+            operator_age_s=self.operator_age_s(t),
+            lateness_s=self.lateness_s + self.injected_lateness_s,
+            heading_known=self.heading.known,
+            geofence_breach=self.injected_geofence_breach,
         )
         out = self.supervisor.step(inputs)
         st.output = out
@@ -186,18 +266,39 @@ class Core:
                 self.heading.start(self.rest_bias)
         for ev in out.failsafe_events:
             self.failsafe_events.append({"t": round(ev.t, 6), "condition": ev.condition, "action": ev.action})
+        self.refusals.extend(out.refusals)
         if out.initial_psi_offset is not None:
             self.estimation.set_initial_heading(out.initial_psi_offset)
 
         if self.log is not None:
-            self._record(t, operator_events)
+            self._record(t, operator_events, event_args)
 
-    def _record(self, t: float, operator_events: list[str]) -> None:
+    def _update_gps_status(self, got_fix: bool) -> None:
+        """The receiver's latest word on its fix, from the decoder's reject counters: a fix accepted
+        this tick is "ok"; a GGA/RMC saying "no fix" or one rejected for quality/HDOP sets the status
+        until the next accepted fix."""
+        rejected = self.gps.health.rejected
+        seen = self._gps_rejects_seen
+        for reason in ("no_fix", "low_quality"):
+            n = rejected.get(reason, 0)
+            if n != seen[reason]:
+                seen[reason] = n
+                if not got_fix:
+                    self.gps_status = reason
+        if got_fix:
+            self.gps_status = "ok"
+
+    def _record(self, t: float, operator_events: list[str], event_args: dict[str, dict[str, Any]]) -> None:
         """This tick's derived signals and events, into the field log (``hil.field_log`` topics)."""
         log, st = self.log, self.state
         assert log is not None
         if operator_events:
-            log.put("/events/operator", t, {"t": t, "events": operator_events})
+            entry: dict[str, Any] = {"t": t, "events": operator_events}
+            if event_args:
+                entry["args"] = event_args
+            log.put("/events/operator", t, entry)
+        for refusal in st.output.refusals if st.output is not None else ():
+            log.put("/events/refusal", t, refusal)
         out = st.output
         if out is not None:
             g = out.guidance
@@ -233,6 +334,71 @@ class Core:
             self._log_error_reported = True
             self.log_events.append({"t": round(t, 6), "error": error})
 
+    def snapshot(self, t: float) -> dict[str, Any]:
+        """What the operator is shown at time ``t``: plain JSON-able data (``hil.ui`` sends it over
+        its socket).  ``None`` for anything not measured yet; ages in seconds (``None`` if never).
+
+        Keys: ``t``; ``state`` (the chart's active leaf), ``mode`` (the selected control mode),
+        ``armed``; ``available`` (the operator events the chart can take now); ``refused`` (the
+        failed checks of the last refused arm, or of a refused mode change); ``failsafes``
+        (active rule -> action); ``command`` (servo volts); ``throttle_deg``/``steering_deg`` and
+        their setpoints; ``envelope``; ``gps`` (the last accepted fix: x, y, lat, lon, fix_quality,
+        satellites, hdop, t); ``measured`` (x, y from the GPS, psi from the heading reference);
+        ``estimates`` (per observer: x, y, psi, vx, vy, r); ``guidance`` (psi_d, speed, speed_d,
+        cross_track_m, segment); ``heading_known``; ``health`` (per port); ``operator_age_s``;
+        ``transitions`` / ``failsafe_events`` (counts: read the lists for the new ones)."""
+        st, sup = self.state, self.supervisor
+        out = st.output
+        fix = st.last_fix
+        env = self.cfg.supervisor.failsafe.envelope
+        estimates = {
+            name: {"x": e.positions[0], "y": e.positions[1], "psi": e.positions[2],
+                   "vx": e.rates[0], "vy": e.rates[1], "r": e.rates[2]}
+            for name, e in st.estimates.items()
+        }
+        return {
+            "t": t,
+            "state": sup.chart.active,
+            "mode": sup.mode_name,
+            "armed": sup.armed,
+            "available": list(sup.available_events()),
+            "refused": list(sup.refused),
+            "failsafes": {name: action.name.lower() for name, action in sup.failsafes.active.items()},
+            "command": {"throttle_volts": st.command.throttle_volts, "steering_volts": st.command.steering_volts},
+            "throttle_deg": st.throttle_deg,
+            "steering_deg": st.steering_deg,
+            "throttle_setpoint_deg": out.throttle_setpoint_deg if out else None,
+            "steering_setpoint_deg": out.steering_setpoint_deg if out else None,
+            "envelope": {"throttle_min_deg": env.throttle_min_deg, "throttle_max_deg": env.throttle_max_deg,
+                         "steering_min_deg": env.steering_min_deg, "steering_max_deg": env.steering_max_deg},
+            "gps": None if fix is None else {
+                "t": fix.t, "x": fix.x, "y": fix.y, "lat": fix.latitude_deg, "lon": fix.longitude_deg,
+                "fix_quality": fix.fix_quality, "satellites": fix.satellites, "hdop": fix.hdop},
+            "measured": {"x": fix.x if fix else None, "y": fix.y if fix else None,
+                         "psi": self.heading.psi if self.heading.known else None},
+            "estimates": estimates,
+            "guidance": None if out is None else {
+                "psi_d": out.psi_d, "speed": out.speed, "speed_d": out.speed_d,
+                "cross_track_m": out.guidance.cross_track_m if out.guidance else None,
+                "segment": out.guidance.segment if out.guidance else None},
+            "heading_known": self.heading.known,
+            "health": self.health_snapshot(t),
+            "operator_age_s": None if self.operator_last_seen_t is None else t - self.operator_last_seen_t,
+            "transitions": len(self.transitions),
+            "failsafe_events": len(self.failsafe_events),
+        }
+
+    def mission_snapshot(self) -> dict[str, Any]:
+        """The mission in the local frame, for a map: waypoints (x, y, acceptance radius) and the
+        geofence polygon (x, y vertices) if any."""
+        sup = self.supervisor
+        return {
+            "waypoints": [[w.x, w.y, w.acceptance_radius_m] for w in sup.path.waypoints],
+            "geofence": None if sup.geofence is None else [
+                {"vertices": [list(v) for v in vertices], "inclusion": inclusion}
+                for vertices, inclusion in sup.geofence.polygons],
+        }
+
     def health_snapshot(self, t: float) -> dict[str, object]:
         return {name: port.health.snapshot(t) for name, port in
                 (("gps", self.gps), ("gyro", self.gyro), ("encoders", self.encoders), ("servo", self.servo))}
@@ -265,9 +431,20 @@ class Core:
 _channel_ids = itertools.count()
 
 
+def build_geofence(cfg: Config, mission: Mission, projection: UtmProjection) -> Geofence | None:
+    """The geofence in the local frame: the mission's polygons and/or the config's (an inclusion fence)."""
+    source = cfg.supervisor.geofence_source
+    polygons: list[tuple[tuple[tuple[float, float], ...], bool]] = []
+    if source in ("mission", "both"):
+        polygons += [(poly.to_local(projection), poly.inclusion) for poly in mission.geofence]
+    if source in ("config", "both") and cfg.supervisor.geofence_polygon:
+        polygons.append((tuple(projection.to_xy(lat, lon) for lat, lon in cfg.supervisor.geofence_polygon), True))
+    return Geofence(tuple(polygons)) if polygons else None
+
+
 def build_core(
     cfg: Config, path: LocalPath, projection: UtmProjection, gps_source: ByteSource, gyro_source: ByteSource,
-    bus: can.BusABC, log: FieldLogLike | None = None,
+    bus: can.BusABC, log: FieldLogLike | None = None, geofence: Geofence | None = None,
 ) -> Core:
     """The drivers on the given transports, and the core on them: the same code on the boat, in the
     lockstep simulation (in-memory links), on the wire (pseudo-terminals, SLCAN, UDP) and in replay.
@@ -293,11 +470,11 @@ def build_core(
     )
     gyro = GyroDriver(gyro_source, gyro_codec, stale_after_s=fs.gyro_stale_s)
     tracker = EncoderAngleTracker(cfg.sim.throttle_axis.deg_per_pulse)
-    encoders = EncoderDriver(bus, codec, tracker, stale_after_s=fs.encoder_stale_s)
     servo = ServoDriver(bus, codec, slew_limit_v_per_s=cfg.drivers.servo_slew_v_per_s)
+    encoders = EncoderDriver(bus, codec, tracker, stale_after_s=fs.encoder_stale_s, on_status=servo.take_status)
     for port in (gps, gyro, encoders, servo):
         port.open()
-    core = Core(cfg, path, gps, gyro, encoders, servo)
+    core = Core(cfg, path, gps, gyro, encoders, servo, geofence)
     core.log = log
     return core
 
@@ -359,5 +536,6 @@ def build_sim_core(
     core_bus = open_can_bus("memory", channel)
     gps_link, gyro_link = MemoryByteLink(), MemoryByteLink()
     world, path, projection = build_world(cfg, mission, sea_state, seed, gps_link, gyro_link, sim_bus)
-    core = build_core(cfg, path, projection, gps_link, gyro_link, core_bus, log=log)
+    core = build_core(cfg, path, projection, gps_link, gyro_link, core_bus, log=log,
+                      geofence=build_geofence(cfg, mission, projection))
     return SimHarness(core, world, (sim_bus, core_bus), projection)

@@ -40,7 +40,7 @@ from drivers.transports import ByteSource, open_can_bus
 from hil.config_schema import Config, PortsConfig, SerialPortConfig
 from drivers.geo import UtmProjection
 from hil.loop import WallClock
-from hil.runtime import FieldLogLike, SimHarness, build_core, build_world
+from hil.runtime import build_geofence, FieldLogLike, SimHarness, build_core, build_world
 from hil.sim.devices import ByteSink
 from hil.sim.world import SimWorld
 from hil.sim.slcan_adapter import SimSlcanAdapter
@@ -158,7 +158,8 @@ def build_wire_harness(
     wire_cfg = wire_ports(cfg, devices)
     try:
         gps_source, gyro_source, bus = open_boat_ports(wire_cfg)
-        core = build_core(wire_cfg, path, projection, gps_source, gyro_source, bus, log=log)  # type: ignore[arg-type]
+        core = build_core(wire_cfg, path, projection, gps_source, gyro_source, bus, log=log,  # type: ignore[arg-type]
+                      geofence=build_geofence(wire_cfg, mission, projection))
     except BaseException:
         for close in closers:
             close()

@@ -114,6 +114,15 @@ class Chart:
     def in_state(self, name: str) -> bool:
         return name in self.lineage(self.active)
 
+    def available_events(self) -> list[str]:
+        """The events some transition of the active lineage listens to (guards not evaluated)."""
+        lineage = self.lineage(self.active)
+        out: list[str] = []
+        for tr in self.transitions:
+            if tr.event is not None and tr.source in lineage and tr.event not in out:
+                out.append(tr.event)
+        return out
+
     def start(self, t: float, ctx: Any) -> None:
         leaf = self._leaf(self.initial)
         for name in reversed(self.lineage(leaf)):

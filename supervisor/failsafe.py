@@ -1,15 +1,50 @@
 """Failsafe rules as a table: condition -> action, ranked by severity (PX4 commander's model).
 
-Each rule names a condition (evaluated on ``FailsafeInputs`` with the time
-passed in), the action it asks for, how long the condition must hold before it
-acts (``hold_s``, debouncing) and how long it must be clear before the rule
-releases (``clear_s``).  The most severe active action wins.  Recovery is
-latched by the chart (Sec. 4.1.1: a shutdown flag), so a rule that clears does
-not bring the boat out of Recovery; only the operator re-arming does.
+Each rule names a condition (evaluated on ``FailsafeInputs``, the time passed
+in), the action it asks for, how long the condition must hold before it acts
+(``hold_s``, debouncing) and how long it must be clear before the rule releases
+(``clear_s``).  The most severe active action wins:
 
-Conditions of this first version: operator e-stop, the safe envelopes of the
-throttle arm and steering wheel (Sec. 4.1.1, 4.1.4), and stale GPS, gyro or
-encoder data.
+* ``WARN``: shown and recorded, nothing else changes;
+* ``HOLD``: coast (the chart's Hold state: throttle arm to neutral slowly on the
+  recovery profile, steering held where it is); the operator resumes when the
+  condition has cleared;
+* ``RECOVERY``: Sec. 4.1.1's shutdown: throttle arm to neutral on the
+  user-defined velocity profile, 0 V on the steering, then Safe.  Recovery is
+  latched by the chart: a rule that clears does not bring the boat out of it,
+  only the operator re-arming from Safe does.
+
+The table (``RULES``; thresholds in ``FailsafeParams``, from the config):
+
+=====================  ========  =====================================================
+rule                   action    condition
+=====================  ========  =====================================================
+estop                  RECOVERY  e-stop from the UI key, the remote command (``hil estop``)
+                                 or the hardware input line (DAC_STATUS.estop_input)
+software_fault         RECOVERY  an exception escaped the control cycle
+throttle_envelope      RECOVERY  throttle arm outside [theta_min, theta_max] (Sec. 4.1.4)
+steering_envelope      RECOVERY  steering wheel outside [theta_min, theta_max] (Sec. 4.1.4)
+dac_silent             RECOVERY  no DAC_STATUS acknowledging the commands for ``dac_ack_timeout_s``
+encoder_stale          RECOVERY  no encoder frame for ``encoder_stale_s``
+encoder_implausible    RECOVERY  an angle step faster than the servo can move
+servo_stalled          RECOVERY  an axis driven with at least ``servo_stall_volts`` that does not
+                                 move (``servo_stall_rate_deg_s``) for ``servo_stall_hold_s`` (seized)
+gyro_stale             RECOVERY  no gyro sample for ``gyro_stale_s``
+gyro_implausible       RECOVERY  a yaw rate beyond ``gyro_max_rate_deg_s``
+gps_lost               RECOVERY  no accepted fix for ``gps_lost_s``
+operator_lost          RECOVERY  no heartbeat from the operator's UI for ``operator_timeout_s``
+geofence               RECOVERY  the boat's position outside the geofence
+loop_overrun           RECOVERY  ticks late by more than ``loop_overrun_s`` for ``loop_overrun_hold_s``
+gps_stale              HOLD      no accepted fix for ``gps_stale_s``
+gps_fix_lost           HOLD      the receiver reports no fix (GGA quality 0, RMC status V)
+gps_quality            HOLD      fixes rejected for quality below / HDOP above the configured limits
+gps_glitch             HOLD      a position jump beyond what the boat can do (``gps_jump_m``)
+loop_late              WARN      a tick late by more than ``loop_late_s``
+=====================  ========  =====================================================
+
+The rules on sensors, the operator and the loop apply while the boat is armed
+(``armed``: any state that drives the servos); e-stop, software fault and the
+envelopes apply always.
 """
 
 from __future__ import annotations
@@ -46,8 +81,27 @@ class EnvelopeParams:
 @dataclass(frozen=True, slots=True)
 class FailsafeParams:
     gps_stale_s: float = field(default=1.0, metadata={"range": (0.05, 60.0)})
+    gps_lost_s: float = field(default=5.0, metadata={"range": (0.1, 600.0)})
+    gps_quality_hold_s: float = field(default=0.5, metadata={"range": (0.0, 60.0)})
+    # A fix further than this from where the last one and the estimated velocity put the boat.
+    # The simulated receiver's multipath spikes reach 8 m; at 10 Hz the boat moves < 1 m a fix.
+    gps_jump_m: float = field(default=15.0, metadata={"range": (1.0, 10000.0)})
+    gps_glitch_window_s: float = field(default=2.0, metadata={"range": (0.0, 60.0)})
     gyro_stale_s: float = field(default=0.2, metadata={"range": (0.01, 60.0)})
+    gyro_max_rate_deg_s: float = field(default=100.0, metadata={"range": (1.0, 2000.0)})
     encoder_stale_s: float = field(default=0.2, metadata={"range": (0.01, 60.0)})
+    # The servos' no-load speed is about 100 deg/s: a faster step between two frames is not motion.
+    encoder_max_rate_deg_s: float = field(default=250.0, metadata={"range": (1.0, 1e5)})
+    encoder_jump_margin_deg: float = field(default=1.0, metadata={"range": (0.0, 360.0)})
+    # A seized servo: driven hard (static friction is about 0.65 V worth of torque) and not moving.
+    servo_stall_volts: float = field(default=3.0, metadata={"range": (0.1, 10.0)})
+    servo_stall_rate_deg_s: float = field(default=0.5, metadata={"range": (0.0, 100.0)})
+    servo_stall_hold_s: float = field(default=0.5, metadata={"range": (0.0, 60.0)})
+    dac_ack_timeout_s: float = field(default=0.25, metadata={"range": (0.01, 60.0)})
+    operator_timeout_s: float = field(default=3.0, metadata={"range": (0.1, 600.0)})
+    loop_late_s: float = field(default=0.01, metadata={"range": (0.0, 10.0)})
+    loop_overrun_s: float = field(default=0.05, metadata={"range": (0.0, 10.0)})
+    loop_overrun_hold_s: float = field(default=0.02, metadata={"range": (0.0, 10.0)})
     envelope_hold_s: float = field(default=0.0, metadata={"range": (0.0, 10.0)})
     envelope: EnvelopeParams = field(default_factory=EnvelopeParams)
 
@@ -63,6 +117,15 @@ class FailsafeInputs:
     encoder_age_s: float
     armed: bool  # the rules on sensors apply once the boat is armed
     software_fault: bool = False  # an exception escaped the control cycle
+    gps_status: str = "ok"  # "ok", "no_fix" (receiver has none), "low_quality" (quality / HDOP rejected)
+    gps_glitch_age_s: float = float("inf")  # since the last position jump
+    gyro_implausible: bool = False
+    encoder_implausible: bool = False
+    servo_stalled: bool = False  # an axis driven with >= servo_stall_volts is not moving
+    dac_ack_age_s: float = 0.0
+    operator_age_s: float | None = None  # None: no operator link to watch
+    outside_geofence: bool = False
+    lateness_s: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,14 +159,33 @@ RULES: tuple[Rule, ...] = (
         lambda p: p.envelope_hold_s,
         doc="steering wheel outside [theta_min, theta_max] (Sec. 4.1.4)",
     ),
-    Rule("gps_stale", Action.RECOVERY, lambda i, p: i.armed and i.gps_age_s > p.gps_stale_s, doc="no GPS fix"),
+    Rule("dac_silent", Action.RECOVERY, lambda i, p: i.armed and i.dac_ack_age_s > p.dac_ack_timeout_s,
+         doc="the DAC node does not acknowledge the commands"),
+    Rule("encoder_stale", Action.RECOVERY, lambda i, p: i.armed and i.encoder_age_s > p.encoder_stale_s,
+         doc="no encoder frames"),
+    Rule("encoder_implausible", Action.RECOVERY, lambda i, p: i.armed and i.encoder_implausible,
+         doc="an encoder angle step faster than the servo can move"),
+    Rule("servo_stalled", Action.RECOVERY, lambda i, p: i.armed and i.servo_stalled,
+         lambda p: p.servo_stall_hold_s, doc="a servo driven hard that does not move (seized)"),
     Rule("gyro_stale", Action.RECOVERY, lambda i, p: i.armed and i.gyro_age_s > p.gyro_stale_s, doc="no gyro"),
-    Rule(
-        "encoder_stale",
-        Action.RECOVERY,
-        lambda i, p: i.armed and i.encoder_age_s > p.encoder_stale_s,
-        doc="no encoder frames",
-    ),
+    Rule("gyro_implausible", Action.RECOVERY, lambda i, p: i.armed and i.gyro_implausible,
+         doc="a yaw rate no boat makes"),
+    Rule("gps_lost", Action.RECOVERY, lambda i, p: i.armed and i.gps_age_s > p.gps_lost_s,
+         doc="no GPS fix for long"),
+    Rule("operator_lost", Action.RECOVERY,
+         lambda i, p: i.armed and i.operator_age_s is not None and i.operator_age_s > p.operator_timeout_s,
+         doc="no heartbeat from the operator's UI"),
+    Rule("geofence", Action.RECOVERY, lambda i, p: i.armed and i.outside_geofence, doc="outside the geofence"),
+    Rule("loop_overrun", Action.RECOVERY, lambda i, p: i.armed and i.lateness_s > p.loop_overrun_s,
+         lambda p: p.loop_overrun_hold_s, doc="the control loop is not keeping its rate"),
+    Rule("gps_stale", Action.HOLD, lambda i, p: i.armed and i.gps_age_s > p.gps_stale_s, doc="no GPS fix"),
+    Rule("gps_fix_lost", Action.HOLD, lambda i, p: i.armed and i.gps_status == "no_fix",
+         lambda p: p.gps_quality_hold_s, doc="the receiver reports no fix"),
+    Rule("gps_quality", Action.HOLD, lambda i, p: i.armed and i.gps_status == "low_quality",
+         lambda p: p.gps_quality_hold_s, doc="fix quality or HDOP outside the configured limits"),
+    Rule("gps_glitch", Action.HOLD, lambda i, p: i.armed and i.gps_glitch_age_s <= p.gps_glitch_window_s,
+         doc="a position jump beyond what the boat can do"),
+    Rule("loop_late", Action.WARN, lambda i, p: i.armed and i.lateness_s > p.loop_late_s, doc="a late tick"),
 )
 
 
@@ -120,6 +202,7 @@ class FailsafeMonitor:
     def __init__(self, params: FailsafeParams, rules: tuple[Rule, ...] = RULES) -> None:
         self.params = params
         self.rules = rules
+        self._holds = {rule.name: rule.hold_s(params) for rule in rules}
         self._since: dict[str, float] = {}
         self._clear_since: dict[str, float] = {}
         self.active: dict[str, Action] = {}
@@ -127,25 +210,113 @@ class FailsafeMonitor:
     def update(self, inputs: FailsafeInputs) -> tuple[Action, list[FailsafeEvent]]:
         t = inputs.t
         events: list[FailsafeEvent] = []
+        params = self.params
         for rule in self.rules:
-            if rule.condition(inputs, self.params):
-                self._clear_since.pop(rule.name, None)
-                start = self._since.setdefault(rule.name, t)
-                if rule.name not in self.active and t - start >= rule.hold_s(self.params) - 1e-9:
-                    self.active[rule.name] = rule.action
-                    events.append(FailsafeEvent(t, rule.name, rule.action.name.lower()))
+            name = rule.name
+            if rule.condition(inputs, params):
+                self._clear_since.pop(name, None)
+                start = self._since.setdefault(name, t)
+                if name not in self.active and t - start >= self._holds[name] - 1e-9:
+                    self.active[name] = rule.action
+                    events.append(FailsafeEvent(t, name, rule.action.name.lower()))
             else:
-                self._since.pop(rule.name, None)
-                if rule.name in self.active:
-                    cleared = self._clear_since.setdefault(rule.name, t)
+                self._since.pop(name, None)
+                if name in self.active:
+                    cleared = self._clear_since.setdefault(name, t)
                     if t - cleared >= rule.clear_s - 1e-9:
-                        del self.active[rule.name]
-                        self._clear_since.pop(rule.name, None)
+                        del self.active[name]
+                        self._clear_since.pop(name, None)
         worst = max(self.active.values(), default=Action.NONE)
         return worst, events
+
+    def active_at_least(self, action: Action) -> list[str]:
+        """The active rules asking for ``action`` or worse (a refused resume names them)."""
+        return [name for name, a in self.active.items() if a >= action]
 
     def reset(self) -> None:
         self._since.clear()
         self._clear_since.clear()
         self.active.clear()
 
+
+class GpsJumpDetector:
+    """A fix further than ``jump_m`` from where the previous fix and the velocity put the boat.
+
+    One multipath spike (a few metres, back on the next fix) stays below the threshold; a jump
+    (the receiver's solution moves by tens of metres and stays there) is seen on the fix where
+    it happens, and the rule ``gps_glitch`` holds for ``gps_glitch_window_s`` after it."""
+
+    def __init__(self, jump_m: float) -> None:
+        self.jump_m = jump_m
+        self._last: tuple[float, float, float] | None = None
+        self.last_jump_t: float | None = None
+        self.jumps = 0
+
+    def add(self, t: float, x: float, y: float, velocity: tuple[float, float] | None) -> bool:
+        last = self._last
+        self._last = (t, x, y)
+        if last is None:
+            return False
+        dt = t - last[0]
+        vx, vy = velocity if velocity is not None else (0.0, 0.0)
+        dx, dy = x - (last[1] + vx * dt), y - (last[2] + vy * dt)
+        if dx * dx + dy * dy > self.jump_m * self.jump_m:
+            self.last_jump_t = t
+            self.jumps += 1
+            return True
+        return False
+
+    def age(self, t: float) -> float:
+        return float("inf") if self.last_jump_t is None else t - self.last_jump_t
+
+
+class AngleJumpDetector:
+    """An encoder angle step between two frames faster than the servo can move (a miscount)."""
+
+    def __init__(self, max_rate_deg_s: float, margin_deg: float) -> None:
+        self.max_rate, self.margin = max_rate_deg_s, margin_deg
+        self._last: tuple[float, float, float] | None = None
+        self.jumps = 0
+
+    def add(self, t: float, throttle_deg: float, steering_deg: float) -> bool:
+        last = self._last
+        self._last = (t, throttle_deg, steering_deg)
+        if last is None:
+            return False
+        limit = self.max_rate * max(t - last[0], 0.0) + self.margin
+        if abs(throttle_deg - last[1]) > limit or abs(steering_deg - last[2]) > limit:
+            self.jumps += 1
+            return True
+        return False
+
+
+def point_in_polygon(x: float, y: float, vertices: tuple[tuple[float, float], ...]) -> bool:
+    """Ray casting (even-odd rule); points on an edge count as inside for either sense."""
+    inside = False
+    n = len(vertices)
+    for k in range(n):
+        x1, y1 = vertices[k]
+        x2, y2 = vertices[(k + 1) % n]
+        if (y1 > y) != (y2 > y):
+            x_cross = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
+            if x < x_cross:
+                inside = not inside
+    return inside
+
+
+@dataclass(frozen=True, slots=True)
+class Geofence:
+    """Polygons in the local frame: the boat must be inside every inclusion polygon and outside
+    every exclusion polygon (QGroundControl's semantics for ``geoFence.polygons``)."""
+
+    polygons: tuple[tuple[tuple[tuple[float, float], ...], bool], ...]  # (vertices, inclusion)
+
+    def breached(self, x: float, y: float) -> bool:
+        for vertices, inclusion in self.polygons:
+            if point_in_polygon(x, y, vertices) != inclusion:
+                return True
+        return False
+
+    @property
+    def empty(self) -> bool:
+        return not self.polygons

@@ -1,10 +1,21 @@
 """The supervisory algorithm of Sec. 4.1.1: the boat's chart, its failsafes and its controllers.
 
-The chart (data, drawn by ``Chart.to_mermaid``)::
+The chart is data (``STATES``, ``TRANSITIONS``; drawn in ``docs/supervisor_chart.md``
+by ``python -m supervisor.diagram``)::
 
-    Operating { Idle -> Armed -> InitialHeading -> Tracking -> Done }
-    Operating --(any failsafe asking for recovery: e-stop, envelope, stale sensor)--> Recovery
-    Recovery --[throttle at neutral]--> Safe --reset--> Idle       (latched until the operator resets)
+    Operating { Idle -> Armed -> [InitialHeading ->] Control { Tracking | PointToPoint | Prescribed
+                | LosFixedThrottle | SpeedHeadingHold } -> Done;  Hold }
+    Operating --(a failsafe asking for recovery)--> Recovery --[throttle at neutral]--> Safe
+    InitialHeading, Control --(a failsafe asking for hold)--> Hold --resume--> the selected mode
+    Safe --arm [arming checks]--> Armed (a fresh arm: the e-stop latch clears only here), --reset--> Idle
+
+The operator selects a mode (``mode`` event with arguments, ``supervisor.modes``;
+tracking by default) and starts it; a mode that steers on the absolute heading
+runs the initial-heading leg first.  A ``mode`` event in Control switches at
+once; ``stop`` ends the mode (Done); ``resume`` leaves Hold once no hold-level
+failsafe is active.  A refused event (failed arming checks, a mode that cannot
+be run, a resume while the hold's cause persists) names its reasons in
+``refused`` and in the ``refusals`` list.
 
 What each state commands (Sec. 4.1, 4.1.4):
 
@@ -14,25 +25,38 @@ What each state commands (Sec. 4.1, 4.1.4):
 * InitialHeading: the surge SMC tracks a speed ramp to the leg's cruise speed
   while the heading SMC holds the gyro's relative heading (the boat runs
   straight along its initial orientation); the fixes are recorded and fitted
-  (``supervisor.initial_heading``) when the leg's time is up.
+  (``supervisor.initial_heading``, total least squares) when the leg's time is
+  up; a fit that fails its gate is retried (``heading_fit_retries``) or sends
+  the boat to Recovery (``heading_fit_on_fail``).
 * Tracking: LOS guidance (``supervisor.guidance``) -> a heading reference model
   -> heading SMC, and the speed profile -> surge SMC, on observer estimates.
   With ``structure = "cascade"`` (default) the tracking SMCs output the
   throttle-arm and wheel angles they want, and the generic SMC (Eqs. 4-11..4-19)
   drives each servo to that angle on encoder feedback; with ``"direct"`` the
   tracking SMCs' output is the servo voltage itself, as in the dissertation.
-* Done: the throttle arm returns to neutral along the deceleration profile.
+* PointToPoint / Prescribed: the generic SMC drives each servo to the commanded
+  angle / along the profile (Sec. 4.1.4's servo experiments).
+* LosFixedThrottle: the heading as in Tracking; the throttle arm at the
+  operator's angle.  SpeedHeadingHold: the surge SMC to the commanded speed; the
+  heading SMC holds the commanded (or the entry) heading.
+* Hold: throttle arm to neutral on the recovery profile; steering held at the
+  angle it had.  Done: the throttle arm returns to neutral.
 * Recovery: the throttle arm returns to neutral along the user-defined velocity
   profile under the generic SMC (never an instant cut); the steering gets 0 V.
+
+No state servos on encoder feedback that is stale or has made an implausible
+step: both amplifiers get 0 V instead (a geared servo does not back-drive, so
+the arm stays where it is; Recovery then cannot reach Safe, and says so by
+staying in Recovery: the operator uses the engine's kill switch).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
-from drivers.signals import ServoCommand, wrap_pi
+from drivers.signals import ServoCommand, compass_deg_to_psi, wrap_pi
 from supervisor.chart import Chart, StateSpec, TransitionRecord, TransitionSpec
 from supervisor.controllers import (
     GenericSmcParams,
@@ -49,10 +73,18 @@ from supervisor.controllers import (
     rate_limited_profile,
     surge_smc_step,
 )
-from supervisor.failsafe import Action, FailsafeEvent, FailsafeInputs, FailsafeMonitor, FailsafeParams
+from supervisor.failsafe import (
+    Action,
+    FailsafeEvent,
+    FailsafeInputs,
+    FailsafeMonitor,
+    FailsafeParams,
+    Geofence,
+)
 from supervisor.guidance import GuidanceOutput, GuidanceState, LosParams, los_step, start_guidance
 from supervisor.initial_heading import HeadingFit, HeadingFitGate, fit_heading
 from supervisor.mission import LocalPath
+from supervisor.modes import MODE_STATES, MODES, TRACKING, ModeError, ModeRequest, mode_request
 
 
 def _throttle_smc() -> GenericSmcParams:
@@ -99,6 +131,13 @@ class SupervisorParams:
     initial_heading_speed_mps: float = field(default=3.0, metadata={"range": (0.3, 8.0)})
     initial_heading_accel_mps2: float = field(default=0.5, metadata={"range": (0.01, 5.0)})
     heading_fit_gate: HeadingFitGate = field(default_factory=HeadingFitGate)
+    # A leg whose fit fails its gate: run it again (up to heading_fit_retries times), or Recovery.
+    heading_fit_on_fail: Literal["retry", "recovery"] = "retry"
+    heading_fit_retries: int = field(default=2, metadata={"range": (0, 20)})
+    # The geofence: the mission's .plan geoFence polygons, and/or this polygon ([lat, lon] vertices,
+    # an inclusion fence) from the config.  "none" turns the geofence off.
+    geofence_source: Literal["mission", "config", "both", "none"] = "mission"
+    geofence_polygon: tuple[tuple[float, float], ...] = ()
     neutral_tolerance_deg: float = field(default=1.0, metadata={"range": (0.01, 20.0)})
     surge: SurgeSmcParams = field(default_factory=_surge_cascade)
     heading: HeadingSmcParams = field(default_factory=_heading_cascade)
@@ -112,29 +151,78 @@ class SupervisorParams:
     failsafe: FailsafeParams = field(default_factory=FailsafeParams)
 
 
-STATES: tuple[StateSpec, ...] = (
-    StateSpec("Operating", initial="Idle", doc="normal operation; every failsafe watches it"),
-    StateSpec("Idle", parent="Operating", entry="zero_outputs", doc="servo amplifiers at 0 V"),
-    StateSpec("Armed", parent="Operating", entry="arm", doc="axes held at neutral; gyro bias measured at rest"),
-    StateSpec("InitialHeading", parent="Operating", entry="start_leg", exit="finish_leg", doc="LS heading leg"),
-    StateSpec("Tracking", parent="Operating", entry="start_tracking", doc="LOS + surge/heading SMC"),
-    StateSpec("Done", parent="Operating", entry="start_stopping", doc="mission complete; throttle to neutral"),
-    StateSpec("Recovery", entry="start_recovery", doc="throttle to neutral on the deceleration profile, 0 V steering"),
-    StateSpec("Safe", entry="zero_outputs", doc="at rest; latched until the operator resets"),
-)
+# The operator's events (``Core.post_event``); anything else is refused and recorded.
+OPERATOR_EVENTS: tuple[str, ...] = ("arm", "disarm", "start", "resume", "stop", "mode", "estop", "reset")
 
-TRANSITIONS: tuple[TransitionSpec, ...] = (
-    TransitionSpec("Operating", "Recovery", guard="failsafe_recovery", cause="failsafe", priority=True),
-    TransitionSpec("Idle", "Armed", event="arm", guard="arming_checks", cause="operator arm"),
-    TransitionSpec("Armed", "Idle", event="disarm", cause="operator disarm"),
-    TransitionSpec("Armed", "InitialHeading", event="start", guard="ready_to_start", cause="operator start"),
-    TransitionSpec("InitialHeading", "Tracking", guard="leg_done_fit_ok", cause="initial heading fitted"),
-    TransitionSpec("InitialHeading", "Recovery", guard="leg_done_fit_failed", cause="initial heading fit failed"),
-    TransitionSpec("Tracking", "Done", guard="mission_complete", cause="mission complete"),
-    TransitionSpec("Done", "Idle", event="disarm", guard="throttle_at_neutral", cause="operator disarm"),
-    TransitionSpec("Recovery", "Safe", guard="throttle_at_neutral", cause="throttle arm at neutral"),
-    TransitionSpec("Safe", "Idle", event="reset", cause="operator reset"),
-)
+# Modes that run after the initial-heading leg when the heading is not known yet (supervisor.modes).
+_HEADING_MODES = ("tracking", "los_fixed_throttle", "speed_heading_hold")
+
+
+def _chart_tables() -> tuple[tuple[StateSpec, ...], tuple[TransitionSpec, ...]]:
+    states = [
+        StateSpec("Operating", initial="Idle", doc="normal operation; every failsafe watches it"),
+        StateSpec("Idle", parent="Operating", entry="zero_outputs", doc="servo amplifiers at 0 V"),
+        StateSpec("Armed", parent="Operating", entry="arm", doc="axes held at neutral; gyro bias measured at rest"),
+        StateSpec("InitialHeading", parent="Operating", entry="start_leg", exit="finish_leg",
+                  doc="straight leg; TLS line fit of the fixes gives the initial heading (Fig. 4-1)"),
+        StateSpec("Control", parent="Operating", initial="Tracking", doc="the operator's control modes"),
+        StateSpec("Tracking", parent="Control", entry="start_tracking",
+                  doc="LOS guidance -> surge-speed and heading SMCs on observer estimates"),
+        StateSpec("PointToPoint", parent="Control", entry="start_mode",
+                  doc="each servo to a commanded angle on encoder feedback (generic SMC)"),
+        StateSpec("Prescribed", parent="Control", entry="start_mode",
+                  doc="throttle-arm and steering-angle profiles in time"),
+        StateSpec("LosFixedThrottle", parent="Control", entry="start_tracking",
+                  doc="LOS heading control; throttle arm held at the operator's angle"),
+        StateSpec("SpeedHeadingHold", parent="Control", entry="start_mode",
+                  doc="GPS surge-speed SMC; steering regulator holding a constant heading"),
+        StateSpec("Hold", parent="Operating", entry="start_hold",
+                  doc="coast: throttle arm to neutral slowly, steering held; resume when clear"),
+        StateSpec("Done", parent="Operating", entry="start_stopping", doc="mode finished; throttle to neutral"),
+        StateSpec("Recovery", entry="start_recovery", doc="throttle to neutral on the recovery profile, 0 V steering"),
+        StateSpec("Safe", entry="zero_outputs", doc="at rest; latched until the operator re-arms (or resets)"),
+    ]
+    T = TransitionSpec
+    tr = [
+        T("Operating", "Recovery", guard="failsafe_recovery", cause="failsafe", priority=True),
+        T("InitialHeading", "Hold", guard="failsafe_hold", cause="failsafe hold", priority=True),
+        T("Control", "Hold", guard="failsafe_hold", cause="failsafe hold", priority=True),
+        T("Idle", "Armed", event="arm", guard="arming_checks", cause="operator arm"),
+        T("Armed", "Idle", event="disarm", cause="operator disarm"),
+        T("Armed", "InitialHeading", event="start", guard="start_needs_leg", cause="operator start"),
+    ]
+    for mode, state in MODE_STATES.items():
+        tr.append(T("Armed", state, event="start", guard=f"start_{mode}", cause=f"operator start {mode}"))
+    for mode in _HEADING_MODES:
+        tr.append(T("InitialHeading", MODE_STATES[mode], guard=f"leg_ok_{mode}", cause="initial heading fitted"))
+    tr += [
+        T("InitialHeading", "InitialHeading", guard="leg_failed_retry", cause="initial heading fit failed: retry"),
+        T("InitialHeading", "Recovery", guard="leg_failed", cause="initial heading fit failed"),
+        T("InitialHeading", "Done", event="stop", cause="operator stop"),
+    ]
+    for mode, state in MODE_STATES.items():
+        tr.append(T("Control", state, event="mode", guard=f"switch_{mode}", cause=f"operator mode {mode}"))
+    tr += [
+        T("Control", "InitialHeading", event="mode", guard="switch_needs_leg", cause="operator mode (heading leg first)"),
+        T("Tracking", "Done", guard="mission_complete", cause="mission complete"),
+        T("LosFixedThrottle", "Done", guard="mission_complete", cause="mission complete"),
+        T("Prescribed", "Done", guard="profile_complete", cause="profile complete"),
+        T("Control", "Done", event="stop", cause="operator stop"),
+    ]
+    for mode, state in MODE_STATES.items():
+        tr.append(T("Hold", state, event="resume", guard=f"resume_{mode}", cause=f"operator resume {mode}"))
+    tr += [
+        T("Hold", "InitialHeading", event="resume", guard="resume_needs_leg", cause="operator resume (heading leg)"),
+        T("Hold", "Done", event="stop", cause="operator stop"),
+        T("Done", "Idle", event="disarm", guard="throttle_at_neutral", cause="operator disarm"),
+        T("Recovery", "Safe", guard="throttle_at_neutral", cause="throttle arm at neutral"),
+        T("Safe", "Armed", event="arm", guard="arming_checks", cause="operator re-arm"),
+        T("Safe", "Idle", event="reset", cause="operator reset"),
+    ]
+    return tuple(states), tuple(tr)
+
+
+STATES, TRANSITIONS = _chart_tables()
 
 
 def build_chart() -> Chart:
@@ -181,6 +269,17 @@ class SupervisorInputs:
     gyro_age_s: float
     encoder_age_s: float
     bias_ready: bool
+    event_args: dict[str, dict[str, Any]] = field(default_factory=dict)  # e.g. {"mode": {...}}
+    gps_status: str = "ok"  # "ok", "no_fix", "low_quality" (the receiver's latest word)
+    gps_glitch_age_s: float = math.inf
+    gyro_implausible: bool = False
+    encoder_implausible: bool = False
+    dac_ack_age_s: float = 0.0
+    estop_line: bool = False  # the hardware e-stop input (DAC node), a level
+    operator_age_s: float | None = None
+    lateness_s: float = 0.0
+    heading_known: bool = False
+    geofence_breach: bool = False  # a breach reported from outside (fault injection rehearsals)
 
 
 @dataclass(frozen=True, slots=True)
@@ -197,14 +296,16 @@ class SupervisorOutput:
     steering_setpoint_deg: float | None
     heading_fit: HeadingFit | None  # the leg's fit, on the tick it completes
     initial_psi_offset: float | None  # psi_0 for the heading reference, on that tick
+    refusals: tuple[dict[str, Any], ...] = ()  # events refused this tick, with the reasons
 
 
 class Supervisor:
     """The chart plus the controllers it starts and stops; one ``step`` per tick."""
 
-    def __init__(self, params: SupervisorParams, path: LocalPath) -> None:
+    def __init__(self, params: SupervisorParams, path: LocalPath, geofence: Geofence | None = None) -> None:
         self.p = params
         self.path = path
+        self.geofence = geofence if geofence is not None and not geofence.empty else None
         self.chart = build_chart()
         self.failsafes = FailsafeMonitor(params.failsafe)
         self.failsafe_action = Action.NONE
@@ -221,56 +322,158 @@ class Supervisor:
         self._guidance_out: GuidanceOutput | None = None
         self._leg: list[tuple[float, float, float, float]] = []
         self._leg_speed_d = 0.0
+        self._leg_attempts = 0
         self._fit: HeadingFit | None = None
         self._fit_reported = False
         self._psi_offset: float | None = None
+        self.selected: ModeRequest = TRACKING
+        self._mode_started_t = 0.0
+        self._mode_speed_d = 0.0
+        self._hold_psi_rel = 0.0  # SpeedHeadingHold without a heading: the gyro heading at entry
+        self._hold_steering_deg = 0.0  # Hold: the wheel angle held
         self.mission_complete = False
         self.estop_latched = False
         self.fault_latched = False
         self.refused: tuple[str, ...] = ()
+        self.refusals: list[dict[str, Any]] = []  # every refused event of the run
+        self._refused_now: list[dict[str, Any]] = []
         self._command = ServoCommand.zero()
         self._outputs: dict[str, float | None] = {}
         self._started = False
+        self._mode_event_ok = False  # this tick's mode event was valid
+        # Encoder feedback good enough to servo on: fresh, and no implausible step since the last arm
+        # (a miscounting encoder stays off by the miscount: it is not trusted again until re-armed).
+        self._feedback_ok = True
+        self._encoder_untrusted = False
+
+    # ------------------------------------------------------- what the UI shows
+    @property
+    def mode_name(self) -> str:
+        return self.selected.mode
+
+    @property
+    def armed(self) -> bool:
+        """Whether the servos are driven (any Operating state but Idle)."""
+        return self.chart.in_state("Operating") and not self.chart.in_state("Idle")
+
+    def available_events(self) -> list[str]:
+        """The operator events the chart can take in its current state (guards not evaluated)."""
+        events = set(self.chart.available_events())
+        events.add("estop")
+        if not self.chart.in_state("Recovery"):
+            events.add("mode")
+        return [e for e in OPERATOR_EVENTS if e in events]
 
     # ----------------------------------------------------------------- guards
     def guard_failsafe_recovery(self, t: float) -> bool:
         return self.failsafe_action >= Action.RECOVERY
 
-    def guard_arming_checks(self, t: float) -> bool:
+    def guard_failsafe_hold(self, t: float) -> bool:
+        return self.failsafe_action == Action.HOLD
+
+    def arming_failures(self) -> list[str]:
+        """Every arming check that fails now, by name (Sec. 4.1.1's initial conditions and more)."""
         i = self._inputs
         assert i is not None
+        fs = self.p.failsafe
         failed = []
-        if i.gps_age_s > self.p.failsafe.gps_stale_s:
+        if i.estop_line or self.estop_latched:
+            failed.append("estop_released")
+        if i.gps_age_s > fs.gps_stale_s:
             failed.append("gps_fresh")
-        if i.gyro_age_s > self.p.failsafe.gyro_stale_s:
+        if i.gps_status == "no_fix":
+            failed.append("gps_fix")
+        if i.gps_status == "low_quality":
+            failed.append("gps_quality_hdop")
+        if i.gyro_age_s > fs.gyro_stale_s or i.gyro_implausible:
             failed.append("gyro_fresh")
-        if i.encoder_age_s > self.p.failsafe.encoder_stale_s or i.throttle_deg is None:
+        if i.encoder_age_s > fs.encoder_stale_s or i.throttle_deg is None or i.encoder_implausible:
             failed.append("encoders_fresh")
-        env = self.p.failsafe.envelope
+        if i.dac_ack_age_s > fs.dac_ack_timeout_s:
+            failed.append("dac_acknowledging")
+        env = fs.envelope
         if i.throttle_deg is not None and not env.throttle_min_deg <= i.throttle_deg <= env.throttle_max_deg:
             failed.append("throttle_in_envelope")
         if i.steering_deg is not None and not env.steering_min_deg <= i.steering_deg <= env.steering_max_deg:
             failed.append("steering_in_envelope")
         if len(self.path.waypoints) < 1:
             failed.append("mission_loaded")
-        self.refused = tuple(failed)
+        if env.validate() is not None:
+            failed.append("config_valid")
+        if self.geofence is not None and i.position is not None and self.geofence.breached(*i.position):
+            failed.append("inside_geofence")
+        if i.operator_age_s is not None and i.operator_age_s > fs.operator_timeout_s:
+            failed.append("operator_present")
+        return failed
+
+    def guard_arming_checks(self, t: float) -> bool:
+        failed = self.arming_failures()
+        if failed:
+            self._refuse("arm", failed)
         return not failed
 
-    def guard_ready_to_start(self, t: float) -> bool:
+    def _ready(self) -> bool:
         i = self._inputs
         return i is not None and i.bias_ready and i.position is not None
+
+    def _heading_known(self) -> bool:
+        i = self._inputs
+        return i is not None and i.heading_known and i.psi is not None
+
+    def _can_run(self, mode: str, event: str) -> bool:
+        """The selected mode is ``mode`` and it can run now without the heading leg."""
+        sel = self.selected
+        if sel.mode != mode:
+            return False
+        if mode in ("tracking", "los_fixed_throttle") and len(self.path.waypoints) < 1:
+            self._refuse(event, ["mission_loaded"])
+            return False
+        return not sel.needs_heading or self._heading_known()
+
+    def _needs_leg(self) -> bool:
+        return self.selected.needs_heading and not self._heading_known()
+
+    def guard_start_needs_leg(self, t: float) -> bool:
+        if not self._ready():
+            self._refuse("start", ["bias_measured_and_fix"])
+            return False
+        return self._needs_leg()
 
     def _leg_done(self, t: float) -> bool:
         return self.chart.time_in("InitialHeading", t) >= self.p.initial_heading_duration_s
 
-    def guard_leg_done_fit_ok(self, t: float) -> bool:
+    def _leg_ok(self, t: float) -> bool:
         return self._leg_done(t) and self._fit_leg().ok
 
-    def guard_leg_done_fit_failed(self, t: float) -> bool:
+    def _leg_failed(self, t: float) -> bool:
         return self._leg_done(t) and not self._fit_leg().ok
+
+    def guard_leg_failed_retry(self, t: float) -> bool:
+        return (self._leg_failed(t) and self.p.heading_fit_on_fail == "retry"
+                and self._leg_attempts <= self.p.heading_fit_retries)
+
+    def guard_leg_failed(self, t: float) -> bool:
+        return self._leg_failed(t)
+
+    def guard_switch_needs_leg(self, t: float) -> bool:
+        return self._mode_event_ok and self._needs_leg()
+
+    def guard_resume_needs_leg(self, t: float) -> bool:
+        return self._resume_ok() and self._needs_leg()
+
+    def _resume_ok(self) -> bool:
+        blocking = self.failsafes.active_at_least(Action.HOLD)
+        if blocking:
+            self._refuse("resume", blocking)
+            return False
+        return True
 
     def guard_mission_complete(self, t: float) -> bool:
         return self.mission_complete
+
+    def guard_profile_complete(self, t: float) -> bool:
+        prof = self.selected.profile
+        return prof is not None and t - self._mode_started_t >= prof.duration_s
 
     def guard_throttle_at_neutral(self, t: float) -> bool:
         i = self._inputs
@@ -281,6 +484,27 @@ class Supervisor:
             and abs(self._axes["throttle"].profile.position) < 1e-9
         )
 
+    def __getattr__(self, name: str) -> Any:
+        """The per-mode guards of the table: ``start_<mode>``, ``leg_ok_<mode>``, ``switch_<mode>``,
+        ``resume_<mode>`` (one rule each, written once here)."""
+        for prefix in ("guard_start_", "guard_leg_ok_", "guard_switch_", "guard_resume_"):
+            if name.startswith(prefix) and name[len(prefix):] in MODES:
+                mode = name[len(prefix):]
+                kind = prefix[len("guard_"):-1]
+                return lambda t, _m=mode, _k=kind: self._mode_guard(_k, _m, t)
+        raise AttributeError(name)
+
+    def _mode_guard(self, kind: str, mode: str, t: float) -> bool:
+        if self.selected.mode != mode:
+            return False
+        if kind == "start":
+            return self._ready() and self._can_run(mode, "start")
+        if kind == "leg_ok":
+            return self._leg_ok(t)
+        if kind == "switch":
+            return self._mode_event_ok and self._can_run(mode, "mode")
+        return self._resume_ok() and self._can_run(mode, "resume")  # resume
+
     # ---------------------------------------------------------------- actions
     def action_zero_outputs(self, t: float) -> None:
         self._command = ServoCommand.zero()
@@ -289,6 +513,9 @@ class Supervisor:
         i = self._inputs
         self._axes["throttle"].restart(i.throttle_deg if i and i.throttle_deg is not None else 0.0, 0.0)
         self._axes["steering"].restart(i.steering_deg if i and i.steering_deg is not None else 0.0, 0.0)
+        self.mission_complete = False
+        self._leg_attempts = 0
+        self._encoder_untrusted = False
 
     def action_start_leg(self, t: float) -> None:
         self._heading_smc = HeadingSmcState()
@@ -297,6 +524,7 @@ class Supervisor:
         self._fit_reported = False
         self._surge = SurgeSmcState()
         self._leg_speed_d = 0.0
+        self._leg_attempts += 1
 
     def action_finish_leg(self, t: float) -> None:
         self._fit_leg()
@@ -309,6 +537,29 @@ class Supervisor:
         psi = self._absolute_psi(i)
         self._psi_ref = ProfileState(psi if psi is not None else 0.0, i.psi_rate or 0.0, 0.0)
         self._heading_smc = HeadingSmcState()
+        # The surge SMC's state carries over from the leg (bumpless: the leg already runs at speed).
+        self.mission_complete = False
+        self._mode_started_t = t
+
+    def action_start_mode(self, t: float) -> None:
+        """Point-to-point, prescribed, speed/heading hold: fresh controller states from here."""
+        i = self._inputs
+        assert i is not None
+        self._mode_started_t = t
+        self._heading_smc = HeadingSmcState()
+        self._surge = SurgeSmcState()
+        speed = self._speed_along_heading(i)
+        self._mode_speed_d = speed if speed is not None else 0.0
+        self._hold_psi_rel = i.psi_rel
+        psi = self._absolute_psi(i)
+        self._psi_ref = ProfileState(psi if psi is not None else 0.0, i.psi_rate or 0.0, 0.0)
+
+    def action_start_hold(self, t: float) -> None:
+        i = self._inputs
+        self._sync_throttle_profile()
+        steering = self._axes["steering"]
+        self._hold_steering_deg = i.steering_deg if i and i.steering_deg is not None else steering.profile.position
+        steering.restart(self._hold_steering_deg, 0.0)
 
     def action_start_stopping(self, t: float) -> None:
         self._sync_throttle_profile()
@@ -335,6 +586,32 @@ class Supervisor:
             return i.psi + self._psi_offset
         return i.psi
 
+    def _speed_along_heading(self, i: SupervisorInputs) -> float | None:
+        """The surge speed over ground: the velocity on the heading (the gyro's relative heading
+        when the absolute one is not known: only the speed's size is used then)."""
+        if i.velocity is None:
+            return None
+        psi = self._absolute_psi(i)
+        if psi is None or not i.heading_known:
+            return math.hypot(*i.velocity)
+        return i.velocity[0] * math.cos(psi) + i.velocity[1] * math.sin(psi)
+
+    def _servo_stalled(self, i: SupervisorInputs) -> bool:
+        """Last tick's command drove an axis hard and its encoder shows it not moving."""
+        fs = self.p.failsafe
+        cmd = self._command
+        for volts, rate in ((cmd.throttle_volts, i.throttle_rate), (cmd.steering_volts, i.steering_rate)):
+            if abs(volts) >= fs.servo_stall_volts and abs(rate) < fs.servo_stall_rate_deg_s:
+                return True
+        return False
+
+    def _refuse(self, event: str, reasons: list[str]) -> None:
+        if event == "arm":
+            self.refused = tuple(reasons)
+        entry = {"t": round(self._inputs.t, 6) if self._inputs else 0.0, "event": event, "reasons": list(reasons)}
+        if entry not in self._refused_now:
+            self._refused_now.append(entry)
+
     # ------------------------------------------------------------ the leg fit
     def _fit_leg(self) -> HeadingFit:
         if self._fit is None:
@@ -352,33 +629,71 @@ class Supervisor:
         return self._fit
 
     # ------------------------------------------------------------------ step
+    def _take_mode_event(self, i: SupervisorInputs) -> None:
+        """A ``mode`` event selects the mode (checked against the envelope); a bad one is refused."""
+        self._mode_event_ok = False
+        if "mode" not in i.events:
+            return
+        if self.chart.in_state("Recovery"):
+            self._refuse("mode", ["in_recovery"])
+            return
+        try:
+            request = mode_request(i.event_args.get("mode", {}), self.p.failsafe.envelope)
+        except ModeError as exc:
+            self._refuse("mode", [str(exc)])
+            return
+        self.selected = request
+        self._mode_event_ok = True
+
     def step(self, i: SupervisorInputs) -> SupervisorOutput:
         self._inputs = i
         self._dt = i.dt
+        self._refused_now = []
         t = i.t
+        if not self._started:
+            self.chart.start(t, self)
+            self._started = True
+        for name in i.events:
+            if name not in OPERATOR_EVENTS and name != "fault":
+                self._refuse(name, ["unknown_event"])
         if "estop" in i.events:
             self.estop_latched = True
         if "fault" in i.events:
             self.fault_latched = True
-        if "reset" in i.events and self.chart.in_state("Safe"):
+        if self.chart.in_state("Safe") and ("reset" in i.events or ("arm" in i.events and not i.estop_line)):
+            # A fresh arm (or a reset) after Recovery: the latches clear here and nowhere else.
             self.estop_latched = False
             self.fault_latched = False
             self.failsafes.reset()
-        if not self._started:
-            self.chart.start(t, self)
-            self._started = True
-        armed = not (self.chart.in_state("Idle") or self.chart.in_state("Safe") or self.chart.in_state("Recovery"))
+        self._take_mode_event(i)
+        if i.encoder_implausible:
+            self._encoder_untrusted = True
+        if self.chart.in_state("Safe") and "arm" in i.events:
+            self._encoder_untrusted = False  # a fresh arm checks the encoders again
+        self._feedback_ok = not self._encoder_untrusted and i.encoder_age_s <= self.p.failsafe.encoder_stale_s
+        outside = i.geofence_breach
+        if not outside and self.geofence is not None and i.position is not None:
+            outside = self.geofence.breached(i.position[0], i.position[1])
         action, fs_events = self.failsafes.update(
             FailsafeInputs(
                 t,
-                self.estop_latched,
+                self.estop_latched or i.estop_line,
                 i.throttle_deg,
                 i.steering_deg,
                 i.gps_age_s,
                 i.gyro_age_s,
                 i.encoder_age_s,
-                armed,
+                self.armed,
                 self.fault_latched,
+                gps_status=i.gps_status,
+                gps_glitch_age_s=i.gps_glitch_age_s,
+                gyro_implausible=i.gyro_implausible,
+                encoder_implausible=i.encoder_implausible,
+                servo_stalled=self._servo_stalled(i),
+                dac_ack_age_s=i.dac_ack_age_s,
+                operator_age_s=i.operator_age_s,
+                outside_geofence=outside,
+                lateness_s=i.lateness_s,
             )
         )
         self.failsafe_action = action if self.chart.in_state("Operating") else Action.NONE
@@ -388,6 +703,11 @@ class Supervisor:
                 for fix in i.new_fixes:
                     self._leg.append((fix.t, fix.x, fix.y, i.psi_rel))
         record = self.chart.step(t, i.events, self)
+        if record is None:
+            for ev in ("arm", "start", "resume", "disarm", "stop", "reset"):
+                if ev in i.events and not any(r["event"] == ev for r in self._refused_now):
+                    self._refuse(ev, [f"not_in_{self.chart.active}"])
+        self.refusals.extend(self._refused_now)
         self._outputs = {}
         self._guidance_out = None
         self._command = self._control(self.chart.active, i)
@@ -410,14 +730,15 @@ class Supervisor:
             o.get("steering_sp"),
             fit_out,
             offset_out,
+            tuple(self._refused_now),
         )
 
     # --------------------------------------------------------------- control
     def _axis_volts(self, axis: str, theta: float | None, rate: float, target: float, recovery: bool = False) -> float:
         """Generic SMC (Eqs. 4-11..4-19) driving one servo along a rate-limited profile to ``target``."""
         ax = self._axes[axis]
-        if theta is None:
-            return 0.0
+        if theta is None or not self._feedback_ok:
+            return 0.0  # never servo on stale or untrusted encoder feedback: amplifiers off
         motion = self.p.recovery_motion if recovery else ax.motion
         ax.profile = rate_limited_profile(ax.profile, target, motion.max_rate_deg_s, motion.max_accel_deg_s2, self._dt)
         self._outputs[f"{axis}_sp"] = ax.profile.position
@@ -436,6 +757,11 @@ class Supervisor:
                 self._axis_volts("throttle", i.throttle_deg, i.throttle_rate, 0.0, recovery=(state == "Done")),
                 self._axis_volts("steering", i.steering_deg, i.steering_rate, 0.0),
             )
+        if state == "Hold":
+            return ServoCommand(
+                self._axis_volts("throttle", i.throttle_deg, i.throttle_rate, 0.0, recovery=True),
+                self._axis_volts("steering", i.steering_deg, i.steering_rate, self._hold_steering_deg),
+            )
         if state == "InitialHeading":
             self._leg_speed_d = min(
                 self.p.initial_heading_speed_mps, self._leg_speed_d + self.p.initial_heading_accel_mps2 * i.dt
@@ -445,14 +771,35 @@ class Supervisor:
             throttle_cmd = self._surge_command(speed, self._leg_speed_d, accel_d, i)
             # "Forcing the boat to move along the direction of its initial orientation" (Sec. 4.1.1):
             # hold the gyro's relative heading at 0; the absolute heading is not known yet.
-            self._heading_smc, hold = heading_smc_step(
-                self._heading_smc, i.psi_rel, i.psi_rate or 0.0, 0.0, 0.0, 0.0, self.p.heading, i.dt
+            return ServoCommand(throttle_cmd, self._hold_relative_heading(i, 0.0))
+        if state in ("Tracking", "LosFixedThrottle"):
+            return self._track(i, fixed_throttle=state == "LosFixedThrottle")
+        sel = self.selected
+        if state == "PointToPoint":
+            assert sel.throttle_deg is not None and sel.steering_deg is not None
+            return ServoCommand(
+                self._axis_volts("throttle", i.throttle_deg, i.throttle_rate, sel.throttle_deg),
+                self._axis_volts("steering", i.steering_deg, i.steering_rate, sel.steering_deg),
             )
-            wheel = self._axis_volts("steering", i.steering_deg, i.steering_rate, hold.u)
-            return ServoCommand(throttle_cmd, wheel)
-        if state == "Tracking":
-            return self._track(i)
+        if state == "Prescribed":
+            assert sel.profile is not None
+            throttle_d, steering_d = sel.profile.at(i.t - self._mode_started_t)
+            return ServoCommand(
+                self._axis_volts("throttle", i.throttle_deg, i.throttle_rate, throttle_d),
+                self._axis_volts("steering", i.steering_deg, i.steering_rate, steering_d),
+            )
+        if state == "SpeedHeadingHold":
+            return self._speed_heading_hold(i)
         return ServoCommand.zero()
+
+    def _hold_relative_heading(self, i: SupervisorInputs, psi_rel_d: float) -> float:
+        """The heading SMC holding the gyro's relative heading at ``psi_rel_d`` -> wheel volts."""
+        self._heading_smc, hold = heading_smc_step(
+            self._heading_smc, i.psi_rel, i.psi_rate or 0.0, psi_rel_d, 0.0, 0.0, self.p.heading, i.dt
+        )
+        if self.p.structure == "direct":
+            return hold.u
+        return self._axis_volts("steering", i.steering_deg, i.steering_rate, hold.u)
 
     def _surge_command(self, speed: float, speed_d: float, accel_d: float, i: SupervisorInputs) -> float:
         self._surge, out = surge_smc_step(self._surge, speed, speed_d, accel_d, self.p.surge, i.dt)
@@ -462,7 +809,20 @@ class Supervisor:
             return out.u
         return self._axis_volts("throttle", i.throttle_deg, i.throttle_rate, out.u)
 
-    def _track(self, i: SupervisorInputs) -> ServoCommand:
+    def _heading_command(self, i: SupervisorInputs, psi: float, psi_target: float, speed: float) -> float:
+        """Heading reference model -> heading SMC on the absolute heading -> wheel volts."""
+        assert i.psi_rate is not None
+        self._psi_ref = heading_reference_step(self._psi_ref, psi_target, self.p.heading_reference, i.dt, speed)
+        ref = self._psi_ref
+        self._outputs["psi_d"] = ref.position
+        self._heading_smc, out = heading_smc_step(
+            self._heading_smc, psi, i.psi_rate, ref.position, ref.velocity, ref.acceleration, self.p.heading, i.dt
+        )
+        if self.p.structure == "direct":
+            return out.u
+        return self._axis_volts("steering", i.steering_deg, i.steering_rate, out.u)
+
+    def _track(self, i: SupervisorInputs, fixed_throttle: bool) -> ServoCommand:
         assert self._guidance is not None
         psi = self._absolute_psi(i)
         if i.position is None or i.velocity is None or psi is None or i.psi_rate is None:
@@ -475,13 +835,28 @@ class Supervisor:
             speed = i.velocity[0] * g.tangent[0] + i.velocity[1] * g.tangent[1]
         else:
             speed = i.velocity[0] * math.cos(psi) + i.velocity[1] * math.sin(psi)
-        throttle_cmd = self._surge_command(speed, g.surge_speed_d, g.surge_accel_d, i)
-        self._psi_ref = heading_reference_step(self._psi_ref, g.psi_d, self.p.heading_reference, i.dt, speed)
-        ref = self._psi_ref
-        self._outputs["psi_d"] = ref.position
-        self._heading_smc, out = heading_smc_step(
-            self._heading_smc, psi, i.psi_rate, ref.position, ref.velocity, ref.acceleration, self.p.heading, i.dt
-        )
-        if self.p.structure == "direct":
-            return ServoCommand(throttle_cmd, out.u)
-        return ServoCommand(throttle_cmd, self._axis_volts("steering", i.steering_deg, i.steering_rate, out.u))
+        if fixed_throttle:
+            assert self.selected.throttle_deg is not None
+            self._outputs["speed"] = speed
+            throttle_cmd = self._axis_volts("throttle", i.throttle_deg, i.throttle_rate, self.selected.throttle_deg)
+        else:
+            throttle_cmd = self._surge_command(speed, g.surge_speed_d, g.surge_accel_d, i)
+        return ServoCommand(throttle_cmd, self._heading_command(i, psi, g.psi_d, speed))
+
+    def _speed_heading_hold(self, i: SupervisorInputs) -> ServoCommand:
+        sel = self.selected
+        assert sel.speed_mps is not None
+        speed = self._speed_along_heading(i)
+        if speed is None:
+            return ServoCommand.zero()
+        # The speed setpoint ramps to the commanded speed at the leg's acceleration.
+        accel = self.p.initial_heading_accel_mps2
+        gap = sel.speed_mps - self._mode_speed_d
+        step = max(-accel * i.dt, min(accel * i.dt, gap))
+        self._mode_speed_d += step
+        accel_d = step / i.dt if i.dt > 0 and abs(step) < abs(gap) else 0.0
+        throttle_cmd = self._surge_command(speed, self._mode_speed_d, accel_d, i)
+        psi = self._absolute_psi(i)
+        if sel.heading_deg is not None and psi is not None and i.psi_rate is not None:
+            return ServoCommand(throttle_cmd, self._heading_command(i, psi, compass_deg_to_psi(sel.heading_deg), speed))
+        return ServoCommand(throttle_cmd, self._hold_relative_heading(i, self._hold_psi_rel))

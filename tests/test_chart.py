@@ -290,31 +290,39 @@ def test_every_boat_state_is_reachable_from_idle():
 
 
 def test_boat_chart_walk_through_every_state():
+    """Every state of the boat's chart is reachable by the operator's events and the guards."""
     chart = build_chart()
     ctx = Ctx()
     chart.start(0.0, ctx)
     visited = [chart.active]
     script = [
         ({"arming_checks"}, {"arm"}, "Armed"),
-        ({"ready_to_start"}, {"start"}, "InitialHeading"),
-        ({"leg_done_fit_ok"}, set(), "Tracking"),
-        ({"mission_complete"}, set(), "Done"),
+        ({"start_needs_leg"}, {"start"}, "InitialHeading"),
+        ({"leg_ok_tracking"}, set(), "Tracking"),
+        ({"failsafe_hold"}, set(), "Hold"),
+        ({"resume_point_to_point"}, {"resume"}, "PointToPoint"),
+        ({"switch_prescribed"}, {"mode"}, "Prescribed"),
+        ({"switch_los_fixed_throttle"}, {"mode"}, "LosFixedThrottle"),
+        ({"switch_speed_heading_hold"}, {"mode"}, "SpeedHeadingHold"),
+        (set(), {"stop"}, "Done"),
         ({"failsafe_recovery"}, set(), "Recovery"),
         ({"throttle_at_neutral"}, set(), "Safe"),
-        (set(), {"reset"}, "Idle"),
+        ({"arming_checks"}, {"arm"}, "Armed"),
+        (set(), {"disarm"}, "Idle"),
     ]
     t = 0.0
     for guards, events, expected in script:
         t += 1.0
         ctx.flags = {g: True for g in guards}
         chart.step(t, frozenset(events), ctx)
-        assert chart.active == expected
+        assert chart.active == expected, (guards, events)
         visited.append(chart.active)
-    assert set(visited) | {"Operating"} == {s.name for s in STATES}
+    assert set(visited) | {"Operating", "Control"} == {s.name for s in STATES}
 
 
 def test_boat_failsafe_reaches_recovery_from_every_operating_state():
-    for path in ([], [("arming_checks", "arm")], [("arming_checks", "arm"), ("ready_to_start", "start")]):
+    for path in ([], [("arming_checks", "arm")], [("arming_checks", "arm"), ("start_needs_leg", "start")],
+                 [("arming_checks", "arm"), ("start_point_to_point", "start")]):
         chart = build_chart()
         ctx = Ctx()
         chart.start(0.0, ctx)
@@ -322,26 +330,66 @@ def test_boat_failsafe_reaches_recovery_from_every_operating_state():
             ctx.flags = {g: True}
             chart.step(1.0 + i, frozenset({e}), ctx)
         # the failsafe is a priority transition: it wins even when the state's own guard is true
-        ctx.flags = {"failsafe_recovery": True, "leg_done_fit_ok": True, "arming_checks": True}
+        ctx.flags = {"failsafe_recovery": True, "failsafe_hold": True, "leg_ok_tracking": True, "arming_checks": True}
         rec = chart.step(10.0, frozenset({"arm", "disarm"}), ctx)
         assert chart.active == "Recovery"
         assert rec.cause == "failsafe"
 
 
-def test_boat_recovery_is_latched_until_reset():
+def test_boat_hold_is_entered_only_while_moving():
+    """A hold-level failsafe acts on the leg and the control modes; Idle and Armed do not move."""
+    chart = build_chart()
+    ctx = Ctx()
+    chart.start(0.0, ctx)
+    ctx.flags = {"failsafe_hold": True}
+    chart.step(1.0, frozenset(), ctx)
+    assert chart.active == "Idle"
+    ctx.flags = {"failsafe_hold": True, "arming_checks": True}
+    chart.step(2.0, frozenset({"arm"}), ctx)
+    assert chart.active == "Armed"
+    ctx.flags = {"failsafe_hold": True, "start_speed_heading_hold": True}
+    chart.step(3.0, frozenset({"start"}), ctx)
+    assert chart.active == "SpeedHeadingHold"
+    chart.step(4.0, frozenset(), ctx)
+    assert chart.active == "Hold"
+
+
+def test_boat_recovery_is_latched_until_a_fresh_arm_or_reset():
     chart = build_chart()
     ctx = Ctx()
     chart.start(0.0, ctx)
     ctx.flags = {"failsafe_recovery": True}
     chart.step(1.0, frozenset(), ctx)
+    ctx.flags = {"arming_checks": True}
+    chart.step(1.5, frozenset({"arm"}), ctx)  # no way out of Recovery but Safe
+    assert chart.active == "Recovery"
     ctx.flags = {"throttle_at_neutral": True}
     chart.step(2.0, frozenset(), ctx)
     assert chart.active == "Safe"
-    ctx.flags = {"arming_checks": True}
-    chart.step(3.0, frozenset({"arm"}), ctx)  # arm is not a transition out of Safe
+    chart.step(3.0, frozenset({"arm"}), ctx)  # arming checks fail: stays latched
     assert chart.active == "Safe"
-    chart.step(4.0, frozenset({"reset"}), ctx)
+    ctx.flags = {"arming_checks": True}
+    chart.step(4.0, frozenset({"arm"}), ctx)
+    assert chart.active == "Armed"
+    ctx.flags = {"failsafe_recovery": True}
+    chart.step(5.0, frozenset(), ctx)
+    ctx.flags = {"throttle_at_neutral": True}
+    chart.step(6.0, frozenset(), ctx)
+    chart.step(7.0, frozenset({"reset"}), ctx)
     assert chart.active == "Idle"
+
+
+def test_boat_available_events_follow_the_active_state():
+    chart = build_chart()
+    ctx = Ctx()
+    chart.start(0.0, ctx)
+    assert chart.available_events() == ["arm"]
+    ctx.flags = {"arming_checks": True}
+    chart.step(1.0, frozenset({"arm"}), ctx)
+    assert set(chart.available_events()) == {"disarm", "start"}
+    ctx.flags = {"start_point_to_point": True}
+    chart.step(2.0, frozenset({"start"}), ctx)
+    assert set(chart.available_events()) == {"mode", "stop"}
 
 
 # ------------------------------------------------------------- deeper hierarchy (3 levels)

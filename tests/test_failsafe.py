@@ -9,6 +9,10 @@ import pytest
 from supervisor.failsafe import (
     RULES,
     Action,
+    AngleJumpDetector,
+    Geofence,
+    GpsJumpDetector,
+    point_in_polygon,
     EnvelopeParams,
     FailsafeInputs,
     FailsafeMonitor,
@@ -116,22 +120,61 @@ def test_custom_envelope():
 
 
 @pytest.mark.parametrize(
-    "field, value, rule",
-    [("gps_age_s", 1.5, "gps_stale"), ("gyro_age_s", 0.3, "gyro_stale"), ("encoder_age_s", 0.3, "encoder_stale")],
+    "field, value, rule, action",
+    [("gps_age_s", 1.5, "gps_stale", Action.HOLD), ("gps_age_s", 5.5, "gps_lost", Action.RECOVERY),
+     ("gyro_age_s", 0.3, "gyro_stale", Action.RECOVERY), ("encoder_age_s", 0.3, "encoder_stale", Action.RECOVERY),
+     ("dac_ack_age_s", 0.3, "dac_silent", Action.RECOVERY), ("gyro_implausible", True, "gyro_implausible", Action.RECOVERY),
+     ("encoder_implausible", True, "encoder_implausible", Action.RECOVERY),
+     ("outside_geofence", True, "geofence", Action.RECOVERY), ("operator_age_s", 3.5, "operator_lost", Action.RECOVERY),
+     ("gps_glitch_age_s", 0.5, "gps_glitch", Action.HOLD), ("lateness_s", 0.02, "loop_late", Action.WARN)],
 )
-def test_stale_sensor_rules_only_when_armed(field, value, rule):
+def test_sensor_operator_and_loop_rules_only_when_armed(field, value, rule, action):
     disarmed, ev_d = monitor().update(inputs(0.0, armed=False, **{field: value}))
     assert disarmed is Action.NONE and ev_d == []
     armed, ev_a = monitor().update(inputs(0.0, armed=True, **{field: value}))
-    assert armed is Action.RECOVERY
-    assert [e.condition for e in ev_a] == [rule]
+    assert armed is action
+    assert rule in [e.condition for e in ev_a]
+    assert next(e.action for e in ev_a if e.condition == rule) == action.name.lower()
 
 
 def test_stale_thresholds_are_strict_greater_than():
     act, _ = monitor(gps_stale_s=1.0).update(inputs(0.0, gps_age_s=1.0))
     assert act is Action.NONE
     act, _ = monitor(gps_stale_s=1.0).update(inputs(0.0, gps_age_s=1.0001))
+    assert act is Action.HOLD
+    act, _ = monitor(gps_lost_s=5.0).update(inputs(0.0, gps_age_s=5.0001))
     assert act is Action.RECOVERY
+
+
+@pytest.mark.parametrize("status, rule", [("no_fix", "gps_fix_lost"), ("low_quality", "gps_quality")])
+def test_gps_status_rules_hold_after_their_debounce(status, rule):
+    m = monitor(gps_quality_hold_s=0.5)
+    for k in range(50):  # 0.00 .. 0.49 s: debouncing
+        act, events = m.update(inputs(k * 0.01, gps_status=status))
+        assert act is Action.NONE and events == []
+    act, events = m.update(inputs(0.5, gps_status=status))
+    assert act is Action.HOLD and [e.condition for e in events] == [rule]
+
+
+def test_servo_stall_needs_its_hold_time():
+    m = monitor(servo_stall_hold_s=0.5)
+    assert m.update(inputs(0.0, servo_stalled=True))[0] is Action.NONE
+    assert m.update(inputs(0.49, servo_stalled=True))[0] is Action.NONE
+    assert m.update(inputs(0.5, servo_stalled=True))[0] is Action.RECOVERY
+
+
+def test_operator_rule_is_off_without_an_operator_link():
+    assert monitor().update(inputs(0.0, operator_age_s=None))[0] is Action.NONE
+    assert monitor(operator_timeout_s=3.0).update(inputs(0.0, operator_age_s=3.0))[0] is Action.NONE
+
+
+def test_loop_overrun_is_recovery_after_its_hold_and_late_alone_is_a_warning():
+    m = monitor(loop_late_s=0.01, loop_overrun_s=0.05, loop_overrun_hold_s=0.02)
+    act, events = m.update(inputs(0.0, lateness_s=0.1))
+    assert act is Action.WARN and [e.condition for e in events] == ["loop_late"]
+    assert m.update(inputs(0.01, lateness_s=0.1))[0] is Action.WARN
+    act, events = m.update(inputs(0.02, lateness_s=0.1))
+    assert act is Action.RECOVERY and [e.condition for e in events] == ["loop_overrun"]
 
 
 def test_never_received_sensor_is_stale_once_armed():
@@ -214,14 +257,15 @@ def test_severity_drops_when_the_worst_rule_releases():
 
 def test_events_list_each_rule_once_when_it_becomes_active():
     m = monitor()
-    act, events = m.update(inputs(0.0, estop=True, throttle_deg=80.0, gps_age_s=5.0))
+    act, events = m.update(inputs(0.0, estop=True, throttle_deg=80.0, gps_age_s=6.0))
     assert act is Action.RECOVERY
-    assert [e.condition for e in events] == ["estop", "throttle_envelope", "gps_stale"]  # table order
-    assert all(e.t == 0.0 and e.action == "recovery" for e in events)
+    assert [e.condition for e in events] == ["estop", "throttle_envelope", "gps_lost", "gps_stale"]  # table order
+    assert [e.action for e in events] == ["recovery", "recovery", "recovery", "hold"]
+    assert all(e.t == 0.0 for e in events)
     for n in range(1, 20):  # still active: no repeats
-        _, events = m.update(inputs(n * 0.01, estop=True, throttle_deg=80.0, gps_age_s=5.0))
+        _, events = m.update(inputs(n * 0.01, estop=True, throttle_deg=80.0, gps_age_s=6.0))
         assert events == []
-    _, events = m.update(inputs(0.2, estop=True, throttle_deg=80.0, gps_age_s=5.0, steering_deg=140.0))
+    _, events = m.update(inputs(0.2, estop=True, throttle_deg=80.0, gps_age_s=6.0, steering_deg=140.0))
     assert [e.condition for e in events] == ["steering_envelope"]  # only the new one
 
 
@@ -250,8 +294,47 @@ def test_rules_table_names_and_actions():
     assert {"estop", "throttle_envelope", "steering_envelope", "gps_stale", "gyro_stale", "encoder_stale"} <= set(names)
     assert names[0] == "estop"
     assert len(set(names)) == len(names)
-    assert all(r.action is Action.RECOVERY for r in RULES)
     assert all(r.doc for r in RULES)
+    # Ranked: the table lists the rules from the most severe action down.
+    actions = [r.action for r in RULES]
+    assert actions == sorted(actions, reverse=True)
+    assert {Action.WARN, Action.HOLD, Action.RECOVERY} <= set(actions)
+    # Every rule is documented in the module's table.
+    import supervisor.failsafe as fs
+
+    assert all(r.name in (fs.__doc__ or "") for r in RULES)
+
+
+def test_gps_jump_detector_ignores_spikes_and_motion_and_sees_a_jump():
+    d = GpsJumpDetector(jump_m=15.0)
+    x = 0.0
+    for k in range(20):  # 5 m/s east at 10 Hz, with the velocity known
+        x += 0.5
+        assert not d.add(k * 0.1, x, 0.0, (5.0, 0.0))
+    assert not d.add(2.0, x + 0.5 + 8.0, 0.0, (5.0, 0.0))  # an 8 m multipath spike
+    assert not d.add(2.1, x + 1.0, 0.0, (5.0, 0.0))  # back (9.5 m from the spike's prediction)
+    assert d.add(2.2, x + 1.5 + 40.0, 0.0, (5.0, 0.0))  # a 40 m jump
+    assert d.age(2.2) == 0.0 and d.age(3.0) == pytest.approx(0.8)
+    assert not d.add(2.3, x + 2.0 + 40.0, 0.0, (5.0, 0.0))  # consistent after the jump
+
+
+def test_angle_jump_detector_allows_the_servo_speed_only():
+    d = AngleJumpDetector(max_rate_deg_s=250.0, margin_deg=1.0)
+    assert not d.add(0.0, 0.0, 0.0)
+    assert not d.add(0.01, 1.0, -1.0)  # 100 deg/s: a servo moving at full speed
+    assert not d.add(0.02, 4.4, -1.0)  # 3.4 deg in 10 ms: within 250 deg/s + 1 deg
+    assert d.add(0.03, 24.4, -1.0)  # a 20 deg miscount
+    assert d.add(0.04, 24.4, 10.0)  # on the steering axis too
+
+
+def test_geofence_inclusion_and_exclusion():
+    square = ((0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (0.0, 10.0))
+    hole = ((4.0, 4.0), (6.0, 4.0), (6.0, 6.0), (4.0, 6.0))
+    fence = Geofence(((square, True), (hole, False)))
+    assert not fence.breached(2.0, 2.0)
+    assert fence.breached(5.0, 5.0)  # inside the exclusion polygon
+    assert fence.breached(12.0, 5.0)  # outside the inclusion polygon
+    assert point_in_polygon(5.0, 5.0, square) and not point_in_polygon(-1.0, 5.0, square)
 
 
 def test_envelope_validate():

@@ -72,17 +72,19 @@ def test_estop_reaches_recovery_on_the_tick_it_is_received_and_then_safe() -> No
     assert [e["to"] for e in core.transitions][-2:] == ["Recovery", "Safe"]
 
 
-def test_gps_loss_goes_to_recovery_after_the_stale_time() -> None:
+def test_gps_silence_holds_after_the_stale_time_and_recovers_after_the_lost_time() -> None:
     def gps_loss(t, core, world):  # type: ignore[no-untyped-def]
         if abs(t - 35.0) < 1e-9:
             world.gps.silent_until = math.inf
 
     cfg, core, trace = run_with(gps_loss)
-    k = first(trace, "Recovery")
-    stale = cfg.supervisor.failsafe.gps_stale_s
+    fs = cfg.supervisor.failsafe
     # The last fix left the receiver just before 35 s and arrived ~60 ms later.
-    assert 35.0 + stale - 0.1 <= trace[k][0] <= 35.0 + stale + 0.2
-    assert any(f["condition"] == "gps_stale" for f in core.failsafe_events)
+    k = first(trace, "Hold")
+    assert 35.0 + fs.gps_stale_s - 0.1 <= trace[k][0] <= 35.0 + fs.gps_stale_s + 0.2
+    k = first(trace, "Recovery")
+    assert 35.0 + fs.gps_lost_s - 0.1 <= trace[k][0] <= 35.0 + fs.gps_lost_s + 0.2
+    assert [f["condition"] for f in core.failsafe_events] == ["gps_stale", "gps_lost"]
 
 
 def test_encoder_silence_goes_to_recovery_and_steering_gets_zero_volts() -> None:

@@ -28,7 +28,7 @@ from typing import Protocol
 import can
 from pymavlink.dialects.v20 import common as mavlink
 
-from drivers.can_codec import ActuatorBusCodec, CanDecodeError, EncoderCounts
+from drivers.can_codec import ActuatorBusCodec, CanDecodeError, DacStatus, EncoderCounts
 from drivers.geo import UtmProjection
 from drivers.gyro import encode_heartbeat, encode_highres_imu, format_gyr_line
 from drivers.nmea import format_gga, format_hdt, format_rmc, format_vtg
@@ -107,8 +107,14 @@ class SimGps:
         self.fixes_sent = 0
         self.spikes = 0
         self.dropouts = 0
-        self.silent_until = -math.inf  # fault injection: receiver loses its fix
-        self.jump_xy = (0.0, 0.0)  # fault injection: position offset
+        # Fault injection (hil.faults): the serial line goes quiet; the receiver loses its fix (it
+        # keeps sending, GGA quality 0 and RMC status V, as receivers do); HDOP degrades; the solution
+        # jumps by an offset.
+        self.silent_until = -math.inf
+        self.no_fix_until = -math.inf
+        self.hdop_until = -math.inf
+        self.degraded_hdop = 9.9
+        self.jump_xy = (0.0, 0.0)
         self._line_free_at = -math.inf  # the serial line is busy until the last epoch's bytes are out
 
     def sample(self, t: float, x: float, y: float, vx: float, vy: float, psi: float) -> None:
@@ -135,12 +141,20 @@ class SimGps:
         utc = self.start_utc + timedelta(seconds=round(t, 3))
         speed = math.hypot(mvx, mvy)
         course = math.degrees(math.atan2(mvx, mvy)) % 360.0
-        sentences = [
-            format_gga(utc, lat, lon, satellites=p.satellites, hdop=p.hdop, talker=p.talker, decimals=p.minute_decimals),
-            format_rmc(utc, lat, lon, speed, course, talker=p.talker, decimals=p.minute_decimals),
-            format_vtg(speed, course, talker=p.talker),
-        ]
-        if p.emit_hdt:
+        if t < self.no_fix_until:
+            sentences = [
+                format_gga(utc, lat, lon, fix_quality=0, satellites=0, hdop=99.0, talker=p.talker,
+                           decimals=p.minute_decimals),
+                format_rmc(utc, lat, lon, 0.0, None, valid=False, talker=p.talker),
+            ]
+        else:
+            hdop = self.degraded_hdop if t < self.hdop_until else p.hdop
+            sentences = [
+                format_gga(utc, lat, lon, satellites=p.satellites, hdop=hdop, talker=p.talker, decimals=p.minute_decimals),
+                format_rmc(utc, lat, lon, speed, course, talker=p.talker, decimals=p.minute_decimals),
+                format_vtg(speed, course, talker=p.talker),
+            ]
+        if p.emit_hdt and t >= self.no_fix_until:
             sentences.append(format_hdt((psi_to_compass_deg(psi) + hdt_noise) % 360.0))
         deliver = max(t + p.latency_s, self._line_free_at)
         seconds_per_byte = 10.0 / p.baud  # 8N1: 10 bits a byte
@@ -235,6 +249,9 @@ class SimDacNode:
         self.pending: list[tuple[float, float, float, bool]] = []
         self.frames_received = 0
         self.frames_rejected = 0
+        self.estop_input = False  # the hardware e-stop switch wired to the node
+        self.silent_until = -math.inf  # fault injection: the node's status frames stop (TX fault)
+        self.status_sent = 0
 
     def poll(self, t: float) -> None:
         """Take every frame on the bus; each applies ``latency_s`` after ``t``."""
@@ -250,7 +267,13 @@ class SimDacNode:
                 self.frames_rejected += 1
                 continue
             self.frames_received += 1
-            self.pending.append((t + self.p.latency_s, cmd.throttle_volts, cmd.steering_volts, cmd.enable))
+            apply_t = t + self.p.latency_s
+            self.pending.append((apply_t, cmd.throttle_volts, cmd.steering_volts, cmd.enable))
+            if t >= self.silent_until:
+                tv, sv = (cmd.throttle_volts, cmd.steering_volts) if cmd.enable else (0.0, 0.0)
+                status = DacStatus(self.dac.quantize(tv), self.dac.quantize(sv), cmd.sequence, False, self.estop_input)
+                self.bus.send(self.codec.encode_dac_status(status, timestamp=apply_t))
+                self.status_sent += 1
 
     def outputs(self, t: float) -> tuple[float, float]:
         pending = self.pending
