@@ -272,7 +272,7 @@ def test_dashes_before_the_first_sample():
             await pilot.pause()
             text = screen_text(app)
             assert text.splitlines()[0].strip().startswith("--")
-            assert "GPS --" in text and "gps --" in text and "psi         --" in text
+            assert "fix --" in text and "gps --" in text and "psi         --" in text
     run(main())
 
 

@@ -582,7 +582,7 @@ def status_text(st: CockpitState) -> Text:
                      f"bold {VERMILLION}" if link is not None and link > LINK_STALE_S else "")
     t.append("\n")
     gps = st.get("gps") or {}
-    t.append(" GPS ", "dim")
+    t.append(" fix ", "dim")
     if not gps:
         t.append("--")
     else:
