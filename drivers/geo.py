@@ -7,7 +7,12 @@ continuous (the projection is simply extended past the zone's edge, which the
 transverse Mercator formulas allow with growing but, over a few km, negligible
 scale error).  Southern-hemisphere zones use the 10 000 km false northing.
 
-The conversion itself is the ``utm`` package's; this module only pins the zone.
+The conversion is the ``utm`` package's: its constants and its formulas, operation for
+operation in its order, evaluated here on Python floats (``math``) instead of the numpy
+scalars ``utm`` computes with when numpy is installed.  Same IEEE operations, same
+results bit for bit (``tests/test_nmea.py`` checks against ``utm`` itself), at ~2 us a
+point instead of ~20 (numpy's per-scalar calls, and the range checks that reduce a
+scalar with ``numpy.min``/``max``).  ``for_origin`` still asks ``utm`` for the zone.
 """
 
 from __future__ import annotations
@@ -16,6 +21,103 @@ import math
 from dataclasses import dataclass
 
 import utm
+from utm.conversion import E, E_P2, K0, M1, M2, M3, M4, P2, P3, P4, P5, R, zone_number_to_central_longitude
+
+# utm computes these from numpy's sqrt (numpy float64 scalars); the same values as floats.
+_P2, _P3, _P4, _P5 = float(P2), float(P3), float(P4), float(P5)
+_PI = math.pi
+
+
+def _mod_angle(value: float) -> float:
+    """``utm.conversion.mod_angle``: an angle in radians to [-pi, pi)."""
+    return (value + _PI) % (2 * _PI) - _PI
+
+
+def _from_latlon(latitude: float, longitude: float, zone_number: int, northern: bool) -> tuple[float, float]:
+    """``utm.from_latlon`` with ``force_zone_number`` and ``force_northern`` (range already checked)."""
+    sin, cos = math.sin, math.cos
+    lat_rad = math.radians(latitude)
+    lat_sin = sin(lat_rad)
+    lat_cos = cos(lat_rad)
+
+    lat_tan = lat_sin / lat_cos
+    lat_tan2 = lat_tan * lat_tan
+    lat_tan4 = lat_tan2 * lat_tan2
+
+    lon_rad = math.radians(longitude)
+    central_lon = zone_number_to_central_longitude(zone_number)
+    central_lon_rad = math.radians(central_lon)
+
+    n = R / math.sqrt(1 - E * lat_sin**2)
+    c = E_P2 * lat_cos**2
+
+    a = lat_cos * _mod_angle(lon_rad - central_lon_rad)
+    a2 = a * a
+    a3 = a2 * a
+    a4 = a3 * a
+    a5 = a4 * a
+    a6 = a5 * a
+
+    m = R * (M1 * lat_rad - M2 * sin(2 * lat_rad) + M3 * sin(4 * lat_rad) - M4 * sin(6 * lat_rad))
+
+    easting = K0 * n * (a + a3 / 6 * (1 - lat_tan2 + c) + a5 / 120 * (5 - 18 * lat_tan2 + lat_tan4 + 72 * c - 58 * E_P2)) + 500000
+
+    northing = K0 * (m + n * lat_tan * (a2 / 2 +
+                                        a4 / 24 * (5 - lat_tan2 + 9 * c + 4 * c**2) +
+                                        a6 / 720 * (61 - 58 * lat_tan2 + lat_tan4 + 600 * c - 330 * E_P2)))
+    if not northern:
+        northing += 10000000
+    return easting, northing
+
+
+def _to_latlon(easting: float, northing: float, zone_number: int, northern: bool) -> tuple[float, float]:
+    """``utm.to_latlon`` with ``northern`` and ``strict=False``."""
+    sin = math.sin
+    x = easting - 500000
+    y = northing if northern else northing - 10000000
+
+    m = y / K0
+    mu = m / (R * M1)
+
+    p_rad = mu + _P2 * sin(2 * mu) + _P3 * sin(4 * mu) + _P4 * sin(6 * mu) + _P5 * sin(8 * mu)
+
+    p_sin = sin(p_rad)
+    p_sin2 = p_sin * p_sin
+
+    p_cos = math.cos(p_rad)
+
+    p_tan = p_sin / p_cos
+    p_tan2 = p_tan * p_tan
+    p_tan4 = p_tan2 * p_tan2
+
+    ep_sin = 1 - E * p_sin2
+    ep_sin_sqrt = math.sqrt(1 - E * p_sin2)
+
+    n = R / ep_sin_sqrt
+    r = (1 - E) / ep_sin
+
+    c = E_P2 * p_cos**2
+    c2 = c * c
+
+    d = x / (n * K0)
+    d2 = d * d
+    d3 = d2 * d
+    d4 = d3 * d
+    d5 = d4 * d
+    d6 = d5 * d
+
+    latitude = p_rad - (p_tan / r) * (
+                 d2 / 2 -
+                 d4 / 24 * (5 + 3 * p_tan2 + 10 * c - 4 * c2 - 9 * E_P2) +
+                 d6 / 720 * (61 + 90 * p_tan2 + 298 * c + 45 * p_tan4 - 252 * E_P2 - 3 * c2))
+
+    longitude = (d -
+                 d3 / 6 * (1 + 2 * p_tan2 + c) +
+                 d5 / 120 * (5 - 2 * c + 28 * p_tan2 - 3 * c2 + 8 * E_P2 + 24 * p_tan4)) / p_cos
+
+    longitude = _mod_angle(longitude + math.radians(zone_number_to_central_longitude(zone_number)))
+
+    return math.degrees(latitude), math.degrees(longitude)
 
 
 class ProjectionError(ValueError):
@@ -47,15 +149,11 @@ class UtmProjection:
     def to_xy(self, latitude_deg: float, longitude_deg: float) -> tuple[float, float]:
         """(easting, northing) in metres, in this zone whatever zone the point lies in."""
         check_latlon(latitude_deg, longitude_deg)
-        easting, northing, _, _ = utm.from_latlon(
-            latitude_deg, longitude_deg, force_zone_number=self.zone_number, force_northern=self.northern
-        )
-        return float(easting), float(northing)
+        return _from_latlon(float(latitude_deg), float(longitude_deg), self.zone_number, self.northern)
 
     def to_latlon(self, x: float, y: float) -> tuple[float, float]:
         """Inverse of :meth:`to_xy`."""
-        lat, lon = utm.to_latlon(x, y, self.zone_number, northern=self.northern, strict=False)
-        return float(lat), float(lon)
+        return _to_latlon(float(x), float(y), self.zone_number, self.northern)
 
     @property
     def label(self) -> str:

@@ -1061,3 +1061,24 @@ def test_ardusub_log_empty_hdt_is_rejected_as_empty() -> None:
     assert counters.rejected == {"empty": 129}
     assert {s.text for s in decoded.sentences if not s.accepted} == {"$GPHDT,,*4F"}
     assert counters.accepted == {"RMC": 129, "GGA": 16} and n_fix >= 10
+
+
+# -- drivers.geo: the utm package's formulas on floats ---------------------------------------
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.floats(-80.0, 84.0),
+    st.floats(-180.0, 180.0),
+    st.integers(1, 60),
+    st.booleans(),
+)
+def test_utm_projection_gives_the_utm_packages_results_bit_for_bit(lat, lon, zone, northern):
+    import utm
+
+    p = UtmProjection(zone, northern)
+    e, n, _, _ = utm.from_latlon(lat, lon, force_zone_number=zone, force_northern=northern)
+    x, y = p.to_xy(lat, lon)
+    assert (x, y) == (float(e), float(n))
+    back = utm.to_latlon(x, y, zone, northern=northern, strict=False)
+    assert p.to_latlon(x, y) == (float(back[0]), float(back[1]))
