@@ -84,12 +84,14 @@ class _WaveFilter:
         # Start in the stationary distribution so a run does not begin in a flat calm.
         self.x = rng.normal() * math.sqrt(1.0 / (4.0 * zeta * self.w0**3))
         self.xd = rng.normal() * math.sqrt(1.0 / (4.0 * zeta * self.w0))
+        self._damping = 2.0 * zeta * self.w0  # 2 zeta w0
+        self._stiffness = self.w0**2  # w0^2
 
     def step(self, dt: float) -> float:
         if self.gain == 0.0:
             return 0.0
         noise = self.rng.normal() / math.sqrt(dt)
-        xdd = noise - 2.0 * self.zeta * self.w0 * self.xd - self.w0**2 * self.x
+        xdd = noise - self._damping * self.xd - self._stiffness * self.x
         self.xd += xdd * dt
         self.x += self.xd * dt
         return self.gain * self.xd
@@ -137,5 +139,5 @@ class Environment:
             fx = q * wv.frontal_area_m2 * wv.cx * math.cos(gamma)
             fy = q * wv.lateral_area_m2 * wv.cy * math.sin(gamma)
             fn = q * wv.lateral_area_m2 * self.length_m * wv.cn * math.sin(2.0 * gamma)
-        wx_, wy_, wn_ = (w.step(dt) for w in self._waves)
-        return (fx + wx_, fy + wy_, fn + wn_)
+        surge, sway, yaw = self._waves
+        return (fx + surge.step(dt), fy + sway.step(dt), fn + yaw.step(dt))
