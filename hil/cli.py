@@ -165,10 +165,12 @@ def _run_sim(args: argparse.Namespace) -> int:
 
         return launch.main_sim(args)
     from hil.faults import FaultSpecError, parse_injections
-    from supervisor.modes import ModeError, parse_mode_spec
+    from supervisor.modes import ModeError, mode_request, parse_mode_spec
 
     try:
         mode = parse_mode_spec(args.mode) if args.mode is not None else None
+        if mode is not None:
+            mode_request(mode, cfg.supervisor.failsafe.envelope)  # outside the envelope: refused now
         injections = parse_injections(args.inject)
     except (ModeError, FaultSpecError) as exc:
         print(f"hil: {exc}", file=sys.stderr)
@@ -187,7 +189,7 @@ def _run_sim(args: argparse.Namespace) -> int:
     if not _write_summary(args.summary_json, summary):
         return EXIT_BAD_INPUT
     _print_brief(summary)
-    return EXIT_OK if summary["mission_complete"] else EXIT_INCOMPLETE
+    return EXIT_OK if summary["mode_complete"] else EXIT_INCOMPLETE
 
 
 def _run_replay(args: argparse.Namespace) -> int:
@@ -283,6 +285,7 @@ def _print_brief(s: dict) -> None:
     ih = s["initial_heading"]
     obs = s["observers"]
     lines = [
+        f"mode={s['mode']} mode_complete={s['mode_complete']} "
         f"mission_complete={s['mission_complete']} final_state={s['final_state']} "
         f"waypoints={s['waypoints_reached']}/{s['waypoints_total']} sea_state={s['sea_state']} seed={s['seed']}",
         f"initial heading: true={ih['true_deg']} est={ih['estimated_deg']} error={ih['error_deg']} deg",
@@ -294,6 +297,14 @@ def _print_brief(s: dict) -> None:
             f"observer {name}: position {o['position_rmse_m']} m, velocity {o['velocity_rmse_mps']} m/s, "
             f"heading {o['heading_rmse_deg']} deg, yaw rate {o['yaw_rate_rmse_dps']} deg/s"
         )
+    for f in s["failsafes"]:
+        lines.append(f"failsafe at {f['t']} s: {f['condition']} -> {f['action']}")
+    rec = s.get("recovery")
+    if rec is not None:
+        lines.append(f"recovery: entered {rec['entered_t']} s, safe {rec['safe_t']} s, throttle arm "
+                     f"<= {rec['max_throttle_rate_deg_s']} deg/s (profile limit {rec['profile_limit_deg_s']})")
+    for r in s.get("refusals", [])[:5]:
+        lines.append(f"refused at {r['t']} s: {r['event']} ({', '.join(r['reasons'])})")
     log = s.get("log")
     if log is not None:
         if log["ok"]:

@@ -24,6 +24,7 @@ from hil.loop import LockstepClock, Loop, WallClock
 from hil.metrics import RunMetrics, median, percentile
 from hil.runtime import Core, SimHarness, build_sim_core
 from supervisor.mission import Mission
+from supervisor.modes import MODE_STATES
 
 if TYPE_CHECKING:
     from hil.faults import Injection
@@ -145,6 +146,7 @@ def run_headless(
     costs = list(stats.cost_us)
     summary: dict[str, object] = {
         "mission_complete": sup.mission_complete and final_state == "Done",
+        "mode_complete": mode_complete(sup.mode_name, final_state, sup.mission_complete, core.transitions),
         "final_state": final_state,
         "waypoints_reached": metrics.waypoints_reached,
         "waypoints_total": len(sup.path.waypoints),
@@ -196,6 +198,19 @@ def run_headless(
         },
     }
     return summary
+
+
+def mode_complete(mode: str, final_state: str, mission_complete: bool, transitions: list[dict[str, object]]) -> bool:
+    """Whether the run did what its mode asks without a failsafe stopping it: the mission done
+    (tracking, LOS with a fixed throttle), the profile played to its end (prescribed), or the mode
+    still running, or stopped by the operator, when the run's time ran out (point-to-point, speed/heading hold)."""
+    if any(tr["to"] in ("Recovery", "Hold") for tr in transitions):
+        return False
+    if mode in ("tracking", "los_fixed_throttle"):
+        return mission_complete and final_state == "Done"
+    if mode == "prescribed":
+        return final_state == "Done"
+    return final_state in (MODE_STATES[mode], "Done")
 
 
 @dataclass

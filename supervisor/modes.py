@@ -5,7 +5,8 @@ command line / in the UI as one spec string ``NAME[:key=value,...]``::
 
     tracking                                       LOS guidance -> surge-speed and heading SMCs (the mission)
     point_to_point:throttle_deg=20,steering_deg=-10   each servo to a commanded angle on encoder feedback
-    prescribed:profile_file=configs/profiles/step.csv  throttle-arm / steering-angle profiles in time
+    prescribed:profile_file=configs/profiles/throttle_steps.csv  throttle-arm / steering-angle profiles
+    prescribed:points=0/0/0;5/20/0;20/20/-15       the same, inline: t/throttle_deg/steering_deg;...
     los_fixed_throttle:throttle_deg=25             LOS heading control, throttle arm held by the operator
     speed_heading_hold:speed_mps=3[,heading_deg=45]   GPS surge-speed SMC, steering holding a heading
 
@@ -246,4 +247,8 @@ def parse_mode_spec(text: str) -> dict[str, Any]:
             if not eq or not key.strip():
                 raise ModeError(f"mode spec {text!r}: {item!r} is not key=value")
             args[key.strip()] = value.strip()
+    if "points" in args:  # inline profile: t/throttle/steering;t/throttle/steering;...
+        if "profile" in args or "profile_file" in args:
+            raise ModeError(f"mode spec {text!r}: give one of points, profile_file")
+        args["profile"] = [p.split("/") for p in str(args.pop("points")).split(";") if p.strip()]
     return mode_request(args).args()
