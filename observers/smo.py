@@ -54,7 +54,23 @@ class SmoChannelParams:
         """K_{i+N} of Eq. 4-28."""
         return self.model_error_bound * self.k_position / self.rate_error_desired
 
-    # The rate law of ``observers.sliding`` (Eq. 4-26 / 3-24b): no learned term, switching -K_{i+N} sat.
+    # The rate law of ``observers.sliding`` (``SmoRateLaw``).
+    def learned(self, x: float, v: float, memory: None) -> float:
+        return SmoRateLaw(self).learned(x, v, memory)
+
+    def correct(self, sw: float, s: float, x: float, v: float, h: float, memory: None) -> tuple[float, None]:
+        return SmoRateLaw(self).correct(sw, s, x, v, h, memory)
+
+
+class SmoRateLaw:
+    """The rate law of ``observers.sliding`` (Eq. 4-26 / 3-24b): no learned term, switching
+    -K_{i+N} sat; the gains of ``SmoChannelParams`` computed once (``SmoParams.laws``)."""
+
+    __slots__ = ("k_position", "k_rate", "phi")
+
+    def __init__(self, ch: SmoChannelParams) -> None:
+        self.k_position, self.k_rate, self.phi = ch.k_position, ch.k_rate, ch.phi
+
     def learned(self, x: float, v: float, memory: None) -> float:
         return 0.0
 
@@ -72,6 +88,13 @@ class SmoParams:
     # A nominal model fhat(positions, rates) -> accelerations, replacing the channels' constant
     # f_hat (Eq. 4-20's fhat_{o_j+3}); None keeps the constants (0 in Tables 4-2, 4-3).
     nominal_model: Callable[[Sequence[float], Sequence[float]], Sequence[float]] | None = None
+    # Derived from the channels once (not parameters): their rate laws and constant fhat.
+    laws: tuple[SmoRateLaw, ...] = field(init=False, repr=False, compare=False)
+    f_hats: tuple[float, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "laws", tuple(SmoRateLaw(ch) for ch in self.channels))
+        object.__setattr__(self, "f_hats", tuple(ch.f_hat for ch in self.channels))
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,8 +115,8 @@ def smo_step(state: SmoState, t: float, dt: float, meas: Measurement, params: Sm
     """One observer step of length dt ending at t (pure); the channel step is ``observers.sliding``'s."""
     n = len(params.channels)
     x, v, last_times, anchors, surfaces, _ = step_channels(
-        state.positions, state.rates, state.last_times, state.anchors, (None,) * n, t, dt, meas, params.channels,
-        tuple(ch.f_hat for ch in params.channels), params.angle_channels, params.nominal_model,
+        state.positions, state.rates, state.last_times, state.anchors, (None,) * n, t, dt, meas, params.laws,
+        params.f_hats, params.angle_channels, params.nominal_model,
         params.measurement_policy, params.substeps, params.max_update_gap_s,
     )
     new_state = SmoState(tuple(x), tuple(v), tuple(last_times), tuple(anchors))

@@ -163,13 +163,44 @@ class StoChannelParams:
         """The literal constant gamma: 4-25 over |s| >= phi, |u| <= U (``reading = "literal_constant"``)."""
         return (self.model_error_bound + self.u_bound + self.eta) / (self.phi * self.phi * self.xi2_min)
 
+    # ------------------------------------------- fuzzy rules and rate law (``StoRateLaw``)
+    def firing(self, x: float, v: float) -> tuple[int, float]:
+        """(i, f): rules i and i + 1 fire with w_i = 1 - f and w_{i+1} = f (sum w = 1)."""
+        return StoRateLaw(self).firing(x, v)
+
+    def learned(self, x: float, v: float, memory: Consequents) -> float:
+        """sum_k w_k r_k(t - dt) / sum_k w_k: the first term of the bracket of Eq. 4-21b."""
+        return StoRateLaw(self).learned(x, v, memory)
+
+    def correct(self, sw: float, s: float, x: float, v: float, h: float, memory: Consequents) -> tuple[float, Consequents]:
+        """The switching term of Eq. 4-21b, -gamma s^2 xi^2 sat(s/phi), and r_k(t) after the update over h."""
+        return StoRateLaw(self).correct(sw, s, x, v, h, memory)
+
+
+class StoRateLaw:
+    """One channel's rate law for ``observers.sliding`` (its ``RateLaw``), with the derived gains of
+    ``StoChannelParams`` computed once: ``StoParams`` holds one per channel (``laws``)."""
+
+    __slots__ = (
+        "eta", "gamma_constant", "k_position", "k_switch", "learning_rate", "model_error_bound", "phi", "reading",
+        "rule_center", "rule_on_rate", "rule_span", "rules", "u_bound",
+    )
+
+    def __init__(self, ch: StoChannelParams) -> None:
+        self.k_position, self.phi, self.eta = ch.k_position, ch.phi, ch.eta
+        self.model_error_bound, self.u_bound = ch.model_error_bound, ch.u_bound
+        self.k_switch, self.learning_rate, self.gamma_constant = ch.k_switch, ch.learning_rate, ch.gamma_constant
+        self.rules, self.reading = ch.rules, ch.reading
+        self.rule_on_rate = ch.rule_input == "rate"
+        self.rule_center, self.rule_span = ch.rule_center, ch.rule_span
+
     # -------------------------------------------------------------- fuzzy rules
     def firing(self, x: float, v: float) -> tuple[int, float]:
         """(i, f): rules i and i + 1 fire with w_i = 1 - f and w_{i+1} = f (sum w = 1)."""
         m = self.rules
         if m == 1:
             return 0, 0.0
-        z = ((v if self.rule_input == "rate" else x) - self.rule_center) / self.rule_span
+        z = ((v if self.rule_on_rate else x) - self.rule_center) / self.rule_span
         z = 1.0 if z >= 1.0 else z if z > -1.0 else -1.0  # NaN (a diverged estimate) -> -1, never raises
         u = (z + 1.0) * 0.5 * (m - 1)
         i = int(u)
@@ -228,6 +259,13 @@ class StoParams:
     # A nominal model fhat(positions, rates) -> accelerations (Eq. 4-20); None keeps the channels'
     # constant f_hat (0 in Tables 3-2, 4-2).
     nominal_model: Callable[[Sequence[float], Sequence[float]], Sequence[float]] | None = None
+    # Derived from the channels once (not parameters): their rate laws and constant fhat.
+    laws: tuple[StoRateLaw, ...] = field(init=False, repr=False, compare=False)
+    f_hats: tuple[float, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "laws", tuple(StoRateLaw(ch) for ch in self.channels))
+        object.__setattr__(self, "f_hats", tuple(ch.f_hat for ch in self.channels))
 
 
 @dataclass(frozen=True, slots=True)
@@ -250,7 +288,7 @@ def sto_step(state: StoState, t: float, dt: float, meas: Measurement, params: St
     """One observer step of length dt ending at t (pure)."""
     x, v, last_times, anchors, surfaces, memories = step_channels(
         state.positions, state.rates, state.last_times, state.anchors, state.consequents, t, dt, meas,
-        params.channels, tuple(ch.f_hat for ch in params.channels), params.angle_channels, params.nominal_model,
+        params.laws, params.f_hats, params.angle_channels, params.nominal_model,
         params.measurement_policy, params.substeps, params.max_update_gap_s,
     )
     new_state = StoState(tuple(x), tuple(v), tuple(last_times), tuple(anchors), tuple(memories))
