@@ -41,5 +41,9 @@ bench-logs: $(STAMP)
 bench-drivers: $(STAMP)
 	$(BIN)/python -m hil.bench_drivers
 
+# The cockpit: loop lateness with the UI plotting vs headless (10 min each), e-stop latency, UI CPU.
+bench-ui: $(STAMP)
+	$(BIN)/python -m hil.bench_ui --minutes 10
+
 clean:
 	rm -rf $(VENV) *.egg-info .pytest_cache
