@@ -51,7 +51,6 @@ def load_frames(path: Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]],
     envelope: dict[str, Any] = {}
     fix: dict[str, Any] | None = None
     health: dict[str, Any] = {}
-    health_t = 0.0
     estimates: dict[str, dict[str, Any]] = {}
     mode: str | None = None
     next_t = -math.inf
@@ -67,8 +66,9 @@ def load_frames(path: Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]],
                 continue
             next_t = t + 1.0 / FRAME_HZ
             state = p.get("state")
-            hl = {name: {**h, "age_s": None if h.get("age_s") is None else h["age_s"] + (t - health_t)}
-                  for name, h in health.items() if isinstance(h, dict)}
+            # /health is 1 Hz: a sensor's age is the one recorded there (not grown between records:
+            # the sensor kept arriving); a sensor that stopped shows up stale in the next record.
+            hl = {name: dict(h) for name, h in health.items() if isinstance(h, dict)}
             frames.append({
                 "t": t, "state": state, "mode": mode, "armed": state not in ("Idle", "Safe", "Recovery"),
                 "available": [], "refused": [], "failsafes": {},
@@ -86,7 +86,6 @@ def load_frames(path: Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]],
             fix = {"t": p.get("t"), "x": p.get("x"), "y": p.get("y"), "lat": p.get("lat"), "lon": p.get("lon"),
                    "fix_quality": p.get("quality"), "satellites": p.get("satellites"), "hdop": p.get("hdop")}
         elif topic == "/health":
-            health_t = p.get("t", health_t)
             health = {k: v for k, v in p.items() if k != "t"}
         elif topic == "/config":
             envelope = dict(((p.get("supervisor") or {}).get("failsafe") or {}).get("envelope") or {})
