@@ -135,12 +135,14 @@ def test_replay_play_pause_speed_seek():
         async with app.run_test(size=(100, 30)) as pilot:
             await pilot.press("space")
             assert not src.playing
+            rt0 = src.rt
             await pilot.press("right")
-            assert src.rt == pytest.approx(src.t_start + 10.0)
-            assert app.state.get("t") == pytest.approx(10.0)
+            assert src.rt == pytest.approx(rt0 + 10.0)
+            assert app.state.get("t") == pytest.approx(0.1 * int((rt0 + 10.0) / 0.1 + 1e-9))
             await pilot.press("left")
-            assert src.rt == pytest.approx(src.t_start)
-            assert len(app.state.series["speed"]) == 1  # histories rebuilt for the earlier time
+            assert src.rt == pytest.approx(rt0)
+            # histories rebuilt for the earlier time: the frames up to rt0, once each
+            assert len(app.state.series["speed"]) == sum(1 for f in src.frames if f["t"] <= rt0)
             await pilot.press("plus")
             assert src.speed == 2.0
             await pilot.press("minus", "minus")
