@@ -96,6 +96,7 @@ class Core:
         self.transitions: list[dict[str, object]] = []
         self.failsafe_events: list[dict[str, object]] = []
         self.refusals: list[dict[str, Any]] = []  # operator events the supervisor refused, with reasons
+        self.heading_fits: list[dict[str, Any]] = []  # every initial-heading leg's fit, failed ones too
         self.faults: list[dict[str, object]] = []
         self.log_events: list[dict[str, object]] = []  # the field log's trouble (disk full...), once
         self._pending_events: list[str] = []  # the operator's (recorded as such, replayed)
@@ -258,8 +259,10 @@ class Core:
             if tr.target == "Armed":
                 self.bias.reset()
                 self.heading.clear_rest()
-            elif tr.target == "InitialHeading":
-                # Rest bias against HDT when the GPS is a compass, else the mean rate at rest.
+            elif tr.source == "Armed" and tr.target != "Idle":
+                # The boat starts moving (the leg, or a mode that needs no leg): the gyro's integration
+                # starts here, from the bias at rest: against HDT when the GPS is a compass, else the
+                # mean rate at rest.
                 hdt_bias = self.heading.rest_bias_hdt(self.cfg.drivers.gyro_bias_window_s)
                 self.rest_bias_source = "hdt" if hdt_bias is not None else "mean_rate"
                 self.rest_bias = hdt_bias if hdt_bias is not None else (self.bias.bias or 0.0)
@@ -267,6 +270,13 @@ class Core:
         for ev in out.failsafe_events:
             self.failsafe_events.append({"t": round(ev.t, 6), "condition": ev.condition, "action": ev.action})
         self.refusals.extend(out.refusals)
+        if out.heading_fit is not None:
+            f = out.heading_fit
+            self.heading_fits.append({"t": round(t, 6), "heading_deg": round(math.degrees(f.heading), 4)
+                                      if math.isfinite(f.heading) else None, "n": f.n,
+                                      "distance_m": round(f.distance_m, 3), "residual_rms_m": round(f.residual_rms_m, 4)
+                                      if math.isfinite(f.residual_rms_m) else None,
+                                      "failed_checks": list(f.failed_checks)})
         if out.initial_psi_offset is not None:
             self.estimation.set_initial_heading(out.initial_psi_offset)
 

@@ -168,6 +168,7 @@ def run_headless(
         "failsafes": core.failsafe_events,
         "recovery": recovery.summary(),
         "refusals": core.refusals[:100],
+        "heading_fits": core.heading_fits,
         "injections": [inj.describe() for inj in injections or ()],
         "fault_to_action": fault_to_action(injections or [], core.failsafe_events, cfg.loop.rate_hz),
         "log_path": log_status.path if log_status is not None else None,

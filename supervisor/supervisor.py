@@ -326,6 +326,8 @@ class Supervisor:
         self._fit: HeadingFit | None = None
         self._fit_reported = False
         self._psi_offset: float | None = None
+        self._finished_fit: HeadingFit | None = None  # the fit of a leg that ended this tick
+        self._finished_offset: float | None = None
         self.selected: ModeRequest = TRACKING
         self._mode_started_t = 0.0
         self._mode_speed_d = 0.0
@@ -527,7 +529,10 @@ class Supervisor:
         self._leg_attempts += 1
 
     def action_finish_leg(self, t: float) -> None:
-        self._fit_leg()
+        """Every leg's fit is reported when the leg ends, a failed one too (with its failed checks)."""
+        fit = self._fit_leg()
+        self._finished_fit = fit
+        self._finished_offset = self._psi_offset if fit.ok else None
 
     def action_start_tracking(self, t: float) -> None:
         i = self._inputs
@@ -711,11 +716,10 @@ class Supervisor:
         self._outputs = {}
         self._guidance_out = None
         self._command = self._control(self.chart.active, i)
-        fit_out: HeadingFit | None = None
-        offset_out: float | None = None
-        if self._fit is not None and not self._fit_reported and self.chart.active != "InitialHeading":
-            fit_out, offset_out = self._fit, self._psi_offset
-            self._fit_reported = True
+        fit_out, offset_out = self._finished_fit, self._finished_offset
+        self._finished_fit = self._finished_offset = None
+        if fit_out is not None and fit_out is self._fit:
+            self._fit_reported = True  # (a retried leg has started a new fit: that one is not reported yet)
         o = self._outputs
         return SupervisorOutput(
             self.chart.active,

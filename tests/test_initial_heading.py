@@ -154,3 +154,50 @@ def test_residual_rms_is_perpendicular_distance():
     fit = fit_heading(ts, xs, ys, HeadingFitGate(min_fixes=2, min_distance_m=0.0, max_residual_rms_m=10.0))
     assert fit.residual_rms_m == pytest.approx(1.0, abs=0.02)
     assert fit.distance_m == pytest.approx(19.0, abs=0.1)
+
+
+# ------------------------------------------------------------ Fig. 4-1 and the gate, in closed loop
+from hil.bench_initial_heading import FIG_4_1_HEADINGS_DEG, leg_error_deg  # noqa: E402
+
+
+@pytest.mark.parametrize("heading_deg", FIG_4_1_HEADINGS_DEG)
+def test_fig_4_1_legs_at_sea_state_2_are_within_2_deg(heading_deg):
+    """The dissertation's three legs, with the config's seed: the boat's own fit from its GPS fixes."""
+    from hil.config_schema import load_config
+
+    cfg = load_config()
+    r = leg_error_deg(cfg, heading_deg, cfg.scenario.seed, sea_state=2)
+    assert r["fit"] is not None and r["fit"]["failed_checks"] == []
+    assert abs(r["error_deg"]) <= 2.0
+
+
+def _gate_run(on_fail: str, retries: int = 2):
+    import dataclasses
+
+    from hil.config_schema import DEFAULT_MISSION, load_config
+    from hil.simulate import run_headless
+    from supervisor.mission import load_plan
+
+    cfg = load_config()
+    gate = HeadingFitGate(min_distance_m=1000.0)  # a leg of 10 s cannot run 1 km: the gate fails
+    sup = dataclasses.replace(cfg.supervisor, heading_fit_gate=gate, heading_fit_on_fail=on_fail,
+                              heading_fit_retries=retries)
+    cfg = dataclasses.replace(cfg, supervisor=sup)
+    return run_headless(cfg, load_plan(DEFAULT_MISSION), seed=1, sea_state=1, duration_s=60.0)
+
+
+def test_a_failed_gate_is_retried_then_recovery():
+    s = _gate_run("retry", retries=2)
+    causes = [e["cause"] for e in s["events"]]
+    assert causes.count("initial heading fit failed: retry") == 2
+    assert "initial heading fit failed" in causes
+    assert [f["failed_checks"] for f in s["heading_fits"]] == [["min_distance"]] * 3  # each leg reported
+    assert s["final_state"] == "Safe" and s["initial_heading"]["estimated_deg"] is None
+
+
+def test_a_failed_gate_goes_to_recovery_when_configured():
+    s = _gate_run("recovery")
+    causes = [e["cause"] for e in s["events"]]
+    assert "initial heading fit failed: retry" not in causes
+    assert causes[-2:] == ["initial heading fit failed", "throttle arm at neutral"]
+    assert len(s["heading_fits"]) == 1 and s["heading_fits"][0]["failed_checks"] == ["min_distance"]
