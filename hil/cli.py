@@ -160,10 +160,6 @@ def _run_sim(args: argparse.Namespace) -> int:
         )
         print(json.dumps(served))
         return EXIT_OK
-    if not args.headless and not args.devices_only:
-        from hil.ui import launch
-
-        return launch.main_sim(args)
     from hil.faults import FaultSpecError, parse_injections
     from supervisor.modes import ModeError, mode_request, parse_mode_spec
 
@@ -175,6 +171,10 @@ def _run_sim(args: argparse.Namespace) -> int:
     except (ModeError, FaultSpecError) as exc:
         print(f"hil: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if not args.headless and not args.devices_only:
+        from hil.ui import launch
+
+        return launch.main_sim(args)
     log = _open_log(args, real_time=args.realtime or args.wire)
     harness = None
     if args.wire:

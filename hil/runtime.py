@@ -18,6 +18,7 @@ import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import can
@@ -39,7 +40,7 @@ from hil.sim.world import SimWorld, start_pose
 from observers.common import ObserverEstimate
 from observers.heading_reference import HeadingReference
 from supervisor.controllers import RateEstimator
-from supervisor.mission import LocalPath, Mission
+from supervisor.mission import LocalPath, Mission, MissionError
 from supervisor.failsafe import AngleJumpDetector, Geofence, GpsJumpDetector
 from supervisor.supervisor import Fix, Supervisor, SupervisorInputs, SupervisorOutput
 
@@ -102,6 +103,8 @@ class Core:
         self._pending_events: list[str] = []  # the operator's (recorded as such, replayed)
         self._pending_args: dict[str, dict[str, Any]] = {}  # arguments of this tick's events (mode)
         self.operator_link_expected = False  # a UI is attached: the presence failsafe watches it
+        self.projection: UtmProjection | None = None  # the run's UTM zone (set by build_core)
+        self.mission_version = 0  # counts the missions loaded while running (a UI redraws its map)
         self.operator_last_seen_t: float | None = None
         self._replayed_operator_age: tuple[float | None] | None = None  # replay: the recorded age
         self._internal_events: list[str] = []  # the core's own (a fault): not replayed, they recur
@@ -139,6 +142,46 @@ class Core:
         self._pending_events.append(name)
         if args is not None:
             self._pending_args[name] = dict(args)
+
+    def load_mission(self, path: str | Path) -> None:
+        """The operator loads another mission (Idle or Safe only).  The file is read and checked now
+        (``MissionError`` names what is wrong); it takes effect at the next tick as a ``mission``
+        event carrying the plan's text, so the field log holds it and a replay loads it too."""
+        from supervisor.mission import load_plan
+        from supervisor.supervisor import MISSION_LOAD_STATES
+
+        mission = load_plan(path)  # raises MissionError with the file and the field
+        if self.supervisor.chart.active not in MISSION_LOAD_STATES:
+            raise MissionError(str(path), "load", f"a mission can be loaded in {' or '.join(MISSION_LOAD_STATES)} "
+                               f"only, not in {self.supervisor.chart.active}")
+        self._check_zone(mission, str(path))
+        self.post_event("mission", {"source": str(path), "text": Path(path).read_text(encoding="utf-8-sig")})
+
+    def _check_zone(self, mission: Mission, where: str) -> None:
+        if self.projection is not None and mission.projection() != self.projection:
+            raise MissionError(where, "waypoints", f"the mission is in UTM zone {mission.projection()}, the run "
+                               f"in {self.projection}: start a new run for it")
+
+    def _apply_mission(self, args: dict[str, Any] | None) -> None:
+        """A ``mission`` event: the plan's text parsed and handed to the supervisor (refused and
+        recorded if it does not parse, is in another UTM zone, or the chart is not at rest)."""
+        from supervisor.mission import parse_plan
+
+        try:
+            if not args or not isinstance(args.get("text"), str):
+                raise MissionError("mission event", "args", "a mission event needs the plan's text")
+            mission = parse_plan(args["text"], str(args.get("source", "mission event")))
+            self._check_zone(mission, str(args.get("source", "mission event")))
+        except MissionError as exc:
+            self.refusals.append({"t": round(self.state.t, 6), "event": "mission", "reasons": [str(exc)]})
+            return
+        assert self.projection is not None
+        reason = self.supervisor.set_mission(mission.to_local(self.projection),
+                                             build_geofence(self.cfg, mission, self.projection))
+        if reason is not None:
+            self.refusals.append({"t": round(self.state.t, 6), "event": "mission", "reasons": [reason]})
+        else:
+            self.mission_version += 1
 
     def operator_seen(self, t: float) -> None:
         """The operator's UI is alive (its heartbeat reached the core at time ``t``).  The first
@@ -220,6 +263,8 @@ class Core:
         self._pending_events.clear()
         self._pending_args = {}
         self._internal_events.clear()
+        if "mission" in events:
+            self._apply_mission(event_args.get("mission"))
         inputs = SupervisorInputs(
             t=t,
             dt=period,
@@ -485,6 +530,7 @@ def build_core(
     for port in (gps, gyro, encoders, servo):
         port.open()
     core = Core(cfg, path, gps, gyro, encoders, servo, geofence)
+    core.projection = projection
     core.log = log
     return core
 

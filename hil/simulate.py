@@ -12,6 +12,7 @@ same runner with no script, its own hooks, and no stop when done.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -74,6 +75,8 @@ def run_headless(
     injections: list[Injection] | None = None,
     scripted_operator: bool = True,
     hooks: list[Callable[[float], None]] | None = None,
+    after_tick: list[Callable[[float], None]] | None = None,
+    stop: Callable[[], bool] | None = None,
     stop_when_done: bool = True,
 ) -> dict[str, object]:
     """Run the operator's script to the end of the mission; ``harness`` (e.g. the wire harness of
@@ -85,8 +88,10 @@ def run_headless(
 
     ``mode``: the mode the scripted operator selects (default tracking); ``injections``: faults
     (``hil.faults``); ``scripted_operator=False``: no script (an operator drives the core through
-    ``hooks``, each called with the tick time before the read); ``stop_when_done=False``: run on
-    after Done/Safe until ``duration_s`` or an interrupt."""
+    ``hooks``, each called with the tick time before the read, and ``after_tick``, after the
+    tick's write); ``stop``: asked after each tick whether to end the run (a signal handler's flag);
+    ``stop_when_done=False``: run on after Done/Safe until ``duration_s`` (may be ``math.inf``) or
+    ``stop``."""
     if harness is None:
         harness = build_sim_core(cfg, mission, sea_state, seed, log=log)
     realtime = realtime or harness.needs_wall_clock
@@ -115,12 +120,16 @@ def run_headless(
             hook(t)
 
     def should_stop(t: float) -> bool:
+        for hook in after_tick or ():
+            hook(t)
         truth = world.truth()
         metrics.update(core, truth)
         recovery.update(t, core.supervisor.chart.active, world.throttle.omega)
         if log is not None:
             log.put("/truth", t, {"t": t, "x": truth.x, "y": truth.y, "psi": truth.psi, "vx": truth.vx, "vy": truth.vy,
                                   "r": truth.r, "throttle_deg": truth.throttle_deg, "steering_deg": truth.steering_deg})
+        if stop is not None and stop():
+            return True
         state = core.supervisor.chart.active
         if stop_when_done and state in ("Done", "Safe"):
             if not done_since:
@@ -131,7 +140,7 @@ def run_headless(
     loop = Loop(cfg.loop.rate_hz, WallClock() if realtime else LockstepClock(), core)
     loop.on_lateness = core.set_lateness
     loop.before_read.append(before_read)
-    max_ticks = int(round(duration_s * cfg.loop.rate_hz))
+    max_ticks = int(round(duration_s * cfg.loop.rate_hz)) if math.isfinite(duration_s) else 1 << 62
     wall0 = time.perf_counter()
     try:
         stats = loop.run(should_stop, max_ticks)
@@ -139,7 +148,10 @@ def run_headless(
         harness.close()
         log_status = log.close() if log is not None else None
     wall = time.perf_counter() - wall0
+    # The first tick's lateness is the start-up on the wall clock (imports, first reads): reported apart.
     lateness = list(stats.lateness_us)
+    first_late = lateness[0] if lateness else 0.0
+    lateness = lateness[1:] if len(lateness) > 1 else lateness
     sim_time = stats.ticks / cfg.loop.rate_hz
     sup = core.supervisor
     final_state = sup.chart.active
@@ -159,6 +171,7 @@ def run_headless(
             "lateness_us_median": round(median(lateness), 2),
             "lateness_us_p99": round(percentile(lateness, 99.0), 2),
             "lateness_us_max": round(max(lateness), 2) if lateness else 0.0,
+            "lateness_us_first_tick": round(first_late, 2),
         },
         "sim_time_s": round(sim_time, 6),
         "wall_time_s": round(wall, 3),

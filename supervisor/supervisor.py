@@ -152,7 +152,10 @@ class SupervisorParams:
 
 
 # The operator's events (``Core.post_event``); anything else is refused and recorded.
-OPERATOR_EVENTS: tuple[str, ...] = ("arm", "disarm", "start", "resume", "stop", "mode", "estop", "reset")
+OPERATOR_EVENTS: tuple[str, ...] = ("arm", "disarm", "start", "resume", "stop", "mode", "mission", "estop", "reset")
+
+# States in which the operator may load another mission (nothing is moving).
+MISSION_LOAD_STATES: tuple[str, ...] = ("Idle", "Safe")
 
 # Modes that run after the initial-heading leg when the heading is not known yet (supervisor.modes).
 _HEADING_MODES = ("tracking", "los_fixed_throttle", "speed_heading_hold")
@@ -364,6 +367,8 @@ class Supervisor:
         events.add("estop")
         if not self.chart.in_state("Recovery"):
             events.add("mode")
+        if self.chart.active in MISSION_LOAD_STATES:
+            events.add("mission")
         return [e for e in OPERATOR_EVENTS if e in events]
 
     # ----------------------------------------------------------------- guards
@@ -600,6 +605,19 @@ class Supervisor:
         if psi is None or not i.heading_known:
             return math.hypot(*i.velocity)
         return i.velocity[0] * math.cos(psi) + i.velocity[1] * math.sin(psi)
+
+    def set_mission(self, path: LocalPath, geofence: Geofence | None) -> str | None:
+        """Another mission (the operator's ``mission`` event); refused (the reason returned) unless
+        the chart is in one of ``MISSION_LOAD_STATES``."""
+        if self.chart.active not in MISSION_LOAD_STATES:
+            return f"not_in_{self.chart.active}"
+        if not path.waypoints:
+            return "mission_has_no_waypoints"
+        self.path = path
+        self.geofence = geofence if geofence is not None and not geofence.empty else None
+        self._guidance = None
+        self.mission_complete = False
+        return None
 
     def _servo_stalled(self, i: SupervisorInputs) -> bool:
         """Last tick's command drove an axis hard and its encoder shows it not moving."""

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import socket
@@ -43,7 +44,7 @@ def core_spec(args: argparse.Namespace, kind: str) -> dict[str, Any]:
         "kind": kind, "config": p("config"), "mission": p("mission"), "seed": getattr(args, "seed", None),
         "sea_state": getattr(args, "sea_state", None), "duration": getattr(args, "duration", None),
         "wire": bool(getattr(args, "wire", False)), "link_dir": p("link_dir"), "mode": getattr(args, "mode", None),
-        "log": p("log"), "no_log": bool(getattr(args, "no_log", False)),
+        "log": p("log"), "no_log": bool(getattr(args, "no_log", False)), "inject": list(getattr(args, "inject", []) or []),
         "socket": str(socket_path(args)), "command": " ".join(["hil", *sys.argv[1:]]) if sys.argv else f"hil {kind}",
     }
 
@@ -52,48 +53,31 @@ def socket_path(args: argparse.Namespace) -> Path:
     return Path(getattr(args, "socket", None) or DEFAULT_SOCKET)
 
 
-class _ServedCycle:
-    """The core's cycle, with the server told after each update (to stamp an e-stop's Recovery)."""
-
-    def __init__(self, core: Any, server: Any) -> None:
-        self.core, self.server = core, server
-
-    def read(self, t: float, period: float) -> None:
-        self.core.read(t, period)
-
-    def update(self, t: float, period: float) -> None:
-        self.core.update(t, period)
-        self.server.after_update(t)
-
-    def write(self, t: float, period: float) -> None:
-        self.core.write(t, period)
-
-    def fault(self, t: float, exc: BaseException) -> None:
-        self.core.fault(t, exc)
-
-
 def run_core(spec: dict[str, Any], stats_path: Path | None = None, ready: Any = None) -> int:
-    """The core's loop on the wall clock, serving the UI socket, until SIGTERM/SIGINT or the duration."""
+    """The core's loop on the wall clock, serving the UI socket, until SIGTERM/SIGINT or the duration.
+
+    The simulated boat runs through ``hil.simulate.run_headless`` (no scripted operator: the UI is
+    the operator; the server polled before each tick's read, told after each tick), so the
+    interactive run records, injects faults and summarises exactly as the headless one does."""
     from hil.config_schema import DEFAULT_MISSION, load_config
+    from hil.faults import parse_injections
     from hil.field_log import LogWriter, default_log_path
-    from hil.loop import Loop, WallClock
-    from hil.metrics import median, percentile
-    from hil.simulate import record_run_header
     from hil.ui.server import CoreServer
     from supervisor.mission import load_plan
+    from supervisor.modes import parse_mode_spec
 
     cfg = load_config(Path(spec["config"]) if spec.get("config") else None)
     mission = load_plan(Path(spec["mission"]) if spec.get("mission") else DEFAULT_MISSION)
     sim = spec["kind"] == "sim"
     seed = spec["seed"] if spec.get("seed") is not None else cfg.scenario.seed
     sea = spec["sea_state"] if spec.get("sea_state") is not None else cfg.scenario.sea_state
+    injections = parse_injections(list(spec.get("inject") or []))
     log = None
     if not spec.get("no_log"):
         log = LogWriter(Path(spec["log"]) if spec.get("log") else default_log_path(), backpressure=False)
         if log.error is not None:
             print(f"hil: {log.error}; the run goes on WITHOUT a field log", file=sys.stderr, flush=True)
     harness = None
-    world = None
     if sim:
         if spec.get("wire"):
             from hil import wire
@@ -104,23 +88,18 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, ready: Any = 
             from hil.runtime import build_sim_core
 
             harness = build_sim_core(cfg, mission, sea, seed, log=log)
-        core, world = harness.core, harness.world
+        core = harness.core
     else:
-        from hil.runtime import build_core
+        from hil.runtime import build_core, build_geofence
         from hil.wire import open_boat_ports
 
         projection = mission.projection()
         gps, gyro, bus = open_boat_ports(cfg)
-        core = build_core(cfg, mission.to_local(projection), projection, gps, gyro, bus, log=log)
-    if log is not None:
-        record_run_header(log, cfg, mission, command=spec.get("command", "hil"), seed=seed if sim else None,
-                          sea_state=sea if sim else None)
+        core = build_core(cfg, mission.to_local(projection), projection, gps, gyro, bus, log=log,
+                          geofence=build_geofence(cfg, mission, projection))
     if spec.get("mode"):
         try:
-            from supervisor.modes import parse_mode_spec
-
-            parsed = parse_mode_spec(spec["mode"])
-            core.post_event("mode", dict(parsed) if isinstance(parsed, dict) else {"mode": parsed[0], **parsed[1]})
+            core.post_event("mode", parse_mode_spec(spec["mode"]))
         except Exception as exc:  # noqa: BLE001 - reported, the run goes on in the default mode
             print(f"hil: --mode {spec['mode']!r} not applied: {exc}", file=sys.stderr, flush=True)
     server = CoreServer(core, Path(spec["socket"]), kind=spec["kind"], rate_hz=cfg.loop.rate_hz,
@@ -132,59 +111,76 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, ready: Any = 
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    duration = spec.get("duration")
-    max_ticks = int(round(duration * cfg.loop.rate_hz)) if duration else 1 << 62
-
-    def before_read(t: float) -> None:
-        if harness is not None:
-            harness.advance_to(t)
-        server.poll(t)
-
-    def should_stop(t: float) -> bool:
-        if log is not None and world is not None:
-            truth = world.truth()
-            log.put("/truth", t, {"t": t, "x": truth.x, "y": truth.y, "psi": truth.psi, "vx": truth.vx,
-                                  "vy": truth.vy, "r": truth.r, "throttle_deg": truth.throttle_deg,
-                                  "steering_deg": truth.steering_deg})
-        return stop["flag"]
-
-    loop = Loop(cfg.loop.rate_hz, WallClock(), _ServedCycle(core, server))
-    loop.before_read.append(before_read)
+    duration = float(spec["duration"]) if spec.get("duration") else math.inf
     server.start()
     print(f"core: serving {server.path} (pid {os.getpid()}, {spec['kind']}, {cfg.loop.rate_hz:g} Hz)", flush=True)
     if ready is not None:
         ready()
-    stats = None
     try:
-        stats = loop.run(should_stop, max_ticks)
+        if harness is not None:
+            from hil.simulate import run_headless
+
+            summary = run_headless(
+                cfg, mission, seed=seed, sea_state=sea, duration_s=duration, realtime=True, harness=harness, log=log,
+                command=spec.get("command", "hil sim"), injections=injections, scripted_operator=False,
+                hooks=[server.poll], after_tick=[server.after_update], stop=lambda: stop["flag"], stop_when_done=False)
+        else:
+            summary = _run_boat(cfg, mission, core, server, log, duration, lambda: stop["flag"], spec)
     finally:
         server.close()
-        if harness is not None:
-            harness.close()
-        else:
-            core.close()
-        log_status = log.close() if log is not None else None
-    late = list(stats.lateness_us)
-    # The first tick's lateness is the start-up (imports, first reads): reported, not mixed in.
-    steady = late[1:] if len(late) > 1 else late
+    loop = summary["loop"]
     out = {
-        "ticks": stats.ticks, "rate_hz": cfg.loop.rate_hz, "wall_time_s": round(stats.wall_time_s, 3),
-        "lateness_us": {"median": round(median(steady), 1), "p99": round(percentile(steady, 99.0), 1),
-                        "max": round(max(steady), 1) if steady else 0.0, "first_tick": round(late[0], 1) if late else None},
-        "tick_cost_us": {"median": round(median(list(stats.cost_us)), 1),
-                         "p99": round(percentile(list(stats.cost_us), 99.0), 1)},
-        "final_state": core.supervisor.chart.active, "transitions": core.transitions,
-        "failsafes": core.failsafe_events, "estops": server.estops, "server_errors": dict(server.errors),
-        "server_internal_errors": server.internal_errors, "snapshots_sent": server.snapshots_sent,
-        "log_path": log_status.path if log_status is not None else None,
-        "cpu_s": round(time.process_time(), 3),
+        "ticks": loop["ticks"], "rate_hz": cfg.loop.rate_hz, "wall_time_s": summary["wall_time_s"],
+        "lateness_us": {"median": loop["lateness_us_median"], "p99": loop["lateness_us_p99"],
+                        "max": loop["lateness_us_max"], "first_tick": loop["lateness_us_first_tick"]},
+        "tick_cost_us": {"median": loop["tick_us_median"], "p99": loop["tick_us_p99"]},
+        "final_state": summary["final_state"], "transitions": summary["events"], "failsafes": summary["failsafes"],
+        "estops": server.estops, "server_errors": dict(server.errors), "server_internal_errors": server.internal_errors,
+        "snapshots_sent": server.snapshots_sent, "log_path": summary["log_path"], "cpu_s": round(time.process_time(), 3),
     }
-    print(f"core: stopped after {stats.ticks} ticks; lateness median {out['lateness_us']['median']} us, "
+    print(f"core: stopped after {out['ticks']} ticks; lateness median {out['lateness_us']['median']} us, "
           f"p99 {out['lateness_us']['p99']} us, max {out['lateness_us']['max']} us; final state "
           f"{out['final_state']}; field log {out['log_path']}", flush=True)
     if stats_path is not None:
         stats_path.write_text(json.dumps(out, indent=1, default=str) + "\n", encoding="utf-8")
     return 0
+
+
+def _run_boat(cfg: Any, mission: Any, core: Any, server: Any, log: Any, duration: float, stop: Any,
+              spec: dict[str, Any]) -> dict[str, Any]:
+    """The boat: the core on its real ports on the wall clock (no simulated world, no truth)."""
+    from hil.loop import Loop, WallClock
+    from hil.metrics import median, percentile
+    from hil.simulate import record_run_header
+
+    if log is not None:
+        record_run_header(log, cfg, mission, command=spec.get("command", "hil run"), seed=None, sea_state=None)
+
+    def after(t: float) -> bool:
+        server.after_update(t)
+        return bool(stop())
+
+    loop = Loop(cfg.loop.rate_hz, WallClock(), core)
+    loop.on_lateness = core.set_lateness
+    loop.before_read.append(server.poll)
+    try:
+        stats = loop.run(after, int(round(duration * cfg.loop.rate_hz)) if math.isfinite(duration) else 1 << 62)
+    finally:
+        core.close()
+        log_status = log.close() if log is not None else None
+    late = list(stats.lateness_us)
+    steady = late[1:] if len(late) > 1 else late
+    costs = list(stats.cost_us)
+    return {
+        "loop": {"ticks": stats.ticks, "lateness_us_median": round(median(steady), 2),
+                 "lateness_us_p99": round(percentile(steady, 99.0), 2),
+                 "lateness_us_max": round(max(steady), 2) if steady else 0.0,
+                 "lateness_us_first_tick": round(late[0], 2) if late else 0.0,
+                 "tick_us_median": round(median(costs), 2), "tick_us_p99": round(percentile(costs, 99.0), 2)},
+        "wall_time_s": round(stats.wall_time_s, 3), "final_state": core.supervisor.chart.active,
+        "events": core.transitions, "failsafes": core.failsafe_events,
+        "log_path": log_status.path if log_status is not None else None,
+    }
 
 
 def spawn_core(spec: dict[str, Any], *, stats_path: Path | None = None, output: Path | None = None,

@@ -33,9 +33,11 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from supervisor.supervisor import OPERATOR_EVENTS  # one list of the operator's events: the supervisor's
+
 VERSION = 1
 MAX_LINE_BYTES = 1 << 20  # a line longer than this is a broken client, not a message
-OPERATOR_EVENTS = ("arm", "disarm", "start", "resume", "stop", "mode", "estop", "reset")
+
 
 
 def _default_socket() -> Path:

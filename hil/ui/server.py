@@ -74,6 +74,7 @@ class CoreServer:
         self.clients: list[_Client] = []
         self.errors: Counter[str] = Counter()  # bad input, by reason (every client)
         self.internal_errors: list[str] = []  # the server's own bugs: counted, reported once, never raised
+        self._mission_version = getattr(core, "mission_version", 0)
         self.estops: list[dict[str, Any]] = []  # every e-stop acted on (the benchmark reads them)
         self.snapshots_sent = 0
         self._sock: socket.socket | None = None
@@ -132,8 +133,13 @@ class CoreServer:
             self._internal(exc)
 
     def after_update(self, t: float) -> None:
-        """Run after the tick's update: report the events it consumed (the e-stop's Recovery)."""
+        """Run after the tick's update: report the events it consumed (the e-stop's Recovery), and
+        send the map again when the core has loaded another mission."""
         try:
+            version = getattr(self.core, "mission_version", 0)
+            if version != self._mission_version:
+                self._mission_version = version
+                self._broadcast(encode_safe("mission", data=self.core.mission_snapshot()))
             if self._pending:
                 self._resolve(final=True)
                 for c in list(self.clients):
@@ -265,7 +271,7 @@ class CoreServer:
             except Exception as exc:  # a bad file: its message, to the operator
                 self._refuse(c, "mission_refused", str(exc), msg_id)
                 return
-            self._broadcast(encode_safe("mission", data=self.core.mission_snapshot()))
+            # Checked and queued: it takes effect at the next tick (after_update broadcasts the map).
             c.out += encode_safe("result", id=msg_id, event="load_mission", accepted=True)
 
     def _resolve(self, final: bool) -> None:
