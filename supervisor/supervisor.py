@@ -566,7 +566,7 @@ class Supervisor:
 
     def action_start_hold(self, t: float) -> None:
         i = self._inputs
-        self._sync_throttle_profile()
+        self._sync_throttle_profile(from_rest=True)
         steering = self._axes["steering"]
         self._hold_steering_deg = i.steering_deg if i and i.steering_deg is not None else steering.profile.position
         steering.restart(self._hold_steering_deg, 0.0)
@@ -575,16 +575,20 @@ class Supervisor:
         self._sync_throttle_profile()
 
     def action_start_recovery(self, t: float) -> None:
-        self._sync_throttle_profile()
+        self._sync_throttle_profile(from_rest=True)
 
-    def _sync_throttle_profile(self) -> None:
-        """Start the deceleration profile where the arm is; keep its motion only if it already heads to neutral."""
+    def _sync_throttle_profile(self, from_rest: bool = False) -> None:
+        """Start the deceleration profile where the arm is.  With ``from_rest`` (Recovery, Hold) the
+        profile starts at rest and ramps up within the recovery limits: the arm's measured rate is
+        no start for it (the generic SMC chatters around its setpoint, and a profile already running
+        at the limit makes the arm overshoot the limit to catch up).  Otherwise (Done) the profile
+        keeps the arm's motion when it already heads to neutral."""
         i = self._inputs
         ax = self._axes["throttle"]
         theta = i.throttle_deg if i and i.throttle_deg is not None else ax.profile.position
         rate = i.throttle_rate if i else 0.0
         limit = self.p.recovery_motion.max_rate_deg_s
-        toward_neutral = rate * theta < 0.0
+        toward_neutral = rate * theta < 0.0 and not from_rest
         ax.restart(theta, max(-limit, min(limit, rate)) if toward_neutral else 0.0)
 
     def _absolute_psi(self, i: SupervisorInputs) -> float | None:
