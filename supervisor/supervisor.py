@@ -777,6 +777,7 @@ class Supervisor:
         if state in ("Idle", "Safe"):
             return ServoCommand.zero()
         if state == "Recovery":
+            self._never_behind_the_arm(i.t, i.throttle_deg)
             return ServoCommand(self._axis_volts("throttle", i.throttle_deg, i.throttle_rate, 0.0, recovery=True), 0.0)
         if state in ("Armed", "Done"):
             return ServoCommand(
@@ -784,6 +785,7 @@ class Supervisor:
                 self._axis_volts("steering", i.steering_deg, i.steering_rate, 0.0),
             )
         if state == "Hold":
+            self._never_behind_the_arm(i.t, i.throttle_deg)
             return ServoCommand(
                 self._axis_volts("throttle", i.throttle_deg, i.throttle_rate, 0.0, recovery=True),
                 self._axis_volts("steering", i.steering_deg, i.steering_rate, self._hold_steering_deg),
@@ -817,6 +819,20 @@ class Supervisor:
         if state == "SpeedHeadingHold":
             return self._speed_heading_hold(i)
         return ServoCommand.zero()
+
+    # How long after Recovery / Hold begins the arm may still be coasting from its earlier motion.
+    COAST_S = 0.3
+
+    def _never_behind_the_arm(self, t: float, theta: float | None) -> None:
+        """Recovery and Hold bring the throttle arm to neutral.  While the arm still coasts from its
+        earlier motion toward neutral (the first ``COAST_S``), a profile left behind it restarts at
+        rest where the arm is, so the controller never drives the arm back out and then has it
+        overshoot the profile's rate limit catching up."""
+        ax = self._axes["throttle"]
+        pos = ax.profile.position
+        since = self.chart.time_in(self.chart.active, t)
+        if since <= self.COAST_S and theta is not None and theta * pos >= 0.0 and abs(theta) < abs(pos):
+            ax.restart(theta, 0.0)
 
     def _hold_relative_heading(self, i: SupervisorInputs, psi_rel_d: float) -> float:
         """The heading SMC holding the gyro's relative heading at ``psi_rel_d`` -> wheel volts."""
