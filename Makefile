@@ -6,7 +6,8 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test sim bench bench-drivers bench-logs bench-observers clean
+.PHONY: install run test sim bench bench-drivers bench-logs bench-observers bench-ui bench-failsafes bench-chart \
+	bench-initial-heading clean
 
 install: $(STAMP)
 
@@ -17,9 +18,9 @@ $(STAMP): pyproject.toml scripts/install-system-packages
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	@touch $(STAMP)
 
-# The main job: the simulated boat (headless until the terminal UI lands).
+# The main job: the simulated boat with the terminal UI (headless, with a summary, without a terminal).
 run: $(STAMP)
-	$(BIN)/hil sim --headless
+	$(BIN)/hil sim
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
@@ -44,6 +45,18 @@ bench-drivers: $(STAMP)
 # The cockpit: loop lateness with the UI plotting vs headless (10 min each), e-stop latency, UI CPU.
 bench-ui: $(STAMP)
 	$(BIN)/python -m hil.bench_ui --minutes 10
+
+# Time from each injected fault to its action, recovery to Safe (README, "Supervisor").
+bench-failsafes: $(STAMP)
+	$(BIN)/python -m hil.bench_failsafes --seeds 3
+
+# The chart engine against python-statemachine's StateChart: cost per tick and per event.
+bench-chart: $(STAMP)
+	$(BIN)/python -m hil.bench_chart
+
+# Fig. 4-1: the initial-heading leg at 117.34, -126.57 and 142 deg, sea state 2, seeds 1-10.
+bench-initial-heading: $(STAMP)
+	$(BIN)/python -m hil.bench_initial_heading --seeds 10
 
 clean:
 	rm -rf $(VENV) *.egg-info .pytest_cache

@@ -172,9 +172,12 @@ def _run_sim(args: argparse.Namespace) -> int:
         print(f"hil: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if not args.headless and not args.devices_only:
-        from hil.ui import launch
+        if sys.stdin.isatty() and sys.stdout.isatty():
+            from hil.ui import launch
 
-        return launch.main_sim(args)
+            return launch.main_sim(args)
+        print("hil: no terminal for the UI here: running headless (--headless; attach a UI to a core with "
+              "hil run --headless / hil ui)", file=sys.stderr)
     log = _open_log(args, real_time=args.realtime or args.wire)
     harness = None
     if args.wire:

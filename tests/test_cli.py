@@ -96,3 +96,41 @@ def test_summary_json_has_the_documented_fields(tmp_path: Path, field: str) -> N
     assert set(summary["observers"]["smo"]) >= {
         "position_rmse_m", "velocity_rmse_mps", "heading_rmse_deg", "yaw_rate_rmse_dps"
     }
+
+
+@pytest.mark.parametrize("args, needles", [
+    (["--mode", "warp_drive"], ["unknown mode 'warp_drive'"]),
+    (["--mode", "point_to_point:throttle_deg=70,steering_deg=0"], ["throttle angle 70 deg is outside the envelope"]),
+    (["--mode", "prescribed:profile_file=/no/such.csv"], ["/no/such.csv", "cannot read the profile"]),
+    (["--inject", "gps-loss"], ["--inject 'gps-loss'", "KIND@T"]),
+    (["--inject", "meteor@10"], ["unknown kind 'meteor'"]),
+])
+def test_bad_mode_and_injection_arguments_are_one_line_errors(args: list[str], needles: list[str]) -> None:
+    assert_bad_input(run_hil("sim", "--headless", "--no-log", *args), *needles)
+
+
+def test_an_injected_fault_is_in_the_summary_with_its_action_and_the_recovery(tmp_path: Path) -> None:
+    out = tmp_path / "s.json"
+    proc = run_hil("sim", "--headless", "--no-log", "--duration", "40", "--inject", "estop@25",
+                   "--summary-json", str(out))
+    assert proc.returncode == 1  # the mission did not complete
+    s = json.loads(out.read_text())
+    assert s["failsafes"] == [{"t": 25.0, "condition": "estop", "action": "recovery"}]
+    assert s["recovery"]["entered_t"] == 25.0 and s["recovery"]["safe_t"] is not None
+    assert s["injections"] == [{"kind": "estop", "t": 25.0, "duration_s": None}]
+    assert "failsafe at 25.0 s: estop -> recovery" in proc.stdout
+
+
+def test_a_mode_run_exits_0_when_the_mode_did_what_it_was_asked(tmp_path: Path) -> None:
+    out = tmp_path / "s.json"
+    proc = run_hil("sim", "--headless", "--no-log", "--duration", "25", "--mode",
+                   "prescribed:points=0/0/0;4/15/0;8/15/10", "--summary-json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(out.read_text())
+    assert s["mode"] == "prescribed" and s["mode_complete"] and s["final_state"] == "Done"
+
+
+def test_sim_without_a_terminal_runs_headless_and_says_so() -> None:
+    proc = run_hil("sim", "--no-log", "--duration", "3")  # stdin/stdout are pipes here, as in CI
+    assert "no terminal for the UI here: running headless" in proc.stderr
+    assert "mode=tracking" in proc.stdout
