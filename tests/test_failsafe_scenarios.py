@@ -277,3 +277,48 @@ def test_rearm_after_estop_needs_a_fresh_arm_and_then_runs_again() -> None:
     assert dict(to)["Recovery"] == pytest.approx(10.0)
     assert any(r["event"] == "arm" and r["t"] == pytest.approx(12.0) for r in s["refusals"])
     assert s["failsafes"] == [{"t": 10.0, "condition": "estop", "action": "recovery"}]
+
+
+def test_the_hardware_estop_line_on_the_dac_node_reaches_recovery_and_blocks_the_rearm() -> None:
+    """The switch wired to the DAC node: its level rides on DAC_STATUS; pressed at 30 s."""
+    mission = load_plan(DEFAULT_MISSION)
+    harness = build_sim_core(CFG, mission, 2, 1)
+    core, world = harness.core, harness.world
+
+    def operator(t: float) -> None:
+        if abs(t - 30.0) < 1e-9:
+            world.dac.estop_input = True
+        if abs(t - 40.0) < 1e-9:
+            core.post_event("arm")  # still pressed: refused
+
+    s = run_headless(CFG, mission, seed=1, sea_state=2, duration_s=41.0, harness=harness, hooks=[operator],
+                     stop_when_done=False)
+    f = s["failsafes"][0]
+    assert f["condition"] == "estop" and 30.0 < f["t"] <= 30.03  # the next DAC_STATUS, one tick later
+    assert [e["to"] for e in s["events"]][-2:] == ["Recovery", "Safe"]
+    refused = [r for r in s["refusals"] if r["event"] == "arm"]
+    assert refused and "estop_released" in refused[-1]["reasons"]
+
+
+def test_a_boat_driven_out_of_the_mission_geofence_is_sent_to_recovery() -> None:
+    """No injection: point-to-point at 20 deg throttle runs the boat straight out of the .plan's fence."""
+    from supervisor.modes import parse_mode_spec
+
+    mission = load_plan(DEFAULT_MISSION)
+    harness = build_sim_core(CFG, mission, 1, 1)
+    core = harness.core
+    fence = core.supervisor.geofence
+    assert fence is not None
+    outside_at: list[float] = []
+
+    def watch(t: float) -> None:
+        est = core.state.estimates.get("smo")
+        if est is not None and not outside_at and fence.breached(est.positions[0], est.positions[1]):
+            outside_at.append(t)
+
+    s = run_headless(CFG, mission, seed=1, sea_state=1, duration_s=90.0, harness=harness, after_tick=[watch],
+                     mode=parse_mode_spec("point_to_point:throttle_deg=20,steering_deg=-15"))
+    f = next(f for f in s["failsafes"] if f["condition"] == "geofence")
+    assert f["action"] == "recovery"
+    assert outside_at and f["t"] == pytest.approx(outside_at[0], abs=1e-6)  # the tick the estimate left it
+    assert s["final_state"] == "Safe" and s["recovery"]["max_throttle_rate_deg_s"] <= 1.1 * LIMIT
