@@ -15,10 +15,11 @@ v2 (0xFD) frames alike, in any mix.  One shortcut, which changes no result: whil
 parser holds no partial frame, the complete unsigned frames of the gyro messages at the start
 of a read are checked and unpacked by the codec itself with pymavlink's own definitions of
 those messages (CRC_EXTRA, payload layout, zero padding of a truncated v2 payload), without
-the parser's byte-at-a-time state machine and message objects (~4 us a message instead of
-~20); the first frame that is anything else (another message, a bad CRC, a signature, a
-partial frame, garbage) and everything after it go to ``parse_char``.  The simulated gyro's
-encoder has the same shortcut (:func:`encode_highres_imu`, byte for byte ``pack``'s output).
+the parser's byte-at-a-time state machine and message objects (~2.5 us a message instead
+of ~13, timeit on the development VM); the first frame that is anything else (another
+message, a bad CRC, a signature, a partial frame, garbage) and everything after it go to
+``parse_char``.  The simulated gyro's encoder has the same shortcut
+(:func:`encode_highres_imu`, byte for byte ``pack``'s output, ~1.5 us instead of ~4.5).
 Messages giving samples and their units (MAVLink common.xml, as shipped with pymavlink,
 ``fieldunits_by_name``):
 
