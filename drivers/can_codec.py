@@ -11,6 +11,14 @@ layout and scaling (DESIGN.md).  This module adds the project's own parts:
   first frame (the power-up procedure puts both there) or given in the config;
 * the frame sequence counter, so lost frames are counted;
 * DAC commands clamped to +-10 V before encoding.
+
+cantools' ``Message.encode``/``decode`` validate the whole signal tree and pack
+through bitstruct on every call (3-4 us a frame; six frames cross the bus each
+simulated tick).  ``FrameLayout`` keeps cantools' own definitions and conversions
+(each signal's start bit, length, sign and ``conversion``, read from the DBC) and
+does only the packing itself, with integer shifts, for frames whose signals are
+all little-endian (ours are); it gives the same bytes and values as cantools
+(``tests/test_can_properties.py`` checks it on random values) at under 1 us.
 """
 
 from __future__ import annotations
@@ -59,6 +67,42 @@ class DacStatus:
     estop_input: bool
 
 
+class FrameLayout:
+    """A DBC frame of little-endian integer signals, packed with shifts (cantools' definitions)."""
+
+    def __init__(self, frame: cantools.database.Message) -> None:
+        self.frame = frame
+        self.length = frame.length
+        self.fields: list[tuple[str, int, int, bool, object]] = []
+        for sig in frame.signals:
+            if sig.byte_order != "little_endian" or sig.is_float or sig.is_multiplexer or sig.multiplexer_ids:
+                raise ValueError(f"{frame.name}.{sig.name}: only plain little-endian integer signals are packed here")
+            self.fields.append((sig.name, sig.start, sig.length, sig.is_signed, sig.conversion))
+
+    def encode(self, values: dict[str, float | int], scaling: bool = True) -> bytes:
+        """The frame's bytes, as ``Message.encode(values, strict=False)`` packs them."""
+        packed = 0
+        for name, start, length, signed, conversion in self.fields:
+            value = values[name]
+            raw = conversion.numeric_scaled_to_raw(value) if scaling else round(value)  # type: ignore[attr-defined]
+            lo, hi = (-(1 << (length - 1)), (1 << (length - 1)) - 1) if signed else (0, (1 << length) - 1)
+            if not lo <= raw <= hi:
+                raise ValueError(f"{self.frame.name}.{name}: {value!r} does not fit in {length} bits")
+            packed |= (raw & ((1 << length) - 1)) << start
+        return packed.to_bytes(self.length, "little")
+
+    def decode(self, data: bytes, scaling: bool = True) -> dict[str, float | int]:
+        """The signals' values, as ``Message.decode(data, decode_choices=False, scaling=...)`` gives them."""
+        packed = int.from_bytes(data[: self.length], "little")
+        out: dict[str, float | int] = {}
+        for name, start, length, signed, conversion in self.fields:
+            raw = (packed >> start) & ((1 << length) - 1)
+            if signed and raw >> (length - 1):
+                raw -= 1 << length
+            out[name] = conversion.raw_to_scaled(raw, False) if scaling else raw  # type: ignore[attr-defined]
+        return out
+
+
 class ActuatorBusCodec:
     """Encode/decode the frames of the DBC; pure (no bus)."""
 
@@ -67,20 +111,22 @@ class ActuatorBusCodec:
         self._enc = self.db.get_message_by_name("ENCODER_COUNTS")
         self._cmd = self.db.get_message_by_name("DAC_COMMAND")
         self._status = self.db.get_message_by_name("DAC_STATUS")
+        self._enc_layout = FrameLayout(self._enc)
+        self._cmd_layout = FrameLayout(self._cmd)
+        self._status_layout = FrameLayout(self._status)
         self.encoder_id = self._enc.frame_id
         self.command_id = self._cmd.frame_id
         self.status_id = self._status.frame_id
         self.volt_lsb = float(self._cmd.get_signal_by_name("throttle_volts").scale)
 
     def encode_encoder_counts(self, counts: EncoderCounts, timestamp: float = 0.0) -> can.Message:
-        data = self._enc.encode(
+        data = self._enc_layout.encode(
             {
                 "throttle_count": counts.throttle_count % COUNTER_MODULUS,
                 "steering_count": counts.steering_count % COUNTER_MODULUS,
                 "sequence": counts.sequence % 256,
             },
-            strict=False,  # every value is reduced into its field's range above
-        )
+        )  # every value is reduced into its field's range above
         return can.Message(arbitration_id=self.encoder_id, data=data, is_extended_id=False, timestamp=timestamp)
 
     @staticmethod
@@ -96,7 +142,7 @@ class ActuatorBusCodec:
         return bytes(msg.data[: frame.length])
 
     def decode_encoder_counts(self, msg: can.Message) -> EncoderCounts:
-        values = self._enc.decode(self._payload(msg, self._enc), decode_choices=False, scaling=False)
+        values = self._enc_layout.decode(self._payload(msg, self._enc), scaling=False)
         return EncoderCounts(int(values["throttle_count"]), int(values["steering_count"]), int(values["sequence"]))
 
     def clamp_volts(self, volts: float) -> float:
@@ -105,25 +151,24 @@ class ActuatorBusCodec:
         return max(-10.0, min(10.0 - self.volt_lsb, volts))
 
     def encode_dac_command(self, command: DacCommand, timestamp: float = 0.0) -> can.Message:
-        data = self._cmd.encode(
+        data = self._cmd_layout.encode(
             {
                 "throttle_volts": self.clamp_volts(command.throttle_volts),
                 "steering_volts": self.clamp_volts(command.steering_volts),
                 "sequence": command.sequence % 256,
                 "enable": 1 if command.enable else 0,
             },
-            strict=False,
         )
         return can.Message(arbitration_id=self.command_id, data=data, is_extended_id=False, timestamp=timestamp)
 
     def decode_dac_command(self, msg: can.Message) -> DacCommand:
-        values = self._cmd.decode(self._payload(msg, self._cmd), decode_choices=False)
+        values = self._cmd_layout.decode(self._payload(msg, self._cmd))
         return DacCommand(
             float(values["throttle_volts"]), float(values["steering_volts"]), int(values["sequence"]), bool(values["enable"])
         )
 
     def encode_dac_status(self, status: DacStatus, timestamp: float = 0.0) -> can.Message:
-        data = self._status.encode(
+        data = self._status_layout.encode(
             {
                 "throttle_volts": self.clamp_volts(status.throttle_volts),
                 "steering_volts": self.clamp_volts(status.steering_volts),
@@ -131,12 +176,11 @@ class ActuatorBusCodec:
                 "watchdog_tripped": 1 if status.watchdog_tripped else 0,
                 "estop_input": 1 if status.estop_input else 0,
             },
-            strict=False,
         )
         return can.Message(arbitration_id=self.status_id, data=data, is_extended_id=False, timestamp=timestamp)
 
     def decode_dac_status(self, msg: can.Message) -> DacStatus:
-        values = self._status.decode(self._payload(msg, self._status), decode_choices=False)
+        values = self._status_layout.decode(self._payload(msg, self._status))
         return DacStatus(
             float(values["throttle_volts"]), float(values["steering_volts"]), int(values["acked_sequence"]),
             bool(values["watchdog_tripped"]), bool(values["estop_input"]),

@@ -304,3 +304,43 @@ def test_garbled_slcan_line_does_not_raise_past_the_encoder_driver():
         assert [(s.sequence, s.throttle_deg) for s in out] == [(7, 0.0)]
     finally:
         bus.shutdown()
+
+
+# ------------------------------------------------- FrameLayout against cantools (the oracle)
+_VOLTS = st.floats(min_value=-10.0, max_value=10.0 - 2.0 ** -15 * 10, allow_nan=False)
+
+
+@FAST
+@given(tv=_VOLTS, sv=_VOLTS, seq=st.integers(0, 255), enable=st.integers(0, 1), wd=st.integers(0, 1),
+       es=st.integers(0, 1), tc=st.integers(0, MOD - 1), sc=st.integers(0, MOD - 1))
+def test_frame_layout_packs_and_unpacks_as_cantools_does(tv, sv, seq, enable, wd, es, tc, sc) -> None:
+    cases = (
+        (CODEC._cmd, {"throttle_volts": tv, "steering_volts": sv, "sequence": seq, "enable": enable}),
+        (CODEC._status, {"throttle_volts": tv, "steering_volts": sv, "acked_sequence": seq,
+                         "watchdog_tripped": wd, "estop_input": es}),
+        (CODEC._enc, {"throttle_count": tc, "steering_count": sc, "sequence": seq}),
+    )
+    from drivers.can_codec import FrameLayout
+
+    for frame, values in cases:
+        layout = FrameLayout(frame)
+        data = layout.encode(values)
+        assert data == frame.encode(values, strict=False)
+        assert layout.decode(data) == frame.decode(data, decode_choices=False)
+        assert layout.decode(data, scaling=False) == frame.decode(data, decode_choices=False, scaling=False)
+
+
+@FAST
+@given(payload=st.binary(min_size=6, max_size=8))
+def test_frame_layout_decodes_any_payload_as_cantools_does(payload: bytes) -> None:
+    from drivers.can_codec import FrameLayout
+
+    for frame in (CODEC._cmd, CODEC._status):
+        assert FrameLayout(frame).decode(payload) == frame.decode(payload[: frame.length], decode_choices=False)
+
+
+def test_frame_layout_refuses_a_value_that_does_not_fit() -> None:
+    from drivers.can_codec import FrameLayout
+
+    with pytest.raises(ValueError, match="does not fit"):
+        FrameLayout(CODEC._cmd).encode({"throttle_volts": 11.0, "steering_volts": 0.0, "sequence": 0, "enable": 0})
