@@ -2,6 +2,7 @@
 latency from key press to Recovery in the core, and the UI's CPU use.
 
     python -m hil.bench_ui [--minutes 10] [--presses 100] [--json FILE]
+    python -m hil.bench_ui --ui-only-seconds 30 [--json FILE]
 
 Each run is the real core process (``hil.ui.launch.run_core``: simulated boat, wall clock, the
 config's loop rate) with the mission armed and started by a monitor client.  "ui" runs the
@@ -11,6 +12,11 @@ lateness (first tick excluded).  The e-stop run presses F9 with ``tmux send-keys
 times (reset in between) and takes the core's stamp after the update that entered Recovery:
 key press (tmux send-keys) -> Recovery, and UI key handler -> Recovery.  UI CPU = the UI
 process's user+system CPU time / wall time over the plotting run (from /proc).
+
+``--ui-only-seconds S`` runs only the UI CPU measurement, per tab: the same core and cockpit
+(120x40), armed and started, then for each tab (Overview, Plots, Observers) 2 s to settle and
+``S`` seconds measured while the boat tracks (the state the core reports at the end of each tab's
+window is recorded next to it).
 """
 
 from __future__ import annotations
@@ -145,10 +151,44 @@ def run_estop(presses: int, work: Path) -> dict[str, Any]:
             "core_receive_to_recovery": summary(recv_to_rec)}
 
 
+TABS = (("1", "overview"), ("2", "plots"), ("3", "observers"))
+
+
+def run_ui_cpu(seconds: float, work: Path) -> dict[str, Any]:
+    """The UI process's CPU fraction on each tab while the boat is tracking."""
+    sock = work / "cpu.sock"
+    proc, _ = spawn_core(_spec(sock), stats_path=work / "cpu-stats.json", output=work / "core-cpu.out")
+    tmux_sock = f"hil-bench-c-{os.getpid()}"
+    out: dict[str, Any] = {"seconds_per_tab": seconds}
+    try:
+        c = SyncClient(sock, timeout=10)
+        pid = _start_ui(sock, tmux_sock)
+        _arm_and_start(c)
+        c.wait_state("Tracking", 120)
+        for key, name in TABS:
+            _tmux(tmux_sock, "send-keys", "-t", "ui", key)
+            settle = time.monotonic() + 2.0
+            while time.monotonic() < settle:
+                c.pump(0.2)
+            cpu0, w0 = _cpu_s(pid), time.monotonic()
+            end = w0 + seconds
+            while time.monotonic() < end:
+                c.pump(min(0.5, max(0.0, end - time.monotonic())))
+            out[name] = {"ui_cpu_fraction": round((_cpu_s(pid) - cpu0) / (time.monotonic() - w0), 4),
+                         "state_at_end": (c.latest or {}).get("state")}
+        c.close()
+    finally:
+        _tmux(tmux_sock, "kill-server")
+        stop_core(proc)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m hil.bench_ui", description=__doc__.split("\n\n")[0])
     p.add_argument("--minutes", type=float, default=10.0, help="length of each lateness run (default 10)")
     p.add_argument("--presses", type=int, default=100, help="e-stop presses (default 100)")
+    p.add_argument("--ui-only-seconds", type=float, default=None,
+                   help="only the UI's CPU fraction per tab while tracking, this long on each tab")
     p.add_argument("--json", type=Path, default=None, help="write the numbers here too")
     a = p.parse_args(argv)
     if shutil.which("tmux") is None:
@@ -156,12 +196,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     with tempfile.TemporaryDirectory(prefix="hil-bench-ui-") as d:
         work = Path(d)
-        result = {
-            "minutes": a.minutes,
-            "headless": run_lateness(a.minutes, False, work),
-            "ui": run_lateness(a.minutes, True, work),
-            "estop": run_estop(a.presses, work),
-        }
+        if a.ui_only_seconds is not None:
+            result: dict[str, Any] = {"ui_cpu": run_ui_cpu(a.ui_only_seconds, work)}
+        else:
+            result = {
+                "minutes": a.minutes,
+                "headless": run_lateness(a.minutes, False, work),
+                "ui": run_lateness(a.minutes, True, work),
+                "estop": run_estop(a.presses, work),
+            }
     text = json.dumps(result, indent=2)
     print(text)
     if a.json is not None:

@@ -2,7 +2,8 @@
 
 One ``CockpitApp`` for the live core (``LiveSource``: the socket) and for replay
 (``hil.ui.replay_source.ReplaySource``): both fill a ``hil.ui.state.CockpitState``, the screens
-only draw it.  Numbers redraw at 10 Hz, plots and map at 5 Hz, only the visible tab's.
+only draw it.  Numbers redraw at 10 Hz, plots and map at 5 Hz, only the visible tab's, and a
+panel repaints only when what it shows changed (``hil.ui.widgets.StripView``).
 
 The e-stop is an App-level *priority* binding (F9, Ctrl+E): it is handled before any widget, modal,
 input or the command palette sees the key, needs no confirmation, and is sent on the socket at
@@ -269,7 +270,8 @@ class CockpitApp(App[int]):
         self.state = source.state
         self._use_timers = timers
         self._available: tuple[str, ...] = ()
-        self._drawn_version = -1
+        self._shown: dict[str, tuple[Any, Text]] = {}  # panel -> (style, text) it shows
+        self._panels: dict[str, Static] = {}
 
     # ---------------------------------------------------------- layout
     def compose(self) -> ComposeResult:
@@ -489,8 +491,7 @@ class CockpitApp(App[int]):
         getattr(self.source, "seek_by", lambda s: None)(seconds)
 
     def action_tab(self, tab: str) -> None:
-        self.query_one(TabbedContent).active = tab
-        self.refresh_plots()
+        self.query_one(TabbedContent).active = tab  # drawn on TabActivated
 
     # ---------------------------------------------------------- core messages
     def on_core_message(self, msg: dict[str, Any]) -> None:
@@ -501,7 +502,26 @@ class CockpitApp(App[int]):
             self.notify(f"core: {msg.get('error')}", severity="error", timeout=8)
 
     # ---------------------------------------------------------- drawing
-    def refresh_numbers(self) -> None:
+    def _active_tab(self) -> str | None:
+        try:
+            return self.query_one("#tabs", TabbedContent).active
+        except Exception:  # not mounted yet / being torn down
+            return None
+
+    def _show(self, selector: str, text: Text) -> None:
+        """``Static.update`` only when the text differs from the one shown, and without a layout
+        (every panel's size comes from the stylesheet)."""
+        key = (text.style, text)
+        if self._shown.get(selector) == key:
+            return
+        w = self._panels.get(selector)
+        if w is None:
+            w = self._panels[selector] = self.query_one(selector, Static)
+        w.update(text, layout=False)
+        self._shown[selector] = key
+
+    def refresh_numbers(self, every_tab: bool = False) -> None:
+        """The status bar (and replay bar) and, on the Overview tab (or ``every_tab``), its panels."""
         st = self.state
         if hasattr(self.source, "tick_replay"):
             self.source.tick_replay()  # type: ignore[attr-defined]
@@ -510,20 +530,25 @@ class CockpitApp(App[int]):
             self._available = av
             self.refresh_bindings()
         try:
-            self.query_one("#status", Static).update(status_text(st))
-            self.query_one("#numbers", Static).update(numbers_text(st))
-            self.query_one("#actuators", Static).update(actuators_text(st, self.query_one("#actuators").size.width))
-            ev = self.query_one("#events", Static)
-            n = max(1, ev.size.height - 1)
-            ev.update(Text("Events\n", "bold") + Text("\n".join(list(st.events)[-n:]), no_wrap=True, overflow="ellipsis"))
+            self._show("#status", status_text(st))
+            if every_tab or self._active_tab() == "overview":  # hidden, they are drawn when shown
+                self._show("#numbers", numbers_text(st))
+                self._show("#actuators", actuators_text(st, self.query_one("#actuators").size.width))
+                ev = self.query_one("#events", Static)
+                n = max(1, ev.size.height - 1)
+                self._show("#events", Text("Events\n", "bold") + Text("\n".join(list(st.events)[-n:]), no_wrap=True,
+                                                                      overflow="ellipsis"))
             if self.source.replay:
-                self.query_one("#replaybar", Static).update(self.source.bar_text())  # type: ignore[attr-defined]
+                self._show("#replaybar", self.source.bar_text())  # type: ignore[attr-defined]
         except Exception:  # not mounted yet / being torn down
             pass
 
     def refresh_plots(self) -> None:
+        """The visible tab's plots and map (each repaints only if what it shows changed)."""
+        tab = self._active_tab()
+        if tab is None:
+            return
         try:
-            tab = self.query_one(TabbedContent).active
             pane = self.query_one(f"#{tab}")
         except Exception:
             return
@@ -532,9 +557,14 @@ class CockpitApp(App[int]):
         for w in pane.query(MapView):
             w.draw(self.state)
 
-    def redraw_all(self) -> None:
-        """Everything now (tests and snapshots: no timers)."""
+    @on(TabbedContent.TabActivated)
+    def _tab_shown(self) -> None:
         self.refresh_numbers()
+        self.call_after_refresh(self.refresh_plots)  # once the pane has its size
+
+    def redraw_all(self) -> None:
+        """Everything now, shown or not (tests and snapshots: no timers)."""
+        self.refresh_numbers(every_tab=True)
         for w in self.query(LinePlot):
             w.draw(self.state)
         for w in self.query(MapView):
@@ -612,8 +642,9 @@ def numbers_text(st: CockpitState) -> Text:
     def d(v: Any) -> float | None:
         return None if v is None else v * deg
 
+    known = st.get("heading_known") is True  # before, the estimate's heading has no reference
     rows = [
-        ("psi", fmt_value(d(e.get("psi")), "7.1f", age), "psi_d", fmt_value(d(g.get("psi_d")), "7.1f", age), "deg"),
+        ("psi", fmt_value(d(e.get("psi")), "7.1f", age) if known else "--", "psi_d", fmt_value(d(g.get("psi_d")), "7.1f", age), "deg"),
         ("u", fmt_value(g.get("speed"), "7.2f", age), "u_d", fmt_value(g.get("speed_d"), "7.2f", age), "m/s"),
         ("r", fmt_value(d(e.get("r")), "7.1f", age), "xte", fmt_value(g.get("cross_track_m"), "7.1f", age), "deg/s m"),
     ]

@@ -10,6 +10,8 @@ value the core sends is as old as its snapshot.  ``sensor_age`` is the core's ow
 
 from __future__ import annotations
 
+import bisect
+import itertools
 import math
 import time
 from collections import deque
@@ -25,15 +27,18 @@ LINK_STALE_S = 1.0  # values older than this (no snapshot) are shown STALE
 class Series:
     """(t, value) samples, bounded; ``None`` values are gaps."""
 
-    __slots__ = ("t", "v")
+    __slots__ = ("t", "v", "ordered")
 
     def __init__(self, maxlen: int = HISTORY_POINTS) -> None:
         self.t: deque[float] = deque(maxlen=maxlen)
         self.v: deque[float | None] = deque(maxlen=maxlen)
+        self.ordered = True  # every t >= the one before (``window`` can bisect)
 
     def add(self, t: float, v: float | None) -> None:
         if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v)):
             v = None
+        if self.t and t < self.t[-1]:
+            self.ordered = False
         self.t.append(t)
         self.v.append(v)
 
@@ -47,8 +52,12 @@ class Series:
         return None
 
     def window(self, t_end: float, span: float) -> tuple[list[float], list[float | None]]:
-        ts, vs = [], []
+        """The samples with ``t >= t_end - span``, in order."""
         t0 = t_end - span
+        if self.ordered:
+            i = bisect.bisect_left(self.t, t0)
+            return list(itertools.islice(self.t, i, None)), list(itertools.islice(self.v, i, None))
+        ts, vs = [], []
         for t, v in zip(self.t, self.v):
             if t >= t0:
                 ts.append(t)

@@ -9,11 +9,16 @@ told by colour alone.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
+from typing import Any
 
+from rich.segment import Segment
+from rich.style import Style
 from rich.text import Text
-from textual.widgets import Static
+from textual.strip import Strip
+from textual.widget import Widget
 
 from hil.ui.state import CockpitState, fmt_value
 
@@ -25,22 +30,26 @@ MEASURED, SMO, STO, DESIRED, ACTUAL = YELLOW, SKY, ORANGE, PURPLE, SKY
 _BITS = ((0x01, 0x08), (0x02, 0x10), (0x04, 0x20), (0x40, 0x80))
 
 
+Run = tuple[str, str]  # (text, style) of a stretch of one line
+Line = tuple[Run, ...]
+
+
 class BrailleCanvas:
     """``w`` x ``h`` cells of braille dots (2 x 4 each); the last colour drawn in a cell wins."""
 
     def __init__(self, w: int, h: int) -> None:
         self.w, self.h = max(1, w), max(1, h)
+        self.px, self.py = self.w * 2, self.h * 4  # the size in dots
         self.dots = [0] * (self.w * self.h)
         self.colour: list[str | None] = [None] * (self.w * self.h)
         self.chars: dict[int, tuple[str, str]] = {}  # cell -> (character, style) drawn over the dots
 
-    @property
-    def px(self) -> int:
-        return self.w * 2
-
-    @property
-    def py(self) -> int:
-        return self.h * 4
+    def copy(self) -> BrailleCanvas:
+        """An independent canvas with the same drawing (a cached layer to draw on)."""
+        cv = BrailleCanvas.__new__(BrailleCanvas)
+        cv.w, cv.h, cv.px, cv.py = self.w, self.h, self.px, self.py
+        cv.dots, cv.colour, cv.chars = self.dots[:], self.colour[:], dict(self.chars)
+        return cv
 
     def dot(self, x: float, y: float, colour: str) -> None:
         """A dot at pixel (x, y); y grows downwards; outside is ignored."""
@@ -51,40 +60,106 @@ class BrailleCanvas:
             self.colour[i] = colour
 
     def line(self, x0: float, y0: float, x1: float, y1: float, colour: str) -> None:
-        n = int(max(abs(x1 - x0), abs(y1 - y0))) + 1
-        if n > 4 * (self.px + self.py):  # far outside: clip by sampling only the visible range
-            n = 4 * (self.px + self.py)
+        """Dots at ``n + 1`` evenly spaced points from (x0, y0) to (x1, y1), ``n`` the longer side."""
+        dx, dy = x1 - x0, y1 - y0
+        n = int(max(abs(dx), abs(dy))) + 1
+        px, py, w, dots, col = self.px, self.py, self.w, self.dots, self.colour
+        if n > 4 * (px + py):  # far outside: clip by sampling only the visible range
+            n = 4 * (px + py)
         for k in range(n + 1):
             f = k / n
-            self.dot(x0 + (x1 - x0) * f, y0 + (y1 - y0) * f, colour)
+            xi, yi = int(x0 + dx * f), int(y0 + dy * f)
+            if 0 <= xi < px and 0 <= yi < py:
+                i = (yi >> 2) * w + (xi >> 1)
+                dots[i] |= _BITS[yi & 3][xi & 1]
+                col[i] = colour
 
     def char(self, x: float, y: float, ch: str, style: str) -> None:
         xi, yi = int(x) >> 1, int(y) >> 2
         if 0 <= xi < self.w and 0 <= yi < self.h and x >= 0 and y >= 0:
             self.chars[yi * self.w + xi] = (ch, style)
 
-    def rows(self) -> list[Text]:
-        out = []
+    def lines(self, style: str = "") -> list[Line]:
+        """Each row as runs of one style (``style`` under every cell, as a Rich ``Text``'s own style)."""
+        pre = style + " " if style else ""
+        out: list[Line] = []
+        dots, colour, chars, w = self.dots, self.colour, self.chars, self.w
         for r in range(self.h):
-            t = Text(no_wrap=True, overflow="crop")
-            for c in range(self.w):
-                i = r * self.w + c
-                if i in self.chars:
-                    ch, style = self.chars[i]
-                    t.append(ch, style)
-                elif self.dots[i]:
-                    t.append(chr(0x2800 + self.dots[i]), self.colour[i] or "")
+            runs: list[Run] = []
+            text: list[str] = []
+            cur: str | None = None
+            for i in range(r * w, r * w + w):
+                if i in chars:
+                    ch, st = chars[i]
+                    st = pre + st if st else style
+                elif dots[i]:
+                    ch = chr(0x2800 + dots[i])
+                    st = pre + colour[i] if colour[i] else style
                 else:
-                    t.append(" ")
-            out.append(t)
+                    ch, st = " ", style
+                if st != cur:
+                    if text:
+                        runs.append(("".join(text), cur or ""))
+                    text, cur = [ch], st
+                else:
+                    text.append(ch)
+            if text:
+                runs.append(("".join(text), cur or ""))
+            out.append(tuple(runs))
         return out
 
 
-def _join(lines: list[Text]) -> Text:
-    out = Text("\n").join(lines)
-    out.no_wrap = True
-    out.overflow = "crop"
-    return out
+class StripView(Widget):
+    """A widget drawn from lines of ``(text, style)`` runs through Textual's line API.
+
+    ``show(lines)`` repaints only when the lines differ from those shown, and never asks for a
+    layout (the size comes from the stylesheet); a line's strip is built once per change.  The
+    styles are laid over the widget's own (its colours and background), as a ``Static`` would.
+    """
+
+    def __init__(self, *, id: str | None = None) -> None:
+        super().__init__(id=id)
+        self._lines: list[Line] = []
+        self._strips: list[Strip] | None = None
+        self._base: Style | None = None
+        self._styles: dict[str, Style] = {}
+        self.repaints = 0  # how many times show() changed what is drawn
+
+    def show(self, lines: list[Line]) -> bool:
+        """Draw ``lines`` (cropped to the width); False if they are what is drawn already."""
+        if lines == self._lines:
+            return False
+        self._lines = lines
+        self._strips = None
+        self.repaints += 1
+        self.refresh()
+        return True
+
+    def render_line(self, y: int) -> Strip:
+        base = self.visual_style.rich_style
+        width = self.size.width
+        if self._strips is None or base != self._base or (self._strips and self._strips[0].cell_length != width):
+            if base != self._base:
+                self._base, self._styles = base, {}
+            self._strips = [self._strip(line, base, width) for line in self._lines]
+        if 0 <= y < len(self._strips):
+            return self._strips[y]
+        return Strip.blank(width, base)
+
+    def _strip(self, line: Line, base: Style, width: int) -> Strip:
+        styles = self._styles
+        segs = []
+        for text, style in line:
+            st = styles.get(style)
+            if st is None:
+                st = styles[style] = base + Style.parse(style) if style else base
+            segs.append(Segment(text, st))
+        return Strip(segs).crop_extend(0, width, base)
+
+
+def _blank_body(n: int, mid: int) -> list[Line]:
+    """``n`` empty lines with ``--`` on line ``mid`` (nothing to draw yet)."""
+    return [(("--", "dim"),) if i == mid else () for i in range(n)]
 
 
 def _nice_range(lo: float, hi: float) -> tuple[float, float]:
@@ -108,7 +183,7 @@ def _fmt_axis(v: float) -> str:
     return f"{v:.2f}"
 
 
-class LinePlot(Static):
+class LinePlot(StripView):
     """Series of ``CockpitState.series`` against core time, over the last ``span_s`` seconds."""
 
     DEFAULT_CSS = "LinePlot { height: 1fr; min-height: 5; }"
@@ -119,43 +194,42 @@ class LinePlot(Static):
         self.title, self.series_spec, self.unit = title, list(series), unit
         self.scale, self.span_s, self.wrap_deg = scale, span_s, wrap_deg
 
-    def draw(self, state: CockpitState) -> None:
+    def draw(self, state: CockpitState) -> bool:
+        """Redraw from ``state``; False if too small or nothing changed on screen."""
         w, h = self.content_size.width, self.content_size.height
         if w < 12 or h < 3:
-            return
-        self.update(self.render_text(state, w, h))
+            return False
+        return self.show(self.plot_lines(state, w, h))
 
-    def render_text(self, state: CockpitState, w: int, h: int) -> Text:
+    def plot_lines(self, state: CockpitState, w: int, h: int) -> list[Line]:
+        """The plot at ``w`` x ``h`` cells: a legend line with the last values, then the canvas
+        with the axis range on the left."""
         age = state.snapshot_age()
-        head = Text(no_wrap=True, overflow="crop")
-        head.append(self.title, "bold")
+        head: list[Run] = [(self.title, "bold")]
         if self.unit:
-            head.append(f" [{self.unit}]", "dim")
+            head.append((f" [{self.unit}]", "dim"))
         data = []
         t_end = None
         for key, _, _ in self.series_spec:
             s = state.series.get(key)
             if s is not None and len(s):
                 t_end = s.t[-1] if t_end is None else max(t_end, s.t[-1])
+        scale, wrap = self.scale, self.wrap_deg
         for key, label, colour in self.series_spec:
             s = state.series.get(key)
             ts, vs = s.window(t_end, self.span_s) if (s is not None and t_end is not None) else ([], [])
-            vs2 = [None if v is None else v * self.scale for v in vs]
-            if self.wrap_deg:
+            vs2 = [None if v is None else v * scale for v in vs] if scale != 1.0 else vs
+            if wrap:
                 vs2 = [None if v is None else (v + 180.0) % 360.0 - 180.0 for v in vs2]
             data.append((ts, vs2, label, colour))
             last = next((v for v in reversed(vs2) if v is not None), None)
-            head.append("  ")
-            head.append(f"{label} ", colour)
-            head.append(fmt_value(last, ".2f", age))
-        lines = [head]
+            head += [("  ", ""), (f"{label} ", colour), (fmt_value(last, ".2f", age), "")]
+        lines: list[Line] = [tuple(head)]
         body_h = h - 1
         plot_w = w - 8
         vals = [v for _, vs, _, _ in data for v in vs if v is not None]
         if not vals or t_end is None or body_h < 1:
-            for i in range(body_h):
-                lines.append(Text("--" if i == body_h // 2 else "", "dim"))
-            return _join(lines)
+            return lines + _blank_body(body_h, body_h // 2)
         lo, hi = _nice_range(min(vals), max(vals))
         cv = BrailleCanvas(plot_w, body_h)
         t0 = t_end - self.span_s
@@ -165,68 +239,125 @@ class LinePlot(Static):
             y0 = (hi - 0.0) * sy
             for x in range(0, cv.px, 4):
                 cv.dot(x, y0, GREY)
+        near_x, jump_y = cv.px / 4, cv.py / 2
         for ts, vs, _, colour in data:
+            # consecutive samples in the dot already drawn last add nothing: only the float
+            # position moves on (what the next line starts from), so the drawing is the same
             prev = None
+            last = None  # the dot the last line (or dot) ended in
             for t, v in zip(ts, vs):
                 if v is None:
                     prev = None
                     continue
-                p = ((t - t0) * sx, (hi - v) * sy)
-                if prev is not None and abs(p[0] - prev[0]) < cv.px / 4 and not (
-                        self.wrap_deg and abs(p[1] - prev[1]) > cv.py / 2):
-                    cv.line(prev[0], prev[1], p[0], p[1], colour)
+                x, y = (t - t0) * sx, (hi - v) * sy
+                if prev is not None and abs(x - prev[0]) < near_x and not (wrap and abs(y - prev[1]) > jump_y):
+                    cell = (int(x), int(y))
+                    if cell == last and cell == (int(prev[0]), int(prev[1])):
+                        prev = (x, y)
+                        continue
+                    cv.line(prev[0], prev[1], x, y, colour)
+                    last = (int(prev[0] + (x - prev[0])), int(prev[1] + (y - prev[1])))
                 else:
-                    cv.dot(p[0], p[1], colour)
-                prev = p
-        rows = cv.rows()
+                    cv.dot(x, y, colour)
+                    last = (int(x), int(y))
+                prev = (x, y)
+        rows = cv.lines("dim")
         for i, row in enumerate(rows):
             label = _fmt_axis(hi) if i == 0 else _fmt_axis(lo) if i == len(rows) - 1 else ""
-            lines.append(Text(f"{label:>7} ", "dim") + row)
-        return _join(lines)
+            lines.append(((f"{label:>7} ", "dim"),) + row)
+        return lines
 
 
-class MapView(Static):
-    """The mission (waypoints, legs, acceptance circles), the track, and the boat with its heading."""
+class MapView(StripView):
+    """The mission (waypoints, legs, acceptance circles), the track, and the boat with its heading.
+
+    The mission's layer (geofence, legs, acceptance circles) is drawn once per mission, size and
+    view, and the track and the boat on a copy of it at each redraw."""
 
     DEFAULT_CSS = "MapView { height: 1fr; }"
 
-    def draw(self, state: CockpitState) -> None:
+    def __init__(self, *, id: str | None = None) -> None:
+        super().__init__(id=id)
+        self._layer: BrailleCanvas | None = None
+        self._layer_key: tuple[Any, ...] | None = None
+        self._layer_mission: dict[str, Any] | None = None
+        self.layer_draws = 0
+
+    def draw(self, state: CockpitState) -> bool:
+        """Redraw from ``state``; False if too small or nothing changed on screen."""
         w, h = self.content_size.width, self.content_size.height
         if w < 10 or h < 4:
-            return
-        self.update(self.render_text(state, w, h))
+            return False
+        return self.show(self.map_lines(state, w, h))
 
-    def render_text(self, state: CockpitState, w: int, h: int) -> Text:
+    def map_lines(self, state: CockpitState, w: int, h: int) -> list[Line]:
+        """The map at ``w`` x ``h`` cells: a legend line, the canvas, a scale bar in the last row."""
         wps = [tuple(p) for p in (state.mission.get("waypoints") or [])]
-        track = list(state.track)
+        track = state.track
         est = _boat_pose(state)
-        pts = [(x, y) for x, y, *_ in wps] + track[-400:] + ([est[:2]] if est else [])
-        head = Text("Map", style="bold", no_wrap=True, overflow="crop")
-        head.append("  wpt ", "dim")
-        head.append("o", ORANGE)
-        head.append("  track ", "dim")
-        head.append("⠿", SKY)
-        head.append("  boat ", "dim")
-        head.append("@", f"bold {YELLOW}")
+        recent = itertools.islice(track, max(0, len(track) - 400), None)
+        pts = [(x, y) for x, y, *_ in wps] + list(recent) + ([est[:2]] if est else [])
+        head: list[Run] = [("Map", "bold"), ("  wpt ", "bold dim"), ("o", f"bold {ORANGE}"),
+                           ("  track ", "bold dim"), ("⠿", f"bold {SKY}"), ("  boat ", "bold dim"),
+                           ("@", f"bold {YELLOW}")]
         seg = state.get("guidance", "segment")
         if seg is not None:
-            head.append(f"  leg {seg}", "dim")
+            head.append((f"  leg {seg}", "bold dim"))
         if not pts:
-            return _join([head] + [Text("--" if i == h // 2 else "", "dim") for i in range(h - 1)])
-        cv = BrailleCanvas(w, h - 1)
+            return [tuple(head)] + _blank_body(h - 1, h // 2)
         xs, ys = [p[0] for p in pts], [p[1] for p in pts]
         r_max = max((p[2] for p in wps if len(p) > 2), default=0.0)
         x0, x1 = min(xs) - r_max, max(xs) + r_max
         y0, y1 = min(ys) - r_max, max(ys) + r_max
         span = max(x1 - x0, y1 - y0, 10.0) * 1.08
+        cpx, cpy = w * 2, (h - 1) * 4
         # braille dots are about square (a cell is 1:2, 2 x 4 dots): one scale for both axes
-        scale = min((cv.px - 1) / span, (cv.py - 1) / span * 1.0)
+        scale = min((cpx - 1) / span, (cpy - 1) / span * 1.0)
         cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        hx, hy = cpx / 2, cpy / 2
 
         def to_px(x: float, y: float) -> tuple[float, float]:
-            return (cv.px / 2 + (x - cx) * scale, cv.py / 2 - (y - cy) * scale)
+            return (hx + (x - cx) * scale, hy - (y - cy) * scale)
 
-        for poly in _polygons(state.mission.get("geofence")):
+        key = (w, h, scale, cx, cy)
+        if self._layer is None or key != self._layer_key or state.mission is not self._layer_mission:
+            self._layer = self._mission_layer(state.mission, wps, w, h - 1, scale, to_px)
+            self._layer_key, self._layer_mission = key, state.mission
+        cv = self._layer.copy()
+        prev = None
+        last = None  # the dot the last line ended in; a point in that same dot draws nothing new
+        for p in track:
+            q = to_px(*p)
+            if prev is not None:
+                cell = (int(q[0]), int(q[1]))
+                if cell == last and cell == (int(prev[0]), int(prev[1])):
+                    prev = q
+                    continue
+                cv.line(prev[0], prev[1], q[0], q[1], SKY)
+                last = (int(prev[0] + (q[0] - prev[0])), int(prev[1] + (q[1] - prev[1])))
+            prev = q
+        for i, wp in enumerate(wps):
+            px, py = to_px(wp[0], wp[1])
+            cv.char(px, py, "o" if i else "H", f"bold {ORANGE}")
+        if est is not None:
+            bx, by = to_px(est[0], est[1])
+            if est[2] is not None:
+                L = max(6.0, min(cv.px, cv.py) / 6)
+                cv.line(bx, by, bx + L * math.cos(est[2]), by - L * math.sin(est[2]), YELLOW)
+            cv.char(bx, by, "@", f"bold {YELLOW}")
+        scale_m = _nice_scale(span / 4)
+        foot = f"{scale_m:g} m = {scale_m * scale / 2:.0f} cols"
+        rows = cv.lines()
+        if len(rows) > 1:
+            rows[-1] = ((foot[:w], "dim"),)
+        return [tuple(head)] + rows
+
+    def _mission_layer(self, mission: dict[str, Any], wps: list[tuple[float, ...]], w: int, h: int, scale: float,
+                       to_px: Any) -> BrailleCanvas:
+        """The geofence, the legs and the acceptance circles on an empty canvas."""
+        self.layer_draws += 1
+        cv = BrailleCanvas(w, h)
+        for poly in _polygons(mission.get("geofence")):
             ring = [to_px(v[0], v[1]) for v in poly] + [to_px(poly[0][0], poly[0][1])]
             for a, b in zip(ring, ring[1:]):
                 cv.line(a[0], a[1], b[0], b[1], VERMILLION)
@@ -241,26 +372,7 @@ class MapView(Static):
                 for k in range(n):
                     a = 2 * math.pi * k / n
                     cv.dot(px + r * math.cos(a), py + r * math.sin(a), ORANGE)
-        prev = None
-        for p in track:
-            q = to_px(*p)
-            if prev is not None:
-                cv.line(prev[0], prev[1], q[0], q[1], SKY)
-            prev = q
-        for i, wp in enumerate(wps):
-            px, py = to_px(wp[0], wp[1])
-            cv.char(px, py, "o" if i else "H", f"bold {ORANGE}")
-        if est is not None:
-            bx, by = to_px(est[0], est[1])
-            if est[2] is not None:
-                L = max(6.0, min(cv.px, cv.py) / 6)
-                cv.line(bx, by, bx + L * math.cos(est[2]), by - L * math.sin(est[2]), YELLOW)
-            cv.char(bx, by, "@", f"bold {YELLOW}")
-        scale_m = _nice_scale(span / 4)
-        foot = f"{scale_m:g} m = {scale_m * scale / 2:.0f} cols"
-        rows = cv.rows()
-        rows[-1] = Text(foot[: w], "dim") if len(rows) > 1 else rows[-1]
-        return _join([head] + rows)
+        return cv
 
 
 def _polygons(gf: object) -> list[list[list[float]]]:
