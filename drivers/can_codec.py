@@ -73,33 +73,39 @@ class FrameLayout:
     def __init__(self, frame: cantools.database.Message) -> None:
         self.frame = frame
         self.length = frame.length
-        self.fields: list[tuple[str, int, int, bool, object]] = []
+        # name, start bit, mask, lowest and highest raw value, sign bit (0: unsigned), the conversion
+        # (None where it is the identity: scale 1, offset 0, as for counters and flags).
+        self.fields: list[tuple[str, int, int, int, int, int, object]] = []
         for sig in frame.signals:
             if sig.byte_order != "little_endian" or sig.is_float or sig.is_multiplexer or sig.multiplexer_ids:
                 raise ValueError(f"{frame.name}.{sig.name}: only plain little-endian integer signals are packed here")
-            self.fields.append((sig.name, sig.start, sig.length, sig.is_signed, sig.conversion))
+            n = sig.length
+            lo, hi = (-(1 << (n - 1)), (1 << (n - 1)) - 1) if sig.is_signed else (0, (1 << n) - 1)
+            conv = sig.conversion
+            identity = conv.scale == 1 and conv.offset == 0 and isinstance(conv.scale, int) and isinstance(conv.offset, int)
+            self.fields.append((sig.name, sig.start, (1 << n) - 1, lo, hi, (1 << (n - 1)) if sig.is_signed else 0,
+                                None if identity else conv))
 
     def encode(self, values: dict[str, float | int], scaling: bool = True) -> bytes:
         """The frame's bytes, as ``Message.encode(values, strict=False)`` packs them."""
         packed = 0
-        for name, start, length, signed, conversion in self.fields:
+        for name, start, mask, lo, hi, _sign, conversion in self.fields:
             value = values[name]
-            raw = conversion.numeric_scaled_to_raw(value) if scaling else round(value)  # type: ignore[attr-defined]
-            lo, hi = (-(1 << (length - 1)), (1 << (length - 1)) - 1) if signed else (0, (1 << length) - 1)
+            raw = conversion.numeric_scaled_to_raw(value) if scaling and conversion is not None else round(value)  # type: ignore[attr-defined]
             if not lo <= raw <= hi:
-                raise ValueError(f"{self.frame.name}.{name}: {value!r} does not fit in {length} bits")
-            packed |= (raw & ((1 << length) - 1)) << start
+                raise ValueError(f"{self.frame.name}.{name}: {value!r} does not fit in {mask.bit_length()} bits")
+            packed |= (raw & mask) << start
         return packed.to_bytes(self.length, "little")
 
     def decode(self, data: bytes, scaling: bool = True) -> dict[str, float | int]:
         """The signals' values, as ``Message.decode(data, decode_choices=False, scaling=...)`` gives them."""
         packed = int.from_bytes(data[: self.length], "little")
         out: dict[str, float | int] = {}
-        for name, start, length, signed, conversion in self.fields:
-            raw = (packed >> start) & ((1 << length) - 1)
-            if signed and raw >> (length - 1):
-                raw -= 1 << length
-            out[name] = conversion.raw_to_scaled(raw, False) if scaling else raw  # type: ignore[attr-defined]
+        for name, start, mask, _lo, _hi, sign, conversion in self.fields:
+            raw = (packed >> start) & mask
+            if sign and raw & sign:
+                raw -= mask + 1
+            out[name] = conversion.raw_to_scaled(raw, False) if scaling and conversion is not None else raw  # type: ignore[attr-defined]
         return out
 
 
