@@ -78,7 +78,7 @@ import re
 import sys
 import tomllib
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -108,6 +108,9 @@ __all__ = [
     "gpsd_time",
     "load_known",
     "read_capture",
+    "scan_capture",
+    "iter_capture",
+    "CaptureInfo",
     "read_gpsd_check",
     "format_report",
     "report_dict",
@@ -176,37 +179,96 @@ class Capture:
         return b"".join(chunk for _, chunk in self.lines)
 
 
-def read_capture(path: Path) -> Capture:
-    """Read ``path`` as a gpsd log, a plain capture or a logger-prefixed text log."""
+@dataclass(frozen=True, slots=True)
+class CaptureInfo:
+    """What one streaming pass over a capture learns: its kind and counts (``scan_capture``)."""
+
+    path: Path
+    kind: str
+    line_count: int  # lines that hold receiver bytes
+    comment_lines: int
+    logger_lines: int
+    date_header: str | None
+    unterminated: bool
+
+
+READ_BLOCK = 1 << 16  # 64 KiB: the lines of one block are all that is held at once
+
+
+def physical_lines(path: Path) -> Iterator[bytes]:
+    """The file's lines with their own ends, as ``bytes.splitlines(keepends=True)`` splits them
+    (CR, LF, CRLF), read a block at a time: memory stays flat however long the capture."""
     try:
-        raw = path.read_bytes()
+        f = path.open("rb")
     except OSError as e:
         raise InputError(f"{path}: cannot read the capture ({e.strerror or e})") from None
-    physical = raw.splitlines(keepends=True)  # bytes.splitlines: CR, LF and CRLF only
-    logger = any(_LOGGER_RE.match(ln) for ln in physical)
-    lines: list[tuple[int, bytes]] = []
-    comments = logger_lines = 0
+    with f:
+        pending = b""
+        while True:
+            try:
+                block = f.read(READ_BLOCK)
+            except OSError as e:
+                raise InputError(f"{path}: cannot read the capture ({e.strerror or e})") from None
+            if not block:
+                break
+            lines = (pending + block).splitlines(keepends=True)
+            # The last piece may continue in the next block (no end yet, or a CR whose LF follows).
+            pending = lines.pop() if lines and (lines[-1][-1:] != b"\n") else b""
+            yield from lines
+        if pending:
+            yield pending
+
+
+def scan_capture(path: Path) -> CaptureInfo:
+    """One pass: gpsd log (``#`` comments), logger-prefixed text, or plain; the counts."""
+    logger = comments = logger_lines = kept = 0
     date_header: str | None = None
-    for number, text in enumerate(physical, 1):
+    last = b""
+    for text in physical_lines(path):  # first: is any line logger-prefixed?
+        if _LOGGER_RE.match(text):
+            logger = 1
+            break
+    for text in physical_lines(path):
         if text.startswith(b"#"):
             comments += 1
             m = _DATE_HEADER_RE.match(text.rstrip(b"\r\n"))
             if m and date_header is None:
                 date_header = m[1].decode("ascii", "replace")
             continue
+        if logger and _LOGGER_RE.match(text) is None:
+            logger_lines += 1
+            continue
+        kept += 1
+        last = text
+    unterminated = kept > 0 and last[-1:] not in (b"\r", b"\n")
+    kind = "logger" if logger else "gpsd-log" if comments else "plain"
+    return CaptureInfo(path, kind, kept, comments, logger_lines, date_header, unterminated)
+
+
+def iter_capture(info: CaptureInfo) -> Iterator[tuple[int, bytes, bytes]]:
+    """(line number, the receiver's bytes with the line's end, the logger's prefix or b"") per
+    line that holds receiver bytes, streamed; an unterminated last line gets a line end."""
+    logger = info.kind == "logger"
+    for number, text in enumerate(physical_lines(info.path), 1):
+        if text.startswith(b"#"):
+            continue
+        prefix = b""
         if logger:
             m = _LOGGER_RE.match(text)
             if m is None:
-                logger_lines += 1
                 continue
-            text = text[m.end() :]
-        lines.append((number, text))
-    unterminated = bool(lines) and lines[-1][1][-1:] not in (b"\r", b"\n")
-    if unterminated:
-        number, text = lines[-1]
-        lines[-1] = (number, text + b"\n")
-    kind = "logger" if logger else "gpsd-log" if comments else "plain"
-    return Capture(path, kind, tuple(lines), comments, logger_lines, date_header, unterminated)
+            prefix, text = text[: m.end()], text[m.end():]
+        if text[-1:] not in (b"\r", b"\n"):
+            text += b"\n"  # only the last line can lack its end
+        yield number, text, prefix
+
+
+def read_capture(path: Path) -> Capture:
+    """Read ``path`` whole as a gpsd log, a plain capture or a logger-prefixed text log (for the
+    comparison with gpsd's expected output; ``hil.imports`` streams with ``iter_capture``)."""
+    info = scan_capture(path)
+    lines = tuple((number, text) for number, text, _ in iter_capture(info))
+    return Capture(path, info.kind, lines, info.comment_lines, info.logger_lines, info.date_header, info.unterminated)
 
 
 @dataclass(frozen=True, slots=True)

@@ -10,7 +10,7 @@ controller: nothing is commanded, nothing is driven.
 
 Formats (``kind``; detected from the extension and the content when not given):
 
-``nmea``       NMEA 0183 captures, read by ``hil.check_nmea.read_capture``: a gpsd regression
+``nmea``       NMEA 0183 captures, streamed by ``hil.check_nmea.iter_capture``: a gpsd regression
                log (``#`` comments, no timestamps), a plain capture, or a logger's text log with
                a wall-clock prefix per line (ArduSub's ``nmea_log.txt``).  The bytes go, line by
                line, into a ``drivers.log_transports.ReplayByteSource`` read by
@@ -75,9 +75,9 @@ the observers never see (RMS and max).  With ``out_log`` (a
 (NMEA), ``/raw/gyro`` (tlog), ``/raw/can`` (CAN), ``/gps/fix``, ``/estimates/<observer>`` and
 ``/health`` in ``hil.field_log``'s topics; the caller closes it.
 
-Memory: CAN logs, DataFlash and tlog files are streamed (records are queued only until the
-tick that reads them).  An NMEA capture is read whole by ``read_capture`` (captures are small:
-a day of 10 Hz NMEA is a few hundred MB, which this does not suit).
+Memory: every kind is streamed: CAN logs, DataFlash and tlog files record by record (queued
+only until the tick that reads them), NMEA captures a block at a time (``iter_capture``: one
+pass for the kind, one to the first fix, one for the run), so memory stays flat however long.
 
 Bad input: a missing, unreadable or empty file, an unknown format, a file that is not of the
 kind given, or a file corrupt past what its reader skips raises :class:`FieldImportError`,
@@ -116,7 +116,7 @@ from drivers.log_sources import (
 from drivers.log_transports import ReplayByteSource, ReplayCanBus, TapByteSource, TapCanBus, frame_to_dict
 from drivers.nmea import NmeaDecoder, NmeaFramer
 from drivers.signals import GpsFix, GpsHeading, GpsVelocity, GyroSample, compass_deg_to_psi
-from hil.check_nmea import Capture, InputError, read_capture
+from hil.check_nmea import CaptureInfo, InputError, iter_capture, scan_capture
 from hil.config_schema import REPO_ROOT, Config, load_config
 from hil.field_log import encode_bytes
 from hil.estimation import Estimation, FieldLogLike
@@ -533,9 +533,9 @@ def _sentence_type(sentence: str) -> str:
     return sentence[3:6]
 
 
-def _has_receiver_time(capture: Capture) -> bool:
+def _has_receiver_time(info: CaptureInfo) -> bool:
     framer = NmeaFramer()
-    return any(_time_of_day(s) is not None for _, chunk in capture.lines for s in framer.feed(chunk))
+    return any(_time_of_day(s) is not None for _, chunk, _ in iter_capture(info) for s in framer.feed(chunk))
 
 
 class _NmeaClock:
@@ -604,29 +604,23 @@ class _NmeaClock:
         return self.t
 
 
-def _logger_stamps(path: Path, capture: Capture) -> dict[int, datetime]:
-    """The logger's wall-clock time of each line ``read_capture`` kept (it drops the prefix)."""
+def _logger_stamp(prefix: bytes) -> datetime | None:
+    """The logger's wall-clock time at the start of a line's prefix (``iter_capture``), if any."""
+    m = _LOGGER_TIME_RE.match(prefix)
+    if m is None:
+        return None
     try:
-        physical = path.read_bytes().splitlines()
-    except OSError as exc:
-        raise FieldImportError(path, f"cannot read the capture ({exc.strerror or exc})") from None
-    out: dict[int, datetime] = {}
-    for number, _ in capture.lines:
-        m = _LOGGER_TIME_RE.match(physical[number - 1])
-        if m is not None:
-            try:
-                out[number] = datetime.fromisoformat(m[1].decode("ascii"))
-            except ValueError:
-                pass
-    return out
+        return datetime.fromisoformat(m[1].decode("ascii"))
+    except ValueError:
+        return None
 
 
-def _first_fix_projection(capture: Capture, cfg: Config) -> UtmProjection | None:
+def _first_fix_projection(info: CaptureInfo, cfg: Config) -> UtmProjection | None:
     """The UTM zone of the capture's first fix the driver will accept (the driver's framer and decoder)."""
     framer = NmeaFramer()
     d = cfg.drivers
     decoder = NmeaDecoder(None, min_fix_quality=d.gps_min_fix_quality, max_hdop=d.gps_max_hdop)
-    for _, chunk in capture.lines:
+    for _, chunk, _ in iter_capture(info):
         for text in framer.feed(chunk):
             for s in decoder.decode(text, 0.0):
                 if isinstance(s, GpsFix):
@@ -641,10 +635,17 @@ def _import_nmea(
     p: Path, pipe: _Pipeline, grid: _Grid, pacing: NmeaPacing, rate_hz: float | None
 ) -> dict[str, Any]:
     try:
-        capture = read_capture(p)
+        return _import_nmea_stream(p, scan_capture(p), pipe, grid, pacing, rate_hz)
     except InputError as exc:
         raise FieldImportError(p, str(exc).removeprefix(f"{p}: ")) from None
-    if not capture.lines:
+
+
+def _import_nmea_stream(
+    p: Path, capture: CaptureInfo, pipe: _Pipeline, grid: _Grid, pacing: NmeaPacing, rate_hz: float | None
+) -> dict[str, Any]:
+    """The capture streamed twice or three times (its kind, the first fix's zone, then the run):
+    memory stays flat with the capture's length."""
+    if not capture.line_count:
         raise FieldImportError(p, "no NMEA data (only comments or logger lines)")
     if pacing == "auto":
         if capture.kind == "logger":
@@ -661,10 +662,9 @@ def _import_nmea(
     projection = _first_fix_projection(capture, pipe.cfg) or UtmProjection(31, True)
     src = pipe.nmea_gps(projection)
     clock = _NmeaClock(pacing, rate)
-    stamps = _logger_stamps(p, capture) if pacing == "prefix" else {}
-    for number, chunk in capture.lines:
+    for _, chunk, prefix in iter_capture(capture):
         if pacing == "prefix":
-            T = clock.prefix(stamps.get(number))
+            T = clock.prefix(_logger_stamp(prefix))
         elif pacing == "receiver":
             T = clock.receiver(chunk)
         else:
@@ -681,7 +681,7 @@ def _import_nmea(
         "time_jumps": clock.time_jumps,
         "time_backwards": clock.time_backwards,
         "projection": projection.label if pipe.first_fix is not None else None,
-        "input": {"lines": len(capture.lines), "comment_lines": capture.comment_lines,
+        "input": {"lines": capture.line_count, "comment_lines": capture.comment_lines,
                   "logger_lines_skipped": capture.logger_lines},
         "sources": {"gps": {
             "driver": "drivers.gps.GpsDriver",

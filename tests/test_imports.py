@@ -530,3 +530,35 @@ def test_a_truncated_blf_is_a_one_line_error(tmp_path):
     src = CAN_DIR / "test_CanMessage.blf"
     (tmp_path / "cut.blf").write_bytes(src.read_bytes()[: len(src.read_bytes()) // 2])
     _one_line_error(tmp_path / "cut.blf")
+
+
+def test_an_nmea_capture_is_streamed_memory_does_not_grow_with_its_length(tmp_path: Path) -> None:
+    """A capture six times longer: the import's peak memory (tracemalloc) stays the same, where reading
+    it whole would add its size several times over (the bytes, the list of lines)."""
+    import tracemalloc
+    from datetime import datetime, timedelta, timezone
+
+    from drivers.nmea import format_gga, format_rmc
+    from hil.imports import replay_import
+
+    def capture(n: int) -> Path:
+        path = tmp_path / f"cap{n}.nmea"
+        t0 = datetime(2026, 6, 1, 12, tzinfo=timezone.utc)
+        with path.open("w", encoding="ascii") as f:
+            for k in range(n):
+                u = t0 + timedelta(seconds=k * 0.1)
+                lat = 42.43 + k * 1e-7
+                f.write(format_gga(u, lat, -82.77) + "\r\n" + format_rmc(u, lat, -82.77, 1.0, 0.0) + "\r\n")
+        return path
+
+    peaks, sizes = [], []
+    for n in (500, 3000):
+        path = capture(n)
+        sizes.append(path.stat().st_size)
+        tracemalloc.start()
+        summary = replay_import(path, kind="nmea")
+        peaks.append(tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+        assert summary["sources"]["gps"]["fixes"] == n
+    assert sizes[1] - sizes[0] > 350_000
+    assert peaks[1] - peaks[0] < 100_000, peaks
