@@ -72,6 +72,7 @@ def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     run.add_argument("--config", type=Path, required=True, help="the boat's TOML config")
     run.add_argument("--mission", type=Path, default=None, help="QGroundControl .plan")
     run.add_argument("--headless", action="store_true", help="no UI on this terminal (attach one with hil ui)")
+    run.add_argument("--duration", type=float, default=None, metavar="SECONDS", help="stop after this long")
     _socket_argument(run)
     _log_arguments(run)
     ui = sub.add_parser("ui", help="attach the terminal UI to a running core")

@@ -1,0 +1,96 @@
+"""``hil run``: the boat's core on real ports, end to end, against devices served by another process.
+
+``hil sim --wire --devices-only`` serves the simulated GPS and gyro on pseudo-terminals and the
+encoder and DAC nodes behind a simulated SLCAN adapter; ``hil run --headless --config FILE`` is the
+boat's command with only the device names changed in its config.  A client on the core's socket
+arms the boat, ``hil estop`` (the remote e-stop) stops it, and the field log ``hil run`` wrote
+replays exactly.  Real time: waits are on conditions with generous timeouts.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from hil.replay import replay_log
+from hil.ui.client import SyncClient
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _wait_for(predicate, timeout: float, what: str) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _serving(sock: Path) -> bool:
+    try:
+        SyncClient(sock, role="monitor").close()
+        return True
+    except OSError:
+        return False
+
+
+def test_hil_run_on_served_devices_arms_takes_a_remote_estop_and_its_log_replays(tmp_path: Path) -> None:
+    link_dir = tmp_path / "dev"
+    devices = subprocess.Popen(
+        [sys.executable, "-m", "hil", "sim", "--headless", "--wire", "--devices-only", "--duration", "60",
+         "--link-dir", str(link_dir)],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    core = None
+    try:
+        assert devices.stdout is not None
+        names = dict(devices.stdout.readline().split()[:2] for _ in range(3))
+        assert set(names) == {"gps", "gyro", "can"}
+        cfg = tmp_path / "boat.toml"
+        cfg.write_text(
+            f'base = "{REPO / "configs" / "default.toml"}"\n'
+            f'[ports.gps.serial]\ndevice = "{names["gps"]}"\n'
+            f'[ports.gyro.serial]\ndevice = "{names["gyro"]}"\n'
+            f'[ports.can]\ninterface = "slcan"\nchannel = "{names["can"]}"\n',
+            encoding="utf-8",
+        )
+        sock, log = tmp_path / "run" / "core.sock", tmp_path / "boat.mcap"
+        core = subprocess.Popen(
+            [sys.executable, "-m", "hil", "run", "--headless", "--config", str(cfg), "--socket", str(sock),
+             "--log", str(log), "--duration", "50"],
+            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )
+        _wait_for(lambda: _serving(sock), 30.0, "the core's socket")
+        client = SyncClient(sock, role="ui")
+        try:
+            # The sensors come up over the ptys and SLCAN; arm once the core says it can.
+            def armed() -> bool:
+                client.event("arm")
+                msgs = client.pump(0.5)
+                return any(m.get("type") == "snapshot" and m.get("data", {}).get("state") == "Armed" for m in msgs)
+
+            _wait_for(armed, 20.0, "the core to arm")
+        finally:
+            client.close()
+        estop = subprocess.run([sys.executable, "-m", "hil", "estop", "--socket", str(sock)], cwd=REPO,
+                               capture_output=True, text=True, timeout=30)
+        assert estop.returncode == 0, estop.stderr
+        assert "RECOVERY" in estop.stdout or "SAFE" in estop.stdout
+        core.send_signal(signal.SIGTERM)
+        out, _ = core.communicate(timeout=30)
+        assert core.returncode == 0, out
+        assert "final state" in out
+    finally:
+        for proc in (core, devices):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    result = replay_log(log)
+    assert [e["to"] for e in result["events"]][:2] == ["Armed", "Recovery"]
+    assert result["divergence"]["exact"] is True, result["divergence"]
+    assert not os.path.exists(sock)  # the core removed its socket
