@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from drivers.signals import wrap_pi
 from hil.runtime import Core
 from hil.sim.world import Truth
+from supervisor.supervisor import MOVING_STATES
 
 
 def _rms(sum_sq: float, n: int) -> float | None:
@@ -93,7 +94,7 @@ class RunMetrics:
                 sp = truth.vx * math.cos(truth.psi) + truth.vy * math.sin(truth.psi) - g.surge_speed_d
             self.speed_sq += sp * sp
             self.n_track += 1
-        moving = state in ("InitialHeading", "Tracking", "Done")
+        moving = state in MOVING_STATES
         heading_known = core.heading.known
         shifting = out.initial_psi_offset is not None
         for name, est in core.state.estimates.items():

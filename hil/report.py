@@ -77,10 +77,10 @@ from hil.log_stream import (
 )
 from supervisor.initial_heading import HeadingFit, HeadingFitGate, fit_heading
 from supervisor.mission import LocalPath, Mission, MissionError, parse_plan
+from supervisor.supervisor import MOVING_STATES  # the states in which the boat is under way
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
 HEADER_TOPICS = ("/run", "/config", "/mission")
-MOVING_STATES = ("InitialHeading", "Tracking", "Done")
 EVENTS_KEPT = 1000  # per kind, for the timeline and summary.json (all are counted)
 STATE_SEGMENTS_KEPT = 20000
 DEG = 180.0 / math.pi

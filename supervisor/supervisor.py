@@ -134,6 +134,8 @@ class SupervisorParams:
     # A leg whose fit fails its gate: run it again (up to heading_fit_retries times), or Recovery.
     heading_fit_on_fail: Literal["retry", "recovery"] = "retry"
     heading_fit_retries: int = field(default=2, metadata={"range": (0, 20)})
+    # A Hold the operator does not resume (or stop) within this long ends in Recovery.
+    hold_timeout_s: float = field(default=120.0, metadata={"range": (1.0, 3600.0)})
     # The geofence: the mission's .plan geoFence polygons, and/or this polygon ([lat, lon] vertices,
     # an inclusion fence) from the config.  "none" turns the geofence off.
     geofence_source: Literal["mission", "config", "both", "none"] = "mission"
@@ -157,11 +159,16 @@ OPERATOR_EVENTS: tuple[str, ...] = ("arm", "disarm", "start", "resume", "stop", 
 # States in which the operator may load another mission (nothing is moving).
 MISSION_LOAD_STATES: tuple[str, ...] = ("Idle", "Safe")
 
+# States in which the boat is under way (the observers are scored there; the report draws them).
+MOVING_STATES: tuple[str, ...] = ("InitialHeading", *MODE_STATES.values(), "Hold", "Done")
+
 # Modes that run after the initial-heading leg when the heading is not known yet (supervisor.modes).
 _HEADING_MODES = ("tracking", "los_fixed_throttle", "speed_heading_hold")
 
 
-def _chart_tables() -> tuple[tuple[StateSpec, ...], tuple[TransitionSpec, ...]]:
+def _chart_tables(p: SupervisorParams) -> tuple[tuple[StateSpec, ...], tuple[TransitionSpec, ...]]:
+    """The boat's chart; its temporal guards come from the parameters (the leg's duration, how long a
+    Hold may last), so the chart drawn in docs/ is the one of the default config."""
     states = [
         StateSpec("Operating", initial="Idle", doc="normal operation; every failsafe watches it"),
         StateSpec("Idle", parent="Operating", entry="zero_outputs", doc="servo amplifiers at 0 V"),
@@ -196,11 +203,14 @@ def _chart_tables() -> tuple[tuple[StateSpec, ...], tuple[TransitionSpec, ...]]:
     ]
     for mode, state in MODE_STATES.items():
         tr.append(T("Armed", state, event="start", guard=f"start_{mode}", cause=f"operator start {mode}"))
+    leg = p.initial_heading_duration_s
     for mode in _HEADING_MODES:
-        tr.append(T("InitialHeading", MODE_STATES[mode], guard=f"leg_ok_{mode}", cause="initial heading fitted"))
+        tr.append(T("InitialHeading", MODE_STATES[mode], guard=f"leg_ok_{mode}", after_s=leg,
+                    cause="initial heading fitted"))
     tr += [
-        T("InitialHeading", "InitialHeading", guard="leg_failed_retry", cause="initial heading fit failed: retry"),
-        T("InitialHeading", "Recovery", guard="leg_failed", cause="initial heading fit failed"),
+        T("InitialHeading", "InitialHeading", guard="leg_failed_retry", after_s=leg,
+          cause="initial heading fit failed: retry"),
+        T("InitialHeading", "Recovery", guard="leg_failed", after_s=leg, cause="initial heading fit failed"),
         T("InitialHeading", "Done", event="stop", cause="operator stop"),
     ]
     for mode, state in MODE_STATES.items():
@@ -217,6 +227,7 @@ def _chart_tables() -> tuple[tuple[StateSpec, ...], tuple[TransitionSpec, ...]]:
     tr += [
         T("Hold", "InitialHeading", event="resume", guard="resume_needs_leg", cause="operator resume (heading leg)"),
         T("Hold", "Done", event="stop", cause="operator stop"),
+        T("Hold", "Recovery", after_s=p.hold_timeout_s, cause="hold timed out (no resume)"),
         T("Done", "Idle", event="disarm", guard="throttle_at_neutral", cause="operator disarm"),
         T("Recovery", "Safe", guard="throttle_at_neutral", cause="throttle arm at neutral"),
         T("Safe", "Armed", event="arm", guard="arming_checks", cause="operator re-arm"),
@@ -225,11 +236,12 @@ def _chart_tables() -> tuple[tuple[StateSpec, ...], tuple[TransitionSpec, ...]]:
     return tuple(states), tuple(tr)
 
 
-STATES, TRANSITIONS = _chart_tables()
+STATES, TRANSITIONS = _chart_tables(SupervisorParams())  # the default config's chart (drawn in docs/)
 
 
-def build_chart() -> Chart:
-    return Chart(STATES, TRANSITIONS, initial="Operating")
+def build_chart(params: SupervisorParams | None = None) -> Chart:
+    states, transitions = _chart_tables(params or SupervisorParams())
+    return Chart(states, transitions, initial="Operating")
 
 
 class _Axis:
@@ -309,7 +321,7 @@ class Supervisor:
         self.p = params
         self.path = path
         self.geofence = geofence if geofence is not None and not geofence.empty else None
-        self.chart = build_chart()
+        self.chart = build_chart(params)
         self.failsafes = FailsafeMonitor(params.failsafe)
         self.failsafe_action = Action.NONE
         self._inputs: SupervisorInputs | None = None
@@ -446,14 +458,12 @@ class Supervisor:
             return False
         return self._needs_leg()
 
-    def _leg_done(self, t: float) -> bool:
-        return self.chart.time_in("InitialHeading", t) >= self.p.initial_heading_duration_s
-
     def _leg_ok(self, t: float) -> bool:
-        return self._leg_done(t) and self._fit_leg().ok
+        """(The leg's time is the transitions' temporal guard: the fit is evaluated once it is up.)"""
+        return self._fit_leg().ok
 
     def _leg_failed(self, t: float) -> bool:
-        return self._leg_done(t) and not self._fit_leg().ok
+        return not self._fit_leg().ok
 
     def guard_leg_failed_retry(self, t: float) -> bool:
         return (self._leg_failed(t) and self.p.heading_fit_on_fail == "retry"

@@ -312,7 +312,7 @@ def test_boat_chart_walk_through_every_state():
     ]
     t = 0.0
     for guards, events, expected in script:
-        t += 1.0
+        t += 11.0  # past the leg's temporal guard (10 s), inside the hold's timeout (120 s)
         ctx.flags = {g: True for g in guards}
         chart.step(t, frozenset(events), ctx)
         assert chart.active == expected, (guards, events)

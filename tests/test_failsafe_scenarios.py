@@ -322,3 +322,17 @@ def test_a_boat_driven_out_of_the_mission_geofence_is_sent_to_recovery() -> None
     assert f["action"] == "recovery"
     assert outside_at and f["t"] == pytest.approx(outside_at[0], abs=1e-6)  # the tick the estimate left it
     assert s["final_state"] == "Safe" and s["recovery"]["max_throttle_rate_deg_s"] <= 1.1 * LIMIT
+
+
+def test_a_hold_not_resumed_times_out_into_recovery() -> None:
+    """The chart's temporal guard: Hold --after(hold_timeout_s)--> Recovery."""
+    import dataclasses
+
+    cfg = dataclasses.replace(CFG, supervisor=dataclasses.replace(CFG.supervisor, hold_timeout_s=3.0))
+    s = run_headless(cfg, load_plan(DEFAULT_MISSION), seed=1, sea_state=2, duration_s=45.0,
+                     injections=parse_injections(["gps-jump@30"]))
+    hold = next(e for e in s["events"] if e["to"] == "Hold")
+    rec = next(e for e in s["events"] if e["to"] == "Recovery")
+    assert rec["cause"] == "hold timed out (no resume)"
+    assert rec["t"] == pytest.approx(hold["t"] + 3.0, abs=1e-6)
+    assert s["final_state"] == "Safe"
