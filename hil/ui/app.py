@@ -33,7 +33,7 @@ from textual.widgets import Button, Footer, Input, Label, Static, TabbedContent,
 from hil.ui.client import LiveLink
 from hil.ui.state import LINK_STALE_S, CockpitState, fmt_age, fmt_value
 from hil.ui.widgets import (ACTUAL, BLUE, DESIRED, GREEN, MEASURED, ORANGE, SMO, STO, VERMILLION, YELLOW,
-                            LinePlot, MapView, gauge)
+                            LinePlot, MapView, TextView, gauge)
 
 NUMBERS_HZ = 10.0
 PLOTS_HZ = 5.0
@@ -270,20 +270,19 @@ class CockpitApp(App[int]):
         self.state = source.state
         self._use_timers = timers
         self._available: tuple[str, ...] = ()
-        self._shown: dict[str, tuple[Any, Text]] = {}  # panel -> (style, text) it shows
-        self._panels: dict[str, Static] = {}
+        self._panels: dict[str, TextView] = {}
 
     # ---------------------------------------------------------- layout
     def compose(self) -> ComposeResult:
-        yield Static(id="status")
+        yield TextView(id="status")
         with TabbedContent(initial="overview", id="tabs"):
             with TabPane("1 Overview", id="overview"):
                 with Horizontal():
                     yield MapView(id="map")
                     with Vertical(id="side"):
-                        yield Static(id="numbers")
-                        yield Static(id="actuators")
-                        yield Static(id="events")
+                        yield TextView(id="numbers")
+                        yield TextView(id="actuators")
+                        yield TextView(id="events")
             with TabPane("2 Plots", id="plots"):
                 with Grid(classes="grid2"):
                     yield LinePlot("Heading", [("smo.psi", "psi", ACTUAL), ("psi_d", "psi_d", DESIRED)],
@@ -305,7 +304,7 @@ class CockpitApp(App[int]):
                             series.insert(0, (f"meas.{key}", "meas", MEASURED))
                         yield LinePlot(title, series, unit=unit, scale=scale, wrap_deg=wrap, id=f"o-{key}")
         if self.source.replay:
-            yield Static(id="replaybar")
+            yield TextView(id="replaybar")
         yield Footer()
 
     def on_mount(self) -> None:
@@ -509,16 +508,11 @@ class CockpitApp(App[int]):
             return None
 
     def _show(self, selector: str, text: Text) -> None:
-        """``Static.update`` only when the text differs from the one shown, and without a layout
-        (every panel's size comes from the stylesheet)."""
-        key = (text.style, text)
-        if self._shown.get(selector) == key:
-            return
+        """``text`` into a panel (which repaints only what changed)."""
         w = self._panels.get(selector)
         if w is None:
-            w = self._panels[selector] = self.query_one(selector, Static)
-        w.update(text, layout=False)
-        self._shown[selector] = key
+            w = self._panels[selector] = self.query_one(selector, TextView)
+        w.show_text(text)
 
     def refresh_numbers(self, every_tab: bool = False) -> None:
         """The status bar (and replay bar) and, on the Overview tab (or ``every_tab``), its panels."""
@@ -534,7 +528,7 @@ class CockpitApp(App[int]):
             if every_tab or self._active_tab() == "overview":  # hidden, they are drawn when shown
                 self._show("#numbers", numbers_text(st))
                 self._show("#actuators", actuators_text(st, self.query_one("#actuators").size.width))
-                ev = self.query_one("#events", Static)
+                ev = self.query_one("#events", TextView)
                 n = max(1, ev.size.height - 1)
                 self._show("#events", Text("Events\n", "bold") + Text("\n".join(list(st.events)[-n:]), no_wrap=True,
                                                                       overflow="ellipsis"))

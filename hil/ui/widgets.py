@@ -14,9 +14,13 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
+from rich.console import Console
 from rich.segment import Segment
 from rich.style import Style
 from rich.text import Text
+from textual.geometry import Region
 from textual.strip import Strip
 from textual.widget import Widget
 
@@ -30,7 +34,7 @@ MEASURED, SMO, STO, DESIRED, ACTUAL = YELLOW, SKY, ORANGE, PURPLE, SKY
 _BITS = ((0x01, 0x08), (0x02, 0x10), (0x04, 0x20), (0x40, 0x80))
 
 
-Run = tuple[str, str]  # (text, style) of a stretch of one line
+Run = tuple[str, "str | Style | None"]  # (text, style) of a stretch of one line
 Line = tuple[Run, ...]
 
 
@@ -74,6 +78,16 @@ class BrailleCanvas:
                 dots[i] |= _BITS[yi & 3][xi & 1]
                 col[i] = colour
 
+    def column(self, x: int, y0: int, y1: int, colour: str) -> None:
+        """The dots of column ``x`` from ``y0`` to ``y1`` (both included); outside is ignored."""
+        if not 0 <= x < self.px:
+            return
+        cx, bits, w, dots, col = x >> 1, [b[x & 1] for b in _BITS], self.w, self.dots, self.colour
+        for y in range(max(0, y0), min(self.py - 1, y1) + 1):
+            i = (y >> 2) * w + cx
+            dots[i] |= bits[y & 3]
+            col[i] = colour
+
     def char(self, x: float, y: float, ch: str, style: str) -> None:
         xi, yi = int(x) >> 1, int(y) >> 2
         if 0 <= xi < self.w and 0 <= yi < self.h and x >= 0 and y >= 0:
@@ -112,39 +126,57 @@ class BrailleCanvas:
 class StripView(Widget):
     """A widget drawn from lines of ``(text, style)`` runs through Textual's line API.
 
-    ``show(lines)`` repaints only when the lines differ from those shown, and never asks for a
-    layout (the size comes from the stylesheet); a line's strip is built once per change.  The
-    styles are laid over the widget's own (its colours and background), as a ``Static`` would.
+    ``show(lines)`` repaints only the lines that differ from those shown, and never asks for a
+    layout (the size comes from the stylesheet); a line's strip is built when it is next painted.
+    The styles are laid over the widget's own (its colours and background), as a ``Static`` would.
     """
 
     def __init__(self, *, id: str | None = None) -> None:
         super().__init__(id=id)
         self._lines: list[Line] = []
-        self._strips: list[Strip] | None = None
+        self._strips: list[Strip | None] = []
         self._base: Style | None = None
+        self._pad = Style()
+        self._width = -1
         self._styles: dict[str, Style] = {}
         self.repaints = 0  # how many times show() changed what is drawn
 
     def show(self, lines: list[Line]) -> bool:
         """Draw ``lines`` (cropped to the width); False if they are what is drawn already."""
-        if lines == self._lines:
+        old = self._lines
+        if lines == old:
             return False
         self._lines = lines
-        self._strips = None
         self.repaints += 1
-        self.refresh()
+        width = self.size.width
+        if len(lines) != len(old) or width != self._width:
+            self._strips = [None] * len(lines)
+            self.refresh()
+            return True
+        changed = [i for i, (a, b) in enumerate(zip(lines, old)) if a != b]
+        for i in changed:
+            self._strips[i] = None
+        regions, start = [], changed[0]
+        for i, j in zip(changed, changed[1:] + [-1]):
+            if j != i + 1:  # the end of a run of changed lines
+                regions.append(Region(0, start, width, i + 1 - start))
+                start = j
+        self.refresh(*regions)
         return True
 
     def render_line(self, y: int) -> Strip:
         base = self.visual_style.rich_style
         width = self.size.width
-        if self._strips is None or base != self._base or (self._strips and self._strips[0].cell_length != width):
-            if base != self._base:
-                self._base, self._styles = base, {}
-            self._strips = [self._strip(line, base, width) for line in self._lines]
-        if 0 <= y < len(self._strips):
-            return self._strips[y]
-        return Strip.blank(width, base)
+        if base != self._base or width != self._width or len(self._strips) != len(self._lines):
+            self._base, self._width, self._styles = base, width, {}
+            self._pad = Style(bgcolor=base.bgcolor)  # past the text: the background only, as a Static
+            self._strips = [None] * len(self._lines)
+        if not 0 <= y < len(self._lines):
+            return Strip.blank(width, base)
+        strip = self._strips[y]
+        if strip is None:
+            strip = self._strips[y] = self._strip(self._lines[y], base, width)
+        return strip
 
     def _strip(self, line: Line, base: Style, width: int) -> Strip:
         styles = self._styles
@@ -152,9 +184,51 @@ class StripView(Widget):
         for text, style in line:
             st = styles.get(style)
             if st is None:
-                st = styles[style] = base + Style.parse(style) if style else base
+                st = styles[style] = (base + (Style.parse(style) if isinstance(style, str) else style)) if style \
+                    else base
             segs.append(Segment(text, st))
-        return Strip(segs).crop_extend(0, width, base)
+        return Strip(segs).crop_extend(0, width, self._pad)
+
+
+class TextView(StripView):
+    """A panel showing a Rich ``Text``, as a ``Static`` would but repainting only the lines that
+    changed.  A line longer than the panel is cropped, or ends in ``…`` when the text's overflow
+    is ``"ellipsis"`` (the text's own ``no_wrap`` wish: nothing wraps)."""
+
+    def __init__(self, *, id: str | None = None) -> None:
+        super().__init__(id=id)
+        self._text: Text | None = None
+        self._text_key: tuple[Any, Text] | None = None
+        self._text_width = -1
+
+    def show_text(self, text: Text) -> bool:
+        """Show ``text``; False if it is what is shown already."""
+        key = (text.style, text)
+        if key == self._text_key:
+            return False
+        self._text, self._text_key = text, key
+        self._text_width = width = self.size.width
+        return self.show(text_lines(text, width, self.app.console))
+
+    def render_line(self, y: int) -> Strip:
+        width = self.size.width
+        if self._text is not None and width != self._text_width:  # resized: cut the lines anew
+            self._text_width = width
+            self._lines = text_lines(self._text, width, self.app.console)
+        return super().render_line(y)
+
+
+def text_lines(text: Text, width: int, console: Console) -> list[Line]:
+    """``text``'s lines as runs, each cut to ``width`` cells (Rich's crop or ellipsis)."""
+    out: list[Line] = []
+    for line in text.split("\n", allow_blank=True):
+        if line.cell_len > width:
+            line.truncate(max(0, width), overflow=text.overflow or "crop")
+        if line.spans:
+            out.append(tuple((seg.text, seg.style) for seg in line.render(console) if seg.text))
+        else:  # Text.render leaves the text's own style out when there are no spans
+            out.append(((line.plain, console.get_style(line.style)),) if line.plain else ())
+    return out
 
 
 def _blank_body(n: int, mid: int) -> list[Line]:
@@ -218,19 +292,24 @@ class LinePlot(StripView):
         for key, label, colour in self.series_spec:
             s = state.series.get(key)
             ts, vs = s.window(t_end, self.span_s) if (s is not None and t_end is not None) else ([], [])
-            vs2 = [None if v is None else v * scale for v in vs] if scale != 1.0 else vs
+            t = np.array(ts, dtype=float)
+            v = np.array(vs, dtype=float)  # None (a gap) -> NaN
+            if scale != 1.0:
+                v = v * scale
             if wrap:
-                vs2 = [None if v is None else (v + 180.0) % 360.0 - 180.0 for v in vs2]
-            data.append((ts, vs2, label, colour))
-            last = next((v for v in reversed(vs2) if v is not None), None)
+                v = np.remainder(v + 180.0, 360.0) - 180.0  # Python's % on floats, elementwise
+            ok = np.flatnonzero(~np.isnan(v))
+            data.append((t, v, colour))
+            last = float(v[ok[-1]]) if len(ok) else None
             head += [("  ", ""), (f"{label} ", colour), (fmt_value(last, ".2f", age), "")]
         lines: list[Line] = [tuple(head)]
         body_h = h - 1
         plot_w = w - 8
-        vals = [v for _, vs, _, _ in data for v in vs if v is not None]
-        if not vals or t_end is None or body_h < 1:
+        finite = [v[~np.isnan(v)] for _, v, _ in data]
+        finite = [f for f in finite if len(f)]
+        if not finite or t_end is None or body_h < 1:
             return lines + _blank_body(body_h, body_h // 2)
-        lo, hi = _nice_range(min(vals), max(vals))
+        lo, hi = _nice_range(min(float(f.min()) for f in finite), max(float(f.max()) for f in finite))
         cv = BrailleCanvas(plot_w, body_h)
         t0 = t_end - self.span_s
         sx = (cv.px - 1) / self.span_s
@@ -239,33 +318,49 @@ class LinePlot(StripView):
             y0 = (hi - 0.0) * sy
             for x in range(0, cv.px, 4):
                 cv.dot(x, y0, GREY)
-        near_x, jump_y = cv.px / 4, cv.py / 2
-        for ts, vs, _, colour in data:
-            # consecutive samples in the dot already drawn last add nothing: only the float
-            # position moves on (what the next line starts from), so the drawing is the same
-            prev = None
-            last = None  # the dot the last line (or dot) ended in
-            for t, v in zip(ts, vs):
-                if v is None:
-                    prev = None
-                    continue
-                x, y = (t - t0) * sx, (hi - v) * sy
-                if prev is not None and abs(x - prev[0]) < near_x and not (wrap and abs(y - prev[1]) > jump_y):
-                    cell = (int(x), int(y))
-                    if cell == last and cell == (int(prev[0]), int(prev[1])):
-                        prev = (x, y)
-                        continue
-                    cv.line(prev[0], prev[1], x, y, colour)
-                    last = (int(prev[0] + (x - prev[0])), int(prev[1] + (y - prev[1])))
-                else:
-                    cv.dot(x, y, colour)
-                    last = (int(x), int(y))
-                prev = (x, y)
+        for t, v, colour in data:
+            _trace(cv, (t - t0) * sx, (hi - v) * sy, colour, cv.px / 4, cv.py / 2 if wrap else None)
         rows = cv.lines("dim")
         for i, row in enumerate(rows):
             label = _fmt_axis(hi) if i == 0 else _fmt_axis(lo) if i == len(rows) - 1 else ""
             lines.append(((f"{label:>7} ", "dim"),) + row)
         return lines
+
+
+def _trace(cv: BrailleCanvas, xs: np.ndarray, ys: np.ndarray, colour: str, near_x: float,
+           jump_y: float | None) -> None:
+    """A series' samples at pixels (``xs``, ``ys``; NaN is a gap) as a polyline on ``cv``: each
+    sample joined by a line to the one before when it is less than ``near_x`` away across and
+    (with ``jump_y``, for a wrapped angle) at most ``jump_y`` up or down, else a lone dot.
+
+    One series is one colour and dots only add, so the order of drawing does not matter, and the
+    lines between consecutive samples in the same column of dots together fill that column from
+    the lowest to the highest of their dots: a column is filled once, and only the lines that
+    cross to another column are drawn as lines.  A 60 s window at 20 Hz (1200 samples) costs a
+    loop over its columns, not its samples; the dots are those of joining every sample."""
+    n = len(xs)
+    if n == 0:
+        return
+    valid = ~np.isnan(ys)
+    xs0, ys0 = np.where(valid, xs, 0.0), np.where(valid, ys, 0.0)
+    xi, yi = xs0.astype(np.int64), ys0.astype(np.int64)  # int(): truncation, as BrailleCanvas.dot
+    joined = np.zeros(n, dtype=bool)
+    joined[1:] = valid[1:] & valid[:-1] & (np.abs(np.diff(xs0)) < near_x)
+    if jump_y is not None:
+        joined[1:] &= ~(np.abs(np.diff(ys0)) > jump_y)
+    same_col = np.zeros(n, dtype=bool)
+    same_col[1:] = joined[1:] & (xi[1:] == xi[:-1])
+    xl, yl = xs0.tolist(), ys0.tolist()
+    for j in np.flatnonzero(valid & ~joined).tolist():
+        cv.dot(xl[j], yl[j], colour)
+    for j in np.flatnonzero(joined & ~same_col).tolist():
+        cv.line(xl[j - 1], yl[j - 1], xl[j], yl[j], colour)
+    starts = np.flatnonzero(~same_col)  # a column run: a sample and the ones after it in its column
+    multi = np.diff(np.append(starts, n)) > 1
+    if multi.any():
+        lo, hi = np.minimum.reduceat(yi, starts)[multi], np.maximum.reduceat(yi, starts)[multi]
+        for x, y0, y1 in zip(xi[starts[multi]].tolist(), lo.tolist(), hi.tolist()):
+            cv.column(x, y0, y1, colour)
 
 
 class MapView(StripView):
