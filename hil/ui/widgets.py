@@ -32,6 +32,7 @@ ORANGE, SKY, GREEN, YELLOW, BLUE, VERMILLION, PURPLE, GREY = (
 MEASURED, SMO, STO, DESIRED, ACTUAL = YELLOW, SKY, ORANGE, PURPLE, SKY
 
 _BITS = ((0x01, 0x08), (0x02, 0x10), (0x04, 0x20), (0x40, 0x80))
+_BITS_NP = np.array(_BITS, dtype=np.uint8)
 
 
 Run = tuple[str, "str | Style | None"]  # (text, style) of a stretch of one line
@@ -78,14 +79,18 @@ class BrailleCanvas:
                 dots[i] |= _BITS[yi & 3][xi & 1]
                 col[i] = colour
 
-    def column(self, x: int, y0: int, y1: int, colour: str) -> None:
-        """The dots of column ``x`` from ``y0`` to ``y1`` (both included); outside is ignored."""
-        if not 0 <= x < self.px:
+    def dots_at(self, xi: np.ndarray, yi: np.ndarray, colour: str) -> None:
+        """Dots at the integer pixels (``xi``, ``yi``), all one colour; outside is ignored."""
+        inside = (xi >= 0) & (xi < self.px) & (yi >= 0) & (yi < self.py)
+        xi, yi = xi[inside], yi[inside]
+        if not len(xi):
             return
-        cx, bits, w, dots, col = x >> 1, [b[x & 1] for b in _BITS], self.w, self.dots, self.colour
-        for y in range(max(0, y0), min(self.py - 1, y1) + 1):
-            i = (y >> 2) * w + cx
-            dots[i] |= bits[y & 3]
+        acc = np.zeros(self.w * self.h, dtype=np.uint8)
+        np.bitwise_or.at(acc, (yi >> 2) * self.w + (xi >> 1), _BITS_NP[yi & 3, xi & 1])
+        cells = np.flatnonzero(acc)
+        dots, col = self.dots, self.colour
+        for i, b in zip(cells.tolist(), acc[cells].tolist()):
+            dots[i] |= b
             col[i] = colour
 
     def char(self, x: float, y: float, ch: str, style: str) -> None:
@@ -333,11 +338,10 @@ def _trace(cv: BrailleCanvas, xs: np.ndarray, ys: np.ndarray, colour: str, near_
     sample joined by a line to the one before when it is less than ``near_x`` away across and
     (with ``jump_y``, for a wrapped angle) at most ``jump_y`` up or down, else a lone dot.
 
-    One series is one colour and dots only add, so the order of drawing does not matter, and the
-    lines between consecutive samples in the same column of dots together fill that column from
-    the lowest to the highest of their dots: a column is filled once, and only the lines that
-    cross to another column are drawn as lines.  A 60 s window at 20 Hz (1200 samples) costs a
-    loop over its columns, not its samples; the dots are those of joining every sample."""
+    The dots are those of ``BrailleCanvas.dot`` and ``.line`` for every sample, found with numpy:
+    one series is one colour and dots only add, so the order does not matter; the lines between
+    consecutive samples in one column of dots together fill that column from their lowest to
+    their highest dot, and the lines that cross to another column are sampled as ``line`` does."""
     n = len(xs)
     if n == 0:
         return
@@ -350,17 +354,30 @@ def _trace(cv: BrailleCanvas, xs: np.ndarray, ys: np.ndarray, colour: str, near_
         joined[1:] &= ~(np.abs(np.diff(ys0)) > jump_y)
     same_col = np.zeros(n, dtype=bool)
     same_col[1:] = joined[1:] & (xi[1:] == xi[:-1])
-    xl, yl = xs0.tolist(), ys0.tolist()
-    for j in np.flatnonzero(valid & ~joined).tolist():
-        cv.dot(xl[j], yl[j], colour)
-    for j in np.flatnonzero(joined & ~same_col).tolist():
-        cv.line(xl[j - 1], yl[j - 1], xl[j], yl[j], colour)
+    parts_x, parts_y = [], []
+    lone = valid & ~joined  # a dot each
+    parts_x.append(xi[lone])
+    parts_y.append(yi[lone])
+    cross = np.flatnonzero(joined & ~same_col)  # a line each, from the sample before
+    if len(cross):
+        x0, y0 = xs0[cross - 1], ys0[cross - 1]
+        dx, dy = xs0[cross] - x0, ys0[cross] - y0
+        steps = np.minimum(np.maximum(np.abs(dx), np.abs(dy)).astype(np.int64) + 1, 4 * (cv.px + cv.py))
+        line = np.repeat(np.arange(len(cross)), steps + 1)
+        k = np.arange(len(line)) - np.repeat(np.cumsum(steps + 1) - (steps + 1), steps + 1)
+        f = k / steps[line]
+        parts_x.append((x0[line] + dx[line] * f).astype(np.int64))
+        parts_y.append((y0[line] + dy[line] * f).astype(np.int64))
     starts = np.flatnonzero(~same_col)  # a column run: a sample and the ones after it in its column
     multi = np.diff(np.append(starts, n)) > 1
     if multi.any():
-        lo, hi = np.minimum.reduceat(yi, starts)[multi], np.maximum.reduceat(yi, starts)[multi]
-        for x, y0, y1 in zip(xi[starts[multi]].tolist(), lo.tolist(), hi.tolist()):
-            cv.column(x, y0, y1, colour)
+        lo = np.maximum(np.minimum.reduceat(yi, starts)[multi], 0)
+        hi = np.minimum(np.maximum.reduceat(yi, starts)[multi], cv.py - 1)
+        cols = xi[starts[multi]]
+        size = np.maximum(hi - lo + 1, 0)
+        parts_x.append(np.repeat(cols, size))
+        parts_y.append(np.repeat(lo, size) + np.arange(int(size.sum())) - np.repeat(np.cumsum(size) - size, size))
+    cv.dots_at(np.concatenate(parts_x), np.concatenate(parts_y), colour)
 
 
 class MapView(StripView):
