@@ -530,8 +530,9 @@ class CockpitApp(App[int]):
                 self._show("#actuators", actuators_text(st, self.query_one("#actuators").size.width))
                 ev = self.query_one("#events", TextView)
                 n = max(1, ev.size.height - 1)
-                self._show("#events", Text("Events\n", "bold") + Text("\n".join(list(st.events)[-n:]), no_wrap=True,
-                                                                      overflow="ellipsis"))
+                events = Text("Events\n", "bold") + Text("\n".join(list(st.events)[-n:]))
+                events.no_wrap, events.overflow = True, "ellipsis"  # a long event ends in …
+                self._show("#events", events)
             if self.source.replay:
                 self._show("#replaybar", self.source.bar_text())  # type: ignore[attr-defined]
         except Exception:  # not mounted yet / being torn down

@@ -1,0 +1,158 @@
+"""The cockpit's drawing (``hil.ui.widgets``): the fast paths draw what the plain ones do, panels
+repaint only on change, the map's mission layer is drawn once; the Tracking panel's heading before
+it is known; the replay's mode from the recorded mode events."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import random
+
+import numpy as np
+import pytest
+
+from hil.field_log import LogMessage
+from hil.ui import replay_source
+from hil.ui.app import CockpitApp, numbers_text, screen_text
+from hil.ui.state import CockpitState
+from hil.ui.testing import FakeCore, fixed_snapshot
+from hil.ui.widgets import SKY, YELLOW, BrailleCanvas, MapView, _trace
+
+
+def _trace_per_sample(cv: BrailleCanvas, xs: list[float], ys: list[float | None], colour: str, near_x: float,
+                      jump_y: float | None) -> None:
+    """The plain way: a line from every sample to the one before (or a lone dot)."""
+    prev = None
+    for x, y in zip(xs, ys):
+        if y is None:
+            prev = None
+            continue
+        if prev is not None and abs(x - prev[0]) < near_x and not (jump_y is not None and abs(y - prev[1]) > jump_y):
+            cv.line(prev[0], prev[1], x, y, colour)
+        else:
+            cv.dot(x, y, colour)
+        prev = (x, y)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_trace_draws_the_dots_of_a_line_per_sample(seed):
+    rng = random.Random(seed)
+    w, h = rng.randint(1, 70), rng.randint(1, 20)
+    n = rng.randint(0, 1500)
+    noise = rng.choice([0.0, 0.05, 1.0, 8.0])
+    wrap = rng.random() < 0.3
+    xs = sorted(rng.uniform(-3.0, 2 * w + 3.0) for _ in range(n))
+    ys: list[float | None] = []
+    y = rng.uniform(0, 4 * h)
+    for _ in range(n):
+        y += rng.gauss(0, noise)
+        if wrap and rng.random() < 0.01:
+            y = 4 * h - y  # a jump, as a wrapped angle makes
+        ys.append(None if rng.random() < 0.02 else y)
+    a, b = BrailleCanvas(w, h), BrailleCanvas(w, h)
+    for cv in (a, b):
+        cv.dot(1.0, 1.0, YELLOW)  # something drawn before in another colour
+    near_x, jump_y = a.px / 4, (a.py / 2 if wrap else None)
+    _trace_per_sample(a, xs, ys, SKY, near_x, jump_y)
+    _trace(b, np.array(xs, dtype=float), np.array(ys, dtype=float), SKY, near_x, jump_y)
+    assert b.dots == a.dots
+    assert b.colour == a.colour
+
+
+def _state(n: int = 300) -> CockpitState:
+    st = CockpitState(source="live", clock=lambda: 100.0)
+    st.ingest({"type": "hello", "core": "sim", "pid": 1, "mission": FakeCore().mission_snapshot()}, now=100.0)
+    for k in range(n):
+        st.ingest({"type": "snapshot", "data": fixed_snapshot(0.1 * k)}, now=100.0)
+    return st
+
+
+def test_map_mission_layer_drawn_once_while_the_view_holds():
+    st = _state(50)
+    m = MapView()
+    first = m.map_lines(st, 60, 20)
+    for k in range(50, 60):  # the boat moves inside the mission's box: the view holds
+        st.ingest({"type": "snapshot", "data": fixed_snapshot(0.1 * k)}, now=100.0)
+        m.map_lines(st, 60, 20)
+    assert m.layer_draws == 1
+    st.mission = {"waypoints": [[0.0, 0.0, 3.0], [50.0, 50.0, 3.0]], "geofence": None}
+    assert m.map_lines(st, 60, 20) != first
+    assert m.layer_draws == 2
+
+
+class _Fixed:
+    replay = False
+
+    def __init__(self) -> None:
+        self.state = _state()
+
+    def start(self, app) -> None:
+        pass
+
+    async def stop(self) -> None:
+        pass
+
+    def tick(self) -> None:
+        pass
+
+    def send_event(self, *a, **k) -> bool:
+        return False
+
+    def estop(self, pressed: int) -> bool:
+        return False
+
+    def load_mission(self, path: str) -> bool:
+        return False
+
+
+def test_panels_repaint_only_on_change():
+    async def main():
+        app = CockpitApp(_Fixed(), timers=False)
+        async with app.run_test(size=(120, 40)) as pilot:
+            app.redraw_all()
+            await pilot.pause()
+            m = app.query_one("#map", MapView)
+            numbers = app.query_one("#numbers")
+            r_map, r_num = m.repaints, numbers.repaints
+            app.redraw_all()  # nothing new
+            await pilot.pause()
+            assert (m.repaints, numbers.repaints) == (r_map, r_num)
+            app.state.ingest({"type": "snapshot", "data": fixed_snapshot(40.0)}, now=100.0)
+            app.redraw_all()
+            await pilot.pause()
+            assert m.repaints == r_map + 1 and numbers.repaints == r_num + 1
+            assert "leg 1" in screen_text(app)
+    asyncio.run(main())
+
+
+def test_heading_shown_only_once_known():
+    st = CockpitState(source="live", clock=lambda: 100.0)
+    snap = fixed_snapshot(5.0)
+    snap["heading_known"] = False
+    st.ingest({"type": "snapshot", "data": snap}, now=100.0)
+    text = numbers_text(st).plain
+    assert "heading not known yet" in text
+    psi_line = next(line for line in text.splitlines() if line.strip().startswith("psi"))
+    assert psi_line.split()[:2] == ["psi", "--"]
+    snap = fixed_snapshot(5.1)
+    st.ingest({"type": "snapshot", "data": snap}, now=100.0)
+    psi_line = next(line for line in numbers_text(st).plain.splitlines() if line.strip().startswith("psi"))
+    assert psi_line.split()[1] == f"{math.degrees(snap['estimates']['smo']['psi']):.1f}"
+
+
+def test_replay_mode_from_the_recorded_mode_events(monkeypatch):
+    def control(t: float) -> LogMessage:
+        return LogMessage("/control", int(t * 1e9), {"t": t, "state": "Tracking", "psi_known": True})
+
+    def mode_event(t: float, name: str) -> LogMessage:
+        return LogMessage("/events/operator", int(t * 1e9),
+                          {"t": t, "events": ["mode"], "args": {"mode": {"mode": name, "throttle_deg": 10.0}}})
+
+    log = [control(0.0), LogMessage("/events/operator", 5e8, {"t": 0.5, "events": ["arm"]}), control(1.0),
+           mode_event(1.5, "point_to_point"), control(2.0),
+           mode_event(2.5, "prescribed"),
+           LogMessage("/events/refusal", int(2.5e9), {"t": 2.5, "event": "mode", "reasons": ["not_idle"]}),
+           control(3.0)]
+    monkeypatch.setattr(replay_source, "read_log", lambda path, topics: iter(log))
+    frames, _, _ = replay_source.load_frames("unused.mcap")  # type: ignore[arg-type]
+    assert [f["mode"] for f in frames] == ["tracking", "tracking", "point_to_point", "point_to_point"]
