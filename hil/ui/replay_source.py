@@ -3,7 +3,9 @@
 The log is read once (``hil.field_log.read_log``) into frames at ``FRAME_HZ``, each a snapshot
 with ``Core.snapshot``'s keys, built from ``/control``, ``/gps/fix``, ``/estimates/<observer>``,
 ``/health``, ``/config`` (the envelope) and ``/mission`` (the map); transitions and failsafes
-from ``/events/*``.  Playback fills a ``CockpitState`` as the live link does (the Dolphie model);
+from ``/events/*``.  The mode is the one the last ``mode`` operator event selected (its
+``args``), unless ``/events/refusal`` refused it in the same tick; ``tracking`` before any.
+Playback fills a ``CockpitState`` as the live link does (the Dolphie model);
 its clock is the replay time, so ages and ``STALE`` read as they did on the boat.
 
 There is no command path: ``send_event`` refuses everything, the state offers no events, and the
@@ -28,7 +30,8 @@ FRAME_HZ = 10.0
 ESTIMATORS = ("smo", "sto", "smo_table_4_3")
 SPEEDS = (0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0)
 TOPICS = {"/control", "/gps/fix", "/health", "/config", "/mission", "/events/transition", "/events/failsafe",
-          "/events/operator"}
+          "/events/operator", "/events/refusal"}
+DEFAULT_MODE = "tracking"  # the supervisor's mode until a mode event selects another
 
 
 def _mission_local(text: str, source: str) -> dict[str, Any]:
@@ -52,7 +55,8 @@ def load_frames(path: Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]],
     fix: dict[str, Any] | None = None
     health: dict[str, Any] = {}
     estimates: dict[str, dict[str, Any]] = {}
-    mode: str | None = None
+    mode: str = DEFAULT_MODE
+    mode_change: tuple[Any, str] | None = None  # (t, the mode before) of the last mode event
     next_t = -math.inf
     for msg in read_log(path, TOPICS | {f"/estimates/{n}" for n in ESTIMATORS}):
         topic, p = msg.topic, msg.payload
@@ -99,9 +103,16 @@ def load_frames(path: Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]],
         elif topic == "/events/failsafe":
             events.append({"type": "failsafe", "data": p})
         elif topic == "/events/operator":
-            for ev in p.get("events") or []:
-                if ev == "mode":
-                    mode = "(changed)"
+            mode_args = (p.get("args") or {}).get("mode")
+            if "mode" in (p.get("events") or []) and isinstance(mode_args, dict) and mode_args.get("mode"):
+                mode_change = (p.get("t"), mode)
+                mode = str(mode_args["mode"])
+        elif topic == "/events/refusal":
+            rt = p.get("t")
+            if (p.get("event") == "mode" and mode_change is not None and isinstance(rt, (int, float))
+                    and isinstance(mode_change[0], (int, float)) and abs(rt - mode_change[0]) < 1e-5):
+                mode = mode_change[1]  # the supervisor refused that mode change in the same tick
+                mode_change = None
     events.sort(key=lambda m: m["data"].get("t", 0.0))
     return frames, events, mission
 
