@@ -106,7 +106,7 @@ class FailsafeParams:
     envelope: EnvelopeParams = field(default_factory=EnvelopeParams)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: built once a tick (a frozen init costs twice as much); never mutated
 class FailsafeInputs:
     t: float
     estop: bool
@@ -211,22 +211,24 @@ class FailsafeMonitor:
         t = inputs.t
         events: list[FailsafeEvent] = []
         params = self.params
+        since, clear_since, active, holds = self._since, self._clear_since, self.active, self._holds
         for rule in self.rules:
             name = rule.name
             if rule.condition(inputs, params):
-                self._clear_since.pop(name, None)
-                start = self._since.setdefault(name, t)
-                if name not in self.active and t - start >= self._holds[name] - 1e-9:
-                    self.active[name] = rule.action
+                if clear_since:
+                    clear_since.pop(name, None)
+                start = since.setdefault(name, t)
+                if name not in active and t - start >= holds[name] - 1e-9:
+                    active[name] = rule.action
                     events.append(FailsafeEvent(t, name, rule.action.name.lower()))
-            else:
-                self._since.pop(name, None)
-                if name in self.active:
-                    cleared = self._clear_since.setdefault(name, t)
+            elif since or active:  # (the common tick: nothing pending, nothing active)
+                since.pop(name, None)
+                if name in active:
+                    cleared = clear_since.setdefault(name, t)
                     if t - cleared >= rule.clear_s - 1e-9:
-                        del self.active[name]
-                        self._clear_since.pop(name, None)
-        worst = max(self.active.values(), default=Action.NONE)
+                        del active[name]
+                        clear_since.pop(name, None)
+        worst = max(active.values(), default=Action.NONE) if active else Action.NONE
         return worst, events
 
     def active_at_least(self, action: Action) -> list[str]:

@@ -265,7 +265,7 @@ class Fix:
     y: float
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: built once a tick, and a frozen 30-field init costs ~4 us; never mutated
 class SupervisorInputs:
     t: float
     dt: float
