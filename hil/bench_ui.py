@@ -6,7 +6,7 @@ latency from key press to Recovery in the core, and the UI's CPU use.
 
 Each run is the real core process (``hil.ui.launch.run_core``: simulated boat, wall clock, the
 config's loop rate) with the mission armed and started by a monitor client.  "ui" runs the
-cockpit (``hil ui``) in a detached tmux session (120x40) that cycles its tabs every 5 s so every
+cockpit (``hil ui``) in a detached tmux session (120x40) that cycles its tabs every 10 s so every
 plot redraws; "headless" the same run without it.  Lateness is the loop's own per-tick start
 lateness (first tick excluded).  The e-stop run presses F9 with ``tmux send-keys`` ``--presses``
 times (reset in between) and takes the core's stamp after the update that entered Recovery:
@@ -83,6 +83,9 @@ def _arm_and_start(c: SyncClient) -> None:
         c.pump(0.2)
 
 
+TAB_EVERY_S = 10.0
+
+
 def run_lateness(minutes: float, with_ui: bool, work: Path) -> dict[str, Any]:
     sock = work / ("ui.sock" if with_ui else "headless.sock")
     stats = work / ("ui-stats.json" if with_ui else "headless-stats.json")
@@ -96,10 +99,12 @@ def run_lateness(minutes: float, with_ui: bool, work: Path) -> dict[str, Any]:
         cpu0, w0 = (_cpu_s(pid), time.monotonic()) if pid else (0.0, time.monotonic())
         end = w0 + minutes * 60
         k = 0
+        next_tab = w0 + TAB_EVERY_S
         while time.monotonic() < end:
-            c.pump(min(5.0, max(0.0, end - time.monotonic())))
-            if pid:
+            c.pump(min(1.0, max(0.0, end - time.monotonic())))
+            if pid and time.monotonic() >= next_tab:  # the operator looks at each tab in turn, 10 s each
                 k += 1
+                next_tab += TAB_EVERY_S
                 _tmux(tmux_sock, "send-keys", "-t", "ui", "123"[k % 3])
         if pid:
             out["ui_cpu_fraction"] = round((_cpu_s(pid) - cpu0) / (time.monotonic() - w0), 4)
