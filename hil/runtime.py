@@ -173,15 +173,21 @@ class Core:
             mission = parse_plan(args["text"], str(args.get("source", "mission event")))
             self._check_zone(mission, str(args.get("source", "mission event")))
         except MissionError as exc:
-            self.refusals.append({"t": round(self.state.t, 6), "event": "mission", "reasons": [str(exc)]})
+            self._refuse_mission(str(exc))
             return
         assert self.projection is not None
         reason = self.supervisor.set_mission(mission.to_local(self.projection),
                                              build_geofence(self.cfg, mission, self.projection))
         if reason is not None:
-            self.refusals.append({"t": round(self.state.t, 6), "event": "mission", "reasons": [reason]})
+            self._refuse_mission(reason)
         else:
             self.mission_version += 1
+
+    def _refuse_mission(self, reason: str) -> None:
+        entry = {"t": round(self.state.t, 6), "event": "mission", "reasons": [reason]}
+        self.refusals.append(entry)
+        if self.log is not None:
+            self.log.put("/events/refusal", self.state.t, entry)
 
     def operator_seen(self, t: float) -> None:
         """The operator's UI is alive (its heartbeat reached the core at time ``t``).  The first
