@@ -520,7 +520,7 @@ class CockpitApp(App[int]):
         if hasattr(self.source, "tick_replay"):
             self.source.tick_replay()  # type: ignore[attr-defined]
         av = tuple(st.available)
-        if av != self._available:
+        if av != self._available and self.screen_stack:  # (an app being torn down has no screen left)
             self._available = av
             self.refresh_bindings()
         try:
