@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any, Callable
 
 from hil.config_schema import Config
 from hil.field_log import LogWriter
-from hil.loop import LockstepClock, Loop, WallClock
+from hil.loop import LockstepClock, Loop, LoopStats, WallClock
 from hil.metrics import RunMetrics, median, percentile
 from hil.runtime import Core, SimHarness, build_sim_core
 from supervisor.mission import Mission
@@ -148,14 +148,9 @@ def run_headless(
         harness.close()
         log_status = log.close() if log is not None else None
     wall = time.perf_counter() - wall0
-    # The first tick's lateness is the start-up on the wall clock (imports, first reads): reported apart.
-    lateness = list(stats.lateness_us)
-    first_late = lateness[0] if lateness else 0.0
-    lateness = lateness[1:] if len(lateness) > 1 else lateness
     sim_time = stats.ticks / cfg.loop.rate_hz
     sup = core.supervisor
     final_state = sup.chart.active
-    costs = list(stats.cost_us)
     summary: dict[str, object] = {
         "mission_complete": sup.mission_complete and final_state == "Done",
         "mode_complete": mode_complete(sup.mode_name, final_state, sup.mission_complete, core.transitions),
@@ -163,16 +158,7 @@ def run_headless(
         "waypoints_reached": metrics.waypoints_reached,
         "waypoints_total": len(sup.path.waypoints),
         **metrics.summary(),
-        "loop": {
-            "rate_hz": cfg.loop.rate_hz,
-            "ticks": stats.ticks,
-            "tick_us_median": round(median(costs), 2),
-            "tick_us_p99": round(percentile(costs, 99.0), 2),
-            "lateness_us_median": round(median(lateness), 2),
-            "lateness_us_p99": round(percentile(lateness, 99.0), 2),
-            "lateness_us_max": round(max(lateness), 2) if lateness else 0.0,
-            "lateness_us_first_tick": round(first_late, 2),
-        },
+        "loop": loop_summary(stats, cfg.loop.rate_hz),
         "sim_time_s": round(sim_time, 6),
         "wall_time_s": round(wall, 3),
         "realtime_factor": round(sim_time / wall, 2) if wall > 0 else None,
@@ -212,6 +198,25 @@ def run_headless(
         },
     }
     return summary
+
+
+def loop_summary(stats: LoopStats, rate_hz: float) -> dict[str, object]:
+    """The loop's tick cost and lateness (us).  The first tick's lateness is the start-up on the wall
+    clock (imports, first reads): reported apart, not mixed into the others."""
+    lateness = list(stats.lateness_us)
+    first_late = lateness[0] if lateness else 0.0
+    steady = lateness[1:] if len(lateness) > 1 else lateness
+    costs = list(stats.cost_us)
+    return {
+        "rate_hz": rate_hz,
+        "ticks": stats.ticks,
+        "tick_us_median": round(median(costs), 2),
+        "tick_us_p99": round(percentile(costs, 99.0), 2),
+        "lateness_us_median": round(median(steady), 2),
+        "lateness_us_p99": round(percentile(steady, 99.0), 2),
+        "lateness_us_max": round(max(steady), 2) if steady else 0.0,
+        "lateness_us_first_tick": round(first_late, 2),
+    }
 
 
 def mode_complete(mode: str, final_state: str, mission_complete: bool, transitions: list[dict[str, object]]) -> bool:

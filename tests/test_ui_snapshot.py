@@ -12,45 +12,20 @@ from pathlib import Path
 import pytest
 
 from hil.ui.app import CockpitApp, screen_text
-from hil.ui.state import CockpitState
-from hil.ui.testing import FakeCore, fixed_snapshot
+from hil.ui.testing import FixedSource, fixed_cockpit_state
 
 DATA = Path(__file__).parent / "data"
 
 
-class _Fixed:
-    replay = False
-
-    def __init__(self) -> None:
-        self.state = CockpitState(source="live", clock=lambda: 100.0)
-        st = self.state
-        st.ingest({"type": "hello", "core": "sim", "pid": 1, "mission": FakeCore().mission_snapshot()}, now=100.0)
-        for k in range(300):
-            st.ingest({"type": "snapshot", "data": fixed_snapshot(0.1 * k)}, now=100.0)
-        st.ingest({"type": "transition", "data": {"t": 1.0, "from": "Idle", "to": "Armed", "cause": "operator arm"}})
-        st.ingest({"type": "failsafe", "data": {"t": 29.0, "condition": "gps_stale", "action": "hold"}})
-
-    def start(self, app) -> None:
-        pass
-
-    async def stop(self) -> None:
-        pass
-
-    def tick(self) -> None:
-        pass
-
-    def send_event(self, *a, **k) -> bool:
-        return False
-
-    def estop(self, pressed: int) -> bool:
-        return False
-
-    def load_mission(self, path: str) -> bool:
-        return False
+def _fixed() -> FixedSource:
+    st = fixed_cockpit_state()
+    st.ingest({"type": "transition", "data": {"t": 1.0, "from": "Idle", "to": "Armed", "cause": "operator arm"}})
+    st.ingest({"type": "failsafe", "data": {"t": 29.0, "condition": "gps_stale", "action": "hold"}})
+    return FixedSource(st)
 
 
 async def _render(size: tuple[int, int], tab: str) -> str:
-    app = CockpitApp(_Fixed(), timers=False)
+    app = CockpitApp(_fixed(), timers=False)
     async with app.run_test(size=size) as pilot:
         await pilot.press(tab)
         app.redraw_all()

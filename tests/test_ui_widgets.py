@@ -15,7 +15,7 @@ from hil.field_log import LogMessage
 from hil.ui import replay_source
 from hil.ui.app import CockpitApp, numbers_text, screen_text
 from hil.ui.state import CockpitState
-from hil.ui.testing import FakeCore, fixed_snapshot
+from hil.ui.testing import FixedSource, fixed_cockpit_state, fixed_snapshot
 from hil.ui.widgets import SKY, YELLOW, BrailleCanvas, MapView, _trace
 
 
@@ -59,12 +59,7 @@ def test_trace_draws_the_dots_of_a_line_per_sample(seed):
     assert b.colour == a.colour
 
 
-def _state(n: int = 300) -> CockpitState:
-    st = CockpitState(source="live", clock=lambda: 100.0)
-    st.ingest({"type": "hello", "core": "sim", "pid": 1, "mission": FakeCore().mission_snapshot()}, now=100.0)
-    for k in range(n):
-        st.ingest({"type": "snapshot", "data": fixed_snapshot(0.1 * k)}, now=100.0)
-    return st
+_state = fixed_cockpit_state
 
 
 def test_map_mission_layer_drawn_once_while_the_view_holds():
@@ -80,34 +75,9 @@ def test_map_mission_layer_drawn_once_while_the_view_holds():
     assert m.layer_draws == 2
 
 
-class _Fixed:
-    replay = False
-
-    def __init__(self) -> None:
-        self.state = _state()
-
-    def start(self, app) -> None:
-        pass
-
-    async def stop(self) -> None:
-        pass
-
-    def tick(self) -> None:
-        pass
-
-    def send_event(self, *a, **k) -> bool:
-        return False
-
-    def estop(self, pressed: int) -> bool:
-        return False
-
-    def load_mission(self, path: str) -> bool:
-        return False
-
-
 def test_panels_repaint_only_on_change():
     async def main():
-        app = CockpitApp(_Fixed(), timers=False)
+        app = CockpitApp(FixedSource(_state()), timers=False)
         async with app.run_test(size=(120, 40)) as pilot:
             app.redraw_all()
             await pilot.pause()

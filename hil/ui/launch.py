@@ -150,8 +150,7 @@ def _run_boat(cfg: Any, mission: Any, core: Any, server: Any, log: Any, duration
               spec: dict[str, Any]) -> dict[str, Any]:
     """The boat: the core on its real ports on the wall clock (no simulated world, no truth)."""
     from hil.loop import Loop, WallClock
-    from hil.metrics import median, percentile
-    from hil.simulate import record_run_header
+    from hil.simulate import loop_summary, record_run_header
 
     if log is not None:
         record_run_header(log, cfg, mission, command=spec.get("command", "hil run"), seed=None, sea_state=None)
@@ -168,15 +167,8 @@ def _run_boat(cfg: Any, mission: Any, core: Any, server: Any, log: Any, duration
     finally:
         core.close()
         log_status = log.close() if log is not None else None
-    late = list(stats.lateness_us)
-    steady = late[1:] if len(late) > 1 else late
-    costs = list(stats.cost_us)
     return {
-        "loop": {"ticks": stats.ticks, "lateness_us_median": round(median(steady), 2),
-                 "lateness_us_p99": round(percentile(steady, 99.0), 2),
-                 "lateness_us_max": round(max(steady), 2) if steady else 0.0,
-                 "lateness_us_first_tick": round(late[0], 2) if late else 0.0,
-                 "tick_us_median": round(median(costs), 2), "tick_us_p99": round(percentile(costs, 99.0), 2)},
+        "loop": loop_summary(stats, cfg.loop.rate_hz),
         "wall_time_s": round(stats.wall_time_s, 3), "final_state": core.supervisor.chart.active,
         "events": core.transitions, "failsafes": core.failsafe_events,
         "log_path": log_status.path if log_status is not None else None,

@@ -3,7 +3,8 @@
 checks that can be made to fail, and ``Core.snapshot``'s keys with fixed, deterministic values.
 
 ``ThreadedLoop`` runs a ``CoreServer`` on it at a fixed rate in a thread, standing in for the loop
-process (the real one is ``hil.ui.launch.run_core``)."""
+process (the real one is ``hil.ui.launch.run_core``).  ``fixed_cockpit_state`` and ``FixedSource``
+feed the cockpit fixed data with no core at all (snapshot and drawing tests)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from types import SimpleNamespace
 from typing import Any
 
 from hil.ui.server import CoreServer
+from hil.ui.state import CockpitState
 
 EVENTS_BY_STATE = {
     "Idle": ["arm", "mode", "estop"], "Armed": ["disarm", "start", "mode", "estop"],
@@ -146,3 +148,39 @@ class ThreadedLoop:
             delay = t0 + self.ticks * self.period - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
+
+
+def fixed_cockpit_state(n: int = 300) -> CockpitState:
+    """A cockpit state fed ``n`` fixed snapshots (10 Hz) of ``FakeCore``'s mission, its clock at 100 s."""
+    st = CockpitState(source="live", clock=lambda: 100.0)
+    st.ingest({"type": "hello", "core": "sim", "pid": 1, "mission": FakeCore().mission_snapshot()}, now=100.0)
+    for k in range(n):
+        st.ingest({"type": "snapshot", "data": fixed_snapshot(0.1 * k)}, now=100.0)
+    return st
+
+
+class FixedSource:
+    """A cockpit source that only holds ``state``: no core, nothing sent."""
+
+    replay = False
+
+    def __init__(self, state: CockpitState) -> None:
+        self.state = state
+
+    def start(self, app: Any) -> None:
+        pass
+
+    async def stop(self) -> None:
+        pass
+
+    def tick(self) -> None:
+        pass
+
+    def send_event(self, *a: Any, **k: Any) -> bool:
+        return False
+
+    def estop(self, pressed: int) -> bool:
+        return False
+
+    def load_mission(self, path: str) -> bool:
+        return False
