@@ -905,7 +905,8 @@ def format_gga(
     talker: str = "GP",
     decimals: int = 5,
 ) -> str:
-    """``$GPGGA,hhmmss.ss,ddmm.mmmmm,N,dddmm.mmmmm,E,q,ss,h.h,a.a,M,g.g,M,,*HH``."""
+    """``$GPGGA,hhmmss.ss,ddmm.mmmmm,N,dddmm.mmmmm,E,q,ss,h.h,a.a,M,g.g,M,,*HH``; with quality 0 the
+    receiver's no-fix form, the position and altitude fields empty."""
     if not 0 <= fix_quality <= 9:
         raise ValueError(f"fix_quality {fix_quality!r} is not in 0..9")
     if not 0 <= satellites <= 99:
@@ -915,6 +916,8 @@ def format_gga(
     if not (math.isfinite(altitude_m) and math.isfinite(geoid_separation_m)):
         raise ValueError("altitude_m and geoid_separation_m must be finite")
     u = _rounded_utc(utc)
+    if fix_quality == 0:  # no fix: the time, quality 0 and the satellites; no position, as receivers send it
+        return with_checksum(f"{_talker(talker)}GGA,{_hhmmss(u)},,,,,0,{satellites:02d},{hdop:.1f},,M,,M,,")
     lat = _ddmm(latitude_deg, 2, decimals, 90.0, "N", "S", "latitude")
     lon = _ddmm(longitude_deg, 3, decimals, 180.0, "E", "W", "longitude")
     return with_checksum(
