@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+from collections.abc import Iterable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -25,6 +26,27 @@ def _one(args: tuple[str | None, str, int, int]) -> dict[str, object]:
     config, mission, seed, sea = args
     cfg = load_config(config)
     return run_headless(cfg, load_plan(mission), seed=seed, sea_state=sea, duration_s=cfg.scenario.duration_s)
+
+
+def _cell(value: object, spec: str) -> str:
+    """A table cell: the number in ``spec``, or ``-`` where the run has none (e.g. it never tracked)."""
+    return "-" if value is None else format(value, spec)
+
+
+def _worst(values: Iterable[object]) -> float | None:
+    """The largest of the values the runs have (a run that never tracked has None)."""
+    known = [float(v) for v in values if v is not None]  # type: ignore[arg-type]
+    return max(known) if known else None
+
+
+def _why(summary: dict[str, object]) -> str:
+    """The first failsafe of a run that did not complete, else its last transition's cause."""
+    failsafes = summary.get("failsafes") or []
+    if failsafes:
+        first = failsafes[0]  # type: ignore[index]
+        return f"{first['condition']} at t={first['t']} s"  # type: ignore[index]
+    events = summary.get("events") or []
+    return str(events[-1]["cause"]) if events else "no transition"  # type: ignore[index]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -50,20 +72,27 @@ def main(argv: list[str] | None = None) -> int:
     for r in results:
         tr, ih, lp = r["tracking"], r["initial_heading"], r["loop"]  # type: ignore[index]
         smo = r["observers"]["smo"]  # type: ignore[index]
-        print(
-            f"{r['sea_state']:>3} {r['seed']:>4} {str(r['mission_complete']):>5} "
-            f"{tr['cross_track_rms_m']:>8.2f} {tr['cross_track_max_m']:>8.2f} {tr['heading_error_rms_deg']:>8.2f} "
-            f"{tr['surge_speed_error_rms_mps']:>8.3f} {ih['error_deg']:>8.2f} {smo['velocity_rmse_mps']:>8.3f} "
-            f"{r['realtime_factor']:>6.1f} {lp['tick_us_median']:>8.1f} {lp['tick_us_p99']:>8.1f}"
-        )
+        cells = [
+            (tr["cross_track_rms_m"], 8, ".2f"), (tr["cross_track_max_m"], 8, ".2f"),
+            (tr["heading_error_rms_deg"], 8, ".2f"), (tr["surge_speed_error_rms_mps"], 8, ".3f"),
+            (ih["error_deg"], 8, ".2f"), (smo["velocity_rmse_mps"], 8, ".3f"), (r["realtime_factor"], 6, ".1f"),
+            (lp["tick_us_median"], 8, ".1f"), (lp["tick_us_p99"], 8, ".1f"),
+        ]
+        line = f"{r['sea_state']:>3} {r['seed']:>4} {str(r['mission_complete']):>5} "
+        line += " ".join(f"{_cell(v, spec):>{w}}" for v, w, spec in cells)
+        if not r["mission_complete"]:
+            line += f"  ended {r['final_state']}: {_why(r)}"
+        print(line)
     for sea in a.sea_states:
         rs = [r for r in results if r["sea_state"] == sea]
-        worst = lambda key: max(r["tracking"][key] for r in rs)  # type: ignore[index]  # noqa: E731
+        tracking = [r["tracking"] for r in rs]
+        init_errors = [abs(e) for r in rs if (e := r["initial_heading"]["error_deg"]) is not None]  # type: ignore[index]
         print(
             f"sea state {sea}: complete {sum(bool(r['mission_complete']) for r in rs)}/{len(rs)}, "
-            f"worst xte rms {worst('cross_track_rms_m'):.2f} m, worst heading rms {worst('heading_error_rms_deg'):.2f} deg, "
-            f"worst |initial heading error| {max(abs(r['initial_heading']['error_deg']) for r in rs):.2f} deg, "  # type: ignore[index]
-            f"worst smo velocity rmse {max(r['observers']['smo']['velocity_rmse_mps'] for r in rs):.3f} m/s"  # type: ignore[index]
+            f"worst xte rms {_cell(_worst(t['cross_track_rms_m'] for t in tracking), '.2f')} m, "  # type: ignore[index]
+            f"worst heading rms {_cell(_worst(t['heading_error_rms_deg'] for t in tracking), '.2f')} deg, "  # type: ignore[index]
+            f"worst |initial heading error| {_cell(_worst(init_errors), '.2f')} deg, "
+            f"worst smo velocity rmse {_cell(_worst(r['observers']['smo']['velocity_rmse_mps'] for r in rs), '.3f')} m/s"  # type: ignore[index]
         )
     rts = [float(r["realtime_factor"]) for r in results]  # type: ignore[arg-type]
     print(f"realtime factor: median {statistics.median(rts):.1f}x, min {min(rts):.1f}x")

@@ -31,7 +31,9 @@ tracking SMCs ask for:
     u     = u_eq - (k / b_hat) sat(s / phi)                          (4-19)
   and, by default, with the integral surface of Eq. 4-6a's form in place of 4-13
   (see ``GenericSmcParams``): s = x~' + 2 lambda x~ + lambda^2 integral x~,
-  u_eq = [ -fhat + theta_ddot_d - 2 lambda x~' - lambda^2 x~ ] / b_hat.
+  u_eq = [ -fhat + theta_ddot_d - 2 lambda x~' - lambda^2 x~ ] / b_hat, the integral running only
+  while |x~| is inside a window.  fhat carries the gearhead's Coulomb friction and, on the wheel, the
+  outboard's centering load (GenericSmcParams).
 
 Every output saturates (the servo voltages at +-10 V, Sec. 4.1.2).  Where the
 tracking SMC's u is an actuator angle (the cascade), it also saturates at the
@@ -65,7 +67,7 @@ def nominal_gain(b_min: float, b_max: float) -> tuple[float, float]:
 
 def _sliding_law(
     s: float, shaped: float, f_hat: float, accel_d: float, p: "SurgeSmcParams | HeadingSmcParams | GenericSmcParams",
-    offset: float = 0.0,
+    offset: float = 0.0, output_min: float | None = None,
 ) -> tuple[float, SmcOutput]:
     """Eqs. 4-7/4-8/4-9 (and 4-15/4-16/4-18) shared by the three SMCs, sat(s/phi) for sgn(s).
 
@@ -77,7 +79,8 @@ def _sliding_law(
     u_eq = (-f_hat + accel_d - shaped) / b_hat
     k = beta * (p.eta + p.model_error_bound) + abs(beta - 1.0) * abs(f_hat + shaped - accel_d)
     u_raw = u_eq - (k / b_hat) * sat(s / p.phi) + offset
-    u = min(p.output_max, max(p.output_min, u_raw))
+    lo = p.output_min if output_min is None else output_min
+    u = min(p.output_max, max(lo, u_raw))
     return u_raw, SmcOutput(u, u_eq, s, k, u != u_raw)
 
 
@@ -117,16 +120,20 @@ class SurgeSmcState:
 
 
 def surge_smc_step(
-    state: SurgeSmcState, speed: float, speed_d: float, accel_d: float, p: SurgeSmcParams, dt: float
+    state: SurgeSmcState, speed: float, speed_d: float, accel_d: float, p: SurgeSmcParams, dt: float,
+    floor: float | None = None,
 ) -> tuple[SurgeSmcState, SmcOutput]:
+    """One step of the surge SMC.  ``floor`` raises output_min for this step (the steerage floor of
+    the cascade, ``SteerageParams``); the integrators treat it as the output's limit."""
     lam = p.lambda_s
     e = speed - speed_d  # x~_s'
     x_s, x_s_int = state.x_s, state.x_s_int
     s = e + 2.0 * lam * x_s + lam * lam * x_s_int
     f_hat = p.f_hat - p.drag_coefficient_per_m * speed * abs(speed)
-    u_raw, out = _sliding_law(s, 2.0 * lam * e + lam * lam * x_s, f_hat, accel_d, p, p.output_offset)
+    lo = p.output_min if floor is None or floor < p.output_min else min(floor, p.output_max)
+    u_raw, out = _sliding_law(s, 2.0 * lam * e + lam * lam * x_s, f_hat, accel_d, p, p.output_offset, lo)
     # Conditional integration: hold the integrators when saturated and the error would push further.
-    if not (out.saturated and ((u_raw > p.output_max and e < 0.0) or (u_raw < p.output_min and e > 0.0))):
+    if not (out.saturated and ((u_raw > p.output_max and e < 0.0) or (u_raw < lo and e > 0.0))):
         x_s_int += x_s * dt
         x_s += e * dt
     return SurgeSmcState(x_s, x_s_int), out
@@ -208,6 +215,10 @@ class GenericSmcParams:
     gearhead's static friction (about 0.65 V) within 1 deg makes the velocity loop ring at ~10 Hz
     (a +-10 V limit cycle); a gain low enough to be stable leaves a ~20 deg dead zone.  The
     integral term removes the friction offset at a velocity-loop bandwidth the sampling allows.
+    The integral runs only while |x~| < ``integral_window_deg`` (as the heading SMC's): an error
+    integrated while the wheel lagged a fast profile by 20-30 deg wound up and carried the wheel past
+    its envelope when it arrived.  The window is wider than the band in which the proportional part
+    alone leaves the gearhead stuck by static friction (~6 deg), so no dead zone is left.
     """
 
     lambda_gen: float = field(default=3.0, metadata={"range": (0.0, 1000.0)})
@@ -220,7 +231,11 @@ class GenericSmcParams:
     # Nominal Coulomb friction of the gearhead: fhat_gen = f_hat - c sgn(theta_d') while the profile
     # moves (deg/s^2), so a slow profile (the recovery's) does not stick and then lurch.  0 disables it.
     coulomb_friction_deg_s2: float = field(default=200.0, metadata={"range": (0.0, 1e5)})
+    # Nominal centering load (the outboard's steering torque on the wheel): fhat_gen -= c theta, in
+    # deg/s^2 per deg (1/s^2).  0 disables it.
+    centering_per_s2: float = field(default=0.0, metadata={"range": (0.0, 1e4)})
     integral_surface: bool = True
+    integral_window_deg: float = field(default=8.0, metadata={"range": (0.0, 360.0)})
     output_min: float = -10.0
     output_max: float = 10.0
 
@@ -253,14 +268,15 @@ def generic_smc_step(
     else:
         s = ed + lam * e
         shaped = lam * ed
-    f_hat = p.f_hat
+    f_hat = p.f_hat - p.centering_per_s2 * theta
     if theta_rate_d > 1e-6:
         f_hat -= p.coulomb_friction_deg_s2
     elif theta_rate_d < -1e-6:
         f_hat += p.coulomb_friction_deg_s2
     u_raw, out = _sliding_law(s, shaped, f_hat, theta_accel_d, p)
     new_state = state
-    if p.integral_surface and not (out.saturated and (u_raw > p.output_max) == (e < 0.0)):
+    in_window = abs(e) < p.integral_window_deg
+    if p.integral_surface and in_window and not (out.saturated and (u_raw > p.output_max) == (e < 0.0)):
         new_state = GenericSmcState(state.error_integral + e * dt)
     return new_state, out
 

@@ -92,7 +92,11 @@ def _throttle_smc() -> GenericSmcParams:
 
 
 def _steering_smc() -> GenericSmcParams:
-    return GenericSmcParams()
+    # The outboard's centering load from a hold test: the volts that hold the wheel at an angle rise by
+    # 1.0 V per rad (the mean of approaching from either side, so friction cancels); times
+    # b_hat = 346 deg/s^2 per V it is 6.0 deg/s^2 per deg.  Without it the SMC's largest push,
+    # u_eq + k / b_hat ~ 2.3 V, stalls the wheel near 103 deg of its 120 deg lock.
+    return GenericSmcParams(centering_per_s2=6.0)
 
 
 def _surge_cascade() -> SurgeSmcParams:
@@ -117,6 +121,37 @@ def _steering_motion() -> AxisMotionParams:
 
 def _recovery_motion() -> AxisMotionParams:
     return AxisMotionParams(max_rate_deg_s=8.0, max_accel_deg_s2=8.0)
+
+
+@dataclass(frozen=True, slots=True)
+class SteerageParams:
+    """Throttle kept on while the heading SMC asks for most of the wheel's lock (the cascade only).
+
+    An outboard steers by vectoring its thrust: the yaw moment is x_p T sin(delta), so a boat slowed
+    to V_maneu with the throttle near its dead band (T ~ 50 N) has no yaw authority left against
+    waves.  When |wheel setpoint| exceeds ``wheel_fraction`` of the heading SMC's output range,
+    the surge SMC's output floor rises linearly, reaching dead band + ``throttle_deg`` at full lock;
+    the surge SMC's integrators treat the floor as a limit.  0 disables it.
+    """
+
+    throttle_deg: float = field(default=14.0, metadata={"range": (0.0, 60.0)})
+    wheel_fraction: float = field(default=0.3, metadata={"range": (0.0, 0.99)})
+
+
+def steerage_floor(wheel_setpoint_deg: float, p: "SupervisorParams") -> float | None:
+    """The throttle-arm floor (deg) for the heading SMC's wheel setpoint, or None (no floor).
+
+    Zero up to ``steerage.wheel_fraction`` of the heading SMC's output range, then linear to
+    dead band + ``steerage.throttle_deg`` at full lock (``SteerageParams``)."""
+    sp = p.steerage
+    if sp.throttle_deg <= 0.0:
+        return None
+    lock = max(abs(p.heading.output_min), abs(p.heading.output_max))
+    demand = abs(wheel_setpoint_deg) / lock
+    if demand <= sp.wheel_fraction:
+        return None
+    ramp = min(1.0, (demand - sp.wheel_fraction) / (1.0 - sp.wheel_fraction))
+    return p.surge.output_offset + ramp * sp.throttle_deg
 
 
 @dataclass(frozen=True, slots=True)
@@ -150,6 +185,7 @@ class SupervisorParams:
     steering_motion: AxisMotionParams = field(default_factory=_steering_motion)
     recovery_motion: AxisMotionParams = field(default_factory=_recovery_motion)
     guidance: LosParams = field(default_factory=LosParams)
+    steerage: SteerageParams = field(default_factory=SteerageParams)
     failsafe: FailsafeParams = field(default_factory=FailsafeParams)
 
 
@@ -333,6 +369,7 @@ class Supervisor:
         }
         self._dt = 0.0
         self._psi_ref = ProfileState(0.0, 0.0, 0.0)
+        self._heading_u = 0.0  # the heading SMC's last output (wheel deg in the cascade)
         self._guidance: GuidanceState | None = None
         self._guidance_out: GuidanceOutput | None = None
         self._leg: list[tuple[float, float, float, float]] = []
@@ -853,8 +890,10 @@ class Supervisor:
             return hold.u
         return self._axis_volts("steering", i.steering_deg, i.steering_rate, hold.u)
 
-    def _surge_command(self, speed: float, speed_d: float, accel_d: float, i: SupervisorInputs) -> float:
-        self._surge, out = surge_smc_step(self._surge, speed, speed_d, accel_d, self.p.surge, i.dt)
+    def _surge_command(
+        self, speed: float, speed_d: float, accel_d: float, i: SupervisorInputs, floor: float | None = None
+    ) -> float:
+        self._surge, out = surge_smc_step(self._surge, speed, speed_d, accel_d, self.p.surge, i.dt, floor)
         self._outputs["speed"] = speed
         self._outputs["speed_d"] = speed_d
         if self.p.structure == "direct":
@@ -870,6 +909,7 @@ class Supervisor:
         self._heading_smc, out = heading_smc_step(
             self._heading_smc, psi, i.psi_rate, ref.position, ref.velocity, ref.acceleration, self.p.heading, i.dt
         )
+        self._heading_u = out.u
         if self.p.structure == "direct":
             return out.u
         return self._axis_volts("steering", i.steering_deg, i.steering_rate, out.u)
@@ -887,13 +927,17 @@ class Supervisor:
             speed = i.velocity[0] * g.tangent[0] + i.velocity[1] * g.tangent[1]
         else:
             speed = i.velocity[0] * math.cos(psi) + i.velocity[1] * math.sin(psi)
+        steering_cmd = self._heading_command(i, psi, g.psi_d, speed)
         if fixed_throttle:
             assert self.selected.throttle_deg is not None
             self._outputs["speed"] = speed
             throttle_cmd = self._axis_volts("throttle", i.throttle_deg, i.throttle_rate, self.selected.throttle_deg)
         else:
-            throttle_cmd = self._surge_command(speed, g.surge_speed_d, g.surge_accel_d, i)
-        return ServoCommand(throttle_cmd, self._heading_command(i, psi, g.psi_d, speed))
+            throttle_cmd = self._surge_command(speed, g.surge_speed_d, g.surge_accel_d, i, self._steerage_floor())
+        return ServoCommand(throttle_cmd, steering_cmd)
+
+    def _steerage_floor(self) -> float | None:
+        return None if self.p.structure == "direct" else steerage_floor(self._heading_u, self.p)
 
     def _speed_heading_hold(self, i: SupervisorInputs) -> ServoCommand:
         sel = self.selected

@@ -153,6 +153,26 @@ def test_surge_smc_long_saturation_does_not_wind_up():
     assert st == SurgeSmcState()
 
 
+def test_surge_smc_floor_raises_the_output_and_holds_the_integrators_when_too_fast():
+    # The hand-worked step gives u = 0.3325; a floor of 2 (the steerage floor) lifts it and counts as
+    # the output's limit: the boat is slower than desired (e < 0), so the integrators still run ...
+    p = _surge_params()
+    st = SurgeSmcState(x_s=0.4, x_s_int=-0.2)
+    new, out = surge_smc_step(st, speed=1.0, speed_d=1.5, accel_d=0.1, p=p, dt=0.1, floor=2.0)
+    assert (out.u, out.saturated) == (2.0, True)
+    assert new == surge_smc_step(st, 1.0, 1.5, 0.1, p, 0.1)[0]
+    # ... but when the floor holds the boat faster than desired (e > 0) they stop: no wind-down.
+    fast, out = surge_smc_step(st, speed=2.0, speed_d=1.5, accel_d=0.0, p=p, dt=0.1, floor=2.0)
+    assert (out.u, fast) == (2.0, st)
+
+
+def test_surge_smc_floor_below_output_min_or_above_output_max_is_clamped_to_the_range():
+    p = _surge_params(output_min=0.0, output_max=5.0)
+    st = SurgeSmcState(x_s=0.4, x_s_int=-0.2)
+    assert surge_smc_step(st, 1.0, 1.5, 0.1, p, 0.1, floor=-3.0) == surge_smc_step(st, 1.0, 1.5, 0.1, p, 0.1)
+    assert surge_smc_step(st, 1.0, 1.5, 0.1, p, 0.1, floor=9.0)[1].u == 5.0
+
+
 # ----------------------------------------------------------------------------- heading SMC
 def _heading_params(**kw) -> HeadingSmcParams:
     base = dict(
@@ -325,6 +345,30 @@ def test_generic_smc_integral_runs_when_saturated_against_error_direction():
     new, out = generic_smc_step(GenericSmcState(0.0), 0.1, 0.0, 0.0, 0.0, 1e5, p, 0.01)
     assert out.saturated and out.u == 10.0
     assert new.error_integral == pytest.approx(0.1 * 0.01)
+
+
+def test_generic_smc_integral_runs_only_inside_its_window():
+    # e = 10 deg, beyond integral_window_deg = 8: s = 2 lam e + lam^2 I = 40 + 0.8, u_eq = -40 / 200,
+    # k = 8 + 40, u = -0.2 - 48 / 200 = -0.44, not saturated; the integral must not grow (integrated
+    # while the wheel lagged a fast profile, it carried the wheel past its envelope on arrival) ...
+    p = _generic_params(integral_surface=True)
+    assert p.integral_window_deg == 8.0
+    new, out = generic_smc_step(GenericSmcState(0.2), 10.0, 0.0, 0.0, 0.0, 0.0, p, 0.01)
+    assert out.s == pytest.approx(40.8) and not out.saturated
+    assert out.u == pytest.approx(-0.44)
+    assert new.error_integral == 0.2
+    # ... and inside the window it does.
+    new, _ = generic_smc_step(GenericSmcState(0.2), 5.0, 0.0, 0.0, 0.0, 0.0, p, 0.01)
+    assert new.error_integral == pytest.approx(0.2 + 5.0 * 0.01)
+
+
+def test_generic_smc_centering_load_enters_fhat_as_minus_c_theta():
+    p = _generic_params(centering_per_s2=2.0)
+    _, out = generic_smc_step(GenericSmcState(), 5.0, 2.0, 4.0, 1.0, 3.0, p, 0.01)
+    # fhat = -2 * 5 = -10: u_eq = (10 + 3 - 2) / 200 = 0.055; k = 8 + |-10 + 2 - 3| = 19
+    assert out.u_eq == pytest.approx(0.055)
+    assert out.k == pytest.approx(19.0)
+    assert out.u == pytest.approx(0.055 - 19.0 / 200.0 * 0.3)
 
 
 def test_generic_smc_unsaturated_integrates_error():
