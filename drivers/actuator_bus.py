@@ -31,7 +31,7 @@ import can
 
 from collections.abc import Callable
 
-from drivers.can_codec import ActuatorBusCodec, CanDecodeError, DacCommand, DacStatus, EncoderAngleTracker
+from drivers.can_codec import ActuatorBusCodec, CanDecodeError, DacStatus, EncoderAngleTracker
 from drivers.ports import Health, PortBase
 from drivers.signals import EncoderAngles, ServoCommand
 
@@ -58,44 +58,47 @@ class EncoderDriver(PortBase):
 
     def read(self, t: float) -> list[EncoderAngles]:
         out: list[EncoderAngles] = []
+        # Read every tick (three frames a tick in the simulation): lookups hoisted out of the loop.
+        bus, codec, tracker, health = self.bus, self.codec, self.tracker, self.health
+        recv = bus.recv
+        encoder_id, status_id = codec.encoder_id, codec.status_id
         for _ in range(MAX_FRAMES_PER_READ):
             try:
-                msg = self.bus.recv(0.0)
+                msg = recv(0.0)
             except Exception as exc:  # noqa: BLE001 - nothing a bus raises may stop the loop
-                self.health.reject("garbled" if isinstance(exc, (ValueError, IndexError)) else "bus_error")
-                self.health.error = f"{type(exc).__name__}: {exc}"
+                health.reject("garbled" if isinstance(exc, (ValueError, IndexError)) else "bus_error")
+                health.error = f"{type(exc).__name__}: {exc}"
                 break
             if msg is None:
                 break
             if msg.is_error_frame:
-                self.health.reject("error_frame")
+                health.reject("error_frame")
                 continue
-            if msg.arbitration_id != self.codec.encoder_id or msg.is_extended_id:
-                if msg.arbitration_id == self.codec.status_id and not msg.is_extended_id and self.on_status:
+            if msg.arbitration_id != encoder_id or msg.is_extended_id:
+                if msg.arbitration_id == status_id and not msg.is_extended_id and self.on_status:
                     self.on_status(t, msg)
                 else:
                     self.other_frames += 1
                 continue
             try:
-                counts = self.codec.decode_encoder_counts(msg)
+                counts = codec.decode_encoder_counts(msg)
             except CanDecodeError as exc:
-                self.health.reject(exc.reason)
+                health.reject(exc.reason)
                 continue
             except Exception:  # cantools may raise its own errors on garbled payloads
-                self.health.reject("malformed")
+                health.reject("malformed")
                 continue
-            lost_before = self.tracker.lost_frames
-            throttle_deg, steering_deg = self.tracker.update(counts)
-            if self.tracker.lost_frames != lost_before:
-                self.health.reject("lost_frames", self.tracker.lost_frames - lost_before)
-            self.health.good(t)
-            self.health.error = None
-            sample = EncoderAngles(t, throttle_deg, steering_deg, counts.sequence)
-            out.append(sample)
+            lost_before = tracker.lost_frames
+            throttle_deg, steering_deg = tracker.update(counts)
+            if tracker.lost_frames != lost_before:
+                health.reject("lost_frames", tracker.lost_frames - lost_before)
+            health.good(t)
+            health.error = None
+            out.append(EncoderAngles(t, throttle_deg, steering_deg, counts.sequence))
         if out:
             self.latest = out[-1]
-        self._sync_transport(self.bus)
-        self.health.update(t)
+        self._sync_transport(bus)
+        health.update(t)
         return out
 
 
@@ -116,7 +119,8 @@ class ServoDriver(PortBase):
         self.sequence = 0
         self.last_sent = ServoCommand.zero()
         self._last_t: float | None = None
-        self.last_status: DacStatus | None = None
+        # The last DAC_STATUS as its fields (DacStatus order); ``last_status`` makes the DacStatus of them.
+        self._status_fields: tuple[float, float, int, bool, bool] | None = None
         self.last_ack_t: float | None = None
         self.status_rejected = 0
 
@@ -127,22 +131,25 @@ class ServoDriver(PortBase):
         return max(previous - step, min(previous + step, target))
 
     def write(self, t: float, command: ServoCommand, enable: bool = True) -> None:
-        tv = self.codec.clamp_volts(command.throttle_volts)
-        sv = self.codec.clamp_volts(command.steering_volts)
-        tv = self._slew(t, tv, self.last_sent.throttle_volts)
-        sv = self._slew(t, sv, self.last_sent.steering_volts)
-        self.sequence = (self.sequence + 1) % 256
-        msg = self.codec.encode_dac_command(DacCommand(tv, sv, self.sequence, enable), timestamp=t)
+        codec, last = self.codec, self.last_sent
+        tv = codec.clamp_volts(command.throttle_volts)
+        sv = codec.clamp_volts(command.steering_volts)
+        if self.slew_limit is not None:
+            tv = self._slew(t, tv, last.throttle_volts)
+            sv = self._slew(t, sv, last.steering_volts)
+        self.sequence = sequence = (self.sequence + 1) % 256
+        msg = codec.encode_dac_command_fields(tv, sv, sequence, enable, timestamp=t)  # a DacCommand's fields
+        health = self.health
         try:
             self.bus.send(msg)
         except Exception as exc:  # noqa: BLE001 - CanError, or whatever a failing interface raises
-            self.health.reject("send_failed")
+            health.reject("send_failed")
             self._sync_transport(self.bus)
-            if self.health.error is None:  # the bus is up (or reports nothing): say what failed
-                self.health.error = f"{type(exc).__name__}: {exc}"
+            if health.error is None:  # the bus is up (or reports nothing): say what failed
+                health.error = f"{type(exc).__name__}: {exc}"
             return
-        self.health.good(t)
-        self.health.error = None
+        health.good(t)
+        health.error = None
         self._sync_transport(self.bus)
         self.last_sent = ServoCommand(tv, sv)
         self._last_t = t
@@ -153,14 +160,20 @@ class ServoDriver(PortBase):
     def take_status(self, t: float, msg: can.Message) -> None:
         """A DAC_STATUS frame from the node (read at ``t`` by the encoder driver)."""
         try:
-            status = self.codec.decode_dac_status(msg)
+            fields = self.codec.decode_dac_status_fields(msg)
         except Exception:  # noqa: BLE001 - CanDecodeError, or cantools' own on a garbled payload
             self.status_rejected += 1
             self.health.reject("status_malformed")
             return
-        self.last_status = status
-        if (self.sequence - status.acked_sequence) % 256 < self.ACK_WINDOW:
+        self._status_fields = fields
+        if (self.sequence - fields[2]) % 256 < self.ACK_WINDOW:  # fields[2]: acked_sequence
             self.last_ack_t = t
+
+    @property
+    def last_status(self) -> DacStatus | None:
+        """The DAC node's last status frame (None before the first), as a DacStatus."""
+        fields = self._status_fields
+        return None if fields is None else DacStatus(*fields)
 
     def ack_age(self, t: float) -> float:
         """Seconds since the DAC node last acknowledged a recent command (inf: never)."""
@@ -169,7 +182,8 @@ class ServoDriver(PortBase):
     @property
     def estop_input(self) -> bool:
         """The hardware e-stop line, as the DAC node last reported it."""
-        return self.last_status is not None and self.last_status.estop_input
+        fields = self._status_fields
+        return fields is not None and fields[4]  # DacStatus.estop_input
 
     def safe(self, t: float) -> None:
         """0 V on both axes, immediately (no slew limit: zero torque is the safe command)."""

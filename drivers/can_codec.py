@@ -18,14 +18,20 @@ simulated tick).  ``FrameLayout`` keeps cantools' own definitions and conversion
 (each signal's start bit, length, sign and ``conversion``, read from the DBC) and
 does only the packing itself, with integer shifts, for frames whose signals are
 all little-endian (ours are); it gives the same bytes and values as cantools
-(``tests/test_can_properties.py`` checks it on random values) at under 1 us.
+(``tests/test_can_properties.py`` checks it on random values) at under 1 us, each
+frame's packing compiled into straight-line functions (``FrameLayout.source``).
+The typed frames also encode from and decode to plain field values (``*_fields``)
+for the drivers and simulated nodes that use them every tick, and build their
+python-can Messages by their slots (checked against the constructor at import).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Final
 
 import can
 import cantools
@@ -67,10 +73,27 @@ class DacStatus:
     estop_input: bool
 
 
-class FrameLayout:
-    """A DBC frame of little-endian integer signals, packed with shifts (cantools' definitions)."""
+def _linear(conversion: object) -> tuple[object, object] | None:
+    """(scale, offset) of a plain cantools ``LinearConversion`` (integer raw values), else None.
 
-    def __init__(self, frame: cantools.database.Message) -> None:
+    For those the packing below does cantools' own arithmetic inline, operation for operation:
+    ``round((value - offset) / scale)`` to raw (``numeric_scaled_to_raw``) and ``raw * scale + offset``
+    back (``raw_to_scaled``), skipping two method calls a signal.  Any other conversion is called."""
+    if type(conversion) is cantools.database.conversion.LinearConversion and not conversion.is_float:
+        return conversion.scale, conversion.offset
+    return None
+
+
+class FrameLayout:
+    """A DBC frame of little-endian integer signals, packed with shifts (cantools' definitions).
+
+    ``encode``/``decode`` take and give a dict by signal name, as cantools does; ``pack``/``unpack``
+    (and ``pack_raw``/``unpack_raw``, raw values) take and give the values as a tuple in the order
+    of ``names`` (the DBC's, or the ``order`` given), which the codec's typed frames below use: no
+    dict per frame."""
+
+    def __init__(self, frame: cantools.database.Message, order: tuple[str, ...] | None = None) -> None:
+        """``order``: the signal names in the order ``pack``/``unpack`` use (default the DBC's)."""
         self.frame = frame
         self.length = frame.length
         # name, start bit, mask, lowest and highest raw value, sign bit (0: unsigned), the conversion
@@ -85,28 +108,148 @@ class FrameLayout:
             identity = conv.scale == 1 and conv.offset == 0 and isinstance(conv.scale, int) and isinstance(conv.offset, int)
             self.fields.append((sig.name, sig.start, (1 << n) - 1, lo, hi, (1 << (n - 1)) if sig.is_signed else 0,
                                 None if identity else conv))
+        if order is not None:
+            by_name = {f[0]: f for f in self.fields}
+            if sorted(order) != sorted(by_name):
+                raise ValueError(f"{frame.name}: order {order} does not name its signals {tuple(by_name)}")
+            self.fields = [by_name[name] for name in order]
+        self.names = tuple(f[0] for f in self.fields)
+        # The fields again with each conversion's (scale, offset) when it is a plain linear one.
+        self._fast = tuple(
+            (name, start, mask, lo, hi, sign, conversion, None if conversion is None else _linear(conversion))
+            for name, start, mask, lo, hi, sign, conversion in self.fields
+        )
+        self._compile()
+
+    def _misfit(self, index: int, value: object) -> None:
+        name, mask = self._fast[index][0], self._fast[index][2]
+        raise ValueError(f"{self.frame.name}.{name}: {value!r} does not fit in {mask.bit_length()} bits")
+
+    def _compile(self) -> None:
+        """The packing as functions of this frame: ``pack(*values)`` / ``unpack(data)`` with the
+        conversions, ``pack_raw`` / ``unpack_raw`` without (raw integer values), each a straight line
+        of the fields' shifts, masks, bounds and conversions (written in as ``dataclasses`` writes an
+        ``__init__``; several frames cross the bus every tick, and a loop over the fields costs nearly
+        twice as much).  The source is kept in ``self.source``; for DAC_STATUS it reads::
+
+            def pack(v0, v1, v2, v3, v4):
+                r0 = round((v0 - offset0) / scale0)
+                if not -32768 <= r0 <= 32767: _misfit(0, v0)
+                ...
+                r4 = round(v4)
+                if not 0 <= r4 <= 1: _misfit(4, v4)
+                return ((r0 & 65535) << 0 | (r1 & 65535) << 16 | ... | (r4 & 1) << 41).to_bytes(6, 'little')
+            def unpack(data):
+                packed = int.from_bytes(data[:6], 'little')
+                r0 = (packed >> 0) & 65535
+                if r0 & 32768: r0 -= 65536
+                ...
+                return (r0 * scale0 + offset0, r1 * scale1 + offset1, r2, r3, r4, )
+
+        The conversions are cantools' own: ``round((value - offset) / scale)`` and ``raw * scale + offset``
+        for a ``LinearConversion`` (its ``numeric_scaled_to_raw``/``raw_to_scaled``, operation for
+        operation), the conversion's methods for any other."""
+        namespace: dict[str, object] = {"_misfit": self._misfit}
+        args: list[str] = []
+        pack_body: list[str] = []
+        pack_raw_body: list[str] = []
+        unpack_body: list[str] = []
+        shifted: list[str] = []
+        scaled: list[str] = []
+        raw: list[str] = []
+        for i, (_name, start, mask, lo, hi, sign, conversion, linear) in enumerate(self._fast):
+            v, r = f"v{i}", f"r{i}"
+            if conversion is None:
+                to_raw, to_value = f"round({v})", r
+            elif linear is not None:
+                namespace[f"scale{i}"], namespace[f"offset{i}"] = linear
+                to_raw, to_value = f"round(({v} - offset{i}) / scale{i})", f"{r} * scale{i} + offset{i}"
+            else:
+                namespace[f"conversion{i}"] = conversion
+                to_raw = f"conversion{i}.numeric_scaled_to_raw({v})"
+                to_value = f"conversion{i}.raw_to_scaled({r}, False)"
+            bounds = f"    if not {lo} <= {r} <= {hi}: _misfit({i}, {v})"
+            args.append(v)
+            pack_body += [f"    {r} = {to_raw}", bounds]
+            pack_raw_body += [f"    {r} = round({v})", bounds]
+            shifted.append(f"({r} & {mask}) << {start}")
+            unpack_body.append(f"    {r} = (packed >> {start}) & {mask}")
+            if sign:
+                unpack_body.append(f"    if {r} & {sign}: {r} -= {mask + 1}")
+            scaled.append(to_value)
+            raw.append(r)
+        signature = ", ".join(args)
+        packed = f"    return ({' | '.join(shifted) or '0'}).to_bytes({self.length}, 'little')"
+        head = f"    packed = int.from_bytes(data[:{self.length}], 'little')"
+        self.source = "\n".join([
+            f"def pack({signature}):", *pack_body, packed,
+            f"def pack_raw({signature}):", *pack_raw_body, packed,
+            "def unpack(data):", head, *unpack_body, f"    return ({''.join(x + ', ' for x in scaled)})",
+            "def unpack_raw(data):", head, *unpack_body, f"    return ({''.join(x + ', ' for x in raw)})",
+        ]) + "\n"
+        exec(compile(self.source, f"<FrameLayout {self.frame.name}>", "exec"), namespace)
+        # The signals' values in ``names`` order -> the frame's bytes, and back.
+        self.pack: Callable[..., bytes] = namespace["pack"]  # type: ignore[assignment]
+        self.pack_raw: Callable[..., bytes] = namespace["pack_raw"]  # type: ignore[assignment]
+        self.unpack: Callable[[bytes | bytearray], tuple[float | int, ...]]
+        self.unpack = namespace["unpack"]  # type: ignore[assignment]
+        self.unpack_raw: Callable[[bytes | bytearray], tuple[int, ...]]
+        self.unpack_raw = namespace["unpack_raw"]  # type: ignore[assignment]
 
     def encode(self, values: dict[str, float | int], scaling: bool = True) -> bytes:
         """The frame's bytes, as ``Message.encode(values, strict=False)`` packs them."""
-        packed = 0
-        for name, start, mask, lo, hi, _sign, conversion in self.fields:
-            value = values[name]
-            raw = conversion.numeric_scaled_to_raw(value) if scaling and conversion is not None else round(value)  # type: ignore[attr-defined]
-            if not lo <= raw <= hi:
-                raise ValueError(f"{self.frame.name}.{name}: {value!r} does not fit in {mask.bit_length()} bits")
-            packed |= (raw & mask) << start
-        return packed.to_bytes(self.length, "little")
+        return (self.pack if scaling else self.pack_raw)(*[values[name] for name in self.names])
 
     def decode(self, data: bytes, scaling: bool = True) -> dict[str, float | int]:
         """The signals' values, as ``Message.decode(data, decode_choices=False, scaling=...)`` gives them."""
-        packed = int.from_bytes(data[: self.length], "little")
-        out: dict[str, float | int] = {}
-        for name, start, mask, _lo, _hi, sign, conversion in self.fields:
-            raw = (packed >> start) & mask
-            if sign and raw & sign:
-                raw -= mask + 1
-            out[name] = conversion.raw_to_scaled(raw, False) if scaling and conversion is not None else raw  # type: ignore[attr-defined]
-        return out
+        return dict(zip(self.names, (self.unpack if scaling else self.unpack_raw)(data)))
+
+
+# The python-can Message of a standard data frame, as the constructor makes it:
+# ``can.Message(arbitration_id=..., data=..., is_extended_id=False, timestamp=...)``.
+_FRAME_SLOTS: Final = frozenset({
+    "timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "channel", "is_fd",
+    "is_rx", "bitrate_switch", "error_state_indicator", "data", "dlc",
+})
+
+
+def _message_by_constructor(arbitration_id: int, data: bytes, timestamp: float) -> can.Message:
+    return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, timestamp=timestamp)
+
+
+def _message_by_slots(arbitration_id: int, data: bytes, timestamp: float) -> can.Message:
+    """The same Message with its slots set as the constructor sets them, without binding its
+    thirteen keyword parameters (a third of the cost of a frame; three frames a tick)."""
+    msg = object.__new__(can.Message)
+    msg.timestamp = timestamp
+    msg.arbitration_id = arbitration_id
+    msg.is_extended_id = False
+    msg.is_remote_frame = False
+    msg.is_error_frame = False
+    msg.channel = None
+    msg.is_fd = False
+    msg.is_rx = True
+    msg.bitrate_switch = False
+    msg.error_state_indicator = False
+    msg.data = bytearray(data)
+    msg.dlc = len(msg.data)
+    return msg
+
+
+def _frame_maker() -> Callable[[int, bytes, float], can.Message]:
+    """``_message_by_slots`` if it makes what python-can's constructor makes (the same slots, set to
+    the same values), else the constructor: a python-can whose Message differs keeps working."""
+    slots = set(getattr(can.Message, "__slots__", ())) - {"__weakref__"}
+    ref = _message_by_constructor(0x123, b"\x01\x02\x03", 1.5)
+    fast = _message_by_slots(0x123, b"\x01\x02\x03", 1.5)
+    same = slots == _FRAME_SLOTS and not hasattr(ref, "__dict__") and all(
+        type(getattr(ref, name)) is type(getattr(fast, name)) and getattr(ref, name) == getattr(fast, name)
+        for name in _FRAME_SLOTS
+    )
+    return _message_by_slots if same else _message_by_constructor
+
+
+_new_frame: Final = _frame_maker()
 
 
 class ActuatorBusCodec:
@@ -117,80 +260,115 @@ class ActuatorBusCodec:
         self._enc = self.db.get_message_by_name("ENCODER_COUNTS")
         self._cmd = self.db.get_message_by_name("DAC_COMMAND")
         self._status = self.db.get_message_by_name("DAC_STATUS")
-        self._enc_layout = FrameLayout(self._enc)
-        self._cmd_layout = FrameLayout(self._cmd)
-        self._status_layout = FrameLayout(self._status)
+        # The typed frames below pack and unpack by position, in these orders.
+        self._enc_layout = FrameLayout(self._enc, ("throttle_count", "steering_count", "sequence"))
+        self._cmd_layout = FrameLayout(self._cmd, ("throttle_volts", "steering_volts", "sequence", "enable"))
+        self._status_layout = FrameLayout(
+            self._status, ("throttle_volts", "steering_volts", "acked_sequence", "watchdog_tripped", "estop_input")
+        )
         self.encoder_id = self._enc.frame_id
         self.command_id = self._cmd.frame_id
         self.status_id = self._status.frame_id
         self.volt_lsb = float(self._cmd.get_signal_by_name("throttle_volts").scale)
 
+    # Each frame encodes from its dataclass or, with ``*_fields``, from the fields' values (what the
+    # drivers and the simulated nodes call each tick: no dataclass built only to be taken apart).
+
     def encode_encoder_counts(self, counts: EncoderCounts, timestamp: float = 0.0) -> can.Message:
-        data = self._enc_layout.encode(
-            {
-                "throttle_count": counts.throttle_count % COUNTER_MODULUS,
-                "steering_count": counts.steering_count % COUNTER_MODULUS,
-                "sequence": counts.sequence % 256,
-            },
-        )  # every value is reduced into its field's range above
-        return can.Message(arbitration_id=self.encoder_id, data=data, is_extended_id=False, timestamp=timestamp)
+        return self.encode_encoder_counts_fields(
+            counts.throttle_count, counts.steering_count, counts.sequence, timestamp
+        )
+
+    def encode_encoder_counts_fields(
+        self, throttle_count: int, steering_count: int, sequence: int, timestamp: float = 0.0
+    ) -> can.Message:
+        data = self._enc_layout.pack(
+            throttle_count % COUNTER_MODULUS, steering_count % COUNTER_MODULUS, sequence % 256
+        )  # every value is reduced into its field's range
+        return _new_frame(self.encoder_id, data, timestamp)
 
     @staticmethod
-    def _payload(msg: can.Message, frame: cantools.database.Message) -> bytes:
-        """The frame's data bytes, or CanDecodeError with the reason: an error frame, a remote frame,
-        or fewer bytes (DLC or data) than the DBC frame holds."""
+    def _check_frame(msg: can.Message, frame: cantools.database.Message, length: int) -> None:
+        """CanDecodeError with the reason unless ``msg`` carries the ``length`` data bytes of ``frame``:
+        an error frame, a remote frame, or fewer bytes (DLC or data) than the DBC frame holds.  The
+        typed decoders below then unpack ``msg.data`` in place (its first ``length`` bytes)."""
         if msg.is_error_frame:
             raise CanDecodeError("error_frame", "CAN error frame")
         if msg.is_remote_frame:
             raise CanDecodeError("remote_frame", "remote frame carries no data")
-        if msg.dlc < frame.length or len(msg.data) < frame.length:
-            raise CanDecodeError("short_frame", f"{frame.name} needs {frame.length} bytes, got {len(msg.data)}")
-        return bytes(msg.data[: frame.length])
+        if msg.dlc < length or len(msg.data) < length:
+            raise CanDecodeError("short_frame", f"{frame.name} needs {length} bytes, got {len(msg.data)}")
 
     def decode_encoder_counts(self, msg: can.Message) -> EncoderCounts:
-        values = self._enc_layout.decode(self._payload(msg, self._enc), scaling=False)
-        return EncoderCounts(int(values["throttle_count"]), int(values["steering_count"]), int(values["sequence"]))
+        layout = self._enc_layout
+        self._check_frame(msg, self._enc, layout.length)
+        throttle, steering, sequence = layout.unpack_raw(msg.data)
+        return EncoderCounts(int(throttle), int(steering), int(sequence))
 
     def clamp_volts(self, volts: float) -> float:
         if not math.isfinite(volts):
             return 0.0
-        return max(-10.0, min(10.0 - self.volt_lsb, volts))
+        # max(-10.0, min(10.0 - lsb, volts)), spelled as the comparisons min/max make (same value,
+        # without two builtin calls: six clamps a tick).
+        high = 10.0 - self.volt_lsb
+        v = volts if volts < high else high
+        return v if v > -10.0 else -10.0
 
     def encode_dac_command(self, command: DacCommand, timestamp: float = 0.0) -> can.Message:
-        data = self._cmd_layout.encode(
-            {
-                "throttle_volts": self.clamp_volts(command.throttle_volts),
-                "steering_volts": self.clamp_volts(command.steering_volts),
-                "sequence": command.sequence % 256,
-                "enable": 1 if command.enable else 0,
-            },
+        return self.encode_dac_command_fields(
+            command.throttle_volts, command.steering_volts, command.sequence, command.enable, timestamp
         )
-        return can.Message(arbitration_id=self.command_id, data=data, is_extended_id=False, timestamp=timestamp)
+
+    def encode_dac_command_fields(
+        self, throttle_volts: float, steering_volts: float, sequence: int, enable: bool, timestamp: float = 0.0
+    ) -> can.Message:
+        data = self._cmd_layout.pack(
+            self.clamp_volts(throttle_volts),
+            self.clamp_volts(steering_volts),
+            sequence % 256,
+            1 if enable else 0,
+        )
+        return _new_frame(self.command_id, data, timestamp)
 
     def decode_dac_command(self, msg: can.Message) -> DacCommand:
-        values = self._cmd_layout.decode(self._payload(msg, self._cmd))
-        return DacCommand(
-            float(values["throttle_volts"]), float(values["steering_volts"]), int(values["sequence"]), bool(values["enable"])
-        )
+        return DacCommand(*self.decode_dac_command_fields(msg))
+
+    def decode_dac_command_fields(self, msg: can.Message) -> tuple[float, float, int, bool]:
+        """``decode_dac_command``'s fields as a tuple (throttle_volts, steering_volts, sequence, enable)."""
+        layout = self._cmd_layout
+        self._check_frame(msg, self._cmd, layout.length)
+        tv, sv, sequence, enable = layout.unpack(msg.data)
+        return float(tv), float(sv), int(sequence), bool(enable)
 
     def encode_dac_status(self, status: DacStatus, timestamp: float = 0.0) -> can.Message:
-        data = self._status_layout.encode(
-            {
-                "throttle_volts": self.clamp_volts(status.throttle_volts),
-                "steering_volts": self.clamp_volts(status.steering_volts),
-                "acked_sequence": status.acked_sequence % 256,
-                "watchdog_tripped": 1 if status.watchdog_tripped else 0,
-                "estop_input": 1 if status.estop_input else 0,
-            },
+        return self.encode_dac_status_fields(
+            status.throttle_volts, status.steering_volts, status.acked_sequence, status.watchdog_tripped,
+            status.estop_input, timestamp,
         )
-        return can.Message(arbitration_id=self.status_id, data=data, is_extended_id=False, timestamp=timestamp)
+
+    def encode_dac_status_fields(
+        self, throttle_volts: float, steering_volts: float, acked_sequence: int, watchdog_tripped: bool,
+        estop_input: bool, timestamp: float = 0.0,
+    ) -> can.Message:
+        data = self._status_layout.pack(
+            self.clamp_volts(throttle_volts),
+            self.clamp_volts(steering_volts),
+            acked_sequence % 256,
+            1 if watchdog_tripped else 0,
+            1 if estop_input else 0,
+        )
+        return _new_frame(self.status_id, data, timestamp)
 
     def decode_dac_status(self, msg: can.Message) -> DacStatus:
-        values = self._status_layout.decode(self._payload(msg, self._status))
-        return DacStatus(
-            float(values["throttle_volts"]), float(values["steering_volts"]), int(values["acked_sequence"]),
-            bool(values["watchdog_tripped"]), bool(values["estop_input"]),
-        )
+        return DacStatus(*self.decode_dac_status_fields(msg))
+
+    def decode_dac_status_fields(self, msg: can.Message) -> tuple[float, float, int, bool, bool]:
+        """``decode_dac_status``'s fields as a tuple (throttle_volts, steering_volts, acked_sequence,
+        watchdog_tripped, estop_input)."""
+        layout = self._status_layout
+        self._check_frame(msg, self._status, layout.length)
+        tv, sv, acked, watchdog, estop = layout.unpack(msg.data)
+        return float(tv), float(sv), int(acked), bool(watchdog), bool(estop)
 
 
 def signed_count_delta(new: int, old: int) -> int:
@@ -227,12 +405,17 @@ class EncoderAngleTracker:
             gap = (counts.sequence - last.sequence) % 256
             if gap > 1:
                 self.lost_frames += gap - 1
-            for i, (new, old) in enumerate(
-                ((counts.throttle_count, last.throttle_count), (counts.steering_count, last.steering_count))
-            ):
-                delta = signed_count_delta(new, old)
-                if (old + delta) != new:  # crossed 0 <-> 2^24 - 1
-                    self.wraps += 1
-                self._pulses[i] += delta
+            pulses = self._pulses
+            # The two counters, throttle then steering (written out: one frame a tick).
+            new, old = counts.throttle_count, last.throttle_count
+            delta = signed_count_delta(new, old)
+            if (old + delta) != new:  # crossed 0 <-> 2^24 - 1
+                self.wraps += 1
+            pulses[0] += delta
+            new, old = counts.steering_count, last.steering_count
+            delta = signed_count_delta(new, old)
+            if (old + delta) != new:
+                self.wraps += 1
+            pulses[1] += delta
         self._last = counts
         return self._pulses[0] * self.deg_per_pulse, self._pulses[1] * self.deg_per_pulse

@@ -47,11 +47,13 @@ class GpsDriver(PortBase):
         data = self._read_source(self.source, t)
         out: list[GpsSample] = []
         if data:
-            rejected_before = self.decoder.counters.total_rejected
+            decoder = self.decoder
+            counters = decoder.counters
+            rejected_before = counters.total_rejected
             for line in self.framer.feed(data):
-                out.extend(self.decoder.decode(line, t))
-            if self.decoder.counters.total_rejected != rejected_before:
-                absorb_counts(self.health.rejected, self._decoder_rejects_seen, self.decoder.counters.rejected)
+                out += decoder.decode(line, t)
+            if counters.total_rejected != rejected_before:
+                absorb_counts(self.health.rejected, self._decoder_rejects_seen, counters.rejected)
             for sample in out:
                 if isinstance(sample, GpsFix):
                     self.latest_fix = sample

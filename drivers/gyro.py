@@ -152,6 +152,13 @@ _V2_HEADER_LEN: Final = 10
 _V1_HEADER_LEN: Final = 6
 
 
+_MARKER_V2: Final = mavlink.PROTOCOL_MARKER_V2
+_MARKER_V1: Final = mavlink.PROTOCOL_MARKER_V1
+# The frame as ``_pack_v2`` writes it: the magic byte and the v2 header, then the CRC.
+_V2_FRAME_HEADER: Final = struct.Struct("<BBBBBBBHB")
+_CRC: Final = struct.Struct("<H")
+
+
 def _crc16(buf: bytes) -> int:
     """MAVLink's CRC-16/MCRF4XX of ``buf`` (pymavlink's ``x25crc``, without its object)."""
     fast = mavlink.mcrf4xx
@@ -314,10 +321,11 @@ class MavlinkGyroCodec(_Counters):
         """The shortcut of the module docstring: decode the complete unsigned frames of the gyro
         messages at the start of ``data`` (the parser holding nothing); returns the bytes taken."""
         layouts = self._layouts
+        track, imu_sample = self._track_sequence, self._imu_sample
         pos, n = 0, len(data)
         while pos < n:
             magic = data[pos]
-            if magic == mavlink.PROTOCOL_MARKER_V2:
+            if magic == _MARKER_V2:
                 if n - pos < _V2_HEADER_LEN:
                     break
                 mlen, incompat, _compat, seq, system, component, id_low, id_high = _V2_HEADER.unpack_from(data, pos + 1)
@@ -325,7 +333,7 @@ class MavlinkGyroCodec(_Counters):
                     break  # signed (or not a valid frame): the parser's
                 msg_id = id_low | (id_high << 16)
                 header_len = _V2_HEADER_LEN
-            elif magic == mavlink.PROTOCOL_MARKER_V1:
+            elif magic == _MARKER_V1:
                 if n - pos < _V1_HEADER_LEN:
                     break
                 mlen, seq, system, component, msg_id = _V1_HEADER.unpack_from(data, pos + 1)
@@ -339,14 +347,15 @@ class MavlinkGyroCodec(_Counters):
             crc_at = end - 2
             if _crc16(data[pos + 1 : crc_at] + layout.crc_extra) != data[crc_at] | (data[crc_at + 1] << 8):
                 break  # the parser rejects it, with pymavlink's reason
-            payload = data[pos + header_len : crc_at]
-            size = layout.unpacker.size
-            if len(payload) < size:
-                payload += bytes(size - len(payload))  # a v2 payload's trailing zeros are not sent
-            values = layout.unpacker.unpack(payload[:size])
+            unpacker = layout.unpacker
+            size = unpacker.size
+            if mlen < size:  # a v2 payload's trailing zeros are not sent
+                values = unpacker.unpack(data[pos + header_len : crc_at] + bytes(size - mlen))
+            else:
+                values = unpacker.unpack_from(data, pos + header_len)
             pos = end
-            self._track_sequence(system, component, seq)
-            self._imu_sample(
+            track(system, component, seq)
+            imu_sample(
                 layout.name, system, component, int(values[layout.imu_id] or 0) if layout.imu_id >= 0 else layout.no_imu_id,
                 values[layout.zgyro], values[layout.time],
                 values[layout.fields_updated] if layout.fields_updated >= 0 else 0, t, out,
@@ -400,15 +409,12 @@ def encode_highres_imu(mav: mavlink.MAVLink, time_usec: int, yaw_rate_ccw: float
 def _pack_v2(mav: mavlink.MAVLink, cls: type[mavlink.MAVLink_message], payload: bytes) -> bytes:
     """An unsigned MAVLink v2 frame of ``payload`` with ``mav``'s sequence number and ids: what
     pymavlink's ``MAVLink_message._pack`` writes (trailing zeros of the payload cut, one kept)."""
-    size = len(payload)
-    while size > 1 and payload[size - 1] == 0:
-        size -= 1
+    sent = payload.rstrip(b"\x00") or payload[:1]  # all zeros: the first byte stays
     msg_id = cls.id
-    frame = struct.pack(
-        "<BBBBBBBHB", mavlink.PROTOCOL_MARKER_V2, size, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
-        msg_id & 0xFFFF, msg_id >> 16,
-    ) + payload[:size]
-    return frame + struct.pack("<H", _crc16(frame[1:] + bytes((cls.crc_extra,))))
+    frame = _V2_FRAME_HEADER.pack(
+        _MARKER_V2, len(sent), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16,
+    ) + sent
+    return frame + _CRC.pack(_crc16(frame[1:] + bytes((cls.crc_extra,))))
 
 
 def pack_message(mav: mavlink.MAVLink, msg: mavlink.MAVLink_message) -> bytes:

@@ -138,6 +138,8 @@ _ONE_DAY: Final = timedelta(days=1)
 
 _EOL_RE: Final = re.compile(rb"[\r\n]")
 _LEADER_SPLIT_RE: Final = re.compile(rb"(?=[$!])")
+_LEADER_BYTES: Final = frozenset(b"$!")
+_FRAMING_RE: Final = re.compile(rb"[$!\r\n]")  # a byte that ends or restarts a sentence
 
 
 class NmeaFramer:
@@ -182,10 +184,21 @@ class NmeaFramer:
 
     def feed(self, data: bytes) -> list[str]:
         """Add received bytes; return the sentences they complete (leader included, no CR/LF)."""
-        self.bytes_in += len(data)
+        n = len(data)
+        # What a read mostly holds: exactly one whole sentence (leader, no other leader or line end
+        # inside, CR LF, not overlong, ASCII) with nothing pending.  The loop below would take it
+        # the same way -- one sentence out, no garbage -- so it is given here without the loop.
+        if (
+            type(data) is bytes and n > 2 and not self._line and not self._dropping and data[0] in _LEADER_BYTES
+            and data[n - 2 :] == b"\r\n" and n - 2 <= self.max_length and data.isascii()
+            and _FRAMING_RE.search(data, 1, n - 2) is None
+        ):
+            self.bytes_in += n
+            self.lines_out += 1
+            return [data[: n - 2].decode("ascii")]
+        self.bytes_in += n
         out: list[str] = []
         pos = 0
-        n = len(data)
         while pos < n:
             m = _EOL_RE.search(data, pos)
             if m is None:
@@ -368,6 +381,10 @@ _SENTENCE_CLASSES: Final[dict[str, type[pynmea2.TalkerSentence]]] = {
     name: pynmea2.TalkerSentence.sentence_types[name]
     for name in ("GGA", "GNS", "RMC", "VTG", "HDT", "ZDA", "GSA")
 }
+
+# Whether every class above keeps the fields as given (pynmea2's TalkerSentence.__init__:
+# ``self.data = list(data)``), so that its ``data`` is the split fields themselves.
+_PLAIN_DATA: Final = all(cls.__init__ is pynmea2.TalkerSentence.__init__ for cls in _SENTENCE_CLASSES.values())
 
 # Field counts accepted per sentence (older NMEA versions have fewer fields; the gpsd corpus
 # holds 13-field GGAs without the DGPS station id, 11-field pre-2.3 RMCs, 8-field VTGs).
@@ -642,8 +659,11 @@ class NmeaDecoder:
         # pynmea2's sentence class for the type, built as pynmea2.parse() builds it once its
         # regex and checksum pass; both steps are done (more strictly) above.  Calling parse()
         # itself would repeat them for ~3 us a sentence, 10 % of the 30 us budget of a GGA.
-        msg = _SENTENCE_CLASSES[sentence_type](address[:2], sentence_type, body[comma + 1 :].split(","))
-        data: list[str] = msg.data
+        # Only its ``data`` is used, which pynmea2's own __init__ makes a copy of the fields: that
+        # list is taken as it is then (_PLAIN_DATA), without building the object (~1 us).
+        data: list[str] = body[comma + 1 :].split(",")
+        if not _PLAIN_DATA:
+            data = _SENTENCE_CLASSES[sentence_type](address[:2], sentence_type, data).data
         if len(data) not in counts:
             raise _Reject("malformed", f"{sentence_type} with {len(data)} fields")
         if sentence_type in ("GGA", "GNS"):
@@ -835,22 +855,31 @@ _TALKER_RE: Final = re.compile(r"[A-Z0-9]{2}")
 
 def with_checksum(body: str) -> str:
     """``GPGGA,...`` -> ``$GPGGA,...*HH`` (uppercase hex).  No CR/LF."""
-    if not (body.isascii() and body.isprintable()) or any(c in body for c in "$!*"):
+    if not (body.isascii() and body.isprintable()) or "$" in body or "!" in body or "*" in body:
         raise ValueError(f"NMEA body must be printable ASCII without $ ! *: {body!r}")
     return f"${body}*{nmea_checksum(body):02X}"
 
 
+_VALID_TALKERS: set[str] = set()  # talkers already checked (a receiver uses one or two)
+
+
 def _talker(talker: str) -> str:
+    if talker in _VALID_TALKERS:
+        return talker
     if _TALKER_RE.fullmatch(talker) is None:
         raise ValueError(f"talker must be two uppercase letters or digits, got {talker!r}")
+    _VALID_TALKERS.add(talker)
     return talker
+
+
+_HALF_CENTISECOND: Final = timedelta(microseconds=5000)
 
 
 def _rounded_utc(utc: datetime) -> datetime:
     """UTC rounded to the centisecond that hhmmss.ss shows (carry into the date included)."""
     if utc.tzinfo is None or utc.utcoffset() is None:
         raise ValueError("utc must be a timezone-aware datetime")
-    u = utc.astimezone(_UTC) + timedelta(microseconds=5000)
+    u = utc.astimezone(_UTC) + _HALF_CENTISECOND
     return u.replace(microsecond=u.microsecond - u.microsecond % 10000)
 
 
@@ -870,7 +899,11 @@ def _ddmm(
     units = round(abs(value_deg) * 60.0 * scale)  # whole 10^-decimals arc-minutes: carries by itself
     deg, rest = divmod(units, 60 * scale)
     minutes, frac = divmod(rest, scale)
-    text = f"{deg:0{deg_digits}d}{minutes:02d}" + (f".{frac:0{decimals}d}" if decimals else "")
+    # zfill: what the format specs 0{deg_digits}d / 02d / 0{decimals}d give for these non-negative
+    # ints, without building the nested specs at run time (four fields an epoch).
+    text = str(deg).zfill(deg_digits) + str(minutes).zfill(2)
+    if decimals:
+        text += "." + str(frac).zfill(decimals)
     return f"{text},{negative if value_deg < 0.0 and units else positive}"
 
 

@@ -69,8 +69,8 @@ class Health:
             self.state = ERROR
         elif self.last_good_t is None:
             self.state = CONNECTING
-        else:
-            self.state = OK if self.age(t) <= self.stale_after_s else STALE
+        else:  # age(t), written out (every port updates its health every tick)
+            self.state = OK if t - self.last_good_t <= self.stale_after_s else STALE
         return self.state
 
     def snapshot(self, t: float) -> dict[str, object]:

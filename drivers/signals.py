@@ -31,12 +31,19 @@ def psi_to_compass_deg(psi: float) -> float:
     return (90.0 - math.degrees(psi)) % 360.0
 
 
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi  # the same product the expression gave inline
+_fmod = math.fmod
+
+
 def wrap_pi(angle: float) -> float:
     """Wrap an angle in radians to (-pi, pi]."""
-    wrapped = math.fmod(angle + math.pi, 2.0 * math.pi)
+    # Called a dozen times a control tick (observers, controllers, metrics): module constants
+    # instead of ``math`` attribute lookups; the same operations on the same values.
+    wrapped = _fmod(angle + _PI, _TWO_PI)
     if wrapped <= 0.0:
-        wrapped += 2.0 * math.pi
-    return wrapped - math.pi
+        wrapped += _TWO_PI
+    return wrapped - _PI
 
 
 @dataclass(frozen=True, slots=True)

@@ -111,6 +111,9 @@ class Loop:
         late = array("d")
         clock, cycle, hooks = self.clock, self.cycle, self.before_read
         perf = time.perf_counter_ns
+        # Looked up once (the clock and the arrays do not change during a run).
+        lockstep = isinstance(clock, LockstepClock)
+        wait_until, late_append, cost_append = clock.wait_until, late.append, cost.append
         wall0 = time.perf_counter()
         clock.start()
         last_t = 0.0
@@ -118,9 +121,9 @@ class Loop:
         consecutive = 0
         while k < max_ticks:
             scheduled = k * self.period
-            t = clock.wait_until(scheduled)
-            late.append((t - scheduled) * 1e6)
-            t = scheduled if isinstance(clock, LockstepClock) else t
+            t = wait_until(scheduled)
+            late_append((t - scheduled) * 1e6)
+            t = scheduled if lockstep else t
             if self.on_lateness is not None:
                 self.on_lateness(t - scheduled)
             period = self.period if k == 0 else t - last_t
@@ -138,7 +141,7 @@ class Loop:
                 cycle.fault(t, exc)
                 if consecutive >= self.max_consecutive_faults:
                     raise
-            cost.append((perf() - c0) * 1e-3)
+            cost_append((perf() - c0) * 1e-3)
             last_t = t
             k += 1
             if should_stop(t):

@@ -71,19 +71,21 @@ class RunMetrics:
             self.waypoints_reached += 1
         # Segment 0 is the approach from where the initial-heading leg ended to waypoint 0 (often a
         # U-turn); the route's legs start at waypoint 0.  The approach is reported on its own.
-        if state == "Tracking" and g is not None and out.psi_d is not None and not g.complete and g.segment == 0:
+        tracking = state == "Tracking" and g is not None and out.psi_d is not None and not g.complete
+        if tracking and g.segment == 0:
             self.approach_xte_max = max(self.approach_xte_max, abs(g.cross_track_m))
             e = wrap_pi(truth.psi - out.psi_d)
             self.approach_hdg_sq += e * e
             self.n_approach += 1
-        elif state == "Tracking" and g is not None and out.psi_d is not None and not g.complete:
+        elif tracking:
             gs = core.supervisor._guidance
             assert gs is not None
             tx, ty = g.tangent
             dx, dy = truth.x - gs.start_x, truth.y - gs.start_y
             xte = tx * dy - ty * dx
             self.xte_sq += xte * xte
-            self.xte_max = max(self.xte_max, abs(xte))
+            if abs(xte) > self.xte_max:  # max(self.xte_max, abs(xte))
+                self.xte_max = abs(xte)
             e = wrap_pi(truth.psi - out.psi_d)
             self.hdg_sq += e * e
             e_los = wrap_pi(truth.psi - g.psi_d)
@@ -97,19 +99,26 @@ class RunMetrics:
         moving = state in MOVING_STATES
         heading_known = core.heading.known
         shifting = out.initial_psi_offset is not None
+        score_psi = moving and heading_known and state != "InitialHeading" and not shifting
+        observers = self.observers
         for name, est in core.state.estimates.items():
-            errs = self.observers.setdefault(name, _ObserverErrors())
+            errs = observers.get(name)
+            if errs is None:  # (not setdefault: that would build an _ObserverErrors every tick)
+                errs = observers[name] = _ObserverErrors()
             if moving:
-                ex, ey = est.positions[0] - truth.x, est.positions[1] - truth.y
-                evx, evy = est.rates[0] - truth.vx, est.rates[1] - truth.vy
+                positions, rates = est.positions, est.rates
+                ex, ey = positions[0] - truth.x, positions[1] - truth.y
+                evx, evy = rates[0] - truth.vx, rates[1] - truth.vy
                 errs.pos_sq += ex * ex + ey * ey
                 ev2 = evx * evx + evy * evy
                 errs.vel_sq += ev2
-                errs.vel_peak = max(errs.vel_peak, math.sqrt(ev2))
+                speed_error = math.sqrt(ev2)
+                if speed_error > errs.vel_peak:  # max(errs.vel_peak, speed_error)
+                    errs.vel_peak = speed_error
                 errs.n_xy += 1
             # psi is scored from the tick after the initial heading is applied: on that tick the estimate
             # is still the one from before the shift (the core shifts the observers after the supervisor).
-            if moving and heading_known and state != "InitialHeading" and not shifting:
+            if score_psi:
                 ep = wrap_pi(est.positions[2] - truth.psi)
                 er = est.rates[2] - truth.r
                 errs.psi_sq += ep * ep

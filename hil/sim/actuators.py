@@ -78,30 +78,43 @@ class ServoAxis:
         self._max = math.radians(params.max_deg)
         self._omega0 = math.radians(params.no_load_speed_deg_s)
         self.stuck = False  # fault injection: a seized gearhead
+        # The parameters ``step`` reads, copied once (the params are frozen): the world steps two
+        # axes five times per control tick, and attribute reads of the params cost more than the
+        # arithmetic.  The values and the expressions are the same as reading ``self.params``.
+        self._kv = params.torque_per_volt_nm
+        self._k_load = params.load_spring_nm_per_rad
+        self._static = params.static_nm
+        self._coulomb = params.coulomb_nm
+        self._inertia = params.inertia_kg_m2
+        # The viscous term's denominator 1 + dt b / J depends on dt only: kept for the last dt.
+        self._den_dt = math.nan
+        self._den = 1.0
 
     @property
     def angle_deg(self) -> float:
         return math.degrees(self.theta)
 
     def step(self, dt: float, volts: float) -> None:
-        p = self.params
         if self.stuck:
             self.omega = 0.0
             return
         omega = self.omega
-        tau_cmd = p.torque_per_volt_nm * volts
+        tau_cmd = self._kv * volts
         # Back-EMF: the available torque falls to zero at the no-load speed in the direction of motion.
         if tau_cmd * omega > 0.0:
             tau_cmd *= max(0.0, 1.0 - abs(omega) / self._omega0)
-        tau_drive = tau_cmd - p.load_spring_nm_per_rad * self.theta
-        if omega == 0.0 and abs(tau_drive) <= p.static_nm:
+        tau_drive = tau_cmd - self._k_load * self.theta
+        static = self._static
+        if omega == 0.0 and abs(tau_drive) <= static:
             return  # stuck by static friction
-        friction = p.coulomb_nm * (1.0 if omega > 0.0 else -1.0 if omega < 0.0 else math.copysign(1.0, tau_drive))
+        friction = self._coulomb * (1.0 if omega > 0.0 else -1.0 if omega < 0.0 else math.copysign(1.0, tau_drive))
         # Semi-implicit in the viscous term: stable for any dt.
-        new_omega = (omega + dt * (tau_drive - friction) / p.inertia_kg_m2) / (
-            1.0 + dt * p.viscous_nm_s_per_rad / p.inertia_kg_m2
-        )
-        if omega != 0.0 and new_omega * omega < 0.0 and abs(tau_drive) <= p.static_nm:
+        inertia = self._inertia
+        if dt != self._den_dt:
+            self._den_dt = dt
+            self._den = 1.0 + dt * self.params.viscous_nm_s_per_rad / inertia
+        new_omega = (omega + dt * (tau_drive - friction) / inertia) / self._den
+        if omega != 0.0 and new_omega * omega < 0.0 and abs(tau_drive) <= static:
             new_omega = 0.0  # friction stops it; it does not reverse by itself
         theta = self.theta + new_omega * dt
         if theta > self._max:
@@ -129,26 +142,43 @@ class Outboard:
         self.params = params
         self.max_thrust_n = max_thrust_n
         self.thrust_n = 0.0
+        # Constants of the thrust map and the steering link, read once (the params are frozen);
+        # each is the same expression of the same values as the formulas below had inline.
+        self._dead_band = params.dead_band_deg
+        self._span = params.full_forward_deg - params.dead_band_deg
+        self._exponent = params.thrust_exponent
+        self._reverse_fraction = params.reverse_fraction
+        self._ratio = params.wheel_to_outboard_ratio
+        self._max_outboard = params.max_outboard_deg
+        # The engine lag's gain dt / (lag + dt) for the last dt (``step`` is called with one dt).
+        self._gain_dt = math.nan
+        self._gain = 1.0
 
     def thrust_setpoint(self, throttle_deg: float) -> float:
-        p = self.params
         a = abs(throttle_deg)
-        if a <= p.dead_band_deg:
+        if a <= self._dead_band:
             return 0.0
-        frac = min(1.0, (a - p.dead_band_deg) / (p.full_forward_deg - p.dead_band_deg)) ** p.thrust_exponent
+        x = (a - self._dead_band) / self._span
+        frac = (x if x < 1.0 else 1.0) ** self._exponent  # min(1.0, x), as min compares
         if throttle_deg > 0:
             return self.max_thrust_n * frac
-        return -self.max_thrust_n * p.reverse_fraction * frac
+        return -self.max_thrust_n * self._reverse_fraction * frac
 
     def step(self, dt: float, throttle_deg: float) -> float:
         target = self.thrust_setpoint(throttle_deg)
-        lag = self.params.engine_lag_s
-        self.thrust_n += (target - self.thrust_n) * (dt / (lag + dt) if lag > 0 else 1.0)
+        if dt != self._gain_dt:
+            lag = self.params.engine_lag_s
+            self._gain_dt = dt
+            self._gain = dt / (lag + dt) if lag > 0 else 1.0
+        self.thrust_n += (target - self.thrust_n) * self._gain
         return self.thrust_n
 
     def steer_rad(self, wheel_deg: float) -> float:
-        p = self.params
-        outboard = max(-p.max_outboard_deg, min(p.max_outboard_deg, wheel_deg / p.wheel_to_outboard_ratio))
+        # max(-m, min(m, wheel / ratio)), spelled as the comparisons min/max make (same value, NaN included).
+        m = self._max_outboard
+        outboard = wheel_deg / self._ratio
+        outboard = outboard if outboard < m else m
+        outboard = outboard if outboard > -m else -m
         return math.radians(outboard)
 
 
@@ -164,8 +194,12 @@ class Dac:
         self.silenced = False  # fault injection: the DAC node stops acknowledging / applying
 
     def quantize(self, volts: float) -> float:
-        v = max(-self.full_scale_v, min(self.full_scale_v - self.lsb, volts))
-        return round(v / self.lsb) * self.lsb
+        # max(-fs, min(fs - lsb, volts)), spelled as the comparisons min/max make (same value, NaN included).
+        fs, lsb = self.full_scale_v, self.lsb
+        high = fs - lsb
+        v = volts if volts < high else high
+        v = v if v > -fs else -fs
+        return round(v / lsb) * lsb
 
     def command(self, t: float, throttle_v: float, steering_v: float) -> None:
         if self.silenced:

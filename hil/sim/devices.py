@@ -28,7 +28,7 @@ from typing import Protocol
 import can
 from pymavlink.dialects.v20 import common as mavlink
 
-from drivers.can_codec import ActuatorBusCodec, CanDecodeError, DacStatus, EncoderCounts
+from drivers.can_codec import ActuatorBusCodec, CanDecodeError
 from drivers.geo import UtmProjection
 from drivers.gyro import encode_heartbeat, encode_highres_imu, format_gyr_line
 from drivers.nmea import format_gga, format_hdt, format_rmc, format_vtg
@@ -232,12 +232,14 @@ class SimEncoderNode:
         if lost or t < self.silent_until:
             self.frames_lost += 1
             return
-        counts = EncoderCounts(
-            self.encoders[0].count(throttle_deg + self.jump_deg[0]),
-            self.encoders[1].count(steering_deg + self.jump_deg[1]),
+        throttle, steering = self.encoders
+        jump = self.jump_deg
+        self.bus.send(self.codec.encode_encoder_counts_fields(  # an EncoderCounts's fields
+            throttle.count(throttle_deg + jump[0]),
+            steering.count(steering_deg + jump[1]),
             self.sequence,
-        )
-        self.bus.send(self.codec.encode_encoder_counts(counts, timestamp=t))
+            timestamp=t,
+        ))
 
 
 class SimDacNode:
@@ -255,24 +257,29 @@ class SimDacNode:
 
     def poll(self, t: float) -> None:
         """Take every frame on the bus; each applies ``latency_s`` after ``t``."""
+        bus, codec = self.bus, self.codec
+        command_id = codec.command_id
         while True:
-            msg = self.bus.recv(0.0)
+            msg = bus.recv(0.0)
             if msg is None:
                 return
-            if msg.arbitration_id != self.codec.command_id or msg.is_extended_id:
+            if msg.arbitration_id != command_id or msg.is_extended_id:
                 continue
             try:
-                cmd = self.codec.decode_dac_command(msg)
+                throttle_volts, steering_volts, sequence, enable = codec.decode_dac_command_fields(msg)
             except (CanDecodeError, Exception):
                 self.frames_rejected += 1
                 continue
             self.frames_received += 1
             apply_t = t + self.p.latency_s
-            self.pending.append((apply_t, cmd.throttle_volts, cmd.steering_volts, cmd.enable))
+            self.pending.append((apply_t, throttle_volts, steering_volts, enable))
             if t >= self.silent_until:
-                tv, sv = (cmd.throttle_volts, cmd.steering_volts) if cmd.enable else (0.0, 0.0)
-                status = DacStatus(self.dac.quantize(tv), self.dac.quantize(sv), cmd.sequence, False, self.estop_input)
-                self.bus.send(self.codec.encode_dac_status(status, timestamp=apply_t))
+                tv, sv = (throttle_volts, steering_volts) if enable else (0.0, 0.0)
+                quantize = self.dac.quantize
+                # DAC_STATUS (a DacStatus's fields): the outputs it applies, the sequence, no watchdog trip.
+                bus.send(codec.encode_dac_status_fields(
+                    quantize(tv), quantize(sv), sequence, False, self.estop_input, timestamp=apply_t
+                ))
                 self.status_sent += 1
 
     def outputs(self, t: float) -> tuple[float, float]:

@@ -86,11 +86,15 @@ class _WaveFilter:
         self.xd = rng.normal() * math.sqrt(1.0 / (4.0 * zeta * self.w0))
         self._damping = 2.0 * zeta * self.w0  # 2 zeta w0
         self._stiffness = self.w0**2  # w0^2
+        self._dt = math.nan
+        self._sqrt_dt = math.nan
 
     def step(self, dt: float) -> float:
         if self.gain == 0.0:
             return 0.0
-        noise = self.rng.normal() / math.sqrt(dt)
+        if dt != self._dt:  # sqrt(dt) for the last dt (one control tick, the same every call)
+            self._dt, self._sqrt_dt = dt, math.sqrt(dt)
+        noise = self.rng.normal() / self._sqrt_dt
         xdd = noise - self._damping * self.xd - self._stiffness * self.x
         self.xd += xdd * dt
         self.x += self.xd * dt
@@ -112,22 +116,29 @@ class Environment:
         )
         self.current_xy = (0.0, 0.0)
         self.wind_speed = sea.wind_mean_mps
+        # Constant angles of the sea state (frozen params), converted once: the same values as the
+        # conversions ``step_current`` and ``forces`` made at every call.
+        self._current_toward = math.radians(sea.current_direction_deg)
+        wind_from = math.radians(sea.wind_direction_deg)
+        self._wind_sin, self._wind_cos = math.sin(wind_from), math.cos(wind_from)
         self.step_current(1.0)
 
     def step_current(self, dt: float) -> tuple[float, float]:
-        speed = max(0.0, self.sea.current_mean_mps + self._current_speed.step(dt))
-        toward = math.radians(self.sea.current_direction_deg) + self._current_dir.step(dt)
+        speed = self.sea.current_mean_mps + self._current_speed.step(dt)
+        speed = speed if speed > 0.0 else 0.0  # max(0.0, speed), as max compares
+        toward = self._current_toward + self._current_dir.step(dt)
         self.current_xy = (speed * math.sin(toward), speed * math.cos(toward))  # compass -> ENU
         return self.current_xy
 
     def forces(self, dt: float, psi: float, u: float, v: float) -> tuple[float, float, float]:
         """Wind + wave forces in the body frame (z-up): (X, Y, N)."""
         wv = self.windage
-        self.wind_speed = max(0.0, self.sea.wind_mean_mps + self._gust.step(dt))
+        wind_speed = self.sea.wind_mean_mps + self._gust.step(dt)
+        self.wind_speed = wind_speed if wind_speed > 0.0 else 0.0  # max(0.0, wind_speed), as max compares
         fx = fy = fn = 0.0
-        # Wind blowing FROM compass direction d moves air toward d + 180; in ENU the air velocity is:
-        d = math.radians(self.sea.wind_direction_deg)
-        wx, wy = -self.wind_speed * math.sin(d), -self.wind_speed * math.cos(d)
+        # Wind blowing FROM compass direction d moves air toward d + 180; in ENU the air velocity is
+        # (-V sin d, -V cos d):
+        wx, wy = -self.wind_speed * self._wind_sin, -self.wind_speed * self._wind_cos
         c, s = math.cos(psi), math.sin(psi)
         # Air velocity relative to the boat, in the body frame (in calm air, the boat's own air drag).
         urw = (wx * c + wy * s) - u

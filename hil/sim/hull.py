@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from math import cos, sin, sqrt  # bound once: Hull.step runs five times a control tick
 
 RHO_WATER = 1025.0
 
@@ -137,9 +138,9 @@ class Hull:
         st = self.state
         u, v, r = st.u, st.v, st.r
         xu, xuu, mass, yvv, nrr, x_p, u_min, nyv, nyr, nnv, nnr, m00, m11, m12, m21, m22 = self._k
-        fy_thrust = -thrust_n * math.sin(steer_rad)
-        fx = thrust_n * math.cos(steer_rad) + tau_env[0] - (xu + xuu * abs(u)) * u + mass * v * r
-        speed = math.sqrt(u * u + v * v)
+        fy_thrust = -thrust_n * sin(steer_rad)
+        fx = thrust_n * cos(steer_rad) + tau_env[0] - (xu + xuu * abs(u)) * u + mass * v * r
+        speed = sqrt(u * u + v * v)
         if speed < u_min:
             speed = u_min
         fy = fy_thrust + tau_env[1] - yvv * abs(v) * v - speed * (nyv * v + nyr * r)
@@ -148,7 +149,7 @@ class Hull:
         v += (m11 * fy + m12 * fn) * dt
         r += (m21 * fy + m22 * fn) * dt
         psi = st.psi + r * dt
-        c, s = math.cos(psi), math.sin(psi)
+        c, s = cos(psi), sin(psi)
         st.x += (u * c - v * s + current_xy[0]) * dt
         st.y += (u * s + v * c + current_xy[1]) * dt
         if psi > math.pi:

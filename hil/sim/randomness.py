@@ -23,16 +23,24 @@ class RandomSource:
         self._normals: list[float] = []
         self._uniforms: list[float] = []
 
+    # A draw pops its buffer and refills it only when the pop finds it empty (once a block): the same
+    # draws in the same order as testing the buffer before every pop (ten draws a control tick).
+
     def normal(self) -> float:
         """One draw from N(0, 1)."""
-        if not self._normals:
+        try:
+            return self._normals.pop()
+        except IndexError:
             self._normals = self._gen.standard_normal(_BLOCK).tolist()
             self._normals.reverse()
-        return self._normals.pop()
+            return self._normals.pop()
 
     def uniform(self, low: float = 0.0, high: float = 1.0) -> float:
         """One draw from U[low, high)."""
-        if not self._uniforms:
+        try:
+            u = self._uniforms.pop()
+        except IndexError:
             self._uniforms = self._gen.random(_BLOCK).tolist()
             self._uniforms.reverse()
-        return low + (high - low) * self._uniforms.pop()
+            u = self._uniforms.pop()
+        return low + (high - low) * u

@@ -117,6 +117,7 @@ class SimWorld:
 
     def advance_to(self, t_end: float) -> None:
         dt = self.p.physics_dt_s
+        half_dt = 0.5 * dt
         self.dac.poll(self.t)
         hull, env = self.hull, self.env
         gps, gyro, enc = self.gps, self.gyro, self.encoders
@@ -124,31 +125,50 @@ class SimWorld:
         # Current, wind and wave forces change over seconds (gusts tau ~5 s, wave periods >= 1.5 s):
         # they are evaluated once per call (one control tick) and held over the physics sub-steps.
         span = t_end - self.t
-        if span > 0.5 * dt:
+        if span > half_dt:
             current = env.step_current(span)
             st = hull.state
             tau = env.forces(span, st.psi, st.u, st.v)
         else:
             current, tau = env.current_xy, (0.0, 0.0, 0.0)
-        while self.t + 0.5 * dt < t_end:
-            tv, sv = self.dac.outputs(self.t)
-            self._volts = (tv, sv)
-            throttle.step(dt, tv)
-            steering.step(dt, sv)
-            thrust = outboard.step(dt, throttle.angle_deg)
-            steer = outboard.steer_rad(steering.angle_deg)
-            hull.step(dt, thrust, steer, tau, current)
-            self.t += dt
-            ts = self.t
+        # The sub-step loop runs five times per control tick: the bound methods and the devices'
+        # due times are looked up once here.  A device's due time (its next_t less the 1 ns
+        # tolerance, the very value its "while" compares with) changes only when it samples.
+        dac_outputs = self.dac.outputs
+        throttle_step, steering_step = throttle.step, steering.step
+        outboard_step, steer_rad, hull_step = outboard.step, outboard.steer_rad, hull.step
+        degrees = math.degrees
+        enc_due = enc.next_t - 1e-9
+        gyro_due = gyro.next_t - 1e-9
+        gps_due = gps.next_t - 1e-9
+        t = self.t
+        volts = self._volts
+        while t + half_dt < t_end:
+            volts = dac_outputs(t)
+            throttle_step(dt, volts[0])
+            steering_step(dt, volts[1])
+            throttle_deg = degrees(throttle.theta)  # ServoAxis.angle_deg
+            steering_deg = degrees(steering.theta)
+            thrust = outboard_step(dt, throttle_deg)
+            hull_step(dt, thrust, steer_rad(steering_deg), tau, current)
+            t += dt
+            self.t = t
             # "while": a device faster than the physics step still sends at its own rate.
-            while ts >= enc.next_t - 1e-9:
-                enc.sample(ts, throttle.angle_deg, steering.angle_deg)
-            while ts >= gyro.next_t - 1e-9:
-                gyro.sample(ts, hull.state.r)
-            while ts >= gps.next_t - 1e-9:
-                st = hull.state
-                vx, vy = hull.ground_velocity(current)
-                gps.sample(ts, st.x, st.y, vx, vy, st.psi)
+            if t >= enc_due:
+                while t >= enc.next_t - 1e-9:
+                    enc.sample(t, throttle_deg, steering_deg)
+                enc_due = enc.next_t - 1e-9
+            if t >= gyro_due:
+                while t >= gyro.next_t - 1e-9:
+                    gyro.sample(t, hull.state.r)
+                gyro_due = gyro.next_t - 1e-9
+            if t >= gps_due:
+                while t >= gps.next_t - 1e-9:
+                    st = hull.state
+                    vx, vy = hull.ground_velocity(current)
+                    gps.sample(t, st.x, st.y, vx, vy, st.psi)
+                gps_due = gps.next_t - 1e-9
+        self._volts = volts
 
     def truth(self) -> Truth:
         st = self.hull.state
