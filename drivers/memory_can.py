@@ -17,12 +17,11 @@ threading); use this in the lockstep loop.
 
 from __future__ import annotations
 
-import time
 from collections import deque
 from typing import Any
 
 import can
-from can.bus import BusABC
+from can.bus import LOG, BusABC
 
 _channels: dict[str, list["MemoryCanBus"]] = {}
 
@@ -42,12 +41,29 @@ class MemoryCanBus(BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if not self._open:
             raise can.CanOperationError("the memory bus is shut down")
-        if not msg.timestamp:
-            msg.timestamp = time.time()
+        # The frame keeps the sender's timestamp, 0.0 included: the lockstep loop stamps its frames
+        # with simulated time, and a wall-clock stamp (python-can's ``virtual`` stamps unset ones)
+        # would make two runs of one seed record different logs.
         msg.channel = self._channel_name
         for bus in _channels.get(self._channel_name, ()):
             if bus is not self or self._receive_own:
                 bus._queue.append(msg)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """``BusABC.recv``; the lockstep loop's poll, ``recv(0)`` (five a tick), without its timing loop.
+
+        With ``timeout`` 0 (or less) ``BusABC.recv`` makes exactly one ``_recv_internal`` attempt
+        and returns its frame or None: done here directly (same filtering, same debug log line),
+        without its two ``time()`` calls.  A positive or no timeout (a thread waiting for another's
+        frame) goes to ``BusABC.recv``."""
+        if timeout is None or timeout > 0.0:
+            return super().recv(timeout)
+        msg, already_filtered = self._recv_internal(timeout)
+        if msg is not None and (already_filtered or self._matches_filters(msg)):
+            if LOG.isEnabledFor(self.RECV_LOGGING_LEVEL):  # (what LOG.log asks first)
+                LOG.log(self.RECV_LOGGING_LEVEL, "Received: %s", msg)
+            return msg
+        return None
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         """Never blocks (the lockstep loop polls); applies the filters itself so that a frame the filters
@@ -57,7 +73,7 @@ class MemoryCanBus(BusABC):
         queue = self._queue
         while queue:
             msg = queue.popleft()
-            if self._matches_filters(msg):
+            if self._filters is None or self._matches_filters(msg):  # no filters: every frame matches
                 return msg, True
         return None, True
 

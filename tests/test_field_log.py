@@ -57,6 +57,20 @@ def test_the_log_holds_raw_traffic_ticks_estimates_events_config_and_mission(rec
     assert json.loads(header["/mission"]["text"])["fileType"] == "Plan"
 
 
+def test_two_runs_of_one_seed_record_the_same_log(recorded, tmp_path: Path) -> None:
+    # Every recorded message but the run's own header (its start time and command line) is the same,
+    # raw CAN frames and their timestamps included.
+    path, _summary = recorded
+    again = tmp_path / "again.mcap"
+    run_headless(load_config(None), load_plan(DEFAULT_MISSION), seed=3, sea_state=2, duration_s=SHORT_S,
+                 log=LogWriter(again))
+    first = [m for m in read_log(path) if m.topic != "/run"]
+    second = [m for m in read_log(again) if m.topic != "/run"]
+    assert len(first) == len(second) > 0
+    differing = [(a.topic, a.log_time_ns) for a, b in zip(first, second) if a != b]
+    assert differing == []
+
+
 def test_replay_with_the_recorded_config_reproduces_the_run_exactly(recorded) -> None:
     path, summary = recorded
     result = replay_log(path)

@@ -123,6 +123,14 @@ def test_received_frame_keeps_the_senders_nonzero_timestamp(buses):
     assert b.recv(0.0).timestamp == 12.345
 
 
+def test_a_frame_sent_at_time_zero_keeps_its_timestamp(buses):
+    # Simulated time starts at 0.0; a wall-clock stamp there made two runs of one seed log differently.
+    ch = channel()
+    a, b = buses(ch), buses(ch)
+    a.send(can.Message(arbitration_id=1, data=b"", timestamp=0.0))
+    assert b.recv(0.0).timestamp == 0.0
+
+
 def test_different_channels_are_isolated(buses):
     a, b = buses(channel()), buses(channel())
     a.send(msg(1))
