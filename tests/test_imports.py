@@ -533,12 +533,15 @@ def test_a_truncated_blf_is_a_one_line_error(tmp_path):
 
 
 def test_an_nmea_capture_is_streamed_memory_does_not_grow_with_its_length(tmp_path: Path) -> None:
-    """A capture six times longer: the import's peak memory (tracemalloc) stays the same, where reading
-    it whole would add its size several times over (the bytes, the list of lines)."""
+    """A capture twice as long: the import's peak memory (tracemalloc) stays the same, where reading
+    it whole would add its size several times over (the bytes, the list of lines).  Both captures span
+    several of the reader's 64 KiB blocks, so both hold the same at once; a capture of one block (the
+    500 fixes this test once used) peaks ~100 kB lower, which made the comparison flaky."""
     import tracemalloc
     from datetime import datetime, timedelta, timezone
 
     from drivers.nmea import format_gga, format_rmc
+    from hil.check_nmea import READ_BLOCK
     from hil.imports import replay_import
 
     def capture(n: int) -> Path:
@@ -552,7 +555,7 @@ def test_an_nmea_capture_is_streamed_memory_does_not_grow_with_its_length(tmp_pa
         return path
 
     peaks, sizes = [], []
-    for n in (500, 3000):
+    for n in (1500, 3000):
         path = capture(n)
         sizes.append(path.stat().st_size)
         tracemalloc.start()
@@ -560,5 +563,5 @@ def test_an_nmea_capture_is_streamed_memory_does_not_grow_with_its_length(tmp_pa
         peaks.append(tracemalloc.get_traced_memory()[1])
         tracemalloc.stop()
         assert summary["sources"]["gps"]["fixes"] == n
-    assert sizes[1] - sizes[0] > 350_000
-    assert peaks[1] - peaks[0] < 100_000, peaks
+    assert sizes[0] > 3 * READ_BLOCK and sizes[1] - sizes[0] > 200_000
+    assert abs(peaks[1] - peaks[0]) < 50_000, peaks
