@@ -108,6 +108,11 @@ class SurgeSmcParams:
     output_offset: float = 0.0  # added to u (e.g. the throttle dead band in the cascade)
     output_min: float = -10.0
     output_max: float = 10.0
+    # First-order low-pass (time constant, s) on the measured speed before the law: the observer's
+    # speed steps at each 10 Hz fix, and the law's gain of ~8 throttle deg per m/s of speed error
+    # turned those steps into throttle-arm reversals several times a second.  0 feeds the speed
+    # straight in, as the dissertation does.
+    speed_filter_tau_s: float = field(default=0.0, metadata={"range": (0.0, 10.0)})
 
     def validate(self) -> str | None:
         return _bounds_problem(self.b_min, self.b_max, self.output_min, self.output_max)
@@ -117,6 +122,7 @@ class SurgeSmcParams:
 class SurgeSmcState:
     x_s: float = 0.0  # x~_s = integral of the speed error (4-5a)
     x_s_int: float = 0.0  # integral of x~_s
+    speed_f: float | None = None  # the low-passed speed (speed_filter_tau_s), None before the first step
 
 
 def surge_smc_step(
@@ -126,6 +132,12 @@ def surge_smc_step(
     """One step of the surge SMC.  ``floor`` raises output_min for this step (the steerage floor of
     the cascade, ``SteerageParams``); the integrators treat it as the output's limit."""
     lam = p.lambda_s
+    tau = p.speed_filter_tau_s
+    if tau > 0.0:  # backward-Euler first-order low-pass, started at the first speed it sees
+        speed_f = speed if state.speed_f is None else state.speed_f + dt / (tau + dt) * (speed - state.speed_f)
+        speed = speed_f
+    else:
+        speed_f = None
     e = speed - speed_d  # x~_s'
     x_s, x_s_int = state.x_s, state.x_s_int
     s = e + 2.0 * lam * x_s + lam * lam * x_s_int
@@ -136,7 +148,7 @@ def surge_smc_step(
     if not (out.saturated and ((u_raw > p.output_max and e < 0.0) or (u_raw < lo and e > 0.0))):
         x_s_int += x_s * dt
         x_s += e * dt
-    return SurgeSmcState(x_s, x_s_int), out
+    return SurgeSmcState(x_s, x_s_int, speed_f), out
 
 
 @dataclass(frozen=True, slots=True)

@@ -173,6 +173,41 @@ def test_surge_smc_floor_below_output_min_or_above_output_max_is_clamped_to_the_
     assert surge_smc_step(st, 1.0, 1.5, 0.1, p, 0.1, floor=9.0)[1].u == 5.0
 
 
+def test_surge_smc_speed_filter_starts_at_the_first_speed_then_low_passes_it():
+    p = _surge_params(speed_filter_tau_s=0.4)
+    st = SurgeSmcState(x_s=0.4, x_s_int=-0.2)
+    # First step: the filter starts at the measured speed, so the law sees the hand-worked step.
+    new, out = surge_smc_step(st, speed=1.0, speed_d=1.5, accel_d=0.1, p=p, dt=0.1)
+    unfiltered = surge_smc_step(st, 1.0, 1.5, 0.1, _surge_params(), 0.1)
+    assert out == unfiltered[1] and new.speed_f == 1.0
+    # Second step, speed 2.0: speed_f = 1 + 0.1 / (0.4 + 0.1) * (2 - 1) = 1.2, so e = 1.2 - 1.5 = -0.3.
+    new2, out2 = surge_smc_step(new, speed=2.0, speed_d=1.5, accel_d=0.0, p=p, dt=0.1)
+    assert new2.speed_f == pytest.approx(1.2)
+    assert new2.x_s == pytest.approx(new.x_s + (-0.3) * 0.1)
+    # s = e + 2 lam x_s + lam^2 int with the state after the first step (x_s 0.35, int -0.16)
+    assert out2.s == pytest.approx(-0.3 + 2 * 0.5 * 0.35 + 0.25 * (-0.16))
+
+
+def test_surge_smc_speed_filter_cuts_the_output_travel_from_a_10_hz_staircase():
+    # A speed estimate held between 10 Hz fixes with 0.05 m/s of noise on each: the output the
+    # arm would follow jumps at every fix without the filter; with it, it travels far less.
+    import random
+
+    rng = random.Random(3)
+    steps = [1.5 + rng.gauss(0.0, 0.05) for _ in range(300)]
+
+    def travel(p: SurgeSmcParams) -> float:
+        st, us = SurgeSmcState(), []
+        for k in range(3000):  # 30 s at 100 Hz
+            st, out = surge_smc_step(st, steps[k // 10], 1.5, 0.0, p, 0.01)
+            us.append(out.u)
+        return sum(abs(b - a) for a, b in zip(us, us[1:]))
+
+    raw = travel(_surge_params(output_min=-50.0, output_max=50.0))
+    filtered = travel(_surge_params(output_min=-50.0, output_max=50.0, speed_filter_tau_s=0.5))
+    assert filtered < raw / 3, (raw, filtered)
+
+
 # ----------------------------------------------------------------------------- heading SMC
 def _heading_params(**kw) -> HeadingSmcParams:
     base = dict(

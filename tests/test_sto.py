@@ -337,7 +337,7 @@ SMO_FACTORY = lambda: SlidingModeObserver(SmoParams((SMO_TUNED,), (False,)))  # 
     "Does not reproduce with the tuned presets (same eta, |x~|_ub, F = 1, phi as the SMO): 4-25 makes the "
     "STO's switching gain (F + U)/xi2_min = 4 m/s^2 against the SMO's F K/|x~|_desired = 2, and the rules "
     "integrate each spike, so the STO's rate moves more under a 5 m spike and is rougher "
-    "(hil bench observers --scenario spikes, seeds 1-3: spike response 0.81 vs 0.59 m/s)."))
+    "(hil bench observers --scenario spikes, seeds 1-3: spike response 0.82 vs 0.58 m/s)."))
 def test_tuned_sto_is_smoother_and_moves_less_under_a_spike_than_the_tuned_smo():
     smooth_sto, spike_sto, _ = _smoothness_and_spike(lambda: SelfTuningObserver(params(TUNED)))
     smooth_smo, spike_smo, _ = _smoothness_and_spike(SMO_FACTORY)
