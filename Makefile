@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
 .PHONY: install run test sim bench bench-drivers bench-logs bench-observers bench-ui bench-failsafes bench-chart \
-	bench-initial-heading clean
+	bench-initial-heading bench-actuators clean
 
 install: $(STAMP)
 
@@ -57,6 +57,11 @@ bench-chart: $(STAMP)
 # Fig. 4-1: the initial-heading leg at 117.34, -126.57 and 142 deg, sea state 2, seeds 1-10.
 bench-initial-heading: $(STAMP)
 	$(BIN)/python -m hil.bench_initial_heading --seeds 10
+
+# Throttle-arm and wheel activity in Tracking (rate, direction changes, travel), SS 2, seed 2.
+bench-actuators: $(STAMP)
+	$(BIN)/python -m hil.bench_actuators --seeds 2 --sea-state 2
+	$(BIN)/python -m hil.bench_actuators --seeds 2 --sea-state 2 --config configs/controllers/surge_speed_unfiltered.toml
 
 clean:
 	rm -rf $(VENV) *.egg-info .pytest_cache
