@@ -656,11 +656,11 @@ class NmeaDecoder:
             raise _Reject("unsupported", f"sentence type {sentence_type} is not used")
         if comma < 0:
             raise _Reject("malformed", f"{sentence_type} without data fields")
-        # pynmea2's sentence class for the type, built as pynmea2.parse() builds it once its
-        # regex and checksum pass; both steps are done (more strictly) above.  Calling parse()
-        # itself would repeat them for ~3 us a sentence, 10 % of the 30 us budget of a GGA.
-        # Only its ``data`` is used, which pynmea2's own __init__ makes a copy of the fields: that
-        # list is taken as it is then (_PLAIN_DATA), without building the object (~1 us).
+        # The data fields, as pynmea2's sentence object holds them (its ``data`` is the split list:
+        # TalkerSentence.__init__ copies it, which _PLAIN_DATA checks at import) and read by the
+        # field indices pynmea2 declares for the type (_pynmea2_fields).  pynmea2.parse()'s regex
+        # and checksum steps are done, more strictly, above; the object itself is built only for a
+        # pynmea2 whose sentence classes do more than keep the fields (~1 us a sentence saved).
         data: list[str] = body[comma + 1 :].split(",")
         if not _PLAIN_DATA:
             data = _SENTENCE_CLASSES[sentence_type](address[:2], sentence_type, data).data

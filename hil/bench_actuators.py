@@ -108,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     print("seed  done  arm rate  arm rev/s  arm travel  wheel rate  wheel rev/s  wheel travel   xte rms  hdg rms  spd rms")
     for r in runs:
         th, st, tr = r["throttle"], r["steering"], r["tracking"]
+        if not th["seconds"]:
+            print(f"{r['seed']:4d}  {str(r['mission_complete']):>4s}  never tracked")
+            continue
         print(f"{r['seed']:4d}  {str(r['mission_complete']):>4s}  {th['rate_rms_deg_s']:8.2f}  "
               f"{th['direction_changes_per_s']:9.2f}  {th['travel_deg']:10.0f}  {st['rate_rms_deg_s']:10.2f}  "
               f"{st['direction_changes_per_s']:11.2f}  {st['travel_deg']:12.0f}  {tr['cross_track_rms_m']:8.2f}  "

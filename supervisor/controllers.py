@@ -111,8 +111,8 @@ class SurgeSmcParams:
     # First-order low-pass (time constant, s) on the measured speed before the law: the observer's
     # speed steps at each 10 Hz fix, and the law's gain of ~10 throttle deg per m/s of speed error
     # (2 lambda_s / b_hat from u_eq plus k / (b_hat phi)) turned those steps into throttle-arm
-    # reversals several times a second.  0 feeds the speed
-    # straight in, as the dissertation does.
+    # reversals several times a second.  0 (this default) feeds the speed straight in, as the
+    # dissertation does; configs/default.toml sets 0.5 s (README, "Design choices").
     speed_filter_tau_s: float = field(default=0.0, metadata={"range": (0.0, 10.0)})
 
     def validate(self) -> str | None:

@@ -53,7 +53,7 @@ staying in Recovery: the operator uses the engine's kill switch).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 from drivers.signals import ServoCommand, compass_deg_to_psi, wrap_pi
@@ -362,6 +362,7 @@ class Supervisor:
         self.failsafe_action = Action.NONE
         self._inputs: SupervisorInputs | None = None
         self._surge = SurgeSmcState()
+        self._surge_last_t: float | None = None  # the tick the surge SMC last ran (its speed filter's age)
         self._heading_smc = HeadingSmcState()
         self._axes = {
             "throttle": _Axis(params.throttle_smc, params.throttle_motion),
@@ -893,6 +894,11 @@ class Supervisor:
     def _surge_command(
         self, speed: float, speed_d: float, accel_d: float, i: SupervisorInputs, floor: float | None = None
     ) -> float:
+        if self._surge_last_t is None or i.t - self._surge_last_t > 1.5 * i.dt:
+            # A new stretch of surge control (a resume from Hold, a mode switch back, a re-arm): the
+            # speed filter restarts at the speed now instead of at the last one it saw.
+            self._surge = replace(self._surge, speed_f=None)
+        self._surge_last_t = i.t
         self._surge, out = surge_smc_step(self._surge, speed, speed_d, accel_d, self.p.surge, i.dt, floor)
         self._outputs["speed"] = speed
         self._outputs["speed_d"] = speed_d

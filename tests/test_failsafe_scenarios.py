@@ -257,6 +257,32 @@ def test_hold_resumes_only_once_the_cause_has_cleared() -> None:
     assert s["events"][-1]["t"] == pytest.approx(36.0) and s["events"][-1]["cause"] == "operator resume tracking"
 
 
+def test_resumed_tracking_restarts_the_surge_speed_filter_at_the_speed_then() -> None:
+    """After Hold the surge SMC's speed low-pass starts again at the speed of the first tick back in
+    Tracking, not at the speed it last saw six seconds (and a slowdown) before."""
+    mission = load_plan(DEFAULT_MISSION)
+    harness = build_sim_core(CFG, mission, 2, 1)
+    core = harness.core
+    seen: list[tuple[float, str, float | None, float | None]] = []
+
+    def operator(t: float) -> None:
+        if abs(t - 36.0) < 1e-9:
+            core.post_event("resume")
+
+    def after_tick(t: float) -> None:
+        out = core.state.output
+        sup = core.supervisor
+        seen.append((t, sup.chart.active, sup._surge.speed_f, out.speed if out is not None else None))
+
+    run_headless(CFG, mission, seed=1, sea_state=2, duration_s=37.0, harness=harness,
+                 injections=parse_injections(["gps-jump@30+0.5"]), hooks=[operator], after_tick=[after_tick])
+    assert CFG.supervisor.surge.speed_filter_tau_s > 0.0
+    before = [row for row in seen if row[1] == "Tracking" and row[0] < 30.0][-1]
+    back = next(row for row in seen if row[1] == "Tracking" and row[0] >= 36.0)
+    assert back[3] is not None and back[2] == back[3]  # restarted at the measured speed
+    assert abs(before[2] - back[3]) > 0.1  # (the Hold slowed the boat: a stale start would differ)
+
+
 def test_rearm_after_estop_needs_a_fresh_arm_and_then_runs_again() -> None:
     mission = load_plan(DEFAULT_MISSION)
     harness = build_sim_core(CFG, mission, 1, 1)

@@ -86,15 +86,11 @@ class _WaveFilter:
         self.xd = rng.normal() * math.sqrt(1.0 / (4.0 * zeta * self.w0))
         self._damping = 2.0 * zeta * self.w0  # 2 zeta w0
         self._stiffness = self.w0**2  # w0^2
-        self._dt = math.nan
-        self._sqrt_dt = math.nan
 
     def step(self, dt: float) -> float:
         if self.gain == 0.0:
             return 0.0
-        if dt != self._dt:  # sqrt(dt) for the last dt (one control tick, the same every call)
-            self._dt, self._sqrt_dt = dt, math.sqrt(dt)
-        noise = self.rng.normal() / self._sqrt_dt
+        noise = self.rng.normal() / math.sqrt(dt)
         xdd = noise - self._damping * self.xd - self._stiffness * self.x
         self.xd += xdd * dt
         self.x += self.xd * dt
