@@ -1,7 +1,8 @@
 # The two commands of the README: `make run` (the main job) and `make test` (the suite).
 # Both install what they need first, into .venv, from the project's own files.
 
-PYTHON ?= python3
+# The interpreter .venv is built with: scripts/pick-python says which and why.
+PYTHON ?= $(shell scripts/pick-python)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed

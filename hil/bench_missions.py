@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
+import sys
 from collections.abc import Iterable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -95,7 +97,9 @@ def main(argv: list[str] | None = None) -> int:
             f"worst smo velocity rmse {_cell(_worst(r['observers']['smo']['velocity_rmse_mps'] for r in rs), '.3f')} m/s"  # type: ignore[index]
         )
     rts = [float(r["realtime_factor"]) for r in results]  # type: ignore[arg-type]
-    print(f"realtime factor: median {statistics.median(rts):.1f}x, min {min(rts):.1f}x")
+    # The interpreter matters to the realtime factor (scripts/pick-python says why).
+    interpreter = f"Python {sys.version.split()[0]}, {os.path.realpath(sys.executable)}"
+    print(f"realtime factor: median {statistics.median(rts):.1f}x, min {min(rts):.1f}x ({interpreter})")
     if a.json is not None:
         a.json.write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
     return 0 if all(r["mission_complete"] for r in results) else 1
