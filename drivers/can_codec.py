@@ -36,6 +36,8 @@ from typing import Final
 import can
 import cantools
 
+from drivers.records import record
+
 COUNTER_MODULUS = 1 << 24
 HALF_COUNTER = 1 << 23
 DEFAULT_DBC = Path(__file__).resolve().parents[1] / "configs" / "boat.dbc"
@@ -49,7 +51,7 @@ class CanDecodeError(ValueError):
         super().__init__(f"{reason}: {detail}")
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class EncoderCounts:
     throttle_count: int
     steering_count: int

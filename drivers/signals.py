@@ -17,8 +17,9 @@ driver received the sample.  Receiver time (UTC of the fix) is kept beside it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from datetime import datetime
+
+from drivers.records import record
 
 
 def compass_deg_to_psi(compass_deg: float) -> float:
@@ -46,7 +47,7 @@ def wrap_pi(angle: float) -> float:
     return wrapped - _PI
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class GpsFix:
     """One position fix (from GGA, or RMC/GNS when GGA is absent)."""
 
@@ -62,7 +63,7 @@ class GpsFix:
     altitude_m: float | None = None
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class GpsVelocity:
     """The receiver's own Doppler speed and course over ground (RMC or VTG)."""
 
@@ -86,7 +87,7 @@ class GpsVelocity:
         return self.speed_mps * math.cos(math.radians(self.course_compass_deg))
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class GpsHeading:
     """True heading from a GPS compass (HDT; the Hemisphere V101 of Table 4-1 is one)."""
 
@@ -94,7 +95,7 @@ class GpsHeading:
     heading_compass_deg: float
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class GyroSample:
     """Yaw rate about the ENU z axis (up), rad/s, positive counter-clockwise."""
 
@@ -103,7 +104,7 @@ class GyroSample:
     device_time_s: float | None = None  # the IMU's own sample clock (MAVLink time_usec), if it sends one
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class EncoderAngles:
     """Throttle-arm and steering-wheel angles from the encoder counters, degrees.
 
@@ -117,7 +118,7 @@ class EncoderAngles:
     sequence: int
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class ServoCommand:
     """Command voltages to the two servo amplifiers, volts in [-10, 10]."""
 

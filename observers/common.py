@@ -24,9 +24,9 @@ Measurements that arrive slower than the observer's step (GPS at 10 Hz in a
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Literal, Protocol
 
+from drivers.records import record
 from drivers.signals import wrap_pi
 
 MeasurementPolicy = Literal["hold", "new", "predict"]
@@ -37,7 +37,7 @@ def sat(x: float) -> float:
     return 1.0 if x > 1.0 else -1.0 if x < -1.0 else x
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class ObserverEstimate:
     """Estimated positions and rates; on the boat (X, Y, psi) and (X', Y', psi')."""
 
@@ -47,7 +47,7 @@ class ObserverEstimate:
     surfaces: tuple[float, ...]  # s_i = xhat_i - y_i at this step (Eq. 4-22), for diagnostics
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class Measurement:
     """The latest measured positions, with the time each was taken (receive time)."""
 

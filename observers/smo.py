@@ -29,6 +29,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
+from drivers.records import record
 from observers.common import Measurement, MeasurementPolicy, ObserverEstimate
 from observers.sliding import step_channels
 
@@ -97,7 +98,7 @@ class SmoParams:
         object.__setattr__(self, "f_hats", tuple(ch.f_hat for ch in self.channels))
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class SmoState:
     positions: tuple[float, ...]
     rates: tuple[float, ...]

@@ -105,6 +105,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
+from drivers.records import record
 from drivers.signals import wrap_pi
 from observers.common import Measurement, MeasurementPolicy, ObserverEstimate
 from observers.nominal_models import NOMINAL_MODELS
@@ -268,7 +269,7 @@ class StoParams:
         object.__setattr__(self, "f_hats", tuple(ch.f_hat for ch in self.channels))
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class StoState:
     positions: tuple[float, ...]
     rates: tuple[float, ...]

@@ -47,11 +47,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from drivers.records import record
 from drivers.signals import wrap_pi
 from observers.common import sat
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class SmcOutput:
     u: float
     u_eq: float
@@ -119,7 +120,7 @@ class SurgeSmcParams:
         return _bounds_problem(self.b_min, self.b_max, self.output_min, self.output_max)
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class SurgeSmcState:
     x_s: float = 0.0  # x~_s = integral of the speed error (4-5a)
     x_s_int: float = 0.0  # integral of x~_s
@@ -186,7 +187,7 @@ class HeadingSmcParams:
         return _bounds_problem(self.b_min, self.b_max, self.output_min, self.output_max)
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class HeadingSmcState:
     error_integral: float = 0.0  # integral of x~_h (rad s), with integral_surface
 
@@ -256,7 +257,7 @@ class GenericSmcParams:
         return _bounds_problem(self.b_min, self.b_max, self.output_min, self.output_max)
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class GenericSmcState:
     error_integral: float = 0.0  # integral of x~ (used with integral_surface)
 
@@ -294,7 +295,7 @@ def generic_smc_step(
     return new_state, out
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class ProfileState:
     position: float
     velocity: float

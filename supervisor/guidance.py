@@ -65,6 +65,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from drivers.records import record
 from drivers.signals import wrap_pi
 from supervisor.mission import LocalPath
 
@@ -114,7 +115,7 @@ class GuidanceState:
     complete: bool
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class GuidanceOutput:
     """Desired state for the controllers, and the geometry it came from.
 

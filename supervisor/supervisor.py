@@ -56,6 +56,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
+from drivers.records import record
 from drivers.signals import ServoCommand, compass_deg_to_psi, wrap_pi
 from supervisor.chart import Chart, StateSpec, TransitionRecord, TransitionSpec
 from supervisor.controllers import (
@@ -294,7 +295,7 @@ class _Axis:
         self.smc_state = GenericSmcState()
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class Fix:
     t: float
     x: float
@@ -333,7 +334,7 @@ class SupervisorInputs:
     geofence_breach: bool = False  # a breach reported from outside (fault injection rehearsals)
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class SupervisorOutput:
     state: str
     command: ServoCommand
@@ -777,8 +778,8 @@ class Supervisor:
             if speed >= self.p.heading_fit_gate.min_speed_mps:
                 for fix in i.new_fixes:
                     self._leg.append((fix.t, fix.x, fix.y, i.psi_rel))
-        record = self.chart.step(t, i.events, self)
-        if record is None:
+        transition = self.chart.step(t, i.events, self)
+        if transition is None:
             for ev in ("arm", "start", "resume", "disarm", "stop", "reset"):
                 if ev in i.events and not any(r["event"] == ev for r in self._refused_now):
                     self._refuse(ev, [f"not_in_{self.chart.active}"])
@@ -794,7 +795,7 @@ class Supervisor:
         return SupervisorOutput(
             self.chart.active,
             self._command,
-            record,
+            transition,
             tuple(fs_events),
             self._guidance_out,
             o.get("psi_d"),

@@ -20,6 +20,7 @@ import can
 
 from drivers.can_codec import ActuatorBusCodec
 from drivers.geo import UtmProjection
+from drivers.records import record
 from hil.sim.actuators import OutboardParams, Outboard, ServoAxis, ServoAxisParams
 from hil.sim.devices import (
     ByteSink,
@@ -64,7 +65,7 @@ class SimParams:
     start_offset_m: float = field(default=40.0, metadata={"range": (0.0, 10000.0)})  # from wp 0 when no home
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class Truth:
     t: float
     x: float

@@ -1,0 +1,44 @@
+"""``@record``: the immutable value types the core and the simulator build every control tick.
+
+A record means what ``@dataclass(frozen=True, slots=True)`` means: fields set once by the
+constructor, compared and hashed by value, never assigned afterwards.  It differs in how that
+is enforced, because enforcing it at run time is what costs:
+
+* A frozen dataclass's ``__init__`` sets each field through ``object.__setattr__``, ~80 ns a
+  field on this machine against ~20 ns for a plain slot.  A headless run builds about 100 record
+  fields a tick (controller states and outputs, observer estimates, decoded samples, the
+  simulator's truth): measured, the frozen ``__init__`` costs ~7 % of the run (47.9x against
+  51.4x real time, ``hil sim --headless --seed 1 --sea-state 2 --no-log``).
+* So in a run a record is a plain slots dataclass, hashed by its fields as a frozen one is
+  (``unsafe_hash``).  Nothing stops an assignment there, and nothing in the project makes one.
+* Where the check costs nothing that matters, it is a true frozen dataclass:
+  - The test suite sets ``HIL_FROZEN_RECORDS=1`` before it imports the project
+    (``tests/conftest.py``).  On every path the tests run, an assignment to a record raises
+    ``dataclasses.FrozenInstanceError``.
+  - ``tests/test_records.py`` checks that a run in the default mode gives the same summary, bit
+    for bit, as the suite's frozen mode.
+  - For type checkers, ``dataclass_transform(frozen_default=True)`` declares records frozen.
+
+Configuration and the types built rarely (events, transitions, fits) stay
+``@dataclass(frozen=True, slots=True)``: for them the check is free.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Final, TypeVar, dataclass_transform
+
+FROZEN_RECORDS_ENV: Final = "HIL_FROZEN_RECORDS"
+# Read once, at import: a record class is built one way or the other when its module loads.
+FROZEN_RECORDS: Final = os.environ.get(FROZEN_RECORDS_ENV, "") not in ("", "0")
+
+_T = TypeVar("_T")
+
+
+@dataclass_transform(frozen_default=True)
+def record(cls: type[_T]) -> type[_T]:
+    """A value type built every tick: a frozen dataclass in meaning (see the module's docstring)."""
+    if FROZEN_RECORDS:
+        return dataclass(frozen=True, slots=True)(cls)
+    return dataclass(slots=True, unsafe_hash=True)(cls)
