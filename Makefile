@@ -2,7 +2,7 @@
 # Both install what they need first, into .venv, from the project's own files.
 
 # The interpreter .venv is built with: scripts/pick-python says which and why.
-PYTHON ?= $(shell scripts/pick-python)
+PYTHON ?= $(or $(shell scripts/pick-python),python3)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
@@ -14,7 +14,10 @@ install: $(STAMP)
 
 $(STAMP): pyproject.toml scripts/install-system-packages
 	@scripts/install-system-packages
-	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	@if test -x $(BIN)/python; then \
+	    want=$$($(PYTHON) -c 'import os, sys; print(os.path.realpath(sys.executable))'); have=$$(realpath $(BIN)/python); \
+	    test "$$want" = "$$have" || echo "make: .venv runs $$have, not $$want; 'make clean install' rebuilds it"; \
+	else echo "make: building .venv with $(PYTHON)"; $(PYTHON) -m venv $(VENV); fi
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	@touch $(STAMP)

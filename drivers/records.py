@@ -12,12 +12,15 @@ is enforced, because enforcing it at run time is what costs:
 * So in a run a record is a plain slots dataclass, hashed by its fields as a frozen one is
   (``unsafe_hash``).  Nothing stops an assignment there, and nothing in the project makes one.
 * Where the check costs nothing that matters, it is a true frozen dataclass:
-  - The test suite sets ``HIL_FROZEN_RECORDS=1`` before it imports the project
-    (``tests/conftest.py``).  On every path the tests run, an assignment to a record raises
-    ``dataclasses.FrozenInstanceError``.
-  - ``tests/test_records.py`` checks that a run in the default mode gives the same summary, bit
-    for bit, as the suite's frozen mode.
+  - With ``HIL_FROZEN_RECORDS=1`` in the environment.  The test suite always sets it, before it
+    imports the project (``tests/conftest.py``; its subprocesses inherit it), so on the paths
+    the tests run an assignment to a record raises ``dataclasses.FrozenInstanceError``.
+  - ``tests/test_records.py`` runs a simulation without it, on purpose, and checks that the
+    summary is the same, bit for bit, as with frozen records.
   - For type checkers, ``dataclass_transform(frozen_default=True)`` declares records frozen.
+* The two modes pickle differently (Python 3.11 gives a frozen slots class its own
+  ``__getstate__``): a record pickled in one mode does not load in the other.  Nothing in the
+  project pickles records; the field log stores their fields.
 
 Configuration and the types built rarely (events, transitions, fits) stay
 ``@dataclass(frozen=True, slots=True)``: for them the check is free.
@@ -31,7 +34,7 @@ from typing import Final, TypeVar, dataclass_transform
 
 FROZEN_RECORDS_ENV: Final = "HIL_FROZEN_RECORDS"
 # Read once, at import: a record class is built one way or the other when its module loads.
-FROZEN_RECORDS: Final = os.environ.get(FROZEN_RECORDS_ENV, "") not in ("", "0")
+FROZEN_RECORDS: Final = os.environ.get(FROZEN_RECORDS_ENV, "") == "1"
 
 _T = TypeVar("_T")
 
