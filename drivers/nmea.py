@@ -525,21 +525,22 @@ class NmeaDecoder:
     seen (then RMC stops giving fixes), and the epoch of the last GGA/GNS fix.
 
     Cost per decode, median of ``timeit`` over 7 x 20 000 calls on a moving position
-    (``python -m drivers.nmea`` prints it; CPython 3.11.7, the development VM):
+    (``python -m drivers.nmea`` prints it; Debian's CPython 3.11.2 on the 2-core machine,
+    2026-12-18, ``make bench-drivers``):
 
     =================================  =======
-    GGA, with a UtmProjection          29 us   (of which ``UtmProjection.to_xy`` ~16 us)
-    GGA, ``projection=None``           9.5 us
-    RMC after a GGA (velocity only)    10.6 us
-    RMC, no GGA (velocity + fix)       30 us   (to_xy again)
-    VTG                                5.4 us
-    HDT                                3.9 us
-    GSV (rejected "unsupported")       3.8 us
+    GGA, with a UtmProjection          15.6 us
+    GGA, ``projection=None``           9.1 us
+    RMC after a GGA (velocity only)    11.1 us
+    RMC, no GGA (velocity + fix)       14.2 us
+    VTG                                4.8 us
+    HDT                                3.4 us
+    GSV (rejected "unsupported")       5.2 us
     =================================  =======
 
-    The codec's own share is ~10 us; the rest is the ``utm`` package's numpy scalar path.
-    A one-entry memo skips the projection when the position repeats (boat at rest, the
-    GGA and GNS of one epoch).
+    The projection (``drivers.geo``: ``utm``'s formulas on Python floats) is the difference
+    between the first two rows.  A one-entry memo skips it when the position repeats (boat
+    at rest, the GGA and GNS of one epoch).
     """
 
     __slots__ = (
