@@ -5,10 +5,12 @@ constructor, compared and hashed by value, never assigned afterwards.  It differ
 is enforced, because enforcing it at run time is what costs:
 
 * A frozen dataclass's ``__init__`` sets each field through ``object.__setattr__``, ~80 ns a
-  field on this machine against ~20 ns for a plain slot.  A headless run builds about 100 record
-  fields a tick (controller states and outputs, observer estimates, decoded samples, the
-  simulator's truth): measured, the frozen ``__init__`` costs ~7 % of the run (47.9x against
-  51.4x real time, ``hil sim --headless --seed 1 --sea-state 2 --no-log``).
+  field more than a plain slot costs on this machine (a 7-field class: 740 against 190 ns).
+  A headless run builds about 100 record fields a tick (controller states and outputs,
+  observer estimates, decoded samples, the simulator's truth).  Measured with callgrind
+  (exact instruction counts, ticks 4 100-8 100 of ``hil sim --headless --seed 1
+  --sea-state 2``), a tick takes 844 k instructions with records against 955 k with frozen
+  dataclasses (-11.6 %).
 * So in a run a record is a plain slots dataclass, hashed by its fields as a frozen one is
   (``unsafe_hash``).  Nothing stops an assignment there, and nothing in the project makes one.
 * Where the check costs nothing that matters, it is a true frozen dataclass:
