@@ -175,7 +175,7 @@ def build_statechart_class(
     """A python-statemachine ``StateChart`` class equivalent to ``Chart(states, transitions, initial)``.
 
     Parents become compound states (their ``initial`` child marked initial), every transition is a
-    transition on the single event ``tick`` whose condition reproduces our ``_enabled`` (event in
+    transition on the single event ``tick`` whose condition reproduces ``Chart.step``'s test (event in
     the tick's events, time in the source >= ``after_s``, then the guard) and our priority rule; the
     callbacks receive ``t``, ``events`` and ``model`` by the library's dependency injection.
     """

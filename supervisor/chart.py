@@ -65,6 +65,10 @@ class TransitionSpec:
         return " ".join(parts) or self.cause
 
 
+# A transition as ``Chart.step`` tries it: the spec, its event, its after_s, its guard's method name.
+_Candidate = tuple[TransitionSpec, str | None, float | None, str | None]
+
+
 @dataclass(frozen=True, slots=True)
 class TransitionRecord:
     t: float
@@ -84,6 +88,8 @@ class Chart:
     _lineages: dict[str, list[str]] = field(default_factory=dict)
     _by_source: dict[str, list[TransitionSpec]] = field(default_factory=dict)
     _priority: list[TransitionSpec] = field(default_factory=list)
+    # Per active leaf: the transitions ``step`` tries, in the order it tries them (see ``_candidates``).
+    _candidates_by_leaf: dict[str, tuple[_Candidate, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self._by_name = {s.name: s for s in self.states}
@@ -148,30 +154,36 @@ class Chart:
     def time_in(self, name: str, t: float) -> float:
         return t - self.entered_at.get(name, t)
 
-    def _enabled(self, tr: TransitionSpec, t: float, events: frozenset[str], ctx: Any) -> bool:
-        if tr.event is not None and tr.event not in events:
-            return False
-        if tr.after_s is not None and self.time_in(tr.source, t) < tr.after_s:
-            return False
-        if tr.guard is not None and not getattr(ctx, f"guard_{tr.guard}")(t):
-            return False
-        return True
+    def _candidates(self, leaf: str) -> tuple[_Candidate, ...]:
+        """The transitions that can fire while ``leaf`` is active, in the order ``step`` tries them:
+        the priority transitions of any active ancestor (in table order; not one whose target is
+        itself active), then each state's own from the leaf outward, in table order.  Each comes
+        with its event, its ``after_s`` and its guard's method name.  Computed once per leaf (the
+        chart is static)."""
+        cached = self._candidates_by_leaf.get(leaf)
+        if cached is not None:
+            return cached
+        lineage = self.lineage(leaf)
+        ordered = [tr for tr in self._priority if tr.source in lineage and tr.target not in lineage]
+        for name in lineage:
+            ordered.extend(self._by_source.get(name, ()))
+        out = tuple(
+            (tr, tr.event, tr.after_s, None if tr.guard is None else f"guard_{tr.guard}") for tr in ordered
+        )
+        self._candidates_by_leaf[leaf] = out
+        return out
 
     def step(self, t: float, events: frozenset[str], ctx: Any) -> TransitionRecord | None:
-        lineage = self.lineage(self.active)
         chosen: TransitionSpec | None = None
-        for tr in self._priority:  # priority transitions of any active ancestor first
-            if tr.source in lineage and tr.target not in lineage and self._enabled(tr, t, events, ctx):
-                chosen = tr
-                break
-        if chosen is None:
-            for name in lineage:
-                for tr in self._by_source.get(name, ()):
-                    if self._enabled(tr, t, events, ctx):
-                        chosen = tr
-                        break
-                if chosen is not None:
-                    break
+        for tr, event, after_s, guard in self._candidates(self.active):  # the first enabled one fires
+            if event is not None and event not in events:
+                continue
+            if after_s is not None and self.time_in(tr.source, t) < after_s:
+                continue
+            if guard is not None and not getattr(ctx, guard)(t):
+                continue
+            chosen = tr
+            break
         record = None
         if chosen is not None:
             record = self._fire(chosen, t, ctx)
