@@ -29,9 +29,11 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest
 
-# Long sweep: the default mission over sea states 0-3 and seeds 1-5 (README, "Numbers").
+# Long sweep: the default mission over sea states 0-3 and seeds 1-5, swept REPEAT times (README,
+# "Numbers"; each row is its fastest repeat, and the repeats must agree bit for bit).  ~2 min a sweep.
+REPEAT ?= 3
 bench: $(STAMP)
-	$(BIN)/python -m hil.bench_missions --seeds 1 2 3 4 5 --sea-states 0 1 2 3
+	$(BIN)/python -m hil.bench_missions --seeds 1 2 3 4 5 --sea-states 0 1 2 3 --repeat $(REPEAT)
 
 # Every estimator (STO, SMO, KF, alpha-beta, Levant, finite difference, receiver) against truth.
 bench-observers: $(STAMP)

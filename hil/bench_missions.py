@@ -1,11 +1,20 @@
 """Sweep the default mission over sea states and seeds and print the table the README quotes.
 
     python -m hil.bench_missions [--seeds 1 2 3 4 5] [--sea-states 0 1 2 3] [--config FILE]
-                                 [--mission FILE] [--json FILE] [--jobs N]
+                                 [--mission FILE] [--json FILE] [--jobs N] [--repeat N]
 
 Each run is the same headless simulation as ``hil sim --headless``.  With
 ``--jobs 1`` (the default) the runs are sequential so the realtime factors and
 tick costs are not disturbed by each other.
+
+``--repeat N`` sweeps N times, one whole sweep after the other (a run's repeats
+are minutes apart, not back to back).  Every repeat of a run must give the same
+summary apart from its wall-clock fields (``hil.simulate.WALL_CLOCK_FIELDS``),
+else the sweep fails: the determinism of the issue, checked on every run of the
+table.  A row then shows the fastest of its repeats (realtime factor and that
+run's tick cost), as ``timeit`` reports the best of its repeats: on a host shared
+with other tenants, a slower repeat measures them, not the code.  The footer gives
+the median and min of the best-of-N figures and of all the runs.
 """
 
 from __future__ import annotations
@@ -20,7 +29,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from hil.config_schema import DEFAULT_MISSION, load_config
-from hil.simulate import run_headless
+from hil.simulate import WALL_CLOCK_FIELDS, run_headless
 from supervisor.mission import load_plan
 
 
@@ -28,6 +37,11 @@ def _one(args: tuple[str | None, str, int, int]) -> dict[str, object]:
     config, mission, seed, sea = args
     cfg = load_config(config)
     return run_headless(cfg, load_plan(mission), seed=seed, sea_state=sea, duration_s=cfg.scenario.duration_s)
+
+
+def _deterministic(summary: dict[str, object]) -> dict[str, object]:
+    """The summary without the fields that depend on the machine and the moment."""
+    return {k: v for k, v in summary.items() if k not in WALL_CLOCK_FIELDS}
 
 
 def _cell(value: object, spec: str) -> str:
@@ -59,13 +73,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mission", default=str(DEFAULT_MISSION))
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--repeat", type=int, default=1, help="sweep N times; a row shows its fastest repeat")
     a = ap.parse_args(argv)
+    if a.repeat < 1:
+        ap.error(f"--repeat must be at least 1, got {a.repeat}")
     jobs = [(a.config, a.mission, seed, sea) for sea in a.sea_states for seed in a.seeds]
-    if a.jobs > 1:
-        with ProcessPoolExecutor(a.jobs) as pool:
-            results = list(pool.map(_one, jobs))
-    else:
-        results = [_one(j) for j in jobs]
+    sweeps: list[list[dict[str, object]]] = []
+    for _ in range(a.repeat):
+        if a.jobs > 1:
+            with ProcessPoolExecutor(a.jobs) as pool:
+                sweeps.append(list(pool.map(_one, jobs)))
+        else:
+            sweeps.append([_one(j) for j in jobs])
+    # Per run: its repeats (same seed and config), which must agree bit for bit; the row is the fastest.
+    repeats = list(zip(*sweeps))
+    differing = [
+        (runs[0]["sea_state"], runs[0]["seed"]) for runs in repeats
+        if any(_deterministic(r) != _deterministic(runs[0]) for r in runs[1:])
+    ]
+    results = [max(runs, key=lambda r: float(r["realtime_factor"])) for runs in repeats]  # type: ignore[arg-type]
     header = (
         f"{'sea':>3} {'seed':>4} {'done':>5} {'xte rms':>8} {'xte max':>8} {'hdg rms':>8} {'spd rms':>8} "
         f"{'init hdg':>8} {'smo vel':>8} {'x rt':>6} {'tick med':>8} {'tick p99':>8}"
@@ -99,10 +125,21 @@ def main(argv: list[str] | None = None) -> int:
     rts = [float(r["realtime_factor"]) for r in results]  # type: ignore[arg-type]
     # The interpreter matters to the realtime factor (scripts/pick-python says why).
     interpreter = f"Python {sys.version.split()[0]}, {os.path.realpath(sys.executable)}"
-    print(f"realtime factor: median {statistics.median(rts):.1f}x, min {min(rts):.1f}x ({interpreter})")
+    if a.repeat == 1:
+        print(f"realtime factor: median {statistics.median(rts):.1f}x, min {min(rts):.1f}x ({interpreter})")
+    else:
+        every = [float(r["realtime_factor"]) for sweep in sweeps for r in sweep]  # type: ignore[arg-type]
+        medians = ", ".join(f"{statistics.median(float(r['realtime_factor']) for r in sweep):.1f}x" for sweep in sweeps)  # type: ignore[arg-type]
+        print(f"realtime factor, best of {a.repeat}: median {statistics.median(rts):.1f}x, min {min(rts):.1f}x; "
+              f"all {len(every)} runs: median {statistics.median(every):.1f}x, min {min(every):.1f}x; "
+              f"sweep medians {medians} ({interpreter})")
+        if differing:
+            print("NOT DETERMINISTIC: repeats differ for (sea state, seed) " + ", ".join(map(str, differing)))
+        else:
+            print(f"deterministic: the {a.repeat} repeats of every run gave the same summary apart from wall-clock fields")
     if a.json is not None:
         a.json.write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
-    return 0 if all(r["mission_complete"] for r in results) else 1
+    return 0 if all(r["mission_complete"] for r in results) and not differing else 1
 
 
 if __name__ == "__main__":
