@@ -30,7 +30,8 @@ test: $(STAMP)
 	$(BIN)/python -m pytest
 
 # Long sweep: the default mission over sea states 0-3 and seeds 1-5, swept REPEAT times (README,
-# "Numbers"; each row is its fastest repeat, and the repeats must agree bit for bit).  ~2 min a sweep.
+# "Numbers"; each row is its fastest repeat, and the repeats must agree bit for bit apart from
+# the wall-clock fields).  ~2 min a sweep.
 REPEAT ?= 3
 bench: $(STAMP)
 	$(BIN)/python -m hil.bench_missions --seeds 1 2 3 4 5 --sea-states 0 1 2 3 --repeat $(REPEAT)

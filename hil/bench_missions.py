@@ -14,7 +14,8 @@ else the sweep fails: the determinism of the issue, checked on every run of the
 table.  A row then shows the fastest of its repeats (realtime factor and that
 run's tick cost), as ``timeit`` reports the best of its repeats: on a host shared
 with other tenants, a slower repeat measures them, not the code.  The footer gives
-the median and min of the best-of-N figures and of all the runs.
+the median and min of the best-of-N figures and of all the runs.  ``--json`` writes
+the rows' summaries (with ``--repeat``, each run's fastest repeat).
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sea-states", type=int, nargs="+", default=[0, 1, 2, 3])
     ap.add_argument("--config", default=None)
     ap.add_argument("--mission", default=str(DEFAULT_MISSION))
-    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--json", type=Path, default=None, help="write the rows' summaries (each run's fastest repeat)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--repeat", type=int, default=1, help="sweep N times; a row shows its fastest repeat")
     a = ap.parse_args(argv)

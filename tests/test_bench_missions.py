@@ -66,3 +66,19 @@ def test_repeat_must_be_positive(capsys):
     with pytest.raises(SystemExit) as exc:
         bench_missions.main(["--repeat", "0"])
     assert exc.value.code == 2 and "--repeat must be at least 1, got 0" in capsys.readouterr().err
+
+
+def test_one_sweep_prints_the_footer_without_repeats(monkeypatch, capsys):
+    _fake_runs(monkeypatch, [_summary(1, 0, 50.0), _summary(2, 0, 40.0)])
+    assert bench_missions.main(["--seeds", "1", "2", "--sea-states", "0"]) == 0
+    footer = capsys.readouterr().out.splitlines()[-1]
+    assert footer.startswith("realtime factor: median 45.0x, min 40.0x (Python ")
+
+
+def test_an_incomplete_mission_fails_the_sweep_also_with_repeats(monkeypatch, capsys):
+    unfinished = {**_summary(1, 0, 50.0), "mission_complete": False, "final_state": "Recovery",
+                  "failsafes": [{"t": 12.0, "condition": "gps_stale", "action": "recovery"}]}
+    _fake_runs(monkeypatch, [unfinished, dict(unfinished)])
+    assert bench_missions.main(["--seeds", "1", "--sea-states", "0", "--repeat", "2"]) == 1
+    out = capsys.readouterr().out
+    assert "ended Recovery: gps_stale at t=12.0 s" in out and "deterministic: the 2 repeats" in out

@@ -135,7 +135,12 @@ def test_literal_constant_uses_one_gamma_times_s_squared():
     assert r == pytest.approx((-ch.gamma_constant * 4.0,))
 
 
-@given(st.floats(-1.0, 1.0), st.floats(-30.0, 30.0), st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3))
+# sat(s/phi) in [-1, 1]: zero, or at least 1e-300 in magnitude.  The test recovers the gain as -dv/sw, and for
+# a subnormal sw (hypothesis found 5e-324) the product dv = -gain * sw has lost the gain's digits already.
+SWITCH_VALUES = st.one_of(st.just(0.0), st.floats(1e-300, 1.0), st.floats(-1.0, -1e-300))
+
+
+@given(SWITCH_VALUES, st.floats(-30.0, 30.0), st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3))
 def test_inequality_4_25_holds_at_every_step_of_the_derived_reading(sw, v, rs):
     """gamma s^2 sum(w^2)/(sum w)^2 > F + |sum w r / sum w| for every firing and every r in [-U, U]."""
     ch = dataclasses.replace(TUNED, rules=3, rule_span=4.0)
