@@ -47,10 +47,11 @@ class AxisActivity:
 
     def add(self, angle_deg: float) -> None:
         if self._last_angle is not None:
-            rate = (angle_deg - self._last_angle) / self.dt
+            step = angle_deg - self._last_angle
+            rate = step / self.dt
             self.samples += 1
             self.sum_sq_rate += rate * rate
-            self.travel_deg += abs(angle_deg - self._last_angle)
+            self.travel_deg += abs(step)
             if (rate * self._last_rate < 0.0 and abs(rate) > REVERSAL_MIN_RATE_DEG_S
                     and abs(self._last_rate) > REVERSAL_MIN_RATE_DEG_S):
                 self.direction_changes += 1

@@ -45,6 +45,11 @@ def _deterministic(summary: dict[str, object]) -> dict[str, object]:
     return {k: v for k, v in summary.items() if k not in WALL_CLOCK_FIELDS}
 
 
+def _realtime(summary: dict[str, object]) -> float:
+    """The run's realtime factor (simulated over wall-clock seconds)."""
+    return float(summary["realtime_factor"])  # type: ignore[arg-type]
+
+
 def _cell(value: object, spec: str) -> str:
     """A table cell: the number in ``spec``, or ``-`` where the run has none (e.g. it never tracked)."""
     return "-" if value is None else format(value, spec)
@@ -92,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         (runs[0]["sea_state"], runs[0]["seed"]) for runs in repeats
         if any(_deterministic(r) != _deterministic(runs[0]) for r in runs[1:])
     ]
-    results = [max(runs, key=lambda r: float(r["realtime_factor"])) for runs in repeats]  # type: ignore[arg-type]
+    results = [max(runs, key=_realtime) for runs in repeats]
     header = (
         f"{'sea':>3} {'seed':>4} {'done':>5} {'xte rms':>8} {'xte max':>8} {'hdg rms':>8} {'spd rms':>8} "
         f"{'init hdg':>8} {'smo vel':>8} {'x rt':>6} {'tick med':>8} {'tick p99':>8}"
@@ -123,14 +128,14 @@ def main(argv: list[str] | None = None) -> int:
             f"worst |initial heading error| {_cell(_worst(init_errors), '.2f')} deg, "
             f"worst smo velocity rmse {_cell(_worst(r['observers']['smo']['velocity_rmse_mps'] for r in rs), '.3f')} m/s"  # type: ignore[index]
         )
-    rts = [float(r["realtime_factor"]) for r in results]  # type: ignore[arg-type]
+    rts = [_realtime(r) for r in results]
     # The interpreter matters to the realtime factor (scripts/pick-python says why).
     interpreter = f"Python {sys.version.split()[0]}, {os.path.realpath(sys.executable)}"
     if a.repeat == 1:
         print(f"realtime factor: median {statistics.median(rts):.1f}x, min {min(rts):.1f}x ({interpreter})")
     else:
-        every = [float(r["realtime_factor"]) for sweep in sweeps for r in sweep]  # type: ignore[arg-type]
-        medians = ", ".join(f"{statistics.median(float(r['realtime_factor']) for r in sweep):.1f}x" for sweep in sweeps)  # type: ignore[arg-type]
+        every = [_realtime(r) for sweep in sweeps for r in sweep]
+        medians = ", ".join(f"{statistics.median(map(_realtime, sweep)):.1f}x" for sweep in sweeps)
         print(f"realtime factor, best of {a.repeat}: median {statistics.median(rts):.1f}x, min {min(rts):.1f}x; "
               f"all {len(every)} runs: median {statistics.median(every):.1f}x, min {min(every):.1f}x; "
               f"sweep medians {medians} ({interpreter})")
