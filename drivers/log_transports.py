@@ -75,21 +75,8 @@ class TapCanBus:
         return getattr(self._bus, name)
 
 
-def frame_to_dict(t: float, direction: str, msg: can.Message) -> dict[str, Any]:
-    return {
-        "t": t,
-        "direction": direction,
-        "id": msg.arbitration_id,
-        "extended": msg.is_extended_id,
-        "remote": msg.is_remote_frame,
-        "error": msg.is_error_frame,
-        "dlc": msg.dlc,
-        "data": bytes(msg.data).hex(),
-        "timestamp": msg.timestamp,
-    }
-
-
 def frame_from_dict(d: dict[str, Any]) -> can.Message:
+    """A recorded frame (``/raw/can``'s payload; its data bytes, or hex as old logs held it)."""
     return can.Message(
         timestamp=float(d["timestamp"]),
         arbitration_id=int(d["id"]),
@@ -97,7 +84,7 @@ def frame_from_dict(d: dict[str, Any]) -> can.Message:
         is_remote_frame=bool(d["remote"]),
         is_error_frame=bool(d["error"]),
         dlc=int(d["dlc"]),
-        data=bytes.fromhex(d["data"]),
+        data=bytes.fromhex(d["data"]) if isinstance(d["data"], str) else bytes(d["data"]),
     )
 
 

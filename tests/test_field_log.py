@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -59,17 +60,17 @@ def test_the_log_holds_raw_traffic_ticks_estimates_events_config_and_mission(rec
 
 
 def test_two_runs_of_one_seed_record_the_same_log(recorded, tmp_path: Path) -> None:
-    # Every recorded message but the run's own header (its start time and command line) is the same,
-    # raw CAN frames and their timestamps included.
+    # The same bytes: every message (raw CAN frames and their timestamps included), the chunks'
+    # boundaries (on log time) and the indexes.
     path, _summary = recorded
     again = tmp_path / "again.mcap"
     run_headless(load_config(None), load_plan(DEFAULT_MISSION), seed=3, sea_state=2, duration_s=SHORT_S,
                  log=LogWriter(again))
-    first = [m for m in read_log(path) if m.topic != "/run"]
-    second = [m for m in read_log(again) if m.topic != "/run"]
+    first, second = list(read_log(path)), list(read_log(again))
     assert len(first) == len(second) > 0
     differing = [(a.topic, a.log_time_ns) for a, b in zip(first, second) if a != b]
     assert differing == []
+    assert path.read_bytes() == again.read_bytes()
 
 
 def test_replay_with_the_recorded_config_reproduces_the_run_exactly(recorded) -> None:
@@ -104,27 +105,67 @@ def test_the_replay_writes_its_own_log_and_that_replays_too(recorded, tmp_path: 
     assert replay_log(second)["divergence"]["exact"]
 
 
-def test_a_run_killed_with_sigkill_leaves_a_log_readable_to_within_a_second(tmp_path: Path) -> None:
-    path = tmp_path / "killed.mcap"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _start_realtime_run(path: Path) -> subprocess.Popen[bytes]:
     proc = subprocess.Popen(
         [sys.executable, "-m", "hil", "sim", "--headless", "--realtime", "--duration", "60", "--log", str(path)],
         cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
     )
-    try:
-        deadline = time.monotonic() + 20
-        while not (path.exists() and path.stat().st_size > 0) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        time.sleep(4.0)
-        kill_wall = time.time()
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=10)
-    finally:
-        proc.kill()
+    deadline = time.monotonic() + 20
+    while not (path.exists() and path.stat().st_size > 0) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(4.0)
+    return proc
+
+
+def _children(pid: int) -> list[int]:
+    text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
+    return [int(c) for c in text.split()]
+
+
+def _last_tick_within_a_second_of(path: Path, kill_wall: float) -> None:
     run = next(m.payload for m in read_log(path, {"/run"}))
     start = datetime.fromisoformat(run["start_utc"]).timestamp()
     last_tick = max(m.payload["t"] for m in read_log(path, {"/tick"}))
     # The run's clock started a little after start_utc was taken, so this bound is conservative.
     assert start + last_tick >= kill_wall - 1.0, (start, last_tick, kill_wall)
+
+
+def test_a_run_killed_with_sigkill_leaves_a_finished_log(tmp_path: Path) -> None:
+    """The writer process outlives the run: it sees the pipe close and finishes the file."""
+    path = tmp_path / "killed.mcap"
+    proc = _start_realtime_run(path)
+    try:
+        writers = _children(proc.pid)
+        assert writers, "the run has no writer process"
+        kill_wall = time.time()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and any(Path(f"/proc/{w}").exists() for w in writers):
+            time.sleep(0.05)
+    finally:
+        proc.kill()
+    assert path.read_bytes().endswith(MCAP_MAGIC)  # the footer is there
+    messages = list(read_log(path, strict=True))  # and the whole file reads strictly
+    assert messages[-1].topic
+    _last_tick_within_a_second_of(path, kill_wall)
+
+
+def test_a_run_and_its_writer_killed_together_leave_a_log_readable_to_within_a_second(tmp_path: Path) -> None:
+    path = tmp_path / "killed.mcap"
+    proc = _start_realtime_run(path)
+    try:
+        writers = _children(proc.pid)
+        kill_wall = time.time()
+        for pid in [proc.pid, *writers]:
+            os.kill(pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        proc.kill()
+    _last_tick_within_a_second_of(path, kill_wall)
     with pytest.raises(LogReadError):  # the strict reader says the file was cut short
         list(read_log(path, strict=True))
 

@@ -508,7 +508,8 @@ def test_ground_station_commands_replay_exactly(tmp_path: Path) -> None:
     log = LogWriter(log_path)
     r = Rig(log=log)
     try:
-        record_run_header(log, r.core.cfg, r.mission, command="test", seed=1, sea_state=0)
+        record_run_header(log, r.core.cfg, r.mission, command="test", seed=1, sea_state=0,
+                              start_utc="2024-06-15T14:00:00+00:00")
         r.run(1)
         r.gcs.mav.param_set_send(1, 1, b"HDG_ETA", 0.05, M.MAV_PARAM_TYPE_REAL32)
         r.tick(2)

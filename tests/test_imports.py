@@ -39,7 +39,8 @@ from common.signals import GpsFix
 from hil.record.check_nmea import decode_capture, read_capture
 from hil.core.config import REPO_ROOT, Config
 from hil.sim.config import load_config
-from hil.record.field_log import LogWriter, decode_bytes, encode_bytes, read_log
+from hil.core.recording import DictRecorder
+from hil.record.field_log import LogWriter, read_log
 from hil.record.imports import FieldImportError, detect_kind, format_summary, is_import, replay_import
 
 CORPUS = Path(__file__).resolve().parent / "data" / "corpus"
@@ -51,19 +52,14 @@ NMEA_LOGS = sorted(NMEA.glob("*.log")) + [NMEA / "nmea_log.txt"]
 CAN_LOGS = sorted(CAN_DIR.glob("*"))
 
 
-class Recorder:
-    """A field log kept in memory (what ``hil.core.runtime.FieldLogLike`` asks of a log)."""
-
-    error: str | None = None
+class Recorder(DictRecorder):
+    """A field log kept in memory (what ``hil.core.recording.Recorder`` asks of a log)."""
 
     def __init__(self) -> None:
         self.messages: list[tuple[str, float, dict[str, Any]]] = []
 
     def put(self, topic: str, t: float, payload: dict[str, Any]) -> None:
         self.messages.append((topic, t, payload))
-
-    def put_bytes(self, topic: str, t: float, data: bytes) -> None:
-        self.put(topic, t, {"t": t, "data": encode_bytes(data)})
 
     def topic(self, name: str) -> list[tuple[float, dict[str, Any]]]:
         return [(t, p) for topic, t, p in self.messages if topic == name]
@@ -423,7 +419,7 @@ def test_tlog_imu_goes_through_the_mavlink_gyro_codec_and_gps_to_the_observers(t
     assert final["vx_mps"] == pytest.approx(2.0, abs=0.05) and final["vy_mps"] == pytest.approx(0.0, abs=0.05)
     assert abs(final["psi_rad"]) < math.radians(2.0)  # due east: the course over ground it started from
     assert s["estimates"]["smo"]["residual_at_last_fix_m"] < 0.1
-    raw = b"".join(decode_bytes(p["data"]) for _, p in r.topic("/raw/gyro"))
+    raw = b"".join(p["data"] for _, p in r.topic("/raw/gyro"))
     assert len(raw) == gyro["bytes_in"] == path.stat().st_size - 8 * sum(written.values()) - 8 * 30
 
 
@@ -451,7 +447,7 @@ def test_out_log_records_the_field_logs_topics(tmp_path, cfg):
     for m in read_log(tmp_path / "import.mcap", strict=True):
         by_topic[m.topic] += 1
         if m.topic == "/raw/gps":
-            raw += decode_bytes(m.payload["data"])
+            raw += m.payload["data"]
         if m.topic == "/run":
             assert m.payload["import_of"] == str(path) and m.payload["kind"] == "nmea"
     assert by_topic["/run"] == by_topic["/config"] == 1

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import base64
 import csv
 import io
 import json
@@ -217,7 +216,7 @@ def test_export_keeps_every_digit_and_the_raw_bytes(exported, recorded) -> None:
     header, rows = _rows(out / "raw_gps.csv")
     assert header == ["log_time_s", "t", "data_hex", "data_bytes"]
     for p, row in zip(gps, rows):
-        raw = base64.b64decode(p["data"])
+        raw = p["data"]
         assert bytes.fromhex(row[2]) == raw and int(row[3]) == len(raw)
     assert bytes.fromhex(rows[0][2]).startswith(b"$GP")
 

@@ -24,7 +24,7 @@ from typing import Any
 
 from common.signals import GpsFix, GpsHeading, GpsVelocity, GyroSample
 from hil.core.config import Config, table_4_3_channel
-from hil.core.recording import Recorder
+from hil.core.recording import Recorder, Write
 from observers.common import Measurement, ObserverEstimate
 from observers.heading_reference import HeadingReference
 from observers.nominal_models import NOMINAL_MODELS
@@ -66,7 +66,7 @@ class Estimation:
 
     def __init__(self, cfg: Config, log: Recorder | None = None) -> None:
         self.cfg = cfg
-        self.log = log
+        self.log = log  # the property below takes the signals' writers
         self.heading = HeadingReference(cfg.observers.heading, nominal_period_s=1.0 / cfg.drivers.gyro.rate_hz)
         self.observers = build_observers(cfg)
         self.estimates: dict[str, ObserverEstimate] = {}
@@ -76,6 +76,27 @@ class Estimation:
         self._xy_t = NEG_INF
         self._hdt_t = 0.0
         self._cog_t = 0.0
+
+    @property
+    def log(self) -> Recorder | None:
+        return self._log
+
+    @log.setter
+    def log(self, log: Recorder | None) -> None:
+        self._log = log
+        self._estimate_writers: dict[str, Write] = {}
+        if log is not None:
+            self._write_fix = log.writer("/gps/fix")
+            self._write_hdt = log.writer("/gps/heading")
+            self._write_velocity = log.writer("/gps/velocity")
+            self._write_gyro = log.writer("/gyro")
+
+    def _estimate_writer(self, name: str) -> Write:
+        write = self._estimate_writers.get(name)
+        if write is None:
+            assert self._log is not None
+            write = self._estimate_writers[name] = self._log.writer(f"/estimates/{name}")
+        return write
 
     def take_gps(self, t: float, samples: list[Any], *, at_rest: bool = False) -> list[GpsFix]:
         """This tick's GPS samples; ``at_rest``: HDT also goes into the rest window of the gyro bias.
@@ -88,18 +109,17 @@ class Estimation:
                 self._xy, self._xy_t = (s.x, s.y), t
                 fixes.append(s)
                 if log is not None:
-                    log.put("/gps/fix", t, {"t": t, "x": s.x, "y": s.y, "lat": s.latitude_deg, "lon": s.longitude_deg,
-                                            "quality": s.fix_quality, "satellites": s.satellites, "hdop": s.hdop})
+                    self._write_fix(t, s.x, s.y, s.latitude_deg, s.longitude_deg, s.fix_quality, s.satellites, s.hdop)
             elif isinstance(s, GpsHeading):
                 if log is not None:
-                    log.put("/gps/heading", t, {"t": t, "heading_compass_deg": s.heading_compass_deg})
+                    self._write_hdt(t, s.heading_compass_deg)
                 if at_rest:
                     heading.add_rest_hdt(s)
                 heading.add_hdt(s, min(0.5, t - self._hdt_t))
                 self._hdt_t = t
             elif isinstance(s, GpsVelocity):
                 if log is not None:
-                    log.put("/gps/velocity", t, {"t": t, "speed_mps": s.speed_mps, "course_compass_deg": s.course_compass_deg})
+                    self._write_velocity(t, s.speed_mps, s.course_compass_deg)
                 heading.add_cog(s, min(0.5, t - self._cog_t))
                 self._cog_t = t
         return fixes
@@ -112,8 +132,7 @@ class Estimation:
                 heading.add_rest_gyro(g)
             heading.add(g)
         if self.log is not None and samples:
-            self.log.put("/gyro", t, {"t": t, "yaw_rate": samples[-1].yaw_rate, "bias": heading.bias,
-                                      "samples": len(samples)})
+            self._write_gyro(t, samples[-1].yaw_rate, heading.bias, len(samples))
 
     def step_observers(self, t: float, period: float) -> dict[str, ObserverEstimate]:
         """Start the observers at the first fix, then step each on (X, Y, psi)."""
@@ -129,8 +148,7 @@ class Estimation:
                 est = obs.step(t, period, meas)
                 self.estimates[name] = est
                 if self.log is not None:
-                    self.log.put(f"/estimates/{name}", t, {"t": t, "positions": list(est.positions),
-                                                           "rates": list(est.rates)})
+                    self._estimate_writer(name)(t, est.positions, est.rates)
         return self.estimates
 
     def set_observer_config(self, cfg: Config) -> None:

@@ -14,6 +14,7 @@ thresholds the ports' health reports against.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import can
@@ -24,7 +25,7 @@ from drivers.can_codec import ActuatorBusCodec, EncoderAngleTracker
 from drivers.can_link import ReconnectingCanBus
 from drivers.gps import GpsDriver
 from drivers.gyro import GyroCodec, GyroDriver, LineGyroCodec, MavlinkGyroCodec
-from drivers.log_transports import TapByteSource, TapCanBus, frame_to_dict
+from drivers.log_transports import TapByteSource, TapCanBus
 from drivers.serial_link import SerialByteLink
 from drivers.transports import ByteSource
 from hil.core.config import REPO_ROOT, Config, SerialPortConfig
@@ -68,6 +69,17 @@ def gyro_codec(cfg: Config) -> GyroCodec:
     return MavlinkGyroCodec(raw_scale_rad_s=g.raw_imu_scale_rad_s) if g.protocol == "mavlink" else LineGyroCodec()
 
 
+def can_frame_recorder(log: Recorder, tick: TickTime) -> Callable[[str, can.Message], None]:
+    """Records each CAN frame read or sent, at the tick's time (``/raw/can``)."""
+    write = log.writer("/raw/can")
+
+    def record(direction: str, msg: can.Message) -> None:
+        write(tick.now, msg.timestamp, msg.arbitration_id, direction, msg.is_extended_id, msg.is_remote_frame,
+              msg.is_error_frame, msg.dlc, bytes(msg.data))
+
+    return record
+
+
 def build_ports(
     cfg: Config,
     projection: UtmProjection | None = None,
@@ -92,18 +104,17 @@ def build_ports(
         if projection is None:
             raise ValueError("a GPS port needs the run's UTM projection")
         if log is not None:
-            gps = TapByteSource(gps, lambda now, data: log.put_bytes("/raw/gps", now, data))
+            gps = TapByteSource(gps, log.writer("/raw/gps"))
         ports.gps = GpsDriver(gps, projection, min_fix_quality=d.gps.min_fix_quality, max_hdop=d.gps.max_hdop,
                               min_satellites=d.gps.min_satellites,
                               stale_after_s=fs.gps_stale_s)
     if gyro is not None:
         if log is not None:
-            gyro = TapByteSource(gyro, lambda now, data: log.put_bytes("/raw/gyro", now, data))
+            gyro = TapByteSource(gyro, log.writer("/raw/gyro"))
         ports.gyro = GyroDriver(gyro, gyro_decoder or gyro_codec(cfg), stale_after_s=fs.gyro_stale_s)
     if bus is not None:
         if log is not None:
-            bus = TapCanBus(bus, lambda direction, msg: log.put("/raw/can", tick.now,  # type: ignore[assignment]
-                                                                frame_to_dict(tick.now, direction, msg)))
+            bus = TapCanBus(bus, can_frame_recorder(log, tick))  # type: ignore[assignment]
         codec = actuator_codec(cfg)
         tracker = EncoderAngleTracker((d.encoders.throttle_deg_per_pulse, d.encoders.steering_deg_per_pulse))
         if servo:

@@ -35,7 +35,7 @@ from typing import Any
 from hil.core.loop import Loop, WallClock, loop_summary
 from hil.core.protocol import DEFAULT_SOCKET, LineBuffer, ProtocolError, decode_line
 from hil.core.realtime import SlackCollector, realtime_process
-from hil.core.recording import RunLog, record_run_header
+from hil.core.recording import RunLog, record_run_header, wall_clock_utc
 from hil.core.runtime import Core
 from hil.core.server import CoreServer
 from supervisor.mission import Mission
@@ -159,7 +159,8 @@ def run_boat(cfg: Any, mission: Mission, core: Core, log: RunLog | None, duratio
     ``hooks`` run before each tick's read (the UI server's and the ground stations' polls),
     ``after_tick`` after its update."""
     if log is not None:
-        record_run_header(log, cfg, mission, command=command, seed=None, sea_state=None)
+        record_run_header(log, cfg, mission, command=command, seed=None, sea_state=None,
+                          start_utc=wall_clock_utc())
 
     def after(t: float) -> bool:
         for hook in after_tick:

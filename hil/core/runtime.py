@@ -129,6 +129,8 @@ class Core:
     def log(self, log: Recorder | None) -> None:
         self._log = log
         self.estimation.log = log
+        self._write_tick = log.writer("/tick") if log is not None else None
+        self._write_control = log.writer("/control") if log is not None else None
 
     def post_event(self, name: str, args: dict[str, Any] | None = None, origin: str | None = None) -> None:
         """An operator action, consumed at the next tick's update.
@@ -267,13 +269,10 @@ class Core:
 
     def read(self, t: float, period: float) -> None:
         self.ports.tick.now = t
-        if self.log is not None:
-            tick: dict[str, Any] = {"t": t, "period": period, "late_s": self.lateness_s + self.injected_lateness_s}
-            if self.operator_link_expected:
-                tick["operator_age_s"] = self.operator_age_s(t)
-            if self.injected_geofence_breach:
-                tick["geofence_breach"] = True
-            self.log.put("/tick", t, tick)
+        if self._write_tick is not None:
+            self._write_tick(t, period, self.lateness_s + self.injected_lateness_s,
+                             self.operator_age_s(t) if self.operator_link_expected else None,
+                             self.injected_geofence_breach)
         self._gps_samples = self.gps.read(t)
         self._gyro_samples = self.gyro.read(t)
         self._encoder_samples = self.encoders.read(t)
@@ -424,19 +423,13 @@ class Core:
         out = st.output
         if out is not None:
             g = out.guidance
-            log.put("/control", t, {
-                "t": t, "state": out.state,
-                "throttle_volts": out.command.throttle_volts, "steering_volts": out.command.steering_volts,
-                "throttle_deg": st.throttle_deg, "steering_deg": st.steering_deg,
-                "throttle_setpoint_deg": out.throttle_setpoint_deg, "steering_setpoint_deg": out.steering_setpoint_deg,
-                "psi_d": out.psi_d, "speed": out.speed, "speed_d": out.speed_d,
-                "los_psi_d": g.psi_d if g else None, "cross_track_m": g.cross_track_m if g else None,
-                "along_track_m": g.along_track_m if g else None, "segment": g.segment if g else None,
-                "guidance_complete": g.complete if g else None,
-                "psi_rel": self.heading.psi_rel, "psi_known": self.heading.known,
-                # The tick the initial heading is applied: the estimates recorded this tick predate it.
-                "initial_heading_applied": out.initial_psi_offset is not None,
-            })
+            assert self._write_control is not None
+            self._write_control(
+                t, out.command.throttle_volts, out.command.steering_volts, st.throttle_deg, st.steering_deg,
+                out.throttle_setpoint_deg, out.steering_setpoint_deg, out.psi_d, out.speed, out.speed_d,
+                g.psi_d if g else None, g.cross_track_m if g else None, g.along_track_m if g else None,
+                g.segment if g else None, g.complete if g else None, self.heading.psi_rel, self.heading.known,
+                out.initial_psi_offset is not None, out.state)
             if out.transition is not None:
                 log.put("/events/transition", t, self.transitions[-1])
             for ev in out.failsafe_events:

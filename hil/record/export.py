@@ -12,8 +12,8 @@ fields follow, flattened:
   ``positions`` [X, Y, psi] -> ``position_0``, ``position_1``, ``position_2``;
   any other list (strings, objects, an empty list) is one column of JSON text
   (``events`` -> ``["arm"]``, ``failed_checks`` -> ``[]``);
-* byte fields (base64 in the log's JSON schema: ``/raw/gps``, ``/raw/gyro``)
-  become ``data_hex`` (the bytes as hex) and ``data_bytes`` (their count);
+* byte fields (``/raw/gps``, ``/raw/gyro``, ``/raw/can``, ``/raw/gcs``) become ``data_hex``
+  (the bytes as hex) and ``data_bytes`` (their count);
 * null is an empty cell, booleans are 1 and 0, NaN and infinities are ``NaN``,
   ``Inf`` and ``-Inf`` (read as numbers by both ``readtable`` and
   ``pandas.read_csv``), other numbers keep every digit (``repr``).
@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from hil.record.field_log import TOPICS, LogReadError, decode_bytes, schema_topic
+from hil.record.field_log import LogReadError
 from hil.record.log_stream import LogExtent, OutputDirError, prepare_output_dir, scan_extent, stream
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
@@ -86,19 +86,19 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-def flatten(payload: Any, byte_fields: frozenset[str] = frozenset()) -> dict[str, str]:
+def flatten(payload: Any) -> dict[str, str]:
     """A message's payload as {column: cell}, in the payload's field order (see the module doc)."""
     out: dict[str, str] = {}
     if not isinstance(payload, dict):
         payload = {"value": payload}
-    _flatten_into(out, "", payload, byte_fields)
+    _flatten_into(out, "", payload)
     return out
 
 
-def _flatten_into(out: dict[str, str], key: str, v: Any, byte_fields: frozenset[str]) -> None:
+def _flatten_into(out: dict[str, str], key: str, v: Any) -> None:
     if isinstance(v, dict):
         for k, x in v.items():
-            _flatten_into(out, f"{key}.{k}" if key else str(k), x, byte_fields)
+            _flatten_into(out, f"{key}.{k}" if key else str(k), x)
     elif isinstance(v, list):
         if v and all(_is_number(x) for x in v):
             stem = _singular(key)
@@ -106,19 +106,11 @@ def _flatten_into(out: dict[str, str], key: str, v: Any, byte_fields: frozenset[
                 out[f"{stem}_{i}"] = cell(x)
         else:
             out[key] = json.dumps(v, separators=(",", ":"))
-    elif key in byte_fields and isinstance(v, str):
-        raw = decode_bytes(v)
-        out[f"{key}_hex"] = raw.hex()
-        out[f"{key}_bytes"] = str(len(raw))
+    elif isinstance(v, (bytes, bytearray)):
+        out[f"{key}_hex"] = bytes(v).hex()
+        out[f"{key}_bytes"] = str(len(v))
     else:
         out[key] = cell(v)
-
-
-def byte_fields(topic: str) -> frozenset[str]:
-    """The top-level fields the topic's JSON schema marks as base64 bytes."""
-    props = TOPICS.get(schema_topic(topic), {}).get("properties", {})
-    return frozenset(k for k, s in props.items()
-                     if isinstance(s, dict) and s.get("contentEncoding") == "base64")
 
 
 @dataclass
@@ -143,12 +135,11 @@ class _TopicWriter:
         self._index = {TIME_COLUMN: 0}
         self._first_width: int | None = None
         self.rows = 0
-        self.bytes = byte_fields(topic)
         self._file: IO[str] = open(self.part, "w", newline="", encoding="utf-8")  # noqa: SIM115
         self._csv = csv.writer(self._file, lineterminator="\n")
 
     def write(self, log_time_ns: int, payload: Any) -> None:
-        flat = flatten(payload, self.bytes)
+        flat = flatten(payload)
         for k in flat:
             if k not in self._index:
                 self._index[k] = len(self.columns)

@@ -1,132 +1,74 @@
 """Field logs: one MCAP file per run, written off the loop, readable after a crash.
 
-Format: MCAP (https://mcap.dev; opens in Foxglove), one channel per signal,
-``json`` message encoding with a JSON schema per channel, zstd-compressed
-chunks.  The log time of a message is the run time of the tick it belongs to
-(ns; lockstep time in simulation, loop time on the wall clock); the payload
-repeats that time exactly as a float (``t``) so replay can compare bit for bit.
+Format: MCAP (https://mcap.dev; opens in Foxglove), one channel per topic, zstd-compressed
+chunks.  The signals (``hil.core.recording.SIGNALS``) are ROS 2 messages (``ros2msg`` schemas,
+``cdr`` encoding); the events and the run's header are JSON with a JSON schema
+(``hil.record.codecs``).  The log time of a message is the run time of the tick it belongs to
+(ns; lockstep time in simulation, loop time on the wall clock); the payload repeats that time
+exactly as a float (``t``) so replay can compare bit for bit.
 
-Topics (``TOPICS`` holds their schemas):
+Topics:
 
-* raw traffic, recorded by the transport taps of ``drivers.log_transports`` at
-  the tick that read it: ``/raw/gps`` and ``/raw/gyro`` (bytes, base64),
-  ``/raw/can`` (each frame received or sent: id, flags, data hex, direction);
+* raw traffic, recorded by the transport taps of ``drivers.log_transports`` at the tick that
+  read it: ``/raw/gps`` and ``/raw/gyro`` (bytes), ``/raw/can`` (each frame received or sent),
   ``/raw/gcs`` (the ground stations' MAVLink, both ways, per link);
-* the loop: ``/tick`` (t, period);
-* decoded measurements: ``/gps/fix``, ``/gps/velocity`` (the receiver's Doppler speed
-  and course), ``/gps/heading`` (HDT), ``/gyro`` (the tick's last yaw rate, the bias);
-* derived: ``/estimates/<observer>``, ``/control`` (chart state, guidance,
-  controller outputs, command volts, actuator angles), ``/health`` (1 Hz);
-* events: ``/events/transition``, ``/events/failsafe``, ``/events/operator``
-  (the operator's actions, as the core consumed them; ``origins`` names a ground station's),
-  ``/events/gcs`` (each ground-station command and its result), ``/events/fault``,
-  ``/events/heading_fit`` (the recorder's own trouble cannot go into the file it
-  failed to write: it goes to stderr, the summary's ``log`` and ``log_events``);
-* the run: ``/run`` (what was run: command, seed, sea state, start UTC),
-  ``/config`` (the full config, every field), ``/mission`` (the .plan text);
+* the loop: ``/tick`` (period, lateness, the operator link's age);
+* decoded measurements: ``/gps/fix``, ``/gps/velocity`` (the receiver's Doppler speed and
+  course), ``/gps/heading`` (HDT), ``/gyro`` (the tick's last yaw rate, the bias);
+* derived: ``/estimates/<observer>``, ``/control`` (chart state, guidance, controller outputs,
+  command volts, actuator angles), ``/health`` (1 Hz);
+* events: ``/events/transition``, ``/events/failsafe``, ``/events/operator`` (the operator's
+  actions, as the core consumed them; ``origins`` names a ground station's), ``/events/gcs``
+  (each ground-station command and its result), ``/events/fault``, ``/events/heading_fit``
+  (the recorder's own trouble cannot go into the file it failed to write: it goes to stderr, the
+  summary's ``log`` and ``log_events``);
+* the run: ``/run`` (what was run: command, seed, sea state, start UTC), ``/config`` (the full
+  config, every field), ``/mission`` (the .plan text);
 * the simulator's truth, when there is one: ``/truth``.
 
-Writing never blocks a real-time loop: ``LogWriter.put`` appends to an unbounded
-queue (with ``backpressure``, for lockstep runs and headless replays that have no
-real time to keep, a bounded one that waits for the writer); a thread encodes, writes, and closes a chunk (``Writer.flush``) every
-``flush_interval_s`` (0.5 s), so a run killed with SIGKILL leaves a file
-readable up to about half a second before the kill.  If the file cannot be
-written (disk full, folder gone), the writer stops writing (what is already
-on disk is left as it is), records why in ``error``, counts what it could not
-write, and the run goes on: the core turns the error into an event.
+Writing: the loop packs each message into a frame (``hil.record.codecs``: one ``struct.pack`` for
+a signal) appended to a buffer; each time the log time crosses a multiple of
+``chunk_interval_s`` (0.5 s) the buffer goes down a pipe to the writer process
+(``hil.record.mcap_writer``), which writes the MCAP chunk.  The pipe is written without blocking:
+a real-time run never waits for the disk (what the pipe cannot take yet waits in memory); a
+lockstep run or a headless replay (``backpressure``, no real time to keep) waits when more than
+``max_pending_bytes`` are waiting, so memory stays bounded however fast it runs.  A run killed
+with SIGKILL leaves a finished file (the writer process sees the pipe close and writes the
+footer); if both die, the file is readable up to the last chunk, about half a second before.
+If the file cannot be written (disk full, folder gone), the writer process stops writing, says
+why (``error``), counts what it could not write, and the run goes on.
 
-``read_log`` streams a log in file order and tolerates the truncated tail of a
-crashed run (no footer, a chunk cut short).
+``read_log`` streams a log in file order, both encodings (logs whose signals were JSON, from
+before CDR, read the same), and tolerates the truncated tail of a crashed run.
 """
 
 from __future__ import annotations
 
-import base64
+import errno
+import fcntl
 import json
+import math
 import os
-import queue
 import struct
-import threading
-import time
-from collections.abc import Iterator
+import subprocess
+import sys
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, BinaryIO
 
 from mcap.exceptions import McapError
-from mcap.stream_reader import StreamReader
 from mcap.records import Channel, Message, Schema
-from mcap.writer import CompressionType, Writer
+from mcap.stream_reader import StreamReader
 
-from hil.core.recording import LogStatus
+from hil.core.recording import LogStatus, Write
+from hil.record.codecs import (FRAME, SignalCodec, decode_legacy_json, encode_json, event_schema,
+                               signal_codec)
+from hil.record.mcap_writer import CHUNK, DEFINE
 
 LOGS_DIR = Path(__file__).resolve().parents[2] / "logs"
-PROFILE = "boat-hil"
-
-
-def _obj(properties: dict[str, Any]) -> dict[str, Any]:
-    return {"type": "object", "properties": properties}
-
-
-_NUM = {"type": "number"}
-_NUM_OR_NULL = {"type": ["number", "null"]}
-_STR = {"type": "string"}
-_VEC3 = {"type": "array", "items": _NUM, "minItems": 3, "maxItems": 3}
-_BYTES = _obj({"t": _NUM, "data": {"type": "string", "contentEncoding": "base64"}})
-
-TOPICS: dict[str, dict[str, Any]] = {
-    "/run": _obj({"command": _STR, "seed": _NUM_OR_NULL, "sea_state": _NUM_OR_NULL, "start_utc": _STR}),
-    "/config": {"type": "object"},
-    "/mission": _obj({"source": _STR, "text": _STR}),
-    "/raw/gps": _BYTES,
-    "/raw/gyro": _BYTES,
-    "/raw/can": _obj({
-        "t": _NUM, "direction": {"enum": ["rx", "tx"]}, "id": _NUM, "extended": {"type": "boolean"},
-        "remote": {"type": "boolean"}, "error": {"type": "boolean"}, "dlc": _NUM, "data": _STR, "timestamp": _NUM,
-    }),
-    # late_s: the tick's lateness (the loop's, plus an injected overrun); operator_age_s: since the UI's
-    # last heartbeat (present while a UI is attached); geofence_breach: an injected breach.  Replayed.
-    "/tick": _obj({"t": _NUM, "period": _NUM, "late_s": _NUM, "operator_age_s": _NUM_OR_NULL,
-                   "geofence_breach": {"type": "boolean"}}),
-    "/gps/fix": _obj({"t": _NUM, "x": _NUM, "y": _NUM, "lat": _NUM, "lon": _NUM, "quality": _NUM,
-                      "satellites": _NUM_OR_NULL, "hdop": _NUM_OR_NULL}),
-    "/gps/velocity": _obj({"t": _NUM, "speed_mps": _NUM, "course_compass_deg": _NUM_OR_NULL}),
-    "/gps/heading": _obj({"t": _NUM, "heading_compass_deg": _NUM}),
-    "/gyro": _obj({"t": _NUM, "yaw_rate": _NUM, "bias": _NUM, "samples": _NUM}),
-    "/estimates": _obj({"t": _NUM, "positions": _VEC3, "rates": _VEC3}),
-    "/control": _obj({
-        "t": _NUM, "state": _STR, "throttle_volts": _NUM, "steering_volts": _NUM,
-        "throttle_deg": _NUM_OR_NULL, "steering_deg": _NUM_OR_NULL, "throttle_setpoint_deg": _NUM_OR_NULL,
-        "steering_setpoint_deg": _NUM_OR_NULL, "psi_d": _NUM_OR_NULL, "speed": _NUM_OR_NULL,
-        "speed_d": _NUM_OR_NULL, "los_psi_d": _NUM_OR_NULL, "cross_track_m": _NUM_OR_NULL,
-        "along_track_m": _NUM_OR_NULL, "segment": _NUM_OR_NULL, "guidance_complete": {"type": ["boolean", "null"]},
-        "psi_rel": _NUM, "psi_known": {"type": "boolean"}, "initial_heading_applied": {"type": "boolean"},
-    }),
-    "/events/heading_fit": _obj({"t": _NUM, "heading": _NUM, "n": _NUM, "distance_m": _NUM,
-                                 "residual_rms_m": _NUM, "failed_checks": {"type": "array", "items": _STR},
-                                 "psi_offset": _NUM_OR_NULL}),
-    "/health": _obj({"t": _NUM}),
-    "/truth": _obj({"t": _NUM, "x": _NUM, "y": _NUM, "psi": _NUM, "vx": _NUM, "vy": _NUM, "r": _NUM}),
-    "/events/transition": _obj({"t": _NUM, "from": _STR, "to": _STR, "cause": _STR}),
-    "/events/failsafe": _obj({"t": _NUM, "condition": _STR, "action": _STR}),
-    "/events/operator": _obj({"t": _NUM, "events": {"type": "array", "items": _STR},
-                              "args": {"type": "object"}}),  # args: per event (mode: its arguments)
-    "/events/refusal": _obj({"t": _NUM, "event": _STR, "reasons": {"type": "array", "items": _STR}}),
-    "/events/fault": _obj({"t": _NUM, "error": _STR}),
-    # Ground stations (hil.core.gcs): every packet both ways, and what became of each command.
-    "/raw/gcs": _obj({"t": _NUM, "link": _NUM, "direction": {"enum": ["rx", "tx"]},
-                      "data": {"type": "string", "contentEncoding": "base64"}}),
-    "/events/gcs": _obj({"t": _NUM, "link": _NUM, "command": _STR, "result": _STR,
-                         "reason": {"type": ["string", "null"]}}),
-}
-
-
-def schema_topic(topic: str) -> str:
-    """The schema a topic uses (``/estimates/smo`` -> ``/estimates``)."""
-    if topic.startswith("/estimates/"):
-        return "/estimates"
-    return topic
+PIPE_SIZE = 1 << 20  # asked of the kernel for the pipe to the writer process (Linux)
 
 
 def default_log_path(now: datetime | None = None) -> Path:
@@ -136,65 +78,122 @@ def default_log_path(now: datetime | None = None) -> Path:
     return folder / f"{now.strftime('%Y%m%dT%H%M%S.%f')[:-3]}Z.mcap"
 
 
-def encode_bytes(data: bytes) -> str:
-    return base64.b64encode(data).decode("ascii")
-
-
-def decode_bytes(text: str) -> bytes:
-    return base64.b64decode(text)
-
-
-_STOP = object()
-
-
 class LogWriter:
-    """An MCAP field log written by a background thread; ``put`` never blocks."""
+    """An MCAP field log written by a writer process; nothing the loop calls blocks (see the module doc)."""
 
-    def __init__(self, path: Path, *, flush_interval_s: float = 0.5, backpressure: bool = False,
-                 max_queued: int = 50_000) -> None:
-        """``backpressure``: a lockstep run or a headless replay (no real time to keep) waits for the
-        writer when ``max_queued`` messages are queued, so memory stays bounded however fast it runs;
-        a real-time run never waits (its queue is unbounded: a stalled disk costs memory, not ticks)."""
+    def __init__(self, path: Path, *, chunk_interval_s: float = 0.5, backpressure: bool = False,
+                 max_pending_bytes: int = 16 << 20) -> None:
         self.path = Path(path)
-        self.flush_interval_s = flush_interval_s
+        self.chunk_interval_s = chunk_interval_s
+        self.backpressure = backpressure
+        self.max_pending_bytes = max_pending_bytes
         self.error: str | None = None
-        self.messages_written = 0
-        self.messages_lost = 0
-        self._queue: queue.Queue[object] = queue.Queue(maxsize=max_queued if backpressure else 0)
-        self._file = None
-        self._writer: Writer | None = None
+        self.queued = 0  # messages handed to this writer (the generated writers count them)
+        self.next_chunk_t = -math.inf
+        self._written = 0  # as the writer process last said
+        self._lost_here = 0
+        self._buf = bytearray()
+        self._pending: list[bytes] = []
+        self._pending_bytes = 0
+        self._writers: dict[str, Write] = {}
         self._channels: dict[str, int] = {}
-        self._schemas: dict[str, int] = {}
+        self._status = b""
+        self._done: dict[str, Any] | None = None
         self._closed = False
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._pipe = -1
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.path, "wb")  # noqa: SIM115 - owned by the writer thread until close()
-            self._writer = Writer(self._file, compression=CompressionType.ZSTD, chunk_size=1 << 20)
-            self._writer.start(profile=PROFILE, library="boat-hil field log")
+            fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         except OSError as exc:
             self._fail(f"cannot create the log {self.path}: {exc.strerror or exc}")
-        self._thread = threading.Thread(target=self._run, name="field-log-writer", daemon=True)
-        self._thread.start()
+            return
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "hil.record.mcap_writer", str(fd)], stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE, pass_fds=(fd,), start_new_session=True, bufsize=0,
+                cwd=Path(__file__).resolve().parents[2])
+        except OSError as exc:
+            self._fail(f"cannot start the log writer for {self.path}: {exc.strerror or exc}")
+            return
+        finally:
+            os.close(fd)
+        assert self._proc.stdin is not None and self._proc.stdout is not None
+        self._pipe = self._proc.stdin.fileno()
+        try:
+            fcntl.fcntl(self._pipe, 1031, PIPE_SIZE)  # F_SETPIPE_SZ
+        except OSError:
+            pass
+        os.set_blocking(self._pipe, False)
+        os.set_blocking(self._proc.stdout.fileno(), False)
 
     # ---------------------------------------------------------------- the loop's side
-    def put(self, topic: str, t: float, payload: dict[str, Any]) -> None:
-        """Queue one message (log time ``t`` s); never blocks, never raises."""
-        if self._closed or self.error is not None:
-            self.messages_lost += 1
-            return
-        self._queue.put((topic, t, payload))
+    def writer(self, topic: str) -> Write:
+        """``write(t, *values)`` for signal ``topic`` (``hil.core.recording.SIGNALS``' fields)."""
+        write = self._writers.get(topic)
+        if write is None:
+            codec = signal_codec(topic)
+            if codec is None:
+                raise KeyError(f"{topic} is not a signal topic")
+            write = self._writers[topic] = codec.make_writer(self, self._buf, self._channel(topic, codec))
+        return write
 
-    def put_bytes(self, topic: str, t: float, data: bytes) -> None:
-        """Raw bytes a driver was handed (base64 in the JSON payload)."""
-        self.put(topic, t, {"t": t, "data": encode_bytes(data)})
+    def put(self, topic: str, t: float, payload: dict[str, Any]) -> None:
+        """One message as a dict: an event (JSON), or a signal (packed as its writer would)."""
+        codec = signal_codec(topic)
+        if codec is not None:
+            self.writer(topic)(*codec.values(payload))
+            return
+        if t >= self.next_chunk_t:
+            self.chunk_boundary(t)
+        self.queued += 1
+        try:
+            data = encode_json(payload)
+        except (TypeError, ValueError) as exc:  # a payload that is not JSON: a bug, recorded, not fatal
+            self._lost_here += 1
+            self._fail(f"unencodable message on {topic}: {exc}")
+            return
+        self._buf += FRAME.pack(self._channel(topic, None), round(t * 1e9), len(data))
+        self._buf += data
+        if len(self._buf) > self.max_pending_bytes:
+            self._send()
+
+    def chunk_boundary(self, t: float) -> None:
+        """The log time reached the next chunk's start: end the chunk, send what is buffered."""
+        if self.next_chunk_t != -math.inf:
+            self._buf += FRAME.pack(CHUNK, 0, 0)
+        self.next_chunk_t = (math.floor(t / self.chunk_interval_s) + 1) * self.chunk_interval_s
+        self._send()
 
     def close(self) -> LogStatus:
-        """Write what is queued, finish the file (summary, footer), and stop the thread."""
+        """Send what is buffered, let the writer process finish the file, and collect its count."""
         if not self._closed:
             self._closed = True
-            self._queue.put(_STOP)
-            self._thread.join()
+            if self._buf:
+                self._buf += FRAME.pack(CHUNK, 0, 0)
+            self._send(block=True)
+            if self._proc is not None:
+                assert self._proc.stdin is not None and self._proc.stdout is not None
+                try:
+                    self._proc.stdin.close()
+                except OSError:
+                    pass
+                os.set_blocking(self._proc.stdout.fileno(), True)
+                self._status += self._proc.stdout.read() or b""
+                self._proc.wait()
+                self._read_status()
+                if self._done is None:
+                    self._fail(f"the log writer for {self.path} stopped (exit {self._proc.returncode})")
+        self.next_chunk_t = math.inf
         return self.status()
+
+    @property
+    def messages_written(self) -> int:
+        return int(self._done["written"]) if self._done is not None else self._written
+
+    @property
+    def messages_lost(self) -> int:
+        return self.queued - self.messages_written if self._closed else self._lost_here
 
     def status(self) -> LogStatus:
         size = 0
@@ -202,80 +201,81 @@ class LogWriter:
             size = self.path.stat().st_size
         except OSError:
             pass
-        return LogStatus(str(self.path), self.error is None, self.error, self.messages_written, self.messages_lost, size)
+        return LogStatus(str(self.path), self.error is None, self.error, self.messages_written,
+                         self.messages_lost, size)
 
-    # ---------------------------------------------------------------- the thread
+    # ---------------------------------------------------------------- to the writer process
     def _fail(self, message: str) -> None:
         if self.error is None:
             self.error = message
 
-    def _channel(self, topic: str) -> int:
+    def _channel(self, topic: str, codec: SignalCodec | None) -> int:
         channel = self._channels.get(topic)
         if channel is None:
-            assert self._writer is not None
-            name = schema_topic(topic)
-            schema = self._schemas.get(name)
-            if schema is None:
-                body = json.dumps(TOPICS.get(name, {"type": "object"})).encode()
-                schema = self._writer.register_schema(name=name, encoding="jsonschema", data=body)
-                self._schemas[name] = schema
-            channel = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=schema)
-            self._channels[topic] = channel
+            channel = self._channels[topic] = len(self._channels) + 1
+            if codec is not None:
+                spec = {"schema_name": codec.type_name,
+                        "schema_encoding": "ros2msg", "schema": codec.ros2msg(), "message_encoding": "cdr"}
+            else:
+                spec = {"schema_name": topic, "schema_encoding": "jsonschema",
+                        "schema": event_schema(topic).decode(), "message_encoding": "json"}
+            body = json.dumps({"id": channel, "topic": topic, **spec}).encode()
+            self._buf += FRAME.pack(DEFINE, 0, len(body))
+            self._buf += body
         return channel
 
-    def _write(self, item: tuple[str, float, dict[str, Any]]) -> None:
-        topic, t, payload = item
-        if self.error is not None or self._writer is None:
-            self.messages_lost += 1
+    def _send(self, *, block: bool = False) -> None:
+        if self._buf:
+            self._pending.append(bytes(self._buf))
+            self._pending_bytes += len(self._buf)
+            self._buf.clear()
+        if self._pipe < 0 or self._proc is None:
+            self._pending.clear()
+            self._pending_bytes = 0
             return
+        block = block or (self.backpressure and self._pending_bytes > self.max_pending_bytes)
+        if block:
+            os.set_blocking(self._pipe, True)
         try:
-            data = json.dumps(payload, separators=(",", ":"), allow_nan=True).encode()
-            ns = max(0, int(round(t * 1e9)))
-            self._writer.add_message(self._channel(topic), log_time=ns, data=data, publish_time=ns)
-            self.messages_written += 1
-        except OSError as exc:
-            self.messages_lost += 1
-            self._fail(f"cannot write the log {self.path}: {exc.strerror or exc}")
-        except (TypeError, ValueError) as exc:  # a payload that is not JSON: a bug, recorded, not fatal
-            self.messages_lost += 1
-            self._fail(f"unencodable message on {topic}: {exc}")
+            while self._pending:
+                head = self._pending[0]
+                try:
+                    n = os.write(self._pipe, head)
+                except BlockingIOError:
+                    break
+                self._pending_bytes -= n
+                if n == len(head):
+                    self._pending.pop(0)
+                else:
+                    self._pending[0] = head[n:]
+        except OSError as exc:  # the writer process is gone
+            self._fail(f"the log writer for {self.path} stopped: {exc.strerror or exc}"
+                       if exc.errno == errno.EPIPE else f"cannot send to the log writer: {exc}")
+            self._pending.clear()
+            self._pending_bytes = 0
+            self._pipe = -1
+        finally:
+            if block and self._pipe >= 0:
+                os.set_blocking(self._pipe, False)
+        self._read_status()
 
-    def _flush(self) -> None:
-        if self.error is not None or self._writer is None:
+    def _read_status(self) -> None:
+        if self._proc is None or self._proc.stdout is None:
             return
-        try:
-            self._writer.flush()
-        except OSError as exc:
-            self._fail(f"cannot write the log {self.path}: {exc.strerror or exc}")
-
-    def _run(self) -> None:
-        next_flush = time.monotonic() + self.flush_interval_s
-        while True:
-            timeout = max(0.0, next_flush - time.monotonic())
+        if not self._closed:
             try:
-                item = self._queue.get(timeout=timeout)
-            except queue.Empty:
-                item = None
-            if item is _STOP:
-                break
-            if item is not None:
-                self._write(item)  # type: ignore[arg-type]
-            if time.monotonic() >= next_flush:
-                self._flush()
-                next_flush = time.monotonic() + self.flush_interval_s
-        self._finish()
-
-    def _finish(self) -> None:
-        if self._writer is not None and self.error is None:
-            try:
-                self._writer.finish()
-            except OSError as exc:
-                self._fail(f"cannot finish the log {self.path}: {exc.strerror or exc}")
-        if self._file is not None:
-            try:
-                self._file.close()
-            except OSError as exc:
-                self._fail(f"cannot close the log {self.path}: {exc.strerror or exc}")
+                self._status += self._proc.stdout.read() or b""
+            except (BlockingIOError, OSError):
+                pass
+        *lines, self._status = self._status.split(b"\n")
+        for line in lines:
+            word, _, rest = line.decode(errors="replace").partition(" ")
+            if word == "written":
+                self._written = int(rest)
+            elif word == "error":
+                self._fail(f"{rest} ({self.path})")
+            elif word == "done":
+                self._done = json.loads(rest)
 
 
 class LogReadError(ValueError):
@@ -305,6 +305,20 @@ def open_log(path: Path) -> BinaryIO:
     return f
 
 
+def _decoder(channel: Channel) -> Callable[[bytes], dict[str, Any]]:
+    """How a channel's messages become payload dicts: CDR through its signal's codec, JSON as
+    ``decode_legacy_json`` reads it (the events; the signals of logs from before CDR)."""
+    topic = channel.topic
+    if channel.message_encoding == "cdr":
+        codec = signal_codec(topic)
+        if codec is None:
+            raise LogReadError(f"{topic}: a CDR channel this version does not know")
+        return codec.decode
+    if channel.message_encoding == "json":
+        return lambda data: decode_legacy_json(topic, data)
+    raise LogReadError(f"{topic}: message encoding {channel.message_encoding!r} is not one this log reader knows")
+
+
 def read_log(path: Path | str, topics: set[str] | None = None, *, strict: bool = False) -> Iterator[LogMessage]:
     """The log's messages in file order (the order they were recorded), streamed.
 
@@ -313,18 +327,22 @@ def read_log(path: Path | str, topics: set[str] | None = None, *, strict: bool =
     p = Path(path)
     with open_log(p) as f:
         channels: dict[int, str] = {}
+        decoders: dict[int, Callable[[bytes], dict[str, Any]]] = {}
         reader = StreamReader(f, skip_magic=False)
         try:
             for record in reader.records:
                 if isinstance(record, Channel):
                     channels[record.id] = record.topic
+                    decoders[record.id] = _decoder(record)
                 elif isinstance(record, Message):
                     topic = channels.get(record.channel_id)
                     if topic is None or (topics is not None and topic not in topics):
                         continue
-                    yield LogMessage(topic, record.log_time, json.loads(record.data))
+                    yield LogMessage(topic, record.log_time, decoders[record.channel_id](record.data))
                 elif isinstance(record, Schema):
                     continue
+        except LogReadError:
+            raise
         except (McapError, EOFError, ValueError, struct.error) as exc:
             if strict:
                 raise LogReadError(f"{p}: truncated or damaged log ({exc})") from None

@@ -332,7 +332,7 @@ class _Pipeline:
         if self.t_first is None:
             self.t_first = t
         if log is not None:
-            log.put("/tick", t, {"t": t, "period": period})
+            log.put("/tick", t, {"t": t, "period": period, "late_s": 0.0})
         if self.bus is not None:
             self.bus.set_time(t)
         gps_samples = self.gps.read(t) if self.gps is not None else []

@@ -34,7 +34,7 @@ from drivers.log_transports import ReplayByteSource, ReplayCanBus, frame_from_di
 from hil.core.config import Config, upgrade_config
 from hil.core.configuration import ConfigError, build
 from hil.sim.config import SimConfig
-from hil.record.field_log import LogMessage, LogWriter, decode_bytes, read_log
+from hil.record.field_log import LogMessage, LogWriter, read_log
 from hil.record.log_stream import stream
 from hil.core.ports import build_core
 from hil.core.runtime import Core, build_geofence
@@ -114,9 +114,9 @@ def _ticks(messages: Iterator[LogMessage]) -> Iterator[_Tick]:
         if tick is None:
             continue
         if topic == "/raw/gps":
-            tick.gps.append(decode_bytes(p["data"]))
+            tick.gps.append(p["data"])
         elif topic == "/raw/gyro":
-            tick.gyro.append(decode_bytes(p["data"]))
+            tick.gyro.append(p["data"])
         elif topic == "/raw/can":
             if p["direction"] == "rx":
                 tick.can_rx.append(p)

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any, Callable
 
 from hil.core.loop import LockstepClock, Loop, WallClock, loop_summary
 from hil.core.realtime import SlackCollector, realtime_process
-from hil.core.recording import RunLog, record_run_header
+from hil.core.recording import RunLog, record_run_header, wall_clock_utc
 from hil.core.runtime import Core
 from hil.sim.config import SimConfig
 from hil.sim.harness import SimHarness, build_sim_core
@@ -104,8 +104,12 @@ def run_headless(
         truth0 = world.truth()
         duration_s = duration_ceiling_s(cfg, mission, (truth0.x, truth0.y))
     stopped_by: list[str] = []
+    write_truth = None
     if log is not None:
-        record_run_header(log, cfg, mission, command=command, seed=seed, sea_state=sea_state)
+        # A lockstep run starts when its simulated GPS clock does: two runs of a seed log the same bytes.
+        start_utc = wall_clock_utc() if realtime else cfg.sim.gps.start_utc
+        record_run_header(log, cfg, mission, command=command, seed=seed, sea_state=sea_state, start_utc=start_utc)
+        write_truth = log.writer("/truth")
     metrics = RunMetrics()
     script = OperatorScript(cfg.scenario.arm_at_s, cfg.scenario.start_after_armed_s, mode) if scripted_operator else None
     faults = None
@@ -133,9 +137,8 @@ def run_headless(
         truth = world.truth()
         metrics.update(core, truth)
         recovery.update(t, core.supervisor.chart.active, world.throttle.omega)
-        if log is not None:
-            log.put("/truth", t, {"t": t, "x": truth.x, "y": truth.y, "psi": truth.psi, "vx": truth.vx, "vy": truth.vy,
-                                  "r": truth.r, "throttle_deg": truth.throttle_deg, "steering_deg": truth.steering_deg})
+        if write_truth is not None:
+            write_truth(t, truth.x, truth.y, truth.psi, truth.vx, truth.vy, truth.r, truth.throttle_deg, truth.steering_deg)
         if stop is not None and stop():
             stopped_by.append("stop")
             return True

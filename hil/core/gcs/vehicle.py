@@ -27,7 +27,6 @@ All traffic, both ways, goes into the field log (``/raw/gcs``), each command's o
 
 from __future__ import annotations
 
-import base64
 import math
 import sys
 import time
@@ -135,6 +134,7 @@ class MavlinkVehicle:
         self.core = core
         self.links = links
         self.log = log
+        self._write_traffic = log.writer("/raw/gcs") if log is not None else None
         self._say = say or (lambda line: print(line, file=sys.stderr))
         self._state = {link.index: _LinkState() for link in links}
         self._mission = mission
@@ -226,9 +226,8 @@ class MavlinkVehicle:
             self.internal_errors.append(msg)
 
     def _record_traffic(self, t: float, link: GcsLink, direction: str, data: bytes) -> None:
-        assert self.log is not None
-        self.log.put("/raw/gcs", t, {"t": t, "link": link.index, "direction": direction,
-                                     "data": base64.b64encode(data).decode("ascii")})
+        assert self._write_traffic is not None
+        self._write_traffic(t, link.index, direction, data)
 
     def _handle(self, link: GcsLink, msg: Any, t: float) -> None:
         kind = msg.get_type()

@@ -1,0 +1,244 @@
+"""How a field log's messages are encoded: ROS 2 CDR for the signals, JSON for the events.
+
+The signals (``hil.core.recording.SIGNALS``: every tick's /tick, /control, /estimates/*, the raw
+traffic, ...) are written as ROS 2 messages: a ``ros2msg`` schema per signal and the ``cdr``
+message encoding, which Foxglove and every ROS 2 tool decode.  A message is the 4-byte
+encapsulation header (CDR, little-endian) and the fields in order, each aligned to its size
+(counted from after the header); a ``string`` or ``uint8[]`` is a uint32 count and its bytes, and
+comes last.  Values that may be unknown have no null in CDR: a float64 is NaN, an int32 is
+-2147483648 and an int8 (a bool that may be unknown) is -1; they read back as None.
+
+The loop packs a signal with one ``struct.pack`` call that builds the whole frame it hands to
+the writer process (``hil.record.mcap_writer``): frame header (channel, log time, length) and
+the CDR message together.  ``SignalCodec.writer_source`` is that function's generated source.
+
+The events and the run's header (/run, /config, /mission, /events/*, /health) stay JSON with a
+JSON schema.  Logs written before the signals were CDR (every topic JSON, bytes as base64, CAN
+data as hex) are read through ``decode_legacy_json``, which gives the same payloads as CDR does.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from hil.core.recording import SIGNALS, Field, signal_schema
+
+CDR_LE = b"\x00\x01\x00\x00"
+FRAME = struct.Struct("<HqI")  # channel id, log time ns, payload length: one message on the pipe
+INT32_NULL = -(2**31)
+NAN = math.nan
+
+# Field type -> (struct code, alignment, ros2msg type, the value written for None).
+_CDR_TYPES: dict[str, tuple[str, int, str, str | None]] = {
+    "f64": ("d", 8, "float64", None),
+    "f64?": ("d", 8, "float64", "NAN"),
+    "i32": ("i", 4, "int32", None),
+    "i32?": ("i", 4, "int32", "INT32_NULL"),
+    "u32": ("I", 4, "uint32", None),
+    "bool": ("?", 1, "bool", None),
+    "bool?": ("b", 1, "int8", "-1"),
+    "vec3": ("3d", 8, "float64[3]", None),
+    "rx|tx": ("B", 1, "uint8", None),
+}
+_MISSING: dict[str, Any] = {"f64": NAN, "f64?": None, "i32": 0, "i32?": None, "u32": 0, "bool": False,
+                           "bool?": None, "vec3": (NAN, NAN, NAN), "rx|tx": "rx", "str": "", "bytes": b""}
+_COMMENTS = {"f64?": "NaN when unknown", "i32?": "-2147483648 when unknown",
+             "bool?": "1 true, 0 false, -1 unknown", "rx|tx": "0 received, 1 sent"}
+
+
+def _pad(offset: int, align: int) -> int:
+    return (-offset) % align
+
+
+@dataclass(frozen=True)
+class SignalCodec:
+    """The CDR layout of one signal: its ros2msg schema, how the loop packs it, how a reader unpacks it."""
+
+    name: str
+    fields: tuple[Field, ...]
+    fixed: struct.Struct  # the fixed part after the encapsulation header, with its padding
+    tail: Field | None  # the last field when it is a string or bytes
+
+    @classmethod
+    def of(cls, name: str, fields: tuple[Field, ...]) -> SignalCodec:
+        codes, offset = ["<"], 0
+        tail = fields[-1] if fields[-1].type in ("str", "bytes") else None
+        for f in fields[:-1] if tail else fields:
+            if f.type in ("str", "bytes"):
+                raise ValueError(f"{name}.{f.name}: a string or bytes field must come last")
+            code, align, _, _ = _CDR_TYPES[f.type]
+            pad = _pad(offset, align)
+            codes.append(f"{pad}x" if pad else "")
+            codes.append(code)
+            offset += pad + struct.calcsize("<" + code)
+        if tail is not None:  # the count, aligned to 4
+            pad = _pad(offset, 4)
+            codes.append(f"{pad}xI" if pad else "I")
+        return cls(name, fields, struct.Struct("".join(codes)), tail)
+
+    @property
+    def type_name(self) -> str:
+        """The ROS 2 message type: ``/raw/gps`` -> ``boat_hil/msg/RawGps``."""
+        return "boat_hil/msg/" + "".join(part.title() for part in self.name.strip("/").split("/"))
+
+    def ros2msg(self) -> str:
+        """The schema Foxglove reads (``ros2msg`` text)."""
+        lines = [f"# {self.name} (boat-hil field log)"]
+        for f in self.fields:
+            kind = "string" if f.type == "str" else "uint8[]" if f.type == "bytes" else _CDR_TYPES[f.type][2]
+            note = "; ".join(x for x in (f.doc, _COMMENTS.get(f.type, "")) if x)
+            lines.append(f"{kind} {f.name}" + (f"  # {note}" if note else ""))
+        return "\n".join(lines) + "\n"
+
+    def writer_source(self) -> str:
+        """The source of ``make_writer``'s function: the frame in one ``struct.pack`` call."""
+        names = [f.name for f in self.fields]
+        args, body = [], []
+        for f in self.fields[:-1] if self.tail else self.fields:
+            null = _CDR_TYPES[f.type][3]
+            if f.type == "vec3":
+                args.append(f"*{f.name}")
+            elif f.type == "rx|tx":
+                args.append(f"({f.name} == 'tx')")
+            elif null is not None:
+                args.append(f"{null} if {f.name} is None else {f.name}")
+            else:
+                args.append(f.name)
+        size = 4 + self.fixed.size
+        if self.tail is None:
+            body.append(f"    extend(pack(channel, round(t * 1e9), {size}, CDR_LE, {', '.join(args)}))")
+        else:
+            tail = self.tail.name
+            encode = f"{tail}.encode() + b'\\0'" if self.tail.type == "str" else tail
+            body.append(f"    tail = {encode}")
+            body.append("    n = len(tail)")
+            body.append(f"    extend(pack(channel, round(t * 1e9), {size} + n, CDR_LE, {', '.join(args)}, n))")
+            body.append("    extend(tail)")
+        head = [f"def write({', '.join(names)}):",
+                "    if t >= log.next_chunk_t:",
+                "        log.chunk_boundary(t)",
+                "    log.queued += 1"]
+        return "\n".join(head + body) + "\n"
+
+    def make_writer(self, log: Any, buf: bytearray, channel: int) -> Callable[..., None]:
+        """``write(t, *values)`` appending the framed message to ``buf``; ``log`` is the writer with
+        ``next_chunk_t``, ``chunk_boundary(t)`` and ``queued``."""
+        fmt = FRAME.format + "4s" + self.fixed.format.lstrip("<")
+        scope: dict[str, Any] = {"pack": struct.Struct(fmt).pack, "extend": buf.extend, "channel": channel, "log": log,
+                                 "CDR_LE": CDR_LE, "NAN": NAN, "INT32_NULL": INT32_NULL}
+        exec(compile(self.writer_source(), f"<writer of {self.name}>", "exec"), scope)  # noqa: S102
+        return scope["write"]
+
+    def values(self, payload: dict[str, Any]) -> tuple[Any, ...]:
+        """A payload dict's values in field order; a field it lacks is unknown (NaN for a float64
+        that cannot be None, false, zero, empty)."""
+        return tuple(payload[f.name] if f.name in payload else _MISSING[f.type] for f in self.fields)
+
+    def encode(self, payload: dict[str, Any]) -> bytes:
+        """A payload dict as CDR (the slow path: replays, imports, tests)."""
+        buf = bytearray()
+        self.make_writer(_NoChunks(), buf, 0)(*self.values(payload))
+        return bytes(buf[FRAME.size:])
+
+    def decode(self, data: bytes | memoryview) -> dict[str, Any]:
+        """A CDR message as the payload dict the JSON encoding gave (None where unknown)."""
+        if bytes(data[:4]) != CDR_LE:
+            raise ValueError(f"{self.name}: not little-endian CDR")
+        values = iter(self.fixed.unpack_from(data, 4))
+        out: dict[str, Any] = {}
+        for f in self.fields[:-1] if self.tail else self.fields:
+            if f.type == "vec3":
+                out[f.name] = [next(values), next(values), next(values)]
+                continue
+            v = next(values)
+            if f.type == "f64?" and v != v:
+                v = None
+            elif f.type == "i32?" and v == INT32_NULL:
+                v = None
+            elif f.type == "bool?":
+                v = None if v < 0 else bool(v)
+            elif f.type == "rx|tx":
+                v = "tx" if v else "rx"
+            out[f.name] = v
+        if self.tail is not None:
+            n = next(values)
+            start = 4 + self.fixed.size
+            raw = bytes(data[start:start + n])
+            if len(raw) != n:
+                raise ValueError(f"{self.name}: message cut short")
+            out[self.tail.name] = raw[:-1].decode() if self.tail.type == "str" else raw
+        return out
+
+
+class _NoChunks:
+    next_chunk_t = math.inf
+    queued = 0
+
+    def chunk_boundary(self, t: float) -> None:  # pragma: no cover - next_chunk_t is infinite
+        pass
+
+
+CODECS: dict[str, SignalCodec] = {name: SignalCodec.of(name, fields) for name, fields in SIGNALS.items()}
+
+
+def signal_codec(topic: str) -> SignalCodec | None:
+    """The CDR codec of a signal topic (``/estimates/sto`` -> the ``/estimates`` one), or None."""
+    return CODECS.get(signal_schema(topic))
+
+
+# ---------------------------------------------------------------- JSON: the events, and old logs
+
+def _obj(properties: dict[str, Any]) -> dict[str, Any]:
+    return {"type": "object", "properties": properties}
+
+
+_NUM = {"type": "number"}
+_NUM_OR_NULL = {"type": ["number", "null"]}
+_STR = {"type": "string"}
+
+EVENT_SCHEMAS: dict[str, dict[str, Any]] = {
+    "/run": _obj({"command": _STR, "seed": _NUM_OR_NULL, "sea_state": _NUM_OR_NULL, "start_utc": _STR}),
+    "/config": {"type": "object"},
+    "/mission": _obj({"source": _STR, "text": _STR}),
+    "/health": _obj({"t": _NUM}),
+    "/events/heading_fit": _obj({"t": _NUM, "heading": _NUM, "n": _NUM, "distance_m": _NUM,
+                                 "residual_rms_m": _NUM, "failed_checks": {"type": "array", "items": _STR},
+                                 "psi_offset": _NUM_OR_NULL}),
+    "/events/transition": _obj({"t": _NUM, "from": _STR, "to": _STR, "cause": _STR}),
+    "/events/failsafe": _obj({"t": _NUM, "condition": _STR, "action": _STR}),
+    "/events/operator": _obj({"t": _NUM, "events": {"type": "array", "items": _STR},
+                              "args": {"type": "object"}}),  # args: per event (mode: its arguments)
+    "/events/refusal": _obj({"t": _NUM, "event": _STR, "reasons": {"type": "array", "items": _STR}}),
+    "/events/fault": _obj({"t": _NUM, "error": _STR}),
+    "/events/gcs": _obj({"t": _NUM, "link": _NUM, "command": _STR, "result": _STR,
+                         "reason": {"type": ["string", "null"]}}),
+}
+
+
+def event_schema(topic: str) -> bytes:
+    """The JSON schema of an event topic (an object schema for one not listed)."""
+    return json.dumps(EVENT_SCHEMAS.get(topic, {"type": "object"})).encode()
+
+
+def encode_json(payload: dict[str, Any]) -> bytes:
+    return json.dumps(payload, separators=(",", ":"), allow_nan=True).encode()
+
+
+_BASE64_TOPICS = ("/raw/gps", "/raw/gyro", "/raw/gcs")
+
+
+def decode_legacy_json(topic: str, data: bytes) -> dict[str, Any]:
+    """A message of a log whose signals were JSON, as the CDR payload reads: bytes as bytes (they
+    were base64; CAN data was hex)."""
+    payload: dict[str, Any] = json.loads(data)
+    if topic in _BASE64_TOPICS and isinstance(payload.get("data"), str):
+        payload["data"] = base64.b64decode(payload["data"])
+    elif topic == "/raw/can" and isinstance(payload.get("data"), str):
+        payload["data"] = bytes.fromhex(payload["data"])
+    return payload

@@ -1,0 +1,125 @@
+"""The field log's encodings (hil.record.codecs): the signals as ROS 2 CDR that an independent
+ROS 2 decoder reads, the loop's packed writers equal to the slow path, and logs of the old JSON
+encoding still read, replay, report and export."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from hil.core.recording import SIGNALS, Field
+from hil.record.codecs import CODECS, FRAME, SignalCodec
+from hil.record.export import export_csv
+from hil.record.field_log import LogWriter, read_log
+from hil.record.replay import replay_log
+from hil.record.report import make_report
+
+LEGACY = Path(__file__).parent / "data" / "logs" / "legacy-json-seed4.mcap"
+
+# One value of each type, and None where the type allows it.
+_SAMPLES: dict[str, list[Any]] = {
+    "f64": [-1.25e-7, 3.141592653589793, 1e300], "f64?": [None, -0.5, 2.0**-1074],
+    "i32": [0, -7, 2**31 - 1], "i32?": [None, 3, -(2**31) + 1], "u32": [0, 12, 2**32 - 1],
+    "bool": [True, False, True], "bool?": [None, True, False],
+    "vec3": [[1.0, -2.5, 3e-9], [0.0, 0.0, 0.0], [-1e6, 7.0, math.pi]],
+    "str": ["Tracking", "", "Recovery"], "bytes": [b"$GPGGA,1*00\r\n", b"", bytes(range(256))],
+    "rx|tx": ["rx", "tx", "rx"],
+}
+
+
+def _payloads(fields: tuple[Field, ...]) -> list[dict[str, Any]]:
+    return [{f.name: (1.5 + k if f.name == "t" else _SAMPLES[f.type][k]) for f in fields} for k in range(3)]
+
+
+@pytest.mark.parametrize("name", sorted(SIGNALS))
+def test_each_signal_round_trips_and_an_independent_ros2_decoder_reads_it(name: str) -> None:
+    codec = CODECS[name]
+    decoder = DecoderFactory().decoder_for(
+        "cdr", type("S", (), {"encoding": "ros2msg", "name": codec.type_name,
+                              "data": codec.ros2msg().encode(), "id": 1})())
+    assert decoder is not None
+    for payload in _payloads(codec.fields):
+        data = codec.encode(payload)
+        assert codec.decode(data) == payload
+        ros = decoder(data)
+        for f in codec.fields:
+            got, want = getattr(ros, f.name), payload[f.name]
+            if f.type == "f64?" and want is None:
+                assert math.isnan(got)
+            elif f.type == "i32?" and want is None:
+                assert got == -(2**31)
+            elif f.type == "bool?":
+                assert got == (-1 if want is None else int(want))
+            elif f.type == "rx|tx":
+                assert got == (want == "tx")
+            elif f.type == "vec3":
+                assert list(got) == want
+            elif f.type == "bytes":
+                assert bytes(got) == want
+            else:
+                assert got == want, f.name
+
+
+def test_a_string_field_must_come_last() -> None:
+    with pytest.raises(ValueError, match="must come last"):
+        SignalCodec.of("/bad", (Field("t", "f64"), Field("name", "str"), Field("x", "f64")))
+
+
+def test_the_loops_packed_writer_frames_what_the_slow_path_encodes() -> None:
+    class Log:
+        next_chunk_t = math.inf
+        queued = 0
+
+    for name, codec in CODECS.items():
+        for payload in _payloads(codec.fields):
+            buf = bytearray()
+            log = Log()
+            codec.make_writer(log, buf, 7)(*codec.values(payload))
+            channel, ns, length = FRAME.unpack_from(buf)
+            assert (channel, ns, length) == (7, round(payload["t"] * 1e9), len(buf) - FRAME.size), name
+            assert bytes(buf[FRAME.size:]) == codec.encode(payload)
+            assert log.queued == 1
+
+
+def test_a_new_log_holds_cdr_signals_and_json_events(tmp_path: Path) -> None:
+    path = tmp_path / "short.mcap"
+    log = LogWriter(path)
+    write = log.writer("/control")
+    for k in range(300):  # 3 s at 100 Hz: six chunks
+        t = k * 0.01
+        log.writer("/tick")(t, 0.01, 0.0, None, False)
+        write(t, 1.0, -1.0, None, 2.0, None, None, 0.1, 1.9, 2.0, 0.1, -0.3, 4.0, 1, False, 0.0, True, False, "Tracking")
+    log.put("/events/failsafe", 2.5, {"t": 2.5, "condition": "gps_stale", "action": "hold"})
+    status = log.close()
+    assert status.ok and status.messages_written == 601 and status.messages_lost == 0
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None
+        encodings = {c.topic: (c.message_encoding, summary.schemas[c.schema_id].encoding)
+                     for c in summary.channels.values()}
+        assert encodings == {"/tick": ("cdr", "ros2msg"), "/control": ("cdr", "ros2msg"),
+                             "/events/failsafe": ("json", "jsonschema")}
+        assert len(summary.chunk_indexes) == 6  # a chunk per 0.5 s of log time
+        decoded = list(reader.iter_decoded_messages(topics=["/control"]))
+    assert len(decoded) == 300 and decoded[5][3].state == "Tracking" and math.isnan(decoded[5][3].throttle_deg)
+    ours = [m.payload for m in read_log(path, {"/control"})]
+    assert ours[5]["throttle_deg"] is None and ours[5]["segment"] == 1 and ours[5]["guidance_complete"] is False
+
+
+def test_a_log_of_the_old_json_encoding_reads_replays_reports_and_exports(tmp_path: Path) -> None:
+    # tests/data/logs/README.md: how the file was made (the stack before CDR).
+    raw = [m.payload for m in read_log(LEGACY, {"/raw/gps", "/raw/can"})]
+    assert raw and all(isinstance(p["data"], bytes) for p in raw)  # base64 and hex, read as bytes
+    result = replay_log(LEGACY)
+    assert result["divergence"]["exact"] and result["ticks"] > 1000
+    summary = make_report(LEGACY, tmp_path / "report")
+    assert (tmp_path / "report" / "index.html").exists() and summary
+    files = export_csv(LEGACY, tmp_path / "csv").files
+    assert any(t.topic == "/raw/gps" and "data_hex" in t.columns and t.rows > 0 for t in files)
+    assert any(t.topic == "/raw/can" and "data_hex" in t.columns and t.rows > 0 for t in files)
