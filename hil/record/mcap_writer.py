@@ -151,9 +151,20 @@ def pump(source: int, sink: McapSink) -> None:
         sink.lost += 1
 
 
+def _ordinary_process() -> None:
+    """Started by a real-time loop, do not compete with it: ordinary scheduling, any CPU."""
+    try:
+        if os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        os.sched_setaffinity(0, range(os.cpu_count() or 1))
+    except (AttributeError, OSError):
+        pass
+
+
 def main(argv: list[str]) -> int:
     for sig in (signal.SIGINT, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)
+    _ordinary_process()
     fd = int(argv[0])
     sink = McapSink(os.fdopen(fd, "wb", buffering=1 << 20), sys.stdout.buffer)
     pump(sys.stdin.fileno(), sink)
