@@ -146,34 +146,52 @@ class SignalCodec:
         self.make_writer(_NoChunks(), buf, 0)(*self.values(payload))
         return bytes(buf[FRAME.size:])
 
-    def decode(self, data: bytes | memoryview) -> dict[str, Any]:
-        """A CDR message as the payload dict the JSON encoding gave (None where unknown)."""
-        if bytes(data[:4]) != CDR_LE:
-            raise ValueError(f"{self.name}: not little-endian CDR")
-        values = iter(self.fixed.unpack_from(data, 4))
-        out: dict[str, Any] = {}
+    def decoder_source(self) -> str:
+        """The source of ``decode``: one ``unpack_from`` and the payload dict (None where unknown)."""
+        items, k = [], 0
         for f in self.fields[:-1] if self.tail else self.fields:
             if f.type == "vec3":
-                out[f.name] = [next(values), next(values), next(values)]
+                items.append(f"{f.name!r}: [v{k}, v{k + 1}, v{k + 2}]")
+                k += 3
                 continue
-            v = next(values)
-            if f.type == "f64?" and v != v:
-                v = None
-            elif f.type == "i32?" and v == INT32_NULL:
-                v = None
-            elif f.type == "bool?":
-                v = None if v < 0 else bool(v)
-            elif f.type == "rx|tx":
-                v = "tx" if v else "rx"
-            out[f.name] = v
+            v = f"v{k}"
+            k += 1
+            items.append(f"{f.name!r}: " + {
+                "f64?": f"None if {v} != {v} else {v}", "i32?": f"None if {v} == INT32_NULL else {v}",
+                "bool?": f"None if {v} < 0 else {v} == 1", "rx|tx": f"'tx' if {v} else 'rx'",
+            }.get(f.type, v))
+        lines = ["def decode(data):",
+                 "    if data[:4] != CDR_LE:",
+                 f"        raise ValueError({self.name + ': not little-endian CDR'!r})"]
         if self.tail is not None:
-            n = next(values)
-            start = 4 + self.fixed.size
-            raw = bytes(data[start:start + n])
-            if len(raw) != n:
-                raise ValueError(f"{self.name}: message cut short")
-            out[self.tail.name] = raw[:-1].decode() if self.tail.type == "str" else raw
-        return out
+            count = f"v{k}"
+            lines.append(f"    {', '.join(f'v{i}' for i in range(k + 1))}, = unpack_from(data, 4)")
+            lines.append(f"    tail = data[{4 + self.fixed.size}:{4 + self.fixed.size} + {count}]")
+            lines.append(f"    if len(tail) != {count}:")
+            lines.append(f"        raise ValueError({self.name + ': message cut short'!r})")
+            value = "bytes(tail[:-1]).decode()" if self.tail.type == "str" else "bytes(tail)"
+            items.append(f"{self.tail.name!r}: {value}")
+        else:
+            lines.append(f"    {', '.join(f'v{i}' for i in range(k))}, = unpack_from(data, 4)")
+        lines.append("    return {" + ", ".join(items) + "}")
+        return "\n".join(lines) + "\n"
+
+    def decode(self, data: bytes | memoryview) -> dict[str, Any]:
+        """A CDR message as the payload dict the JSON encoding gave (None where unknown)."""
+        return self.decoder()(data)
+
+    def decoder(self) -> Callable[[bytes | memoryview], dict[str, Any]]:
+        """``decode``'s generated function (built once per codec)."""
+        fn = _DECODERS.get(self.name)
+        if fn is None:
+            scope: dict[str, Any] = {"unpack_from": self.fixed.unpack_from, "CDR_LE": CDR_LE,
+                                     "INT32_NULL": INT32_NULL}
+            exec(compile(self.decoder_source(), f"<decoder of {self.name}>", "exec"), scope)  # noqa: S102
+            fn = _DECODERS[self.name] = scope["decode"]
+        return fn
+
+
+_DECODERS: dict[str, Callable[[bytes | memoryview], dict[str, Any]]] = {}
 
 
 class _NoChunks:

@@ -313,7 +313,7 @@ def _decoder(channel: Channel) -> Callable[[bytes], dict[str, Any]]:
         codec = signal_codec(topic)
         if codec is None:
             raise LogReadError(f"{topic}: a CDR channel this version does not know")
-        return codec.decode
+        return codec.decoder()
     if channel.message_encoding == "json":
         return lambda data: decode_legacy_json(topic, data)
     raise LogReadError(f"{topic}: message encoding {channel.message_encoding!r} is not one this log reader knows")
