@@ -4,8 +4,9 @@ latency from key press to Recovery in the core, and the UI's CPU use.
     python -m hil.bench.ui [--minutes 10] [--presses 100] [--json FILE]
     python -m hil.bench.ui --ui-only-seconds 30 [--json FILE]
 
-Each run is the real core process (``hil.ui.launch.run_core``: simulated boat, wall clock, the
-config's loop rate) with the mission armed and started by a monitor client.  "ui" runs the
+Each run is the real core process (``hil.ui.launch.run_core``: simulated boat, wall clock,
+recording its field log as ``make run`` does; 100 Hz, the e-stop runs also at 1 kHz) with the
+mission armed and started by a monitor client.  "ui" runs the
 cockpit (``hil ui``) in a detached tmux session (120x40) that cycles its tabs every 10 s so every
 plot redraws; "headless" the same run without it.  Lateness is the loop's own per-tick start
 lateness (first tick excluded).  The e-stop run presses F9 with ``tmux send-keys`` ``--presses``
@@ -32,15 +33,20 @@ import time
 from pathlib import Path
 from typing import Any
 
+from hil.core.config import DEFAULT_CONFIG
 from hil.core.loop import median
 from hil.ui.client import SyncClient
 from hil.ui.launch import spawn_core, stop_core
 
 
-def _spec(sock: Path) -> dict[str, Any]:
-    return {"kind": "sim", "config": None, "mission": None, "seed": None, "sea_state": None, "duration": None,
-            "wire": False, "link_dir": None, "mode": None, "log": None, "no_log": True, "socket": str(sock),
-            "command": "hil bench-ui"}
+def _spec(sock: Path, rate_hz: float = 100.0) -> dict[str, Any]:
+    """The core as ``make run`` starts it (recording its field log), at ``rate_hz``, no ground station."""
+    config = sock.with_name(f"{sock.stem}.toml")
+    config.write_text(f'base = "{DEFAULT_CONFIG}"\n[loop]\nrate_hz = {rate_hz:g}\n[ports.gcs]\nlinks = []\n',
+                      encoding="utf-8")
+    return {"kind": "sim", "config": str(config), "mission": None, "seed": None, "sea_state": None, "duration": None,
+            "wire": False, "link_dir": None, "mode": None, "log": str(sock.with_name(f"{sock.stem}.mcap")),
+            "no_log": False, "socket": str(sock), "command": "hil bench-ui"}
 
 
 def _tmux(sock: str, *args: str) -> subprocess.CompletedProcess[str]:
@@ -120,9 +126,10 @@ def run_lateness(minutes: float, with_ui: bool, work: Path) -> dict[str, Any]:
     return out
 
 
-def run_estop(presses: int, work: Path) -> dict[str, Any]:
-    sock = work / "estop.sock"
-    proc, _ = spawn_core(_spec(sock), stats_path=work / "estop-stats.json", output=work / "core-estop.out")
+def run_estop(presses: int, work: Path, rate_hz: float) -> dict[str, Any]:
+    sock = work / f"estop{int(rate_hz)}.sock"
+    proc, _ = spawn_core(_spec(sock, rate_hz), stats_path=work / f"estop{int(rate_hz)}-stats.json",
+                         output=work / f"core-estop{int(rate_hz)}.out")
     tmux_sock = f"hil-bench-e-{os.getpid()}"
     key_to_rec: list[float] = []
     ui_to_rec: list[float] = []
@@ -152,7 +159,8 @@ def run_estop(presses: int, work: Path) -> dict[str, Any]:
     def summary(v: list[float]) -> dict[str, float]:
         return {"median_ms": round(median(v), 3), "max_ms": round(max(v), 3), "n": len(v)}
 
-    return {"key_press_to_recovery": summary(key_to_rec), "ui_handler_to_recovery": summary(ui_to_rec),
+    return {"rate_hz": rate_hz, "tick_ms": round(1000.0 / rate_hz, 3),
+            "key_press_to_recovery": summary(key_to_rec), "ui_handler_to_recovery": summary(ui_to_rec),
             "core_receive_to_recovery": summary(recv_to_rec)}
 
 
@@ -191,7 +199,9 @@ def run_ui_cpu(seconds: float, work: Path) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m hil.bench.ui", description=__doc__.split("\n\n")[0])
     p.add_argument("--minutes", type=float, default=10.0, help="length of each lateness run (default 10)")
-    p.add_argument("--presses", type=int, default=100, help="e-stop presses (default 100)")
+    p.add_argument("--presses", type=int, default=100, help="e-stop presses at each rate (default 100)")
+    p.add_argument("--estop-rates", type=float, nargs="+", default=[100.0, 1000.0], metavar="HZ",
+                   help="loop rates of the e-stop runs (default 100 1000)")
     p.add_argument("--ui-only-seconds", type=float, default=None,
                    help="only the UI's CPU fraction per tab while tracking, this long on each tab")
     p.add_argument("--json", type=Path, default=None, help="write the numbers here too")
@@ -208,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
                 "minutes": a.minutes,
                 "headless": run_lateness(a.minutes, False, work),
                 "ui": run_lateness(a.minutes, True, work),
-                "estop": run_estop(a.presses, work),
+                "estop": [run_estop(a.presses, work, rate) for rate in a.estop_rates],
             }
     text = json.dumps(result, indent=2)
     print(text)
