@@ -97,10 +97,12 @@ def write_long_config(work: Path) -> Path:
     return cfg
 
 
-def record(work: Path, cfg: Path, name: str, duration_s: float) -> dict[str, Any]:
-    """Record a lockstep mission log of ``duration_s``; its size, sim time and the recording's speed."""
+def record(work: Path, cfg: Path, name: str, duration_s: float, mission: Path | None = None) -> dict[str, Any]:
+    """Record a lockstep mission log of ``duration_s`` (of ``mission``, else the default one); its
+    size, sim time and the recording's speed."""
     log, summary = work / f"{name}.mcap", work / f"{name}.json"
     run = run_child(["sim", "--headless", "--config", str(cfg), "--duration", f"{duration_s:g}",
+                     *(["--mission", str(mission)] if mission is not None else []),
                      "--log", str(log), "--summary-json", str(summary)])
     s = read_json(summary)
     size = log.stat().st_size

@@ -8,6 +8,8 @@ Each measured in a child process (``python -m hil ...``, what a user runs), as i
   recording (the default) and with ``--no-log``: x real time; the log's size per simulated minute
   and whether a message was lost;
 * ``hil replay LOG --headless --no-log`` of that log: x real time, peak memory;
+* an hour's recording (a generated 8-line lawnmower survey, 60 simulated minutes): messages
+  written and lost, and its replay's peak memory beside the short log's;
 * on the wall clock, ``hil sim --headless --realtime`` with recording for ``--minutes`` each, at
   100 Hz and at 1 kHz, each once alone and once with a competing CPU load on the other core (a
   busy process pinned there): the loop's lateness (median, p99, max, us), ``loop_late`` events,
@@ -45,6 +47,9 @@ def _config(work: Path, name: str, body: str) -> Path:
     return path
 
 
+LONG_MISSION = ("lawnmower", "--line-length", "1000", "--spacing", "40", "--count", "8")  # 8.3 km: ~70 min at 2 m/s
+
+
 def headless(work: Path) -> dict[str, Any]:
     cfg = _config(work, "quiet", "[ports.gcs]\nlinks = []\n")
     with_log = record(work, cfg, "speed", 900.0)
@@ -52,7 +57,13 @@ def headless(work: Path) -> dict[str, Any]:
     run_child(["sim", "--headless", "--config", str(cfg), "--no-log", "--summary-json", str(summary)])
     no_log = read_json(summary)
     rep = replay(work, Path(with_log["log"]), "speed", recording=False)
-    return {"with_log": with_log, "no_log_realtime_factor": no_log["realtime_factor"], "replay": rep}
+    # An hour of recording: nothing lost, and the replay's memory against the short log's.
+    long_plan = work / "long.plan"
+    run_child(["missions", "generate", *LONG_MISSION, "-o", str(long_plan)], ok_codes=(0,))
+    long_log = record(work, cfg, "long", 3600.0, mission=long_plan)
+    long_rep = replay(work, Path(long_log["log"]), "long", recording=False)
+    return {"with_log": with_log, "no_log_realtime_factor": no_log["realtime_factor"], "replay": rep,
+            "long": long_log, "long_replay": long_rep}
 
 
 class _Burner:
@@ -149,6 +160,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"| replay peak memory (MiB, {rec['sim_time_s'] / 60:.1f} min log) | {rep['max_rss_mib']} | flat |")
     print(f"| log size (MiB per minute at 100 Hz) | {rec['mib_per_minute']} | <= 1.5 |")
     print(f"| messages lost in the log | {rec['messages_lost']} | 0 |")
+    lg, lr = h["long"], h["long_replay"]
+    print(f"| a {lg['sim_time_s'] / 60:.0f}-minute recording: messages written / lost; MiB per minute | "
+          f"{lg['messages_written']} / {lg['messages_lost']}; {lg['mib_per_minute']} | lost 0 |")
+    print(f"| replay of it: x real time; peak memory (MiB) | {lr['replay_speed_x']}; {lr['max_rss_mib']} | "
+          f"flat (the {rec['sim_time_s'] / 60:.1f} min log: {rep['max_rss_mib']}) |")
     for r in runs:
         where = f"{r['rate_hz']:g} Hz, {a.minutes:g} min{', CPU load on the other core' if r['load'] else ''}"
         target = ("p99 <= 200, max <= 1000, no loop_late" if r["rate_hz"] >= 1000 else "p99 <= 200, max <= 2000")

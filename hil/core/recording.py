@@ -25,9 +25,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
-from supervisor.mission import Mission
+if TYPE_CHECKING:
+    from supervisor.mission import Mission
 
 # A field's type.  "?" marks a value that may be None (no fix yet, no guidance in this state).
 FieldType = Literal["f64", "f64?", "i32", "i32?", "u32", "bool", "bool?", "vec3", "str", "bytes", "rx|tx"]
