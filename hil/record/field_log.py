@@ -121,8 +121,8 @@ class LogWriter:
         assert self._proc.stdin is not None and self._proc.stdout is not None
         self._pipe = self._proc.stdin.fileno()
         try:
-            fcntl.fcntl(self._pipe, 1031, PIPE_SIZE)  # F_SETPIPE_SZ
-        except OSError:
+            fcntl.fcntl(self._pipe, fcntl.F_SETPIPE_SZ, PIPE_SIZE)
+        except (AttributeError, OSError):
             pass
         os.set_blocking(self._pipe, False)
         os.set_blocking(self._proc.stdout.fileno(), False)
