@@ -99,7 +99,8 @@ def wall_clock(work: Path, rate_hz: float, minutes: float, load: bool) -> dict[s
     (work / f"{name}.mcap").unlink(missing_ok=True)
     lp = s["loop"]
     return {"rate_hz": rate_hz, "load": load, "ticks": lp["ticks"], "median": lp["lateness_us_median"],
-            "p99": lp["lateness_us_p99"], "max": lp["lateness_us_max"], "tick_us_median": lp["tick_us_median"],
+            "p99": lp["lateness_us_p99"], "p99_9": lp.get("lateness_us_p99_9"), "max": lp["lateness_us_max"],
+            "over_1ms": lp.get("ticks_late_over_1ms"), "tick_us_median": lp["tick_us_median"],
             "loop_late": sum(1 for f in s["failsafes"] if f["condition"] == "loop_late"),
             "messages_lost": (s.get("log") or {}).get("messages_lost"), "realtime": lp.get("realtime")}
 
@@ -168,8 +169,9 @@ def main(argv: list[str] | None = None) -> int:
     for r in runs:
         where = f"{r['rate_hz']:g} Hz, {a.minutes:g} min{', CPU load on the other core' if r['load'] else ''}"
         target = ("p99 <= 200, max <= 1000, no loop_late" if r["rate_hz"] >= 1000 else "p99 <= 200, max <= 2000")
-        print(f"| lateness (us) median / p99 / max, {where} | {r['median']} / {r['p99']} / {r['max']}; "
-              f"loop_late {r['loop_late']}; lost {r['messages_lost']} | {target} |")
+        print(f"| lateness (us) median / p99 / p99.9 / max, {where} | {r['median']} / {r['p99']} / {r['p99_9']} / "
+              f"{r['max']}; {r['over_1ms']} of {r['ticks']} ticks late by more than 1 ms; loop_late {r['loop_late']}; "
+              f"lost {r['messages_lost']} | {target} |")
     for name, us in costs.items():
         target = "<= 10" if "NMEA" in name else "<= 5"
         print(f"| {name} (us) | {us:.2f} | {target} |")

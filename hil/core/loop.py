@@ -175,7 +175,9 @@ def loop_summary(stats: LoopStats, rate_hz: float) -> dict[str, object]:
         "tick_us_p99": round(percentile(costs, 99.0), 2),
         "lateness_us_median": round(median(steady), 2),
         "lateness_us_p99": round(percentile(steady, 99.0), 2),
+        "lateness_us_p99_9": round(percentile(steady, 99.9), 2),
         "lateness_us_max": round(max(steady), 2) if steady else 0.0,
+        "ticks_late_over_1ms": sum(1 for x in steady if x > 1000.0),
         "lateness_us_first_tick": round(first_late, 2),
     }
 
