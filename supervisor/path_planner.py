@@ -31,11 +31,21 @@ theta the signed heading change, positive to the left):
   (``|C1 C3| = 2R sin(|theta|/2)``, ``|C2 - (C1 + C3)/2| = sqrt(4R^2 - |C1 C3|^2/4)``); of the
   two such C2 the shorter path is kept.  A 180 deg keyhole loops 300 deg (60 + 300 + 60 deg of
   heading change, 7.3 R of path) and reaches sqrt(3) R + R beyond W.
-* U-turn between close lines (a survey's line ends): two consecutive turns the same way whose
-  shared leg cannot hold both fillets, e.g. lines closer than 2R.  The same three-arc (CCC)
-  construction from W_k on the incoming heading to W_k+1 on the outgoing heading (an omega
-  turn), when its centres are at most 4R apart: the path runs through both waypoints and ends on
-  the next line at W_k+1, heading along it.
+* U-turn at a survey's line ends: two consecutive turns the same way, adding to more than 90 deg,
+  whose shared leg cannot hold both fillets (lines closer than 2R), or adding to at least 135 deg
+  (a reversal) on a leg shorter than ``UTURN_LEG_RADII`` R = 4R (the line a fillet pair would
+  leave between them, under 2R, is too short for LOS to settle on, so the pair is one turn).  A Dubins path from W_k on the incoming
+  heading to W_k+1 on the outgoing heading, the shorter of two: the three-arc (CCC) construction
+  above (an omega turn, when its centres are at most 4R apart) and the same-way CSC (arcs about
+  C1 = W_k + s R n(h_in), C3 = W_k+1 + s R n(h_out), joined by the line along C1 -> C3; lines 40 m
+  apart: two quarter circles beyond the line ends and 2R less of line between).  The path runs
+  through both waypoints and ends on the next line at W_k+1, heading along it, so a survey line
+  is flown from its start, not from a fillet's end R tan(theta/2) into it.
+* The approach (``plan_path`` with ``start_heading``): the path from the boat starts with the arc
+  (radius R at the boat's speed) that turns it from its heading toward the first waypoint, the
+  first arc of the Dubins CS path to that point, so the approach line begins where the boat can be
+  on it instead of at its position (a boat heading 20-40 deg off the line swung across it and was
+  still settling at waypoint 0).
 * Collinear waypoints (|theta| < ``STRAIGHT_RAD``) are passed on one line, without slowing;
   waypoints within ``MIN_LEG_M`` of the one before (duplicates) are merged with it.
 
@@ -60,9 +70,12 @@ from supervisor.mission import LocalWaypoint
 MIN_LEG_M = 1.0  # a waypoint closer than this to the previous one is the same vertex
 STRAIGHT_RAD = 1e-4  # a heading change below this is no turn (collinear waypoints)
 MAX_ARC_SWEEP_RAD = 2.0 * math.pi / 3.0  # arcs are split so the projection on each is unique
+UTURN_LEG_RADII = 4.0  # two same-way turns reversing the heading on a leg shorter than this many radii
+UTURN_MIN_RAD = math.radians(135.0)  # ... and adding to at least this much are one U-turn
+APPROACH_MAX_JOIN_M = 60.0  # the approach joins the first leg at most this far beyond its waypoint
 _EPS = 1e-9
 
-TurnKind = Literal["straight", "fillet", "keyhole", "uturn"]
+TurnKind = Literal["straight", "fillet", "keyhole", "uturn", "approach"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -190,11 +203,108 @@ def plan_path(
     limits: TurnLimits,
     start: tuple[float, float] | None = None,
     first: int = 0,
+    start_heading: float | None = None,
+    start_speed: float = 0.0,
 ) -> PlannedPath:
     """Plan the path from ``start`` (default: waypoint ``first``) through waypoints ``first``...
 
+    With ``start_heading`` (the boat's heading at ``start``, moving at ``start_speed``) the approach
+    is a path the boat can fly from that pose onto the first leg (``_approach``).
     Raises ValueError when there is no waypoint from ``first`` on or a coordinate is not finite.
     """
+    if (start is not None and start_heading is not None and math.isfinite(start_heading)
+            and all(math.isfinite(c) for c in start)):
+        lead = _approach(waypoints, limits, start, first, start_heading, start_speed)
+        if lead is not None:
+            return lead
+    return _plan_from(waypoints, limits, start, first)
+
+
+def _approach(
+    waypoints: Sequence[LocalWaypoint], limits: TurnLimits, start: tuple[float, float], first: int,
+    heading: float, speed: float,
+) -> PlannedPath | None:
+    """The plan from the boat's pose: a Dubins CSC path from (start, heading) onto the route's first
+    leg at Q = W + t u (W waypoint ``first``, u its leg's direction), without loops (each arc at most
+    180 deg) and through W's circle of acceptance, for the smallest t in steps of 1 m (at most half
+    the leg and APPROACH_MAX_JOIN_M); its arcs first of the gentle radius v R(V_maneu) / V_maneu
+    (the yaw rate of the route's turns), then of R(v).  Then the plan from Q.  None (the plain plan)
+    when the boat is on W, the route has one waypoint, or no such path exists."""
+    wps = tuple(waypoints)
+    w0 = wps[first]
+    group = [first]
+    k1 = first + 1
+    while k1 < len(wps) and math.hypot(wps[k1].x - w0.x, wps[k1].y - w0.y) < MIN_LEG_M:
+        group.append(k1)  # duplicates of W are reached with it
+        k1 += 1
+    if k1 >= len(wps) or math.hypot(w0.x - start[0], w0.y - start[1]) < MIN_LEG_M:
+        return None
+    leg = math.hypot(wps[k1].x - w0.x, wps[k1].y - w0.y)
+    h_leg = math.atan2(wps[k1].y - w0.y, wps[k1].x - w0.x)
+    r_acc = min(wps[i].acceptance_radius_m for i in group)
+    v = min(max(speed, limits.v_maneuver_mps), _cruise(wps, first, limits))
+    r_route = limits.radius(limits.v_maneuver_mps)
+    radii = sorted({max(limits.radius(v), v * r_route / limits.v_maneuver_mps), limits.radius(v)}, reverse=True)
+    steps = int(min(0.5 * leg, APPROACH_MAX_JOIN_M))
+    for r in radii:
+        for step in range(steps + 1):
+            q = (w0.x + step * math.cos(h_leg), w0.y + step * math.sin(h_leg))
+            best: list[PathElement] | None = None
+            for s1, s3 in ((1, 1), (-1, -1), (1, -1), (-1, 1)):
+                pieces = _csc(start, heading, q, h_leg, r, s1, s3)
+                if pieces is None or pieces[0][2] > math.pi or pieces[2][2] > math.pi:
+                    continue
+                els = _pieces_to_elements(pieces, r, v, v)
+                if min(distance_to(el, w0.x, w0.y) for el in els) > r_acc + _EPS:
+                    continue
+                if best is None or sum(el.length for el in els) < sum(el.length for el in best):
+                    best = els
+            if best is None:
+                continue
+            j = min(range(len(best)), key=lambda i: distance_to(best[i], w0.x, w0.y))
+            at = min(max(project(best[j], w0.x, w0.y)[0], 0.0), best[j].length)
+            best[j] = _with_marks(best[j], tuple((at, i) for i in group))
+            rest = _plan_from(wps, limits, q, k1)
+            turn = TurnPlan(tuple(group), "approach", wrap_pi(h_leg - heading), r, v, start,
+                            (min(distance_to(el, w0.x, w0.y) for el in best),))
+            return PlannedPath(tuple(best) + rest.elements, wps, first, (float(start[0]), float(start[1])),
+                               (turn,) + rest.turns)
+    return None
+
+
+def _pieces_to_elements(
+    pieces: list[tuple[tuple[float, float], int, float, float]], r: float, v_turn: float, v_line: float,
+    marks: list[tuple[float, int]] | None = None,
+) -> list[PathElement]:
+    """The elements of a Dubins path's pieces (arcs (centre, turn, sweep, radial angle at the start);
+    lines (start, 0, length, heading)): arcs at ``v_turn``, lines at ``v_line``; ``marks`` (along the
+    whole path) go to the piece they fall on, the last piece keeping those at or beyond its end."""
+    out: list[PathElement] = []
+    marks = list(marks or [])
+    for q, (p_or_c, turn, sweep, a_from) in enumerate(pieces):
+        final = q == len(pieces) - 1
+        if turn == 0:
+            ln = sweep
+            if ln < 1e-6:
+                continue
+            own = tuple((min(max(m, 0.0), ln), i) for m, i in marks if -1e-9 <= m < ln - 1e-9 or (final and m >= 0.0))
+            out.append(PathElement("line", p_or_c[0], p_or_c[1], ln, a_from, tx=math.cos(a_from), ty=math.sin(a_from),
+                                   v_cruise=v_line, marks=own, after_turn=pieces[q - 1][1] if q else 0))
+            marks = [(m - ln, i) for m, i in marks]
+            continue
+        p0 = (p_or_c[0] + r * math.cos(a_from), p_or_c[1] + r * math.sin(a_from))
+        _add_arc(out, p_or_c, r, turn, p0, sweep, v_turn, marks, final=final)
+        marks = [(m - r * sweep, i) for m, i in marks]
+    return out
+
+
+def _plan_from(
+    waypoints: Sequence[LocalWaypoint],
+    limits: TurnLimits,
+    start: tuple[float, float] | None,
+    first: int,
+) -> PlannedPath:
+    """The plan from the point ``start`` (no heading) or from waypoint ``first``."""
     wps = tuple(waypoints)
     if not 0 <= first < len(wps):
         raise ValueError(f"no waypoint {first} in a mission of {len(wps)}")
@@ -256,25 +366,32 @@ def plan_path(
     def fits_circle(k: int) -> bool:
         return 0 < k < n and miss[k] <= r_acc(k) + _EPS
 
+    def short_leg(k: int) -> bool:
+        """Leg k, between two turns the same way that reverse the heading (together at least
+        UTURN_MIN_RAD), is too short to settle on: one U-turn may fly over both ends (CSC)."""
+        return (abs(theta[k]) + abs(theta[k + 1]) >= UTURN_MIN_RAD
+                and legs[k] < UTURN_LEG_RADII * max(radius[k], radius[k + 1]))
+
     # Turn kinds, left to right; ``room`` is what the previous turn left of the incoming leg.
     kinds: list[TurnKind | None] = [None] * (n + 1)
     room = legs[0]
     k = 1
     while k < n:
         demand_next = tangent[k + 1] if fits_circle(k + 1) else 0.0
-        if fits_circle(k) and tangent[k] <= room + _EPS and tangent[k] + demand_next <= legs[k] + _EPS:
-            kinds[k] = "fillet"
-            room = legs[k] - tangent[k]
-            k += 1
-            continue
+        fillet = fits_circle(k) and tangent[k] <= room + _EPS and tangent[k] + demand_next <= legs[k] + _EPS
         if (k + 1 < n and theta[k] * theta[k + 1] > 0.0 and abs(theta[k]) + abs(theta[k + 1]) > 0.5 * math.pi
-                and tangent[k] + tangent[k + 1] > legs[k]):
+                and (tangent[k] + tangent[k + 1] > legs[k] or short_leg(k))):
             r = max(radius[k], radius[k + 1])
-            if _ccc(cv[k], hdg[k - 1], cv[k + 1], hdg[k + 1], r, -_sign(theta[k])) is not None:
+            if _uturn(cv[k], hdg[k - 1], cv[k + 1], hdg[k + 1], r, _sign(theta[k]), short_leg(k)) is not None:
                 kinds[k] = kinds[k + 1] = "uturn"
                 room = legs[k + 1]
                 k += 2
                 continue
+        if fillet:
+            kinds[k] = "fillet"
+            room = legs[k] - tangent[k]
+            k += 1
+            continue
         kinds[k] = "keyhole"
         room = legs[k]
         k += 1
@@ -324,20 +441,18 @@ def plan_path(
             r = max(radius[k], radius[k2])
             v = min(speed[k], speed[k2])
             add_line(cv[k], k - 1, [])
-            arcs = _ccc(cv[k], hdg[k - 1], cv[k2], hdg[k2], r, -_sign(theta[k]))
-            assert arcs is not None  # a keyhole (from W back to W) always exists
-            total = r * sum(a[2] for a in arcs)
+            pieces = (_uturn(cv[k], hdg[k - 1], cv[k2], hdg[k2], r, _sign(theta[k]), short_leg(k)) if k2 != k
+                      else _ccc(cv[k], hdg[k - 1], cv[k2], hdg[k2], r, -_sign(theta[k])))
+            assert pieces is not None  # a keyhole (from W back to W) always exists; a U-turn was checked
+            total = sum(r * sweep if turn else sweep for _, turn, sweep, _ in pieces)
             between = [i for _, ks in through[k] for i in ks] if k2 != k else []  # collinear on the short leg
             marks = [(0.0, i) for i in carry + cg[k] + between] + ([(total, i) for i in cg[k2]] if k2 != k else [])
             carry.clear()
-            for q, (centre, turn, sweep, a_from) in enumerate(arcs):
-                p0 = (centre[0] + r * math.cos(a_from), centre[1] + r * math.sin(a_from))
-                _add_arc(elements, centre, r, turn, p0, sweep, v, marks, final=q == 2)
-                marks = [(m - r * sweep, i) for m, i in marks]
+            elements.extend(_pieces_to_elements(pieces, r, v, v, marks))  # a U-turn's line at its speed
             closest = (0.0, 0.0) if kind == "uturn" else (0.0,)
             turns.append(TurnPlan(tuple(cg[k] + (cg[k2] if k2 != k else [])), kind, theta[k] + (theta[k2] if k2 != k else 0.0),
                                   r, v, cv[k], closest))
-            line_from, line_marks, last_turn = cv[k2], [], arcs[-1][1]
+            line_from, line_marks, last_turn = cv[k2], [], pieces[-1][1]
             k = k2 + 1
         else:  # pragma: no cover - every corner gets a kind above
             raise AssertionError(kind)
@@ -399,6 +514,49 @@ def _fix_start(el: PathElement) -> PathElement:
     """Fill an arc's (x0, y0) from its geometry (for drawing and distance)."""
     x0, y0 = el.point_at(0.0)
     return replace(el, x0=x0, y0=y0)
+
+
+def _uturn(
+    p0: tuple[float, float], h0: float, p1: tuple[float, float], h1: float, r: float, turn: int, csc: bool,
+) -> list[tuple[tuple[float, float], int, float, float]] | None:
+    """A U-turn from pose (p0, h0) to pose (p1, h1) turning ``turn``: the omega turn (CCC, first away
+    from the turn) or, with ``csc``, the same-way CSC if shorter; None when neither exists."""
+    best = None
+    best_len = math.inf
+    for pieces in (_ccc(p0, h0, p1, h1, r, -turn), _csc(p0, h0, p1, h1, r, turn, turn) if csc else None):
+        if pieces is not None:
+            length = sum(r * sweep if t else sweep for _, t, sweep, _ in pieces)
+            if length < best_len - 1e-9:
+                best, best_len = pieces, length
+    return best
+
+
+def _csc(
+    p0: tuple[float, float], h0: float, p1: tuple[float, float], h1: float, r: float, s1: int, s3: int,
+) -> list[tuple[tuple[float, float], int, float, float]] | None:
+    """The Dubins CSC path from pose (p0, h0) to (p1, h1): an arc of r turning s1 about
+    C1 = p0 + s1 r n(h0) (n the left normal), the line, an arc turning s3 about C3 = p1 + s3 r n(h1).
+    With D = |C1 C3| the line has length L = D (s1 = s3) or sqrt(D^2 - 4 r^2) (s1 != s3) and heading
+    psi = atan2(C3 - C1) + (s1 - s3) / 2 * atan2(2 r, L); it leaves C1 at radial angle psi - s1 pi/2.
+    Returns [(C1, s1, sweep, a_from), (line start, 0, L, psi), (C3, s3, sweep, a_from)], or None when
+    the circles coincide (s1 = s3) or overlap (s1 != s3)."""
+    c1 = (p0[0] - s1 * r * math.sin(h0), p0[1] + s1 * r * math.cos(h0))
+    c3 = (p1[0] - s3 * r * math.sin(h1), p1[1] + s3 * r * math.cos(h1))
+    dist = math.hypot(c3[0] - c1[0], c3[1] - c1[1])
+    if s1 == s3:
+        if dist < 1e-6:
+            return None
+        length = dist
+    else:
+        if dist < 2.0 * r + 1e-9:
+            return None
+        length = math.sqrt(dist * dist - 4.0 * r * r)
+    psi = math.atan2(c3[1] - c1[1], c3[0] - c1[0]) + 0.5 * (s1 - s3) * math.atan2(2.0 * r, length)
+    a_line = psi - s1 * 0.5 * math.pi
+    start = (c1[0] + r * math.cos(a_line), c1[1] + r * math.sin(a_line))
+    sweep1, sweep3 = ((s * a) % (2.0 * math.pi) for s, a in ((s1, psi - h0), (s3, h1 - psi)))
+    sweep1, sweep3 = (0.0 if sw > 2.0 * math.pi - 1e-9 else sw for sw in (sweep1, sweep3))
+    return [(c1, s1, sweep1, h0 - s1 * 0.5 * math.pi), (start, 0, length, psi), (c3, s3, sweep3, psi - s3 * 0.5 * math.pi)]
 
 
 def _ccc(

@@ -621,8 +621,8 @@ class Supervisor:
         assert i is not None and i.position is not None
         v = math.hypot(*i.velocity) if i.velocity else 0.0
         first = self.start_waypoint if 0 < self.start_waypoint < len(self.path.waypoints) else 0
-        self._guidance = self._start_guidance(first, i.position[0], i.position[1], v)
         psi = self._absolute_psi(i)
+        self._guidance = self._start_guidance(first, i.position[0], i.position[1], v, psi)
         self._psi_ref = ProfileState(psi if psi is not None else 0.0, i.psi_rate or 0.0, 0.0)
         self._heading_smc = HeadingSmcState()
         # The surge SMC's state carries over from the leg (bumpless: the leg already runs at speed).
@@ -764,7 +764,7 @@ class Supervisor:
                 return
             speed = math.hypot(*i.velocity) if i.velocity else 0.0
             if self.p.guidance.turns == "fillet":
-                self._guidance = start_path_guidance(self._plan(index, i.position), speed)
+                self._guidance = start_path_guidance(self._plan(index, i.position, self._absolute_psi(i), speed), speed)
             else:
                 self._guidance = GuidanceState(segment=index, start_x=i.position[0], start_y=i.position[1],
                                                v_start=speed, complete=False)
@@ -774,15 +774,21 @@ class Supervisor:
         else:
             self._refuse("waypoint", [f"not_in_{self.chart.active}"])
 
-    def _plan(self, first: int, start: tuple[float, float] | None) -> PlannedPath:
-        """The planned path from ``start`` (the boat) through waypoints ``first``... (path_planner)."""
-        return plan_path(self.path.waypoints, turn_limits(self.p), start, first)
+    def _plan(
+        self, first: int, start: tuple[float, float] | None, heading: float | None = None, speed: float = 0.0
+    ) -> PlannedPath:
+        """The planned path from ``start`` (the boat, heading ``heading`` at ``speed``) through
+        waypoints ``first``... (path_planner; with a heading the approach starts with the arc the
+        boat can turn from it)."""
+        return plan_path(self.path.waypoints, turn_limits(self.p), start, first, heading, speed)
 
-    def _start_guidance(self, first: int, x: float, y: float, v: float) -> GuidanceState | PathState:
-        """Guidance from the boat at (x, y) moving at v toward waypoint ``first``: on the planned path
-        (``supervisor.guidance.turns = "fillet"``) or on the polyline."""
+    def _start_guidance(
+        self, first: int, x: float, y: float, v: float, heading: float | None = None
+    ) -> GuidanceState | PathState:
+        """Guidance from the boat at (x, y) heading ``heading`` and moving at v toward waypoint
+        ``first``: on the planned path (``supervisor.guidance.turns = "fillet"``) or on the polyline."""
         if self.p.guidance.turns == "fillet":
-            return start_path_guidance(self._plan(first, (x, y)), v)
+            return start_path_guidance(self._plan(first, (x, y), heading, v), v)
         state = start_guidance(self.path, x, y, v)
         return replace(state, segment=first) if first else state
 

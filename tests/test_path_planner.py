@@ -123,11 +123,39 @@ def lawnmower(spacing: float) -> list[LocalWaypoint]:
     return [wp(0, 0), wp(200, 0), wp(200, spacing), wp(0, spacing)]
 
 
-def test_lawnmower_40_m_two_fillets_and_a_line_between() -> None:
+def test_lawnmower_40_m_one_u_turn_over_both_line_ends() -> None:
+    """Lines 40 m < 4R apart: one same-way CSC U-turn from (200, 0) heading east to (200, 40)
+    heading west: quarter circles about (200, 12) and (200, 28), the line x = 212 between."""
     plan = plan_path(lawnmower(40.0), LIMITS)
-    assert [t.kind for t in plan.turns] == ["fillet", "fillet"]
+    (turn,) = plan.turns
+    assert turn.kind == "uturn" and turn.waypoints == (1, 2)
     assert [el.kind for el in plan.elements] == ["line", "arc", "line", "arc", "line"]
-    assert plan.elements[2].length == pytest.approx(40.0 - 2 * R)
+    first, a1, mid, a3, last = plan.elements
+    assert first.end() == pytest.approx((200.0, 0.0))
+    assert (a1.cx, a1.cy, a1.turn, a1.sweep) == pytest.approx((200.0, R, 1, math.pi / 2))
+    assert mid.point_at(0.0) == pytest.approx((200.0 + R, R)) and mid.heading == pytest.approx(math.pi / 2)
+    assert mid.length == pytest.approx(40.0 - 2 * R)
+    assert mid.v_cruise == pytest.approx(LIMITS.v_maneuver_mps)  # flown at the turn's speed
+    assert (a3.cx, a3.cy, a3.sweep) == pytest.approx((200.0, 40.0 - R, math.pi / 2))
+    # The next line is flown from its start: the path is on it at waypoint 2, heading along it.
+    assert last.point_at(0.0) == pytest.approx((200.0, 40.0)) and last.heading == pytest.approx(math.pi)
+    assert last.length == pytest.approx(200.0)
+    assert marks(plan) == [0, 1, 2, 3]
+    assert_smooth(plan)
+
+
+def test_two_45_deg_turns_on_a_short_leg_keep_their_fillets() -> None:
+    """A racetrack's polygonal end (45 deg turns 30 m apart) is no reversal: fillets, not a U-turn."""
+    c = math.sqrt(0.5)
+    plan = plan_path([wp(0, 0), wp(100, 0), wp(100 + 30 * c, 30 * c), wp(100 + 30 * c, 30 * c + 30), wp(0, 100)],
+                     LIMITS)
+    assert [t.kind for t in plan.turns][:2] == ["fillet", "fillet"]
+
+
+def test_lines_at_least_4R_apart_keep_their_two_fillets() -> None:
+    plan = plan_path(lawnmower(4 * R + 1.0), LIMITS)
+    assert [t.kind for t in plan.turns] == ["fillet", "fillet"]
+    assert plan.elements[2].length == pytest.approx(4 * R + 1.0 - 2 * R)
     assert_smooth(plan)
 
 
@@ -255,3 +283,42 @@ def test_a_collinear_waypoint_on_a_u_turns_short_leg_is_marked_in_order() -> Non
     assert [t.kind for t in plan.turns] == ["uturn"]
     assert marks(plan) == [0, 1, 2, 3, 4]
     assert_smooth(plan)
+
+
+ROUTE = [wp(0, 0), wp(120, 0), wp(120, 120)]
+
+
+@pytest.mark.parametrize("start, heading_deg", [((-20.0, 7.0), 20.0), ((-19.0, -5.0), -25.0), ((-15.0, 6.0), 35.0)])
+def test_the_approach_is_a_path_the_boat_can_fly_from_its_pose_onto_the_first_leg(
+    start: tuple[float, float], heading_deg: float
+) -> None:
+    """20 m before waypoint 0, 5-7 m off the first leg and heading 20-35 deg across it at 2.7 m/s:
+    a CSC (S-curve) tangent to the boat's heading, through waypoint 0's circle, onto the leg."""
+    heading = math.radians(heading_deg)
+    plan = plan_path(ROUTE, LIMITS, start=start, start_heading=heading, start_speed=2.7)
+    assert plan.start == pytest.approx(start) and heading_at(plan.elements[0], 0.0) == pytest.approx(heading)
+    assert_smooth(plan)
+    approach = plan.turns[0]
+    assert approach.kind == "approach" and approach.waypoints == (0,)
+    assert approach.closest_m[0] == pytest.approx(min_distance(plan, 0.0, 0.0)) and approach.closest_m[0] <= 5.0
+    # Its arcs: no loops, no tighter than the heading reference allows at the boat's speed.
+    arcs = [el for el in plan.elements if el.kind == "arc" and el.v_turn == pytest.approx(2.7)]
+    assert arcs and all(el.sweep <= math.pi and el.radius >= LIMITS.radius(2.7) for el in arcs)
+    # It ends on the first leg (y = 0, heading east), within half of it, then the route's plan.
+    joined = next(el for el in plan.elements if el.kind == "line" and el.length > 50.0)
+    assert (joined.y0, joined.heading) == pytest.approx((0.0, 0.0), abs=1e-6) and 0.0 <= joined.x0 <= 60.0
+    assert [t.kind for t in plan.turns] == ["approach", "fillet"]
+    assert marks(plan) == [0, 1, 2]
+
+
+def test_a_boat_on_the_first_leg_heading_along_it_gets_a_straight_approach() -> None:
+    plan = plan_path(ROUTE, LIMITS, start=(-20.0, 0.0), start_heading=0.0, start_speed=3.0)
+    assert [el.kind for el in plan.elements[:2]] == ["line", "line"]
+    assert plan.elements[0].length == pytest.approx(20.0) and plan.elements[0].marks == ((20.0, 0),)
+
+
+@pytest.mark.parametrize("heading_deg", [90.0, 180.0])
+def test_a_boat_that_would_need_a_loop_gets_the_plain_approach(heading_deg: float) -> None:
+    plain = plan_path(ROUTE, LIMITS, start=(-20.0, 0.0))
+    plan = plan_path(ROUTE, LIMITS, start=(-20.0, 0.0), start_heading=math.radians(heading_deg), start_speed=3.0)
+    assert plan == plain

@@ -126,7 +126,7 @@ def test_the_report_plans_the_recorded_route_and_not_for_a_log_from_before_the_p
 
 @pytest.mark.parametrize("name, kinds", [
     ("turns90", {"fillet"}), ("turns145", {"keyhole"}), ("turns180", {"keyhole"}),
-    ("lawnmower10", {"uturn"}), ("lawnmower20", {"uturn"}), ("lawnmower40", {"fillet"}),
+    ("lawnmower10", {"uturn"}), ("lawnmower20", {"uturn"}), ("lawnmower40", {"uturn"}),
 ])
 def test_the_canonical_missions_are_the_generators_and_plan_as_their_names_say(name: str, kinds: set[str]) -> None:
     from hil.bench.turns import MISSIONS_DIR, canonical_missions
