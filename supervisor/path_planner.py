@@ -51,7 +51,7 @@ theta the signed heading change, positive to the left):
 
 Circles of acceptance keep their meaning (Sec. 4.1.2): a waypoint counts as reached when the boat
 is inside its circle.  The planner makes the planned path enter every circle: a fillet passes
-m <= r_acc from W, keyholes and U-turns pass through W.  Each element carries marks (along-track
+m <= r_acc from W, keyholes and U-turns pass through W, the approach within r_acc of waypoint 0.  Each element carries marks (along-track
 position, waypoint): a boat whose tracking error keeps it outside the circle counts the waypoint
 as reached on passing its mark (a fillet's middle, a keyhole's start, the end of a line), as
 ``LosParams.switch_on_passing`` does on the polyline, so it never turns back for it.
