@@ -53,7 +53,7 @@ repeated waypoint) are skipped and count as reached.
 
 * The planned path (``LosParams.turns = "fillet"``, the default): ``path_los_step`` follows
   the lines and arcs of :mod:`supervisor.path_planner` (turns the boat can make, planned once per
-  start from the boat's position) with the same LOS law, chi the path's direction at the boat's
+  start from the boat's pose) with the same LOS law, chi the path's direction at the boat's
   projection: ``psi_d = wrap_pi(chi + atan2(-e, delta))``.  On an arc of radius R about C, with
   rho = |boat - C|, the cross-track is ``e = turn (R - rho)`` and chi the tangent there.  The
   arc's turn rate ``v kappa`` (kappa the path's mean curvature over the next ``turn_lead_s``) is
@@ -72,7 +72,8 @@ default 7-waypoint plan): about 3.2 us mid-segment and about 4.4 us on a step
 that switches segment, i.e. under 0.05 % of a 10 ms tick.  ``path_los_step`` on the same plan
 (process time, ``timeit`` best of 3 x 200 000 calls, CPython 3.11.2 on a shared 2-core host
 where ``los_step`` took 2.3 us mid-segment): 3.0 us mid-line, 3.2 us mid-arc, 4.8 us on a step
-that switches element; planning the path (``plan_path``, once per start or set-current) 0.18 ms.  NaN
+that switches element; planning the path (``plan_path``, once per start or set-current) 0.18 ms, and 0.2-7 ms
+with the approach from the boat's pose (its search onto the first leg; measured with perf_counter).  NaN
 positions give NaN outputs (no exception in the loop); the failsafe rules
 judge the fix.
 """

@@ -778,8 +778,8 @@ class Supervisor:
         self, first: int, start: tuple[float, float] | None, heading: float | None = None, speed: float = 0.0
     ) -> PlannedPath:
         """The planned path from ``start`` (the boat, heading ``heading`` at ``speed``) through
-        waypoints ``first``... (path_planner; with a heading the approach starts with the arc the
-        boat can turn from it)."""
+        waypoints ``first``... (path_planner; with a heading the approach is planned from the
+        boat's pose onto the first leg)."""
         return plan_path(self.path.waypoints, turn_limits(self.p), start, first, heading, speed)
 
     def _start_guidance(
