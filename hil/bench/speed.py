@@ -13,7 +13,9 @@ Each measured in a child process (``python -m hil ...``, what a user runs), as i
 * on the wall clock, ``hil sim --headless --realtime`` with recording for ``--minutes`` each, at
   100 Hz and at 1 kHz, each once alone and once with a competing CPU load on the other core (a
   busy process pinned there): the loop's lateness (median, p99, max, us), ``loop_late`` events,
-  and what the process was granted (``hil.core.realtime``);
+  what the process was granted (``hil.core.realtime``), and the host's steal time on each CPU
+  during the run (/proc/stat: a virtual machine's CPU taken by its host, when no deadline the
+  guest sets can be kept);
 * each observer's step (SMO, STO at N = 3) and an NMEA sentence to a UTM fix, in microseconds.
 
 The Python Vehicle Simulator (Fossen) is the reference, measured on this machine by hand (it is not
@@ -83,6 +85,22 @@ class _Burner:
         self.proc.wait()
 
 
+def steal_ms() -> dict[str, float]:
+    """Per CPU, the time the hypervisor ran something else while this VM's CPU wanted to run
+    (``steal`` in /proc/stat), ms; empty where the kernel does not say."""
+    out: dict[str, float] = {}
+    try:
+        lines = Path("/proc/stat").read_text().splitlines()
+    except OSError:
+        return out
+    tick_ms = 1000.0 / os.sysconf("SC_CLK_TCK")
+    for line in lines:
+        fields = line.split()
+        if fields and fields[0].startswith("cpu") and fields[0] != "cpu" and len(fields) > 8:
+            out[fields[0]] = int(fields[8]) * tick_ms
+    return out
+
+
 def wall_clock(work: Path, rate_hz: float, minutes: float, load: bool) -> dict[str, Any]:
     name = f"rt_{int(rate_hz)}hz_{'load' if load else 'alone'}"
     cfg = _config(work, name, f"[loop]\nrate_hz = {rate_hz:g}\n[ports.gcs]\nlinks = []\n"
@@ -90,11 +108,13 @@ def wall_clock(work: Path, rate_hz: float, minutes: float, load: bool) -> dict[s
     summary = work / f"{name}.json"
     argv = ["sim", "--headless", "--realtime", "--config", str(cfg), "--duration", f"{minutes * 60:g}",
             "--log", str(work / f"{name}.mcap"), "--summary-json", str(summary)]
+    steal0 = steal_ms()
     if load:
         with _Burner():
             run_child(argv)
     else:
         run_child(argv)
+    steal = {cpu: round(ms - steal0.get(cpu, 0.0), 1) for cpu, ms in steal_ms().items()}
     s = read_json(summary)
     (work / f"{name}.mcap").unlink(missing_ok=True)
     lp = s["loop"]
@@ -102,7 +122,8 @@ def wall_clock(work: Path, rate_hz: float, minutes: float, load: bool) -> dict[s
             "p99": lp["lateness_us_p99"], "p99_9": lp.get("lateness_us_p99_9"), "max": lp["lateness_us_max"],
             "over_1ms": lp.get("ticks_late_over_1ms"), "tick_us_median": lp["tick_us_median"],
             "loop_late": sum(1 for f in s["failsafes"] if f["condition"] == "loop_late"),
-            "messages_lost": (s.get("log") or {}).get("messages_lost"), "realtime": lp.get("realtime")}
+            "messages_lost": (s.get("log") or {}).get("messages_lost"), "realtime": lp.get("realtime"),
+            "host_steal_ms": steal}
 
 
 def micro() -> dict[str, float]:
@@ -125,6 +146,11 @@ def micro() -> dict[str, float]:
     if "GGA" in nmea:
         out["NMEA GGA to a UTM fix"] = nmea["GGA"]
     return out
+
+
+def _steal_text(run: dict[str, Any]) -> str:
+    steal = run.get("host_steal_ms") or {}
+    return ", ".join(f"{ms:g} ms of {cpu}" for cpu, ms in steal.items()) or "(steal not reported)"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -171,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         target = ("p99 <= 200, max <= 1000, no loop_late" if r["rate_hz"] >= 1000 else "p99 <= 200, max <= 2000")
         print(f"| lateness (us) median / p99 / p99.9 / max, {where} | {r['median']} / {r['p99']} / {r['p99_9']} / "
               f"{r['max']}; {r['over_1ms']} of {r['ticks']} ticks late by more than 1 ms; loop_late {r['loop_late']}; "
-              f"lost {r['messages_lost']} | {target} |")
+              f"lost {r['messages_lost']}; the host took {_steal_text(r)} | {target} |")
     for name, us in costs.items():
         target = "<= 10" if "NMEA" in name else "<= 5"
         print(f"| {name} (us) | {us:.2f} | {target} |")
