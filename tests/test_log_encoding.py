@@ -123,3 +123,18 @@ def test_a_log_of_the_old_json_encoding_reads_replays_reports_and_exports(tmp_pa
     files = export_csv(LEGACY, tmp_path / "csv").files
     assert any(t.topic == "/raw/gps" and "data_hex" in t.columns and t.rows > 0 for t in files)
     assert any(t.topic == "/raw/can" and "data_hex" in t.columns and t.rows > 0 for t in files)
+
+
+def test_a_value_that_does_not_fit_its_field_is_counted_not_raised(tmp_path: Path) -> None:
+    log = LogWriter(tmp_path / "bad.mcap")
+    write = log.writer("/gyro")
+    write(0.01, 0.1, 0.0, 3)
+    write(0.02, 0.1, 0.0, 2.5)  # samples is a uint32: a float is a bug upstream, not a crash
+    write(0.03, "fast", 0.0, 1)
+    write(0.04, 0.1, 0.0, 1)
+    status = log.close()
+    assert status.messages_written == 2 and status.messages_lost == 2
+    assert status.error is not None and "/gyro" in status.error
+    assert [m.payload["t"] for m in read_log(tmp_path / "bad.mcap")] == [0.01, 0.04]
+    with pytest.raises(ValueError, match="/gyro"):
+        CODECS["/gyro"].encode({"t": 0.0, "yaw_rate": 0.0, "bias": 0.0, "samples": 1.5})

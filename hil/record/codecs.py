@@ -99,7 +99,7 @@ class SignalCodec:
     def writer_source(self) -> str:
         """The source of ``make_writer``'s function: the frame in one ``struct.pack`` call."""
         names = [f.name for f in self.fields]
-        args, body = [], []
+        args: list[str] = []
         for f in self.fields[:-1] if self.tail else self.fields:
             null = _CDR_TYPES[f.type][3]
             if f.type == "vec3":
@@ -111,14 +111,20 @@ class SignalCodec:
             else:
                 args.append(f.name)
         size = 4 + self.fixed.size
+        body = ["    try:"]
         if self.tail is None:
-            body.append(f"    extend(pack(channel, round(t * 1e9), {size}, CDR_LE, {', '.join(args)}))")
+            body.append(f"        frame = pack(channel, round(t * 1e9), {size}, CDR_LE, {', '.join(args)})")
         else:
             tail = self.tail.name
             encode = f"{tail}.encode() + b'\\0'" if self.tail.type == "str" else tail
-            body.append(f"    tail = {encode}")
-            body.append("    n = len(tail)")
-            body.append(f"    extend(pack(channel, round(t * 1e9), {size} + n, CDR_LE, {', '.join(args)}, n))")
+            body.append(f"        tail = {encode}")
+            body.append("        n = len(tail)")
+            body.append(f"        frame = pack(channel, round(t * 1e9), {size} + n, CDR_LE, {', '.join(args)}, n)")
+        body += ["    except (struct.error, TypeError, ValueError, AttributeError, OverflowError) as exc:",
+                 f"        log.unencodable({self.name!r}, exc)",
+                 "        return",
+                 "    extend(frame)"]
+        if self.tail is not None:
             body.append("    extend(tail)")
         head = [f"def write({', '.join(names)}):",
                 "    if t >= log.next_chunk_t:",
@@ -128,10 +134,11 @@ class SignalCodec:
 
     def make_writer(self, log: Any, buf: bytearray, channel: int) -> Callable[..., None]:
         """``write(t, *values)`` appending the framed message to ``buf``; ``log`` is the writer with
-        ``next_chunk_t``, ``chunk_boundary(t)`` and ``queued``."""
+        ``next_chunk_t``, ``chunk_boundary(t)``, ``queued`` and ``unencodable(topic, exc)`` (a value
+        that does not fit its field: counted, never raised into the loop)."""
         fmt = FRAME.format + "4s" + self.fixed.format.lstrip("<")
         scope: dict[str, Any] = {"pack": struct.Struct(fmt).pack, "extend": buf.extend, "channel": channel, "log": log,
-                                 "CDR_LE": CDR_LE, "NAN": NAN, "INT32_NULL": INT32_NULL}
+                                 "CDR_LE": CDR_LE, "NAN": NAN, "INT32_NULL": INT32_NULL, "struct": struct}
         exec(compile(self.writer_source(), f"<writer of {self.name}>", "exec"), scope)  # noqa: S102
         return scope["write"]
 
@@ -195,11 +202,16 @@ _DECODERS: dict[str, Callable[[bytes | memoryview], dict[str, Any]]] = {}
 
 
 class _NoChunks:
+    """The writer's side for ``encode``: no chunks, and a value that does not fit raises."""
+
     next_chunk_t = math.inf
     queued = 0
 
     def chunk_boundary(self, t: float) -> None:  # pragma: no cover - next_chunk_t is infinite
         pass
+
+    def unencodable(self, topic: str, exc: Exception) -> None:
+        raise ValueError(f"{topic}: {exc}") from exc
 
 
 CODECS: dict[str, SignalCodec] = {name: SignalCodec.of(name, fields) for name, fields in SIGNALS.items()}

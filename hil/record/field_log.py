@@ -158,6 +158,12 @@ class LogWriter:
         if len(self._buf) > self.max_pending_bytes:
             self._send()
 
+    def unencodable(self, topic: str, exc: Exception) -> None:
+        """A signal's value that does not fit its field (a bug upstream): not written, counted, and
+        the first such named in ``error``; the loop goes on."""
+        self._lost_here += 1
+        self._fail(f"unencodable message on {topic}: {exc}")
+
     def chunk_boundary(self, t: float) -> None:
         """The log time reached the next chunk's start: end the chunk, send what is buffered."""
         if self.next_chunk_t != -math.inf:
