@@ -26,7 +26,7 @@ from drivers.gyro import GyroBiasEstimator
 from hil.core.config import Config
 from hil.core.configuration import ConfigError, with_values
 from hil.core.estimation import Estimation, Observer
-from hil.core.recording import Recorder
+from hil.core.recording import Recorder, Write
 from observers.common import ObserverEstimate
 from observers.heading_reference import HeadingReference
 from supervisor.controllers import RateEstimator
@@ -106,7 +106,9 @@ class Core:
         self.operator_last_seen_t: float | None = None
         self._replayed_operator_age: tuple[float | None] | None = None  # replay: the recorded age
         self._internal_events: list[str] = []  # the core's own (a fault): not replayed, they recur
-        self._log: Recorder | None = None
+        self._log: Recorder | None = None  # set with the log property (its writers with it)
+        self._write_tick: Write | None = None
+        self._write_control: Write | None = None
         self._log_error_reported = False
         self._next_health_t = 0.0
         self._gps_samples: list[object] = []
