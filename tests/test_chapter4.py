@@ -93,7 +93,6 @@ NOT_REPRODUCED = {
     "ch4.tables.sto_smoother": "the smoother of the two is the one that ignores its measurements",
     "ch4.tables.sto_less_moved_by_spikes": "the smoother of the two is the one that ignores its measurements",
     "ch4.tables.sto_immune_to_spikes": "the smoother of the two is the one that ignores its measurements",
-    "ch4.tuned.sto_convergence": "part at a later turn",
     "ch4.tuned.sto_velocity": "the receiver's own RMC/VTG Doppler velocity",
     "ch4.tuned.smo_velocity": "the receiver's own RMC/VTG Doppler velocity",
     "ch4.tuned.smo_yaw_rate_lag": "reproduced when 0 <= lag <= 0.1 s",
@@ -116,7 +115,6 @@ WHY = {
     "ch4.tables.sto_smoother": "smoother only because Table 4-2's STO ignores its measurements",
     "ch4.tables.sto_less_moved_by_spikes": "spike-immune only because Table 4-2's STO ignores its measurements",
     "ch4.tables.sto_immune_to_spikes": "spike-immune only because Table 4-2's STO ignores its measurements",
-    "ch4.tuned.sto_convergence": "a cold-started STO agrees within 6 s, then parts at a later turn (165 s for good)",
     "ch4.tuned.sto_velocity": "the receiver's Doppler velocity is 3x better than the STO's",
     "ch4.tuned.smo_velocity": "the receiver's Doppler velocity is 3x better than the SMO's",
     "ch4.tuned.smo_yaw_rate_lag": "the tuned SMO's psi' lags by 0.11 s (> 0.1)",
@@ -128,7 +126,7 @@ WHY = {
 REPRODUCED = (
     "ch4.fig41.heading_117_34", "ch4.fig41.heading_minus_126_57", "ch4.fig41.heading_142",
     "ch4.table43.gains", "ch4.table42.gains", "ch4.tables.smo_psi", "ch4.tables.smo_yaw_rate_lag",
-    "ch4.tuned.sto_xy", "ch4.tuned.sto_psi", "ch4.tuned.sto_beats_positions_only",
+    "ch4.tuned.sto_xy", "ch4.tuned.sto_psi", "ch4.tuned.sto_convergence", "ch4.tuned.sto_beats_positions_only",
     "ch4.tuned.sto_yaw_rate_lag", "ch4.tuned.smo_xy", "ch4.tuned.smo_psi", "ch4.tuned.smo_convergence",
     "ch4.tuned.smo_beats_positions_only",
 )

@@ -50,8 +50,8 @@ SEA_STATE = 2
 HEADING_SEEDS, HEADING_SEEDS_QUICK = tuple(range(1, 11)), (1, 2, 3)
 OBS_SEEDS = (1, 2, 3)
 # quick (the tests): per scenario one seed and its length (None: the whole mission).  The noisy run is seed 2's
-# whole mission: the STO's convergence turns on the mission's later turns (docs/chapter4.md), and seed 1's STO
-# happens to converge for good where seeds 2 and 3 do not; the spikes rows need only seed 1's first 120 s.
+# whole mission: the STO's convergence is judged over the mission's later turns too (docs/chapter4.md); the
+# spikes rows need only seed 1's first 120 s.
 OBS_QUICK = {"noisy": (2, None), "spikes": (1, 120.0)}  # the quick runs: the leg, the cold start at 60 s and the first turns of the mission
 SCENARIOS = ("noisy", "spikes")
 PAIRS = {"tables": ("sto_table_4_2", "smo_table_4_3"), "tuned": ("sto", "smo")}
@@ -287,8 +287,8 @@ def claims(runs: Runs) -> list[Claim]:
                 f"of the running one for good, worst over {seed_text} ({per_seed}; none: the estimator's velocity RMSE "
                 f"exceeds {TRACKS_MPS} m/s, it tracks nothing); reproduced when <= {CONVERGED_S:g} s (the "
                 "initial-heading leg)" + ("; the STO's copies agree within 6 s, then part at a later turn until the "
-                "cold copy's rules have learnt what the running one's learnt before" if o == "sto" and pair == "tuned"
-                else ""))
+                "cold copy's rules have learnt what the running one's learnt before"
+                if o == "sto" and pair == "tuned" and conv is not None and conv > CONVERGED_S else ""))
             v = mean_score(name, "velocity_rmse_mps")
             rec = mean_score("receiver", "velocity_rmse_mps")
             assert rec is not None
