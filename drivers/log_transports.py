@@ -76,7 +76,7 @@ class TapCanBus:
 
 
 def frame_from_dict(d: dict[str, Any]) -> can.Message:
-    """A recorded frame (``/raw/can``'s payload; its data bytes, or hex as old logs held it)."""
+    """A recorded frame (``/raw/can``'s payload as ``hil.record.field_log.read_log`` gives it: data as bytes)."""
     return can.Message(
         timestamp=float(d["timestamp"]),
         arbitration_id=int(d["id"]),
@@ -84,7 +84,7 @@ def frame_from_dict(d: dict[str, Any]) -> can.Message:
         is_remote_frame=bool(d["remote"]),
         is_error_frame=bool(d["error"]),
         dlc=int(d["dlc"]),
-        data=bytes.fromhex(d["data"]) if isinstance(d["data"], str) else bytes(d["data"]),
+        data=bytes(d["data"]),
     )
 
 

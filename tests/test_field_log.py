@@ -150,7 +150,7 @@ def test_a_run_killed_with_sigkill_leaves_a_finished_log(tmp_path: Path) -> None
         proc.kill()
     assert path.read_bytes().endswith(MCAP_MAGIC)  # the footer is there
     messages = list(read_log(path, strict=True))  # and the whole file reads strictly
-    assert messages[-1].topic
+    assert messages[0].topic == "/run" and sum(m.topic == "/tick" for m in messages) > 100
     _last_tick_within_a_second_of(path, kill_wall)
 
 

@@ -139,7 +139,10 @@ class SignalCodec:
         fmt = FRAME.format + "4s" + self.fixed.format.lstrip("<")
         scope: dict[str, Any] = {"pack": struct.Struct(fmt).pack, "extend": buf.extend, "channel": channel, "log": log,
                                  "CDR_LE": CDR_LE, "NAN": NAN, "INT32_NULL": INT32_NULL, "struct": struct}
-        exec(compile(self.writer_source(), f"<writer of {self.name}>", "exec"), scope)  # noqa: S102
+        code = _WRITER_CODE.get(self.name)
+        if code is None:
+            code = _WRITER_CODE[self.name] = compile(self.writer_source(), f"<writer of {self.name}>", "exec")
+        exec(code, scope)  # noqa: S102
         return scope["write"]
 
     def values(self, payload: dict[str, Any]) -> tuple[Any, ...]:
@@ -199,6 +202,7 @@ class SignalCodec:
 
 
 _DECODERS: dict[str, Callable[[bytes | memoryview], dict[str, Any]]] = {}
+_WRITER_CODE: dict[str, Any] = {}  # each signal's compiled writer source (bound per log by make_writer)
 
 
 class _NoChunks:

@@ -119,7 +119,7 @@ from hil.record.check_nmea import CaptureInfo, InputError, iter_capture, scan_ca
 from hil.core.config import Config
 from hil.core.estimation import Estimation
 from hil.core.ports import TickTime, build_ports
-from hil.core.recording import Recorder
+from hil.core.recording import Recorder, wall_clock_utc
 from hil.sim.config import load_config
 
 Kind = Literal["nmea", "can", "dataflash", "tlog"]
@@ -905,7 +905,7 @@ def replay_import(
     if out_log is not None:
         out_log.put("/run", 0.0, {
             "command": f"hil replay {p}", "seed": None, "sea_state": None,
-            "start_utc": datetime.now(timezone.utc).isoformat(timespec="milliseconds"),
+            "start_utc": wall_clock_utc(),
             "import_of": str(p), "kind": kind,
         })
         out_log.put("/config", 0.0, dataclasses.asdict(cfg))
