@@ -64,6 +64,22 @@ repeated waypoint) are skipped and count as reached.
   followed in order either way.  Speed: Fig. 4-3 on each line, to the turn's speed at its
   wheel-over point; the arc's speed (V_maneu for turns of ``slow_turn_deg`` or more) on it.
 
+* Drift compensation on the planned path (adaptive LOS after Fossen, Pettersen & Galeazzi,
+  "Line-of-sight path following for Dubins paths with adaptive sideslip compensation of drift
+  forces", IEEE TCST 2015, with the drift held in the earth frame).  A current or a steady wind
+  carries the boat across the path at d.n (n the path's left normal), and plain LOS settles where
+  ``atan(e / delta)`` balances it: e = delta tan(asin(d.n / U)), 1.6 m for 0.4 m/s at 3 m/s.  The
+  heading crabs into the estimate, ``psi_d = wrap_pi(chi + atan2(-e, delta) - asin(d.n / U))``
+  (U the desired speed, at least 0.5 m/s; the crab at most ``crab_max_deg``), and on the lines the
+  estimate integrates the cross-track error, ``d' = k e (delta / R) n`` (k ``drift_gain``;
+  |d| at most ``drift_max_mps``).  Linearised, ``e'' + (U / delta) e' + k e = 0``: k = 0.01 s^-2 is
+  critically damped at U / delta = 0.2 s^-1.  Held as a vector over ground, the estimate stays
+  right when the path turns: on the next survey line, flown the other way, the crab is already the
+  opposite one.  It is not integrated on the arcs, where the boat's lag in the turn, not the
+  drift, puts it off the path.  A heading error of the observers (the initial-heading fit) also
+  offsets the boat, across the path in its own frame: the estimate takes it in on one line and
+  carries it, wrongly signed, onto a reversed one, where it integrates out again.
+
 Everything here is pure: ``los_step(state, path, x, y, params)`` returns the new
 state and the output and does no I/O.  It uses only ``math`` on floats
 because it runs every tick at 100 Hz.  Measured cost per step (CPython 3.11.7
@@ -90,6 +106,7 @@ from supervisor.mission import LocalPath
 from supervisor.path_planner import PathElement, PlannedPath, project
 
 MIN_SEGMENT_LENGTH_M = 1.0
+_DRIFT_MIN_SPEED_MPS = 0.5  # the speed the crab angle is computed for at least (a boat starting from rest)
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,6 +129,12 @@ class LosParams:
     # speed): a ramp of the rate, centred half of it ahead of each change of curvature, since the heading
     # reference (10 deg/s^2) and the hull (Nomoto T = 1.5 s) need about 1.5 s to change the turn rate.
     turn_lead_s: float = 3.0
+    # Drift compensation on the planned path (ALOS with the drift held in the earth frame): the
+    # integral gain k (1/s^2) of the drift estimate, d' = k e (delta / R) n on the lines, 0 to turn it
+    # off; its bound (m/s); and the largest crab angle it may command (deg).
+    drift_gain: float = 0.01
+    drift_max_mps: float = 1.0
+    crab_max_deg: float = 30.0
 
     def __post_init__(self) -> None:
         positive = {
@@ -131,6 +154,12 @@ class LosParams:
             raise ValueError(f"LosParams.turn_radius_margin must be in [1, 5], got {self.turn_radius_margin!r}")
         if not (math.isfinite(self.turn_lead_s) and 0.0 <= self.turn_lead_s <= 10.0):
             raise ValueError(f"LosParams.turn_lead_s must be in [0, 10], got {self.turn_lead_s!r}")
+        if not (math.isfinite(self.drift_gain) and 0.0 <= self.drift_gain <= 1.0):
+            raise ValueError(f"LosParams.drift_gain must be in [0, 1] 1/s^2, got {self.drift_gain!r}")
+        if not (math.isfinite(self.drift_max_mps) and 0.0 <= self.drift_max_mps <= 3.0):
+            raise ValueError(f"LosParams.drift_max_mps must be in [0, 3], got {self.drift_max_mps!r}")
+        if not (math.isfinite(self.crab_max_deg) and 0.0 <= self.crab_max_deg <= 60.0):
+            raise ValueError(f"LosParams.crab_max_deg must be in [0, 60], got {self.crab_max_deg!r}")
         if not (math.isfinite(self.slow_turn_deg) and 0.0 <= self.slow_turn_deg <= 180.0):
             raise ValueError(f"LosParams.slow_turn_deg must be in [0, 180], got {self.slow_turn_deg!r}")
 
@@ -158,7 +187,8 @@ class GuidanceOutput:
     ``waypoint_reached`` is the index of the (last) waypoint reached on this step.  On a planned
     path (``path_los_step``) ``segment`` is the waypoint the boat heads for, ``element`` the path
     element tracked and ``curvature`` its signed curvature (1/m, > 0 turning left); on the
-    polyline ``element`` is -1 and ``curvature`` 0.
+    polyline ``element`` is -1 and ``curvature`` 0.  ``crab`` (rad, > 0 heading right of the
+    path) is the angle ``psi_d`` turns into the drift estimate; 0 on the polyline.
     """
 
     psi_d: float
@@ -175,6 +205,7 @@ class GuidanceOutput:
     complete: bool
     curvature: float = 0.0
     element: int = -1
+    crab: float = 0.0
 
 
 def start_guidance(path: LocalPath, x: float, y: float, v_now: float) -> GuidanceState:
@@ -363,13 +394,16 @@ def _complete_degenerate(
 class PathState:
     """Tracking a planned path: the element followed, the next waypoint to reach (its index in
     the mission; ``len(waypoints)`` once all are), the desired speed when the element was
-    entered, and whether the mission is complete."""
+    entered, whether the mission is complete, and the drift estimate (east, north; m/s): the
+    velocity over ground the current and the wind add across the path, which the heading crabs
+    against."""
 
     plan: PlannedPath
     element: int
     next_waypoint: int
     v_start: float
     complete: bool
+    drift: tuple[float, float] = (0.0, 0.0)
 
     @property
     def segment(self) -> int:
@@ -388,20 +422,29 @@ class PathState:
         return self.plan.start[1] if k <= self.plan.first_waypoint else self.plan.waypoints[k - 1].y
 
 
-def start_path_guidance(plan: PlannedPath, v_now: float) -> PathState:
-    """Start following ``plan`` at its first element, the boat moving at ``v_now`` m/s."""
+def start_path_guidance(
+    plan: PlannedPath, v_now: float, drift: tuple[float, float] = (0.0, 0.0)
+) -> PathState:
+    """Start following ``plan`` at its first element, the boat moving at ``v_now`` m/s, with the
+    drift estimate ``drift`` (carried over from the guidance it replaces, else zero)."""
     v = v_now if math.isfinite(v_now) and v_now > 0.0 else 0.0
-    return PathState(plan, 0, plan.first_waypoint, v, False)
+    dx, dy = drift
+    if not (math.isfinite(dx) and math.isfinite(dy)):
+        dx = dy = 0.0
+    return PathState(plan, 0, plan.first_waypoint, v, False, (dx, dy))
 
 
-def path_los_step(state: PathState, x: float, y: float, params: LosParams) -> tuple[PathState, GuidanceOutput]:
-    """One guidance update on a planned path at boat position (x, y).
+def path_los_step(
+    state: PathState, x: float, y: float, params: LosParams, dt: float = 0.0
+) -> tuple[PathState, GuidanceOutput]:
+    """One guidance update on a planned path at boat position (x, y), ``dt`` s after the last.
 
     Element switching: the next element once the along-track position passes the element's
     length (``project``).  Waypoints: reached inside the next waypoint's circle of acceptance, or on
     passing its mark (``supervisor.path_planner``); complete after the last.  Heading: the LOS law of
     the polyline, ``psi_d = chi + atan2(-e, delta)``, with chi the path's direction at the boat's
-    projection (on an arc, the tangent there).  Speed: Fig. 4-3 on each line, decelerating to the
+    projection (on an arc, the tangent there), less the crab angle against the drift estimate.
+    Speed: Fig. 4-3 on each line, decelerating to the
     next turn's speed at its wheel-over point; an arc's own speed on it.  After the last waypoint
     the last line continues, decelerating to rest, as on the polyline.  ``curvature`` is the path's
     mean curvature over the next ``turn_lead_s`` at the desired speed (fed forward as a turn rate
@@ -448,7 +491,27 @@ def path_los_step(state: PathState, x: float, y: float, params: LosParams) -> tu
         radius = params.min_radius_m
     delta_sq = radius * radius - e * e
     delta = math.sqrt(delta_sq) if delta_sq > 0.0 else 0.0
-    psi_d = wrap_pi(chi + math.atan2(-e, delta))
+    # Drift compensation: crab into the drift across the path, asin(d.n / U); the estimate d
+    # integrates the cross-track error along the path's left normal n on the lines, where a steady
+    # offset is the drift's (on an arc the boat's lag in the turn would wind it up).
+    drift_x, drift_y = state.drift
+    n_x = -math.sin(chi)
+    n_y = math.cos(chi)
+    crab = 0.0
+    if params.drift_gain > 0.0:
+        u = v_d if v_d > _DRIFT_MIN_SPEED_MPS else _DRIFT_MIN_SPEED_MPS
+        sin_crab = (drift_x * n_x + drift_y * n_y) / u
+        sin_max = math.sin(math.radians(params.crab_max_deg))
+        crab = math.asin(sin_max if sin_crab > sin_max else -sin_max if sin_crab < -sin_max else sin_crab)
+        if el.kind == "line" and not complete and dt > 0.0 and radius > 0.0 and math.isfinite(e):
+            gain = params.drift_gain * dt * e * delta / radius
+            drift_x += gain * n_x
+            drift_y += gain * n_y
+            size = math.hypot(drift_x, drift_y)
+            if size > params.drift_max_mps:
+                drift_x *= params.drift_max_mps / size
+                drift_y *= params.drift_max_mps / size
+    psi_d = wrap_pi(chi + math.atan2(-e, delta) - crab)
     # The curvature fed forward: its mean over the next turn_lead_s at the desired speed (a ramp).
     window = params.turn_lead_s * v_d
     kappa = 0.0
@@ -469,8 +532,9 @@ def path_los_step(state: PathState, x: float, y: float, params: LosParams) -> tu
         kappa /= window
     elif el.kind == "arc":
         kappa = el.turn / el.radius
-    if i != state.element or nxt != state.next_waypoint or complete != state.complete:
-        state = PathState(plan, i, nxt, v_start, complete)
+    if (i != state.element or nxt != state.next_waypoint or complete != state.complete
+            or drift_x != state.drift[0] or drift_y != state.drift[1]):
+        state = PathState(plan, i, nxt, v_start, complete, (drift_x, drift_y))
     return state, GuidanceOutput(
         psi_d=psi_d,
         surge_speed_d=v_d,
@@ -486,6 +550,7 @@ def path_los_step(state: PathState, x: float, y: float, params: LosParams) -> tu
         complete=complete,
         curvature=kappa,
         element=i,
+        crab=crab,
     )
 
 

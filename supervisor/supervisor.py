@@ -764,7 +764,9 @@ class Supervisor:
                 return
             speed = math.hypot(*i.velocity) if i.velocity else 0.0
             if self.p.guidance.turns == "fillet":
-                self._guidance = start_path_guidance(self._plan(index, i.position, self._absolute_psi(i), speed), speed)
+                self._guidance = start_path_guidance(
+                    self._plan(index, i.position, self._absolute_psi(i), speed), speed, self._drift_estimate()
+                )
             else:
                 self._guidance = GuidanceState(segment=index, start_x=i.position[0], start_y=i.position[1],
                                                v_start=speed, complete=False)
@@ -788,9 +790,14 @@ class Supervisor:
         """Guidance from the boat at (x, y) heading ``heading`` and moving at v toward waypoint
         ``first``: on the planned path (``supervisor.guidance.turns = "fillet"``) or on the polyline."""
         if self.p.guidance.turns == "fillet":
-            return start_path_guidance(self._plan(first, (x, y), heading, v), v)
+            return start_path_guidance(self._plan(first, (x, y), heading, v), v, self._drift_estimate())
         state = start_guidance(self.path, x, y, v)
         return replace(state, segment=first) if first else state
+
+    def _drift_estimate(self) -> tuple[float, float]:
+        """The planned-path guidance's drift estimate, carried over when the path is planned again
+        on the same mission (a resume, a set-current); zero for a new mission."""
+        return self._guidance.drift if isinstance(self._guidance, PathState) else (0.0, 0.0)
 
     @property
     def planned_path(self) -> PlannedPath | None:
@@ -1040,7 +1047,7 @@ class Supervisor:
         if i.position is None or i.velocity is None or psi is None or i.psi_rate is None:
             return ServoCommand.zero()
         if isinstance(self._guidance, PathState):
-            self._guidance, g = path_los_step(self._guidance, i.position[0], i.position[1], self.p.guidance)
+            self._guidance, g = path_los_step(self._guidance, i.position[0], i.position[1], self.p.guidance, i.dt)
         else:
             self._guidance, g = los_step(self._guidance, self.path, i.position[0], i.position[1], self.p.guidance)
         self._guidance_out = g

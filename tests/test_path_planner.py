@@ -322,3 +322,97 @@ def test_a_boat_that_would_need_a_loop_gets_the_plain_approach(heading_deg: floa
     plain = plan_path(ROUTE, LIMITS, start=(-20.0, 0.0))
     plan = plan_path(ROUTE, LIMITS, start=(-20.0, 0.0), start_heading=math.radians(heading_deg), start_speed=3.0)
     assert plan == plain
+
+
+# ----------------------------------------------------------------------------------------------
+# Drift compensation (path_los_step's crab against the earth-frame drift estimate)
+
+
+def _fly(plan: PlannedPath, p: LosParams, current: tuple[float, float], seconds: float,
+         start: tuple[float, float], dt: float = 0.1) -> tuple[list[tuple[float, int, float]], object]:
+    """A boat that holds psi_d exactly at the desired speed through the water, carried by
+    ``current``: (t, element, cross-track) every step, and the last guidance state."""
+    st = start_path_guidance(plan, 2.0)
+    x, y = start
+    out = []
+    for k in range(int(seconds / dt)):
+        st, g = path_los_step(st, x, y, p, dt)
+        out.append((k * dt, g.element, g.cross_track_m))
+        if g.complete:
+            break
+        x += (g.surge_speed_d * math.cos(g.psi_d) + current[0]) * dt
+        y += (g.surge_speed_d * math.sin(g.psi_d) + current[1]) * dt
+    return out, st
+
+
+def test_a_cross_current_leaves_an_offset_without_the_drift_estimate_and_none_with_it() -> None:
+    plan = plan_path([wp(0, 0), wp(1000, 0)], LIMITS, start=(-1.0, 0.0))
+    current = (0.0, 0.25)  # 0.25 m/s to the left of the eastward line
+    off = LosParams(drift_gain=0.0)
+    track, _ = _fly(plan, off, current, 300.0, (-1.0, 0.0))
+    # Plain LOS: the boat settles where atan(e / delta) balances the drift, e ~ R_min tan(asin(d / U)).
+    settled = track[-1][2]
+    assert 0.8 < settled < 1.8
+    on = LosParams(drift_gain=0.01)
+    track, st = _fly(plan, on, current, 300.0, (-1.0, 0.0))
+    assert abs(track[-1][2]) < 0.05
+    assert st.drift[1] == pytest.approx(0.25, abs=0.02)  # the estimate is the current across the line
+    assert max(abs(e) for _, _, e in track) < 1.6  # converging, not swinging wide
+
+
+def test_the_drift_estimate_carries_over_a_survey_u_turn_and_the_crab_turns_with_the_line() -> None:
+    plan = plan_path([wp(0, 0), wp(400, 0), wp(400, 20), wp(0, 20)], LIMITS, start=(-1.0, 0.0))
+    p = LosParams(drift_gain=0.01)
+    current = (0.0, 0.2)
+    st = start_path_guidance(plan, 2.0)
+    x, y = -1.0, 0.0
+    crabs: dict[int, float] = {}
+    dt = 0.1
+    last_line = len(plan.elements) - 1
+    line_start_error = None
+    for _ in range(6000):
+        st, g = path_los_step(st, x, y, p, dt)
+        el = plan.elements[g.element]
+        if el.kind == "line" and 150.0 < g.along_track_m < 250.0:  # mid-line, at the cruise speed
+            crabs[g.element] = g.crab
+        if g.element == last_line and line_start_error is None:
+            line_start_error = abs(g.cross_track_m)
+        if g.complete:
+            break
+        x += (g.surge_speed_d * math.cos(g.psi_d) + current[0]) * dt
+        y += (g.surge_speed_d * math.sin(g.psi_d) + current[1]) * dt
+    assert g.complete
+    first, back = crabs[0], crabs[last_line]
+    # Eastward the boat heads right of the line (into the northward current), westward left of it:
+    # the same drift across both lines, so crabs of opposite sign and the same size.
+    assert first > 0.05 and back < -0.05
+    assert back == pytest.approx(-first, rel=0.2)
+    assert line_start_error is not None and line_start_error < 1.0
+
+
+def test_the_drift_estimate_integrates_on_the_lines_only() -> None:
+    plan = plan_path([wp(0, 0), wp(100, 0), wp(100, 100)], LIMITS)
+    arc = next(k for k, el in enumerate(plan.elements) if el.kind == "arc")
+    st = start_path_guidance(plan, 1.5)
+    from dataclasses import replace
+    st = replace(st, element=arc)
+    el = plan.elements[arc]
+    x, y = el.point_at(0.5 * el.length)
+    st2, g = path_los_step(st, x + 2.0, y, LosParams(drift_gain=0.05), 0.1)  # off the arc
+    assert g.element == arc and abs(g.cross_track_m) > 0.5
+    assert st2.drift == (0.0, 0.0)
+    line_state = start_path_guidance(plan, 1.5)
+    st3, g = path_los_step(line_state, 10.0, 2.0, LosParams(drift_gain=0.05), 0.1)
+    assert plan.elements[g.element].kind == "line" and st3.drift[1] > 0.0
+    assert path_los_step(line_state, 10.0, 2.0, LosParams(drift_gain=0.0), 0.1)[0].drift == (0.0, 0.0)
+
+
+def test_the_crab_is_bounded_and_a_bad_carried_estimate_starts_from_zero() -> None:
+    plan = plan_path([wp(0, 0), wp(1000, 0)], LIMITS, start=(0.0, 0.0))
+    st = start_path_guidance(plan, 0.0, (0.0, 3.0))  # a drift larger than any speed
+    _, g = path_los_step(st, 1.0, 0.0, LosParams(crab_max_deg=25.0), 0.01)
+    assert g.crab == pytest.approx(math.radians(25.0))
+    assert start_path_guidance(plan, 1.0, (math.nan, 0.1)).drift == (0.0, 0.0)
+    for bad in ({"drift_gain": -0.1}, {"drift_max_mps": math.inf}, {"crab_max_deg": 90.0}):
+        with pytest.raises(ValueError):
+            LosParams(**bad)

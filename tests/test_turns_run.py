@@ -124,6 +124,17 @@ def test_the_report_plans_the_recorded_route_and_not_for_a_log_from_before_the_p
     assert planned_route(recorded, path) == []
 
 
+def test_a_log_recorded_before_the_drift_estimate_replays_without_it() -> None:
+    import json
+
+    from hil.core.config import upgrade_config
+
+    recorded = json.loads(json.dumps(dataclasses.asdict(_cfg())))
+    assert upgrade_config(recorded)["supervisor"]["guidance"]["drift_gain"] == 0.01  # recorded with it
+    del recorded["supervisor"]["guidance"]["drift_gain"]
+    assert upgrade_config(recorded)["supervisor"]["guidance"]["drift_gain"] == 0.0
+
+
 @pytest.mark.parametrize("name, kinds", [
     ("turns90", {"fillet"}), ("turns145", {"keyhole"}), ("turns180", {"keyhole"}),
     ("lawnmower10", {"uturn"}), ("lawnmower20", {"uturn"}), ("lawnmower40", {"uturn"}),
@@ -139,3 +150,47 @@ def test_the_canonical_missions_are_the_generators_and_plan_as_their_names_say(n
     plan = plan_path(path.waypoints, turn_limits(SupervisorParams()))
     assert {t.kind for t in plan.turns} == kinds
     assert sorted(k for el in plan.elements for _, k in el.marks) == list(range(len(path.waypoints)))
+
+
+def _cross_current_offsets(drift_gain: float) -> tuple[float, float]:
+    """Mean cross-track (m, > 0 left) over 250-450 m of a 500 m northward line in calm water with a
+    steady 0.4 m/s current toward the west (across the line, to its left): of the guidance's
+    estimated position, and of the true one (which adds the GPS's own error)."""
+    from hil.core.configuration import with_values
+    from hil.sim.harness import build_sim_core
+
+    cfg = with_values(load_config(None), {
+        "disturbances.sea_state_0.current_mean_mps": 0.4,
+        "disturbances.sea_state_0.current_direction_deg": 270.0,
+        "supervisor.guidance.drift_gain": drift_gain,
+    }, "test")
+    mission = parse_plan(plan_text([(0.0, 0.0), (0.0, 500.0)]), "line.plan")
+    path = mission.to_local(mission.projection()).waypoints
+    a, b = path[0], path[1]
+    length = math.hypot(b.x - a.x, b.y - a.y)
+    tx, ty = (b.x - a.x) / length, (b.y - a.y) / length
+    harness = build_sim_core(cfg, mission, 0, 1)
+    estimated: list[float] = []
+    true: list[float] = []
+
+    def keep(t: float) -> None:
+        g = harness.core.state.output.guidance if harness.core.state.output is not None else None
+        truth = harness.world.truth()
+        s = (truth.x - a.x) * tx + (truth.y - a.y) * ty
+        if g is not None and 0.5 * length < s < 0.9 * length:
+            estimated.append(g.cross_track_m)
+            true.append(tx * (truth.y - a.y) - ty * (truth.x - a.x))
+
+    summary = run_headless(cfg, mission, seed=1, sea_state=0, duration_s=None, harness=harness, after_tick=[keep])
+    assert summary["mission_complete"] and len(true) > 1000
+    return sum(estimated) / len(estimated), sum(true) / len(true)
+
+
+def test_the_drift_estimate_takes_a_cross_current_offset_off_the_line() -> None:
+    # Plain LOS holds the boat where atan(e / delta) balances the current's crab: ~1.6 m downstream.
+    est_without, true_without = _cross_current_offsets(0.0)
+    assert est_without > 1.2 and true_without > 1.0
+    est_with, true_with = _cross_current_offsets(0.01)
+    assert abs(est_with) < 0.1
+    # The true track keeps the GPS's own error only: the same offset from the estimate as without.
+    assert abs((true_with - est_with) - (true_without - est_without)) < 0.3

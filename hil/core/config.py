@@ -259,10 +259,13 @@ def upgrade_config(data: dict[str, Any]) -> dict[str, Any]:
             target = target.setdefault(name, {})
         target[new_key] = value
     # A config recorded before the path planner (issue 15) has no supervisor.guidance.turns: its run
-    # steered on the polyline, so its replay does too.
+    # steered on the polyline, so its replay does too.  One recorded before the drift compensation
+    # has no drift_gain: its run steered without it.
     sup = out.get("supervisor")
-    if isinstance(sup, dict) and isinstance(sup.get("guidance"), dict) and "turns" not in sup["guidance"]:
-        sup["guidance"]["turns"] = "polyline"
+    guidance = sup.get("guidance") if isinstance(sup, dict) else None
+    if isinstance(guidance, dict):
+        guidance.setdefault("turns", "polyline")
+        guidance.setdefault("drift_gain", 0.0)
     return out
 
 
