@@ -13,13 +13,14 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from hil.core.recording import SIGNALS, Field
-from hil.record.codecs import CODECS, FRAME, SignalCodec
+from hil.record.codecs import CODECS, FRAME, SignalCodec, codec_from_schema, to_float32
 from hil.record.export import export_csv
 from hil.record.field_log import LogWriter, read_log
 from hil.record.replay import replay_log
 from hil.record.report import make_report
 
 LEGACY = Path(__file__).parent / "data" / "logs" / "legacy-json-seed4.mcap"
+CDR_F64 = Path(__file__).parent / "data" / "logs" / "cdr-f64-seed4.mcap"
 
 # One value of each type, and None where the type allows it.
 _SAMPLES: dict[str, list[Any]] = {
@@ -27,6 +28,9 @@ _SAMPLES: dict[str, list[Any]] = {
     "i32": [0, -7, 2**31 - 1], "i32?": [None, 3, -(2**31) + 1], "u32": [0, 12, 2**32 - 1],
     "bool": [True, False, True], "bool?": [None, True, False],
     "vec3": [[1.0, -2.5, 3e-9], [0.0, 0.0, 0.0], [-1e6, 7.0, math.pi]],
+    # float32: values it holds exactly (the smallest subnormal, 2^100, a binary fraction)
+    "f32": [-1.25, 3.140625, 2.0**100], "f32?": [None, -0.5, 2.0**-149],
+    "vec3f": [[1.0, -2.5, 0.125], [0.0, 0.0, 0.0], [-1e6, 7.0, 0.3125]],
     "str": ["Tracking", "", "Recovery"], "bytes": [b"$GPGGA,1*00\r\n", b"", bytes(range(256))],
     "rx|tx": ["rx", "tx", "rx"],
 }
@@ -49,7 +53,7 @@ def test_each_signal_round_trips_and_an_independent_ros2_decoder_reads_it(name: 
         ros = decoder(data)
         for f in codec.fields:
             got, want = getattr(ros, f.name), payload[f.name]
-            if f.type == "f64?" and want is None:
+            if f.type in ("f64?", "f32?") and want is None:
                 assert math.isnan(got)
             elif f.type == "i32?" and want is None:
                 assert got == -(2**31)
@@ -57,7 +61,7 @@ def test_each_signal_round_trips_and_an_independent_ros2_decoder_reads_it(name: 
                 assert got == (-1 if want is None else int(want))
             elif f.type == "rx|tx":
                 assert got == (want == "tx")
-            elif f.type == "vec3":
+            elif f.type in ("vec3", "vec3f"):
                 assert list(got) == want
             elif f.type == "bytes":
                 assert bytes(got) == want
@@ -138,3 +142,63 @@ def test_a_value_that_does_not_fit_its_field_is_counted_not_raised(tmp_path: Pat
     assert [m.payload["t"] for m in read_log(tmp_path / "bad.mcap")] == [0.01, 0.04]
     with pytest.raises(ValueError, match="/gyro"):
         CODECS["/gyro"].encode({"t": 0.0, "yaw_rate": 0.0, "bias": 0.0, "samples": 1.5})
+
+
+def test_a_float32_field_holds_the_nearest_float32_and_an_infinity_beyond_its_range(tmp_path: Path) -> None:
+    log = LogWriter(tmp_path / "f32.mcap")
+    write = log.writer("/gyro")
+    write(0.01, 0.1, -1e39, 3)  # a diverging value beyond float32: recorded as -inf, not dropped
+    write(0.02, 1e39, math.nan, 1)
+    status = log.close()
+    assert status.messages_written == 2 and status.messages_lost == 0 and status.error is None
+    got = [m.payload for m in read_log(tmp_path / "f32.mcap")]
+    assert got[0]["yaw_rate"] == to_float32(0.1) != 0.1 and got[0]["bias"] == -math.inf
+    assert got[1]["yaw_rate"] == math.inf and math.isnan(got[1]["bias"]) and got[1]["t"] == 0.02
+    assert to_float32(None) is None and to_float32(3) == 3 and to_float32(-1e39) == -math.inf
+
+
+@pytest.mark.parametrize("name", sorted(SIGNALS))
+def test_a_signals_layout_is_read_back_from_its_schema_text(name: str) -> None:
+    codec = CODECS[name]
+    again = codec_from_schema(name, codec.ros2msg())
+    assert [(f.name, f.type) for f in again.fields] == [(f.name, f.type) for f in codec.fields]
+    assert again.fixed.format == codec.fixed.format
+
+
+def test_a_schema_this_reader_cannot_lay_out_is_a_clear_error() -> None:
+    with pytest.raises(ValueError, match="float128 x"):
+        codec_from_schema("/truth", "float64 t\nfloat128 x\n")
+    with pytest.raises(ValueError, match="starts with its log time"):
+        codec_from_schema("/truth", "float64 x\n")
+
+
+def test_a_log_written_when_the_derived_signals_were_float64_reads_as_written_and_replays_exactly() -> None:
+    # tests/data/logs/README.md: made by the stack at 7d8c0b7, every signal's float a float64.
+    codecs: dict[str, Any] = {}
+    control = [m.payload for m in read_log(CDR_F64, {"/control"}, codecs=codecs)]
+    assert {f.type for f in codecs["/control"].fields if f.name == "throttle_volts"} == {"f64"}
+    volts = [p["throttle_volts"] for p in control]
+    assert any(v != to_float32(v) for v in volts)  # float64 values, not rounded on reading
+    result = replay_log(CDR_F64)
+    assert result["divergence"]["exact"] and result["ticks"] == 1200
+
+
+def test_the_writer_compresses_its_chunks_at_its_own_zstd_level(tmp_path: Path) -> None:
+    import zstandard
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    from hil.record.mcap_writer import ZSTD_LEVEL
+
+    log = LogWriter(tmp_path / "z.mcap")
+    write = log.writer("/truth")
+    for k in range(120):
+        write(k * 0.01, float(k), 2.0 * k, 0.01 * k, 1.0, 0.5, 0.0, 20.0, -3.0)
+    assert log.close().ok
+    with open(tmp_path / "z.mcap", "rb") as f:
+        chunks = [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+    assert chunks and all(c.compression == "zstd" for c in chunks)
+    for c in chunks:
+        raw = zstandard.ZstdDecompressor().decompress(c.data, max_output_size=c.uncompressed_size)
+        assert c.data == zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress(raw)
+        assert c.data != zstandard.compress(raw)  # not the library's default level

@@ -31,7 +31,8 @@ if TYPE_CHECKING:
     from supervisor.mission import Mission
 
 # A field's type.  "?" marks a value that may be None (no fix yet, no guidance in this state).
-FieldType = Literal["f64", "f64?", "i32", "i32?", "u32", "bool", "bool?", "vec3", "str", "bytes", "rx|tx"]
+FieldType = Literal["f64", "f64?", "f32", "f32?", "i32", "i32?", "u32", "bool", "bool?", "vec3", "vec3f", "str",
+                    "bytes", "rx|tx"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,7 +47,10 @@ def _fields(*spec: tuple[str, FieldType] | tuple[str, FieldType, str]) -> tuple[
 
 
 # The signals and their fields, in the order a writer takes them (after t).  A field of type
-# "str" or "bytes" comes last (at most one per topic).
+# "str" or "bytes" comes last (at most one per topic).  The derived signals (estimates, commands,
+# truth, the gyro's rate and bias) are float32, 7 significant digits; positions (UTM metres, where
+# float32 would step by 0.5 m) and what a replay needs to re-run the tick (times, the period, the
+# raw traffic) are float64.
 SIGNALS: dict[str, tuple[Field, ...]] = {
     # The loop: the tick's period, its lateness (the loop's plus an injected overrun), the operator
     # link's age (None when no UI is attached), an injected geofence breach.  Replayed.
@@ -65,21 +69,21 @@ SIGNALS: dict[str, tuple[Field, ...]] = {
                         ("hdop", "f64?")),
     "/gps/velocity": _fields(("speed_mps", "f64"), ("course_compass_deg", "f64?")),
     "/gps/heading": _fields(("heading_compass_deg", "f64"),),
-    "/gyro": _fields(("yaw_rate", "f64", "the tick's last sample, rad/s"), ("bias", "f64", "rad/s"),
+    "/gyro": _fields(("yaw_rate", "f32", "the tick's last sample, rad/s"), ("bias", "f32", "rad/s"),
                      ("samples", "u32", "samples this tick")),
     # Derived.  /estimates/<observer>: [X, Y, psi] and their rates.
-    "/estimates": _fields(("positions", "vec3"), ("rates", "vec3")),
+    "/estimates": _fields(("positions", "vec3"), ("rates", "vec3f")),
     "/control": _fields(
-        ("throttle_volts", "f64"), ("steering_volts", "f64"), ("throttle_deg", "f64?"), ("steering_deg", "f64?"),
-        ("throttle_setpoint_deg", "f64?"), ("steering_setpoint_deg", "f64?"), ("psi_d", "f64?"), ("speed", "f64?"),
-        ("speed_d", "f64?"), ("los_psi_d", "f64?"), ("cross_track_m", "f64?"), ("along_track_m", "f64?"),
-        ("segment", "i32?"), ("guidance_complete", "bool?"), ("psi_rel", "f64"), ("psi_known", "bool"),
+        ("throttle_volts", "f32"), ("steering_volts", "f32"), ("throttle_deg", "f32?"), ("steering_deg", "f32?"),
+        ("throttle_setpoint_deg", "f32?"), ("steering_setpoint_deg", "f32?"), ("psi_d", "f32?"), ("speed", "f32?"),
+        ("speed_d", "f32?"), ("los_psi_d", "f32?"), ("cross_track_m", "f32?"), ("along_track_m", "f32?"),
+        ("segment", "i32?"), ("guidance_complete", "bool?"), ("psi_rel", "f32"), ("psi_known", "bool"),
         # The tick the initial heading is applied: the estimates recorded this tick predate it.
         ("initial_heading_applied", "bool"), ("state", "str", "the chart's active state"),
     ),
     # The simulator's truth, when there is one.
-    "/truth": _fields(("x", "f64"), ("y", "f64"), ("psi", "f64"), ("vx", "f64"), ("vy", "f64"), ("r", "f64"),
-                      ("throttle_deg", "f64"), ("steering_deg", "f64")),
+    "/truth": _fields(("x", "f64"), ("y", "f64"), ("psi", "f32"), ("vx", "f32"), ("vy", "f32"), ("r", "f32"),
+                      ("throttle_deg", "f32"), ("steering_deg", "f32")),
 }
 
 

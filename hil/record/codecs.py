@@ -5,8 +5,14 @@ traffic, ...) are written as ROS 2 messages: a ``ros2msg`` schema per signal and
 message encoding, which Foxglove and every ROS 2 tool decode.  A message is the 4-byte
 encapsulation header (CDR, little-endian) and the fields in order, each aligned to its size
 (counted from after the header); a ``string`` or ``uint8[]`` is a uint32 count and its bytes, and
-comes last.  Values that may be unknown have no null in CDR: a float64 is NaN, an int32 is
--2147483648 and an int8 (a bool that may be unknown) is -1; they read back as None.
+comes last.  Values that may be unknown have no null in CDR: a float is NaN, an int32 is
+-2147483648 and an int8 (a bool that may be unknown) is -1; they read back as None.  The derived
+signals (estimates, commands, truth) are float32, 7 significant digits, and a magnitude beyond
+float32's 3.4e38 is written as an infinity; times, the tick's period and positions in UTM are
+float64.
+
+A log is read with the layout its own schemas give (``codec_from_schema``), so a log written
+when a field was float64 reads as it was written.
 
 The loop packs a signal with one ``struct.pack`` call that builds the whole frame it hands to
 the writer process (``hil.record.mcap_writer``): frame header (channel, log time, length) and
@@ -38,18 +44,37 @@ NAN = math.nan
 _CDR_TYPES: dict[str, tuple[str, int, str, str | None]] = {
     "f64": ("d", 8, "float64", None),
     "f64?": ("d", 8, "float64", "NAN"),
+    "f32": ("f", 4, "float32", None),
+    "f32?": ("f", 4, "float32", "NAN"),
     "i32": ("i", 4, "int32", None),
     "i32?": ("i", 4, "int32", "INT32_NULL"),
     "u32": ("I", 4, "uint32", None),
     "bool": ("?", 1, "bool", None),
     "bool?": ("b", 1, "int8", "-1"),
     "vec3": ("3d", 8, "float64[3]", None),
+    "vec3f": ("3f", 4, "float32[3]", None),
     "rx|tx": ("B", 1, "uint8", None),
 }
-_MISSING: dict[str, Any] = {"f64": NAN, "f64?": None, "i32": 0, "i32?": None, "u32": 0, "bool": False,
-                           "bool?": None, "vec3": (NAN, NAN, NAN), "rx|tx": "rx", "str": "", "bytes": b""}
-_COMMENTS = {"f64?": "NaN when unknown", "i32?": "-2147483648 when unknown",
+_MISSING: dict[str, Any] = {"f64": NAN, "f64?": None, "f32": NAN, "f32?": None, "i32": 0, "i32?": None, "u32": 0,
+                           "bool": False, "bool?": None, "vec3": (NAN, NAN, NAN), "vec3f": (NAN, NAN, NAN),
+                           "rx|tx": "rx", "str": "", "bytes": b""}
+_COMMENTS = {"f64?": "NaN when unknown", "f32?": "NaN when unknown", "i32?": "-2147483648 when unknown",
              "bool?": "1 true, 0 false, -1 unknown", "rx|tx": "0 received, 1 sent"}
+_FLOAT32_MAX = struct.unpack("<f", b"\xff\xff\x7f\x7f")[0]
+_VECTORS = ("vec3", "vec3f")
+_FLOAT32S = ("f32", "f32?", "vec3f")
+
+
+def to_float32(value: Any) -> Any:
+    """A float as float32 holds it: beyond its range an infinity of the same sign (struct's
+    ``f`` raises there); other values (None, an int, a string) as they are."""
+    if isinstance(value, float):
+        if value > _FLOAT32_MAX:
+            return math.inf
+        if value < -_FLOAT32_MAX:
+            return -math.inf
+        return struct.unpack("<f", struct.pack("<f", value))[0]
+    return value
 
 
 def _pad(offset: int, align: int) -> int:
@@ -99,31 +124,46 @@ class SignalCodec:
     def writer_source(self) -> str:
         """The source of ``make_writer``'s function: the frame in one ``struct.pack`` call."""
         names = [f.name for f in self.fields]
-        args: list[str] = []
-        for f in self.fields[:-1] if self.tail else self.fields:
-            null = _CDR_TYPES[f.type][3]
-            if f.type == "vec3":
-                args.append(f"*{f.name}")
-            elif f.type == "rx|tx":
-                args.append(f"({f.name} == 'tx')")
-            elif null is not None:
-                args.append(f"{null} if {f.name} is None else {f.name}")
-            else:
-                args.append(f.name)
+
+        def packed(clip: bool) -> str:  # the pack call; ``clip``: float32 fields through to_float32
+            args: list[str] = []
+            for f in self.fields[:-1] if self.tail else self.fields:
+                null = _CDR_TYPES[f.type][3]
+                if f.type in _VECTORS:
+                    args.append(f"*map(to_float32, {f.name})" if clip and f.type == "vec3f" else f"*{f.name}")
+                    continue
+                if f.type == "rx|tx":
+                    arg = f"({f.name} == 'tx')"
+                elif null is not None:
+                    arg = f"{null} if {f.name} is None else {f.name}"
+                else:
+                    arg = f.name
+                args.append(f"to_float32({arg})" if clip and f.type in _FLOAT32S else arg)
+            if self.tail is None:
+                return f"pack(channel, round(t * 1e9), {size}, CDR_LE, {', '.join(args)})"
+            return f"pack(channel, round(t * 1e9), {size} + n, CDR_LE, {', '.join(args)}, n)"
+
+        errors = "(struct.error, TypeError, ValueError, AttributeError, OverflowError)"
         size = 4 + self.fixed.size
         body = ["    try:"]
-        if self.tail is None:
-            body.append(f"        frame = pack(channel, round(t * 1e9), {size}, CDR_LE, {', '.join(args)})")
-        else:
+        if self.tail is not None:
             tail = self.tail.name
             encode = f"{tail}.encode() + b'\\0'" if self.tail.type == "str" else tail
             body.append(f"        tail = {encode}")
             body.append("        n = len(tail)")
-            body.append(f"        frame = pack(channel, round(t * 1e9), {size} + n, CDR_LE, {', '.join(args)}, n)")
-        body += ["    except (struct.error, TypeError, ValueError, AttributeError, OverflowError) as exc:",
-                 f"        log.unencodable({self.name!r}, exc)",
-                 "        return",
-                 "    extend(frame)"]
+        body.append(f"        frame = {packed(False)}")
+        body.append(f"    except {errors} as exc:")
+        if any(f.type in _FLOAT32S for f in self.fields):
+            # A float beyond float32's range (struct raises): written as an infinity.
+            body += ["        try:",
+                     f"            frame = {packed(True)}",
+                     f"        except {errors}:",
+                     f"            log.unencodable({self.name!r}, exc)",
+                     "            return"]
+        else:
+            body += [f"        log.unencodable({self.name!r}, exc)",
+                     "        return"]
+        body.append("    extend(frame)")
         if self.tail is not None:
             body.append("    extend(tail)")
         head = [f"def write({', '.join(names)}):",
@@ -138,10 +178,12 @@ class SignalCodec:
         that does not fit its field: counted, never raised into the loop)."""
         fmt = FRAME.format + "4s" + self.fixed.format.lstrip("<")
         scope: dict[str, Any] = {"pack": struct.Struct(fmt).pack, "extend": buf.extend, "channel": channel, "log": log,
-                                 "CDR_LE": CDR_LE, "NAN": NAN, "INT32_NULL": INT32_NULL, "struct": struct}
-        code = _WRITER_CODE.get(self.name)
+                                 "CDR_LE": CDR_LE, "NAN": NAN, "INT32_NULL": INT32_NULL, "struct": struct,
+                                 "to_float32": to_float32}
+        key = (self.name, self.fields)
+        code = _WRITER_CODE.get(key)
         if code is None:
-            code = _WRITER_CODE[self.name] = compile(self.writer_source(), f"<writer of {self.name}>", "exec")
+            code = _WRITER_CODE[key] = compile(self.writer_source(), f"<writer of {self.name}>", "exec")
         exec(code, scope)  # noqa: S102
         return scope["write"]
 
@@ -160,14 +202,14 @@ class SignalCodec:
         """The source of ``decode``: one ``unpack_from`` and the payload dict (None where unknown)."""
         items, k = [], 0
         for f in self.fields[:-1] if self.tail else self.fields:
-            if f.type == "vec3":
+            if f.type in _VECTORS:
                 items.append(f"{f.name!r}: [v{k}, v{k + 1}, v{k + 2}]")
                 k += 3
                 continue
             v = f"v{k}"
             k += 1
             items.append(f"{f.name!r}: " + {
-                "f64?": f"None if {v} != {v} else {v}", "i32?": f"None if {v} == INT32_NULL else {v}",
+                "f64?": f"None if {v} != {v} else {v}", "f32?": f"None if {v} != {v} else {v}", "i32?": f"None if {v} == INT32_NULL else {v}",
                 "bool?": f"None if {v} < 0 else {v} == 1", "rx|tx": f"'tx' if {v} else 'rx'",
             }.get(f.type, v))
         lines = ["def decode(data):",
@@ -192,17 +234,19 @@ class SignalCodec:
 
     def decoder(self) -> Callable[[bytes | memoryview], dict[str, Any]]:
         """``decode``'s generated function (built once per codec)."""
-        fn = _DECODERS.get(self.name)
+        key = (self.name, self.fields)
+        fn = _DECODERS.get(key)
         if fn is None:
             scope: dict[str, Any] = {"unpack_from": self.fixed.unpack_from, "CDR_LE": CDR_LE,
                                      "INT32_NULL": INT32_NULL}
             exec(compile(self.decoder_source(), f"<decoder of {self.name}>", "exec"), scope)  # noqa: S102
-            fn = _DECODERS[self.name] = scope["decode"]
+            fn = _DECODERS[key] = scope["decode"]
         return fn
 
 
-_DECODERS: dict[str, Callable[[bytes | memoryview], dict[str, Any]]] = {}
-_WRITER_CODE: dict[str, Any] = {}  # each signal's compiled writer source (bound per log by make_writer)
+# Each layout's generated decoder, and its compiled writer source (bound per log by make_writer).
+_DECODERS: dict[tuple[str, tuple[Field, ...]], Callable[[bytes | memoryview], dict[str, Any]]] = {}
+_WRITER_CODE: dict[tuple[str, tuple[Field, ...]], Any] = {}
 
 
 class _NoChunks:
@@ -224,6 +268,32 @@ CODECS: dict[str, SignalCodec] = {name: SignalCodec.of(name, fields) for name, f
 def signal_codec(topic: str) -> SignalCodec | None:
     """The CDR codec of a signal topic (``/estimates/sto`` -> the ``/estimates`` one), or None."""
     return CODECS.get(signal_schema(topic))
+
+
+_ROS2_TYPES = {ros2: kind for kind, (_, _, ros2, null) in _CDR_TYPES.items() if null is None}
+_ROS2_TYPES.update({"string": "str", "uint8[]": "bytes", "int8": "bool?"})
+_NULLABLE = {"f64": "f64?", "f32": "f32?", "i32": "i32?"}
+
+
+def codec_from_schema(topic: str, schema: str) -> SignalCodec:
+    """The codec of a signal as a log's own ``ros2msg`` schema lays it out (``SignalCodec.ros2msg``'s
+    text: a field a line, ``TYPE NAME  # note``; "when unknown" in the note marks one that may be
+    None).  Raises ValueError for a schema this reader cannot lay out."""
+    fields: list[Field] = []
+    for line in schema.splitlines():
+        text, _, note = line.partition("#")
+        parts = text.split()
+        if not parts:
+            continue
+        if len(parts) != 2 or parts[0] not in _ROS2_TYPES:
+            raise ValueError(f"{topic}: a schema line this reader does not know: {line.strip()!r}")
+        kind = _ROS2_TYPES[parts[0]]
+        if "when unknown" in note and kind in _NULLABLE:
+            kind = _NULLABLE[kind]
+        fields.append(Field(parts[1], kind))  # type: ignore[arg-type]
+    if not fields or fields[0].name != "t":
+        raise ValueError(f"{topic}: a signal's schema starts with its log time t")
+    return SignalCodec.of(signal_schema(topic), tuple(fields))
 
 
 # ---------------------------------------------------------------- JSON: the events, and old logs

@@ -63,8 +63,8 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 
 from hil.core.recording import LogStatus, Write
-from hil.record.codecs import (FRAME, SignalCodec, decode_legacy_json, encode_json, event_schema,
-                               signal_codec)
+from hil.record.codecs import (FRAME, SignalCodec, codec_from_schema, decode_legacy_json, encode_json,
+                               event_schema, signal_codec)
 from hil.record.mcap_writer import CHUNK, DEFINE
 
 LOGS_DIR = Path(__file__).resolve().parents[2] / "logs"
@@ -311,42 +311,66 @@ def open_log(path: Path) -> BinaryIO:
     return f
 
 
-def _decoder(channel: Channel) -> Callable[[bytes], dict[str, Any]]:
-    """How a channel's messages become payload dicts: CDR through its signal's codec, JSON as
-    ``decode_legacy_json`` reads it (the events; the signals of logs from before CDR)."""
+def channel_codec(channel: Channel, schema: Schema | None) -> SignalCodec:
+    """A CDR channel's codec, laid out as the log's own schema says (a log written when a signal's
+    fields were other types reads as it was written)."""
+    topic = channel.topic
+    current = signal_codec(topic)
+    if schema is None or schema.encoding != "ros2msg":
+        if current is None:
+            raise LogReadError(f"{topic}: a CDR channel this version does not know")
+        return current
+    text = schema.data.decode("utf-8", "replace")
+    if current is not None and text == current.ros2msg():
+        return current
+    try:
+        return codec_from_schema(topic, text)
+    except ValueError as exc:
+        raise LogReadError(str(exc)) from None
+
+
+def _decoder(channel: Channel, schema: Schema | None) -> Callable[[bytes], dict[str, Any]]:
+    """How a channel's messages become payload dicts: CDR through its codec (``channel_codec``), JSON
+    as ``decode_legacy_json`` reads it (the events; the signals of logs from before CDR)."""
     topic = channel.topic
     if channel.message_encoding == "cdr":
-        codec = signal_codec(topic)
-        if codec is None:
-            raise LogReadError(f"{topic}: a CDR channel this version does not know")
-        return codec.decoder()
+        return channel_codec(channel, schema).decoder()
     if channel.message_encoding == "json":
         return lambda data: decode_legacy_json(topic, data)
     raise LogReadError(f"{topic}: message encoding {channel.message_encoding!r} is not one this log reader knows")
 
 
-def read_log(path: Path | str, topics: set[str] | None = None, *, strict: bool = False) -> Iterator[LogMessage]:
+def read_log(
+    path: Path | str, topics: set[str] | None = None, *, strict: bool = False,
+    codecs: dict[str, SignalCodec] | None = None,
+) -> Iterator[LogMessage]:
     """The log's messages in file order (the order they were recorded), streamed.
 
     A crashed run's file ends without a footer, possibly inside a chunk: reading
-    stops at the last complete record (``strict`` raises instead)."""
+    stops at the last complete record (``strict`` raises instead).  ``codecs``, when given, is
+    filled with each CDR topic's codec as its channel is read (the field types the log holds,
+    for a reader that compares at the log's precision)."""
     p = Path(path)
     with open_log(p) as f:
         channels: dict[int, str] = {}
+        schemas: dict[int, Schema] = {}
         decoders: dict[int, Callable[[bytes], dict[str, Any]]] = {}
         reader = StreamReader(f, skip_magic=False)
         try:
             for record in reader.records:
                 if isinstance(record, Channel):
                     channels[record.id] = record.topic
-                    decoders[record.id] = _decoder(record)
+                    schema = schemas.get(record.schema_id)
+                    decoders[record.id] = _decoder(record, schema)
+                    if codecs is not None and record.message_encoding == "cdr":
+                        codecs[record.topic] = channel_codec(record, schema)
                 elif isinstance(record, Message):
                     topic = channels.get(record.channel_id)
                     if topic is None or (topics is not None and topic not in topics):
                         continue
                     yield LogMessage(topic, record.log_time, decoders[record.channel_id](record.data))
                 elif isinstance(record, Schema):
-                    continue
+                    schemas[record.id] = record
         except LogReadError:
             raise
         except (McapError, EOFError, ValueError, struct.error) as exc:

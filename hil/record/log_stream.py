@@ -32,6 +32,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from hil.record.codecs import SignalCodec
 from hil.record.field_log import LogMessage, LogReadError, open_log, read_log
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -151,12 +152,13 @@ class Progress:
 
 
 def stream(path: Path | str, topics: set[str] | None = None, *, label: str,
-           progress_stream: IO[str] | None = None, extent: LogExtent | None = None) -> Iterator[LogMessage]:
+           progress_stream: IO[str] | None = None, extent: LogExtent | None = None,
+           codecs: dict[str, SignalCodec] | None = None) -> Iterator[LogMessage]:
     """``read_log`` with a progress bar (on a terminal only)."""
     ext = extent if extent is not None else scan_extent(path)
     bar = Progress(label, ext, progress_stream)
     try:
-        for m in read_log(path, topics):
+        for m in read_log(path, topics, codecs=codecs):
             bar.update(m.log_time_ns)
             yield m
     finally:

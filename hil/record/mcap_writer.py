@@ -28,6 +28,8 @@ import signal
 import sys
 from typing import BinaryIO
 
+import mcap.writer
+import zstandard
 from mcap.writer import CompressionType, IndexType, Writer
 
 from hil.record.codecs import FRAME
@@ -36,6 +38,21 @@ DEFINE, CHUNK = 0xFFFF, 0xFFFE
 PROFILE = "boat-hil"
 READ_SIZE = 1 << 20
 CHUNK_SIZE = 8 << 20  # the chunk interval ends chunks; this only bounds one
+# Measured on a 5-minute log (0.5 s chunks): level 3 1.54 MiB a minute, 6 1.41, 9 1.40, 15 1.32
+# at 10x level 6's CPU (about 1.4 us a message here).
+ZSTD_LEVEL = 6
+
+
+class _ZstdAtLevel:
+    """``mcap.writer`` compresses each chunk with ``zstandard.compress(data)``, level 3, and has no
+    setting for the level: in this process (the writer's own) its ``zstandard`` is this, which
+    compresses at ``ZSTD_LEVEL``."""
+
+    def __init__(self, level: int) -> None:
+        self._compressor = zstandard.ZstdCompressor(level=level)
+
+    def compress(self, data: bytes) -> bytes:
+        return self._compressor.compress(data)
 
 
 class McapSink:
@@ -53,6 +70,7 @@ class McapSink:
         try:
             # No message indexes: 16 bytes a message, as much as the message itself; readers find a
             # time through the chunk indexes.
+            mcap.writer.zstandard = _ZstdAtLevel(ZSTD_LEVEL)  # type: ignore[assignment]
             self.writer = Writer(file, compression=CompressionType.ZSTD, chunk_size=CHUNK_SIZE,
                                  index_types=IndexType.ALL & ~IndexType.MESSAGE)
             self.writer.start(profile=PROFILE, library="boat-hil field log")

@@ -34,6 +34,8 @@ from drivers.log_transports import ReplayByteSource, ReplayCanBus, frame_from_di
 from hil.core.config import Config, upgrade_config
 from hil.core.configuration import ConfigError, build
 from hil.sim.config import SimConfig
+from hil.core.recording import Field
+from hil.record.codecs import SignalCodec, to_float32
 from hil.record.field_log import LogMessage, LogWriter, read_log
 from hil.record.log_stream import stream
 from hil.core.ports import build_core
@@ -193,7 +195,8 @@ def replay_log(
     wall0 = time.perf_counter()
     recorded_transitions = 0
     try:
-        messages = stream(p, label="hil replay") if progress else read_log(p)
+        codecs: dict[str, SignalCodec] = {}  # filled as the log's channels are read
+        messages = stream(p, label="hil replay", codecs=codecs) if progress else read_log(p, codecs=codecs)
         for tick in _ticks(messages):
             t = tick.t
             if n_ticks == 0:
@@ -216,7 +219,7 @@ def replay_log(
             except Exception as exc:  # noqa: BLE001
                 core.fault(t, exc)
             bus.take_sent()  # never driven
-            _compare(divergence, core, tick, before)
+            _compare(divergence, core, tick, before, codecs)
             recorded_transitions += len(tick.transitions)
             if out_log is not None:
                 for m in tick.passthrough:
@@ -253,10 +256,28 @@ def replay_log(
     }
 
 
-def _compare(div: Divergence, core: Core, tick: _Tick, transitions_before: int) -> None:
-    """This tick's replayed estimates, commands and transitions against the recorded ones."""
+def _float32_fields(codec: SignalCodec | None) -> frozenset[str]:
+    """The fields a log holds as float32 (the replay's values are compared at that precision)."""
+    if codec is None:
+        return frozenset()
+    key = (codec.name, codec.fields)
+    names = _FLOAT32_FIELDS.get(key)
+    if names is None:
+        names = _FLOAT32_FIELDS[key] = frozenset(f.name for f in codec.fields if f.type in ("f32", "f32?", "vec3f"))
+    return names
+
+
+_FLOAT32_FIELDS: dict[tuple[str, tuple[Field, ...]], frozenset[str]] = {}
+
+
+def _compare(
+    div: Divergence, core: Core, tick: _Tick, transitions_before: int, codecs: dict[str, SignalCodec]
+) -> None:
+    """This tick's replayed estimates, commands and transitions against the recorded ones, at the
+    precision the log holds them (a float32 field: the replayed value rounded to float32)."""
     st = core.state
     for topic, rec in tick.recorded.items():
+        single = _float32_fields(codecs.get(topic))
         if topic == "/control":
             out = st.output
             if out is None:
@@ -269,7 +290,8 @@ def _compare(div: Divergence, core: Core, tick: _Tick, transitions_before: int) 
                 "cross_track_m": g.cross_track_m if g else None,
             }
             for name in CONTROL_SIGNALS:
-                div.add(f"control.{name}", rec.get(name), replayed[name])
+                value = replayed[name]
+                div.add(f"control.{name}", rec.get(name), to_float32(value) if name in single else value)
             if rec.get("state") != out.state:
                 div.add("control.state", 0.0, math.inf)
         else:
@@ -279,9 +301,9 @@ def _compare(div: Divergence, core: Core, tick: _Tick, transitions_before: int) 
                 div.add(f"estimates.{name}", 0.0, math.inf)
                 continue
             for i, (a, b) in enumerate(zip(rec["positions"], est.positions)):
-                div.add(f"estimates.{name}.position[{i}]", a, b)
+                div.add(f"estimates.{name}.position[{i}]", a, to_float32(b) if "positions" in single else b)
             for i, (a, b) in enumerate(zip(rec["rates"], est.rates)):
-                div.add(f"estimates.{name}.rate[{i}]", a, b)
+                div.add(f"estimates.{name}.rate[{i}]", a, to_float32(b) if "rates" in single else b)
     new = core.transitions[transitions_before:]
     rec_tr = [(r["from"], r["to"], r["cause"]) for r in tick.transitions]
     rep_tr = [(r["from"], r["to"], r["cause"]) for r in new]
