@@ -202,3 +202,22 @@ def test_the_writer_compresses_its_chunks_at_its_own_zstd_level(tmp_path: Path) 
         raw = zstandard.ZstdDecompressor().decompress(c.data, max_output_size=c.uncompressed_size)
         assert c.data == zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress(raw)
         assert c.data != zstandard.compress(raw)  # not the library's default level
+
+
+@pytest.mark.parametrize("compression", ["none", "lz4", "zstd"])
+def test_chunks_of_another_writer_read_alike(tmp_path: Path, compression: str) -> None:
+    from mcap.writer import CompressionType, Writer
+
+    codec = CODECS["/gyro"]
+    path = tmp_path / f"{compression}.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, compression=getattr(CompressionType, compression.upper()), chunk_size=200)
+        w.start()
+        sid = w.register_schema(codec.type_name, "ros2msg", codec.ros2msg().encode())
+        cid = w.register_channel("/gyro", "cdr", sid)
+        payloads = _payloads(codec.fields)
+        for k, p in enumerate(payloads * 5):
+            w.add_message(cid, log_time=k * 10_000_000, data=codec.encode(p), publish_time=k * 10_000_000)
+        w.finish()
+    got = [(m.log_time_ns, m.payload) for m in read_log(path)]
+    assert got == [(k * 10_000_000, p) for k, p in enumerate(payloads * 5)]

@@ -55,12 +55,15 @@ import sys
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from datetime import datetime, timezone
+from io import BytesIO
 from pathlib import Path
 from typing import Any, BinaryIO
 
+import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, Message, Schema
+from mcap.stream_reader import StreamReader, get_chunk_data_stream
 
 from hil.core.recording import LogStatus, Write
 from hil.record.codecs import (FRAME, SignalCodec, codec_from_schema, decode_legacy_json, encode_json,
@@ -340,6 +343,39 @@ def _decoder(channel: Channel, schema: Schema | None) -> Callable[[bytes], dict[
     raise LogReadError(f"{topic}: message encoding {channel.message_encoding!r} is not one this log reader knows")
 
 
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, body length
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
+
+
+def _chunk_records(chunk: Chunk) -> Iterator[tuple[int, int, bytes] | Schema | Channel]:
+    """A chunk's records (MCAP spec, "Chunk"): each message as (channel id, log time ns, data),
+    read with one ``unpack_from``; schemas and channels through the ``mcap`` library; other
+    records skipped.  A record running past the chunk's end raises ValueError."""
+    if chunk.compression == "zstd":
+        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    elif chunk.compression == "":
+        data = chunk.data
+    else:  # lz4, from another tool's writer: the library's own reading
+        stream, size = get_chunk_data_stream(chunk)
+        data = stream.read(size)
+    head, message_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+    offset, end = 0, len(data)
+    while offset < end:
+        opcode, length = head(data, offset)
+        start = offset + 9
+        offset = start + length
+        if offset > end:
+            raise ValueError("a chunk's record runs past its end")
+        if opcode == _OP_MESSAGE:
+            channel_id, _, log_time, _ = message_head(data, start)
+            yield channel_id, log_time, data[start + 22:offset]
+        elif opcode == _OP_SCHEMA:
+            yield Schema.read(ReadDataStream(BytesIO(data[start:offset])))
+        elif opcode == _OP_CHANNEL:
+            yield Channel.read(ReadDataStream(BytesIO(data[start:offset])))
+
+
 def read_log(
     path: Path | str, topics: set[str] | None = None, *, strict: bool = False,
     codecs: dict[str, SignalCodec] | None = None,
@@ -349,28 +385,45 @@ def read_log(
     A crashed run's file ends without a footer, possibly inside a chunk: reading
     stops at the last complete record (``strict`` raises instead).  ``codecs``, when given, is
     filled with each CDR topic's codec as its channel is read (the field types the log holds,
-    for a reader that compares at the log's precision)."""
+    for a reader that compares at the log's precision).  The records inside a chunk are read by
+    ``_chunk_records`` (the ``mcap`` library's stream reader reads a message field by field,
+    most of a replay's reading time); the others through the library."""
     p = Path(path)
     with open_log(p) as f:
         channels: dict[int, str] = {}
         schemas: dict[int, Schema] = {}
         decoders: dict[int, Callable[[bytes], dict[str, Any]]] = {}
-        reader = StreamReader(f, skip_magic=False)
+
+        def define(record: Schema | Channel) -> None:
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+                return
+            channels[record.id] = record.topic
+            schema = schemas.get(record.schema_id)
+            decoders[record.id] = _decoder(record, schema)
+            if codecs is not None and record.message_encoding == "cdr":
+                codecs[record.topic] = channel_codec(record, schema)
+
+        reader = StreamReader(f, skip_magic=False, emit_chunks=True)
         try:
             for record in reader.records:
-                if isinstance(record, Channel):
-                    channels[record.id] = record.topic
-                    schema = schemas.get(record.schema_id)
-                    decoders[record.id] = _decoder(record, schema)
-                    if codecs is not None and record.message_encoding == "cdr":
-                        codecs[record.topic] = channel_codec(record, schema)
+                if isinstance(record, Chunk):
+                    for item in _chunk_records(record):
+                        if isinstance(item, tuple):
+                            channel_id, log_time, data = item
+                            topic = channels.get(channel_id)
+                            if topic is None or (topics is not None and topic not in topics):
+                                continue
+                            yield LogMessage(topic, log_time, decoders[channel_id](data))
+                        else:
+                            define(item)
+                elif isinstance(record, (Schema, Channel)):
+                    define(record)
                 elif isinstance(record, Message):
                     topic = channels.get(record.channel_id)
                     if topic is None or (topics is not None and topic not in topics):
                         continue
                     yield LogMessage(topic, record.log_time, decoders[record.channel_id](record.data))
-                elif isinstance(record, Schema):
-                    schemas[record.id] = record
         except LogReadError:
             raise
         except (McapError, EOFError, ValueError, struct.error) as exc:

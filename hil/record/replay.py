@@ -58,6 +58,10 @@ class Divergence:
     ticks_compared: int = 0
 
     def add(self, name: str, recorded: Any, replayed: Any) -> None:
+        if recorded == replayed:  # (the common case: equal infinities too)
+            if name not in self.max_abs:
+                self.max_abs[name] = 0.0
+            return
         if recorded is None or replayed is None:
             d = 0.0 if recorded is None and replayed is None else math.inf
         else:
@@ -82,6 +86,16 @@ class Divergence:
 
 CONTROL_SIGNALS = ("throttle_volts", "steering_volts", "psi_d", "speed", "speed_d", "throttle_setpoint_deg",
                    "steering_setpoint_deg", "cross_track_m")
+_CONTROL_KEYS = tuple((name, f"control.{name}") for name in CONTROL_SIGNALS)
+_ESTIMATE_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {}  # observer -> position, rate keys
+
+
+def _estimate_keys(observer: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    keys = _ESTIMATE_KEYS.get(observer)
+    if keys is None:
+        keys = _ESTIMATE_KEYS[observer] = (tuple(f"estimates.{observer}.position[{i}]" for i in range(3)),
+                                           tuple(f"estimates.{observer}.rate[{i}]" for i in range(3)))
+    return keys
 
 
 @dataclass
@@ -289,9 +303,9 @@ def _compare(
                 "throttle_setpoint_deg": out.throttle_setpoint_deg, "steering_setpoint_deg": out.steering_setpoint_deg,
                 "cross_track_m": g.cross_track_m if g else None,
             }
-            for name in CONTROL_SIGNALS:
-                value = replayed[name]
-                div.add(f"control.{name}", rec.get(name), to_float32(value) if name in single else value)
+            for name, key in _CONTROL_KEYS:
+                value, got = replayed[name], rec.get(name)
+                div.add(key, got, to_float32(value) if got != value and name in single else value)
             if rec.get("state") != out.state:
                 div.add("control.state", 0.0, math.inf)
         else:
@@ -300,10 +314,11 @@ def _compare(
             if est is None:
                 div.add(f"estimates.{name}", 0.0, math.inf)
                 continue
-            for i, (a, b) in enumerate(zip(rec["positions"], est.positions)):
-                div.add(f"estimates.{name}.position[{i}]", a, to_float32(b) if "positions" in single else b)
-            for i, (a, b) in enumerate(zip(rec["rates"], est.rates)):
-                div.add(f"estimates.{name}.rate[{i}]", a, to_float32(b) if "rates" in single else b)
+            position_keys, rate_keys = _estimate_keys(name)
+            for key, a, b in zip(position_keys, rec["positions"], est.positions):
+                div.add(key, a, to_float32(b) if a != b and "positions" in single else b)
+            for key, a, b in zip(rate_keys, rec["rates"], est.rates):
+                div.add(key, a, to_float32(b) if a != b and "rates" in single else b)
     new = core.transitions[transitions_before:]
     rec_tr = [(r["from"], r["to"], r["cause"]) for r in tick.transitions]
     rep_tr = [(r["from"], r["to"], r["cause"]) for r in new]
