@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test sim bench bench-drivers bench-logs bench-observers bench-ui bench-failsafes bench-chart \
+.PHONY: install run test sim bench bench-acceptance bench-drivers bench-logs bench-observers bench-ui bench-failsafes bench-chart \
 	bench-initial-heading bench-actuators bench-gcs bench-speed bench-sweep bench-turns clean
 
 install: $(STAMP)
@@ -88,6 +88,12 @@ bench-turns: $(STAMP)
 	$(BIN)/python -m hil.bench.turns --seeds 1 2 3 4 5 --sea-states 0 1 2 3 --jobs 2
 	$(BIN)/python -m hil.bench.turns --seeds 1 2 3 4 5 --sea-states 2 --turns polyline --jobs 2 --section turns-polyline
 	$(BIN)/python -m hil.bench.turns --seeds 1 2 3 --sea-states 4 --jobs 2 --section turns-ss4
+
+# Issue 15's targets over the suite (seeds 1-5) and RANDOM generated random missions, SS 0-3, by
+# hil sweep (hours: a random mission is 2-4 km; RANDOM=200 is the issue's set, ~9 h of CPU here).
+RANDOM ?= 200
+bench-acceptance: $(STAMP)
+	$(BIN)/python -m hil.bench.acceptance --random $(RANDOM) -o logs/acceptance
 
 bench-actuators: $(STAMP)
 	$(BIN)/python -m hil.bench.actuators --seeds 2 --sea-state 2
