@@ -75,8 +75,11 @@ repeated waypoint) are skipped and count as reached.
   |d| at most ``drift_max_mps``).  Linearised, ``e'' + (U / delta) e' + k e = 0``: k = 0.01 s^-2 is
   critically damped at U / delta = 0.2 s^-1.  Held as a vector over ground, the estimate stays
   right when the path turns: on the next survey line, flown the other way, the crab is already the
-  opposite one.  It is not integrated on the arcs, where the boat's lag in the turn, not the
-  drift, puts it off the path.  A heading error of the observers (the initial-heading fit) also
+  opposite one.  It is integrated neither on the arcs nor on a line's first 2 R_min (24 m), where
+  the boat's lag in the turn and its settling from it, not the drift, put it off the path (on three
+  canonical missions, turns90, lawnmower20 and random, seeds 1-5, that settling integrated raised the path error at sea state 0
+  from 0.652 m RMS without the estimate to 0.701; left out, 0.673, and 1.083 -> 1.069 m at sea
+  states 2-3, 1.107 without).  A heading error of the observers (the initial-heading fit) also
   offsets the boat, across the path in its own frame: the estimate takes it in on one line and
   carries it, wrongly signed, onto a reversed one, where it integrates out again.
 
@@ -492,8 +495,9 @@ def path_los_step(
     delta_sq = radius * radius - e * e
     delta = math.sqrt(delta_sq) if delta_sq > 0.0 else 0.0
     # Drift compensation: crab into the drift across the path, asin(d.n / U); the estimate d
-    # integrates the cross-track error along the path's left normal n on the lines, where a steady
-    # offset is the drift's (on an arc the boat's lag in the turn would wind it up).
+    # integrates the cross-track error along the path's left normal n on the lines past their first
+    # 2 R_min, where a steady offset is the drift's (on an arc, and settling from it, the boat's lag
+    # in the turn would wind it up).
     drift_x, drift_y = state.drift
     n_x = -math.sin(chi)
     n_y = math.cos(chi)
@@ -503,7 +507,8 @@ def path_los_step(
         sin_crab = (drift_x * n_x + drift_y * n_y) / u
         sin_max = math.sin(math.radians(params.crab_max_deg))
         crab = math.asin(sin_max if sin_crab > sin_max else -sin_max if sin_crab < -sin_max else sin_crab)
-        if el.kind == "line" and not complete and dt > 0.0 and radius > 0.0 and math.isfinite(e):
+        if (el.kind == "line" and s > 2.0 * params.min_radius_m and not complete and dt > 0.0
+                and math.isfinite(e)):
             gain = params.drift_gain * dt * e * delta / radius
             drift_x += gain * n_x
             drift_y += gain * n_y

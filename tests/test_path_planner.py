@@ -390,7 +390,7 @@ def test_the_drift_estimate_carries_over_a_survey_u_turn_and_the_crab_turns_with
     assert line_start_error is not None and line_start_error < 1.0
 
 
-def test_the_drift_estimate_integrates_on_the_lines_only() -> None:
+def test_the_drift_estimate_integrates_on_the_lines_past_their_first_two_radii() -> None:
     plan = plan_path([wp(0, 0), wp(100, 0), wp(100, 100)], LIMITS)
     arc = next(k for k, el in enumerate(plan.elements) if el.kind == "arc")
     st = start_path_guidance(plan, 1.5)
@@ -402,9 +402,11 @@ def test_the_drift_estimate_integrates_on_the_lines_only() -> None:
     assert g.element == arc and abs(g.cross_track_m) > 0.5
     assert st2.drift == (0.0, 0.0)
     line_state = start_path_guidance(plan, 1.5)
-    st3, g = path_los_step(line_state, 10.0, 2.0, LosParams(drift_gain=0.05), 0.1)
+    st3, g = path_los_step(line_state, 40.0, 2.0, LosParams(drift_gain=0.05), 0.1)
     assert plan.elements[g.element].kind == "line" and st3.drift[1] > 0.0
-    assert path_los_step(line_state, 10.0, 2.0, LosParams(drift_gain=0.0), 0.1)[0].drift == (0.0, 0.0)
+    assert path_los_step(line_state, 40.0, 2.0, LosParams(drift_gain=0.0), 0.1)[0].drift == (0.0, 0.0)
+    # The line's first 2 R_min, where the boat settles from a turn: not integrated.
+    assert path_los_step(line_state, 2.0 * R - 1.0, 2.0, LosParams(drift_gain=0.05), 0.1)[0].drift == (0.0, 0.0)
 
 
 def test_the_crab_is_bounded_and_a_bad_carried_estimate_starts_from_zero() -> None:
