@@ -16,22 +16,28 @@ law (``RateLaw``) supplies those terms in two parts:
   -gamma s^2 sum(w^2)/(sum w)^2 sat, the second term of Eq. 4-21b), and the law's
   memory after that interval (the STO's rule consequents r_k(t) from r_k(t - dt)).
 
-``step_channel`` applies them to one channel and ``step_channels`` to all N, under
-the measurement policies of ``observers.common``
-(``new``: predict every step, correct once per new fix integrated over the time since
-the previous fix; ``hold``/``predict``: explicit Euler with ``substeps`` per step
-against the held or extrapolated measurement).  sat replaces sgn everywhere.
+``step_channels`` applies them to all N channels, under the measurement policies of
+``observers.common`` (``new``: predict every step, correct once per new fix integrated
+over the time since the previous fix; ``hold``/``predict``: explicit Euler with
+``substeps`` per step against the held or extrapolated measurement).  sat replaces sgn
+everywhere; sat and wrap_pi are written out in the channel loop (the same operations as
+``observers.common.sat`` and ``common.signals.wrap_pi``), since a call costs more than
+they do.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 from common.signals import wrap_pi
-from observers.common import Measurement, MeasurementPolicy, sat, surface
+from observers.common import Measurement, MeasurementPolicy
 
 NEG_INF = float("-inf")
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+_fmod = math.fmod
 
 
 class RateLaw(Protocol):
@@ -46,63 +52,6 @@ class RateLaw(Protocol):
     def learned(self, x: float, v: float, memory: Any) -> float: ...
 
     def correct(self, sw: float, s: float, x: float, v: float, h: float, memory: Any) -> tuple[float, Any]: ...
-
-
-def step_channel(
-    x: float,
-    v: float,
-    y: float,
-    ty: float,
-    last_t: float,
-    anchor: float,
-    angle: bool,
-    t: float,
-    dt: float,
-    fhat: float,
-    law: RateLaw,
-    memory: Any,
-    policy: MeasurementPolicy,
-    substeps: int,
-    max_gap: float,
-) -> tuple[float, float, float, float, float, Any]:
-    """One step of length dt ending at t for one channel; returns (x, v, last_t, anchor, s, memory)."""
-    k1, phi = law.k_position, law.phi
-    fresh = ty > last_t
-    if policy == "new":
-        a = fhat + law.learned(x, v, memory)
-        x += v * dt  # Eq. 4-21a without correction (no new fix in this step)
-        v += a * dt  # rate channel: fhat (+ learned term)
-        s = surface(x, y, angle)  # Eq. 4-22
-        if fresh:
-            gap = dt if last_t == NEG_INF else min(ty - last_t, max_gap)
-            sw = sat(s / phi)
-            x -= k1 * sw * gap  # -K_i sat(s_i/phi_i), Eq. 4-21a, integrated over the gap
-            dv, memory = law.correct(sw, s, x, v, gap, memory)
-            v += dv * gap  # the rate channel's switching term over the gap
-            last_t = ty
-    else:
-        # Integrate over (t - dt, t] against the measurement known at the start of the step; a
-        # measurement received at t takes effect from t on (causal: no step ahead of its time).
-        h = dt / substeps
-        t_sub = t - dt
-        s = 0.0
-        for _ in range(substeps):
-            target = anchor
-            if policy == "predict" and last_t != NEG_INF:
-                target = anchor + v * (t_sub - last_t)
-            s = surface(x, target, angle)  # Eq. 4-22 against the held / extrapolated measurement
-            sw = sat(s / phi)
-            a = fhat + law.learned(x, v, memory)
-            dv, memory = law.correct(sw, s, x, v, h, memory)
-            x += h * (v - k1 * sw)  # Eq. 4-21a
-            v += h * (a + dv)  # Eq. 4-26 (SMO) / 4-21b (STO)
-            t_sub += h
-        if fresh:
-            anchor = y
-            last_t = ty
-    if angle:
-        x = wrap_pi(x)
-    return x, v, last_t, anchor, s, memory
 
 
 NominalModel = Callable[[Sequence[float], Sequence[float]], Sequence[float]]
@@ -124,16 +73,69 @@ def step_channels(
     policy: MeasurementPolicy,
     substeps: int,
     max_gap: float,
-) -> tuple[list[float], list[float], list[float], list[float], list[float], list[Any]]:
-    """``step_channel`` for every channel i = 1..N; fhat from ``nominal_model`` (Eq. 4-20) or the constants."""
-    x_out, v_out, lt_out, an_out = list(positions), list(rates), list(last_times), list(anchors)
-    mem_out = list(memories)
-    s_out = [0.0] * len(positions)
+) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...], tuple[float, ...], tuple[float, ...], tuple[Any, ...]]:
+    """One step of length dt ending at t for every channel i = 1..N; fhat from ``nominal_model`` (Eq. 4-20)
+    or the constants.  Returns the channels' (x, v, last_t, anchor, s, memory), each a tuple over i.
+
+    The channel step is written out in the loop, once per policy, with sat and the surface of Eq. 4-22
+    (and its wrap, ``wrap_pi``'s operations) inline: at N = 3 a function call costs more than the
+    arithmetic it saves writing twice."""
     fhats = nominal_model(positions, rates) if nominal_model is not None else f_hats
-    values, times = meas.values, meas.times
-    for i, law in enumerate(laws):
-        x_out[i], v_out[i], lt_out[i], an_out[i], s_out[i], mem_out[i] = step_channel(
-            x_out[i], v_out[i], values[i], times[i], lt_out[i], an_out[i], angle_channels[i], t, dt, fhats[i], law,
-            mem_out[i], policy, substeps, max_gap,
-        )
-    return x_out, v_out, lt_out, an_out, s_out, mem_out
+    out: list[tuple[float, float, float, float, float, Any]] = []
+    channels = zip(positions, rates, meas.values, meas.times, last_times, anchors, memories, laws, fhats, angle_channels)
+    if policy == "new":
+        for x, v, y, ty, last_t, anchor, memory, law, fhat, angle in channels:
+            a = fhat + law.learned(x, v, memory)
+            x += v * dt  # Eq. 4-21a without correction (no new fix in this step)
+            v += a * dt  # rate channel: fhat (+ learned term)
+            s = x - y  # Eq. 4-22
+            if angle:  # wrapped to (-pi, pi]: wrap_pi(x - y)
+                s = _fmod(s + _PI, _TWO_PI)
+                s = (s + _TWO_PI if s <= 0.0 else s) - _PI
+            if ty > last_t:  # a new fix: the switching terms, integrated over the time since the last one
+                if last_t == NEG_INF:
+                    gap = dt
+                else:  # min(ty - last_t, max_gap)
+                    gap = ty - last_t
+                    if max_gap < gap:
+                        gap = max_gap
+                sw = s / law.phi
+                sw = 1.0 if sw > 1.0 else -1.0 if sw < -1.0 else sw  # sat(s_i/phi_i)
+                x -= law.k_position * sw * gap  # -K_i sat(s_i/phi_i), Eq. 4-21a, integrated over the gap
+                dv, memory = law.correct(sw, s, x, v, gap, memory)
+                v += dv * gap  # the rate channel's switching term over the gap
+                last_t = ty
+            if angle:  # wrap_pi(x)
+                x = _fmod(x + _PI, _TWO_PI)
+                x = (x + _TWO_PI if x <= 0.0 else x) - _PI
+            out.append((x, v, last_t, anchor, s, memory))
+    else:
+        # hold / predict: integrate over (t - dt, t] against the measurement known at the start of the
+        # step; a measurement received at t takes effect from t on (causal: no step ahead of its time).
+        h = dt / substeps
+        predict = policy == "predict"
+        for x, v, y, ty, last_t, anchor, memory, law, fhat, angle in channels:
+            k1, phi = law.k_position, law.phi
+            extrapolate = predict and last_t != NEG_INF
+            t_sub = t - dt
+            s = 0.0
+            for _ in range(substeps):
+                # Eq. 4-22 against the held / extrapolated measurement
+                s = x - (anchor + v * (t_sub - last_t) if extrapolate else anchor)
+                if angle:
+                    s = wrap_pi(s)
+                sw = s / phi
+                sw = 1.0 if sw > 1.0 else -1.0 if sw < -1.0 else sw  # sat(s_i/phi_i)
+                a = fhat + law.learned(x, v, memory)
+                dv, memory = law.correct(sw, s, x, v, h, memory)
+                x += h * (v - k1 * sw)  # Eq. 4-21a
+                v += h * (a + dv)  # Eq. 4-26 (SMO) / 4-21b (STO)
+                t_sub += h
+            if ty > last_t:
+                anchor = y
+                last_t = ty
+            out.append((wrap_pi(x) if angle else x, v, last_t, anchor, s, memory))
+    if not out:
+        return (), (), (), (), (), ()
+    x_t, v_t, lt_t, an_t, s_t, mem_t = zip(*out)  # per channel -> per quantity
+    return x_t, v_t, lt_t, an_t, s_t, mem_t

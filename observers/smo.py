@@ -18,7 +18,7 @@ K_{i+N}, which is what bounds the effect of a GPS spike.
 How a measurement slower than the step is used is ``measurement_policy`` (see
 ``observers.common``); ``substeps`` integrates the stiff Table 4-3 gains with a
 smaller explicit-Euler step.  The channel step (Eq. 4-21a, the policies) is
-``observers.sliding.step_channel``, shared with the STO; this module supplies the
+``observers.sliding.step_channels``, shared with the STO; this module supplies the
 rate law (Eq. 4-26: no learned term, switching -K_{i+N} sat(s_i/phi_i)).
 Pure-Python floats: for N = 3 a numpy call costs more than the arithmetic
 (``hil.bench.observers`` measures both).
@@ -89,13 +89,16 @@ class SmoParams:
     # A nominal model fhat(positions, rates) -> accelerations, replacing the channels' constant
     # f_hat (Eq. 4-20's fhat_{o_j+3}); None keeps the constants (0 in Tables 4-2, 4-3).
     nominal_model: Callable[[Sequence[float], Sequence[float]], Sequence[float]] | None = None
-    # Derived from the channels once (not parameters): their rate laws and constant fhat.
+    # Derived from the channels once (not parameters): their rate laws, constant fhat, and the
+    # laws' (empty) memories.
     laws: tuple[SmoRateLaw, ...] = field(init=False, repr=False, compare=False)
     f_hats: tuple[float, ...] = field(init=False, repr=False, compare=False)
+    memories: tuple[None, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "laws", tuple(SmoRateLaw(ch) for ch in self.channels))
         object.__setattr__(self, "f_hats", tuple(ch.f_hat for ch in self.channels))
+        object.__setattr__(self, "memories", (None,) * len(self.channels))
 
 
 @record
@@ -114,14 +117,12 @@ def smo_init(n: int, positions: tuple[float, ...] | None = None) -> SmoState:
 
 def smo_step(state: SmoState, t: float, dt: float, meas: Measurement, params: SmoParams) -> tuple[SmoState, ObserverEstimate]:
     """One observer step of length dt ending at t (pure); the channel step is ``observers.sliding``'s."""
-    n = len(params.channels)
     x, v, last_times, anchors, surfaces, _ = step_channels(
-        state.positions, state.rates, state.last_times, state.anchors, (None,) * n, t, dt, meas, params.laws,
+        state.positions, state.rates, state.last_times, state.anchors, params.memories, t, dt, meas, params.laws,
         params.f_hats, params.angle_channels, params.nominal_model,
         params.measurement_policy, params.substeps, params.max_update_gap_s,
     )
-    new_state = SmoState(tuple(x), tuple(v), tuple(last_times), tuple(anchors))
-    return new_state, ObserverEstimate(t, new_state.positions, new_state.rates, tuple(surfaces))
+    return SmoState(x, v, last_times, anchors), ObserverEstimate(t, x, v, surfaces)
 
 
 class SlidingModeObserver:

@@ -292,8 +292,7 @@ def sto_step(state: StoState, t: float, dt: float, meas: Measurement, params: St
         params.laws, params.f_hats, params.angle_channels, params.nominal_model,
         params.measurement_policy, params.substeps, params.max_update_gap_s,
     )
-    new_state = StoState(tuple(x), tuple(v), tuple(last_times), tuple(anchors), tuple(memories))
-    return new_state, ObserverEstimate(t, new_state.positions, new_state.rates, tuple(surfaces))
+    return StoState(x, v, last_times, anchors, memories), ObserverEstimate(t, x, v, surfaces)
 
 
 class SelfTuningObserver:
