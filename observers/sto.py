@@ -184,7 +184,8 @@ class StoRateLaw:
 
     __slots__ = (
         "eta", "gamma_constant", "k_position", "k_switch", "learning_rate", "model_error_bound", "phi", "reading",
-        "rule_center", "rule_on_rate", "rule_span", "rules", "u_bound",
+        "derived", "rule_center", "rule_on_rate", "rule_span", "rules", "rules_less_1", "rules_less_2", "single",
+        "u_bound",
     )
 
     def __init__(self, ch: StoChannelParams) -> None:
@@ -192,62 +193,85 @@ class StoRateLaw:
         self.model_error_bound, self.u_bound = ch.model_error_bound, ch.u_bound
         self.k_switch, self.learning_rate, self.gamma_constant = ch.k_switch, ch.learning_rate, ch.gamma_constant
         self.rules, self.reading = ch.rules, ch.reading
+        self.derived = ch.reading == "derived"
+        self.single = ch.rules == 1
+        # m - 1 as a float (multiplying by it is multiplying by the int, without the mixed-type operation)
+        # and m - 2, the last rule a pair can start at.
+        self.rules_less_1, self.rules_less_2 = float(ch.rules - 1), ch.rules - 2
         self.rule_on_rate = ch.rule_input == "rate"
         self.rule_center, self.rule_span = ch.rule_center, ch.rule_span
 
     # -------------------------------------------------------------- fuzzy rules
+    # ``firing`` is written out again in ``learned`` and ``correct`` (the same operations): they run
+    # for every channel at every step, where a call costs more than its arithmetic.
     def firing(self, x: float, v: float) -> tuple[int, float]:
         """(i, f): rules i and i + 1 fire with w_i = 1 - f and w_{i+1} = f (sum w = 1)."""
-        m = self.rules
-        if m == 1:
+        if self.single:
             return 0, 0.0
         z = ((v if self.rule_on_rate else x) - self.rule_center) / self.rule_span
         z = 1.0 if z >= 1.0 else z if z > -1.0 else -1.0  # NaN (a diverged estimate) -> -1, never raises
-        u = (z + 1.0) * 0.5 * (m - 1)
+        u = (z + 1.0) * 0.5 * self.rules_less_1
         i = int(u)
-        if i >= m - 1:
-            i = m - 2
+        if i > self.rules_less_2:
+            i = self.rules_less_2
         return i, u - i
 
     # ----------------------------------------------------- rate law (observers.sliding)
     def learned(self, x: float, v: float, memory: Consequents) -> float:
         """sum_k w_k r_k(t - dt) / sum_k w_k: the first term of the bracket of Eq. 4-21b."""
-        if self.rules == 1:
+        if self.single:
             return memory[0]
-        i, f = self.firing(x, v)
+        z = ((v if self.rule_on_rate else x) - self.rule_center) / self.rule_span  # firing(x, v)
+        z = 1.0 if z >= 1.0 else z if z > -1.0 else -1.0
+        u = (z + 1.0) * 0.5 * self.rules_less_1
+        i = int(u)
+        if i > self.rules_less_2:
+            i = self.rules_less_2
+        f = u - i
         return memory[i] * (1.0 - f) + memory[i + 1] * f
 
     def correct(self, sw: float, s: float, x: float, v: float, h: float, memory: Consequents) -> tuple[float, Consequents]:
         """The switching term of Eq. 4-21b, -gamma s^2 xi^2 sat(s/phi), and r_k(t) after the update over h."""
-        i, f = self.firing(x, v)
-        single = self.rules == 1
-        xi2 = 1.0 if single else (1.0 - f) * (1.0 - f) + f * f
-        reading = self.reading
-        if reading == "derived":
-            gs2 = self.k_switch  # gamma s^2 = K_sw (gamma ~ 1/s^2, as 4-25)
+        if self.single:
+            return self._correct_one_rule(sw, s, h, memory)
+        z = ((v if self.rule_on_rate else x) - self.rule_center) / self.rule_span  # firing(x, v)
+        z = 1.0 if z >= 1.0 else z if z > -1.0 else -1.0
+        u = (z + 1.0) * 0.5 * self.rules_less_1
+        i = int(u)
+        if i > self.rules_less_2:
+            i = self.rules_less_2
+        f = u - i
+        g = 1.0 - f  # w_i (w_{i+1} = f)
+        xi2 = g * g + f * f
+        r = list(memory)
+        if self.derived:
             step = self.learning_rate * h * sw  # gamma_l s^2 sat = Gamma dt sat
-            bound = self.u_bound
-        elif reading == "literal_4_25":
-            u = memory[0] if single else memory[i] * (1.0 - f) + memory[i + 1] * f
-            gs2 = (self.model_error_bound + abs(u) + self.eta) / xi2  # gamma from 4-25, each update
-            step = gs2 * sw
-            bound = None
+            bound = self.u_bound  # projected on [-U, U]
+            ri = memory[i] - step * g
+            rj = memory[i + 1] - step * f
+            r[i] = bound if ri > bound else -bound if ri < -bound else ri
+            r[i + 1] = bound if rj > bound else -bound if rj < -bound else rj
+            return -self.k_switch * xi2 * sw, tuple(r)  # gamma s^2 = K_sw (gamma ~ 1/s^2, as 4-25)
+        if self.reading == "literal_4_25":
+            gs2 = (self.model_error_bound + abs(memory[i] * g + memory[i + 1] * f) + self.eta) / xi2  # 4-25
         else:  # literal_constant
             gs2 = self.gamma_constant * s * s
-            step = gs2 * sw
-            bound = None
-        dv = -gs2 * xi2 * sw
-        if single:
-            r0 = memory[0] - step
-            if bound is not None:
-                r0 = bound if r0 > bound else -bound if r0 < -bound else r0
-            return dv, (r0,)
-        ri = memory[i] - step * (1.0 - f)
-        rj = memory[i + 1] - step * f
-        if bound is not None:
-            ri = bound if ri > bound else -bound if ri < -bound else ri
-            rj = bound if rj > bound else -bound if rj < -bound else rj
-        return dv, memory[:i] + (ri, rj) + memory[i + 2 :]
+        step = gs2 * sw
+        r[i] = memory[i] - step * g
+        r[i + 1] = memory[i + 1] - step * f
+        return -gs2 * xi2 * sw, tuple(r)
+
+    def _correct_one_rule(self, sw: float, s: float, h: float, memory: Consequents) -> tuple[float, Consequents]:
+        """``correct`` with m = 1: w_0 = 1, xi^2 = 1."""
+        if self.derived:
+            r0 = memory[0] - self.learning_rate * h * sw
+            bound = self.u_bound
+            return -self.k_switch * 1.0 * sw, (bound if r0 > bound else -bound if r0 < -bound else r0,)
+        if self.reading == "literal_4_25":
+            gs2 = (self.model_error_bound + abs(memory[0]) + self.eta) / 1.0
+        else:  # literal_constant
+            gs2 = self.gamma_constant * s * s
+        return -gs2 * 1.0 * sw, (memory[0] - gs2 * sw,)
 
 
 @dataclass(frozen=True, slots=True)
