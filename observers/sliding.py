@@ -135,6 +135,8 @@ def step_channels(
                 anchor = y
                 last_t = ty
             out.append((wrap_pi(x) if angle else x, v, last_t, anchor, s, memory))
+    if len(out) < len(laws):  # zip stopped early: as the indexing did before, refuse a short measurement or state
+        raise IndexError(f"{len(laws)} channels, but a measurement or state of {len(out)}")
     if not out:
         return (), (), (), (), (), ()
     x_t, v_t, lt_t, an_t, s_t, mem_t = zip(*out)  # per channel -> per quantity
