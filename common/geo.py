@@ -26,6 +26,14 @@ from utm.conversion import E, E_P2, K0, M1, M2, M3, M4, P2, P3, P4, P5, R, zone_
 # utm computes these from numpy's sqrt (numpy float64 scalars); the same values as floats.
 _P2, _P3, _P4, _P5 = float(P2), float(P3), float(P4), float(P5)
 _PI = math.pi
+_TWO_PI = 2 * _PI  # mod_angle's 2 * pi
+_R = float(R)  # utm's R is the int 6378137: the same double in every operation it takes part in
+# utm's constant products, computed once (the same products as in its expressions)
+_58_E_P2 = 58 * E_P2
+_330_E_P2 = 330 * E_P2
+_sin, _cos, _sqrt, _radians = math.sin, math.cos, math.sqrt, math.radians
+# The central meridian of each zone in radians: math.radians(zone_number_to_central_longitude(zone)).
+_CENTRAL_LON_RAD = {zone: math.radians(zone_number_to_central_longitude(zone)) for zone in range(1, 61)}
 
 
 def _mod_angle(value: float) -> float:
@@ -34,39 +42,46 @@ def _mod_angle(value: float) -> float:
 
 
 def _from_latlon(latitude: float, longitude: float, zone_number: int, northern: bool) -> tuple[float, float]:
-    """``utm.from_latlon`` with ``force_zone_number`` and ``force_northern`` (range already checked)."""
-    sin, cos = math.sin, math.cos
-    lat_rad = math.radians(latitude)
-    lat_sin = sin(lat_rad)
-    lat_cos = cos(lat_rad)
+    """``utm.from_latlon`` with ``force_zone_number`` and ``force_northern`` (range already checked).
+
+    utm's operations in its order.  The integer literals of its expressions are written as floats
+    (``2.0 * lat_rad`` for ``2 * lat_rad``: Python converts the int to that double anyway, and a
+    float-float operation is the interpreter's fast path), its constant products (``58 * E_P2``)
+    and each zone's central meridian are computed once, and ``mod_angle`` is inline."""
+    try:
+        central_lon_rad = _CENTRAL_LON_RAD[zone_number]
+    except KeyError:  # not a zone: utm's own error
+        central_lon_rad = math.radians(zone_number_to_central_longitude(zone_number))
+    lat_rad = _radians(latitude)
+    lat_sin = _sin(lat_rad)
+    lat_cos = _cos(lat_rad)
 
     lat_tan = lat_sin / lat_cos
     lat_tan2 = lat_tan * lat_tan
     lat_tan4 = lat_tan2 * lat_tan2
 
-    lon_rad = math.radians(longitude)
-    central_lon = zone_number_to_central_longitude(zone_number)
-    central_lon_rad = math.radians(central_lon)
+    lon_rad = _radians(longitude)
 
-    n = R / math.sqrt(1 - E * lat_sin**2)
+    n = _R / _sqrt(1.0 - E * lat_sin**2)
     c = E_P2 * lat_cos**2
 
-    a = lat_cos * _mod_angle(lon_rad - central_lon_rad)
+    a = lat_cos * ((lon_rad - central_lon_rad + _PI) % _TWO_PI - _PI)  # mod_angle(lon_rad - central_lon_rad)
     a2 = a * a
     a3 = a2 * a
     a4 = a3 * a
     a5 = a4 * a
     a6 = a5 * a
 
-    m = R * (M1 * lat_rad - M2 * sin(2 * lat_rad) + M3 * sin(4 * lat_rad) - M4 * sin(6 * lat_rad))
+    m = _R * (M1 * lat_rad - M2 * _sin(2.0 * lat_rad) + M3 * _sin(4.0 * lat_rad) - M4 * _sin(6.0 * lat_rad))
 
-    easting = K0 * n * (a + a3 / 6 * (1 - lat_tan2 + c) + a5 / 120 * (5 - 18 * lat_tan2 + lat_tan4 + 72 * c - 58 * E_P2)) + 500000
+    easting = K0 * n * (a + a3 / 6.0 * (1.0 - lat_tan2 + c) +
+                        a5 / 120.0 * (5.0 - 18.0 * lat_tan2 + lat_tan4 + 72.0 * c - _58_E_P2)) + 500000.0
 
-    northing = K0 * (m + n * lat_tan * (a2 / 2 +
-                                        a4 / 24 * (5 - lat_tan2 + 9 * c + 4 * c**2) +
-                                        a6 / 720 * (61 - 58 * lat_tan2 + lat_tan4 + 600 * c - 330 * E_P2)))
+    northing = K0 * (m + n * lat_tan * (a2 / 2.0 +
+                                        a4 / 24.0 * (5.0 - lat_tan2 + 9.0 * c + 4.0 * c**2) +
+                                        a6 / 720.0 * (61.0 - 58.0 * lat_tan2 + lat_tan4 + 600.0 * c - _330_E_P2)))
     if not northern:
-        northing += 10000000
+        northing += 10000000.0
     return easting, northing
 
 
@@ -148,7 +163,8 @@ class UtmProjection:
 
     def to_xy(self, latitude_deg: float, longitude_deg: float) -> tuple[float, float]:
         """(easting, northing) in metres, in this zone whatever zone the point lies in."""
-        check_latlon(latitude_deg, longitude_deg)
+        if not (-80.0 <= latitude_deg <= 84.0 and -180.0 <= longitude_deg <= 180.0):  # (NaN fails too)
+            check_latlon(latitude_deg, longitude_deg)  # raises, naming the coordinate
         return _from_latlon(float(latitude_deg), float(longitude_deg), self.zone_number, self.northern)
 
     def to_latlon(self, x: float, y: float) -> tuple[float, float]:

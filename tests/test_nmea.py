@@ -1093,3 +1093,38 @@ def test_utm_projection_gives_the_utm_packages_results_bit_for_bit(lat, lon, zon
     assert (x, y) == (float(e), float(n))
     back = utm.to_latlon(x, y, zone, northern=northern, strict=False)
     assert p.to_latlon(x, y) == (float(back[0]), float(back[1]))
+
+
+def _varied_points() -> list[tuple[float, float]]:
+    """Anywhere in the UTM range, each zone's edges (both sides), the equator, the range's ends, Norway's
+    32V and Svalbard's 31X-37X (whose zones utm.from_latlon picks differently)."""
+    import random
+
+    rng = random.Random(16)
+    pts = [(rng.uniform(-80.0, 84.0), rng.uniform(-180.0, 180.0)) for _ in range(3000)]
+    for zone in range(61):
+        edge = -180.0 + 6.0 * zone
+        for d in (0.0, 1e-9, -1e-9, 1e-4, -1e-4, 0.5, -0.5, 3.0, -3.0):
+            if -180.0 <= edge + d <= 180.0:
+                pts.append((rng.uniform(-80.0, 84.0), edge + d))
+    pts += [(lat, rng.uniform(-180.0, 180.0)) for lat in (0.0, 1e-12, -1e-12, 84.0, -80.0, 56.0, 64.0, 72.0)]
+    pts += [(rng.uniform(56.0, 64.0), rng.uniform(0.0, 12.0)) for _ in range(300)]
+    pts += [(rng.uniform(72.0, 84.0), rng.uniform(0.0, 42.0)) for _ in range(300)]
+    return pts
+
+
+def test_utm_projection_fast_path_is_utm_bit_for_bit_on_varied_points() -> None:
+    # common.geo's fast path (utm's formulas on floats, per-zone constants) against utm itself: the point's
+    # own zone and hemisphere, and zones the run keeps fixed while the boat is elsewhere (a neighbour, far).
+    import utm
+
+    n = 0
+    for lat, lon in _varied_points():
+        _, _, own_zone, _ = utm.from_latlon(lat, lon)
+        for zone in {int(own_zone), int(own_zone) % 60 + 1, (int(own_zone) + 29) % 60 + 1}:
+            for northern in (True, False):
+                e, north, _, _ = utm.from_latlon(lat, lon, force_zone_number=zone, force_northern=northern)
+                assert UtmProjection(zone, northern).to_xy(lat, lon) == (float(e), float(north)), (lat, lon, zone)
+                n += 1
+    assert n > 20000
+
