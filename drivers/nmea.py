@@ -406,7 +406,29 @@ _FIELD_COUNTS: Final[dict[str, frozenset[int]]] = {
 
 def nmea_checksum(body: str) -> int:
     """XOR of the characters between the leader and ``*`` (NMEA 0183 checksum)."""
-    return reduce(operator.xor, body.encode("ascii"), 0)
+    return _xor_of_bytes(body.encode("ascii"))
+
+
+_M512: Final = (1 << 512) - 1
+_M256: Final = (1 << 256) - 1
+_M128: Final = (1 << 128) - 1
+_M64: Final = (1 << 64) - 1
+
+
+def _xor_of_bytes(data: bytes) -> int:
+    """``reduce(operator.xor, data, 0)``, in half the time for a sentence: the bytes read as one integer
+    (< 2^1024 up to 128 bytes) folded in halves, each fold XOR-ing the high half's bytes onto the low
+    half's, until one byte is left."""
+    if len(data) > 128:
+        return reduce(operator.xor, data, 0)
+    x = int.from_bytes(data, "little")
+    x = (x >> 512) ^ (x & _M512)
+    x = (x >> 256) ^ (x & _M256)
+    x = (x >> 128) ^ (x & _M128)
+    x = (x >> 64) ^ (x & _M64)
+    x = (x >> 32) ^ (x & 0xFFFFFFFF)
+    x = (x >> 16) ^ (x & 0xFFFF)
+    return (x >> 8) ^ (x & 0xFF)
 
 
 def _number(s: str, what: str) -> float:
@@ -650,7 +672,7 @@ class NmeaDecoder:
             raise _Reject("malformed", "non-printable character inside the sentence")
         if "$" in body or "!" in body or "*" in body:
             raise _Reject("malformed", "reserved character ($ ! *) inside the sentence")
-        computed = reduce(operator.xor, body.encode("ascii"), 0)
+        computed = _xor_of_bytes(body.encode("ascii"))
         if computed != int(hh, 16):
             raise _Reject("bad_checksum", f"checksum {hh} does not match the computed {computed:02X}")
         # The checksum holds: from here on the line is what the receiver sent.

@@ -1128,3 +1128,14 @@ def test_utm_projection_fast_path_is_utm_bit_for_bit_on_varied_points() -> None:
                 n += 1
     assert n > 20000
 
+
+def test_the_folded_xor_is_the_xor_of_the_bytes() -> None:
+    import random
+
+    from drivers.nmea import _xor_of_bytes
+
+    rng = random.Random(3)
+    for size in [*range(0, 140), 255, 256, 1000]:
+        for _ in range(20):
+            data = bytes(rng.randrange(256) for _ in range(size))
+            assert _xor_of_bytes(data) == reduce(operator.xor, data, 0)
