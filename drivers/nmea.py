@@ -416,14 +416,18 @@ _M64: Final = (1 << 64) - 1
 
 
 def _xor_of_bytes(data: bytes) -> int:
-    """``reduce(operator.xor, data, 0)``, in half the time for a sentence: the bytes read as one integer
-    (< 2^1024 up to 128 bytes) folded in halves, each fold XOR-ing the high half's bytes onto the low
-    half's, until one byte is left."""
-    if len(data) > 128:
+    """``reduce(operator.xor, data, 0)``, in about half the time for a GGA: the bytes read as one integer
+    (< 2^(8 n) for n bytes) folded in halves, each fold XOR-ing the high half's bytes onto the low half's,
+    until one byte is left (the folds wider than the integer, identities, skipped).  Up to 24 bytes (an
+    HDT) and beyond 128, ``reduce`` itself: there it is the quicker."""
+    n = len(data)
+    if n <= 24 or n > 128:
         return reduce(operator.xor, data, 0)
     x = int.from_bytes(data, "little")
-    x = (x >> 512) ^ (x & _M512)
-    x = (x >> 256) ^ (x & _M256)
+    if n > 64:
+        x = (x >> 512) ^ (x & _M512)
+    if n > 32:
+        x = (x >> 256) ^ (x & _M256)
     x = (x >> 128) ^ (x & _M128)
     x = (x >> 64) ^ (x & _M64)
     x = (x >> 32) ^ (x & 0xFFFFFFFF)
