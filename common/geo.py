@@ -10,9 +10,11 @@ scale error).  Southern-hemisphere zones use the 10 000 km false northing.
 The conversion is the ``utm`` package's: its constants and its formulas, operation for
 operation in its order, evaluated here on Python floats (``math``) instead of the numpy
 scalars ``utm`` computes with when numpy is installed.  Same IEEE operations, same
-results bit for bit (``tests/test_nmea.py`` checks against ``utm`` itself), at ~2 us a
+results bit for bit (``tests/test_nmea.py`` checks against ``utm`` itself), at ~1.6 us a
 point instead of ~20 (numpy's per-scalar calls, and the range checks that reduce a
-scalar with ``numpy.min``/``max``).  ``for_origin`` still asks ``utm`` for the zone.
+scalar with ``numpy.min``/``max``); ``_from_latlon`` says what it does differently from
+``utm``'s text to get there, and why the results stay the same.  ``for_origin`` still asks
+``utm`` for the zone.
 """
 
 from __future__ import annotations

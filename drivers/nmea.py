@@ -558,17 +558,18 @@ class NmeaDecoder:
 
     Cost per decode, median of ``timeit`` over 7 x 20 000 calls on a moving position
     (``python -m drivers.nmea`` prints it; Debian's CPython 3.11.2 on the 2-core machine,
-    2026-12-18, ``make bench-drivers``):
+    2026-12-24, the medians of 3 runs on a loaded machine, beside the commit before the
+    folded checksum and the faster projection measured back to back with them):
 
-    =================================  =======
-    GGA, with a UtmProjection          15.6 us
-    GGA, ``projection=None``           9.1 us
-    RMC after a GGA (velocity only)    11.1 us
-    RMC, no GGA (velocity + fix)       14.2 us
-    VTG                                4.8 us
-    HDT                                3.4 us
-    GSV (rejected "unsupported")       5.2 us
-    =================================  =======
+    =================================  =======  ======
+    GGA, with a UtmProjection          13.5 us  (15.1)
+    GGA, ``projection=None``           9.5 us   (10.1)
+    RMC after a GGA (velocity only)    11.5 us  (12.4)
+    RMC, no GGA (velocity + fix)       18.1 us  (20.0)
+    VTG                                5.2 us   (5.3)
+    HDT                                3.8 us   (3.5)
+    GSV (rejected "unsupported")       5.5 us   (6.0)
+    =================================  =======  ======
 
     The projection (``common.geo``: ``utm``'s formulas on Python floats) is the difference
     between the first two rows.  A one-entry memo skips it when the position repeats (boat
