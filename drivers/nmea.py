@@ -406,7 +406,33 @@ _FIELD_COUNTS: Final[dict[str, frozenset[int]]] = {
 
 def nmea_checksum(body: str) -> int:
     """XOR of the characters between the leader and ``*`` (NMEA 0183 checksum)."""
-    return reduce(operator.xor, body.encode("ascii"), 0)
+    return _xor_of_bytes(body.encode("ascii"))
+
+
+_M512: Final = (1 << 512) - 1
+_M256: Final = (1 << 256) - 1
+_M128: Final = (1 << 128) - 1
+_M64: Final = (1 << 64) - 1
+
+
+def _xor_of_bytes(data: bytes) -> int:
+    """``reduce(operator.xor, data, 0)``, in about half the time for a GGA: the bytes read as one integer
+    (< 2^(8 n) for n bytes) folded in halves, each fold XOR-ing the high half's bytes onto the low half's,
+    until one byte is left (the folds wider than the integer, identities, skipped).  Up to 24 bytes (an
+    HDT) and beyond 128, ``reduce`` itself: there it is the quicker."""
+    n = len(data)
+    if n <= 24 or n > 128:
+        return reduce(operator.xor, data, 0)
+    x = int.from_bytes(data, "little")
+    if n > 64:
+        x = (x >> 512) ^ (x & _M512)
+    if n > 32:
+        x = (x >> 256) ^ (x & _M256)
+    x = (x >> 128) ^ (x & _M128)
+    x = (x >> 64) ^ (x & _M64)
+    x = (x >> 32) ^ (x & 0xFFFFFFFF)
+    x = (x >> 16) ^ (x & 0xFFFF)
+    return (x >> 8) ^ (x & 0xFF)
 
 
 def _number(s: str, what: str) -> float:
@@ -532,17 +558,18 @@ class NmeaDecoder:
 
     Cost per decode, median of ``timeit`` over 7 x 20 000 calls on a moving position
     (``python -m drivers.nmea`` prints it; Debian's CPython 3.11.2 on the 2-core machine,
-    2026-12-18, ``make bench-drivers``):
+    2026-12-24, the medians of 3 runs on a loaded machine, beside the commit before the
+    folded checksum and the faster projection measured back to back with them):
 
-    =================================  =======
-    GGA, with a UtmProjection          15.6 us
-    GGA, ``projection=None``           9.1 us
-    RMC after a GGA (velocity only)    11.1 us
-    RMC, no GGA (velocity + fix)       14.2 us
-    VTG                                4.8 us
-    HDT                                3.4 us
-    GSV (rejected "unsupported")       5.2 us
-    =================================  =======
+    =================================  =======  ======
+    GGA, with a UtmProjection          13.5 us  (15.1)
+    GGA, ``projection=None``           9.5 us   (10.1)
+    RMC after a GGA (velocity only)    11.5 us  (12.4)
+    RMC, no GGA (velocity + fix)       18.1 us  (20.0)
+    VTG                                5.2 us   (5.3)
+    HDT                                3.8 us   (3.5)
+    GSV (rejected "unsupported")       5.5 us   (6.0)
+    =================================  =======  ======
 
     The projection (``common.geo``: ``utm``'s formulas on Python floats) is the difference
     between the first two rows.  A one-entry memo skips it when the position repeats (boat
@@ -650,7 +677,7 @@ class NmeaDecoder:
             raise _Reject("malformed", "non-printable character inside the sentence")
         if "$" in body or "!" in body or "*" in body:
             raise _Reject("malformed", "reserved character ($ ! *) inside the sentence")
-        computed = reduce(operator.xor, body.encode("ascii"), 0)
+        computed = _xor_of_bytes(body.encode("ascii"))
         if computed != int(hh, 16):
             raise _Reject("bad_checksum", f"checksum {hh} does not match the computed {computed:02X}")
         # The checksum holds: from here on the line is what the receiver sent.
