@@ -202,8 +202,6 @@ class StoRateLaw:
         self.rule_center, self.rule_span = ch.rule_center, ch.rule_span
 
     # -------------------------------------------------------------- fuzzy rules
-    # ``firing`` is written out again in ``learned`` and ``correct`` (the same operations): they run
-    # for every channel at every step, where a call costs more than its arithmetic.
     def firing(self, x: float, v: float) -> tuple[int, float]:
         """(i, f): rules i and i + 1 fire with w_i = 1 - f and w_{i+1} = f (sum w = 1)."""
         if self.single:
@@ -221,26 +219,14 @@ class StoRateLaw:
         """sum_k w_k r_k(t - dt) / sum_k w_k: the first term of the bracket of Eq. 4-21b."""
         if self.single:
             return memory[0]
-        z = ((v if self.rule_on_rate else x) - self.rule_center) / self.rule_span  # firing(x, v)
-        z = 1.0 if z >= 1.0 else z if z > -1.0 else -1.0
-        u = (z + 1.0) * 0.5 * self.rules_less_1
-        i = int(u)
-        if i > self.rules_less_2:
-            i = self.rules_less_2
-        f = u - i
+        i, f = self.firing(x, v)
         return memory[i] * (1.0 - f) + memory[i + 1] * f
 
     def correct(self, sw: float, s: float, x: float, v: float, h: float, memory: Consequents) -> tuple[float, Consequents]:
         """The switching term of Eq. 4-21b, -gamma s^2 xi^2 sat(s/phi), and r_k(t) after the update over h."""
         if self.single:
             return self._correct_one_rule(sw, s, h, memory)
-        z = ((v if self.rule_on_rate else x) - self.rule_center) / self.rule_span  # firing(x, v)
-        z = 1.0 if z >= 1.0 else z if z > -1.0 else -1.0
-        u = (z + 1.0) * 0.5 * self.rules_less_1
-        i = int(u)
-        if i > self.rules_less_2:
-            i = self.rules_less_2
-        f = u - i
+        i, f = self.firing(x, v)
         g = 1.0 - f  # w_i (w_{i+1} = f)
         xi2 = g * g + f * f
         r = list(memory)
