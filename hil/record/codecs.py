@@ -7,9 +7,10 @@ encapsulation header (CDR, little-endian) and the fields in order, each aligned 
 (counted from after the header); a ``string`` or ``uint8[]`` is a uint32 count and its bytes, and
 comes last.  Values that may be unknown have no null in CDR: a float is NaN, an int32 is
 -2147483648 and an int8 (a bool that may be unknown) is -1; they read back as None.  The derived
-signals (estimates, commands, truth) are float32, 7 significant digits, and a magnitude beyond
-float32's 3.4e38 is written as an infinity; times, the tick's period and positions in UTM are
-float64.
+values (commands, setpoints, guidance, the estimates' rates, the gyro's rate and bias, the truth's
+heading, velocities and angles) are float32, 7 significant digits, and a magnitude beyond
+float32's 3.4e38 is written as an infinity; times, the tick's period and positions (UTM metres)
+are float64 (``hil.core.recording.SIGNALS`` gives each field's type).
 
 A log is read with the layout its own schemas give (``codec_from_schema``), so a log written
 when a field was float64 reads as it was written.
