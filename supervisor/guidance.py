@@ -191,7 +191,8 @@ class GuidanceOutput:
     path (``path_los_step``) ``segment`` is the waypoint the boat heads for, ``element`` the path
     element tracked and ``curvature`` its signed curvature (1/m, > 0 turning left); on the
     polyline ``element`` is -1 and ``curvature`` 0.  ``crab`` (rad, > 0 heading right of the
-    path) is the angle ``psi_d`` turns into the drift estimate; 0 on the polyline.
+    path) is the angle ``psi_d`` turns into the drift estimate ``drift`` (east, north; m/s); 0 on
+    the polyline.
     """
 
     psi_d: float
@@ -209,6 +210,7 @@ class GuidanceOutput:
     curvature: float = 0.0
     element: int = -1
     crab: float = 0.0
+    drift: tuple[float, float] = (0.0, 0.0)
 
 
 def start_guidance(path: LocalPath, x: float, y: float, v_now: float) -> GuidanceState:
@@ -556,6 +558,7 @@ def path_los_step(
         curvature=kappa,
         element=i,
         crab=crab,
+        drift=(drift_x, drift_y),
     )
 
 

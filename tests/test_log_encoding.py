@@ -97,7 +97,8 @@ def test_a_new_log_holds_cdr_signals_and_json_events(tmp_path: Path) -> None:
     for k in range(300):  # 3 s at 100 Hz: six chunks
         t = k * 0.01
         log.writer("/tick")(t, 0.01, 0.0, None, False)
-        write(t, 1.0, -1.0, None, 2.0, None, None, 0.1, 1.9, 2.0, 0.1, -0.3, 4.0, 1, False, 0.0, True, False, "Tracking")
+        write(t, 1.0, -1.0, None, 2.0, None, None, 0.1, 1.9, 2.0, 0.1, -0.3, 4.0, 1, False, 0.02, 0.1, None, 0.0, True,
+              False, "Tracking")
     log.put("/events/failsafe", 2.5, {"t": 2.5, "condition": "gps_stale", "action": "hold"})
     status = log.close()
     assert status.ok and status.messages_written == 601 and status.messages_lost == 0
@@ -114,6 +115,7 @@ def test_a_new_log_holds_cdr_signals_and_json_events(tmp_path: Path) -> None:
     assert len(decoded) == 300 and decoded[5][3].state == "Tracking" and math.isnan(decoded[5][3].throttle_deg)
     ours = [m.payload for m in read_log(path, {"/control"})]
     assert ours[5]["throttle_deg"] is None and ours[5]["segment"] == 1 and ours[5]["guidance_complete"] is False
+    assert ours[5]["drift_east_mps"] == to_float32(0.1) and ours[5]["drift_north_mps"] is None
 
 
 def test_a_log_of_the_old_json_encoding_reads_replays_reports_and_exports(tmp_path: Path) -> None:

@@ -77,7 +77,10 @@ SIGNALS: dict[str, tuple[Field, ...]] = {
         ("throttle_volts", "f32"), ("steering_volts", "f32"), ("throttle_deg", "f32?"), ("steering_deg", "f32?"),
         ("throttle_setpoint_deg", "f32?"), ("steering_setpoint_deg", "f32?"), ("psi_d", "f32?"), ("speed", "f32?"),
         ("speed_d", "f32?"), ("los_psi_d", "f32?"), ("cross_track_m", "f32?"), ("along_track_m", "f32?"),
-        ("segment", "i32?"), ("guidance_complete", "bool?"), ("psi_rel", "f32"), ("psi_known", "bool"),
+        ("segment", "i32?"), ("guidance_complete", "bool?"),
+        ("crab", "f32?", "rad, > 0 heading right of the path: into the drift estimate"),
+        ("drift_east_mps", "f32?", "the guidance's drift estimate over ground"), ("drift_north_mps", "f32?"),
+        ("psi_rel", "f32"), ("psi_known", "bool"),
         # The tick the initial heading is applied: the estimates recorded this tick predate it.
         ("initial_heading_applied", "bool"), ("state", "str", "the chart's active state"),
     ),

@@ -430,7 +430,8 @@ class Core:
                 t, out.command.throttle_volts, out.command.steering_volts, st.throttle_deg, st.steering_deg,
                 out.throttle_setpoint_deg, out.steering_setpoint_deg, out.psi_d, out.speed, out.speed_d,
                 g.psi_d if g else None, g.cross_track_m if g else None, g.along_track_m if g else None,
-                g.segment if g else None, g.complete if g else None, self.heading.psi_rel, self.heading.known,
+                g.segment if g else None, g.complete if g else None, g.crab if g else None,
+                g.drift[0] if g else None, g.drift[1] if g else None, self.heading.psi_rel, self.heading.known,
                 out.initial_psi_offset is not None, out.state)
             if out.transition is not None:
                 log.put("/events/transition", t, self.transitions[-1])
