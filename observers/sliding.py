@@ -20,14 +20,12 @@ law (``RateLaw``) supplies those terms in two parts:
 ``observers.common`` (``new``: predict every step, correct once per new fix integrated
 over the time since the previous fix; ``hold``/``predict``: explicit Euler with
 ``substeps`` per step against the held or extrapolated measurement).  sat replaces sgn
-everywhere; sat and wrap_pi are written out in the channel loop (the same operations as
-``observers.common.sat`` and ``common.signals.wrap_pi``), since a call costs more than
-they do.
+everywhere; it is written out in the channel loop (the operation of ``observers.common.sat``),
+since a call costs more than it does.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
@@ -35,9 +33,6 @@ from common.signals import wrap_pi
 from observers.common import Measurement, MeasurementPolicy
 
 NEG_INF = float("-inf")
-_PI = math.pi
-_TWO_PI = 2.0 * math.pi
-_fmod = math.fmod
 
 
 class RateLaw(Protocol):
@@ -78,8 +73,7 @@ def step_channels(
     or the constants.  Returns the channels' (x, v, last_t, anchor, s, memory), each a tuple over i.
 
     The channel step is written out in the loop, once per policy, with sat and the surface of Eq. 4-22
-    (and its wrap, ``wrap_pi``'s operations) inline: at N = 3 a function call costs more than the
-    arithmetic it saves writing twice."""
+    inline: at N = 3 a function call costs more than the arithmetic it saves writing twice."""
     fhats = nominal_model(positions, rates) if nominal_model is not None else f_hats
     out: list[tuple[float, float, float, float, float, Any]] = []
     channels = zip(positions, rates, meas.values, meas.times, last_times, anchors, memories, laws, fhats, angle_channels)
@@ -88,10 +82,7 @@ def step_channels(
             a = fhat + law.learned(x, v, memory)
             x += v * dt  # Eq. 4-21a without correction (no new fix in this step)
             v += a * dt  # rate channel: fhat (+ learned term)
-            s = x - y  # Eq. 4-22
-            if angle:  # wrapped to (-pi, pi]: wrap_pi(x - y)
-                s = _fmod(s + _PI, _TWO_PI)
-                s = (s + _TWO_PI if s <= 0.0 else s) - _PI
+            s = wrap_pi(x - y) if angle else x - y  # Eq. 4-22
             if ty > last_t:  # a new fix: the switching terms, integrated over the time since the last one
                 if last_t == NEG_INF:
                     gap = dt
@@ -105,10 +96,7 @@ def step_channels(
                 dv, memory = law.correct(sw, s, x, v, gap, memory)
                 v += dv * gap  # the rate channel's switching term over the gap
                 last_t = ty
-            if angle:  # wrap_pi(x)
-                x = _fmod(x + _PI, _TWO_PI)
-                x = (x + _TWO_PI if x <= 0.0 else x) - _PI
-            out.append((x, v, last_t, anchor, s, memory))
+            out.append((wrap_pi(x) if angle else x, v, last_t, anchor, s, memory))
     else:
         # hold / predict: integrate over (t - dt, t] against the measurement known at the start of the
         # step; a measurement received at t takes effect from t on (causal: no step ahead of its time).

@@ -32,6 +32,7 @@ import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 from hil.core.recording import SIGNALS, Field, signal_schema
@@ -107,6 +108,11 @@ class SignalCodec:
             pad = _pad(offset, 4)
             codes.append(f"{pad}xI" if pad else "I")
         return cls(name, fields, struct.Struct("".join(codes)), tail)
+
+    @cached_property
+    def float32_fields(self) -> frozenset[str]:
+        """The fields held as float32 (a replay compares its values at that precision)."""
+        return frozenset(f.name for f in self.fields if f.type in _FLOAT32S)
 
     @property
     def type_name(self) -> str:
@@ -210,8 +216,9 @@ class SignalCodec:
             v = f"v{k}"
             k += 1
             items.append(f"{f.name!r}: " + {
-                "f64?": f"None if {v} != {v} else {v}", "f32?": f"None if {v} != {v} else {v}", "i32?": f"None if {v} == INT32_NULL else {v}",
-                "bool?": f"None if {v} < 0 else {v} == 1", "rx|tx": f"'tx' if {v} else 'rx'",
+                "f64?": f"None if {v} != {v} else {v}", "f32?": f"None if {v} != {v} else {v}",
+                "i32?": f"None if {v} == INT32_NULL else {v}", "bool?": f"None if {v} < 0 else {v} == 1",
+                "rx|tx": f"'tx' if {v} else 'rx'",
             }.get(f.type, v))
         lines = ["def decode(data):",
                  "    if data[:4] != CDR_LE:",

@@ -34,7 +34,6 @@ from drivers.log_transports import ReplayByteSource, ReplayCanBus, frame_from_di
 from hil.core.config import Config, upgrade_config
 from hil.core.configuration import ConfigError, build
 from hil.sim.config import SimConfig
-from hil.core.recording import Field
 from hil.record.codecs import SignalCodec, to_float32
 from hil.record.field_log import LogMessage, LogWriter, read_log
 from hil.record.log_stream import stream
@@ -270,20 +269,6 @@ def replay_log(
     }
 
 
-def _float32_fields(codec: SignalCodec | None) -> frozenset[str]:
-    """The fields a log holds as float32 (the replay's values are compared at that precision)."""
-    if codec is None:
-        return frozenset()
-    key = (codec.name, codec.fields)
-    names = _FLOAT32_FIELDS.get(key)
-    if names is None:
-        names = _FLOAT32_FIELDS[key] = frozenset(f.name for f in codec.fields if f.type in ("f32", "f32?", "vec3f"))
-    return names
-
-
-_FLOAT32_FIELDS: dict[tuple[str, tuple[Field, ...]], frozenset[str]] = {}
-
-
 def _compare(
     div: Divergence, core: Core, tick: _Tick, transitions_before: int, codecs: dict[str, SignalCodec]
 ) -> None:
@@ -291,7 +276,8 @@ def _compare(
     precision the log holds them (a float32 field: the replayed value rounded to float32)."""
     st = core.state
     for topic, rec in tick.recorded.items():
-        single = _float32_fields(codecs.get(topic))
+        codec = codecs.get(topic)
+        single = codec.float32_fields if codec is not None else frozenset()
         if topic == "/control":
             out = st.output
             if out is None:
