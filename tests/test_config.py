@@ -38,6 +38,24 @@ def test_shipped_default_config_loads():
     assert cfg.supervisor.initial_heading_speed_mps == 3.0  # the file overrides the dataclass default 2.5
 
 
+# configs/observers/ holds observer presets, not configs
+SHIPPED_CONFIGS = sorted(p for pattern in ("*.toml", "controllers/*.toml") for p in DEFAULT_CONFIG.parent.glob(pattern))
+
+
+@pytest.mark.parametrize("path", SHIPPED_CONFIGS, ids=lambda p: p.name)
+def test_every_shipped_config_loads(path: Path) -> None:
+    assert isinstance(load_config(path), SimConfig)
+
+
+def test_rough_water_profile_changes_the_heading_gain_and_the_turn_radius_only():
+    rough = load_config(DEFAULT_CONFIG.parent / "controllers" / "rough_water.toml")
+    default = load_config(DEFAULT_CONFIG)
+    assert rough.supervisor.heading == dataclasses.replace(default.supervisor.heading, lambda_h=0.45)
+    wider = dataclasses.replace(default.supervisor.guidance, turn_radius_margin=2.0)
+    assert rough.supervisor.guidance == wider
+    assert dataclasses.replace(rough, supervisor=default.supervisor) == default
+
+
 def test_load_config_without_a_path_reads_the_shipped_default():
     assert load_config() == load_config(DEFAULT_CONFIG)
 

@@ -1,6 +1,7 @@
 """Issue 15's tracking targets over the mission suite and generated random missions, by ``hil sweep``.
 
-    python -m hil.bench.acceptance [--seeds A-B] [--random N] [--sea-states 0 1 2 3] [--jobs N] -o DIR
+    python -m hil.bench.acceptance [--seeds A-B] [--random N] [--sea-states 0 1 2 3] [--config FILE]
+                                   [--jobs N] -o DIR
 
 Two sweeps, each the ``hil sweep`` command a user runs (printed with the results; rerunning this
 into the same DIR resumes them):
@@ -13,7 +14,9 @@ From the sweeps' ``runs.csv`` it prints the targets (every mission completes wit
 path cross-track RMS <= 1.5 m in 95 % of runs and <= 2.5 m in all; path cross-track max <= 5 m in
 95 %; heading error RMS <= 5 deg; surge speed error RMS <= 0.3 m/s on the straight legs) for each
 sweep, each sea state and all runs, and the worst runs with the ``hil sim`` command that
-reproduces each.  Section ``acceptance`` of docs/benchmarks.md (``--no-publish`` leaves it).
+reproduces each.  ``--config`` runs both sweeps on another config (e.g.
+``configs/controllers/rough_water.toml``).  Section ``acceptance`` of docs/benchmarks.md
+(``--section NAME`` another, ``--no-publish`` none).
 """
 
 from __future__ import annotations
@@ -88,10 +91,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", default="1-5", help="the suite's seeds (hil sweep --seeds)")
     ap.add_argument("--random", type=int, default=200, help="generated random missions, one seed each")
     ap.add_argument("--sea-states", nargs="+", default=["0", "1", "2", "3"])
+    ap.add_argument("--config", default=None, metavar="FILE", help="hil sweep --config (default configs/default.toml)")
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("-o", "--output", required=True, type=Path)
     args = ap.parse_args(argv)
-    common = ["--sea-states", *args.sea_states] + (["--jobs", str(args.jobs)] if args.jobs else [])
+    common = ["--sea-states", *args.sea_states] + (["--config", args.config] if args.config else [])
+    common += ["--jobs", str(args.jobs)] if args.jobs else []
     groups: list[tuple[str, str, float, list[dict[str, Any]]]] = []
     suite_dir = args.output / "suite"
     shown, wall = sweep(["--missions", str(SUITE.relative_to(REPO_ROOT)), "--seeds", args.seeds, *common], suite_dir)
