@@ -310,7 +310,8 @@ class DecoderCounters:
 
 _HEX_DIGITS: Final = frozenset("0123456789ABCDEFabcdef")
 _ADDRESS_RE: Final = re.compile(r"[A-Z0-9]{5}")
-_NUMBER_RE: Final = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)")
+_UNSIGNED: Final = r"(?:\d+(?:\.\d*)?|\.\d+)"
+_NUMBER_RE: Final = re.compile(rf"[+-]?{_UNSIGNED}")
 _COORD_RE: Final = re.compile(r"(\d*)(\d\d(?:\.\d*)?)")  # (degrees)(minutes), unsigned
 _TIME_RE: Final = re.compile(r"(\d\d)(\d\d)(\d\d(?:\.\d+)?)")
 _DATE_RE: Final = re.compile(r"(\d\d)(\d\d)(\d\d)")
@@ -404,6 +405,27 @@ _FIELD_COUNTS: Final[dict[str, frozenset[int]]] = {
 }
 
 
+# The fast path of ``NmeaDecoder.decode``: a GGA as receivers send it, framing, fields and checksum
+# digits in one match (``NmeaDecoder._gga_fast``).  Each field has a shape the careful path (``_check``,
+# ``_gga``, ``_position_fix``) accepts and converts the same way: the time as ``_TIME_RE``, the
+# coordinates as ``_COORD_RE`` with two and three degree digits, quality 1-9, the satellites digits or
+# empty, HDOP ``_NUMBER_RE`` unsigned, the altitude ``_NUMBER_RE`` in M, 13 or 14 fields, and the body
+# printable ASCII without $ ! * (``_FREE_FIELD``: the fields nothing reads).  No line end, no other
+# leader.  A line that does not match -- any other field, an empty position, another sentence -- is
+# decoded the careful way, which alone says why a line is rejected; so is a match whose checksum is
+# wrong.  (No possessive quantifiers: CPython 3.11.2's ``(?:\.\d+)?+,`` matches ".,".)
+_FREE_FIELD: Final = r"[\x20\x22\x23\x25-\x29\x2b\x2d-\x7e]*"  # printable ASCII but , ! $ *
+_GGA_FAST: Final = re.compile(
+    r"\$([A-OQ-Z0-9][A-Z0-9]GGA,"  # the talker (P... is proprietary), the type
+    r"(\d\d)(\d\d)(\d\d(?:\.\d+)?),"  # time
+    r"(\d\d)(\d\d(?:\.\d*)?),([NS]),(\d\d\d)(\d\d(?:\.\d*)?),([EW]),"  # latitude, longitude
+    rf"([1-9]),(\d*),({_UNSIGNED})?,({_NUMBER_RE.pattern})?,M,"  # quality, satellites, HDOP, altitude
+    rf"{_FREE_FIELD},{_FREE_FIELD},{_FREE_FIELD}(?:,{_FREE_FIELD})?)"  # geoid, M, DGPS age (, station)
+    r"\*([0-9A-Fa-f]{2})",
+    re.ASCII,  # \d is 0-9, as in the ASCII body the careful path insists on
+)
+
+
 def nmea_checksum(body: str) -> int:
     """XOR of the characters between the leader and ``*`` (NMEA 0183 checksum)."""
     return _xor_of_bytes(body.encode("ascii"))
@@ -475,13 +497,19 @@ def _coordinate(
         if value[:1] == "-" and _NUMBER_RE.fullmatch(value) is not None:
             raise _Reject("out_of_range", f"{what} {value!r} is negative (the sign is the hemisphere's)")
         raise _Reject("malformed", f"{what} {value!r} is not (d)ddmm.mmm")
-    deg_text, min_text = m.groups()
+    return _degrees(m[1], m[2], hemisphere, max_deg, positive, negative, what)
+
+
+def _degrees(
+    deg_text: str, min_text: str, hemisphere: str, max_deg: float, positive: str, negative: str, what: str
+) -> float:
+    """``_coordinate`` of a field split into its ``_COORD_RE`` groups: the range checks and the conversion."""
     minutes = float(min_text)
     if minutes >= 60.0:
-        raise _Reject("out_of_range", f"{what} {value!r} has minutes >= 60")
+        raise _Reject("out_of_range", f"{what} {deg_text + min_text!r} has minutes >= 60")
     deg = (int(deg_text) if deg_text else 0) + minutes / 60.0
     if deg > max_deg:
-        raise _Reject("out_of_range", f"{what} {value!r} is beyond {max_deg:g} deg")
+        raise _Reject("out_of_range", f"{what} {deg_text + min_text!r} is beyond {max_deg:g} deg")
     if hemisphere == positive:
         return deg
     if hemisphere == negative:
@@ -496,9 +524,14 @@ def _time_of_day(s: str) -> float | None:
     m = _TIME_RE.fullmatch(s)
     if m is None:
         raise _Reject("malformed", f"time {s!r} is not hhmmss.ss")
-    hh, mm, ss = int(m[1]), int(m[2]), float(m[3])
+    return _seconds(m[1], m[2], m[3])
+
+
+def _seconds(hh_text: str, mm_text: str, ss_text: str) -> float:
+    """``_time_of_day`` of a field split into its ``_TIME_RE`` groups."""
+    hh, mm, ss = int(hh_text), int(mm_text), float(ss_text)
     if hh > 23 or mm > 59 or ss >= 61.0:
-        raise _Reject("out_of_range", f"time {s!r} is not a time of day")
+        raise _Reject("out_of_range", f"time {hh_text + mm_text + ss_text!r} is not a time of day")
     return hh * 3600.0 + mm * 60.0 + ss
 
 
@@ -558,22 +591,24 @@ class NmeaDecoder:
 
     Cost per decode, median of ``timeit`` over 7 x 20 000 calls on a moving position
     (``python -m drivers.nmea`` prints it; Debian's CPython 3.11.2 on the 2-core machine,
-    2026-12-24, the medians of 3 runs on a loaded machine, beside the commit before the
-    folded checksum and the faster projection measured back to back with them):
+    2026-12-24, the medians of 5 runs on a loaded machine, beside the commit before the GGA
+    fast path, the two run alternately):
 
     =================================  =======  ======
-    GGA, with a UtmProjection          13.5 us  (15.1)
-    GGA, ``projection=None``           9.5 us   (10.1)
-    RMC after a GGA (velocity only)    11.5 us  (12.4)
-    RMC, no GGA (velocity + fix)       18.1 us  (20.0)
-    VTG                                5.2 us   (5.3)
-    HDT                                3.8 us   (3.5)
-    GSV (rejected "unsupported")       5.5 us   (6.0)
+    GGA, with a UtmProjection          8.6 us   (14.5)
+    GGA, ``projection=None``           6.2 us   (9.7)
+    RMC after a GGA (velocity only)    12.4 us  (12.4)
+    RMC, no GGA (velocity + fix)       18.4 us  (18.5)
+    VTG                                5.4 us   (5.2)
+    HDT                                3.9 us   (3.7)
+    GSV (rejected "unsupported")       5.8 us   (5.3)
     =================================  =======  ======
 
-    The projection (``common.geo``: ``utm``'s formulas on Python floats) is the difference
-    between the first two rows.  A one-entry memo skips it when the position repeats (boat
-    at rest, the GGA and GNS of one epoch).
+    A GGA of the usual shape is decoded in one regular-expression match (``_GGA_FAST``), the
+    field checks and conversions shared with the careful path; every other line pays a slice
+    to find it is not one.  The projection (``common.geo``: ``utm``'s formulas on Python
+    floats) is the difference between the first two rows.  A one-entry memo skips it when the
+    position repeats (boat at rest, the GGA and GNS of one epoch).
     """
 
     __slots__ = (
@@ -640,8 +675,14 @@ class NmeaDecoder:
         sentences that carry no sample (ZDA, GSA).  Never raises on bad input.
         """
         try:
-            sentence_type, data = self._check(line)
-            samples = self._handlers[sentence_type](data, t)
+            # A GGA of the usual shape in one match (``_GGA_FAST``); anything else the careful way.
+            is_gga = _PLAIN_DATA and type(line) is str and line[3:6] == "GGA"
+            fast = _GGA_FAST.fullmatch(line) if is_gga else None
+            if fast is not None and (samples := self._gga_fast(fast, t)) is not None:
+                sentence_type = "GGA"
+            else:
+                sentence_type, data = self._check(line)
+                samples = self._handlers[sentence_type](data, t)
         except _Reject as r:
             self._reject(r.reason, r.detail, line, t)
             return []
@@ -768,6 +809,13 @@ class NmeaDecoder:
         altitude = _number(alt_s, "altitude") if alt_s else None
         if alt_s and at.altitude_units >= 0 and d[at.altitude_units] != "M":
             raise _Reject("malformed", f"altitude unit {d[at.altitude_units]!r} is not M")
+        return self._fix(what, t, lat, lon, tod, quality, satellites, hdop, altitude)
+
+    def _fix(
+        self, what: str, t: float, lat: float, lon: float, tod: float | None, quality: int,
+        satellites: int | None, hdop: float | None, altitude: float | None,
+    ) -> list[GpsSample]:
+        """A GGA/GNS's decoded fields -> the fix: the quality limits, the projection, one fix per epoch."""
         self._check_quality(quality, hdop, what, satellites)
         x, y = self._xy(lat, lon)
         if tod is not None:
@@ -792,6 +840,22 @@ class NmeaDecoder:
         if quality > 9:
             raise _Reject("out_of_range", f"GGA fix quality {q!r} > 9")
         return self._position_fix("GGA", d, _GGA_LAYOUT, quality, t)
+
+    def _gga_fast(self, m: re.Match[str], t: float) -> list[GpsSample] | None:
+        """``_check`` and ``_gga`` of a line ``_GGA_FAST`` matched: of their checks, those its shape leaves
+        to fail, in their order, and the same conversions; None (nothing done) if the checksum is wrong."""
+        (body, hh, mm, ss, lat_deg, lat_min, lat_dir, lon_deg, lon_min, lon_dir, quality, satellites, hdop,
+         altitude, checksum) = m.groups()
+        if _xor_of_bytes(body.encode("ascii")) != int(checksum, 16):
+            return None
+        self._seen_position_sentence = True
+        lat = _degrees(lat_deg, lat_min, lat_dir, 90.0, "N", "S", "latitude")
+        lon = _degrees(lon_deg, lon_min, lon_dir, 180.0, "E", "W", "longitude")
+        tod = _seconds(hh, mm, ss)
+        return self._fix(
+            "GGA", t, lat, lon, tod, int(quality), int(satellites) if satellites else None,
+            float(hdop) if hdop is not None else None, float(altitude) if altitude is not None else None,
+        )
 
     def _gns(self, d: list[str], t: float) -> list[GpsSample]:
         _check_nav_status(d, _GNS_NAV_STATUS, "GNS")

@@ -1139,3 +1139,167 @@ def test_the_folded_xor_is_the_xor_of_the_bytes() -> None:
         for _ in range(20):
             data = bytes(rng.randrange(256) for _ in range(size))
             assert _xor_of_bytes(data) == reduce(operator.xor, data, 0)
+
+
+# ---------------------------------------------------------------------------------------------
+# The GGA fast path (drivers.nmea._GGA_FAST, NmeaDecoder._gga_fast) against the careful path: the
+# same samples, counters, last reject and decoder state line by line, and the unusual lines the
+# careful way.
+# ---------------------------------------------------------------------------------------------
+
+NEVER = re.compile(r"(?!)")  # in place of _GGA_FAST: every line the careful way
+
+
+def _decoder_state(d: NmeaDecoder) -> tuple[object, ...]:
+    c = d.counters
+    last = c.last_reject and (c.last_reject.reason, c.last_reject.detail, c.last_reject.line, c.last_reject.t)
+    return (dict(c.accepted), dict(c.rejected), c.duplicates, last, d._seen_position_sentence,
+            d._last_fix_epoch, d._xy_key, d._xy_value, d.last_date)
+
+
+def _both_ways(lines: list[str], mp: pytest.MonkeyPatch, **options: object) -> tuple[list, list, int]:
+    """Decode ``lines`` with the fast path and without it, each on its own two decoders (a projection,
+    None): the samples and the decoder's state after every decode, both ways, and how many decodes
+    went the fast way (its checksum held)."""
+    import drivers.nmea as nmea
+
+    projection = UtmProjection.for_origin(41.57, -93.75)
+    taken = 0
+    gga_fast = NmeaDecoder._gga_fast
+
+    def counted(self: NmeaDecoder, m: re.Match[str], t: float) -> list[GpsSample] | None:
+        nonlocal taken
+        try:
+            out = gga_fast(self, m, t)
+        except Exception:  # a reject of the shared checks: the line went the fast way
+            taken += 1
+            raise
+        taken += out is not None  # None: a wrong checksum, for the careful path to reject
+        return out
+
+    runs = []
+    for fast in (True, False):
+        with mp.context() as patch:
+            patch.setattr(NmeaDecoder, "_gga_fast", counted)
+            if not fast:
+                fast_taken, taken = taken, 0
+                patch.setattr(nmea, "_GGA_FAST", NEVER)
+            decoders = [NmeaDecoder(p, **options) for p in (projection, None)]  # type: ignore[arg-type]
+            runs.append([(d.decode(line, 0.1 * k), _decoder_state(d))
+                         for k, line in enumerate(lines) for d in decoders])
+    assert taken == 0
+    return runs[0], runs[1], fast_taken
+
+
+def _receiver_ggas() -> list[str]:
+    """Valid GGAs in the shapes receivers send (formatted and hand-written): all of the fast path's shape."""
+    import random
+
+    rng = random.Random(16)
+    out = []
+    for k in range(400):
+        out.append(format_gga(
+            T0 + timedelta(seconds=0.1 * k + rng.choice((0.0, 0.004))), rng.uniform(-80.0, 84.0),
+            rng.uniform(-180.0, 180.0), fix_quality=rng.choice((1, 2, 4, 5, 6, 9)),
+            satellites=rng.choice((0, 3, 12)),
+            hdop=rng.choice((0.0, 0.9, 2.5, 12.0)), altitude_m=rng.uniform(-50.0, 3000.0),
+            geoid_separation_m=rng.uniform(-40.0, 40.0), talker=rng.choice(("GP", "GN", "GL", "BD", "II")),
+            decimals=rng.choice((0, 1, 4, 5, 7, 10)),
+        ))
+    out += [
+        PYNMEA2_GGA,  # 14 fields, a station id
+        with_checksum("GPGGA,094959,5250.8776,N,00518.5177,E,1,12,0.60,-4,M,47,M,,"),  # no decimals (gpsd's)
+        with_checksum("GPGGA,120218.000,5957.0062,N,01100.6429,E,2,00,1.3,168.9,M,39.4,M"),  # 13 fields
+        with_checksum("GPGGA,235960.00,0000.00000,S,00000.00000,W,1,,,,M,,M,,"),  # leap second, empty fields
+        with_checksum("GPGGA,120000.00,9000.0,N,18000.0,E,1,08,.9,+1.,M,0.0,M,,"),
+        with_checksum("GPGGA,120000,4159.99999,N,09359.9,W,1,08,9.,12,M,a~ \"#%&'()+-/:;<=>?@[]^_`{|},M,,"),
+    ]
+    out.append(out[0][:-2] + out[0][-2:].lower())  # a lowercase checksum
+    return out
+
+
+def test_the_gga_fast_path_gives_what_the_careful_path_gives(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With dates (RMC, ZDA, midnights), a GNS of the same epoch before and after, repeated positions."""
+    lines = []
+    for k, gga in enumerate(_receiver_ggas()):
+        if k % 9 == 0:
+            lines.append(format_zda(T0 + timedelta(hours=k % 30)))
+        if k % 7 == 0:
+            lines.append(format_rmc(T0, 41.6, -93.7, 1.0, 90.0))
+        f = fields_of(gga)
+        gns = with_checksum(",".join([f[0][:2] + "GNS", *f[1:6], "AA", *f[7:10], f[11], "", ""]))
+        lines += ([gns, gga], [gga, gga], [gga, gns], [gga], [gga])[k % 5]
+    for options in ({}, {"min_fix_quality": 2, "max_hdop": 2.0, "min_satellites": 4}, {"min_satellites": 0}):
+        fast, careful, taken = _both_ways(lines, monkeypatch, **options)
+        assert fast == careful
+        assert taken >= 2 * len(_receiver_ggas())  # every GGA, by both decoders, went the fast way
+    assert sum(len(fixes(samples)) for samples, _ in fast) > 500
+
+
+def test_a_fast_path_line_refused_by_a_shared_check_gets_the_careful_reason(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Lines of the fast path's shape whose values ``_degrees``, ``_seconds`` or ``_fix`` refuse."""
+    good = with_checksum("GPGGA,120000.00,4130.0,N,09345.0,W,2,08,0.9,1.0,M,0.0,M,,")
+    changes = [{1: "240000.00"}, {1: "126000"}, {1: "120061.00"}, {2: "4160.0"}, {2: "9100.0"},
+               {4: "18100.0"}, {4: "09360.0"}, {7: "00"}, {7: "02"}, {8: "9.9"}, {6: "1"}, {2: "8500.0"}]
+    lines = [with_fields(good, c) for c in changes]
+    fast, careful, taken = _both_ways(lines, monkeypatch, min_fix_quality=2, max_hdop=5.0, min_satellites=4)
+    assert fast == careful and taken == 2 * len(lines)  # each line, by both decoders
+    reasons = [state[3][:2] for _, state in careful[::2]]  # the decoder with a projection
+    assert reasons[0] == ("out_of_range", "time '240000.00' is not a time of day")
+    assert reasons[3] == ("out_of_range", "latitude '4160.0' has minutes >= 60")
+    assert reasons[5] == ("out_of_range", "longitude '18100.0' is beyond 180 deg")
+    assert [r for r, _ in reasons[7:]] == ["no_fix", *["low_quality"] * 3, "out_of_range"]
+
+
+UNUSUAL_GGAS = [
+    "GPGGA,120000.,4130.0,N,09345.0,W,1,08,0.9,1.0,M,0.0,M,,",  # '00.': _TIME_RE wants a digit after the dot
+    "GPGGA,,4130.0,N,09345.0,W,1,08,0.9,1.0,M,0.0,M,,",  # no time: a fix without receiver time
+    "GPGGA,120000.00,04130.0,N,09345.0,W,1,08,0.9,1.0,M,0.0,M,,",  # three latitude degree digits
+    "GPGGA,120000.00,4130.0,N,9345.0,W,1,08,0.9,1.0,M,0.0,M,,",  # two longitude degree digits
+    "GPGGA,120000.00,,,,,0,00,99.99,,,,,,",  # no fix
+    "GPGGA,120000.00,4130.0,N,09345.0,W,01,08,0.9,1.0,M,0.0,M,,",
+    "GPGGA,120000.00,4130.0,N,09345.0,W,1,08,+0.9,1.0,M,0.0,M,,",
+    "GPGGA,120000.00,4130.0,N,09345.0,W,1,08,-0.0,1.0,M,0.0,M,,",
+    "GPGGA,120000.00,4130.0,N,09345.0,W,1,08,0.9,,F,0.0,M,,",  # no altitude, another unit
+    "GPGGA,120000.00,4130.0,N,09345.0,W,1,08,0.9,1.0,F,0.0,M,,",
+    "GPGGA,120000.00,4130.0,N,09345.0,W,1,08,0.9,1e3,M,0.0,M,,",
+    "GPGGA,120000.00,4130.0,n,09345.0,W,1,08,0.9,1.0,M,0.0,M,,",
+    "GPGGA,120000.00,4130.0,N,09345.0,W,1,08,0.9,1.0,M,0.0,M,,,",  # 15 fields
+    "GPGGA,120000.00,4130.0,N,09345.0,W,1,08,0.9,1.0,M,0.0,M",  # 12
+    "GPGGA,120000.00,4130.0,N,09345.0,W,1,08,0.9,1.0,M,0.0,M,,\t",
+    "PGGGA,120000.00,4130.0,N,09345.0,W,1,08,0.9,1.0,M,0.0,M,,",  # proprietary
+    "gpGGA,120000.00,4130.0,N,09345.0,W,1,08,0.9,1.0,M,0.0,M,,",
+    "GPGGA,120000.00,4130.0,N,09345.0,W,1,08,0.9,1.0,M,0.0,M,,\x7f",
+]
+
+
+def test_unusual_ggas_take_the_careful_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    import drivers.nmea as nmea
+
+    good = with_checksum("GPGGA,120000.00,4130.0,N,09345.0,W,1,08,0.9,1.0,M,0.0,M,,")
+    lines = [f"${body}*{xor_checksum(body):02X}" for body in UNUSUAL_GGAS]
+    lines += [
+        good + "\r\n", good[:-1] + ("0" if good[-1] != "0" else "1"), good[: good.rindex("*")],
+        "!" + good[1:], " " + good, good + "*" + good[-2:], good[:-2] + "4g",
+        "$GPGGA,12\uff10000.00" + good[16:],  # a non-ASCII digit
+    ]
+    for line in lines:
+        match = nmea._GGA_FAST.fullmatch(line)
+        assert match is None or xor_checksum(match[1]) != int(match[match.lastindex], 16), line
+    fast, careful, taken = _both_ways(lines, monkeypatch)
+    assert fast == careful and taken == 0
+    reasons = [state[3] and state[3][0] for _, state in careful[::2]]
+    assert reasons[0] == "malformed" and reasons[4] == "no_fix" and reasons[15] == "unsupported"
+    assert one_fix(careful[2][0]).receiver_time is None  # the fix without a time, the careful way
+    assert one_fix(careful[2 * len(UNUSUAL_GGAS)][0])  # the line end: accepted, the careful way
+
+
+def test_the_fast_paths_free_field_is_printable_ascii_without_reserved_characters() -> None:
+    from drivers.nmea import _FREE_FIELD
+
+    free = re.compile(_FREE_FIELD)
+    for c in map(chr, range(0x200)):
+        printable = c.isascii() and c.isprintable() and c not in ",!$*"
+        assert (free.fullmatch(c) is not None) == printable, repr(c)
