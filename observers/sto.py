@@ -184,8 +184,8 @@ class StoRateLaw:
 
     __slots__ = (
         "eta", "gamma_constant", "k_position", "k_switch", "learning_rate", "model_error_bound", "phi", "reading",
-        "derived", "rule_center", "rule_on_rate", "rule_span", "rules", "rules_less_1", "rules_less_2", "single",
-        "u_bound",
+        "derived", "last_pair", "rule_center", "rule_on_rate", "rule_span", "rules", "rules_less_1",
+        "rules_less_2", "single", "u_bound",
     )
 
     def __init__(self, ch: StoChannelParams) -> None:
@@ -195,9 +195,11 @@ class StoRateLaw:
         self.rules, self.reading = ch.rules, ch.reading
         self.derived = ch.reading == "derived"
         self.single = ch.rules == 1
-        # m - 1 as a float (multiplying by it is multiplying by the int, without the mixed-type operation)
-        # and m - 2, the last rule a pair can start at.
+        # m - 1 as a float (multiplying by it is multiplying by the int, without the mixed-type operation),
+        # m - 2, the last rule a pair can start at, and m - 2 as a float (the same, for comparing and
+        # subtracting).
         self.rules_less_1, self.rules_less_2 = float(ch.rules - 1), ch.rules - 2
+        self.last_pair = float(ch.rules - 2)
         self.rule_on_rate = ch.rule_input == "rate"
         self.rule_center, self.rule_span = ch.rule_center, ch.rule_span
 
@@ -206,12 +208,19 @@ class StoRateLaw:
         """(i, f): rules i and i + 1 fire with w_i = 1 - f and w_{i+1} = f (sum w = 1)."""
         if self.single:
             return 0, 0.0
-        z = ((v if self.rule_on_rate else x) - self.rule_center) / self.rule_span
-        z = 1.0 if z >= 1.0 else z if z > -1.0 else -1.0  # NaN (a diverged estimate) -> -1, never raises
-        u = (z + 1.0) * 0.5 * self.rules_less_1
+        z = ((v if self.rule_on_rate else x) - self.rule_center) / self.rule_span  # clipped to [-1, 1]:
+        if z >= 1.0:  # the last rule's shoulder: u = m - 1 below, i = m - 2, f = 1 exactly
+            return self.rules_less_2, 1.0
+        if not z > -1.0:  # the first rule's shoulder (NaN, a diverged estimate, too): u = 0, never raises
+            return 0, 0.0
+        u = (z + 1.0) * 0.5 * self.rules_less_1  # the input on the rules' axis, 0 .. m - 1
+        # i = min(int(u), m - 2), f = u - i; the first and the last pair (every pair of m <= 3) without
+        # the conversion to int, the costliest operation here.
+        if u < 1.0:
+            return 0, u
+        if u >= self.last_pair:
+            return self.rules_less_2, u - self.last_pair
         i = int(u)
-        if i > self.rules_less_2:
-            i = self.rules_less_2
         return i, u - i
 
     # ----------------------------------------------------- rate law (observers.sliding)

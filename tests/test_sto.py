@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import random
+import struct
 
 import numpy as np
 import pytest
@@ -399,3 +400,27 @@ def test_literal_constant_gamma_at_a_1_ms_step_diverges():
     derived = SelfTuningObserver(params(TUNED, policy="hold"))
     _, v, vt, _ = _track(derived, _boat_like, seconds=20.0, loop_hz=1000, gps_hz=1000)
     assert np.max(np.abs(v[5000:] - vt[5000:])) < 0.2  # the derived reading at the same step stays bounded
+
+
+# ------------------------------------------------------------- firing, bit for bit
+def _bits(value):
+    """Floats by their IEEE bits (NaN and -0.0 included), recursively through tuples."""
+    if isinstance(value, tuple):
+        return tuple(_bits(v) for v in value)
+    return struct.pack("<d", value) if isinstance(value, float) else value
+
+
+@given(st.floats(-3.0, 3.0) | st.sampled_from([-1.0, 1.0, 1.0 - 2**-53, -1.0 + 2**-53, 0.0, -0.0, math.nan]),
+       st.integers(2, 15))
+def test_firing_is_the_clipped_int_formula_bit_for_bit(z_in, m):
+    """firing's shoulders and end pairs without int(): the (i, f) of z clipped to [-1, 1],
+    u = (z + 1) (m - 1) / 2, i = min(int(u), m - 2), f = u - i; at the input, at every rule's centre
+    and next to it."""
+    ch = dataclasses.replace(TUNED, rules=m, rule_center=0.0, rule_span=1.0)  # z = v
+    centres = [2.0 * k / (m - 1) - 1.0 for k in range(m)]
+    nearby = [math.nextafter(c, d) for c in centres for d in (-math.inf, math.inf)]
+    for v in [z_in, *centres, *nearby]:
+        z = 1.0 if v >= 1.0 else v if v > -1.0 else -1.0
+        u = (z + 1.0) * 0.5 * float(m - 1)
+        i = min(int(u), m - 2)
+        assert _bits(ch.firing(0.0, v)) == _bits((i, u - i)), v
