@@ -96,20 +96,22 @@ e = x~_{j+N} = xhat_{j+N} - x_{j+N}, df = fhat - f, |df| <= F, u = sum_k xi_k r_
    needs a dt, b dt^2, c dt^3 small (explicit Euler, or one correction per fix with
    ``new``); ``hil.bench.observers`` reports the presets' values.
 
-Pure-Python floats (N = 3: cheaper than numpy calls; ``hil.bench.observers`` measures both).
+Pure-Python floats (N = 3: cheaper than numpy calls; ``hil.bench.observers`` measures both).  The
+boat's configuration (the ``new`` policy, the derived reading) has its channel loop in ``sto_step``
+with the rate law written out; every other one is ``observers.sliding.step_channels`` with the laws.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 from common.records import record
 from common.signals import wrap_pi
 from observers.common import Measurement, MeasurementPolicy, ObserverEstimate
 from observers.nominal_models import NOMINAL_MODELS
-from observers.sliding import step_channels
+from observers.sliding import NEG_INF, step_channels
 
 StoReading = Literal["derived", "literal_4_25", "literal_constant"]
 RuleInput = Literal["rate", "position"]
@@ -279,13 +281,43 @@ class StoParams:
     # A nominal model fhat(positions, rates) -> accelerations (Eq. 4-20); None keeps the channels'
     # constant f_hat (0 in Tables 3-2, 4-2).
     nominal_model: Callable[[Sequence[float], Sequence[float]], Sequence[float]] | None = None
-    # Derived from the channels once (not parameters): their rate laws and constant fhat.
+    # Derived from the channels once (not parameters): their rate laws and constant fhat, and the
+    # channels' constants for ``sto_step``'s own loop where it applies (the ``new`` policy, every
+    # channel the derived reading with two rules or more), None elsewhere.
     laws: tuple[StoRateLaw, ...] = field(init=False, repr=False, compare=False)
     f_hats: tuple[float, ...] = field(init=False, repr=False, compare=False)
+    new_derived: tuple[_DerivedChannel, ...] | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "laws", tuple(StoRateLaw(ch) for ch in self.channels))
+        laws = tuple(StoRateLaw(ch) for ch in self.channels)
+        object.__setattr__(self, "laws", laws)
         object.__setattr__(self, "f_hats", tuple(ch.f_hat for ch in self.channels))
+        fast = self.measurement_policy == "new" and bool(laws)
+        fast = fast and all(law.derived and not law.single for law in laws)
+        object.__setattr__(self, "new_derived", tuple(
+            _DerivedChannel(law.phi, law.k_position, law.rule_on_rate, law.rule_center, law.rule_span,
+                            law.rules_less_1, law.rules_less_2, law.last_pair, law.learning_rate, law.u_bound,
+                            -law.u_bound, -law.k_switch, angle)
+            for law, angle in zip(laws, self.angle_channels)
+        ) if fast else None)
+
+
+class _DerivedChannel(NamedTuple):
+    """A channel's constants as ``sto_step``'s loop reads them: ``StoRateLaw``'s, -U and -K_sw."""
+
+    phi: float
+    k_position: float
+    rule_on_rate: bool
+    rule_center: float
+    rule_span: float
+    rules_less_1: float
+    rules_less_2: int
+    last_pair: float
+    learning_rate: float
+    u_bound: float
+    minus_u_bound: float
+    minus_k_switch: float
+    angle: bool
 
 
 @record
@@ -305,7 +337,93 @@ def sto_init(params: StoParams, positions: tuple[float, ...] | None = None) -> S
 
 
 def sto_step(state: StoState, t: float, dt: float, meas: Measurement, params: StoParams) -> tuple[StoState, ObserverEstimate]:
-    """One observer step of length dt ending at t (pure)."""
+    """One observer step of length dt ending at t (pure).
+
+    With the ``new`` policy and every channel in the derived reading (``params.new_derived``: the
+    boat's STO), the loop of ``observers.sliding.step_channels`` with ``StoRateLaw``'s ``firing``,
+    ``learned`` and ``correct`` written out in it, the same operations on the same values
+    (``tests/test_sto.py`` checks the two bit for bit): at N = 3 the six calls a step would cost more
+    than the arithmetic.  Every other case is ``step_channels`` with the laws."""
+    channels = params.new_derived
+    if channels is None:
+        return _step_channels(state, t, dt, meas, params)
+    nominal = params.nominal_model
+    fhats = nominal(state.positions, state.rates) if nominal is not None else params.f_hats
+    max_gap = params.max_update_gap_s
+    out: list[tuple[float, float, float, float, float, Consequents]] = []
+    for x, v, y, ty, last_t, anchor, r, fhat, (
+        phi, k_position, on_rate, center, span, rules_less_1, rules_less_2, last_pair, learning_rate, bound,
+        minus_bound, minus_k_switch, angle,
+    ) in zip(state.positions, state.rates, meas.values, meas.times, state.last_times, state.anchors,
+             state.consequents, fhats, channels):
+        # learned: rules i and i + 1 fire with 1 - f and f (firing), sum w r / sum w (Eq. 4-21b)
+        z = ((v if on_rate else x) - center) / span
+        if z >= 1.0:
+            i, f = rules_less_2, 1.0
+        elif z > -1.0:
+            u = (z + 1.0) * 0.5 * rules_less_1
+            if u < 1.0:
+                i, f = 0, u
+            elif u >= last_pair:
+                i, f = rules_less_2, u - last_pair
+            else:
+                i = int(u)
+                f = u - i
+        else:
+            i, f = 0, 0.0
+        a = fhat + (r[i] * (1.0 - f) + r[i + 1] * f)
+        x += v * dt  # Eq. 4-21a without correction (no new fix in this step)
+        v += a * dt  # rate channel: fhat + learned term
+        s = wrap_pi(x - y) if angle else x - y  # Eq. 4-22
+        if ty > last_t:  # a new fix: the switching terms, integrated over the time since the last one
+            if last_t == NEG_INF:
+                gap = dt
+            else:  # min(ty - last_t, max_gap)
+                gap = ty - last_t
+                if max_gap < gap:
+                    gap = max_gap
+            sw = s / phi
+            sw = 1.0 if sw > 1.0 else -1.0 if sw < -1.0 else sw  # sat(s_j/phi_j)
+            x -= k_position * sw * gap  # -K_j sat(s_j/phi_j), Eq. 4-21a, integrated over the gap
+            # correct: the firing now, r_k(t) = r_k(t - dt) - Gamma dt sat w_k projected on [-U, U], and the
+            # switching term -K_sw xi^2 sat over the gap (Eq. 4-21b)
+            z = ((v if on_rate else x) - center) / span
+            if z >= 1.0:
+                i, f = rules_less_2, 1.0
+            elif z > -1.0:
+                u = (z + 1.0) * 0.5 * rules_less_1
+                if u < 1.0:
+                    i, f = 0, u
+                elif u >= last_pair:
+                    i, f = rules_less_2, u - last_pair
+                else:
+                    i = int(u)
+                    f = u - i
+            else:
+                i, f = 0, 0.0
+            g = 1.0 - f
+            step = learning_rate * gap * sw
+            ri = r[i] - step * g
+            rj = r[i + 1] - step * f
+            ri = bound if ri > bound else minus_bound if ri < minus_bound else ri
+            rj = bound if rj > bound else minus_bound if rj < minus_bound else rj
+            if rules_less_2 == 1:  # three rules, the pair (0, 1) or (1, 2): the tuple built at once
+                r = (ri, rj, r[2]) if i == 0 else (r[0], ri, rj)
+            else:
+                r = r[:i] + (ri, rj) + r[i + 2:]
+            v += minus_k_switch * (g * g + f * f) * sw * gap
+            last_t = ty
+        out.append((wrap_pi(x) if angle else x, v, last_t, anchor, s, r))
+    if len(out) < len(params.laws):  # as step_channels: refuse a short measurement or state
+        raise IndexError(f"{len(params.laws)} channels, but a measurement or state of {len(out)}")
+    x_t, v_t, lt_t, an_t, s_t, r_t = zip(*out)
+    return StoState(x_t, v_t, lt_t, an_t, r_t), ObserverEstimate(t, x_t, v_t, s_t)
+
+
+def _step_channels(
+    state: StoState, t: float, dt: float, meas: Measurement, params: StoParams
+) -> tuple[StoState, ObserverEstimate]:
+    """``sto_step`` by ``step_channels`` and the rate laws: every policy, reading and number of rules."""
     x, v, last_times, anchors, surfaces, memories = step_channels(
         state.positions, state.rates, state.last_times, state.anchors, state.consequents, t, dt, meas,
         params.laws, params.f_hats, params.angle_channels, params.nominal_model,

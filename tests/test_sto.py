@@ -424,3 +424,104 @@ def test_firing_is_the_clipped_int_formula_bit_for_bit(z_in, m):
         u = (z + 1.0) * 0.5 * float(m - 1)
         i = min(int(u), m - 2)
         assert _bits(ch.firing(0.0, v)) == _bits((i, u - i)), v
+
+
+# ------------------------------------- sto_step's own loop (the new policy) against step_channels
+def _general(params: StoParams) -> StoParams:
+    """The same parameters with the fast loop switched off: step_channels with the rate laws."""
+    general = dataclasses.replace(params)
+    object.__setattr__(general, "new_derived", None)
+    return general
+
+
+def _wavy_measurements(n: int, steps: int, seed: int) -> list[tuple[float, float, Measurement]]:
+    """Noisy positions, a gyro-like angle channel that wraps, fixes out of phase, late and missing,
+    spikes, -0.0, NaN and inf."""
+    rng = random.Random(seed)
+    values, times = [0.0] * n, [NEG_INF] * n
+    t, out = 0.0, []
+    for k in range(steps):
+        dt = 0.01 if rng.random() < 0.9 else rng.choice((0.001, 0.02, 0.1, 1.0))
+        t += dt
+        for j in range(n):
+            if j == n - 1:
+                if rng.random() < 0.9:
+                    jump = rng.choice((0.0, 0.0, 2 * math.pi, -20.0))
+                    values[j] = wrap_pi(0.4 * t) + rng.gauss(0.0, 0.05) + jump
+                    times[j] = t
+            elif k % 10 == 0 or rng.random() < 0.02:
+                values[j] = 30.0 * math.sin(0.05 * t * (j + 1)) + rng.gauss(0.0, 0.5)
+                times[j] = t - rng.choice((0.0, 0.0, 0.003, 0.7))
+            r = rng.random()
+            if r < 0.003:
+                values[j] += rng.choice((50.0, -50.0, 1e6))
+            elif r < 0.004:
+                times[j] = NEG_INF
+            elif r < 0.005:
+                values[j] = -0.0
+            elif r < 0.0053 and k > steps - 300:  # NaN sticks in an estimate: only near the end
+                values[j] = math.nan
+        out.append((t, dt, Measurement(tuple(values), tuple(times))))
+    return out
+
+
+def _fast_configurations() -> list[StoParams]:
+    psi = StoBoatConfig().psi
+    varied = [
+        TUNED, psi, TABLE_4_2, dataclasses.replace(TUNED, rules=2), dataclasses.replace(TUNED, rules=4),
+        dataclasses.replace(psi, rules=5, rule_input="position", rule_center=0.3, rule_span=2.0),
+        dataclasses.replace(TUNED, rules=15, rule_span=0.5), dataclasses.replace(TUNED, learned_bound=0.05),
+        dataclasses.replace(TUNED, f_hat=0.3, rule_center=-1.0), dataclasses.replace(psi, phi=1e-6, eta=0.0),
+    ]
+    out = [boat_sto(StoBoatConfig()).params,
+           boat_sto(dataclasses.replace(StoBoatConfig(), nominal_model="coordinated_turn")).params]
+    for k, ch in enumerate(varied):
+        n = 1 + k % 5
+        chs = tuple(varied[(k + j) % len(varied)] for j in range(n))
+        out.append(StoParams(chs, tuple(j % 2 == 1 for j in range(n)), "new", 1, (0.5, 0.05, 5.0)[k % 3]))
+    return out
+
+
+def test_the_new_policy_loop_is_step_channels_bit_for_bit():
+    """sto_step's loop for the new policy and the derived reading against the general path
+    (step_channels with StoRateLaw) on varied channels, over 4 000 steps with resets and shifts."""
+    configurations = _fast_configurations()
+    assert all(p.new_derived is not None for p in configurations)
+    for k, params in enumerate(configurations):
+        n = len(params.channels)
+        fast, general = SelfTuningObserver(params), SelfTuningObserver(_general(params))
+        for obs in (fast, general):
+            obs.reset(tuple(float(j) for j in range(n)))
+        outputs = ([], [])
+        for step, (t, dt, m) in enumerate(_wavy_measurements(n, 4000, seed=k)):
+            for obs, out in zip((fast, general), outputs):
+                if step % 1500 == 1499:
+                    obs.reset()
+                if step % 997 == 0:
+                    obs.shift_position(n - 1, 3.0)
+                est = obs.step(t, dt, m)
+                out.append(_bits((est.t, est.positions, est.rates, est.surfaces, obs.state.last_times,
+                                  obs.state.anchors, obs.state.consequents)))
+        assert outputs[0] == outputs[1], k
+        assert fast.state.consequents != sto_init(params).consequents  # the rules learned something
+
+
+def test_the_new_policy_loop_applies_where_it_is_the_same_law_only():
+    ch = TUNED
+    assert params(ch, 3).new_derived is not None
+    for other in (params(ch, 3, policy="hold"), params(ch, 3, policy="predict"), StoParams((), ()),
+                  params(dataclasses.replace(ch, reading="literal_4_25"), 3),
+                  params(dataclasses.replace(ch, reading="literal_constant"), 3),
+                  StoParams((ch, dataclasses.replace(ch, rules=1)), (False, False))):
+        assert other.new_derived is None, other
+
+
+def test_the_new_policy_loop_refuses_a_short_measurement_as_step_channels_does():
+    p = params(TUNED, 3)
+    for short in (Measurement((0.0, 0.0), (0.1, 0.1)), Measurement((0.0,) * 3, (0.1,) * 2)):
+        errors = []
+        for q in (p, _general(p)):
+            with pytest.raises(IndexError) as e:
+                sto_step(sto_init(q), 0.1, 0.01, short, q)
+            errors.append(str(e.value))
+        assert errors[0] == errors[1] == "3 channels, but a measurement or state of 2"
