@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
-from hil.bench.acceptance import completed, target_lines
+from pathlib import Path
+
+import pytest
+
+from hil.bench.acceptance import _from_repo, completed, target_lines
+from hil.bench.publish import REPO_ROOT
 
 
 def _row(rms: float, mx: float = 2.0, hdg: float = 2.0, spd: float = 0.1, exit_code: str = "0",
@@ -42,3 +47,11 @@ def test_completed_needs_the_mission_done_no_failsafe_and_exit_0() -> None:
     assert not completed(_row(1.0, complete="False"))
     assert not completed(_row(1.0, exit_code=""))  # a row that crashed or timed out
     assert _met(target_lines([_row(1.0), _row(1.0, exit_code="1")]))["every mission completes, no failsafe"] == "no"
+
+
+def test_a_config_path_is_read_from_the_working_directory_and_passed_as_the_repository_sees_it(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(REPO_ROOT / "configs")
+    assert _from_repo("controllers/rough_water.toml") == "configs/controllers/rough_water.toml"
+    monkeypatch.chdir(tmp_path)
+    assert _from_repo("field.toml") == str(tmp_path.resolve() / "field.toml")

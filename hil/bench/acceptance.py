@@ -86,6 +86,12 @@ def sweep(args: list[str], directory: Path) -> tuple[str, float]:
     return shown, time.perf_counter() - t0
 
 
+def _from_repo(path: str) -> str:
+    """``path`` (relative to the working directory) as the sweeps, run in the repository, read it."""
+    full = Path(path).resolve()
+    return str(full.relative_to(REPO_ROOT)) if full.is_relative_to(REPO_ROOT) else str(full)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m hil.bench.acceptance", description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="1-5", help="the suite's seeds (hil sweep --seeds)")
@@ -95,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("-o", "--output", required=True, type=Path)
     args = ap.parse_args(argv)
-    common = ["--sea-states", *args.sea_states] + (["--config", args.config] if args.config else [])
+    common = ["--sea-states", *args.sea_states] + (["--config", _from_repo(args.config)] if args.config else [])
     common += ["--jobs", str(args.jobs)] if args.jobs else []
     groups: list[tuple[str, str, float, list[dict[str, Any]]]] = []
     suite_dir = args.output / "suite"
