@@ -127,6 +127,9 @@ class LosParams:
     # "polyline": the dissertation's segments between the waypoints (Fig. 4-2).
     turns: Literal["fillet", "polyline"] = "fillet"
     turn_radius_margin: float = 1.2  # planned radius = margin * the heading reference's tightest turn
+    # A fillet that would pass outside its waypoint's circle of acceptance shrinks, down to this margin
+    # (or turn_radius_margin if that is smaller), before the corner is flown as a keyhole instead.
+    turn_radius_margin_min: float = 1.2
     slow_turn_deg: float = 20.0  # turns at least this sharp are flown at V_maneu, gentler ones at cruise
     # The turn rate fed forward is the path's mean curvature over the next turn_lead_s (at the desired
     # speed): a ramp of the rate, centred half of it ahead of each change of curvature, since the heading
@@ -155,6 +158,8 @@ class LosParams:
             raise ValueError(f"LosParams.radius_gain must be > 1, got {self.radius_gain!r}")
         if not (math.isfinite(self.turn_radius_margin) and 1.0 <= self.turn_radius_margin <= 5.0):
             raise ValueError(f"LosParams.turn_radius_margin must be in [1, 5], got {self.turn_radius_margin!r}")
+        if not (math.isfinite(self.turn_radius_margin_min) and 1.0 <= self.turn_radius_margin_min <= 5.0):
+            raise ValueError(f"LosParams.turn_radius_margin_min must be in [1, 5], got {self.turn_radius_margin_min!r}")
         if not (math.isfinite(self.turn_lead_s) and 0.0 <= self.turn_lead_s <= 10.0):
             raise ValueError(f"LosParams.turn_lead_s must be in [0, 10], got {self.turn_lead_s!r}")
         if not (math.isfinite(self.drift_gain) and 0.0 <= self.drift_gain <= 1.0):

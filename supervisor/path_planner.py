@@ -24,6 +24,9 @@ theta the signed heading change, positive to the left):
   from W at its middle.  It is used when both legs have room for d (a leg shared with the
   neighbouring turn must hold both tangent lengths) and when ``m <= r_acc``, so the planned
   path enters the waypoint's circle of acceptance.  (R = 12 m, r_acc = 5 m: up to 90.2 deg.)
+  A fillet with ``m > r_acc`` first shrinks to ``R = r_acc / (1/cos(|theta|/2) - 1)``, which passes
+  through the circle's edge, if that is no less than the least radius (``R(v)`` with
+  ``min_radius_margin``): a wide turn (a rough-water margin) stays a fly-by at the corners it fits.
 * Keyhole (fly-over loop) for a sharper turn or a leg too short for the fillet: the path runs
   through W itself, turns away from the turn by phi, loops the other way by |theta| + 2 phi and
   turns back by phi onto the outgoing leg, through W again.  Three arcs of R with centres
@@ -85,6 +88,7 @@ class TurnLimits:
     min_radius_m: float = 10.0  # HeadingReferenceParams.min_turn_radius_m
     max_rate_rad_s: float = math.radians(15.0)  # HeadingReferenceParams.max_rate_deg_s
     radius_margin: float = 1.2
+    min_radius_margin: float = 1.2  # a fillet too wide for its circle of acceptance shrinks to this margin
     v_cruise_mps: float = 3.0  # LosParams.v_cruise_mps (legs whose waypoint sets no speed)
     v_maneuver_mps: float = 1.5  # LosParams.v_maneuver_mps
     slow_turn_rad: float = math.radians(20.0)
@@ -92,6 +96,12 @@ class TurnLimits:
     def radius(self, speed_mps: float) -> float:
         """R(v) = margin * max(R_min, v / max_rate), at least 1 m."""
         return max(1.0, self.radius_margin * max(self.min_radius_m, speed_mps / self.max_rate_rad_s))
+
+    def least_radius(self, speed_mps: float) -> float:
+        """The smallest radius a fillet may shrink to: R(v) with ``min(radius_margin,
+        min_radius_margin)`` for the margin."""
+        margin = min(self.radius_margin, self.min_radius_margin)
+        return max(1.0, margin * max(self.min_radius_m, speed_mps / self.max_rate_rad_s))
 
 
 @dataclass(frozen=True, slots=True)
@@ -348,20 +358,31 @@ def _plan_from(
     hdg = [math.atan2(cv[j + 1][1] - cv[j][1], cv[j + 1][0] - cv[j][0]) for j in range(n)]
     cruise = [_cruise(wps, cg[j + 1][0], limits) for j in range(n)]  # leg j ends at corner j+1
     theta = [0.0] + [wrap_pi(hdg[k] - hdg[k - 1]) for k in range(1, n)]
+
+    def r_acc(k: int) -> float:
+        return min(wps[i].acceptance_radius_m for i in cg[k]) if cg[k] else 0.0
+
+    # Per corner: the speed into it, the radius of its keyhole or U-turn, and its fillet's radius,
+    # tangent length and miss distance.  A fillet whose arc would pass outside the circle shrinks
+    # toward the least radius to pass inside it.
     speed = [0.0] * n
     radius = [0.0] * n
+    fillet_radius = [0.0] * n
     tangent = [0.0] * n
     miss = [0.0] * n
     for k in range(1, n):
         v_leg = min(cruise[k - 1], cruise[k])
         speed[k] = min(limits.v_maneuver_mps, v_leg) if abs(theta[k]) >= limits.slow_turn_rad else v_leg
-        radius[k] = limits.radius(speed[k])
+        radius[k] = fillet_radius[k] = limits.radius(speed[k])
         half = 0.5 * abs(theta[k])
-        tangent[k] = radius[k] * math.tan(half) if half < 0.5 * math.pi - 1e-6 else math.inf
-        miss[k] = radius[k] * (1.0 / math.cos(half) - 1.0) if half < 0.5 * math.pi - 1e-6 else math.inf
-
-    def r_acc(k: int) -> float:
-        return min(wps[i].acceptance_radius_m for i in cg[k]) if cg[k] else 0.0
+        if half >= 0.5 * math.pi - 1e-6:
+            tangent[k] = miss[k] = math.inf
+            continue
+        sec_less_one = 1.0 / math.cos(half) - 1.0
+        if radius[k] * sec_less_one > r_acc(k) + _EPS:
+            fillet_radius[k] = max(limits.least_radius(speed[k]), r_acc(k) / sec_less_one)
+        tangent[k] = fillet_radius[k] * math.tan(half)
+        miss[k] = fillet_radius[k] * sec_less_one
 
     def fits_circle(k: int) -> bool:
         return 0 < k < n and miss[k] <= r_acc(k) + _EPS
@@ -424,7 +445,7 @@ def _plan_from(
         kind = kinds[k]
         line_marks.extend(through[k - 1])
         if kind == "fillet":
-            d, r, s = tangent[k], radius[k], _sign(theta[k])
+            d, r, s = tangent[k], fillet_radius[k], _sign(theta[k])
             entry = (cv[k][0] - d * math.cos(hdg[k - 1]), cv[k][1] - d * math.sin(hdg[k - 1]))
             exit_ = (cv[k][0] + d * math.cos(hdg[k]), cv[k][1] + d * math.sin(hdg[k]))
             add_line(entry, k - 1, [])

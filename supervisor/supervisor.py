@@ -155,7 +155,8 @@ def turn_limits(p: "SupervisorParams") -> TurnLimits:
     min radius and rate limit) and the guidance's speeds and margin."""
     g, ref = p.guidance, p.heading_reference
     return TurnLimits(min_radius_m=ref.min_turn_radius_m, max_rate_rad_s=math.radians(ref.max_rate_deg_s),
-                      radius_margin=g.turn_radius_margin, v_cruise_mps=g.v_cruise_mps,
+                      radius_margin=g.turn_radius_margin, min_radius_margin=g.turn_radius_margin_min,
+                      v_cruise_mps=g.v_cruise_mps,
                       v_maneuver_mps=g.v_maneuver_mps, slow_turn_rad=math.radians(g.slow_turn_deg))
 
 

@@ -83,6 +83,43 @@ def test_90_deg_turn_with_a_small_circle_becomes_a_keyhole() -> None:
     assert min_distance(plan, 100.0, 0.0) == pytest.approx(0.0, abs=1e-9)
 
 
+WIDE = TurnLimits(radius_margin=2.0, min_radius_margin=1.2)  # 20 m turns at V_maneu, down to 12 m
+
+
+def test_a_wide_fillet_outside_the_circle_shrinks_to_pass_through_it() -> None:
+    """At margin 2 the 90 deg fillet (R = 20 m) would pass 8.28 m from the waypoint, outside its 5 m
+    circle: it shrinks to R = 5 / (sqrt 2 - 1) = 12.07 m, which passes at 5 m, instead of a keyhole."""
+    plan = plan_path([wp(0, 0), wp(100, 0), wp(100, 100)], WIDE)
+    (turn,) = plan.turns
+    r_fit = 5.0 / (math.sqrt(2.0) - 1.0)
+    assert turn.kind == "fillet" and turn.radius_m == pytest.approx(r_fit)
+    assert turn.closest_m[0] == pytest.approx(5.0)
+    assert turn.wheel_over == pytest.approx((100.0 - r_fit, 0.0))
+    arc = plan.elements[1]
+    assert (arc.kind, arc.radius) == ("arc", pytest.approx(r_fit))
+    assert_smooth(plan)
+
+
+def test_a_wide_fillet_inside_the_circle_keeps_its_radius() -> None:
+    """60 deg at R = 20 m passes 20 (1/cos 30 deg - 1) = 3.09 m from the waypoint: no shrinking."""
+    th = math.radians(60.0)
+    plan = plan_path([wp(0, 0), wp(100, 0), wp(100 + 100 * math.cos(th), 100 * math.sin(th))], WIDE)
+    (turn,) = plan.turns
+    assert turn.kind == "fillet" and turn.radius_m == pytest.approx(20.0)
+
+
+@pytest.mark.parametrize("limits", [TurnLimits(radius_margin=2.0, min_radius_margin=2.0),
+                                    TurnLimits(radius_margin=1.2, min_radius_margin=1.0)])
+def test_a_fillet_that_cannot_shrink_enough_is_a_keyhole_of_the_full_radius(limits: TurnLimits) -> None:
+    """Margin 2 with no room to shrink, or 100 deg at margin 1.2: the least radius (20 m; 10 m,
+    passing 10 (1/cos 50 deg - 1) = 5.56 m from the waypoint) still misses the 5 m circle."""
+    th = math.radians(90.0 if limits.min_radius_margin == 2.0 else 100.0)
+    plan = plan_path([wp(0, 0), wp(100, 0), wp(100 + 100 * math.cos(th), 100 * math.sin(th))], limits)
+    (turn,) = plan.turns
+    assert turn.kind == "keyhole" and turn.radius_m == pytest.approx(limits.radius(1.5))
+    assert min_distance(plan, 100.0, 0.0) == pytest.approx(0.0, abs=1e-9)
+
+
 def test_145_deg_turn_is_a_keyhole_through_the_waypoint() -> None:
     th = math.radians(145.0)
     w2 = (100.0 + 100.0 * math.cos(th), 100.0 * math.sin(th))
