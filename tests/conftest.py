@@ -5,16 +5,24 @@
   loads; the suite's subprocesses inherit it.
 * Runs started by the tests write their field logs to a temporary folder, not to the checkout's
   logs/ (``hil.record.field_log.default_log_path`` reads ``HIL_LOGS_DIR``).
+* The default core socket (``hil.core.protocol``, under ``XDG_RUNTIME_DIR``) is the session's own,
+  so the suite never meets a core the user is running, nor another session's (``-n 2``).
 """
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
+import tempfile
 from collections.abc import Iterator
 
 import pytest
 
 os.environ["HIL_FROZEN_RECORDS"] = "1"  # common.records.FROZEN_RECORDS_ENV (not imported: it would load the project)
+_RUNTIME_DIR = tempfile.mkdtemp(prefix="hil-test-runtime-")
+os.environ["XDG_RUNTIME_DIR"] = _RUNTIME_DIR
+atexit.register(shutil.rmtree, _RUNTIME_DIR, ignore_errors=True)
 
 
 @pytest.fixture(autouse=True, scope="session")
