@@ -26,8 +26,10 @@ $(STAMP): pyproject.toml scripts/install-system-packages
 run: $(STAMP)
 	$(BIN)/hil sim
 
+# One pytest worker per core (pytest-xdist); a test file's tests share a worker, so a module's
+# fixtures are built once.
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadfile
 
 # Long sweep: the default mission over sea states 0-3 and seeds 1-5, swept REPEAT times (docs/benchmarks.md,
 # section "missions"; each row is its fastest repeat, and the repeats must agree bit for bit apart from

@@ -13,11 +13,13 @@ Then the GPS, encoder and servo drivers run over every backend with the real cod
 frames) and must give exactly what the pure codec gives; the simulated DAC node
 zeroes its outputs 200 ms after the commands stop, over every CAN backend.
 
-"Never blocks" is checked with ``StallMeter``: a call stalled if it took longer than the
-limit *and* its thread slept in it (a voluntary context switch, getrusage
-RUSAGE_THREAD).  A call that was only preempted on a busy machine is not a stall; a
-read that blocks waiting for data sleeps.  ``test_stall_meter_flags_a_blocking_read``
-shows a pyserial read with a 100 ms timeout is caught.
+"Never blocks" is checked with ``StallMeter``: a call stalled if its thread slept in it (a
+voluntary context switch, getrusage RUSAGE_THREAD) for longer than the limit.  The time slept
+is the call's wall time less the thread's time on a CPU and waiting for one
+(/proc/thread-self/schedstat), so a call that was preempted on a busy machine, or that slept
+a moment in the kernel and then waited for the CPU, is not a stall; a read that blocks
+waiting for data sleeps.  ``test_stall_meter_flags_a_blocking_read`` shows a pyserial read
+with a 100 ms timeout is caught.
 """
 
 from __future__ import annotations
@@ -67,9 +69,23 @@ def _voluntary_switches() -> int:
     return resource.getrusage(resource.RUSAGE_THREAD).ru_nvcsw
 
 
+_SCHEDSTAT = Path("/proc/thread-self/schedstat")
+
+
+def _running_or_runnable_s() -> float | None:
+    """The calling thread's time on a CPU plus its time waiting in a run queue (s), or None
+    where the kernel does not report it."""
+    try:
+        on_cpu_ns, waiting_ns, _ = _SCHEDSTAT.read_text().split()
+    except (OSError, ValueError):
+        return None
+    return (int(on_cpu_ns) + int(waiting_ns)) * 1e-9
+
+
 @dataclass
 class StallMeter:
-    """Times calls; a stall is a call longer than ``limit_s`` in which the thread slept."""
+    """Times calls; a stall is a call in which the thread slept, for longer than ``limit_s``
+    (without schedstat: a call longer than ``limit_s`` in which it slept at all)."""
 
     limit_s: float = TICK_S
     calls: int = 0
@@ -78,15 +94,18 @@ class StallMeter:
 
     def __call__(self, fn: Callable[..., Any], *args: Any) -> Any:
         v0 = _voluntary_switches()
+        busy0 = _running_or_runnable_s()
         t0 = time.perf_counter()
         try:
             return fn(*args)
         finally:
             dt = time.perf_counter() - t0
+            busy1 = _running_or_runnable_s()
             slept = _voluntary_switches() > v0
+            asleep_s = dt - (busy1 - busy0) if busy0 is not None and busy1 is not None else dt
             self.calls += 1
             self.max_s = max(self.max_s, dt)
-            if dt > self.limit_s and slept:
+            if slept and asleep_s > self.limit_s:
                 self.stalls.append((getattr(fn, "__qualname__", repr(fn)), dt))
 
 
