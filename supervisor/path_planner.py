@@ -95,12 +95,14 @@ class TurnLimits:
 
     def radius(self, speed_mps: float) -> float:
         """R(v) = margin * max(R_min, v / max_rate), at least 1 m."""
-        return max(1.0, self.radius_margin * max(self.min_radius_m, speed_mps / self.max_rate_rad_s))
+        return self._radius(self.radius_margin, speed_mps)
 
     def least_radius(self, speed_mps: float) -> float:
         """The smallest radius a fillet may shrink to: R(v) with ``min(radius_margin,
         min_radius_margin)`` for the margin."""
-        margin = min(self.radius_margin, self.min_radius_margin)
+        return self._radius(min(self.radius_margin, self.min_radius_margin), speed_mps)
+
+    def _radius(self, margin: float, speed_mps: float) -> float:
         return max(1.0, margin * max(self.min_radius_m, speed_mps / self.max_rate_rad_s))
 
 
