@@ -11,6 +11,11 @@ active segment xbar_dot and its desired profile (xbar_dot_d, xbar_ddot_d):
     u_1eq = [ -fhat_s + xbar_ddot_d - 2 lambda_s x~_s' - lambda_s^2 x~_s ] / b_hat_1   (4-8a)
     k_1   = beta_1 (eta_s + F_s) + |beta_1 - 1| |fhat_s + 2 lambda_s x~_s' + lambda_s^2 x~_s - xbar_ddot_d|   (4-9a)
     u_1   = u_1eq - (k_1 / b_hat_1) sat(s_1 / Phi_1)                  (4-7 with sat)
+    Phi_1 = max(phi, k_1 / omega_s)   with boundary_layer_bandwidth_per_s = omega_s > 0
+  The layer widens with k_1 so that the switching term's gain inside it, k_1 / Phi_1, never exceeds
+  omega_s: a layer that scales with k, as in Slotine & Li's balance condition (Applied Nonlinear
+  Control, 1991, Sec. 7.2), with a bandwidth of its own rather than lambda_s.  k_1 grows with
+  |fhat_s| = c v^2: with a fixed layer the loop's gain at 4.5 m/s would be about twice that at 3.
 
 Heading SMC (Eqs. 4-5b, 4-6b, 4-7, 4-8b, 4-9b), heading error wrapped to (-pi, pi]
 (optionally with the integral surface and the nominal yaw model, see HeadingSmcParams):
@@ -68,7 +73,7 @@ def nominal_gain(b_min: float, b_max: float) -> tuple[float, float]:
 
 def sliding_law(
     s: float, shaped: float, f_hat: float, accel_d: float, p: "SurgeSmcParams | HeadingSmcParams | GenericSmcParams",
-    offset: float = 0.0, output_min: float | None = None,
+    offset: float = 0.0, output_min: float | None = None, bandwidth: float = 0.0,
 ) -> tuple[float, SmcOutput]:
     """Eqs. 4-7/4-8/4-9 (and 4-15/4-16/4-18) shared by the three SMCs, sat(s/phi) for sgn(s).
 
@@ -79,7 +84,8 @@ def sliding_law(
     b_hat, beta = nominal_gain(p.b_min, p.b_max)
     u_eq = (-f_hat + accel_d - shaped) / b_hat
     k = beta * (p.eta + p.model_error_bound) + abs(beta - 1.0) * abs(f_hat + shaped - accel_d)
-    u_raw = u_eq - (k / b_hat) * sat(s / p.phi) + offset
+    phi = p.phi if bandwidth <= 0.0 or k <= p.phi * bandwidth else k / bandwidth
+    u_raw = u_eq - (k / b_hat) * sat(s / phi) + offset
     lo = p.output_min if output_min is None else output_min
     u = min(p.output_max, max(lo, u_raw))
     return u_raw, SmcOutput(u, u_eq, s, k, u != u_raw)
@@ -115,6 +121,9 @@ class SurgeSmcParams:
     # reversals several times a second.  0 (this default) feeds the speed straight in, as the
     # dissertation does; configs/default.toml sets 0.5 s (docs/design.md).
     speed_filter_tau_s: float = field(default=0.0, metadata={"range": (0.0, 10.0)})
+    # omega_s, 1/s: the layer is max(phi, k / omega_s), so the gain inside it is at most omega_s;
+    # 0 (this default) keeps phi fixed, as the dissertation does.
+    boundary_layer_bandwidth_per_s: float = field(default=0.0, metadata={"range": (0.0, 100.0)})
 
     def validate(self) -> str | None:
         return _bounds_problem(self.b_min, self.b_max, self.output_min, self.output_max)
@@ -145,7 +154,9 @@ def surge_smc_step(
     s = e + 2.0 * lam * x_s + lam * lam * x_s_int
     f_hat = p.f_hat - p.drag_coefficient_per_m * speed * abs(speed)
     lo = p.output_min if floor is None or floor < p.output_min else min(floor, p.output_max)
-    u_raw, out = sliding_law(s, 2.0 * lam * e + lam * lam * x_s, f_hat, accel_d, p, p.output_offset, lo)
+    u_raw, out = sliding_law(
+        s, 2.0 * lam * e + lam * lam * x_s, f_hat, accel_d, p, p.output_offset, lo, p.boundary_layer_bandwidth_per_s
+    )
     # Conditional integration: hold the integrators when saturated and the error would push further.
     if not (out.saturated and ((u_raw > p.output_max and e < 0.0) or (u_raw < lo and e > 0.0))):
         x_s_int += x_s * dt

@@ -96,6 +96,28 @@ def test_surge_smc_step_with_drag_coefficient_uses_fhat_minus_c_v_abs_v():
     assert out.s == pytest.approx(-0.15)  # the surface does not depend on the model
 
 
+def test_surge_smc_boundary_layer_widens_to_hold_the_gain_at_its_bandwidth():
+    # Same state as above (s = -0.15, k = 1.3, b_hat = 2).  With a bandwidth of 0.5 1/s the layer
+    # is phi = k / 0.5 = 2.6 > 1, so inside it the switching term is bandwidth * s / b_hat.
+    p = _surge_params(drag_coefficient_per_m=0.2, boundary_layer_bandwidth_per_s=0.5)
+    st = SurgeSmcState(x_s=0.4, x_s_int=-0.2)
+    _, out = surge_smc_step(st, speed=1.0, speed_d=1.5, accel_d=0.1, p=p, dt=0.1)
+    assert out.k == pytest.approx(1.3)  # Eq. 4-9a unchanged
+    assert out.u == pytest.approx(0.35 - 0.5 * (-0.15) / 2.0)  # 0.3875, not 0.4475
+    # A faster boat (a larger k from its drag) gets the same switching gain, not a larger one.
+    fast = surge_smc_step(st, speed=3.0, speed_d=3.5, accel_d=0.1, p=p, dt=0.1)[1]
+    assert fast.k > out.k
+    assert fast.u - fast.u_eq == pytest.approx(out.u - out.u_eq)
+
+
+def test_surge_smc_boundary_layer_bandwidth_leaves_a_small_k_alone():
+    # k = 1.3 <= phi * bandwidth = 1 * 2: the layer stays phi, as without the setting.
+    p = _surge_params(drag_coefficient_per_m=0.2, boundary_layer_bandwidth_per_s=2.0)
+    st = SurgeSmcState(x_s=0.4, x_s_int=-0.2)
+    _, out = surge_smc_step(st, speed=1.0, speed_d=1.5, accel_d=0.1, p=p, dt=0.1)
+    assert out.u == pytest.approx(0.4475)
+
+
 def test_surge_smc_drag_opposes_motion_when_going_astern():
     p = _surge_params(drag_coefficient_per_m=0.2)
     _, out = surge_smc_step(SurgeSmcState(), speed=-1.0, speed_d=-1.0, accel_d=0.0, p=p, dt=0.1)
