@@ -159,8 +159,11 @@ def test_a_run_and_its_writer_killed_together_leave_a_log_readable_to_within_a_s
     proc = _start_realtime_run(path)
     try:
         writers = _children(proc.pid)
+        assert writers, "the run has no writer process"
         kill_wall = time.time()
-        for pid in [proc.pid, *writers]:
+        # The writer first: killed after the run, it could see the pipe close and finish the file
+        # if this process were preempted between the two kills (a loaded machine).
+        for pid in [*writers, proc.pid]:
             os.kill(pid, signal.SIGKILL)
         proc.wait(timeout=10)
     finally:
