@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shlex
 import socket
 import subprocess
 import sys
@@ -20,6 +21,7 @@ import pytest
 from hil.sim.headless import WALL_CLOCK_FIELDS
 from hil.sim.missions_gen import generate, write_plan
 from hil.sweep.engines import WORKER_ENV
+from hil.sweep.grid import reproduction
 from hil.sweep.table import Journal
 
 REPO = Path(__file__).resolve().parents[1]
@@ -127,6 +129,22 @@ def test_generated_missions_are_rows_and_files(tmp_path: Path) -> None:
     for r in rows:  # the row's command runs the file that was written
         assert Path(r["mission_path"]).is_file() and f"--mission {r['mission_path']}" in r["command"]
     assert rows[0]["mission_sha"] != rows[1]["mission_sha"]
+    # and its mission command writes that file again, byte for byte, where the sweep wrote it
+    row = rows[1]
+    written = Path(row["mission_path"]).read_bytes()
+    Path(row["mission_path"]).unlink()
+    argv = shlex.split(row["mission_command"])
+    assert argv[:3] == ["hil", "missions", "generate"] and argv[-2:] == ["-o", row["mission_path"]]
+    regenerated = hil(*argv[1:])
+    assert regenerated.returncode == 0, regenerated.stderr
+    assert Path(row["mission_path"]).read_bytes() == written
+    assert reproduction(row) == f"{row['mission_command']} && {row['command']}"
+
+
+def test_a_mission_files_reproduction_is_its_hil_sim_command() -> None:
+    row = {"command": "hil sim --headless --mission a.plan --seed 1 --sea-state 0 --no-log", "mission_command": ""}
+    assert reproduction(row) == row["command"]
+    assert reproduction({"command": row["command"]}) == row["command"]  # a table from before the column
 
 
 def _free_port() -> int:

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.bench.publish import REPO_ROOT
+from hil.sweep.grid import reproduction
 
 SUITE = REPO_ROOT / "configs" / "missions" / "suite"
 TARGETS: tuple[tuple[str, str, float, float], ...] = (
@@ -143,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"- path max {_number(r.get('tracking.path_cross_track_max_m')) or float('nan'):.2f} m, "
               f"RMS {_number(r.get('tracking.path_cross_track_rms_m')) or float('nan'):.2f} m, "
               f"heading {_number(r.get('tracking.heading_error_rms_deg')) or float('nan'):.2f} deg, "
-              f"{r.get('final_state')}: `{r.get('command')}`")
+              f"{r.get('final_state')}: `{reproduction(r)}`")
     return 0
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -67,7 +68,9 @@ def _generated(specs: list[str], directory: Path) -> list[MissionFile]:
                 text = plan_text(generate(kind, seed=seed), str(path))
             except GenerateError as exc:
                 raise GridError(f"--generate {spec}: {exc}") from None
-            out.append(MissionFile(str(path), text, hashlib.sha256(text.encode()).hexdigest()))
+            command = " ".join(shlex.quote(a) for a in ["hil", "missions", "generate", kind, "--seed", str(seed),
+                                                         "-o", str(path)])
+            out.append(MissionFile(str(path), text, hashlib.sha256(text.encode()).hexdigest(), command))
     return out
 
 

@@ -38,6 +38,7 @@ class MissionFile:
     path: str  # as given (or as generated), for the reproduction command
     text: str
     sha: str
+    generator: str = ""  # a generated mission's ``hil missions generate`` command, which writes ``path``
 
     @property
     def name(self) -> str:
@@ -79,8 +80,16 @@ class Row:
         for k, v in self.overrides:  # the value itself where it is a scalar (heat maps), else as typed
             value = parse_value(v)
             out[f"set.{k}"] = value if isinstance(value, (int, float, bool, str)) else v
-        out.update(config_sha=self.config_sha[:16], code_version=self.code_version, command=self.command())
+        out.update(config_sha=self.config_sha[:16], code_version=self.code_version, command=self.command(),
+                   mission_command=self.mission.generator)
         return out
+
+
+def reproduction(row: dict[str, Any]) -> str:
+    """The shell line that reproduces a table row: its ``hil sim`` command, after the ``hil missions
+    generate`` command that writes its mission where the sweep generated it."""
+    generator = row.get("mission_command") or ""
+    return f"{generator} && {row['command']}" if generator else str(row["command"])
 
 
 @lru_cache(maxsize=1)

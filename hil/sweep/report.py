@@ -16,6 +16,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+from hil.sweep.grid import reproduction
+
 # The path-following error when the summary has it (supervisor.guidance's path metrics), else the
 # error against the LOS leg.
 CROSS_TRACK = ("tracking.path_cross_track_rms_m", "tracking.cross_track_rms_m")
@@ -111,7 +113,7 @@ def write_report(path: Path, rows: list[dict[str, Any]], set_keys: list[str]) ->
         f"<tr><td>{html.escape(str(r['mission']))}</td><td>{r['sea_state']}</td><td>{r['seed']}</td>"
         f"<td>{html.escape(str(r['status']))}</td><td>{r.get('failsafe_count') or 0}</td>"
         f"<td>{'' if (v := _value(r, CROSS_TRACK)) is None else f'{v:.3f}'}</td>"
-        f"<td>{html.escape(str(r.get('error') or ''))}</td><td><code>{html.escape(r['command'])}</code></td></tr>"
+        f"<td>{html.escape(str(r.get('error') or ''))}</td><td><code>{html.escape(reproduction(r))}</code></td></tr>"
         for r in worst)
     parts += ["<h2>Worst runs</h2>", "<table><tr><th>mission</th><th>sea state</th><th>seed</th><th>status</th>"
               "<th>failsafes</th><th>cross-track rms (m)</th><th>error</th><th>reproduce</th></tr>" + cells + "</table>"]
