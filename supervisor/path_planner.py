@@ -48,7 +48,9 @@ theta the signed heading change, positive to the left):
   (radius R at the boat's speed) that turns it from its heading toward the first waypoint, the
   first arc of the Dubins CS path to that point, so the approach line begins where the boat can be
   on it instead of at its position (a boat heading 20-40 deg off the line swung across it and was
-  still settling at waypoint 0).
+  still settling at waypoint 0).  A boat heading away from waypoint 0 (the end of the
+  initial-heading leg, when the route starts where the boat set off) turns back on that first
+  arc, up to 270 deg, where no path without a loop passes through the circle.
 * Collinear waypoints (|theta| < ``STRAIGHT_RAD``) are passed on one line, without slowing;
   waypoints within ``MIN_LEG_M`` of the one before (duplicates) are merged with it.
 
@@ -76,6 +78,7 @@ MAX_ARC_SWEEP_RAD = 2.0 * math.pi / 3.0  # arcs are split so the projection on e
 UTURN_LEG_RADII = 4.0  # two same-way turns reversing the heading on a leg shorter than this many radii
 UTURN_MIN_RAD = math.radians(135.0)  # ... and adding to at least this much are one U-turn
 APPROACH_MAX_JOIN_M = 60.0  # the approach joins the first leg at most this far beyond its waypoint
+APPROACH_MAX_FIRST_ARC_RAD = 1.5 * math.pi  # a boat heading away from waypoint 0 turns back on one arc
 _EPS = 1e-9
 
 TurnKind = Literal["straight", "fillet", "keyhole", "uturn", "approach"]
@@ -237,10 +240,11 @@ def _approach(
     heading: float, speed: float,
 ) -> PlannedPath | None:
     """The plan from the boat's pose: a Dubins CSC path from (start, heading) onto the route's first
-    leg at Q = W + t u (W waypoint ``first``, u its leg's direction), without loops (each arc at most
-    180 deg) and through W's circle of acceptance, for the smallest t in steps of 1 m (at most half
-    the leg and APPROACH_MAX_JOIN_M); its arcs first of the gentle radius v R(V_maneu) / V_maneu
-    (the yaw rate of the route's turns), then of R(v).  Then the plan from Q.  None (the plain plan)
+    leg at Q = W + t u (W waypoint ``first``, u its leg's direction), its arcs at most 180 deg (or,
+    where no such path exists, its first at most 270 deg: a boat heading away from W turns back on
+    it), through W's circle of acceptance, for the smallest t in steps of 1 m (at most half the leg and APPROACH_MAX_JOIN_M);
+    its arcs first of the gentle radius v R(V_maneu) / V_maneu (the yaw rate of the route's turns),
+    then of R(v).  Then the plan from Q.  None (the plain plan)
     when the boat is on W, the route has one waypoint, or no such path exists."""
     wps = tuple(waypoints)
     w0 = wps[first]
@@ -258,29 +262,31 @@ def _approach(
     r_route = limits.radius(limits.v_maneuver_mps)
     radii = sorted({max(limits.radius(v), v * r_route / limits.v_maneuver_mps), limits.radius(v)}, reverse=True)
     steps = int(min(0.5 * leg, APPROACH_MAX_JOIN_M))
-    for r in radii:
-        for step in range(steps + 1):
-            q = (w0.x + step * math.cos(h_leg), w0.y + step * math.sin(h_leg))
-            best: list[PathElement] | None = None
-            for s1, s3 in ((1, 1), (-1, -1), (1, -1), (-1, 1)):
-                pieces = _csc(start, heading, q, h_leg, r, s1, s3)
-                if pieces is None or pieces[0][2] > math.pi or pieces[2][2] > math.pi:
+    # Loop-free first; a first arc past 180 deg only where no loop-free path exists.
+    for first_arc_max in (math.pi, APPROACH_MAX_FIRST_ARC_RAD):
+        for r in radii:
+            for step in range(steps + 1):
+                q = (w0.x + step * math.cos(h_leg), w0.y + step * math.sin(h_leg))
+                best: list[PathElement] | None = None
+                for s1, s3 in ((1, 1), (-1, -1), (1, -1), (-1, 1)):
+                    pieces = _csc(start, heading, q, h_leg, r, s1, s3)
+                    if pieces is None or pieces[0][2] > first_arc_max or pieces[2][2] > math.pi:
+                        continue
+                    els = _pieces_to_elements(pieces, r, v, v)
+                    if min(distance_to(el, w0.x, w0.y) for el in els) > r_acc + _EPS:
+                        continue
+                    if best is None or sum(el.length for el in els) < sum(el.length for el in best):
+                        best = els
+                if best is None:
                     continue
-                els = _pieces_to_elements(pieces, r, v, v)
-                if min(distance_to(el, w0.x, w0.y) for el in els) > r_acc + _EPS:
-                    continue
-                if best is None or sum(el.length for el in els) < sum(el.length for el in best):
-                    best = els
-            if best is None:
-                continue
-            j = min(range(len(best)), key=lambda i: distance_to(best[i], w0.x, w0.y))
-            at = min(max(project(best[j], w0.x, w0.y)[0], 0.0), best[j].length)
-            best[j] = _with_marks(best[j], tuple((at, i) for i in group))
-            rest = _plan_from(wps, limits, q, k1)
-            turn = TurnPlan(tuple(group), "approach", wrap_pi(h_leg - heading), r, v, start,
-                            (min(distance_to(el, w0.x, w0.y) for el in best),))
-            return PlannedPath(tuple(best) + rest.elements, wps, first, (float(start[0]), float(start[1])),
-                               (turn,) + rest.turns)
+                j = min(range(len(best)), key=lambda i: distance_to(best[i], w0.x, w0.y))
+                at = min(max(project(best[j], w0.x, w0.y)[0], 0.0), best[j].length)
+                best[j] = _with_marks(best[j], tuple((at, i) for i in group))
+                rest = _plan_from(wps, limits, q, k1)
+                turn = TurnPlan(tuple(group), "approach", wrap_pi(h_leg - heading), r, v, start,
+                                (min(distance_to(el, w0.x, w0.y) for el in best),))
+                return PlannedPath(tuple(best) + rest.elements, wps, first, (float(start[0]), float(start[1])),
+                                   (turn,) + rest.turns)
     return None
 
 

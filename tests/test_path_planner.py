@@ -354,11 +354,24 @@ def test_a_boat_on_the_first_leg_heading_along_it_gets_a_straight_approach() -> 
     assert plan.elements[0].length == pytest.approx(20.0) and plan.elements[0].marks == ((20.0, 0),)
 
 
-@pytest.mark.parametrize("heading_deg", [90.0, 180.0])
-def test_a_boat_that_would_need_a_loop_gets_the_plain_approach(heading_deg: float) -> None:
+def test_a_boat_that_would_need_a_loop_gets_the_plain_approach() -> None:
+    # Heading north 20 m short of waypoint 0: every path onto the leg through its circle loops.
     plain = plan_path(ROUTE, LIMITS, start=(-20.0, 0.0))
-    plan = plan_path(ROUTE, LIMITS, start=(-20.0, 0.0), start_heading=math.radians(heading_deg), start_speed=3.0)
+    plan = plan_path(ROUTE, LIMITS, start=(-20.0, 0.0), start_heading=math.radians(90.0), start_speed=3.0)
     assert plan == plain
+
+
+def test_a_boat_heading_away_from_waypoint_0_turns_back_on_one_arc() -> None:
+    # Heading west, away from waypoint 0 20 m behind it (the end of the initial-heading leg): the
+    # first arc turns the boat back, more than 180 deg, then the path passes through the circle.
+    plan = plan_path(ROUTE, LIMITS, start=(-20.0, 0.0), start_heading=math.pi, start_speed=3.0)
+    assert_smooth(plan)
+    assert plan.turns[0].kind == "approach" and plan.turns[0].closest_m[0] <= 5.0
+    first = plan.elements[0]
+    assert first.kind == "arc" and first.radius >= LIMITS.radius(3.0)
+    turned = sum(el.sweep for el in plan.elements[:3] if el.kind == "arc" and el.turn == first.turn)
+    assert math.pi < turned <= 1.5 * math.pi + 1e-9
+    assert marks(plan) == [0, 1, 2]
 
 
 # ----------------------------------------------------------------------------------------------
