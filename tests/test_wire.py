@@ -39,6 +39,11 @@ def _config(tmp_path: Path, extra: str = ""):
 @pytest.mark.parametrize("gyro", ["serial", "udp"])
 def test_the_core_flies_the_leg_through_ptys_slcan_and_udp(tmp_path: Path, gyro: str) -> None:
     extra = "" if gyro == "serial" else f'[ports.gyro]\ntransport = "udp"\nudp_bind = "127.0.0.1:{_free_udp_port()}"\n'
+    # The transports are the subject here, not the failsafes' timing (tests/test_failsafe*.py): on a
+    # machine shared with other test workers this wall-clock run may be starved for a tenth of a
+    # second, which the boat's timing rules would rightly call a fault.
+    extra += ("[supervisor.failsafe]\nloop_overrun_s = 1.0\ngyro_stale_s = 1.0\nencoder_stale_s = 1.0\n"
+              "dac_ack_timeout_s = 1.0\n")
     cfg = _config(tmp_path, extra)
     log = LogWriter(tmp_path / "wire.mcap")
     harness, devices, wire_cfg = build_wire_harness(
@@ -66,7 +71,7 @@ def test_the_core_flies_the_leg_through_ptys_slcan_and_udp(tmp_path: Path, gyro:
     assert set(health["encoders"]["rejected"]) <= {"lost_frames"}
     assert summary["faults"] == []
     # The DAC commands went out over SLCAN: the chart armed, started the leg, and the throttle opened.
-    assert [e["to"] for e in summary["events"]] == ["Armed", "InitialHeading"]
+    assert [e["to"] for e in summary["events"]] == ["Armed", "InitialHeading"], summary["failsafes"]
     assert world.throttle.angle_deg > 10.0  # past the neutral dead band
     assert not Path(names["gps"]).exists()  # closed: the device names are gone
     # A wall-clock run on real transports replays exactly: the bytes and frames at their ticks.
