@@ -242,10 +242,10 @@ def _approach(
     """The plan from the boat's pose: a Dubins CSC path from (start, heading) onto the route's first
     leg at Q = W + t u (W waypoint ``first``, u its leg's direction), its arcs at most 180 deg (or,
     where no such path exists, its first at most 270 deg: a boat heading away from W turns back on
-    it), through W's circle of acceptance, for the smallest t in steps of 1 m (at most half the leg and APPROACH_MAX_JOIN_M);
-    its arcs first of the gentle radius v R(V_maneu) / V_maneu (the yaw rate of the route's turns),
-    then of R(v).  Then the plan from Q.  None (the plain plan)
-    when the boat is on W, the route has one waypoint, or no such path exists."""
+    it), through W's circle of acceptance, for the smallest t in steps of 1 m (at most half the leg
+    and APPROACH_MAX_JOIN_M); its arcs first of the gentle radius v R(V_maneu) / V_maneu (the yaw
+    rate of the route's turns), then of R(v).  Then the plan from Q.  None (the plain plan) when
+    the boat is on W, the route has one waypoint, or no such path exists."""
     wps = tuple(waypoints)
     w0 = wps[first]
     group = [first]
@@ -262,32 +262,45 @@ def _approach(
     r_route = limits.radius(limits.v_maneuver_mps)
     radii = sorted({max(limits.radius(v), v * r_route / limits.v_maneuver_mps), limits.radius(v)}, reverse=True)
     steps = int(min(0.5 * leg, APPROACH_MAX_JOIN_M))
-    # Loop-free first; a first arc past 180 deg only where no loop-free path exists.
-    for first_arc_max in (math.pi, APPROACH_MAX_FIRST_ARC_RAD):
-        for r in radii:
-            for step in range(steps + 1):
-                q = (w0.x + step * math.cos(h_leg), w0.y + step * math.sin(h_leg))
-                best: list[PathElement] | None = None
-                for s1, s3 in ((1, 1), (-1, -1), (1, -1), (-1, 1)):
-                    pieces = _csc(start, heading, q, h_leg, r, s1, s3)
-                    if pieces is None or pieces[0][2] > first_arc_max or pieces[2][2] > math.pi:
-                        continue
-                    els = _pieces_to_elements(pieces, r, v, v)
-                    if min(distance_to(el, w0.x, w0.y) for el in els) > r_acc + _EPS:
-                        continue
-                    if best is None or sum(el.length for el in els) < sum(el.length for el in best):
-                        best = els
-                if best is None:
+
+    def plan(r: float, q: tuple[float, float], els: list[PathElement]) -> PlannedPath:
+        j = min(range(len(els)), key=lambda i: distance_to(els[i], w0.x, w0.y))
+        at = min(max(project(els[j], w0.x, w0.y)[0], 0.0), els[j].length)
+        els[j] = _with_marks(els[j], tuple((at, i) for i in group))
+        rest = _plan_from(wps, limits, q, k1)
+        turn = TurnPlan(tuple(group), "approach", wrap_pi(h_leg - heading), r, v, start,
+                        (min(distance_to(el, w0.x, w0.y) for el in els),))
+        return PlannedPath(tuple(els) + rest.elements, wps, first, (float(start[0]), float(start[1])),
+                           (turn,) + rest.turns)
+
+    # The first (radius, Q) with a loop-free path wins; failing any, the first with a looped one.
+    looped: tuple[float, tuple[float, float], list[PathElement]] | None = None
+    for r in radii:
+        for step in range(steps + 1):
+            q = (w0.x + step * math.cos(h_leg), w0.y + step * math.sin(h_leg))
+            best: list[PathElement] | None = None
+            best_looped: list[PathElement] | None = None
+            for s1, s3 in ((1, 1), (-1, -1), (1, -1), (-1, 1)):
+                pieces = _csc(start, heading, q, h_leg, r, s1, s3)
+                if pieces is None or pieces[0][2] > APPROACH_MAX_FIRST_ARC_RAD or pieces[2][2] > math.pi:
                     continue
-                j = min(range(len(best)), key=lambda i: distance_to(best[i], w0.x, w0.y))
-                at = min(max(project(best[j], w0.x, w0.y)[0], 0.0), best[j].length)
-                best[j] = _with_marks(best[j], tuple((at, i) for i in group))
-                rest = _plan_from(wps, limits, q, k1)
-                turn = TurnPlan(tuple(group), "approach", wrap_pi(h_leg - heading), r, v, start,
-                                (min(distance_to(el, w0.x, w0.y) for el in best),))
-                return PlannedPath(tuple(best) + rest.elements, wps, first, (float(start[0]), float(start[1])),
-                                   (turn,) + rest.turns)
-    return None
+                loops = pieces[0][2] > math.pi
+                if loops and looped is not None:
+                    continue  # a fallback is already held
+                els = _pieces_to_elements(pieces, r, v, v)
+                if min(distance_to(el, w0.x, w0.y) for el in els) > r_acc + _EPS:
+                    continue
+                held = best_looped if loops else best
+                if held is None or sum(el.length for el in els) < sum(el.length for el in held):
+                    if loops:
+                        best_looped = els
+                    else:
+                        best = els
+            if best is not None:
+                return plan(r, q, best)
+            if looped is None and best_looped is not None:
+                looped = (r, q, best_looped)
+    return plan(*looped) if looped is not None else None
 
 
 def _pieces_to_elements(
