@@ -14,6 +14,12 @@ line comes from the displacement over time (the line has no arrow of its own).
 Quality gate (from the config): enough fixes, a minimum distance run along the
 line, and a maximum RMS of the perpendicular residuals.  Fixes taken below a
 minimum speed (the start of the leg, still accelerating) are not used.
+
+The leg also measures the sea: the heading SMC holds the gyro's relative heading
+psi_rel at 0 along it, so what is left of psi_rel about its straight-line trend in
+time (``TrendResidual``, over every tick of the leg) is the yaw the waves give this boat, the
+part no heading loop on the outboard takes out (docs/design.md, "what limits sea
+state 3").  The supervisor's rough-water profile is chosen from it.
 """
 
 from __future__ import annotations
@@ -75,3 +81,40 @@ def fit_heading(
         failed.append("max_residual")
     heading = math.atan2(math.sin(angle), math.cos(angle))
     return HeadingFit(heading, n, distance, resid, tuple(failed))
+
+
+
+class TrendResidual:
+    """Streaming RMS of samples (t, v) about their least-squares straight line in t, in O(1)
+    memory: from the sums of t, v, t^2, v^2 and t v,
+
+        rss = S_vv - S_tv^2 / S_tt   (each S centred on the means),   rms = sqrt(rss / n).
+
+    Times should be taken from a nearby origin (the leg's start) to keep the sums well conditioned."""
+
+    __slots__ = ("n", "_st", "_sv", "_stt", "_svv", "_stv")
+
+    def __init__(self) -> None:
+        self.n = 0
+        self._st = self._sv = self._stt = self._svv = self._stv = 0.0
+
+    def add(self, t: float, v: float) -> None:
+        self.n += 1
+        self._st += t
+        self._sv += v
+        self._stt += t * t
+        self._svv += v * v
+        self._stv += t * v
+
+    def rms(self) -> float:
+        """The residuals' RMS; nan for fewer than 2 samples or no spread in time."""
+        n = self.n
+        if n < 2:
+            return math.nan
+        stt = self._stt - self._st * self._st / n
+        if stt <= 1e-12 * max(1.0, self._stt):
+            return math.nan
+        svv = self._svv - self._sv * self._sv / n
+        stv = self._stv - self._st * self._sv / n
+        return math.sqrt(max(0.0, svv - stv * stv / stt) / n)
+

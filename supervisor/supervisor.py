@@ -93,7 +93,7 @@ from supervisor.guidance import (
     start_guidance,
     start_path_guidance,
 )
-from supervisor.initial_heading import HeadingFit, HeadingFitGate, fit_heading
+from supervisor.initial_heading import HeadingFit, HeadingFitGate, TrendResidual, fit_heading
 from supervisor.mission import LocalPath
 from supervisor.path_planner import PlannedPath, TurnLimits, plan_path
 from supervisor.modes import MODE_STATES, MODES, TRACKING, ModeError, ModeRequest, mode_request
@@ -148,6 +148,34 @@ class SteerageParams:
 
     throttle_deg: float = field(default=14.0, metadata={"range": (0.0, 60.0)})
     wheel_fraction: float = field(default=0.3, metadata={"range": (0.0, 0.99)})
+
+
+@dataclass(frozen=True, slots=True)
+class RoughWaterParams:
+    """The rough-water profile: a stiffer heading loop and wider planned turns.
+
+    At sea state 3 the heading SMC's integral surface lags the wind's yaw moment as the boat turns,
+    and the tight turns run the wheel into its lock (docs/design.md, "what limits sea state 3");
+    ``lambda_h`` and ``turn_radius_margin`` replace those of ``[supervisor.heading]`` and
+    ``[supervisor.guidance]`` while the profile is on.  ``detect``: "auto" puts it on when the
+    initial-heading leg's heading wobble (psi_rel about its trend over the leg's ticks,
+    ``initial_heading.TrendResidual``) exceeds ``leg_heading_rms_deg``, and off when it does not,
+    at the end of every leg; "always"
+    and "never" are the operator's choice.  The profile holds from one leg to the next (a resume or
+    a start that needs no leg keeps it).
+    """
+
+    detect: Literal["never", "auto", "always"] = "never"
+    leg_heading_rms_deg: float = field(default=2.5, metadata={"range": (0.0, 90.0)})
+    lambda_h: float = field(default=0.45, metadata={"range": (0.0, 100.0)})
+    turn_radius_margin: float = field(default=2.0, metadata={"range": (1.0, 5.0)})
+
+
+def rough_water_profile(p: "SupervisorParams") -> "SupervisorParams":
+    """``p`` with the rough-water profile's heading gain and turn margin in place."""
+    rw = p.rough_water
+    return replace(p, heading=replace(p.heading, lambda_h=rw.lambda_h),
+                   guidance=replace(p.guidance, turn_radius_margin=rw.turn_radius_margin))
 
 
 def turn_limits(p: "SupervisorParams") -> TurnLimits:
@@ -208,6 +236,7 @@ class SupervisorParams:
     recovery_motion: AxisMotionParams = field(default_factory=_recovery_motion)
     guidance: LosParams = field(default_factory=LosParams)
     steerage: SteerageParams = field(default_factory=SteerageParams)
+    rough_water: RoughWaterParams = field(default_factory=RoughWaterParams)
     failsafe: FailsafeParams = field(default_factory=FailsafeParams)
 
 
@@ -382,7 +411,10 @@ class Supervisor:
     """The chart plus the controllers it starts and stops; one ``step`` per tick."""
 
     def __init__(self, params: SupervisorParams, path: LocalPath, geofence: Geofence | None = None) -> None:
-        self.p = params
+        self.configured = params  # the operator's parameters; ``p`` is them with the profile in force
+        self.rough_water = params.rough_water.detect == "always"
+        self.leg_heading_rms_deg: float | None = None  # the last leg's heading wobble (rough-water detection)
+        self.p = rough_water_profile(params) if self.rough_water else params
         self.path = path
         self.geofence = geofence if geofence is not None and not geofence.empty else None
         self.chart = build_chart(params)
@@ -403,6 +435,8 @@ class Supervisor:
         self._guidance_out: GuidanceOutput | None = None
         self._route_plan: tuple[LocalPath, SupervisorParams, int, PlannedPath] | None = None  # planned_path's cache
         self._leg: list[tuple[float, float, float, float]] = []
+        self._leg_wobble = TrendResidual()  # psi_rel about its trend over the leg's ticks (rough water)
+        self._leg_t0 = 0.0
         self._leg_speed_d = 0.0
         self._leg_attempts = 0
         self._fit: HeadingFit | None = None
@@ -605,6 +639,8 @@ class Supervisor:
     def action_start_leg(self, t: float) -> None:
         self._heading_smc = HeadingSmcState()
         self._leg = []
+        self._leg_wobble = TrendResidual()
+        self._leg_t0 = t
         self._fit = None
         self._fit_reported = False
         self._surge = SurgeSmcState()
@@ -612,10 +648,21 @@ class Supervisor:
         self._leg_attempts += 1
 
     def action_finish_leg(self, t: float) -> None:
-        """Every leg's fit is reported when the leg ends, a failed one too (with its failed checks)."""
+        """Every leg's fit is reported when the leg ends, a failed one too (with its failed checks);
+        the leg's heading wobble chooses the rough-water profile (``RoughWaterParams``)."""
         fit = self._fit_leg()
         self._finished_fit = fit
         self._finished_offset = self._psi_offset if fit.ok else None
+        rms = self._leg_wobble.rms()
+        self.leg_heading_rms_deg = math.degrees(rms) if math.isfinite(rms) else None
+        detect = self.configured.rough_water.detect
+        if detect == "auto" and self.leg_heading_rms_deg is not None:
+            self._use_profile(self.leg_heading_rms_deg > self.configured.rough_water.leg_heading_rms_deg)
+
+    def _use_profile(self, rough: bool) -> None:
+        """The parameters in force: the operator's, with the rough-water profile if ``rough``."""
+        self.rough_water = rough
+        self.p = rough_water_profile(self.configured) if rough else self.configured
 
     def action_start_tracking(self, t: float) -> None:
         i = self._inputs
@@ -831,7 +878,9 @@ class Supervisor:
         if (params.initial_heading_duration_s, params.hold_timeout_s) != (old.initial_heading_duration_s,
                                                                            old.hold_timeout_s):
             return "chart_timers_need_a_new_run"
-        self.p = params
+        self.configured = params
+        detect = params.rough_water.detect
+        self._use_profile(detect == "always" or (detect == "auto" and self.rough_water))
         self.failsafes.set_params(params.failsafe)
         self._axes["throttle"].smc, self._axes["throttle"].motion = params.throttle_smc, params.throttle_motion
         self._axes["steering"].smc, self._axes["steering"].motion = params.steering_smc, params.steering_motion
@@ -891,6 +940,7 @@ class Supervisor:
         )
         self.failsafe_action = action if self.chart.in_state("Operating") else Action.NONE
         if self.chart.active == "InitialHeading":
+            self._leg_wobble.add(t - self._leg_t0, i.psi_rel)
             speed = math.hypot(*i.velocity) if i.velocity else 0.0
             if speed >= self.p.heading_fit_gate.min_speed_mps:
                 for fix in i.new_fixes:

@@ -12,6 +12,7 @@ from hil.core.config import DEFAULT_CONFIG, Config, ConfigError
 from hil.sim.config import SimConfig, load_config
 from hil.core.configuration import build, deep_merge
 from supervisor.controllers import HeadingSmcParams, SurgeSmcParams
+from supervisor.supervisor import rough_water_profile
 
 
 def write(path: Path, text: str) -> Path:
@@ -47,13 +48,16 @@ def test_every_shipped_config_loads(path: Path) -> None:
     assert isinstance(load_config(path), SimConfig)
 
 
-def test_rough_water_profile_changes_the_heading_gain_and_the_turn_radius_only():
+def test_rough_water_config_only_puts_the_profile_on_from_the_start():
     rough = load_config(DEFAULT_CONFIG.parent / "controllers" / "rough_water.toml")
     default = load_config(DEFAULT_CONFIG)
-    assert rough.supervisor.heading == dataclasses.replace(default.supervisor.heading, lambda_h=0.45)
-    wider = dataclasses.replace(default.supervisor.guidance, turn_radius_margin=2.0)
-    assert rough.supervisor.guidance == wider
+    assert default.supervisor.rough_water.detect == "auto" and rough.supervisor.rough_water.detect == "always"
+    same = dataclasses.replace(rough.supervisor.rough_water, detect="auto")
+    assert dataclasses.replace(rough.supervisor, rough_water=same) == default.supervisor
     assert dataclasses.replace(rough, supervisor=default.supervisor) == default
+    profile = rough_water_profile(rough.supervisor)
+    assert profile.heading == dataclasses.replace(default.supervisor.heading, lambda_h=0.45)
+    assert profile.guidance == dataclasses.replace(default.supervisor.guidance, turn_radius_margin=2.0)
 
 
 def test_load_config_without_a_path_reads_the_shipped_default():

@@ -386,7 +386,10 @@ class Core:
                                       if math.isfinite(f.heading) else None, "n": f.n,
                                       "distance_m": round(f.distance_m, 3), "residual_rms_m": round(f.residual_rms_m, 4)
                                       if math.isfinite(f.residual_rms_m) else None,
-                                      "failed_checks": list(f.failed_checks)})
+                                      "failed_checks": list(f.failed_checks),
+                                      "leg_heading_rms_deg": None if self.supervisor.leg_heading_rms_deg is None
+                                      else round(self.supervisor.leg_heading_rms_deg, 4),
+                                      "rough_water": self.supervisor.rough_water})
         if out.initial_psi_offset is not None:
             self.estimation.set_initial_heading(out.initial_psi_offset)
 
@@ -443,6 +446,7 @@ class Core:
                     "t": t, "heading": f.heading, "n": f.n, "distance_m": f.distance_m,
                     "residual_rms_m": f.residual_rms_m, "failed_checks": list(f.failed_checks),
                     "psi_offset": out.initial_psi_offset,
+                    "leg_heading_rms_deg": self.supervisor.leg_heading_rms_deg, "rough_water": self.supervisor.rough_water,
                 })
         if t >= self._next_health_t:
             self._next_health_t = t + 1.0
@@ -457,6 +461,7 @@ class Core:
         its socket).  ``None`` for anything not measured yet; ages in seconds (``None`` if never).
 
         Keys: ``t``; ``state`` (the chart's active leaf), ``mode`` (the selected control mode),
+        ``rough_water`` (the supervisor's rough-water profile is in force),
         ``armed``; ``available`` (the operator events the chart can take now); ``refused`` (the
         failed checks of the last refused arm, or of a refused mode change); ``failsafes``
         (active rule -> action); ``command`` (servo volts); ``throttle_deg``/``steering_deg`` and
@@ -478,6 +483,7 @@ class Core:
             "t": t,
             "state": sup.chart.active,
             "mode": sup.mode_name,
+            "rough_water": sup.rough_water,
             "armed": sup.armed,
             "available": list(sup.available_events()),
             "refused": list(sup.refused),

@@ -619,6 +619,9 @@ def build_summary(col: _Collector, extent: LogExtent) -> dict[str, Any]:
             "fit_fixes": fit.get("n"), "fit_distance_m": _r(as_float(fit.get("distance_m"))),
             "fit_residual_rms_m": _r(as_float(fit.get("residual_rms_m"))),
             "failed_checks": fit.get("failed_checks"),
+            # the leg's heading wobble and the rough-water profile it chose (absent in older logs)
+            "leg_heading_rms_deg": _r(as_float(fit.get("leg_heading_rms_deg"))),
+            "rough_water": fit.get("rough_water"),
         })
     refit = _refit(col)
     if refit is not None:

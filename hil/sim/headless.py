@@ -195,6 +195,9 @@ def run_headless(
         "recovery": recovery.summary(),
         "refusals": core.refusals[:100],
         "heading_fits": core.heading_fits,
+        "rough_water": {"detect": sup.configured.rough_water.detect, "active": sup.rough_water,
+                        "leg_heading_rms_deg": None if sup.leg_heading_rms_deg is None
+                        else round(sup.leg_heading_rms_deg, 4)},
         "injections": [inj.describe() for inj in injections or ()],
         "fault_to_action": fault_to_action(injections or [], core.failsafe_events, cfg.loop.rate_hz),
         "log_path": log_status.path if log_status is not None else None,

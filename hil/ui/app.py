@@ -589,6 +589,8 @@ def status_text(st: CockpitState) -> Text:
     mode = st.get("mode")
     t.append("  mode ", "dim")
     t.append(str(mode) if mode is not None else "--")
+    if st.get("rough_water"):
+        t.append(" ROUGH", f"bold {ORANGE}")  # the supervisor's rough-water profile is in force
     armed = st.get("armed")
     t.append("  ")
     t.append("--" if armed is None else ("ARMED" if armed else "disarmed"), f"bold {YELLOW}" if armed else "")
