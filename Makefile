@@ -8,7 +8,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
 .PHONY: install run test sim bench bench-acceptance bench-drivers bench-logs bench-observers bench-ui bench-failsafes bench-chart \
-	bench-initial-heading bench-actuators bench-gcs bench-speed bench-sweep bench-turns clean
+	bench-initial-heading bench-rough-water bench-actuators bench-gcs bench-speed bench-sweep bench-turns clean
 
 install: $(STAMP)
 
@@ -66,6 +66,10 @@ bench-chart: $(STAMP)
 # Fig. 4-1: the initial-heading leg at 117.34, -126.57 and 142 deg, sea state 2, seeds 1-10.
 bench-initial-heading: $(STAMP)
 	$(BIN)/python -m hil.bench.initial_heading --seeds 10
+
+# The rough-water detector: the initial-heading leg's heading wobble by sea state, seeds 11-90 (~3 min).
+bench-rough-water: $(STAMP)
+	$(BIN)/python -m hil.bench.rough_water
 
 # Throttle-arm and wheel activity in Tracking (rate, direction changes, travel), SS 2, seed 2.
 # Speed and real time in one run: simulation and replay speed, log size, lateness at 100 Hz and 1 kHz

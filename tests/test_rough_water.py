@@ -180,3 +180,13 @@ def test_a_simulated_run_measures_the_sea_on_its_leg_and_reports_the_profile(
     (fit,) = summary["heading_fits"]
     assert fit["rough_water"] is expected and fit["leg_heading_rms_deg"] == rw["leg_heading_rms_deg"]
     assert [e["to"] for e in summary["events"]][:3] == ["Armed", "InitialHeading", "Tracking"]
+
+
+def test_the_calibration_bench_counts_the_legs_above_the_threshold(capsys: pytest.CaptureFixture[str]) -> None:
+    from hil.bench import rough_water
+
+    assert rough_water.main(["--missions", str(DEFAULT_MISSION), "--seeds", "3-4", "--sea-states", "0", "4"]) == 0
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
+            for line in capsys.readouterr().out.splitlines() if line.startswith("| ") and line[2].isdigit()}
+    assert rows["0"][0] == "2" and rows["0"][-1] == "0 (0 %)"
+    assert rows["4"][0] == "2" and rows["4"][-1] == "2 (100 %)"
