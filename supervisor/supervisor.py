@@ -160,9 +160,9 @@ class RoughWaterParams:
     ``[supervisor.guidance]`` while the profile is on.  ``detect``: "auto" puts it on when the
     initial-heading leg's heading wobble (psi_rel about its trend over the leg's ticks,
     ``initial_heading.TrendResidual``) exceeds ``leg_heading_rms_deg``, and off when it does not,
-    at the end of every leg; "always"
-    and "never" are the operator's choice.  The profile holds from one leg to the next (a resume or
-    a start that needs no leg keeps it).
+    at the end of every leg that ran its whole time (one cut short by a hold or a failsafe leaves
+    the profile as it was); "always" and "never" are the operator's choice.  The profile holds from
+    one leg to the next (a resume or a start that needs no leg keeps it).
     """
 
     detect: Literal["never", "auto", "always"] = "never"
@@ -655,8 +655,9 @@ class Supervisor:
         self._finished_offset = self._psi_offset if fit.ok else None
         rms = self._leg_wobble.rms()
         self.leg_heading_rms_deg = math.degrees(rms) if math.isfinite(rms) else None
+        ran_its_time = t - self._leg_t0 >= self.p.initial_heading_duration_s - 0.5 * self._dt
         detect = self.configured.rough_water.detect
-        if detect == "auto" and self.leg_heading_rms_deg is not None:
+        if detect == "auto" and ran_its_time and self.leg_heading_rms_deg is not None:
             self._use_profile(self.leg_heading_rms_deg > self.configured.rough_water.leg_heading_rms_deg)
 
     def _use_profile(self, rough: bool) -> None:

@@ -72,9 +72,10 @@ def _inputs(t: float, **kw: Any) -> SupervisorInputs:
     return SupervisorInputs(**base)
 
 
-def run_leg(sup: Supervisor, wobble_deg: float, t0: float = 0.0) -> float:
+def run_leg(sup: Supervisor, wobble_deg: float, t0: float = 0.0, hold_after_s: float | None = None) -> float:
     """Arm, start and run the initial-heading leg east at 3 m/s with the heading wobbling by
-    ``wobble_deg`` (amplitude) at the waves' period, into Tracking; returns the time."""
+    ``wobble_deg`` (amplitude) at the waves' period, into Tracking (or, with ``hold_after_s``, the
+    operator's hold that many seconds into the leg, into Hold); returns the time."""
     t = t0
     sup.step(_inputs(t))
     t += DT
@@ -88,11 +89,13 @@ def run_leg(sup: Supervisor, wobble_deg: float, t0: float = 0.0) -> float:
         x += 3.0 * DT
         fixes = (Fix(t, x, 0.0),) if k % 10 == 0 else ()
         psi_rel = math.radians(wobble_deg) * math.sin(2 * math.pi * (t - leg_t0) / WAVE_PERIOD_S)
+        hold = hold_after_s is not None and t - leg_t0 >= hold_after_s
         out = sup.step(_inputs(t, position=(x, 0.0), velocity=(3.0, 0.0), psi_rel=psi_rel, psi_rate=0.0,
-                               new_fixes=fixes, throttle_deg=throttle, steering_deg=steering))
+                               new_fixes=fixes, throttle_deg=throttle, steering_deg=steering,
+                               events=frozenset({"hold"}) if hold else frozenset()))
         throttle = out.throttle_setpoint_deg if out.throttle_setpoint_deg is not None else throttle
         steering = out.steering_setpoint_deg if out.steering_setpoint_deg is not None else steering
-        if out.state == "Tracking":
+        if out.state == ("Hold" if hold_after_s is not None else "Tracking"):
             return t
     raise AssertionError(f"the leg did not end in Tracking: {sup.chart.active}")
 
@@ -190,3 +193,12 @@ def test_the_calibration_bench_counts_the_legs_above_the_threshold(capsys: pytes
             for line in capsys.readouterr().out.splitlines() if line.startswith("| ") and line[2].isdigit()}
     assert rows["0"][0] == "2" and rows["0"][-1] == "0 (0 %)"
     assert rows["4"][0] == "2" and rows["4"][-1] == "2 (100 %)"
+
+
+
+def test_a_leg_cut_short_by_a_hold_leaves_the_profile_as_it_was() -> None:
+    sup = Supervisor(CFG, PATH, None)
+    run_leg(sup, wobble_deg=5.0, hold_after_s=4.0)  # 4 s of the 10 s leg, wobbling as a rough sea does
+    assert sup.chart.active == "Hold"
+    assert sup.leg_heading_rms_deg is not None and sup.leg_heading_rms_deg > CFG.rough_water.leg_heading_rms_deg
+    assert not sup.rough_water and sup.p is sup.configured
