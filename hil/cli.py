@@ -357,6 +357,10 @@ def _print_brief(s: dict) -> None:
         f"tracking: cross-track rms={tr['cross_track_rms_m']} max={tr['cross_track_max_m']} m, "
         f"heading rms={tr['heading_error_rms_deg']} deg, surge speed rms={tr['surge_speed_error_rms_mps']} m/s",
     ]
+    rw = s.get("rough_water") or {}
+    if rw.get("leg_heading_rms_deg") is not None:
+        lines.append(f"rough water: profile {'on' if rw['active'] else 'off'} ({rw['detect']}; the leg's heading "
+                     f"wobble {rw['leg_heading_rms_deg']} deg)")
     if tr.get("path_cross_track_rms_m") is not None:
         lines.append(f"planned path: cross-track rms={tr['path_cross_track_rms_m']} max={tr['path_cross_track_max_m']} m, "
                      f"turn overshoot max={tr['turn_overshoot_max_m']} m")

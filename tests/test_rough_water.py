@@ -8,6 +8,7 @@ from typing import Any
 
 import pytest
 
+from hil.cli import _print_brief
 from hil.core.config import DEFAULT_CONFIG
 from hil.sim.config import load_config
 from hil.sim.headless import run_headless
@@ -166,7 +167,7 @@ def test_the_next_leg_decides_again_and_a_param_change_at_rest_keeps_the_decisio
 
 @pytest.mark.parametrize("sea_state, detect, expected", [(0, "auto", False), (4, "auto", True), (4, "never", False)])
 def test_a_simulated_run_measures_the_sea_on_its_leg_and_reports_the_profile(
-    sea_state: int, detect: str, expected: bool
+    sea_state: int, detect: str, expected: bool, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """The simulated waves at sea state 4 (300 N m RMS of yaw moment) wobble the leg's heading well
     above the threshold; calm water does not wobble it at all."""
@@ -183,6 +184,9 @@ def test_a_simulated_run_measures_the_sea_on_its_leg_and_reports_the_profile(
     (fit,) = summary["heading_fits"]
     assert fit["rough_water"] is expected and fit["leg_heading_rms_deg"] == rw["leg_heading_rms_deg"]
     assert [e["to"] for e in summary["events"]][:3] == ["Armed", "InitialHeading", "Tracking"]
+    _print_brief(summary)
+    assert (f"rough water: profile {'on' if expected else 'off'} ({detect}; the leg's heading wobble "
+            f"{rw['leg_heading_rms_deg']} deg)") in capsys.readouterr().out
 
 
 def test_the_calibration_bench_counts_the_legs_above_the_threshold(capsys: pytest.CaptureFixture[str]) -> None:
