@@ -1,6 +1,6 @@
 """The cockpit's drawing (``hil.ui.widgets``): the fast paths draw what the plain ones do, panels
 repaint only on change, the map's mission layer is drawn once; the Tracking panel's heading before
-it is known; the replay's mode from the recorded mode events."""
+it is known; the replay's mode from the recorded mode events; the rough-water flag."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 
 from hil.record.field_log import LogMessage
 from hil.ui import replay_source
-from hil.ui.app import CockpitApp, numbers_text, screen_text
+from hil.ui.app import CockpitApp, numbers_text, screen_text, status_text
 from hil.ui.state import CockpitState
 from hil.ui.testing import FixedSource, fixed_cockpit_state, fixed_snapshot
 from hil.ui.widgets import GREEN, SKY, YELLOW, BrailleCanvas, MapView, _trace
@@ -125,6 +125,17 @@ def test_heading_shown_only_once_known():
     st.ingest({"type": "snapshot", "data": snap}, now=100.0)
     psi_line = next(line for line in numbers_text(st).plain.splitlines() if line.strip().startswith("psi"))
     assert psi_line.split()[1] == f"{math.degrees(snap['estimates']['smo']['psi']):.1f}"
+
+
+def test_the_status_line_says_rough_while_the_rough_water_profile_is_on():
+    st = CockpitState(source="live", clock=lambda: 100.0)
+    for rough in (False, True, False):
+        snap = fixed_snapshot(5.0)
+        snap["rough_water"] = rough
+        st.ingest({"type": "snapshot", "data": snap}, now=100.0)
+        first_line = status_text(st).plain.splitlines()[0]
+        assert ("ROUGH" in first_line) is rough
+        assert f"mode {snap['mode']}" in first_line
 
 
 def test_replay_mode_from_the_recorded_mode_events(monkeypatch):
