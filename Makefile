@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test sim bench bench-acceptance bench-drivers bench-logs bench-observers bench-ui bench-failsafes bench-chart \
+.PHONY: install run test sim bench bench-acceptance bench-acceptance-spread bench-drivers bench-logs bench-observers bench-ui bench-failsafes bench-chart \
 	bench-initial-heading bench-rough-water bench-actuators bench-gcs bench-speed bench-sweep bench-turns clean
 
 install: $(STAMP)
@@ -100,6 +100,12 @@ bench-turns: $(STAMP)
 RANDOM ?= 200
 bench-acceptance: $(STAMP)
 	$(BIN)/python -m hil.bench.acceptance --random $(RANDOM) -o logs/acceptance
+
+# RANDOM more random missions (seeds 11 on, apart from the suite's sweep), each at one sea state: more
+# routes in the time (~40 s of a core each; RANDOM=200 is ~80 min here).
+bench-acceptance-spread: $(STAMP)
+	$(BIN)/python -m hil.bench.acceptance --no-suite --random $(RANDOM) --random-from 11 --spread \
+		-o logs/acceptance --section acceptance-spread
 
 bench-actuators: $(STAMP)
 	$(BIN)/python -m hil.bench.actuators --seeds 2 --sea-state 2

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import pytest
 
-from hil.bench.acceptance import _from_repo, completed, target_lines
+from hil.bench.acceptance import _from_repo, _random_sets, completed, target_lines
 from hil.bench.publish import REPO_ROOT
 
 
@@ -55,3 +56,25 @@ def test_a_config_path_is_read_from_the_working_directory_and_passed_as_the_repo
     assert _from_repo("controllers/rough_water.toml") == "configs/controllers/rough_water.toml"
     monkeypatch.chdir(tmp_path)
     assert _from_repo("field.toml") == str(tmp_path.resolve() / "field.toml")
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    ns = argparse.Namespace(random=200, random_from=1, spread=False, sea_states=["0", "1", "2", "3"],
+                            output=Path("/out"))
+    it = iter(argv)
+    for key in it:
+        setattr(ns, key, next(it))
+    return ns
+
+
+def test_the_random_missions_run_at_every_sea_state_or_spread_one_block_of_seeds_per_sea_state() -> None:
+    (whole,) = _random_sets(_args())
+    assert whole[1:] == ("random:200", ["--sea-states", "0", "1", "2", "3"], Path("/out/random"))
+    (later,) = _random_sets(_args("random", 10, "random_from", 11))
+    assert later[1] == "random:11-20"
+    spread = _random_sets(_args("random", 200, "random_from", 11, "spread", True))
+    assert [(spec, seas, d.name) for _, spec, seas, d in spread] == [
+        ("random:11-60", ["--sea-states", "0"], "random-ss0"), ("random:61-110", ["--sea-states", "1"], "random-ss1"),
+        ("random:111-160", ["--sea-states", "2"], "random-ss2"), ("random:161-210", ["--sea-states", "3"], "random-ss3"),
+    ]
+    assert _random_sets(_args("random", 0)) == []

@@ -141,6 +141,16 @@ def test_generated_missions_are_rows_and_files(tmp_path: Path) -> None:
     assert reproduction(row) == f"{row['mission_command']} && {row['command']}"
 
 
+def test_generated_seeds_are_1_to_n_or_a_range() -> None:
+    from hil.sweep.command import _generator_seeds
+
+    assert list(_generator_seeds("3") or []) == [1, 2, 3]
+    assert list(_generator_seeds("11-13") or []) == [11, 12, 13]
+    assert list(_generator_seeds("7-7") or []) == [7]
+    for bad in ("0", "", "4-2", "0-3", "a-b", "-3", "3-", "1.5"):
+        assert _generator_seeds(bad) is None, bad
+
+
 def test_a_mission_files_reproduction_is_its_hil_sim_command() -> None:
     row = {"command": "hil sim --headless --mission a.plan --seed 1 --sea-state 0 --no-log", "mission_command": ""}
     assert reproduction(row) == row["command"]
@@ -211,6 +221,7 @@ def test_joining_no_cluster_is_bad_input(tmp_path: Path, short_plan: Path) -> No
     (["--seeds", "5-2"], "empty range"),
     (["--sea-states", "7"], "not a sea state"),
     (["--generate", "spiral:2"], "--generate"),
+    (["--generate", "polygon:4-2"], "--generate: expected KIND:N or KIND:A-B"),
     (["--missions", "nope.plan"], "nope.plan"),
 ])
 def test_bad_input_exits_2_with_one_line_before_anything_runs(tmp_path: Path, args: list[str], needle: str) -> None:

@@ -1,14 +1,18 @@
 """Issue 15's tracking targets over the mission suite and generated random missions, by ``hil sweep``.
 
-    python -m hil.bench.acceptance [--seeds A-B] [--random N] [--sea-states 0 1 2 3] [--config FILE]
-                                   [--jobs N] -o DIR
+    python -m hil.bench.acceptance [--seeds A-B] [--random N] [--random-from SEED] [--spread] [--no-suite]
+                                   [--sea-states 0 1 2 3] [--config FILE] [--jobs N] -o DIR
 
-Two sweeps, each the ``hil sweep`` command a user runs (printed with the results; rerunning this
-into the same DIR resumes them):
+Sweeps, each the ``hil sweep`` command a user runs (printed with the results; rerunning this into
+the same DIR resumes them):
 
-1. the suite ``configs/missions/suite/`` over ``--seeds`` (default 1-5) and ``--sea-states``;
-2. ``--random N`` missions of ``hil missions generate random`` (seeds 1..N: 8 waypoints, turns up to
-   180 deg, legs 30-1000 m), one simulation seed each, over the same sea states.
+1. the suite ``configs/missions/suite/`` over ``--seeds`` (default 1-5) and ``--sea-states``
+   (``--no-suite``: not run);
+2. ``--random N`` missions of ``hil missions generate random`` (seeds ``--random-from`` on, default
+   1..N: 8 waypoints, turns up to 180 deg, legs 30-1000 m), one simulation seed each, over the same
+   sea states; with ``--spread`` each mission at one sea state instead of all (the seeds split
+   into consecutive blocks, one per sea state, one sweep each): N runs rather than N x sea states,
+   for more routes in the same time.
 
 From the sweeps' ``runs.csv`` it prints the targets (every mission completes with no failsafe;
 path cross-track RMS <= 1.5 m in 95 % of runs and <= 2.5 m in all; path cross-track max <= 5 m in
@@ -93,26 +97,53 @@ def _from_repo(path: str) -> str:
     return str(full.relative_to(REPO_ROOT)) if full.is_relative_to(REPO_ROOT) else str(full)
 
 
+def _random_sets(args: argparse.Namespace) -> list[tuple[str, str, list[str], Path]]:
+    """The random missions' sweeps: (title, ``--generate`` spec, ``--sea-states`` args, directory)."""
+    if args.random == 0:
+        return []
+    first = args.random_from
+    if not args.spread:
+        last = first + args.random - 1
+        spec = f"random:{args.random}" if first == 1 else f"random:{first}-{last}"
+        return [(f"{args.random} generated random missions (seeds {first}-{last}), seed 1", spec,
+                 ["--sea-states", *args.sea_states], args.output / "random")]
+    block = args.random // len(args.sea_states)
+    out = []
+    for k, sea in enumerate(args.sea_states):
+        a = first + k * block
+        b = a + block - 1
+        out.append((f"{block} generated random missions (seeds {a}-{b}), seed 1, sea state {sea}",
+                    f"random:{a}-{b}", ["--sea-states", sea], args.output / f"random-ss{sea}"))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m hil.bench.acceptance", description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="1-5", help="the suite's seeds (hil sweep --seeds)")
     ap.add_argument("--random", type=int, default=200, help="generated random missions, one seed each")
+    ap.add_argument("--random-from", type=int, default=1, metavar="SEED", help="the first random mission's seed")
+    ap.add_argument("--spread", action="store_true",
+                    help="each random mission at one sea state (consecutive blocks of seeds), not at all of them")
+    ap.add_argument("--no-suite", action="store_true", help="only the random missions")
     ap.add_argument("--sea-states", nargs="+", default=["0", "1", "2", "3"])
     ap.add_argument("--config", default=None, metavar="FILE", help="hil sweep --config (default configs/default.toml)")
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("-o", "--output", required=True, type=Path)
     args = ap.parse_args(argv)
-    common = ["--sea-states", *args.sea_states] + (["--config", _from_repo(args.config)] if args.config else [])
-    common += ["--jobs", str(args.jobs)] if args.jobs else []
+    engine = (["--config", _from_repo(args.config)] if args.config else []) + (["--jobs", str(args.jobs)] if args.jobs
+                                                                               else [])
+    if args.random < 0 or args.random_from < 1 or (args.spread and args.random % len(args.sea_states)):
+        ap.error("--random must be >= 0 (with --spread, a multiple of the sea states' count) and --random-from >= 1")
     groups: list[tuple[str, str, float, list[dict[str, Any]]]] = []
-    suite_dir = args.output / "suite"
-    shown, wall = sweep(["--missions", str(SUITE.relative_to(REPO_ROOT)), "--seeds", args.seeds, *common], suite_dir)
-    groups.append((f"the suite ({len(list(SUITE.glob('*.plan')))} missions), seeds {args.seeds}", shown, wall,
-                   read_rows(suite_dir)))
-    if args.random > 0:
-        random_dir = args.output / "random"
-        shown, wall = sweep(["--generate", f"random:{args.random}", "--seeds", "1", *common], random_dir)
-        groups.append((f"{args.random} generated random missions, seed 1", shown, wall, read_rows(random_dir)))
+    if not args.no_suite:
+        suite_dir = args.output / "suite"
+        shown, wall = sweep(["--missions", str(SUITE.relative_to(REPO_ROOT)), "--seeds", args.seeds,
+                             "--sea-states", *args.sea_states, *engine], suite_dir)
+        groups.append((f"the suite ({len(list(SUITE.glob('*.plan')))} missions), seeds {args.seeds}", shown, wall,
+                       read_rows(suite_dir)))
+    for name, generate, sea_args, random_dir in _random_sets(args):
+        shown, wall = sweep(["--generate", generate, "--seeds", "1", *sea_args, *engine], random_dir)
+        groups.append((name, shown, wall, read_rows(random_dir)))
     everything = [r for *_, rows in groups for r in rows]
     for name, shown, wall, rows in groups:
         print(f"### {name}: {len(rows)} runs, {wall / 60:.1f} min\n\n`{shown}`\n")

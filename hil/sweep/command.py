@@ -1,6 +1,6 @@
 """``hil sweep``: the command line and the loop that hands rows to the engine.
 
-    hil sweep [--missions FILE_OR_DIR ...] [--generate KIND:N ...] [--seeds A-B] [--sea-states 0 1 2 3]
+    hil sweep [--missions FILE_OR_DIR ...] [--generate KIND:N|KIND:A-B ...] [--seeds A-B] [--sea-states 0 1 2 3]
               [--set KEY=V1,V2,... ...] [--config FILE] [--engine dask|ray] [--address ADDR] [--jobs N]
               [--timeout SECONDS] [--retry-errors] [--keep-summaries] -o DIR
 
@@ -31,7 +31,8 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--missions", nargs="+", type=Path, default=[], metavar="FILE_OR_DIR",
                    help="missions (.plan files, or directories of them; default configs/missions/default.plan)")
     p.add_argument("--generate", nargs="+", default=[], metavar="KIND:N",
-                   help="N generated missions of KIND (hil missions generate, seeds 1..N), written to DIR/missions/")
+                   help="N generated missions of KIND (hil missions generate, seeds 1..N; KIND:A-B: seeds A..B), "
+                        "written to DIR/missions/")
     p.add_argument("--seeds", default="1", metavar="A-B", help="seeds: A-B, N or A,B,C (default 1)")
     p.add_argument("--sea-states", nargs="+", type=int, default=None, metavar="N",
                    help="sea states 0..4 (default the config's scenario.sea_state)")
@@ -50,19 +51,32 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", type=Path, required=True, metavar="DIR")
 
 
+def _generator_seeds(text: str) -> range | None:
+    """``N`` -> seeds 1..N; ``A-B`` -> seeds A..B; None if neither (or empty)."""
+    first, sep, last = text.partition("-")
+    if not sep:
+        first, last = "1", text
+    if not (first.isdigit() and last.isdigit()) or not 1 <= int(first) <= int(last):
+        return None
+    return range(int(first), int(last) + 1)
+
+
 def _generated(specs: list[str], directory: Path) -> list[MissionFile]:
-    """``KIND:N``: N missions of KIND with seeds 1..N (``hil.sim.missions_gen``'s defaults), to be
-    written to ``DIR/missions/KIND-SEED.plan`` once the whole sweep has been validated."""
+    """``KIND:N``: N missions of KIND with seeds 1..N (``KIND:A-B``: seeds A..B;
+    ``hil.sim.missions_gen``'s defaults), to be written to ``DIR/missions/KIND-SEED.plan`` once the
+    whole sweep has been validated."""
     import hashlib
 
     from hil.sim.missions_gen import KINDS, GenerateError, generate, plan_text
 
     out = []
     for spec in specs:
-        kind, sep, n = spec.partition(":")
-        if not sep or kind not in KINDS or not n.isdigit() or int(n) < 1:
-            raise GridError(f"--generate: expected KIND:N with KIND one of {', '.join(KINDS)}, got {spec!r}")
-        for seed in range(1, int(n) + 1):
+        kind, sep, count = spec.partition(":")
+        seeds = _generator_seeds(count) if sep else None
+        if kind not in KINDS or seeds is None:
+            raise GridError(f"--generate: expected KIND:N or KIND:A-B with KIND one of {', '.join(KINDS)}, "
+                            f"got {spec!r}")
+        for seed in seeds:
             path = directory / "missions" / f"{kind}-{seed}.plan"
             try:
                 text = plan_text(generate(kind, seed=seed), str(path))
