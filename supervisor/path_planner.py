@@ -244,8 +244,10 @@ def _approach(
     where no such path exists, its first at most 270 deg: a boat heading away from W turns back on
     it), through W's circle of acceptance, for the smallest t in steps of 1 m (at most half the leg
     and APPROACH_MAX_JOIN_M); its arcs first of the gentle radius v R(V_maneu) / V_maneu (the yaw
-    rate of the route's turns), then of R(v).  Then the plan from Q.  None (the plain plan) when
-    the boat is on W, the route has one waypoint, or no such path exists."""
+    rate of the route's turns), then of R(v), then (when the margin is wider than the least, as in
+    the rough-water profile) of the least radius R(v) a fillet may shrink to.  Then the plan from
+    Q.  None (the plain plan) when the boat is on W, the route has one waypoint, or no such path
+    exists."""
     wps = tuple(waypoints)
     w0 = wps[first]
     group = [first]
@@ -260,7 +262,8 @@ def _approach(
     r_acc = min(wps[i].acceptance_radius_m for i in group)
     v = min(max(speed, limits.v_maneuver_mps), _cruise(wps, first, limits))
     r_route = limits.radius(limits.v_maneuver_mps)
-    radii = sorted({max(limits.radius(v), v * r_route / limits.v_maneuver_mps), limits.radius(v)}, reverse=True)
+    radii = sorted({max(limits.radius(v), v * r_route / limits.v_maneuver_mps), limits.radius(v),
+                    limits.least_radius(v)}, reverse=True)
     steps = int(min(0.5 * leg, APPROACH_MAX_JOIN_M))
 
     def plan(r: float, q: tuple[float, float], els: list[PathElement]) -> PlannedPath:

@@ -374,6 +374,21 @@ def test_a_boat_heading_away_from_waypoint_0_turns_back_on_one_arc() -> None:
     assert marks(plan) == [0, 1, 2]
 
 
+def test_a_wide_profiles_approach_falls_back_to_the_least_radius_before_the_plain_plan() -> None:
+    # The same pose with the rough-water profile's margin: no path of 2 R(v) turns back through
+    # waypoint 0's circle, so the approach takes the least radius a fillet may shrink to.
+    start, heading = (-20.0, 0.0), math.pi
+    plan = plan_path(ROUTE, WIDE, start=start, start_heading=heading, start_speed=3.0)
+    assert_smooth(plan)
+    assert plan.turns[0].kind == "approach" and plan.turns[0].closest_m[0] <= 5.0
+    assert plan.elements[0].kind == "arc"
+    assert plan.turns[0].radius_m == pytest.approx(WIDE.least_radius(3.0)) and WIDE.least_radius(3.0) < WIDE.radius(3.0)
+    # Without the least radius to fall back to, the approach is the plain plan from the boat.
+    no_shrink = TurnLimits(radius_margin=2.0, min_radius_margin=2.0)
+    plain = plan_path(ROUTE, no_shrink, start=start)
+    assert plan_path(ROUTE, no_shrink, start=start, start_heading=heading, start_speed=3.0) == plain
+
+
 # ----------------------------------------------------------------------------------------------
 # Drift compensation (path_los_step's crab against the earth-frame drift estimate)
 
