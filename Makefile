@@ -101,7 +101,7 @@ RANDOM ?= 200
 bench-acceptance: $(STAMP)
 	$(BIN)/python -m hil.bench.acceptance --random $(RANDOM) -o logs/acceptance
 
-# RANDOM more random missions (seeds 11 on, apart from the suite's sweep), each at one sea state: more
+# RANDOM more random missions (seeds 11 on: section acceptance has seeds 1-10), each at one sea state: more
 # routes in the time (~40 s of a core each; RANDOM=200 is ~80 min here).
 bench-acceptance-spread: $(STAMP)
 	$(BIN)/python -m hil.bench.acceptance --no-suite --random $(RANDOM) --random-from 11 --spread \
