@@ -83,7 +83,6 @@ def fit_heading(
     return HeadingFit(heading, n, distance, resid, tuple(failed))
 
 
-
 class TrendResidual:
     """Streaming RMS of samples (t, v) about their least-squares straight line in t, in O(1)
     memory: from the sums of t, v, t^2, v^2 and t v,

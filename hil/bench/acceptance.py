@@ -130,19 +130,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("-o", "--output", required=True, type=Path)
     args = ap.parse_args(argv)
-    engine = (["--config", _from_repo(args.config)] if args.config else []) + (["--jobs", str(args.jobs)] if args.jobs
-                                                                               else [])
+    config_and_jobs = ((["--config", _from_repo(args.config)] if args.config else [])
+                       + (["--jobs", str(args.jobs)] if args.jobs else []))
     if args.random < 0 or args.random_from < 1 or (args.spread and args.random % len(args.sea_states)):
         ap.error("--random must be >= 0 (with --spread, a multiple of the sea states' count) and --random-from >= 1")
     groups: list[tuple[str, str, float, list[dict[str, Any]]]] = []
     if not args.no_suite:
         suite_dir = args.output / "suite"
         shown, wall = sweep(["--missions", str(SUITE.relative_to(REPO_ROOT)), "--seeds", args.seeds,
-                             "--sea-states", *args.sea_states, *engine], suite_dir)
+                             "--sea-states", *args.sea_states, *config_and_jobs], suite_dir)
         groups.append((f"the suite ({len(list(SUITE.glob('*.plan')))} missions), seeds {args.seeds}", shown, wall,
                        read_rows(suite_dir)))
     for name, generate, sea_args, random_dir in _random_sets(args):
-        shown, wall = sweep(["--generate", generate, "--seeds", "1", *sea_args, *engine], random_dir)
+        shown, wall = sweep(["--generate", generate, "--seeds", "1", *sea_args, *config_and_jobs], random_dir)
         groups.append((name, shown, wall, read_rows(random_dir)))
     everything = [r for *_, rows in groups for r in rows]
     for name, shown, wall, rows in groups:
