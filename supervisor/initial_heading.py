@@ -116,4 +116,3 @@ class TrendResidual:
         svv = self._svv - self._sv * self._sv / n
         stv = self._stv - self._st * self._sv / n
         return math.sqrt(max(0.0, svv - stv * stv / stt) / n)
-

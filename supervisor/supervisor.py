@@ -412,9 +412,10 @@ class Supervisor:
 
     def __init__(self, params: SupervisorParams, path: LocalPath, geofence: Geofence | None = None) -> None:
         self.configured = params  # the operator's parameters; ``p`` is them with the profile in force
-        self.rough_water = params.rough_water.detect == "always"
+        self.rough_water = False
+        self.p = params
+        self._use_profile(params.rough_water.detect == "always")
         self.leg_heading_rms_deg: float | None = None  # the last leg's heading wobble (rough-water detection)
-        self.p = rough_water_profile(params) if self.rough_water else params
         self.path = path
         self.geofence = geofence if geofence is not None and not geofence.empty else None
         self.chart = build_chart(params)
