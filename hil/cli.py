@@ -34,6 +34,7 @@ import argparse
 import importlib
 import json
 import math
+import re
 import signal
 import sys
 from pathlib import Path
@@ -50,6 +51,22 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # argparse prints usage + exits 2; keep it to one line
         print(f"hil: {message}", file=sys.stderr)
         raise SystemExit(EXIT_BAD_INPUT)
+
+
+_NEGATIVE_NUMBER_LIST = re.compile(r"-\d*\.?\d+(,[-+]?\d*\.?\d+)+")
+
+
+def _joined_number_lists(argv: list[str]) -> list[str]:
+    """``--origin -33.9,18.4`` as ``--origin=-33.9,18.4``: argparse reads a value that starts with
+    "-" as an option unless it is one negative number, and no option's name starts with a digit."""
+    out: list[str] = []
+    for token in argv:
+        if (out and out[-1].startswith("--") and "=" not in out[-1]
+                and _NEGATIVE_NUMBER_LIST.fullmatch(token)):
+            out[-1] = f"{out[-1]}={token}"
+        else:
+            out.append(token)
+    return out
 
 
 def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
@@ -417,7 +434,7 @@ def _sigterm(signum: int, frame: object) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
+    argv = _joined_number_lists(sys.argv[1:] if argv is None else argv)
     args = _parser(argv).parse_args(argv)
     signal.signal(signal.SIGTERM, _sigterm)
     try:

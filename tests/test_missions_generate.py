@@ -67,6 +67,17 @@ def test_every_kind_writes_a_plan_qgc_and_the_stack_accept(tmp_path: Path, kind:
     assert mission.geofence and mission.geofence[0].inclusion
 
 
+@pytest.mark.parametrize("origin", ["-33.9,18.4", "-45.5,-71.9", "-0.5,170.2"])
+def test_a_southern_or_western_origin_may_follow_its_option_as_a_separate_word(tmp_path: Path, origin: str,
+                                                                                capsys) -> None:
+    """``--origin -33.9,18.4`` as a user types it; argparse alone would take the value for an option."""
+    out = tmp_path / "s.plan"
+    assert cli_main(["missions", "generate", "lawnmower", "--origin", origin, "-o", str(out)]) == 0, capsys.readouterr().err
+    lat, lon = (float(v) for v in origin.split(","))
+    first = load_plan(out).waypoints[0]
+    assert (first.latitude_deg, first.longitude_deg) == pytest.approx((lat, lon), abs=1e-9)
+
+
 def test_lawnmower_geometry(tmp_path: Path) -> None:
     out = tmp_path / "l.plan"
     assert hil("missions", "generate", "lawnmower", "--heading", "30", "--line-length", "250", "--spacing", "35",
