@@ -68,7 +68,7 @@ from drivers.transports import OK, Reconnecting, write_nonblocking
 _NONBLOCKING_DEFAULTS: dict[str, dict[str, object]] = {"slcan": {"sleep_after_open": 0.0, "timeout": 0.0}}
 
 
-def open_can_bus(interface: str, channel: str, bitrate: int | None = None, **kwargs: object) -> can.BusABC:
+def open_can_bus(interface: str, channel: str, bitrate: int | None = None, **kwargs: Any) -> can.BusABC:
     """A python-can bus; ``memory``/``virtual`` need no hardware.  Errors name the interface and channel.
 
     ``slcan`` is python-can's slcan interface with non-blocking line writes

@@ -71,4 +71,4 @@ class Observer(Protocol):
 
 
 def rms(values: list[float]) -> float:
-    return math.sqrt(sum(v * v for v in values) / len(values)) if values else math.nan
+    return math.sqrt(sum((v * v for v in values), 0.0) / len(values)) if values else math.nan

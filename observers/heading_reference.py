@@ -110,12 +110,12 @@ class HeadingReference:
         if len(pts) < 0.8 * window_s * expected_rate_hz or len(pts) < 3:
             return None
         n = len(pts)
-        mt = sum(p[0] for p in pts) / n
-        md = sum(p[1] - p[2] for p in pts) / n
-        stt = sum((p[0] - mt) ** 2 for p in pts)
+        mt = sum((p[0] for p in pts), 0.0) / n
+        md = sum((p[1] - p[2] for p in pts), 0.0) / n
+        stt = sum(((p[0] - mt) ** 2 for p in pts), 0.0)
         if stt <= 0.0:
             return None
-        return sum((p[0] - mt) * (p[1] - p[2] - md) for p in pts) / stt
+        return sum(((p[0] - mt) * (p[1] - p[2] - md) for p in pts), 0.0) / stt
 
     # ------------------------------------------------------------------ integration
     def start(self, bias: float) -> None:

@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from common.records import record
 from common.signals import wrap_pi
@@ -66,13 +67,32 @@ class SmcOutput:
     saturated: bool
 
 
+class SlidingLawParams(Protocol):
+    """What ``sliding_law`` reads of an SMC's parameters (the boat's three SMCs, the arm's joints)."""
+
+    @property
+    def b_min(self) -> float: ...
+    @property
+    def b_max(self) -> float: ...
+    @property
+    def eta(self) -> float: ...
+    @property
+    def model_error_bound(self) -> float: ...
+    @property
+    def phi(self) -> float: ...
+    @property
+    def output_min(self) -> float: ...
+    @property
+    def output_max(self) -> float: ...
+
+
 def nominal_gain(b_min: float, b_max: float) -> tuple[float, float]:
     """(b_hat, beta) of Eqs. 4-3a/b and 4-12a/b."""
     return math.sqrt(b_min * b_max), math.sqrt(b_max / b_min)
 
 
 def sliding_law(
-    s: float, shaped: float, f_hat: float, accel_d: float, p: "SurgeSmcParams | HeadingSmcParams | GenericSmcParams",
+    s: float, shaped: float, f_hat: float, accel_d: float, p: SlidingLawParams,
     offset: float = 0.0, output_min: float | None = None, bandwidth: float = 0.0,
 ) -> tuple[float, SmcOutput]:
     """Eqs. 4-7/4-8/4-9 (and 4-15/4-16/4-18) shared by the three SMCs, sat(s/phi) for sgn(s).

@@ -58,20 +58,20 @@ def fit_heading(
     n = len(xs)
     if n < 2:
         return HeadingFit(math.nan, n, 0.0, math.nan, ("min_fixes",))
-    mx, my, mt = sum(xs) / n, sum(ys) / n, sum(times) / n
-    sxx = sum((x - mx) ** 2 for x in xs)
-    syy = sum((y - my) ** 2 for y in ys)
-    sxy = sum((x - mx) * (y - my) for x, y in zip(xs, ys))
+    mx, my, mt = sum(xs, 0.0) / n, sum(ys, 0.0) / n, sum(times, 0.0) / n
+    sxx = sum(((x - mx) ** 2 for x in xs), 0.0)
+    syy = sum(((y - my) ** 2 for y in ys), 0.0)
+    sxy = sum(((x - mx) * (y - my) for x, y in zip(xs, ys)), 0.0)
     angle = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
     ux, uy = math.cos(angle), math.sin(angle)
     # Sense of travel: the along-line coordinate should grow with time.
-    trend = sum((t - mt) * ((x - mx) * ux + (y - my) * uy) for t, x, y in zip(times, xs, ys))
+    trend = sum(((t - mt) * ((x - mx) * ux + (y - my) * uy) for t, x, y in zip(times, xs, ys)), 0.0)
     if trend < 0.0:
         ux, uy, angle = -ux, -uy, angle + math.pi
     along = [(x - mx) * ux + (y - my) * uy for x, y in zip(xs, ys)]
     perp = [-(x - mx) * uy + (y - my) * ux for x, y in zip(xs, ys)]
     distance = max(along) - min(along)
-    resid = math.sqrt(sum(p * p for p in perp) / n)
+    resid = math.sqrt(sum((p * p for p in perp), 0.0) / n)
     failed = []
     if n < gate.min_fixes:
         failed.append("min_fixes")

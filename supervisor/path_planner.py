@@ -201,7 +201,7 @@ class PlannedPath:
 
     @property
     def length_m(self) -> float:
-        return sum(el.length for el in self.elements)
+        return sum((el.length for el in self.elements), 0.0)
 
     def points(self, step_m: float = 2.0) -> list[tuple[float, float]]:
         """The path sampled every ``step_m`` or finer (arcs at least every 10 deg), for drawing."""
@@ -294,7 +294,7 @@ def _approach(
                 if min(distance_to(el, w0.x, w0.y) for el in els) > r_acc + _EPS:
                     continue
                 held = best_looped if loops else best
-                if held is None or sum(el.length for el in els) < sum(el.length for el in held):
+                if held is None or sum((el.length for el in els), 0.0) < sum((el.length for el in held), 0.0):
                     if loops:
                         best_looped = els
                     else:
@@ -489,7 +489,7 @@ def _plan_from(
             pieces = (_uturn(cv[k], hdg[k - 1], cv[k2], hdg[k2], r, _sign(theta[k]), short_leg(k)) if k2 != k
                       else _ccc(cv[k], hdg[k - 1], cv[k2], hdg[k2], r, -_sign(theta[k])))
             assert pieces is not None  # a keyhole (from W back to W) always exists; a U-turn was checked
-            total = sum(r * sweep if turn else sweep for _, turn, sweep, _ in pieces)
+            total = sum((r * sweep if turn else sweep for _, turn, sweep, _ in pieces), 0.0)
             between = [i for _, ks in through[k] for i in ks] if k2 != k else []  # collinear on the short leg
             marks = [(0.0, i) for i in carry + cg[k] + between] + ([(total, i) for i in cg[k2]] if k2 != k else [])
             carry.clear()
@@ -547,11 +547,11 @@ def _add_arc(
         lo = q * part * r
         hi = (q + 1) * part * r
         last_piece = q == pieces - 1
-        own = tuple((min(max(m - lo, 0.0), part * r), i) for m, i in marks
-                    if lo - 1e-9 <= m < hi - 1e-9 or (final and last_piece and m >= hi - 1e-9))
+        piece_marks = tuple((min(max(m - lo, 0.0), part * r), i) for m, i in marks
+                            if lo - 1e-9 <= m < hi - 1e-9 or (final and last_piece and m >= hi - 1e-9))
         elements.append(PathElement(
             "arc", 0.0, 0.0, part * r, 0.0, cx=centre[0], cy=centre[1], radius=r, turn=turn,
-            a_mid=wrap_pi(a0 + turn * (q + 0.5) * part), sweep=part, v_turn=v, marks=own))
+            a_mid=wrap_pi(a0 + turn * (q + 0.5) * part), sweep=part, v_turn=v, marks=piece_marks))
         elements[-1] = _fix_start(elements[-1])
 
 
@@ -570,7 +570,7 @@ def _uturn(
     best_len = math.inf
     for pieces in (_ccc(p0, h0, p1, h1, r, -turn), _csc(p0, h0, p1, h1, r, turn, turn) if csc else None):
         if pieces is not None:
-            length = sum(r * sweep if t else sweep for _, t, sweep, _ in pieces)
+            length = sum((r * sweep if t else sweep for _, t, sweep, _ in pieces), 0.0)
             if length < best_len - 1e-9:
                 best, best_len = pieces, length
     return best
@@ -638,7 +638,7 @@ def _ccc(
             if sweep > 2.0 * math.pi - 1e-9:
                 sweep = 0.0
             arcs.append((centre, turn, sweep, a_from))
-        length = r * sum(a[2] for a in arcs)
+        length = r * sum((a[2] for a in arcs), 0.0)
         if length < best_len - 1e-9:
             best, best_len = arcs, length
     return best

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from common.signals import wrap_pi
 from hil.core.runtime import Core
 from hil.sim.world import Truth
-from supervisor.guidance import PathState
+from supervisor.guidance import GuidanceOutput, PathState
 from supervisor.path_planner import distance_to, project
 from supervisor.supervisor import MOVING_STATES
 
@@ -83,37 +83,9 @@ class RunMetrics:
             self.waypoints_reached += 1
         # Segment 0 is the approach from where the initial-heading leg ended to waypoint 0 (often a
         # U-turn); the route's legs start at waypoint 0.  The approach is reported on its own.
-        tracking = state == "Tracking" and g is not None and out.psi_d is not None and not g.complete
-        if tracking and g.segment == 0:
-            self.approach_xte_max = max(self.approach_xte_max, abs(g.cross_track_m))
-            e = wrap_pi(truth.psi - out.psi_d)
-            self.approach_hdg_sq += e * e
-            self.n_approach += 1
-        elif tracking:
-            gs = core.supervisor._guidance
-            assert gs is not None
-            if isinstance(gs, PathState):
-                tx, ty = self._path_sample(gs, g.element, truth)
-            else:
-                tx, ty = g.tangent
-            dx, dy = truth.x - gs.start_x, truth.y - gs.start_y
-            xte = tx * dy - ty * dx
-            self.xte_sq += xte * xte
-            if abs(xte) > self.xte_max:  # max(self.xte_max, abs(xte))
-                self.xte_max = abs(xte)
-            e = wrap_pi(truth.psi - out.psi_d)
-            self.hdg_sq += e * e
-            e_los = wrap_pi(truth.psi - g.psi_d)
-            self.los_sq += e_los * e_los
-            if core.cfg.supervisor.surge_speed_source == "along_track":
-                sp = truth.vx * tx + truth.vy * ty - g.surge_speed_d
-            else:
-                sp = truth.vx * math.cos(truth.psi) + truth.vy * math.sin(truth.psi) - g.surge_speed_d
-            self.speed_sq += sp * sp
-            self.n_track += 1
-            if isinstance(gs, PathState) and gs.plan.elements[g.element].kind == "line":
-                self.straight_speed_sq += sp * sp
-                self.n_straight += 1
+        psi_d = out.psi_d
+        if state == "Tracking" and g is not None and psi_d is not None and not g.complete:
+            self._score_tracking(core, truth, g, psi_d)
         moving = state in MOVING_STATES
         heading_known = core.heading.known
         shifting = out.initial_psi_offset is not None
@@ -142,6 +114,39 @@ class RunMetrics:
                 errs.psi_sq += ep * ep
                 errs.r_sq += er * er
                 errs.n_psi += 1
+
+    def _score_tracking(self, core: Core, truth: Truth, g: GuidanceOutput, psi_d: float) -> None:
+        """One tick in Tracking: the approach leg (segment 0) apart, then the route's errors."""
+        if g.segment == 0:
+            self.approach_xte_max = max(self.approach_xte_max, abs(g.cross_track_m))
+            e = wrap_pi(truth.psi - psi_d)
+            self.approach_hdg_sq += e * e
+            self.n_approach += 1
+            return
+        gs = core.supervisor._guidance
+        assert gs is not None
+        if isinstance(gs, PathState):
+            tx, ty = self._path_sample(gs, g.element, truth)
+        else:
+            tx, ty = g.tangent
+        dx, dy = truth.x - gs.start_x, truth.y - gs.start_y
+        xte = tx * dy - ty * dx
+        self.xte_sq += xte * xte
+        if abs(xte) > self.xte_max:  # max(self.xte_max, abs(xte))
+            self.xte_max = abs(xte)
+        e = wrap_pi(truth.psi - psi_d)
+        self.hdg_sq += e * e
+        e_los = wrap_pi(truth.psi - g.psi_d)
+        self.los_sq += e_los * e_los
+        if core.cfg.supervisor.surge_speed_source == "along_track":
+            sp = truth.vx * tx + truth.vy * ty - g.surge_speed_d
+        else:
+            sp = truth.vx * math.cos(truth.psi) + truth.vy * math.sin(truth.psi) - g.surge_speed_d
+        self.speed_sq += sp * sp
+        self.n_track += 1
+        if isinstance(gs, PathState) and gs.plan.elements[g.element].kind == "line":
+            self.straight_speed_sq += sp * sp
+            self.n_straight += 1
 
     def _path_sample(self, gs: PathState, i: int, truth: Truth) -> tuple[float, float]:
         """Score the distance from the planned path and the turn overshoot; return the unit vector of

@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from functools import partial
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -150,7 +151,7 @@ class MavlinkVehicle:
         self._sent_failsafes = len(core.failsafe_events)
         self._sent_refusals = len(core.refusals)
         self._text_id = 0
-        self._cpu = (time.process_time(), None)
+        self._cpu: tuple[float, float | None] = (time.process_time(), None)
         self.load_permille = 0
         core.links_snapshot = self.snapshot
 
@@ -423,9 +424,10 @@ class MavlinkVehicle:
             text_id = self._text_id
         for link_ in [link] if link is not None else self.links:
             for k, chunk in enumerate(chunks):
-                self._answers.append((link_, lambda lk, c=chunk, k=k: lk.mav.statustext_send(severity, c, text_id, k)))
+                self._answers.append((link_, partial(_send_statustext, severity=severity, text=chunk, text_id=text_id, seq=k)))
             if len(chunks) > 1 and len(data) % STATUSTEXT_CHARS == 0:  # a last empty chunk ends the text
-                self._answers.append((link_, lambda lk, k=len(chunks): lk.mav.statustext_send(severity, b"", text_id, k)))
+                self._answers.append((link_, partial(_send_statustext, severity=severity, text=b"", text_id=text_id,
+                                                     seq=len(chunks))))
 
     def _status_texts(self) -> None:
         core = self.core
@@ -689,11 +691,11 @@ class MavlinkVehicle:
         if self.core.params_version > p.version_before:
             self._outcome(p.link, f"PARAM_SET {name}", M.MAV_RESULT_ACCEPTED, None)
             for link in self.links:  # every ground station learns the new value
-                self._answers.append((link, lambda lk, i=p.extra: self._send_param(lk, i)))
+                self._answers.append((link, partial(self._send_param, idx=p.extra)))
         else:
             why = f"{name} refused: {', '.join(reasons) or 'not taken'}"  # the refusal's STATUSTEXT: _status_texts
             self._outcome(p.link, f"PARAM_SET {name}", M.MAV_RESULT_DENIED, why)
-            self._answers.append((p.link, lambda lk, i=p.extra: self._send_param(lk, i)))
+            self._answers.append((p.link, partial(self._send_param, idx=p.extra)))
 
     def _send_param(self, link: GcsLink, idx: int) -> None:
         p = self.params.params[idx]
@@ -913,6 +915,10 @@ class MavlinkVehicle:
 
     def _send_protocol_version(self, link: GcsLink) -> None:
         link.mav.protocol_version_send(200, 100, 200, [0] * 8, [0] * 8)
+
+
+def _send_statustext(link: GcsLink, *, severity: int, text: bytes, text_id: int, seq: int) -> None:
+    link.mav.statustext_send(severity, text, text_id, seq)
 
 
 def _took_effect(event: str, before: str, after: str) -> bool:
