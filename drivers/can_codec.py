@@ -36,11 +36,12 @@ from typing import Final
 import can
 import cantools
 
+from common.compiled import ROOT
 from common.records import record
 
 COUNTER_MODULUS = 1 << 24
 HALF_COUNTER = 1 << 23
-DEFAULT_DBC = Path(__file__).resolve().parents[1] / "configs" / "boat.dbc"
+DEFAULT_DBC = ROOT / "configs" / "boat.dbc"  # (ROOT: a compiled module's __file__ is its library's)
 
 
 class CanDecodeError(ValueError):
@@ -258,7 +259,10 @@ class ActuatorBusCodec:
     """Encode/decode the frames of the DBC; pure (no bus)."""
 
     def __init__(self, dbc_path: Path | str = DEFAULT_DBC) -> None:
-        self.db = cantools.database.load_file(str(dbc_path))
+        db = cantools.database.load_file(str(dbc_path))
+        if not isinstance(db, cantools.database.can.Database):
+            raise ValueError(f"{dbc_path}: not a CAN database (DBC)")
+        self.db = db
         self._enc = self.db.get_message_by_name("ENCODER_COUNTS")
         self._cmd = self.db.get_message_by_name("DAC_COMMAND")
         self._status = self.db.get_message_by_name("DAC_STATUS")

@@ -238,8 +238,13 @@ class MavlinkGyroCodec(_Counters):
         *,
         messages: Collection[str] | None = None,
         max_rate_rad_s: float = MAX_RATE_RAD_S,
+        plain_frames: bool = True,
     ) -> None:
+        """``plain_frames``: whole frames at the start of a read are unpacked by their layout, the
+        parser taking the rest (the same samples and counts, measured cheaper); False: all by the
+        parser."""
         super().__init__()
+        self.plain_frames = plain_frames
         if raw_scale_rad_s is not None and not (math.isfinite(raw_scale_rad_s) and raw_scale_rad_s > 0.0):
             raise ValueError(f"raw_scale_rad_s must be a positive number or None, got {raw_scale_rad_s!r}")
         unknown = set(messages or ()) - set(GYRO_MESSAGE_SCALES)
@@ -291,7 +296,7 @@ class MavlinkGyroCodec(_Counters):
 
     def decode(self, data: bytes, t: float) -> list[GyroSample]:
         out: list[GyroSample] = []
-        if self._parser.buf_len() == 0:
+        if self.plain_frames and self._parser.buf_len() == 0:
             taken = self._plain_frames(data, t, out)
             if taken:
                 data = data[taken:]

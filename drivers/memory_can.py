@@ -22,10 +22,12 @@ from typing import Any
 
 import can
 from can.bus import LOG, BusABC
+from mypy_extensions import mypyc_attr
 
 _channels: dict[str, list["MemoryCanBus"]] = {}
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # tests make faulty buses from it
 class MemoryCanBus(BusABC):
     """Frames go to every other bus on the same channel name, in order."""
 

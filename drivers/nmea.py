@@ -621,6 +621,8 @@ class NmeaDecoder:
         "_xy_key",
         "_xy_value",
         "counters",
+        "fast_gga",
+        "fast_gga_lines",
         "max_hdop",
         "min_fix_quality",
         "min_satellites",
@@ -634,7 +636,11 @@ class NmeaDecoder:
         min_fix_quality: int = 1,
         max_hdop: float | None = None,
         min_satellites: int = 1,
+        fast_gga: bool = True,
     ) -> None:
+        """``fast_gga``: a GGA of the usual shape in one match (``_GGA_FAST``, the same samples and
+        counts, measured cheaper); False: every line the careful way.  ``fast_gga_lines`` counts
+        the lines the fast way decoded or rejected (not those it left, with a wrong checksum)."""
         if min_satellites < 0:
             raise ValueError(f"min_satellites must be >= 0, got {min_satellites!r}")
         if min_fix_quality < 1:
@@ -646,6 +652,8 @@ class NmeaDecoder:
         self.min_satellites = min_satellites
         self.max_hdop = max_hdop
         self.counters = DecoderCounters()
+        self.fast_gga = fast_gga
+        self.fast_gga_lines = 0
         self._handlers: dict[str, Callable[[list[str], float], list[GpsSample]]] = {
             "GGA": self._gga,
             "GNS": self._gns,
@@ -676,7 +684,7 @@ class NmeaDecoder:
         """
         try:
             # A GGA of the usual shape in one match (``_GGA_FAST``); anything else the careful way.
-            is_gga = _PLAIN_DATA and type(line) is str and line[3:6] == "GGA"
+            is_gga = self.fast_gga and _PLAIN_DATA and type(line) is str and line[3:6] == "GGA"
             fast = _GGA_FAST.fullmatch(line) if is_gga else None
             if fast is not None and (samples := self._gga_fast(fast, t)) is not None:
                 sentence_type = "GGA"
@@ -848,6 +856,7 @@ class NmeaDecoder:
          altitude, checksum) = m.groups()
         if _xor_of_bytes(body.encode("ascii")) != int(checksum, 16):
             return None
+        self.fast_gga_lines += 1
         self._seen_position_sentence = True
         lat = _degrees(lat_deg, lat_min, lat_dir, 90.0, "N", "S", "latitude")
         lon = _degrees(lon_deg, lon_min, lon_dir, 180.0, "E", "W", "longitude")

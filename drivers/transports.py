@@ -32,6 +32,8 @@ import os
 from collections import Counter, deque
 from typing import Callable, Protocol
 
+from mypy_extensions import mypyc_attr
+
 
 CONNECTING, OK, ERROR, CLOSED = "connecting", "ok", "error", "closed"
 
@@ -86,7 +88,7 @@ class MemoryByteLink:
 _WOULD_BLOCK = (errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR)
 
 
-def write_nonblocking(fd: int, data: bytes | memoryview) -> int:
+def write_nonblocking(fd: int, data: bytes | bytearray | memoryview) -> int:
     """One ``os.write`` on a non-blocking fd: the bytes it took, 0 when it would block.
 
     Other OS errors (EIO of a hung-up tty, EPIPE, EBADF...) propagate as ``OSError``.
@@ -121,6 +123,7 @@ class Backoff:
         self.delay_s = self.initial_s
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # the serial and CAN links are its subclasses
 class Reconnecting:
     """State, error and counters of a transport that reopens itself; subclasses do the I/O.
 

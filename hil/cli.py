@@ -409,6 +409,7 @@ def _print_brief(s: dict) -> None:
     lines.append(
         f"loop: {lp['ticks']} ticks at {lp['rate_hz']} Hz, tick {lp['tick_us_median']} us median / "
         f"{lp['tick_us_p99']} us p99; sim {s['sim_time_s']} s in {s['wall_time_s']} s = {s['realtime_factor']}x real time"
+        f" ({'compiled' if lp.get('compiled') else 'pure Python'})"
     )
     print("\n".join(lines))
 

@@ -775,7 +775,7 @@ class Supervisor:
                 fit = fit_heading(
                     list(times), [x - x0 for x in xs], [y - y0 for y in ys], self.p.heading_fit_gate
                 )
-                mean_rel = sum(rels) / len(rels)
+                mean_rel = sum(rels, 0.0) / len(rels)
                 self._psi_offset = wrap_pi(fit.heading - mean_rel) if fit.ok else None
             else:
                 fit = fit_heading([], [], [], self.p.heading_fit_gate)
@@ -954,7 +954,6 @@ class Supervisor:
                     self._refuse(ev, [f"not_in_{self.chart.active}"])
         self.refusals.extend(self._refused_now)
         self._outputs = {}
-        self._guidance_out = None
         self._command = self._control(self.chart.active, i)
         fit_out, offset_out = self._finished_fit, self._finished_offset
         self._finished_fit = self._finished_offset = None
@@ -992,6 +991,7 @@ class Supervisor:
         return out.u
 
     def _control(self, state: str, i: SupervisorInputs) -> ServoCommand:
+        self._guidance_out = None  # _track sets this tick's
         if state in ("Idle", "Safe"):
             return ServoCommand.zero()
         if state == "Recovery":

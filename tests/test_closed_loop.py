@@ -9,8 +9,10 @@ from __future__ import annotations
 import pytest
 
 from hil.core.config import DEFAULT_MISSION
+from hil.core.ports import TickTime
 
 from hil.sim.config import load_config
+from hil.sim.harness import build_sim_core
 from hil.sim.headless import WALL_CLOCK_FIELDS, run_headless
 from supervisor.mission import load_plan
 
@@ -56,22 +58,32 @@ def test_different_seeds_give_different_runs(cfg, mission) -> None:
     assert a["observers"] != b["observers"]
 
 
-def test_an_exception_in_the_cycle_zeroes_the_servos_and_ends_in_recovery(cfg, mission, monkeypatch) -> None:
-    from supervisor import guidance
+def test_an_exception_in_the_cycle_zeroes_the_servos_and_ends_in_recovery(cfg, mission) -> None:
+    harness = build_sim_core(cfg, mission, 0, 1)
+    core = harness.core
 
-    calls = {"n": 0}
-    real = guidance.path_los_step  # the guidance of the default config (supervisor.guidance.turns = "fillet")
+    class BuggyTickTime(TickTime):
+        """Raises once, from inside the core's read, five seconds into Tracking (a bug in the cycle:
+        the core's own code is compiled, so the bug is planted in what it calls)."""
 
-    def flaky(*args, **kwargs):  # type: ignore[no-untyped-def]
-        calls["n"] += 1
-        if calls["n"] == 500:  # five seconds into Tracking
-            raise RuntimeError("injected guidance bug")
-        return real(*args, **kwargs)
+        tracking_ticks = 0
 
-    monkeypatch.setattr("supervisor.supervisor.path_los_step", flaky)
-    s = run_headless(cfg, mission, seed=1, sea_state=0, duration_s=80.0)
+        @property  # type: ignore[override]
+        def now(self) -> float:
+            return self._now
+
+        @now.setter
+        def now(self, t: float) -> None:
+            self._now = t
+            if core.supervisor.chart.active == "Tracking":
+                BuggyTickTime.tracking_ticks += 1
+                if BuggyTickTime.tracking_ticks == 500:
+                    raise RuntimeError("injected bug in the cycle")
+
+    core.ports.tick = BuggyTickTime()
+    s = run_headless(cfg, mission, seed=1, sea_state=0, duration_s=80.0, harness=harness)
     assert s["fault_count"] == 1
-    assert "injected guidance bug" in s["faults"][0]["error"]
+    assert "injected bug in the cycle" in s["faults"][0]["error"]
     assert [e["to"] for e in s["events"]][-2:] == ["Recovery", "Safe"]
     assert any(f["condition"] == "software_fault" for f in s["failsafes"])
 

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import ast
 import math
 
 import pytest
 
+from common.compiled import source_path
 from supervisor.failsafe import (
     RULES,
     Action,
@@ -302,7 +304,8 @@ def test_rules_table_names_and_actions():
     # Every rule is documented in the module's table.
     import supervisor.failsafe as fs
 
-    assert all(r.name in (fs.__doc__ or "") for r in RULES)
+    doc = ast.get_docstring(ast.parse(source_path(fs.__name__).read_text())) or ""  # (compiled: no __doc__)
+    assert all(r.name in doc for r in RULES)
 
 
 def test_gps_jump_detector_ignores_spikes_and_motion_and_sees_a_jump():

@@ -72,18 +72,15 @@ def run(specs: list[str], duration_s: float = 45.0, seed: int = 1, sea_state: in
     harness = build_sim_core(CFG, mission, sea_state, seed)
     core = harness.core
     out = Run({})
-    update = core.update
 
-    def probed(t: float, period: float) -> None:
-        update(t, period)
+    def probed(t: float) -> None:  # after each tick's update and write
         cmd = core.state.command
         out.rows.append(Row(t, core.supervisor.chart.active, cmd.throttle_volts, cmd.steering_volts, core.gps_status,
                             core.gyro.health.last_good_t, core.encoders.health.last_good_t, core.servo.last_ack_t,
                             core.operator_last_seen_t))
 
-    core.update = probed  # type: ignore[method-assign]
     out.summary = run_headless(CFG, mission, seed=seed, sea_state=sea_state, duration_s=duration_s, harness=harness,
-                               injections=parse_injections(specs))
+                               injections=parse_injections(specs), after_tick=[probed])
     return out
 
 

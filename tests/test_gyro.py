@@ -435,12 +435,9 @@ def test_the_whole_frame_shortcut_changes_no_result(items, messages):
             w.mav.seq = n
     stream = b"".join(frames)
     kw = {"raw_scale_rad_s": 1e-3, "messages": messages}
-    parser_only = MavlinkGyroCodec(**kw)
-    parser_only._plain_frames = lambda data, t, out: 0  # type: ignore[method-assign]  # the shortcut off
     for reads in (frames, [stream], [stream[i : i + 5] for i in range(0, len(stream), 5)]):
         shortcut = MavlinkGyroCodec(**kw)
-        reference = MavlinkGyroCodec(**kw)
-        reference._plain_frames = parser_only._plain_frames  # type: ignore[method-assign]
+        reference = MavlinkGyroCodec(**kw, plain_frames=False)
         assert _codec_outcome(shortcut, reads) == _codec_outcome(reference, reads)
 
 

@@ -91,17 +91,14 @@ def run_mode(spec: str, duration_s: float, sea_state: int = 1, hooks: list[Any] 
     harness = build_sim_core(CFG, mission, sea_state, 1)
     samples: list[tuple[float, str, float, float, float, float]] = []
     core, world = harness.core, harness.world
-    update = core.update
 
-    def probed(t: float, period: float) -> None:
-        update(t, period)
+    def probed(t: float) -> None:  # after each tick's update and write
         tr = world.truth()
         samples.append((t, core.supervisor.chart.active, tr.throttle_deg, tr.steering_deg,
                         tr.vx * math.cos(tr.psi) + tr.vy * math.sin(tr.psi), tr.psi))
 
-    core.update = probed  # type: ignore[method-assign]
     summary = run_headless(CFG, mission, seed=1, sea_state=sea_state, duration_s=duration_s, harness=harness,
-                           mode=parse_mode_spec(spec), hooks=hooks)
+                           mode=parse_mode_spec(spec), hooks=hooks, after_tick=[probed])
     return summary, samples
 
 

@@ -38,6 +38,7 @@ from drivers.nmea import (
 )
 from common.signals import GpsFix, GpsHeading, GpsVelocity
 from hil.record.check_nmea import decode_capture, read_capture
+from same_values import same_values
 
 T0 = datetime(2024, 3, 18, 13, 28, 20, 600000, tzinfo=UTC)
 CORPUS = Path(__file__).resolve().parent / "data" / "corpus"
@@ -826,7 +827,7 @@ def test_a_single_flipped_bit_is_never_accepted_as_a_different_fix(
             # Also straight into the decoder, bypassing the framer's own defences.
             direct = fixes(decode_counted(NmeaDecoder(None), flipped[:-2].decode("latin-1")))
             for fix in got + direct:
-                assert fix == original
+                assert same_values(fix) == same_values(original)
                 assert _only_hex_case_differs(line, flipped[:-2].decode("latin-1"))
 
 
@@ -843,13 +844,13 @@ def test_a_flipped_checksum_bit_is_rejected_as_bad_checksum_unless_it_only_chang
             decoder = NmeaDecoder(None)
             samples = decode_counted(decoder, text)
             if _only_hex_case_differs(line, text):  # "*6d" for "*6D": the same checksum
-                assert samples == expected and not decoder.counters.rejected
+                assert same_values(samples) == same_values(expected) and not decoder.counters.rejected
             else:
                 assert decoder.counters.rejected == {"bad_checksum": 1}, (line, text)
             # Through the framer: non-ASCII is dropped there (counted), a "$" restarts the line.
             framer, framed = NmeaFramer(), NmeaDecoder(None)
             via_framer = [x for out in framer.feed(bytes(flipped) + b"\r\n") for x in decode_counted(framed, out)]
-            assert via_framer == (expected if _only_hex_case_differs(line, text) else [])
+            assert same_values(via_framer) == same_values(expected if _only_hex_case_differs(line, text) else [])
             assert framer.lines_out + framer.non_ascii_lines >= 1
 
 
@@ -1042,7 +1043,7 @@ def test_corpus_log_decodes_the_same_fed_in_pieces_or_line_by_line(path: Path) -
     _, pieces, results = decode_log(path)
     whole = decode_capture(read_capture(path))
     assert [line for line, _ in results] == [s.text for s in whole.sentences]
-    assert [samples for _, samples in results] == [list(s.samples) for s in whole.sentences]
+    assert same_values([samples for _, samples in results]) == same_values([list(s.samples) for s in whole.sentences])
     assert pieces.counters.rejected == whole.decoder.counters.rejected
 
 
@@ -1147,7 +1148,6 @@ def test_the_folded_xor_is_the_xor_of_the_bytes() -> None:
 # careful way.
 # ---------------------------------------------------------------------------------------------
 
-NEVER = re.compile(r"(?!)")  # in place of _GGA_FAST: every line the careful way
 
 
 def _decoder_state(d: NmeaDecoder) -> tuple[object, ...]:
@@ -1157,38 +1157,19 @@ def _decoder_state(d: NmeaDecoder) -> tuple[object, ...]:
             d._last_fix_epoch, d._xy_key, d._xy_value, d.last_date)
 
 
-def _both_ways(lines: list[str], mp: pytest.MonkeyPatch, **options: object) -> tuple[list, list, int]:
+def _both_ways(lines: list[str], **options: object) -> tuple[list, list, int]:
     """Decode ``lines`` with the fast path and without it, each on its own two decoders (a projection,
     None): the samples and the decoder's state after every decode, both ways, and how many decodes
     went the fast way (its checksum held)."""
-    import drivers.nmea as nmea
-
     projection = UtmProjection.for_origin(41.57, -93.75)
-    taken = 0
-    gga_fast = NmeaDecoder._gga_fast
-
-    def counted(self: NmeaDecoder, m: re.Match[str], t: float) -> list[GpsSample] | None:
-        nonlocal taken
-        try:
-            out = gga_fast(self, m, t)
-        except Exception:  # a reject of the shared checks: the line went the fast way
-            taken += 1
-            raise
-        taken += out is not None  # None: a wrong checksum, for the careful path to reject
-        return out
-
-    runs = []
+    runs, taken = [], []
     for fast in (True, False):
-        with mp.context() as patch:
-            patch.setattr(NmeaDecoder, "_gga_fast", counted)
-            if not fast:
-                fast_taken, taken = taken, 0
-                patch.setattr(nmea, "_GGA_FAST", NEVER)
-            decoders = [NmeaDecoder(p, **options) for p in (projection, None)]  # type: ignore[arg-type]
-            runs.append([(d.decode(line, 0.1 * k), _decoder_state(d))
-                         for k, line in enumerate(lines) for d in decoders])
-    assert taken == 0
-    return runs[0], runs[1], fast_taken
+        decoders = [NmeaDecoder(p, fast_gga=fast, **options) for p in (projection, None)]  # type: ignore[arg-type]
+        runs.append([(d.decode(line, 0.1 * k), _decoder_state(d))
+                     for k, line in enumerate(lines) for d in decoders])
+        taken.append(sum(d.fast_gga_lines for d in decoders))
+    assert taken[1] == 0
+    return runs[0], runs[1], taken[0]
 
 
 def _receiver_ggas() -> list[str]:
@@ -1218,7 +1199,7 @@ def _receiver_ggas() -> list[str]:
     return out
 
 
-def test_the_gga_fast_path_gives_what_the_careful_path_gives(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_gga_fast_path_gives_what_the_careful_path_gives() -> None:
     """With dates (RMC, ZDA, midnights), a GNS of the same epoch before and after, repeated positions."""
     lines = []
     for k, gga in enumerate(_receiver_ggas()):
@@ -1230,22 +1211,20 @@ def test_the_gga_fast_path_gives_what_the_careful_path_gives(monkeypatch: pytest
         gns = with_checksum(",".join([f[0][:2] + "GNS", *f[1:6], "AA", *f[7:10], f[11], "", ""]))
         lines += ([gns, gga], [gga, gga], [gga, gns], [gga], [gga])[k % 5]
     for options in ({}, {"min_fix_quality": 2, "max_hdop": 2.0, "min_satellites": 4}, {"min_satellites": 0}):
-        fast, careful, taken = _both_ways(lines, monkeypatch, **options)
-        assert fast == careful
+        fast, careful, taken = _both_ways(lines, **options)
+        assert same_values(fast) == same_values(careful)
         assert taken >= 2 * len(_receiver_ggas())  # every GGA, by both decoders, went the fast way
     assert sum(len(fixes(samples)) for samples, _ in fast) > 500
 
 
-def test_a_fast_path_line_refused_by_a_shared_check_gets_the_careful_reason(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
+def test_a_fast_path_line_refused_by_a_shared_check_gets_the_careful_reason() -> None:
     """Lines of the fast path's shape whose values ``_degrees``, ``_seconds`` or ``_fix`` refuse."""
     good = with_checksum("GPGGA,120000.00,4130.0,N,09345.0,W,2,08,0.9,1.0,M,0.0,M,,")
     changes = [{1: "240000.00"}, {1: "126000"}, {1: "120061.00"}, {2: "4160.0"}, {2: "9100.0"},
                {4: "18100.0"}, {4: "09360.0"}, {7: "00"}, {7: "02"}, {8: "9.9"}, {6: "1"}, {2: "8500.0"}]
     lines = [with_fields(good, c) for c in changes]
-    fast, careful, taken = _both_ways(lines, monkeypatch, min_fix_quality=2, max_hdop=5.0, min_satellites=4)
-    assert fast == careful and taken == 2 * len(lines)  # each line, by both decoders
+    fast, careful, taken = _both_ways(lines, min_fix_quality=2, max_hdop=5.0, min_satellites=4)
+    assert same_values(fast) == same_values(careful) and taken == 2 * len(lines)  # each line, by both decoders
     reasons = [state[3][:2] for _, state in careful[::2]]  # the decoder with a projection
     assert reasons[0] == ("out_of_range", "time '240000.00' is not a time of day")
     assert reasons[3] == ("out_of_range", "latitude '4160.0' has minutes >= 60")
@@ -1275,7 +1254,7 @@ UNUSUAL_GGAS = [
 ]
 
 
-def test_unusual_ggas_take_the_careful_path(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_unusual_ggas_take_the_careful_path() -> None:
     import drivers.nmea as nmea
 
     good = with_checksum("GPGGA,120000.00,4130.0,N,09345.0,W,1,08,0.9,1.0,M,0.0,M,,")
@@ -1288,8 +1267,8 @@ def test_unusual_ggas_take_the_careful_path(monkeypatch: pytest.MonkeyPatch) -> 
     for line in lines:
         match = nmea._GGA_FAST.fullmatch(line)
         assert match is None or xor_checksum(match[1]) != int(match[match.lastindex], 16), line
-    fast, careful, taken = _both_ways(lines, monkeypatch)
-    assert fast == careful and taken == 0
+    fast, careful, taken = _both_ways(lines)
+    assert same_values(fast) == same_values(careful) and taken == 0
     reasons = [state[3] and state[3][0] for _, state in careful[::2]]
     assert reasons[0] == "malformed" and reasons[4] == "no_fix" and reasons[15] == "unsupported"
     assert one_fix(careful[2][0]).receiver_time is None  # the fix without a time, the careful way

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from common.compiled import PURE_ENV
 from hil.core.config import DEFAULT_CONFIG, REPO_ROOT
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -63,15 +64,19 @@ class ChildRun:
         return " ".join(["hil", *self.argv])
 
 
-def run_child(argv: list[str], *, ok_codes: tuple[int, ...] = (0, 1)) -> ChildRun:
+def run_child(argv: list[str], *, ok_codes: tuple[int, ...] = (0, 1), pure: bool = False) -> ChildRun:
     """``python -m hil ARGV`` in a child process; its peak RSS from ``os.wait4``'s rusage (KiB on Linux).
 
     Exit code 1 (mission not complete, or a replay that diverged) is a result, not a failure;
-    anything outside ``ok_codes`` raises BenchError with the child's last stderr line."""
+    anything outside ``ok_codes`` raises BenchError with the child's last stderr line.  ``pure``: the
+    child runs the pure Python of the compiled modules (``common.compiled``)."""
     cmd = [sys.executable, "-m", "hil", *argv]
+    env = {k: v for k, v in os.environ.items() if k != PURE_ENV}
+    if pure:
+        env[PURE_ENV] = "1"
     with tempfile.TemporaryFile() as err:
         t0 = time.perf_counter()
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, cwd=REPO_ROOT)
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, cwd=REPO_ROOT, env=env)
         _, status, usage = os.wait4(proc.pid, 0)
         wall = time.perf_counter() - t0
         proc.returncode = os.waitstatus_to_exitcode(status)
@@ -97,13 +102,14 @@ def write_long_config(work: Path) -> Path:
     return cfg
 
 
-def record(work: Path, cfg: Path, name: str, duration_s: float, mission: Path | None = None) -> dict[str, Any]:
+def record(work: Path, cfg: Path, name: str, duration_s: float, mission: Path | None = None,
+           pure: bool = False) -> dict[str, Any]:
     """Record a lockstep mission log of ``duration_s`` (of ``mission``, else the default one); its
-    size, sim time and the recording's speed."""
+    size, sim time and the recording's speed (``pure``: as pure Python)."""
     log, summary = work / f"{name}.mcap", work / f"{name}.json"
     run = run_child(["sim", "--headless", "--config", str(cfg), "--duration", f"{duration_s:g}",
                      *(["--mission", str(mission)] if mission is not None else []),
-                     "--log", str(log), "--summary-json", str(summary)])
+                     "--log", str(log), "--summary-json", str(summary)], pure=pure)
     s = read_json(summary)
     size = log.stat().st_size
     sim_s = float(s["sim_time_s"])

@@ -298,14 +298,6 @@ def record_boat_run(scenario: str, seed: int, duration_s: float | None = None, b
     rec = _Recorder()
     core.observers["bench.recorder"] = rec  # type: ignore[assignment]
     velocities: list[GpsVelocity] = []
-    gps_read = core.gps.read
-
-    def tapped_read(t: float) -> list[Any]:
-        samples = gps_read(t)
-        velocities.extend(s for s in samples if isinstance(s, GpsVelocity))
-        return samples
-
-    core.gps.read = tapped_read  # type: ignore[method-assign]
     script = OperatorScript(cfg.scenario.arm_at_s, cfg.scenario.start_after_armed_s)
     ticks: list[Tick] = []
     done_since: list[float] = []
@@ -318,6 +310,7 @@ def record_boat_run(scenario: str, seed: int, duration_s: float | None = None, b
             core.post_event(ev)
 
     def should_stop(t: float) -> bool:
+        velocities.extend(s for s in core.gps_samples if isinstance(s, GpsVelocity))
         tr = world.truth()
         out = core.state.output
         state = out.state if out is not None else "Idle"

@@ -6,7 +6,8 @@ Each measured in a child process (``python -m hil ...``, what a user runs), as i
 
 * headless simulation of the default mission (seed 1, sea state 2, 100 Hz, lockstep) with
   recording (the default) and with ``--no-log``: x real time; the log's size per simulated minute
-  and whether a message was lost;
+  and whether a message was lost; the same two as the pure Python of the compiled modules
+  (``HIL_PURE_PYTHON=1``, docs/speed.md);
 * ``hil replay LOG --headless --no-log`` of that log: x real time, peak memory;
 * an hour's recording (a generated 8-line lawnmower survey, 60 simulated minutes): messages
   written and lost, and its replay's peak memory beside the short log's;
@@ -55,9 +56,9 @@ LONG_MISSION = ("lawnmower", "--line-length", "1000", "--spacing", "40", "--coun
 def headless(work: Path) -> dict[str, Any]:
     cfg = _config(work, "quiet", "[ports.gcs]\nlinks = []\n")
     with_log = record(work, cfg, "speed", 900.0)
-    summary = work / "nolog.json"
-    run_child(["sim", "--headless", "--config", str(cfg), "--no-log", "--summary-json", str(summary)])
-    no_log = read_json(summary)
+    no_log = _no_log(work, cfg, pure=False)
+    pure_with_log = record(work, cfg, "speed_pure", 900.0, pure=True)
+    pure_no_log = _no_log(work, cfg, pure=True)
     rep = replay(work, Path(with_log["log"]), "speed", recording=False)
     # An hour of recording: nothing lost, and the replay's memory against the short log's.
     long_plan = work / "long.plan"
@@ -65,7 +66,14 @@ def headless(work: Path) -> dict[str, Any]:
     long_log = record(work, cfg, "long", 3600.0, mission=long_plan)
     long_rep = replay(work, Path(long_log["log"]), "long", recording=False)
     return {"with_log": with_log, "no_log_realtime_factor": no_log["realtime_factor"], "replay": rep,
-            "long": long_log, "long_replay": long_rep}
+            "long": long_log, "long_replay": long_rep, "compiled": no_log["loop"].get("compiled"),
+            "pure_with_log": pure_with_log, "pure_no_log_realtime_factor": pure_no_log["realtime_factor"]}
+
+
+def _no_log(work: Path, cfg: Path, *, pure: bool) -> dict[str, Any]:
+    summary = work / f"nolog{'_pure' if pure else ''}.json"
+    run_child(["sim", "--headless", "--config", str(cfg), "--no-log", "--summary-json", str(summary)], pure=pure)
+    return read_json(summary)
 
 
 class _Burner:
@@ -179,8 +187,11 @@ def main(argv: list[str] | None = None) -> int:
     rec, rep = h["with_log"], h["replay"]
     print("| measure | this commit | target (issue 16) |")
     print("|---|---|---|")
-    print(f"| headless simulation with recording (x real time) | {rec['record_realtime_factor']} | >= 150 |")
-    print(f"| headless simulation without recording | {h['no_log_realtime_factor']} | >= 250 |")
+    built = "compiled" if h["compiled"] else "pure Python: the compiled modules did not run"
+    print(f"| headless simulation with recording (x real time; {built}) | {rec['record_realtime_factor']} | >= 150 |")
+    print(f"| headless simulation without recording ({built}) | {h['no_log_realtime_factor']} | >= 250 |")
+    print(f"| the same two as pure Python (`HIL_PURE_PYTHON=1`) | {h['pure_with_log']['record_realtime_factor']}; "
+          f"{h['pure_no_log_realtime_factor']} | - |")
     for name, x in REFERENCE.items():
         print(f"| reference: {name}, bare model | {x:g} | - |")
     print(f"| `hil replay LOG --headless` (x real time) | {rep['replay_speed_x']} | >= 300 |")

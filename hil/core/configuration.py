@@ -15,13 +15,17 @@ differs from ``configs/default.toml``.
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import math
+import sys
 import tomllib
 import types
 import typing
 from pathlib import Path
 from typing import Any, TypeVar, get_args, get_origin, get_type_hints
+
+from common.compiled import source_path
 
 T = TypeVar("T")
 
@@ -108,6 +112,43 @@ def _convert(
     return value
 
 
+def field_types(cls: type) -> dict[str, Any]:
+    """Each field's type as the source writes it (``tuple[float, float]``, ``Literal[...]``).
+
+    A class compiled by mypyc (``make install`` compiles the loop's modules, ``common.compiled``)
+    keeps only erased types in its annotations (``tuple``, ``type``), so for one the annotations are
+    read from its module's source and evaluated in the module's namespace, as
+    ``typing.get_type_hints`` evaluates the string annotations of ``from __future__ import
+    annotations``.
+    """
+    known = _FIELD_TYPES.get(cls)
+    if known is None:
+        known = _FIELD_TYPES[cls] = _read_field_types(cls)
+    return known
+
+
+_FIELD_TYPES: dict[type, dict[str, Any]] = {}
+
+
+def _read_field_types(cls: type) -> dict[str, Any]:
+    module = sys.modules[cls.__module__]
+    file = getattr(module, "__file__", None) or ""
+    if file.endswith(".py"):
+        return get_type_hints(cls)
+    source = source_path(cls.__module__)
+    tree = ast.parse(source.read_text(encoding="utf-8"), str(source))
+    node = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls.__name__)
+    namespace = dict(vars(module))
+    hints: dict[str, Any] = {}
+    for base in reversed(cls.__mro__[1:]):
+        if dataclasses.is_dataclass(base):
+            hints.update(field_types(base))
+    for item in node.body:
+        if isinstance(item, ast.AnnAssign) and isinstance(item.target, ast.Name):
+            hints[item.target.id] = eval(compile(ast.Expression(item.annotation), str(source), "eval"), namespace)
+    return hints
+
+
 def build(
     cls: type[T], data: dict[str, Any], source: str, where: str = "", defaults: Any = None,
     origins: Origins | None = None,
@@ -117,7 +158,7 @@ def build(
     Keys the mapping leaves out keep the values of ``defaults`` (an instance of ``cls``), else the
     field's own default: a table that sets one key of a nested preset changes only that key.
     """
-    hints = get_type_hints(cls)
+    hints = field_types(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     for key in data:
         if key not in fields:

@@ -20,7 +20,7 @@ With a field log the decoded measurements and the estimates are recorded
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, Protocol
 
 from common.signals import GpsFix, GpsHeading, GpsVelocity, GyroSample
 from hil.core.config import Config, table_4_3_channel
@@ -31,7 +31,19 @@ from observers.nominal_models import NOMINAL_MODELS
 from observers.smo import SlidingModeObserver, SmoParams
 from observers.sto import SelfTuningObserver, boat_sto
 
-Observer = SlidingModeObserver | SelfTuningObserver
+
+
+class Observer(Protocol):
+    """What the core asks of an observer: the SMO, the STO (or a bench's stand-in)."""
+
+    state: Any
+
+    def reset(self, positions: tuple[float, ...] | None = None) -> None: ...
+
+    def step(self, t: float, dt: float, measurement: Measurement) -> ObserverEstimate: ...
+
+    def shift_position(self, channel: int, delta: float) -> None: ...
+
 
 NEG_INF = float("-inf")
 
@@ -161,7 +173,7 @@ class Estimation:
             if before is None:
                 continue
             if _same_shape(before.state, obs.state):
-                obs.state = before.state  # type: ignore[assignment]
+                obs.state = before.state
             elif self.started:
                 obs.reset(tuple(before.state.positions))
         self.cfg = cfg

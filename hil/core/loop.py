@@ -35,6 +35,8 @@ from array import array
 from dataclasses import dataclass
 from typing import Callable, Protocol
 
+from common.compiled import compiled
+
 
 class Cycle(Protocol):
     def read(self, t: float, period: float) -> None: ...
@@ -179,6 +181,7 @@ def loop_summary(stats: LoopStats, rate_hz: float) -> dict[str, object]:
         "lateness_us_max": round(max(steady), 2) if steady else 0.0,
         "ticks_late_over_1ms": sum(1 for x in steady if x > 1000.0),
         "lateness_us_first_tick": round(first_late, 2),
+        "compiled": compiled(),  # the loop's modules compiled by mypyc, or their pure Python
     }
 
 

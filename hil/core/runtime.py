@@ -21,7 +21,8 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from common.geo import UtmProjection
-from common.signals import GpsFix, ServoCommand
+from common.signals import EncoderAngles, GpsFix, GyroSample, ServoCommand
+from drivers.gps import GpsSample
 from drivers.gyro import GyroBiasEstimator
 from hil.core.config import Config
 from hil.core.configuration import ConfigError, with_values
@@ -111,9 +112,9 @@ class Core:
         self._write_control: Write | None = None
         self._log_error_reported = False
         self._next_health_t = 0.0
-        self._gps_samples: list[object] = []
-        self._gyro_samples: list[object] = []
-        self._encoder_samples: list[object] = []
+        self._gps_samples: list[GpsSample] = []
+        self._gyro_samples: list[GyroSample] = []
+        self._encoder_samples: list[EncoderAngles] = []
 
     @property
     def heading(self) -> HeadingReference:
@@ -269,6 +270,11 @@ class Core:
             return None
         return t - self.operator_last_seen_t
 
+    @property
+    def gps_samples(self) -> list[GpsSample]:
+        """The GPS samples this tick's ``read`` took (fixes, velocities, headings)."""
+        return self._gps_samples
+
     def read(self, t: float, period: float) -> None:
         self.ports.tick.now = t
         if self._write_tick is not None:
@@ -287,27 +293,27 @@ class Core:
         at_rest = in_armed and not self.bias.ready  # the bias window (Armed, until the bias is measured)
         previous = st.estimates.get(self.feed)
         velocity = (previous.rates[0], previous.rates[1]) if previous is not None else None
-        for fix in self.estimation.take_gps(t, self._gps_samples, at_rest=at_rest):  # type: ignore[arg-type]
+        for fix in self.estimation.take_gps(t, self._gps_samples, at_rest=at_rest):
             st.last_fix = fix
             new_fixes.append(Fix(t, fix.x, fix.y))
             self.gps_jumps.add(t, fix.x, fix.y, velocity)
         self._update_gps_status(bool(new_fixes))
-        gyro_implausible = any(abs(g.yaw_rate) > self._gyro_max_rate for g in self._gyro_samples)  # type: ignore[attr-defined]
+        gyro_implausible = any(abs(g.yaw_rate) > self._gyro_max_rate for g in self._gyro_samples)
         encoder_implausible = False
         rest_samples = 0
         if in_armed:
             for g in self._gyro_samples:
                 if self.bias.ready:
                     break
-                self.bias.add(g)  # type: ignore[arg-type]
+                self.bias.add(g)
                 rest_samples += 1
-        self.estimation.take_gyro(t, self._gyro_samples, at_rest=rest_samples)  # type: ignore[arg-type]
+        self.estimation.take_gyro(t, self._gyro_samples, at_rest=rest_samples)
         for e in self._encoder_samples:
-            st.throttle_deg = e.throttle_deg  # type: ignore[attr-defined]
-            st.steering_deg = e.steering_deg  # type: ignore[attr-defined]
-            self.throttle_rate.update(e.t, e.throttle_deg)  # type: ignore[attr-defined]
-            self.steering_rate.update(e.t, e.steering_deg)  # type: ignore[attr-defined]
-            if self.encoder_jumps.add(e.t, e.throttle_deg, e.steering_deg):  # type: ignore[attr-defined]
+            st.throttle_deg = e.throttle_deg
+            st.steering_deg = e.steering_deg
+            self.throttle_rate.update(e.t, e.throttle_deg)
+            self.steering_rate.update(e.t, e.steering_deg)
+            if self.encoder_jumps.add(e.t, e.throttle_deg, e.steering_deg):
                 encoder_implausible = True
 
         # Observers: all run on the same measurements (X, Y from GPS, psi from the gyro).

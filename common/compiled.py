@@ -1,0 +1,126 @@
+"""The loop's modules compiled ahead of time by mypyc, and the switch back to their pure Python.
+
+``make install`` compiles ``MODULES`` (``scripts/build-compiled``): the same source, type-checked
+by mypy and translated to C, one extension module beside each ``.py`` and their shared library
+``hil/native__mypyc``.  The source stays the program: nothing here is written for the compiler.
+
+Which runs is decided once, when the first of the project's packages is imported (``install``):
+
+* the compiled modules, when every one was built from its source as it is now (``MANIFEST``
+  holds each source's SHA-256 at build time);
+* the pure Python of all of them otherwise: ``HIL_PURE_PYTHON=1``, no build, or a source edited
+  since the build (one line says which; ``make install`` rebuilds).  Never a mix: a compiled
+  module calls the other compiled modules directly, so one pure module among them would leave its
+  old compiled code running behind it.
+
+``compiled()`` tells which is running; the summaries of ``hil sim`` and ``hil replay`` say it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.abc
+import importlib.machinery
+import importlib.util
+import json
+import os
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MANIFEST = ROOT / "build" / "compiled.json"
+PURE_ENV = "HIL_PURE_PYTHON"
+GROUP = "hil.native"  # the shared library: hil/native__mypyc
+
+# The tick's modules: the simulated world and devices, the drivers' codecs, the observers, the
+# supervisor and its controllers, the core's update, the run's metrics (docs/speed.md).
+MODULES: tuple[str, ...] = (
+    "common.geo", "common.signals",
+    "drivers.actuator_bus", "drivers.can_codec", "drivers.gps", "drivers.gyro", "drivers.memory_can",
+    "drivers.nmea", "drivers.transports",
+    "observers.common", "observers.heading_reference", "observers.sliding", "observers.smo", "observers.sto",
+    "supervisor.chart", "supervisor.controllers", "supervisor.failsafe", "supervisor.guidance",
+    "supervisor.initial_heading", "supervisor.modes", "supervisor.path_planner", "supervisor.supervisor",
+    "hil.core.estimation", "hil.core.runtime",
+    "hil.sim.actuators", "hil.sim.devices", "hil.sim.disturbances", "hil.sim.hull", "hil.sim.metrics",
+    "hil.sim.randomness", "hil.sim.world",
+)
+
+_state: dict[str, object] = {}
+
+
+def source_path(module: str) -> Path:
+    return ROOT.joinpath(*module.split(".")).with_suffix(".py")
+
+
+def source_digest(module: str) -> str:
+    return hashlib.sha256(source_path(module).read_bytes()).hexdigest()
+
+
+def _why_pure() -> str | None:
+    """None when the compiled modules may run, else why not (one line)."""
+    if os.environ.get(PURE_ENV, "") not in ("", "0"):
+        return f"{PURE_ENV} is set"
+    try:
+        built = json.loads(MANIFEST.read_text(encoding="utf-8"))
+        digests = built["sources"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return "not built"
+    if built.get("python") != sys.implementation.cache_tag:
+        return f"built for {built.get('python')}, this is {sys.implementation.cache_tag}"
+    for module in MODULES:
+        if digests.get(module) != source_digest(module):
+            return f"{source_path(module).relative_to(ROOT)} changed since the build"
+    for module in (*MODULES, GROUP + "__mypyc"):
+        if extension_path(module) is None:
+            return f"{module}: its compiled extension is missing"
+    return None
+
+
+def extension_path(module: str) -> Path | None:
+    """The module's compiled extension beside its source, if there is one."""
+    base = ROOT.joinpath(*module.split("."))
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        candidate = base.with_name(base.name + suffix)
+        if candidate.exists():
+            return candidate
+    return None
+
+
+class _PureFinder(importlib.abc.MetaPathFinder):
+    """Finds ``MODULES`` as their ``.py`` (the extension beside each would otherwise win)."""
+
+    def find_spec(self, fullname: str, path: object = None, target: object = None) -> importlib.machinery.ModuleSpec | None:
+        if fullname not in _MODULE_SET:
+            return None
+        return importlib.util.spec_from_file_location(fullname, source_path(fullname))
+
+
+_MODULE_SET = frozenset(MODULES)
+
+
+def install() -> None:
+    """Decide once which runs; with the pure Python, put its finder first.  Called by each of the
+    project's top-level packages before any of their modules is imported."""
+    if _state:
+        return
+    why = _why_pure()
+    _state["why_pure"] = why
+    if why is not None:
+        sys.meta_path.insert(0, _PureFinder())
+        if why not in (f"{PURE_ENV} is set", "not built"):
+            print(f"hil: the compiled modules are not used ({why}); running the pure Python "
+                  "(`make install` rebuilds them)", file=sys.stderr)
+
+
+def compiled() -> bool:
+    """True when the compiled modules run (after ``install``)."""
+    install()
+    return _state.get("why_pure") is None
+
+
+def why_pure() -> str | None:
+    """Why the pure Python runs, or None when the compiled modules do."""
+    install()
+    why = _state.get("why_pure")
+    return why if isinstance(why, str) else None

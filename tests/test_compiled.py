@@ -1,0 +1,121 @@
+"""The loop's modules compiled by mypyc (``make install``, ``common.compiled``): they run after the
+build, a seed gives the same summary and the same field log's bytes compiled and as pure Python,
+and the pure Python is chosen when the build does not match the sources."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from common import compiled
+from hil.sim.headless import WALL_CLOCK_FIELDS
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _hil(args: list[str], *, pure: bool) -> subprocess.CompletedProcess[str]:
+    env = {k: v for k, v in os.environ.items() if k != compiled.PURE_ENV}
+    if pure:
+        env[compiled.PURE_ENV] = "1"
+    return subprocess.run([sys.executable, "-m", "hil", *args], cwd=REPO, env=env, capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_make_install_built_the_compiled_modules_and_they_run() -> None:
+    probe = "from common import compiled; print(compiled.compiled(), compiled.why_pure())"
+    env = {k: v for k, v in os.environ.items() if k != compiled.PURE_ENV}
+    out = subprocess.run([sys.executable, "-c", probe], cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
+    assert out.stdout.split()[0] == "True", f"the compiled modules do not run: {out.stdout.strip()} {out.stderr.strip()}"
+
+
+def test_a_seed_runs_the_same_compiled_and_as_pure_python(tmp_path: Path) -> None:
+    runs = {}
+    log, summary = tmp_path / "run.mcap", tmp_path / "run.json"  # one path: the log's /run holds the command
+    for pure in (False, True):
+        name = "pure" if pure else "compiled"
+        done = _hil(["sim", "--headless", "--seed", "3", "--sea-state", "2", "--duration", "60",
+                     "--log", str(log), "--summary-json", str(summary)], pure=pure)
+        assert done.returncode in (0, 1), done.stderr
+        assert done.stdout.strip().endswith("(pure Python)" if pure else "(compiled)"), done.stdout[-300:]
+        s = json.loads(summary.read_text())
+        assert s["loop"]["compiled"] is (not pure)
+        runs[name] = ({k: v for k, v in s.items() if k not in WALL_CLOCK_FIELDS}, log.read_bytes())
+    assert runs["compiled"][0] == runs["pure"][0]
+    assert runs["compiled"][1] == runs["pure"][1]  # the field log, byte for byte
+
+
+def _manifest(path: Path, digests: dict[str, str]) -> Path:
+    path.write_text(json.dumps({"python": sys.implementation.cache_tag, "sources": digests}))
+    return path
+
+
+def test_the_pure_python_runs_when_the_build_does_not_match_the_sources(tmp_path: Path,
+                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(compiled.PURE_ENV, raising=False)
+    digests = {m: compiled.source_digest(m) for m in compiled.MODULES}
+    monkeypatch.setattr(compiled, "MANIFEST", tmp_path / "absent.json")
+    assert compiled._why_pure() == "not built"
+    monkeypatch.setattr(compiled, "MANIFEST", _manifest(tmp_path / "edited.json",
+                                                        {**digests, "supervisor.supervisor": "0" * 64}))
+    assert compiled._why_pure() == "supervisor/supervisor.py changed since the build"
+    (tmp_path / "other.json").write_text(json.dumps({"python": "cpython-99", "sources": digests}))
+    monkeypatch.setattr(compiled, "MANIFEST", tmp_path / "other.json")
+    assert compiled._why_pure() == f"built for cpython-99, this is {sys.implementation.cache_tag}"
+    monkeypatch.setattr(compiled, "MANIFEST", _manifest(tmp_path / "ok.json", digests))
+    real = compiled.extension_path
+    assert compiled._why_pure() is None or real("hil.sim.hull") is None
+    monkeypatch.setattr(compiled, "extension_path", lambda m: None if m == "hil.sim.hull" else real(m) or tmp_path)
+    assert compiled._why_pure() == "hil.sim.hull: its compiled extension is missing"
+    monkeypatch.setenv(compiled.PURE_ENV, "1")
+    assert compiled._why_pure() == f"{compiled.PURE_ENV} is set"
+
+
+def _none_then_call_then_read(source: str) -> list[str]:
+    """``self.a = None``, then a call, then a read of ``self.a`` in one function: mypy keeps ``self.a``
+    narrowed to None across the call (which may set it), and mypyc compiles the read as None, a
+    TypeError at run time (the supervisor's guidance output was one: a software fault at 17 s)."""
+    import ast
+
+    found = []
+    for fn in ast.walk(ast.parse(source)):
+        if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        events: list[tuple[int, int, str, str]] = []
+        for node in ast.walk(fn):
+            if isinstance(node, ast.Assign) and isinstance(node.value, ast.Constant) and node.value.value is None:
+                for target in node.targets:
+                    for t in target.elts if isinstance(target, ast.Tuple) else [target]:
+                        if isinstance(t, ast.Attribute) and isinstance(t.value, ast.Name) and t.value.id == "self":
+                            events.append((node.end_lineno or node.lineno, 1 << 30, "none", t.attr))
+            elif isinstance(node, ast.Call):
+                events.append((node.lineno, node.col_offset, "call", ""))
+            elif (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "self"
+                  and isinstance(node.ctx, ast.Load)):
+                events.append((node.lineno, node.col_offset, "read", node.attr))
+        events.sort()
+        for i, (line, _, kind, attr) in enumerate(events):
+            if kind != "none":
+                continue
+            called = False
+            for later_line, _, later_kind, later_attr in events[i + 1:]:
+                called = called or later_kind == "call"
+                if later_kind == "read" and later_attr == attr and called:
+                    found.append(f"{fn.name}: self.{attr} = None at line {line}, read at {later_line} after a call")
+                    break
+    return found
+
+
+def test_the_none_narrowing_hazard_finder_finds_it() -> None:
+    hazard = "def step(self):\n    self.out = None\n    self.control()\n    return self.out\n"
+    assert _none_then_call_then_read(hazard) == ["step: self.out = None at line 2, read at 4 after a call"]
+    assert _none_then_call_then_read(hazard.replace("    self.out = None\n", "")) == []
+
+
+@pytest.mark.parametrize("module", compiled.MODULES)
+def test_no_compiled_module_reads_an_attribute_mypy_narrowed_to_none(module: str) -> None:
+    assert _none_then_call_then_read(compiled.source_path(module).read_text()) == []
