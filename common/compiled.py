@@ -66,10 +66,14 @@ def _why_pure() -> str | None:
         digests = built["sources"]
     except (OSError, ValueError, KeyError, TypeError):
         return "not built"
-    if built.get("python") != sys.implementation.cache_tag:
+    if built.get("python") != sys.implementation.cache_tag or not isinstance(digests, dict):
         return f"built for {built.get('python')}, this is {sys.implementation.cache_tag}"
     for module in MODULES:
-        if digests.get(module) != source_digest(module):
+        try:
+            digest = source_digest(module)
+        except OSError:
+            return f"{source_path(module).relative_to(ROOT)}: its source is missing"
+        if digests.get(module) != digest:
             return f"{source_path(module).relative_to(ROOT)} changed since the build"
     for module in (*MODULES, GROUP + "__mypyc"):
         if extension_path(module) is None:

@@ -60,6 +60,10 @@ def test_the_pure_python_runs_when_the_build_does_not_match_the_sources(tmp_path
     digests = {m: compiled.source_digest(m) for m in compiled.MODULES}
     monkeypatch.setattr(compiled, "MANIFEST", tmp_path / "absent.json")
     assert compiled._why_pure() == "not built"
+    monkeypatch.setattr(compiled, "MANIFEST", _manifest(tmp_path / "moved.json", digests))
+    monkeypatch.setattr(compiled, "MODULES", (*compiled.MODULES, "hil.sim.no_such_module"))
+    assert compiled._why_pure() == "hil/sim/no_such_module.py: its source is missing"
+    monkeypatch.setattr(compiled, "MODULES", compiled.MODULES[:-1])
     monkeypatch.setattr(compiled, "MANIFEST", _manifest(tmp_path / "edited.json",
                                                         {**digests, "supervisor.supervisor": "0" * 64}))
     assert compiled._why_pure() == "supervisor/supervisor.py changed since the build"
