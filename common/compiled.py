@@ -13,7 +13,7 @@ Which runs is decided once, when the first of the project's packages is imported
   module calls the other compiled modules directly, so one pure module among them would leave its
   old compiled code running behind it.
 
-``compiled()`` tells which is running; the summaries of ``hil sim`` and ``hil replay`` say it.
+``compiled()`` tells which is running; ``hil sim``'s summary says it (``loop.compiled``).
 """
 
 from __future__ import annotations
@@ -46,7 +46,8 @@ MODULES: tuple[str, ...] = (
     "hil.sim.randomness", "hil.sim.world",
 )
 
-_state: dict[str, object] = {}
+_decided = False
+_why: str | None = None  # why the pure Python runs; None: the compiled modules do
 
 
 def source_path(module: str) -> Path:
@@ -64,9 +65,11 @@ def _why_pure() -> str | None:
     try:
         built = json.loads(MANIFEST.read_text(encoding="utf-8"))
         digests = built["sources"]
+        if not isinstance(digests, dict):
+            raise TypeError
     except (OSError, ValueError, KeyError, TypeError):
         return "not built"
-    if built.get("python") != sys.implementation.cache_tag or not isinstance(digests, dict):
+    if built.get("python") != sys.implementation.cache_tag:
         return f"built for {built.get('python')}, this is {sys.implementation.cache_tag}"
     for module in MODULES:
         try:
@@ -106,10 +109,11 @@ _MODULE_SET = frozenset(MODULES)
 def install() -> None:
     """Decide once which runs; with the pure Python, put its finder first.  Called by each of the
     project's top-level packages before any of their modules is imported."""
-    if _state:
+    global _decided, _why
+    if _decided:
         return
-    why = _why_pure()
-    _state["why_pure"] = why
+    _decided = True
+    _why = why = _why_pure()
     if why is not None:
         sys.meta_path.insert(0, _PureFinder())
         if why not in (f"{PURE_ENV} is set", "not built"):
@@ -120,11 +124,10 @@ def install() -> None:
 def compiled() -> bool:
     """True when the compiled modules run (after ``install``)."""
     install()
-    return _state.get("why_pure") is None
+    return _why is None
 
 
 def why_pure() -> str | None:
     """Why the pure Python runs, or None when the compiled modules do."""
     install()
-    why = _state.get("why_pure")
-    return why if isinstance(why, str) else None
+    return _why

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import functools
 import math
 import sys
 import tomllib
@@ -136,8 +137,7 @@ def _read_field_types(cls: type) -> dict[str, Any]:
     if file.endswith(".py"):
         return get_type_hints(cls)
     source = source_path(cls.__module__)
-    tree = ast.parse(source.read_text(encoding="utf-8"), str(source))
-    node = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls.__name__)
+    node = _class_nodes(source)[cls.__name__]
     namespace = dict(vars(module))
     hints: dict[str, Any] = {}
     for base in reversed(cls.__mro__[1:]):
@@ -147,6 +147,13 @@ def _read_field_types(cls: type) -> dict[str, Any]:
         if isinstance(item, ast.AnnAssign) and isinstance(item.target, ast.Name):
             hints[item.target.id] = eval(compile(ast.Expression(item.annotation), str(source), "eval"), namespace)
     return hints
+
+
+@functools.cache
+def _class_nodes(source: Path) -> dict[str, ast.ClassDef]:
+    """The top-level classes of a module's source, parsed once."""
+    tree = ast.parse(source.read_text(encoding="utf-8"), str(source))
+    return {n.name: n for n in tree.body if isinstance(n, ast.ClassDef)}
 
 
 def build(

@@ -32,7 +32,6 @@ from observers.smo import SlidingModeObserver, SmoParams
 from observers.sto import SelfTuningObserver, boat_sto
 
 
-
 class Observer(Protocol):
     """What the core asks of an observer: the SMO, the STO (or a bench's stand-in)."""
 
