@@ -37,7 +37,7 @@ GROUP = "hil.native"  # the shared library: hil/native__mypyc
 MODULES: tuple[str, ...] = (
     "common.geo", "common.signals",
     "drivers.actuator_bus", "drivers.can_codec", "drivers.gps", "drivers.gyro", "drivers.memory_can",
-    "drivers.nmea", "drivers.transports",
+    "drivers.nmea", "drivers.ports", "drivers.transports",
     "observers.common", "observers.heading_reference", "observers.sliding", "observers.smo", "observers.sto",
     "supervisor.chart", "supervisor.controllers", "supervisor.failsafe", "supervisor.guidance",
     "supervisor.initial_heading", "supervisor.modes", "supervisor.path_planner", "supervisor.supervisor",

@@ -121,6 +121,7 @@ class PortBase:
     def __init__(self) -> None:
         self.is_open = False
         self._transport_faults_seen: Counter[str] = Counter()
+        self._silent_transport: object = _ABSENT  # the last transport found to report nothing of its own
 
     def open(self) -> None:
         if not self.is_open:
@@ -154,13 +155,20 @@ class PortBase:
         """Copy a transport's ``error`` (while it is down) and new ``faults`` counts into the health.
 
         Transports without these attributes (``MemoryByteLink``, a bare ``can.BusABC``) leave the
-        health as the driver set it.
+        health as the driver set it; such a transport is remembered, so the lookups (through a
+        tap's ``__getattr__`` each tick) are made once, not on every read.  Every transport that
+        reports sets both attributes when it is built.
         """
-        error = getattr(transport, "error", _ABSENT)
+        if transport is self._silent_transport:
+            return
+        error: object = getattr(transport, "error", _ABSENT)
+        faults: object = getattr(transport, "faults", _ABSENT)
+        if error is _ABSENT and faults is _ABSENT:
+            self._silent_transport = transport
+            return
         if error is not _ABSENT:
             self.health.error = error if error is None else str(error)
-        faults = getattr(transport, "faults", None)
-        if faults:
+        if isinstance(faults, Mapping) and faults:
             absorb_counts(self.health.rejected, self._transport_faults_seen, faults)
 
     def _open_transport(self, transport: object) -> None:
