@@ -23,13 +23,28 @@ import math
 from dataclasses import dataclass
 
 import utm
-from utm.conversion import E, E_P2, K0, M1, M2, M3, M4, P2, P3, P4, P5, R, zone_number_to_central_longitude
+from utm import conversion as _utm
+from utm.conversion import zone_number_to_central_longitude
 
-# utm computes these from numpy's sqrt (numpy float64 scalars); the same values as floats.
-_P2, _P3, _P4, _P5 = float(P2), float(P3), float(P4), float(P5)
+# utm's constants, declared as the floats they are, so that a compiled build (``common.compiled``)
+# evaluates the formulas on doubles: the same values, the same operations.  utm computes P2..P5
+# with numpy's sqrt (numpy float64 scalars); R is the int 6378137, the same double in every
+# operation it takes part in.
+K0: float = float(_utm.K0)
+E: float = float(_utm.E)
+E_P2: float = float(_utm.E_P2)
+M1: float = float(_utm.M1)
+M2: float = float(_utm.M2)
+M3: float = float(_utm.M3)
+M4: float = float(_utm.M4)
+R: float = float(_utm.R)
+_P2: float = float(_utm.P2)
+_P3: float = float(_utm.P3)
+_P4: float = float(_utm.P4)
+_P5: float = float(_utm.P5)
 _PI = math.pi
 _TWO_PI = 2 * _PI  # mod_angle's 2 * pi
-_R = float(R)  # utm's R is the int 6378137: the same double in every operation it takes part in
+_R = R
 # utm's constant products, computed once (the same products as in its expressions)
 _58_E_P2 = 58 * E_P2
 _330_E_P2 = 330 * E_P2

@@ -27,7 +27,7 @@ since a call costs more than it does.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol
+from typing import Any
 
 from common.signals import wrap_pi
 from observers.common import Measurement, MeasurementPolicy
@@ -35,18 +35,20 @@ from observers.common import Measurement, MeasurementPolicy
 NEG_INF = float("-inf")
 
 
-class RateLaw(Protocol):
-    """The rate channel of one observer channel (see the module docstring)."""
+class RateLaw:
+    """The rate channel of one observer channel (see the module docstring): the base of
+    ``observers.smo.SmoRateLaw`` and ``observers.sto.StoRateLaw``."""
 
-    @property
-    def k_position(self) -> float: ...  # K_i of Eq. 4-24 / 3-21 / 3-26
+    __slots__ = ()
 
-    @property
-    def phi(self) -> float: ...  # boundary-layer thickness phi_i
+    k_position: float  # K_i of Eq. 4-24 / 3-21 / 3-26
+    phi: float  # boundary-layer thickness phi_i
 
-    def learned(self, x: float, v: float, memory: Any) -> float: ...
+    def learned(self, x: float, v: float, memory: Any) -> float:
+        raise NotImplementedError
 
-    def correct(self, sw: float, s: float, x: float, v: float, h: float, memory: Any) -> tuple[float, Any]: ...
+    def correct(self, sw: float, s: float, x: float, v: float, h: float, memory: Any) -> tuple[float, Any]:
+        raise NotImplementedError
 
 
 NominalModel = Callable[[Sequence[float], Sequence[float]], Sequence[float]]
@@ -74,14 +76,26 @@ def step_channels(
 
     The channel step is written out in the loop, once per policy, with sat and the surface of Eq. 4-22
     inline: at N = 3 a function call costs more than the arithmetic it saves writing twice."""
+    n = len(laws)
+    values, times = meas.values, meas.times
     fhats = nominal_model(positions, rates) if nominal_model is not None else f_hats
-    out: list[tuple[float, float, float, float, float, Any]] = []
-    channels = zip(positions, rates, meas.values, meas.times, last_times, anchors, memories, laws, fhats, angle_channels)
+    shortest = min(len(positions), len(rates), len(values), len(times), len(last_times), len(anchors), len(memories),
+                   len(fhats), len(angle_channels))
+    if shortest < n:  # refuse a short measurement or state
+        raise IndexError(f"{n} channels, but a measurement or state of {shortest}")
+    xs: list[float] = []
+    vs: list[float] = []
+    lts: list[float] = []
+    ans: list[float] = []
+    ss: list[float] = []
+    mems: list[Any] = []
     if policy == "new":
-        for x, v, y, ty, last_t, anchor, memory, law, fhat, angle in channels:
-            a = fhat + law.learned(x, v, memory)
+        for i in range(n):
+            x, v, y, ty, last_t, law, memory = positions[i], rates[i], values[i], times[i], last_times[i], laws[i], memories[i]
+            a = fhats[i] + law.learned(x, v, memory)
             x += v * dt  # Eq. 4-21a without correction (no new fix in this step)
             v += a * dt  # rate channel: fhat (+ learned term)
+            angle = angle_channels[i]
             s = wrap_pi(x - y) if angle else x - y  # Eq. 4-22
             if ty > last_t:  # a new fix: the switching terms, integrated over the time since the last one
                 if last_t == NEG_INF:
@@ -96,13 +110,21 @@ def step_channels(
                 dv, memory = law.correct(sw, s, x, v, gap, memory)
                 v += dv * gap  # the rate channel's switching term over the gap
                 last_t = ty
-            out.append((wrap_pi(x) if angle else x, v, last_t, anchor, s, memory))
+            xs.append(wrap_pi(x) if angle else x)
+            vs.append(v)
+            lts.append(last_t)
+            ans.append(anchors[i])
+            ss.append(s)
+            mems.append(memory)
     else:
         # hold / predict: integrate over (t - dt, t] against the measurement known at the start of the
         # step; a measurement received at t takes effect from t on (causal: no step ahead of its time).
         h = dt / substeps
         predict = policy == "predict"
-        for x, v, y, ty, last_t, anchor, memory, law, fhat, angle in channels:
+        for i in range(n):
+            x, v, y, ty, last_t, anchor, law, memory = (positions[i], rates[i], values[i], times[i], last_times[i],
+                                                        anchors[i], laws[i], memories[i])
+            fhat, angle = fhats[i], angle_channels[i]
             k1, phi = law.k_position, law.phi
             extrapolate = predict and last_t != NEG_INF
             t_sub = t - dt
@@ -122,10 +144,10 @@ def step_channels(
             if ty > last_t:
                 anchor = y
                 last_t = ty
-            out.append((wrap_pi(x) if angle else x, v, last_t, anchor, s, memory))
-    if len(out) < len(laws):  # zip stopped early: as the indexing did before, refuse a short measurement or state
-        raise IndexError(f"{len(laws)} channels, but a measurement or state of {len(out)}")
-    if not out:
-        return (), (), (), (), (), ()
-    x_t, v_t, lt_t, an_t, s_t, mem_t = zip(*out)  # per channel -> per quantity
-    return x_t, v_t, lt_t, an_t, s_t, mem_t
+            xs.append(wrap_pi(x) if angle else x)
+            vs.append(v)
+            lts.append(last_t)
+            ans.append(anchor)
+            ss.append(s)
+            mems.append(memory)
+    return tuple(xs), tuple(vs), tuple(lts), tuple(ans), tuple(ss), tuple(mems)

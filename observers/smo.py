@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 from common.records import record
 from observers.common import Measurement, MeasurementPolicy, ObserverEstimate
-from observers.sliding import step_channels
+from observers.sliding import RateLaw, step_channels
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,7 +63,7 @@ class SmoChannelParams:
         return SmoRateLaw(self).correct(sw, s, x, v, h, memory)
 
 
-class SmoRateLaw:
+class SmoRateLaw(RateLaw):
     """The rate law of ``observers.sliding`` (Eq. 4-26 / 3-24b): no learned term, switching
     -K_{i+N} sat; the gains of ``SmoChannelParams`` computed once (``SmoParams.laws``)."""
 

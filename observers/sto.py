@@ -111,7 +111,7 @@ from common.records import record
 from common.signals import wrap_pi
 from observers.common import Measurement, MeasurementPolicy, ObserverEstimate
 from observers.nominal_models import NOMINAL_MODELS
-from observers.sliding import NEG_INF, step_channels
+from observers.sliding import NEG_INF, RateLaw, step_channels
 
 StoReading = Literal["derived", "literal_4_25", "literal_constant"]
 RuleInput = Literal["rate", "position"]
@@ -180,7 +180,7 @@ class StoChannelParams:
         return StoRateLaw(self).correct(sw, s, x, v, h, memory)
 
 
-class StoRateLaw:
+class StoRateLaw(RateLaw):
     """One channel's rate law for ``observers.sliding`` (its ``RateLaw``), with the derived gains of
     ``StoChannelParams`` computed once: ``StoParams`` holds one per channel (``laws``)."""
 
@@ -350,12 +350,23 @@ def sto_step(state: StoState, t: float, dt: float, meas: Measurement, params: St
     nominal = params.nominal_model
     fhats = nominal(state.positions, state.rates) if nominal is not None else params.f_hats
     max_gap = params.max_update_gap_s
-    out: list[tuple[float, float, float, float, float, Consequents]] = []
-    for x, v, y, ty, last_t, anchor, r, fhat, (
-        phi, k_position, on_rate, center, span, rules_less_1, rules_less_2, last_pair, learning_rate, bound,
-        minus_bound, minus_k_switch, angle,
-    ) in zip(state.positions, state.rates, meas.values, meas.times, state.last_times, state.anchors,
-             state.consequents, fhats, channels):
+    n = len(params.laws)
+    values, times = meas.values, meas.times
+    positions, rates, last_times, anchors, consequents = (state.positions, state.rates, state.last_times, state.anchors,
+                                                          state.consequents)
+    shortest = min(len(positions), len(rates), len(values), len(times), len(last_times), len(anchors), len(consequents),
+                   len(fhats))
+    if shortest < n:  # as step_channels: refuse a short measurement or state
+        raise IndexError(f"{n} channels, but a measurement or state of {shortest}")
+    xs: list[float] = []
+    vs: list[float] = []
+    lts: list[float] = []
+    ss: list[float] = []
+    rs: list[Consequents] = []
+    for j in range(n):
+        x, v, y, ty, last_t, r, fhat = positions[j], rates[j], values[j], times[j], last_times[j], consequents[j], fhats[j]
+        (phi, k_position, on_rate, center, span, rules_less_1, rules_less_2, last_pair, learning_rate, bound,
+         minus_bound, minus_k_switch, angle) = channels[j]
         # learned: rules i and i + 1 fire with 1 - f and f (firing), sum w r / sum w (Eq. 4-21b)
         z = ((v if on_rate else x) - center) / span
         if z >= 1.0:
@@ -413,11 +424,13 @@ def sto_step(state: StoState, t: float, dt: float, meas: Measurement, params: St
                 r = r[:i] + (ri, rj) + r[i + 2:]
             v += minus_k_switch * (g * g + f * f) * sw * gap
             last_t = ty
-        out.append((wrap_pi(x) if angle else x, v, last_t, anchor, s, r))
-    if len(out) < len(params.laws):  # as step_channels: refuse a short measurement or state
-        raise IndexError(f"{len(params.laws)} channels, but a measurement or state of {len(out)}")
-    x_t, v_t, lt_t, an_t, s_t, r_t = zip(*out)
-    return StoState(x_t, v_t, lt_t, an_t, r_t), ObserverEstimate(t, x_t, v_t, s_t)
+        xs.append(wrap_pi(x) if angle else x)
+        vs.append(v)
+        lts.append(last_t)
+        ss.append(s)
+        rs.append(r)
+    x_t, v_t = tuple(xs), tuple(vs)
+    return StoState(x_t, v_t, tuple(lts), anchors[:n], tuple(rs)), ObserverEstimate(t, x_t, v_t, tuple(ss))
 
 
 def _step_channels(

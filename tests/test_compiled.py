@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -123,3 +124,31 @@ def test_the_none_narrowing_hazard_finder_finds_it() -> None:
 @pytest.mark.parametrize("module", compiled.MODULES)
 def test_no_compiled_module_reads_an_attribute_mypy_narrowed_to_none(module: str) -> None:
     assert _none_then_call_then_read(compiled.source_path(module).read_text()) == []
+
+
+# The observers' channel loops and the UTM projection, compiled to C double arithmetic.  A value
+# mypy types as Any (a ``zip`` of more than five iterables, a constant of an untyped package such
+# as ``utm``) makes mypyc fall back to the interpreter's generic number protocol: the compiled step
+# then runs slower than the pure Python (the observers did, before their loops were indexed).
+ARITHMETIC_ON_DOUBLES = ("sliding___step_channels", "sto___sto_step", "geo____from_latlon", "geo____to_latlon")
+GENERIC_ARITHMETIC = re.compile(r"\b(PyNumber_\w+|PyObject_RichCompare)\(")
+
+
+def _c_function(source: str, name: str) -> str:
+    """The body of the compiled function ``CPyDef_<name>`` in mypyc's C."""
+    start = re.search(rf"\bCPyDef_{name}\([^;{{]*\)\s*\{{", source)
+    assert start is not None, f"CPyDef_{name} is not in the build"
+    return source[start.end():source.index("\n}\n", start.end())]
+
+
+def test_the_generic_arithmetic_finder_finds_it() -> None:
+    c = "PyObject *CPyDef_m___f(PyObject *a) {\n    r = PyNumber_Multiply(a, b);\n}\nstatic int g(void) {\n}\n"
+    assert GENERIC_ARITHMETIC.findall(_c_function(c, "m___f")) == ["PyNumber_Multiply"]
+    assert GENERIC_ARITHMETIC.findall(_c_function(c.replace("PyNumber_Multiply", "CPyFloat_Multiply"), "m___f")) == []
+
+
+@pytest.mark.parametrize("name", ARITHMETIC_ON_DOUBLES)
+def test_the_hottest_arithmetic_is_compiled_on_doubles(name: str) -> None:
+    source = REPO / "build" / "hil" / "__native_native.c"  # mypyc's C for the group hil.native
+    assert source.exists(), f"{source} is missing: make install builds it"
+    assert GENERIC_ARITHMETIC.findall(_c_function(source.read_text(), name)) == []
