@@ -27,7 +27,7 @@ $(STAMP): pyproject.toml scripts/install-system-packages
 	$(BIN)/python -m pip install --quiet -e '.[test,compile]'
 	@touch $(STAMP)
 
-$(COMPILED): $(STAMP) scripts/build-compiled $(COMPILED_SOURCES)
+$(COMPILED): $(STAMP) scripts/build-compiled common/compiled.py $(COMPILED_SOURCES)
 	$(BIN)/python scripts/build-compiled
 
 # The main job: the simulated boat with the terminal UI (headless, with a summary, without a terminal).

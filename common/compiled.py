@@ -36,12 +36,13 @@ GROUP = "hil.native"  # the shared library: hil/native__mypyc
 # supervisor and its controllers, the core's update, the run's metrics (docs/speed.md).
 MODULES: tuple[str, ...] = (
     "common.geo", "common.signals",
-    "drivers.actuator_bus", "drivers.can_codec", "drivers.gps", "drivers.gyro", "drivers.memory_can",
-    "drivers.nmea", "drivers.ports", "drivers.transports",
-    "observers.common", "observers.heading_reference", "observers.sliding", "observers.smo", "observers.sto",
+    "drivers.actuator_bus", "drivers.can_codec", "drivers.gps", "drivers.gyro", "drivers.log_transports",
+    "drivers.memory_can", "drivers.nmea", "drivers.ports", "drivers.transports",
+    "observers.common", "observers.heading_reference", "observers.nominal_models", "observers.sliding",
+    "observers.smo", "observers.sto",
     "supervisor.chart", "supervisor.controllers", "supervisor.failsafe", "supervisor.guidance",
     "supervisor.initial_heading", "supervisor.modes", "supervisor.path_planner", "supervisor.supervisor",
-    "hil.core.estimation", "hil.core.runtime",
+    "hil.core.estimation", "hil.core.loop", "hil.core.runtime",
     "hil.sim.actuators", "hil.sim.devices", "hil.sim.disturbances", "hil.sim.hull", "hil.sim.metrics",
     "hil.sim.randomness", "hil.sim.world",
 )

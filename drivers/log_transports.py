@@ -27,6 +27,7 @@ from collections.abc import Callable
 from typing import Any
 
 import can
+from mypy_extensions import mypyc_attr
 
 from drivers.transports import ByteSource
 
@@ -112,6 +113,7 @@ class ReplayByteSource:
         pass
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # an import counts what it hands out
 class ReplayCanBus:
     """Recorded received frames for the encoder driver; sent frames kept, never driven."""
 

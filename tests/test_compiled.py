@@ -4,6 +4,7 @@ and the pure Python is chosen when the build does not match the sources."""
 
 from __future__ import annotations
 
+import importlib.machinery
 import json
 import os
 import re
@@ -152,3 +153,18 @@ def test_the_hottest_arithmetic_is_compiled_on_doubles(name: str) -> None:
     source = REPO / "build" / "hil" / "__native_native.c"  # mypyc's C for the group hil.native
     assert source.exists(), f"{source} is missing: make install builds it"
     assert GENERIC_ARITHMETIC.findall(_c_function(source.read_text(), name)) == []
+
+
+def test_the_build_removes_an_extension_left_beside_a_module_no_longer_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
+    import runpy
+
+    monkeypatch.setenv(compiled.PURE_ENV, "1")  # the script sets it for itself: undone after the test
+    build = runpy.run_path(str(REPO / "scripts" / "build-compiled"), run_name="build_compiled_under_test")
+    stale = REPO / "drivers" / f"_no_longer_compiled{importlib.machinery.EXTENSION_SUFFIXES[0]}"
+    stale.write_bytes(b"")
+    try:
+        removed = build["remove_stale_extensions"]()
+    finally:
+        stale.unlink(missing_ok=True)
+    assert removed == [stale]
+    assert all(compiled.extension_path(m) is not None for m in compiled.MODULES)  # the built ones stay
