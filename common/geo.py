@@ -44,7 +44,6 @@ _P4: float = float(_utm.P4)
 _P5: float = float(_utm.P5)
 _PI = math.pi
 _TWO_PI = 2 * _PI  # mod_angle's 2 * pi
-_R = R
 # utm's constant products, computed once (the same products as in its expressions)
 _58_E_P2 = 58 * E_P2
 _330_E_P2 = 330 * E_P2
@@ -79,7 +78,7 @@ def _from_latlon(latitude: float, longitude: float, zone_number: int, northern: 
 
     lon_rad = _radians(longitude)
 
-    n = _R / _sqrt(1.0 - E * lat_sin**2)
+    n = R / _sqrt(1.0 - E * lat_sin**2)
     c = E_P2 * lat_cos**2
 
     a = lat_cos * ((lon_rad - central_lon_rad + _PI) % _TWO_PI - _PI)  # mod_angle(lon_rad - central_lon_rad)
@@ -89,7 +88,7 @@ def _from_latlon(latitude: float, longitude: float, zone_number: int, northern: 
     a5 = a4 * a
     a6 = a5 * a
 
-    m = _R * (M1 * lat_rad - M2 * _sin(2.0 * lat_rad) + M3 * _sin(4.0 * lat_rad) - M4 * _sin(6.0 * lat_rad))
+    m = R * (M1 * lat_rad - M2 * _sin(2.0 * lat_rad) + M3 * _sin(4.0 * lat_rad) - M4 * _sin(6.0 * lat_rad))
 
     easting = K0 * n * (a + a3 / 6.0 * (1.0 - lat_tan2 + c) +
                         a5 / 120.0 * (5.0 - 18.0 * lat_tan2 + lat_tan4 + 72.0 * c - _58_E_P2)) + 500000.0
