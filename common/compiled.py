@@ -32,8 +32,9 @@ MANIFEST = ROOT / "build" / "compiled.json"
 PURE_ENV = "HIL_PURE_PYTHON"
 GROUP = "hil.native"  # the shared library: hil/native__mypyc
 
-# The tick's modules: the simulated world and devices, the drivers' codecs, the observers, the
-# supervisor and its controllers, the core's update, the run's metrics (docs/speed.md).
+# The tick's modules: the simulated world and devices, the drivers, their codecs and the log's
+# taps, the observers, the supervisor and its controllers, the core's update and its loop, the
+# run's metrics (docs/speed.md).
 MODULES: tuple[str, ...] = (
     "common.geo", "common.signals",
     "drivers.actuator_bus", "drivers.can_codec", "drivers.gps", "drivers.gyro", "drivers.log_transports",
