@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MANIFEST = ROOT / "build" / "compiled.json"
 PURE_ENV = "HIL_PURE_PYTHON"
 GROUP = "hil.native"  # the shared library: hil/native__mypyc
+PACKAGES = ("common", "drivers", "observers", "supervisor", "hil")  # the project's top-level packages
 
 # The tick's modules: the simulated world and devices, the drivers, their codecs and the log's
 # taps, the observers, the supervisor and its controllers, the core's update and its loop, the
@@ -47,6 +48,7 @@ MODULES: tuple[str, ...] = (
     "hil.sim.actuators", "hil.sim.devices", "hil.sim.disturbances", "hil.sim.hull", "hil.sim.metrics",
     "hil.sim.randomness", "hil.sim.world",
 )
+_MODULE_SET = frozenset(MODULES)
 
 _decided = False
 _why: str | None = None  # why the pure Python runs; None: the compiled modules do
@@ -71,6 +73,8 @@ def _why_pure() -> str | None:
             raise TypeError
     except (OSError, ValueError, KeyError, TypeError):
         return "not built"
+    if set(digests) != _MODULE_SET:
+        return "built for another list of modules"
     if built.get("python") != sys.implementation.cache_tag:
         return f"built for {built.get('python')}, this is {sys.implementation.cache_tag}"
     for module in MODULES:
@@ -96,28 +100,35 @@ def extension_path(module: str) -> Path | None:
     return None
 
 
-class _PureFinder(importlib.abc.MetaPathFinder):
-    """Finds ``MODULES`` as their ``.py`` (the extension beside each would otherwise win)."""
+class _SourceFinder(importlib.abc.MetaPathFinder):
+    """Finds a project module as its ``.py`` where an extension beside it would otherwise win:
+    every module of ``MODULES`` when the pure Python runs (``pure``), and always a module no longer
+    in ``MODULES`` whose extension an earlier build left (``scripts/build-compiled`` removes those;
+    until it runs they must not shadow the source)."""
+
+    def __init__(self, pure: bool) -> None:
+        self.pure = pure
 
     def find_spec(self, fullname: str, path: object = None, target: object = None) -> importlib.machinery.ModuleSpec | None:
-        if fullname not in _MODULE_SET:
+        if fullname in _MODULE_SET:
+            return importlib.util.spec_from_file_location(fullname, source_path(fullname)) if self.pure else None
+        if fullname.partition(".")[0] not in PACKAGES or extension_path(fullname) is None:
             return None
-        return importlib.util.spec_from_file_location(fullname, source_path(fullname))
+        source = source_path(fullname)
+        return importlib.util.spec_from_file_location(fullname, source) if source.is_file() else None
 
-
-_MODULE_SET = frozenset(MODULES)
 
 
 def install() -> None:
-    """Decide once which runs; with the pure Python, put its finder first.  Called by each of the
+    """Decide once which runs and put the finder of sources first.  Called by each of the
     project's top-level packages before any of their modules is imported."""
     global _decided, _why
     if _decided:
         return
     _decided = True
     _why = why = _why_pure()
+    sys.meta_path.insert(0, _SourceFinder(pure=why is not None))
     if why is not None:
-        sys.meta_path.insert(0, _PureFinder())
         if why not in (f"{PURE_ENV} is set", "not built"):
             print(f"hil: the compiled modules are not used ({why}); running the pure Python "
                   "(`make install` rebuilds them)", file=sys.stderr)

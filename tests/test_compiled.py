@@ -168,3 +168,21 @@ def test_the_build_removes_an_extension_left_beside_a_module_no_longer_compiled(
         stale.unlink(missing_ok=True)
     assert removed == [stale]
     assert all(compiled.extension_path(m) is not None for m in compiled.MODULES)  # the built ones stay
+
+
+def test_an_extension_left_beside_a_module_no_longer_compiled_does_not_shadow_its_source() -> None:
+    source = REPO / "drivers" / "_once_compiled.py"
+    stale = REPO / "drivers" / f"_once_compiled{importlib.machinery.EXTENSION_SUFFIXES[0]}"
+    source.write_text("VALUE = 'from the source'\n")
+    stale.write_bytes(b"not an extension")  # importing it would fail
+    try:
+        for pure in (False, True):
+            env = {k: v for k, v in os.environ.items() if k != compiled.PURE_ENV}
+            if pure:
+                env[compiled.PURE_ENV] = "1"
+            out = subprocess.run([sys.executable, "-c", "import drivers._once_compiled as m; print(m.VALUE)"],
+                                 cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
+            assert out.stdout.strip() == "from the source", out.stderr
+    finally:
+        stale.unlink(missing_ok=True)
+        source.unlink(missing_ok=True)
