@@ -26,6 +26,8 @@ import utm
 from utm import conversion as _utm
 from utm.conversion import zone_number_to_central_longitude
 
+from common.signals import DEG_PER_RAD, RAD_PER_DEG
+
 # utm's constants, declared as the floats they are, so that a compiled build (``common.compiled``)
 # evaluates the formulas on doubles: the same values, the same operations.  utm computes P2..P5
 # with numpy's sqrt (numpy float64 scalars); R is the int 6378137, the same double in every
@@ -47,9 +49,16 @@ _TWO_PI = 2 * _PI  # mod_angle's 2 * pi
 # utm's constant products, computed once (the same products as in its expressions)
 _58_E_P2 = 58 * E_P2
 _330_E_P2 = 330 * E_P2
-_sin, _cos, _sqrt, _radians = math.sin, math.cos, math.sqrt, math.radians
 # The central meridian of each zone in radians: math.radians(zone_number_to_central_longitude(zone)).
 _CENTRAL_LON_RAD = {zone: math.radians(zone_number_to_central_longitude(zone)) for zone in range(1, 61)}
+
+
+def _central_lon_rad(zone_number: int) -> float:
+    """The zone's central meridian in radians, as utm computes it."""
+    try:
+        return _CENTRAL_LON_RAD[zone_number]
+    except KeyError:  # not a zone: utm's own error, or its value
+        return math.radians(zone_number_to_central_longitude(zone_number))
 
 
 def _mod_angle(value: float) -> float:
@@ -64,21 +73,18 @@ def _from_latlon(latitude: float, longitude: float, zone_number: int, northern: 
     (``2.0 * lat_rad`` for ``2 * lat_rad``: Python converts the int to that double anyway, and a
     float-float operation is the interpreter's fast path), its constant products (``58 * E_P2``)
     and each zone's central meridian are computed once, and ``mod_angle`` is inline."""
-    try:
-        central_lon_rad = _CENTRAL_LON_RAD[zone_number]
-    except KeyError:  # not a zone: utm's own error
-        central_lon_rad = math.radians(zone_number_to_central_longitude(zone_number))
-    lat_rad = _radians(latitude)
-    lat_sin = _sin(lat_rad)
-    lat_cos = _cos(lat_rad)
+    central_lon_rad = _central_lon_rad(zone_number)
+    lat_rad = latitude * RAD_PER_DEG  # math.radians
+    lat_sin = math.sin(lat_rad)
+    lat_cos = math.cos(lat_rad)
 
     lat_tan = lat_sin / lat_cos
     lat_tan2 = lat_tan * lat_tan
     lat_tan4 = lat_tan2 * lat_tan2
 
-    lon_rad = _radians(longitude)
+    lon_rad = longitude * RAD_PER_DEG
 
-    n = R / _sqrt(1.0 - E * lat_sin**2)
+    n = R / math.sqrt(1.0 - E * lat_sin**2)
     c = E_P2 * lat_cos**2
 
     a = lat_cos * ((lon_rad - central_lon_rad + _PI) % _TWO_PI - _PI)  # mod_angle(lon_rad - central_lon_rad)
@@ -88,7 +94,7 @@ def _from_latlon(latitude: float, longitude: float, zone_number: int, northern: 
     a5 = a4 * a
     a6 = a5 * a
 
-    m = R * (M1 * lat_rad - M2 * _sin(2.0 * lat_rad) + M3 * _sin(4.0 * lat_rad) - M4 * _sin(6.0 * lat_rad))
+    m = R * (M1 * lat_rad - M2 * math.sin(2.0 * lat_rad) + M3 * math.sin(4.0 * lat_rad) - M4 * math.sin(6.0 * lat_rad))
 
     easting = K0 * n * (a + a3 / 6.0 * (1.0 - lat_tan2 + c) +
                         a5 / 120.0 * (5.0 - 18.0 * lat_tan2 + lat_tan4 + 72.0 * c - _58_E_P2)) + 500000.0
@@ -103,16 +109,15 @@ def _from_latlon(latitude: float, longitude: float, zone_number: int, northern: 
 
 def _to_latlon(easting: float, northing: float, zone_number: int, northern: bool) -> tuple[float, float]:
     """``utm.to_latlon`` with ``northern`` and ``strict=False``."""
-    sin = math.sin
     x = easting - 500000
     y = northing if northern else northing - 10000000
 
     m = y / K0
     mu = m / (R * M1)
 
-    p_rad = mu + _P2 * sin(2 * mu) + _P3 * sin(4 * mu) + _P4 * sin(6 * mu) + _P5 * sin(8 * mu)
+    p_rad = mu + _P2 * math.sin(2 * mu) + _P3 * math.sin(4 * mu) + _P4 * math.sin(6 * mu) + _P5 * math.sin(8 * mu)
 
-    p_sin = sin(p_rad)
+    p_sin = math.sin(p_rad)
     p_sin2 = p_sin * p_sin
 
     p_cos = math.cos(p_rad)
@@ -146,9 +151,9 @@ def _to_latlon(easting: float, northing: float, zone_number: int, northern: bool
                  d3 / 6 * (1 + 2 * p_tan2 + c) +
                  d5 / 120 * (5 - 2 * c + 28 * p_tan2 - 3 * c2 + 8 * E_P2 + 24 * p_tan4)) / p_cos
 
-    longitude = _mod_angle(longitude + math.radians(zone_number_to_central_longitude(zone_number)))
+    longitude = _mod_angle(longitude + _central_lon_rad(zone_number))
 
-    return math.degrees(latitude), math.degrees(longitude)
+    return latitude * DEG_PER_RAD, longitude * DEG_PER_RAD  # math.degrees
 
 
 class ProjectionError(ValueError):

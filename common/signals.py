@@ -18,30 +18,43 @@ from __future__ import annotations
 
 import math
 from datetime import datetime
+from typing import Final
 
 from common.records import record
 
 
+# math.degrees and math.radians are one multiplication by these constants (CPython's radToDeg and
+# degToRad): the same operation on the same values, so the same double.  In the compiled modules
+# (common.compiled) a product is native code where a call of math.degrees is a generic call.
+DEG_PER_RAD: Final = 180.0 / math.pi
+RAD_PER_DEG: Final = math.pi / 180.0
+_PI: Final = math.pi
+_TWO_PI: Final = 2.0 * math.pi
+
+
+def finite(value: float) -> bool:
+    """``math.isfinite`` for a float, from the two tests the compiled modules have natively."""
+    return not (math.isinf(value) or math.isnan(value))
+
+
 def compass_deg_to_psi(compass_deg: float) -> float:
     """Compass bearing (deg, clockwise from north) -> psi (rad, CCW from east), wrapped to (-pi, pi]."""
-    return wrap_pi(math.radians(90.0 - compass_deg))
+    return wrap_pi((90.0 - compass_deg) * RAD_PER_DEG)
 
 
 def psi_to_compass_deg(psi: float) -> float:
     """psi (rad, CCW from east) -> compass bearing (deg, clockwise from north) in [0, 360)."""
-    return (90.0 - math.degrees(psi)) % 360.0
-
-
-_PI = math.pi
-_TWO_PI = 2.0 * math.pi  # the same product the expression gave inline
-_fmod = math.fmod
+    return (90.0 - psi * DEG_PER_RAD) % 360.0
 
 
 def wrap_pi(angle: float) -> float:
-    """Wrap an angle in radians to (-pi, pi]."""
-    # Called a dozen times a control tick (observers, controllers, metrics): module constants
-    # instead of ``math`` attribute lookups; the same operations on the same values.
-    wrapped = _fmod(angle + _PI, _TWO_PI)
+    """Wrap an angle in radians to (-pi, pi]; an infinite angle is a ValueError (as math.fmod's)."""
+    # Python's float % is C's fmod with a negative remainder moved up by 2 pi (a zero one made
+    # +0.0): the very sum the test below makes of fmod's, so the same double as from
+    # fmod(angle + pi, 2 pi), and native code in the compiled modules (math.fmod is a generic call).
+    if math.isinf(angle):
+        raise ValueError("math domain error")
+    wrapped = (angle + _PI) % _TWO_PI
     if wrapped <= 0.0:
         wrapped += _TWO_PI
     return wrapped - _PI
@@ -77,14 +90,14 @@ class GpsVelocity:
         """East component of the ground velocity (m/s)."""
         if self.course_compass_deg is None:
             return 0.0
-        return self.speed_mps * math.sin(math.radians(self.course_compass_deg))
+        return self.speed_mps * math.sin(self.course_compass_deg * RAD_PER_DEG)
 
     @property
     def vy(self) -> float:
         """North component of the ground velocity (m/s)."""
         if self.course_compass_deg is None:
             return 0.0
-        return self.speed_mps * math.cos(math.radians(self.course_compass_deg))
+        return self.speed_mps * math.cos(self.course_compass_deg * RAD_PER_DEG)
 
 
 @record

@@ -27,7 +27,6 @@ python-can Messages by their slots (checked against the constructor at import).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +37,7 @@ import cantools
 
 from common.compiled import ROOT
 from common.records import record
+from common.signals import finite
 
 COUNTER_MODULUS = 1 << 24
 HALF_COUNTER = 1 << 23
@@ -312,7 +312,7 @@ class ActuatorBusCodec:
         return EncoderCounts(int(throttle), int(steering), int(sequence))
 
     def clamp_volts(self, volts: float) -> float:
-        if not math.isfinite(volts):
+        if not finite(volts):
             return 0.0
         # max(-10.0, min(10.0 - lsb, volts)), spelled as the comparisons min/max make (same value,
         # without two builtin calls: six clamps a tick).

@@ -125,7 +125,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from drivers.nmea import NmeaFramer, nmea_checksum, with_checksum
 from drivers.ports import Health, PortBase
-from common.signals import GyroSample
+from common.signals import DEG_PER_RAD, RAD_PER_DEG, GyroSample, finite
 from drivers.transports import ByteSource
 
 # rad/s per unit of ``zgyro``, by message (None: the configured raw scale)
@@ -386,7 +386,7 @@ class MavlinkGyroCodec(_Counters):
             self._reject("zgyro_not_updated")
             return
         rate = float(zgyro) * scale
-        if not (math.isfinite(rate) and abs(rate) <= self.max_rate_rad_s):
+        if not (finite(rate) and abs(rate) <= self.max_rate_rad_s):
             self._reject("out_of_range")
             return
         device_time = float(time_raw) * 1e-3 if name in SCALED_IDS else float(time_raw) * 1e-6
@@ -525,7 +525,7 @@ class LineGyroCodec(_Counters):
         if temperature is not None and not TEMPERATURE_RANGE_C[0] <= temperature <= TEMPERATURE_RANGE_C[1]:
             raise _LineReject("out_of_range")
         self.last_temperature_c = temperature
-        return GyroSample(t, -math.radians(rate_cw), ms * 1e-3)  # clockwise on the wire -> CCW (ENU)
+        return GyroSample(t, -(rate_cw * RAD_PER_DEG), ms * 1e-3)  # clockwise on the wire -> CCW (ENU)
 
 
 def format_gyr_line(device_time_ms: int, yaw_rate_ccw: float, temperature_c: float | None = None) -> bytes:
@@ -533,7 +533,7 @@ def format_gyr_line(device_time_ms: int, yaw_rate_ccw: float, temperature_c: flo
 
     The wire carries deg/s clockwise-positive to 0.001 deg/s; the device time wraps at 2^32 ms.
     """
-    rate_cw = -math.degrees(yaw_rate_ccw)
+    rate_cw = -(yaw_rate_ccw * DEG_PER_RAD)
     if not (math.isfinite(rate_cw) and abs(rate_cw) <= MAX_LINE_RATE_DEG_S):
         raise ValueError(f"yaw rate {yaw_rate_ccw!r} rad/s is outside the line protocol's +-1000 deg/s")
     temp = "" if temperature_c is None else f"{temperature_c:.1f}"
@@ -630,7 +630,7 @@ class GyroBiasEstimator:
     def add(self, sample: GyroSample) -> None:
         if self.bias is not None:
             return
-        if not (math.isfinite(sample.yaw_rate) and math.isfinite(sample.t)):
+        if not (finite(sample.yaw_rate) and finite(sample.t)):
             self.skipped += 1
             return
         if self._t0 is None:

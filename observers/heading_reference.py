@@ -38,11 +38,10 @@ water "at rest" is not still: wind turns a drifting boat and waves yaw it, and a
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-from common.signals import GpsHeading, GpsVelocity, GyroSample, compass_deg_to_psi, wrap_pi
+from common.signals import DEG_PER_RAD, RAD_PER_DEG, GpsHeading, GpsVelocity, GyroSample, compass_deg_to_psi, wrap_pi
 
 
 @dataclass(frozen=True, slots=True)
@@ -149,7 +148,7 @@ class HeadingReference:
     # ------------------------------------------------------------------ aiding
     def _correct(self, psi_ref: float, bandwidth: float, dt: float) -> None:
         innovation = wrap_pi(psi_ref - self.psi)
-        if abs(innovation) > math.radians(self.p.max_innovation_deg):
+        if abs(innovation) > self.p.max_innovation_deg * RAD_PER_DEG:
             self.rejected_innovations += 1
             return
         k1 = 2.0 * self.p.damping_ratio * bandwidth
@@ -171,7 +170,7 @@ class HeadingReference:
             return  # HDT is fresh: it is the better reference
         if sample.speed_mps < self.p.cog_min_speed_mps:
             return
-        if abs(math.degrees(self.last_rate)) > self.p.cog_max_yaw_rate_deg_s:
+        if abs(self.last_rate * DEG_PER_RAD) > self.p.cog_max_yaw_rate_deg_s:
             return
         self.aiding_source = "cog"
         self._correct(compass_deg_to_psi(sample.course_compass_deg), self.p.cog_bandwidth_rad_s, dt)

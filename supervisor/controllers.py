@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from common.records import record
-from common.signals import wrap_pi
+from common.signals import RAD_PER_DEG, wrap_pi
 from observers.common import sat
 
 
@@ -245,7 +245,7 @@ def heading_smc_step(
     f_hat = p.f_hat - (psi_rate_d / p.yaw_time_constant_s if p.yaw_time_constant_s > 0.0 else 0.0)
     _, out = sliding_law(s, shaped, f_hat, psi_accel_d, p)
     new_state = state
-    if p.integral_surface and not out.saturated and abs(e) < math.radians(p.integral_window_deg):
+    if p.integral_surface and not out.saturated and abs(e) < p.integral_window_deg * RAD_PER_DEG:
         new_state = HeadingSmcState(state.error_integral + e * dt)
     return new_state, out
 
@@ -390,7 +390,7 @@ def heading_reference_step(
     rate is followed without the ramp lag 2 zeta psi_t' / wn (24 deg at 0.125 rad/s); 0 gives the
     model without it."""
     wn, zeta = p.natural_frequency, p.damping_ratio
-    r_max, a_max = math.radians(p.max_rate_deg_s), math.radians(p.max_accel_deg_s2)
+    r_max, a_max = p.max_rate_deg_s * RAD_PER_DEG, p.max_accel_deg_s2 * RAD_PER_DEG
     if speed is not None and p.min_turn_radius_m > 0.0:
         r_max = min(r_max, max(abs(speed), 0.5) / p.min_turn_radius_m)
     err = wrap_pi(psi_target - state.position)

@@ -104,7 +104,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from common.records import record
-from common.signals import wrap_pi
+from common.signals import RAD_PER_DEG, finite, wrap_pi
 from supervisor.mission import LocalPath
 from supervisor.path_planner import PathElement, PlannedPath, project
 
@@ -512,10 +512,10 @@ def path_los_step(
     if params.drift_gain > 0.0:
         u = v_d if v_d > _DRIFT_MIN_SPEED_MPS else _DRIFT_MIN_SPEED_MPS
         sin_crab = (drift_x * n_x + drift_y * n_y) / u
-        sin_max = math.sin(math.radians(params.crab_max_deg))
+        sin_max = math.sin(params.crab_max_deg * RAD_PER_DEG)
         crab = math.asin(sin_max if sin_crab > sin_max else -sin_max if sin_crab < -sin_max else sin_crab)
         if (el.kind == "line" and s > 2.0 * params.min_radius_m and not complete and dt > 0.0
-                and math.isfinite(e)):
+                and finite(e)):
             gain = params.drift_gain * dt * e * delta / radius
             drift_x += gain * n_x
             drift_y += gain * n_y

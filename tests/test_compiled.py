@@ -155,6 +155,27 @@ def test_the_hottest_arithmetic_is_compiled_on_doubles(name: str) -> None:
     assert GENERIC_ARITHMETIC.findall(_c_function(source.read_text(), name)) == []
 
 
+# The world's sub-step loop and the UTM projection call only compiled code and C's math.  A bound
+# method kept in a local (``step = axis.step``), a function kept in a module variable
+# (``_sin = math.sin``) or a math function mypyc does not know (``math.degrees``) is a generic call
+# in mypyc's C: each argument boxed, the callee found at run time (docs/speed.md).
+NATIVE_CALLS_ONLY = ("world___SimWorld___advance_to", "geo____from_latlon", "geo____to_latlon")
+GENERIC_CALL = re.compile(r"\b(PyObject_Vectorcall\w*|PyObject_Call\w*)\(")
+
+
+def test_the_generic_call_finder_finds_it() -> None:
+    c = "char CPyDef_m___f(PyObject *a) {\n    r = PyObject_Vectorcall(a, args, 2, 0);\n}\n"
+    assert GENERIC_CALL.findall(_c_function(c, "m___f")) == ["PyObject_Vectorcall"]
+    assert GENERIC_CALL.findall(_c_function(c.replace("PyObject_Vectorcall", "CPyDef_m___g"), "m___f")) == []
+
+
+@pytest.mark.parametrize("name", NATIVE_CALLS_ONLY)
+def test_the_sub_steps_and_the_projection_call_natively(name: str) -> None:
+    source = REPO / "build" / "hil" / "__native_native.c"
+    assert source.exists(), f"{source} is missing: make install builds it"
+    assert GENERIC_CALL.findall(_c_function(source.read_text(), name)) == []
+
+
 def test_the_build_removes_an_extension_left_beside_a_module_no_longer_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
     import runpy
 

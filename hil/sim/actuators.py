@@ -29,6 +29,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from common.signals import DEG_PER_RAD, RAD_PER_DEG
+
 COUNTER_MODULUS = 1 << 24
 
 
@@ -90,7 +92,7 @@ class ServoAxis:
 
     @property
     def angle_deg(self) -> float:
-        return math.degrees(self.theta)
+        return self.theta * DEG_PER_RAD  # math.degrees
 
     def step(self, dt: float, volts: float) -> None:
         if self.stuck:
@@ -177,7 +179,7 @@ class Outboard:
         outboard = wheel_deg / self._ratio
         outboard = outboard if outboard < m else m
         outboard = outboard if outboard > -m else -m
-        return math.radians(outboard)
+        return outboard * RAD_PER_DEG  # math.radians
 
 
 class Dac:

@@ -32,7 +32,7 @@ from drivers.can_codec import ActuatorBusCodec, CanDecodeError
 from common.geo import UtmProjection
 from drivers.gyro import encode_heartbeat, encode_highres_imu, format_gyr_line
 from drivers.nmea import format_gga, format_hdt, format_rmc, format_vtg
-from common.signals import psi_to_compass_deg
+from common.signals import DEG_PER_RAD, psi_to_compass_deg
 from hil.sim.actuators import Dac, Encoder
 from hil.sim.randomness import RandomSource
 
@@ -145,7 +145,7 @@ class SimGps:
         lat, lon = self.projection.to_latlon(x + ex, y + ey)
         utc = self.start_utc + timedelta(seconds=round(t, 3))
         speed = math.hypot(mvx, mvy)
-        course = math.degrees(math.atan2(mvx, mvy)) % 360.0
+        course = math.atan2(mvx, mvy) * DEG_PER_RAD % 360.0  # math.degrees
         if t < self.no_fix_until:
             sentences = [
                 format_gga(utc, lat, lon, fix_quality=0, satellites=0, hdop=99.0, talker=p.talker,

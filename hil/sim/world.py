@@ -21,6 +21,7 @@ import can
 from drivers.can_codec import ActuatorBusCodec
 from common.geo import UtmProjection
 from common.records import record
+from common.signals import DEG_PER_RAD
 from hil.core.config import DriversConfig
 from hil.sim.actuators import OutboardParams, Outboard, ServoAxis, ServoAxisParams
 from hil.sim.devices import (
@@ -140,26 +141,24 @@ class SimWorld:
             tau = env.forces(span, st.psi, st.u, st.v)
         else:
             current, tau = env.current_xy, (0.0, 0.0, 0.0)
-        # The sub-step loop runs five times per control tick: the bound methods and the devices'
-        # due times are looked up once here.  A device's due time (its next_t less the 1 ns
-        # tolerance, the very value its "while" compares with) changes only when it samples.
-        dac_outputs = self.dac.outputs
-        throttle_step, steering_step = throttle.step, steering.step
-        outboard_step, steer_rad, hull_step = outboard.step, outboard.steer_rad, hull.step
-        degrees = math.degrees
+        # The sub-step loop runs five times per control tick.  A device's due time (its next_t less
+        # the 1 ns tolerance, the very value its "while" compares with) changes only when it samples.
+        # The calls name their objects (no bound methods kept in locals): a compiled build calls
+        # those natively (docs/speed.md).
+        dac = self.dac
         enc_due = enc.next_t - 1e-9
         gyro_due = gyro.next_t - 1e-9
         gps_due = gps.next_t - 1e-9
         t = self.t
         volts = self._volts
         while t + half_dt < t_end:
-            volts = dac_outputs(t)
-            throttle_step(dt, volts[0])
-            steering_step(dt, volts[1])
-            throttle_deg = degrees(throttle.theta)  # ServoAxis.angle_deg
-            steering_deg = degrees(steering.theta)
-            thrust = outboard_step(dt, throttle_deg)
-            hull_step(dt, thrust, steer_rad(steering_deg), tau, current)
+            volts = dac.outputs(t)
+            throttle.step(dt, volts[0])
+            steering.step(dt, volts[1])
+            throttle_deg = throttle.theta * DEG_PER_RAD  # ServoAxis.angle_deg
+            steering_deg = steering.theta * DEG_PER_RAD
+            thrust = outboard.step(dt, throttle_deg)
+            hull.step(dt, thrust, outboard.steer_rad(steering_deg), tau, current)
             t += dt
             self.t = t
             # "while": a device faster than the physics step still sends at its own rate.
