@@ -206,6 +206,87 @@ def test_the_writer_compresses_its_chunks_at_its_own_zstd_level(tmp_path: Path) 
         assert c.data != zstandard.compress(raw)  # not the library's default level
 
 
+def _library_writer_file(frames: list[tuple[int, int, bytes]]) -> bytes:
+    """What the ``mcap`` library's own Writer makes of a frame stream: the reference, with the
+    writer process's settings (zstd at its level, chunk indexes, no message indexes)."""
+    import io
+    import json
+
+    import mcap.writer
+    import zstandard
+    from mcap.writer import CompressionType, IndexType, Writer
+
+    from hil.record.mcap_writer import CHUNK, CHUNK_SIZE, DEFINE, LIBRARY, PROFILE, ZSTD_LEVEL
+
+    out = io.BytesIO()
+    saved = mcap.writer.zstandard
+    mcap.writer.zstandard = zstandard.ZstdCompressor(level=ZSTD_LEVEL)  # its compress(data) at the level
+    try:
+        w = Writer(out, compression=CompressionType.ZSTD, chunk_size=CHUNK_SIZE,
+                   index_types=IndexType.ALL & ~IndexType.MESSAGE)
+        w.start(profile=PROFILE, library=LIBRARY)
+        schemas: dict[tuple[str, str], int] = {}
+        channels: dict[int, int] = {}
+        for channel, ns, body in frames:
+            if channel == DEFINE:
+                d = json.loads(body)
+                key = (d["schema_name"], d["schema_encoding"])
+                if key not in schemas:
+                    schemas[key] = w.register_schema(name=key[0], encoding=key[1], data=d["schema"].encode())
+                channels[d["id"]] = w.register_channel(topic=d["topic"], message_encoding=d["message_encoding"],
+                                                       schema_id=schemas[key])
+            elif channel == CHUNK:
+                w.flush()
+            elif channel in channels:
+                w.add_message(channels[channel], log_time=max(0, ns), data=body, publish_time=max(0, ns))
+        w.finish()
+    finally:
+        mcap.writer.zstandard = saved
+    return out.getvalue()
+
+
+def test_the_writer_process_writes_the_file_the_mcap_library_writes(tmp_path: Path) -> None:
+    """Schemas shared by two channels, a channel defined mid-chunk, an empty chunk, a negative log
+    time, a frame of an unknown channel (lost), messages across many chunks."""
+    import io
+    import json
+
+    from mcap.reader import make_reader
+
+    from hil.record.mcap_writer import CHUNK, DEFINE, McapSink, pump
+
+    def define(pipe_id: int, topic: str, schema: str) -> tuple[int, int, bytes]:
+        spec = {"id": pipe_id, "topic": topic, "schema_name": schema, "schema_encoding": "ros2msg",
+                "schema": f"float64 x  # {schema}\n", "message_encoding": "cdr"}
+        return DEFINE, 0, json.dumps(spec).encode()
+
+    frames = [define(1, "/a", "A"), define(2, "/b", "A"), (CHUNK, 0, b""), (1, -5, b"\x00\x01\x00\x00neg")]
+    for k in range(3000):
+        if k == 700:
+            frames.append(define(3, "/c", "C"))
+        channel = 1 + k % 3 if k >= 700 else 1 + k % 2
+        frames.append((channel, 10_000_000 * k + (3 if k % 5 == 0 else 0), bytes([k % 256]) * (k % 40)))
+        if k == 1500:
+            frames.append((9, 5, b"nobody"))  # never defined
+        if k % 250 == 249:
+            frames.append((CHUNK, 0, b""))
+    stream = b"".join(FRAME.pack(c, ns, len(body)) + body for c, ns, body in frames)
+    source = tmp_path / "frames.bin"
+    source.write_bytes(stream)
+    log = tmp_path / "out.mcap"
+    report = io.BytesIO()
+    with open(source, "rb") as src:
+        sink = McapSink(open(log, "wb"), report)
+        pump(src.fileno(), sink)
+        sink.finish()
+    assert log.read_bytes() == _library_writer_file(frames)
+    assert (sink.written, sink.lost) == (3001, 1)
+    assert b"done " in report.getvalue()
+    with open(log, "rb") as f:
+        read = list(make_reader(f).iter_messages())
+    assert len(read) == 3001 and read[0][2].log_time == 0
+
+
 @pytest.mark.parametrize("compression", ["none", "lz4", "zstd"])
 def test_chunks_of_another_writer_read_alike(tmp_path: Path, compression: str) -> None:
     from mcap.writer import CompressionType, Writer

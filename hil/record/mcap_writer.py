@@ -25,38 +25,50 @@ from __future__ import annotations
 import json
 import os
 import signal
+import struct
 import sys
+import zlib
+from collections import defaultdict
 from typing import BinaryIO
 
-import mcap.writer
 import zstandard
-from mcap.writer import CompressionType, IndexType, Writer
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, McapRecord, Schema, Statistics, SummaryOffset
+from mcap.writer import MCAP0_MAGIC
 
 from hil.record.codecs import FRAME
 
 DEFINE, CHUNK = 0xFFFF, 0xFFFE
 PROFILE = "boat-hil"
+LIBRARY = "boat-hil field log"
 READ_SIZE = 1 << 20
 CHUNK_SIZE = 8 << 20  # the chunk interval ends chunks; this only bounds one
 # Measured on a 5-minute log (0.5 s chunks): level 3 1.54 MiB a minute, 6 1.41, 9 1.40, 15 1.32
 # at 10x level 6's CPU (about 1.4 us a message here).
 ZSTD_LEVEL = 6
+# A Message record's head (MCAP spec, "Message"): opcode, record length, channel id, sequence,
+# log time, publish time; the data follows.
+MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+_MESSAGE_FIELDS = MESSAGE_HEAD.size - 9  # the record's length less its data: what follows opcode and length
 
 
-class _ZstdAtLevel:
-    """``mcap.writer`` compresses each chunk with ``zstandard.compress(data)``, level 3, and has no
-    setting for the level: in this process (the writer's own) its ``zstandard`` is this, which
-    compresses at ``ZSTD_LEVEL``."""
-
-    def __init__(self, level: int) -> None:
-        self._compressor = zstandard.ZstdCompressor(level=level)
-
-    def compress(self, data: bytes) -> bytes:
-        return self._compressor.compress(data)
+def _record_bytes(*records: McapRecord) -> bytes:
+    builder = RecordBuilder()
+    for record in records:
+        record.write(builder)
+    return builder.end()
 
 
 class McapSink:
-    """Frames in, MCAP out; never raises on a write error (it is reported and counted)."""
+    """Frames in, MCAP out; never raises on a write error (it is reported and counted).
+
+    The file is the one the ``mcap`` library's ``Writer`` writes with zstd chunks, chunk indexes
+    and no message indexes (16 bytes a message, as much as the message itself; readers find a time
+    through the chunk indexes), byte for byte (``tests/test_log_encoding.py``).  Its records are
+    the library's, except each message's: the library builds and serializes a ``Message`` object
+    field by field (about 6 us a message, which capped a recorded run at ~120x real time), where
+    here a message is its head packed in one call and its data appended to the chunk."""
 
     def __init__(self, file: BinaryIO, report: BinaryIO) -> None:
         self.file = file
@@ -64,18 +76,20 @@ class McapSink:
         self.written = 0
         self.lost = 0
         self.error: str | None = None
-        self._channels: dict[int, int] = {}
-        self._schemas: dict[tuple[str, str], int] = {}
-        self.writer: Writer | None = None
-        try:
-            # No message indexes: 16 bytes a message, as much as the message itself; readers find a
-            # time through the chunk indexes.
-            mcap.writer.zstandard = _ZstdAtLevel(ZSTD_LEVEL)  # type: ignore[assignment]
-            self.writer = Writer(file, compression=CompressionType.ZSTD, chunk_size=CHUNK_SIZE,
-                                 index_types=IndexType.ALL & ~IndexType.MESSAGE)
-            self.writer.start(profile=PROFILE, library="boat-hil field log")
-        except OSError as exc:
-            self._fail(exc)
+        self._channels: dict[int, int] = {}  # the pipe's channel id -> the file's
+        self._schema_ids: dict[tuple[str, str], int] = {}
+        self._schema_records: list[Schema] = []
+        self._channel_records: list[Channel] = []
+        self._chunk = bytearray()  # the records of the chunk being built
+        self._chunk_messages = 0
+        self._chunk_start = self._chunk_end = 0
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._stats = Statistics(message_count=0, schema_count=0, channel_count=0, attachment_count=0,
+                                 metadata_count=0, chunk_count=0, message_start_time=0, message_end_time=0,
+                                 channel_message_counts=defaultdict(int))
+        self._compressor = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+        self._offset = 0  # bytes written to the file
+        self._write(MCAP0_MAGIC + _record_bytes(Header(profile=PROFILE, library=LIBRARY)))
 
     def _say(self, line: str) -> None:
         try:
@@ -89,49 +103,127 @@ class McapSink:
             self.error = f"cannot write the log: {exc.strerror or exc}"
             self._say(f"error {self.error}")
 
+    def _write(self, data: bytes) -> bool:
+        """Write ``data`` to the file: False (and the error reported) if it cannot be."""
+        if self.error is not None:
+            return False
+        try:
+            self.file.write(data)
+        except OSError as exc:
+            self._fail(exc)
+            return False
+        self._offset += len(data)
+        return True
+
     def define(self, body: bytes) -> None:
         d = json.loads(body)
-        if self.writer is None or self.error is not None:
+        if self.error is not None:
             return
-        try:
-            key = (d["schema_name"], d["schema_encoding"])
-            schema = self._schemas.get(key)
-            if schema is None:
-                schema = self.writer.register_schema(name=d["schema_name"], encoding=d["schema_encoding"],
-                                                     data=d["schema"].encode())
-                self._schemas[key] = schema
-            self._channels[d["id"]] = self.writer.register_channel(
-                topic=d["topic"], message_encoding=d["message_encoding"], schema_id=schema)
-        except OSError as exc:
-            self._fail(exc)
+        key = (d["schema_name"], d["schema_encoding"])
+        schema_id = self._schema_ids.get(key)
+        if schema_id is None:
+            schema_id = self._schema_ids[key] = len(self._schema_records) + 1
+            schema = Schema(id=schema_id, name=d["schema_name"], encoding=d["schema_encoding"], data=d["schema"].encode())
+            self._schema_records.append(schema)
+            self._stats.schema_count += 1
+            self._chunk += _record_bytes(schema)
+        channel = Channel(id=len(self._channel_records) + 1, topic=d["topic"], message_encoding=d["message_encoding"],
+                          schema_id=schema_id, metadata={})
+        self._channel_records.append(channel)
+        self._stats.channel_count += 1
+        self._channels[d["id"]] = channel.id
+        self._chunk += _record_bytes(channel)
+        self._end_chunk_if_full()
 
-    def message(self, channel: int, log_time_ns: int, data: bytes) -> None:
-        if self.writer is None or self.error is not None:
+    def message(self, channel: int, log_time_ns: int, data: bytes | memoryview) -> None:
+        file_channel = self._channels.get(channel)
+        if self.error is not None or file_channel is None:
             self.lost += 1
             return
-        ns = max(0, log_time_ns)
-        try:
-            self.writer.add_message(self._channels[channel], log_time=ns, data=data, publish_time=ns)
-            self.written += 1
-        except OSError as exc:
-            self.lost += 1
-            self._fail(exc)
+        ns = log_time_ns if log_time_ns > 0 else 0
+        self._chunk += MESSAGE_HEAD.pack(Opcode.MESSAGE, _MESSAGE_FIELDS + len(data), file_channel, 0, ns, ns)
+        self._chunk += data
+        if self._chunk_messages == 0:
+            self._chunk_start = self._chunk_end = ns
+        elif ns < self._chunk_start:
+            self._chunk_start = ns
+        elif ns > self._chunk_end:
+            self._chunk_end = ns
+        self._chunk_messages += 1
+        self._stats.channel_message_counts[file_channel] += 1
+        self.written += 1
+        if len(self._chunk) > CHUNK_SIZE:
+            self._end_chunk()
+
+    def _end_chunk_if_full(self) -> None:
+        if len(self._chunk) > CHUNK_SIZE:
+            self._end_chunk()
+
+    def _end_chunk(self) -> None:
+        """Write the chunk built so far, if it holds a message (its schemas and channels alone wait
+        for the next), and its index."""
+        if self._chunk_messages == 0:
+            return
+        stats = self._stats
+        if stats.message_count == 0:
+            stats.message_start_time = self._chunk_start
+        else:
+            stats.message_start_time = min(stats.message_start_time, self._chunk_start)
+        stats.message_end_time = max(stats.message_end_time, self._chunk_end)
+        stats.message_count += self._chunk_messages
+        stats.chunk_count += 1
+        data = bytes(self._chunk)
+        compressed = self._compressor.compress(data)
+        chunk = Chunk(message_start_time=self._chunk_start, message_end_time=self._chunk_end,
+                      uncompressed_size=len(data), uncompressed_crc=zlib.crc32(data), compression="zstd",
+                      data=compressed)
+        record = _record_bytes(chunk)
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=self._chunk_start, message_end_time=self._chunk_end, chunk_start_offset=self._offset,
+            chunk_length=len(record), message_index_offsets={}, message_index_length=0, compression="zstd",
+            compressed_size=len(compressed), uncompressed_size=len(data)))
+        if not self._write(record):  # its messages did not reach the file
+            self.written -= self._chunk_messages
+            self.lost += self._chunk_messages
+        self._chunk.clear()
+        self._chunk_messages = 0
 
     def chunk(self) -> None:
-        if self.writer is not None and self.error is None:
+        self._end_chunk()
+        if self.error is None:
             try:
-                self.writer.flush()
                 self.file.flush()
             except OSError as exc:
                 self._fail(exc)
         self._say(f"written {self.written}")
 
     def finish(self) -> None:
-        if self.writer is not None and self.error is None:
-            try:
-                self.writer.finish()
-            except OSError as exc:
-                self._fail(exc)
+        """The last chunk, the data's end, the summary (schemas, channels, statistics, indexes, the
+        offsets of these groups) and the footer, as the mcap library's ``Writer.finish`` lays them."""
+        self._end_chunk()
+        if self.error is None:
+            self._write(_record_bytes(DataEnd(data_section_crc=0)))
+            summary_start = self._offset
+            summary = RecordBuilder()
+            offsets: list[SummaryOffset] = []
+            groups: list[tuple[Opcode, list[McapRecord]]] = [
+                (Opcode.SCHEMA, list(self._schema_records)), (Opcode.CHANNEL, list(self._channel_records)),
+                (Opcode.STATISTICS, [self._stats]), (Opcode.CHUNK_INDEX, list(self._chunk_indexes)),
+                (Opcode.ATTACHMENT_INDEX, []), (Opcode.METADATA_INDEX, [])]
+            for opcode, records in groups:
+                group_start = summary.count
+                for record in records:
+                    record.write(summary)
+                offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + group_start,
+                                             group_length=summary.count - group_start))
+            summary_offset_start = summary_start + summary.count
+            for offset in offsets:
+                offset.write(summary)
+            data = summary.end()
+            crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start, summary_offset_start),
+                             zlib.crc32(data))
+            self._write(data + _record_bytes(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
+                                                    summary_crc=crc)) + MCAP0_MAGIC)
         try:
             self.file.close()
         except OSError as exc:
@@ -155,14 +247,15 @@ def pump(source: int, sink: McapSink) -> None:
             channel, ns, length = unpack(view, pos)
             if end - pos - header < length:
                 break
-            body = bytes(view[pos + header:pos + header + length])
+            body = view[pos + header:pos + header + length]
             pos += header + length
             if channel == CHUNK:
                 sink.chunk()
             elif channel == DEFINE:
-                sink.define(body)
+                sink.define(bytes(body))
             else:
                 sink.message(channel, ns, body)
+            body.release()
         view.release()
         del pending[:pos]
     if pending:  # a frame cut short: the run died mid-write
