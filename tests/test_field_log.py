@@ -59,6 +59,20 @@ def test_the_log_holds_raw_traffic_ticks_estimates_events_config_and_mission(rec
     assert json.loads(header["/mission"]["text"])["fileType"] == "Plan"
 
 
+def test_a_selection_of_topics_reads_those_messages_and_no_others(recorded) -> None:
+    from hil.record.field_log import TopicSelection
+    from hil.record.replay import REPLAY_TOPICS
+    from same_values import same_values
+
+    path, _ = recorded
+    everything = list(read_log(path))
+    chosen = TopicSelection(frozenset({"/tick", "/control"}), ("/estimates/",))
+    assert same_values(list(read_log(path, chosen))) == same_values([m for m in everything if m.topic in chosen])
+    assert {m.topic for m in read_log(path, chosen)} == {"/tick", "/control", "/estimates/smo", "/estimates/sto"}
+    replayed = {m.topic for m in read_log(path, REPLAY_TOPICS)}
+    assert "/truth" not in replayed and "/gyro" not in replayed and {"/raw/can", "/raw/gps", "/tick"} <= replayed
+
+
 def test_two_runs_of_one_seed_record_the_same_log(recorded, tmp_path: Path) -> None:
     # The same bytes: every message (raw CAN frames and their timestamps included), the chunks'
     # boundaries (on log time) and the indexes.

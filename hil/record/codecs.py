@@ -62,7 +62,8 @@ _MISSING: dict[str, Any] = {"f64": NAN, "f64?": None, "f32": NAN, "f32?": None, 
                            "rx|tx": "rx", "str": "", "bytes": b""}
 _COMMENTS = {"f64?": "NaN when unknown", "f32?": "NaN when unknown", "i32?": "-2147483648 when unknown",
              "bool?": "1 true, 0 false, -1 unknown", "rx|tx": "0 received, 1 sent"}
-_FLOAT32_MAX = struct.unpack("<f", b"\xff\xff\x7f\x7f")[0]
+_F32 = struct.Struct("<f")
+_FLOAT32_MAX = _F32.unpack(b"\xff\xff\x7f\x7f")[0]
 _VECTORS = ("vec3", "vec3f")
 _FLOAT32S = ("f32", "f32?", "vec3f")
 
@@ -75,7 +76,7 @@ def to_float32(value: Any) -> Any:
             return math.inf
         if value < -_FLOAT32_MAX:
             return -math.inf
-        return struct.unpack("<f", struct.pack("<f", value))[0]
+        return _F32.unpack(_F32.pack(value))[0]
     return value
 
 

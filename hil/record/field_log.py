@@ -52,7 +52,7 @@ import os
 import struct
 import subprocess
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Container, Iterator
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from io import BytesIO
@@ -291,6 +291,17 @@ class LogReadError(ValueError):
     """A log that cannot be read at all (missing, not MCAP): one line naming the file."""
 
 
+@dataclass(frozen=True)
+class TopicSelection:
+    """Topics by name and by prefix (``"/estimates/"``), for ``read_log``'s ``topics``."""
+
+    names: frozenset[str] = frozenset()
+    prefixes: tuple[str, ...] = ()
+
+    def __contains__(self, topic: object) -> bool:
+        return isinstance(topic, str) and (topic in self.names or topic.startswith(self.prefixes))
+
+
 @dataclass(frozen=True, slots=True)
 class LogMessage:
     topic: str
@@ -377,10 +388,11 @@ def _chunk_records(chunk: Chunk) -> Iterator[tuple[int, int, bytes] | Schema | C
 
 
 def read_log(
-    path: Path | str, topics: set[str] | None = None, *, strict: bool = False,
+    path: Path | str, topics: Container[str] | None = None, *, strict: bool = False,
     codecs: dict[str, SignalCodec] | None = None,
 ) -> Iterator[LogMessage]:
-    """The log's messages in file order (the order they were recorded), streamed.
+    """The log's messages in file order (the order they were recorded), streamed; ``topics``: only
+    these (a set, or a ``TopicSelection``), the others skipped undecoded.
 
     A crashed run's file ends without a footer, possibly inside a chunk: reading
     stops at the last complete record (``strict`` raises instead).  ``codecs``, when given, is
@@ -400,7 +412,10 @@ def read_log(
                 return
             channels[record.id] = record.topic
             schema = schemas.get(record.schema_id)
-            decoders[record.id] = _decoder(record, schema)
+            if topics is None or record.topic in topics:
+                decoders[record.id] = _decoder(record, schema)
+            else:
+                decoders.pop(record.id, None)
             if codecs is not None and record.message_encoding == "cdr":
                 codecs[record.topic] = channel_codec(record, schema)
 
@@ -411,19 +426,17 @@ def read_log(
                     for item in _chunk_records(record):
                         if isinstance(item, tuple):
                             channel_id, log_time, data = item
-                            topic = channels.get(channel_id)
-                            if topic is None or (topics is not None and topic not in topics):
-                                continue
-                            yield LogMessage(topic, log_time, decoders[channel_id](data))
+                            decode = decoders.get(channel_id)  # None: not wanted, or no channel
+                            if decode is not None:
+                                yield LogMessage(channels[channel_id], log_time, decode(data))
                         else:
                             define(item)
                 elif isinstance(record, (Schema, Channel)):
                     define(record)
                 elif isinstance(record, Message):
-                    topic = channels.get(record.channel_id)
-                    if topic is None or (topics is not None and topic not in topics):
-                        continue
-                    yield LogMessage(topic, record.log_time, decoders[record.channel_id](record.data))
+                    decode = decoders.get(record.channel_id)
+                    if decode is not None:
+                        yield LogMessage(channels[record.channel_id], record.log_time, decode(record.data))
         except LogReadError:
             raise
         except (McapError, EOFError, ValueError, struct.error) as exc:

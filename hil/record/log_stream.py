@@ -25,7 +25,7 @@ import sys
 import tempfile
 import time
 from array import array
-from collections.abc import Iterator
+from collections.abc import Container, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -151,7 +151,7 @@ class Progress:
             self.stream.flush()
 
 
-def stream(path: Path | str, topics: set[str] | None = None, *, label: str,
+def stream(path: Path | str, topics: Container[str] | None = None, *, label: str,
            progress_stream: IO[str] | None = None, extent: LogExtent | None = None,
            codecs: dict[str, SignalCodec] | None = None) -> Iterator[LogMessage]:
     """``read_log`` with a progress bar (on a terminal only)."""

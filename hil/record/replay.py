@@ -35,13 +35,19 @@ from hil.core.config import Config, upgrade_config
 from hil.core.configuration import ConfigError, build
 from hil.sim.config import SimConfig
 from hil.record.codecs import SignalCodec, to_float32
-from hil.record.field_log import LogMessage, LogWriter, read_log
+from hil.record.field_log import LogMessage, LogWriter, TopicSelection, read_log
 from hil.record.log_stream import stream
 from hil.core.ports import build_core
 from hil.core.runtime import Core, build_geofence
 from supervisor.mission import MissionError, parse_plan
 
 HEADER_TOPICS = ("/run", "/config", "/mission")
+# What a replay reads of a log (``_ticks``): the ticks, the raw traffic, the operator's actions, the
+# transitions and the derived signals it compares; with a log of its own, the truth it copies too.
+# The other topics (the drivers' decoded samples, health) are skipped undecoded.
+REPLAY_TOPICS = TopicSelection(frozenset({"/tick", "/raw/gps", "/raw/gyro", "/raw/can", "/events/operator",
+                                          "/events/transition", "/control"}), ("/estimates/",))
+REPLAY_TOPICS_LOGGED = TopicSelection(REPLAY_TOPICS.names | {"/truth"}, REPLAY_TOPICS.prefixes)
 
 
 class ReplayError(ValueError):
@@ -209,7 +215,9 @@ def replay_log(
     recorded_transitions = 0
     try:
         codecs: dict[str, SignalCodec] = {}  # filled as the log's channels are read
-        messages = stream(p, label="hil replay", codecs=codecs) if progress else read_log(p, codecs=codecs)
+        topics = REPLAY_TOPICS if out_log is None else REPLAY_TOPICS_LOGGED
+        messages = (stream(p, topics, label="hil replay", codecs=codecs) if progress
+                    else read_log(p, topics, codecs=codecs))
         for tick in _ticks(messages):
             t = tick.t
             if n_ticks == 0:
