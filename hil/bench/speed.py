@@ -1,6 +1,6 @@
 """The stack's speed and real-time numbers side by side, in one run (``make bench-speed``).
 
-    python -m hil.bench.speed [--minutes M] [--no-load-runs] [--json FILE]
+    python -m hil.bench.speed [--minutes M] [--repeats N] [--no-load-runs] [--json FILE]
 
 Each measured in a child process (``python -m hil ...``, what a user runs), as in ``hil.bench.logs``:
 
@@ -9,6 +9,9 @@ Each measured in a child process (``python -m hil ...``, what a user runs), as i
   and whether a message was lost; the same two as the pure Python of the compiled modules
   (``HIL_PURE_PYTHON=1``, docs/speed.md);
 * ``hil replay LOG --headless --no-log`` of that log: x real time, peak memory;
+* these five ``--repeats`` times (default 3), one round after another, each speed given as the
+  median of its rounds and their range: this host's speed changes by up to 2x within minutes (a
+  neighbour on its physical cores), so one run says little;
 * an hour's recording (a generated 8-line lawnmower survey, 60 simulated minutes): messages
   written and lost, and its replay's peak memory beside the short log's;
 * on the wall clock, ``hil sim --headless --realtime`` with recording for ``--minutes`` each, at
@@ -53,21 +56,32 @@ def _config(work: Path, name: str, body: str) -> Path:
 LONG_MISSION = ("lawnmower", "--line-length", "1000", "--spacing", "40", "--count", "8")  # 8.3 km: ~70 min at 2 m/s
 
 
-def headless(work: Path) -> dict[str, Any]:
+def _spread(values: list[float]) -> str:
+    """The median of a measure's rounds, and their range when there are several."""
+    med = round(statistics.median(values), 2)
+    return f"{med:g}" if len(values) == 1 else f"{med:g} ({min(values):g}-{max(values):g}, {len(values)} runs)"
+
+
+def headless(work: Path, repeats: int) -> dict[str, Any]:
     cfg = _config(work, "quiet", "[ports.gcs]\nlinks = []\n")
-    with_log = record(work, cfg, "speed", 900.0)
-    no_log = _no_log(work, cfg, pure=False)
-    pure_with_log = record(work, cfg, "speed_pure", 900.0, pure=True)
-    pure_no_log = _no_log(work, cfg, pure=True)
-    rep = replay(work, Path(with_log["log"]), "speed", recording=False)
+    speeds: dict[str, list[float]] = {"with_log": [], "no_log": [], "pure_with_log": [], "pure_no_log": [], "replay": []}
+    for _ in range(repeats):
+        with_log = record(work, cfg, "speed", 900.0)
+        no_log = _no_log(work, cfg, pure=False)
+        pure_with_log = record(work, cfg, "speed_pure", 900.0, pure=True)
+        pure_no_log = _no_log(work, cfg, pure=True)
+        rep = replay(work, Path(with_log["log"]), "speed", recording=False)
+        for key, value in (("with_log", with_log["record_realtime_factor"]), ("no_log", no_log["realtime_factor"]),
+                           ("pure_with_log", pure_with_log["record_realtime_factor"]),
+                           ("pure_no_log", pure_no_log["realtime_factor"]), ("replay", rep["replay_speed_x"])):
+            speeds[key].append(float(value))
     # An hour of recording: nothing lost, and the replay's memory against the short log's.
     long_plan = work / "long.plan"
     run_child(["missions", "generate", *LONG_MISSION, "-o", str(long_plan)], ok_codes=(0,))
     long_log = record(work, cfg, "long", 3600.0, mission=long_plan)
     long_rep = replay(work, Path(long_log["log"]), "long", recording=False)
-    return {"with_log": with_log, "no_log_realtime_factor": no_log["realtime_factor"], "replay": rep,
-            "long": long_log, "long_replay": long_rep, "compiled": no_log["loop"].get("compiled"),
-            "pure_with_log": pure_with_log, "pure_no_log_realtime_factor": pure_no_log["realtime_factor"]}
+    return {"with_log": with_log, "replay": rep, "speeds": speeds,
+            "long": long_log, "long_replay": long_rep, "compiled": no_log["loop"].get("compiled")}
 
 
 def _no_log(work: Path, cfg: Path, *, pure: bool) -> dict[str, Any]:
@@ -164,6 +178,7 @@ def _steal_text(run: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m hil.bench.speed", description=__doc__.split("\n\n")[0])
     p.add_argument("--minutes", type=float, default=10.0, help="length of each wall-clock run (default 10)")
+    p.add_argument("--repeats", type=int, default=3, help="rounds of the headless and replay runs (default 3)")
     p.add_argument("--no-load-runs", action="store_true", help="skip the runs with a competing CPU load")
     p.add_argument("--json", type=Path, default=None, metavar="FILE")
     a = p.parse_args(argv)
@@ -173,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench_speed_") as d:
         work = Path(d)
         try:
-            h = headless(work)
+            h = headless(work, max(1, a.repeats))
             runs = []
             for rate in (100.0, 1000.0):
                 for load in (False,) if a.no_load_runs else (False, True):
@@ -188,13 +203,14 @@ def main(argv: list[str] | None = None) -> int:
     print("| measure | this commit | target (issue 16) |")
     print("|---|---|---|")
     built = "compiled" if h["compiled"] else "pure Python: the compiled modules did not run"
-    print(f"| headless simulation with recording (x real time; {built}) | {rec['record_realtime_factor']} | >= 150 |")
-    print(f"| headless simulation without recording ({built}) | {h['no_log_realtime_factor']} | >= 250 |")
-    print(f"| the same two as pure Python (`HIL_PURE_PYTHON=1`) | {h['pure_with_log']['record_realtime_factor']}; "
-          f"{h['pure_no_log_realtime_factor']} | - |")
+    sp = h["speeds"]
+    print(f"| headless simulation with recording (x real time; {built}) | {_spread(sp['with_log'])} | >= 150 |")
+    print(f"| headless simulation without recording ({built}) | {_spread(sp['no_log'])} | >= 250 |")
+    print(f"| the same two as pure Python (`HIL_PURE_PYTHON=1`) | {_spread(sp['pure_with_log'])}; "
+          f"{_spread(sp['pure_no_log'])} | - |")
     for name, x in REFERENCE.items():
         print(f"| reference: {name}, bare model | {x:g} | - |")
-    print(f"| `hil replay LOG --headless` (x real time) | {rep['replay_speed_x']} | >= 300 |")
+    print(f"| `hil replay LOG --headless` (x real time) | {_spread(sp['replay'])} | >= 300 |")
     print(f"| replay peak memory (MiB, {rec['sim_time_s'] / 60:.1f} min log) | {rep['max_rss_mib']} | flat |")
     print(f"| log size (MiB per minute at 100 Hz) | {rec['mib_per_minute']} | <= 1.5 |")
     print(f"| messages lost in the log | {rec['messages_lost']} | 0 |")
