@@ -89,6 +89,14 @@ class Divergence:
         }
 
 
+def _compare_value(div: Divergence, key: str, recorded: Any, replayed: Any, single: bool) -> None:
+    """One value: equal as it is, or (a float32 field) once rounded to float32, else a divergence."""
+    if recorded == replayed or (single and recorded == to_float32(replayed)):
+        div.max_abs.setdefault(key, 0.0)
+    else:
+        div.add(key, recorded, to_float32(replayed) if single else replayed)
+
+
 CONTROL_SIGNALS = ("throttle_volts", "steering_volts", "psi_d", "speed", "speed_d", "throttle_setpoint_deg",
                    "steering_setpoint_deg", "cross_track_m")
 _CONTROL_KEYS = tuple((name, f"control.{name}") for name in CONTROL_SIGNALS)
@@ -290,16 +298,11 @@ def _compare(
             out = st.output
             if out is None:
                 continue
-            g = out.guidance
-            replayed = {
-                "throttle_volts": out.command.throttle_volts, "steering_volts": out.command.steering_volts,
-                "psi_d": out.psi_d, "speed": out.speed, "speed_d": out.speed_d,
-                "throttle_setpoint_deg": out.throttle_setpoint_deg, "steering_setpoint_deg": out.steering_setpoint_deg,
-                "cross_track_m": g.cross_track_m if g else None,
-            }
-            for name, key in _CONTROL_KEYS:
-                value, got = replayed[name], rec.get(name)
-                div.add(key, got, to_float32(value) if got != value and name in single else value)
+            cmd, g = out.command, out.guidance
+            replayed = (cmd.throttle_volts, cmd.steering_volts, out.psi_d, out.speed, out.speed_d,
+                        out.throttle_setpoint_deg, out.steering_setpoint_deg, g.cross_track_m if g else None)
+            for (name, key), value in zip(_CONTROL_KEYS, replayed):  # CONTROL_SIGNALS' order
+                _compare_value(div, key, rec.get(name), value, name in single)
             if rec.get("state") != out.state:
                 div.add("control.state", 0.0, math.inf)
         else:
@@ -309,10 +312,11 @@ def _compare(
                 div.add(f"estimates.{name}", 0.0, math.inf)
                 continue
             position_keys, rate_keys = _estimate_keys(name)
+            positions_single, rates_single = "positions" in single, "rates" in single
             for key, a, b in zip(position_keys, rec["positions"], est.positions):
-                div.add(key, a, to_float32(b) if a != b and "positions" in single else b)
+                _compare_value(div, key, a, b, positions_single)
             for key, a, b in zip(rate_keys, rec["rates"], est.rates):
-                div.add(key, a, to_float32(b) if a != b and "rates" in single else b)
+                _compare_value(div, key, a, b, rates_single)
     new = core.transitions[transitions_before:]
     rec_tr = [(r["from"], r["to"], r["cause"]) for r in tick.transitions]
     rep_tr = [(r["from"], r["to"], r["cause"]) for r in new]
