@@ -50,8 +50,8 @@ def psi_to_compass_deg(psi: float) -> float:
 def wrap_pi(angle: float) -> float:
     """Wrap an angle in radians to (-pi, pi]; an infinite angle is a ValueError (as math.fmod's)."""
     # Python's float % is C's fmod with a negative remainder moved up by 2 pi (a zero one made
-    # +0.0): the very sum the test below makes of fmod's, so the same double as from
-    # fmod(angle + pi, 2 pi), and native code in the compiled modules (math.fmod is a generic call).
+    # +0.0), the very sum the "<= 0.0" branch below makes of fmod's: the same double as with
+    # math.fmod, and native code in the compiled modules (math.fmod is a generic call there).
     if math.isinf(angle):
         raise ValueError("math domain error")
     wrapped = (angle + _PI) % _TWO_PI

@@ -148,11 +148,16 @@ def test_the_generic_arithmetic_finder_finds_it() -> None:
     assert GENERIC_ARITHMETIC.findall(_c_function(c.replace("PyNumber_Multiply", "CPyFloat_Multiply"), "m___f")) == []
 
 
+def _built_c_function(name: str) -> str:
+    """The body of ``CPyDef_<name>`` in the build's C (mypyc's C for the group hil.native)."""
+    source = REPO / "build" / "hil" / "__native_native.c"
+    assert source.exists(), f"{source} is missing: make install builds it"
+    return _c_function(source.read_text(), name)
+
+
 @pytest.mark.parametrize("name", ARITHMETIC_ON_DOUBLES)
 def test_the_hottest_arithmetic_is_compiled_on_doubles(name: str) -> None:
-    source = REPO / "build" / "hil" / "__native_native.c"  # mypyc's C for the group hil.native
-    assert source.exists(), f"{source} is missing: make install builds it"
-    assert GENERIC_ARITHMETIC.findall(_c_function(source.read_text(), name)) == []
+    assert GENERIC_ARITHMETIC.findall(_built_c_function(name)) == []
 
 
 # The world's sub-step loop and the UTM projection call only compiled code and C's math.  A bound
@@ -171,9 +176,7 @@ def test_the_generic_call_finder_finds_it() -> None:
 
 @pytest.mark.parametrize("name", NATIVE_CALLS_ONLY)
 def test_the_sub_steps_and_the_projection_call_natively(name: str) -> None:
-    source = REPO / "build" / "hil" / "__native_native.c"
-    assert source.exists(), f"{source} is missing: make install builds it"
-    assert GENERIC_CALL.findall(_c_function(source.read_text(), name)) == []
+    assert GENERIC_CALL.findall(_built_c_function(name)) == []
 
 
 def test_the_build_removes_an_extension_left_beside_a_module_no_longer_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
