@@ -77,7 +77,7 @@ class TapCanBus:
 
 
 def frame_from_dict(d: dict[str, Any]) -> can.Message:
-    """A recorded frame (``/raw/can``'s payload as ``hil.record.field_log.read_log`` gives it: data as bytes)."""
+    """A recorded frame (``/raw/can``'s payload as ``hil.record.log_reader.read_log`` gives it: data as bytes)."""
     return can.Message(
         timestamp=float(d["timestamp"]),
         arbitration_id=int(d["id"]),

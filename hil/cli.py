@@ -275,7 +275,7 @@ def _run_sim(args: argparse.Namespace) -> int:
 
 
 def _run_replay(args: argparse.Namespace) -> int:
-    from hil.record.field_log import LogReadError
+    from hil.record.log_reader import LogReadError
     from hil.record.replay import ReplayError, replay_log
 
     if args.speed is not None and not args.speed > 0:

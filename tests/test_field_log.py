@@ -1,4 +1,4 @@
-"""Field logs (hil.record.field_log, hil.record.replay): record a run, replay it exactly, survive a crash and a bad disk."""
+"""Field logs (hil.record.field_log, log_reader, replay): record a run, replay it exactly, survive a crash and a bad disk."""
 
 from __future__ import annotations
 
@@ -16,7 +16,8 @@ import pytest
 from hil.core.config import DEFAULT_MISSION
 
 from hil.sim.config import load_config
-from hil.record.field_log import LogReadError, LogWriter, read_log
+from hil.record.field_log import LogWriter
+from hil.record.log_reader import LogReadError, read_log
 from hil.record.replay import replay_log
 from hil.sim.headless import run_headless
 from supervisor.mission import load_plan
@@ -60,7 +61,7 @@ def test_the_log_holds_raw_traffic_ticks_estimates_events_config_and_mission(rec
 
 
 def test_a_selection_of_topics_reads_those_messages_and_no_others(recorded) -> None:
-    from hil.record.field_log import TopicSelection
+    from hil.record.log_reader import TopicSelection
     from hil.record.replay import REPLAY_TOPICS
     from same_values import same_values
 
@@ -117,6 +118,48 @@ def test_the_replay_writes_its_own_log_and_that_replays_too(recorded, tmp_path: 
     log.close()
     assert topics(second)["/tick"] == int(SHORT_S * 100)
     assert replay_log(second)["divergence"]["exact"]
+
+
+def _rewritten(src: Path, dst: Path, change) -> Path:
+    """A copy of ``src`` written again through ``LogWriter``, each message as ``change(message,
+    tick index)`` gives it: a list of (topic, payload)."""
+    log, tick = LogWriter(dst), -1
+    for m in read_log(src):
+        tick += m.topic == "/tick"
+        for topic, payload in change(m, tick):
+            log.put(topic, m.log_time_ns * 1e-9, payload)
+    assert log.close().messages_lost == 0
+    return dst
+
+
+def test_replay_compares_every_field_the_log_holds_of_the_commands_and_estimates(recorded, tmp_path: Path) -> None:
+    # A recorded field no command depends on changed at one tick, the chart's state at another,
+    # an estimate at a third, and an observer the replay does not run: each is a divergence under
+    # its own key.  (A signal the log lacks at a tick is not compared there.)
+    path, _ = recorded
+
+    def tamper(m, tick):
+        p = dict(m.payload)
+        if m.topic == "/control" and tick == 3000:
+            p["los_psi_d"] += 0.25
+        elif m.topic == "/control" and tick == 3100:
+            p["state"] = "Hold"
+        elif m.topic == "/estimates/sto" and tick == 3300:
+            p["rates"] = [p["rates"][0], p["rates"][1] - 0.5, p["rates"][2]]
+        elif m.topic == "/estimates/sto" and tick == 3400:
+            return [(m.topic, p), ("/estimates/ekf", p)]
+        return [(m.topic, p)]
+
+    exact = replay_log(_rewritten(path, tmp_path / "copy.mcap", lambda m, tick: [(m.topic, m.payload)]))["divergence"]
+    assert exact["exact"] and "control.los_psi_d" in exact["max_abs"] and "control.state" in exact["max_abs"]
+    div = replay_log(_rewritten(path, tmp_path / "tampered.mcap", tamper))["divergence"]
+    assert not div["exact"] and div["transition_mismatches"] == 0
+    assert div["max_abs"]["control.los_psi_d"] == pytest.approx(0.25, abs=1e-6)
+    assert div["max_abs"]["estimates.sto.rate[1]"] == pytest.approx(0.5, abs=1e-6)
+    assert div["max_abs"]["control.state"] is None and div["max_abs"]["estimates.ekf"] is None  # (infinite)
+    changed = {"control.los_psi_d", "estimates.sto.rate[1]", "control.state", "estimates.ekf"}
+    assert {k for k, v in div["max_abs"].items() if v != 0.0} == changed
+    assert set(div["max_abs"]) == set(exact["max_abs"]) | {"estimates.ekf"}
 
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"

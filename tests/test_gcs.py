@@ -501,7 +501,8 @@ def test_the_command_line_refuses_an_unsigned_network_link_in_one_line(tmp_path:
 
 def test_ground_station_commands_replay_exactly(tmp_path: Path) -> None:
     from hil.core.recording import record_run_header
-    from hil.record.field_log import LogWriter, read_log
+    from hil.record.field_log import LogWriter
+    from hil.record.log_reader import read_log
     from hil.record.replay import replay_log
 
     log_path = tmp_path / "gcs.mcap"

@@ -25,7 +25,7 @@ from pathlib import Path
 import pytest
 
 from hil.core.gcs.missions import mission_items
-from hil.record.field_log import read_log
+from hil.record.log_reader import read_log
 from supervisor.mission import load_plan, parse_plan
 
 REPO = Path(__file__).resolve().parents[1]

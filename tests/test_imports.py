@@ -40,7 +40,8 @@ from hil.record.check_nmea import decode_capture, read_capture
 from hil.core.config import REPO_ROOT, Config
 from hil.sim.config import load_config
 from hil.core.recording import DictRecorder
-from hil.record.field_log import LogWriter, read_log
+from hil.record.field_log import LogWriter
+from hil.record.log_reader import read_log
 from hil.record.imports import FieldImportError, detect_kind, format_summary, is_import, replay_import
 
 CORPUS = Path(__file__).resolve().parent / "data" / "corpus"

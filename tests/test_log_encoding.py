@@ -15,7 +15,8 @@ from mcap_ros2.decoder import DecoderFactory
 from hil.core.recording import SIGNALS, Field
 from hil.record.codecs import CODECS, FRAME, SignalCodec, codec_from_schema, to_float32
 from hil.record.export import export_csv
-from hil.record.field_log import LogWriter, read_log
+from hil.record.field_log import LogWriter
+from hil.record.log_reader import read_log
 from hil.record.replay import replay_log
 from hil.record.report import make_report
 

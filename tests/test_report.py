@@ -18,7 +18,8 @@ from hil.record import export, report
 from hil.core.config import DEFAULT_MISSION
 from hil.sim.config import load_config
 from hil.record.export import csv_name, flatten
-from hil.record.field_log import LogWriter, read_log
+from hil.record.field_log import LogWriter
+from hil.record.log_reader import read_log
 from hil.record.log_stream import Envelope, Stride, scan_extent, stream
 from hil.sim.headless import run_headless
 from supervisor.mission import load_plan

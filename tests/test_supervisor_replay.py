@@ -18,7 +18,8 @@ from hil.core.config import DEFAULT_MISSION
 
 from hil.sim.config import load_config
 from hil.sim.faults import parse_injections
-from hil.record.field_log import LogWriter, read_log
+from hil.record.field_log import LogWriter
+from hil.record.log_reader import read_log
 from hil.record.replay import replay_log
 from hil.sim.harness import build_sim_core
 from hil.sim.headless import run_headless

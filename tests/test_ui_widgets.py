@@ -11,7 +11,7 @@ import random
 import numpy as np
 import pytest
 
-from hil.record.field_log import LogMessage
+from hil.record.log_reader import LogMessage
 from hil.ui import replay_source
 from hil.ui.app import CockpitApp, numbers_text, screen_text, status_text
 from hil.ui.state import CockpitState
@@ -146,7 +146,7 @@ def test_replay_mode_from_the_recorded_mode_events(monkeypatch):
         return LogMessage("/events/operator", int(t * 1e9),
                           {"t": t, "events": ["mode"], "args": {"mode": {"mode": name, "throttle_deg": 10.0}}})
 
-    log = [control(0.0), LogMessage("/events/operator", 5e8, {"t": 0.5, "events": ["arm"]}), control(1.0),
+    log = [control(0.0), LogMessage("/events/operator", 500_000_000, {"t": 0.5, "events": ["arm"]}), control(1.0),
            mode_event(1.5, "point_to_point"), control(2.0),
            mode_event(2.5, "prescribed"),
            LogMessage("/events/refusal", int(2.5e9), {"t": 2.5, "event": "mode", "reasons": ["not_idle"]}),

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from hil.record.field_log import LogReadError
+from hil.record.log_reader import LogReadError
 from hil.record.log_stream import LogExtent, OutputDirError, prepare_output_dir, scan_extent, stream
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2

@@ -38,8 +38,7 @@ footer); if both die, the file is readable up to the last chunk, about half a se
 If the file cannot be written (disk full, folder gone), the writer process stops writing, says
 why (``error``), counts what it could not write, and the run goes on.
 
-``read_log`` streams a log in file order, both encodings (logs whose signals were JSON, from
-before CDR, read the same), and tolerates the truncated tail of a crashed run.
+Reading: ``hil.record.log_reader``.
 """
 
 from __future__ import annotations
@@ -49,25 +48,14 @@ import fcntl
 import json
 import math
 import os
-import struct
 import subprocess
 import sys
-from collections.abc import Callable, Container, Iterator
-from dataclasses import dataclass
 from datetime import datetime, timezone
-from io import BytesIO
 from pathlib import Path
-from typing import Any, BinaryIO
-
-import zstandard
-from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
-from mcap.records import Channel, Chunk, Message, Schema
-from mcap.stream_reader import StreamReader, get_chunk_data_stream
+from typing import Any
 
 from hil.core.recording import LogStatus, Write
-from hil.record.codecs import (FRAME, SignalCodec, codec_from_schema, decode_legacy_json, encode_json,
-                               event_schema, signal_codec)
+from hil.record.codecs import FRAME, SignalCodec, encode_json, event_schema, signal_codec
 from hil.record.mcap_writer import CHUNK, DEFINE
 
 LOGS_DIR = Path(__file__).resolve().parents[2] / "logs"
@@ -285,161 +273,3 @@ class LogWriter:
                 self._fail(f"{rest} ({self.path})")
             elif word == "done":
                 self._done = json.loads(rest)
-
-
-class LogReadError(ValueError):
-    """A log that cannot be read at all (missing, not MCAP): one line naming the file."""
-
-
-@dataclass(frozen=True)
-class TopicSelection:
-    """Topics by name and by prefix (``"/estimates/"``), for ``read_log``'s ``topics``."""
-
-    names: frozenset[str] = frozenset()
-    prefixes: tuple[str, ...] = ()
-
-    def __contains__(self, topic: object) -> bool:
-        return isinstance(topic, str) and (topic in self.names or topic.startswith(self.prefixes))
-
-
-@dataclass(frozen=True, slots=True)
-class LogMessage:
-    topic: str
-    log_time_ns: int
-    payload: dict[str, Any]
-
-
-def open_log(path: Path) -> BinaryIO:
-    """The log opened for reading at its start, after checking it is MCAP; ``LogReadError`` (one
-    line naming the file) when it is missing, unreadable or something else."""
-    try:
-        f = open(path, "rb")  # noqa: SIM115 - the caller closes it
-    except FileNotFoundError:
-        raise LogReadError(f"{path}: no such log") from None
-    except OSError as exc:
-        raise LogReadError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    if f.read(5) != b"\x89MCAP":
-        f.close()
-        raise LogReadError(f"{path}: not an MCAP log")
-    f.seek(0)
-    return f
-
-
-def channel_codec(channel: Channel, schema: Schema | None) -> SignalCodec:
-    """A CDR channel's codec, laid out as the log's own schema says (a log written when a signal's
-    fields were other types reads as it was written)."""
-    topic = channel.topic
-    current = signal_codec(topic)
-    if schema is None or schema.encoding != "ros2msg":
-        if current is None:
-            raise LogReadError(f"{topic}: a CDR channel this version does not know")
-        return current
-    text = schema.data.decode("utf-8", "replace")
-    if current is not None and text == current.ros2msg():
-        return current
-    try:
-        return codec_from_schema(topic, text)
-    except ValueError as exc:
-        raise LogReadError(str(exc)) from None
-
-
-def _decoder(channel: Channel, schema: Schema | None) -> Callable[[bytes], dict[str, Any]]:
-    """How a channel's messages become payload dicts: CDR through its codec (``channel_codec``), JSON
-    as ``decode_legacy_json`` reads it (the events; the signals of logs from before CDR)."""
-    topic = channel.topic
-    if channel.message_encoding == "cdr":
-        return channel_codec(channel, schema).decoder()
-    if channel.message_encoding == "json":
-        return lambda data: decode_legacy_json(topic, data)
-    raise LogReadError(f"{topic}: message encoding {channel.message_encoding!r} is not one this log reader knows")
-
-
-_RECORD_HEAD = struct.Struct("<BQ")  # opcode, body length
-_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
-
-
-def _chunk_records(chunk: Chunk) -> Iterator[tuple[int, int, bytes] | Schema | Channel]:
-    """A chunk's records (MCAP spec, "Chunk"): each message as (channel id, log time ns, data),
-    read with one ``unpack_from``; schemas and channels through the ``mcap`` library; other
-    records skipped.  A record running past the chunk's end raises ValueError."""
-    if chunk.compression == "zstd":
-        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
-    elif chunk.compression == "":
-        data = chunk.data
-    else:  # lz4, from another tool's writer: the library's own reading
-        stream, size = get_chunk_data_stream(chunk)
-        data = stream.read(size)
-    head, message_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
-    offset, end = 0, len(data)
-    while offset < end:
-        opcode, length = head(data, offset)
-        start = offset + 9
-        offset = start + length
-        if offset > end:
-            raise ValueError("a chunk's record runs past its end")
-        if opcode == _OP_MESSAGE:
-            channel_id, _, log_time, _ = message_head(data, start)
-            yield channel_id, log_time, data[start + 22:offset]
-        elif opcode == _OP_SCHEMA:
-            yield Schema.read(ReadDataStream(BytesIO(data[start:offset])))
-        elif opcode == _OP_CHANNEL:
-            yield Channel.read(ReadDataStream(BytesIO(data[start:offset])))
-
-
-def read_log(
-    path: Path | str, topics: Container[str] | None = None, *, strict: bool = False,
-    codecs: dict[str, SignalCodec] | None = None,
-) -> Iterator[LogMessage]:
-    """The log's messages in file order (the order they were recorded), streamed; ``topics``: only
-    these (a set, or a ``TopicSelection``), the others skipped undecoded.
-
-    A crashed run's file ends without a footer, possibly inside a chunk: reading
-    stops at the last complete record (``strict`` raises instead).  ``codecs``, when given, is
-    filled with each CDR topic's codec as its channel is read (the field types the log holds,
-    for a reader that compares at the log's precision).  The records inside a chunk are read by
-    ``_chunk_records`` (the ``mcap`` library's stream reader reads a message field by field,
-    most of a replay's reading time); the others through the library."""
-    p = Path(path)
-    with open_log(p) as f:
-        channels: dict[int, str] = {}
-        schemas: dict[int, Schema] = {}
-        decoders: dict[int, Callable[[bytes], dict[str, Any]]] = {}
-
-        def define(record: Schema | Channel) -> None:
-            if isinstance(record, Schema):
-                schemas[record.id] = record
-                return
-            channels[record.id] = record.topic
-            schema = schemas.get(record.schema_id)
-            if topics is None or record.topic in topics:
-                decoders[record.id] = _decoder(record, schema)
-            else:
-                decoders.pop(record.id, None)
-            if codecs is not None and record.message_encoding == "cdr":
-                codecs[record.topic] = channel_codec(record, schema)
-
-        reader = StreamReader(f, skip_magic=False, emit_chunks=True)
-        try:
-            for record in reader.records:
-                if isinstance(record, Chunk):
-                    for item in _chunk_records(record):
-                        if isinstance(item, tuple):
-                            channel_id, log_time, data = item
-                            decode = decoders.get(channel_id)  # None: not wanted, or no channel
-                            if decode is not None:
-                                yield LogMessage(channels[channel_id], log_time, decode(data))
-                        else:
-                            define(item)
-                elif isinstance(record, (Schema, Channel)):
-                    define(record)
-                elif isinstance(record, Message):
-                    decode = decoders.get(record.channel_id)
-                    if decode is not None:
-                        yield LogMessage(channels[record.channel_id], record.log_time, decode(record.data))
-        except LogReadError:
-            raise
-        except (McapError, EOFError, ValueError, struct.error) as exc:
-            if strict:
-                raise LogReadError(f"{p}: truncated or damaged log ({exc})") from None
-

@@ -3,8 +3,8 @@
 * ``scan_extent``: the log's size and the time span of its messages, from the
   record headers alone (it seeks over chunk bodies), so a progress bar has a
   total also for a crashed run's log (no footer, no summary section);
-* ``stream``: ``hil.record.field_log.read_log`` with a progress bar on stderr when
-  stderr is a terminal (the log time read of the log's span: chunks are written
+* ``stream`` and ``stream_frames``: ``hil.record.log_reader.read_log`` and ``read_frames``
+  with a progress bar on stderr when stderr is a terminal (the log time read of the log's span: chunks are written
   in time order, so this tracks the bytes read); nothing when it is not a tty;
 * ``Envelope`` and ``Stride``: down-sampling while streaming to a bounded number
   of points, whatever the log's length.  ``Envelope`` (one signal against time)
@@ -33,7 +33,7 @@ from typing import IO, Any
 import numpy as np
 
 from hil.record.codecs import SignalCodec
-from hil.record.field_log import LogMessage, LogReadError, open_log, read_log
+from hil.record.log_reader import Frame, LogMessage, LogReadError, decoded, open_log, read_frames
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _OP_FOOTER, _OP_MESSAGE, _OP_CHUNK, _OP_DATA_END = 0x02, 0x05, 0x06, 0x0F
@@ -151,18 +151,26 @@ class Progress:
             self.stream.flush()
 
 
+def stream_frames(path: Path | str, topics: Container[str] | None = None, *, label: str,
+                  progress_stream: IO[str] | None = None, extent: LogExtent | None = None,
+                  codecs: dict[str, SignalCodec] | None = None) -> Iterator[Frame]:
+    """``read_frames`` with a progress bar (on a terminal only)."""
+    ext = extent if extent is not None else scan_extent(path)
+    bar = Progress(label, ext, progress_stream)
+    try:
+        for frame in read_frames(path, topics, codecs=codecs):
+            bar.update(frame[1])
+            yield frame
+    finally:
+        bar.close()
+
+
 def stream(path: Path | str, topics: Container[str] | None = None, *, label: str,
            progress_stream: IO[str] | None = None, extent: LogExtent | None = None,
            codecs: dict[str, SignalCodec] | None = None) -> Iterator[LogMessage]:
     """``read_log`` with a progress bar (on a terminal only)."""
-    ext = extent if extent is not None else scan_extent(path)
-    bar = Progress(label, ext, progress_stream)
-    try:
-        for m in read_log(path, topics, codecs=codecs):
-            bar.update(m.log_time_ns)
-            yield m
-    finally:
-        bar.close()
+    return decoded(stream_frames(path, topics, label=label, progress_stream=progress_stream, extent=extent,
+                                 codecs=codecs))
 
 
 def prepare_output_dir(path: Path | str) -> Path:

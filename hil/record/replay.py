@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,9 +34,10 @@ from drivers.log_transports import ReplayByteSource, ReplayCanBus, frame_from_di
 from hil.core.config import Config, upgrade_config
 from hil.core.configuration import ConfigError, build
 from hil.sim.config import SimConfig
-from hil.record.codecs import SignalCodec, to_float32
-from hil.record.field_log import LogMessage, LogWriter, TopicSelection, read_log
-from hil.record.log_stream import stream
+from hil.record.codecs import FRAME, signal_codec, to_float32
+from hil.record.field_log import LogWriter
+from hil.record.log_reader import Frame, LogChannel, LogMessage, TopicSelection, read_frames, read_log
+from hil.record.log_stream import stream_frames
 from hil.core.ports import build_core
 from hil.core.runtime import Core, build_geofence
 from supervisor.mission import MissionError, parse_plan
@@ -67,8 +68,8 @@ class Divergence:
             if name not in self.max_abs:
                 self.max_abs[name] = 0.0
             return
-        if recorded is None or replayed is None:
-            d = 0.0 if recorded is None and replayed is None else math.inf
+        if recorded is None or replayed is None or isinstance(recorded, str) or isinstance(replayed, str):
+            d = math.inf  # (equal ones returned above)
         else:
             d = abs(float(recorded) - float(replayed))
             if math.isnan(d):
@@ -97,18 +98,121 @@ def _compare_value(div: Divergence, key: str, recorded: Any, replayed: Any, sing
         div.add(key, recorded, to_float32(replayed) if single else replayed)
 
 
-CONTROL_SIGNALS = ("throttle_volts", "steering_volts", "psi_d", "speed", "speed_d", "throttle_setpoint_deg",
-                   "steering_setpoint_deg", "cross_track_m")
-_CONTROL_KEYS = tuple((name, f"control.{name}") for name in CONTROL_SIGNALS)
-_ESTIMATE_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {}  # observer -> position, rate keys
+def _compared(topic: str) -> bool:
+    """The derived signals a replay compares: the estimates and the commands."""
+    return topic == "/control" or topic.startswith("/estimates/")
 
 
-def _estimate_keys(observer: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    keys = _ESTIMATE_KEYS.get(observer)
-    if keys is None:
-        keys = _ESTIMATE_KEYS[observer] = (tuple(f"estimates.{observer}.position[{i}]" for i in range(3)),
-                                           tuple(f"estimates.{observer}.rate[{i}]" for i in range(3)))
-    return keys
+def _key_prefix(topic: str) -> str:
+    """``/control`` -> ``control``, ``/estimates/smo`` -> ``estimates.smo``: the start of ``Divergence``'s keys."""
+    return topic.strip("/").replace("/", ".")
+
+
+def _ignore(t: float, *values: Any) -> None:
+    pass
+
+
+class _Packing:
+    """The log side a codec's writer packs into (``SignalCodec.make_writer``): no chunks; a value
+    that does not fit its field leaves the buffer empty (compared field by field instead)."""
+
+    next_chunk_t = math.inf
+    queued = 0
+
+    def chunk_boundary(self, t: float) -> None:  # pragma: no cover - next_chunk_t is infinite
+        pass
+
+    def unencodable(self, topic: str, exc: Exception) -> None:
+        pass
+
+
+class _SignalComparison:
+    """One compared signal: the replayed values packed as the recorder packs them and compared, as
+    bytes, with the recorded message of the tick; field by field (``_compare_value``) when the
+    bytes differ or the log holds the signal in another layout (JSON, an older CDR layout)."""
+
+    def __init__(self, topic: str, recorder: ReplayRecorder) -> None:
+        codec = signal_codec(topic)
+        assert codec is not None
+        self.topic = topic
+        self.codec = codec
+        self.recorder = recorder
+        self.buf = bytearray()
+        self.pack = codec.make_writer(_Packing(), self.buf, 0)
+        prefix = _key_prefix(topic)
+        # Each field after t and its divergence keys: a vector's by index ("positions" -> "position[0]").
+        self.keys: list[tuple[str, tuple[str, ...] | str]] = [
+            (f.name, tuple(f"{prefix}.{f.name.removesuffix('s')}[{i}]" for i in range(3))
+             if f.type in ("vec3", "vec3f") else f"{prefix}.{f.name}") for f in codec.fields[1:]]
+        self.all_keys = [k for _, key in self.keys for k in ((key,) if isinstance(key, str) else key)]
+        self.seen = False
+
+    def compare(self, t: float, *values: Any) -> None:
+        recorded = self.recorder.recorded.pop(self.topic, None)
+        if recorded is None:  # the log has none this tick: nothing to compare
+            return
+        channel, data = recorded
+        buf = self.buf
+        buf.clear()
+        self.pack(t, *values)
+        if channel.codec is self.codec and buf[FRAME.size:] == data:
+            if not self.seen:
+                self.seen = True
+                for key in self.all_keys:
+                    self.recorder.divergence.max_abs.setdefault(key, 0.0)
+            return
+        self._compare_fields(channel, data, values)
+
+    def _compare_fields(self, channel: LogChannel, data: bytes, values: tuple[Any, ...]) -> None:
+        div, recorded = self.recorder.divergence, channel.decode(data)
+        single = channel.codec.float32_fields if channel.codec is not None else frozenset()
+        for (name, key), value in zip(self.keys, values):
+            if name not in recorded:  # a field the log's layout does not have
+                continue
+            rec = recorded[name]
+            if isinstance(key, str):
+                _compare_value(div, key, rec, value, name in single)
+            else:
+                for k, a, b in zip(key, rec, value):
+                    _compare_value(div, k, a, b, name in single)
+
+
+class ReplayRecorder:
+    """The core's recorder in a replay (``hil.core.recording.Recorder``): the estimates and commands
+    the core records are compared with the log's of the same tick (``recorded``, set per tick) into
+    ``divergence``; everything goes on to the replay's own log when it writes one (``out_log``)."""
+
+    def __init__(self, divergence: Divergence, out_log: LogWriter | None = None) -> None:
+        self.divergence = divergence
+        self.out_log = out_log
+        self.error: str | None = None
+        self.recorded: dict[str, tuple[LogChannel, bytes]] = {}
+
+    def writer(self, topic: str) -> Callable[..., None]:
+        forward = self.out_log.writer(topic) if self.out_log is not None else None
+        if not _compared(topic):
+            return forward if forward is not None else _ignore
+        compare = _SignalComparison(topic, self).compare
+        if forward is None:
+            return compare
+
+        def write(t: float, *values: Any) -> None:
+            forward(t, *values)
+            compare(t, *values)
+
+        return write
+
+    def put(self, topic: str, t: float, payload: dict[str, Any]) -> None:
+        if self.out_log is not None:
+            self.out_log.put(topic, t, payload)
+
+    def end_tick(self) -> None:
+        """A signal the log holds for this tick and the replay did not record diverges."""
+        for topic in self.recorded:
+            self.divergence.add(_key_prefix(topic), 0.0, math.inf)
+        self.recorded = {}
+        if self.out_log is not None:
+            self.error = self.out_log.error
 
 
 @dataclass
@@ -124,41 +228,57 @@ class _Tick:
     late_s: float = 0.0
     operator_age_s: float | None = None
     geofence_breach: bool = False
-    recorded: dict[str, dict[str, Any]] = field(default_factory=dict)  # derived signals of this tick
+    recorded: dict[str, tuple[LogChannel, bytes]] = field(default_factory=dict)  # derived signals, undecoded
     transitions: list[dict[str, Any]] = field(default_factory=list)
     passthrough: list[LogMessage] = field(default_factory=list)  # truth: copied into the replay's log
 
 
-def _ticks(messages: Iterator[LogMessage]) -> Iterator[_Tick]:
-    """Group the stream by tick: a tick is its /tick message and everything recorded until the next."""
+_TICK, _GPS, _GYRO, _CAN, _OPERATOR, _TRANSITION, _DERIVED, _TRUTH, _OTHER = range(9)
+
+
+def _kind(topic: str) -> int:
+    if topic.startswith("/estimates/") or topic == "/control":
+        return _DERIVED
+    return {"/tick": _TICK, "/raw/gps": _GPS, "/raw/gyro": _GYRO, "/raw/can": _CAN, "/events/operator": _OPERATOR,
+            "/events/transition": _TRANSITION, "/truth": _TRUTH}.get(topic, _OTHER)
+
+
+def _ticks(frames: Iterable[Frame]) -> Iterator[_Tick]:
+    """Group the stream by tick: a tick is its /tick message and everything recorded until the next.
+    The derived signals stay undecoded (``ReplayRecorder`` compares them as the log holds them)."""
     tick: _Tick | None = None
-    for m in messages:
-        topic, p = m.topic, m.payload
-        if topic == "/tick":
+    kinds: dict[int, int] = {}  # channel id -> kind
+    for channel, log_time, data in frames:
+        kind = kinds.get(channel.id)
+        if kind is None:
+            kind = kinds[channel.id] = _kind(channel.topic)
+        if kind == _TICK:
             if tick is not None:
                 yield tick
+            p = channel.decode(data)
             tick = _Tick(float(p["t"]), float(p["period"]), late_s=float(p.get("late_s", 0.0)),
                          operator_age_s=p.get("operator_age_s"), geofence_breach=bool(p.get("geofence_breach", False)))
+        elif tick is None:
             continue
-        if tick is None:
-            continue
-        if topic == "/raw/gps":
-            tick.gps.append(p["data"])
-        elif topic == "/raw/gyro":
-            tick.gyro.append(p["data"])
-        elif topic == "/raw/can":
+        elif kind == _DERIVED:
+            tick.recorded[channel.topic] = (channel, data)
+        elif kind == _CAN:
+            p = channel.decode(data)
             if p["direction"] == "rx":
                 tick.can_rx.append(p)
-        elif topic == "/events/operator":
+        elif kind == _GPS:
+            tick.gps.append(channel.decode(data)["data"])
+        elif kind == _GYRO:
+            tick.gyro.append(channel.decode(data)["data"])
+        elif kind == _OPERATOR:
+            p = channel.decode(data)
             tick.operator.extend(p["events"])
             tick.operator_args.update(p.get("args") or {})
             tick.operator_origins.update(p.get("origins") or {})
-        elif topic == "/events/transition":
-            tick.transitions.append(p)
-        elif topic.startswith("/estimates/") or topic == "/control":
-            tick.recorded[topic] = p
-        elif topic == "/truth":
-            tick.passthrough.append(m)
+        elif kind == _TRANSITION:
+            tick.transitions.append(channel.decode(data))
+        elif kind == _TRUTH:
+            tick.passthrough.append(LogMessage(channel.topic, log_time, channel.decode(data)))
     if tick is not None:
         yield tick
 
@@ -210,23 +330,23 @@ def replay_log(
     gps_src, gyro_src, bus = ReplayByteSource(), ReplayByteSource(), ReplayCanBus()
     core = build_core(cfg, path_local, projection, gps_src, gyro_src, bus, log=out_log,  # type: ignore[arg-type]
                       geofence=build_geofence(cfg, mission, projection))
+    divergence = Divergence()
+    recorder = ReplayRecorder(divergence, out_log)
+    core.log = recorder  # the drivers' taps stay on ``out_log``
     if out_log is not None:
         run = dict(header.get("/run") or {})
         out_log.put("/run", 0.0, {**run, "command": f"hil replay {p}", "replay_of": str(p)})
         out_log.put("/config", 0.0, dataclasses.asdict(cfg))
         out_log.put("/mission", 0.0, mission_doc)
 
-    divergence = Divergence()
     n_ticks = 0
     t_first = t_last = 0.0
     wall0 = time.perf_counter()
     recorded_transitions = 0
     try:
-        codecs: dict[str, SignalCodec] = {}  # filled as the log's channels are read
         topics = REPLAY_TOPICS if out_log is None else REPLAY_TOPICS_LOGGED
-        messages = (stream(p, topics, label="hil replay", codecs=codecs) if progress
-                    else read_log(p, topics, codecs=codecs))
-        for tick in _ticks(messages):
+        frames = stream_frames(p, topics, label="hil replay") if progress else read_frames(p, topics)
+        for tick in _ticks(frames):
             t = tick.t
             if n_ticks == 0:
                 t_first = t
@@ -241,6 +361,7 @@ def replay_log(
                 core.post_event(event, tick.operator_args.get(event), tick.operator_origins.get(event))
             core.replay_tick_inputs(t, tick.late_s, tick.operator_age_s, tick.geofence_breach)
             before = len(core.transitions)
+            recorder.recorded = tick.recorded
             try:  # as hil.core.loop.Loop runs a cycle: an exception makes the actuators safe and is recorded
                 core.read(t, tick.period)
                 core.update(t, tick.period)
@@ -248,7 +369,8 @@ def replay_log(
             except Exception as exc:  # noqa: BLE001
                 core.fault(t, exc)
             bus.take_sent()  # never driven
-            _compare(divergence, core, tick, before, codecs)
+            recorder.end_tick()
+            _compare_transitions(divergence, core.transitions[before:], tick.transitions)
             recorded_transitions += len(tick.transitions)
             if out_log is not None:
                 for m in tick.passthrough:
@@ -285,40 +407,9 @@ def replay_log(
     }
 
 
-def _compare(
-    div: Divergence, core: Core, tick: _Tick, transitions_before: int, codecs: dict[str, SignalCodec]
-) -> None:
-    """This tick's replayed estimates, commands and transitions against the recorded ones, at the
-    precision the log holds them (a float32 field: the replayed value rounded to float32)."""
-    st = core.state
-    for topic, rec in tick.recorded.items():
-        codec = codecs.get(topic)
-        single = codec.float32_fields if codec is not None else frozenset()
-        if topic == "/control":
-            out = st.output
-            if out is None:
-                continue
-            cmd, g = out.command, out.guidance
-            replayed = (cmd.throttle_volts, cmd.steering_volts, out.psi_d, out.speed, out.speed_d,
-                        out.throttle_setpoint_deg, out.steering_setpoint_deg, g.cross_track_m if g else None)
-            for (name, key), value in zip(_CONTROL_KEYS, replayed):  # CONTROL_SIGNALS' order
-                _compare_value(div, key, rec.get(name), value, name in single)
-            if rec.get("state") != out.state:
-                div.add("control.state", 0.0, math.inf)
-        else:
-            name = topic.removeprefix("/estimates/")
-            est = st.estimates.get(name)
-            if est is None:
-                div.add(f"estimates.{name}", 0.0, math.inf)
-                continue
-            position_keys, rate_keys = _estimate_keys(name)
-            positions_single, rates_single = "positions" in single, "rates" in single
-            for key, a, b in zip(position_keys, rec["positions"], est.positions):
-                _compare_value(div, key, a, b, positions_single)
-            for key, a, b in zip(rate_keys, rec["rates"], est.rates):
-                _compare_value(div, key, a, b, rates_single)
-    new = core.transitions[transitions_before:]
-    rec_tr = [(r["from"], r["to"], r["cause"]) for r in tick.transitions]
-    rep_tr = [(r["from"], r["to"], r["cause"]) for r in new]
+def _compare_transitions(div: Divergence, replayed: list[dict[str, Any]], recorded: list[dict[str, Any]]) -> None:
+    """This tick's chart transitions against the recorded ones: each one that differs is a mismatch."""
+    rec_tr = [(r["from"], r["to"], r["cause"]) for r in recorded]
+    rep_tr = [(r["from"], r["to"], r["cause"]) for r in replayed]
     if rec_tr != rep_tr:
         div.transition_mismatches += max(len(rec_tr), len(rep_tr))

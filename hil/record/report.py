@@ -62,7 +62,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon
 
 from common.signals import wrap_pi
-from hil.record.field_log import LogMessage, LogReadError
+from hil.record.log_reader import LogMessage, LogReadError
 from hil.record.log_stream import (
     DEFAULT_MAX_POINTS,
     Envelope,

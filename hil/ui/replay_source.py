@@ -1,6 +1,6 @@
 """A field log as the cockpit's source: the same screens, with play / pause / speed / seek.
 
-The log is read once (``hil.record.field_log.read_log``) into frames at ``FRAME_HZ``, each a snapshot
+The log is read once (``hil.record.log_reader.read_log``) into frames at ``FRAME_HZ``, each a snapshot
 with ``Core.snapshot``'s keys, built from ``/control``, ``/gps/fix``, ``/estimates/<observer>``,
 ``/health``, ``/config`` (the envelope) and ``/mission`` (the map); transitions and failsafes
 from ``/events/*``.  The mode is the one the last ``mode`` operator event selected (its
@@ -23,7 +23,7 @@ from typing import Any
 
 from rich.text import Text
 
-from hil.record.field_log import read_log
+from hil.record.log_reader import read_log
 from hil.ui.state import HISTORY_S, CockpitState
 
 FRAME_HZ = 10.0

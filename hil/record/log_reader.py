@@ -1,0 +1,225 @@
+"""Reading field logs (``hil.record.field_log`` writes them): streamed, in file order, in bounded memory.
+
+* ``read_frames``: the messages undecoded, ``(channel, log time ns, data)``; what a replay reads
+  (``hil.record.replay`` compares the derived signals as the bytes the log holds);
+* ``read_log``: the same messages with their payloads decoded into dicts, as the JSON encoding
+  gave them (bytes as bytes, None where unknown): what report, export and the UI read.
+
+Both encodings read the same: CDR signals through the layout the log's own schema gives
+(``channel_codec``: a log written when a signal's fields were other types reads as it was written),
+JSON events and the JSON signals of logs from before CDR (``hil.record.codecs.decode_legacy_json``).
+A crashed run's file, without a footer and cut inside a chunk, reads up to its last complete
+record.  Inside a chunk the records are split here, one ``unpack_from`` per header (the ``mcap``
+library's stream reader reads a message field by field); the records outside chunks go through
+the library.  Compiled with the loop's modules (``common.compiled``): a replay's reading is part
+of its tick.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable, Container, Iterator
+from dataclasses import dataclass
+from io import BytesIO
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.records import Channel, Chunk, Message, Schema
+from mcap.stream_reader import StreamReader, get_chunk_data_stream
+
+from hil.record.codecs import SignalCodec, codec_from_schema, decode_legacy_json, signal_codec
+
+
+class LogReadError(ValueError):
+    """A log that cannot be read at all (missing, not MCAP): one line naming the file."""
+
+
+@dataclass(frozen=True)
+class TopicSelection:
+    """Topics by name and by prefix (``"/estimates/"``), for ``read_log``'s ``topics``."""
+
+    names: frozenset[str] = frozenset()
+    prefixes: tuple[str, ...] = ()
+
+    def __contains__(self, topic: object) -> bool:
+        return isinstance(topic, str) and (topic in self.names or topic.startswith(self.prefixes))
+
+
+@dataclass(frozen=True, slots=True)
+class LogMessage:
+    topic: str
+    log_time_ns: int
+    payload: dict[str, Any]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class LogChannel:
+    """A channel as the reader holds it: its id in the file, its topic, the CDR layout the log
+    holds its messages in (None for JSON) and how a message becomes a payload dict."""
+
+    id: int
+    topic: str
+    codec: SignalCodec | None
+    decode: Callable[[bytes], dict[str, Any]]
+
+
+Frame = tuple[LogChannel, int, bytes]  # a message undecoded: its channel, log time (ns), data
+
+
+def open_log(path: Path) -> BinaryIO:
+    """The log opened for reading at its start, after checking it is MCAP; ``LogReadError`` (one
+    line naming the file) when it is missing, unreadable or something else."""
+    try:
+        f = open(path, "rb")  # noqa: SIM115 - the caller closes it
+    except FileNotFoundError:
+        raise LogReadError(f"{path}: no such log") from None
+    except OSError as exc:
+        raise LogReadError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    if f.read(5) != b"\x89MCAP":
+        f.close()
+        raise LogReadError(f"{path}: not an MCAP log")
+    f.seek(0)
+    return f
+
+
+def channel_codec(channel: Channel, schema: Schema | None) -> SignalCodec:
+    """A CDR channel's codec, laid out as the log's own schema says (a log written when a signal's
+    fields were other types reads as it was written)."""
+    topic = channel.topic
+    current = signal_codec(topic)
+    if schema is None or schema.encoding != "ros2msg":
+        if current is None:
+            raise LogReadError(f"{topic}: a CDR channel this version does not know")
+        return current
+    text = schema.data.decode("utf-8", "replace")
+    if current is not None and text == current.ros2msg():
+        return current
+    try:
+        return codec_from_schema(topic, text)
+    except ValueError as exc:
+        raise LogReadError(str(exc)) from None
+
+
+def _json_decoder(topic: str) -> Callable[[bytes], dict[str, Any]]:
+    def decode(data: bytes) -> dict[str, Any]:
+        return decode_legacy_json(topic, data)
+
+    return decode
+
+
+def _decoder(channel: Channel, codec: SignalCodec | None) -> Callable[[bytes], dict[str, Any]]:
+    """How a channel's messages become payload dicts: CDR through its codec (``channel_codec``), JSON
+    as ``decode_legacy_json`` reads it (the events; the signals of logs from before CDR)."""
+    if codec is not None:
+        return codec.decoder()
+    if channel.message_encoding == "json":
+        return _json_decoder(channel.topic)
+    raise LogReadError(f"{channel.topic}: message encoding {channel.message_encoding!r} is not one this log reader knows")
+
+
+class _Channels:
+    """The channels defined so far: the wanted ones by id; ``codecs`` filled with every CDR topic's."""
+
+    def __init__(self, topics: Container[str] | None, codecs: dict[str, SignalCodec] | None) -> None:
+        self.topics = topics
+        self.codecs = codecs
+        self.schemas: dict[int, Schema] = {}
+        self.wanted: dict[int, LogChannel] = {}
+
+    def define(self, record: Schema | Channel) -> None:
+        if isinstance(record, Schema):
+            self.schemas[record.id] = record
+            return
+        want = self.topics is None or record.topic in self.topics
+        codec = (channel_codec(record, self.schemas.get(record.schema_id))
+                 if record.message_encoding == "cdr" and (want or self.codecs is not None) else None)
+        if self.codecs is not None and codec is not None:
+            self.codecs[record.topic] = codec
+        if want:
+            self.wanted[record.id] = LogChannel(record.id, record.topic, codec, _decoder(record, codec))
+        else:
+            self.wanted.pop(record.id, None)
+
+
+def _chunk_data(chunk: Chunk) -> bytes:
+    if chunk.compression == "zstd":
+        data: bytes = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+        return data
+    if chunk.compression == "":
+        return chunk.data
+    stream, size = get_chunk_data_stream(chunk)  # lz4, from another tool's writer: the library's reading
+    return bytes(stream.read(size))
+
+
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, body length
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
+
+
+def read_frames(
+    path: Path | str, topics: Container[str] | None = None, *, strict: bool = False,
+    codecs: dict[str, SignalCodec] | None = None,
+) -> Iterator[Frame]:
+    """The log's messages in file order (the order they were recorded), streamed and undecoded:
+    ``(channel, log time ns, data)``; ``topics``: only these (a set, or a ``TopicSelection``), the
+    others skipped.  ``strict``: a truncated or damaged log raises ``LogReadError`` instead of
+    ending at its last complete record.  ``codecs``, when given, is filled with each CDR topic's
+    codec as its channel is read, wanted or not (the field types the log holds)."""
+    p = Path(path)
+    with open_log(p) as f:
+        channels = _Channels(topics, codecs)
+        wanted = channels.wanted
+        head, message_head = _RECORD_HEAD, _MESSAGE_HEAD
+        reader = StreamReader(f, skip_magic=False, emit_chunks=True)
+        try:
+            for record in reader.records:
+                if isinstance(record, Chunk):
+                    data = _chunk_data(record)
+                    offset, end = 0, len(data)
+                    while offset < end:  # the chunk's records (MCAP spec, "Chunk")
+                        opcode: int
+                        length: int
+                        opcode, length = head.unpack_from(data, offset)
+                        start = offset + 9
+                        offset = start + length
+                        if offset > end:
+                            raise ValueError("a chunk's record runs past its end")
+                        if opcode == _OP_MESSAGE:
+                            channel_id: int
+                            log_time: int
+                            channel_id, _, log_time, _ = message_head.unpack_from(data, start)
+                            channel = wanted.get(channel_id)  # None: not wanted, or no channel
+                            if channel is not None:
+                                yield channel, log_time, data[start + 22:offset]
+                        elif opcode == _OP_SCHEMA:
+                            channels.define(Schema.read(ReadDataStream(BytesIO(data[start:offset]))))
+                        elif opcode == _OP_CHANNEL:
+                            channels.define(Channel.read(ReadDataStream(BytesIO(data[start:offset]))))
+                elif isinstance(record, (Schema, Channel)):
+                    channels.define(record)
+                elif isinstance(record, Message):
+                    channel = wanted.get(record.channel_id)
+                    if channel is not None:
+                        yield channel, record.log_time, record.data
+        except LogReadError:
+            raise
+        except (McapError, EOFError, ValueError, struct.error) as exc:
+            if strict:
+                raise LogReadError(f"{p}: truncated or damaged log ({exc})") from None
+
+
+def decoded(frames: Iterator[Frame]) -> Iterator[LogMessage]:
+    """Frames as messages, each payload decoded by its channel."""
+    for channel, log_time, data in frames:
+        yield LogMessage(channel.topic, log_time, channel.decode(data))
+
+
+def read_log(
+    path: Path | str, topics: Container[str] | None = None, *, strict: bool = False,
+    codecs: dict[str, SignalCodec] | None = None,
+) -> Iterator[LogMessage]:
+    """``read_frames``' messages decoded: each payload a dict, as the JSON encoding gave it."""
+    return decoded(read_frames(path, topics, strict=strict, codecs=codecs))
