@@ -106,7 +106,8 @@ class FailsafeParams:
     envelope: EnvelopeParams = field(default_factory=EnvelopeParams)
 
 
-@dataclass(slots=True)  # not frozen: built once a tick (a frozen init costs twice as much); never mutated
+# A plain class, not a dataclass: built once a tick, and mypyc compiles a class's own __init__
+# (supervisor.supervisor.SupervisorInputs says what that saves).  Never mutated.
 class FailsafeInputs:
     t: float
     estop: bool
@@ -116,16 +117,42 @@ class FailsafeInputs:
     gyro_age_s: float
     encoder_age_s: float
     armed: bool  # the rules on sensors apply once the boat is armed
-    software_fault: bool = False  # an exception escaped the control cycle
-    gps_status: str = "ok"  # "ok", "no_fix" (receiver has none), "low_quality" (quality / HDOP rejected)
-    gps_glitch_age_s: float = float("inf")  # since the last position jump
-    gyro_implausible: bool = False
-    encoder_implausible: bool = False
-    servo_stalled: bool = False  # an axis driven with >= servo_stall_volts is not moving
-    dac_ack_age_s: float = 0.0
-    operator_age_s: float | None = None  # None: no operator link to watch
-    outside_geofence: bool = False
-    lateness_s: float = 0.0
+    software_fault: bool  # an exception escaped the control cycle
+    gps_status: str  # "ok", "no_fix" (receiver has none), "low_quality" (quality / HDOP rejected)
+    gps_glitch_age_s: float  # since the last position jump
+    gyro_implausible: bool
+    encoder_implausible: bool
+    servo_stalled: bool  # an axis driven with >= servo_stall_volts is not moving
+    dac_ack_age_s: float
+    operator_age_s: float | None  # None: no operator link to watch
+    outside_geofence: bool
+    lateness_s: float
+
+    def __init__(
+        self, *, t: float, estop: bool, throttle_deg: float | None, steering_deg: float | None,
+        gps_age_s: float, gyro_age_s: float, encoder_age_s: float, armed: bool, software_fault: bool = False,
+        gps_status: str = "ok", gps_glitch_age_s: float = float("inf"), gyro_implausible: bool = False,
+        encoder_implausible: bool = False, servo_stalled: bool = False, dac_ack_age_s: float = 0.0,
+        operator_age_s: float | None = None, outside_geofence: bool = False, lateness_s: float = 0.0,
+    ) -> None:
+        self.t = t
+        self.estop = estop
+        self.throttle_deg = throttle_deg
+        self.steering_deg = steering_deg
+        self.gps_age_s = gps_age_s
+        self.gyro_age_s = gyro_age_s
+        self.encoder_age_s = encoder_age_s
+        self.armed = armed
+        self.software_fault = software_fault
+        self.gps_status = gps_status
+        self.gps_glitch_age_s = gps_glitch_age_s
+        self.gyro_implausible = gyro_implausible
+        self.encoder_implausible = encoder_implausible
+        self.servo_stalled = servo_stalled
+        self.dac_ack_age_s = dac_ack_age_s
+        self.operator_age_s = operator_age_s
+        self.outside_geofence = outside_geofence
+        self.lateness_s = lateness_s
 
 
 @dataclass(frozen=True, slots=True)

@@ -358,7 +358,9 @@ class Fix:
     y: float
 
 
-@dataclass(slots=True)  # not frozen: built once a tick, and a frozen 30-field init costs ~4 us; never mutated
+# A plain class, not a dataclass: built once a tick, and mypyc compiles a class's own __init__
+# (a dataclass's is the interpreted one dataclasses writes: ~1.1 us against ~55 ns for 25 fields).
+# Never mutated.
 class SupervisorInputs:
     t: float
     dt: float
@@ -377,17 +379,57 @@ class SupervisorInputs:
     gyro_age_s: float
     encoder_age_s: float
     bias_ready: bool
-    event_args: dict[str, dict[str, Any]] = field(default_factory=dict)  # e.g. {"mode": {...}}
-    gps_status: str = "ok"  # "ok", "no_fix", "low_quality" (the receiver's latest word)
-    gps_glitch_age_s: float = math.inf
-    gyro_implausible: bool = False
-    encoder_implausible: bool = False
-    dac_ack_age_s: float = 0.0
-    estop_line: bool = False  # the hardware e-stop input (DAC node), a level
-    operator_age_s: float | None = None
-    lateness_s: float = 0.0
-    heading_known: bool = False
-    geofence_breach: bool = False  # a breach reported from outside (fault injection rehearsals)
+    event_args: dict[str, dict[str, Any]]  # e.g. {"mode": {...}}
+    gps_status: str  # "ok", "no_fix", "low_quality" (the receiver's latest word)
+    gps_glitch_age_s: float
+    gyro_implausible: bool
+    encoder_implausible: bool
+    dac_ack_age_s: float
+    estop_line: bool  # the hardware e-stop input (DAC node), a level
+    operator_age_s: float | None
+    lateness_s: float
+    heading_known: bool
+    geofence_breach: bool  # a breach reported from outside (fault injection rehearsals)
+
+    def __init__(
+        self, *, t: float, dt: float, events: frozenset[str], position: tuple[float, float] | None,
+        velocity: tuple[float, float] | None, psi: float | None, psi_rate: float | None, psi_rel: float,
+        new_fixes: tuple[Fix, ...], throttle_deg: float | None, throttle_rate: float,
+        steering_deg: float | None, steering_rate: float, gps_age_s: float, gyro_age_s: float,
+        encoder_age_s: float, bias_ready: bool, event_args: dict[str, dict[str, Any]] | None = None,
+        gps_status: str = "ok", gps_glitch_age_s: float = math.inf, gyro_implausible: bool = False,
+        encoder_implausible: bool = False, dac_ack_age_s: float = 0.0, estop_line: bool = False,
+        operator_age_s: float | None = None, lateness_s: float = 0.0, heading_known: bool = False,
+        geofence_breach: bool = False,
+    ) -> None:
+        self.t = t
+        self.dt = dt
+        self.events = events
+        self.position = position
+        self.velocity = velocity
+        self.psi = psi
+        self.psi_rate = psi_rate
+        self.psi_rel = psi_rel
+        self.new_fixes = new_fixes
+        self.throttle_deg = throttle_deg
+        self.throttle_rate = throttle_rate
+        self.steering_deg = steering_deg
+        self.steering_rate = steering_rate
+        self.gps_age_s = gps_age_s
+        self.gyro_age_s = gyro_age_s
+        self.encoder_age_s = encoder_age_s
+        self.bias_ready = bias_ready
+        self.event_args = {} if event_args is None else event_args
+        self.gps_status = gps_status
+        self.gps_glitch_age_s = gps_glitch_age_s
+        self.gyro_implausible = gyro_implausible
+        self.encoder_implausible = encoder_implausible
+        self.dac_ack_age_s = dac_ack_age_s
+        self.estop_line = estop_line
+        self.operator_age_s = operator_age_s
+        self.lateness_s = lateness_s
+        self.heading_known = heading_known
+        self.geofence_breach = geofence_breach
 
 
 @record
@@ -920,15 +962,15 @@ class Supervisor:
             outside = self.geofence.breached(i.position[0], i.position[1])
         action, fs_events = self.failsafes.update(
             FailsafeInputs(
-                t,
-                self.estop_latched or i.estop_line,
-                i.throttle_deg,
-                i.steering_deg,
-                i.gps_age_s,
-                i.gyro_age_s,
-                i.encoder_age_s,
-                self.armed,
-                self.fault_latched,
+                t=t,
+                estop=self.estop_latched or i.estop_line,
+                throttle_deg=i.throttle_deg,
+                steering_deg=i.steering_deg,
+                gps_age_s=i.gps_age_s,
+                gyro_age_s=i.gyro_age_s,
+                encoder_age_s=i.encoder_age_s,
+                armed=self.armed,
+                software_fault=self.fault_latched,
                 gps_status=i.gps_status,
                 gps_glitch_age_s=i.gps_glitch_age_s,
                 gyro_implausible=i.gyro_implausible,

@@ -215,22 +215,27 @@ class ReplayRecorder:
             self.error = self.out_log.error
 
 
-@dataclass
 class _Tick:
-    t: float
-    period: float
-    gps: list[bytes] = field(default_factory=list)
-    gyro: list[bytes] = field(default_factory=list)
-    can_rx: list[dict[str, Any]] = field(default_factory=list)
-    operator: list[str] = field(default_factory=list)
-    operator_args: dict[str, dict[str, Any]] = field(default_factory=dict)
-    operator_origins: dict[str, str] = field(default_factory=dict)
-    late_s: float = 0.0
-    operator_age_s: float | None = None
-    geofence_breach: bool = False
-    recorded: dict[str, tuple[LogChannel, bytes]] = field(default_factory=dict)  # derived signals, undecoded
-    transitions: list[dict[str, Any]] = field(default_factory=list)
-    passthrough: list[LogMessage] = field(default_factory=list)  # truth: copied into the replay's log
+    """One recorded tick: its time and period, the raw traffic and operator actions it consumed,
+    what the loop and the fault injection gave it, and what it recorded (a plain class: mypyc
+    compiles its ``__init__``, a dataclass's stays interpreted)."""
+
+    def __init__(self, t: float, period: float, late_s: float, operator_age_s: float | None,
+                 geofence_breach: bool) -> None:
+        self.t = t
+        self.period = period
+        self.late_s = late_s
+        self.operator_age_s = operator_age_s
+        self.geofence_breach = geofence_breach
+        self.gps: list[bytes] = []
+        self.gyro: list[bytes] = []
+        self.can_rx: list[dict[str, Any]] = []
+        self.operator: list[str] = []
+        self.operator_args: dict[str, dict[str, Any]] = {}
+        self.operator_origins: dict[str, str] = {}
+        self.recorded: dict[str, tuple[LogChannel, bytes]] = {}  # derived signals, undecoded
+        self.transitions: list[dict[str, Any]] = []
+        self.passthrough: list[LogMessage] = []  # truth: copied into the replay's log
 
 
 _TICK, _GPS, _GYRO, _CAN, _OPERATOR, _TRANSITION, _DERIVED, _TRUTH, _OTHER = range(9)
@@ -243,21 +248,41 @@ def _kind(topic: str) -> int:
             "/events/transition": _TRANSITION, "/truth": _TRUTH}.get(topic, _OTHER)
 
 
+def _bytes_start(channel: LogChannel) -> int:
+    """Where the bytes field closing a CDR message starts (``/raw/gps``' data, after its count), so
+    a replay takes it without decoding the message; -1 when the channel's messages are JSON."""
+    codec = channel.codec
+    if codec is None or codec.tail is None or codec.tail.type != "bytes":
+        return -1
+    return 4 + codec.fixed.size
+
+
+def _raw_bytes(channel: LogChannel, data: bytes, start: int) -> bytes:
+    if start < 0:
+        raw: bytes = channel.decode(data)["data"]
+        return raw
+    n = int.from_bytes(data[start - 4:start], "little")
+    if len(data) < start + n:
+        raise ValueError(f"{channel.topic}: message cut short")
+    return data[start:start + n]
+
+
 def _ticks(frames: Iterable[Frame]) -> Iterator[_Tick]:
     """Group the stream by tick: a tick is its /tick message and everything recorded until the next.
     The derived signals stay undecoded (``ReplayRecorder`` compares them as the log holds them)."""
     tick: _Tick | None = None
-    kinds: dict[int, int] = {}  # channel id -> kind
+    kinds: dict[int, tuple[int, int]] = {}  # channel id -> kind, where its bytes start
     for channel, log_time, data in frames:
-        kind = kinds.get(channel.id)
-        if kind is None:
-            kind = kinds[channel.id] = _kind(channel.topic)
+        known = kinds.get(channel.id)
+        if known is None:
+            known = kinds[channel.id] = (_kind(channel.topic), _bytes_start(channel))
+        kind = known[0]
         if kind == _TICK:
             if tick is not None:
                 yield tick
             p = channel.decode(data)
-            tick = _Tick(float(p["t"]), float(p["period"]), late_s=float(p.get("late_s", 0.0)),
-                         operator_age_s=p.get("operator_age_s"), geofence_breach=bool(p.get("geofence_breach", False)))
+            tick = _Tick(float(p["t"]), float(p["period"]), float(p.get("late_s", 0.0)), p.get("operator_age_s"),
+                         bool(p.get("geofence_breach", False)))
         elif tick is None:
             continue
         elif kind == _DERIVED:
@@ -267,9 +292,9 @@ def _ticks(frames: Iterable[Frame]) -> Iterator[_Tick]:
             if p["direction"] == "rx":
                 tick.can_rx.append(p)
         elif kind == _GPS:
-            tick.gps.append(channel.decode(data)["data"])
+            tick.gps.append(_raw_bytes(channel, data, known[1]))
         elif kind == _GYRO:
-            tick.gyro.append(channel.decode(data)["data"])
+            tick.gyro.append(_raw_bytes(channel, data, known[1]))
         elif kind == _OPERATOR:
             p = channel.decode(data)
             tick.operator.extend(p["events"])
