@@ -1,7 +1,8 @@
 """Reading field logs (``hil.record.field_log`` writes them): streamed, in file order, in bounded memory.
 
-* ``read_frames``: the messages undecoded, ``(channel, log time ns, data)``; what a replay reads
-  (``hil.record.replay`` compares the derived signals as the bytes the log holds);
+* ``read_frames``: the messages undecoded, ``(channel, log time ns, data)``, and ``read_batches``
+  the same a chunk at a time: what a replay reads (``hil.record.replay`` compares the derived
+  signals as the bytes the log holds);
 * ``read_log``: the same messages with their payloads decoded into dicts, as the JSON encoding
   gave them (bytes as bytes, None where unknown): what report, export and the UI read.
 
@@ -22,7 +23,7 @@ from collections.abc import Callable, Container, Iterator
 from dataclasses import dataclass
 from io import BytesIO
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, Final
 
 import zstandard
 from mcap.data_stream import ReadDataStream
@@ -154,34 +155,40 @@ def _chunk_data(chunk: Chunk) -> bytes:
     return bytes(stream.read(size))
 
 
-_RECORD_HEAD = struct.Struct("<BQ")  # opcode, body length
-_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
+_RECORD_HEAD: Final = struct.Struct("<BQ")  # opcode, body length
+_MESSAGE_HEAD: Final = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_OP_SCHEMA: Final = 0x03
+_OP_CHANNEL: Final = 0x04
+_OP_MESSAGE: Final = 0x05
 
 
-def read_frames(
+def read_batches(
     path: Path | str, topics: Container[str] | None = None, *, strict: bool = False,
     codecs: dict[str, SignalCodec] | None = None,
-) -> Iterator[Frame]:
-    """The log's messages in file order (the order they were recorded), streamed and undecoded:
-    ``(channel, log time ns, data)``; ``topics``: only these (a set, or a ``TopicSelection``), the
-    others skipped.  ``strict``: a truncated or damaged log raises ``LogReadError`` instead of
-    ending at its last complete record.  ``codecs``, when given, is filled with each CDR topic's
-    codec as its channel is read, wanted or not (the field types the log holds)."""
+) -> Iterator[list[Frame]]:
+    """The log's messages in file order (the order they were recorded), streamed and undecoded, a
+    chunk's at a time (about half a second of a run): lists of ``(channel, log time ns, data)``;
+    ``topics``: only these (a set, or a ``TopicSelection``), the others skipped.  ``strict``: a
+    truncated or damaged log raises ``LogReadError`` instead of ending at its last complete
+    record.  ``codecs``, when given, is filled with each CDR topic's codec as its channel is read,
+    wanted or not (the field types the log holds)."""
     p = Path(path)
     with open_log(p) as f:
         channels = _Channels(topics, codecs)
         wanted = channels.wanted
         head, message_head = _RECORD_HEAD, _MESSAGE_HEAD
         reader = StreamReader(f, skip_magic=False, emit_chunks=True)
+        batch: list[Frame] = []
         try:
             for record in reader.records:
                 if isinstance(record, Chunk):
                     data = _chunk_data(record)
-                    offset, end = 0, len(data)
+                    offset: int = 0
+                    end: int = len(data)
                     while offset < end:  # the chunk's records (MCAP spec, "Chunk")
                         opcode: int
                         length: int
+                        start: int
                         opcode, length = head.unpack_from(data, offset)
                         start = offset + 9
                         offset = start + length
@@ -193,22 +200,36 @@ def read_frames(
                             channel_id, _, log_time, _ = message_head.unpack_from(data, start)
                             channel = wanted.get(channel_id)  # None: not wanted, or no channel
                             if channel is not None:
-                                yield channel, log_time, data[start + 22:offset]
+                                batch.append((channel, log_time, data[start + 22:offset]))
                         elif opcode == _OP_SCHEMA:
                             channels.define(Schema.read(ReadDataStream(BytesIO(data[start:offset]))))
                         elif opcode == _OP_CHANNEL:
                             channels.define(Channel.read(ReadDataStream(BytesIO(data[start:offset]))))
+                    if batch:
+                        yield batch
+                        batch = []
                 elif isinstance(record, (Schema, Channel)):
                     channels.define(record)
                 elif isinstance(record, Message):
                     channel = wanted.get(record.channel_id)
                     if channel is not None:
-                        yield channel, record.log_time, record.data
+                        yield [(channel, record.log_time, record.data)]
         except LogReadError:
             raise
         except (McapError, EOFError, ValueError, struct.error) as exc:
+            if batch:  # a chunk's complete records before the damage
+                yield batch
             if strict:
                 raise LogReadError(f"{p}: truncated or damaged log ({exc})") from None
+
+
+def read_frames(
+    path: Path | str, topics: Container[str] | None = None, *, strict: bool = False,
+    codecs: dict[str, SignalCodec] | None = None,
+) -> Iterator[Frame]:
+    """``read_batches``' messages one by one."""
+    for batch in read_batches(path, topics, strict=strict, codecs=codecs):
+        yield from batch
 
 
 def decoded(frames: Iterator[Frame]) -> Iterator[LogMessage]:

@@ -3,7 +3,7 @@
 * ``scan_extent``: the log's size and the time span of its messages, from the
   record headers alone (it seeks over chunk bodies), so a progress bar has a
   total also for a crashed run's log (no footer, no summary section);
-* ``stream`` and ``stream_frames``: ``hil.record.log_reader.read_log`` and ``read_frames``
+* ``stream``, ``stream_frames`` and ``stream_batches``: ``hil.record.log_reader``'s readers
   with a progress bar on stderr when stderr is a terminal (the log time read of the log's span: chunks are written
   in time order, so this tracks the bytes read); nothing when it is not a tty;
 * ``Envelope`` and ``Stride``: down-sampling while streaming to a bounded number
@@ -33,7 +33,7 @@ from typing import IO, Any
 import numpy as np
 
 from hil.record.codecs import SignalCodec
-from hil.record.log_reader import Frame, LogMessage, LogReadError, decoded, open_log, read_frames
+from hil.record.log_reader import Frame, LogMessage, LogReadError, decoded, open_log, read_batches
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _OP_FOOTER, _OP_MESSAGE, _OP_CHUNK, _OP_DATA_END = 0x02, 0x05, 0x06, 0x0F
@@ -117,11 +117,14 @@ class Progress:
         self._next = 0.0
         self._wall0 = time.monotonic()
         self.messages = 0
+        self._look_at = 1024
 
-    def update(self, log_time_ns: int) -> None:
-        self.messages += 1
-        if not self.enabled or (self.messages & 0x3FF):  # look at the clock every 1024 messages
+    def update(self, log_time_ns: int, messages: int = 1) -> None:
+        """``messages`` more read, the last at ``log_time_ns``."""
+        self.messages += messages
+        if not self.enabled or self.messages < self._look_at:  # look at the clock every 1024 messages
             return
+        self._look_at = self.messages + 1024
         now = time.monotonic()
         if now < self._next:
             return
@@ -151,18 +154,27 @@ class Progress:
             self.stream.flush()
 
 
+def stream_batches(path: Path | str, topics: Container[str] | None = None, *, label: str,
+                   progress_stream: IO[str] | None = None, extent: LogExtent | None = None,
+                   codecs: dict[str, SignalCodec] | None = None) -> Iterator[list[Frame]]:
+    """``read_batches`` with a progress bar (on a terminal only)."""
+    ext = extent if extent is not None else scan_extent(path)
+    bar = Progress(label, ext, progress_stream)
+    try:
+        for batch in read_batches(path, topics, codecs=codecs):
+            bar.update(batch[-1][1], len(batch))
+            yield batch
+    finally:
+        bar.close()
+
+
 def stream_frames(path: Path | str, topics: Container[str] | None = None, *, label: str,
                   progress_stream: IO[str] | None = None, extent: LogExtent | None = None,
                   codecs: dict[str, SignalCodec] | None = None) -> Iterator[Frame]:
     """``read_frames`` with a progress bar (on a terminal only)."""
-    ext = extent if extent is not None else scan_extent(path)
-    bar = Progress(label, ext, progress_stream)
-    try:
-        for frame in read_frames(path, topics, codecs=codecs):
-            bar.update(frame[1])
-            yield frame
-    finally:
-        bar.close()
+    for batch in stream_batches(path, topics, label=label, progress_stream=progress_stream, extent=extent,
+                                codecs=codecs):
+        yield from batch
 
 
 def stream(path: Path | str, topics: Container[str] | None = None, *, label: str,

@@ -28,7 +28,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 from drivers.log_transports import ReplayByteSource, ReplayCanBus, frame_from_dict
 from hil.core.config import Config, upgrade_config
@@ -36,8 +36,8 @@ from hil.core.configuration import ConfigError, build
 from hil.sim.config import SimConfig
 from hil.record.codecs import FRAME, signal_codec, to_float32
 from hil.record.field_log import LogWriter
-from hil.record.log_reader import Frame, LogChannel, LogMessage, TopicSelection, read_frames, read_log
-from hil.record.log_stream import stream_frames
+from hil.record.log_reader import Frame, LogChannel, LogMessage, TopicSelection, read_batches, read_log
+from hil.record.log_stream import stream_batches
 from hil.core.ports import build_core
 from hil.core.runtime import Core, build_geofence
 from supervisor.mission import MissionError, parse_plan
@@ -238,7 +238,15 @@ class _Tick:
         self.passthrough: list[LogMessage] = []  # truth: copied into the replay's log
 
 
-_TICK, _GPS, _GYRO, _CAN, _OPERATOR, _TRANSITION, _DERIVED, _TRUTH, _OTHER = range(9)
+_TICK: Final = 0
+_GPS: Final = 1
+_GYRO: Final = 2
+_CAN: Final = 3
+_OPERATOR: Final = 4
+_TRANSITION: Final = 5
+_DERIVED: Final = 6
+_TRUTH: Final = 7
+_OTHER: Final = 8
 
 
 def _kind(topic: str) -> int:
@@ -267,43 +275,44 @@ def _raw_bytes(channel: LogChannel, data: bytes, start: int) -> bytes:
     return data[start:start + n]
 
 
-def _ticks(frames: Iterable[Frame]) -> Iterator[_Tick]:
+def _ticks(batches: Iterable[list[Frame]]) -> Iterator[_Tick]:
     """Group the stream by tick: a tick is its /tick message and everything recorded until the next.
     The derived signals stay undecoded (``ReplayRecorder`` compares them as the log holds them)."""
     tick: _Tick | None = None
     kinds: dict[int, tuple[int, int]] = {}  # channel id -> kind, where its bytes start
-    for channel, log_time, data in frames:
-        known = kinds.get(channel.id)
-        if known is None:
-            known = kinds[channel.id] = (_kind(channel.topic), _bytes_start(channel))
-        kind = known[0]
-        if kind == _TICK:
-            if tick is not None:
-                yield tick
-            p = channel.decode(data)
-            tick = _Tick(float(p["t"]), float(p["period"]), float(p.get("late_s", 0.0)), p.get("operator_age_s"),
-                         bool(p.get("geofence_breach", False)))
-        elif tick is None:
-            continue
-        elif kind == _DERIVED:
-            tick.recorded[channel.topic] = (channel, data)
-        elif kind == _CAN:
-            p = channel.decode(data)
-            if p["direction"] == "rx":
-                tick.can_rx.append(p)
-        elif kind == _GPS:
-            tick.gps.append(_raw_bytes(channel, data, known[1]))
-        elif kind == _GYRO:
-            tick.gyro.append(_raw_bytes(channel, data, known[1]))
-        elif kind == _OPERATOR:
-            p = channel.decode(data)
-            tick.operator.extend(p["events"])
-            tick.operator_args.update(p.get("args") or {})
-            tick.operator_origins.update(p.get("origins") or {})
-        elif kind == _TRANSITION:
-            tick.transitions.append(channel.decode(data))
-        elif kind == _TRUTH:
-            tick.passthrough.append(LogMessage(channel.topic, log_time, channel.decode(data)))
+    for batch in batches:
+        for channel, log_time, data in batch:
+            known = kinds.get(channel.id)
+            if known is None:
+                known = kinds[channel.id] = (_kind(channel.topic), _bytes_start(channel))
+            kind = known[0]
+            if kind == _TICK:
+                if tick is not None:
+                    yield tick
+                p = channel.decode(data)
+                tick = _Tick(float(p["t"]), float(p["period"]), float(p.get("late_s", 0.0)), p.get("operator_age_s"),
+                             bool(p.get("geofence_breach", False)))
+            elif tick is None:
+                continue
+            elif kind == _DERIVED:
+                tick.recorded[channel.topic] = (channel, data)
+            elif kind == _CAN:
+                p = channel.decode(data)
+                if p["direction"] == "rx":
+                    tick.can_rx.append(p)
+            elif kind == _GPS:
+                tick.gps.append(_raw_bytes(channel, data, known[1]))
+            elif kind == _GYRO:
+                tick.gyro.append(_raw_bytes(channel, data, known[1]))
+            elif kind == _OPERATOR:
+                p = channel.decode(data)
+                tick.operator.extend(p["events"])
+                tick.operator_args.update(p.get("args") or {})
+                tick.operator_origins.update(p.get("origins") or {})
+            elif kind == _TRANSITION:
+                tick.transitions.append(channel.decode(data))
+            elif kind == _TRUTH:
+                tick.passthrough.append(LogMessage(channel.topic, log_time, channel.decode(data)))
     if tick is not None:
         yield tick
 
@@ -370,8 +379,8 @@ def replay_log(
     recorded_transitions = 0
     try:
         topics = REPLAY_TOPICS if out_log is None else REPLAY_TOPICS_LOGGED
-        frames = stream_frames(p, topics, label="hil replay") if progress else read_frames(p, topics)
-        for tick in _ticks(frames):
+        batches = stream_batches(p, topics, label="hil replay") if progress else read_batches(p, topics)
+        for tick in _ticks(batches):
             t = tick.t
             if n_ticks == 0:
                 t_first = t
