@@ -8,7 +8,8 @@ Each measured in a child process (``python -m hil ...``, what a user runs), as i
   recording (the default) and with ``--no-log``: x real time; the log's size per simulated minute
   and whether a message was lost; the same two as the pure Python of the compiled modules
   (``HIL_PURE_PYTHON=1``, docs/speed.md);
-* ``hil replay LOG --headless --no-log`` of that log: x real time, peak memory;
+* ``hil replay LOG --headless`` of that log, as a user runs it (recording a log of its own) and
+  with ``--no-log``: x real time; the peak memory without a log;
 * these five ``--repeats`` times (default 3), one round after another, each speed given as the
   median of its rounds and their range: this host's speed changes by up to 2x within minutes (a
   neighbour on its physical cores), so one run says little;
@@ -64,16 +65,19 @@ def _spread(values: list[float]) -> str:
 
 def headless(work: Path, repeats: int) -> dict[str, Any]:
     cfg = _config(work, "quiet", "[ports.gcs]\nlinks = []\n")
-    speeds: dict[str, list[float]] = {"with_log": [], "no_log": [], "pure_with_log": [], "pure_no_log": [], "replay": []}
+    speeds: dict[str, list[float]] = {"with_log": [], "no_log": [], "pure_with_log": [], "pure_no_log": [], "replay": [],
+                                 "replay_with_log": []}
     for _ in range(repeats):
         with_log = record(work, cfg, "speed", 900.0)
         no_log = _no_log(work, cfg, pure=False)
         pure_with_log = record(work, cfg, "speed_pure", 900.0, pure=True)
         pure_no_log = _no_log(work, cfg, pure=True)
         rep = replay(work, Path(with_log["log"]), "speed", recording=False)
+        rep_logged = replay(work, Path(with_log["log"]), "speed_logged", recording=True)
         for key, value in (("with_log", with_log["record_realtime_factor"]), ("no_log", no_log["realtime_factor"]),
                            ("pure_with_log", pure_with_log["record_realtime_factor"]),
-                           ("pure_no_log", pure_no_log["realtime_factor"]), ("replay", rep["replay_speed_x"])):
+                           ("pure_no_log", pure_no_log["realtime_factor"]), ("replay", rep["replay_speed_x"]),
+                           ("replay_with_log", rep_logged["replay_speed_x"])):
             speeds[key].append(float(value))
     # An hour of recording: nothing lost, and the replay's memory against the short log's.
     long_plan = work / "long.plan"
@@ -210,7 +214,9 @@ def main(argv: list[str] | None = None) -> int:
           f"{_spread(sp['pure_no_log'])} | - |")
     for name, x in REFERENCE.items():
         print(f"| reference: {name}, bare model | {x:g} | - |")
-    print(f"| `hil replay LOG --headless` (x real time) | {_spread(sp['replay'])} | >= 300 |")
+    print(f"| `hil replay LOG --headless` (x real time; it records a log of its own) | "
+          f"{_spread(sp['replay_with_log'])} | >= 300 |")
+    print(f"| `hil replay LOG --headless --no-log` | {_spread(sp['replay'])} | - |")
     print(f"| replay peak memory (MiB, {rec['sim_time_s'] / 60:.1f} min log) | {rep['max_rss_mib']} | flat |")
     print(f"| log size (MiB per minute at 100 Hz) | {rec['mib_per_minute']} | <= 1.5 |")
     print(f"| messages lost in the log | {rec['messages_lost']} | 0 |")
