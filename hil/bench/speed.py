@@ -84,7 +84,7 @@ def headless(work: Path, repeats: int) -> dict[str, Any]:
     run_child(["missions", "generate", *LONG_MISSION, "-o", str(long_plan)], ok_codes=(0,))
     long_log = record(work, cfg, "long", 3600.0, mission=long_plan)
     long_rep = replay(work, Path(long_log["log"]), "long", recording=False)
-    return {"with_log": with_log, "replay": rep, "speeds": speeds,
+    return {"with_log": with_log, "replay": rep, "replay_with_log": rep_logged, "speeds": speeds,
             "long": long_log, "long_replay": long_rep, "compiled": no_log["loop"].get("compiled")}
 
 
@@ -239,7 +239,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nThe wall-clock runs' process: {granted['scheduler']} priority {granted['priority']}, memory "
               f"{'locked' if granted['memory_locked'] else 'not locked'}, CPU {granted['cpu']}, refused "
               f"{granted['refused'] or 'nothing'}.")
-    print(f"\nCommands: `{rec['command']}`; `{rep['command']}`; wall clock: `hil sim --headless --realtime "
+    print(f"\nCommands: `{rec['command']}`; `{h['replay_with_log']['command']}`; `{rep['command']}`; "
+          f"wall clock: `hil sim --headless --realtime "
           f"--duration {a.minutes * 60:g}` at 100 Hz and 1 kHz (`[loop] rate_hz`), with recording.")
     if a.json is not None:
         a.json.write_text(json.dumps({"headless": h, "wall_clock": runs, "micro_us": costs}, indent=1, default=str))
