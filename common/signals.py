@@ -20,7 +20,7 @@ import math
 from datetime import datetime
 from typing import Final
 
-from common.records import record
+from common.records import Record
 
 
 # math.degrees and math.radians are one multiplication by these constants (CPython's radToDeg and
@@ -60,30 +60,53 @@ def wrap_pi(angle: float) -> float:
     return wrapped - _PI
 
 
-@record
-class GpsFix:
+class GpsFix(Record):
     """One position fix (from GGA, or RMC/GNS when GGA is absent)."""
 
-    t: float
-    receiver_time: datetime | None
-    latitude_deg: float
-    longitude_deg: float
-    x: float
-    y: float
-    fix_quality: int
-    satellites: int | None
-    hdop: float | None
-    altitude_m: float | None = None
+    _fields = ("t", "receiver_time", "latitude_deg", "longitude_deg", "x", "y", "fix_quality", "satellites", "hdop", "altitude_m")
+    t: Final[float]
+    receiver_time: Final[datetime | None]
+    latitude_deg: Final[float]
+    longitude_deg: Final[float]
+    x: Final[float]
+    y: Final[float]
+    fix_quality: Final[int]
+    satellites: Final[int | None]
+    hdop: Final[float | None]
+    altitude_m: Final[float | None]
+
+    def __init__(
+        self, t: float, receiver_time: datetime | None, latitude_deg: float, longitude_deg: float, x: float,
+        y: float, fix_quality: int, satellites: int | None, hdop: float | None, altitude_m: float | None = None,
+    ) -> None:
+        self.t = t
+        self.receiver_time = receiver_time
+        self.latitude_deg = latitude_deg
+        self.longitude_deg = longitude_deg
+        self.x = x
+        self.y = y
+        self.fix_quality = fix_quality
+        self.satellites = satellites
+        self.hdop = hdop
+        self.altitude_m = altitude_m
 
 
-@record
-class GpsVelocity:
+class GpsVelocity(Record):
     """The receiver's own Doppler speed and course over ground (RMC or VTG)."""
 
-    t: float
-    receiver_time: datetime | None
-    speed_mps: float
-    course_compass_deg: float | None  # None when the receiver reports no course (e.g. at rest)
+    _fields = ("t", "receiver_time", "speed_mps", "course_compass_deg")
+    t: Final[float]
+    receiver_time: Final[datetime | None]
+    speed_mps: Final[float]
+    course_compass_deg: Final[float | None]  # None when the receiver reports no course (e.g. at rest)
+
+    def __init__(
+        self, t: float, receiver_time: datetime | None, speed_mps: float, course_compass_deg: float | None,
+    ) -> None:
+        self.t = t
+        self.receiver_time = receiver_time
+        self.speed_mps = speed_mps
+        self.course_compass_deg = course_compass_deg
 
     @property
     def vx(self) -> float:
@@ -100,43 +123,62 @@ class GpsVelocity:
         return self.speed_mps * math.cos(self.course_compass_deg * RAD_PER_DEG)
 
 
-@record
-class GpsHeading:
+class GpsHeading(Record):
     """True heading from a GPS compass (HDT; the Hemisphere V101 of Table 4-1 is one)."""
 
-    t: float
-    heading_compass_deg: float
+    _fields = ("t", "heading_compass_deg")
+    t: Final[float]
+    heading_compass_deg: Final[float]
+
+    def __init__(self, t: float, heading_compass_deg: float) -> None:
+        self.t = t
+        self.heading_compass_deg = heading_compass_deg
 
 
-@record
-class GyroSample:
+class GyroSample(Record):
     """Yaw rate about the ENU z axis (up), rad/s, positive counter-clockwise."""
 
-    t: float
-    yaw_rate: float
-    device_time_s: float | None = None  # the IMU's own sample clock (MAVLink time_usec), if it sends one
+    _fields = ("t", "yaw_rate", "device_time_s")
+    t: Final[float]
+    yaw_rate: Final[float]
+    device_time_s: Final[float | None]  # the IMU's own sample clock (MAVLink time_usec), if it sends one
+
+    def __init__(self, t: float, yaw_rate: float, device_time_s: float | None = None) -> None:
+        self.t = t
+        self.yaw_rate = yaw_rate
+        self.device_time_s = device_time_s
 
 
-@record
-class EncoderAngles:
+class EncoderAngles(Record):
     """Throttle-arm and steering-wheel angles from the encoder counters, degrees.
 
     ``throttle_deg`` is positive forward of neutral; ``steering_deg`` is the
     steering-wheel (servo output) angle, positive turning the boat to port (CCW).
     """
 
-    t: float
-    throttle_deg: float
-    steering_deg: float
-    sequence: int
+    _fields = ("t", "throttle_deg", "steering_deg", "sequence")
+    t: Final[float]
+    throttle_deg: Final[float]
+    steering_deg: Final[float]
+    sequence: Final[int]
+
+    def __init__(self, t: float, throttle_deg: float, steering_deg: float, sequence: int) -> None:
+        self.t = t
+        self.throttle_deg = throttle_deg
+        self.steering_deg = steering_deg
+        self.sequence = sequence
 
 
-@record
-class ServoCommand:
+class ServoCommand(Record):
     """Command voltages to the two servo amplifiers, volts in [-10, 10]."""
 
-    throttle_volts: float
-    steering_volts: float
+    _fields = ("throttle_volts", "steering_volts")
+    throttle_volts: Final[float]
+    steering_volts: Final[float]
+
+    def __init__(self, throttle_volts: float, steering_volts: float) -> None:
+        self.throttle_volts = throttle_volts
+        self.steering_volts = steering_volts
 
     @staticmethod
     def zero() -> "ServoCommand":

@@ -36,7 +36,7 @@ import can
 import cantools
 
 from common.compiled import ROOT
-from common.records import record
+from common.records import Record
 from common.signals import finite
 
 COUNTER_MODULUS = 1 << 24
@@ -52,11 +52,16 @@ class CanDecodeError(ValueError):
         super().__init__(f"{reason}: {detail}")
 
 
-@record
-class EncoderCounts:
-    throttle_count: int
-    steering_count: int
-    sequence: int
+class EncoderCounts(Record):
+    _fields = ("throttle_count", "steering_count", "sequence")
+    throttle_count: Final[int]
+    steering_count: Final[int]
+    sequence: Final[int]
+
+    def __init__(self, throttle_count: int, steering_count: int, sequence: int) -> None:
+        self.throttle_count = throttle_count
+        self.steering_count = steering_count
+        self.sequence = sequence
 
 
 @dataclass(frozen=True, slots=True)

@@ -24,9 +24,9 @@ Measurements that arrive slower than the observer's step (GPS at 10 Hz in a
 from __future__ import annotations
 
 import math
-from typing import Literal, Protocol
+from typing import Final, Literal, Protocol
 
-from common.records import record
+from common.records import Record
 from common.signals import wrap_pi
 
 MeasurementPolicy = Literal["hold", "new", "predict"]
@@ -37,22 +37,34 @@ def sat(x: float) -> float:
     return 1.0 if x > 1.0 else -1.0 if x < -1.0 else x
 
 
-@record
-class ObserverEstimate:
+class ObserverEstimate(Record):
     """Estimated positions and rates; on the boat (X, Y, psi) and (X', Y', psi')."""
 
-    t: float
-    positions: tuple[float, ...]
-    rates: tuple[float, ...]
-    surfaces: tuple[float, ...]  # s_i = xhat_i - y_i at this step (Eq. 4-22), for diagnostics
+    _fields = ("t", "positions", "rates", "surfaces")
+    t: Final[float]
+    positions: Final[tuple[float, ...]]
+    rates: Final[tuple[float, ...]]
+    surfaces: Final[tuple[float, ...]]  # s_i = xhat_i - y_i at this step (Eq. 4-22), for diagnostics
+
+    def __init__(
+        self, t: float, positions: tuple[float, ...], rates: tuple[float, ...], surfaces: tuple[float, ...],
+    ) -> None:
+        self.t = t
+        self.positions = positions
+        self.rates = rates
+        self.surfaces = surfaces
 
 
-@record
-class Measurement:
+class Measurement(Record):
     """The latest measured positions, with the time each was taken (receive time)."""
 
-    values: tuple[float, ...]
-    times: tuple[float, ...]
+    _fields = ("values", "times")
+    values: Final[tuple[float, ...]]
+    times: Final[tuple[float, ...]]
+
+    def __init__(self, values: tuple[float, ...], times: tuple[float, ...]) -> None:
+        self.values = values
+        self.times = times
 
 
 def surface(xhat: float, y: float, angle: bool) -> float:

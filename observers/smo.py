@@ -28,8 +28,9 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Final
 
-from common.records import record
+from common.records import Record
 from observers.common import Measurement, MeasurementPolicy, ObserverEstimate
 from observers.sliding import RateLaw, step_channels
 
@@ -101,12 +102,21 @@ class SmoParams:
         object.__setattr__(self, "memories", (None,) * len(self.channels))
 
 
-@record
-class SmoState:
-    positions: tuple[float, ...]
-    rates: tuple[float, ...]
-    last_times: tuple[float, ...]  # time of the last measurement used, per channel
-    anchors: tuple[float, ...]  # the last measurement values (for hold/predict)
+class SmoState(Record):
+    _fields = ("positions", "rates", "last_times", "anchors")
+    positions: Final[tuple[float, ...]]
+    rates: Final[tuple[float, ...]]
+    last_times: Final[tuple[float, ...]]  # time of the last measurement used, per channel
+    anchors: Final[tuple[float, ...]]  # the last measurement values (for hold/predict)
+
+    def __init__(
+        self, positions: tuple[float, ...], rates: tuple[float, ...], last_times: tuple[float, ...],
+        anchors: tuple[float, ...],
+    ) -> None:
+        self.positions = positions
+        self.rates = rates
+        self.last_times = last_times
+        self.anchors = anchors
 
 
 def smo_init(n: int, positions: tuple[float, ...] | None = None) -> SmoState:

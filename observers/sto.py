@@ -105,9 +105,9 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import Final, Literal, NamedTuple
 
-from common.records import record
+from common.records import Record
 from common.signals import wrap_pi
 from observers.common import Measurement, MeasurementPolicy, ObserverEstimate
 from observers.nominal_models import NOMINAL_MODELS
@@ -320,13 +320,23 @@ class _DerivedChannel(NamedTuple):
     angle: bool
 
 
-@record
-class StoState:
-    positions: tuple[float, ...]
-    rates: tuple[float, ...]
-    last_times: tuple[float, ...]  # time of the last measurement used, per channel
-    anchors: tuple[float, ...]  # the last measurement values (for hold/predict)
-    consequents: tuple[Consequents, ...]  # r_k per channel
+class StoState(Record):
+    _fields = ("positions", "rates", "last_times", "anchors", "consequents")
+    positions: Final[tuple[float, ...]]
+    rates: Final[tuple[float, ...]]
+    last_times: Final[tuple[float, ...]]  # time of the last measurement used, per channel
+    anchors: Final[tuple[float, ...]]  # the last measurement values (for hold/predict)
+    consequents: Final[tuple[Consequents, ...]]  # r_k per channel
+
+    def __init__(
+        self, positions: tuple[float, ...], rates: tuple[float, ...], last_times: tuple[float, ...],
+        anchors: tuple[float, ...], consequents: tuple[Consequents, ...],
+    ) -> None:
+        self.positions = positions
+        self.rates = rates
+        self.last_times = last_times
+        self.anchors = anchors
+        self.consequents = consequents
 
 
 def sto_init(params: StoParams, positions: tuple[float, ...] | None = None) -> StoState:

@@ -19,8 +19,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Final
 
-from common.records import record
+from common.records import Record
 from supervisor.controllers import SmcOutput, sliding_law
 
 
@@ -59,36 +60,58 @@ TABLE_3_5 = ArmSmcParams(
 )
 
 
-@record
-class ArmReference:
+class ArmReference(Record):
     """The desired joint trajectories (theta_1d, r_d) and their first two derivatives."""
 
-    theta: float
-    theta_rate: float
-    theta_accel: float
-    r: float
-    r_rate: float
-    r_accel: float
+    _fields = ("theta", "theta_rate", "theta_accel", "r", "r_rate", "r_accel")
+    theta: Final[float]
+    theta_rate: Final[float]
+    theta_accel: Final[float]
+    r: Final[float]
+    r_rate: Final[float]
+    r_accel: Final[float]
+
+    def __init__(
+        self, theta: float, theta_rate: float, theta_accel: float, r: float, r_rate: float, r_accel: float,
+    ) -> None:
+        self.theta = theta
+        self.theta_rate = theta_rate
+        self.theta_accel = theta_accel
+        self.r = r
+        self.r_rate = r_rate
+        self.r_accel = r_accel
 
 
-@record
-class ArmMeasurement:
+class ArmMeasurement(Record):
     """What the controller reads: the joint encoders and their rates."""
 
-    theta: float
-    theta_rate: float
-    r: float
-    r_rate: float
+    _fields = ("theta", "theta_rate", "r", "r_rate")
+    theta: Final[float]
+    theta_rate: Final[float]
+    r: Final[float]
+    r_rate: Final[float]
+
+    def __init__(self, theta: float, theta_rate: float, r: float, r_rate: float) -> None:
+        self.theta = theta
+        self.theta_rate = theta_rate
+        self.r = r
+        self.r_rate = r_rate
 
 
-@record
-class ArmCommand:
+class ArmCommand(Record):
     """u_c = (T_1, F) and each joint's sliding-law terms."""
 
-    torque: float  # T_1, N m
-    force: float  # F, N (the generalized force on r is 2 F, Eq. 3-12)
-    theta: SmcOutput
-    r: SmcOutput
+    _fields = ("torque", "force", "theta", "r")
+    torque: Final[float]  # T_1, N m
+    force: Final[float]  # F, N (the generalized force on r is 2 F, Eq. 3-12)
+    theta: Final[SmcOutput]
+    r: Final[SmcOutput]
+
+    def __init__(self, torque: float, force: float, theta: SmcOutput, r: SmcOutput) -> None:
+        self.torque = torque
+        self.force = force
+        self.theta = theta
+        self.r = r
 
 
 def joint_smc(x: float, x_rate: float, x_d: float, x_rate_d: float, x_accel_d: float,

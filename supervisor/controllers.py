@@ -51,20 +51,27 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Final, Protocol
 
-from common.records import record
+from common.records import Record
 from common.signals import RAD_PER_DEG, wrap_pi
 from observers.common import sat
 
 
-@record
-class SmcOutput:
-    u: float
-    u_eq: float
-    s: float
-    k: float
-    saturated: bool
+class SmcOutput(Record):
+    _fields = ("u", "u_eq", "s", "k", "saturated")
+    u: Final[float]
+    u_eq: Final[float]
+    s: Final[float]
+    k: Final[float]
+    saturated: Final[bool]
+
+    def __init__(self, u: float, u_eq: float, s: float, k: float, saturated: bool) -> None:
+        self.u = u
+        self.u_eq = u_eq
+        self.s = s
+        self.k = k
+        self.saturated = saturated
 
 
 class SlidingLawParams(Protocol):
@@ -149,11 +156,16 @@ class SurgeSmcParams:
         return _bounds_problem(self.b_min, self.b_max, self.output_min, self.output_max)
 
 
-@record
-class SurgeSmcState:
-    x_s: float = 0.0  # x~_s = integral of the speed error (4-5a)
-    x_s_int: float = 0.0  # integral of x~_s
-    speed_f: float | None = None  # the low-passed speed (speed_filter_tau_s), None before the first step
+class SurgeSmcState(Record):
+    _fields = ("x_s", "x_s_int", "speed_f")
+    x_s: Final[float]  # x~_s = integral of the speed error (4-5a)
+    x_s_int: Final[float]  # integral of x~_s
+    speed_f: Final[float | None]  # the low-passed speed (speed_filter_tau_s), None before the first step
+
+    def __init__(self, x_s: float = 0.0, x_s_int: float = 0.0, speed_f: float | None = None) -> None:
+        self.x_s = x_s
+        self.x_s_int = x_s_int
+        self.speed_f = speed_f
 
 
 def surge_smc_step(
@@ -218,9 +230,12 @@ class HeadingSmcParams:
         return _bounds_problem(self.b_min, self.b_max, self.output_min, self.output_max)
 
 
-@record
-class HeadingSmcState:
-    error_integral: float = 0.0  # integral of x~_h (rad s), with integral_surface
+class HeadingSmcState(Record):
+    _fields = ("error_integral",)
+    error_integral: Final[float]  # integral of x~_h (rad s), with integral_surface
+
+    def __init__(self, error_integral: float = 0.0) -> None:
+        self.error_integral = error_integral
 
 
 def heading_smc_step(
@@ -288,9 +303,12 @@ class GenericSmcParams:
         return _bounds_problem(self.b_min, self.b_max, self.output_min, self.output_max)
 
 
-@record
-class GenericSmcState:
-    error_integral: float = 0.0  # integral of x~ (used with integral_surface)
+class GenericSmcState(Record):
+    _fields = ("error_integral",)
+    error_integral: Final[float]  # integral of x~ (used with integral_surface)
+
+    def __init__(self, error_integral: float = 0.0) -> None:
+        self.error_integral = error_integral
 
 
 def generic_smc_step(
@@ -326,11 +344,16 @@ def generic_smc_step(
     return new_state, out
 
 
-@record
-class ProfileState:
-    position: float
-    velocity: float
-    acceleration: float
+class ProfileState(Record):
+    _fields = ("position", "velocity", "acceleration")
+    position: Final[float]
+    velocity: Final[float]
+    acceleration: Final[float]
+
+    def __init__(self, position: float, velocity: float, acceleration: float) -> None:
+        self.position = position
+        self.velocity = velocity
+        self.acceleration = acceleration
 
 
 def rate_limited_profile(

@@ -101,9 +101,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Final, Literal
 
-from common.records import record
+from common.records import Record
 from common.signals import RAD_PER_DEG, finite, wrap_pi
 from supervisor.mission import LocalPath
 from supervisor.path_planner import PathElement, PlannedPath, project
@@ -187,8 +187,7 @@ class GuidanceState:
     complete: bool
 
 
-@record
-class GuidanceOutput:
+class GuidanceOutput(Record):
     """Desired state for the controllers, and the geometry it came from.
 
     ``tangent`` is the unit vector of the segment, so ``xbar_dot = vx*tx + vy*ty``.
@@ -200,22 +199,46 @@ class GuidanceOutput:
     the polyline.
     """
 
-    psi_d: float
-    surge_speed_d: float
-    surge_accel_d: float
-    along_track_m: float
-    cross_track_m: float
-    segment: int
-    segment_length_m: float
-    path_angle: float
-    tangent: tuple[float, float]
-    lookahead_m: float
-    waypoint_reached: int | None
-    complete: bool
-    curvature: float = 0.0
-    element: int = -1
-    crab: float = 0.0
-    drift: tuple[float, float] = (0.0, 0.0)
+    _fields = ("psi_d", "surge_speed_d", "surge_accel_d", "along_track_m", "cross_track_m", "segment", "segment_length_m", "path_angle", "tangent", "lookahead_m", "waypoint_reached", "complete", "curvature", "element", "crab", "drift")
+    psi_d: Final[float]
+    surge_speed_d: Final[float]
+    surge_accel_d: Final[float]
+    along_track_m: Final[float]
+    cross_track_m: Final[float]
+    segment: Final[int]
+    segment_length_m: Final[float]
+    path_angle: Final[float]
+    tangent: Final[tuple[float, float]]
+    lookahead_m: Final[float]
+    waypoint_reached: Final[int | None]
+    complete: Final[bool]
+    curvature: Final[float]
+    element: Final[int]
+    crab: Final[float]
+    drift: Final[tuple[float, float]]
+
+    def __init__(
+        self, psi_d: float, surge_speed_d: float, surge_accel_d: float, along_track_m: float, cross_track_m: float,
+        segment: int, segment_length_m: float, path_angle: float, tangent: tuple[float, float], lookahead_m: float,
+        waypoint_reached: int | None, complete: bool, curvature: float = 0.0, element: int = -1, crab: float = 0.0,
+        drift: tuple[float, float] = (0.0, 0.0),
+    ) -> None:
+        self.psi_d = psi_d
+        self.surge_speed_d = surge_speed_d
+        self.surge_accel_d = surge_accel_d
+        self.along_track_m = along_track_m
+        self.cross_track_m = cross_track_m
+        self.segment = segment
+        self.segment_length_m = segment_length_m
+        self.path_angle = path_angle
+        self.tangent = tangent
+        self.lookahead_m = lookahead_m
+        self.waypoint_reached = waypoint_reached
+        self.complete = complete
+        self.curvature = curvature
+        self.element = element
+        self.crab = crab
+        self.drift = drift
 
 
 def start_guidance(path: LocalPath, x: float, y: float, v_now: float) -> GuidanceState:

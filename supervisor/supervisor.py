@@ -55,9 +55,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from typing import Any, Final, Literal
 
-from common.records import record
+from common.records import Record
 from common.signals import ServoCommand, compass_deg_to_psi, wrap_pi
 from supervisor.chart import Chart, StateSpec, TransitionRecord, TransitionSpec
 from supervisor.controllers import (
@@ -351,11 +351,16 @@ class _Axis:
         self.smc_state = GenericSmcState()
 
 
-@record
-class Fix:
-    t: float
-    x: float
-    y: float
+class Fix(Record):
+    _fields = ("t", "x", "y")
+    t: Final[float]
+    x: Final[float]
+    y: Final[float]
+
+    def __init__(self, t: float, x: float, y: float) -> None:
+        self.t = t
+        self.x = x
+        self.y = y
 
 
 # A plain class, not a dataclass: built once a tick, and mypyc compiles a class's own __init__
@@ -432,21 +437,42 @@ class SupervisorInputs:
         self.geofence_breach = geofence_breach
 
 
-@record
-class SupervisorOutput:
-    state: str
-    command: ServoCommand
-    transition: TransitionRecord | None
-    failsafe_events: tuple[FailsafeEvent, ...]
-    guidance: GuidanceOutput | None
-    psi_d: float | None
-    speed: float | None
-    speed_d: float | None
-    throttle_setpoint_deg: float | None
-    steering_setpoint_deg: float | None
-    heading_fit: HeadingFit | None  # the leg's fit, on the tick it completes
-    initial_psi_offset: float | None  # psi_0 for the heading reference, on that tick
-    refusals: tuple[dict[str, Any], ...] = ()  # events refused this tick, with the reasons
+class SupervisorOutput(Record):
+    _fields = ("state", "command", "transition", "failsafe_events", "guidance", "psi_d", "speed", "speed_d", "throttle_setpoint_deg", "steering_setpoint_deg", "heading_fit", "initial_psi_offset", "refusals")
+    state: Final[str]
+    command: Final[ServoCommand]
+    transition: Final[TransitionRecord | None]
+    failsafe_events: Final[tuple[FailsafeEvent, ...]]
+    guidance: Final[GuidanceOutput | None]
+    psi_d: Final[float | None]
+    speed: Final[float | None]
+    speed_d: Final[float | None]
+    throttle_setpoint_deg: Final[float | None]
+    steering_setpoint_deg: Final[float | None]
+    heading_fit: Final[HeadingFit | None]  # the leg's fit, on the tick it completes
+    initial_psi_offset: Final[float | None]  # psi_0 for the heading reference, on that tick
+    refusals: Final[tuple[dict[str, Any], ...]]  # events refused this tick, with the reasons
+
+    def __init__(
+        self, state: str, command: ServoCommand, transition: TransitionRecord | None,
+        failsafe_events: tuple[FailsafeEvent, ...], guidance: GuidanceOutput | None, psi_d: float | None,
+        speed: float | None, speed_d: float | None, throttle_setpoint_deg: float | None,
+        steering_setpoint_deg: float | None, heading_fit: HeadingFit | None, initial_psi_offset: float | None,
+        refusals: tuple[dict[str, Any], ...] = (),
+    ) -> None:
+        self.state = state
+        self.command = command
+        self.transition = transition
+        self.failsafe_events = failsafe_events
+        self.guidance = guidance
+        self.psi_d = psi_d
+        self.speed = speed
+        self.speed_d = speed_d
+        self.throttle_setpoint_deg = throttle_setpoint_deg
+        self.steering_setpoint_deg = steering_setpoint_deg
+        self.heading_fit = heading_fit
+        self.initial_psi_offset = initial_psi_offset
+        self.refusals = refusals
 
 
 class Supervisor:
@@ -1109,7 +1135,7 @@ class Supervisor:
         if self._surge_last_t is None or i.t - self._surge_last_t > 1.5 * i.dt:
             # A new stretch of surge control (a resume from Hold, a mode switch back, a re-arm): the
             # speed filter restarts at the speed now instead of at the last one it saw.
-            self._surge = replace(self._surge, speed_f=None)
+            self._surge = SurgeSmcState(self._surge.x_s, self._surge.x_s_int, None)
         self._surge_last_t = i.t
         self._surge, out = surge_smc_step(self._surge, speed, speed_d, accel_d, self.p.surge, i.dt, floor)
         self._outputs["speed"] = speed

@@ -19,7 +19,6 @@ from collections.abc import Iterator
 
 import pytest
 
-os.environ["HIL_FROZEN_RECORDS"] = "1"  # common.records.FROZEN_RECORDS_ENV (not imported: it would load the project)
 _RUNTIME_DIR = tempfile.mkdtemp(prefix="hil-test-runtime-")
 os.environ["XDG_RUNTIME_DIR"] = _RUNTIME_DIR
 atexit.register(shutil.rmtree, _RUNTIME_DIR, ignore_errors=True)

@@ -243,7 +243,7 @@ def test_angle_channel_is_wrapped_across_pi(policy):
     psi = StoBoatConfig().psi
     obs = SelfTuningObserver(params(psi, policy=policy, angle=True))
     obs.reset((3.0,))
-    obs.state = dataclasses.replace(obs.state, rates=(0.3,))
+    obs.state = obs.state.replace(rates=(0.3,))
     worst_s, worst_r = 0.0, 0.0
     for n in range(1, 201):
         t = n * 0.01
@@ -257,7 +257,7 @@ def test_angle_channel_is_wrapped_across_pi(policy):
 def test_shift_position_and_reset():
     obs = boat_sto(StoBoatConfig())
     obs.reset((1.0, 2.0, 3.0))
-    obs.state = dataclasses.replace(obs.state, rates=(0.1, 0.2, 0.3), consequents=((0.1, 0.2, 0.3),) * 3)
+    obs.state = obs.state.replace(rates=(0.1, 0.2, 0.3), consequents=((0.1, 0.2, 0.3),) * 3)
     obs.shift_position(2, 0.25)
     assert obs.state.positions[:2] == (1.0, 2.0)
     assert obs.state.positions[2] == pytest.approx(wrap_pi(3.25))

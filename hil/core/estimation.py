@@ -19,7 +19,6 @@ With a field log the decoded measurements and the estimates are recorded
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any, Protocol
 
 from common.signals import GpsFix, GpsHeading, GpsVelocity, GyroSample
@@ -190,8 +189,8 @@ def _same_shape(a: Any, b: Any) -> bool:
     """Two observer states of one type whose tuples have the same lengths, field by field."""
     if type(a) is not type(b):
         return False
-    for f in dataclasses.fields(a):
-        x, y = getattr(a, f.name), getattr(b, f.name)
+    for name in a._fields:
+        x, y = getattr(a, name), getattr(b, name)
         if isinstance(x, tuple) and (not isinstance(y, tuple) or len(x) != len(y)
                                      or any(isinstance(u, tuple) and len(u) != len(v) for u, v in zip(x, y))):
             return False

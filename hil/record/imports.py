@@ -222,7 +222,7 @@ class _SampleQueue:
     def read(self, now: float) -> list[Any]:
         q, out = self._q, []
         while q and q[0][0] <= now:
-            out.append(dataclasses.replace(q.popleft()[1], t=now))
+            out.append(q.popleft()[1].replace(t=now))
         return out
 
 

@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Final
 
 import can
 
 from drivers.can_codec import ActuatorBusCodec
 from common.geo import UtmProjection
-from common.records import record
+from common.records import Record
 from common.signals import DEG_PER_RAD
 from hil.core.config import DriversConfig
 from hil.sim.actuators import OutboardParams, Outboard, ServoAxis, ServoAxisParams
@@ -67,21 +68,39 @@ class SimParams:
     start_offset_m: float = field(default=40.0, metadata={"range": (0.0, 10000.0)})  # from wp 0 when no home
 
 
-@record
-class Truth:
-    t: float
-    x: float
-    y: float
-    psi: float
-    vx: float
-    vy: float
-    r: float
-    u: float
-    throttle_deg: float
-    steering_deg: float
-    thrust_n: float
-    throttle_volts: float
-    steering_volts: float
+class Truth(Record):
+    _fields = ("t", "x", "y", "psi", "vx", "vy", "r", "u", "throttle_deg", "steering_deg", "thrust_n", "throttle_volts", "steering_volts")
+    t: Final[float]
+    x: Final[float]
+    y: Final[float]
+    psi: Final[float]
+    vx: Final[float]
+    vy: Final[float]
+    r: Final[float]
+    u: Final[float]
+    throttle_deg: Final[float]
+    steering_deg: Final[float]
+    thrust_n: Final[float]
+    throttle_volts: Final[float]
+    steering_volts: Final[float]
+
+    def __init__(
+        self, t: float, x: float, y: float, psi: float, vx: float, vy: float, r: float, u: float,
+        throttle_deg: float, steering_deg: float, thrust_n: float, throttle_volts: float, steering_volts: float,
+    ) -> None:
+        self.t = t
+        self.x = x
+        self.y = y
+        self.psi = psi
+        self.vx = vx
+        self.vy = vy
+        self.r = r
+        self.u = u
+        self.throttle_deg = throttle_deg
+        self.steering_deg = steering_deg
+        self.thrust_n = thrust_n
+        self.throttle_volts = throttle_volts
+        self.steering_volts = steering_volts
 
 
 class SimWorld:
