@@ -35,6 +35,7 @@ import importlib
 import json
 import math
 import re
+import os
 import signal
 import sys
 from pathlib import Path
@@ -479,6 +480,9 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("hil: interrupted", file=sys.stderr)
+        return EXIT_INCOMPLETE
+    except BrokenPipeError:  # what reads the output went away (`hil sim | head`): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # the exit's flush would raise again
         return EXIT_INCOMPLETE
     return EXIT_BAD_INPUT
 

@@ -134,3 +134,11 @@ def test_sim_without_a_terminal_runs_headless_and_says_so() -> None:
     proc = run_hil("sim", "--no-log", "--duration", "3")  # stdin/stdout are pipes here, as in CI
     assert "no terminal for the UI here: running headless" in proc.stderr
     assert "mode=tracking" in proc.stdout
+
+
+def test_output_cut_short_by_its_reader_ends_quietly() -> None:
+    # `hil sim | head -1`: the pipe closes after the first line; no traceback, the run's own end.
+    proc = subprocess.run(["bash", "-c", f"{sys.executable} -m hil sim --headless --no-log --duration 5 | head -1"],
+                          cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.stdout.startswith("mode=") and len(proc.stdout.splitlines()) == 1
+    assert "Traceback" not in proc.stderr and "BrokenPipeError" not in proc.stderr, proc.stderr
