@@ -110,14 +110,55 @@ def test_replay_with_other_gains_runs_and_differs(recorded, tmp_path: Path) -> N
     assert div["max_abs"]["estimates.smo.rate[0]"] == 0.0  # on the same data, the observer is unchanged
 
 
+def _messages(path: Path, topic_filter) -> dict[int, list[tuple[str, str]]]:
+    """Each tick's messages of the topics ``topic_filter`` takes, by log time, as (topic, payload)."""
+    by_time: dict[int, list[tuple[str, str]]] = {}
+    for m in read_log(path):
+        if topic_filter(m.topic, m.payload):
+            by_time.setdefault(m.log_time_ns, []).append((m.topic, repr(m.payload)))
+    return {k: sorted(v) for k, v in by_time.items()}
+
+
+def _received(topic: str, payload: dict) -> bool:
+    """What a replay is handed: the raw traffic received, and the simulator's truth."""
+    if topic == "/raw/can":
+        return payload["direction"] == "rx"
+    return topic in ("/raw/gps", "/raw/gyro", "/truth")
+
+
+def _derived(topic: str, payload: dict) -> bool:
+    """What a replay computes: the estimates, the commands, the servo's frames."""
+    if topic == "/raw/can":
+        return payload["direction"] == "tx"
+    return topic == "/control" or topic.startswith("/estimates/")
+
+
 def test_the_replay_writes_its_own_log_and_that_replays_too(recorded, tmp_path: Path) -> None:
     path, _ = recorded
     second = tmp_path / "replay.mcap"
     log = LogWriter(second)
     replay_log(path, out_log=log)
-    log.close()
+    assert log.close().messages_lost == 0
     assert topics(second)["/tick"] == int(SHORT_S * 100)
     assert replay_log(second)["divergence"]["exact"]
+    # An exact replay's log holds, tick by tick, what the run's did: what it was handed and what it computed.
+    assert _messages(second, _received) == _messages(path, _received)
+    assert _messages(second, _derived) == _messages(path, _derived)
+
+
+def test_a_replay_with_other_gains_logs_its_own_commands_on_the_recorded_inputs(recorded, tmp_path: Path) -> None:
+    path, _ = recorded
+    other = tmp_path / "other.toml"
+    other.write_text(f'base = "{REPO / "configs" / "default.toml"}"\n[supervisor.heading]\nlambda_h = 0.6\n')
+    second = tmp_path / "replay.mcap"
+    log = LogWriter(second)
+    replay_log(path, config=load_config(other), out_log=log)
+    assert log.close().messages_lost == 0
+    assert _messages(second, _received) == _messages(path, _received)
+    replayed, recorded_derived = _messages(second, _derived), _messages(path, _derived)
+    assert replayed.keys() == recorded_derived.keys()  # every tick computed again, on the recorded ticks
+    assert replayed != recorded_derived
+    assert replay_log(second, config=load_config(other))["divergence"]["exact"]  # and its log replays itself
 
 
 def _rewritten(src: Path, dst: Path, change) -> Path:

@@ -149,6 +149,22 @@ class LogWriter:
         if len(self._buf) > self.max_pending_bytes:
             self._send()
 
+    def put_encoded(self, topic: str, log_time_ns: int, data: bytes | bytearray) -> None:
+        """One message of signal ``topic`` already in its codec's layout (``SignalCodec``): a replay
+        copying what it read, or what it packed to compare."""
+        channel = self._channels.get(topic)
+        if channel is None:
+            codec = signal_codec(topic)
+            if codec is None:
+                raise KeyError(f"{topic} is not a signal topic")
+            channel = self._channel(topic, codec)
+        t = log_time_ns * 1e-9
+        if t >= self.next_chunk_t:
+            self.chunk_boundary(t)
+        self.queued += 1
+        self._buf += FRAME.pack(channel, log_time_ns, len(data))
+        self._buf += data
+
     def unencodable(self, topic: str, exc: Exception) -> None:
         """A signal's value that does not fit its field (a bug upstream): not written, counted, and
         the first such named in ``error``; the loop goes on."""

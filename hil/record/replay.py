@@ -30,15 +30,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
+import can
+
 from drivers.log_transports import ReplayByteSource, ReplayCanBus, frame_from_dict
 from hil.core.config import Config, upgrade_config
 from hil.core.configuration import ConfigError, build
 from hil.sim.config import SimConfig
 from hil.record.codecs import FRAME, signal_codec, to_float32
 from hil.record.field_log import LogWriter
-from hil.record.log_reader import Frame, LogChannel, LogMessage, TopicSelection, read_batches, read_log
+from hil.record.log_reader import Frame, LogChannel, TopicSelection, read_batches, read_log
 from hil.record.log_stream import stream_batches
-from hil.core.ports import build_core
+from hil.core.ports import build_core, can_frame_recorder
 from hil.core.runtime import Core, build_geofence
 from supervisor.mission import MissionError, parse_plan
 
@@ -129,7 +131,8 @@ class _Packing:
 class _SignalComparison:
     """One compared signal: the replayed values packed as the recorder packs them and compared, as
     bytes, with the recorded message of the tick; field by field (``_compare_value``) when the
-    bytes differ or the log holds the signal in another layout (JSON, an older CDR layout)."""
+    bytes differ or the log holds the signal in another layout (JSON, an older CDR layout).  With
+    a log of the replay's own, the packed message is what goes into it."""
 
     def __init__(self, topic: str, recorder: ReplayRecorder) -> None:
         codec = signal_codec(topic)
@@ -146,16 +149,27 @@ class _SignalComparison:
              if f.type in ("vec3", "vec3f") else f"{prefix}.{f.name}") for f in codec.fields[1:]]
         self.all_keys = [k for _, key in self.keys for k in ((key,) if isinstance(key, str) else key)]
         self.seen = False
+        self.out_log = recorder.out_log
+        self.forward = recorder.out_log.writer(topic) if recorder.out_log is not None else _ignore
 
     def compare(self, t: float, *values: Any) -> None:
         recorded = self.recorder.recorded.pop(self.topic, None)
-        if recorded is None:  # the log has none this tick: nothing to compare
+        out_log = self.out_log
+        if recorded is None and out_log is None:  # the log has none this tick: nothing to compare
             return
-        channel, data = recorded
         buf = self.buf
         buf.clear()
         self.pack(t, *values)
-        if channel.codec is self.codec and buf[FRAME.size:] == data:
+        message = buf[FRAME.size:]
+        if out_log is not None:
+            if buf:
+                out_log.put_encoded(self.topic, round(t * 1e9), message)
+            else:  # a value that does not fit its field: the log's own writer counts it
+                self.forward(t, *values)
+        if recorded is None:
+            return
+        channel, data = recorded
+        if channel.codec is self.codec and message == data:
             if not self.seen:
                 self.seen = True
                 for key in self.all_keys:
@@ -189,18 +203,9 @@ class ReplayRecorder:
         self.recorded: dict[str, tuple[LogChannel, bytes]] = {}
 
     def writer(self, topic: str) -> Callable[..., None]:
-        forward = self.out_log.writer(topic) if self.out_log is not None else None
-        if not _compared(topic):
-            return forward if forward is not None else _ignore
-        compare = _SignalComparison(topic, self).compare
-        if forward is None:
-            return compare
-
-        def write(t: float, *values: Any) -> None:
-            forward(t, *values)
-            compare(t, *values)
-
-        return write
+        if _compared(topic):
+            return _SignalComparison(topic, self).compare
+        return self.out_log.writer(topic) if self.out_log is not None else _ignore
 
     def put(self, topic: str, t: float, payload: dict[str, Any]) -> None:
         if self.out_log is not None:
@@ -235,7 +240,7 @@ class _Tick:
         self.operator_origins: dict[str, str] = {}
         self.recorded: dict[str, tuple[LogChannel, bytes]] = {}  # derived signals, undecoded
         self.transitions: list[dict[str, Any]] = []
-        self.passthrough: list[LogMessage] = []  # truth: copied into the replay's log
+        self.inputs: list[Frame] = []  # the raw traffic received, and the truth: copied into the replay's log
 
 
 _TICK: Final = 0
@@ -275,9 +280,10 @@ def _raw_bytes(channel: LogChannel, data: bytes, start: int) -> bytes:
     return data[start:start + n]
 
 
-def _ticks(batches: Iterable[list[Frame]]) -> Iterator[_Tick]:
+def _ticks(batches: Iterable[list[Frame]], keep_inputs: bool = False) -> Iterator[_Tick]:
     """Group the stream by tick: a tick is its /tick message and everything recorded until the next.
-    The derived signals stay undecoded (``ReplayRecorder`` compares them as the log holds them)."""
+    The derived signals stay undecoded (``ReplayRecorder`` compares them as the log holds them);
+    ``keep_inputs``: the tick's raw traffic received and its truth kept as read (``_Tick.inputs``)."""
     tick: _Tick | None = None
     kinds: dict[int, tuple[int, int]] = {}  # channel id -> kind, where its bytes start
     for batch in batches:
@@ -300,10 +306,16 @@ def _ticks(batches: Iterable[list[Frame]]) -> Iterator[_Tick]:
                 p = channel.decode(data)
                 if p["direction"] == "rx":
                     tick.can_rx.append(p)
+                    if keep_inputs:
+                        tick.inputs.append((channel, log_time, data))
             elif kind == _GPS:
                 tick.gps.append(_raw_bytes(channel, data, known[1]))
+                if keep_inputs:
+                    tick.inputs.append((channel, log_time, data))
             elif kind == _GYRO:
                 tick.gyro.append(_raw_bytes(channel, data, known[1]))
+                if keep_inputs:
+                    tick.inputs.append((channel, log_time, data))
             elif kind == _OPERATOR:
                 p = channel.decode(data)
                 tick.operator.extend(p["events"])
@@ -311,8 +323,8 @@ def _ticks(batches: Iterable[list[Frame]]) -> Iterator[_Tick]:
                 tick.operator_origins.update(p.get("origins") or {})
             elif kind == _TRANSITION:
                 tick.transitions.append(channel.decode(data))
-            elif kind == _TRUTH:
-                tick.passthrough.append(LogMessage(channel.topic, log_time, channel.decode(data)))
+            elif kind == _TRUTH and keep_inputs:
+                tick.inputs.append((channel, log_time, data))
     if tick is not None:
         yield tick
 
@@ -362,11 +374,14 @@ def replay_log(
     projection = mission.projection()
     path_local = mission.to_local(projection)
     gps_src, gyro_src, bus = ReplayByteSource(), ReplayByteSource(), ReplayCanBus()
-    core = build_core(cfg, path_local, projection, gps_src, gyro_src, bus, log=out_log,  # type: ignore[arg-type]
+    # No taps on the transports: the replay's own log takes the raw traffic received as the log
+    # holds it (``_copy_inputs``), and the servo's frames from the replay bus after each tick.
+    core = build_core(cfg, path_local, projection, gps_src, gyro_src, bus,  # type: ignore[arg-type]
                       geofence=build_geofence(cfg, mission, projection))
     divergence = Divergence()
     recorder = ReplayRecorder(divergence, out_log)
-    core.log = recorder  # the drivers' taps stay on ``out_log``
+    core.log = recorder
+    record_sent = can_frame_recorder(out_log, core.ports.tick) if out_log is not None else None
     if out_log is not None:
         run = dict(header.get("/run") or {})
         out_log.put("/run", 0.0, {**run, "command": f"hil replay {p}", "replay_of": str(p)})
@@ -380,7 +395,7 @@ def replay_log(
     try:
         topics = REPLAY_TOPICS if out_log is None else REPLAY_TOPICS_LOGGED
         batches = stream_batches(p, topics, label="hil replay") if progress else read_batches(p, topics)
-        for tick in _ticks(batches):
+        for tick in _ticks(batches, keep_inputs=out_log is not None):
             t = tick.t
             if n_ticks == 0:
                 t_first = t
@@ -402,13 +417,12 @@ def replay_log(
                 core.write(t, tick.period)
             except Exception as exc:  # noqa: BLE001
                 core.fault(t, exc)
-            bus.take_sent()  # never driven
+            if out_log is not None:  # after the tick's /tick, which starts the tick in the log
+                _copy_inputs(out_log, tick.inputs)
+            _record_sent(bus, record_sent)
             recorder.end_tick()
             _compare_transitions(divergence, core.transitions[before:], tick.transitions)
             recorded_transitions += len(tick.transitions)
-            if out_log is not None:
-                for m in tick.passthrough:
-                    out_log.put(m.topic, m.log_time_ns * 1e-9, m.payload)
             if on_tick is not None:
                 on_tick(core, t)
             n_ticks += 1
@@ -418,7 +432,8 @@ def replay_log(
                 if ahead > 0:
                     time.sleep(ahead)
     finally:
-        core.close()
+        core.close()  # (the servo's safe commands)
+        _record_sent(bus, record_sent)
     wall = time.perf_counter() - wall0
     span = t_last - t_first
     divergence.ticks_compared = n_ticks
@@ -439,6 +454,24 @@ def replay_log(
         "divergence": divergence.as_dict(),
         "health": core.health_snapshot(core.state.t),
     }
+
+
+def _record_sent(bus: ReplayCanBus, record: Callable[[str, can.Message], None] | None) -> None:
+    """The frames the servo driver sent (never driven), into the replay's log when it has one."""
+    sent = bus.take_sent()
+    if record is not None:
+        for msg in sent:
+            record("tx", msg)
+
+
+def _copy_inputs(out_log: LogWriter, inputs: list[Frame]) -> None:
+    """The recorded messages into the replay's log: as read where the log's layout is the current
+    one, else decoded and packed again (JSON, an older CDR layout)."""
+    for channel, log_time, data in inputs:
+        if channel.codec is not None and channel.codec is signal_codec(channel.topic):
+            out_log.put_encoded(channel.topic, log_time, data)
+        else:
+            out_log.put(channel.topic, log_time * 1e-9, channel.decode(data))
 
 
 def _compare_transitions(div: Divergence, replayed: list[dict[str, Any]], recorded: list[dict[str, Any]]) -> None:
