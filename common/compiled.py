@@ -35,7 +35,8 @@ PACKAGES = ("common", "drivers", "observers", "supervisor", "hil")  # the projec
 
 # The tick's modules: the simulated world and devices, the drivers, their codecs and the log's
 # taps, the observers, the supervisor and its controllers, the core's update and its loop, the
-# run's metrics, and a replay's reading and comparing of the log (docs/speed.md).
+# run's metrics, the log's packing and writing, and a replay's reading and comparing of the log
+# (docs/speed.md).
 MODULES: tuple[str, ...] = (
     "common.geo", "common.records", "common.signals",
     "drivers.actuator_bus", "drivers.can_codec", "drivers.gps", "drivers.gyro", "drivers.log_transports",
@@ -45,7 +46,7 @@ MODULES: tuple[str, ...] = (
     "supervisor.chart", "supervisor.controllers", "supervisor.failsafe", "supervisor.guidance",
     "supervisor.initial_heading", "supervisor.modes", "supervisor.path_planner", "supervisor.supervisor",
     "hil.core.estimation", "hil.core.loop", "hil.core.runtime",
-    "hil.record.log_reader", "hil.record.replay",
+    "hil.record.field_log", "hil.record.log_reader", "hil.record.replay", "hil.record.signal_cdr",
     "hil.sim.actuators", "hil.sim.devices", "hil.sim.disturbances", "hil.sim.hull", "hil.sim.metrics",
     "hil.sim.randomness", "hil.sim.world",
 )

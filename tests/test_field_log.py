@@ -16,7 +16,7 @@ import pytest
 from hil.core.config import DEFAULT_MISSION
 
 from hil.sim.config import load_config
-from hil.record.field_log import LogWriter
+from hil.record.field_log import LogWriter, default_log_path
 from hil.record.log_reader import LogReadError, read_log
 from hil.record.replay import replay_log
 from hil.sim.headless import run_headless
@@ -286,6 +286,13 @@ def test_an_unwritable_log_folder_and_a_full_disk_leave_the_run_going(tmp_path: 
         assert summary["sim_time_s"] == 30.0 and summary["final_state"] == "Tracking"  # the run went on
         assert summary["log"]["ok"] is False and str(target) in summary["log"]["error"]
         assert summary["log_events"] and str(target) in summary["log_events"][0]["error"]
+
+
+def test_a_run_logs_into_the_repositorys_logs_folder_unless_told_otherwise(monkeypatch, tmp_path: Path) -> None:
+    monkeypatch.delenv("HIL_LOGS_DIR", raising=False)
+    assert default_log_path().parent == REPO / "logs"  # (compiled too, where __file__ is the library's)
+    monkeypatch.setenv("HIL_LOGS_DIR", str(tmp_path))
+    assert default_log_path().parent == tmp_path
 
 
 def test_a_missing_or_foreign_file_is_a_clear_error(tmp_path: Path) -> None:

@@ -13,7 +13,8 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from hil.core.recording import SIGNALS, Field
-from hil.record.codecs import CODECS, FRAME, SignalCodec, codec_from_schema, to_float32
+from hil.record import signal_cdr
+from hil.record.codecs import CODECS, FRAME, SignalCodec, codec_from_schema, signal_cdr_source, to_float32
 from hil.record.export import export_csv
 from hil.record.field_log import LogWriter
 from hil.record.log_reader import read_log
@@ -89,6 +90,33 @@ def test_the_loops_packed_writer_frames_what_the_slow_path_encodes() -> None:
             assert (channel, ns, length) == (7, round(payload["t"] * 1e9), len(buf) - FRAME.size), name
             assert bytes(buf[FRAME.size:]) == codec.encode(payload)
             assert log.queued == 1
+
+
+def test_the_generated_module_is_current_and_its_functions_are_the_sources() -> None:
+    # hil.record.signal_cdr is written by `python -m hil.record.codecs`; the loop uses it for the
+    # current layouts, and a function made from the source at run time for any other.
+    assert ((Path(__file__).parents[1] / "hil" / "record" / "signal_cdr.py").read_text(encoding="utf-8")
+            == signal_cdr_source()), "run: python -m hil.record.codecs"
+    assert set(signal_cdr.WRITERS) == set(signal_cdr.DECODERS) == set(CODECS)
+
+    class Log:
+        next_chunk_t = math.inf
+        queued = 0
+
+        def unencodable(self, topic: str, exc: Exception) -> None:
+            self.lost = topic
+
+    for name, codec in CODECS.items():
+        for payload in [*_payloads(codec.fields), {"t": 0.5, **{f.name: "x" for f in codec.fields[1:]}}]:
+            compiled, from_source = bytearray(), bytearray()
+            codec.make_writer(Log(), compiled, 3)(*codec.values(payload))
+            codec.writer_from_source(Log(), from_source, 3)(*codec.values(payload))
+            assert compiled == from_source, name
+            if compiled:
+                message = bytes(compiled[FRAME.size:])
+                assert codec.decoder()(message) == codec.decoder_from_source()(message) == payload
+    older = SignalCodec.of("/gyro", (Field("t", "f64"), Field("yaw_rate", "f64")))  # a layout of an older log
+    assert older.decoder()(older.encode({"t": 1.0, "yaw_rate": 0.25})) == {"t": 1.0, "yaw_rate": 0.25}
 
 
 def test_a_new_log_holds_cdr_signals_and_json_events(tmp_path: Path) -> None:

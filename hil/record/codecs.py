@@ -17,7 +17,9 @@ when a field was float64 reads as it was written.
 
 The loop packs a signal with one ``struct.pack`` call that builds the whole frame it hands to
 the writer process (``hil.record.mcap_writer``): frame header (channel, log time, length) and
-the CDR message together.  ``SignalCodec.writer_source`` is that function's generated source.
+the CDR message together.  ``SignalCodec.writer_source`` is that function's generated source,
+``decoder_source`` the reader's; both are written out for the current layouts into
+``hil.record.signal_cdr`` (``python -m hil.record.codecs``), which ``make install`` compiles.
 
 The events and the run's header (/run, /config, /mission, /events/*, /health) stay JSON with a
 JSON schema.  Logs written before the signals were CDR (every topic JSON, bytes as base64, CAN
@@ -84,6 +86,15 @@ def _pad(offset: int, align: int) -> int:
     return (-offset) % align
 
 
+def _call(name: str, args: list[str], indent: int) -> str:
+    """``name(a, b, ...)`` as generated source: on one line, or an argument a line when long."""
+    one_line = f"{name}({', '.join(args)})"
+    if len(one_line) + indent <= 100:
+        return one_line
+    inner = " " * (indent + 4)
+    return f"{name}(\n" + "".join(f"{inner}{a},\n" for a in args) + " " * indent + ")"
+
+
 @dataclass(frozen=True)
 class SignalCodec:
     """The CDR layout of one signal: its ros2msg schema, how the loop packs it, how a reader unpacks it."""
@@ -147,23 +158,25 @@ class SignalCodec:
                 else:
                     arg = f.name
                 args.append(f"to_float32({arg})" if clip and f.type in _FLOAT32S else arg)
-            if self.tail is None:
-                return f"pack(channel, round(t * 1e9), {size}, CDR_LE, {', '.join(args)})"
-            return f"pack(channel, round(t * 1e9), {size} + n, CDR_LE, {', '.join(args)}, n)"
+            length = str(size) if self.tail is None else f"{size} + n"
+            return _call("pack", ["channel", "round(t * 1e9)", length, "CDR_LE", *args,
+                                  *([] if self.tail is None else ["n"])], 12 if clip else 8)
 
         errors = "(struct.error, TypeError, ValueError, AttributeError, OverflowError)"
         size = 4 + self.fixed.size
-        body = ["    try:"]
+        take_tail: list[str] = []
         if self.tail is not None:
             tail = self.tail.name
-            encode = f"{tail}.encode() + b'\\0'" if self.tail.type == "str" else tail
-            body.append(f"        tail = {encode}")
-            body.append("        n = len(tail)")
-        body.append(f"        frame = {packed(False)}")
-        body.append(f"    except {errors} as exc:")
+            # (bytes as they are; a bytearray or memoryview copied; anything else raises TypeError here)
+            encode = f"{tail}.encode() + b'\\0'" if self.tail.type == "str" else \
+                f"{tail} if type({tail}) is bytes else memoryview({tail}).tobytes()"
+            take_tail = [f"tail = {encode}", "n = len(tail)"]
+        body = ["    try:", *(f"        {line}" for line in take_tail), f"        frame = {packed(False)}",
+                f"    except {errors} as exc:"]
         if any(f.type in _FLOAT32S for f in self.fields):
             # A float beyond float32's range (struct raises): written as an infinity.
             body += ["        try:",
+                     *(f"            {line}" for line in take_tail),
                      f"            frame = {packed(True)}",
                      f"        except {errors}:",
                      f"            log.unencodable({self.name!r}, exc)",
@@ -174,20 +187,39 @@ class SignalCodec:
         body.append("    extend(frame)")
         if self.tail is not None:
             body.append("    extend(tail)")
-        head = [f"def write({', '.join(names)}):",
+        params = _call("def write", [f"{name}: {'float' if name == 't' else 'Any'}" for name in names], 0)
+        head = [f"{params} -> None:",
                 "    if t >= log.next_chunk_t:",
                 "        log.chunk_boundary(t)",
                 "    log.queued += 1"]
         return "\n".join(head + body) + "\n"
 
+    @property
+    def spec(self) -> tuple[tuple[str, str], ...]:
+        """The layout as names and types: what ``hil.record.signal_cdr``'s functions were generated for."""
+        return tuple((f.name, f.type) for f in self.fields)
+
+    @property
+    def frame_format(self) -> str:
+        """The ``struct`` format of a whole frame: its header, the encapsulation, the fixed fields."""
+        return FRAME.format + "4s" + self.fixed.format.lstrip("<")
+
     def make_writer(self, log: Any, buf: bytearray, channel: int) -> Callable[..., None]:
         """``write(t, *values)`` appending the framed message to ``buf``; ``log`` is the writer with
         ``next_chunk_t``, ``chunk_boundary(t)``, ``queued`` and ``unencodable(topic, exc)`` (a value
-        that does not fit its field: counted, never raised into the loop)."""
-        fmt = FRAME.format + "4s" + self.fixed.format.lstrip("<")
-        scope: dict[str, Any] = {"pack": struct.Struct(fmt).pack, "extend": buf.extend, "channel": channel, "log": log,
-                                 "CDR_LE": CDR_LE, "NAN": NAN, "INT32_NULL": INT32_NULL, "struct": struct,
-                                 "to_float32": to_float32}
+        that does not fit its field: counted, never raised into the loop).  The function is
+        ``hil.record.signal_cdr``'s for the current layouts (compiled with the loop), else one
+        generated from ``writer_source`` now (a log's older layout)."""
+        generated = _generated(self, "WRITERS")
+        if generated is not None:
+            return generated(log, buf, channel)
+        return self.writer_from_source(log, buf, channel)
+
+    def writer_from_source(self, log: Any, buf: bytearray, channel: int) -> Callable[..., None]:
+        """``make_writer``'s function made from ``writer_source`` at run time."""
+        scope: dict[str, Any] = {"pack": struct.Struct(self.frame_format).pack, "extend": buf.extend,
+                                 "channel": channel, "log": log, "CDR_LE": CDR_LE, "NAN": NAN,
+                                 "INT32_NULL": INT32_NULL, "struct": struct, "to_float32": to_float32, "Any": Any}
         key = (self.name, self.fields)
         code = _WRITER_CODE.get(key)
         if code is None:
@@ -221,7 +253,7 @@ class SignalCodec:
                 "i32?": f"None if {v} == INT32_NULL else {v}", "bool?": f"None if {v} < 0 else {v} == 1",
                 "rx|tx": f"'tx' if {v} else 'rx'",
             }.get(f.type, v))
-        lines = ["def decode(data):",
+        lines = ["def decode(data: Any) -> dict[str, Any]:",
                  "    if data[:4] != CDR_LE:",
                  f"        raise ValueError({self.name + ': not little-endian CDR'!r})"]
         if self.tail is not None:
@@ -234,7 +266,10 @@ class SignalCodec:
             items.append(f"{self.tail.name!r}: {value}")
         else:
             lines.append(f"    {', '.join(f'v{i}' for i in range(k))}, = unpack_from(data, 4)")
-        lines.append("    return {" + ", ".join(items) + "}")
+        if len(", ".join(items)) < 80:
+            lines.append("    return {" + ", ".join(items) + "}")
+        else:
+            lines += ["    return {", *(f"        {item}," for item in items), "    }"]
         return "\n".join(lines) + "\n"
 
     def decode(self, data: bytes | memoryview) -> dict[str, Any]:
@@ -242,20 +277,99 @@ class SignalCodec:
         return self.decoder()(data)
 
     def decoder(self) -> Callable[[bytes | memoryview], dict[str, Any]]:
-        """``decode``'s generated function (built once per codec)."""
+        """``decode``'s generated function (built once per codec): ``hil.record.signal_cdr``'s for
+        the current layouts, else generated from ``decoder_source`` now."""
         key = (self.name, self.fields)
         fn = _DECODERS.get(key)
         if fn is None:
-            scope: dict[str, Any] = {"unpack_from": self.fixed.unpack_from, "CDR_LE": CDR_LE,
-                                     "INT32_NULL": INT32_NULL}
-            exec(compile(self.decoder_source(), f"<decoder of {self.name}>", "exec"), scope)  # noqa: S102
-            fn = _DECODERS[key] = scope["decode"]
+            generated = _generated(self, "DECODERS")
+            fn = _DECODERS[key] = generated() if generated is not None else self.decoder_from_source()
         return fn
+
+    def decoder_from_source(self) -> Callable[[bytes | memoryview], dict[str, Any]]:
+        """``decoder``'s function made from ``decoder_source`` at run time."""
+        scope: dict[str, Any] = {"unpack_from": self.fixed.unpack_from, "CDR_LE": CDR_LE,
+                                 "INT32_NULL": INT32_NULL, "Any": Any}
+        exec(compile(self.decoder_source(), f"<decoder of {self.name}>", "exec"), scope)  # noqa: S102
+        decode: Callable[[bytes | memoryview], dict[str, Any]] = scope["decode"]
+        return decode
 
 
 # Each layout's generated decoder, and its compiled writer source (bound per log by make_writer).
 _DECODERS: dict[tuple[str, tuple[Field, ...]], Callable[[bytes | memoryview], dict[str, Any]]] = {}
 _WRITER_CODE: dict[tuple[str, tuple[Field, ...]], Any] = {}
+
+
+def _generated(codec: SignalCodec, table: str) -> Any:
+    """``hil.record.signal_cdr``'s writer or decoder factory of ``codec``, when it was generated for
+    this very layout; else None."""
+    from hil.record import signal_cdr
+
+    entry = getattr(signal_cdr, table).get(codec.name)
+    if entry is None or entry[0] != codec.spec:
+        return None
+    return entry[1]
+
+
+def _identifier(name: str) -> str:
+    """``/raw/gps`` -> ``raw_gps``."""
+    return name.strip("/").replace("/", "_")
+
+
+def _indented(source: str, by: str = "    ") -> list[str]:
+    return [by + line if line else line for line in source.splitlines()]
+
+
+def signal_cdr_source() -> str:
+    """The text of ``hil.record.signal_cdr``: each current signal's writer and decoder, as
+    ``writer_source`` and ``decoder_source`` give them, in a module the build compiles."""
+    out = ['"""The signals\' CDR writers and decoders, generated from ``hil.core.recording.SIGNALS``.',
+           "",
+           "Written by ``python -m hil.record.codecs`` (``SignalCodec.writer_source`` and",
+           "``decoder_source`` in a module of its own, so that ``make install`` compiles them with the",
+           "loop); ``tests/test_log_encoding.py`` checks that it is current.  ``hil.record.codecs`` uses a",
+           "function here only for the layout it was generated for (``WRITERS``/``DECODERS``: the layout,",
+           "the factory).  Do not edit: change ``SIGNALS`` and run the command again.",
+           '"""',
+           "",
+           "from __future__ import annotations",
+           "",
+           "import struct",
+           "from collections.abc import Callable",
+           "from typing import Any",
+           "",
+           "from hil.record.codecs import CDR_LE, INT32_NULL, NAN, to_float32",
+           ""]
+    writers, decoders = [], []
+    for codec in CODECS.values():
+        ident = _identifier(codec.name)
+        out += ["",
+                f"_{ident.upper()}_SPEC = (",
+                *(f"    {field!r}," for field in codec.spec),
+                ")",
+                f"_{ident.upper()}_FRAME = struct.Struct({codec.frame_format!r})",
+                f"_{ident.upper()}_FIXED = struct.Struct({codec.fixed.format!r})",
+                "",
+                "",
+                f"def {ident}_writer(log: Any, buf: bytearray, channel: int) -> Callable[..., None]:",
+                f"    pack = _{ident.upper()}_FRAME.pack",
+                "    extend = buf.extend",
+                "",
+                *_indented(codec.writer_source()),
+                "    return write",
+                "",
+                "",
+                f"def {ident}_decoder() -> Callable[[Any], dict[str, Any]]:",
+                f"    unpack_from = _{ident.upper()}_FIXED.unpack_from",
+                "",
+                *_indented(codec.decoder_source()),
+                "    return decode",
+                ""]
+        writers.append(f"    {codec.name!r}: (_{ident.upper()}_SPEC, {ident}_writer),")
+        decoders.append(f"    {codec.name!r}: (_{ident.upper()}_SPEC, {ident}_decoder),")
+    out += ["", "WRITERS: dict[str, tuple[tuple[tuple[str, str], ...], Callable[..., Any]]] = {", *writers, "}",
+            "DECODERS: dict[str, tuple[tuple[tuple[str, str], ...], Callable[..., Any]]] = {", *decoders, "}"]
+    return "\n".join(out) + "\n"
 
 
 class _NoChunks:
@@ -356,3 +470,11 @@ def decode_legacy_json(topic: str, data: bytes) -> dict[str, Any]:
     elif topic == "/raw/can" and isinstance(payload.get("data"), str):
         payload["data"] = bytes.fromhex(payload["data"])
     return payload
+
+
+if __name__ == "__main__":  # python -m hil.record.codecs: write hil/record/signal_cdr.py
+    from pathlib import Path
+
+    target = Path(__file__).with_name("signal_cdr.py")
+    target.write_text(signal_cdr_source(), encoding="utf-8")
+    print(f"wrote {target}")

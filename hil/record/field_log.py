@@ -54,11 +54,12 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from hil.core.config import REPO_ROOT
 from hil.core.recording import LogStatus, Write
 from hil.record.codecs import FRAME, SignalCodec, encode_json, event_schema, signal_codec
 from hil.record.mcap_writer import CHUNK, DEFINE
 
-LOGS_DIR = Path(__file__).resolve().parents[2] / "logs"
+LOGS_DIR = REPO_ROOT / "logs"  # (not from __file__: a compiled module's is its library's)
 PIPE_SIZE = 1 << 20  # asked of the kernel for the pipe to the writer process (Linux)
 
 
@@ -103,7 +104,7 @@ class LogWriter:
             self._proc = subprocess.Popen(
                 [sys.executable, "-m", "hil.record.mcap_writer", str(fd)], stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE, pass_fds=(fd,), start_new_session=True, bufsize=0,
-                cwd=Path(__file__).resolve().parents[2])
+                cwd=REPO_ROOT)
         except OSError as exc:
             self._fail(f"cannot start the log writer for {self.path}: {exc.strerror or exc}")
             return
@@ -192,7 +193,8 @@ class LogWriter:
                 except OSError:
                     pass
                 os.set_blocking(self._proc.stdout.fileno(), True)
-                self._status += self._proc.stdout.read() or b""
+                while chunk := os.read(self._proc.stdout.fileno(), 65536):
+                    self._status += chunk
                 self._proc.wait()
                 self._read_status()
                 if self._done is None:
@@ -277,8 +279,8 @@ class LogWriter:
             return
         if not self._closed:
             try:
-                self._status += self._proc.stdout.read() or b""
-            except (BlockingIOError, OSError):
+                self._status += os.read(self._proc.stdout.fileno(), 65536)
+            except OSError:  # (BlockingIOError: nothing new)
                 pass
         *lines, self._status = self._status.split(b"\n")
         for line in lines:
