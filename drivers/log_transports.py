@@ -5,8 +5,9 @@ what the driver was handed, at the tick it was handed it:
 
 * ``TapByteSource(source, record)``: ``read(now)`` passes the source's bytes on
   and calls ``record(now, data)`` for every non-empty read;
-* ``TapCanBus(bus, record)``: ``recv`` and ``send`` pass through, and every frame
-  received (``rx``) or sent (``tx``) is recorded with the loop time of the tick.
+* ``TapCanBus(bus, write, clock)``: ``recv`` and ``send`` pass through, and every frame
+  received (``rx``) or sent (``tx``) goes to ``write`` (``write_frame``: the ``/raw/can``
+  signal's fields) at the loop time of the tick (``clock.now``).
 
 Every other attribute (``error``, ``faults``, ``status``, ``open``, ``close``...)
 is the wrapped transport's, so drivers and health see no difference.
@@ -24,7 +25,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import can
 from mypy_extensions import mypyc_attr
@@ -32,7 +33,21 @@ from mypy_extensions import mypyc_attr
 from drivers.transports import ByteSource
 
 ByteRecord = Callable[[float, bytes], None]
-FrameRecord = Callable[[str, can.Message], None]
+# /raw/can's writer (hil.core.recording.SIGNALS): t, timestamp, id, direction, extended, remote,
+# error, dlc, data.
+FrameWrite = Callable[[float, float, int, str, bool, bool, bool, int, bytes], None]
+
+
+class TickClock(Protocol):
+    """The loop time of the tick being run (a CAN frame carries no loop time of its own)."""
+
+    now: float
+
+
+def write_frame(write: FrameWrite, t: float, direction: str, msg: can.Message) -> None:
+    """One CAN frame, received (``rx``) or sent (``tx``), into /raw/can's writer at loop time ``t``."""
+    write(t, msg.timestamp, msg.arbitration_id, direction, msg.is_extended_id, msg.is_remote_frame,
+          msg.is_error_frame, msg.dlc, bytes(msg.data))
 
 
 class TapByteSource:
@@ -55,19 +70,20 @@ class TapByteSource:
 class TapCanBus:
     """A CAN bus (python-can ``BusABC`` or ``ReconnectingCanBus``) whose frames are also recorded."""
 
-    def __init__(self, bus: Any, record: FrameRecord) -> None:
+    def __init__(self, bus: Any, write: FrameWrite, clock: TickClock) -> None:
         self._bus = bus
-        self._record = record
+        self._write = write
+        self._clock = clock
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         msg = self._bus.recv(timeout)
         if msg is not None:
-            self._record("rx", msg)
+            write_frame(self._write, self._clock.now, "rx", msg)
         return msg
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._bus.send(msg, timeout)
-        self._record("tx", msg)
+        write_frame(self._write, self._clock.now, "tx", msg)
 
     def shutdown(self) -> None:
         self._bus.shutdown()

@@ -14,7 +14,6 @@ thresholds the ports' health reports against.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import can
@@ -69,17 +68,6 @@ def gyro_codec(cfg: Config) -> GyroCodec:
     return MavlinkGyroCodec(raw_scale_rad_s=g.raw_imu_scale_rad_s) if g.protocol == "mavlink" else LineGyroCodec()
 
 
-def can_frame_recorder(log: Recorder, tick: TickTime) -> Callable[[str, can.Message], None]:
-    """Records each CAN frame read or sent, at the tick's time (``/raw/can``)."""
-    write = log.writer("/raw/can")
-
-    def record(direction: str, msg: can.Message) -> None:
-        write(tick.now, msg.timestamp, msg.arbitration_id, direction, msg.is_extended_id, msg.is_remote_frame,
-              msg.is_error_frame, msg.dlc, bytes(msg.data))
-
-    return record
-
-
 def build_ports(
     cfg: Config,
     projection: UtmProjection | None = None,
@@ -114,7 +102,7 @@ def build_ports(
         ports.gyro = GyroDriver(gyro, gyro_decoder or gyro_codec(cfg), stale_after_s=fs.gyro_stale_s)
     if bus is not None:
         if log is not None:
-            bus = TapCanBus(bus, can_frame_recorder(log, tick))  # type: ignore[assignment]
+            bus = TapCanBus(bus, log.writer("/raw/can"), tick)  # type: ignore[assignment]
         codec = actuator_codec(cfg)
         tracker = EncoderAngleTracker((d.encoders.throttle_deg_per_pulse, d.encoders.steering_deg_per_pulse))
         if servo:

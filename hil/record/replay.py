@@ -30,9 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
-import can
-
-from drivers.log_transports import ReplayByteSource, ReplayCanBus, frame_from_dict
+from drivers.log_transports import FrameWrite, ReplayByteSource, ReplayCanBus, frame_from_dict, write_frame
 from hil.core.config import Config, upgrade_config
 from hil.core.configuration import ConfigError, build
 from hil.sim.config import SimConfig
@@ -40,7 +38,7 @@ from hil.record.codecs import FRAME, signal_codec, to_float32
 from hil.record.field_log import LogWriter
 from hil.record.log_reader import Frame, LogChannel, TopicSelection, read_batches, read_log
 from hil.record.log_stream import stream_batches
-from hil.core.ports import build_core, can_frame_recorder
+from hil.core.ports import build_core
 from hil.core.runtime import Core, build_geofence
 from supervisor.mission import MissionError, parse_plan
 
@@ -381,7 +379,7 @@ def replay_log(
     divergence = Divergence()
     recorder = ReplayRecorder(divergence, out_log)
     core.log = recorder
-    record_sent = can_frame_recorder(out_log, core.ports.tick) if out_log is not None else None
+    write_can = out_log.writer("/raw/can") if out_log is not None else None
     if out_log is not None:
         run = dict(header.get("/run") or {})
         out_log.put("/run", 0.0, {**run, "command": f"hil replay {p}", "replay_of": str(p)})
@@ -419,7 +417,7 @@ def replay_log(
                 core.fault(t, exc)
             if out_log is not None:  # after the tick's /tick, which starts the tick in the log
                 _copy_inputs(out_log, tick.inputs)
-            _record_sent(bus, record_sent)
+            _record_sent(bus, write_can, t)
             recorder.end_tick()
             _compare_transitions(divergence, core.transitions[before:], tick.transitions)
             recorded_transitions += len(tick.transitions)
@@ -433,7 +431,7 @@ def replay_log(
                     time.sleep(ahead)
     finally:
         core.close()  # (the servo's safe commands)
-        _record_sent(bus, record_sent)
+        _record_sent(bus, write_can, core.ports.tick.now)
     wall = time.perf_counter() - wall0
     span = t_last - t_first
     divergence.ticks_compared = n_ticks
@@ -456,12 +454,12 @@ def replay_log(
     }
 
 
-def _record_sent(bus: ReplayCanBus, record: Callable[[str, can.Message], None] | None) -> None:
+def _record_sent(bus: ReplayCanBus, write: FrameWrite | None, t: float) -> None:
     """The frames the servo driver sent (never driven), into the replay's log when it has one."""
     sent = bus.take_sent()
-    if record is not None:
+    if write is not None:
         for msg in sent:
-            record("tx", msg)
+            write_frame(write, t, "tx", msg)
 
 
 def _copy_inputs(out_log: LogWriter, inputs: list[Frame]) -> None:
