@@ -6,8 +6,9 @@ periods: the recorded raw traffic (NMEA bytes, MAVLink bytes, received CAN
 frames) goes into replay transports (``drivers.log_transports``) that hand each
 driver exactly what it was handed at that tick, and the operator's recorded
 actions are posted before the tick that consumed them.  Nothing is sent to
-hardware: the servo driver's frames go to the replay bus and are kept only to
-be compared.
+hardware: the servo driver's frames go to the replay bus, and into the replay's
+own log when it writes one (``out_log``), where the recorded inputs are copied
+as read (``_copy_inputs``).
 
 With the recorded config the replay reproduces the recorded estimates,
 commands and chart transitions exactly, and ``divergence`` says so: for each
