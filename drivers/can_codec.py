@@ -18,8 +18,8 @@ simulated tick).  ``FrameLayout`` keeps cantools' own definitions and conversion
 (each signal's start bit, length, sign and ``conversion``, read from the DBC) and
 does only the packing itself, with integer shifts, for frames whose signals are
 all little-endian (ours are); it gives the same bytes and values as cantools
-(``tests/test_can_properties.py`` checks it on random values) at under 1 us, each
-frame's packing compiled into straight-line functions (``FrameLayout.source``).
+(``tests/test_can_properties.py`` checks it on random values), in loops over the
+frame's signals that ``make install`` compiles with the rest of the loop.
 The typed frames also encode from and decode to plain field values (``*_fields``)
 for the drivers and simulated nodes that use them every tick, and build their
 python-can Messages by their slots (checked against the constructor at import).
@@ -27,10 +27,9 @@ python-can Messages by their slots (checked against the constructor at import).
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Final
+from typing import Any, Final
 
 import can
 import cantools
@@ -81,15 +80,34 @@ class DacStatus:
     estop_input: bool
 
 
-def _linear(conversion: object) -> tuple[object, object] | None:
-    """(scale, offset) of a plain cantools ``LinearConversion`` (integer raw values), else None.
+# How a signal's raw integer and its value relate (``FrameLayout``).
+_IDENTITY: Final = 0  # value = raw (cantools' IdentityConversion: counters, flags)
+_LINEAR: Final = 1    # value = raw * scale + offset, scale a float (cantools' LinearConversion)
+_CALLED: Final = 2    # any other conversion: its own numeric_scaled_to_raw / raw_to_scaled
 
-    For those the packing below does cantools' own arithmetic inline, operation for operation:
-    ``round((value - offset) / scale)`` to raw (``numeric_scaled_to_raw``) and ``raw * scale + offset``
-    back (``raw_to_scaled``), skipping two method calls a signal.  Any other conversion is called."""
-    if type(conversion) is cantools.database.conversion.LinearConversion and not conversion.is_float:
-        return conversion.scale, conversion.offset
-    return None
+
+class _SignalPacking:
+    """A signal as the packing reads it, from its cantools definition: start bit, mask, lowest and
+    highest raw value, sign bit (0: unsigned), how raw and value relate (the kinds above), scale and
+    offset (for _LINEAR) and the conversion itself (for _CALLED)."""
+
+    def __init__(self, sig: Any) -> None:
+        n: int = sig.length
+        self.start: int = sig.start
+        self.mask = (1 << n) - 1
+        self.lo, self.hi = (-(1 << (n - 1)), (1 << (n - 1)) - 1) if sig.is_signed else (0, self.mask)
+        self.sign = (1 << (n - 1)) if sig.is_signed else 0
+        conv = sig.conversion
+        scale, offset = conv.scale, conv.offset
+        self.kind = _CALLED
+        if scale == 1 and offset == 0 and type(scale) is int and type(offset) is int:
+            self.kind = _IDENTITY
+        elif (type(conv) is cantools.database.conversion.LinearConversion and not conv.is_float
+              and type(scale) is float and type(offset) in (int, float)):
+            self.kind = _LINEAR
+        self.scale = float(scale) if self.kind == _LINEAR else 1.0
+        self.offset = float(offset) if self.kind == _LINEAR else 0.0
+        self.conversion: Any = conv
 
 
 class FrameLayout:
@@ -98,166 +116,174 @@ class FrameLayout:
     ``encode``/``decode`` take and give a dict by signal name, as cantools does; ``pack``/``unpack``
     (and ``pack_raw``/``unpack_raw``, raw values) take and give the values as a tuple in the order
     of ``names`` (the DBC's, or the ``order`` given), which the codec's typed frames below use: no
-    dict per frame."""
+    dict per frame.
+
+    The conversions are cantools' own, operation for operation: ``round((value - offset) / scale)``
+    to raw and ``raw * scale + offset`` back for a ``LinearConversion`` with a float scale (its
+    ``numeric_scaled_to_raw`` and ``raw_to_scaled``, done inline), the conversion's methods for any
+    other; raw integers are packed with shifts and masks into the frame's little-endian bytes."""
 
     def __init__(self, frame: cantools.database.Message, order: tuple[str, ...] | None = None) -> None:
         """``order``: the signal names in the order ``pack``/``unpack`` use (default the DBC's)."""
         self.frame = frame
-        self.length = frame.length
-        # name, start bit, mask, lowest and highest raw value, sign bit (0: unsigned), the conversion
-        # (None where it is the identity: scale 1, offset 0, as for counters and flags).
-        self.fields: list[tuple[str, int, int, int, int, int, object]] = []
+        self.length: int = frame.length
+        by_name: dict[str, Any] = {}
         for sig in frame.signals:
             if sig.byte_order != "little_endian" or sig.is_float or sig.is_multiplexer or sig.multiplexer_ids:
                 raise ValueError(f"{frame.name}.{sig.name}: only plain little-endian integer signals are packed here")
-            n = sig.length
-            lo, hi = (-(1 << (n - 1)), (1 << (n - 1)) - 1) if sig.is_signed else (0, (1 << n) - 1)
-            conv = sig.conversion
-            identity = conv.scale == 1 and conv.offset == 0 and isinstance(conv.scale, int) and isinstance(conv.offset, int)
-            self.fields.append((sig.name, sig.start, (1 << n) - 1, lo, hi, (1 << (n - 1)) if sig.is_signed else 0,
-                                None if identity else conv))
-        if order is not None:
-            by_name = {f[0]: f for f in self.fields}
-            if sorted(order) != sorted(by_name):
-                raise ValueError(f"{frame.name}: order {order} does not name its signals {tuple(by_name)}")
-            self.fields = [by_name[name] for name in order]
-        self.names = tuple(f[0] for f in self.fields)
-        # The fields again with each conversion's (scale, offset) when it is a plain linear one.
-        self._fast = tuple(
-            (name, start, mask, lo, hi, sign, conversion, None if conversion is None else _linear(conversion))
-            for name, start, mask, lo, hi, sign, conversion in self.fields
-        )
-        self._compile()
+            by_name[sig.name] = sig
+        if order is not None and sorted(order) != sorted(by_name):
+            raise ValueError(f"{frame.name}: order {order} does not name its signals {tuple(by_name)}")
+        self.names: tuple[str, ...] = tuple(by_name) if order is None else order
+        self._signals = [_SignalPacking(by_name[name]) for name in self.names]
 
     def _misfit(self, index: int, value: object) -> None:
-        name, mask = self._fast[index][0], self._fast[index][2]
-        raise ValueError(f"{self.frame.name}.{name}: {value!r} does not fit in {mask.bit_length()} bits")
+        raise ValueError(f"{self.frame.name}.{self.names[index]}: {value!r} does not fit in "
+                         f"{self._signals[index].mask.bit_length()} bits")
 
-    def _compile(self) -> None:
-        """The packing as functions of this frame: ``pack(*values)`` / ``unpack(data)`` with the
-        conversions, ``pack_raw`` / ``unpack_raw`` without (raw integer values), each a straight line
-        of the fields' shifts, masks, bounds and conversions (written in as ``dataclasses`` writes an
-        ``__init__``; several frames cross the bus every tick, and a loop over the fields costs nearly
-        twice as much).  The source is kept in ``self.source``; for DAC_STATUS it reads::
-
-            def pack(v0, v1, v2, v3, v4):
-                r0 = round((v0 - offset0) / scale0)
-                if not -32768 <= r0 <= 32767: _misfit(0, v0)
-                ...
-                r4 = round(v4)
-                if not 0 <= r4 <= 1: _misfit(4, v4)
-                return ((r0 & 65535) << 0 | (r1 & 65535) << 16 | ... | (r4 & 1) << 41).to_bytes(6, 'little')
-            def unpack(data):
-                packed = int.from_bytes(data[:6], 'little')
-                r0 = (packed >> 0) & 65535
-                if r0 & 32768: r0 -= 65536
-                ...
-                return (r0 * scale0 + offset0, r1 * scale1 + offset1, r2, r3, r4, )
-
-        The conversions are cantools' own: ``round((value - offset) / scale)`` and ``raw * scale + offset``
-        for a ``LinearConversion`` (its ``numeric_scaled_to_raw``/``raw_to_scaled``, operation for
-        operation), the conversion's methods for any other."""
-        namespace: dict[str, object] = {"_misfit": self._misfit}
-        args: list[str] = []
-        pack_body: list[str] = []
-        pack_raw_body: list[str] = []
-        unpack_body: list[str] = []
-        shifted: list[str] = []
-        scaled: list[str] = []
-        raw: list[str] = []
-        for i, (_name, start, mask, lo, hi, sign, conversion, linear) in enumerate(self._fast):
-            v, r = f"v{i}", f"r{i}"
-            if conversion is None:
-                to_raw, to_value = f"round({v})", r
-            elif linear is not None:
-                namespace[f"scale{i}"], namespace[f"offset{i}"] = linear
-                to_raw, to_value = f"round(({v} - offset{i}) / scale{i})", f"{r} * scale{i} + offset{i}"
+    def _packed(self, values: tuple[Any, ...], scaling: bool) -> bytes:
+        if len(values) != len(self._signals):
+            raise TypeError(f"{self.frame.name}: {len(self._signals)} values, not {len(values)}")
+        packed = 0
+        i = 0
+        for sig in self._signals:
+            v = values[i]
+            r: int
+            kind = sig.kind
+            if not scaling or kind == _IDENTITY:
+                r = v if type(v) is int else round(v)
+            elif kind == _LINEAR:
+                r = round((float(v) - sig.offset) / sig.scale)
             else:
-                namespace[f"conversion{i}"] = conversion
-                to_raw = f"conversion{i}.numeric_scaled_to_raw({v})"
-                to_value = f"conversion{i}.raw_to_scaled({r}, False)"
-            bounds = f"    if not {lo} <= {r} <= {hi}: _misfit({i}, {v})"
-            args.append(v)
-            pack_body += [f"    {r} = {to_raw}", bounds]
-            pack_raw_body += [f"    {r} = round({v})", bounds]
-            shifted.append(f"({r} & {mask}) << {start}")
-            unpack_body.append(f"    {r} = (packed >> {start}) & {mask}")
-            if sign:
-                unpack_body.append(f"    if {r} & {sign}: {r} -= {mask + 1}")
-            scaled.append(to_value)
-            raw.append(r)
-        signature = ", ".join(args)
-        packed = f"    return ({' | '.join(shifted) or '0'}).to_bytes({self.length}, 'little')"
-        head = f"    packed = int.from_bytes(data[:{self.length}], 'little')"
-        self.source = "\n".join([
-            f"def pack({signature}):", *pack_body, packed,
-            f"def pack_raw({signature}):", *pack_raw_body, packed,
-            "def unpack(data):", head, *unpack_body, f"    return ({''.join(x + ', ' for x in scaled)})",
-            "def unpack_raw(data):", head, *unpack_body, f"    return ({''.join(x + ', ' for x in raw)})",
-        ]) + "\n"
-        exec(compile(self.source, f"<FrameLayout {self.frame.name}>", "exec"), namespace)
-        # The signals' values in ``names`` order -> the frame's bytes, and back.
-        self.pack: Callable[..., bytes] = namespace["pack"]  # type: ignore[assignment]
-        self.pack_raw: Callable[..., bytes] = namespace["pack_raw"]  # type: ignore[assignment]
-        self.unpack: Callable[[bytes | bytearray], tuple[float | int, ...]]
-        self.unpack = namespace["unpack"]  # type: ignore[assignment]
-        self.unpack_raw: Callable[[bytes | bytearray], tuple[int, ...]]
-        self.unpack_raw = namespace["unpack_raw"]  # type: ignore[assignment]
+                r = sig.conversion.numeric_scaled_to_raw(v)
+            if not sig.lo <= r <= sig.hi:
+                self._misfit(i, v)
+            packed |= (r & sig.mask) << sig.start
+            i += 1
+        return packed.to_bytes(self.length, "little")
+
+    def pack(self, *values: Any) -> bytes:
+        """The frame's bytes from the signals' values in ``names`` order."""
+        return self._packed(values, True)
+
+    def pack_raw(self, *values: Any) -> bytes:
+        """The frame's bytes from the signals' raw integers in ``names`` order."""
+        return self._packed(values, False)
+
+    # The bytes past the frame's length (a longer payload) are the integer's high bits, which no
+    # signal's mask reaches: no slice is needed.
+
+    def unpack(self, data: bytes | bytearray) -> tuple[float | int, ...]:
+        """The signals' values in ``names`` order from the frame's first ``length`` bytes."""
+        packed = int.from_bytes(data, "little")
+        out: list[float | int] = []
+        for sig in self._signals:
+            r = (packed >> sig.start) & sig.mask
+            if r & sig.sign:
+                r -= sig.mask + 1
+            kind = sig.kind
+            if kind == _IDENTITY:
+                out.append(r)
+            elif kind == _LINEAR:
+                out.append(r * sig.scale + sig.offset)
+            else:
+                out.append(sig.conversion.raw_to_scaled(r, False))
+        return tuple(out)
+
+    def unpack_raw(self, data: bytes | bytearray) -> tuple[int, ...]:
+        """The signals' raw integers in ``names`` order from the frame's first ``length`` bytes."""
+        packed = int.from_bytes(data, "little")
+        out: list[int] = []
+        for sig in self._signals:
+            r = (packed >> sig.start) & sig.mask
+            if r & sig.sign:
+                r -= sig.mask + 1
+            out.append(r)
+        return tuple(out)
 
     def encode(self, values: dict[str, float | int], scaling: bool = True) -> bytes:
         """The frame's bytes, as ``Message.encode(values, strict=False)`` packs them."""
-        return (self.pack if scaling else self.pack_raw)(*[values[name] for name in self.names])
+        return self._packed(tuple([values[name] for name in self.names]), scaling)
 
     def decode(self, data: bytes, scaling: bool = True) -> dict[str, float | int]:
         """The signals' values, as ``Message.decode(data, decode_choices=False, scaling=...)`` gives them."""
         return dict(zip(self.names, (self.unpack if scaling else self.unpack_raw)(data)))
 
 
-# The python-can Message of a standard data frame, as the constructor makes it:
-# ``can.Message(arbitration_id=..., data=..., is_extended_id=False, timestamp=...)``.
+# The python-can Message of a frame on the bus, as the constructor makes it:
+# ``can.Message(arbitration_id=..., data=..., is_extended_id=..., is_remote_frame=...,
+# is_error_frame=..., dlc=..., timestamp=...)``, the other parameters left at their defaults.
 _FRAME_SLOTS: Final = frozenset({
     "timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "channel", "is_fd",
     "is_rx", "bitrate_switch", "error_state_indicator", "data", "dlc",
 })
 
-
-def _message_by_constructor(arbitration_id: int, data: bytes, timestamp: float) -> can.Message:
-    return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, timestamp=timestamp)
+_MESSAGE: Final = can.Message
 
 
-def _message_by_slots(arbitration_id: int, data: bytes, timestamp: float) -> can.Message:
+def _message_by_constructor(
+    arbitration_id: int, data: bytes | bytearray, timestamp: float, extended: bool = False,
+    remote: bool = False, error: bool = False, dlc: int | None = None,
+) -> can.Message:
+    return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=extended, is_remote_frame=remote,
+                       is_error_frame=error, dlc=dlc, timestamp=timestamp)
+
+
+def _message_by_slots(
+    arbitration_id: int, data: bytes | bytearray, timestamp: float, extended: bool = False,
+    remote: bool = False, error: bool = False, dlc: int | None = None,
+) -> can.Message:
     """The same Message with its slots set as the constructor sets them, without binding its
     thirteen keyword parameters (a third of the cost of a frame; three frames a tick)."""
-    msg = object.__new__(can.Message)
+    msg = object.__new__(_MESSAGE)
     msg.timestamp = timestamp
     msg.arbitration_id = arbitration_id
-    msg.is_extended_id = False
-    msg.is_remote_frame = False
-    msg.is_error_frame = False
+    msg.is_extended_id = extended
+    msg.is_remote_frame = remote
+    msg.is_error_frame = error
     msg.channel = None
     msg.is_fd = False
     msg.is_rx = True
     msg.bitrate_switch = False
     msg.error_state_indicator = False
-    msg.data = bytearray(data)
-    msg.dlc = len(msg.data)
+    # As the constructor: a remote frame carries no data, a bytearray is kept, anything else copied.
+    payload = bytearray() if remote else data if type(data) is bytearray else bytearray(data)
+    msg.data = payload
+    msg.dlc = len(payload) if dlc is None else dlc
     return msg
 
 
-def _frame_maker() -> Callable[[int, bytes, float], can.Message]:
-    """``_message_by_slots`` if it makes what python-can's constructor makes (the same slots, set to
-    the same values), else the constructor: a python-can whose Message differs keeps working."""
+def _slots_make_what_the_constructor_makes() -> bool:
+    """Whether ``_message_by_slots`` makes what python-can's constructor makes (the same slots, set
+    to the same values, for a data frame, an extended remote frame and an error frame)."""
     slots = set(getattr(can.Message, "__slots__", ())) - {"__weakref__"}
-    ref = _message_by_constructor(0x123, b"\x01\x02\x03", 1.5)
-    fast = _message_by_slots(0x123, b"\x01\x02\x03", 1.5)
-    same = slots == _FRAME_SLOTS and not hasattr(ref, "__dict__") and all(
-        type(getattr(ref, name)) is type(getattr(fast, name)) and getattr(ref, name) == getattr(fast, name)
-        for name in _FRAME_SLOTS
-    )
-    return _message_by_slots if same else _message_by_constructor
+    cases: list[tuple[Any, ...]] = [
+        (0x123, b"\x01\x02\x03", 1.5),
+        (0x1ABCDEF, bytearray(b"\x01"), 2.5, True, True, False, 4),
+        (0x0, b"\x00" * 8, 0.0, False, False, True, None),
+    ]
+    same = slots == _FRAME_SLOTS
+    for case in cases:
+        ref, fast = _message_by_constructor(*case), _message_by_slots(*case)
+        same = same and not hasattr(ref, "__dict__") and all(
+            type(getattr(ref, name)) is type(getattr(fast, name)) and getattr(ref, name) == getattr(fast, name)
+            for name in _FRAME_SLOTS
+        )
+    return same
 
 
-_new_frame: Final = _frame_maker()
+_BY_SLOTS: Final = _slots_make_what_the_constructor_makes()
+
+
+def new_frame(
+    arbitration_id: int, data: bytes | bytearray, timestamp: float, extended: bool = False,
+    remote: bool = False, error: bool = False, dlc: int | None = None,
+) -> can.Message:
+    """A python-can Message as its constructor makes it: by its slots, or by the constructor when a
+    python-can's Message differs (it keeps working)."""
+    if _BY_SLOTS:
+        return _message_by_slots(arbitration_id, data, timestamp, extended, remote, error, dlc)
+    return _message_by_constructor(arbitration_id, data, timestamp, extended, remote, error, dlc)
 
 
 class ActuatorBusCodec:
@@ -296,7 +322,7 @@ class ActuatorBusCodec:
         data = self._enc_layout.pack(
             throttle_count % COUNTER_MODULUS, steering_count % COUNTER_MODULUS, sequence % 256
         )  # every value is reduced into its field's range
-        return _new_frame(self.encoder_id, data, timestamp)
+        return new_frame(self.encoder_id, data, timestamp)
 
     @staticmethod
     def _check_frame(msg: can.Message, frame: cantools.database.Message, length: int) -> None:
@@ -339,7 +365,7 @@ class ActuatorBusCodec:
             sequence % 256,
             1 if enable else 0,
         )
-        return _new_frame(self.command_id, data, timestamp)
+        return new_frame(self.command_id, data, timestamp)
 
     def decode_dac_command(self, msg: can.Message) -> DacCommand:
         return DacCommand(*self.decode_dac_command_fields(msg))
@@ -368,7 +394,7 @@ class ActuatorBusCodec:
             1 if watchdog_tripped else 0,
             1 if estop_input else 0,
         )
-        return _new_frame(self.status_id, data, timestamp)
+        return new_frame(self.status_id, data, timestamp)
 
     def decode_dac_status(self, msg: can.Message) -> DacStatus:
         return DacStatus(*self.decode_dac_status_fields(msg))

@@ -326,7 +326,6 @@ class MavlinkGyroCodec(_Counters):
         """The shortcut of the module docstring: decode the complete unsigned frames of the gyro
         messages at the start of ``data`` (the parser holding nothing); returns the bytes taken."""
         layouts = self._layouts
-        track, imu_sample = self._track_sequence, self._imu_sample
         pos, n = 0, len(data)
         while pos < n:
             magic = data[pos]
@@ -359,8 +358,8 @@ class MavlinkGyroCodec(_Counters):
             else:
                 values = unpacker.unpack_from(data, pos + header_len)
             pos = end
-            track(system, component, seq)
-            imu_sample(
+            self._track_sequence(system, component, seq)
+            self._imu_sample(
                 layout.name, system, component, int(values[layout.imu_id] or 0) if layout.imu_id >= 0 else layout.no_imu_id,
                 values[layout.zgyro], values[layout.time],
                 values[layout.fields_updated] if layout.fields_updated >= 0 else 0, t, out,

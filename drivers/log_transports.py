@@ -30,6 +30,7 @@ from typing import Any, Protocol
 import can
 from mypy_extensions import mypyc_attr
 
+from drivers.can_codec import new_frame
 from drivers.transports import ByteSource
 
 ByteRecord = Callable[[float, bytes], None]
@@ -94,15 +95,8 @@ class TapCanBus:
 
 def frame_from_dict(d: dict[str, Any]) -> can.Message:
     """A recorded frame (``/raw/can``'s payload as ``hil.record.log_reader.read_log`` gives it: data as bytes)."""
-    return can.Message(
-        timestamp=float(d["timestamp"]),
-        arbitration_id=int(d["id"]),
-        is_extended_id=bool(d["extended"]),
-        is_remote_frame=bool(d["remote"]),
-        is_error_frame=bool(d["error"]),
-        dlc=int(d["dlc"]),
-        data=bytes(d["data"]),
-    )
+    return new_frame(int(d["id"]), bytes(d["data"]), float(d["timestamp"]), bool(d["extended"]), bool(d["remote"]),
+                     bool(d["error"]), int(d["dlc"]))
 
 
 class ReplayByteSource:

@@ -344,3 +344,34 @@ def test_frame_layout_refuses_a_value_that_does_not_fit() -> None:
 
     with pytest.raises(ValueError, match="does not fit"):
         FrameLayout(CODEC._cmd).encode({"throttle_volts": 11.0, "steering_volts": 0.0, "sequence": 0, "enable": 0})
+
+
+# ------------------------------------------------- frames built by their slots, against the constructor
+_MESSAGE_SLOTS = ("timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "channel",
+                  "is_fd", "is_rx", "bitrate_switch", "error_state_indicator", "data", "dlc")
+
+
+@FAST
+@given(arbitration_id=st.integers(0, (1 << 29) - 1), data=st.binary(max_size=8), as_bytearray=st.booleans(),
+       timestamp=st.floats(0.0, 1e6), extended=st.booleans(), remote=st.booleans(), error=st.booleans(),
+       dlc=st.none() | st.integers(0, 8))
+def test_a_frame_built_by_its_slots_is_what_the_constructor_builds(
+    arbitration_id, data, as_bytearray, timestamp, extended, remote, error, dlc
+) -> None:
+    from drivers import can_codec
+    from drivers.log_transports import frame_from_dict
+
+    payload = bytearray(data) if as_bytearray else data
+    ref = can.Message(arbitration_id=arbitration_id, data=payload, timestamp=timestamp, is_extended_id=extended,
+                      is_remote_frame=remote, is_error_frame=error, dlc=dlc)
+    fast = can_codec._message_by_slots(arbitration_id, payload, timestamp, extended, remote, error, dlc)
+    for name in _MESSAGE_SLOTS:
+        assert type(getattr(fast, name)) is type(getattr(ref, name)), name
+        assert getattr(fast, name) == getattr(ref, name), name
+    assert (fast.data is payload) == (ref.data is payload)  # a bytearray kept, as the constructor keeps it
+    # The python-can this project pins takes the fast path, and a recorded frame's dict gives the same.
+    assert can_codec._BY_SLOTS
+    recorded = {"id": arbitration_id, "data": data, "timestamp": timestamp, "extended": extended, "remote": remote,
+                "error": error, "dlc": len(ref.data) if dlc is None else dlc}
+    again = frame_from_dict(recorded)
+    assert [getattr(again, name) for name in _MESSAGE_SLOTS] == [getattr(ref, name) for name in _MESSAGE_SLOTS]

@@ -155,8 +155,11 @@ def _chunk_data(chunk: Chunk) -> bytes:
     return bytes(stream.read(size))
 
 
-_RECORD_HEAD: Final = struct.Struct("<BQ")  # opcode, body length
-_MESSAGE_HEAD: Final = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+# A record is its opcode (a byte), its body's length (u64) and the body (MCAP spec, "Records"); a
+# Message's body starts with its channel id, sequence, log time and publish time (22 bytes).
+_RECORD_LENGTH: Final = struct.Struct("<Q")
+_MESSAGE_RECORD_HEAD: Final = struct.Struct("<QHIQ")  # body length, channel id, sequence, log time
+_MESSAGE_HEAD_LEN: Final = 22
 _OP_SCHEMA: Final = 0x03
 _OP_CHANNEL: Final = 0x04
 _OP_MESSAGE: Final = 0x05
@@ -176,7 +179,7 @@ def read_batches(
     with open_log(p) as f:
         channels = _Channels(topics, codecs)
         wanted = channels.wanted
-        head, message_head = _RECORD_HEAD, _MESSAGE_HEAD
+        record_length, message_record_head = _RECORD_LENGTH, _MESSAGE_RECORD_HEAD
         reader = StreamReader(f, skip_magic=False, emit_chunks=True)
         batch: list[Frame] = []
         try:
@@ -186,22 +189,25 @@ def read_batches(
                     offset: int = 0
                     end: int = len(data)
                     while offset < end:  # the chunk's records (MCAP spec, "Chunk")
-                        opcode: int
+                        opcode: int = data[offset]
                         length: int
-                        start: int
-                        opcode, length = head.unpack_from(data, offset)
-                        start = offset + 9
+                        start: int = offset + 9
+                        if opcode == _OP_MESSAGE:  # (a message's head read with its length: one unpack)
+                            channel_id: int
+                            log_time: int
+                            length, channel_id, _, log_time = message_record_head.unpack_from(data, offset + 1)
+                            offset = start + length
+                            if offset > end or length < _MESSAGE_HEAD_LEN:
+                                raise ValueError("a chunk's message record runs past its end or is short")
+                            channel = wanted.get(channel_id)  # None: not wanted, or no channel
+                            if channel is not None:
+                                batch.append((channel, log_time, data[start + _MESSAGE_HEAD_LEN:offset]))
+                            continue
+                        (length,) = record_length.unpack_from(data, offset + 1)
                         offset = start + length
                         if offset > end:
                             raise ValueError("a chunk's record runs past its end")
-                        if opcode == _OP_MESSAGE:
-                            channel_id: int
-                            log_time: int
-                            channel_id, _, log_time, _ = message_head.unpack_from(data, start)
-                            channel = wanted.get(channel_id)  # None: not wanted, or no channel
-                            if channel is not None:
-                                batch.append((channel, log_time, data[start + 22:offset]))
-                        elif opcode == _OP_SCHEMA:
+                        if opcode == _OP_SCHEMA:
                             channels.define(Schema.read(ReadDataStream(BytesIO(data[start:offset]))))
                         elif opcode == _OP_CHANNEL:
                             channels.define(Channel.read(ReadDataStream(BytesIO(data[start:offset]))))
