@@ -193,6 +193,8 @@ def _imu_layout(name: str) -> _ImuLayout:
 
 
 _HIGHRES_IMU: Final = mavlink.MAVLink_highres_imu_message
+_HIGHRES_IMU_PACK: Final = _HIGHRES_IMU.unpacker.pack  # the payload's fields in wire order, then id
+_HIGHRES_IMU_FIELDS_UPDATED: Final = 0b0000000111111  # bits 0-5: x/y/z acceleration and x/y/z gyro updated
 
 
 class GyroCodec(Protocol):
@@ -400,12 +402,16 @@ def encode_highres_imu(mav: mavlink.MAVLink, time_usec: int, yaw_rate_ccw: float
     receiver sees consecutive sequence numbers and can count the messages lost between them.
     Packed by :func:`_pack_v2` (``pack``'s bytes without its message object) unless ``mav`` signs.
     """
-    fields = (
-        time_usec, 0.0, 0.0, -9.80665, 0.0, 0.0, -yaw_rate_ccw, 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 20.0, 0b0000000111111
-    )
     if mav.signing.sign_outgoing or type(mav) is not mavlink.MAVLink:
-        return pack_message(mav, mav.highres_imu_encode(*fields))
-    data = _pack_v2(mav, _HIGHRES_IMU, _HIGHRES_IMU.unpacker.pack(*fields, 0))  # id = 0, the default
+        return pack_message(mav, mav.highres_imu_encode(
+            time_usec, 0.0, 0.0, -9.80665, 0.0, 0.0, -yaw_rate_ccw, 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 20.0,
+            _HIGHRES_IMU_FIELDS_UPDATED,
+        ))
+    payload = _HIGHRES_IMU_PACK(
+        time_usec, 0.0, 0.0, -9.80665, 0.0, 0.0, -yaw_rate_ccw, 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 20.0,
+        _HIGHRES_IMU_FIELDS_UPDATED, 0,  # id = 0, the default
+    )
+    data = _pack_v2(mav, _HIGHRES_IMU, payload)
     mav.seq = (mav.seq + 1) % 256
     return data
 

@@ -969,11 +969,17 @@ class NmeaDecoder:
 _TALKER_RE: Final = re.compile(r"[A-Z0-9]{2}")
 
 
+# ``f"{n:02d}"`` for 0-99 and ``f"{n:02X}"`` for 0-255, looked up rather than formatted (the time and
+# date fields and the checksum of every sentence the simulated receiver sends).
+_TWO_DIGITS: Final = tuple(f"{n:02d}" for n in range(100))
+_HEX_BYTE: Final = tuple(f"{n:02X}" for n in range(256))
+
+
 def with_checksum(body: str) -> str:
     """``GPGGA,...`` -> ``$GPGGA,...*HH`` (uppercase hex).  No CR/LF."""
     if not (body.isascii() and body.isprintable()) or "$" in body or "!" in body or "*" in body:
         raise ValueError(f"NMEA body must be printable ASCII without $ ! *: {body!r}")
-    return f"${body}*{nmea_checksum(body):02X}"
+    return f"${body}*{_HEX_BYTE[nmea_checksum(body)]}"
 
 
 _VALID_TALKERS: set[str] = set()  # talkers already checked (a receiver uses one or two)
@@ -1000,7 +1006,8 @@ def _rounded_utc(utc: datetime) -> datetime:
 
 
 def _hhmmss(u: datetime) -> str:
-    return f"{u.hour:02d}{u.minute:02d}{u.second:02d}.{u.microsecond // 10000:02d}"
+    two = _TWO_DIGITS
+    return f"{two[u.hour]}{two[u.minute]}{two[u.second]}.{two[u.microsecond // 10000]}"
 
 
 def _ddmm(
@@ -1092,7 +1099,7 @@ def format_rmc(
     course, mode N (the date and time are still sent).
     """
     u = _rounded_utc(utc)
-    date_s = f"{u.day:02d}{u.month:02d}{u.year % 100:02d}"
+    date_s = f"{_TWO_DIGITS[u.day]}{_TWO_DIGITS[u.month]}{_TWO_DIGITS[u.year % 100]}"
     if not valid:
         return with_checksum(f"{_talker(talker)}RMC,{_hhmmss(u)},V,,,,,,,{date_s},,,N")
     lat = _ddmm(latitude_deg, 2, decimals, 90.0, "N", "S", "latitude")

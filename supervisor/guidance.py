@@ -423,20 +423,29 @@ def _complete_degenerate(
 # LOS on a planned path (supervisor.path_planner): lines and arcs
 
 
-@dataclass(frozen=True, slots=True)
-class PathState:
+class PathState(Record):
     """Tracking a planned path: the element followed, the next waypoint to reach (its index in
     the mission; ``len(waypoints)`` once all are), the desired speed when the element was
     entered, whether the mission is complete, and the drift estimate (east, north; m/s): the
     velocity over ground the current and the wind add across the path, which the heading crabs
-    against."""
+    against.  (A record: one is built each tick the path is followed.)"""
 
-    plan: PlannedPath
-    element: int
-    next_waypoint: int
-    v_start: float
-    complete: bool
-    drift: tuple[float, float] = (0.0, 0.0)
+    _fields = ("plan", "element", "next_waypoint", "v_start", "complete", "drift")
+    plan: Final[PlannedPath]
+    element: Final[int]
+    next_waypoint: Final[int]
+    v_start: Final[float]
+    complete: Final[bool]
+    drift: Final[tuple[float, float]]
+
+    def __init__(self, plan: PlannedPath, element: int, next_waypoint: int, v_start: float, complete: bool,
+                 drift: tuple[float, float] = (0.0, 0.0)) -> None:
+        self.plan = plan
+        self.element = element
+        self.next_waypoint = next_waypoint
+        self.v_start = v_start
+        self.complete = complete
+        self.drift = drift
 
     @property
     def segment(self) -> int:

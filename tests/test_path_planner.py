@@ -458,9 +458,7 @@ def test_the_drift_estimate_carries_over_a_survey_u_turn_and_the_crab_turns_with
 def test_the_drift_estimate_integrates_on_the_lines_past_their_first_two_radii() -> None:
     plan = plan_path([wp(0, 0), wp(100, 0), wp(100, 100)], LIMITS)
     arc = next(k for k, el in enumerate(plan.elements) if el.kind == "arc")
-    st = start_path_guidance(plan, 1.5)
-    from dataclasses import replace
-    st = replace(st, element=arc)
+    st = start_path_guidance(plan, 1.5).replace(element=arc)
     el = plan.elements[arc]
     x, y = el.point_at(0.5 * el.length)
     st2, g = path_los_step(st, x + 2.0, y, LosParams(drift_gain=0.05), 0.1)  # off the arc
