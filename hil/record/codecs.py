@@ -33,7 +33,7 @@ import json
 import math
 import struct
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
 
@@ -103,10 +103,13 @@ class SignalCodec:
     fields: tuple[Field, ...]
     fixed: struct.Struct  # the fixed part after the encapsulation header, with its padding
     tail: Field | None  # the last field when it is a string or bytes
+    # Each fixed field's first byte in a message (the encapsulation header's 4 included); follows
+    # from the fields, so not compared.
+    offsets: dict[str, int] = field(compare=False)
 
     @classmethod
     def of(cls, name: str, fields: tuple[Field, ...]) -> SignalCodec:
-        codes, offset = ["<"], 0
+        codes, offset, offsets = ["<"], 0, {}
         tail = fields[-1] if fields[-1].type in ("str", "bytes") else None
         for f in fields[:-1] if tail else fields:
             if f.type in ("str", "bytes"):
@@ -115,11 +118,12 @@ class SignalCodec:
             pad = _pad(offset, align)
             codes.append(f"{pad}x" if pad else "")
             codes.append(code)
+            offsets[f.name] = 4 + offset + pad
             offset += pad + struct.calcsize("<" + code)
         if tail is not None:  # the count, aligned to 4
             pad = _pad(offset, 4)
             codes.append(f"{pad}xI" if pad else "I")
-        return cls(name, fields, struct.Struct("".join(codes)), tail)
+        return cls(name, fields, struct.Struct("".join(codes)), tail, offsets)
 
     @cached_property
     def float32_fields(self) -> frozenset[str]:

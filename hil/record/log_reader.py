@@ -165,6 +165,39 @@ _OP_CHANNEL: Final = 0x04
 _OP_MESSAGE: Final = 0x05
 
 
+def _chunk_records(data: bytes, channels: _Channels, batch: list[Frame]) -> None:
+    """A chunk's records (MCAP spec, "Chunk"): its schemas and channels defined, its wanted messages
+    appended to ``batch`` undecoded.  Raises ValueError or struct.error where the chunk is damaged,
+    what came before it left in ``batch``."""
+    wanted = channels.wanted  # (grows as the chunk defines channels)
+    message_record_head, record_length = _MESSAGE_RECORD_HEAD, _RECORD_LENGTH
+    offset = 0
+    end = len(data)
+    while offset < end:
+        opcode = data[offset]
+        start = offset + 9
+        length: int
+        if opcode == _OP_MESSAGE:  # a message's head read with its length: one unpack
+            channel_id: int
+            log_time: int
+            length, channel_id, _, log_time = message_record_head.unpack_from(data, offset + 1)
+            offset = start + length
+            if offset > end or length < _MESSAGE_HEAD_LEN:
+                raise ValueError("a chunk's message record runs past its end or is short")
+            channel = wanted.get(channel_id)  # None: not wanted, or no channel
+            if channel is not None:
+                batch.append((channel, log_time, data[start + _MESSAGE_HEAD_LEN:offset]))
+            continue
+        (length,) = record_length.unpack_from(data, offset + 1)
+        offset = start + length
+        if offset > end:
+            raise ValueError("a chunk's record runs past its end")
+        if opcode == _OP_SCHEMA:
+            channels.define(Schema.read(ReadDataStream(BytesIO(data[start:offset]))))
+        elif opcode == _OP_CHANNEL:
+            channels.define(Channel.read(ReadDataStream(BytesIO(data[start:offset]))))
+
+
 def read_batches(
     path: Path | str, topics: Container[str] | None = None, *, strict: bool = False,
     codecs: dict[str, SignalCodec] | None = None,
@@ -179,38 +212,12 @@ def read_batches(
     with open_log(p) as f:
         channels = _Channels(topics, codecs)
         wanted = channels.wanted
-        record_length, message_record_head = _RECORD_LENGTH, _MESSAGE_RECORD_HEAD
         reader = StreamReader(f, skip_magic=False, emit_chunks=True)
         batch: list[Frame] = []
         try:
             for record in reader.records:
                 if isinstance(record, Chunk):
-                    data = _chunk_data(record)
-                    offset: int = 0
-                    end: int = len(data)
-                    while offset < end:  # the chunk's records (MCAP spec, "Chunk")
-                        opcode: int = data[offset]
-                        length: int
-                        start: int = offset + 9
-                        if opcode == _OP_MESSAGE:  # (a message's head read with its length: one unpack)
-                            channel_id: int
-                            log_time: int
-                            length, channel_id, _, log_time = message_record_head.unpack_from(data, offset + 1)
-                            offset = start + length
-                            if offset > end or length < _MESSAGE_HEAD_LEN:
-                                raise ValueError("a chunk's message record runs past its end or is short")
-                            channel = wanted.get(channel_id)  # None: not wanted, or no channel
-                            if channel is not None:
-                                batch.append((channel, log_time, data[start + _MESSAGE_HEAD_LEN:offset]))
-                            continue
-                        (length,) = record_length.unpack_from(data, offset + 1)
-                        offset = start + length
-                        if offset > end:
-                            raise ValueError("a chunk's record runs past its end")
-                        if opcode == _OP_SCHEMA:
-                            channels.define(Schema.read(ReadDataStream(BytesIO(data[start:offset]))))
-                        elif opcode == _OP_CHANNEL:
-                            channels.define(Channel.read(ReadDataStream(BytesIO(data[start:offset]))))
+                    _chunk_records(_chunk_data(record), channels, batch)
                     if batch:
                         yield batch
                         batch = []

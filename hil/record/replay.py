@@ -269,6 +269,15 @@ def _bytes_start(channel: LogChannel) -> int:
     return 4 + codec.fixed.size
 
 
+def _direction_at(channel: LogChannel) -> int:
+    """Where a CDR ``/raw/can`` message's direction byte is (nonzero: sent), so that a replay drops
+    the frames the boat sent without decoding them; -1 when its messages are JSON."""
+    codec = channel.codec
+    if codec is None or not any(f.name == "direction" and f.type == "rx|tx" for f in codec.fields):
+        return -1
+    return codec.offsets["direction"]
+
+
 def _raw_bytes(channel: LogChannel, data: bytes, start: int) -> bytes:
     if start < 0:
         raw: bytes = channel.decode(data)["data"]
@@ -284,12 +293,14 @@ def _ticks(batches: Iterable[list[Frame]], keep_inputs: bool = False) -> Iterato
     The derived signals stay undecoded (``ReplayRecorder`` compares them as the log holds them);
     ``keep_inputs``: the tick's raw traffic received and its truth kept as read (``_Tick.inputs``)."""
     tick: _Tick | None = None
-    kinds: dict[int, tuple[int, int]] = {}  # channel id -> kind, where its bytes start
+    # channel id -> kind, where its bytes start, where its direction is (/raw/can)
+    kinds: dict[int, tuple[int, int, int]] = {}
     for batch in batches:
         for channel, log_time, data in batch:
             known = kinds.get(channel.id)
             if known is None:
-                known = kinds[channel.id] = (_kind(channel.topic), _bytes_start(channel))
+                kind = _kind(channel.topic)
+                known = kinds[channel.id] = (kind, _bytes_start(channel), _direction_at(channel) if kind == _CAN else -1)
             kind = known[0]
             if kind == _TICK:
                 if tick is not None:
@@ -302,6 +313,9 @@ def _ticks(batches: Iterable[list[Frame]], keep_inputs: bool = False) -> Iterato
             elif kind == _DERIVED:
                 tick.recorded[channel.topic] = (channel, data)
             elif kind == _CAN:
+                at = known[2]
+                if 0 <= at < len(data) and data[at]:
+                    continue  # a frame the boat sent: the replay's servo driver sends its own
                 p = channel.decode(data)
                 if p["direction"] == "rx":
                     tick.can_rx.append(p)
@@ -394,6 +408,7 @@ def replay_log(
     try:
         topics = REPLAY_TOPICS if out_log is None else REPLAY_TOPICS_LOGGED
         batches = stream_batches(p, topics, label="hil replay") if progress else read_batches(p, topics)
+        inputs_as_read: dict[int, bool] = {}
         for tick in _ticks(batches, keep_inputs=out_log is not None):
             t = tick.t
             if n_ticks == 0:
@@ -417,7 +432,7 @@ def replay_log(
             except Exception as exc:  # noqa: BLE001
                 core.fault(t, exc)
             if out_log is not None:  # after the tick's /tick, which starts the tick in the log
-                _copy_inputs(out_log, tick.inputs)
+                _copy_inputs(out_log, tick.inputs, inputs_as_read)
             _record_sent(bus, write_can, t)
             recorder.end_tick()
             _compare_transitions(divergence, core.transitions[before:], tick.transitions)
@@ -463,11 +478,15 @@ def _record_sent(bus: ReplayCanBus, write: FrameWrite | None, t: float) -> None:
             write_frame(write, t, "tx", msg)
 
 
-def _copy_inputs(out_log: LogWriter, inputs: list[Frame]) -> None:
+def _copy_inputs(out_log: LogWriter, inputs: list[Frame], as_read: dict[int, bool]) -> None:
     """The recorded messages into the replay's log: as read where the log's layout is the current
-    one, else decoded and packed again (JSON, an older CDR layout)."""
+    one, else decoded and packed again (JSON, an older CDR layout).  ``as_read``: that answer by
+    channel id, filled as channels come."""
     for channel, log_time, data in inputs:
-        if channel.codec is not None and channel.codec is signal_codec(channel.topic):
+        same = as_read.get(channel.id)
+        if same is None:
+            same = as_read[channel.id] = channel.codec is not None and channel.codec is signal_codec(channel.topic)
+        if same:
             out_log.put_encoded(channel.topic, log_time, data)
         else:
             out_log.put(channel.topic, log_time * 1e-9, channel.decode(data))
