@@ -316,7 +316,9 @@ class _Pipeline:
     def encoder_bus(self) -> _CountingReplayBus:
         bus = _CountingReplayBus()
         self.bus = bus
-        self.encoders = build_ports(self.cfg, bus=bus, servo=False, log=self.log, tick=self.tick_time).encoders
+        # (a ReplayCanBus is python-can's bus as the encoder driver uses it: recv, send, shutdown)
+        self.encoders = build_ports(self.cfg, bus=bus, servo=False, log=self.log,  # type: ignore[arg-type]
+                                    tick=self.tick_time).encoders
         return bus
 
     def close(self) -> None:

@@ -88,16 +88,17 @@ DEG = 180.0 / math.pi
 # Okabe & Ito (2008), colour-blind safe.
 BLACK, ORANGE, SKY, GREEN, YELLOW, BLUE, VERMILLION, PURPLE = (
     "#000000", "#E69F00", "#56B4E9", "#009E73", "#F0E442", "#0072B2", "#D55E00", "#CC79A7")
-TRUTH_STYLE = {"color": BLACK, "linestyle": "-", "linewidth": 1.1, "zorder": 5}
-MEASURED_STYLE = {"color": ORANGE, "linestyle": ":", "linewidth": 1.4, "marker": "o", "markersize": 3.5,
-                  "markerfacecolor": "none", "zorder": 2}
-DESIRED_STYLE = {"color": ORANGE, "linestyle": "-", "linewidth": 2.0}
+# Matplotlib line properties (keyword arguments of Axes.plot).
+TRUTH_STYLE: dict[str, Any] = {"color": BLACK, "linestyle": "-", "linewidth": 1.1, "zorder": 5}
+MEASURED_STYLE: dict[str, Any] = {"color": ORANGE, "linestyle": ":", "linewidth": 1.4, "marker": "o",
+                                  "markersize": 3.5, "markerfacecolor": "none", "zorder": 2}
+DESIRED_STYLE: dict[str, Any] = {"color": ORANGE, "linestyle": "-", "linewidth": 2.0}
 _OBSERVER_LINES = ((BLUE, "--"), (VERMILLION, "-."), (GREEN, (0, (5, 1, 1, 1, 1, 1))), (PURPLE, (0, (3, 1))),
                    (SKY, (0, (1, 1))), ("#666666", (0, (6, 2))))
 _OBSERVER_MARKERS = ("s", "^", "D", "v", "o", "x", "P", "*", "<", ">")
 # 30 distinct (colour, line style, marker) combinations, one per observer; the first (the controllers'
 # feed) is drawn over the others, which are translucent so a chattering estimate does not hide the rest.
-OBSERVER_STYLES = tuple(
+OBSERVER_STYLES: tuple[dict[str, Any], ...] = tuple(
     {"color": c, "linestyle": ls, "linewidth": 1.2, "marker": _OBSERVER_MARKERS[i % len(_OBSERVER_MARKERS)],
      "markersize": 4.0, "zorder": 4 if i == 0 else 3, "alpha": 1.0 if i == 0 else 0.7}
     for i, (c, ls) in enumerate(_OBSERVER_LINES[k % len(_OBSERVER_LINES)] for k in range(30)))

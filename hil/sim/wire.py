@@ -150,7 +150,7 @@ def build_wire_harness(
     # The host's bus is shut down (python-can sends the adapter "C") only after that.
     closers[:0] = [lambda: _close_sources(gps_source, gyro_source), lambda: _deliver_last_frames(devices, world),
                    bus.shutdown]
-    harness = SimHarness(core, world, (), projection, closers, devices.pump, needs_wall_clock=True)  # type: ignore[arg-type]
+    harness = SimHarness(core, world, (), projection, closers, devices.pump, needs_wall_clock=True)
     return harness, devices, wire_cfg
 
 
