@@ -45,6 +45,7 @@ from scipy.optimize import brentq
 
 from hil.reproduce.claims import ChapterResult, Claim, Status, Value, within
 from hil.sim.beams import (
+    BeamKind,
     BeamRun,
     ModalModel,
     PiezoPatches,
@@ -515,10 +516,11 @@ def _appendix_claims(ch: Chapter2) -> None:
         )
     nodes, weights = np.polynomial.legendre.leggauss(64)
     xi = (nodes + 1) / 2
-    for appendix_letter, kind, printed, computed_key, appendix_key in (
+    appendices: tuple[tuple[str, BeamKind, str, str, str], ...] = (
         ("A", "pinned_free", "0.00143", "pf2_computed", "pf2"),
         ("B", "clamped_free", "0.0070735", "cf2_computed", "cf2"),
-    ):
+    )
+    for appendix_letter, kind, printed, computed_key, appendix_key in appendices:
         computed, appendix = ch.models[computed_key], ch.models[appendix_key]
         drift = float(
             np.max(np.abs(np.sort(np.abs(appendix.poles())) / np.sort(np.abs(computed.poles())) - 1))

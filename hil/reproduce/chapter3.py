@@ -499,21 +499,22 @@ def figures(runs: Runs, out_dir: Path) -> list[FigureRef]:
              (L.q[:n_common, i], f"q{i + 1}: nonlinear arm, SMC Table 3-4 (10 kHz)")], f"q{i + 1}",
             f"q{i + 1} of the reduced model against the nonlinear arm on the maneuver (Eq. 3-36)")
 
-    for run, o, base in ((runs.impulse, runs.obs["impulse"], {"sto": 25, "smo": 31}),
-                         (runs.exp.link, runs.obs["exp"], {"sto": 39, "smo": 45})):
-        idx = (0, 1) if run is runs.impulse else (0, 2)
-        what = "after an impulsive force (Eq. 3-37, 40 Hz filter)" if run is runs.impulse else \
+    for link_run, o, base in ((runs.impulse, runs.obs["impulse"], {"sto": 25, "smo": 31}),
+                              (runs.exp.link, runs.obs["exp"], {"sto": 39, "smo": 45})):
+        idx = (0, 1) if link_run is runs.impulse else (0, 2)
+        what = "after an impulsive force (Eq. 3-37, 40 Hz filter)" if link_run is runs.impulse else \
             "during the tracking maneuver (Table 3-5, Eq. 3-38, 40 Hz filter)"
+        t, q_m = link_run.t, link_run.q_measured
         for name, first in base.items():
             tr = o[name].trace
             for k, i in enumerate(idx):
                 n = i + 1
-                fig(f"{first + k}", run.t, [(run.q_measured[:, i], f"q{n}m(t)"), (tr.positions[:, i], f"q{n}e(t)")],
+                fig(f"{first + k}", t, [(q_m[:, i], f"q{n}m(t)"), (tr.positions[:, i], f"q{n}e(t)")],
                     f"q{n}", f"q{n}m and the {name.upper()}'s q{n}e {what}")
-                fig(f"{first + 2 + k}", run.t, [(tr.rates[:, i], f"q{n}e'(t)")], f"dq{n}e/dt (1/s)",
+                fig(f"{first + 2 + k}", t, [(tr.rates[:, i], f"q{n}e'(t)")], f"dq{n}e/dt (1/s)",
                     f"the {name.upper()}'s q{n}e' {what}")
-                fig(f"{first + 4 + k}", run.t, [(run.q_measured[:, i], f"q{n}m(t)"),
-                                                (integrated_rate(run, tr, i), f"integral of q{n}e' dt")],
+                fig(f"{first + 4 + k}", t, [(q_m[:, i], f"q{n}m(t)"),
+                                            (integrated_rate(link_run, tr, i), f"integral of q{n}e' dt")],
                     f"q{n}", f"integral of the {name.upper()}'s q{n}e' against q{n}m {what}")
     return refs
 

@@ -16,7 +16,7 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any, Iterable
+from typing import IO, Any, Iterable
 
 JOURNAL = "rows.jsonl"
 
@@ -58,7 +58,7 @@ class Journal:
                 except json.JSONDecodeError:
                     continue  # a line cut short by a crash of the sweep itself
                 self.rows[row["key"]] = row
-        self._file = None
+        self._file: IO[str] | None = None
 
     def add(self, row: dict[str, Any]) -> None:
         if self._file is None:

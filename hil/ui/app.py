@@ -518,7 +518,7 @@ class CockpitApp(App[int]):
         """The status bar (and replay bar) and, on the Overview tab (or ``every_tab``), its panels."""
         st = self.state
         if hasattr(self.source, "tick_replay"):
-            self.source.tick_replay()  # type: ignore[attr-defined]
+            self.source.tick_replay()
         av = tuple(st.available)
         if av != self._available and self.screen_stack:  # (an app being torn down has no screen left)
             self._available = av
@@ -547,10 +547,10 @@ class CockpitApp(App[int]):
             pane = self.query_one(f"#{tab}")
         except Exception:
             return
-        for w in pane.query(LinePlot):
-            w.draw(self.state)
-        for w in pane.query(MapView):
-            w.draw(self.state)
+        for plot in pane.query(LinePlot):
+            plot.draw(self.state)
+        for chart in pane.query(MapView):
+            chart.draw(self.state)
 
     @on(TabbedContent.TabActivated)
     def _tab_shown(self) -> None:
@@ -560,10 +560,10 @@ class CockpitApp(App[int]):
     def redraw_all(self) -> None:
         """Everything now, shown or not (tests and snapshots: no timers)."""
         self.refresh_numbers(every_tab=True)
-        for w in self.query(LinePlot):
-            w.draw(self.state)
-        for w in self.query(MapView):
-            w.draw(self.state)
+        for plot in self.query(LinePlot):
+            plot.draw(self.state)
+        for chart in self.query(MapView):
+            chart.draw(self.state)
 
 
 # ------------------------------------------------------------------ text panels
@@ -648,7 +648,7 @@ _FIX = {0: "NOFIX", 1: "GPS", 2: "DGPS", 4: "RTK", 5: "FLOAT", 6: "DR"}
 def numbers_text(st: CockpitState) -> Text:
     age = st.snapshot_age()
     ests = st.get("estimates") or {}
-    e = ests.get("smo") or next(iter(ests.values()), {}) or {}
+    e: dict[str, Any] = ests.get("smo") or next(iter(ests.values()), {}) or {}
     g = st.get("guidance") or {}
     deg = 57.29577951308232
 

@@ -113,7 +113,8 @@ class BrailleCanvas:
                     st = pre + st if st else style
                 elif dots[i]:
                     ch = chr(0x2800 + dots[i])
-                    st = pre + colour[i] if colour[i] else style
+                    c = colour[i]
+                    st = pre + c if c else style
                 else:
                     ch, st = " ", style
                 if st != cur:
@@ -143,7 +144,7 @@ class StripView(Widget):
         self._base: Style | None = None
         self._pad = Style()
         self._width = -1
-        self._styles: dict[str, Style] = {}
+        self._styles: dict[str | Style | None, Style] = {}  # a run's style (text, Style or None) -> the Style drawn
         self.repaints = 0  # how many times show() changed what is drawn
 
     def show(self, lines: list[Line]) -> bool:
@@ -501,7 +502,7 @@ def _polygons(gf: object) -> list[list[list[float]]]:
     if all(isinstance(p, dict) for p in gf):
         return [p["vertices"] for p in gf if isinstance(p.get("vertices"), list) and len(p["vertices"]) >= 3]
     if all(isinstance(v, (list, tuple)) and len(v) >= 2 for v in gf) and len(gf) >= 3:
-        return [gf]  # type: ignore[list-item]
+        return [gf]
     return []
 
 
