@@ -23,6 +23,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from hil.core.config import DEFAULT_MISSION
 
@@ -75,7 +76,7 @@ class AxisActivity:
         }
 
 
-def measure(config: str | None, seed: int, sea_state: int) -> dict[str, object]:
+def measure(config: str | None, seed: int, sea_state: int) -> dict[str, Any]:
     """One run of the default mission: both axes' activity in Tracking and the run's tracking errors."""
     cfg = load_config(config)
     mission = load_plan(DEFAULT_MISSION)

@@ -261,7 +261,7 @@ def build_statechart_class(
             d["on"] = {TICK_EVENT: [{"target": tr.target, "cond": make_cond(tr), "on": make_on(tr)} for tr in own]}
         return d
 
-    top = {s.name: definition(s) for s in children.get(None, [])}
+    top: dict[str, Any] = {s.name: definition(s) for s in children.get(None, [])}
     return create_machine_class_from_definition(
         name,
         top,

@@ -24,6 +24,7 @@ import statistics
 import time
 import timeit
 from pathlib import Path
+from typing import Any
 
 from drivers.can_codec import ActuatorBusCodec, DacCommand, EncoderAngleTracker, EncoderCounts
 from drivers.nmea import _benchmark as nmea_benchmark
@@ -61,7 +62,8 @@ def _percentile(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
 
 
-def drivers_in_the_loop(seconds: float, seed: int = 1, sea_state: int = 2, wire: bool = False) -> dict[str, float]:
+def drivers_in_the_loop(seconds: float, seed: int = 1, sea_state: int = 2,
+                        wire: bool = False) -> dict[str, float | int | str]:
     """Time the drivers each tick over ``seconds`` of the default mission (lockstep, or real time on the wire)."""
     cfg = load_config(None)
     mission = load_plan(DEFAULT_MISSION)
@@ -118,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--wire-seconds", type=float, default=30.0, help="real seconds of the measurement on the wire")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args(argv)
-    result = {
+    result: dict[str, dict[str, Any]] = {
         "nmea_decode_us": {k: round(v, 2) for k, v in nmea_benchmark().items()},
         "can_codec_us": {k: round(v, 2) for k, v in can_codec_costs().items()},
         "drivers_in_loop": drivers_in_the_loop(a.seconds),

@@ -308,8 +308,9 @@ class _Radio:
             free[side] = start + len(data) / self.rate
             queue.append((free[side], data))
 
+        readable: list[int | socket.socket] = [self.master, self.sock]
         while not self._stop:
-            r, _, _ = select.select([self.master, self.sock], [], [], 0.002)
+            r, _, _ = select.select(readable, [], [], 0.002)
             if self.master in r:
                 pace(to_gcs, "gcs", os.read(self.master, 4096))
             if self.sock in r:

@@ -18,10 +18,11 @@ import argparse
 import dataclasses
 import json
 from pathlib import Path
+from typing import Any
 
-from hil.core.config import DEFAULT_MISSION, Config
+from hil.core.config import DEFAULT_MISSION
 
-from hil.sim.config import load_config
+from hil.sim.config import SimConfig, load_config
 from hil.sim.harness import build_sim_core
 from hil.sim.headless import run_headless
 from supervisor.mission import load_plan
@@ -29,8 +30,8 @@ from supervisor.mission import load_plan
 FIG_4_1_HEADINGS_DEG = (117.34, -126.57, 142.0)
 
 
-def leg_error_deg(cfg: Config, heading_deg: float, seed: int, sea_state: int,
-                  with_fixes: bool = False) -> dict[str, object]:
+def leg_error_deg(cfg: SimConfig, heading_deg: float, seed: int, sea_state: int,
+                  with_fixes: bool = False) -> dict[str, Any]:
     """One leg from rest at ``heading_deg`` (w.r.t. east): the fit and its error against the truth.
 
     ``with_fixes``: also ``fixes``, the GPS fixes (x, y) the core took during the leg (Fig. 4-1's points)."""
@@ -58,9 +59,9 @@ def leg_error_deg(cfg: Config, heading_deg: float, seed: int, sea_state: int,
     return out
 
 
-def run_sweep(cfg: Config, seeds: list[int], sea_state: int) -> dict[str, object]:
+def run_sweep(cfg: SimConfig, seeds: list[int], sea_state: int) -> dict[str, Any]:
     rows = [leg_error_deg(cfg, h, seed, sea_state) for h in FIG_4_1_HEADINGS_DEG for seed in seeds]
-    errors = [abs(r["error_deg"]) for r in rows if r["error_deg"] is not None]  # type: ignore[arg-type]
+    errors = [abs(r["error_deg"]) for r in rows if r["error_deg"] is not None]
     return {
         "sea_state": sea_state, "seeds": seeds, "rows": rows,
         "worst_abs_error_deg": max(errors) if errors else None,
@@ -78,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     result = run_sweep(load_config(args.config), list(range(1, args.seeds + 1)), args.sea_state)
     print(f"initial-heading leg, sea state {args.sea_state}, seeds 1..{args.seeds} (error = estimate - truth, deg)")
     for h in FIG_4_1_HEADINGS_DEG:
-        errs = [r["error_deg"] for r in result["rows"] if r["heading_deg"] == h]  # type: ignore[index]
+        errs = [r["error_deg"] for r in result["rows"] if r["heading_deg"] == h]
         shown = " ".join(f"{e:+.2f}" if e is not None else "  --" for e in errs)
         print(f"  {h:8.2f} deg: {shown}")
     print(f"within 2 deg: {result['within_2_deg']}/{result['legs']}; worst {result['worst_abs_error_deg']:.2f} deg")

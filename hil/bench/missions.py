@@ -68,7 +68,7 @@ def _why(summary: dict[str, object]) -> str:
     failsafes = summary.get("failsafes") or []
     if failsafes:
         first = failsafes[0]  # type: ignore[index]
-        return f"{first['condition']} at t={first['t']} s"  # type: ignore[index]
+        return f"{first['condition']} at t={first['t']} s"
     events = summary.get("events") or []
     return str(events[-1]["cause"]) if events else "no transition"  # type: ignore[index]
 
@@ -106,8 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(header)
     for r in results:
-        tr, ih, lp = r["tracking"], r["initial_heading"], r["loop"]  # type: ignore[index]
-        smo = r["observers"]["smo"]  # type: ignore[index]
+        tr, ih, lp = r["tracking"], r["initial_heading"], r["loop"]
+        smo = r["observers"]["smo"]
         cells = [
             (tr["cross_track_rms_m"], 8, ".2f"), (tr["cross_track_max_m"], 8, ".2f"),
             (tr["heading_error_rms_deg"], 8, ".2f"), (tr["surge_speed_error_rms_mps"], 8, ".3f"),
@@ -122,13 +122,13 @@ def main(argv: list[str] | None = None) -> int:
     for sea in a.sea_states:
         rs = [r for r in results if r["sea_state"] == sea]
         tracking = [r["tracking"] for r in rs]
-        init_errors = [abs(e) for r in rs if (e := r["initial_heading"]["error_deg"]) is not None]  # type: ignore[index]
+        init_errors = [abs(e) for r in rs if (e := r["initial_heading"]["error_deg"]) is not None]
         print(
             f"sea state {sea}: complete {sum(bool(r['mission_complete']) for r in rs)}/{len(rs)}, "
-            f"worst xte rms {_cell(_worst(t['cross_track_rms_m'] for t in tracking), '.2f')} m, "  # type: ignore[index]
-            f"worst heading rms {_cell(_worst(t['heading_error_rms_deg'] for t in tracking), '.2f')} deg, "  # type: ignore[index]
+            f"worst xte rms {_cell(_worst(t['cross_track_rms_m'] for t in tracking), '.2f')} m, "
+            f"worst heading rms {_cell(_worst(t['heading_error_rms_deg'] for t in tracking), '.2f')} deg, "
             f"worst |initial heading error| {_cell(_worst(init_errors), '.2f')} deg, "
-            f"worst smo velocity rmse {_cell(_worst(r['observers']['smo']['velocity_rmse_mps'] for r in rs), '.3f')} m/s"  # type: ignore[index]
+            f"worst smo velocity rmse {_cell(_worst(r['observers']['smo']['velocity_rmse_mps'] for r in rs), '.3f')} m/s"
         )
     rts = [_realtime(r) for r in results]
     # The interpreter matters to the realtime factor (scripts/pick-python says why).

@@ -75,8 +75,8 @@ from typing import Any
 import numpy as np
 
 from common.signals import GpsVelocity, wrap_pi
-from hil.core.config import DEFAULT_MISSION, REPO_ROOT, Config
-from hil.sim.config import load_config
+from hil.core.config import DEFAULT_MISSION, REPO_ROOT
+from hil.sim.config import SimConfig, load_config
 from hil.core.configuration import build, read_toml
 from hil.core.loop import LockstepClock, Loop
 from hil.core.estimation import build_smo
@@ -96,7 +96,7 @@ from observers.baselines import (
 )
 from observers.common import Measurement, MeasurementPolicy, ObserverEstimate
 from observers.smo import SlidingModeObserver, SmoChannelParams, SmoParams
-from observers.sto import SelfTuningObserver, StoBoatConfig, StoChannelParams, StoParams, boat_sto
+from observers.sto import SelfTuningObserver, StoBoatConfig, StoChannelParams, StoParams, StoReading, boat_sto
 from supervisor.mission import load_plan
 
 BOAT_SCENARIOS = ("clean", "noisy", "spikes", "dropout", "sea-state-3")
@@ -195,7 +195,7 @@ def _baselines(b: BaselinePresets, angles: tuple[bool, ...]) -> dict[str, Factor
     }
 
 
-def boat_estimators(cfg: Config) -> dict[str, Factory]:
+def boat_estimators(cfg: SimConfig) -> dict[str, Factory]:
     """Every boat estimator by name, as factories of fresh instances."""
     sto_cfg: StoBoatConfig = getattr(cfg.observers, "sto", None) or StoBoatConfig()
     table_4_2 = load_sto_preset(PRESETS / "sto_table_4_2.toml")
@@ -206,7 +206,7 @@ def boat_estimators(cfg: Config) -> dict[str, Factory]:
         return SlidingModeObserver(SmoParams((smo_cfg.xy, smo_cfg.xy, smo_cfg.psi), angles,
                                              smo_cfg.measurement_policy, smo_cfg.substeps, smo_cfg.max_update_gap_s))
 
-    def literal(reading: str) -> Factory:
+    def literal(reading: StoReading) -> Factory:
         c = replace(sto_cfg, xy=replace(sto_cfg.xy, reading=reading), psi=replace(sto_cfg.psi, reading=reading))
         return lambda: boat_sto(c)
 
@@ -227,7 +227,7 @@ def link_estimators(preset: LinkPreset) -> dict[str, Factory]:
     angles = (False,) * 4
     pol, sub = preset.measurement_policy, preset.substeps
 
-    def sto(reading: str) -> Factory:
+    def sto(reading: StoReading) -> Factory:
         ch = replace(preset.sto, reading=reading)
         return lambda: SelfTuningObserver(StoParams((ch,) * 4, angles, pol, sub))
 
@@ -278,7 +278,7 @@ class _Recorder:
         self.shifts.append((channel, delta))
 
 
-def scenario_config(scenario: str, base: Path | None = None) -> tuple[Config, int]:
+def scenario_config(scenario: str, base: Path | None = None) -> tuple[SimConfig, int]:
     """The config and sea state of a boat scenario."""
     files = {"clean": PRESETS / "bench_clean.toml", "spikes": PRESETS / "bench_spikes.toml"}
     cfg = load_config(files.get(scenario, base))
@@ -287,7 +287,7 @@ def scenario_config(scenario: str, base: Path | None = None) -> tuple[Config, in
 
 
 def record_boat_run(scenario: str, seed: int, duration_s: float | None = None, base: Path | None = None,
-                    dropout: tuple[float, float] = DROPOUT) -> tuple[list[Tick], Config]:
+                    dropout: tuple[float, float] = DROPOUT) -> tuple[list[Tick], SimConfig]:
     """One lockstep run of the default mission; returns what the core's observers got, tick by tick.
 
     ``dropout`` (start, length) is the GPS outage of scenario ``dropout``."""
@@ -701,17 +701,17 @@ def step_costs_us(factories: dict[str, Factory], steps: list[tuple[float, float,
     return {name: None if ts is None else statistics.median(ts) / len(steps) * 1e6 for name, ts in times.items()}
 
 
-def boat_costs(ticks: list[Tick], factories: dict[str, Factory], cfg: Config, n: int = 3000) -> dict[str, float | None]:
+def boat_costs(ticks: list[Tick], factories: dict[str, Factory], cfg: SimConfig, n: int = 3000) -> dict[str, float | None]:
     """Cost of one step of each estimator on the last ``n`` recorded ticks (N = 3), and of the numpy variants."""
     steps = [(tk.t, tk.dt, tk.meas) for tk in ticks if tk.meas is not None][-n:]
-    start = steps[0][2].values  # type: ignore[union-attr]
+    start = steps[0][2].values
     smo_cfg = cfg.observers.smo
     smo_p = SmoParams((smo_cfg.xy, smo_cfg.xy, smo_cfg.psi), (False, False, True))
     sto_p = factories["sto"]().params
     timed = dict(factories)
     timed["numpy_smo"] = lambda: NumpySmo(smo_p)
     timed["numpy_sto"] = lambda: NumpySto(sto_p)
-    return {k: _round(v, 2) for k, v in step_costs_us(timed, steps, start).items()}  # type: ignore[arg-type]
+    return {k: _round(v, 2) for k, v in step_costs_us(timed, steps, start).items()}
 
 
 # ---------------------------------------------------------------------------- report

@@ -17,20 +17,20 @@ import dataclasses
 import io
 from pathlib import Path
 
-from hil.core.config import DEFAULT_MISSION, Config
-from hil.sim.config import load_config
+from hil.core.config import DEFAULT_MISSION
+from hil.sim.config import SimConfig, load_config
 from hil.sim.headless import run_headless
 from supervisor.mission import load_plan
 
 SUITE_LAWNMOWER = DEFAULT_MISSION.parent / "suite" / "lawnmower.plan"
 
 
-def leg_wobble_deg(cfg: Config, mission_path: Path, seed: int, sea_state: int) -> float | None:
+def leg_wobble_deg(cfg: SimConfig, mission_path: Path, seed: int, sea_state: int) -> float | None:
     """The leg's heading wobble (deg) of one simulated start; None if no leg ran."""
     leg_end = cfg.scenario.arm_at_s + cfg.scenario.start_after_armed_s + cfg.supervisor.initial_heading_duration_s
     with contextlib.redirect_stdout(io.StringIO()):
         s = run_headless(cfg, load_plan(mission_path), seed=seed, sea_state=sea_state, duration_s=leg_end + 1.0)
-    value = s["rough_water"]["leg_heading_rms_deg"]  # type: ignore[index]
+    value = s["rough_water"]["leg_heading_rms_deg"]
     return None if value is None else float(value)
 
 

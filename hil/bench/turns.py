@@ -24,7 +24,7 @@ import random
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from common.geo import UtmProjection
 from hil.sim.config import load_config
@@ -126,7 +126,7 @@ def line_capture(summary_track: list[tuple[float, float]], mission: Mission, tol
     return out
 
 
-def _one(args: tuple[str, str, int, int, str | None, str]) -> dict[str, Any]:
+def _one(args: tuple[str, str, int, int, str | None, Literal["fillet", "polyline"]]) -> dict[str, Any]:
     name, text, seed, sea, config, turns = args
     cfg = load_config(config)
     if turns != cfg.supervisor.guidance.turns:
@@ -146,7 +146,7 @@ def _one(args: tuple[str, str, int, int, str | None, str]) -> dict[str, Any]:
     tr = summary["tracking"]
     row = {"mission": name, "seed": seed, "sea": sea, "done": summary["mission_complete"],
            "final_state": summary["final_state"], "stopped_by": summary.get("stopped_by"),
-           "failsafes": [f["condition"] for f in summary["failsafes"]],  # type: ignore[index,union-attr]
+           "failsafes": [f["condition"] for f in summary["failsafes"]],
            "sim_time_s": summary["sim_time_s"], **tr}
     if name.startswith("lawnmower"):
         row["line_capture_m"] = line_capture(track, mission)

@@ -79,7 +79,7 @@ def run_headless(
     after_tick: list[Callable[[float], None]] | None = None,
     stop: Callable[[], bool] | None = None,
     stop_when_done: bool = True,
-) -> dict[str, object]:
+) -> dict[str, Any]:
     """Run the operator's script to the end of the mission; ``harness`` (e.g. the wire harness of
     ``hil.sim.wire``) replaces the in-memory one, and is closed at the end either way.
 
