@@ -39,6 +39,7 @@ import os
 import signal
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 from hil.core.config import DEFAULT_MISSION, ConfigError
 from hil.core.configuration import parse_overrides, with_values
@@ -49,7 +50,7 @@ EXIT_OK, EXIT_INCOMPLETE, EXIT_BAD_INPUT = 0, 1, 2
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # argparse prints usage + exits 2; keep it to one line
+    def error(self, message: str) -> NoReturn:  # argparse prints usage + exits 2; keep it to one line
         print(f"hil: {message}", file=sys.stderr)
         raise SystemExit(EXIT_BAD_INPUT)
 

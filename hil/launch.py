@@ -55,7 +55,8 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
     sim = spec["kind"] == "sim"
     config_path = Path(spec["config"]) if spec.get("config") else None
     # The boat's config has no simulator sections (configs/boat.toml); the simulation's adds them.
-    cfg = load_config(config_path) if sim else load_boat_config(config_path, Config)
+    sim_cfg = load_config(config_path) if sim else None
+    cfg: Config = sim_cfg if sim_cfg is not None else load_boat_config(config_path, Config)
     mission = load_plan(Path(spec["mission"]) if spec.get("mission") else DEFAULT_MISSION)
     injections = parse_injections(list(spec.get("inject") or []))
     gcs = gcs_settings(cfg, list(spec.get("gcs") or []))  # checked before anything opens
@@ -65,24 +66,25 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
         if log.error is not None:
             say(f"hil: {log.error}; the run goes on WITHOUT a field log")
     harness = None
-    if sim:
-        seed = spec["seed"] if spec.get("seed") is not None else cfg.scenario.seed
-        sea = spec["sea_state"] if spec.get("sea_state") is not None else cfg.scenario.sea_state
+    if sim_cfg is not None:
+        seed = spec["seed"] if spec.get("seed") is not None else sim_cfg.scenario.seed
+        sea = spec["sea_state"] if spec.get("sea_state") is not None else sim_cfg.scenario.sea_state
         if spec.get("wire"):
             from hil.sim import wire
 
             harness, _devices, _ = wire.build_wire_harness(
-                cfg, mission, sea, seed, link_dir=Path(spec["link_dir"]) if spec.get("link_dir") else None, log=log)
+                sim_cfg, mission, sea, seed, link_dir=Path(spec["link_dir"]) if spec.get("link_dir") else None, log=log)
         else:
             from hil.sim.harness import build_sim_core
 
-            harness = build_sim_core(cfg, mission, sea, seed, log=log)
+            harness = build_sim_core(sim_cfg, mission, sea, seed, log=log)
         core = harness.core
     else:
         projection = mission.projection()
         gps, gyro, bus = open_boat_ports(cfg)
-        core = build_core(cfg, mission.to_local(projection), projection, gps, gyro, bus, log=log,
-                          geofence=build_geofence(cfg, mission, projection))
+        # (a ReconnectingCanBus is python-can's bus as the drivers use it: recv, send, shutdown)
+        core = build_core(cfg, mission.to_local(projection), projection, gps, gyro, bus,  # type: ignore[arg-type]
+                          log=log, geofence=build_geofence(cfg, mission, projection))
     if spec.get("mode"):
         try:
             core.post_event("mode", parse_mode_spec(spec["mode"]))
@@ -111,11 +113,11 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
         return 2
     say(f"core: serving {server.path} (pid {os.getpid()}, {spec['kind']}, {cfg.loop.rate_hz:g} Hz)")
     try:
-        if harness is not None:
+        if sim_cfg is not None:
             from hil.sim.headless import run_headless
 
             summary = run_headless(
-                cfg, mission, seed=seed, sea_state=sea, duration_s=duration, realtime=True, harness=harness, log=log,
+                sim_cfg, mission, seed=seed, sea_state=sea, duration_s=duration, realtime=True, harness=harness, log=log,
                 command=spec.get("command", "hil sim"), injections=injections, scripted_operator=False,
                 hooks=hooks, after_tick=after_tick,
                 stop=lambda: lifetime.stop_requested(core.state.t), stop_when_done=False)

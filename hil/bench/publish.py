@@ -142,7 +142,7 @@ def run_published(name: str, main: Callable[[list[str] | None], int], argv: list
     if not keep:
         return main(args)
     tee = _Tee(sys.stdout)
-    real_stdout, sys.stdout = sys.stdout, tee  # type: ignore[assignment]
+    real_stdout, sys.stdout = sys.stdout, tee
     try:
         rc = main(args)
     finally:
