@@ -109,14 +109,17 @@ def test_resume_runs_only_the_missing_rows(embedded, short_plan: Path) -> None:
     assert sorted(r["seed"] for r in rows_of(out)) == [1, 2, 3]  # the table is the sweep asked for
 
 
-def test_a_row_that_times_out_is_a_row_with_its_error(tmp_path: Path, short_plan: Path) -> None:
-    # The default mission (~315 simulated s) cannot finish in 1 s of wall-clock time; the short one can in 60.
-    proc = hil("sweep", "--missions", str(REPO / "configs/missions/default.plan"), "--seeds", "1",
-               "--timeout", "1", "--no-progress", "-o", str(tmp_path))
+def test_a_row_that_times_out_is_a_row_with_its_error(tmp_path: Path) -> None:
+    # A survey of 20 km (some 8 000 simulated s) cannot finish in 1 s of wall-clock time: the stack
+    # runs at a few hundred times real time.
+    long_plan = tmp_path / "long.plan"
+    write_plan(long_plan, generate("lawnmower", heading=0.0, line_length=2000.0, spacing=40.0, count=10))
+    proc = hil("sweep", "--missions", str(long_plan), "--seeds", "1", "--timeout", "1", "--no-progress",
+               "-o", str(tmp_path / "sweep"))
     assert proc.returncode == 1, proc.stderr
-    (row,) = rows_of(tmp_path)
+    (row,) = rows_of(tmp_path / "sweep")
     assert row["status"] == "timeout" and row["exit_code"] == 1 and "timeout" in row["error"]
-    assert 0 < row["sim_time_s"] < 315
+    assert 0 < row["sim_time_s"] < 4000
 
 
 def test_generated_missions_are_rows_and_files(tmp_path: Path) -> None:
