@@ -13,7 +13,7 @@ COMPILED_SOURCES := $(shell HIL_PURE_PYTHON=1 $(PYTHON) -c 'import sys; sys.path
 	from common.compiled import MODULES, source_path; print(" ".join(str(source_path(m)) for m in MODULES))')
 
 .PHONY: install run test sim bench bench-acceptance bench-acceptance-spread bench-drivers bench-logs bench-observers bench-ui bench-failsafes bench-chart \
-	bench-initial-heading bench-rough-water bench-actuators bench-gcs bench-speed bench-sweep bench-turns instructions clean
+	bench-initial-heading bench-rough-water bench-actuators bench-gcs bench-speed bench-platform bench-sweep bench-turns instructions clean
 
 install: $(STAMP) $(COMPILED)
 
@@ -85,6 +85,11 @@ bench-rough-water: install
 MINUTES ?= 10
 bench-speed: install
 	$(BIN)/python -m hil.bench.speed --minutes $(MINUTES)
+
+# The machine's own wake-up latency on the wall clock (cyclictest, as the loop is scheduled), the floor
+# under the stack's lateness in bench-speed (docs/benchmarks.md).  4 x MINUTES of wall clock.
+bench-platform: install
+	$(BIN)/python -m hil.bench.platform --minutes $(MINUTES)
 
 # Instructions a tick (callgrind: exact, not moved by the host's load), simulation and replay,
 # with and without recording (docs/speed.md).  ~6 min; needs valgrind.

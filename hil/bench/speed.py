@@ -94,7 +94,7 @@ def _no_log(work: Path, cfg: Path, *, pure: bool) -> dict[str, Any]:
     return read_json(summary)
 
 
-class _Burner:
+class Burner:
     """A busy process on the CPU the loop is not pinned to (the loop takes the last one)."""
 
     def __init__(self) -> None:
@@ -103,7 +103,7 @@ class _Burner:
         self.proc = subprocess.Popen([sys.executable, "-c", "while True: pass"],
                                      preexec_fn=lambda: os.sched_setaffinity(0, {self.cpu}))
 
-    def __enter__(self) -> _Burner:
+    def __enter__(self) -> Burner:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -136,7 +136,7 @@ def wall_clock(work: Path, rate_hz: float, minutes: float, load: bool) -> dict[s
             "--log", str(work / f"{name}.mcap"), "--summary-json", str(summary)]
     steal0 = steal_ms()
     if load:
-        with _Burner():
+        with Burner():
             run_child(argv)
     else:
         run_child(argv)
