@@ -69,7 +69,7 @@ def cyclictest(rate_hz: float, minutes: float, priority: int, cpu: int) -> dict[
     if exe is None:
         raise RuntimeError("cyclictest is not installed (Debian: apt-get install rt-tests; make install does)")
     argv = [exe, "--mlockall", f"--priority={priority}", f"--affinity={cpu}", "--threads=1",
-            f"--interval={round(1e6 / rate_hz)}", f"--duration={round(minutes * 60)}", "--quiet",
+            f"--interval={round(1e6 / rate_hz)}", f"--duration={max(1, round(minutes * 60))}", "--quiet",
             f"--histogram={HISTOGRAM_US}"]
     done = subprocess.run(argv, capture_output=True, text=True, timeout=minutes * 60 + 120)
     if done.returncode != 0:
