@@ -20,7 +20,8 @@ Each measured in a child process (``python -m hil ...``, what a user runs), as i
   busy process pinned there): the loop's lateness (median, p99, max, us), ``loop_late`` events,
   what the process was granted (``hil.core.realtime``), and the host's steal time on each CPU
   during the run (/proc/stat: a virtual machine's CPU taken by its host, when no deadline the
-  guest sets can be kept);
+  guest sets can be kept; ``hil.bench.platform`` measures the machine's own wake-up latency,
+  the floor under these);
 * each observer's step (SMO, STO at N = 3) and an NMEA sentence to a UTM fix, in microseconds.
 
 The Python Vehicle Simulator (Fossen) is the reference, measured on this machine by hand (it is not
