@@ -67,7 +67,8 @@ def parse_cyclictest(text: str) -> dict[str, Any]:
 def cyclictest(rate_hz: float, minutes: float, priority: int, cpu: int) -> dict[str, Any]:
     exe = shutil.which("cyclictest")
     if exe is None:
-        raise RuntimeError("cyclictest is not installed (Debian: apt-get install rt-tests; make install does)")
+        raise RuntimeError("cyclictest is not installed (Debian's rt-tests: `make install` installs it "
+                           "where it may, scripts/install-system-packages)")
     argv = [exe, "--mlockall", f"--priority={priority}", f"--affinity={cpu}", "--threads=1",
             f"--interval={round(1e6 / rate_hz)}", f"--duration={max(1, round(minutes * 60))}", "--quiet",
             f"--histogram={HISTOGRAM_US}"]
