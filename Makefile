@@ -81,7 +81,7 @@ bench-rough-water: install
 
 # Throttle-arm and wheel activity in Tracking (rate, direction changes, travel), SS 2, seed 2.
 # Speed and real time in one run: simulation and replay speed, log size, lateness at 100 Hz and 1 kHz
-# alone and with a CPU load, observer and NMEA costs (docs/benchmarks.md). 4 x MINUTES of wall clock + ~2 min.
+# alone and with a CPU load, observer and NMEA costs (docs/benchmarks.md). 4 x MINUTES of wall clock + ~4 min.
 MINUTES ?= 10
 bench-speed: install
 	$(BIN)/python -m hil.bench.speed --minutes $(MINUTES)

@@ -10,7 +10,7 @@ Each measured in a child process (``python -m hil ...``, what a user runs), as i
   (``HIL_PURE_PYTHON=1``, docs/speed.md);
 * ``hil replay LOG --headless`` of that log, as a user runs it (recording a log of its own) and
   with ``--no-log``: x real time; the peak memory without a log;
-* these five ``--repeats`` times (default 3), one round after another, each speed given as the
+* these five ``--repeats`` times (default 5), one round after another, each speed given as the
   median of its rounds and their range: this host's speed changes by up to 2x within minutes (a
   neighbour on its physical cores), so one run says little;
 * an hour's recording (a generated 8-line lawnmower survey, 60 simulated minutes): messages
@@ -183,7 +183,7 @@ def _steal_text(run: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m hil.bench.speed", description=__doc__.split("\n\n")[0])
     p.add_argument("--minutes", type=float, default=10.0, help="length of each wall-clock run (default 10)")
-    p.add_argument("--repeats", type=int, default=3, help="rounds of the headless and replay runs (default 3)")
+    p.add_argument("--repeats", type=int, default=5, help="rounds of the headless and replay runs (default 5)")
     p.add_argument("--no-load-runs", action="store_true", help="skip the runs with a competing CPU load")
     p.add_argument("--json", type=Path, default=None, metavar="FILE")
     a = p.parse_args(argv)
