@@ -25,7 +25,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from hil.bench.speed import Burner, steal_ms
+from hil.bench.speed import beside_load
 from hil.sim.config import load_config
 
 HISTOGRAM_US = 20000  # cyclictest's histogram: 1 us bins up to 20 ms, the rest counted as overflows
@@ -97,13 +97,7 @@ def main(argv: list[str] | None = None) -> int:
             for load in (False,) if a.no_load_runs else (False, True):
                 print(f"[bench_platform] {a.minutes:g} min at {rate:g} Hz{' with a CPU load' if load else ''}",
                       file=sys.stderr, flush=True)
-                steal0 = steal_ms()
-                if load:
-                    with Burner():
-                        run = cyclictest(rate, a.minutes, priority, cpu)
-                else:
-                    run = cyclictest(rate, a.minutes, priority, cpu)
-                steal = {c: round(ms - steal0.get(c, 0.0), 1) for c, ms in steal_ms().items()}
+                run, steal = beside_load(lambda: cyclictest(rate, a.minutes, priority, cpu), load)
                 runs.append({**run, "rate_hz": rate, "load": load, "host_steal_ms": steal})
     except (RuntimeError, ValueError, subprocess.TimeoutExpired) as exc:
         print(f"hil.bench.platform: {exc}", file=sys.stderr)

@@ -40,11 +40,14 @@ import subprocess
 import sys
 import tempfile
 import timeit
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from hil.bench.logs import BenchError, read_json, record, replay, run_child
 from hil.core.config import DEFAULT_CONFIG
+
+T = TypeVar("T")
 
 REFERENCE = {"PVS shipClarke83 (3-DOF)": 94.0, "PVS otter (6-DOF)": 12.0}
 
@@ -128,6 +131,18 @@ def steal_ms() -> dict[str, float]:
     return out
 
 
+def beside_load(run: Callable[[], T], load: bool) -> tuple[T, dict[str, float]]:
+    """``run()`` alone or, with ``load``, beside a ``Burner``; and the host's steal time on each CPU
+    while it ran (ms)."""
+    steal0 = steal_ms()
+    if load:
+        with Burner():
+            result = run()
+    else:
+        result = run()
+    return result, {cpu: round(ms - steal0.get(cpu, 0.0), 1) for cpu, ms in steal_ms().items()}
+
+
 def wall_clock(work: Path, rate_hz: float, minutes: float, load: bool) -> dict[str, Any]:
     name = f"rt_{int(rate_hz)}hz_{'load' if load else 'alone'}"
     cfg = _config(work, name, f"[loop]\nrate_hz = {rate_hz:g}\n[ports.gcs]\nlinks = []\n"
@@ -135,13 +150,7 @@ def wall_clock(work: Path, rate_hz: float, minutes: float, load: bool) -> dict[s
     summary = work / f"{name}.json"
     argv = ["sim", "--headless", "--realtime", "--config", str(cfg), "--duration", f"{minutes * 60:g}",
             "--log", str(work / f"{name}.mcap"), "--summary-json", str(summary)]
-    steal0 = steal_ms()
-    if load:
-        with Burner():
-            run_child(argv)
-    else:
-        run_child(argv)
-    steal = {cpu: round(ms - steal0.get(cpu, 0.0), 1) for cpu, ms in steal_ms().items()}
+    _, steal = beside_load(lambda: run_child(argv), load)
     s = read_json(summary)
     (work / f"{name}.mcap").unlink(missing_ok=True)
     lp = s["loop"]
