@@ -28,6 +28,7 @@ import sys
 from collections.abc import Iterable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 from hil.core.config import DEFAULT_MISSION
 
@@ -36,20 +37,20 @@ from hil.sim.headless import WALL_CLOCK_FIELDS, run_headless
 from supervisor.mission import load_plan
 
 
-def _one(args: tuple[str | None, str, int, int]) -> dict[str, object]:
+def _one(args: tuple[str | None, str, int, int]) -> dict[str, Any]:
     config, mission, seed, sea = args
     cfg = load_config(config)
     return run_headless(cfg, load_plan(mission), seed=seed, sea_state=sea, duration_s=cfg.scenario.duration_s)
 
 
-def _deterministic(summary: dict[str, object]) -> dict[str, object]:
+def _deterministic(summary: dict[str, Any]) -> dict[str, Any]:
     """The summary without the fields that depend on the machine and the moment."""
     return {k: v for k, v in summary.items() if k not in WALL_CLOCK_FIELDS}
 
 
-def _realtime(summary: dict[str, object]) -> float:
+def _realtime(summary: dict[str, Any]) -> float:
     """The run's realtime factor (simulated over wall-clock seconds)."""
-    return float(summary["realtime_factor"])  # type: ignore[arg-type]
+    return float(summary["realtime_factor"])
 
 
 def _cell(value: object, spec: str) -> str:
@@ -57,20 +58,20 @@ def _cell(value: object, spec: str) -> str:
     return "-" if value is None else format(value, spec)
 
 
-def _worst(values: Iterable[object]) -> float | None:
+def _worst(values: Iterable[float | None]) -> float | None:
     """The largest of the values the runs have (a run that never tracked has None)."""
-    known = [float(v) for v in values if v is not None]  # type: ignore[arg-type]
+    known = [float(v) for v in values if v is not None]
     return max(known) if known else None
 
 
-def _why(summary: dict[str, object]) -> str:
+def _why(summary: dict[str, Any]) -> str:
     """The first failsafe of a run that did not complete, else its last transition's cause."""
     failsafes = summary.get("failsafes") or []
     if failsafes:
-        first = failsafes[0]  # type: ignore[index]
+        first = failsafes[0]
         return f"{first['condition']} at t={first['t']} s"
     events = summary.get("events") or []
-    return str(events[-1]["cause"]) if events else "no transition"  # type: ignore[index]
+    return str(events[-1]["cause"]) if events else "no transition"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -86,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.repeat < 1:
         ap.error(f"--repeat must be at least 1, got {a.repeat}")
     jobs = [(a.config, a.mission, seed, sea) for sea in a.sea_states for seed in a.seeds]
-    sweeps: list[list[dict[str, object]]] = []
+    sweeps: list[list[dict[str, Any]]] = []
     for _ in range(a.repeat):
         if a.jobs > 1:
             with ProcessPoolExecutor(a.jobs) as pool:
