@@ -66,3 +66,13 @@ def test_a_wall_clock_loop_tells_the_slack_before_each_wait() -> None:
     loop = Loop(200.0, WallClock(slack=seen.append), Cycle())
     stats = loop.run(lambda t: False, 20)
     assert stats.ticks == 20 and len(seen) >= 15 and all(0.0 < s <= 0.005 + 1e-3 for s in seen)
+
+
+def test_the_loop_takes_the_last_cpu_unless_told_and_none_for_minus_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 3})
+    assert realtime.loop_cpu(None) == 3  # the last this process may use
+    assert realtime.loop_cpu(1) == 1
+    assert realtime.loop_cpu(-1) is None  # no pinning
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {2})
+    assert realtime.loop_cpu(None) is None  # one CPU: nothing to pin to
+    assert realtime.loop_cpu(2) == 2

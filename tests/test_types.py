@@ -10,8 +10,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+from common.compiled import PACKAGES
+
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ("hil", "drivers", "supervisor", "observers", "common")
 
 
 def test_the_packages_type_check(tmp_path: Path) -> None:

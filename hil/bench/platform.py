@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import re
 import shutil
 import subprocess
@@ -26,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.bench.speed import beside_load
+from hil.core.realtime import loop_cpu
 from hil.sim.config import load_config
 
 HISTOGRAM_US = 20000  # cyclictest's histogram: 1 us bins up to 20 ms, the rest counted as overflows
@@ -64,12 +64,13 @@ def parse_cyclictest(text: str) -> dict[str, Any]:
     }
 
 
-def cyclictest(rate_hz: float, minutes: float, priority: int, cpu: int) -> dict[str, Any]:
+def cyclictest(rate_hz: float, minutes: float, priority: int, cpu: int | None) -> dict[str, Any]:
     exe = shutil.which("cyclictest")
     if exe is None:
         raise RuntimeError("cyclictest is not installed (Debian's rt-tests: `make install` installs it "
                            "where it may, scripts/install-system-packages)")
-    argv = [exe, "--mlockall", f"--priority={priority}", f"--affinity={cpu}", "--threads=1",
+    argv = [exe, "--mlockall", f"--priority={priority}", *([f"--affinity={cpu}"] if cpu is not None else []),
+            "--threads=1",
             f"--interval={round(1e6 / rate_hz)}", f"--duration={max(1, round(minutes * 60))}", "--quiet",
             f"--histogram={HISTOGRAM_US}"]
     done = subprocess.run(argv, capture_output=True, text=True, timeout=minutes * 60 + 120)
@@ -90,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     loop = load_config(None).loop  # the default config's, as the stack's wall-clock runs take them
     priority = loop.priority
-    cpu = loop.cpu if loop.cpu is not None and loop.cpu >= 0 else max(os.sched_getaffinity(0))
+    cpu = loop_cpu(loop.cpu)
     runs = []
     try:
         for rate in a.rates:
@@ -110,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
         quantiles = " / ".join("over 20 ms" if r[k] is None else f"{r[k]:g}" for k in ("median", "p99", "p99_9", "max"))
         print(f"| {where} | {quantiles} | "
               f"{r['over_1ms']} of {r['wakeups']} | {took} |")
-    print(f"\nOne thread, SCHED_FIFO priority {priority}, CPU {cpu}, memory locked, absolute deadlines: "
+    print(f"\nOne thread, SCHED_FIFO priority {priority}, {'any CPU' if cpu is None else f'CPU {cpu}'}, "
+          "memory locked, absolute deadlines: "
           f"`{runs[0]['command']}` (and the other rates' intervals).")
     if a.json is not None:
         a.json.write_text(json.dumps(runs, indent=1))

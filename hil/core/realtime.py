@@ -92,6 +92,17 @@ def _libc() -> ctypes.CDLL | None:
         return None
 
 
+def loop_cpu(cpu: int | None) -> int | None:
+    """The CPU the loop is pinned to for its ``[loop] cpu`` setting: that CPU, the last one this
+    process may use for None, no pinning (None) for -1 or on a machine of one CPU."""
+    if cpu == -1 or not hasattr(os, "sched_getaffinity"):
+        return None
+    cpus = sorted(os.sched_getaffinity(0))
+    if cpu is None:
+        return cpus[-1] if len(cpus) > 1 else None
+    return cpu
+
+
 @contextmanager
 def realtime_process(priority: int, cpu: int | None, lock_memory: bool,
                      say: Callable[[str], None]) -> Iterator[RealtimeStatus]:
@@ -125,18 +136,16 @@ def realtime_process(priority: int, cpu: int | None, lock_memory: bool,
             err = ctypes.get_errno() if libc is not None else 0
             status.refused.append("mlockall")
             say(f"hil: memory not locked ({os.strerror(err) if err else 'no libc'}): a page fault may delay a tick")
-    if cpu != -1 and hasattr(os, "sched_setaffinity"):
-        cpus = sorted(os.sched_getaffinity(0))
-        target = cpus[-1] if cpu is None else cpu
-        if len(cpus) > 1 or cpu is not None:
-            try:
-                old_affinity = set(cpus)
-                os.sched_setaffinity(0, {target})
-                status.cpu = target
-            except OSError as exc:
-                old_affinity = None
-                status.refused.append("affinity")
-                say(f"hil: CPU {target} refused ({exc.strerror}): the loop may move between cores")
+    target = loop_cpu(cpu) if hasattr(os, "sched_setaffinity") else None
+    if target is not None:
+        try:
+            old_affinity = os.sched_getaffinity(0)
+            os.sched_setaffinity(0, {target})
+            status.cpu = target
+        except OSError as exc:
+            old_affinity = None
+            status.refused.append("affinity")
+            say(f"hil: CPU {target} refused ({exc.strerror}): the loop may move between cores")
     try:
         yield status
     finally:
