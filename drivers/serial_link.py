@@ -171,7 +171,15 @@ class SerialByteLink(Reconnecting):
             timeout=0,
             do_not_open=True,
         )
-        ser.open()  # posix: os.open(O_NONBLOCK) + termios, never waits for the device
+        try:
+            ser.open()  # posix: os.open(O_NONBLOCK) + termios, never waits for the device
+        except serial.SerialException as exc:
+            # pyserial's text repeats the port's name twice around the OS's reason; the reason alone
+            # (the link's name already names the port).
+            reason = exc.__context__
+            if isinstance(reason, OSError) and reason.strerror:
+                raise OSError(reason.errno, reason.strerror) from exc
+            raise
         self.serial = ser
         fd = getattr(ser, "fd", None)
         self._fd = fd if isinstance(fd, int) else None

@@ -28,6 +28,7 @@ from hil.core.gcs import build_vehicle, gcs_settings
 from hil.core.ports import build_core, open_boat_ports
 from hil.core.process import (
     Lifetime,
+    PortWatch,
     already_running,
     process_stats,
     run_boat,
@@ -94,7 +95,7 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
     server = CoreServer(core, sock, kind=spec["kind"], rate_hz=cfg.loop.rate_hz,
                         publish_every=max(1, round(cfg.loop.rate_hz / 20.0)))
     hooks = [server.poll] + ([vehicle.poll] if vehicle is not None else [])
-    after_tick = [server.after_update] + ([vehicle.after_tick] if vehicle is not None else [])
+    after_tick = [server.after_update, PortWatch(core, say)] + ([vehicle.after_tick] if vehicle is not None else [])
     lifetime = Lifetime(spec["kind"], lifeline_fd if sim else None)
     lifetime.install(say)
     duration = float(spec["duration"]) if spec.get("duration") else math.inf

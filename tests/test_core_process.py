@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.core.process import running_core
+from hil.core.process import PortWatch, running_core
 
 REPO = Path(__file__).resolve().parents[1]
 BOAT = REPO / "configs" / "boat.toml"
@@ -87,6 +87,60 @@ def test_the_boats_core_keeps_running_through_sighup(boat_core) -> None:
     out, _ = proc.communicate(timeout=15)
     assert proc.returncode == 0 and "core: stopped (SIGINT)" in out, out
     assert "SIGHUP" in out  # said, and ignored
+
+
+def test_the_boats_core_says_which_ports_are_down_and_why(boat_core) -> None:
+    proc, sock = boat_core
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=15)
+    lines = out.splitlines()
+    gps = [line for line in lines if line.startswith("core: gps: down: ")]
+    assert len(gps) == 1, out  # said once, not at every reopening
+    assert "usb-Hemisphere_V101-if00-port0" in gps[0] and gps[0].endswith("No such file or directory"), gps[0]
+    assert any(line.startswith("core: encoders: down: CAN socketcan can0") for line in lines), out
+    assert "Traceback" not in out
+
+
+class _Ports:
+    """A core's ``health_snapshot`` as scripted: one dict of port states per call."""
+
+    def __init__(self, script: list[dict[str, tuple[str, str | None, float | None]]]) -> None:
+        self.script = script
+
+    def health_snapshot(self, t: float) -> dict[str, dict[str, object]]:
+        now = self.script.pop(0)
+        return {name: {"state": state, "error": error, "age_s": age} for name, (state, error, age) in now.items()}
+
+
+def test_port_watch_says_each_change_once_and_a_silent_port_after_its_grace() -> None:
+    ok, stale = ("ok", None, 0.1), ("stale", None, 2.5)
+    unplugged = ("error", "serial port /dev/ttyUSB0: read_error: [Errno 5] Input/output error", None)
+    connecting = ("connecting", None, None)
+    script = [
+        {"gps": connecting, "gyro": connecting},  # t = 0: a quiet start
+        {"gps": ok, "gyro": connecting},
+        {"gps": ok, "gyro": connecting},
+        {"gps": unplugged, "gyro": connecting},   # t = 3
+        {"gps": unplugged, "gyro": connecting},
+        {"gps": connecting, "gyro": connecting},  # t = 5: reopened; the gyro silent for 5 s
+        {"gps": ok, "gyro": stale},
+        {"gps": stale, "gyro": ok},
+        {"gps": ok, "gyro": ok},
+    ]
+    said: list[str] = []
+    watch = PortWatch(_Ports(script), said.append, every_s=1.0, silent_after_s=5.0)  # type: ignore[arg-type]
+    for tick in range(0, 850):  # 100 Hz: the health is read once a second
+        watch(tick / 100.0)
+    assert said == [
+        "core: gps: down: serial port /dev/ttyUSB0: read_error: [Errno 5] Input/output error",
+        "core: gps: back (connecting)",
+        "core: gyro: nothing received 5 s after the start",
+        "core: gyro: stale: no good sample for 2.5 s",
+        "core: gps: stale: no good sample for 2.5 s",
+        "core: gyro: ok again",
+        "core: gps: ok again",
+    ]
 
 
 @pytest.mark.parametrize("how", ["exit", "kill"])

@@ -14,6 +14,9 @@ core process's own rules, whatever it drives:
   terminal; SIGHUP ends it too.  The boat's core keeps running when its UI goes (the
   operator-presence failsafe takes the boat to Recovery) and ignores SIGHUP, so a closed terminal
   never stops the boat's loop; ``hil ui`` attaches a new UI, ``hil stop`` ends it.
+* ``PortWatch``: a line on the core's log when a device port goes down (naming the device and
+  why), comes back, goes stale, or has sent nothing some seconds after the start, so a headless
+  core on the boat says at once that a cable is out.
 * ``run_boat``: the boat's loop on its real ports on the wall clock.
 """
 
@@ -149,6 +152,57 @@ def say(line: str) -> None:
         print(line, flush=True)
     except (OSError, ValueError):
         pass
+
+
+# ---------------------------------------------------------------- ports on the core's log
+class PortWatch:
+    """An ``after_tick`` hook: once a second, compares each port's health (``Core.health_snapshot``)
+    with what it last said and says the changes in one line each: ``down`` with the transport's
+    error (the device and the OS's reason), ``back``, ``stale`` (no good sample for longer than the
+    port allows) and ``ok`` again, and ``nothing received`` once when a port that has neither sent
+    a good sample nor failed is still connecting ``silent_after_s`` after the start.  The health itself (counters, ages) is in the field log's
+    /health and the cockpit; this is the headless operator's view of it."""
+
+    def __init__(self, core: Core, say: Callable[[str], None], every_s: float = 1.0,
+                 silent_after_s: float = 5.0) -> None:
+        self._core, self._say = core, say
+        self._every_s, self._silent_after_s = every_s, silent_after_s
+        self._next_t: float | None = None
+        self._start_t = 0.0
+        self._said: dict[str, tuple[str, str | None]] = {}
+        self._silent_said: set[str] = set()
+
+    def __call__(self, t: float) -> None:
+        if self._next_t is None:
+            self._start_t = self._next_t = t
+        if t < self._next_t:
+            return
+        self._next_t = t + self._every_s
+        for name, health in self._core.health_snapshot(t).items():
+            state, error = str(health["state"]), health["error"]
+            said = self._said.get(name, ("connecting", None))
+            if (state, error) != said:
+                line = self._change(name, said[0], state, error, health["age_s"])
+                if line is not None:
+                    self._say(line)
+                self._said[name] = (state, None if error is None else str(error))
+            if state != "connecting":
+                self._silent_said.add(name)  # heard from, or said down: never "nothing received"
+            elif name not in self._silent_said and t - self._start_t >= self._silent_after_s:
+                self._silent_said.add(name)
+                self._say(f"core: {name}: nothing received {t - self._start_t:.0f} s after the start")
+
+    @staticmethod
+    def _change(name: str, was: str, state: str, error: object, age_s: object) -> str | None:
+        if state == "error":
+            return f"core: {name}: down: {error}"
+        if was == "error":
+            return f"core: {name}: back ({state})"
+        if state == "stale":
+            return f"core: {name}: stale: no good sample for {age_s} s"
+        if state == "ok" and was == "stale":
+            return f"core: {name}: ok again"
+        return None
 
 
 # ---------------------------------------------------------------- the boat
