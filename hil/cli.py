@@ -43,7 +43,7 @@ from typing import NoReturn
 
 from hil.core.config import DEFAULT_MISSION, ConfigError
 from hil.core.configuration import parse_overrides, with_values
-from hil.sim.config import load_config
+from hil.sim.config import SEED_RANGE, load_config
 from supervisor.mission import MissionError, load_plan
 
 EXIT_OK, EXIT_INCOMPLETE, EXIT_BAD_INPUT = 0, 1, 2
@@ -56,6 +56,17 @@ class _Parser(argparse.ArgumentParser):
 
 
 _NEGATIVE_NUMBER_LIST = re.compile(r"-\d*\.?\d+(,[-+]?\d*\.?\d+)+")
+
+
+def _seed(text: str) -> int:
+    """A simulation's seed: a whole number in ``SEED_RANGE``."""
+    try:
+        seed = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if not SEED_RANGE[0] <= seed <= SEED_RANGE[1]:
+        raise argparse.ArgumentTypeError(f"{seed} is outside {SEED_RANGE[0]}..{SEED_RANGE[1]}")
+    return seed
 
 
 def _joined_number_lists(argv: list[str]) -> list[str]:
@@ -78,7 +89,7 @@ def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     sim.add_argument("--headless", action="store_true", help="no UI: run the mission and print a summary")
     sim.add_argument("--config", type=Path, default=None, help="TOML config (default configs/default.toml)")
     sim.add_argument("--mission", type=Path, default=None, help="QGroundControl .plan (default configs/missions/default.plan)")
-    sim.add_argument("--seed", type=int, default=None)
+    sim.add_argument("--seed", type=_seed, default=None, help=f"0..{SEED_RANGE[1]} (default scenario.seed)")
     sim.add_argument("--sea-state", type=int, choices=range(0, 5), default=None, metavar="0..4")
     sim.add_argument("--duration", type=float, default=None, metavar="SECONDS",
                      help="stop after this long (default: when the mission ends, under a ceiling of 3x the route at cruise speed)")
@@ -230,7 +241,7 @@ def _run_sim(args: argparse.Namespace) -> int:
         print(f"hil: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if not args.headless and not args.devices_only:
-        if sys.stdin.isatty() and sys.stdout.isatty():
+        if _has_terminal():
             from hil.ui import launch
 
             return launch.main_sim(args)
@@ -292,9 +303,11 @@ def _run_replay(args: argparse.Namespace) -> int:
     if is_import(args.log_file):
         return _run_import(args, cfg)
     if not args.headless:
-        from hil.ui import launch
+        if _has_terminal():
+            from hil.ui import launch
 
-        return launch.main_replay_ui(args)
+            return launch.main_replay_ui(args)
+        print("hil: no terminal for the UI here: replaying headless (--headless)", file=sys.stderr)
     log = _open_log(args, real_time=args.speed is not None)
     try:
         summary = replay_log(args.log_file, config=cfg, speed=args.speed, out_log=log, progress=sys.stderr.isatty())
@@ -436,6 +449,11 @@ def _sigterm(signum: int, frame: object) -> None:
     raise KeyboardInterrupt  # unwinds through the loop's finally: actuators to 0 V, ports closed
 
 
+def _has_terminal() -> bool:
+    """A person at a terminal: the cockpit can draw (stdin and stdout are both a terminal)."""
+    return sys.stdin.isatty() and sys.stdout.isatty()
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = _joined_number_lists(sys.argv[1:] if argv is None else argv)
     args = _parser(argv).parse_args(argv)
@@ -445,6 +463,13 @@ def main(argv: list[str] | None = None) -> int:
             return _run_sim(args)
         if args.command == "replay":
             return _run_replay(args)
+        if args.command == "run" and not args.headless and not _has_terminal():
+            print("hil: no terminal for the UI here: running the core headless (--headless; attach a UI "
+                  "with hil ui)", file=sys.stderr)
+            args.headless = True
+        if args.command == "ui" and not _has_terminal():
+            print("hil: hil ui needs a terminal (stdin and stdout are not one here)", file=sys.stderr)
+            return EXIT_BAD_INPUT
         if args.command == "run" and args.headless:  # the core alone on this terminal; attach with `hil ui`
             from hil.core.process import core_spec
             from hil.launch import run_core

@@ -69,6 +69,11 @@ def test_bad_sea_state_argument_exits_2() -> None:
     assert_bad_input(run_hil("sim", "--headless", "--sea-state", "9"), "sea-state")
 
 
+@pytest.mark.parametrize("seed, needle", [("-1", "-1 is outside 0.."), ("1.5", "'1.5'"), (str(2**64), "is outside")])
+def test_a_seed_the_simulation_cannot_take_exits_2(seed: str, needle: str) -> None:
+    assert_bad_input(run_hil("sim", "--headless", "--no-log", "--seed", seed), "--seed", needle)
+
+
 def test_unwritable_summary_path_exits_2(tmp_path: Path) -> None:
     target = tmp_path / "no" / "such" / "dir" / "s.json"
     proc = run_hil("sim", "--headless", "--duration", "2", "--summary-json", str(target))
@@ -134,6 +139,24 @@ def test_sim_without_a_terminal_runs_headless_and_says_so() -> None:
     proc = run_hil("sim", "--no-log", "--duration", "3")  # stdin/stdout are pipes here, as in CI
     assert "no terminal for the UI here: running headless" in proc.stderr
     assert "mode=tracking" in proc.stdout
+
+
+def test_the_ui_without_a_terminal_exits_2_in_one_line(tmp_path: Path) -> None:
+    assert_bad_input(run_hil("ui", "--socket", str(tmp_path / "core.sock")), "needs a terminal")
+
+
+def test_run_without_a_terminal_runs_the_core_headless_and_says_so(tmp_path: Path) -> None:
+    proc = run_hil("run", "--config", str(REPO / "configs" / "boat.toml"), "--socket", str(tmp_path / "core.sock"),
+                   "--no-log", "--duration", "1")
+    assert proc.returncode == 0, proc.stderr
+    assert "no terminal for the UI here: running the core headless" in proc.stderr
+    assert "core: stopped after 100 ticks" in proc.stdout, proc.stdout
+
+
+def test_replay_without_a_terminal_replays_headless_and_says_so() -> None:
+    proc = run_hil("replay", str(REPO / "tests" / "data" / "logs" / "cdr-f64-seed4.mcap"), "--no-log")
+    assert "no terminal for the UI here: replaying headless" in proc.stderr
+    assert proc.returncode == 0 and "divergence: 0" in proc.stdout, proc.stdout + proc.stderr
 
 
 def test_output_cut_short_by_its_reader_ends_quietly() -> None:

@@ -32,12 +32,15 @@ class SeaStates:
         return (self.sea_state_0, self.sea_state_1, self.sea_state_2, self.sea_state_3, self.sea_state_4)[n]
 
 
+SEED_RANGE = (0, 2**63 - 1)  # what the simulation's PCG64 takes (hil.sim.randomness), as a config can state it
+
+
 @dataclass(frozen=True, slots=True)
 class ScenarioConfig:
     """The headless run's operator script and defaults."""
 
     sea_state: int = field(default=2, metadata={"range": (0, 4)})
-    seed: int = 1
+    seed: int = field(default=1, metadata={"range": SEED_RANGE})
     arm_at_s: float = field(default=1.0, metadata={"range": (0.0, 3600.0)})
     start_after_armed_s: float = field(default=6.0, metadata={"range": (0.0, 3600.0)})
     # None: until the mission ends (Done, Safe), under the route's ceiling (hil.sim.headless.duration_ceiling_s)

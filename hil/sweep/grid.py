@@ -22,7 +22,7 @@ from typing import Any
 
 from hil.core.config import DEFAULT_MISSION, ConfigError
 from hil.core.configuration import parse_value, with_values
-from hil.sim.config import SimConfig, load_config
+from hil.sim.config import SEED_RANGE, SimConfig, load_config
 from supervisor.mission import MissionError, parse_plan
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -106,12 +106,14 @@ def parse_seeds(text: str) -> list[int]:
     """``A-B`` (inclusive), ``N``, or ``A,B,C``."""
     out: list[int] = []
     for part in text.split(","):
-        m = re.fullmatch(r"\s*(-?\d+)\s*(?:-\s*(-?\d+)\s*)?", part)
+        m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
         if not m:
-            raise GridError(f"--seeds: expected A-B, N or A,B,C, got {text!r}")
+            raise GridError(f"--seeds: expected A-B, N or A,B,C of whole numbers from 0, got {text!r}")
         a, b = int(m.group(1)), int(m.group(2) if m.group(2) is not None else m.group(1))
         if b < a:
             raise GridError(f"--seeds: {part.strip()!r} is an empty range")
+        if b > SEED_RANGE[1]:
+            raise GridError(f"--seeds: {b} is above the largest seed, {SEED_RANGE[1]}")
         out.extend(range(a, b + 1))
     return list(dict.fromkeys(out))
 
