@@ -39,12 +39,15 @@ import os
 import signal
 import sys
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from hil.core.config import DEFAULT_MISSION, ConfigError
 from hil.core.configuration import parse_overrides, with_values
 from hil.sim.config import SEED_RANGE, load_config
 from supervisor.mission import MissionError, load_plan
+
+if TYPE_CHECKING:
+    from hil.record.field_log import LogStatus
 
 EXIT_OK, EXIT_INCOMPLETE, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -203,6 +206,38 @@ def _open_log(args: argparse.Namespace, real_time: bool = False):
     return log
 
 
+def _same_file(a: Path, b: Path) -> bool:
+    """``a`` names the file ``b`` (after symlinks and relative paths), whether or not ``a`` exists yet."""
+    try:
+        return a.resolve() == b.resolve() or (a.exists() and os.path.samefile(a, b))
+    except OSError:
+        return False
+
+
+def _add_log_status(summary: dict[str, Any], log_status: LogStatus | None) -> None:
+    """The summary's ``log_path`` and ``log`` (the writer's status: ok, messages, bytes, error), as a simulation's."""
+    import dataclasses
+
+    summary["log_path"] = log_status.path if log_status is not None else None
+    summary["log"] = dataclasses.asdict(log_status) if log_status is not None else None
+
+
+def _log_line(summary: dict[str, Any]) -> str | None:
+    """One line on the run's own field log: where it is and what it holds, or that it failed."""
+    log = summary.get("log")
+    if log is None:
+        return None
+    if log["ok"]:
+        return f"field log: {log['path']} ({log['messages_written']} messages, {log['bytes_written']} bytes)"
+    return f"FIELD LOG FAILED: {log['error']} ({log['messages_lost']} messages not recorded)"
+
+
+def _print_log_line(summary: dict[str, Any]) -> None:
+    line = _log_line(summary)
+    if line is not None:
+        print(line)
+
+
 def _run_sim(args: argparse.Namespace) -> int:
     from hil.sim.headless import run_headless
 
@@ -296,7 +331,12 @@ def _run_replay(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     cfg = load_config(args.config) if args.config is not None else None
     if not args.log_file.is_file():
-        print(f"hil: {args.log_file}: no such log", file=sys.stderr)
+        what = "a directory, not a log" if args.log_file.is_dir() else "no such log"
+        print(f"hil: {args.log_file}: {what}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if not args.no_log and args.log is not None and _same_file(args.log, args.log_file):
+        print(f"hil: --log {args.log} is the log being replayed: give the replay's own log another path",
+              file=sys.stderr)
         return EXIT_BAD_INPUT
     from hil.record.imports import is_import
 
@@ -316,7 +356,7 @@ def _run_replay(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     finally:
         log_status = log.close() if log is not None else None
-    summary["log_path"] = log_status.path if log_status is not None else None
+    _add_log_status(summary, log_status)
     if not _write_summary(args.summary_json, summary):
         return EXIT_BAD_INPUT
     div = summary["divergence"]
@@ -325,9 +365,15 @@ def _run_replay(args: argparse.Namespace) -> int:
     if div["exact"]:
         print("divergence: 0 (estimates, commands and transitions reproduced exactly)")
     else:
-        worst = sorted(((v if v is not None else float("inf")), k) for k, v in div["max_abs"].items())[-5:]
-        print("divergence: " + ", ".join(f"{k} {v:.6g}" for v, k in reversed(worst))
-              + f"; transition mismatches {div['transition_mismatches']}")
+        # (None: no finite difference, a value on one side only; 0: a signal that did not diverge)
+        worst = sorted(((v if v is not None else float("inf")), k) for k, v in div["max_abs"].items() if v != 0)[-5:]
+        print("divergence: " + "".join(f"{k} {v:.6g}, " for v, k in reversed(worst))
+              + f"transition mismatches {div['transition_mismatches']}")
+    if summary["integrity_note"] is not None:
+        print(f"the log read: {summary['integrity_note']}")
+    _print_log_line(summary)
+    if summary["integrity"]["damaged_chunks"]:
+        return EXIT_INCOMPLETE  # replayed up to the damage: the rest is in hil report / export
     if cfg is None and not div["exact"]:
         return EXIT_INCOMPLETE  # the recorded config did not reproduce the run: a defect to look at
     return EXIT_OK
@@ -351,10 +397,11 @@ def _run_import(args: argparse.Namespace, cfg) -> int:
         return EXIT_BAD_INPUT
     finally:
         log_status = log.close() if log is not None else None
-    summary["log_path"] = log_status.path if log_status is not None else None
+    _add_log_status(summary, log_status)
     if not _write_summary(args.summary_json, summary):
         return EXIT_BAD_INPUT
     print(format_summary(summary))
+    _print_log_line(summary)
     return EXIT_OK
 
 
@@ -414,12 +461,9 @@ def _print_brief(s: dict) -> None:
                      f"<= {rec['max_throttle_rate_deg_s']} deg/s (profile limit {rec['profile_limit_deg_s']})")
     for r in s.get("refusals", [])[:5]:
         lines.append(f"refused at {r['t']} s: {r['event']} ({', '.join(r['reasons'])})")
-    log = s.get("log")
-    if log is not None:
-        if log["ok"]:
-            lines.append(f"field log: {log['path']} ({log['messages_written']} messages, {log['bytes_written']} bytes)")
-        else:
-            lines.append(f"FIELD LOG FAILED: {log['error']} ({log['messages_lost']} messages not recorded)")
+    line = _log_line(s)
+    if line is not None:
+        lines.append(line)
     lp = s["loop"]
     lines.append(
         f"loop: {lp['ticks']} ticks at {lp['rate_hz']} Hz, tick {lp['tick_us_median']} us median / "

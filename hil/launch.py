@@ -19,6 +19,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -95,7 +96,9 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
     server = CoreServer(core, sock, kind=spec["kind"], rate_hz=cfg.loop.rate_hz,
                         publish_every=max(1, round(cfg.loop.rate_hz / 20.0)))
     hooks = [server.poll] + ([vehicle.poll] if vehicle is not None else [])
-    after_tick = [server.after_update, PortWatch(core, say)] + ([vehicle.after_tick] if vehicle is not None else [])
+    after_tick: list[Callable[[float], None]] = [server.after_update, PortWatch(core, say)]
+    if vehicle is not None:
+        after_tick.append(vehicle.after_tick)
     lifetime = Lifetime(spec["kind"], lifeline_fd if sim else None)
     lifetime.install(say)
     duration = float(spec["duration"]) if spec.get("duration") else math.inf

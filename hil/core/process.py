@@ -33,7 +33,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from hil.core.loop import Loop, WallClock, loop_summary
 from hil.core.protocol import DEFAULT_SOCKET, LineBuffer, ProtocolError, decode_line
@@ -178,7 +178,8 @@ class PortWatch:
         if t < self._next_t:
             return
         self._next_t = t + self._every_s
-        for name, health in self._core.health_snapshot(t).items():
+        for name, snapshot in self._core.health_snapshot(t).items():
+            health = cast(dict[str, object], snapshot)  # drivers.ports.Health.snapshot
             state, error = str(health["state"]), health["error"]
             said = self._said.get(name, ("connecting", None))
             if (state, error) != said:

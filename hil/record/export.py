@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import hashlib
 import math
 import shutil
 import sys
@@ -38,17 +39,25 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from hil.record.log_reader import LogReadError
+from hil.record.log_reader import LogIntegrity, LogReadError
 from hil.record.log_stream import LogExtent, OutputDirError, prepare_output_dir, scan_extent, stream
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
 TIME_COLUMN = "log_time_s"
 
 
+_MAX_STEM = 120  # bytes: well under the 255 bytes a file name may have on the usual file systems
+
+
 def csv_name(topic: str) -> str:
-    """The file name of a topic's CSV: ``/estimates/smo`` -> ``estimates_smo.csv``."""
+    """The file name of a topic's CSV: ``/estimates/smo`` -> ``estimates_smo.csv``; a name too long
+    for a file system (another tool's topics) is cut and ends in a hash of the whole topic."""
     stem = "_".join(part for part in topic.split("/") if part) or "root"
-    return "".join(c if c.isalnum() or c in "._-" else "_" for c in stem) + ".csv"
+    stem = "".join(c if c.isalnum() or c in "._-" else "_" for c in stem)
+    if len(stem.encode("utf-8")) > _MAX_STEM:
+        cut = stem.encode("utf-8")[:_MAX_STEM - 9].decode("utf-8", "ignore")
+        stem = f"{cut}_{hashlib.sha1(topic.encode('utf-8')).hexdigest()[:8]}"
+    return stem + ".csv"
 
 
 def cell(v: Any) -> str:
@@ -173,10 +182,12 @@ class _TopicWriter:
 
 @dataclass
 class Export:
-    """The files written (topics in order of first appearance) and the log's extent."""
+    """The files written (topics in order of first appearance), the log's extent and what its
+    reading skipped (damaged chunks, messages that do not decode) or where it ended."""
 
     files: list[TopicCsv]
     extent: LogExtent
+    integrity: LogIntegrity
 
 
 def export_csv(log: Path | str, out_dir: Path | str, *, progress_stream: IO[str] | None = None) -> Export:
@@ -188,8 +199,9 @@ def export_csv(log: Path | str, out_dir: Path | str, *, progress_stream: IO[str]
     out = prepare_output_dir(out_dir)
     writers: dict[str, _TopicWriter] = {}
     names: set[str] = set()
+    integrity = LogIntegrity()
     try:
-        for m in stream(log, label="export", progress_stream=progress_stream, extent=extent):
+        for m in stream(log, label="export", progress_stream=progress_stream, extent=extent, integrity=integrity):
             w = writers.get(m.topic)
             if w is None:
                 name = csv_name(m.topic)
@@ -206,7 +218,7 @@ def export_csv(log: Path | str, out_dir: Path | str, *, progress_stream: IO[str]
             except OSError as exc:
                 raise OutputDirError(f"{w.part}: cannot write ({exc.strerror or exc})") from None
         try:
-            return Export([w.finish() for w in writers.values()], extent)
+            return Export([w.finish() for w in writers.values()], extent, integrity)
         except OSError as exc:
             raise OutputDirError(f"{out}: cannot write the CSV files ({exc.strerror or exc})") from None
     finally:
@@ -231,7 +243,7 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     files = result.files
     rows = sum(f.rows for f in files)
-    tail = "" if result.extent.complete else (
-        " (the log ends without its footer: a crashed run, exported to its last complete chunk)")
+    note = result.integrity.describe()
+    tail = "" if note is None else f" ({note})"
     print(f"hil export: {len(files)} CSV files, {rows} rows, in {args.csv_dir}{tail}")
     return EXIT_OK

@@ -10,7 +10,10 @@ Both encodings read the same: CDR signals through the layout the log's own schem
 (``channel_codec``: a log written when a signal's fields were other types reads as it was written),
 JSON events and the JSON signals of logs from before CDR (``hil.record.codecs.decode_legacy_json``).
 A crashed run's file, without a footer and cut inside a chunk, reads up to its last complete
-record.  Inside a chunk the records are split here, one ``unpack_from`` per header (the ``mcap``
+record.  A chunk whose data fails its CRC (``uncompressed_crc``) or does not decompress is
+skipped whole and the reading goes on with the next one; a message whose payload does not decode
+is skipped.  What a read skipped, and whether it reached the footer, it says in a
+``LogIntegrity`` the caller passes (``integrity.describe`` is its one line).  Inside a chunk the records are split here, one ``unpack_from`` per header (the ``mcap``
 library's stream reader reads a message field by field); the records outside chunks go through
 the library.  Compiled with the loop's modules (``common.compiled``): a replay's reading is part
 of its tick.
@@ -19,16 +22,17 @@ of its tick.
 from __future__ import annotations
 
 import struct
+import zlib
 from collections.abc import Callable, Container, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
 from typing import Any, BinaryIO, Final
 
 import zstandard
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
-from mcap.records import Channel, Chunk, Message, Schema
+from mcap.exceptions import EndOfFile, McapError
+from mcap.records import Channel, Chunk, Footer, Message, Schema
 from mcap.stream_reader import StreamReader, get_chunk_data_stream
 
 from hil.record.codecs import SignalCodec, codec_from_schema, decode_legacy_json, signal_codec
@@ -36,6 +40,58 @@ from hil.record.codecs import SignalCodec, codec_from_schema, decode_legacy_json
 
 class LogReadError(ValueError):
     """A log that cannot be read at all (missing, not MCAP): one line naming the file."""
+
+
+@dataclass(frozen=True, slots=True)
+class DamagedChunk:
+    """A chunk skipped: the log times its messages span (ns, from the chunk's header) and why."""
+
+    start_ns: int
+    end_ns: int
+    reason: str
+
+
+@dataclass(slots=True)
+class LogIntegrity:
+    """What one read of a log found: whether it reached the footer (``complete``; a crashed run's
+    log has none), why it ended before it (``ended``: cut short, damaged framing), the chunks it
+    skipped as damaged, and the messages whose payload did not decode, by topic."""
+
+    complete: bool = False
+    ended: str | None = None
+    stopped_at_damage: bool = False
+    damaged_chunks: list[DamagedChunk] = field(default_factory=list)
+    undecodable: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def sound(self) -> bool:
+        """Nothing was skipped (a log cut short by a crash is sound up to where it ends)."""
+        return not self.damaged_chunks and not self.undecodable
+
+    def describe(self) -> str | None:
+        """One line on what was not read, or None when the log was read whole."""
+        parts: list[str] = []
+        if self.damaged_chunks:
+            first = self.damaged_chunks[0]
+            where = f"log time {first.start_ns / 1e9:.2f}-{first.end_ns / 1e9:.2f} s ({first.reason})"
+            if self.stopped_at_damage:
+                parts.append(f"a damaged chunk at {where}: read up to it (hil report and hil export read past it)")
+            else:
+                parts.append(f"{len(self.damaged_chunks)} damaged chunk(s) skipped, the first at {where}")
+        if self.undecodable:
+            total = sum(self.undecodable.values())
+            topics = ", ".join(sorted(self.undecodable)[:3])
+            parts.append(f"{total} message(s) that do not decode skipped ({topics})")
+        if not self.complete and not self.stopped_at_damage:
+            parts.append(f"the log ends without its footer ({self.ended or 'cut short'}: a crashed run?), "
+                         "read to its last complete chunk")
+        return "; ".join(parts) if parts else None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"complete": self.complete, "ended": self.ended, "stopped_at_damage": self.stopped_at_damage,
+                "damaged_chunks": [{"start_s": c.start_ns / 1e9, "end_s": c.end_ns / 1e9, "reason": c.reason}
+                                   for c in self.damaged_chunks],
+                "undecodable": dict(self.undecodable)}
 
 
 @dataclass(frozen=True)
@@ -145,14 +201,25 @@ class _Channels:
             self.wanted.pop(record.id, None)
 
 
+class _DamagedChunk(ValueError):
+    """A chunk whose data does not decompress or fails its CRC (its reason is the message)."""
+
+
 def _chunk_data(chunk: Chunk) -> bytes:
-    if chunk.compression == "zstd":
-        data: bytes = zstandard.decompress(chunk.data, chunk.uncompressed_size)
-        return data
-    if chunk.compression == "":
-        return chunk.data
-    stream, size = get_chunk_data_stream(chunk)  # lz4, from another tool's writer: the library's reading
-    return bytes(stream.read(size))
+    """The chunk's records, decompressed and checked against its CRC (0: none written)."""
+    try:
+        if chunk.compression == "zstd":
+            data: bytes = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+        elif chunk.compression == "":
+            data = chunk.data
+        else:
+            stream, size = get_chunk_data_stream(chunk)  # lz4, from another tool's writer: the library's reading
+            data = bytes(stream.read(size))
+    except Exception as exc:  # noqa: BLE001 - zstd's and lz4's errors: the chunk is damaged, not the log
+        raise _DamagedChunk(f"does not decompress: {exc}") from None
+    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise _DamagedChunk("its data fails its CRC")
+    return data
 
 
 # A record is its opcode (a byte), its body's length (u64) and the body (MCAP spec, "Records"); a
@@ -200,15 +267,19 @@ def _chunk_records(data: bytes, channels: _Channels, batch: list[Frame]) -> None
 
 def read_batches(
     path: Path | str, topics: Container[str] | None = None, *, strict: bool = False,
-    codecs: dict[str, SignalCodec] | None = None,
+    codecs: dict[str, SignalCodec] | None = None, integrity: LogIntegrity | None = None,
+    stop_at_damage: bool = False,
 ) -> Iterator[list[Frame]]:
     """The log's messages in file order (the order they were recorded), streamed and undecoded, a
     chunk's at a time (about half a second of a run): lists of ``(channel, log time ns, data)``;
-    ``topics``: only these (a set, or a ``TopicSelection``), the others skipped.  ``strict``: a
-    truncated or damaged log raises ``LogReadError`` instead of ending at its last complete
-    record.  ``codecs``, when given, is filled with each CDR topic's codec as its channel is read,
-    wanted or not (the field types the log holds)."""
+    ``topics``: only these (a set, or a ``TopicSelection``), the others skipped.  A damaged chunk
+    is skipped and the reading goes on (``stop_at_damage``: it ends there, as a replay wants,
+    whose state after a gap would not be the recorded one); ``integrity`` says what was skipped
+    and whether the footer was reached.  ``strict``: a truncated or damaged log raises
+    ``LogReadError`` instead.  ``codecs``, when given, is filled with each CDR topic's codec as its
+    channel is read, wanted or not (the field types the log holds)."""
     p = Path(path)
+    found = integrity if integrity is not None else LogIntegrity()
     with open_log(p) as f:
         channels = _Channels(topics, codecs)
         wanted = channels.wanted
@@ -217,7 +288,24 @@ def read_batches(
         try:
             for record in reader.records:
                 if isinstance(record, Chunk):
-                    _chunk_records(_chunk_data(record), channels, batch)
+                    try:
+                        _chunk_records(_chunk_data(record), channels, batch)
+                    except LogReadError:
+                        raise
+                    except (_DamagedChunk, ValueError, struct.error) as exc:
+                        # (a CRC that passes over records that do not parse: the complete ones are kept)
+                        found.damaged_chunks.append(
+                            DamagedChunk(record.message_start_time, record.message_end_time, str(exc)))
+                        if strict:
+                            raise LogReadError(f"{p}: damaged chunk at log time "
+                                               f"{record.message_start_time / 1e9:.2f} s ({exc})") from None
+                        if batch:
+                            yield batch
+                            batch = []
+                        if stop_at_damage:
+                            found.stopped_at_damage = True
+                            return
+                        continue
                     if batch:
                         yield batch
                         batch = []
@@ -227,9 +315,13 @@ def read_batches(
                     channel = wanted.get(record.channel_id)
                     if channel is not None:
                         yield [(channel, record.log_time, record.data)]
+                elif isinstance(record, Footer):
+                    found.complete = True
         except LogReadError:
             raise
         except (McapError, EOFError, ValueError, struct.error) as exc:
+            found.ended = ("cut short" if isinstance(exc, (EOFError, EndOfFile)) or not str(exc)
+                           else f"damaged framing: {exc}")
             if batch:  # a chunk's complete records before the damage
                 yield batch
             if strict:
@@ -238,22 +330,29 @@ def read_batches(
 
 def read_frames(
     path: Path | str, topics: Container[str] | None = None, *, strict: bool = False,
-    codecs: dict[str, SignalCodec] | None = None,
+    codecs: dict[str, SignalCodec] | None = None, integrity: LogIntegrity | None = None,
 ) -> Iterator[Frame]:
     """``read_batches``' messages one by one."""
-    for batch in read_batches(path, topics, strict=strict, codecs=codecs):
+    for batch in read_batches(path, topics, strict=strict, codecs=codecs, integrity=integrity):
         yield from batch
 
 
-def decoded(frames: Iterator[Frame]) -> Iterator[LogMessage]:
-    """Frames as messages, each payload decoded by its channel."""
+def decoded(frames: Iterator[Frame], integrity: LogIntegrity | None = None) -> Iterator[LogMessage]:
+    """Frames as messages, each payload decoded by its channel; a payload that does not decode (a
+    damaged or foreign message) is skipped and counted in ``integrity.undecodable``."""
+    skipped = integrity.undecodable if integrity is not None else {}
     for channel, log_time, data in frames:
-        yield LogMessage(channel.topic, log_time, channel.decode(data))
+        try:
+            payload = channel.decode(data)
+        except (ValueError, TypeError, KeyError, struct.error):
+            skipped[channel.topic] = skipped.get(channel.topic, 0) + 1
+            continue
+        yield LogMessage(channel.topic, log_time, payload)
 
 
 def read_log(
     path: Path | str, topics: Container[str] | None = None, *, strict: bool = False,
-    codecs: dict[str, SignalCodec] | None = None,
+    codecs: dict[str, SignalCodec] | None = None, integrity: LogIntegrity | None = None,
 ) -> Iterator[LogMessage]:
     """``read_frames``' messages decoded: each payload a dict, as the JSON encoding gave it."""
-    return decoded(read_frames(path, topics, strict=strict, codecs=codecs))
+    return decoded(read_frames(path, topics, strict=strict, codecs=codecs, integrity=integrity), integrity)

@@ -33,7 +33,7 @@ from typing import IO, Any
 import numpy as np
 
 from hil.record.codecs import SignalCodec
-from hil.record.log_reader import Frame, LogMessage, LogReadError, decoded, open_log, read_batches
+from hil.record.log_reader import Frame, LogIntegrity, LogMessage, LogReadError, decoded, open_log, read_batches
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _OP_FOOTER, _OP_MESSAGE, _OP_CHUNK, _OP_DATA_END = 0x02, 0x05, 0x06, 0x0F
@@ -156,12 +156,13 @@ class Progress:
 
 def stream_batches(path: Path | str, topics: Container[str] | None = None, *, label: str,
                    progress_stream: IO[str] | None = None, extent: LogExtent | None = None,
-                   codecs: dict[str, SignalCodec] | None = None) -> Iterator[list[Frame]]:
+                   codecs: dict[str, SignalCodec] | None = None, integrity: LogIntegrity | None = None,
+                   stop_at_damage: bool = False) -> Iterator[list[Frame]]:
     """``read_batches`` with a progress bar (on a terminal only)."""
     ext = extent if extent is not None else scan_extent(path)
     bar = Progress(label, ext, progress_stream)
     try:
-        for batch in read_batches(path, topics, codecs=codecs):
+        for batch in read_batches(path, topics, codecs=codecs, integrity=integrity, stop_at_damage=stop_at_damage):
             bar.update(batch[-1][1], len(batch))
             yield batch
     finally:
@@ -170,19 +171,20 @@ def stream_batches(path: Path | str, topics: Container[str] | None = None, *, la
 
 def stream_frames(path: Path | str, topics: Container[str] | None = None, *, label: str,
                   progress_stream: IO[str] | None = None, extent: LogExtent | None = None,
-                  codecs: dict[str, SignalCodec] | None = None) -> Iterator[Frame]:
+                  codecs: dict[str, SignalCodec] | None = None,
+                  integrity: LogIntegrity | None = None) -> Iterator[Frame]:
     """``read_frames`` with a progress bar (on a terminal only)."""
     for batch in stream_batches(path, topics, label=label, progress_stream=progress_stream, extent=extent,
-                                codecs=codecs):
+                                codecs=codecs, integrity=integrity):
         yield from batch
 
 
 def stream(path: Path | str, topics: Container[str] | None = None, *, label: str,
            progress_stream: IO[str] | None = None, extent: LogExtent | None = None,
-           codecs: dict[str, SignalCodec] | None = None) -> Iterator[LogMessage]:
-    """``read_log`` with a progress bar (on a terminal only)."""
+           codecs: dict[str, SignalCodec] | None = None, integrity: LogIntegrity | None = None) -> Iterator[LogMessage]:
+    """``read_log`` with a progress bar (on a terminal only); ``integrity`` says what was skipped."""
     return decoded(stream_frames(path, topics, label=label, progress_stream=progress_stream, extent=extent,
-                                 codecs=codecs))
+                                 codecs=codecs, integrity=integrity), integrity)
 
 
 def prepare_output_dir(path: Path | str) -> Path:

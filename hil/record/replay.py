@@ -37,7 +37,7 @@ from hil.core.configuration import ConfigError, build
 from hil.sim.config import SimConfig
 from hil.record.codecs import FRAME, signal_codec, to_float32
 from hil.record.field_log import LogWriter
-from hil.record.log_reader import Frame, LogChannel, TopicSelection, read_batches, read_log
+from hil.record.log_reader import Frame, LogChannel, LogIntegrity, TopicSelection, read_batches, read_log
 from hil.record.log_stream import stream_batches
 from hil.core.ports import build_core
 from hil.core.runtime import Core, build_geofence
@@ -343,13 +343,20 @@ def _ticks(batches: Iterable[list[Frame]], keep_inputs: bool = False) -> Iterato
 
 
 def read_header(path: Path) -> dict[str, dict[str, Any]]:
-    """The /run, /config and /mission messages (recorded first)."""
+    """The /run, /config and /mission messages (recorded first); ``ReplayError`` when the log ends
+    or is damaged before its first chunk holds them (a run of this stack cut short at its start)."""
     header: dict[str, dict[str, Any]] = {}
-    for m in read_log(path):
+    integrity = LogIntegrity()
+    for m in read_log(path, integrity=integrity):
         if m.topic in HEADER_TOPICS:
             header[m.topic] = m.payload
         if len(header) == len(HEADER_TOPICS) or m.topic == "/tick":
             break
+    else:
+        if "/config" not in header and (integrity.ended is not None or integrity.damaged_chunks):
+            why = "damaged" if integrity.damaged_chunks else "cut short"
+            raise ReplayError(f"{path}: the log is {why} before the end of its first chunk, which holds the "
+                              "run's header: nothing to replay")
     return header
 
 
@@ -375,6 +382,10 @@ def replay_log(
     ``progress`` draws a progress bar on stderr (``hil.record.log_stream``; only on a terminal)."""
     p = Path(path)
     header = read_header(p)
+    imported = (header.get("/run") or {}).get("import_of")
+    if imported:
+        raise ReplayError(f"{p}: a log of an import (of {imported}): replay the recording it was made from "
+                          "instead (hil report and hil export read this log)")
     recorded = recorded_config(p, header)
     cfg = config or recorded
     mission_doc = header.get("/mission") or {}
@@ -403,11 +414,13 @@ def replay_log(
 
     n_ticks = 0
     t_first = t_last = 0.0
+    integrity = LogIntegrity()
     wall0 = time.perf_counter()
     recorded_transitions = 0
     try:
         topics = REPLAY_TOPICS if out_log is None else REPLAY_TOPICS_LOGGED
-        batches = stream_batches(p, topics, label="hil replay") if progress else read_batches(p, topics)
+        batches = (stream_batches(p, topics, label="hil replay", integrity=integrity, stop_at_damage=True)
+                   if progress else read_batches(p, topics, integrity=integrity, stop_at_damage=True))
         inputs_as_read: dict[int, bool] = {}
         for tick in _ticks(batches, keep_inputs=out_log is not None):
             t = tick.t
@@ -466,6 +479,8 @@ def replay_log(
         "failsafes": core.failsafe_events,
         "faults": core.faults[:100],
         "divergence": divergence.as_dict(),
+        "integrity": integrity.as_dict(),
+        "integrity_note": integrity.describe(),
         "health": core.health_snapshot(core.state.t),
     }
 

@@ -62,7 +62,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon
 
 from common.signals import wrap_pi
-from hil.record.log_reader import LogMessage, LogReadError
+from hil.record.log_reader import LogIntegrity, LogMessage, LogReadError
 from hil.record.log_stream import (
     DEFAULT_MAX_POINTS,
     Envelope,
@@ -213,6 +213,7 @@ class _Collector:
         self.series: dict[str, Envelope] = {}
         self.tracks: dict[str, Stride] = {}
         self.counts: dict[str, int] = {}
+        self.integrity = LogIntegrity()  # what the reading skipped, and whether it reached the footer
         self.header: dict[str, dict[str, Any]] = {}
         self.mission: Mission | None = None
         self.path: LocalPath | None = None
@@ -589,7 +590,8 @@ def collect(log: Path | str, *, max_points: int = DEFAULT_MAX_POINTS, extent: Lo
             progress_stream: IO[str] | None = None) -> _Collector:
     """Stream the log once into a collector."""
     col = _Collector(max_points)
-    for tick, group in _ticks(stream(log, label="report", progress_stream=progress_stream, extent=extent), col):
+    frames = stream(log, label="report", progress_stream=progress_stream, extent=extent, integrity=col.integrity)
+    for tick, group in _ticks(frames, col):
         col.add_tick(tick, group)
     col.finish()
     return col
@@ -685,6 +687,8 @@ def build_summary(col: _Collector, extent: LogExtent) -> dict[str, Any]:
             "path": str(extent.path),
             "size_bytes": extent.size_bytes,
             "complete": extent.complete,
+            "integrity": col.integrity.as_dict(),
+            "integrity_note": col.integrity.describe(),
             "chunks": extent.chunks,
             "messages": sum(col.counts.values()),
             "messages_per_topic": dict(sorted(col.counts.items())),
@@ -1166,5 +1170,7 @@ def run(args: argparse.Namespace) -> int:
     except (LogReadError, OutputDirError, ReportError) as exc:
         print(f"hil report: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    print(f"hil report: {len(summary['figures'])} figures, summary.json and index.html in {args.output}")
+    note = summary["log_stats"]["integrity_note"]
+    tail = "" if note is None else f" ({note})"
+    print(f"hil report: {len(summary['figures'])} figures, summary.json and index.html in {args.output}{tail}")
     return EXIT_OK
