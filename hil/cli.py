@@ -342,6 +342,10 @@ def _run_replay(args: argparse.Namespace) -> int:
 
     if is_import(args.log_file):
         return _run_import(args, cfg)
+    if args.kind is not None:
+        print(f"hil: {args.log_file} is a field log of this stack (MCAP): --kind is for recordings of other "
+              "tools", file=sys.stderr)
+        return EXIT_BAD_INPUT
     if not args.headless:
         if _has_terminal():
             from hil.ui import launch

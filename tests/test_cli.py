@@ -159,6 +159,11 @@ def test_replay_without_a_terminal_replays_headless_and_says_so() -> None:
     assert proc.returncode == 0 and "divergence: 0" in proc.stdout, proc.stdout + proc.stderr
 
 
+def test_kind_on_a_field_log_of_this_stack_exits_2() -> None:
+    log = REPO / "tests" / "data" / "logs" / "cdr-f64-seed4.mcap"
+    assert_bad_input(run_hil("replay", str(log), "--kind", "nmea", "--headless", "--no-log"), "--kind", str(log))
+
+
 def test_output_cut_short_by_its_reader_ends_quietly() -> None:
     # `hil sim | head -1`: the pipe closes after the first line; no traceback, the run's own end.
     proc = subprocess.run(["bash", "-c", f"{sys.executable} -m hil sim --headless --no-log --duration 5 | head -1"],
