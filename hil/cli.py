@@ -511,9 +511,8 @@ def main(argv: list[str] | None = None) -> int:
             return _run_sim(args)
         if args.command == "replay":
             return _run_replay(args)
-        if args.command == "run" and not args.headless and not _has_terminal():
-            print("hil: no terminal for the UI here: running the core headless (--headless; attach a UI "
-                  "with hil ui)", file=sys.stderr)
+        no_terminal = args.command == "run" and not args.headless and not _has_terminal()
+        if no_terminal:
             args.headless = True
         if args.command == "ui" and not _has_terminal():
             print("hil: hil ui needs a terminal (stdin and stdout are not one here)", file=sys.stderr)
@@ -522,7 +521,9 @@ def main(argv: list[str] | None = None) -> int:
             from hil.core.process import core_spec
             from hil.launch import run_core
 
-            return run_core(core_spec(args, "boat"))
+            return run_core(core_spec(args, "boat"), note=(
+                "hil: no terminal for the UI here: running the core headless (--headless; attach a UI with hil ui)"
+                if no_terminal else None))
         if args.command in ("run", "ui", "estop", "stop"):
             from hil.ui import launch
 

@@ -46,14 +46,18 @@ from supervisor.mission import MissionError, load_plan
 from supervisor.modes import parse_mode_spec
 
 
-def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: int | None = None) -> int:
+def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: int | None = None,
+             note: str | None = None) -> int:
     """The core's loop on the wall clock, serving the UI socket, until it is told to stop
-    (``hil.core.process.Lifetime``) or the duration ends; exit 2 when a core already serves the socket."""
+    (``hil.core.process.Lifetime``) or the duration ends; exit 2 when a core already serves the socket.
+    ``note``: a line for stderr once that check has passed (why the core runs headless)."""
     sock = Path(spec["socket"])
     hello = running_core(sock)
     if hello is not None:
         print(already_running(hello, sock), file=sys.stderr)
         return 2
+    if note is not None:
+        print(note, file=sys.stderr)
     sim = spec["kind"] == "sim"
     config_path = Path(spec["config"]) if spec.get("config") else None
     # The boat's config has no simulator sections (configs/boat.toml); the simulation's adds them.
