@@ -48,6 +48,11 @@ line is either turned into samples or rejected with exactly one reason, counted 
                   gpsd: receivers send that while they lose the fix, a held or
                   dead-reckoned position).  An empty satellite field is "not
                   reported", not zero: the quality field decides.
+``fix_not_measured``  the receiver says its position is not a measurement: GGA quality 6
+                  (estimated, dead reckoning), 7 (manual input) or 8 (simulator; Garmin
+                  GPSmap 76S and Geko 201 in simulator mode send it), the same as the best
+                  constellation's GNS mode letter (E, M, S), or an RMC/VTG mode E, M or S.
+                  Quality 9 (SBAS on some receivers) is a fix.
 ``low_quality``   GGA/GNS fix quality < ``min_fix_quality``, fewer satellites in use
                   than ``min_satellites`` (when reported), or HDOP > ``max_hdop``.
 ``empty``         the sentence is well formed but carries no value (``$GPHDT,,T``,
@@ -57,9 +62,9 @@ Sentences decoded (talker-agnostic: GP, GN, GL, GA, GB, BD, GQ, HE, IN, II... al
 with the field layouts pynmea2 declares for them:
 
 * GGA and GNS -> GpsFix.  GNS's quality is that of its best constellation mode letter
-  (R 4, F 5, P 3, D 2, A 1, E 6...).  A receiver sending both gives one fix per epoch:
-  the second of a GGA/GNS pair with the same UTC time is accepted but not emitted
-  (``counters.duplicates``).
+  (R 4, F 5, P 3, D 2, A 1, then E 6, M 7, S 8, which are rejected: "AE" is a fix of
+  quality 1).  A receiver sending both gives one fix per epoch: the second of a GGA/GNS
+  pair with the same UTC time is accepted but not emitted (``counters.duplicates``).
 * The NMEA 4.1 navigational status (RMC's and GNS's 13th field) must be S, C, U or V (V: the
   equipment gives no status, which u-blox, Furuno and Telit receivers send with valid fixes);
   it is checked, not used.
@@ -127,6 +132,7 @@ REJECT_REASONS: Final[tuple[str, ...]] = (
     "unsupported",
     "out_of_range",
     "no_fix",
+    "fix_not_measured",
     "low_quality",
     "empty",
 )
@@ -330,6 +336,12 @@ _MODE_QUALITY: Final[dict[str, int]] = {
     "N": 0,  # no fix
 }
 _GNS_MODE_PRIORITY: Final = "RFPDAEMS"  # the best constellation mode decides the quality
+# Fix qualities that are no measurement of where the receiver is: estimated (dead reckoning), manual
+# input, simulator -- and the mode letters that say so (E, M, S).  gpsd keeps them apart (STATUS_DR,
+# STATUS_TIME, STATUS_SIM); here they are rejected "fix_not_measured".  Quality 9 (SBAS on some
+# receivers; NMEA 0183 itself defines no 9) stays a fix.
+_NOT_MEASURED_QUALITIES: Final = frozenset({6, 7, 8})
+_NOT_MEASURED_MODES: Final = frozenset(m for m, q in _MODE_QUALITY.items() if q in _NOT_MEASURED_QUALITIES)
 
 
 def _pynmea2_fields(sentence_type: str) -> dict[str, int]:
@@ -571,10 +583,13 @@ def _check_nav_status(d: list[str], index: int, what: str) -> None:
 
 
 def _mode(s: str, what: str) -> str:
+    """An RMC's or VTG's mode indicator (empty before NMEA 2.3): N is no fix, E/M/S no measurement."""
     if s and s not in _MODE_QUALITY:
         raise _Reject("malformed", f"{what} mode indicator {s!r} is not one of ADEFMNPRS")
     if s == "N":
         raise _Reject("no_fix", f"{what} mode indicator N (no fix)")
+    if s in _NOT_MEASURED_MODES:
+        raise _Reject("fix_not_measured", f"{what} mode indicator {s} (estimated, manual or simulated)")
     return s
 
 
@@ -582,7 +597,8 @@ class NmeaDecoder:
     """Turn checked NMEA sentences into :class:`GpsFix`, :class:`GpsVelocity`, :class:`GpsHeading`.
 
     ``projection`` gives the fixes' ``x``/``y`` (UTM easting/northing in the run's zone);
-    with ``None`` they are NaN.  Fixes with a GGA/GNS quality below ``min_fix_quality``, fewer
+    with ``None`` they are NaN.  Fixes of quality 6, 7 or 8 are rejected "fix_not_measured"; those
+    with a GGA/GNS quality below ``min_fix_quality``, fewer
     satellites in use than ``min_satellites`` or an HDOP above ``max_hdop`` (when the sentence
     reports them) are rejected "low_quality"; with 00 satellites in use, "no_fix".
 
@@ -791,6 +807,8 @@ class NmeaDecoder:
         return self._xy_value
 
     def _check_quality(self, quality: int, hdop: float | None, what: str, satellites: int | None = None) -> None:
+        if quality in _NOT_MEASURED_QUALITIES:
+            raise _Reject("fix_not_measured", f"{what} fix quality {quality} (estimated, manual or simulated)")
         if quality < self.min_fix_quality:
             raise _Reject("low_quality", f"{what} fix quality {quality} < {self.min_fix_quality}")
         if satellites is not None and satellites < self.min_satellites:

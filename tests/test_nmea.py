@@ -547,6 +547,18 @@ REJECTED_LINES: list[tuple[str, str, dict]] = [
     ("no_fix", gga_with(q="1", sats="00"), {}),  # gpsd: mode 1 (a receiver losing its fix)
     ("no_fix", gga_with(q="2", sats="0"), {}),
     ("no_fix", "$GNGNS,120213.000,5957.0062,N,01100.6429,E,NDD,00,1.3,168.9,39.5,,,V*57", {}),
+    ("fix_not_measured", gga_with(q="6"), {}),  # estimated (dead reckoning)
+    ("fix_not_measured", gga_with(q="7"), {}),  # manual input
+    ("fix_not_measured", gga_with(q="8"), {}),  # simulator (Garmin GPSmap 76S, Geko 201)
+    ("fix_not_measured", gga_with(q="8"), {"fast_gga": False}),
+    ("fix_not_measured", gga_with(q="6"), {"min_fix_quality": 9}),  # before the quality limit
+    ("fix_not_measured", rmc_with(mode="E"), {}),
+    ("fix_not_measured", rmc_with(mode="M"), {}),
+    ("fix_not_measured", rmc_with(mode="S"), {}),
+    ("fix_not_measured", with_checksum("GPVTG,10.0,T,,M,5.2,N,9.6,K,E"), {}),
+    ("fix_not_measured", with_checksum("GPVTG,10.0,T,,M,5.2,N,9.6,K,S"), {}),
+    ("fix_not_measured", with_checksum("GNGNS,120213.000,5957.0062,N,01100.6429,E,NEE,11,1.3,168.9,39.5,,,V"), {}),
+    ("fix_not_measured", with_checksum("GNGNS,120213.000,5957.0062,N,01100.6429,E,MS,11,1.3,168.9,39.5,,,V"), {}),
     ("low_quality", gga_with(q="1"), {"min_fix_quality": 2}),
     ("low_quality", gga_with(hdop="2.6"), {"max_hdop": 2.5}),
     ("low_quality", gga_with(sats="03"), {"min_satellites": 4}),
@@ -571,6 +583,15 @@ def test_each_reject_reason_is_produced_counted_and_yields_no_sample(
     assert decoder.counters.last_reject is not None
     assert decoder.counters.last_reject.reason == reason and decoder.counters.last_reject.line == line
     assert not decoder.counters.last_reject.detail.startswith("unexpected")
+
+
+def test_quality_9_and_a_measured_gns_constellation_beside_an_estimated_one_stay_fixes() -> None:
+    """GGA quality 9 is SBAS on some receivers (gpsd leaves its status alone); 6, 7 and 8 are not
+    measured positions.  A GNS whose best constellation is measured (A) gives that quality."""
+    assert one_fix(NmeaDecoder(None).decode(gga_with(q="9"), 0.0)).fix_quality == 9
+    assert one_fix(NmeaDecoder(None, fast_gga=False).decode(gga_with(q="9"), 0.0)).fix_quality == 9
+    gns = with_checksum("GNGNS,120213.000,5957.0062,N,01100.6429,E,EAS,11,1.3,168.9,39.5,,,V")
+    assert one_fix(NmeaDecoder(None).decode(gns, 0.0)).fix_quality == 1
 
 
 def test_satellites_in_use_decide_a_fix_only_when_reported() -> None:
