@@ -2,7 +2,9 @@
 
 The transport gives bytes (a serial port, an in-memory link, a recorded log);
 ``drivers.nmea`` frames and parses them (checksum required) and converts to UTM
-with the run's fixed projection.  Rejects are counted by reason in the health,
+with the run's fixed projection.  A velocity (RMC, VTG) is taken only while the receiver's last
+position sentence was an accepted fix, at most ``FIX_HOLD_S`` (1.5 s) old.  Rejects are counted
+by reason in the health,
 together with the transport's faults (an unplugged serial port shows as health
 state ``error`` naming the port, and the reconnect in the link's counters).
 
@@ -22,6 +24,12 @@ from drivers.transports import ByteSource
 
 GpsSample = GpsFix | GpsVelocity | GpsHeading
 
+FIX_HOLD_S = 1.5
+"""How long (receive time) an accepted fix vouches for the velocities (RMC, VTG) after it, at most:
+1.5 periods of a 1 Hz receiver, the slowest NMEA receivers (hemi.log's is 2 Hz, the V101 10 Hz).
+The receiver's next position sentence (GGA/GNS) decides first: rejected, it vouches for nothing.
+The limit is for a receiver whose position sentences stop while its velocities go on."""
+
 
 class GpsDriver(PortBase):
     """NMEA GPS receiver (GGA/RMC/VTG/HDT...) on a byte transport."""
@@ -35,12 +43,16 @@ class GpsDriver(PortBase):
         max_hdop: float | None = None,
         min_satellites: int = 1,
         stale_after_s: float = 0.5,
+        fix_hold_s: float = FIX_HOLD_S,
     ) -> None:
+        """``fix_hold_s``: ``NmeaDecoder``'s: how long an accepted fix vouches for the velocities after
+        it, at most (the next position sentence decides first)."""
         super().__init__()
         self.source = source
         self.framer = NmeaFramer()
         self.decoder = NmeaDecoder(
-            projection, min_fix_quality=min_fix_quality, max_hdop=max_hdop, min_satellites=min_satellites
+            projection, min_fix_quality=min_fix_quality, max_hdop=max_hdop, min_satellites=min_satellites,
+            fix_hold_s=fix_hold_s,
         )
         self.health = Health("gps", stale_after_s)
         self.latest_fix: GpsFix | None = None

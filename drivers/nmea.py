@@ -54,7 +54,12 @@ line is either turned into samples or rejected with exactly one reason, counted 
                   constellation's GNS mode letter (E, M, S), or an RMC/VTG mode E, M or S.
                   Quality 9 (SBAS on some receivers) is a fix.
 ``low_quality``   GGA/GNS fix quality < ``min_fix_quality``, fewer satellites in use
-                  than ``min_satellites`` (when reported), or HDOP > ``max_hdop``.
+                  than ``min_satellites`` (when reported), or HDOP > ``max_hdop``; an RMC
+                  that is the receiver's position sentence (below) with a quality below
+                  ``min_fix_quality`` (its velocity with it).
+``velocity_without_fix``  an RMC's or VTG's speed and course when the receiver's last position
+                  sentence did not give an accepted fix (below), or gave it more than
+                  ``fix_hold_s`` ago: gpsd reports no speed or track in no-fix mode either.
 ``empty``         the sentence is well formed but carries no value (``$GPHDT,,T``,
                   a VTG without speed, a ZDA before the receiver knows the time).
 
@@ -71,6 +76,12 @@ with the field layouts pynmea2 declares for them:
 * RMC -> GpsVelocity, and a GpsFix (satellites/HDOP None, quality from the NMEA 2.3 mode
   letter, 1 without one) as long as no GGA/GNS with a valid checksum has been seen.
   An accepted RMC (status A) sets the date; a V one is not trusted with it.
+* A velocity (RMC's, VTG's) is vouched for by a fix: it is taken only when the receiver's last
+  position sentence -- GGA or GNS, or the RMC itself while the receiver sends neither -- was
+  accepted as a fix, at most ``fix_hold_s`` (receive time) before it.  So the epoch's fix decides
+  for the velocities after it, and a receiver that sends RMC/VTG before its GGA has them vouched
+  for by the previous epoch's.  A GGA/GNS pair of one epoch (the same UTC time) is one position:
+  Furuno GL-GA's rejected GGA (00 satellites, beside its GNS's 11) does not undo the GNS's fix.
 * VTG -> GpsVelocity (knots field preferred, km/h when knots is empty; no time field, so
   ``receiver_time`` is None).  Knots, as gpsd does: RMC has only knots, so the RMC and the
   VTG of one epoch then give the same speed instead of two differently rounded ones
@@ -134,6 +145,7 @@ REJECT_REASONS: Final[tuple[str, ...]] = (
     "no_fix",
     "fix_not_measured",
     "low_quality",
+    "velocity_without_fix",
     "empty",
 )
 
@@ -394,6 +406,9 @@ _GNS_LAYOUT: Final = _PositionLayout(
     altitude=_GNS["altitude"],
     altitude_units=-1,
 )
+_POSITION_TIME: Final = 0  # the UTC time: the first field of GGA, GNS and RMC alike
+_GGA_GNS_PAIRS: Final = (("GGA", "GNS"), ("GNS", "GGA"))  # (this sentence, the epoch's other)
+assert _GGA["timestamp"] == _GNS["timestamp"] == _RMC["timestamp"] == _POSITION_TIME
 
 _SENTENCE_CLASSES: Final[dict[str, type[pynmea2.TalkerSentence]]] = {
     name: pynmea2.TalkerSentence.sentence_types[name]
@@ -630,15 +645,19 @@ class NmeaDecoder:
     __slots__ = (
         "_date",
         "_date_tod",
+        "_fix_position",
+        "_fix_t",
         "_handlers",
         "_last_fix_epoch",
         "_midnight",
+        "_position",
         "_seen_position_sentence",
         "_xy_key",
         "_xy_value",
         "counters",
         "fast_gga",
         "fast_gga_lines",
+        "fix_hold_s",
         "max_hdop",
         "min_fix_quality",
         "min_satellites",
@@ -653,20 +672,26 @@ class NmeaDecoder:
         max_hdop: float | None = None,
         min_satellites: int = 1,
         fast_gga: bool = True,
+        fix_hold_s: float | None = None,
     ) -> None:
         """``fast_gga``: a GGA of the usual shape in one match (``_GGA_FAST``, the same samples and
         counts, measured cheaper); False: every line the careful way.  ``fast_gga_lines`` counts
-        the lines the fast way decoded or rejected (not those it left, with a wrong checksum)."""
+        the lines the fast way decoded or rejected (not those it left, with a wrong checksum).
+        ``fix_hold_s``: how long (receive time) an accepted fix vouches for the velocities after
+        it at most (the next position sentence decides first); None: no limit (``GpsDriver``: 1.5 s)."""
         if min_satellites < 0:
             raise ValueError(f"min_satellites must be >= 0, got {min_satellites!r}")
         if min_fix_quality < 1:
             raise ValueError(f"min_fix_quality must be >= 1 (0 means no fix), got {min_fix_quality!r}")
         if max_hdop is not None and not max_hdop > 0.0:
             raise ValueError(f"max_hdop must be positive or None, got {max_hdop!r}")
+        if fix_hold_s is not None and not fix_hold_s > 0.0:
+            raise ValueError(f"fix_hold_s must be positive or None, got {fix_hold_s!r}")
         self.projection = projection
         self.min_fix_quality = min_fix_quality
         self.min_satellites = min_satellites
         self.max_hdop = max_hdop
+        self.fix_hold_s = fix_hold_s
         self.counters = DecoderCounters()
         self.fast_gga = fast_gga
         self.fast_gga_lines = 0
@@ -683,6 +708,9 @@ class NmeaDecoder:
         self._date_tod: float = 0.0
         self._midnight: datetime | None = None
         self._seen_position_sentence = False
+        self._fix_t: float | None = None  # receive time of the last accepted fix, while it vouches
+        self._fix_position = ("", "")  # that fix's sentence type and UTC time field
+        self._position = ("", "")  # the same of the position sentence being decoded
         self._last_fix_epoch: tuple[str, float] | None = None
         self._xy_key: tuple[float, float] | None = None
         self._xy_value: tuple[float, float] = (math.nan, math.nan)
@@ -770,6 +798,8 @@ class NmeaDecoder:
             data = _SENTENCE_CLASSES[sentence_type](address[:2], sentence_type, data).data
         if len(data) not in counts:
             raise _Reject("malformed", f"{sentence_type} with {len(data)} fields")
+        if sentence_type in ("GGA", "GNS") or (sentence_type == "RMC" and not self._seen_position_sentence):
+            self._position_sentence(sentence_type, data[_POSITION_TIME])
         if sentence_type in ("GGA", "GNS"):
             self._seen_position_sentence = True
         return sentence_type, data
@@ -818,6 +848,31 @@ class NmeaDecoder:
         if self.max_hdop is not None and hdop is not None and hdop > self.max_hdop:
             raise _Reject("low_quality", f"{what} HDOP {hdop:g} > {self.max_hdop:g}")
 
+    def _position_sentence(self, sentence_type: str, time_text: str) -> None:
+        """A position sentence (GGA/GNS; RMC while the receiver sends neither) of UTC ``time_text``: the
+        velocities after it are vouched for only if it is accepted -- or if the other of a GGA/GNS
+        pair of its epoch already gave an accepted fix (a GGA with 00 satellites beside its epoch's
+        GNS, as Furuno's GL-GA sends them)."""
+        self._position = (sentence_type, time_text)
+        fix_type, fix_time = self._fix_position
+        if not (time_text and time_text == fix_time and (sentence_type, fix_type) in _GGA_GNS_PAIRS):
+            self._fix_t = None
+
+    def _accepted_fix(self, t: float) -> None:
+        """The position sentence being decoded gave an accepted fix at receive time ``t``."""
+        self._fix_t = t
+        self._fix_position = self._position
+
+    def _check_velocity_fix(self, what: str, t: float) -> None:
+        """A velocity (RMC's, VTG's) is taken only after an accepted fix: the receiver's last position
+        sentence (GGA/GNS; RMC when the receiver sends neither) gave one, at most ``fix_hold_s`` ago."""
+        fix_t = self._fix_t
+        if fix_t is None:
+            raise _Reject("velocity_without_fix", f"{what}: the last position sentence was not an accepted fix")
+        hold = self.fix_hold_s
+        if hold is not None and t - fix_t > hold:
+            raise _Reject("velocity_without_fix", f"{what}: the last accepted fix is {t - fix_t:.3f} s old (> {hold:g} s)")
+
     def _position_fix(
         self, what: str, d: list[str], at: _PositionLayout, quality: int, t: float
     ) -> list[GpsSample]:
@@ -844,6 +899,7 @@ class NmeaDecoder:
         """A GGA/GNS's decoded fields -> the fix: the quality limits, the projection, one fix per epoch."""
         self._check_quality(quality, hdop, what, satellites)
         x, y = self._xy(lat, lon)
+        self._accepted_fix(t)
         if tod is not None:
             epoch = self._last_fix_epoch
             self._last_fix_epoch = (what, tod)
@@ -876,6 +932,7 @@ class NmeaDecoder:
             return None
         self.fast_gga_lines += 1
         self._seen_position_sentence = True
+        self._position_sentence("GGA", m.string[m.start(2) : m.end(4)])
         lat = _degrees(lat_deg, lat_min, lat_dir, 90.0, "N", "S", "latitude")
         lon = _degrees(lon_deg, lon_min, lon_dir, 180.0, "E", "W", "longitude")
         tod = _seconds(hh, mm, ss)
@@ -922,9 +979,12 @@ class NmeaDecoder:
         out: list[GpsSample] = []
         if not self._seen_position_sentence:  # no GGA/GNS from this receiver: RMC is the fix
             quality = _MODE_QUALITY[mode] if mode else 1
-            if quality >= self.min_fix_quality:
-                x, y = self._xy(lat, lon)
-                out.append(GpsFix(t, receiver_time, lat, lon, x, y, quality, None, None, None))
+            self._check_quality(quality, None, "RMC")
+            x, y = self._xy(lat, lon)
+            out.append(GpsFix(t, receiver_time, lat, lon, x, y, quality, None, None, None))
+            self._accepted_fix(t)
+        elif speed_kn is not None:
+            self._check_velocity_fix("RMC", t)
         if speed_kn is not None:
             out.append(GpsVelocity(t, receiver_time, speed_kn * KNOT_MPS, course))
         if receiver_time is not None:  # accepted: now (and only now) the date is remembered
@@ -954,6 +1014,7 @@ class NmeaDecoder:
             raise _Reject("empty", "VTG without speed")
         course_s = d[_VTG["true_track"]]
         course = _angle(course_s, "course") if course_s else None
+        self._check_velocity_fix("VTG", t)
         return [GpsVelocity(t, None, speed, course)]
 
     def _hdt(self, d: list[str], t: float) -> list[GpsSample]:

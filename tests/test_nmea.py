@@ -78,6 +78,14 @@ def fix_and_velocity(samples: list[GpsSample]) -> tuple[GpsFix, GpsVelocity]:
     return samples[0], samples[1]
 
 
+def with_a_fix(**options: object) -> NmeaDecoder:
+    """A decoder whose last position sentence was an accepted fix (a GGA at receive time 0): the
+    velocities that follow within ``fix_hold_s`` are taken."""
+    decoder = NmeaDecoder(None, **options)  # type: ignore[arg-type]
+    one_fix(decoder.decode(format_gga(T0, 41.5, -93.7), 0.0))
+    return decoder
+
+
 def minutes_tolerance_deg(decimals: int) -> float:
     """Half a unit of the last minute digit, in degrees, plus float slack."""
     return 0.5 * 10.0**-decimals / 60.0 + 1e-12
@@ -262,7 +270,7 @@ def test_rmc_round_trip_gives_velocity_fix_and_time(
     course=st.one_of(st.none(), st.floats(min_value=0.0, max_value=359.99)),
 )
 def test_vtg_round_trip_gives_velocity(speed: float, course: float | None) -> None:
-    velocity = one_velocity(NmeaDecoder(None).decode(format_vtg(speed, course), 0.0))
+    velocity = one_velocity(with_a_fix().decode(format_vtg(speed, course), 0.0))
     assert abs(velocity.speed_mps - speed) <= 0.0005 * KNOT_MPS + 1e-12  # from the knots field
     assert (velocity.course_compass_deg is None) == (course is None)
 
@@ -340,8 +348,9 @@ def test_rmc_mode_indicator_sets_the_fallback_fix_quality() -> None:
     body = format_rmc(T0, 10.0, 20.0, 1.0, 45.0)[1:-3]
     fix, _ = fix_and_velocity(NmeaDecoder(None).decode(with_checksum(body[:-1] + "D"), 0.0))
     assert fix.fix_quality == 2
-    # Below min_fix_quality the fallback fix is dropped and the velocity stays.
-    one_velocity(NmeaDecoder(None, min_fix_quality=2).decode(with_checksum(body), 0.0))
+    # Below min_fix_quality the RMC, the receiver's position sentence, is no fix: nor its velocity.
+    below = NmeaDecoder(None, min_fix_quality=2)
+    assert below.decode(with_checksum(body), 0.0) == [] and below.counters.rejected == {"low_quality": 1}
 
 
 def test_gns_gives_a_fix_with_quality_from_its_best_constellation_mode() -> None:
@@ -372,16 +381,16 @@ def test_gga_and_gns_of_one_epoch_give_one_fix() -> None:
 def test_vtg_takes_the_knots_field_as_rmc_and_gpsd_do_and_falls_back_to_kmh() -> None:
     # bundg_zeus_9.log: "5.8,N,10.7,K" is 2.984 m/s in knots, 2.972 m/s in km/h; the RMC of the
     # same epoch says 5.8 kn, and gpsd reports 2.984.
-    kn = one_velocity(NmeaDecoder(None).decode(with_checksum("GPVTG,235.1,T,233.7,M,5.8,N,10.7,K,A"), 0.0))
+    kn = one_velocity(with_a_fix().decode(with_checksum("GPVTG,235.1,T,233.7,M,5.8,N,10.7,K,A"), 0.0))
     assert abs(kn.speed_mps - 5.8 * 1852 / 3600) < 1e-12
     rmc = one_velocity(NmeaDecoder(None).decode(rmc_with(speed="5.8"), 0.0)[1:])
     assert rmc.speed_mps == kn.speed_mps
-    kmh = one_velocity(NmeaDecoder(None).decode(with_checksum("GPVTG,10.0,T,,M,,N,9.6,K,A"), 0.0))
+    kmh = one_velocity(with_a_fix().decode(with_checksum("GPVTG,10.0,T,,M,,N,9.6,K,A"), 0.0))
     assert kmh.speed_mps == pytest.approx(9.6 / 3.6)
 
 
 def test_course_field_empty_gives_none() -> None:
-    v = one_velocity(NmeaDecoder(None).decode(with_checksum("GPVTG,,T,,M,0.004,N,0.008,K,A"), 0.0))
+    v = one_velocity(with_a_fix().decode(with_checksum("GPVTG,,T,,M,0.004,N,0.008,K,A"), 0.0))
     assert v.course_compass_deg is None and v.vx == 0.0
 
 
@@ -559,6 +568,8 @@ REJECTED_LINES: list[tuple[str, str, dict]] = [
     ("fix_not_measured", with_checksum("GPVTG,10.0,T,,M,5.2,N,9.6,K,S"), {}),
     ("fix_not_measured", with_checksum("GNGNS,120213.000,5957.0062,N,01100.6429,E,NEE,11,1.3,168.9,39.5,,,V"), {}),
     ("fix_not_measured", with_checksum("GNGNS,120213.000,5957.0062,N,01100.6429,E,MS,11,1.3,168.9,39.5,,,V"), {}),
+    ("velocity_without_fix", format_vtg(1.5, 92.3), {}),  # no position sentence yet
+    ("velocity_without_fix", with_checksum("GPVTG,0.00,T,,,0.00,N,0.00,K"), {}),  # NMEA 2.2: no mode
     ("low_quality", gga_with(q="1"), {"min_fix_quality": 2}),
     ("low_quality", gga_with(hdop="2.6"), {"max_hdop": 2.5}),
     ("low_quality", gga_with(sats="03"), {"min_satellites": 4}),
@@ -592,6 +603,91 @@ def test_quality_9_and_a_measured_gns_constellation_beside_an_estimated_one_stay
     assert one_fix(NmeaDecoder(None, fast_gga=False).decode(gga_with(q="9"), 0.0)).fix_quality == 9
     gns = with_checksum("GNGNS,120213.000,5957.0062,N,01100.6429,E,EAS,11,1.3,168.9,39.5,,,V")
     assert one_fix(NmeaDecoder(None).decode(gns, 0.0)).fix_quality == 1
+
+
+def test_a_velocity_is_taken_only_after_an_accepted_fix_of_its_epoch() -> None:
+    """hemi.log (19:40:50): GGA quality 1 with 00 satellites (no fix, as gpsd), then a VTG with mode
+    A whose course jumps each epoch; haicom-305N.log: GGA quality 0 then ``$GPVTG,0.00,T,,,0.00,N,
+    0.00,K,A``.  gpsd reports no speed or track there; neither does the decoder."""
+    decoder = with_a_fix()
+    vtg = format_vtg(1.5, 92.3)
+    assert one_velocity(decoder.decode(vtg, 0.05)).speed_mps == pytest.approx(1.5, abs=0.001)
+    hemi_gga = "$GPGGA,194050.00,4221.8237733,N,07101.9411707,W,1,00,3.3,10.835,M,-33.320,M,,*62"
+    assert decoder.decode(hemi_gga, 0.1) == []
+    assert decoder.decode("$GPVTG,330.63,T,345.26,M,0.00,N,0.00,K,A*20", 0.1) == []
+    assert decoder.decode(rmc_with(), 0.1) == []  # an RMC's speed and course too
+    assert decoder.decode(format_gga(T0, 41.5, -93.7, fix_quality=0), 0.2) == []
+    assert decoder.decode("$GPVTG,0.00,T,,,0.00,N,0.00,K,A*70", 0.2) == []
+    assert decoder.counters.rejected == {"no_fix": 2, "velocity_without_fix": 3}
+    assert decoder.counters.last_reject is not None and "not an accepted fix" in decoder.counters.last_reject.detail
+    # The next accepted fix vouches for the velocities after it, an RMC's and a VTG's.
+    one_fix(decoder.decode(format_gga(T0, 41.5, -93.7), 0.3))
+    assert len(velocities(decoder.decode(rmc_with(), 0.3))) == 1
+    one_velocity(decoder.decode(vtg, 0.3))
+    # A fix that is not measured (quality 8), or whose HDOP is too large, vouches for nothing; nor
+    # does the fix before it, even of the same second (a receiver repeating its epoch).
+    for gga, options in ((gga_with(time="132821.60", q="8"), {}), (gga_with(hdop="9.9"), {"max_hdop": 5.0})):
+        decoder = with_a_fix(**options)
+        assert decoder.decode(gga, 0.1) == [] and decoder.decode(vtg, 0.1) == []
+        assert decoder.counters.rejected["velocity_without_fix"] == 1
+
+
+def test_an_accepted_fix_vouches_for_velocities_for_fix_hold_s() -> None:
+    """Receive times: a VTG more than ``fix_hold_s`` after the last accepted fix (its epoch's GGA lost
+    on the line, or never sent) is rejected; None holds the fix until the next position sentence."""
+    vtg = format_vtg(1.5, 92.3)
+    decoder = with_a_fix(fix_hold_s=0.15)
+    one_velocity(decoder.decode(vtg, 0.15))
+    assert decoder.decode(vtg, 0.16) == [] and decoder.counters.rejected == {"velocity_without_fix": 1}
+    assert decoder.counters.last_reject is not None and "0.160 s old" in decoder.counters.last_reject.detail
+    one_velocity(with_a_fix().decode(vtg, 1000.0))
+    with pytest.raises(ValueError, match="fix_hold_s"):
+        NmeaDecoder(None, fix_hold_s=0.0)
+
+
+def test_the_gps_driver_holds_a_fix_for_the_velocities_after_it_at_most_1_5_s() -> None:
+    """1.5 periods of a 1 Hz receiver: its RMC and VTG before the next epoch's GGA are taken
+    (quirk captures send RMC, GGA, VTG a second); a VTG 1.6 s after the last fix is not."""
+    from drivers.gps import GpsDriver
+    from drivers.transports import MemoryByteLink
+
+    link = MemoryByteLink()
+    driver = GpsDriver(link, UtmProjection.for_origin(41.5, -93.7))
+    assert driver.decoder.fix_hold_s == 1.5
+    link.write((format_gga(T0, 41.5, -93.7) + "\r\n").encode(), 1.0)
+    link.write((format_vtg(1.5, 92.3) + "\r\n").encode(), 2.0)
+    link.write((format_vtg(1.5, 92.3) + "\r\n").encode(), 2.6)  # the next epoch's GGA lost on the line
+    assert [type(s) for t in (1.0, 2.0, 2.6) for s in driver.read(t)] == [GpsFix, GpsVelocity]
+    assert driver.health.rejected == {"velocity_without_fix": 1}
+
+
+def test_an_rmc_only_receiver_vouches_for_its_own_velocity_and_the_vtg_after_it() -> None:
+    decoder = NmeaDecoder(None)
+    fix_and_velocity(decoder.decode(rmc_with(), 0.0))
+    one_velocity(decoder.decode(format_vtg(1.5, 92.3), 0.0))
+    assert decoder.decode(rmc_with(time="132821.60", status="V"), 0.1) == []
+    assert decoder.decode(format_vtg(1.5, 92.3), 0.1) == []
+    assert decoder.counters.rejected == {"no_fix": 1, "velocity_without_fix": 1}
+    # The receiver's first GGA, of the RMC's second but not measured, ends the RMC's word.
+    decoder = NmeaDecoder(None)
+    fix_and_velocity(decoder.decode(rmc_with(), 0.0))
+    assert decoder.decode(gga_with(q="6"), 0.0) == [] and decoder.decode(format_vtg(1.5, 92.3), 0.0) == []
+
+
+def test_a_gns_vouches_for_the_velocities_after_the_rejected_gga_of_its_epoch() -> None:
+    """furuno_gl_ga.log: each epoch's GNS (mode NDD, 11 satellites) is a fix, the GGA after it says
+    00 satellites (no fix); the RMC that follows is of an epoch with a fix.  A GGA of another second,
+    or another GNS of the same second, is a new position sentence."""
+    gns = with_checksum("GNGNS,120214.000,5957.0062,N,01100.6429,E,NDD,11,1.3,168.9,39.5,,,V")
+    gga = "$GNGGA,120214.000,5957.0062,N,01100.6429,E,2,00,1.3,168.9,M,39.5,M,,*4D"
+    rmc = "$GNRMC,120214.000,A,5957.0062,N,01100.6429,E,0.00,0.00,310722,,,D,V*0D"
+    decoder = NmeaDecoder(None)
+    one_fix(decoder.decode(gns, 0.0))
+    assert decoder.decode(gga, 0.0) == [] and decoder.counters.rejected == {"no_fix": 1}
+    one_velocity(decoder.decode(rmc, 0.0))
+    assert decoder.decode(with_fields(gns, {7: "00"}), 0.1) == []  # the same second, a GNS again
+    assert decoder.decode(rmc, 0.1) == []
+    assert decoder.counters.rejected == {"no_fix": 2, "velocity_without_fix": 1}
 
 
 def test_satellites_in_use_decide_a_fix_only_when_reported() -> None:
@@ -855,21 +951,21 @@ def test_a_single_flipped_bit_is_never_accepted_as_a_different_fix(
 @settings(max_examples=60, deadline=None)
 @given(line=valid_sentences)
 def test_a_flipped_checksum_bit_is_rejected_as_bad_checksum_unless_it_only_changes_case(line: str) -> None:
-    expected = NmeaDecoder(None).decode(line, 0.0)
+    expected = with_a_fix().decode(line, 0.0)  # (a VTG needs a fix before it)
     star = line.rindex("*")
     for i in (star + 1, star + 2):
         for bit in range(8):
             flipped = bytearray(line.encode("latin-1"))
             flipped[i] ^= 1 << bit
             text = flipped.decode("latin-1")
-            decoder = NmeaDecoder(None)
+            decoder = with_a_fix()
             samples = decode_counted(decoder, text)
             if _only_hex_case_differs(line, text):  # "*6d" for "*6D": the same checksum
                 assert same_values(samples) == same_values(expected) and not decoder.counters.rejected
             else:
                 assert decoder.counters.rejected == {"bad_checksum": 1}, (line, text)
             # Through the framer: non-ASCII is dropped there (counted), a "$" restarts the line.
-            framer, framed = NmeaFramer(), NmeaDecoder(None)
+            framer, framed = NmeaFramer(), with_a_fix()
             via_framer = [x for out in framer.feed(bytes(flipped) + b"\r\n") for x in decode_counted(framed, out)]
             assert same_values(via_framer) == same_values(expected if _only_hex_case_differs(line, text) else [])
             assert framer.lines_out + framer.non_ascii_lines >= 1
@@ -888,7 +984,7 @@ def test_truncating_a_valid_sentence_anywhere_never_yields_a_sample(line: str) -
         assert framer.garbage_bytes == cut
     assert not decoder.counters.accepted
     assert decoder.counters.total_rejected == len(line)
-    whole = NmeaDecoder(None)
+    whole = with_a_fix()  # (a VTG needs a fix before it)
     samples = decode_counted(whole, line)
     assert whole.counters.accepted and (samples or line[3:6] == "ZDA")  # ZDA only sets the date
 
