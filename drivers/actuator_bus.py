@@ -2,7 +2,12 @@
 
 ``EncoderDriver`` reads ENCODER_COUNTS frames and publishes ``EncoderAngles``;
 frames with other IDs are ignored and counted; error frames and undecodable
-frames are counted by reason and never produce a sample.
+frames are counted by reason and never produce a sample.  Frames skipped in the
+sequence are counted ``lost_frames``; a late or repeated frame (a step back of up
+to 127 in the 8-bit sequence, or none) is refused, ``out_of_order`` or
+``duplicate_frame``, while the encoders are fresh (a frame taken within
+``stale_after_s``); after a longer silence the next frame is taken whatever its
+sequence (``drivers.can_codec.EncoderAngleTracker``).
 
 ``ServoDriver`` sends one DAC_COMMAND per tick (it is also the DAC node's
 watchdog heartbeat), clamped to +-10 V with an optional slew limit, and sends 0 V
@@ -89,7 +94,12 @@ class EncoderDriver(PortBase):
                 health.reject("malformed")
                 continue
             lost_before = tracker.lost_frames
-            throttle_deg, steering_deg = tracker.update(counts)
+            # In sequence while the encoders are fresh: a step back is a late frame, not 255 lost.
+            angles = tracker.update(counts, health.age(t) <= health.stale_after_s)
+            if angles is None:
+                health.reject(tracker.refusal)  # out_of_order, duplicate_frame
+                continue
+            throttle_deg, steering_deg = angles
             if tracker.lost_frames != lost_before:
                 health.reject("lost_frames", tracker.lost_frames - lost_before)
             health.good(t)

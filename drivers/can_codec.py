@@ -9,7 +9,13 @@ layout and scaling (docs/drivers.md).  This module adds the project's own parts:
   up/down counters"); 0.008675 deg/pulse by default (Table 4-1).
 * the zero reference (counts at throttle neutral / wheel centred), taken from the
   first frame (the power-up procedure puts both there) or given in the config;
-* the frame sequence counter, so lost frames are counted;
+* the frame sequence counter (8 bits), so lost frames are counted and late ones refused: the
+  step from the last frame taken, in (-128, 128], is forward for 1..128 (step - 1 frames lost),
+  a repeat for 0 and a late frame for -127..-1 (``sequence_step``).  A late or repeated frame
+  is refused (``EncoderAngleTracker.update`` gives None): its counts are older than the sample
+  already given, and it is not 255 lost frames.  A frame that comes after a later one was
+  counted lost when the later one came (a swapped pair: one lost, one late).  After a silence
+  (the driver: the encoders stale) any step is forward, the node may have restarted;
 * DAC commands clamped to +-10 V before encoding.
 
 cantools' ``Message.encode``/``decode`` validate the whole signal tree and pack
@@ -40,6 +46,8 @@ from common.signals import finite
 
 COUNTER_MODULUS = 1 << 24
 HALF_COUNTER = 1 << 23
+SEQUENCE_MODULUS = 1 << 8
+HALF_SEQUENCE = 1 << 7
 DEFAULT_DBC = ROOT / "configs" / "boat.dbc"  # (ROOT: a compiled module's __file__ is its library's)
 
 
@@ -414,8 +422,16 @@ def signed_count_delta(new: int, old: int) -> int:
     return d - COUNTER_MODULUS if d > HALF_COUNTER else d
 
 
+def sequence_step(new: int, last: int) -> int:
+    """Step of the 8-bit frame sequence from ``last`` to ``new``, in (-128, 128]: > 0 forward (the
+    frames between lost), 0 the same frame again, < 0 a frame older than the last (late)."""
+    d = (new - last) % SEQUENCE_MODULUS
+    return d - SEQUENCE_MODULUS if d > HALF_SEQUENCE else d
+
+
 class EncoderAngleTracker:
-    """Counts -> continuous angles (deg) with wrap handling, zero reference and lost-frame detection.
+    """Counts -> continuous angles (deg) with wrap handling, zero reference, lost-frame counting and
+    late or repeated frames refused (the module docstring).
 
     ``deg_per_pulse``: the encoders' scale, one value for both or (throttle, steering)."""
 
@@ -431,8 +447,14 @@ class EncoderAngleTracker:
         self._pulses = [0, 0]
         self.lost_frames = 0
         self.wraps = 0
+        self.refusal = ""  # why ``update`` last gave None: "out_of_order" or "duplicate_frame"
 
-    def update(self, counts: EncoderCounts) -> tuple[float, float]:
+    def update(self, counts: EncoderCounts, in_order: bool = True) -> tuple[float, float] | None:
+        """The angles after this frame; None for a frame refused (``refusal`` says why), nothing changed.
+
+        ``in_order``: the frames come in sequence (the driver: while the encoders are fresh), so a
+        step back (``sequence_step`` < 0) is a late frame and 0 a repeated one.  False (after a
+        silence): every frame is taken, the step forward modulo 256 minus one counted lost."""
         last = self._last
         if last is None:
             if self.zero_counts is None:
@@ -442,9 +464,15 @@ class EncoderAngleTracker:
                 signed_count_delta(counts.steering_count, self.zero_counts[1]),
             ]
         else:
-            gap = (counts.sequence - last.sequence) % 256
-            if gap > 1:
-                self.lost_frames += gap - 1
+            if in_order:
+                step = sequence_step(counts.sequence, last.sequence)
+                if step <= 0:
+                    self.refusal = "out_of_order" if step else "duplicate_frame"
+                    return None
+            else:
+                step = (counts.sequence - last.sequence) % SEQUENCE_MODULUS
+            if step > 1:
+                self.lost_frames += step - 1
             pulses = self._pulses
             # The two counters, throttle then steering (written out: one frame a tick).
             new, old = counts.throttle_count, last.throttle_count

@@ -253,9 +253,59 @@ def test_tracker_sequence_255_to_0_is_not_a_loss():
     assert tr.lost_frames == 0
 
 
+def test_tracker_refuses_a_late_frame_without_counting_255_lost_and_keeps_its_angle():
+    tr = EncoderAngleTracker(DEG_PER_PULSE)
+    tr.update(EncoderCounts(100, 0, 9))
+    assert tr.update(EncoderCounts(102, 0, 11)) == pytest.approx((2 * DEG_PER_PULSE, 0.0))
+    assert tr.lost_frames == 1  # 10 had not come when 11 did
+    assert tr.update(EncoderCounts(101, 0, 10)) is None and tr.refusal == "out_of_order"
+    assert tr.update(EncoderCounts(102, 0, 11)) is None and tr.refusal == "duplicate_frame"
+    assert tr.update(EncoderCounts(0, 0, 11 - 127)) is None and tr.refusal == "out_of_order"  # 127 back
+    assert tr.update(EncoderCounts(103, 0, 12)) == pytest.approx((3 * DEG_PER_PULSE, 0.0))
+    assert tr.lost_frames == 1
+    tr.update(EncoderCounts(103, 0, 12 + 128))  # 128 ahead: forward, 127 lost
+    assert tr.lost_frames == 128
+
+
+def test_tracker_out_of_sequence_takes_any_step_forward_as_after_a_silence():
+    tr = EncoderAngleTracker(DEG_PER_PULSE)
+    tr.update(EncoderCounts(100, 0, 200))
+    assert tr.update(EncoderCounts(150, 0, 10), in_order=False) == pytest.approx((50 * DEG_PER_PULSE, 0.0))
+    assert tr.lost_frames == 65  # 201..255, 0..9: what the sequence says, modulo 256
+    tr.update(EncoderCounts(150, 0, 10), in_order=False)
+    assert tr.lost_frames == 65
+
+
 # ------------------------------------------------------------------------------------------
 # EncoderDriver on a memory bus
 # ------------------------------------------------------------------------------------------
+
+
+def test_encoder_driver_counts_swapped_frames_out_of_order_not_as_255_lost(codec, bus_pair):
+    """canq/out_of_order.log: adjacent frames swapped (11 before 10): one lost when 11 comes,
+    10 refused out_of_order when it does; a repeated frame is a duplicate; no sample of either."""
+    hil, node = bus_pair
+    drv = EncoderDriver(hil, codec, EncoderAngleTracker(DEG_PER_PULSE))
+    for seq in (8, 9, 11, 10, 12, 12, 13):
+        node.send(enc_frame(1000 + seq, 0, seq))
+    out = drv.read(0.1)
+    assert [s.sequence for s in out] == [8, 9, 11, 12, 13]
+    assert out[-1].throttle_deg == pytest.approx(5 * DEG_PER_PULSE)
+    assert drv.health.rejected == {"lost_frames": 1, "out_of_order": 1, "duplicate_frame": 1}
+
+
+def test_encoder_driver_takes_a_restarted_sequence_once_the_encoders_are_stale(codec, bus_pair):
+    """A node that restarts its sequence behind the last one is refused while the encoders are
+    fresh (its frames look late) and read again once they are stale (``stale_after_s``)."""
+    hil, node = bus_pair
+    drv = EncoderDriver(hil, codec, EncoderAngleTracker(DEG_PER_PULSE), stale_after_s=0.1)
+    node.send(enc_frame(500, 0, 100))
+    drv.read(1.0)
+    node.send(enc_frame(510, 0, 0))
+    assert drv.read(1.05) == [] and drv.health.rejected == {"out_of_order": 1}
+    node.send(enc_frame(520, 0, 1))
+    (s,) = drv.read(1.2)
+    assert s.throttle_deg == pytest.approx(20 * DEG_PER_PULSE) and drv.health.state == OK
 
 
 def test_encoder_driver_publishes_angles_from_frames(codec, bus_pair):

@@ -108,6 +108,20 @@ def expected_lost(sequences: list[int]) -> int:
     return sum((b - a) % 256 - 1 for a, b in zip(sequences, sequences[1:]) if (b - a) % 256 > 1)
 
 
+def sequence_verdicts(sequences: list[int]) -> tuple[list[str], int]:
+    """The documented sequence rule, frames in order and the encoders fresh: each decodable frame's
+    verdict ("sample"; "duplicate_frame" for the last taken's sequence; "out_of_order" for 1..127
+    behind it) and the frames counted lost (those skipped by the steps forward, 1..128)."""
+    verdicts: list[str] = []
+    taken: list[int] = []
+    for seq in sequences:
+        ahead = (seq - taken[-1]) % 256 if taken else 1
+        verdicts.append("duplicate_frame" if ahead == 0 else "out_of_order" if ahead > 128 else "sample")
+        if verdicts[-1] == "sample":
+            taken.append(seq)
+    return verdicts, expected_lost(taken)
+
+
 # ------------------------------------------------------------------------------------------
 # Codec
 # ------------------------------------------------------------------------------------------
@@ -184,8 +198,9 @@ def test_signed_count_delta_is_the_short_way_round(new, old):
 
 
 @FAST
-@given(st.integers(0, 255), st.lists(st.integers(0, 254), max_size=40))
+@given(st.integers(0, 255), st.lists(st.integers(0, 127), max_size=40))
 def test_lost_frames_are_the_frames_skipped_in_the_sequence(first_seq, gaps):
+    """Up to 127 frames skipped (a step of 128 forward); a longer step is a late frame (below)."""
     tracker = EncoderAngleTracker(DEG_PER_PULSE)
     seq = first_seq
     tracker.update(EncoderCounts(0, 0, seq))
@@ -193,6 +208,19 @@ def test_lost_frames_are_the_frames_skipped_in_the_sequence(first_seq, gaps):
         seq = (seq + gap + 1) % 256
         tracker.update(EncoderCounts(0, 0, seq))
     assert tracker.lost_frames == sum(gaps)
+
+
+@FAST
+@given(st.integers(0, 255), st.integers(0, 127), st.integers(1, 127))
+def test_a_frame_up_to_127_behind_the_last_is_refused_and_changes_nothing(first_seq, ahead, back):
+    tracker = EncoderAngleTracker(DEG_PER_PULSE)
+    tracker.update(EncoderCounts(0, 0, first_seq))
+    last = (first_seq + ahead + 1) % 256
+    angles = tracker.update(EncoderCounts(40, 0, last))
+    assert tracker.update(EncoderCounts(7, 7, last - back)) is None and tracker.refusal == "out_of_order"
+    assert tracker.update(EncoderCounts(7, 7, last)) is None and tracker.refusal == "duplicate_frame"
+    assert tracker.lost_frames == ahead
+    assert tracker.update(EncoderCounts(41, 0, last + 1)) == (angles[0] + DEG_PER_PULSE, 0.0)
 
 
 # ------------------------------------------------------------------------------------------
@@ -220,10 +248,11 @@ def drive(frames: list[can.Message]) -> tuple[EncoderDriver, list]:
 @given(st.lists(any_frame, max_size=60))
 def test_driver_counts_every_frame_by_the_documented_rules_and_samples_only_good_ones(frames):
     kinds = [classify(m) for m in frames]
-    good = [m for m, k in zip(frames, kinds) if k == "sample"]
+    decodable = [m for m, k in zip(frames, kinds) if k == "sample"]
+    verdicts, lost = sequence_verdicts([m.data[6] for m in decodable])
+    good = [m for m, v in zip(decodable, verdicts) if v == "sample"]
     drv, out = drive(frames)
-    want = Counter(k for k in kinds if k not in ("sample", "other"))
-    lost = expected_lost([m.data[6] for m in good])
+    want = Counter(k for k in kinds + verdicts if k not in ("sample", "other"))
     if lost:
         want["lost_frames"] = lost
     assert drv.health.rejected == want
