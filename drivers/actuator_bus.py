@@ -2,7 +2,8 @@
 
 ``EncoderDriver`` reads ENCODER_COUNTS frames and publishes ``EncoderAngles``;
 frames with other IDs are ignored and counted; error frames and undecodable
-frames are counted by reason and never produce a sample.  Frames skipped in the
+frames (remote, CAN FD, shorter or longer than the DBC's 7 bytes) are counted by
+reason and never produce a sample.  Frames skipped in the
 sequence are counted ``lost_frames``; a late or repeated frame (a step back of up
 to 127 in the 8-bit sequence, or none) is refused, ``out_of_order`` or
 ``duplicate_frame``, while the encoders are fresh (a frame taken within
@@ -14,7 +15,8 @@ watchdog heartbeat), clamped to +-10 V with an optional slew limit, and sends 0 
 on ``safe()`` and on ``close()``.  The DAC node answers each command it accepts
 with DAC_STATUS (the sequence it acknowledges, its watchdog, the hardware e-stop
 input line); the encoder driver, which reads the shared bus, hands those frames
-to ``ServoDriver.take_status``, and ``ack_age`` tells how long ago the node last
+to ``ServoDriver.take_status`` (one that does not decode is counted
+``status_<reason>``: ``status_fd_frame``, ``status_short_frame``...), and ``ack_age`` tells how long ago the node last
 acknowledged one of the recent commands (the ``dac_silent`` failsafe).
 
 Faults never leave either driver.  A bus that raises is counted (``bus_error``;
@@ -171,7 +173,11 @@ class ServoDriver(PortBase):
         """A DAC_STATUS frame from the node (read at ``t`` by the encoder driver)."""
         try:
             fields = self.codec.decode_dac_status_fields(msg)
-        except Exception:  # noqa: BLE001 - CanDecodeError, or cantools' own on a garbled payload
+        except CanDecodeError as exc:  # status_short_frame, status_fd_frame...
+            self.status_rejected += 1
+            self.health.reject(f"status_{exc.reason}")
+            return
+        except Exception:  # noqa: BLE001 - cantools' own on a garbled payload
             self.status_rejected += 1
             self.health.reject("status_malformed")
             return

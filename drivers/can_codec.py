@@ -16,7 +16,9 @@ layout and scaling (docs/drivers.md).  This module adds the project's own parts:
   already given, and it is not 255 lost frames.  A frame that comes after a later one was
   counted lost when the later one came (a swapped pair: one lost, one late).  After a silence
   (the driver: the encoders stale) any step is forward, the node may have restarted;
-* DAC commands clamped to +-10 V before encoding.
+* DAC commands clamped to +-10 V before encoding;
+* every decoder takes only the frame the DBC declares: a classic CAN data frame of its length
+  (an error, remote, CAN FD, shorter or longer frame is a ``CanDecodeError`` by reason).
 
 cantools' ``Message.encode``/``decode`` validate the whole signal tree and pack
 through bitstruct on every call (3-4 us a frame; six frames cross the bus each
@@ -305,6 +307,9 @@ class ActuatorBusCodec:
         self._enc = self.db.get_message_by_name("ENCODER_COUNTS")
         self._cmd = self.db.get_message_by_name("DAC_COMMAND")
         self._status = self.db.get_message_by_name("DAC_STATUS")
+        for frame in (self._enc, self._cmd, self._status):
+            if frame.is_fd:  # the frames are sent and checked as classic CAN (``_check_frame``)
+                raise ValueError(f"{dbc_path}: {frame.name} is a CAN FD frame; the actuator bus is classic CAN")
         # The typed frames below pack and unpack by position, in these orders.
         self._enc_layout = FrameLayout(self._enc, ("throttle_count", "steering_count", "sequence"))
         self._cmd_layout = FrameLayout(self._cmd, ("throttle_volts", "steering_volts", "sequence", "enable"))
@@ -334,15 +339,23 @@ class ActuatorBusCodec:
 
     @staticmethod
     def _check_frame(msg: can.Message, frame: cantools.database.Message, length: int) -> None:
-        """CanDecodeError with the reason unless ``msg`` carries the ``length`` data bytes of ``frame``:
-        an error frame, a remote frame, or fewer bytes (DLC or data) than the DBC frame holds.  The
-        typed decoders below then unpack ``msg.data`` in place (its first ``length`` bytes)."""
+        """CanDecodeError with the reason unless ``msg`` is the classic CAN data frame of ``length``
+        bytes that the DBC declares ``frame`` to be: an error frame, a remote frame, a CAN FD frame
+        (``fd_frame``: the DBC declares none, and an FD frame on the encoder's ID is not its counters),
+        fewer bytes (DLC or data) than the frame holds (``short_frame``) or more (``long_frame``: not
+        the frame the DBC describes; its bytes would otherwise be read as if they were).  The typed
+        decoders below then unpack ``msg.data`` in place."""
         if msg.is_error_frame:
             raise CanDecodeError("error_frame", "CAN error frame")
         if msg.is_remote_frame:
             raise CanDecodeError("remote_frame", "remote frame carries no data")
-        if msg.dlc < length or len(msg.data) < length:
-            raise CanDecodeError("short_frame", f"{frame.name} needs {length} bytes, got {len(msg.data)}")
+        if msg.is_fd:
+            raise CanDecodeError("fd_frame", f"CAN FD frame of {len(msg.data)} bytes on {frame.name}'s ID")
+        n = len(msg.data)
+        if msg.dlc < length or n < length:
+            raise CanDecodeError("short_frame", f"{frame.name} needs {length} bytes, got {n} (DLC {msg.dlc})")
+        if msg.dlc > length or n > length:
+            raise CanDecodeError("long_frame", f"{frame.name} has {length} bytes, got {n} (DLC {msg.dlc})")
 
     def decode_encoder_counts(self, msg: can.Message) -> EncoderCounts:
         layout = self._enc_layout

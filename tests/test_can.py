@@ -167,6 +167,51 @@ def test_decode_encoder_counts_rejects_short_error_and_remote_frames_by_reason(c
     assert e.value.reason == "error_frame"
 
 
+def test_every_frame_decoder_refuses_can_fd_and_a_length_other_than_the_dbcs(codec):
+    """configs/boat.dbc's frames are classic CAN of 7 (ENCODER_COUNTS) and 6 bytes: an FD frame (even of
+    that length) or a longer one is refused by reason, never decoded (canq/mixed_fd.log, canfd64.log,
+    long_dlc.log)."""
+    for decode, length in ((codec.decode_encoder_counts, 7), (codec.decode_dac_command, 6), (codec.decode_dac_status, 6)):
+        cases = [
+            (can.Message(data=bytes(length), is_fd=True), "fd_frame"),
+            (can.Message(data=bytes(64), is_fd=True), "fd_frame"),
+            (can.Message(data=bytes(length + 1)), "long_frame"),
+            (can.Message(data=bytes(length), dlc=length + 1, check=False), "long_frame"),
+        ]
+        for msg, reason in cases:
+            with pytest.raises(CanDecodeError) as e:
+                decode(msg)  # (the decoders do not look at the ID: the drivers pick the frames by it)
+            assert e.value.reason == reason, (decode, msg)
+        decode(can.Message(data=bytes(length)))
+
+
+def test_encoder_driver_and_dac_node_refuse_fd_and_long_frames_by_reason(codec, bus_pair):
+    from hil.sim.devices import DacNodeParams, SimDacNode
+
+    hil, node = bus_pair
+    drv = EncoderDriver(hil, codec, EncoderAngleTracker(DEG_PER_PULSE))
+    node.send(enc_frame(1000, 0, 1))
+    node.send(can.Message(arbitration_id=0x101, data=bytes(12), is_extended_id=False, is_fd=True))
+    node.send(can.Message(arbitration_id=0x101, data=bytes(enc_frame(1001, 0, 2).data) + b"\xff", is_extended_id=False))
+    node.send(enc_frame(1002, 0, 2))
+    out = drv.read(0.1)
+    assert [s.sequence for s in out] == [1, 2] and out[-1].throttle_deg == pytest.approx(2 * DEG_PER_PULSE)
+    assert drv.health.rejected == {"fd_frame": 1, "long_frame": 1}
+    dac = SimDacNode(DacNodeParams(), node, codec)
+    good = codec.encode_dac_command(DacCommand(2.0, 1.0, 5, True))
+    hil.send(can.Message(arbitration_id=0x201, data=bytes(good.data), is_extended_id=False, is_fd=True))
+    hil.send(can.Message(arbitration_id=0x201, data=bytes(good.data) + b"\x00\x00", is_extended_id=False))
+    hil.send(good)
+    dac.poll(0.2)
+    assert (dac.frames_received, dac.frames_rejected) == (1, 2)
+    servo = ServoDriver(hil, codec)
+    status = codec.encode_dac_status_fields(1.0, 1.0, 0, False, False)
+    servo.take_status(0.3, can.Message(arbitration_id=0x202, data=bytes(status.data), is_extended_id=False, is_fd=True))
+    servo.take_status(0.3, can.Message(arbitration_id=0x202, data=bytes(status.data) + b"\x00", is_extended_id=False))
+    assert servo.last_status is None
+    assert servo.health.rejected == {"status_fd_frame": 1, "status_long_frame": 1}
+
+
 # ------------------------------------------------------------------------------------------
 # 24-bit counter wrap, zero reference, lost frames
 # ------------------------------------------------------------------------------------------

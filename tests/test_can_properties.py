@@ -88,7 +88,17 @@ def dlc_mismatch_frames(draw: st.DrawFn) -> can.Message:
     return can.Message(arbitration_id=ENCODER_ID, is_extended_id=False, data=data, dlc=draw(st.integers(0, 6)), check=False)
 
 
-any_frame = st.one_of(data_frames(), encoder_id_frames(), remote_frames(), error_frames(), dlc_mismatch_frames())
+@st.composite
+def fd_frames(draw: st.DrawFn) -> can.Message:
+    """CAN FD frames, on the encoder's ID or another, of any FD length (7 bytes included)."""
+    arb = draw(st.one_of(st.just(ENCODER_ID), st.integers(0, 0x7FF)))
+    size = draw(st.sampled_from([0, 7, 8, 12, 16, 20, 24, 32, 48, 64]))
+    return can.Message(arbitration_id=arb, is_extended_id=False, is_fd=True, data=draw(st.binary(min_size=size, max_size=size)))
+
+
+any_frame = st.one_of(
+    data_frames(), encoder_id_frames(), remote_frames(), error_frames(), dlc_mismatch_frames(), fd_frames()
+)
 
 
 def classify(msg: can.Message) -> str:
@@ -99,8 +109,12 @@ def classify(msg: can.Message) -> str:
         return "other"
     if msg.is_remote_frame:
         return "remote_frame"
+    if msg.is_fd:
+        return "fd_frame"
     if msg.dlc < 7 or len(msg.data) < 7:
         return "short_frame"
+    if msg.dlc > 7 or len(msg.data) > 7:
+        return "long_frame"
     return "sample"
 
 
@@ -128,8 +142,8 @@ def sequence_verdicts(sequences: list[int]) -> tuple[list[str], int]:
 
 
 @FAST
-@given(st.binary(min_size=7, max_size=8))
-def test_decode_of_any_7_or_8_byte_payload_is_the_dbc_layout(data):
+@given(st.binary(min_size=7, max_size=7))
+def test_decode_of_any_7_byte_payload_is_the_dbc_layout(data):
     counts = CODEC.decode_encoder_counts(can.Message(arbitration_id=ENCODER_ID, is_extended_id=False, data=data))
     assert (counts.throttle_count, counts.steering_count, counts.sequence) == le_fields(data)
 
@@ -142,7 +156,7 @@ def test_decode_either_gives_the_dbc_fields_or_raises_can_decode_error_with_the_
         counts = CODEC.decode_encoder_counts(msg)
     except CanDecodeError as exc:
         if kind == "other":  # the codec does not look at the ID; the driver filters IDs first
-            assert exc.reason in {"error_frame", "remote_frame", "short_frame"}
+            assert exc.reason in {"error_frame", "remote_frame", "fd_frame", "short_frame", "long_frame"}
         else:
             assert exc.reason == kind
         return
