@@ -9,8 +9,16 @@ layout and scaling (docs/drivers.md).  This module adds the project's own parts:
   up/down counters"); 0.008675 deg/pulse by default (Table 4-1).
 * the zero reference (counts at throttle neutral / wheel centred), taken from the
   first frame (the power-up procedure puts both there) or given in the config;
-* the frame sequence counter, so lost frames are counted;
-* DAC commands clamped to +-10 V before encoding.
+* the frame sequence counter (8 bits), so lost frames are counted and late ones refused: the
+  step from the last frame taken, in (-128, 128], is forward for 1..128 (step - 1 frames lost),
+  a repeat for 0 and a late frame for -127..-1 (``sequence_step``).  A late or repeated frame
+  is refused (``EncoderAngleTracker.update`` gives None): its counts are older than the sample
+  already given, and it is not 255 lost frames.  A frame that comes after a later one was
+  counted lost when the later one came (a swapped pair: one lost, one late).  After a silence
+  (the driver: the encoders stale) any step is forward, the node may have restarted;
+* DAC commands clamped to +-10 V before encoding;
+* every decoder takes only the frame the DBC declares: a classic CAN data frame of its length
+  (an error, remote, CAN FD, shorter or longer frame is a ``CanDecodeError`` by reason).
 
 cantools' ``Message.encode``/``decode`` validate the whole signal tree and pack
 through bitstruct on every call (3-4 us a frame; six frames cross the bus each
@@ -40,6 +48,8 @@ from common.signals import finite
 
 COUNTER_MODULUS = 1 << 24
 HALF_COUNTER = 1 << 23
+SEQUENCE_MODULUS = 1 << 8
+HALF_SEQUENCE = 1 << 7
 DEFAULT_DBC = ROOT / "configs" / "boat.dbc"  # (ROOT: a compiled module's __file__ is its library's)
 
 
@@ -297,6 +307,9 @@ class ActuatorBusCodec:
         self._enc = self.db.get_message_by_name("ENCODER_COUNTS")
         self._cmd = self.db.get_message_by_name("DAC_COMMAND")
         self._status = self.db.get_message_by_name("DAC_STATUS")
+        for frame in (self._enc, self._cmd, self._status):
+            if frame.is_fd:  # the frames are sent and checked as classic CAN (``_check_frame``)
+                raise ValueError(f"{dbc_path}: {frame.name} is a CAN FD frame; the actuator bus is classic CAN")
         # The typed frames below pack and unpack by position, in these orders.
         self._enc_layout = FrameLayout(self._enc, ("throttle_count", "steering_count", "sequence"))
         self._cmd_layout = FrameLayout(self._cmd, ("throttle_volts", "steering_volts", "sequence", "enable"))
@@ -326,15 +339,23 @@ class ActuatorBusCodec:
 
     @staticmethod
     def _check_frame(msg: can.Message, frame: cantools.database.Message, length: int) -> None:
-        """CanDecodeError with the reason unless ``msg`` carries the ``length`` data bytes of ``frame``:
-        an error frame, a remote frame, or fewer bytes (DLC or data) than the DBC frame holds.  The
-        typed decoders below then unpack ``msg.data`` in place (its first ``length`` bytes)."""
+        """CanDecodeError with the reason unless ``msg`` is the classic CAN data frame of ``length``
+        bytes that the DBC declares ``frame`` to be: an error frame, a remote frame, a CAN FD frame
+        (``fd_frame``: the DBC declares none, and an FD frame on the encoder's ID is not its counters),
+        fewer bytes (DLC or data) than the frame holds (``short_frame``) or more (``long_frame``: not
+        the frame the DBC describes; its bytes would otherwise be read as if they were).  The typed
+        decoders below then unpack ``msg.data`` in place."""
         if msg.is_error_frame:
             raise CanDecodeError("error_frame", "CAN error frame")
         if msg.is_remote_frame:
             raise CanDecodeError("remote_frame", "remote frame carries no data")
-        if msg.dlc < length or len(msg.data) < length:
-            raise CanDecodeError("short_frame", f"{frame.name} needs {length} bytes, got {len(msg.data)}")
+        if msg.is_fd:
+            raise CanDecodeError("fd_frame", f"CAN FD frame of {len(msg.data)} bytes on {frame.name}'s ID")
+        n = len(msg.data)
+        if msg.dlc < length or n < length:
+            raise CanDecodeError("short_frame", f"{frame.name} needs {length} bytes, got {n} (DLC {msg.dlc})")
+        if msg.dlc > length or n > length:
+            raise CanDecodeError("long_frame", f"{frame.name} has {length} bytes, got {n} (DLC {msg.dlc})")
 
     def decode_encoder_counts(self, msg: can.Message) -> EncoderCounts:
         layout = self._enc_layout
@@ -414,8 +435,16 @@ def signed_count_delta(new: int, old: int) -> int:
     return d - COUNTER_MODULUS if d > HALF_COUNTER else d
 
 
+def sequence_step(new: int, last: int) -> int:
+    """Step of the 8-bit frame sequence from ``last`` to ``new``, in (-128, 128]: > 0 forward (the
+    frames between lost), 0 the same frame again, < 0 a frame older than the last (late)."""
+    d = (new - last) % SEQUENCE_MODULUS
+    return d - SEQUENCE_MODULUS if d > HALF_SEQUENCE else d
+
+
 class EncoderAngleTracker:
-    """Counts -> continuous angles (deg) with wrap handling, zero reference and lost-frame detection.
+    """Counts -> continuous angles (deg) with wrap handling, zero reference, lost-frame counting and
+    late or repeated frames refused (the module docstring).
 
     ``deg_per_pulse``: the encoders' scale, one value for both or (throttle, steering)."""
 
@@ -431,8 +460,14 @@ class EncoderAngleTracker:
         self._pulses = [0, 0]
         self.lost_frames = 0
         self.wraps = 0
+        self.refusal = ""  # why ``update`` last gave None: "out_of_order" or "duplicate_frame"
 
-    def update(self, counts: EncoderCounts) -> tuple[float, float]:
+    def update(self, counts: EncoderCounts, in_order: bool = True) -> tuple[float, float] | None:
+        """The angles after this frame; None for a frame refused (``refusal`` says why), nothing changed.
+
+        ``in_order``: the frames come in sequence (the driver: while the encoders are fresh), so a
+        step back (``sequence_step`` < 0) is a late frame and 0 a repeated one.  False (after a
+        silence): every frame is taken, the step forward modulo 256 minus one counted lost."""
         last = self._last
         if last is None:
             if self.zero_counts is None:
@@ -442,9 +477,15 @@ class EncoderAngleTracker:
                 signed_count_delta(counts.steering_count, self.zero_counts[1]),
             ]
         else:
-            gap = (counts.sequence - last.sequence) % 256
-            if gap > 1:
-                self.lost_frames += gap - 1
+            if in_order:
+                step = sequence_step(counts.sequence, last.sequence)
+                if step <= 0:
+                    self.refusal = "out_of_order" if step else "duplicate_frame"
+                    return None
+            else:
+                step = (counts.sequence - last.sequence) % SEQUENCE_MODULUS
+            if step > 1:
+                self.lost_frames += step - 1
             pulses = self._pulses
             # The two counters, throttle then steering (written out: one frame a tick).
             new, old = counts.throttle_count, last.throttle_count
