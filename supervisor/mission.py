@@ -24,8 +24,23 @@ means something other than what the file says):
 
 * ``mission.cruiseSpeed``: the cruise speed before any DO_CHANGE_SPEED.
 * ``mission.plannedHomePosition``: ``[lat, lon, alt]`` (optional).
-* ``geoFence.polygons``: ``{"polygon": [[lat, lon], ...], "inclusion": bool}``.
-  Geofence circles are not supported and are rejected rather than dropped.
+* ``geoFence`` version 2 (what QGroundControl writes today; ``GeoFenceController``):
+  ``polygons`` of ``{"polygon": [[lat, lon], ...], "inclusion": bool, "version": 1}``.  Geofence
+  circles and a breach return point are not supported and are rejected rather than dropped, and
+  so is QGroundControl's older version-1 fence (``"polygon": [...]``), which QGroundControl itself
+  no longer reads.  A polygon must enclose an area (at least ``MIN_FENCE_AREA_M2``) without
+  crossing itself; an inclusion polygon must contain at least one waypoint and the planned home,
+  an exclusion polygon must not contain the planned home: a fence no route could keep to is
+  refused at load rather than breached at the start.
+* ``rallyPoints`` version 2 with no points (rally points mean nothing here: a failsafe ends in
+  Recovery, there is no return to a rally point).
+
+The plan's sections (the top level, ``mission``, ``geoFence`` and its polygons, ``rallyPoints``)
+may hold only the keys QGroundControl writes (``generator``, at the top level, is
+``hil missions generate``'s record of how it made the file); an unknown key, or a ``version``
+other than QGroundControl's (plan 1, mission 2, geoFence 2, polygon 1, rallyPoints 2), is refused
+rather than ignored.  (Mission items' own extra keys are not checked: each field this parser reads
+is.)
 
 This module does file I/O (``load_plan``) and validation only; the guidance
 (:mod:`supervisor.guidance`) works on the :class:`LocalPath` it produces.
@@ -40,6 +55,7 @@ from pathlib import Path
 from typing import Any
 
 from common.geo import UtmProjection
+from supervisor.failsafe import point_in_polygon
 
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_DO_CHANGE_SPEED = 178
@@ -50,6 +66,22 @@ MAX_SPEED_MPS = 10.0
 # MAV_FRAME values whose x/y are latitude/longitude in degrees (GLOBAL, GLOBAL_RELATIVE_ALT,
 # GLOBAL_INT, GLOBAL_RELATIVE_ALT_INT, GLOBAL_TERRAIN_ALT, GLOBAL_TERRAIN_ALT_INT).
 _GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+
+# QGroundControl's .plan format: each section's keys and version (tests/data/qgc_plan.schema.json).
+PLAN_VERSION = 1
+MISSION_VERSION = 2
+GEOFENCE_VERSION = 2
+FENCE_POLYGON_VERSION = 1
+RALLY_POINTS_VERSION = 2
+_TOP_KEYS = frozenset({"fileType", "version", "groundStation", "mission", "geoFence", "rallyPoints", "generator"})
+_MISSION_KEYS = frozenset({"version", "firmwareType", "vehicleType", "cruiseSpeed", "hoverSpeed", "items",
+                           "plannedHomePosition", "globalPlanAltitudeMode"})
+_GEOFENCE_KEYS = frozenset({"version", "polygons", "circles", "breachReturn"})
+_FENCE_POLYGON_KEYS = frozenset({"inclusion", "polygon", "version"})
+_RALLY_POINTS_KEYS = frozenset({"version", "points"})
+
+MIN_FENCE_AREA_M2 = 1.0  # a polygon enclosing less is a line or a point: no boat fits inside
+MAX_FENCE_VERTICES = 1000  # per polygon (its self-intersection check is quadratic)
 
 _COMMAND_NAMES = {
     16: "NAV_WAYPOINT",
@@ -190,11 +222,18 @@ def parse_plan(
     file_type = top.get("fileType")
     if file_type != "Plan":
         p.fail("fileType", f'must be "Plan", got {_show(file_type)}')
+    p.keys(top, _TOP_KEYS, "")
+    p.version(top, "", PLAN_VERSION, required=False)
 
     mission = p.obj(p.required(top, "mission", ""), "mission")
+    p.keys(mission, _MISSION_KEYS, "mission")
+    p.version(mission, "mission", MISSION_VERSION, required=False)
     waypoints = _parse_items(p, mission, default_acceptance_radius_m)
     home = _parse_home(p, mission)
+    _parse_rally_points(p, top)
     geofence = _parse_geofence(p, top)
+    projection = UtmProjection.for_origin(waypoints[0].latitude_deg, waypoints[0].longitude_deg)
+    _check_geofence(p, geofence, waypoints, home, projection)
     return Mission(waypoints=waypoints, geofence=geofence, home=home, source=source)
 
 
@@ -300,6 +339,14 @@ def _parse_geofence(p: "_Parser", top: dict[str, Any]) -> tuple[GeofencePolygon,
     if raw is None:
         return ()
     fence = p.obj(raw, "geoFence")
+    if fence.get("version") == 1:
+        p.fail("geoFence.version", "1 (QGroundControl's older fence format) is not read, nor by QGroundControl "
+               f"today; redraw the fence in QGroundControl (geoFence version {GEOFENCE_VERSION})")
+    p.version(fence, "geoFence", GEOFENCE_VERSION, required=True)
+    p.keys(fence, _GEOFENCE_KEYS, "geoFence")
+    if "breachReturn" in fence:
+        p.fail("geoFence.breachReturn", "a breach return point is not supported (a breach sends the boat to "
+               "Recovery); remove it in QGroundControl")
     circles = fence.get("circles", [])
     if not isinstance(circles, list):
         p.fail("geoFence.circles", f"must be a list, got {_kind(circles)}")
@@ -312,6 +359,8 @@ def _parse_geofence(p: "_Parser", top: dict[str, Any]) -> tuple[GeofencePolygon,
     for i, raw_poly in enumerate(polygons):
         where = f"geoFence.polygons[{i}]"
         poly = p.obj(raw_poly, where)
+        p.keys(poly, _FENCE_POLYGON_KEYS, where)
+        p.version(poly, where, FENCE_POLYGON_VERSION, required=False)
         inclusion = p.required(poly, "inclusion", where)
         if not isinstance(inclusion, bool):
             p.fail(f"{where}.inclusion", f"must be true or false, got {_show(inclusion)}")
@@ -319,6 +368,8 @@ def _parse_geofence(p: "_Parser", top: dict[str, Any]) -> tuple[GeofencePolygon,
         if not isinstance(vertices_raw, list) or len(vertices_raw) < 3:
             got = f"{len(vertices_raw)} vertices" if isinstance(vertices_raw, list) else _kind(vertices_raw)
             p.fail(f"{where}.polygon", f"must be a list of at least 3 [latitude, longitude], got {got}")
+        if len(vertices_raw) > MAX_FENCE_VERTICES:
+            p.fail(f"{where}.polygon", f"{len(vertices_raw)} vertices, more than the {MAX_FENCE_VERTICES} supported")
         vertices: list[tuple[float, float]] = []
         for k, vertex in enumerate(vertices_raw):
             vwhere = f"{where}.polygon[{k}]"
@@ -327,6 +378,114 @@ def _parse_geofence(p: "_Parser", top: dict[str, Any]) -> tuple[GeofencePolygon,
             vertices.append((p.latitude(vertex[0], f"{vwhere}[0]"), p.longitude(vertex[1], f"{vwhere}[1]")))
         out.append(GeofencePolygon(tuple(vertices), inclusion))
     return tuple(out)
+
+
+def _parse_rally_points(p: "_Parser", top: dict[str, Any]) -> None:
+    raw = top.get("rallyPoints")
+    if raw is None:
+        return
+    rally = p.obj(raw, "rallyPoints")
+    p.keys(rally, _RALLY_POINTS_KEYS, "rallyPoints")
+    p.version(rally, "rallyPoints", RALLY_POINTS_VERSION, required=False)
+    points = rally.get("points", [])
+    if not isinstance(points, list):
+        p.fail("rallyPoints.points", f"must be a list, got {_kind(points)}")
+    if points:
+        p.fail("rallyPoints.points", "rally points are not supported (a failsafe ends in Recovery, not at a "
+               "rally point); remove them in QGroundControl")
+
+
+def _check_geofence(
+    p: "_Parser", fence: tuple[GeofencePolygon, ...], waypoints: tuple[Waypoint, ...],
+    home: tuple[float, float] | None, projection: UtmProjection,
+) -> None:
+    """Refuse a polygon no route could keep to: no area, crossing itself, an inclusion polygon around
+    none of the waypoints, or the planned home (where the boat starts) on the wrong side of one."""
+    points = [projection.to_xy(w.latitude_deg, w.longitude_deg) for w in waypoints]
+    home_xy = projection.to_xy(*home) if home is not None else None
+    for i, poly in enumerate(fence):
+        where = f"geoFence.polygons[{i}].polygon"
+        vertices = _distinct_vertices(poly.to_local(projection))
+        crossing = _self_crossing(vertices) if len(vertices) >= 3 else None
+        if crossing is not None:
+            p.fail(where, f"crosses itself (edges {crossing[0]} and {crossing[1]}); redraw it as a simple polygon")
+        area = abs(_signed_area(vertices))
+        if area < MIN_FENCE_AREA_M2:
+            p.fail(where, f"encloses no area ({area:.3g} m^2): its vertices lie on a line or a point")
+        kind = "inclusion" if poly.inclusion else "exclusion"
+        if poly.inclusion and not any(point_in_polygon(x, y, vertices) for x, y in points):
+            p.fail(where, "the inclusion fence contains none of the waypoints: the route cannot keep inside it")
+        if home_xy is not None and point_in_polygon(home_xy[0], home_xy[1], vertices) != poly.inclusion:
+            side = "outside" if poly.inclusion else "inside"
+            p.fail(where, f"the planned home (mission.plannedHomePosition) is {side} this {kind} fence: "
+                   "the boat would start in breach")
+
+
+def _distinct_vertices(vertices: tuple[tuple[float, float], ...]) -> tuple[tuple[float, float], ...]:
+    """The vertices without repeats of the one before (nor a last vertex repeating the first)."""
+    out: list[tuple[float, float]] = []
+    for v in vertices:
+        if not out or v != out[-1]:
+            out.append(v)
+    if len(out) > 1 and out[-1] == out[0]:
+        out.pop()
+    return tuple(out)
+
+
+def _signed_area(vertices: tuple[tuple[float, float], ...]) -> float:
+    """The shoelace area (> 0 counter-clockwise)."""
+    n = len(vertices)
+    twice = 0.0
+    for k in range(n):
+        x1, y1 = vertices[k]
+        x2, y2 = vertices[(k + 1) % n]
+        twice += x1 * y2 - x2 * y1
+    return 0.5 * twice
+
+
+def _self_crossing(vertices: tuple[tuple[float, float], ...]) -> tuple[int, int] | None:
+    """Two edges (k: vertex k -> k + 1) of the closed polygon that touch though not neighbours, or
+    neighbours that fold back over each other; None for a simple polygon."""
+    n = len(vertices)
+    edges = [(vertices[k], vertices[(k + 1) % n]) for k in range(n)]
+    for a in range(n):
+        for b in range(a + 1, n):
+            neighbours = b == a + 1 or (a == 0 and b == n - 1)
+            (p1, p2), (q1, q2) = edges[a], edges[b]
+            if neighbours:
+                shared, other_a, other_b = (p2, p1, q2) if b == a + 1 else (p1, p2, q1)
+                if _orient(shared, other_a, other_b) == 0.0 and _dot(shared, other_a, other_b) > 0.0:
+                    return a, b  # the two edges run back along each other
+            elif _segments_touch(p1, p2, q1, q2):
+                return a, b
+    return None
+
+
+def _orient(a: tuple[float, float], b: tuple[float, float], c: tuple[float, float]) -> float:
+    """The cross product (b - a) x (c - a): > 0 when c is left of a -> b; 0 when collinear (within 1e-9 of
+    the sizes, so rounding does not decide)."""
+    cross = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+    scale = math.hypot(b[0] - a[0], b[1] - a[1]) * math.hypot(c[0] - a[0], c[1] - a[1])
+    return 0.0 if abs(cross) <= 1e-9 * scale else cross
+
+
+def _dot(a: tuple[float, float], b: tuple[float, float], c: tuple[float, float]) -> float:
+    return (b[0] - a[0]) * (c[0] - a[0]) + (b[1] - a[1]) * (c[1] - a[1])
+
+
+def _segments_touch(
+    p1: tuple[float, float], p2: tuple[float, float], q1: tuple[float, float], q2: tuple[float, float]
+) -> bool:
+    """Whether segments p1-p2 and q1-q2 share a point (crossing, touching or overlapping)."""
+    d1, d2 = _orient(q1, q2, p1), _orient(q1, q2, p2)
+    d3, d4 = _orient(p1, p2, q1), _orient(p1, p2, q2)
+    if ((d1 > 0.0 > d2) or (d1 < 0.0 < d2)) and ((d3 > 0.0 > d4) or (d3 < 0.0 < d4)):
+        return True
+
+    def on(a: tuple[float, float], b: tuple[float, float], c: tuple[float, float], d: float) -> bool:
+        return d == 0.0 and min(a[0], b[0]) <= c[0] <= max(a[0], b[0]) and min(a[1], b[1]) <= c[1] <= max(a[1], b[1])
+
+    return on(q1, q2, p1, d1) or on(q1, q2, p2, d2) or on(p1, p2, q1, d3) or on(p1, p2, q2, d4)
 
 
 class _Parser:
@@ -347,6 +506,24 @@ class _Parser:
         if key not in obj:
             self.fail(f"{where}.{key}" if where else key, "is missing")
         return obj[key]
+
+    def keys(self, obj: dict[str, Any], known: frozenset[str], where: str) -> None:
+        """Refuse a key this parser does not read (it would otherwise be dropped unseen)."""
+        unknown = sorted(set(obj) - known)
+        if unknown:
+            at = f"{where}.{unknown[0]}" if where else unknown[0]
+            self.fail(at, f"unknown key (a QGroundControl plan has here only {', '.join(sorted(known))})")
+
+    def version(self, obj: dict[str, Any], where: str, expected: int, required: bool) -> None:
+        """Refuse a section ``version`` other than the one this parser reads."""
+        at = f"{where}.version" if where else "version"
+        if "version" not in obj:
+            if required:
+                self.fail(at, f"is missing (QGroundControl writes version {expected})")
+            return
+        value = obj["version"]
+        if isinstance(value, bool) or value != expected:
+            self.fail(at, f"{_show(value)} is not supported (only version {expected}, what QGroundControl writes)")
 
     def number(self, value: Any, where: str, what: str) -> float:
         if value is None:

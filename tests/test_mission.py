@@ -275,7 +275,7 @@ def test_zero_or_null_acceptance_radius_takes_the_default() -> None:
 def test_geofence_polygons_and_home_are_parsed() -> None:
     doc = make_plan(two_waypoints(), plannedHomePosition=[42.4295, -82.7705, 175])
     doc["geoFence"]["polygons"] = [
-        {"inclusion": True, "polygon": [[42.42, -82.78], [42.44, -82.78], [42.44, -82.76]], "version": 1},
+        {"inclusion": True, "polygon": [[42.42, -82.78], [42.44, -82.78], [42.44, -82.74]], "version": 1},
         {
             "inclusion": False,
             "polygon": [[42.43, -82.775], [42.431, -82.775], [42.431, -82.774]],
@@ -285,7 +285,7 @@ def test_geofence_polygons_and_home_are_parsed() -> None:
     mission = parse(doc)
     assert mission.home == (42.4295, -82.7705)
     assert mission.geofence == (
-        GeofencePolygon(((42.42, -82.78), (42.44, -82.78), (42.44, -82.76)), True),
+        GeofencePolygon(((42.42, -82.78), (42.44, -82.78), (42.44, -82.74)), True),
         GeofencePolygon(((42.43, -82.775), (42.431, -82.775), (42.431, -82.774)), False),
     )
     assert mission.source == "test.plan"
@@ -575,3 +575,90 @@ def test_every_error_in_a_corrupted_default_plan_is_one_line() -> None:
                 parse_plan(json.dumps(bad), "default.plan")
             assert info.value.where == f"mission.items[{i}].params[{k}]"
             assert "\n" not in str(info.value)
+
+
+# ----------------------------------------------------------------------------------------------
+# A fence or a section the parser does not read is refused, never dropped
+
+
+def fenced(polygons: list[dict[str, Any]], **mission_extra: Any) -> dict[str, Any]:
+    doc = make_plan(two_waypoints(), **mission_extra)
+    doc["geoFence"]["polygons"] = polygons
+    return doc
+
+
+AROUND_ROUTE = [[42.429, -82.771], [42.432, -82.771], [42.432, -82.769], [42.429, -82.769]]
+
+
+def test_qgc_version_2_fence_around_the_route_loads() -> None:
+    mission = parse(fenced([{"inclusion": True, "polygon": AROUND_ROUTE, "version": 1}],
+                           plannedHomePosition=[42.4301, -82.7701, 0]))
+    assert mission.geofence == (GeofencePolygon(tuple((a, b) for a, b in AROUND_ROUTE), True),)
+
+
+def test_qgc_version_1_fence_is_refused_not_dropped() -> None:
+    doc = make_plan(two_waypoints())
+    doc["geoFence"] = {"polygon": AROUND_ROUTE, "version": 1}
+    with pytest.raises(MissionError, match=r"geoFence\.version: 1 \(QGroundControl's older fence format\)"):
+        parse(doc)
+
+
+@pytest.mark.parametrize("fence, where", [
+    ({"polygon": [], "version": 2}, r"geoFence\.polygon: unknown key"),
+    ({"polygons": [], "version": 99}, r"geoFence\.version: 99 is not supported"),
+    ({"polygons": []}, r"geoFence\.version: is missing"),
+    ({"polygons": [], "circles": [], "version": 2, "breachReturn": [42.43, -82.77, 0]}, r"geoFence\.breachReturn"),
+    ({"polygons": [{"inclusion": True, "polygon": AROUND_ROUTE, "version": 1, "inclusive": True}], "version": 2},
+     r"geoFence\.polygons\[0\]\.inclusive: unknown key"),
+    ({"polygons": [{"inclusion": True, "polygon": AROUND_ROUTE, "version": 3}], "version": 2},
+     r"geoFence\.polygons\[0\]\.version: 3 is not supported"),
+])
+def test_geofence_the_parser_does_not_read_is_refused(fence: dict[str, Any], where: str) -> None:
+    doc = make_plan(two_waypoints())
+    doc["geoFence"] = fence
+    with pytest.raises(MissionError, match=where) as err:
+        parse(doc)
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("polygon, message", [
+    ([[42.4293938, -82.7713515]] * 4, r"encloses no area"),
+    ([[42.42, -82.78], [42.44, -82.76], [42.42, -82.78]], r"encloses no area"),
+    ([[42.428, -82.772], [42.432, -82.768], [42.428, -82.768], [42.432, -82.772]], r"crosses itself"),
+    ([[42.40, -82.80], [42.401, -82.80], [42.40, -82.799]], r"the inclusion fence contains none of the waypoints"),
+])
+def test_fence_no_route_could_keep_to_is_refused(polygon: list[list[float]], message: str) -> None:
+    with pytest.raises(MissionError, match=r"geoFence\.polygons\[0\]\.polygon: " + message):
+        parse(fenced([{"inclusion": True, "polygon": polygon, "version": 1}]))
+
+
+def test_home_on_the_wrong_side_of_a_fence_is_refused() -> None:
+    inside = [42.4301, -82.7701, 0]
+    outside = [42.428, -82.7701, 0]
+    with pytest.raises(MissionError, match=r"planned home .* is outside this inclusion fence"):
+        parse(fenced([{"inclusion": True, "polygon": AROUND_ROUTE, "version": 1}], plannedHomePosition=outside))
+    small = [[42.4300, -82.7702], [42.4302, -82.7702], [42.4302, -82.7700], [42.4300, -82.7700]]
+    with pytest.raises(MissionError, match=r"planned home .* is inside this exclusion fence"):
+        parse(fenced([{"inclusion": False, "polygon": small, "version": 1}], plannedHomePosition=inside))
+
+
+def test_closing_vertex_repeated_is_a_simple_polygon() -> None:
+    closed = AROUND_ROUTE + [AROUND_ROUTE[0]]
+    assert parse(fenced([{"inclusion": True, "polygon": closed, "version": 1}])).geofence
+
+
+@pytest.mark.parametrize("edit, where", [
+    (lambda d: d.update(extra=1), r"test\.plan: extra: unknown key"),
+    (lambda d: d["mission"].update(cruisespeed=2), r"mission\.cruisespeed: unknown key"),
+    (lambda d: d.update(version=99), r"test\.plan: version: 99 is not supported"),
+    (lambda d: d.update(version="x"), r"test\.plan: version: \"x\" is not supported"),
+    (lambda d: d["mission"].update(version=7), r"mission\.version: 7 is not supported"),
+    (lambda d: d.update(rallyPoints="junk"), r"rallyPoints: must be a JSON object"),
+    (lambda d: d["rallyPoints"].update(points=[[1000, 0, 0]]), r"rallyPoints\.points: rally points are not supported"),
+    (lambda d: d["rallyPoints"].update(version=1), r"rallyPoints\.version: 1 is not supported"),
+])
+def test_plan_sections_the_parser_does_not_read_are_refused(edit: Any, where: str) -> None:
+    doc = make_plan(two_waypoints())
+    edit(doc)
+    with pytest.raises(MissionError, match=where):
+        parse(doc)
