@@ -50,6 +50,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -80,6 +82,7 @@ _GEOFENCE_KEYS = frozenset({"version", "polygons", "circles", "breachReturn"})
 _FENCE_POLYGON_KEYS = frozenset({"inclusion", "polygon", "version"})
 _RALLY_POINTS_KEYS = frozenset({"version", "points"})
 
+MAX_PLAN_BYTES = 64 << 20  # a plan file larger than this is refused unread (QGC's are kilobytes)
 MIN_FENCE_AREA_M2 = 1.0  # a polygon enclosing less is a line or a point: no boat fits inside
 MAX_FENCE_VERTICES = 1000  # per polygon (its self-intersection check is quadratic)
 
@@ -189,18 +192,34 @@ class Mission:
 
 def load_plan(path: str | Path, default_acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M) -> Mission:
     """Read and validate a QGroundControl ``.plan`` file.  Raises :class:`MissionError`."""
+    return parse_plan(read_plan_text(path), str(path), default_acceptance_radius_m)
+
+
+def read_plan_text(path: str | Path) -> str:
+    """The text of a plan file: a regular file of at most ``MAX_PLAN_BYTES`` (never read whole before
+    that is known: ``/dev/zero`` is refused, not read), UTF-8 with or without a BOM.  Raises
+    :class:`MissionError`."""
     source = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8-sig")  # tolerate a BOM
+        with open(path, "rb") as f:
+            st = os.fstat(f.fileno())
+            if stat.S_ISDIR(st.st_mode):
+                raise MissionError(source, "file", "is a directory, not a plan file")
+            if not stat.S_ISREG(st.st_mode):
+                raise MissionError(source, "file", "is not a regular file (a device, a pipe or a socket)")
+            data = f.read(MAX_PLAN_BYTES + 1)
     except FileNotFoundError:
         raise MissionError(source, "file", "no such file") from None
     except IsADirectoryError:
         raise MissionError(source, "file", "is a directory, not a plan file") from None
-    except UnicodeDecodeError as exc:
-        raise MissionError(source, "file", f"not UTF-8 text (byte {exc.start})") from None
     except OSError as exc:
         raise MissionError(source, "file", f"cannot read: {exc.strerror or exc}") from None
-    return parse_plan(text, source, default_acceptance_radius_m)
+    if len(data) > MAX_PLAN_BYTES:
+        raise MissionError(source, "file", f"larger than {MAX_PLAN_BYTES // (1 << 20)} MiB: not a plan file")
+    try:
+        return data.decode("utf-8-sig")  # tolerate a BOM
+    except UnicodeDecodeError as exc:
+        raise MissionError(source, "file", f"not UTF-8 text (byte {exc.start})") from None
 
 
 def parse_plan(

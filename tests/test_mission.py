@@ -662,3 +662,17 @@ def test_plan_sections_the_parser_does_not_read_are_refused(edit: Any, where: st
     edit(doc)
     with pytest.raises(MissionError, match=where):
         parse(doc)
+
+
+def test_a_plan_file_that_is_not_a_regular_small_file_is_refused_unread(tmp_path: Path) -> None:
+    from supervisor.mission import MAX_PLAN_BYTES, load_plan
+
+    with pytest.raises(MissionError, match=r"/dev/zero: file: is not a regular file"):
+        load_plan("/dev/zero")
+    huge = tmp_path / "huge.plan"
+    with open(huge, "wb") as f:
+        f.truncate(MAX_PLAN_BYTES + 1)  # sparse: nothing is written
+    with pytest.raises(MissionError, match=r"huge\.plan: file: larger than 64 MiB"):
+        load_plan(huge)
+    with pytest.raises(MissionError, match=r"file: is a directory"):
+        load_plan(tmp_path)

@@ -146,12 +146,57 @@ def test_generated_missions_are_rows_and_files(tmp_path: Path) -> None:
 
 def test_generated_seeds_are_1_to_n_or_a_range() -> None:
     from hil.sweep.command import _generator_seeds
+    from hil.sweep.grid import GridError
 
-    assert list(_generator_seeds("3") or []) == [1, 2, 3]
-    assert list(_generator_seeds("11-13") or []) == [11, 12, 13]
-    assert list(_generator_seeds("7-7") or []) == [7]
-    for bad in ("0", "", "4-2", "0-3", "a-b", "-3", "3-", "1.5"):
-        assert _generator_seeds(bad) is None, bad
+    assert list(_generator_seeds("x:3", "3") or []) == [1, 2, 3]
+    assert list(_generator_seeds("x:11-13", "11-13") or []) == [11, 12, 13]
+    assert list(_generator_seeds("x:7-7", "7-7") or []) == [7]
+    for bad in ("", "0-3", "a-b", "-3", "3-", "1.5"):
+        assert _generator_seeds("x:" + bad, bad) is None, bad
+    for empty in ("0", "4-2"):  # as --seeds says it
+        with pytest.raises(GridError, match=rf"--generate x:{empty}: '{empty}' is an empty range"):
+            _generator_seeds("x:" + empty, empty)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--seeds", "1-100000000"], r"--seeds: the sweep would plan 100000000 runs, more than the 1000000"),
+    (["--seeds", "1-1000", "--sea-states", "0", "1", "2", "3", "--set", "scenario.seed=1,2,3,4,5,6,7,8,9,10,11,12,"
+      "13,14,15,16,17,18,19,20,21,22,23,24,25,26,27,28,29,30,31,32,33,34,35,36,37,38,39,40,41,42,43,44,45,46,47,48,"
+      "49,50,51,52,53,54,55,56,57,58,59,60,61,62,63,64,65,66,67,68,69,70,71,72,73,74,75,76,77,78,79,80,81,82,83,84,"
+      "85,86,87,88,89,90,91,92,93,94,95,96,97,98,99,100,101,102,103,104,105,106,107,108,109,110,111,112,113,114,115,"
+      "116,117,118,119,120,121,122,123,124,125,126,127,128,129,130,131,132,133,134,135,136,137,138,139,140,141,142,"
+      "143,144,145,146,147,148,149,150,151,152,153,154,155,156,157,158,159,160,161,162,163,164,165,166,167,168,169,"
+      "170,171,172,173,174,175,176,177,178,179,180,181,182,183,184,185,186,187,188,189,190,191,192,193,194,195,196,"
+      "197,198,199,200,201,202,203,204,205,206,207,208,209,210,211,212,213,214,215,216,217,218,219,220,221,222,223,"
+      "224,225,226,227,228,229,230,231,232,233,234,235,236,237,238,239,240,241,242,243,244,245,246,247,248,249,250,251"],
+     r"1 missions x 251 --set combinations x 4 sea states x 1000 seeds: the sweep would plan 1004000 runs"),
+    (["--generate", "random:5-1"], r"--generate random:5-1: '5-1' is an empty range"),
+    (["--generate", "random:1-100000000"], r"--generate random:1-100000000: the sweep would plan 100000000 runs"),
+])
+def test_a_sweep_too_big_or_empty_is_refused_before_it_is_built(tmp_path: Path, args: list[str], message: str) -> None:
+    import argparse
+    import re
+
+    from hil.sweep.command import configure_parser, run
+
+    parser = argparse.ArgumentParser()
+    configure_parser(parser)
+    t0 = time.monotonic()
+    with pytest.MonkeyPatch.context() as mp:
+        err: list[str] = []
+        mp.setattr(sys, "stderr", type("E", (), {"write": lambda self, s: err.append(s), "flush": lambda self: None})())
+        assert run(parser.parse_args([*args, "--no-progress", "-o", str(tmp_path / "out")])) == 2
+    assert time.monotonic() - t0 < 20.0
+    text = "".join(err)
+    assert text.count("\n") == 1 and re.search(message, text), text
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_sweep_into_a_file_is_refused_first(tmp_path: Path) -> None:
+    existing = tmp_path / "existing"
+    existing.write_text("x")
+    proc = hil("sweep", "--seeds", "1-100000000", "-o", str(existing))
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [f"hil: -o {existing}: exists and is not a directory"]
 
 
 def test_a_mission_files_reproduction_is_its_hil_sim_command() -> None:

@@ -19,7 +19,8 @@ from pathlib import Path
 from typing import Any, Callable, TextIO
 
 from hil.sweep.engines import ENGINES, EngineError, start
-from hil.sweep.grid import GridError, MissionFile, Row, build_rows, load_missions, parse_seeds, parse_sets
+from hil.sweep.grid import (GridError, MissionFile, Row, build_rows, check_rows, load_missions, parse_seeds,
+                            parse_sets, seed_range)
 from hil.sweep.table import Journal, make_row, write_tables
 from hil.sweep.task import run_row
 
@@ -51,14 +52,17 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", type=Path, required=True, metavar="DIR")
 
 
-def _generator_seeds(text: str) -> range | None:
-    """``N`` -> seeds 1..N; ``A-B`` -> seeds A..B; None if neither (or empty)."""
+def _generator_seeds(spec: str, text: str) -> range | None:
+    """``N`` -> seeds 1..N; ``A-B`` -> seeds A..B; None if neither; an empty range, or one past the
+    largest seed or ``MAX_ROWS``, is refused as ``--seeds`` refuses it."""
     first, sep, last = text.partition("-")
     if not sep:
         first, last = "1", text
-    if not (first.isdigit() and last.isdigit()) or not 1 <= int(first) <= int(last):
+    if not (first.isdigit() and last.isdigit()) or int(first) < 1:
         return None
-    return range(int(first), int(last) + 1)
+    seeds = seed_range(f"--generate {spec}", text, int(first), int(last))
+    check_rows(f"--generate {spec}", len(seeds))
+    return seeds
 
 
 def _generated(specs: list[str], directory: Path) -> list[MissionFile]:
@@ -72,7 +76,7 @@ def _generated(specs: list[str], directory: Path) -> list[MissionFile]:
     out = []
     for spec in specs:
         kind, sep, count = spec.partition(":")
-        seeds = _generator_seeds(count) if sep else None
+        seeds = _generator_seeds(spec, count) if sep else None
         if kind not in KINDS or seeds is None:
             raise GridError(f"--generate: expected KIND:N or KIND:A-B with KIND one of {', '.join(KINDS)}, "
                             f"got {spec!r}")
@@ -162,6 +166,8 @@ def execute(rows: list[Row], engine_name: str, address: str | None, jobs: int | 
 def run(args: argparse.Namespace) -> int:
     out: Path = args.output
     try:
+        if out.exists() and not out.is_dir():
+            raise GridError(f"-o {out}: exists and is not a directory")
         if args.jobs is not None and args.jobs < 1:
             raise GridError(f"--jobs must be at least 1, got {args.jobs}")
         if not args.timeout > 0:

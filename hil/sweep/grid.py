@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import math
 import re
 import shlex
 from dataclasses import dataclass, field
@@ -23,10 +24,11 @@ from typing import Any
 from hil.core.config import DEFAULT_MISSION, ConfigError
 from hil.core.configuration import parse_value, with_values
 from hil.sim.config import SEED_RANGE, SimConfig, load_config
-from supervisor.mission import MissionError, parse_plan
+from supervisor.mission import MissionError, parse_plan, read_plan_text
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 CODE_PACKAGES = ("hil", "supervisor", "observers", "common", "drivers")
+MAX_ROWS = 1_000_000  # a sweep plans at most this many runs (a row is ~1 kB before it runs; a run, minutes)
 
 
 class GridError(ValueError):
@@ -103,19 +105,33 @@ def code_version() -> str:
 
 
 def parse_seeds(text: str) -> list[int]:
-    """``A-B`` (inclusive), ``N``, or ``A,B,C``."""
-    out: list[int] = []
+    """``A-B`` (inclusive), ``N``, or ``A,B,C``; at most ``MAX_ROWS`` seeds (counted before the list is built)."""
+    ranges: list[range] = []
     for part in text.split(","):
         m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
         if not m:
             raise GridError(f"--seeds: expected A-B, N or A,B,C of whole numbers from 0, got {text!r}")
         a, b = int(m.group(1)), int(m.group(2) if m.group(2) is not None else m.group(1))
-        if b < a:
-            raise GridError(f"--seeds: {part.strip()!r} is an empty range")
-        if b > SEED_RANGE[1]:
-            raise GridError(f"--seeds: {b} is above the largest seed, {SEED_RANGE[1]}")
-        out.extend(range(a, b + 1))
-    return list(dict.fromkeys(out))
+        ranges.append(seed_range("--seeds", part.strip(), a, b))
+    check_rows("--seeds", sum(len(r) for r in ranges))
+    return list(dict.fromkeys(seed for r in ranges for seed in r))
+
+
+def seed_range(option: str, text: str, first: int, last: int) -> range:
+    """Seeds ``first``..``last`` as typed in ``text``: refused (one line naming ``option``) when empty or
+    above the largest seed; the one rule of ``--seeds`` and ``--generate KIND:A-B``."""
+    if last < first:
+        raise GridError(f"{option}: {text!r} is an empty range")
+    if last > SEED_RANGE[1]:
+        raise GridError(f"{option}: {last} is above the largest seed, {SEED_RANGE[1]}")
+    return range(first, last + 1)
+
+
+def check_rows(what: str, count: int) -> None:
+    """Refuse a sweep of more than ``MAX_ROWS`` rows before any of them is built."""
+    if count > MAX_ROWS:
+        raise GridError(f"{what}: the sweep would plan {count} runs, more than the {MAX_ROWS} a sweep may "
+                        "(split it into several sweeps)")
 
 
 def split_values(text: str) -> list[str]:
@@ -170,15 +186,10 @@ def load_missions(paths: list[Path]) -> list[MissionFile]:
     out = []
     for f in dict.fromkeys(files):
         try:
-            text = f.read_text(encoding="utf-8-sig")
-        except OSError as exc:
-            raise GridError(f"--missions: {f}: {exc.strerror or 'cannot read'}") from None
-        except UnicodeDecodeError:
-            raise GridError(f"--missions: {f}: not UTF-8 text") from None
-        try:
+            text = read_plan_text(f)
             parse_plan(text, str(f))
         except MissionError as exc:
-            raise GridError(str(exc)) from None
+            raise GridError(f"--missions: {exc}") from None
         out.append(MissionFile(str(f), text, hashlib.sha256(text.encode()).hexdigest()))
     return out
 
@@ -201,6 +212,9 @@ def build_rows(config_path: Path | None, missions: list[MissionFile], seeds: lis
             raise GridError(f"--sea-states: {s} is not a sea state 0..4")
     if not missions:
         missions = load_missions([DEFAULT_MISSION])
+    n_combos = math.prod(len(vals) for _, vals in sets)
+    check_rows(f"{len(missions)} missions x {n_combos} --set combinations x {len(seas)} sea states x "
+               f"{len(seeds)} seeds", len(missions) * n_combos * len(seas) * len(seeds))
     combos = list(itertools.product(*[[(k, v) for v in vals] for k, vals in sets])) or [()]
     configs: list[tuple[tuple[tuple[str, str], ...], SimConfig, str]] = []
     for combo in combos:
