@@ -79,8 +79,11 @@ class RunMetrics:
         if out.initial_psi_offset is not None:
             self.estimated_leg_psi0 = out.initial_psi_offset  # psi at the leg's start (psi_rel = 0 there)
         g = out.guidance
-        if g is not None and g.waypoint_reached is not None:
-            self.waypoints_reached += 1
+        # waypoint_reached is the index of the LAST waypoint reached on the step (several may be, in
+        # order: repeated waypoints, circles that overlap, marks passed at once): count by index.
+        reached = g.waypoint_reached if g is not None else None
+        if reached is not None and reached >= self.waypoints_reached:
+            self.waypoints_reached = reached + 1
         # Segment 0 is the approach from where the initial-heading leg ended to waypoint 0 (often a
         # U-turn); the route's legs start at waypoint 0.  The approach is reported on its own.
         psi_d = out.psi_d
