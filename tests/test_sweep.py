@@ -69,9 +69,11 @@ def test_embedded_sweep_writes_one_row_per_run(embedded) -> None:
         assert r["exit_code"] == 0 and r["status"] == "ok" and r["failsafe_count"] == 0 and r["sea_state"] == 1
         assert r["tracking.cross_track_rms_m"] > 0 and r["observers.smo.position_rmse_m"] > 0
         assert r["mission"] == "short" and "--set supervisor.heading.lambda_h=" in r["command"]
+        assert r["stopped_by"] == "done"
     with (out / "runs.csv").open() as f:
         table = list(csv.DictReader(f))
     assert [t["key"] for t in table] == [r["key"] for r in rows]
+    assert {t["stopped_by"] for t in table} == {"done"}  # why each run stopped (the ceiling, a timeout: not done)
     assert float(table[0]["tracking.cross_track_rms_m"]) == rows[0]["tracking.cross_track_rms_m"]
     # Two gains of the heading SMC: different runs, not one run copied.
     by = {(r["seed"], r["set.supervisor.heading.lambda_h"]): r["tracking.heading_error_rms_deg"] for r in rows}

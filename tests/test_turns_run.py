@@ -76,15 +76,35 @@ def test_an_explicit_duration_is_reported_as_such() -> None:
     assert s["stopped_by"] == "duration" and s["duration_limit_source"] == "duration"
 
 
-def test_ceiling_is_three_times_the_route_at_cruise_speed_plus_a_margin() -> None:
+def test_ceiling_is_three_times_the_planned_route_at_its_planned_speeds_plus_a_margin() -> None:
+    from supervisor.path_planner import plan_path
+    from supervisor.supervisor import rough_water_profile, turn_limits
+
     cfg = _cfg()
     mission = _mission()
-    route = 60.0 + 60.0 + 60.0 + 40.0 + 10.0 * 3.0  # legs, the approach from the start, the heading leg
     sc, sup = cfg.scenario, cfg.supervisor
     margin = sc.arm_at_s + sc.start_after_armed_s + sup.initial_heading_duration_s + sc.stop_after_done_s
     margin += sup.hold_timeout_s + 60.0
-    got = duration_ceiling_s(cfg, mission, (-40.0 + _wp0(mission)[0], _wp0(mission)[1]))
-    assert got == pytest.approx(3.0 * route / 3.0 + margin, rel=1e-6)
+    start = (-40.0 + _wp0(mission)[0], _wp0(mission)[1])
+    got = duration_ceiling_s(cfg, mission, start)
+    polyline_s = (60.0 + 60.0 + 60.0 + 40.0) / 3.0  # the legs and the approach from the start at cruise
+    planned_s = max(sum(el.length / (el.v_turn if el.kind == "arc" else el.v_cruise)
+                        for el in plan_path(mission.to_local().waypoints, turn_limits(p), start=start).elements)
+                    for p in (sup, rough_water_profile(sup)))
+    assert planned_s > polyline_s  # the turns are flown slower, on a longer path
+    assert got == pytest.approx(3.0 * (planned_s + 10.0 * 3.0 / 3.0) + margin, rel=1e-6)
+
+
+def test_ceiling_lets_a_mission_of_keyholes_complete() -> None:
+    """Lines 3 m apart: every turn is a loop of several radii, ~5x the polyline (Done at 737 s)."""
+    from hil.sim.missions_gen import generate, plan_text
+    from supervisor.mission import parse_plan
+
+    route = generate("lawnmower", line_length=10.0, spacing=3.0, count=12, heading=90.0)
+    mission = parse_plan(plan_text(route, "lm.plan"), "lm.plan")
+    cfg = load_config(None)
+    start = mission.to_local().waypoints[0]
+    assert duration_ceiling_s(cfg, mission, (start.x - 30.0, start.y)) > 1.5 * 737.0
 
 
 def _wp0(mission) -> tuple[float, float]:

@@ -27,6 +27,8 @@ from hil.sim.harness import SimHarness, build_sim_core
 from hil.sim.metrics import RunMetrics
 from supervisor.mission import Mission
 from supervisor.modes import MODE_STATES
+from supervisor.path_planner import PathElement, plan_path
+from supervisor.supervisor import rough_water_profile, turn_limits
 
 if TYPE_CHECKING:
     from hil.sim.faults import Injection
@@ -235,26 +237,41 @@ def _say(line: str) -> None:
 
 
 def duration_ceiling_s(cfg: SimConfig, mission: Mission, start_xy: tuple[float, float]) -> float:
-    """How long a run with no ``--duration`` may last: 3x the route at its cruise speed plus a margin.
+    """How long a run with no ``--duration`` may last: 3x the time the route takes at its planned
+    speeds, plus a margin.
 
-    The route: the boat's start -> waypoint 0 -> ... -> the last waypoint, plus the initial-heading
-    leg; at the slowest cruise speed of the mission's legs (or the guidance's default) and the turns'
-    loops allowed for in the factor 3.  The margin: the script's time to arm and start, the leg, the
-    time after Done before the run stops, and a Hold's timeout (a Hold that is never resumed ends
-    in Recovery, and the run then ends in Safe)."""
+    The route's time: the larger of the PLANNED path's (``supervisor.path_planner.plan_path`` from the
+    boat's start through the waypoints, with its keyholes, U-turns and loops, each element at its
+    planned speed: a line at its cruise speed, an arc at its turn speed; planned with the calm and
+    the rough-water profile's turn margins, the wider turns being the longer) and the polyline's
+    (start -> waypoint 0 -> ... -> the last waypoint at the slowest cruise speed of the mission's
+    legs, or the guidance's default: the route a ``turns = "polyline"`` guidance flies), plus the
+    initial-heading leg.  The factor 3 allows for the accelerations, the approach and the boat's lag.
+    The margin: the script's time to arm and start, the leg, the time after Done before the run
+    stops, and a Hold's timeout (a Hold that is never resumed ends in Recovery, and the run then
+    ends in Safe)."""
     path = mission.to_local(mission.projection())
-    g = cfg.supervisor.guidance
+    sup = cfg.supervisor
+    g = sup.guidance
     wps = path.waypoints
     length = path.total_length_m
     if wps:
         length += math.hypot(wps[0].x - start_xy[0], wps[0].y - start_xy[1])
-    sup = cfg.supervisor
-    length += sup.initial_heading_duration_s * sup.initial_heading_speed_mps
     speeds = [w.cruise_speed_mps for w in wps if w.cruise_speed_mps is not None] or [g.v_cruise_mps]
+    route_s = length / min(speeds)
+    for params in (sup, rough_water_profile(sup)):
+        plan = plan_path(wps, turn_limits(params), start=start_xy)
+        route_s = max(route_s, sum(el.length / _planned_speed(el) for el in plan.elements))
+    route_s += sup.initial_heading_duration_s * sup.initial_heading_speed_mps / min(speeds)
     sc = cfg.scenario
     margin = sc.arm_at_s + sc.start_after_armed_s + sup.initial_heading_duration_s + sc.stop_after_done_s
     margin += sup.hold_timeout_s + 60.0
-    return 3.0 * length / min(speeds) + margin
+    return 3.0 * route_s + margin
+
+
+def _planned_speed(el: PathElement) -> float:
+    """The speed the guidance asks for on a planned element: an arc's turn speed, a line's cruise."""
+    return el.v_turn if el.kind == "arc" and el.v_turn is not None else el.v_cruise
 
 
 def mode_complete(mode: str, final_state: str, mission_complete: bool, transitions: list[dict[str, object]]) -> bool:

@@ -119,6 +119,16 @@ class Progress:
             self.out.flush()
 
 
+def _table_row(row: Row, outcome: dict[str, Any]) -> dict[str, Any]:
+    """A finished run's table row, with the summary's ``stopped_by`` (done, safe, duration, ceiling,
+    stop: which rule ended the run; a text, so not among the summary's numbers) when it has one."""
+    result = make_row(row.identity(), outcome)
+    stopped_by = (outcome.get("summary") or {}).get("stopped_by")
+    if stopped_by is not None:
+        result["stopped_by"] = stopped_by
+    return result
+
+
 def _error_row(row: Row, status: str, error: str) -> dict[str, Any]:
     return make_row(row.identity(), {"exit_code": EXIT_FAILED, "status": status, "error": error})
 
@@ -149,7 +159,7 @@ def execute(rows: list[Row], engine_name: str, address: str | None, jobs: int | 
                 else:
                     if summaries is not None and outcome.get("summary") is not None:
                         (summaries / f"{row.key}.json").write_text(json.dumps(outcome["summary"], indent=1) + "\n")
-                    result = make_row(row.identity(), outcome)
+                    result = _table_row(row, outcome)
                 journal.add(result)
                 progress.step(result["exit_code"] != 0 or bool(result.get("failsafe_count")))
             now = time.monotonic()
