@@ -22,6 +22,10 @@ means something other than what the file says):
   - command 178, ``MAV_CMD_DO_CHANGE_SPEED``: ``params[1]`` speed in m/s for the
     legs that follow (-1 or 0: unchanged); ``params[0]`` speed type 0 or 1.
 
+  Speeds (these and ``cruiseSpeed``) must be ones the boat can fly, [``MIN_SPEED_MPS``,
+  ``MAX_SPEED_MPS``]; waypoints and the planned home must lie ``UTM_EDGE_MARGIN_M`` inside the UTM
+  latitudes, and the home within ``MAX_HOME_DISTANCE_M`` of waypoint 0, in its UTM zone.
+
 * ``mission.cruiseSpeed``: the cruise speed before any DO_CHANGE_SPEED.
 * ``mission.plannedHomePosition``: ``[lat, lon, alt]`` (optional).
 * ``geoFence`` version 2 (what QGroundControl writes today; ``GeoFenceController``):
@@ -63,7 +67,17 @@ MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_DO_CHANGE_SPEED = 178
 
 DEFAULT_ACCEPTANCE_RADIUS_M = 5.0
-MAX_SPEED_MPS = 10.0
+# The speeds the boat can fly (docs/supervisor.md, "Mission speeds"): below MIN_SPEED_MPS the outboard
+# at idle has no steerage way (the heading fit and the turns' yaw rates assume the boat moves); above
+# MAX_SPEED_MPS, the hull's top speed (hil.sim.hull.HullParams.top_speed_mps), the surge loop
+# saturates and the boat would fly slower than the plan says.
+MIN_SPEED_MPS = 1.0
+MAX_SPEED_MPS = 6.0
+# Waypoints and the planned home stay this far inside the UTM latitudes [-80, 84] deg: the planned
+# turns (a keyhole reaches 2.7 turn radii beyond its waypoint) and the track around them must too.
+UTM_EDGE_MARGIN_M = 1000.0
+MAX_HOME_DISTANCE_M = 50_000.0  # the planned home from waypoint 0 (and in its UTM zone)
+_M_PER_DEG_LAT = 111_320.0
 
 # MAV_FRAME values whose x/y are latitude/longitude in degrees (GLOBAL, GLOBAL_RELATIVE_ALT,
 # GLOBAL_INT, GLOBAL_RELATIVE_ALT_INT, GLOBAL_TERRAIN_ALT, GLOBAL_TERRAIN_ALT_INT).
@@ -252,6 +266,8 @@ def parse_plan(
     _parse_rally_points(p, top)
     geofence = _parse_geofence(p, top)
     projection = UtmProjection.for_origin(waypoints[0].latitude_deg, waypoints[0].longitude_deg)
+    if home is not None:
+        _check_home(p, home, projection, waypoints[0])
     _check_geofence(p, geofence, waypoints, home, projection)
     return Mission(waypoints=waypoints, geofence=geofence, home=home, source=source)
 
@@ -302,9 +318,10 @@ def _parse_items(p: "_Parser", mission: dict[str, Any], default_radius: float) -
             if isinstance(frame, bool) or frame not in _GLOBAL_FRAMES:
                 p.fail(
                     f"{where}.frame",
-                    f"{_show(frame)} is not a global (latitude/longitude) MAV_FRAME; use 0, 3 or 10",
+                    f"{_show(frame)} is not a global (latitude/longitude) MAV_FRAME; use one of "
+                    f"{', '.join(str(f) for f in sorted(_GLOBAL_FRAMES))}",
                 )
-            lat = p.latitude(params[4], f"{where}.params[4]")
+            lat = p.inside_utm(p.latitude(params[4], f"{where}.params[4]"), f"{where}.params[4]")
             lon = p.longitude(params[5], f"{where}.params[5]")
             radius = params[1]
             if radius is None or radius == 0:
@@ -350,7 +367,23 @@ def _parse_home(p: "_Parser", mission: dict[str, Any]) -> tuple[float, float] | 
     where = "mission.plannedHomePosition"
     if not isinstance(raw, list) or len(raw) not in (2, 3):
         p.fail(where, f"must be [latitude, longitude, altitude], got {_show(raw)}")
-    return p.latitude(raw[0], f"{where}[0]"), p.longitude(raw[1], f"{where}[1]")
+    return p.inside_utm(p.latitude(raw[0], f"{where}[0]"), f"{where}[0]"), p.longitude(raw[1], f"{where}[1]")
+
+
+def _check_home(p: "_Parser", home: tuple[float, float], projection: UtmProjection, first: Waypoint) -> None:
+    """Refuse a planned home the boat cannot be at when it starts the route: in another UTM zone than
+    waypoint 0 (the run's frame) or more than ``MAX_HOME_DISTANCE_M`` from it."""
+    where = "mission.plannedHomePosition"
+    zone = UtmProjection.for_origin(*home)
+    if zone.zone_number != projection.zone_number:
+        p.fail(where, f"is in UTM zone {zone.label}, waypoint 0 in {projection.label}: a home in another zone than "
+               "the route is not where this boat starts it")
+    hx, hy = projection.to_xy(*home)
+    wx, wy = projection.to_xy(first.latitude_deg, first.longitude_deg)
+    distance = math.hypot(hx - wx, hy - wy)
+    if distance > MAX_HOME_DISTANCE_M:
+        p.fail(where, f"is {distance / 1000.0:.0f} km from waypoint 0, more than {MAX_HOME_DISTANCE_M / 1000.0:g} km: "
+               "not where this boat starts the route")
 
 
 def _parse_geofence(p: "_Parser", top: dict[str, Any]) -> tuple[GeofencePolygon, ...]:
@@ -562,6 +595,15 @@ class _Parser:
             self.fail(where, f"latitude {_show(value)} deg is outside the UTM range [-80, 84] deg")
         return lat
 
+    def inside_utm(self, lat: float, where: str) -> float:
+        """``lat`` if it is ``UTM_EDGE_MARGIN_M`` inside the UTM latitudes (a waypoint, the home)."""
+        margin_deg = UTM_EDGE_MARGIN_M / _M_PER_DEG_LAT
+        if not -80.0 + margin_deg <= lat <= 84.0 - margin_deg:
+            edge = 84.0 if lat > 0.0 else -80.0
+            self.fail(where, f"latitude {lat!r} deg is within {UTM_EDGE_MARGIN_M:g} m of the UTM limit {edge:g} deg: "
+                      "the planned turns around it would leave the UTM range the run's frame is in")
+        return lat
+
     def longitude(self, value: Any, where: str) -> float:
         lon = self.number(value, where, "longitude")
         if not -180.0 <= lon <= 180.0:
@@ -570,8 +612,8 @@ class _Parser:
 
     def speed(self, value: Any, where: str) -> float:
         speed = self.number(value, where, "speed")
-        if not 0.0 < speed <= MAX_SPEED_MPS:
-            self.fail(where, f"speed {_show(value)} m/s is outside (0, {MAX_SPEED_MPS:g}] m/s")
+        if not MIN_SPEED_MPS <= speed <= MAX_SPEED_MPS:
+            self.fail(where, f"speed {_show(value)} m/s is outside the boat's [{MIN_SPEED_MPS:g}, {MAX_SPEED_MPS:g}] m/s")
         return speed
 
 

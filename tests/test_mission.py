@@ -508,7 +508,7 @@ def test_negative_acceptance_radius_is_rejected() -> None:
 @pytest.mark.parametrize("speed", [12.0, -2.0, 10.5])
 def test_do_change_speed_outside_0_to_10_mps_is_rejected(speed: float) -> None:
     items = [waypoint_item(42.43, -82.77), speed_item(speed), waypoint_item(42.431, -82.77)]
-    with pytest.raises(MissionError, match=r"items\[1\]\.params\[1\]: speed .* m/s is outside \(0, 10\] m/s"):
+    with pytest.raises(MissionError, match=r"items\[1\]\.params\[1\]: speed .* m/s is outside the boat's \[1, 6\] m/s"):
         parse(make_plan(items))
 
 
@@ -676,3 +676,40 @@ def test_a_plan_file_that_is_not_a_regular_small_file_is_refused_unread(tmp_path
         load_plan(huge)
     with pytest.raises(MissionError, match=r"file: is a directory"):
         load_plan(tmp_path)
+
+
+@pytest.mark.parametrize("lat", [84.0, 83.995, -80.0, -79.995])
+def test_a_waypoint_on_the_utm_limit_is_refused(lat: float) -> None:
+    items = [waypoint_item(lat, 10.0), waypoint_item(lat - 0.001 if lat > 0 else lat + 0.001, 10.0)]
+    with pytest.raises(MissionError, match=r"items\[0\]\.params\[4\]: latitude .* is within 1000 m of the UTM limit"):
+        parse(make_plan(items))
+    inside = 83.98 if lat > 0 else -79.98
+    assert parse(make_plan([waypoint_item(inside, 10.0), waypoint_item(inside, 10.001)])).waypoints
+
+
+@pytest.mark.parametrize("edit, where", [
+    (lambda d: d["mission"].update(cruiseSpeed=0.1), r"mission\.cruiseSpeed: speed 0\.1 m/s is outside the boat's \[1, 6\]"),
+    (lambda d: d["mission"].update(cruiseSpeed=10), r"mission\.cruiseSpeed: speed 10 m/s is outside the boat's \[1, 6\]"),
+    (lambda d: d["mission"]["items"].insert(1, speed_item(0.05)), r"items\[1\]\.params\[1\]: speed 0\.05 m/s"),
+])
+def test_a_speed_the_boat_cannot_fly_is_refused(edit: Any, where: str) -> None:
+    doc = make_plan(two_waypoints())
+    edit(doc)
+    with pytest.raises(MissionError, match=where):
+        parse(doc)
+
+
+def test_the_frame_message_lists_the_frames_accepted() -> None:
+    items = [waypoint_item(42.43, -82.77, frame=2), waypoint_item(42.431, -82.77)]
+    with pytest.raises(MissionError, match=r"frame: 2 is not a global .* use one of 0, 3, 5, 6, 10, 11$"):
+        parse(make_plan(items))
+
+
+@pytest.mark.parametrize("home, message", [
+    ([0, 0, 0], r"is in UTM zone 31N, waypoint 0 in 17N"),
+    ([42.9, -82.77, 0], r"is 52 km from waypoint 0, more than 50 km"),
+])
+def test_a_home_far_from_the_route_is_refused(home: list[float], message: str) -> None:
+    with pytest.raises(MissionError, match=r"mission\.plannedHomePosition: " + message):
+        parse(make_plan(two_waypoints(), plannedHomePosition=home))
+    assert parse(make_plan(two_waypoints(), plannedHomePosition=[42.5, -82.77, 0])).home == (42.5, -82.77)
