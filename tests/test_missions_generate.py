@@ -171,3 +171,20 @@ def test_bad_options_exit_2_with_one_line(tmp_path: Path, args: list[str], needl
 def test_generate_refuses_what_it_cannot_make() -> None:
     with pytest.raises(GenerateError, match="UTM range"):
         generate("lawnmower", origin=(83.99, 0.0), heading=0.0, line_length=5000)
+
+
+def test_a_fence_margin_the_planned_turns_breach_is_refused() -> None:
+    from hil.sim.missions_gen import GenerateError, generate, plan_text
+
+    route = generate("lawnmower", line_length=150.0, spacing=10.0, count=4, heading=0.0)
+    with pytest.raises(GenerateError, match=r"--fence-margin 20 m: the planned turns reach .* use at least \d+ m"):
+        plan_text(route, "x.plan", fence_margin_m=20.0)
+    assert plan_text(route, "x.plan", fence_margin_m=100.0)
+    assert plan_text(route, "x.plan", fence_margin_m=0.0)  # no fence
+
+
+def test_random_min_leg_longer_than_max_leg_is_refused() -> None:
+    from hil.sim.missions_gen import GenerateError, generate
+
+    with pytest.raises(GenerateError, match=r"--min-leg 500 m is longer than --max-leg 100 m"):
+        generate("random", min_leg=500.0, max_leg=100.0)

@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from common.geo import ProjectionError, UtmProjection, check_latlon
-from supervisor.mission import MAV_CMD_NAV_WAYPOINT, MAX_SPEED_MPS, MissionError, parse_plan
+from supervisor.mission import MAV_CMD_NAV_WAYPOINT, MAX_SPEED_MPS, MIN_SPEED_MPS, Mission, MissionError, parse_plan
 
 # The default mission's first waypoint (Lake St. Clair): the origin when none is given.
 DEFAULT_ORIGIN = (42.4293938, -82.7713515)
@@ -166,6 +166,8 @@ def generate(kind: str, *, seed: int = 1, origin: tuple[float, float] = DEFAULT_
     if unknown:
         raise GenerateError(f"{kind}: unknown option(s) {', '.join(sorted(unknown))}")
     values = {**spec.defaults, **{k: v for k, v in opts.items() if v is not None}}
+    if kind == "random" and values["min_leg"] > values["max_leg"]:
+        raise GenerateError(f"random: --min-leg {values['min_leg']:g} m is longer than --max-leg {values['max_leg']:g} m")
     rng = random.Random(f"{kind}:{seed}")
     if heading is not None:
         course = heading
@@ -291,14 +293,44 @@ def _fence(route: Route, margin_m: float) -> list[list[float]]:
     return out
 
 
+# The fence must hold the planned path (its U-turns and keyholes swing out beyond the waypoints) and
+# this much more: the boat's tracking error around it (its turn overshoot is a few metres).
+FENCE_TRACK_ALLOWANCE_M = 10.0
+
+
 def plan_text(route: Route, source: str, **plan_opts: Any) -> str:
-    """The ``.plan`` text of ``route``, checked with ``parse_plan``."""
+    """The ``.plan`` text of ``route``, checked with ``parse_plan``, and its fence against the path
+    the boat plans through it (``check_fence_margin``)."""
     text = json.dumps(plan_document(route, **plan_opts), indent=4) + "\n"
     try:
-        parse_plan(text, source)
+        mission = parse_plan(text, source)
     except MissionError as exc:  # a generator defect, not the user's: say so plainly
         raise GenerateError(f"generated plan does not load ({exc})") from None
+    margin = plan_opts.get("fence_margin_m", 100.0)
+    if margin > 0:
+        check_fence_margin(mission, margin)
     return text
+
+
+def check_fence_margin(mission: Mission, margin_m: float) -> None:
+    """Refuse a ``--fence-margin`` the boat's own path breaches: the path the supervisor plans through the
+    waypoints (default config, calm and rough-water turn margins) reaches beyond the waypoints' box by
+    its excursion, and the fence must hold that plus ``FENCE_TRACK_ALLOWANCE_M``."""
+    from supervisor.path_planner import plan_path
+    from supervisor.supervisor import SupervisorParams, rough_water_profile, turn_limits
+
+    wps = mission.to_local().waypoints
+    x0, x1 = min(w.x for w in wps), max(w.x for w in wps)
+    y0, y1 = min(w.y for w in wps), max(w.y for w in wps)
+    params = SupervisorParams()
+    excursion = 0.0
+    for p in (params, rough_water_profile(params)):
+        for x, y in plan_path(wps, turn_limits(p)).points():
+            excursion = max(excursion, x0 - x, x - x1, y0 - y, y - y1)
+    needed = excursion + FENCE_TRACK_ALLOWANCE_M
+    if margin_m < needed:
+        raise GenerateError(f"--fence-margin {margin_m:g} m: the planned turns reach {excursion:.1f} m beyond the "
+                            f"waypoints, so the boat would breach its own fence; use at least {math.ceil(needed):d} m")
 
 
 def write_plan(path: Path, route: Route, **plan_opts: Any) -> str:
@@ -373,7 +405,8 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                        help=f"first waypoint (default {DEFAULT_ORIGIN[0]},{DEFAULT_ORIGIN[1]})")
         k.add_argument("--heading", type=_checked(float, math.isfinite, "finite"), default=None, metavar="DEG",
                        help="compass heading of the first leg (default: drawn from the seed)")
-        k.add_argument("--speed", type=_checked(float, lambda v: 0 < v <= MAX_SPEED_MPS, f"(0, {MAX_SPEED_MPS:g}] m/s"),
+        k.add_argument("--speed", type=_checked(float, lambda v: MIN_SPEED_MPS <= v <= MAX_SPEED_MPS,
+                                                f"the boat's [{MIN_SPEED_MPS:g}, {MAX_SPEED_MPS:g}] m/s"),
                        default=2.0, metavar="M/S", help="cruise speed")
         k.add_argument("--acceptance", type=_checked(float, lambda v: math.isfinite(v) and v >= 0, ">= 0"),
                        default=0.0, metavar="M", help="acceptance radius (0: the stack's default)")
