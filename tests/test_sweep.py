@@ -318,3 +318,18 @@ def test_hil_sim_set_is_checked_as_the_config_file(item: str, needle: str) -> No
     proc = hil("sim", "--headless", "--no-log", "--set", item, timeout=60)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and needle in proc.stderr, proc.stderr
+
+
+def test_report_tells_apart_missions_that_share_a_file_name() -> None:
+    from hil.sweep.report import mission_labels
+
+    rows = [{"mission": "same", "mission_path": "d1/same.plan", "mission_sha": "aaaa1111"},
+            {"mission": "same", "mission_path": "d2/same.plan", "mission_sha": "bbbb2222"},
+            {"mission": "same", "mission_path": "d1/same.plan", "mission_sha": "aaaa1111"},
+            {"mission": "other", "mission_path": "d1/other.plan", "mission_sha": "cccc3333"},
+            {"mission": "same", "mission_path": "x/d1/same.plan", "mission_sha": "dddd4444"}]
+    labels = mission_labels(rows)
+    assert len(set(labels.values())) == len(labels) == 4
+    assert labels["d1/other.plan"] == "other"
+    assert mission_labels(rows[:2]) == {"d1/same.plan": "d1/same", "d2/same.plan": "d2/same"}
+    assert labels["x/d1/same.plan"] == "same-dddd4444"

@@ -1,6 +1,7 @@
 """``report.html`` of a sweep: one self-contained page (figures inlined as PNG).
 
-Per mission and sea state: the distributions of the cross-track, heading and speed errors (box
+Per mission (a unique label, ``mission_labels``: files that share a name are told apart by their
+folder) and sea state: the distributions of the cross-track, heading and speed errors (box
 plots), completion and failsafe counts; a heat map of the mean cross-track error over every pair of
 swept parameters (``--set`` keys, sea state, seed) that take more than one value; and the worst
 runs (failed first, then by cross-track error), each with the ``hil sim`` command that reproduces it.
@@ -47,15 +48,41 @@ def _failed(r: dict[str, Any]) -> bool:
     return r["exit_code"] != 0 or bool(r.get("failsafe_count"))
 
 
+def mission_labels(rows: list[dict[str, Any]]) -> dict[str, str]:
+    """A unique label per mission file (``mission_path``): its name, or, where two files share a name
+    (``a/same.plan``, ``b/same.plan``), its folder and name, or failing that its name and content hash."""
+    paths: dict[str, tuple[str, str]] = {}  # path -> (name, sha)
+    for r in rows:
+        paths.setdefault(str(r.get("mission_path") or r["mission"]), (str(r["mission"]), str(r.get("mission_sha") or "")))
+    by_name: dict[str, list[str]] = {}
+    for mpath, (name, _) in paths.items():
+        by_name.setdefault(name, []).append(mpath)
+    labels: dict[str, str] = {}
+    for name, same in by_name.items():
+        if len(same) == 1:
+            labels[same[0]] = name
+            continue
+        folders = {mpath: f"{Path(mpath).parent.name}/{name}" for mpath in same}
+        unique = len(set(folders.values())) == len(same)
+        for mpath in same:
+            labels[mpath] = folders[mpath] if unique else f"{name}-{paths[mpath][1][:8]}"
+    return labels
+
+
+def _label(r: dict[str, Any], labels: dict[str, str]) -> str:
+    return labels[str(r.get("mission_path") or r["mission"])]
+
+
 def write_report(path: Path, rows: list[dict[str, Any]], set_keys: list[str]) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    labels_of = mission_labels(rows)
     groups: dict[tuple[str, int], list[dict[str, Any]]] = {}
     for r in rows:
-        groups.setdefault((r["mission"], r["sea_state"]), []).append(r)
+        groups.setdefault((_label(r, labels_of), r["sea_state"]), []).append(r)
     labels = [f"{m}\nSS{s}" for m, s in groups]
     parts = [f"<h1>hil sweep: {len(rows)} runs</h1>",
              f"<p>{sum(not _failed(r) for r in rows)} completed their mission without a failsafe; "
@@ -110,7 +137,7 @@ def write_report(path: Path, rows: list[dict[str, Any]], set_keys: list[str]) ->
 
     worst = sorted(rows, key=badness, reverse=True)[:WORST]
     cells = "".join(
-        f"<tr><td>{html.escape(str(r['mission']))}</td><td>{r['sea_state']}</td><td>{r['seed']}</td>"
+        f"<tr><td>{html.escape(_label(r, labels_of))}</td><td>{r['sea_state']}</td><td>{r['seed']}</td>"
         f"<td>{html.escape(str(r['status']))}</td><td>{r.get('failsafe_count') or 0}</td>"
         f"<td>{'' if (v := _value(r, CROSS_TRACK)) is None else f'{v:.3f}'}</td>"
         f"<td>{html.escape(str(r.get('error') or ''))}</td><td><code>{html.escape(reproduction(r))}</code></td></tr>"
