@@ -243,6 +243,8 @@ def parse_plan(
     if not (math.isfinite(default_acceptance_radius_m) and default_acceptance_radius_m > 0.0):
         raise ValueError(f"default_acceptance_radius_m must be > 0, got {default_acceptance_radius_m!r}")
     p = _Parser(source)
+    if text.lstrip().startswith("QGC WPL"):
+        p.fail("file", "QGC WPL 110 text missions are not supported: save it as a .plan from QGroundControl")
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:

@@ -713,3 +713,9 @@ def test_a_home_far_from_the_route_is_refused(home: list[float], message: str) -
     with pytest.raises(MissionError, match=r"mission\.plannedHomePosition: " + message):
         parse(make_plan(two_waypoints(), plannedHomePosition=home))
     assert parse(make_plan(two_waypoints(), plannedHomePosition=[42.5, -82.77, 0])).home == (42.5, -82.77)
+
+
+def test_a_qgc_wpl_text_mission_is_named_not_called_bad_json() -> None:
+    text = "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t42.43\t-82.77\t0\t1\n"
+    with pytest.raises(MissionError, match=r"w\.waypoints: file: QGC WPL 110 text missions are not supported: save it as a \.plan"):
+        parse_plan(text, "w.waypoints")
