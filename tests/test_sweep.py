@@ -271,7 +271,7 @@ def test_joining_no_cluster_is_bad_input(tmp_path: Path, short_plan: Path) -> No
     (["--seeds", "5-2"], "empty range"),
     (["--sea-states", "7"], "not a sea state"),
     (["--generate", "spiral:2"], "--generate"),
-    (["--generate", "polygon:4-2"], "--generate: expected KIND:N or KIND:A-B"),
+    (["--generate", "polygon:4-2"], "--generate polygon:4-2: '4-2' is an empty range"),
     (["--missions", "nope.plan"], "nope.plan"),
 ])
 def test_bad_input_exits_2_with_one_line_before_anything_runs(tmp_path: Path, args: list[str], needle: str) -> None:
