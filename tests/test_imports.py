@@ -364,9 +364,10 @@ ORIGIN = (47.60, -122.33)  # lat, lon
 
 
 def write_tlog(path: Path, *, seconds: float = 30.0, speed: float = 2.0, bad_imu_at: int | None = 77,
-               no_fix_at: int | None = 5, garbage: bool = False) -> dict[str, int]:
+               no_fix_at: int | None = 5, garbage: bool = False, bad_time_at: int | None = None) -> dict[str, int]:
     """A boat going due east at ``speed`` with zero yaw rate: GPS_RAW_INT at 10 Hz, HIGHRES_IMU at
-    50 Hz, HEARTBEAT at 1 Hz, each record = 8-byte big-endian us timestamp + the raw message."""
+    50 Hz, HEARTBEAT at 1 Hz, each record = 8-byte big-endian us timestamp + the raw message.
+    ``bad_time_at``: that record's timestamp gets 0x7f as its top byte (a flipped bit on a disk)."""
     from pymavlink import mavutil
     from pymavlink.dialects.v20 import common as mavlink
 
@@ -381,6 +382,9 @@ def write_tlog(path: Path, *, seconds: float = 30.0, speed: float = 2.0, bad_imu
         mav.seq = (mav.seq + 1) % 256
         if corrupt:
             buf[-1] ^= 0xFF  # the CRC no longer matches
+        if counts["records"] == bad_time_at:
+            t_us = (t_us & ((1 << 56) - 1)) | (0x7F << 56)
+        counts["records"] += 1
         out.write(struct.pack(">Q", t_us) + bytes(buf))
 
     for k in range(int(seconds * 50)):
@@ -421,7 +425,7 @@ def test_tlog_imu_goes_through_the_mavlink_gyro_codec_and_gps_to_the_observers(t
     assert abs(final["psi_rad"]) < math.radians(2.0)  # due east: the course over ground it started from
     assert s["estimates"]["smo"]["residual_at_last_fix_m"] < 0.1
     raw = b"".join(p["data"] for _, p in r.topic("/raw/gyro"))
-    assert len(raw) == gyro["bytes_in"] == path.stat().st_size - 8 * sum(written.values()) - 8 * 30
+    assert len(raw) == gyro["bytes_in"] == path.stat().st_size - 8 * written["records"]
 
 
 def test_tlog_with_garbage_between_records_does_not_raise(tmp_path, cfg):
@@ -430,6 +434,70 @@ def test_tlog_with_garbage_between_records_does_not_raise(tmp_path, cfg):
     s = replay_import(path, config=cfg)
     assert s["input"]["bad_records"] >= 1
     assert written["fixes"] - 2 <= s["fixes"] <= written["fixes"]
+
+
+# ------------------------------------------------------------------------------------------
+# Record times: a lone outlier is held, a discontinuity is stepped over (one rule, every kind)
+# ------------------------------------------------------------------------------------------
+
+
+def write_candump(path: Path, times: list[float]) -> None:
+    """One ENCODER-free frame (ID 0x123) per time, as candump -L writes them."""
+    path.write_text("".join(f"({t:.6f}) can0 123#{k & 0xFF:02X}\n" for k, t in enumerate(times)))
+
+
+def test_a_lone_outlier_tlog_timestamp_is_held_and_the_rest_keep_their_times(tmp_path, cfg):
+    """One record's timestamp with its top byte 0x7f (year 2^56 us): counted, held at the current
+    time; every other record keeps its own time and the run records (no overflow of the log's ns)."""
+    path = tmp_path / "flip.tlog"
+    written = write_tlog(path, bad_time_at=700)
+    writer = LogWriter(tmp_path / "flip.mcap")
+    s = replay_import(path, config=cfg, out_log=writer)
+    assert writer.close().ok
+    assert s["time"]["time_outliers"] == 1
+    assert s["time"]["out_of_order"] == 0 and s["time"]["time_jumps"] == 0 and s["time"]["gaps_skipped"] == 0
+    assert s["duration_s"] == pytest.approx(30.0 - 0.02, abs=1.0 / cfg.loop.rate_hz)
+    assert s["input"]["records"] == written["records"] and s["fixes"] == written["fixes"]
+    ticks = [m.log_time_ns for m in read_log(tmp_path / "flip.mcap", strict=True) if m.topic == "/tick"]
+    assert len(ticks) == s["ticks"] and max(ticks) <= 30e9
+
+
+def test_lone_outlier_can_timestamps_far_forward_and_back_are_held(tmp_path, cfg):
+    times = [1_700_000_000.0 + 0.01 * k for k in range(1000)]
+    times[300], times[600] = 99_999_999_999_999.0, 1.0
+    times[450] += 12.0  # a few seconds off, within MAX_GAP_S: the next frame comes back all the same
+    path = tmp_path / "outliers.log"
+    write_candump(path, times)
+    writer = LogWriter(tmp_path / "outliers.mcap")
+    s = replay_import(path, config=cfg, out_log=writer)
+    assert writer.close().ok
+    t = s["time"]
+    assert (t["time_outliers"], t["time_jumps"], t["out_of_order"], t["gaps_skipped"]) == (3, 0, 0, 0)
+    assert 9.99 - 1e-6 <= s["duration_s"] <= 9.99 + 1.0 / cfg.loop.rate_hz + 1e-6
+    assert s["sources"]["encoders"]["frames_read"] == 1000
+
+
+def test_times_that_jump_and_stay_there_are_a_discontinuity_stepped_over(tmp_path, cfg):
+    """A clock reset (5 s back, then on from there) and a day's gap: the run advances by the last
+    step and goes on, as an NMEA receiver's clock that jumps (MAX_GAP_S, BACKWARD_TOLERANCE_S)."""
+    base = 1_700_000_000.0
+    reset = [base + 0.01 * k for k in range(500)] + [base + 0.01 * k for k in range(500)]
+    gap = [base + 0.01 * k for k in range(500)] + [base + 86_400.0 + 0.01 * k for k in range(500)]
+    for name, times, forward in (("reset.log", reset, 0), ("gap.log", gap, 1)):
+        write_candump(tmp_path / name, times)
+        s = replay_import(tmp_path / name, config=cfg)
+        t = s["time"]
+        assert (t["time_jumps"], t["gaps_skipped"], t["time_outliers"], t["out_of_order"]) == (1, forward, 0, 0)
+        assert 9.99 - 1e-6 <= s["duration_s"] <= 10.0 + 1e-6  # 499 steps + one step over the jump + 499
+        assert s["sources"]["encoders"]["frames_read"] == 1000
+    assert t["skipped_s"] == pytest.approx(86_400.0 - 5.0 + 0.01 - 0.01, abs=0.02)
+
+
+def test_a_run_longer_than_a_field_log_holds_is_a_one_line_error(tmp_path, cfg):
+    path = tmp_path / "slow.nmea"
+    path.write_text("".join(f"$GPGGA,,,,,,0,,,,,,,,*{0x56 ^ 0:02X}\n" for _ in range(3)))
+    message = _one_line_error(path, config=cfg, nmea_pacing="rate", nmea_rate_hz=1e-12)
+    assert "run time" in message
 
 
 # ------------------------------------------------------------------------------------------

@@ -22,13 +22,12 @@ Formats (``kind``; detected from the extension and the content when not given):
                rolls over); ``rate``, a new epoch every ``1 / nmea_rate_hz`` s (default the
                config's ``drivers.gps.rate_hz``), an epoch ending where a position sentence type
                (GGA, GNS, RMC, GLL) repeats.  ``auto``: ``prefix`` for a logger's text,
-               ``receiver`` when any sentence carries a time, else ``rate``.  A receiver time
-               that jumps forward by more than ``MAX_GAP_S`` or back by more than
-               ``BACKWARD_TOLERANCE_S`` (a cold start's clock, humminbird-M37's clock that
-               steps back 13 s while its positions go on) is a discontinuity: the run
-               advances by the receiver's last step forward and goes on from there
-               (``time_jumps``); a step back within the tolerance is held at the current
-               time (``time_backwards``).
+               ``receiver`` when any sentence carries a time, else ``rate``.  The receiver's
+               and the logger's times are judged as every kind's record times are (below):
+               humminbird-M37's clock that steps back 13 s while its positions go on is a
+               discontinuity (``time_jumps``), a sentence late by up to
+               ``BACKWARD_TOLERANCE_S`` is held (``time_backwards``, the same count as
+               ``time.out_of_order``).
 ``can``        python-can logs (ASC, BLF, TRC, MF4, candump ``.log``), read by
                ``drivers.log_sources.can_log_frames``; every frame goes into a
                ``ReplayCanBus`` read by ``drivers.actuator_bus.EncoderDriver`` (ENCODER_COUNTS
@@ -50,10 +49,18 @@ Formats (``kind``; detected from the extension and the content when not given):
                records desynchronises pymavlink's reader until the next plausible timestamp
                (its ``scan_timestamp``); what it skips is fed to the codec and counted there.
 
-Every sample gets the time of the tick that reads it (as on the boat).  Times start at 0 at
-the first record; an idle stretch longer than ``MAX_GAP_S`` is skipped (the grid restarts at
-the next record, counted in ``gaps_skipped``), a record earlier than the one before it is
-due at once (``out_of_order``).
+Every sample gets the time of the tick that reads it (as on the boat).  Record times, every
+kind (``_Timeline``, one rule): the run starts at 0 at the first record; a step forward of up to
+``MAX_GAP_S`` advances it by that step, a step back of up to ``BACKWARD_TOLERANCE_S`` is held at
+the current time (``time.out_of_order``); a record whose time leaves the line and the next
+record comes back to it (a flipped bit in a tlog's or a CAN log's timestamp, far forward or
+back or a few seconds off) is a lone outlier, kept and held at the current time
+(``time.time_outliers``); times that jump and stay there (a clock reset, a logger paused for a
+day) are a discontinuity: the run advances by the last step forward and goes on
+(``time.time_jumps``; forward ones also in ``gaps_skipped``, the time stepped over in
+``skipped_s``).  So no run time steps by more than ``MAX_GAP_S`` a record, and a run time past
+what a field log's nanosecond log time holds (a rate pacing slower than any capture) is a
+FieldImportError.
 
 Heading and observers: the observers (``hil.core.estimation.build_smo``; also Table 4-3's when the
 config runs it alongside) start at the first fix, in the UTM zone of that fix
@@ -424,9 +431,133 @@ class _Pipeline:
         return out
 
 
+class _RunTooLong(ValueError):
+    """A tick time beyond what a field log's nanosecond log time holds (replay_import names the file)."""
+
+
+class _Timeline:
+    """The one rule for record times, every kind: a record's own time (s, any origin) -> its run time.
+
+    The run starts at 0 at the first timed record.  Each timed record after it is judged with the
+    record before it (the last one in line) and the next timed record (it waits for that one,
+    with the records without a time after it):
+
+    * a step forward of at most ``MAX_GAP_S`` advances the run by that step; a step back of at
+      most ``BACKWARD_TOLERANCE_S`` is held at the current time (``out_of_order``: a late record);
+    * a record the next one leaves again, back in line with the record before (a time far
+      forward or back, or a few seconds off, then the records return to their own times: a
+      flipped bit, a garbled field) is a lone outlier, held at the current time
+      (``time_outliers``);
+    * any other step is a jump, and when the next record goes on from it the times jumped and
+      stay there: a discontinuity (``time_jumps``; forward ones also in ``gaps_skipped`` and
+      ``skipped_s``), where the run advances by the last step forward and goes on from there.
+      Jumped-from-and-left-again is an outlier, and the next record the new one to judge.
+
+    The last record (or one followed by ``MAX_PENDING`` records without a time) is judged with
+    the one before only.  A time that is not finite is an outlier.  ``wrap_s``: the times are
+    times of day (a step across midnight is the short way round).  ``emit(run_time, item)`` gets
+    every item once, in order, with run times that never go back and never step by more than
+    ``MAX_GAP_S``: no record can take the run anywhere its neighbours do not.
+    """
+
+    MAX_PENDING: Final = 10_000
+
+    def __init__(self, emit: Callable[[float, Any], None], first_step_s: float, wrap_s: float | None = None) -> None:
+        self._emit = emit
+        self._wrap = wrap_s
+        self.t = 0.0  # the current run time
+        self._step = first_step_s  # the last step forward: what a discontinuity advances by
+        self._base: float | None = None  # the own time of the last record in line (unwrapped)
+        self._origin = 0.0  # the own time at run time 0, moved by each discontinuity
+        self._pending: list[tuple[float | None, Any]] = []  # the record being judged, then the untimed ones after it
+        self.time_jumps = 0
+        self.gaps_skipped = 0
+        self.skipped_s = 0.0
+        self.out_of_order = 0
+        self.time_outliers = 0
+
+    def _unwrapped(self, own: float) -> float:
+        """A time of day moved by whole days to within half a day of the last record in line."""
+        w, base = self._wrap, self._base
+        if w is None or base is None:
+            return own
+        return own + w * round((base - own) / w)
+
+    @staticmethod
+    def _in_line(d: float) -> bool:
+        return -BACKWARD_TOLERANCE_S <= d <= MAX_GAP_S
+
+    def add(self, own: float | None, item: Any) -> None:
+        """One record, with its own time (None: it has none and takes the time of the one before)."""
+        if own is not None and not math.isfinite(own):
+            self.time_outliers += 1
+            own = None
+        pending = self._pending
+        if own is None:
+            if not pending:
+                self._emit(self.t, item)
+                return
+            pending.append((None, item))
+            if len(pending) > self.MAX_PENDING:
+                self._judge(None)
+            return
+        if self._base is None:  # the first timed record: run time 0
+            self._base = self._origin = own
+            self._emit(self.t, item)
+            return
+        u = self._unwrapped(own)
+        if pending:
+            self._judge(u)
+        self._pending.append((u, item))
+
+    def _judge(self, following: float | None) -> None:
+        """Place the record waiting, given the own time of the timed record after it (None: none)."""
+        judged = self._pending[0][0]
+        base = self._base
+        assert judged is not None and base is not None
+        if following is not None and self._in_line(following - base) and not self._in_line(following - judged):
+            self.time_outliers += 1  # it left the line and the next one came back to it
+        elif self._in_line(judged - base):
+            d = judged - base
+            if d >= 0.0:
+                if d > 0.0:
+                    self._step = d
+                self._base = judged
+                self.t = judged - self._origin  # not a sum of steps: the records' own spacing, exactly
+            else:
+                self.out_of_order += 1
+        elif following is None or self._in_line(following - judged):
+            self.time_jumps += 1
+            if judged > base:
+                self.gaps_skipped += 1
+                self.skipped_s += judged - base - self._step
+            self.t += self._step
+            self._base, self._origin = judged, judged - self.t
+        else:
+            self.time_outliers += 1
+        pending, self._pending = self._pending, []
+        for _, item in pending:
+            self._emit(self.t, item)
+
+    def finish(self) -> None:
+        """The end of the records: the one waiting is placed."""
+        if self._pending:
+            self._judge(None)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"time_jumps": self.time_jumps, "gaps_skipped": self.gaps_skipped,
+                "skipped_s": _r(self.skipped_s, 3), "out_of_order": self.out_of_order,
+                "time_outliers": self.time_outliers}
+
+
+_MAX_RUN_S: Final = 9.0e9
+"""The latest tick time: a field log's log time is an unsigned 64-bit count of ns (1.8e10 s)."""
+
+
 class _Grid:
-    """The tick grid: ``due(T)`` runs every tick before a record's time T (skipping long idle stretches)
-    and says when to push the record; ``finish`` runs the ticks that read the last ones."""
+    """The tick grid: ``due(T)`` runs every tick before a record's run time T (from a
+    :class:`_Timeline`) and says when to push the record; ``finish`` runs the ticks that read
+    the last ones."""
 
     def __init__(self, pipeline: _Pipeline, speed: float | None = None) -> None:
         self.p = pipeline
@@ -434,29 +565,23 @@ class _Grid:
         self._wall0: float | None = None
         self._t0 = 0.0
         self.period = pipeline.period
-        self.origin = 0.0
         self.k = 0
-        self.last_T = 0.0
-        self.gaps_skipped = 0
-        self.skipped_s = 0.0
-        self.out_of_order = 0
         self._unread = False  # records pushed since the last tick
 
     @property
     def next_t(self) -> float:
-        return self.origin + self.k * self.period
+        return self.k * self.period
+
+    def timeline(self, emit: Callable[[float, Any], None], first_step_s: float | None = None,
+                 wrap_s: float | None = None) -> _Timeline:
+        """The records' times on this grid: ``emit(T, item)`` is called with T already due."""
+        return _Timeline(lambda T, item: emit(self.due(T), item),
+                         self.period if first_step_s is None else first_step_s, wrap_s)
 
     def due(self, T: float) -> float:
-        """The time a record of time T is pushed at (never before the one before it)."""
-        if T < self.last_T:
-            self.out_of_order += 1
-            T = self.last_T
-        if T - self.next_t > MAX_GAP_S:
-            self.step()  # the records already pushed are read first
-            self.gaps_skipped += 1
-            self.skipped_s += T - self.next_t
-            self.origin, self.k = T, 0
-        self.last_T = T
+        """The time a record of run time T is pushed at (the ticks before it have run)."""
+        if not T <= _MAX_RUN_S:
+            raise _RunTooLong(f"a run time of {T:.6g} s, beyond the {_MAX_RUN_S:.3g} s a field log holds")
         while self.next_t < T:
             self.step()
         self._unread = True
@@ -482,10 +607,6 @@ class _Grid:
         while pending is not None and pending() and extra < max_extra:
             self.step()
             extra += 1
-
-    def as_dict(self) -> dict[str, Any]:
-        return {"gaps_skipped": self.gaps_skipped, "skipped_s": _r(self.skipped_s, 3),
-                "out_of_order": self.out_of_order}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -518,48 +639,24 @@ def _has_receiver_time(info: CaptureInfo) -> bool:
 
 
 class _NmeaClock:
-    """Run time of each capture line by the chosen pacing (see the module docstring)."""
+    """The own time of each capture line by the chosen pacing (see the module docstring), handed
+    to a :class:`_Timeline` (``receiver``, ``prefix``) or used as it is (``rate``)."""
 
     def __init__(self, pacing: str, rate_hz: float) -> None:
         self.pacing = pacing
         self.epoch_s = 1.0 / rate_hz
-        self.t = 0.0
-        self.time_jumps = 0
-        self.time_backwards = 0
-        self._tod: float | None = None
-        self._step = self.epoch_s  # the receiver's last step forward: what a discontinuity advances by
+        self.t = 0.0  # rate pacing: the current epoch's time
         self._seen: set[str] = set()
         self._t0: datetime | None = None
         self._framer = NmeaFramer()  # the driver's framer, on its own copy of the bytes: sentences to pace by
 
-    def receiver(self, chunk: bytes) -> float:
+    def receiver(self, chunk: bytes) -> float | None:
+        """The receiver's UTC time of day (s) of the line's first clock sentence; None without one."""
         for sentence in self._framer.feed(chunk):
             tod = _time_of_day(sentence)
             if tod is not None:
-                return self._receiver_time(tod)
-        return self.t
-
-    def _receiver_time(self, tod: float) -> float:
-        if self._tod is None:
-            self._tod = tod
-            return self.t
-        d = tod - self._tod
-        if d < -43200.0:
-            d += 86400.0  # past midnight
-        elif d > 43200.0:
-            d -= 86400.0  # a late sentence of the previous day
-        if d > MAX_GAP_S or d < -BACKWARD_TOLERANCE_S:
-            self.time_jumps += 1  # the receiver's clock is not the run's: go on one usual step later
-            self.t += self._step
-            self._tod = tod
-        elif d < 0.0:
-            self.time_backwards += 1
-        else:
-            if d > 0.0:
-                self._step = d
-            self.t += d
-            self._tod = tod
-        return self.t
+                return tod
+        return None
 
     def rate(self, chunk: bytes) -> float:
         for sentence in self._framer.feed(chunk):
@@ -571,16 +668,13 @@ class _NmeaClock:
                 self._seen.add(kind)
         return self.t
 
-    def prefix(self, stamp: datetime | None) -> float:
-        if stamp is not None:
-            if self._t0 is None:
-                self._t0 = stamp
-            d = (stamp - self._t0).total_seconds()
-            if d < self.t:
-                self.time_backwards += 1
-            else:
-                self.t = d
-        return self.t
+    def prefix(self, stamp: datetime | None) -> float | None:
+        """The logger's time of the line (s since its first stamped line); None without one."""
+        if stamp is None:
+            return None
+        if self._t0 is None:
+            self._t0 = stamp
+        return (stamp - self._t0).total_seconds()
 
 
 def _logger_stamp(prefix: bytes) -> datetime | None:
@@ -642,14 +736,15 @@ def _import_nmea_stream(
     projection = _first_fix_projection(capture, pipe.cfg) or UtmProjection(31, True)
     src = pipe.nmea_gps(projection)
     clock = _NmeaClock(pacing, rate)
+    timeline = grid.timeline(src.push, clock.epoch_s, 86400.0 if pacing == "receiver" else None)
     for _, chunk, prefix in iter_capture(capture):
         if pacing == "prefix":
-            T = clock.prefix(_logger_stamp(prefix))
+            timeline.add(clock.prefix(_logger_stamp(prefix)), chunk)
         elif pacing == "receiver":
-            T = clock.receiver(chunk)
+            timeline.add(clock.receiver(chunk), chunk)
         else:
-            T = clock.rate(chunk)
-        src.push(grid.due(T), chunk)
+            src.push(grid.due(clock.rate(chunk)), chunk)  # its own times: evenly spaced, nothing to judge
+    timeline.finish()
     grid.finish()
     gps = pipe.gps
     assert isinstance(gps, GpsDriver)
@@ -658,8 +753,9 @@ def _import_nmea_stream(
         "format": capture.kind,
         "pacing": pacing,
         "pacing_rate_hz": rate if pacing == "rate" else None,
-        "time_jumps": clock.time_jumps,
-        "time_backwards": clock.time_backwards,
+        "time_jumps": timeline.time_jumps,
+        "time_backwards": timeline.out_of_order,
+        "time": timeline.as_dict(),
         "projection": projection.label if pipe.first_fix is not None else None,
         "input": {"lines": capture.line_count, "comment_lines": capture.comment_lines,
                   "logger_lines_skipped": capture.logger_lines},
@@ -683,18 +779,17 @@ def _import_nmea_stream(
 
 def _import_can(p: Path, pipe: _Pipeline, grid: _Grid) -> dict[str, Any]:
     bus = pipe.encoder_bus()
-    t0: float | None = None
+    timeline = grid.timeline(bus.push)
     frames = 0
     try:
         for ts, msg in can_log_frames(p):
-            if t0 is None:
-                t0 = ts
             frames += 1
-            bus.push(grid.due(ts - t0), msg)
+            timeline.add(ts, msg)
     except LogSourceError as exc:
         raise FieldImportError(p, exc.message) from None
     if frames == 0:
         raise FieldImportError(p, "no CAN frames in the log")
+    timeline.finish()
     grid.finish(lambda: bus.handed < bus.pushed)  # more frames due at one time than a read takes
     enc = pipe.encoders
     assert enc is not None
@@ -702,6 +797,7 @@ def _import_can(p: Path, pipe: _Pipeline, grid: _Grid) -> dict[str, Any]:
     return {
         "format": {".log": "candump", "": "can"}.get(p.suffix.lower(), p.suffix.lower().lstrip(".")),
         "input": {"frames": frames},
+        "time": timeline.as_dict(),
         "sources": {"encoders": {
             "driver": "drivers.actuator_bus.EncoderDriver",
             "frames_read": bus.handed,
@@ -726,25 +822,24 @@ def _import_dataflash(p: Path, pipe: _Pipeline, grid: _Grid) -> dict[str, Any]:
         raise FieldImportError(p, exc.message) from None
     gps, gyro = _SampleQueue(), _SampleQueue()
     pipe.gps, pipe.gyro = gps, gyro
-    t0: float | None = None
+    timeline = grid.timeline(lambda T, s: (gyro if isinstance(s, GyroSample) else gps).push(T, s))
     n = 0
     try:
         for s in log:
-            if t0 is None:
-                t0 = s.t
             n += 1
-            T = grid.due(s.t - t0)
-            (gyro if isinstance(s, GyroSample) else gps).push(T, s)
+            timeline.add(s.t, s)
     except LogSourceError as exc:
         raise FieldImportError(p, exc.message) from None
     if n == 0:
         raise FieldImportError(p, "no GPS or IMU samples in the DataFlash log")
+    timeline.finish()
     grid.finish()
     rejected = dict(sorted(log.rejected.items()))
     return {
         "format": "dataflash",
         "projection": log.projection.label if log.projection is not None else None,
         "input": {"samples": n, "samples_by_type": dict(sorted(log.counts.items()))},
+        "time": timeline.as_dict(),
         "sources": {
             "gps": {"reader": "drivers.log_sources.DataFlashLog", "fixes": pipe.counts["fixes"],
                     "velocities": pipe.counts["velocities"],
@@ -815,7 +910,15 @@ def _import_tlog(p: Path, pipe: _Pipeline, grid: _Grid) -> dict[str, Any]:
         reader = mavutil.mavlogfile(str(p), robust_parsing=True)
     except OSError as exc:
         raise FieldImportError(p, f"cannot read the file ({exc.strerror or exc})") from None
-    t0: float | None = None
+    def feed(T: float, msg: Any) -> None:
+        raw = bytes(msg.get_msgbuf())
+        if raw:
+            src.push(T, raw)
+        if msg.get_type() == "GPS_RAW_INT":
+            for s in tgps.samples(msg, T):
+                gps_queue.push(T, s)
+
+    timeline = grid.timeline(feed)
     records = bad = 0
     try:
         while True:
@@ -827,23 +930,14 @@ def _import_tlog(p: Path, pipe: _Pipeline, grid: _Grid) -> dict[str, Any]:
             if msg is None:
                 break
             records += 1
-            ts = float(msg._timestamp)
-            if t0 is None:
-                t0 = ts
-            T = grid.due(ts - t0)
-            name = msg.get_type()
-            if name == "BAD_DATA":
+            if msg.get_type() == "BAD_DATA":
                 bad += 1
-            raw = bytes(msg.get_msgbuf())
-            if raw:
-                src.push(T, raw)
-            if name == "GPS_RAW_INT":
-                for s in tgps.samples(msg, T):
-                    gps_queue.push(T, s)
+            timeline.add(float(msg._timestamp), msg)
     finally:
         reader.close()
     if records == 0:
         raise FieldImportError(p, "no MAVLink messages in the tlog")
+    timeline.finish()
     grid.finish()
     gyro = pipe.gyro
     assert isinstance(gyro, GyroDriver)
@@ -853,6 +947,7 @@ def _import_tlog(p: Path, pipe: _Pipeline, grid: _Grid) -> dict[str, Any]:
         "format": "tlog",
         "projection": tgps.projection.label if tgps.projection is not None else None,
         "input": {"records": records, "bad_records": bad},
+        "time": timeline.as_dict(),
         "sources": {
             "gps": {
                 "reader": "GPS_RAW_INT (hil.record.imports)", "messages": tgps.messages, "fixes": pipe.counts["fixes"],
@@ -921,6 +1016,8 @@ def replay_import(
             detail = _import_dataflash(p, pipe, grid)
         else:
             detail = _import_tlog(p, pipe, grid)
+    except _RunTooLong as exc:
+        raise FieldImportError(p, f"{exc} (the records' times or the --nmea-rate give too long a run)") from None
     finally:
         pipe.close()
     wall = time.perf_counter() - wall0
@@ -933,7 +1030,6 @@ def replay_import(
         "ticks": pipe.ticks,
         "rate_hz": cfg.loop.rate_hz,
         "duration_s": round(duration, 6),
-        "time": grid.as_dict(),
         "fixes": pipe.counts["fixes"],
         "first_fix": _fix_dict(pipe.first_fix),
         "last_fix": _fix_dict(pipe.last_fix),
