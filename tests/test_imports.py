@@ -25,6 +25,7 @@ import math
 import re
 import struct
 from collections import Counter
+from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -157,13 +158,14 @@ def _tod(hhmmss: str) -> float:
 @pytest.mark.parametrize("name", ["ublox-zed-f9p-nmea.log", "telit-pls83-w.log", "bundg_zeus_9.log"])
 def test_gpsd_log_is_paced_at_the_receivers_utc(name, cfg):
     """No timestamps in a gpsd log: the run lasts from the first to the last receiver time in it
-    (the time fields of GGA, RMC, GNS, ZDA and GLL, read here), to within one tick."""
+    (the time fields of GGA, RMC, GNS and ZDA, the types the driver decodes with a time, read
+    here; not GLL's: the driver does not decode it), to within one tick."""
     times = []
     for line in (NMEA / name).read_text(encoding="ascii", errors="replace").splitlines():
         if not (line[:1] == "$" and nmea_checksum_ok(line)):
             continue
         f = line.split("*")[0].split(",")
-        field = f[1] if f[0][3:] in ("GGA", "RMC", "GNS", "ZDA") else f[5] if f[0][3:] == "GLL" else ""
+        field = f[1] if f[0][3:] in ("GGA", "RMC", "GNS", "ZDA") else ""
         if re.fullmatch(r"\d{6}(?:\.\d+)?", field):
             times.append(_tod(field))
     s = replay_import(NMEA / name, config=cfg)
@@ -196,6 +198,55 @@ def test_rate_pacing_starts_an_epoch_where_a_position_sentence_repeats(cfg):
     s = replay_import(path, config=cfg, nmea_pacing="rate", nmea_rate_hz=2.0)
     assert s["pacing"] == "rate" and s["pacing_rate_hz"] == 2.0
     assert abs(s["duration_s"] - (len(gga) - 1) / 2.0) <= 1.0 / cfg.loop.rate_hz + 1e-9
+
+
+def _with_checksum(body: str) -> str:
+    x = 0
+    for ch in body.encode("ascii"):
+        x ^= ch
+    return f"${body}*{x:02X}\n"
+
+
+def _gps_capture(seconds: int, extra: Callable[[int], str | None] = lambda k: None) -> str:
+    """A 1 Hz GP receiver (RMC, GGA) at rest, with ``extra(k)``'s sentence after each second's."""
+    out = []
+    for k in range(seconds):
+        hhmmss = f"12{k // 60:02d}{k % 60:02d}.00"
+        out.append(_with_checksum(f"GPRMC,{hhmmss},A,4221.600000,N,07101.800000,W,0.00,45.0,150624,,,A"))
+        out.append(_with_checksum(f"GPGGA,{hhmmss},4221.600000,N,07101.800000,W,1,10,0.9,12.0,M,-33.0,M,,"))
+        if (line := extra(k)) is not None:
+            out.append(_with_checksum(line))
+    return "".join(out)
+
+
+@pytest.mark.parametrize("other", [
+    lambda k: f"IIZDA,09{k // 60:02d}{k % 60:02d}.00,15,06,2024,00,00",  # an instrument's clock, 3 h off
+    lambda k: "PUBX,00,120000.00,4221.6,N,07101.8,W,0,NF,,,,,,,,,,0,0,0",  # a proprietary sentence's fixed time
+    lambda k: f"INGGA,09{k % 60:02d}00.00,4221.600000,N,07101.800000,W,1,10,0.9,12.0,M,-33.0,M,,",
+], ids=["iizda", "pubx", "ingga"])
+def test_receiver_pacing_takes_its_clock_from_the_gnss_talkers_only(tmp_path, cfg, other):
+    """A multiplexer's capture: the GPS's 1 Hz sentences with another clock interleaved.  The run
+    lasts the GPS's 59 s as without the other sentences, and the observer ends where it does."""
+    plain, mixed = tmp_path / "gps.nmea", tmp_path / "mux.nmea"
+    plain.write_text(_gps_capture(60))
+    mixed.write_text(_gps_capture(60, other))
+    a, b = replay_import(plain, config=cfg), replay_import(mixed, config=cfg)
+    assert b["pacing"] == "receiver" and b["time_jumps"] == 0 and b["time"]["time_outliers"] == 0
+    assert b["duration_s"] == a["duration_s"] == pytest.approx(59.0, abs=1e-6)
+    assert b["estimates"]["smo"]["final"] == a["estimates"]["smo"]["final"]
+
+
+def test_a_capture_whose_only_times_are_an_instruments_zda_is_paced_by_rate(tmp_path, cfg):
+    path = tmp_path / "ii.nmea"
+    path.write_text("".join(_with_checksum(f"IIZDA,09{k // 60:02d}{k % 60:02d}.00,15,06,2024,00,00")
+                            for k in range(10)))
+    assert replay_import(path, config=cfg)["pacing"] == "rate"
+
+
+def test_without_a_gnss_talker_the_clock_is_the_talker_of_the_fixes(tmp_path, cfg):
+    """humminbird-M37 sends its fixes as $INGGA/$INRMC: their times pace it (and its ZDA's)."""
+    s = replay_import(NMEA / "humminbird-M37.log", config=cfg)
+    assert s["pacing"] == "receiver" and s["clock_talkers"] == ["IN"]
 
 
 def test_a_receiver_clock_that_steps_back_is_a_discontinuity_not_a_stall(cfg):

@@ -17,9 +17,13 @@ Formats (``kind``; detected from the extension and the content when not given):
                ``drivers.gps.GpsDriver`` (its ``NmeaFramer`` and ``NmeaDecoder``, checksums
                required, the config's ``drivers.gps.min_fix_quality``, ``min_satellites`` and ``max_hdop``).
                Pacing (``nmea_pacing``): ``prefix``, the logger's wall-clock time of each line;
-               ``receiver``, the receiver's own UTC time of day in the sentences (GGA, RMC, GNS,
-               GLL, ZDA...: a sentence without one keeps the time of the last one; midnight
-               rolls over); ``rate``, a new epoch every ``1 / nmea_rate_hz`` s (default the
+               ``receiver``, the receiver's own UTC time of day in its sentences: a GGA, GNS,
+               RMC or ZDA (``CLOCK_TYPES``, the types the driver decodes with a time) of a GNSS
+               talker (``GNSS_TALKERS``: GP, GN, GL, GA, GB, BD, GQ, QZ, GI), or, in a capture
+               with none, of the talkers whose fixes carry a time (humminbird-M37's ``$INGGA``);
+               never a proprietary sentence's (``$PUBX``) or another talker's (an instrument's
+               ``$IIZDA`` on a multiplexer: counted in ``not_a_clock``); a line without one
+               keeps the time of the last one; midnight rolls over; ``rate``, a new epoch every ``1 / nmea_rate_hz`` s (default the
                config's ``drivers.gps.rate_hz``), an epoch ending where a position sentence type
                (GGA, GNS, RMC, GLL) repeats.  ``auto``: ``prefix`` for a logger's text,
                ``receiver`` when any sentence carries a time, else ``rate``.  The receiver's
@@ -614,9 +618,18 @@ class _Grid:
 # ---------------------------------------------------------------------------------------------
 
 
-def _time_of_day(sentence: str) -> float | None:
-    """The receiver's UTC time of day (s) in a framed sentence that carries one (pynmea2's ``timestamp``,
-    checksum required)."""
+GNSS_TALKERS: Final = frozenset({"GP", "GN", "GL", "GA", "GB", "BD", "GQ", "QZ", "GI"})
+"""The talkers of a GNSS receiver (NMEA 0183 4.11: GPS, combined, GLONASS, Galileo, BeiDou, QZSS, NavIC)."""
+CLOCK_TYPES: Final = frozenset({"GGA", "GNS", "RMC", "ZDA"})
+"""The sentence types ``drivers.nmea.NmeaDecoder`` decodes that carry the receiver's UTC time."""
+_FIX_CLOCK_TYPES: Final = frozenset({"GGA", "GNS", "RMC"})
+
+
+def _time_of_day(sentence: str, talkers: frozenset[str]) -> float | None:
+    """The UTC time of day (s) of a framed sentence of a clock type (``CLOCK_TYPES``) from one of
+    ``talkers``, parsed by pynmea2 (checksum required); None for any other sentence."""
+    if sentence[1:3] not in talkers or sentence[3:6] not in CLOCK_TYPES or sentence[6:7] != ",":
+        return None
     import pynmea2
 
     try:
@@ -633,18 +646,36 @@ def _sentence_type(sentence: str) -> str:
     return sentence[3:6]
 
 
-def _has_receiver_time(info: CaptureInfo) -> bool:
+def _clock_talkers(info: CaptureInfo) -> frozenset[str]:
+    """Whose times are the receiver's clock: the GNSS talkers when any of them sends a time
+    (stops at the first), else the talkers whose fixes (GGA, GNS, RMC) carry one (an integrated
+    navigation system's ``$INGGA``, humminbird-M37), else none.  Never a proprietary sentence,
+    never another talker's ZDA alone (an instrument's clock)."""
     framer = NmeaFramer()
-    return any(_time_of_day(s) is not None for _, chunk, _ in iter_capture(info) for s in framer.feed(chunk))
+    fix_talkers: set[str] = set()
+    for _, chunk, _ in iter_capture(info):
+        for s in framer.feed(chunk):
+            talker = s[1:3]
+            if talker[:1] == "P" or _sentence_type(s) not in CLOCK_TYPES:
+                continue
+            if talker in GNSS_TALKERS:
+                if _time_of_day(s, GNSS_TALKERS) is not None:
+                    return GNSS_TALKERS
+            elif _sentence_type(s) in _FIX_CLOCK_TYPES and talker not in fix_talkers:
+                if _time_of_day(s, frozenset({talker})) is not None:
+                    fix_talkers.add(talker)
+    return frozenset(fix_talkers)
 
 
 class _NmeaClock:
     """The own time of each capture line by the chosen pacing (see the module docstring), handed
     to a :class:`_Timeline` (``receiver``, ``prefix``) or used as it is (``rate``)."""
 
-    def __init__(self, pacing: str, rate_hz: float) -> None:
+    def __init__(self, pacing: str, rate_hz: float, talkers: frozenset[str] = frozenset()) -> None:
         self.pacing = pacing
         self.epoch_s = 1.0 / rate_hz
+        self.talkers = talkers  # receiver pacing: whose times are the clock (_clock_talkers)
+        self.not_a_clock = 0  # receiver pacing: sentences of a clock type from another talker
         self.t = 0.0  # rate pacing: the current epoch's time
         self._seen: set[str] = set()
         self._t0: datetime | None = None
@@ -652,11 +683,13 @@ class _NmeaClock:
 
     def receiver(self, chunk: bytes) -> float | None:
         """The receiver's UTC time of day (s) of the line's first clock sentence; None without one."""
+        found: float | None = None
         for sentence in self._framer.feed(chunk):
-            tod = _time_of_day(sentence)
-            if tod is not None:
-                return tod
-        return None
+            if sentence[1:3] not in self.talkers:
+                self.not_a_clock += _sentence_type(sentence) in CLOCK_TYPES
+            elif found is None:
+                found = _time_of_day(sentence, self.talkers)
+        return found
 
     def rate(self, chunk: bytes) -> float:
         for sentence in self._framer.feed(chunk):
@@ -721,10 +754,12 @@ def _import_nmea_stream(
     memory stays flat with the capture's length."""
     if not capture.line_count:
         raise FieldImportError(p, "no NMEA data (only comments or logger lines)")
+    wants_clock = pacing == "receiver" or (pacing == "auto" and capture.kind != "logger")
+    talkers = _clock_talkers(capture) if wants_clock else frozenset()
     if pacing == "auto":
         if capture.kind == "logger":
             pacing = "prefix"
-        elif _has_receiver_time(capture):
+        elif talkers:
             pacing = "receiver"
         else:
             pacing = "rate"
@@ -735,7 +770,7 @@ def _import_nmea_stream(
         raise FieldImportError(p, f"nmea rate must be positive, got {rate!r}")
     projection = _first_fix_projection(capture, pipe.cfg) or UtmProjection(31, True)
     src = pipe.nmea_gps(projection)
-    clock = _NmeaClock(pacing, rate)
+    clock = _NmeaClock(pacing, rate, talkers)
     timeline = grid.timeline(src.push, clock.epoch_s, 86400.0 if pacing == "receiver" else None)
     for _, chunk, prefix in iter_capture(capture):
         if pacing == "prefix":
@@ -753,6 +788,8 @@ def _import_nmea_stream(
         "format": capture.kind,
         "pacing": pacing,
         "pacing_rate_hz": rate if pacing == "rate" else None,
+        "clock_talkers": sorted(talkers) if pacing == "receiver" else None,
+        "not_a_clock": clock.not_a_clock if pacing == "receiver" else None,
         "time_jumps": timeline.time_jumps,
         "time_backwards": timeline.out_of_order,
         "time": timeline.as_dict(),
