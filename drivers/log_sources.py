@@ -34,9 +34,14 @@ DataFlash (``.BIN``): :class:`DataFlashLog`
     ``device_time_s`` is the same.
 
 CAN logs (ASC, BLF, TRC, candump ``.log``, and whatever else ``can.LogReader`` reads):
-    :func:`can_log_frames` yields ``(t, can.Message)`` for every recorded frame, ``t`` being
-    the frame's timestamp as python-can's reader gives it (seconds; ASC relative to the
-    measurement start, BLF/candump/TRC as recorded).  :class:`EncoderLog` feeds them through
+    :class:`CanLogFrames` (and :func:`can_log_frames`) yields ``(t, can.Message)`` for every
+    recorded frame, ``t`` being the frame's timestamp as python-can's reader gives it
+    (seconds; ASC relative to the measurement start, BLF/candump/TRC as recorded).  A text
+    log goes to python-can's reader line by line: a line it refuses is skipped and counted
+    (``garbled_lines``, the first in ``first_garbled``) and a new reader goes on after it,
+    given the log's header lines again; a binary log (BLF, MF4) that fails mid-file gives the
+    frames before it and says where it stopped (``stopped``).  A BLF cut at an object
+    boundary ends there without an error from python-can: it cannot be told from a whole one.  :class:`EncoderLog` feeds them through
     :meth:`drivers.can_codec.ActuatorBusCodec.decode_encoder_counts` (``configs/boat.dbc``)
     and yields ``(t, EncoderCounts)``: frames with other IDs (or extended IDs) are counted in
     ``other_frames``, error frames in ``error_frames``, and frames with the encoder ID that do
@@ -46,25 +51,27 @@ CAN logs (ASC, BLF, TRC, candump ``.log``, and whatever else ``can.LogReader`` r
 Bad input: a file that is missing, not a regular file, unreadable, empty where the format
 cannot be, not of its format, or corrupt past what the reader can skip raises
 :class:`LogSourceError` with one line naming the file (``"<path>: <what is wrong>"``), a
-user error for the CLI to print without a traceback.  Samples before a corrupt point of a
-CAN log have been yielded by then; pymavlink skips corrupt DataFlash records by itself
-(its indexer reports them on stderr).  Bad records inside a readable log are counted, never
-raised.
+user error for the CLI to print without a traceback (a CAN log: only when not one frame could
+be read).  pymavlink skips corrupt DataFlash records by itself.  Bad records inside a
+readable log are counted, never raised.
 """
 
 from __future__ import annotations
 
 import contextlib
+import gzip
 import io
 import math
 import os
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Iterator
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Final
 
 import can
+from can.io.generic import TextIOMessageReader
+from can.io.player import MESSAGE_READERS
 
 from drivers.can_codec import ActuatorBusCodec, CanDecodeError, EncoderCounts
 from common.geo import ProjectionError, UtmProjection
@@ -263,26 +270,155 @@ class DataFlashLog:
 # ---------------------------------------------------------------------------------------------
 
 
-def can_log_frames(path: str | os.PathLike[str]) -> Iterator[tuple[float, can.Message]]:
-    """Every frame of a CAN log as ``(timestamp s, can.Message)``, read by python-can's ``LogReader``.
+class _LineFeed:
+    """A text CAN log's lines, handed one at a time to a python-can reader as its file.
 
-    Raises LogSourceError (naming the file) when the file is missing or unreadable, of a
-    format python-can does not read, or corrupt (after yielding the frames before the
-    corrupt point).
+    python-can's text readers are generators that end at their first exception; the feed stays
+    open across them (the reader's ``stop`` closing it does nothing), so a new reader takes the
+    lines after a garbled one, with the log's header lines (ASC's ``base``/``timestamps``, TRC's
+    ``;$COLUMNS``...) put in front again.  ``number`` is the physical line last taken from the
+    file.  Bytes that are not UTF-8 are replaced (a reader then skips or refuses the line) and
+    the line is counted in ``not_text``.
     """
-    p = _check_file(path)
-    n = 0
-    try:
-        with can.LogReader(p) as reader:
-            for msg in reader:
-                n += 1
-                yield float(msg.timestamp), msg
-    except ValueError as exc:
-        if n == 0 and "unknown log format" in str(exc):
-            raise LogSourceError(p, f"not a CAN log format python-can reads ({p.suffix or 'no suffix'})") from None
-        raise LogSourceError(p, f"corrupt CAN log at frame {n + 1} ({type(exc).__name__}: {exc})") from None
-    except Exception as exc:  # noqa: BLE001 - struct.error, BLFParseError, OSError...: the file is bad
-        raise LogSourceError(p, f"corrupt CAN log at frame {n + 1} ({type(exc).__name__}: {exc})") from None
+
+    HEADER_MAX: Final = 1000  # lines kept as the header: those before the first frame
+
+    def __init__(self, lines: Iterator[bytes]) -> None:
+        self._f = lines
+        self.number = 0
+        self.not_text = 0
+        self._front: deque[str] = deque()
+        self._taken: list[str] | None = []  # the file's lines so far, until the header is known
+        self.header: list[str] | None = None
+
+    def __iter__(self) -> _LineFeed:
+        return self
+
+    def __next__(self) -> str:
+        if self._front:
+            return self._front.popleft()
+        raw = next(self._f)
+        self.number += 1
+        try:
+            line = raw.decode("utf-8")
+        except UnicodeDecodeError:
+            self.not_text += 1
+            line = raw.decode("utf-8", "replace")
+        if self._taken is not None:
+            self._taken.append(line)
+            if len(self._taken) > self.HEADER_MAX:
+                self.fix_header()
+        return line
+
+    def readline(self) -> str:
+        return next(self, "")
+
+    def fix_header(self) -> None:
+        """The lines taken before the one just taken are the header (at the first frame or error)."""
+        if self.header is None:
+            self.header = (self._taken or [])[:-1][: self.HEADER_MAX]
+            self._taken = None
+
+    def restart(self) -> None:
+        self._front = deque(self.header or ())
+
+    def close(self) -> None:
+        """The reader's ``stop``: the file stays open for the next reader."""
+
+
+class CanLogFrames:
+    """Every frame of a CAN log as ``(timestamp s, can.Message)``, read by python-can's readers.
+
+    A text log (candump ``.log``, ASC, TRC, CSV; also gzipped) is fed line by line
+    (:class:`_LineFeed`): a line the reader refuses is skipped and counted (``garbled_lines``,
+    the first in ``first_garbled``: its line number and python-can's reason) and the reader goes
+    on after it, so every good frame is read.  A binary log (BLF, MF4) that fails mid-file stops
+    there: the frames before it are yielded and ``stopped`` says where and why, once.
+
+    Raises LogSourceError (naming the file) when the file is missing or unreadable, of a format
+    python-can does not read, or without a single readable frame where something was refused.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = _check_file(path)
+        self.frames = 0
+        self.garbled_lines = 0
+        self.first_garbled: str | None = None
+        self.stopped: str | None = None
+
+    def __iter__(self) -> Iterator[tuple[float, can.Message]]:
+        self.frames = self.garbled_lines = 0
+        self.first_garbled = self.stopped = None
+        p = self.path
+        suffixes = [x.lower() for x in p.suffixes[-2:]]
+        gz = bool(suffixes) and suffixes[-1] == ".gz"
+        real = suffixes[-2] if gz and len(suffixes) == 2 else (suffixes[-1] if suffixes and not gz else "")
+        reader_cls = MESSAGE_READERS.get(real)
+        if reader_cls is not None and issubclass(reader_cls, TextIOMessageReader):
+            yield from self._text(reader_cls, gz)
+        else:
+            yield from self._binary()
+
+    def _text(self, reader_cls: type[TextIOMessageReader], gz: bool) -> Iterator[tuple[float, can.Message]]:
+        p = self.path
+        try:
+            f: gzip.GzipFile | io.BufferedReader = gzip.open(p, "rb") if gz else p.open("rb")  # closed below
+        except OSError as exc:
+            raise LogSourceError(p, f"cannot read the file ({exc.strerror or exc})") from None
+        feed = _LineFeed(iter(f))
+        try:
+            while True:
+                taken = feed.number
+                try:
+                    for msg in reader_cls(feed):  # type: ignore[arg-type]  # a file as far as the reader goes
+                        feed.fix_header()
+                        self.frames += 1
+                        yield float(msg.timestamp), msg
+                    break
+                except (OSError, EOFError) as exc:  # the file itself (a gzip cut short): stop there
+                    self._stop(exc)
+                    break
+                except Exception as exc:  # noqa: BLE001 - python-can's reason for refusing this line
+                    feed.fix_header()
+                    if feed.number == taken:  # the header alone fails: nothing after it can be read
+                        self._stop(exc)
+                        break
+                    self.garbled_lines += 1
+                    if self.first_garbled is None:
+                        self.first_garbled = f"line {feed.number}: {type(exc).__name__}: {exc}"
+                    feed.restart()
+        finally:
+            f.close()
+        if self.frames == 0 and (self.garbled_lines or feed.not_text):
+            what = (f"{self.garbled_lines} garbled lines, the first at {self.first_garbled}" if self.garbled_lines
+                    else f"{feed.not_text} lines not text")
+            raise LogSourceError(p, f"corrupt CAN log: not one frame read ({what})")
+
+    def _binary(self) -> Iterator[tuple[float, can.Message]]:
+        p = self.path
+        try:
+            with can.LogReader(p) as reader:
+                for msg in reader:
+                    self.frames += 1
+                    yield float(msg.timestamp), msg
+        except ValueError as exc:
+            if self.frames == 0 and "unknown log format" in str(exc):
+                raise LogSourceError(p, f"not a CAN log format python-can reads ({p.suffix or 'no suffix'})") from None
+            self._stop(exc)
+        except Exception as exc:  # noqa: BLE001 - struct.error, BLFParseError, OSError...: the file is bad
+            self._stop(exc)
+
+    def _stop(self, exc: BaseException) -> None:
+        """A log that cannot be read past this point: an error without a frame, else where it stopped."""
+        where = f"at frame {self.frames + 1} ({type(exc).__name__}: {exc})"
+        if self.frames == 0:
+            raise LogSourceError(self.path, f"corrupt CAN log {where}")
+        self.stopped = f"stopped {where}; the {self.frames} frames before it read"
+
+
+def can_log_frames(path: str | os.PathLike[str]) -> Iterator[tuple[float, can.Message]]:
+    """Every frame of a CAN log as ``(timestamp s, can.Message)``: ``iter(CanLogFrames(path))``."""
+    return iter(CanLogFrames(path))
 
 
 class EncoderLog:
@@ -294,6 +430,7 @@ class EncoderLog:
 
     def __init__(self, path: str | os.PathLike[str], codec: ActuatorBusCodec | None = None) -> None:
         self.path = _check_file(path)
+        self.source = CanLogFrames(self.path)  # its garbled_lines, first_garbled and stopped
         self.codec = codec if codec is not None else ActuatorBusCodec()
         self.frames = self.encoder_frames = self.other_frames = self.error_frames = 0
         self.rejected: Counter[str] = Counter()
@@ -302,7 +439,7 @@ class EncoderLog:
         self.frames = self.encoder_frames = self.other_frames = self.error_frames = 0
         self.rejected.clear()
         codec = self.codec
-        for t, msg in can_log_frames(self.path):
+        for t, msg in self.source:
             self.frames += 1
             if msg.is_error_frame:
                 self.error_frames += 1

@@ -343,6 +343,25 @@ def test_can_log_frames_all_reach_the_encoder_driver(path, cfg):
     assert s["estimates"]["smo"] == {"started": False}
 
 
+def test_a_can_log_with_garbled_lines_imports_every_good_frame_and_counts_the_rest(tmp_path, cfg):
+    times = [1_700_000_000.0 + 0.01 * k for k in range(1000)]
+    path = tmp_path / "garbled.log"
+    write_candump(path, times)
+    lines = path.read_text().splitlines(keepends=True)
+    for k in (100, 200, 300):
+        lines.insert(k, ["(17000xx.00) can0 101#ZZZZ\n", "garbage line here\n", "(1700000004.000000) can0\n"][k // 100 - 1])
+    path.write_text("".join(lines))
+    writer = LogWriter(tmp_path / "garbled.mcap")
+    s = replay_import(path, config=cfg, out_log=writer)
+    assert writer.close().ok
+    assert s["input"]["frames"] == s["sources"]["encoders"]["frames_read"] == 1000
+    assert s["input"]["garbled_lines"] == 3 and s["input"]["first_garbled"].startswith("line 101: ValueError")
+    assert s["input"]["stopped"] is None
+    assert "3 garbled lines skipped (the first at line 101: " in format_summary(s)
+    frames = [m for m in read_log(tmp_path / "garbled.mcap", strict=True) if m.topic == "/raw/can"]
+    assert len(frames) == 1000
+
+
 def test_encoder_frames_in_an_asc_log_give_the_angles_of_their_counts(tmp_path, cfg):
     """ENCODER_COUNTS at 100 Hz written with python-can's ASCWriter (one frame lost on purpose, one
     short frame): samples, lost frames and the final angles follow from the counts written."""

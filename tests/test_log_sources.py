@@ -27,7 +27,7 @@ import utm
 
 from drivers.can_codec import ActuatorBusCodec, EncoderCounts
 from common.geo import UtmProjection
-from drivers.log_sources import DataFlashLog, EncoderLog, LogSourceError, can_log_frames
+from drivers.log_sources import CanLogFrames, DataFlashLog, EncoderLog, LogSourceError, can_log_frames
 from common.signals import GpsFix, GpsVelocity, GyroSample
 
 CORPUS = Path(__file__).resolve().parent / "data" / "corpus"
@@ -342,7 +342,7 @@ def test_can_log_missing_unknown_format_and_directory_are_one_line_errors(tmp_pa
     [
         ("garbage.blf", bytes(range(256)) * 8),
         ("empty.blf", b""),
-        ("badline.log", b"(1.000000) vcan0 123#0102\n(2.000000) vcan0 12G#ZZ\n"),
+        ("badlines.log", b"(1.000000) vcan0 12G#ZZ\n(2.000000) vcan0\n"),
         ("binary.asc", bytes([0xA7, 0xFF, 0x00, 0x80]) * 100),
     ],
 )
@@ -354,18 +354,47 @@ def test_corrupt_can_logs_raise_log_source_error_naming_the_file(tmp_path, name,
     _one_line_naming(e.value, p)
 
 
-def test_truncated_blf_is_corrupt(tmp_path):
+def test_a_blf_cut_short_gives_the_frames_before_the_cut_and_says_where_it_stopped(tmp_path):
+    """python-can's BLF reader fails on the third object of a BLF cut at 300 bytes (its own frames,
+    read here, before it fails): those two are yielded, the rest is one error, one line."""
     p = tmp_path / "trunc.blf"
     p.write_bytes((CAN_DIR / "test_CanMessage.blf").read_bytes()[:300])
-    with pytest.raises(LogSourceError, match="corrupt CAN log"):
-        list(can_log_frames(p))
+    before = []
+    with pytest.raises(Exception):
+        for m in can.LogReader(p):
+            before.append(m)
+    log = CanLogFrames(p)
+    assert [(m.timestamp, m.arbitration_id, bytes(m.data)) for _, m in log] == [
+        (m.timestamp, m.arbitration_id, bytes(m.data)) for m in before] and len(before) == 2
+    assert log.stopped is not None and log.stopped.startswith("stopped at frame 3 (") and "\n" not in log.stopped
+    cut = tmp_path / "cut.blf"
+    cut.write_bytes((CAN_DIR / "test_CanMessage.blf").read_bytes()[:150])  # before its first frame
+    with pytest.raises(LogSourceError, match="corrupt CAN log at frame 1"):
+        list(can_log_frames(cut))
 
 
-def test_frames_before_a_corrupt_line_are_delivered_first(tmp_path):
+def test_garbled_candump_lines_are_skipped_and_counted_every_good_frame_read(tmp_path):
     p = tmp_path / "partly.log"
-    p.write_text("(1.000000) vcan0 123#0102\n(2.000000) vcan0 124#03\n(3.000000) vcan0 XYZ#00\n")
-    got = []
-    with pytest.raises(LogSourceError, match="at frame 3"):
-        for t, m in can_log_frames(p):
-            got.append((t, m.arbitration_id))
-    assert got == [(1.0, 0x123), (2.0, 0x124)]
+    p.write_text("(1.000000) vcan0 123#0102\n(2.000000) vcan0 124#03\n(3.000000) vcan0 XYZ#00\n"
+                 "garbage\n\n(4.000000) vcan0\n(5.000000) vcan0 125#04\n\xff\xfe(6.0) v 1#\n(7.000000) vcan0 126#\n")
+    log = CanLogFrames(p)
+    assert [(t, m.arbitration_id) for t, m in log] == [(1.0, 0x123), (2.0, 0x124), (5.0, 0x125), (7.0, 0x126)]
+    assert log.garbled_lines == 4 and log.stopped is None
+    assert log.first_garbled == "line 3: ValueError: invalid literal for int() with base 16: 'XYZ'"
+
+
+def test_a_garbled_asc_line_is_skipped_and_the_header_holds_after_it(tmp_path):
+    """``base dec`` in the header: the frames after a refused line are still read in decimal (the
+    reader that goes on after it is given the header lines again)."""
+    p = tmp_path / "dec.asc"
+    p.write_text("date Tue Nov 14 22:13:20.0 2023\nbase dec  timestamps absolute\ninternal events logged\n"
+                 "Begin Triggerblock Tue Nov 14 22:13:20.0 2023\n 0.000000 Start of measurement\n"
+                 " 0.010000 1  100             Rx   d 2 1 2\n"
+                 " 0.020000 1  101             Rx   d 3 ZZ QQ 3\n"
+                 "complete garbage\n"
+                 " 0.030000 1  102             Rx   d 2 10 20\n"
+                 "End TriggerBlock\n")
+    log = CanLogFrames(p)
+    got = [(t, m.arbitration_id, bytes(m.data)) for t, m in log]
+    assert got == [(0.01, 100, bytes([1, 2])), (0.03, 102, bytes([10, 20]))]
+    assert log.garbled_lines == 1 and log.first_garbled is not None and log.first_garbled.startswith("line 7: ")

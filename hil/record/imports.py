@@ -33,7 +33,10 @@ Formats (``kind``; detected from the extension and the content when not given):
                ``BACKWARD_TOLERANCE_S`` is held (``time_backwards``, the same count as
                ``time.out_of_order``).
 ``can``        python-can logs (ASC, BLF, TRC, MF4, candump ``.log``), read by
-               ``drivers.log_sources.can_log_frames``; every frame goes into a
+               ``drivers.log_sources.CanLogFrames`` (a text log's garbled lines skipped and
+               counted in ``input.garbled_lines``, the first in ``input.first_garbled``; a
+               binary log that fails mid-file gives the frames before and ``input.stopped``,
+               one line saying where); every frame goes into a
                ``ReplayCanBus`` read by ``drivers.actuator_bus.EncoderDriver`` (ENCODER_COUNTS
                of ``configs/boat.dbc``; other IDs counted as ``other_frames``).  Times: the
                frames' timestamps.
@@ -119,9 +122,9 @@ from drivers.gyro import GyroDriver, MavlinkGyroCodec
 from drivers.log_sources import (
     ARDUPILOT_GPS_STATUS_TO_GGA_QUALITY,
     DATAFLASH_MAGIC,
+    CanLogFrames,
     DataFlashLog,
     LogSourceError,
-    can_log_frames,
 )
 from drivers.log_transports import ReplayByteSource, ReplayCanBus
 from drivers.nmea import NmeaDecoder, NmeaFramer
@@ -817,9 +820,10 @@ def _import_nmea_stream(
 def _import_can(p: Path, pipe: _Pipeline, grid: _Grid) -> dict[str, Any]:
     bus = pipe.encoder_bus()
     timeline = grid.timeline(bus.push)
+    log = CanLogFrames(p)
     frames = 0
     try:
-        for ts, msg in can_log_frames(p):
+        for ts, msg in log:
             frames += 1
             timeline.add(ts, msg)
     except LogSourceError as exc:
@@ -833,7 +837,8 @@ def _import_can(p: Path, pipe: _Pipeline, grid: _Grid) -> dict[str, Any]:
     last = pipe.last_encoder
     return {
         "format": {".log": "candump", "": "can"}.get(p.suffix.lower(), p.suffix.lower().lstrip(".")),
-        "input": {"frames": frames},
+        "input": {"frames": frames, "garbled_lines": log.garbled_lines, "first_garbled": log.first_garbled,
+                  "stopped": log.stopped},
         "time": timeline.as_dict(),
         "sources": {"encoders": {
             "driver": "drivers.actuator_bus.EncoderDriver",
@@ -1092,6 +1097,11 @@ def format_summary(s: dict[str, Any]) -> str:
                                                    "frames_read", "other_frames") if src.get(k))
         rejected = ", ".join(f"{k} {v}" for k, v in src.get("rejected", {}).items()) or "none"
         lines.append(f"  {name}: {got or 'nothing'}; rejected: {rejected}")
+    inp = s.get("input", {})
+    if inp.get("garbled_lines"):
+        lines.append(f"  input: {inp['garbled_lines']} garbled lines skipped (the first at {inp['first_garbled']})")
+    if inp.get("stopped"):
+        lines.append(f"  input: {inp['stopped']}")
     for name, e in s["estimates"].items():
         if not e.get("started"):
             lines.append(f"  {name}: not started (no fix)")
