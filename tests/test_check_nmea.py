@@ -398,3 +398,59 @@ def test_the_report_counts_every_reject_once_by_reason_and_type() -> None:
     assert len(rejected) == decoded.decoder.counters.total_rejected
     assert all(s.reason is not None and s.samples == () for s in rejected)
     assert all(re.fullmatch(r"[a-z_]+", s.reason or "") for s in rejected)
+
+
+# ---------------------------------------------------------------------------------------------
+# Input that is not an NMEA capture, bytes that are not text, a check file of another capture
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("content", [
+    b"\x89MCAP0\r\n" + bytes(range(256)) * 4 + b"\n$GPGGA,1\n",  # a field log (MCAP magic), whatever follows
+    b"\xa3\x95\x80\x80" + bytes(200),  # an ArduPilot DataFlash log
+    b"hello\nthis is a README\n\n",  # text, not one line like NMEA
+], ids=["mcap", "dataflash", "text"])
+def test_a_file_that_is_not_an_nmea_capture_is_bad_input(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], content: bytes
+) -> None:
+    log = tmp_path / "s3.mcap"
+    log.write_bytes(content)
+    assert run_cli(log) == EXIT_BAD_INPUT
+    assert "not an NMEA capture" in one_error_line(capsys, log)
+
+
+def test_sentence_types_of_binary_garbage_are_printed_escaped_and_short(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    log = tmp_path / "binary.log"
+    log.write_bytes(b"$GPHDT,1.0,T*00\n" + b"$%\x0e\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\n"
+                    + b"$\x04\x00:\x07\x00,1\n")
+    code, report = run_json(tmp_path, log)
+    out = capsys.readouterr().out
+    types = [t for by_type in report["decoder"]["rejected"].values() for t in by_type]
+    assert len(types) >= 2
+    for t in types:
+        assert t.isprintable() and t.isascii() and len(t) <= 4 * 12, t
+    assert "\\x00" in out and "\x00" not in out and all(c.isprintable() or c == "\n" for c in out)
+
+
+def test_a_check_file_of_another_capture_is_said_in_one_warning_and_named_as_it_is(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A capture of 2024 against nmea-rtk's gpsd output: no fix time in common, and the check file's
+    name is not the capture's; its lines are named by the check file's own name."""
+    log = tmp_path / "base.nmea"
+    log.write_text("$GPRMC,120000.00,A,4221.600000,N,07101.800000,W,5.00,45.0,150624,,,A*43\n"
+                   "$GPGGA,120000.00,4221.600000,N,07101.800000,W,1,10,0.9,12.0,M,-33.0,M,,*67\n")
+    chk = NMEA_CORPUS / "nmea-rtk.log.chk"
+    assert run_cli(log, "--chk", chk) == EXIT_DISAGREE
+    captured = capsys.readouterr()
+    warnings = [ln for ln in captured.err.splitlines() if "warning" in ln]
+    assert len(warnings) == 1 and str(chk) in warnings[0] and "no fix time in common" in warnings[0]
+    assert "base.nmea.chk" not in captured.out and "nmea-rtk.log.chk:" in captured.out
+
+
+def test_the_check_file_of_the_capture_gives_no_warning(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    log, chk = copy_log(tmp_path, "nmea-rtk.log")
+    assert run_cli(log, "--chk", chk) in (EXIT_OK, EXIT_DISAGREE)
+    assert "warning" not in capsys.readouterr().err

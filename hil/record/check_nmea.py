@@ -62,9 +62,17 @@ disagreement.  Tolerances are never widened by the note.  Format::
 An entry with ``count`` that explains a different number of differences in a log its
 ``file`` matches is itself reported (``stale``): the note must be kept true.
 
+Not NMEA: a file that starts as a known binary format (``BINARY_MAGICS``: MCAP, DataFlash,
+BLF, MF4, gzip, zip) or in which not one line holds a sentence start (``NMEA_LINE_RE``,
+``$GPGGA,``) is bad input, "not an NMEA capture".  Bytes that are not printable ASCII in a
+reported sentence type or sentence (a binary receiver's garbage) are escaped (``\x00``) and
+cut short.  A check file whose TPV times share not one time with the capture's fixes (gpsd's
+output for another capture) gives one warning line on stderr, naming the check file (and
+saying when it is not named ``LOG.chk``); the report names its lines by its own name.
+
 Exit codes: 0 everything agrees (or is explained), 1 disagreements (or a stale note
-entry), 2 bad input (a missing or unreadable file, a malformed check or note file): one
-line on stderr naming the file, no traceback.
+entry), 2 bad input (a missing or unreadable file, not an NMEA capture, a malformed check
+or note file): one line on stderr naming the file, no traceback.
 """
 
 from __future__ import annotations
@@ -98,8 +106,10 @@ __all__ = [
     "Comparison",
     "DecodedCapture",
     "Difference",
+    "BINARY_MAGICS",
     "InputError",
     "KnownDifference",
+    "NMEA_LINE_RE",
     "Sentence",
     "check",
     "compare",
@@ -113,6 +123,7 @@ __all__ = [
     "CaptureInfo",
     "read_gpsd_check",
     "format_report",
+    "printable",
     "report_dict",
     "run",
 ]
@@ -144,6 +155,18 @@ FIELDS: Final[tuple[str, ...]] = (
 """Every field a difference can be about (see the module docstring)."""
 
 _LOGGER_RE: Final = re.compile(rb"^\d{4}-\d\d-\d\d[ T]\d\d:\d\d:\d\d[^ ]*? .*? - (?=[$!])")
+NMEA_LINE_RE: Final = re.compile(rb"[$!](?:[A-Z0-9]{5}|P[A-Z0-9]{3,4}),")
+"""Bytes that look like an NMEA sentence's start: ``$GPGGA,``, ``!AIVDM,``, proprietary ``$PUBX,``."""
+BINARY_MAGICS: Final[tuple[tuple[bytes, str], ...]] = (
+    (b"\x89MCAP", "an MCAP file, a field log: hil replay reads it"),
+    (b"\xa3\x95", "an ArduPilot DataFlash log"),
+    (b"LOGG", "a BLF CAN log"),
+    (b"MDF ", "an MF4 measurement file"),
+    (b"\x1f\x8b", "gzip-compressed: decompress it first"),
+    (b"PK\x03\x04", "a zip archive"),
+)
+"""The first bytes of formats that are not NMEA text, and what they are."""
+
 _DATE_HEADER_RE: Final = re.compile(rb"^#\s*Date:\s*(.*?)\s*$")
 
 
@@ -271,6 +294,14 @@ def read_capture(path: Path) -> Capture:
     return Capture(path, info.kind, lines, info.comment_lines, info.logger_lines, info.date_header, info.unterminated)
 
 
+def printable(text: str, limit: int) -> str:
+    """``text`` cut to ``limit`` characters, anything not printable ASCII escaped (``\\x00``)."""
+    cut = text[:limit]
+    out = "".join(c if c.isascii() and c.isprintable() else c.encode("unicode_escape").decode("ascii")
+                  for c in cut)
+    return out + ("..." if len(text) > limit else "")
+
+
 @dataclass(frozen=True, slots=True)
 class Sentence:
     """One framed sentence and what the decoder made of it."""
@@ -285,11 +316,12 @@ class Sentence:
 
     @property
     def sentence_type(self) -> str:
-        """``GGA`` for ``$GPGGA,...``; a proprietary or odd address as it stands."""
+        """``GGA`` for ``$GPGGA,...``; a proprietary or odd address as it stands, at most 12
+        characters, bytes that are not printable ASCII escaped (a binary receiver's garbage)."""
         address = self.text[1:].split(",", 1)[0].split("*", 1)[0]
-        if len(address) == 5 and address.isalnum() and address.isupper() and address[0] != "P":
+        if len(address) == 5 and address.isalnum() and address.isascii() and address.isupper() and address[0] != "P":
             return address[2:]
-        return address[:12] or "?"
+        return printable(address, 12) if address else "?"
 
 
 @dataclass(frozen=True, slots=True)
@@ -515,6 +547,7 @@ class Comparison:
     gpsd_reports: Counter[str] = field(default_factory=Counter)
     differences: list[Difference] = field(default_factory=list)
     stale: list[tuple[KnownDifference, int]] = field(default_factory=list)  # (entry, count explained)
+    warning: str | None = None  # the check file does not look like gpsd's output for this capture
 
     @property
     def disagreements(self) -> list[Difference]:
@@ -553,6 +586,7 @@ class _Comparer:
 
     def run(self) -> Comparison:
         self._align()
+        self.result.warning = self._other_capture()
         for s in self.decoded.sentences:
             echo_at = self.echo_of.get(s.index)
             if echo_at is None:
@@ -595,6 +629,19 @@ class _Comparer:
                 after = candidates[k]
                 self.echo_of[s.index] = after
                 self.ours_at[after] = s
+
+    def _other_capture(self) -> str | None:
+        """One line when the check file looks like gpsd's output for another capture: our fixes
+        and gpsd's TPVs both have times and not one in common (its name said too, if not LOG.chk)."""
+        ours = {gpsd_time(x.receiver_time) for s in self.decoded.sentences if s.accepted
+                for x in s.samples if isinstance(x, GpsFix) and x.receiver_time is not None}
+        theirs = {r.get("time") for i in self.tpvs if (r := self.items[i].report) is not None} - {None}
+        if not ours or not theirs or ours & theirs:
+            return None
+        chk, log = self.result.chk, self.decoded.capture.path
+        named = "" if chk.name == log.name + ".chk" else f", and it is not named {log.name}.chk"
+        return (f"{chk} does not look like gpsd's output for {log}: no fix time in common "
+                f"({len(ours)} fix times, {len(theirs)} TPV times){named}")
 
     # -- gpsd's reports -----------------------------------------------------------------------
 
@@ -837,6 +884,7 @@ def report_dict(decoded: DecodedCapture, comparison: Comparison | None) -> dict[
             for e, n in c.stale
         ],
         "ok": c.ok,
+        "warning": c.warning,
     }
     return out
 
@@ -905,11 +953,11 @@ def format_report(report: dict[str, Any], comparison: Comparison | None) -> str:
         )
     lines.append(f"disagreements {len(comparison.disagreements)}")
     for d in comparison.disagreements:
-        where = f"{d.file}:{d.line}" if d.line else f"{d.file}.chk:{d.chk_line}"
+        where = f"{d.file}:{d.line}" if d.line else f"{comparison.chk.name}:{d.chk_line}"
         chk = f" (chk line {d.chk_line})" if d.chk_line is not None and d.line else ""
         lines.append(
             f"  {where}: {d.field}: ours {_format_value(d.ours)}, gpsd's {_format_value(d.gpsd)}{chk}: "
-            f"{d.sentence}"
+            f"{printable(d.sentence, 120)}"
         )
     return "\n".join(lines)
 
@@ -919,11 +967,27 @@ def format_report(report: dict[str, Any], comparison: Comparison | None) -> str:
 # ---------------------------------------------------------------------------------------------
 
 
+def _check_is_nmea(log: Path) -> None:
+    """InputError when the file starts as a known binary format (``BINARY_MAGICS``)."""
+    try:
+        with log.open("rb") as f:
+            head = f.read(8)
+    except OSError as e:
+        raise InputError(f"{log}: cannot read the capture ({e.strerror or e})") from None
+    for magic, what in BINARY_MAGICS:
+        if head.startswith(magic):
+            raise InputError(f"{log}: not an NMEA capture: {what}")
+
+
 def check(
     log: Path, chk: Path | None, known: Sequence[KnownDifference] = ()
 ) -> tuple[DecodedCapture, Comparison | None]:
     """Decode ``log`` and, with ``chk``, compare with gpsd.  Raises InputError on bad input."""
-    decoded = decode_capture(read_capture(log))
+    _check_is_nmea(log)
+    capture = read_capture(log)
+    if not any(NMEA_LINE_RE.search(chunk) for _, chunk in capture.lines):
+        raise InputError(f"{log}: not an NMEA capture: not one line holds a sentence like $GPGGA,")
+    decoded = decode_capture(capture)
     if chk is None:
         return decoded, None
     return decoded, compare(decoded, read_gpsd_check(chk), chk, known)
@@ -977,6 +1041,8 @@ def run(args: argparse.Namespace) -> int:
     except InputError as e:
         print(f"hil check-nmea: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if comparison is not None and comparison.warning is not None:
+        print(f"hil check-nmea: warning: {comparison.warning}", file=sys.stderr)
     print(format_report(report, comparison))
     return EXIT_OK if comparison is None or comparison.ok else EXIT_DISAGREE
 

@@ -129,7 +129,7 @@ from drivers.log_sources import (
 from drivers.log_transports import ReplayByteSource, ReplayCanBus
 from drivers.nmea import NmeaDecoder, NmeaFramer
 from common.signals import GpsFix, GpsHeading, GpsVelocity, GyroSample, compass_deg_to_psi
-from hil.record.check_nmea import CaptureInfo, InputError, iter_capture, scan_capture
+from hil.record.check_nmea import NMEA_LINE_RE, CaptureInfo, InputError, iter_capture, scan_capture
 from hil.core.config import Config
 from hil.core.estimation import Estimation
 from hil.core.ports import TickTime, build_ports
@@ -148,7 +148,6 @@ BACKWARD_TOLERANCE_S: Final = 1.0
 CAN_SUFFIXES: Final = frozenset({".asc", ".blf", ".trc", ".mf4"})
 NMEA_SUFFIXES: Final = frozenset({".nmea", ".txt"})
 _CANDUMP_RE: Final = re.compile(rb"^\s*\(\d+(?:\.\d+)?\)\s+\S+\s+[0-9A-Fa-f]+#", re.MULTILINE)
-_NMEA_RE: Final = re.compile(rb"[$!][A-Z0-9]{5},")
 _LOGGER_TIME_RE: Final = re.compile(rb"^(\d{4}-\d\d-\d\d[ T]\d\d:\d\d:\d\d(?:\.\d+)?)")
 _POSITION_TYPES: Final = frozenset({"GGA", "GNS", "RMC", "GLL"})
 _TLOG_MIN_US, _TLOG_MAX_US = 946_684_800_000_000, 4_102_444_800_000_000  # 2000-01-01 .. 2100-01-01
@@ -212,7 +211,7 @@ def detect_kind(path: str | os.PathLike[str]) -> Kind:
         return "can"
     if suffix == ".bin":
         return "dataflash"  # DataFlashLog says what is wrong with it
-    if suffix in NMEA_SUFFIXES or _NMEA_RE.search(head):
+    if suffix in NMEA_SUFFIXES or NMEA_LINE_RE.search(head):
         return "nmea"
     raise FieldImportError(
         p, f"unknown format ({suffix or 'no suffix'}): not NMEA, a CAN log, a DataFlash .bin or a MAVLink .tlog"
