@@ -27,7 +27,11 @@ DataFlash (``.BIN``): :class:`DataFlashLog`
       not finite or above 20 rad/s ``out_of_range``.
 
     A file that starts as a DataFlash log but holds no valid record, or whose formats the
-    reader refuses, raises LogSourceError; DFReader's complaints on stdout are swallowed.
+    reader refuses, raises LogSourceError.  What pymavlink prints about a corrupt stretch (its
+    C indexer on the process's own stdout/stderr, its parser on Python's) is kept off the
+    terminal and counted in ``corrupt``: ``bad_header_bytes`` (bytes the indexer found no
+    record at), ``resyncs`` and ``skipped_bytes`` (stretches the parser skipped),
+    ``bad_records``, ``unknown_types``, ``other_complaints``.
 
     Every sample's ``t`` is the message's ``TimeUS`` (``TimeMS`` in old logs) in seconds:
     the autopilot's clock since boot, the time the message was logged.  The IMU's
@@ -59,10 +63,14 @@ readable log are counted, never raised.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import gzip
 import io
 import math
 import os
+import re
+import sys
+import tempfile
 from collections import Counter, deque
 from collections.abc import Iterator
 from datetime import UTC, datetime, timedelta
@@ -122,6 +130,55 @@ def _head(p: Path, n: int) -> bytes:
 # ---------------------------------------------------------------------------------------------
 
 
+_COMPLAINTS: Final = (
+    ("bad header", "bad_header_bytes"),  # its indexer, one line per byte that starts no record
+    ("unknown msg type", "unknown_types"),
+    ("Skipped", "resyncs"),  # its parser, once per stretch of bad bytes it skips
+    ("Failed to parse", "bad_records"),
+    ("bad msg at offset", "bad_records"),
+)
+_SKIPPED_RE: Final = re.compile(r"Skipped (\d+) bad bytes")
+
+
+def _count_complaints(text: str, into: Counter[str]) -> None:
+    """pymavlink's printed complaints about a log, counted by what they say (``_COMPLAINTS``)."""
+    for line in text.splitlines():
+        for start, name in _COMPLAINTS:
+            if start in line:
+                into[name] += 1
+                if m := _SKIPPED_RE.search(line):
+                    into["skipped_bytes"] += int(m[1])
+                break
+        else:
+            if line.strip():
+                into["other_complaints"] += 1
+
+
+@contextlib.contextmanager
+def _output_kept() -> Iterator[io.StringIO]:
+    """What is printed meanwhile, on Python's streams and on the process's own fds 1 and 2
+    (pymavlink's C indexer prints there), kept in the StringIO yielded, not shown."""
+    kept = io.StringIO()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    with tempfile.TemporaryFile() as tmp:
+        saved = os.dup(1), os.dup(2)
+        try:
+            os.dup2(tmp.fileno(), 1)
+            os.dup2(tmp.fileno(), 2)
+            with contextlib.redirect_stdout(kept), contextlib.redirect_stderr(kept):
+                yield kept
+        finally:
+            with contextlib.suppress(Exception):
+                ctypes.CDLL(None).fflush(None)  # C stdio's buffers, into the file before it goes
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(saved[0])
+            os.close(saved[1])
+            tmp.seek(0)
+            kept.write(tmp.read().decode("utf-8", "replace"))
+
+
 def _instance(name: str, base: str, msg: object) -> int | None:
     """Sensor instance of a DataFlash message: the ``I`` column, else the name's digit (IMU2 -> 1)."""
     if name == base:
@@ -168,29 +225,39 @@ class DataFlashLog:
         self.imu_instance = imu_instance
         self.counts: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
+        self.corrupt: Counter[str] = Counter()  # what pymavlink skipped, by its complaint (_COMPLAINTS)
 
     def __iter__(self) -> Iterator[GpsFix | GpsVelocity | GyroSample]:
         from pymavlink import DFReader  # imported here: pymavlink's mavutil pulls in a lot
 
         self.counts.clear()
         self.rejected.clear()
+        self.corrupt.clear()
         try:
-            with contextlib.redirect_stdout(io.StringIO()):  # DFReader prints format complaints to stdout
+            with _output_kept() as said:  # the reader's complaints, counted, never printed
                 log = DFReader.DFReader_binary(str(self.path))
         except Exception as exc:  # noqa: BLE001 - whatever the reader raises, it is this file's fault
             raise LogSourceError(self.path, f"not a readable DataFlash log ({type(exc).__name__}: {exc})") from None
+        finally:
+            _count_complaints(said.getvalue(), self.corrupt)
         if not sum(getattr(log, "counts", None) or [1]):  # the reader's index found no record at all
             log.close()
             raise LogSourceError(self.path, "not a readable DataFlash log (no valid record)")
         wanted = set(self.GPS_NAMES + self.IMU_NAMES)
+        said = io.StringIO()
         try:
             while True:
                 try:
-                    msg = log.recv_match(type=wanted)
+                    with contextlib.redirect_stdout(said), contextlib.redirect_stderr(said):  # its parser's
+                        msg = log.recv_match(type=wanted)
                 except Exception as exc:  # noqa: BLE001
                     raise LogSourceError(
                         self.path, f"corrupt DataFlash log after {sum(self.counts.values())} samples ({exc})"
                     ) from None
+                if said.tell():
+                    _count_complaints(said.getvalue(), self.corrupt)
+                    said.seek(0)
+                    said.truncate()
                 if msg is None:
                     return
                 name = msg.get_type()

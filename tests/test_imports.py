@@ -425,6 +425,19 @@ def test_dataflash_gps_and_imu_reach_the_heading_reference_and_observers(cfg):
     assert s["projection"] == "55S"  # Canberra
 
 
+def test_a_corrupted_dataflash_log_imports_silently_and_counts_what_was_skipped(tmp_path, cfg, capfd):
+    data = bytearray(BIN.read_bytes())
+    data[20_000:20_200] = b"\xff" * 200
+    p = tmp_path / "corrupt.bin"
+    p.write_bytes(bytes(data))
+    s = replay_import(p, config=cfg)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+    assert s["input"]["corrupt"]["bad_header_bytes"] >= 190
+    assert "corrupt stretches skipped by the reader: bad_header_bytes" in format_summary(s)
+    assert replay_import(BIN, config=cfg)["input"]["corrupt"] == {}
+
+
 # ------------------------------------------------------------------------------------------
 # tlog (written here: the corpus has none)
 # ------------------------------------------------------------------------------------------

@@ -199,6 +199,26 @@ def test_dataflash_header_followed_by_garbage_is_refused(tmp_path, capsys):
     assert capsys.readouterr().out == ""  # pymavlink's complaints do not reach stdout
 
 
+def test_a_corrupted_stretch_is_counted_silently_and_the_samples_around_it_kept(tmp_path, capfd, bin_samples):
+    """Bytes overwritten in the middle of the log: pymavlink resynchronises (its indexer, in C,
+    prints a line per bad byte on the process's own output); nothing reaches stdout or stderr,
+    what it skipped is counted, and the samples before and after the stretch are read."""
+    data = bytearray(BIN.read_bytes())
+    data[20_000:20_200] = b"\xff" * 200
+    p = tmp_path / "corrupt.BIN"
+    p.write_bytes(bytes(data))
+    log = DataFlashLog(p)
+    got = list(log)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+    assert log.corrupt["bad_header_bytes"] >= 190
+    assert len(bin_samples) - 5 <= len(got) and all(g in bin_samples for g in got)
+    assert got[0] == bin_samples[0] and got[-1] == bin_samples[-1]
+    clean = DataFlashLog(BIN)
+    list(clean)
+    assert clean.corrupt == {}
+
+
 def test_unreadable_file_is_refused(tmp_path, monkeypatch):
     p = tmp_path / "locked.BIN"
     p.write_bytes(b"\xa3\x95\x80")

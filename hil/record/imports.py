@@ -42,7 +42,8 @@ Formats (``kind``; detected from the extension and the content when not given):
                frames' timestamps.
 ``dataflash``  ArduPilot DataFlash ``.bin``: the GPS fixes, velocities and IMU gyro samples of
                ``drivers.log_sources.DataFlashLog`` (the format holds decoded records, not a
-               device's bytes), at the autopilot's ``TimeUS``.
+               device's bytes), at the autopilot's ``TimeUS``; what pymavlink skipped in a
+               corrupt stretch is counted in ``input.corrupt`` (never printed).
 ``tlog``       MAVLink telemetry logs (8-byte big-endian microsecond timestamp + one raw
                MAVLink message, as MAVProxy and Mission Planner write them), read by pymavlink's
                ``mavutil.mavlogfile``: every message's bytes (also those pymavlink flags as
@@ -879,7 +880,8 @@ def _import_dataflash(p: Path, pipe: _Pipeline, grid: _Grid) -> dict[str, Any]:
     return {
         "format": "dataflash",
         "projection": log.projection.label if log.projection is not None else None,
-        "input": {"samples": n, "samples_by_type": dict(sorted(log.counts.items()))},
+        "input": {"samples": n, "samples_by_type": dict(sorted(log.counts.items())),
+                  "corrupt": dict(sorted(log.corrupt.items()))},
         "time": timeline.as_dict(),
         "sources": {
             "gps": {"reader": "drivers.log_sources.DataFlashLog", "fixes": pipe.counts["fixes"],
@@ -1101,6 +1103,9 @@ def format_summary(s: dict[str, Any]) -> str:
         lines.append(f"  input: {inp['garbled_lines']} garbled lines skipped (the first at {inp['first_garbled']})")
     if inp.get("stopped"):
         lines.append(f"  input: {inp['stopped']}")
+    if inp.get("corrupt"):
+        said = ", ".join(f"{k} {v}" for k, v in inp["corrupt"].items())
+        lines.append(f"  input: corrupt stretches skipped by the reader: {said}")
     for name, e in s["estimates"].items():
         if not e.get("started"):
             lines.append(f"  {name}: not started (no fix)")
