@@ -29,6 +29,7 @@ from hil.record.check_nmea import (
     TOLERANCES,
     InputError,
     check,
+    decode_capture,
     configure_parser,
     load_known,
     read_capture,
@@ -454,3 +455,25 @@ def test_the_check_file_of_the_capture_gives_no_warning(tmp_path: Path, capsys: 
     log, chk = copy_log(tmp_path, "nmea-rtk.log")
     assert run_cli(log, "--chk", chk) in (EXIT_OK, EXIT_DISAGREE)
     assert "warning" not in capsys.readouterr().err
+
+
+def test_a_gpsd_delay_cookie_is_taken_out_of_the_receivers_bytes(tmp_path: Path) -> None:
+    """gpsd's ``# Delay-Cookie: | 0.01`` (gps/fake.py): gpsfake splits the log's body at ``|`` and
+    writes the pieces, the cookie itself never reaching gpsd; so the decoder never sees it either."""
+    gga = "$GPGGA,193221.00,2037.72792,N,08704.08478,W,1,04,1.7,-30.40,M,-13.9,M,,*7D"
+    assert nmea_checksum_ok_here(gga)
+    log = tmp_path / "torture.log"
+    log.write_text(f"# Name: test\n# Delay-Cookie: | 0.01\n{gga[:7]}|{gga[7:12]}|{gga[12:30]}|{gga[30:]}\n")
+    decoded = decode_capture(read_capture(log))
+    assert [(s.text, s.accepted) for s in decoded.sentences] == [(gga, True)]
+    plain = tmp_path / "plain.log"
+    plain.write_text(f"# Name: test\n{gga[:7]}|{gga[7:]}\n")  # no cookie declared: the bar stays
+    assert not decode_capture(read_capture(plain)).sentences[0].accepted
+
+
+def nmea_checksum_ok_here(line: str) -> bool:
+    body, _, hh = line.lstrip("$").partition("*")
+    x = 0
+    for ch in body.encode("ascii"):
+        x ^= ch
+    return f"{x:02X}" == hh

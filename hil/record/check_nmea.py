@@ -12,6 +12,10 @@ Input (``LOG``), one of:
 
 * a gpsd regression log (``*.log``): raw receiver bytes with ``#`` comment lines (gpsd
   documents ``# Name:``, ``# Chipset:``, ``# Date:``...; tests/data/corpus/SOURCES.md).
+  ``# Delay-Cookie: C DELAY`` (gpsd's gps/fake.py: gpsfake splits the log's body at C and
+  writes the pieces DELAY s apart, C itself never reaching gpsd; tcp-torture.log puts C
+  inside sentences to test gpsd's packet reassembly) takes C out of every line; the delay,
+  wall-clock pacing of the writes, means nothing to a decode.
   ``# Date:`` is shown but not used as the fixes' date: it is the date the log was
   submitted (garmin48.log says 2005-03-11, its receiver 2001-06-06), and gpsd itself
   reports a GGA before the first RMC/ZDA without a time, as the decoder does.
@@ -168,6 +172,7 @@ BINARY_MAGICS: Final[tuple[tuple[bytes, str], ...]] = (
 """The first bytes of formats that are not NMEA text, and what they are."""
 
 _DATE_HEADER_RE: Final = re.compile(rb"^#\s*Date:\s*(.*?)\s*$")
+_DELAY_COOKIE_RE: Final = re.compile(rb"^#\s*Delay-Cookie:\s*(\S+)\s+\S+")
 
 
 class InputError(Exception):
@@ -195,6 +200,7 @@ class Capture:
     logger_lines: int  # logger lines without a sentence, skipped
     date_header: str | None
     unterminated: bool  # the last line had no line end (one is supplied)
+    delay_cookie: bytes | None = None  # gpsd's write delimiter, taken out of the lines
 
     @property
     def data(self) -> bytes:
@@ -213,6 +219,7 @@ class CaptureInfo:
     logger_lines: int
     date_header: str | None
     unterminated: bool
+    delay_cookie: bytes | None = None  # gpsd's ``# Delay-Cookie:`` delimiter, taken out of the lines
 
 
 READ_BLOCK = 1 << 16  # 64 KiB: the lines of one block are all that is held at once
@@ -246,6 +253,7 @@ def scan_capture(path: Path) -> CaptureInfo:
     """One pass: gpsd log (``#`` comments), logger-prefixed text, or plain; the counts."""
     logger = comments = logger_lines = kept = 0
     date_header: str | None = None
+    cookie: bytes | None = None
     last = b""
     for text in physical_lines(path):  # first: is any line logger-prefixed?
         if _LOGGER_RE.match(text):
@@ -257,6 +265,8 @@ def scan_capture(path: Path) -> CaptureInfo:
             m = _DATE_HEADER_RE.match(text.rstrip(b"\r\n"))
             if m and date_header is None:
                 date_header = m[1].decode("ascii", "replace")
+            if cookie is None and (c := _DELAY_COOKIE_RE.match(text)):
+                cookie = c[1]
             continue
         if logger and _LOGGER_RE.match(text) is None:
             logger_lines += 1
@@ -265,16 +275,18 @@ def scan_capture(path: Path) -> CaptureInfo:
         last = text
     unterminated = kept > 0 and last[-1:] not in (b"\r", b"\n")
     kind = "logger" if logger else "gpsd-log" if comments else "plain"
-    return CaptureInfo(path, kind, kept, comments, logger_lines, date_header, unterminated)
+    return CaptureInfo(path, kind, kept, comments, logger_lines, date_header, unterminated, cookie)
 
 
 def iter_capture(info: CaptureInfo) -> Iterator[tuple[int, bytes, bytes]]:
     """(line number, the receiver's bytes with the line's end, the logger's prefix or b"") per
     line that holds receiver bytes, streamed; an unterminated last line gets a line end."""
-    logger = info.kind == "logger"
+    logger, cookie = info.kind == "logger", info.delay_cookie
     for number, text in enumerate(physical_lines(info.path), 1):
         if text.startswith(b"#"):
             continue
+        if cookie is not None:
+            text = text.replace(cookie, b"")  # gpsfake splits the load there and never sends it
         prefix = b""
         if logger:
             m = _LOGGER_RE.match(text)
@@ -291,7 +303,8 @@ def read_capture(path: Path) -> Capture:
     comparison with gpsd's expected output; ``hil.record.imports`` streams with ``iter_capture``)."""
     info = scan_capture(path)
     lines = tuple((number, text) for number, text, _ in iter_capture(info))
-    return Capture(path, info.kind, lines, info.comment_lines, info.logger_lines, info.date_header, info.unterminated)
+    return Capture(path, info.kind, lines, info.comment_lines, info.logger_lines, info.date_header, info.unterminated,
+                   info.delay_cookie)
 
 
 def printable(text: str, limit: int) -> str:
