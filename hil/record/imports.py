@@ -142,9 +142,11 @@ KINDS: Final[tuple[str, ...]] = ("nmea", "can", "dataflash", "tlog")
 NmeaPacing = Literal["auto", "prefix", "receiver", "rate"]
 
 MAX_GAP_S: Final = 60.0
-"""A longer idle stretch between records is skipped; a longer receiver-time jump is a discontinuity."""
+"""A record time this much or less after the last one advances the run by it; more is an outlier or a
+discontinuity (``_Timeline``)."""
 BACKWARD_TOLERANCE_S: Final = 1.0
-"""A receiver time this much or less before the last one is held (a late sentence); more is a discontinuity."""
+"""A record time this much or less before the last one is held (a late record); more is an outlier or a
+discontinuity (``_Timeline``)."""
 
 CAN_SUFFIXES: Final = frozenset({".asc", ".blf", ".trc", ".mf4"})
 NMEA_SUFFIXES: Final = frozenset({".nmea", ".txt"})
