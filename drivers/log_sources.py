@@ -44,8 +44,8 @@ CAN logs (ASC, BLF, TRC, candump ``.log``, and whatever else ``can.LogReader`` r
     log goes to python-can's reader line by line: a line it refuses is skipped and counted
     (``garbled_lines``, the first in ``first_garbled``) and a new reader goes on after it,
     given the log's header lines again; a binary log (BLF, MF4) that fails mid-file gives the
-    frames before it and says where it stopped (``stopped``).  A BLF cut at an object
-    boundary ends there without an error from python-can: it cannot be told from a whole one.  :class:`EncoderLog` feeds them through
+    frames before it and says where it stopped (``stopped``), also a BLF cut at an object
+    boundary (python-can ends there without an error; its header's file size says more).  :class:`EncoderLog` feeds them through
     :meth:`drivers.can_codec.ActuatorBusCodec.decode_encoder_counts` (``configs/boat.dbc``)
     and yields ``(t, EncoderCounts)``: frames with other IDs (or extended IDs) are counted in
     ``other_frames``, error frames in ``error_frames``, and frames with the encoder ID that do
@@ -468,6 +468,10 @@ class CanLogFrames:
                 for msg in reader:
                     self.frames += 1
                     yield float(msg.timestamp), msg
+                declared = getattr(reader, "file_size", None)  # a BLF header's own size of the file
+                actual = p.stat().st_size
+                if isinstance(declared, int) and actual < declared:
+                    self._stop(EOFError(f"cut short: {actual} bytes of the {declared} its header declares"))
         except ValueError as exc:
             if self.frames == 0 and "unknown log format" in str(exc):
                 raise LogSourceError(p, f"not a CAN log format python-can reads ({p.suffix or 'no suffix'})") from None

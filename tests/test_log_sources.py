@@ -393,6 +393,29 @@ def test_a_blf_cut_short_gives_the_frames_before_the_cut_and_says_where_it_stopp
         list(can_log_frames(cut))
 
 
+def test_a_blf_cut_at_an_object_boundary_says_so_from_its_headers_file_size(tmp_path):
+    """python-can's BLF reader ends quietly where a cut falls between two objects; the file
+    header's own size of the file tells the cut from a whole log."""
+    src = tmp_path / "whole.blf"
+    with can.Logger(str(src)) as writer:
+        for k in range(2000):
+            writer.on_message_received(can.Message(timestamp=1.0 + 0.01 * k, arbitration_id=0x123, data=[k & 0xFF]))
+    whole = CanLogFrames(src)
+    assert len(list(whole)) == 2000 and whole.stopped is None
+    data = src.read_bytes()
+    for n in range(len(data) - 1, len(data) // 2, -1):  # the longest cut python-can reads without an error
+        cut = tmp_path / "cut.blf"
+        cut.write_bytes(data[:n])
+        try:
+            expected = len(list(can.LogReader(cut)))
+        except Exception:  # noqa: BLE001 - a cut inside an object
+            continue
+        break
+    log = CanLogFrames(cut)
+    assert len(list(log)) == expected
+    assert log.stopped is not None and "cut short" in log.stopped
+
+
 def test_garbled_candump_lines_are_skipped_and_counted_every_good_frame_read(tmp_path):
     p = tmp_path / "partly.log"
     p.write_text("(1.000000) vcan0 123#0102\n(2.000000) vcan0 124#03\n(3.000000) vcan0 XYZ#00\n"
