@@ -25,6 +25,7 @@ import math
 import re
 import struct
 from collections import Counter
+from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -157,13 +158,14 @@ def _tod(hhmmss: str) -> float:
 @pytest.mark.parametrize("name", ["ublox-zed-f9p-nmea.log", "telit-pls83-w.log", "bundg_zeus_9.log"])
 def test_gpsd_log_is_paced_at_the_receivers_utc(name, cfg):
     """No timestamps in a gpsd log: the run lasts from the first to the last receiver time in it
-    (the time fields of GGA, RMC, GNS, ZDA and GLL, read here), to within one tick."""
+    (the time fields of GGA, RMC, GNS and ZDA, the types the driver decodes with a time, read
+    here; not GLL's: the driver does not decode it), to within one tick."""
     times = []
     for line in (NMEA / name).read_text(encoding="ascii", errors="replace").splitlines():
         if not (line[:1] == "$" and nmea_checksum_ok(line)):
             continue
         f = line.split("*")[0].split(",")
-        field = f[1] if f[0][3:] in ("GGA", "RMC", "GNS", "ZDA") else f[5] if f[0][3:] == "GLL" else ""
+        field = f[1] if f[0][3:] in ("GGA", "RMC", "GNS", "ZDA") else ""
         if re.fullmatch(r"\d{6}(?:\.\d+)?", field):
             times.append(_tod(field))
     s = replay_import(NMEA / name, config=cfg)
@@ -196,6 +198,55 @@ def test_rate_pacing_starts_an_epoch_where_a_position_sentence_repeats(cfg):
     s = replay_import(path, config=cfg, nmea_pacing="rate", nmea_rate_hz=2.0)
     assert s["pacing"] == "rate" and s["pacing_rate_hz"] == 2.0
     assert abs(s["duration_s"] - (len(gga) - 1) / 2.0) <= 1.0 / cfg.loop.rate_hz + 1e-9
+
+
+def _with_checksum(body: str) -> str:
+    x = 0
+    for ch in body.encode("ascii"):
+        x ^= ch
+    return f"${body}*{x:02X}\n"
+
+
+def _gps_capture(seconds: int, extra: Callable[[int], str | None] = lambda k: None) -> str:
+    """A 1 Hz GP receiver (RMC, GGA) at rest, with ``extra(k)``'s sentence after each second's."""
+    out = []
+    for k in range(seconds):
+        hhmmss = f"12{k // 60:02d}{k % 60:02d}.00"
+        out.append(_with_checksum(f"GPRMC,{hhmmss},A,4221.600000,N,07101.800000,W,0.00,45.0,150624,,,A"))
+        out.append(_with_checksum(f"GPGGA,{hhmmss},4221.600000,N,07101.800000,W,1,10,0.9,12.0,M,-33.0,M,,"))
+        if (line := extra(k)) is not None:
+            out.append(_with_checksum(line))
+    return "".join(out)
+
+
+@pytest.mark.parametrize("other", [
+    lambda k: f"IIZDA,09{k // 60:02d}{k % 60:02d}.00,15,06,2024,00,00",  # an instrument's clock, 3 h off
+    lambda k: "PUBX,00,120000.00,4221.6,N,07101.8,W,0,NF,,,,,,,,,,0,0,0",  # a proprietary sentence's fixed time
+    lambda k: f"INGGA,09{k % 60:02d}00.00,4221.600000,N,07101.800000,W,1,10,0.9,12.0,M,-33.0,M,,",
+], ids=["iizda", "pubx", "ingga"])
+def test_receiver_pacing_takes_its_clock_from_the_gnss_talkers_only(tmp_path, cfg, other):
+    """A multiplexer's capture: the GPS's 1 Hz sentences with another clock interleaved.  The run
+    lasts the GPS's 59 s as without the other sentences, and the observer ends where it does."""
+    plain, mixed = tmp_path / "gps.nmea", tmp_path / "mux.nmea"
+    plain.write_text(_gps_capture(60))
+    mixed.write_text(_gps_capture(60, other))
+    a, b = replay_import(plain, config=cfg), replay_import(mixed, config=cfg)
+    assert b["pacing"] == "receiver" and b["time_jumps"] == 0 and b["time"]["time_outliers"] == 0
+    assert b["duration_s"] == a["duration_s"] == pytest.approx(59.0, abs=1e-6)
+    assert b["estimates"]["smo"]["final"] == a["estimates"]["smo"]["final"]
+
+
+def test_a_capture_whose_only_times_are_an_instruments_zda_is_paced_by_rate(tmp_path, cfg):
+    path = tmp_path / "ii.nmea"
+    path.write_text("".join(_with_checksum(f"IIZDA,09{k // 60:02d}{k % 60:02d}.00,15,06,2024,00,00")
+                            for k in range(10)))
+    assert replay_import(path, config=cfg)["pacing"] == "rate"
+
+
+def test_without_a_gnss_talker_the_clock_is_the_talker_of_the_fixes(tmp_path, cfg):
+    """humminbird-M37 sends its fixes as $INGGA/$INRMC: their times pace it (and its ZDA's)."""
+    s = replay_import(NMEA / "humminbird-M37.log", config=cfg)
+    assert s["pacing"] == "receiver" and s["clock_talkers"] == ["IN"]
 
 
 def test_a_receiver_clock_that_steps_back_is_a_discontinuity_not_a_stall(cfg):
@@ -292,6 +343,25 @@ def test_can_log_frames_all_reach_the_encoder_driver(path, cfg):
     assert s["estimates"]["smo"] == {"started": False}
 
 
+def test_a_can_log_with_garbled_lines_imports_every_good_frame_and_counts_the_rest(tmp_path, cfg):
+    times = [1_700_000_000.0 + 0.01 * k for k in range(1000)]
+    path = tmp_path / "garbled.log"
+    write_candump(path, times)
+    lines = path.read_text().splitlines(keepends=True)
+    for k in (100, 200, 300):
+        lines.insert(k, ["(17000xx.00) can0 101#ZZZZ\n", "garbage line here\n", "(1700000004.000000) can0\n"][k // 100 - 1])
+    path.write_text("".join(lines))
+    writer = LogWriter(tmp_path / "garbled.mcap")
+    s = replay_import(path, config=cfg, out_log=writer)
+    assert writer.close().ok
+    assert s["input"]["frames"] == s["sources"]["encoders"]["frames_read"] == 1000
+    assert s["input"]["garbled_lines"] == 3 and s["input"]["first_garbled"].startswith("line 101: ValueError")
+    assert s["input"]["stopped"] is None
+    assert "3 garbled lines skipped (the first at line 101: " in format_summary(s)
+    frames = [m for m in read_log(tmp_path / "garbled.mcap", strict=True) if m.topic == "/raw/can"]
+    assert len(frames) == 1000
+
+
 def test_encoder_frames_in_an_asc_log_give_the_angles_of_their_counts(tmp_path, cfg):
     """ENCODER_COUNTS at 100 Hz written with python-can's ASCWriter (one frame lost on purpose, one
     short frame): samples, lost frames and the final angles follow from the counts written."""
@@ -355,6 +425,19 @@ def test_dataflash_gps_and_imu_reach_the_heading_reference_and_observers(cfg):
     assert s["projection"] == "55S"  # Canberra
 
 
+def test_a_corrupted_dataflash_log_imports_silently_and_counts_what_was_skipped(tmp_path, cfg, capfd):
+    data = bytearray(BIN.read_bytes())
+    data[20_000:20_200] = b"\xff" * 200
+    p = tmp_path / "corrupt.bin"
+    p.write_bytes(bytes(data))
+    s = replay_import(p, config=cfg)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+    assert s["input"]["corrupt"]["bad_header_bytes"] >= 190
+    assert "corrupt stretches skipped by the reader: bad_header_bytes" in format_summary(s)
+    assert replay_import(BIN, config=cfg)["input"]["corrupt"] == {}
+
+
 # ------------------------------------------------------------------------------------------
 # tlog (written here: the corpus has none)
 # ------------------------------------------------------------------------------------------
@@ -364,9 +447,10 @@ ORIGIN = (47.60, -122.33)  # lat, lon
 
 
 def write_tlog(path: Path, *, seconds: float = 30.0, speed: float = 2.0, bad_imu_at: int | None = 77,
-               no_fix_at: int | None = 5, garbage: bool = False) -> dict[str, int]:
+               no_fix_at: int | None = 5, garbage: bool = False, bad_time_at: int | None = None) -> dict[str, int]:
     """A boat going due east at ``speed`` with zero yaw rate: GPS_RAW_INT at 10 Hz, HIGHRES_IMU at
-    50 Hz, HEARTBEAT at 1 Hz, each record = 8-byte big-endian us timestamp + the raw message."""
+    50 Hz, HEARTBEAT at 1 Hz, each record = 8-byte big-endian us timestamp + the raw message.
+    ``bad_time_at``: that record's timestamp gets 0x7f as its top byte (a flipped bit on a disk)."""
     from pymavlink import mavutil
     from pymavlink.dialects.v20 import common as mavlink
 
@@ -381,6 +465,9 @@ def write_tlog(path: Path, *, seconds: float = 30.0, speed: float = 2.0, bad_imu
         mav.seq = (mav.seq + 1) % 256
         if corrupt:
             buf[-1] ^= 0xFF  # the CRC no longer matches
+        if counts["records"] == bad_time_at:
+            t_us = (t_us & ((1 << 56) - 1)) | (0x7F << 56)
+        counts["records"] += 1
         out.write(struct.pack(">Q", t_us) + bytes(buf))
 
     for k in range(int(seconds * 50)):
@@ -421,7 +508,7 @@ def test_tlog_imu_goes_through_the_mavlink_gyro_codec_and_gps_to_the_observers(t
     assert abs(final["psi_rad"]) < math.radians(2.0)  # due east: the course over ground it started from
     assert s["estimates"]["smo"]["residual_at_last_fix_m"] < 0.1
     raw = b"".join(p["data"] for _, p in r.topic("/raw/gyro"))
-    assert len(raw) == gyro["bytes_in"] == path.stat().st_size - 8 * sum(written.values()) - 8 * 30
+    assert len(raw) == gyro["bytes_in"] == path.stat().st_size - 8 * written["records"]
 
 
 def test_tlog_with_garbage_between_records_does_not_raise(tmp_path, cfg):
@@ -430,6 +517,70 @@ def test_tlog_with_garbage_between_records_does_not_raise(tmp_path, cfg):
     s = replay_import(path, config=cfg)
     assert s["input"]["bad_records"] >= 1
     assert written["fixes"] - 2 <= s["fixes"] <= written["fixes"]
+
+
+# ------------------------------------------------------------------------------------------
+# Record times: a lone outlier is held, a discontinuity is stepped over (one rule, every kind)
+# ------------------------------------------------------------------------------------------
+
+
+def write_candump(path: Path, times: list[float]) -> None:
+    """One ENCODER-free frame (ID 0x123) per time, as candump -L writes them."""
+    path.write_text("".join(f"({t:.6f}) can0 123#{k & 0xFF:02X}\n" for k, t in enumerate(times)))
+
+
+def test_a_lone_outlier_tlog_timestamp_is_held_and_the_rest_keep_their_times(tmp_path, cfg):
+    """One record's timestamp with its top byte 0x7f (year 2^56 us): counted, held at the current
+    time; every other record keeps its own time and the run records (no overflow of the log's ns)."""
+    path = tmp_path / "flip.tlog"
+    written = write_tlog(path, bad_time_at=700)
+    writer = LogWriter(tmp_path / "flip.mcap")
+    s = replay_import(path, config=cfg, out_log=writer)
+    assert writer.close().ok
+    assert s["time"]["time_outliers"] == 1
+    assert s["time"]["out_of_order"] == 0 and s["time"]["time_jumps"] == 0 and s["time"]["gaps_skipped"] == 0
+    assert s["duration_s"] == pytest.approx(30.0 - 0.02, abs=1.0 / cfg.loop.rate_hz)
+    assert s["input"]["records"] == written["records"] and s["fixes"] == written["fixes"]
+    ticks = [m.log_time_ns for m in read_log(tmp_path / "flip.mcap", strict=True) if m.topic == "/tick"]
+    assert len(ticks) == s["ticks"] and max(ticks) <= 30e9
+
+
+def test_lone_outlier_can_timestamps_far_forward_and_back_are_held(tmp_path, cfg):
+    times = [1_700_000_000.0 + 0.01 * k for k in range(1000)]
+    times[300], times[600] = 99_999_999_999_999.0, 1.0
+    times[450] += 12.0  # a few seconds off, within MAX_GAP_S: the next frame comes back all the same
+    path = tmp_path / "outliers.log"
+    write_candump(path, times)
+    writer = LogWriter(tmp_path / "outliers.mcap")
+    s = replay_import(path, config=cfg, out_log=writer)
+    assert writer.close().ok
+    t = s["time"]
+    assert (t["time_outliers"], t["time_jumps"], t["out_of_order"], t["gaps_skipped"]) == (3, 0, 0, 0)
+    assert 9.99 - 1e-6 <= s["duration_s"] <= 9.99 + 1.0 / cfg.loop.rate_hz + 1e-6
+    assert s["sources"]["encoders"]["frames_read"] == 1000
+
+
+def test_times_that_jump_and_stay_there_are_a_discontinuity_stepped_over(tmp_path, cfg):
+    """A clock reset (5 s back, then on from there) and a day's gap: the run advances by the last
+    step and goes on, as an NMEA receiver's clock that jumps (MAX_GAP_S, BACKWARD_TOLERANCE_S)."""
+    base = 1_700_000_000.0
+    reset = [base + 0.01 * k for k in range(500)] + [base + 0.01 * k for k in range(500)]
+    gap = [base + 0.01 * k for k in range(500)] + [base + 86_400.0 + 0.01 * k for k in range(500)]
+    for name, times, forward in (("reset.log", reset, 0), ("gap.log", gap, 1)):
+        write_candump(tmp_path / name, times)
+        s = replay_import(tmp_path / name, config=cfg)
+        t = s["time"]
+        assert (t["time_jumps"], t["gaps_skipped"], t["time_outliers"], t["out_of_order"]) == (1, forward, 0, 0)
+        assert 9.99 - 1e-6 <= s["duration_s"] <= 10.0 + 1e-6  # 499 steps + one step over the jump + 499
+        assert s["sources"]["encoders"]["frames_read"] == 1000
+    assert t["skipped_s"] == pytest.approx(86_400.0 - 5.0 + 0.01 - 0.01, abs=0.02)
+
+
+def test_a_run_longer_than_a_field_log_holds_is_a_one_line_error(tmp_path, cfg):
+    path = tmp_path / "slow.nmea"
+    path.write_text("".join(f"$GPGGA,,,,,,0,,,,,,,,*{0x56 ^ 0:02X}\n" for _ in range(3)))
+    message = _one_line_error(path, config=cfg, nmea_pacing="rate", nmea_rate_hz=1e-12)
+    assert "run time" in message
 
 
 # ------------------------------------------------------------------------------------------

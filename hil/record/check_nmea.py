@@ -12,6 +12,10 @@ Input (``LOG``), one of:
 
 * a gpsd regression log (``*.log``): raw receiver bytes with ``#`` comment lines (gpsd
   documents ``# Name:``, ``# Chipset:``, ``# Date:``...; tests/data/corpus/SOURCES.md).
+  ``# Delay-Cookie: C DELAY`` (gpsd's gps/fake.py: gpsfake splits the log's body at C and
+  writes the pieces DELAY s apart, C itself never reaching gpsd; tcp-torture.log puts C
+  inside sentences to test gpsd's packet reassembly) takes C out of every line; the delay,
+  wall-clock pacing of the writes, means nothing to a decode.
   ``# Date:`` is shown but not used as the fixes' date: it is the date the log was
   submitted (garmin48.log says 2005-03-11, its receiver 2001-06-06), and gpsd itself
   reports a GGA before the first RMC/ZDA without a time, as the decoder does.
@@ -62,9 +66,17 @@ disagreement.  Tolerances are never widened by the note.  Format::
 An entry with ``count`` that explains a different number of differences in a log its
 ``file`` matches is itself reported (``stale``): the note must be kept true.
 
+Not NMEA: a file that starts as a known binary format (``BINARY_MAGICS``: MCAP, DataFlash,
+BLF, MF4, gzip, zip) or in which not one line holds a sentence start (``NMEA_LINE_RE``,
+``$GPGGA,``) is bad input, "not an NMEA capture".  Bytes that are not printable ASCII in a
+reported sentence type or sentence (a binary receiver's garbage) are escaped (``\x00``) and
+cut short.  A check file whose TPV times share not one time with the capture's fixes (gpsd's
+output for another capture) gives one warning line on stderr, naming the check file (and
+saying when it is not named ``LOG.chk``); the report names its lines by its own name.
+
 Exit codes: 0 everything agrees (or is explained), 1 disagreements (or a stale note
-entry), 2 bad input (a missing or unreadable file, a malformed check or note file): one
-line on stderr naming the file, no traceback.
+entry), 2 bad input (a missing or unreadable file, not an NMEA capture, a malformed check
+or note file): one line on stderr naming the file, no traceback.
 """
 
 from __future__ import annotations
@@ -98,8 +110,10 @@ __all__ = [
     "Comparison",
     "DecodedCapture",
     "Difference",
+    "BINARY_MAGICS",
     "InputError",
     "KnownDifference",
+    "NMEA_LINE_RE",
     "Sentence",
     "check",
     "compare",
@@ -113,6 +127,7 @@ __all__ = [
     "CaptureInfo",
     "read_gpsd_check",
     "format_report",
+    "printable",
     "report_dict",
     "run",
 ]
@@ -144,7 +159,20 @@ FIELDS: Final[tuple[str, ...]] = (
 """Every field a difference can be about (see the module docstring)."""
 
 _LOGGER_RE: Final = re.compile(rb"^\d{4}-\d\d-\d\d[ T]\d\d:\d\d:\d\d[^ ]*? .*? - (?=[$!])")
+NMEA_LINE_RE: Final = re.compile(rb"[$!](?:[A-Z0-9]{5}|P[A-Z0-9]{3,4}),")
+"""Bytes that look like an NMEA sentence's start: ``$GPGGA,``, ``!AIVDM,``, proprietary ``$PUBX,``."""
+BINARY_MAGICS: Final[tuple[tuple[bytes, str], ...]] = (
+    (b"\x89MCAP", "an MCAP file, a field log: hil replay reads it"),
+    (b"\xa3\x95", "an ArduPilot DataFlash log"),
+    (b"LOGG", "a BLF CAN log"),
+    (b"MDF ", "an MF4 measurement file"),
+    (b"\x1f\x8b", "gzip-compressed: decompress it first"),
+    (b"PK\x03\x04", "a zip archive"),
+)
+"""The first bytes of formats that are not NMEA text, and what they are."""
+
 _DATE_HEADER_RE: Final = re.compile(rb"^#\s*Date:\s*(.*?)\s*$")
+_DELAY_COOKIE_RE: Final = re.compile(rb"^#\s*Delay-Cookie:\s*(\S+)\s+\S+")
 
 
 class InputError(Exception):
@@ -172,6 +200,7 @@ class Capture:
     logger_lines: int  # logger lines without a sentence, skipped
     date_header: str | None
     unterminated: bool  # the last line had no line end (one is supplied)
+    delay_cookie: bytes | None = None  # gpsd's write delimiter, taken out of the lines
 
     @property
     def data(self) -> bytes:
@@ -190,6 +219,7 @@ class CaptureInfo:
     logger_lines: int
     date_header: str | None
     unterminated: bool
+    delay_cookie: bytes | None = None  # gpsd's ``# Delay-Cookie:`` delimiter, taken out of the lines
 
 
 READ_BLOCK = 1 << 16  # 64 KiB: the lines of one block are all that is held at once
@@ -223,6 +253,7 @@ def scan_capture(path: Path) -> CaptureInfo:
     """One pass: gpsd log (``#`` comments), logger-prefixed text, or plain; the counts."""
     logger = comments = logger_lines = kept = 0
     date_header: str | None = None
+    cookie: bytes | None = None
     last = b""
     for text in physical_lines(path):  # first: is any line logger-prefixed?
         if _LOGGER_RE.match(text):
@@ -234,6 +265,8 @@ def scan_capture(path: Path) -> CaptureInfo:
             m = _DATE_HEADER_RE.match(text.rstrip(b"\r\n"))
             if m and date_header is None:
                 date_header = m[1].decode("ascii", "replace")
+            if cookie is None and (c := _DELAY_COOKIE_RE.match(text)):
+                cookie = c[1]
             continue
         if logger and _LOGGER_RE.match(text) is None:
             logger_lines += 1
@@ -242,16 +275,18 @@ def scan_capture(path: Path) -> CaptureInfo:
         last = text
     unterminated = kept > 0 and last[-1:] not in (b"\r", b"\n")
     kind = "logger" if logger else "gpsd-log" if comments else "plain"
-    return CaptureInfo(path, kind, kept, comments, logger_lines, date_header, unterminated)
+    return CaptureInfo(path, kind, kept, comments, logger_lines, date_header, unterminated, cookie)
 
 
 def iter_capture(info: CaptureInfo) -> Iterator[tuple[int, bytes, bytes]]:
     """(line number, the receiver's bytes with the line's end, the logger's prefix or b"") per
     line that holds receiver bytes, streamed; an unterminated last line gets a line end."""
-    logger = info.kind == "logger"
+    logger, cookie = info.kind == "logger", info.delay_cookie
     for number, text in enumerate(physical_lines(info.path), 1):
         if text.startswith(b"#"):
             continue
+        if cookie is not None:
+            text = text.replace(cookie, b"")  # gpsfake splits the load there and never sends it
         prefix = b""
         if logger:
             m = _LOGGER_RE.match(text)
@@ -268,7 +303,16 @@ def read_capture(path: Path) -> Capture:
     comparison with gpsd's expected output; ``hil.record.imports`` streams with ``iter_capture``)."""
     info = scan_capture(path)
     lines = tuple((number, text) for number, text, _ in iter_capture(info))
-    return Capture(path, info.kind, lines, info.comment_lines, info.logger_lines, info.date_header, info.unterminated)
+    return Capture(path, info.kind, lines, info.comment_lines, info.logger_lines, info.date_header, info.unterminated,
+                   info.delay_cookie)
+
+
+def printable(text: str, limit: int) -> str:
+    """``text`` cut to ``limit`` characters, anything not printable ASCII escaped (``\\x00``)."""
+    cut = text[:limit]
+    out = "".join(c if c.isascii() and c.isprintable() else c.encode("unicode_escape").decode("ascii")
+                  for c in cut)
+    return out + ("..." if len(text) > limit else "")
 
 
 @dataclass(frozen=True, slots=True)
@@ -285,11 +329,12 @@ class Sentence:
 
     @property
     def sentence_type(self) -> str:
-        """``GGA`` for ``$GPGGA,...``; a proprietary or odd address as it stands."""
+        """``GGA`` for ``$GPGGA,...``; a proprietary or odd address as it stands, at most 12
+        characters, bytes that are not printable ASCII escaped (a binary receiver's garbage)."""
         address = self.text[1:].split(",", 1)[0].split("*", 1)[0]
-        if len(address) == 5 and address.isalnum() and address.isupper() and address[0] != "P":
+        if len(address) == 5 and address.isalnum() and address.isascii() and address.isupper() and address[0] != "P":
             return address[2:]
-        return address[:12] or "?"
+        return printable(address, 12) if address else "?"
 
 
 @dataclass(frozen=True, slots=True)
@@ -515,6 +560,7 @@ class Comparison:
     gpsd_reports: Counter[str] = field(default_factory=Counter)
     differences: list[Difference] = field(default_factory=list)
     stale: list[tuple[KnownDifference, int]] = field(default_factory=list)  # (entry, count explained)
+    warning: str | None = None  # the check file does not look like gpsd's output for this capture
 
     @property
     def disagreements(self) -> list[Difference]:
@@ -553,6 +599,7 @@ class _Comparer:
 
     def run(self) -> Comparison:
         self._align()
+        self.result.warning = self._other_capture()
         for s in self.decoded.sentences:
             echo_at = self.echo_of.get(s.index)
             if echo_at is None:
@@ -595,6 +642,19 @@ class _Comparer:
                 after = candidates[k]
                 self.echo_of[s.index] = after
                 self.ours_at[after] = s
+
+    def _other_capture(self) -> str | None:
+        """One line when the check file looks like gpsd's output for another capture: our fixes
+        and gpsd's TPVs both have times and not one in common (its name said too, if not LOG.chk)."""
+        ours = {gpsd_time(x.receiver_time) for s in self.decoded.sentences if s.accepted
+                for x in s.samples if isinstance(x, GpsFix) and x.receiver_time is not None}
+        theirs = {r.get("time") for i in self.tpvs if (r := self.items[i].report) is not None} - {None}
+        if not ours or not theirs or ours & theirs:
+            return None
+        chk, log = self.result.chk, self.decoded.capture.path
+        named = "" if chk.name == log.name + ".chk" else f", and it is not named {log.name}.chk"
+        return (f"{chk} does not look like gpsd's output for {log}: no fix time in common "
+                f"({len(ours)} fix times, {len(theirs)} TPV times){named}")
 
     # -- gpsd's reports -----------------------------------------------------------------------
 
@@ -837,6 +897,7 @@ def report_dict(decoded: DecodedCapture, comparison: Comparison | None) -> dict[
             for e, n in c.stale
         ],
         "ok": c.ok,
+        "warning": c.warning,
     }
     return out
 
@@ -905,11 +966,11 @@ def format_report(report: dict[str, Any], comparison: Comparison | None) -> str:
         )
     lines.append(f"disagreements {len(comparison.disagreements)}")
     for d in comparison.disagreements:
-        where = f"{d.file}:{d.line}" if d.line else f"{d.file}.chk:{d.chk_line}"
+        where = f"{d.file}:{d.line}" if d.line else f"{comparison.chk.name}:{d.chk_line}"
         chk = f" (chk line {d.chk_line})" if d.chk_line is not None and d.line else ""
         lines.append(
             f"  {where}: {d.field}: ours {_format_value(d.ours)}, gpsd's {_format_value(d.gpsd)}{chk}: "
-            f"{d.sentence}"
+            f"{printable(d.sentence, 120)}"
         )
     return "\n".join(lines)
 
@@ -919,11 +980,27 @@ def format_report(report: dict[str, Any], comparison: Comparison | None) -> str:
 # ---------------------------------------------------------------------------------------------
 
 
+def _check_is_nmea(log: Path) -> None:
+    """InputError when the file starts as a known binary format (``BINARY_MAGICS``)."""
+    try:
+        with log.open("rb") as f:
+            head = f.read(8)
+    except OSError as e:
+        raise InputError(f"{log}: cannot read the capture ({e.strerror or e})") from None
+    for magic, what in BINARY_MAGICS:
+        if head.startswith(magic):
+            raise InputError(f"{log}: not an NMEA capture: {what}")
+
+
 def check(
     log: Path, chk: Path | None, known: Sequence[KnownDifference] = ()
 ) -> tuple[DecodedCapture, Comparison | None]:
     """Decode ``log`` and, with ``chk``, compare with gpsd.  Raises InputError on bad input."""
-    decoded = decode_capture(read_capture(log))
+    _check_is_nmea(log)
+    capture = read_capture(log)
+    if not any(NMEA_LINE_RE.search(chunk) for _, chunk in capture.lines):
+        raise InputError(f"{log}: not an NMEA capture: not one line holds a sentence like $GPGGA,")
+    decoded = decode_capture(capture)
     if chk is None:
         return decoded, None
     return decoded, compare(decoded, read_gpsd_check(chk), chk, known)
@@ -977,6 +1054,8 @@ def run(args: argparse.Namespace) -> int:
     except InputError as e:
         print(f"hil check-nmea: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if comparison is not None and comparison.warning is not None:
+        print(f"hil check-nmea: warning: {comparison.warning}", file=sys.stderr)
     print(format_report(report, comparison))
     return EXIT_OK if comparison is None or comparison.ok else EXIT_DISAGREE
 
