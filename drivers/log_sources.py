@@ -49,8 +49,8 @@ CAN logs (ASC, BLF, TRC, candump ``.log``, and whatever else ``can.LogReader`` r
     :meth:`drivers.can_codec.ActuatorBusCodec.decode_encoder_counts` (``configs/boat.dbc``)
     and yields ``(t, EncoderCounts)``: frames with other IDs (or extended IDs) are counted in
     ``other_frames``, error frames in ``error_frames``, and frames with the encoder ID that do
-    not decode in ``rejected`` by the codec's reason (``error_frame``, ``remote_frame``,
-    ``short_frame``; ``malformed`` for anything else).
+    not decode in ``rejected`` by the codec's reason (``error_frame``, ``remote_frame``, ``fd_frame``,
+    ``short_frame``, ``long_frame``; ``malformed`` for anything else).
 
 Bad input: a file that is missing, not a regular file, unreadable, empty where the format
 cannot be, not of its format, or corrupt past what the reader can skip raises
