@@ -558,3 +558,82 @@ def test_a_fence_polygon_uploads_with_the_route_kept_and_a_fence_circle_is_refus
     rig.gcs.mav.mission_request_list_send(1, 1, M.MAV_MISSION_TYPE_FENCE)
     rig.tick(1)
     assert rig.take("MISSION_COUNT")[-1].count == 4
+
+
+# ---------------------------------------------------------------- one bad message never drops the rest
+NAN = float("nan")
+
+
+def _packed(rig: Rig, *msgs) -> bytes:
+    return b"".join(m.pack(rig.gcs.mav) for m in msgs)
+
+
+def _long(rig: Rig, cmd: int, *params: float):
+    p = list(params) + [0.0] * (7 - len(params))
+    return rig.gcs.mav.command_long_encode(1, 1, cmd, 0, *p)
+
+
+def test_an_e_stop_behind_messages_that_fail_in_the_same_datagram_is_taken_and_every_command_answered(
+        rig: Rig) -> None:
+    rig.ready_to_start()
+    rig.command(M.MAV_CMD_MISSION_START)
+    rig.run(2)
+    rig.take("COMMAND_ACK")
+    rig.gcs.write(_packed(rig, _long(rig, M.MAV_CMD_REQUEST_MESSAGE, 300),  # PROTOCOL_VERSION, as QGC asks
+                          _long(rig, M.MAV_CMD_DO_SET_MODE, NAN, HOLD),
+                          _long(rig, M.MAV_CMD_DO_FLIGHTTERMINATION, 1)))
+    rig.tick(1)
+    assert rig.state == "Recovery"
+    rig.tick(1)
+    acks = {a.command: a.result for a in rig.take("COMMAND_ACK")}
+    assert acks == {M.MAV_CMD_REQUEST_MESSAGE: M.MAV_RESULT_UNSUPPORTED, M.MAV_CMD_DO_SET_MODE: M.MAV_RESULT_DENIED,
+                    M.MAV_CMD_DO_FLIGHTTERMINATION: M.MAV_RESULT_ACCEPTED}
+    assert rig.vehicle.internal_errors == []
+
+
+def test_a_handler_that_raises_is_answered_failed_counted_and_the_rest_of_the_batch_handled(
+        rig: Rig, monkeypatch: pytest.MonkeyPatch) -> None:
+    def broken(*args, **kwargs):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(rig.vehicle, "_request_message", broken)
+    rig.ready_to_start()
+    rig.command(M.MAV_CMD_MISSION_START)
+    rig.run(2)
+    rig.take("COMMAND_ACK")
+    rig.gcs.write(_packed(rig, _long(rig, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_SYS_STATUS),
+                          _long(rig, M.MAV_CMD_DO_FLIGHTTERMINATION, 1)))
+    rig.tick(1)
+    assert rig.state == "Recovery"
+    rig.tick(1)
+    acks = {a.command: a.result for a in rig.take("COMMAND_ACK")}
+    assert acks == {M.MAV_CMD_REQUEST_MESSAGE: M.MAV_RESULT_FAILED, M.MAV_CMD_DO_FLIGHTTERMINATION: M.MAV_RESULT_ACCEPTED}
+    assert rig.vehicle.internal_errors == ["RuntimeError: a bug"]
+    assert rig.vehicle.commands["REQUEST_MESSAGE FAILED"] == 1
+
+
+@pytest.mark.parametrize("cmd,params,result", [
+    (M.MAV_CMD_COMPONENT_ARM_DISARM, (NAN, 0), M.MAV_RESULT_DENIED),
+    (M.MAV_CMD_DO_SET_MODE, (NAN, HOLD), M.MAV_RESULT_DENIED),
+    (M.MAV_CMD_DO_SET_MODE, (1, NAN), M.MAV_RESULT_DENIED),
+    (M.MAV_CMD_SET_MESSAGE_INTERVAL, (NAN, 1e6), M.MAV_RESULT_DENIED),
+    (M.MAV_CMD_SET_MESSAGE_INTERVAL, (M.MAVLINK_MSG_ID_ATTITUDE, NAN), M.MAV_RESULT_DENIED),
+    (M.MAV_CMD_REQUEST_MESSAGE, (NAN,), M.MAV_RESULT_DENIED),
+    (M.MAV_CMD_DO_SET_MISSION_CURRENT, (NAN,), M.MAV_RESULT_DENIED),
+    (M.MAV_CMD_DO_SET_MISSION_CURRENT, (1e12,), M.MAV_RESULT_DENIED),
+])
+def test_nan_and_absurd_command_parameters_are_answered_never_raised(rig: Rig, cmd: int, params: tuple,
+                                                                     result: int) -> None:
+    rig.run(1)
+    rig.command(cmd, *params)
+    rig.tick(2)
+    assert rig.ack(cmd) == result
+    assert rig.vehicle.internal_errors == [] and rig.state == "Idle"
+
+
+def test_a_nan_second_parameter_of_a_disarm_is_not_the_forced_disarm(rig: Rig) -> None:
+    rig.ready_to_start()
+    rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, NAN)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_ACCEPTED and rig.state == "Idle"
+    assert rig.vehicle.internal_errors == []

@@ -6,7 +6,9 @@ events, consumed by this tick's update: a termination read in tick k puts the co
 tick k, as F9 does), ``after_tick(t)`` after its update (the answers: COMMAND_ACK, MISSION_ACK,
 PARAM_VALUE, then STATUSTEXT for every new transition, failsafe and refusal, then the telemetry that
 is due).  Nothing a ground station sends can raise into the loop: garbled packets are counted by
-reason, a handler's bug is counted and reported once.
+reason; each message is handled on its own, so a handler's bug (counted, reported once, the command
+answered FAILED) never drops the messages after it in the same tick (an e-stop among them).  A
+command's parameter that is NaN (MAVLink's 'unused') where a number is needed is refused (DENIED).
 
 What a ground station asks is done through the same doors as the cockpit's keys, with the same
 rules: the operator's events (``Core.post_event``, recorded and replayed), a mission as the text of
@@ -174,10 +176,18 @@ class MavlinkVehicle:
                 data, msgs = link.receive(t)
                 if data and self.log is not None:
                     self._record_traffic(t, link, "rx", data)
-                for msg in msgs:
-                    self._handle(link, msg, t)
-                self._service_upload(link, t)
             except Exception as exc:  # noqa: BLE001 - a bug here must not stop the boat's loop
+                self._internal(exc)
+                continue
+            for msg in msgs:  # each on its own: one that fails never drops the next (an e-stop)
+                try:
+                    self._handle(link, msg, t)
+                except Exception as exc:  # noqa: BLE001
+                    self._internal(exc)
+                    self._answer_failed(link, msg)
+            try:
+                self._service_upload(link, t)
+            except Exception as exc:  # noqa: BLE001
                 self._internal(exc)
 
     def after_tick(self, t: float) -> None:
@@ -225,6 +235,12 @@ class MavlinkVehicle:
             self._say(f"gcs: {msg} (counted; the loop goes on)")
         if len(self.internal_errors) < 100:
             self.internal_errors.append(msg)
+
+    def _answer_failed(self, link: GcsLink, msg: Any) -> None:
+        """A command whose handler raised is still answered once: FAILED, and counted."""
+        if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
+            self._ack(link, (msg.get_srcSystem(), msg.get_srcComponent()), msg.command, M.MAV_RESULT_FAILED,
+                      self.internal_errors[-1] if self.internal_errors else "internal error")
 
     def _record_traffic(self, t: float, link: GcsLink, direction: str, data: bytes) -> None:
         assert self._write_traffic is not None
@@ -274,19 +290,26 @@ class MavlinkVehicle:
             p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
         state = self.core.supervisor.chart.active
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            if p[0] >= 0.5:
-                self._command_events(link, src, cmd, [("arm", None)], t, needs_presence=True)
-            elif int(p[1]) == FORCE_DISARM_MAGIC:
+            if p[1] == FORCE_DISARM_MAGIC and p[0] != 1:
                 self._command_events(link, src, cmd, [("estop", None)], t)
-            else:
+            elif p[0] == 1:
+                self._command_events(link, src, cmd, [("arm", None)], t, needs_presence=True)
+            elif p[0] == 0:
                 self._command_events(link, src, cmd, [("disarm", None)], t)
+            else:
+                self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"{_cmd_name(cmd)}: param 1 is {p[0]}, not 0 or 1")
         elif cmd == M.MAV_CMD_DO_FLIGHTTERMINATION:
             if p[0] >= 0.5:
                 self._command_events(link, src, cmd, [("estop", None)], t)
             else:
                 self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED, "terminate off: nothing to do")
         elif cmd == M.MAV_CMD_DO_SET_MODE:
-            self._set_mode(link, src, cmd, int(p[0]), int(p[1]), t)
+            base, custom = _whole(p[0]), _whole(p[1])
+            if base is None or custom is None:
+                self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"{_cmd_name(cmd)}: params 1, 2 {p[0]}, {p[1]}: "
+                             "the base and custom modes are needed")
+            else:
+                self._set_mode(link, src, cmd, base, custom, t)
         elif cmd == M.MAV_CMD_MISSION_START:
             if state == "Armed":
                 self._command_events(link, src, cmd, [("mode", {"mode": "tracking"}), ("start", None)], t,
@@ -300,12 +323,25 @@ class MavlinkVehicle:
         elif cmd == M.MAV_CMD_DO_PAUSE_CONTINUE:
             self._command_events(link, src, cmd, [("resume", None)] if p[0] >= 0.5 else [("hold", None)], t)
         elif cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
-            self._set_current(link, src, int(p[0]), t, cmd)
+            seq = _whole(p[0])
+            if seq is None:
+                self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"set current: param 1 is {p[0]}, not an item")
+            else:
+                self._set_current(link, src, seq, t, cmd)
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            self._set_interval(link, int(p[0]), p[1])
-            self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED)
+            msg_id = _whole(p[0])
+            if msg_id is None or not math.isfinite(p[1]):
+                self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"message interval: params 1, 2 {p[0]}, {p[1]}: "
+                             "a message id and an interval are needed")
+            else:
+                self._set_interval(link, msg_id, p[1])
+                self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED)
         elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
-            self._request_message(link, src, cmd, int(p[0]))
+            msg_id = _whole(p[0])
+            if msg_id is None:
+                self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"request message: param 1 is {p[0]}, not a message id")
+            else:
+                self._request_message(link, src, cmd, msg_id)
         elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED)
             self._answers.append((link, self._send_autopilot_version))
@@ -735,8 +771,6 @@ class MavlinkVehicle:
             sender = self._send_autopilot_version
         elif msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
             sender = self._send_home
-        elif msg_id == M.MAVLINK_MSG_ID_PROTOCOL_VERSION:
-            sender = self._send_protocol_version
         if sender is None:
             self._refuse(link, src, cmd, M.MAV_RESULT_UNSUPPORTED, f"message {msg_id}: not sent by this vehicle")
             return
@@ -913,9 +947,6 @@ class MavlinkVehicle:
                 | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
         link.mav.autopilot_version_send(caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
 
-    def _send_protocol_version(self, link: GcsLink) -> None:
-        link.mav.protocol_version_send(200, 100, 200, [0] * 8, [0] * 8)
-
 
 def _send_statustext(link: GcsLink, *, severity: int, text: bytes, text_id: int, seq: int) -> None:
     link.mav.statustext_send(severity, text, text_id, seq)
@@ -945,6 +976,14 @@ def _param_id(raw: Any) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", "replace")
     return str(raw).split("\x00", 1)[0]
+
+
+def _whole(v: float) -> int | None:
+    """A command's float parameter as the whole number it carries; None for NaN (MAVLink's 'unused'),
+    an infinity or a fraction."""
+    if not math.isfinite(v) or v != int(v):
+        return None
+    return int(v)
 
 
 def _i16(v: float) -> int:
