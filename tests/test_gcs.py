@@ -637,3 +637,66 @@ def test_a_nan_second_parameter_of_a_disarm_is_not_the_forced_disarm(rig: Rig) -
     rig.tick(2)
     assert rig.ack(M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_ACCEPTED and rig.state == "Idle"
     assert rig.vehicle.internal_errors == []
+
+
+# ---------------------------------------------------------------- a UDP datagram is parsed on its own
+def test_a_short_garbled_datagram_does_not_make_the_link_deaf(rig: Rig) -> None:
+    rig.run(1)
+    rig.gcs.write(b"\xfd\xff")  # a MAVLink 2 start and a length of 255, nothing more
+    rig.command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES)  # the next datagram, in the same tick
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES) == M.MAV_RESULT_ACCEPTED
+    assert sum(rig.vehicle.links[0].stats.errors.values()) >= 1
+
+
+@pytest.mark.parametrize("junk", [pytest.param(10, id="the start of the same frame"),
+                                  pytest.param(b"\xfd\xff", id="a start that claims 255 bytes")])
+def test_a_frame_cut_short_before_a_whole_one_in_a_datagram_still_yields_the_whole_one(rig: Rig, junk) -> None:
+    rig.run(1)
+    good = _packed(rig, _long(rig, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES))
+    rig.gcs.write((good[:junk] if isinstance(junk, int) else junk) + good)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES) == M.MAV_RESULT_ACCEPTED
+
+
+def test_a_serial_link_still_parses_a_stream_a_frame_split_over_two_reads() -> None:
+    from hil.core.gcs.links import GcsLink, parse_endpoint
+
+    frame = M.MAVLink(None, 255, 190).command_long_encode(1, 1, 520, 0, 1, 0, 0, 0, 0, 0, 0).pack(
+        M.MAVLink(None, 255, 190))
+
+    class Radio:
+        chunks = [frame[:7], frame[7:]]
+
+        def recv(self):
+            return [(self.chunks.pop(0), None)] if self.chunks else []
+
+    link = GcsLink(0, parse_endpoint("serial:/dev/null:57600"), 1, 1)
+    link._transport = Radio()
+    assert link.receive(0.0)[1] == []
+    _, msgs = link.receive(0.01)
+    assert [m.get_type() for m in msgs] == ["COMMAND_LONG"]
+
+
+# ---------------------------------------------------------------- where the boat answers (udpin)
+def test_with_signing_a_refused_packet_does_not_take_the_reply_address(tmp_path: Path) -> None:
+    key_file = tmp_path / "gcs.key"
+    passphrase = write_key(key_file)
+    r = Rig(key=str(key_file), gcs_key=passphrase)
+    intruder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    intruder.bind(("127.0.0.1", 0))
+    intruder.setblocking(False)
+    unsigned = M.MAVLink(None, 250, 190)
+    try:
+        r.run(1)
+        r.take("HEARTBEAT")
+        for _ in range(30):
+            intruder.sendto(b"junk", ("127.0.0.1", r.port))
+            intruder.sendto(unsigned.heartbeat_encode(M.MAV_TYPE_GCS, 8, 0, 0, 0).pack(unsigned), ("127.0.0.1", r.port))
+            r.tick(10)
+        assert len(r.take("HEARTBEAT")) >= 2  # the signed ground station still hears the boat
+        with pytest.raises(BlockingIOError):
+            intruder.recv(4096)
+    finally:
+        intruder.close()
+        r.close()

@@ -2,19 +2,26 @@
 
 Endpoints are written as pymavlink and MAVProxy write them:
 
-* ``udpin:HOST:PORT``: the core listens (``udp:`` means the same); it answers the address it last
-  heard from.  ``udpin:0.0.0.0:14550`` is reachable from the network, ``udpin:127.0.0.1:...`` not.
+* ``udpin:HOST:PORT``: the core listens (``udp:`` means the same).  What it sends goes to the ground
+  station in command (``GcsLink.commander``), or, while none is, to the address last heard from;
+  an answer goes to the ground station that asked.  Only a packet the codec accepted (a whole frame,
+  signed when signing is on) tells where a ground station is.  ``udpin:0.0.0.0:14550`` is reachable
+  from the network, ``udpin:127.0.0.1:...`` not.
 * ``udpout:HOST:PORT``: the core sends to a ground station listening there (QGroundControl listens on
   14550) and hears its replies on the same socket.
 * ``serial:DEVICE:BAUD``, or ``DEVICE,BAUD`` / ``DEVICE:BAUD`` for a path under ``/dev/``: a
   telemetry radio (a SiK radio at 57600 baud), or any pyserial URL.
 
-Every transport is non-blocking: ``recv`` returns what has arrived (nothing when nothing has),
+Every transport is non-blocking: ``recv`` returns what has arrived, datagram by datagram with its
+sender's address (nothing when nothing has),
 ``send`` hands the OS what fits and counts the rest as dropped, so a stalled or unplugged link never
 delays a tick.  A serial port that cannot be opened, or fails, is retried every ``REOPEN_S``.
 
 ``GcsLink`` puts a pymavlink ``MAVLink`` codec on a transport: robust parsing (a garbled packet is
-a counted reason, never an exception), MAVLink 2 signing when a key is given (unsigned or wrongly
+a counted reason, never an exception), each UDP datagram parsed on its own (a datagram holds whole
+frames: the garbage of one never eats the next; a frame cut short or failing its CRC is searched for
+the start of a whole frame inside it), a serial link parsed as a stream, MAVLink 2 signing when a key
+is given (unsigned or wrongly
 signed packets refused and counted, replayed ones too: pymavlink keeps each stream's timestamp),
 and a byte budget for what may wait (telemetry, parameter lists) at the link's rate.
 """
@@ -27,6 +34,8 @@ import ipaddress
 import socket
 import time
 from collections import Counter
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -36,6 +45,11 @@ REOPEN_S = 2.0
 RECV_MAX_BYTES = 65536  # per link per tick
 UDP_BYTES_PER_S = 1_000_000.0  # the budget of what may wait, on a UDP link
 SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink 2 signing timestamps count 10 us from 2015-01-01
+MAX_RESYNCS = 4  # a datagram's bad frames searched for another frame's start, at most
+FRAME_STARTS = (mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2)
+
+Address = tuple[str, int]
+GcsId = tuple[int, int]  # a ground station: its system id and component id
 
 
 class EndpointError(ValueError):
@@ -105,8 +119,8 @@ class _Udp:
         else:
             self.peer = (socket.gethostbyname(ep.host), ep.port)
 
-    def recv(self) -> bytes:
-        chunks: list[bytes] = []
+    def recv(self) -> list[tuple[bytes, Address | None]]:
+        datagrams: list[tuple[bytes, Address | None]] = []
         size = 0
         while size < RECV_MAX_BYTES:
             try:
@@ -115,17 +129,17 @@ class _Udp:
                 break
             except ConnectionRefusedError:  # the last datagram met a closed port: nobody there yet
                 continue
-            if self.ep.kind == "udpin":
-                self.peer = addr
-            chunks.append(data)
+            datagrams.append((data, addr))
             size += len(data)
-        return b"".join(chunks)
+        return datagrams
 
-    def send(self, data: bytes) -> int:
-        if self.peer is None:
+    def send(self, data: bytes, to: Address | None = None) -> int:
+        """``data`` to ``to`` (udpin: a ground station's address) or else to the peer."""
+        dest = to if to is not None and self.ep.kind == "udpin" else self.peer
+        if dest is None:
             return 0  # no ground station has spoken yet (udpin)
         try:
-            return self.sock.sendto(data, self.peer)
+            return self.sock.sendto(data, dest)
         except (BlockingIOError, InterruptedError, ConnectionRefusedError):
             return 0
         except OSError as exc:
@@ -143,11 +157,13 @@ class _Serial:
 
         self.port = serial.serial_for_url(ep.device, baudrate=ep.baud, timeout=0, write_timeout=0)
 
-    def recv(self) -> bytes:
+    def recv(self) -> list[tuple[bytes, Address | None]]:
         n = self.port.in_waiting
-        return self.port.read(min(n, RECV_MAX_BYTES)) if n else b""
+        data = self.port.read(min(n, RECV_MAX_BYTES)) if n else b""
+        return [(data, None)] if data else []
 
-    def send(self, data: bytes) -> int:
+    def send(self, data: bytes, to: Address | None = None) -> int:
+        """``data`` to the radio (one peer: ``to`` does not apply)."""
         import serial
 
         try:
@@ -164,6 +180,23 @@ def open_transport(ep: Endpoint) -> _Udp | _Serial:
 
 
 # ---------------------------------------------------------------- the link
+def _bad_frame(m: Any) -> bool:
+    """A refused frame that may hide another frame's start (not junk before a frame, not a refused
+    signature: that frame was whole)."""
+    if m.get_type() != "BAD_DATA":
+        return False
+    data = m.get_msgbuf()
+    return bool(data) and data[0] in FRAME_STARTS and "signature" not in str(m.reason)
+
+
+def _frame_start(data: bytes, lo: int, hi: int) -> int | None:
+    """The first frame start byte in ``data[lo:hi]``, or None."""
+    for k in range(lo, min(hi, len(data))):
+        if data[k] in FRAME_STARTS:
+            return k
+    return None
+
+
 class _Sink:
     """The codec's 'file': what it packs goes into the link's output."""
 
@@ -171,7 +204,7 @@ class _Sink:
         self.link = link
 
     def write(self, data: bytes) -> None:
-        self.link._out.append(bytes(data))
+        self.link._out.append((self.link._dest, bytes(data)))
 
 
 @dataclass
@@ -200,12 +233,17 @@ class GcsLink:
             self.mav.signing.timestamp = int((time.time() - SIGNING_EPOCH_UNIX_S) * 1e5)
             # As ArduPilot: only a telemetry radio's own RADIO_STATUS may come unsigned.
             self.mav.signing.allow_unsigned_callback = lambda mav, msg_id: msg_id == mavlink.MAVLINK_MSG_ID_RADIO_STATUS
-        self._out: list[bytes] = []
+        self._out: list[tuple[Address | None, bytes]] = []  # what the codec packed, with its destination
+        self._dest: Address | None = None  # where what is packed now goes (None: the peer)
         self._transport: _Udp | _Serial | None = None
         self._next_open_t = 0.0
         self.error: str | None = None
         self.last_heartbeat_t: float | None = None  # a ground station's HEARTBEAT, loop time
         self.gcs_system: int | None = None  # the ground station heard on this link (its system id)
+        self.heartbeats: dict[GcsId, float] = {}  # each ground station's last HEARTBEAT, loop time
+        self.addresses: dict[GcsId, Address] = {}  # udpin: where each ground station was last heard
+        self.commander: GcsId | None = None  # the ground station in command, when it is on this link
+        self._last_address: Address | None = None
         self._budget = 0.0
         self._budget_t: float | None = None
 
@@ -235,34 +273,108 @@ class GcsLink:
                 self.open(t)
             return b"", []
         try:
-            data = self._transport.recv()
+            datagrams = self._transport.recv()
         except Exception as exc:  # noqa: BLE001 - an unplugged radio: closed, retried
             self._fail(t, exc)
             return b"", []
-        if not data:
-            return b"", []
-        self.stats.rx_bytes += len(data)
-        msgs = self.mav.parse_buffer(data) or []
-        return data, msgs
+        msgs: list[Any] = []
+        for data, addr in datagrams:
+            self.stats.rx_bytes += len(data)
+            got = (self.mav.parse_buffer(data) or []) if self.ep.kind == "serial" else self._parse_datagram(data)
+            if addr is not None:
+                self._heard_at(addr, got)
+            msgs += got
+        return b"".join(data for data, _ in datagrams), msgs
+
+    def _parse_datagram(self, data: bytes) -> list[Any]:
+        """Every frame of one UDP datagram (it holds whole frames): the parser starts empty, and a
+        frame that fails its CRC or is cut short by the datagram's end is searched for the start of
+        another frame inside it (at most ``MAX_RESYNCS`` times), so a truncated frame followed by a
+        whole one still yields the whole one."""
+        out: list[Any] = []
+        start = 0
+        for _ in range(MAX_RESYNCS + 1):
+            self._reset_parser()
+            got = self.mav.parse_buffer(data[start:]) or []
+            pos, resync = start, None
+            for m in got:
+                frame = m.get_msgbuf()
+                out.append(m)
+                if _bad_frame(m):
+                    resync = _frame_start(data, pos + 1, pos + len(frame))
+                    if resync is not None:
+                        break
+                pos += len(frame)
+            if resync is None and self.mav.buf_len() > 0:  # a frame cut short by the datagram's end
+                pos = len(data) - self.mav.buf_len()
+                out.append(mavlink.MAVLink_bad_data(data[pos:], "truncated frame"))
+                resync = _frame_start(data, pos + 1, len(data))
+            if resync is None:
+                break
+            start = resync
+        self._reset_parser()
+        return out
+
+    def _reset_parser(self) -> None:
+        mav = self.mav
+        mav.buf, mav.buf_index = bytearray(), 0
+        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        mav.have_prefix_error = False
+
+    def _heard_at(self, addr: Address, msgs: list[Any]) -> None:
+        """udpin: where the ground stations of a datagram's accepted packets are (never learnt from
+        a refused packet, nor from an unsigned one on a signed link)."""
+        for m in msgs:
+            if m.get_type() == "BAD_DATA" or (self.signed and not m.get_signed()):
+                continue
+            self.addresses[(m.get_srcSystem(), m.get_srcComponent())] = addr
+            self._last_address = addr
+        self.set_commander(self.commander)
+
+    def set_commander(self, gcs: GcsId | None) -> None:
+        """The ground station in command when it is on this link (else None): on udpin, what is not an
+        answer goes to its address (while there is none, to the address last heard from)."""
+        self.commander = gcs
+        if isinstance(self._transport, _Udp) and self.ep.kind == "udpin":
+            commander_at = self.addresses.get(gcs) if gcs is not None else None
+            self._transport.peer = commander_at or self._last_address
+
+    @contextmanager
+    def addressed_to(self, gcs: GcsId | None) -> Iterator[None]:
+        """What is packed inside goes to ``gcs`` (an answer to it), not to the peer (udpin)."""
+        self._dest = self.addresses.get(gcs) if gcs is not None and self.ep.kind == "udpin" else None
+        try:
+            yield
+        finally:
+            self._dest = None
 
     def flush(self, t: float) -> bytes:
         """Send what the codec packed this tick; returns the bytes handed to the OS."""
         if not self._out:
             return b""
-        data = b"".join(self._out)
+        groups: list[tuple[Address | None, list[bytes]]] = []  # consecutive packets to one destination
+        for dest, packet in self._out:
+            if groups and groups[-1][0] == dest:
+                groups[-1][1].append(packet)
+            else:
+                groups.append((dest, [packet]))
         self._out.clear()
-        if self._transport is None:
-            self.stats.tx_dropped_bytes += len(data)
-            return b""
-        try:
-            n = self._transport.send(data)
-        except Exception as exc:  # noqa: BLE001
-            self._fail(t, exc)
-            self.stats.tx_dropped_bytes += len(data)
-            return b""
-        self.stats.tx_bytes += n
-        self.stats.tx_dropped_bytes += len(data) - n
-        return data[:n]
+        sent: list[bytes] = []
+        for dest, packets in groups:
+            data = b"".join(packets)
+            if self._transport is None:
+                self.stats.tx_dropped_bytes += len(data)
+                continue
+            try:
+                n = self._transport.send(data, dest)
+            except Exception as exc:  # noqa: BLE001
+                self._fail(t, exc)
+                self.stats.tx_dropped_bytes += len(data)
+                continue
+            self.stats.tx_bytes += n
+            self.stats.tx_dropped_bytes += len(data) - n
+            sent.append(data[:n])
+        return b"".join(sent)
 
     def _fail(self, t: float, exc: BaseException) -> None:
         self.error = f"{self.ep.text}: {exc}"
@@ -301,11 +413,13 @@ class GcsLink:
 
     # ------------------------------------------------------------ health
     def snapshot(self, t: float) -> dict[str, Any]:
+        """The link's health; its ground station is the one in command when that one is on it."""
         s = self.stats
+        heard_t = self.heartbeats.get(self.commander) if self.commander is not None else self.last_heartbeat_t
         return {
             "endpoint": self.ep.text, "open": self.is_open, "signed": self.signed, "error": self.error,
-            "heartbeat_age_s": None if self.last_heartbeat_t is None else round(t - self.last_heartbeat_t, 3),
-            "gcs_system": self.gcs_system, "rx_bytes": s.rx_bytes, "tx_bytes": s.tx_bytes, "rx_packets": s.rx_packets,
+            "heartbeat_age_s": None if heard_t is None else round(t - heard_t, 3),
+            "gcs_system": self.commander[0] if self.commander is not None else self.gcs_system, "rx_bytes": s.rx_bytes, "tx_bytes": s.tx_bytes, "rx_packets": s.rx_packets,
             "tx_packets": self.mav.total_packets_sent, "tx_dropped_bytes": s.tx_dropped_bytes, "errors": dict(s.errors),
             "signing_rejected": s.errors.get("signature_refused", 0),
         }
