@@ -700,3 +700,81 @@ def test_with_signing_a_refused_packet_does_not_take_the_reply_address(tmp_path:
     finally:
         intruder.close()
         r.close()
+
+
+# ---------------------------------------------------------------- presence: the ground station in command
+def _other_gcs(rig: Rig, system: int = 200):
+    return mavutil.mavlink_connection(f"udpout:127.0.0.1:{rig.port}", source_system=system, source_component=190,
+                                      dialect="ardupilotmega")
+
+
+def _drain(conn, kind: str) -> list:
+    out = []
+    while (m := conn.recv_match(blocking=False)) is not None:
+        if m.get_type() == kind:
+            out.append(m)
+    return out
+
+
+def _holding(rig: Rig) -> None:
+    rig.ready_to_start()
+    rig.command(M.MAV_CMD_MISSION_START)
+    rig.run(2)
+    rig.command(M.MAV_CMD_DO_PAUSE_CONTINUE, 0)
+    rig.run(1)
+    assert rig.state == "Hold"
+
+
+@pytest.mark.parametrize("how", ["pause_continue", "mission_start", "set_mode_auto"])
+def test_resuming_needs_the_ground_stations_heartbeat_and_holding_does_not(rig: Rig, how: str) -> None:
+    _holding(rig)
+    silent = _other_gcs(rig)
+    try:
+        if how == "pause_continue":
+            cmd = M.MAV_CMD_DO_PAUSE_CONTINUE
+            silent.mav.command_long_send(1, 1, cmd, 0, 1, 0, 0, 0, 0, 0, 0)
+        elif how == "mission_start":
+            cmd = M.MAV_CMD_MISSION_START
+            silent.mav.command_long_send(1, 1, cmd, 0, 0, 0, 0, 0, 0, 0, 0)
+        else:
+            cmd = M.MAV_CMD_DO_SET_MODE
+            silent.mav.set_mode_send(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, AUTO)
+        rig.tick(3)
+        assert [a.result for a in _drain(silent, "COMMAND_ACK") if a.command == cmd] == [
+            M.MAV_RESULT_TEMPORARILY_REJECTED]
+        assert rig.state == "Hold" and rig.vehicle.commander == (255, 190)
+        # Stopping never waits for a heartbeat.
+        rig.run(1)
+        rig.command(M.MAV_CMD_DO_PAUSE_CONTINUE, 1)
+        rig.tick(2)
+        assert rig.state == "InitialHeading"
+        silent.mav.command_long_send(1, 1, M.MAV_CMD_DO_PAUSE_CONTINUE, 0, 0, 0, 0, 0, 0, 0, 0)
+        rig.tick(3)
+        assert [a.result for a in _drain(silent, "COMMAND_ACK")] == [M.MAV_RESULT_ACCEPTED] and rig.state == "Hold"
+        assert rig.vehicle.commander == (255, 190)
+    finally:
+        silent.close()
+
+
+def test_presence_is_the_ground_stations_in_command_not_anothers_on_the_same_link(rig: Rig) -> None:
+    other = _other_gcs(rig)
+    try:
+        rig.ready_to_start()
+        rig.command(M.MAV_CMD_MISSION_START)
+        rig.run(2)
+        assert rig.vehicle.commander == (255, 190)
+        # The other ground station speaks: it gets its own answers, the one in command keeps the telemetry.
+        rig.take("HEARTBEAT"), rig.take("COMMAND_ACK")
+        other.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        other.mav.command_long_send(1, 1, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 0, 1, 0, 0, 0, 0, 0, 0)
+        rig.run(2)
+        assert [a.result for a in _drain(other, "COMMAND_ACK")] == [M.MAV_RESULT_ACCEPTED]
+        assert len(rig.take("HEARTBEAT")) >= 2 and rig.take("COMMAND_ACK") == []
+        # The one in command goes silent; the other's heartbeats are not the operator's presence.
+        for _ in range(int(rig.core.cfg.supervisor.failsafe.operator_timeout_s) + 2):
+            other.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            rig.tick(int(round(1 / DT)))
+        assert rig.state == "Recovery"
+        assert any(f["condition"] == "operator_lost" for f in rig.core.failsafe_events)
+    finally:
+        other.close()

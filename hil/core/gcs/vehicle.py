@@ -18,10 +18,14 @@ the tick that took it: ACCEPTED when it did what it asks, TEMPORARILY_REJECTED w
 failed (a STATUSTEXT names each), DENIED when the state cannot take it, UNSUPPORTED when the boat
 does not know it.
 
-Operator presence: the link whose ground station last armed, started or changed the mode of the
-boat is *in command*; its HEARTBEATs are the operator's presence (``Core.operator_seen``), so
-losing them for ``supervisor.failsafe.operator_timeout_s`` is the ``operator_lost`` failsafe.  A
-cockpit attached at the same time is a presence source of its own.
+Operator presence belongs to a ground station (its system and component ids), not to a link: a
+command that makes the boat move (arm, start, resume, a mode change: ``MOVING_EVENTS``) needs that
+ground station's HEARTBEAT within ``supervisor.failsafe.operator_timeout_s`` and puts it *in
+command*; its HEARTBEATs, and no other's, are then the operator's presence (``Core.operator_seen``),
+so losing them is the ``operator_lost`` failsafe however many other ground stations are heard.
+Holding, disarming and the e-stop never wait for a heartbeat.  On a udpin link the telemetry goes to
+the ground station in command and every answer to the one that asked.  A cockpit attached at the
+same time is a presence source of its own.
 
 All traffic, both ways, goes into the field log (``/raw/gcs``), each command's outcome into
 ``/events/gcs``; replay reproduces the commands' effects from the operator's events.
@@ -42,7 +46,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from common.signals import psi_to_compass_deg
 from hil.core.gcs import rover
-from hil.core.gcs.links import GcsLink
+from hil.core.gcs.links import GcsId, GcsLink
 from hil.core.gcs.missions import (
     FENCE,
     MAX_ITEMS,
@@ -69,6 +73,9 @@ ITEM_TIMEOUT_S = 1.5  # an upload's wait for the next item before asking again
 ITEM_RETRIES = 5
 PARAMS_PER_TICK = 20  # a parameter list streams at most this many PARAM_VALUEs a tick
 STATUSTEXT_CHARS = 50
+# The operator's events that make the boat move (or change how it moves): they need the ground
+# station's recent HEARTBEAT, and its heartbeats are the operator's presence from then on.
+MOVING_EVENTS = frozenset({"arm", "start", "resume", "mode"})
 
 # Telemetry and its default interval (s); SET_MESSAGE_INTERVAL / REQUEST_DATA_STREAM change it per link.
 DEFAULT_INTERVALS_S: dict[int, float] = {
@@ -126,6 +133,7 @@ class _LinkState:
     intervals: dict[int, float | None] = field(default_factory=lambda: dict(DEFAULT_INTERVALS_S))
     due: dict[int, float] = field(default_factory=dict)
     params_to_send: list[int] = field(default_factory=list)
+    params_for: GcsId | None = None  # who asked for the list
     upload: _Upload | None = None
 
 
@@ -144,8 +152,9 @@ class MavlinkVehicle:
         self._mission_version = core.mission_version
         self.params = ParamTable(core.cfg)
         self._pending: list[_Pending] = []
-        self._answers: list[tuple[GcsLink, Callable[[GcsLink], None]]] = []
-        self.in_command: int | None = None
+        self._answers: list[tuple[GcsLink, Callable[[GcsLink], None], GcsId | None]] = []
+        self.in_command: int | None = None  # the link of the ground station in command
+        self.commander: GcsId | None = None  # that ground station (its heartbeats are the operator's presence)
         self.commands: Counter[str] = Counter()  # outcomes, "COMMAND RESULT"
         self.outcomes: list[dict[str, Any]] = []  # every command's outcome (also /events/gcs)
         self.internal_errors: list[str] = []
@@ -197,8 +206,9 @@ class MavlinkVehicle:
                 link.sync_signing_clock()
             self._track_mission()
             self._resolve(t)
-            for link, answer in self._answers:
-                answer(link)
+            for link, answer, to in self._answers:
+                with link.addressed_to(to):
+                    answer(link)
             self._answers.clear()
             self._status_texts()
             for link in self.links:
@@ -271,14 +281,30 @@ class MavlinkVehicle:
     def _on_heartbeat(self, link: GcsLink, msg: Any, t: float) -> None:
         if msg.type != M.MAV_TYPE_GCS:
             return
+        gcs = (msg.get_srcSystem(), msg.get_srcComponent())
         link.last_heartbeat_t = t
-        link.gcs_system = msg.get_srcSystem()
-        if self.in_command == link.index:
+        link.gcs_system = gcs[0]
+        link.heartbeats[gcs] = t
+        if self.in_command == link.index and self.commander == gcs:
             self.core.operator_seen(t)
 
-    def _heard_recently(self, link: GcsLink, t: float) -> bool:
+    def _heard_recently(self, link: GcsLink, gcs: GcsId, t: float) -> bool:
+        """Whether ground station ``gcs`` sent a HEARTBEAT on ``link`` within the operator timeout."""
         timeout = self.core.cfg.supervisor.failsafe.operator_timeout_s
-        return link.last_heartbeat_t is not None and t - link.last_heartbeat_t <= timeout
+        heard_t = link.heartbeats.get(gcs)
+        return heard_t is not None and t - heard_t <= timeout
+
+    def _take_command(self, link: GcsLink, gcs: GcsId, t: float) -> None:
+        """``gcs`` on ``link`` is in command: its heartbeats, and no other's, are the operator's presence."""
+        self.in_command, self.commander = link.index, gcs
+        for lk in self.links:
+            lk.set_commander(gcs if lk is link else None)
+        self.core.operator_seen(t)
+
+    def _answer(self, link: GcsLink, answer: Callable[[GcsLink], None], to: GcsId | None = None) -> None:
+        """``answer`` packs its message after the tick's update, sent to ground station ``to`` (udpin), or
+        to the link's peer (the ground station in command) when None."""
+        self._answers.append((link, answer, to))
 
     # ------------------------------------------------------------ commands
     def _on_command(self, link: GcsLink, msg: Any, t: float) -> None:
@@ -293,7 +319,7 @@ class MavlinkVehicle:
             if p[1] == FORCE_DISARM_MAGIC and p[0] != 1:
                 self._command_events(link, src, cmd, [("estop", None)], t)
             elif p[0] == 1:
-                self._command_events(link, src, cmd, [("arm", None)], t, needs_presence=True)
+                self._command_events(link, src, cmd, [("arm", None)], t)
             elif p[0] == 0:
                 self._command_events(link, src, cmd, [("disarm", None)], t)
             else:
@@ -312,11 +338,9 @@ class MavlinkVehicle:
                 self._set_mode(link, src, cmd, base, custom, t)
         elif cmd == M.MAV_CMD_MISSION_START:
             if state == "Armed":
-                self._command_events(link, src, cmd, [("mode", {"mode": "tracking"}), ("start", None)], t,
-                                     needs_presence=True)
+                self._command_events(link, src, cmd, [("mode", {"mode": "tracking"}), ("start", None)], t)
             elif state == "Hold":
-                self._command_events(link, src, cmd, [("mode", {"mode": "tracking"}), ("resume", None)], t,
-                                     needs_presence=True)
+                self._command_events(link, src, cmd, [("mode", {"mode": "tracking"}), ("resume", None)], t)
             else:
                 self._refuse(link, src, cmd, M.MAV_RESULT_TEMPORARILY_REJECTED,
                              f"mission start: in {state} (arm first; the mission starts from Armed)")
@@ -344,10 +368,10 @@ class MavlinkVehicle:
                 self._request_message(link, src, cmd, msg_id)
         elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED)
-            self._answers.append((link, self._send_autopilot_version))
+            self._answer(link, self._send_autopilot_version, src)
         elif cmd == M.MAV_CMD_GET_HOME_POSITION:
             self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED)
-            self._answers.append((link, self._send_home))
+            self._answer(link, self._send_home, src)
         else:
             name = M.enums["MAV_CMD"][cmd].name if cmd in M.enums["MAV_CMD"] else str(cmd)
             self._refuse(link, src, cmd, M.MAV_RESULT_UNSUPPORTED, f"{name.removeprefix('MAV_CMD_')}: not supported")
@@ -367,12 +391,14 @@ class MavlinkVehicle:
         elif not events:
             self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED)
         else:
-            self._command_events(link, src, cmd, events, t, needs_presence=True)
+            self._command_events(link, src, cmd, events, t)
 
     def _command_events(self, link: GcsLink, src: tuple[int, int], cmd: int, events: list[tuple[str, dict | None]],
-                        t: float, needs_presence: bool = False) -> None:
+                        t: float) -> None:
         """Post ``events`` now (answered after the update), or refuse at once when the chart cannot
-        take them in its state (never half-done)."""
+        take them in its state (never half-done).  Events that make the boat move (``MOVING_EVENTS``)
+        need the ground station's recent HEARTBEAT and put it in command."""
+        needs_presence = any(name in MOVING_EVENTS for name, _ in events)
         sup = self.core.supervisor
         state = sup.chart.active
         if not state:
@@ -383,15 +409,14 @@ class MavlinkVehicle:
         if missing:
             self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"{_cmd_name(cmd)}: {missing[0]} not possible in {state}")
             return
-        if needs_presence and not self._heard_recently(link, t):
+        if needs_presence and not self._heard_recently(link, src, t):
             self._refuse(link, src, cmd, M.MAV_RESULT_TEMPORARILY_REJECTED,
                          f"{_cmd_name(cmd)}: no HEARTBEAT from this ground station (it must be present to command)")
             return
         for name, args in events:
             self.core.post_event(name, args, origin=f"gcs link {link.index}")
         if needs_presence:
-            self.in_command = link.index
-            self.core.operator_seen(t)
+            self._take_command(link, src, t)
         self._pending.append(_Pending(link, "command", cmd, [n for n, _ in events], state, src, len(self.core.refusals)))
 
     def _resolve(self, t: float) -> None:
@@ -408,8 +433,8 @@ class MavlinkVehicle:
                 continue
             if p.kind == "set_current":
                 if reasons:
-                    self._status(f"waypoint refused: {', '.join(reasons)}", M.MAV_SEVERITY_WARNING, p.link)
-                self._answers.append((p.link, lambda link: self._send_mission_current(link)))
+                    self._status(f"waypoint refused: {', '.join(reasons)}", M.MAV_SEVERITY_WARNING, p.link, p.src)
+                self._answer(p.link, self._send_mission_current, p.src)
                 if p.command:
                     self._ack(p.link, p.src, p.command, M.MAV_RESULT_DENIED if reasons else M.MAV_RESULT_ACCEPTED,
                               None, record=True)
@@ -426,13 +451,13 @@ class MavlinkVehicle:
 
     def _ack(self, link: GcsLink, src: tuple[int, int], cmd: int, result: int, note: str | None = None,
              record: bool = True) -> None:
-        self._answers.append((link, lambda lk: lk.mav.command_ack_send(cmd, result, 0, 0, src[0], src[1])))
+        self._answer(link, lambda lk: lk.mav.command_ack_send(cmd, result, 0, 0, src[0], src[1]), src)
         if record:
             self._outcome(link, _cmd_name(cmd), result, note)
 
     def _refuse(self, link: GcsLink, src: tuple[int, int], cmd: int, result: int, why: str) -> None:
         self._ack(link, src, cmd, result, why)
-        self._status(why, M.MAV_SEVERITY_WARNING, link)
+        self._status(why, M.MAV_SEVERITY_WARNING, link, src)
 
     def _outcome(self, link: GcsLink, what: str, result: int, reason: str | None) -> None:
         name = M.enums["MAV_RESULT"][result].name.removeprefix("MAV_RESULT_") if result in M.enums["MAV_RESULT"] \
@@ -449,9 +474,9 @@ class MavlinkVehicle:
             self.log.put("/events/gcs", self.core.state.t, entry)
 
     # ------------------------------------------------------------ status texts
-    def _status(self, text: str, severity: int, link: GcsLink | None = None) -> None:
+    def _status(self, text: str, severity: int, link: GcsLink | None = None, to: GcsId | None = None) -> None:
         """A STATUSTEXT (split into MAVLink 2 chunks when longer than 50 characters), to ``link``
-        or to every link."""
+        (ground station ``to`` on it) or to every link."""
         data = text.encode("utf-8", "replace")
         chunks = [data[i:i + STATUSTEXT_CHARS] for i in range(0, len(data), STATUSTEXT_CHARS)] or [b""]
         text_id = 0
@@ -460,10 +485,10 @@ class MavlinkVehicle:
             text_id = self._text_id
         for link_ in [link] if link is not None else self.links:
             for k, chunk in enumerate(chunks):
-                self._answers.append((link_, partial(_send_statustext, severity=severity, text=chunk, text_id=text_id, seq=k)))
+                self._answer(link_, partial(_send_statustext, severity=severity, text=chunk, text_id=text_id, seq=k), to)
             if len(chunks) > 1 and len(data) % STATUSTEXT_CHARS == 0:  # a last empty chunk ends the text
-                self._answers.append((link_, partial(_send_statustext, severity=severity, text=b"", text_id=text_id,
-                                                     seq=len(chunks))))
+                self._answer(link_, partial(_send_statustext, severity=severity, text=b"", text_id=text_id,
+                                            seq=len(chunks)), to)
 
     def _status_texts(self) -> None:
         core = self.core
@@ -500,7 +525,7 @@ class MavlinkVehicle:
         mtype = getattr(msg, "mission_type", MISSION)
         n = len(self._items(mtype))
         src = (msg.get_srcSystem(), msg.get_srcComponent())
-        self._answers.append((link, lambda lk: lk.mav.mission_count_send(src[0], src[1], n, mtype)))
+        self._answer(link, lambda lk: lk.mav.mission_count_send(src[0], src[1], n, mtype), src)
 
     def _on_request_item(self, link: GcsLink, msg: Any, t: float) -> None:
         mtype = getattr(msg, "mission_type", MISSION)
@@ -511,8 +536,8 @@ class MavlinkVehicle:
         items = self._items(mtype)
         seq = msg.seq
         if not 0 <= seq < len(items):
-            self._answers.append((link, lambda lk: lk.mav.mission_ack_send(src[0], src[1], M.MAV_MISSION_INVALID_SEQUENCE,
-                                                                          mtype)))
+            self._answer(link, lambda lk: lk.mav.mission_ack_send(src[0], src[1], M.MAV_MISSION_INVALID_SEQUENCE, mtype),
+                         src)
             return
         it = items[seq]
         as_int = msg.get_type() == "MISSION_REQUEST_INT"
@@ -525,19 +550,19 @@ class MavlinkVehicle:
             else:
                 lk.mav.mission_item_send(src[0], src[1], it.seq, it.frame, it.command, current, 1, *it.params,
                                          it.lat, it.lon, it.alt, mtype)
-        self._answers.append((link, send))
+        self._answer(link, send, src)
 
     def _current_seq(self, items: list[Item]) -> int:
         return item_seq(items, self.core.supervisor.current_waypoint)
 
     def _mission_ack(self, link: GcsLink, src: tuple[int, int], result: int, mtype: int, why: str | None,
                      announce: bool = True) -> None:
-        self._answers.append((link, lambda lk: lk.mav.mission_ack_send(src[0], src[1], result, mtype)))
+        self._answer(link, lambda lk: lk.mav.mission_ack_send(src[0], src[1], result, mtype), src)
         name = M.enums["MAV_MISSION_RESULT"][result].name.removeprefix("MAV_MISSION_") \
             if result in M.enums["MAV_MISSION_RESULT"] else str(result)
         self._record_outcome(link, "MISSION_UPLOAD", name, why)
         if why and announce:
-            self._status(why, M.MAV_SEVERITY_WARNING, link)
+            self._status(why, M.MAV_SEVERITY_WARNING, link, src)
 
     def _on_count(self, link: GcsLink, msg: Any, t: float) -> None:
         mtype = getattr(msg, "mission_type", MISSION)
@@ -564,7 +589,7 @@ class MavlinkVehicle:
         seq = len(up.items)
         up.asked_t = t
         src = up.src
-        self._answers.append((link, lambda lk: lk.mav.mission_request_int_send(src[0], src[1], seq, up.mission_type)))
+        self._answer(link, lambda lk: lk.mav.mission_request_int_send(src[0], src[1], seq, up.mission_type), src)
 
     def _service_upload(self, link: GcsLink, t: float) -> None:
         up = self._state[link.index].upload
@@ -674,7 +699,7 @@ class MavlinkVehicle:
             if cmd:
                 self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"set current: no waypoint at item {seq}")
             else:
-                self._status(f"set current: no waypoint at item {seq}", M.MAV_SEVERITY_WARNING, link)
+                self._status(f"set current: no waypoint at item {seq}", M.MAV_SEVERITY_WARNING, link, src)
             return
         self.core.post_event("waypoint", {"index": index}, origin=f"gcs link {link.index}")
         self._pending.append(_Pending(link, "set_current", cmd, ["waypoint"], self.core.supervisor.chart.active, src,
@@ -682,17 +707,20 @@ class MavlinkVehicle:
 
     # ------------------------------------------------------------ parameters
     def _on_param_request_list(self, link: GcsLink, msg: Any, t: float) -> None:
-        self._state[link.index].params_to_send = list(range(len(self.params)))
+        st = self._state[link.index]
+        st.params_to_send = list(range(len(self.params)))
+        st.params_for = (msg.get_srcSystem(), msg.get_srcComponent())
 
     def _on_param_request_read(self, link: GcsLink, msg: Any, t: float) -> None:
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
         idx = msg.param_index
         if idx < 0:
             idx = self.params.index.get(_param_id(msg.param_id), -1)
         if 0 <= idx < len(self.params):
-            self._answers.append((link, lambda lk: self._send_param(lk, idx)))
+            self._answer(link, partial(self._send_param, idx=idx), src)
         else:
             link.stats.errors["unknown_param"] += 1
-            self._status(f"unknown parameter {_param_id(msg.param_id)!r}", M.MAV_SEVERITY_WARNING, link)
+            self._status(f"unknown parameter {_param_id(msg.param_id)!r}", M.MAV_SEVERITY_WARNING, link, src)
 
     def _on_param_set(self, link: GcsLink, msg: Any, t: float) -> None:
         name = _param_id(msg.param_id)
@@ -700,7 +728,7 @@ class MavlinkVehicle:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if param is None:
             link.stats.errors["unknown_param"] += 1
-            self._status(f"unknown parameter {name!r}", M.MAV_SEVERITY_WARNING, link)
+            self._status(f"unknown parameter {name!r}", M.MAV_SEVERITY_WARNING, link, src)
             self._outcome(link, f"PARAM_SET {name}", M.MAV_RESULT_DENIED, "unknown parameter")
             return
         idx = self.params.index[name]
@@ -713,9 +741,9 @@ class MavlinkVehicle:
         if why is None and state not in REST_STATES:
             why = f"{name}: set only while disarmed ({' or '.join(REST_STATES)}), not in {state}"
         if why is not None:
-            self._status(why, M.MAV_SEVERITY_WARNING, link)
+            self._status(why, M.MAV_SEVERITY_WARNING, link, src)
             self._outcome(link, f"PARAM_SET {name}", M.MAV_RESULT_DENIED, why)
-            self._answers.append((link, lambda lk: self._send_param(lk, idx)))
+            self._answer(link, partial(self._send_param, idx=idx), src)
             return
         self.core.post_event("param", {"values": {param.key: value}, "source": f"MAVLink PARAM_SET {name}"},
                              origin=f"gcs link {link.index}")
@@ -727,11 +755,11 @@ class MavlinkVehicle:
         if self.core.params_version > p.version_before:
             self._outcome(p.link, f"PARAM_SET {name}", M.MAV_RESULT_ACCEPTED, None)
             for link in self.links:  # every ground station learns the new value
-                self._answers.append((link, partial(self._send_param, idx=p.extra)))
+                self._answer(link, partial(self._send_param, idx=p.extra), p.src if link is p.link else None)
         else:
             why = f"{name} refused: {', '.join(reasons) or 'not taken'}"  # the refusal's STATUSTEXT: _status_texts
             self._outcome(p.link, f"PARAM_SET {name}", M.MAV_RESULT_DENIED, why)
-            self._answers.append((p.link, partial(self._send_param, idx=p.extra)))
+            self._answer(p.link, partial(self._send_param, idx=p.extra), p.src)
 
     def _send_param(self, link: GcsLink, idx: int) -> None:
         p = self.params.params[idx]
@@ -739,11 +767,13 @@ class MavlinkVehicle:
                                   len(self.params), idx)
 
     def _stream_params(self, link: GcsLink, t: float) -> None:
-        todo = self._state[link.index].params_to_send
+        st = self._state[link.index]
+        todo = st.params_to_send
         n = 0
-        while todo and n < PARAMS_PER_TICK and link.may_send(t, 37):
-            self._send_param(link, todo.pop(0))
-            n += 1
+        with link.addressed_to(st.params_for):
+            while todo and n < PARAMS_PER_TICK and link.may_send(t, 37):
+                self._send_param(link, todo.pop(0))
+                n += 1
 
     # ------------------------------------------------------------ telemetry
     def _set_interval(self, link: GcsLink, msg_id: int, interval_us: float) -> None:
@@ -775,7 +805,7 @@ class MavlinkVehicle:
             self._refuse(link, src, cmd, M.MAV_RESULT_UNSUPPORTED, f"message {msg_id}: not sent by this vehicle")
             return
         self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED, record=False)
-        self._answers.append((link, sender))
+        self._answer(link, sender, src)
 
     def _senders(self) -> dict[int, Callable[[GcsLink], None]]:
         return {
