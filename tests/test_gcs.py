@@ -778,3 +778,61 @@ def test_presence_is_the_ground_stations_in_command_not_anothers_on_the_same_lin
         assert any(f["condition"] == "operator_lost" for f in rig.core.failsafe_events)
     finally:
         other.close()
+
+
+def test_what_is_addressed_to_another_component_of_our_system_is_not_ours(rig: Rig) -> None:
+    rig.run(1)
+    eta = rig.core.cfg.supervisor.heading.eta
+    rig.gcs.mav.command_long_send(1, 154, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    rig.gcs.mav.param_set_send(1, 154, b"HDG_ETA", 0.05, M.MAV_PARAM_TYPE_REAL32)
+    rig.gcs.mav.mission_clear_all_send(1, 154, 0)
+    rig.run(1)
+    assert rig.take("COMMAND_ACK") == [] and rig.take("MISSION_ACK") == [] and rig.take("PARAM_VALUE") == []
+    assert rig.state == "Idle" and rig.core.cfg.supervisor.heading.eta == eta and rig.core.mission_version == 0
+    assert rig.vehicle.links[0].stats.errors["not_for_us"] == 3
+    rig.gcs.mav.command_long_send(1, 0, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 0, 1, 0, 0, 0, 0, 0, 0)  # any
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES) == M.MAV_RESULT_ACCEPTED
+
+
+def _fence_around_first_waypoint(rig: Rig) -> list:
+    from hil.core.gcs.missions import FENCE_INCLUSION, Item
+
+    wp = rig.mission.waypoints[0]
+    d = 0.01
+    corners = [(wp.latitude_deg - d, wp.longitude_deg - d), (wp.latitude_deg - d, wp.longitude_deg + d),
+               (wp.latitude_deg + d, wp.longitude_deg + d), (wp.latitude_deg + d, wp.longitude_deg - d)]
+    return [Item(k, FENCE_INCLUSION, 0, (4.0, 0.0, 0.0, 0.0), lat, lon) for k, (lat, lon) in enumerate(corners)]
+
+
+def _count(rig: Rig, mission_type: int) -> int:
+    rig.gcs.mav.mission_request_list_send(1, 1, mission_type)
+    rig.tick(1)
+    return rig.take("MISSION_COUNT")[-1].count
+
+
+def test_clearing_the_mission_keeps_the_fence_and_home_and_clearing_all_clears_both(rig: Rig) -> None:
+    route = mission_items(rig.mission)
+    home = route[0]
+    rig.run(1)
+    assert [a.type for a in rig.upload(_fence_around_first_waypoint(rig), mission_type=M.MAV_MISSION_TYPE_FENCE)] == [
+        M.MAV_MISSION_ACCEPTED]
+    rig.gcs.mav.mission_clear_all_send(1, 1, M.MAV_MISSION_TYPE_MISSION)
+    rig.tick(2)
+    assert [(a.type, a.mission_type) for a in rig.take("MISSION_ACK")] == [(M.MAV_MISSION_ACCEPTED, 0)]
+    assert rig.core.supervisor.path.waypoints == ()
+    assert _count(rig, M.MAV_MISSION_TYPE_MISSION) == 1 and _count(rig, M.MAV_MISSION_TYPE_FENCE) == 4
+    rig.command(M.MAV_CMD_GET_HOME_POSITION)
+    rig.tick(2)
+    pos = rig.take("HOME_POSITION")[-1]
+    assert (pos.latitude, pos.longitude) == (round(home.lat * 1e7), round(home.lon * 1e7))
+    # The fence is back with the next route.
+    assert [a.type for a in rig.upload(route)] == [M.MAV_MISSION_ACCEPTED]
+    rig.tick(1)
+    assert len(rig.core.supervisor.geofence.polygons) == 1
+    rig.gcs.mav.mission_clear_all_send(1, 1, M.MAV_MISSION_TYPE_ALL)
+    rig.tick(2)
+    assert [(a.type, a.mission_type) for a in rig.take("MISSION_ACK")] == [
+        (M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_ALL)]
+    assert rig.core.supervisor.path.waypoints == () and rig.core.supervisor.geofence is None
+    assert _count(rig, M.MAV_MISSION_TYPE_FENCE) == 0

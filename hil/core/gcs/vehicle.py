@@ -33,6 +33,7 @@ All traffic, both ways, goes into the field log (``/raw/gcs``), each command's o
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -150,6 +151,7 @@ class MavlinkVehicle:
         self._state = {link.index: _LinkState() for link in links}
         self._mission = mission
         self._mission_version = core.mission_version
+        self._kept_by_clear: tuple[tuple[Any, ...], tuple[float, float] | None] | None = None  # fence, home
         self.params = ParamTable(core.cfg)
         self._pending: list[_Pending] = []
         self._answers: list[tuple[GcsLink, Callable[[GcsLink], None], GcsId | None]] = []
@@ -269,8 +271,10 @@ class MavlinkVehicle:
         if (msg.get_srcSystem(), msg.get_srcComponent()) == (cfg.system_id, cfg.component_id):
             return  # our own packets, echoed
         target = getattr(msg, "target_system", None)
-        if target is not None and target not in (0, cfg.system_id):
-            link.stats.errors["not_for_us"] += 1
+        component = getattr(msg, "target_component", None)
+        if (target is not None and target not in (0, cfg.system_id)
+                or component is not None and component not in (0, cfg.component_id)):
+            link.stats.errors["not_for_us"] += 1  # another system's, or another component's of ours
             return
         handler = _HANDLERS.get(kind)
         if handler is None:
@@ -513,6 +517,9 @@ class MavlinkVehicle:
             self._mission_version = core.mission_version
             if core.mission is not None:
                 self._mission = core.mission
+                kept, self._kept_by_clear = self._kept_by_clear, None
+                if kept is not None and not core.mission.waypoints:  # the route cleared: fence and home stay
+                    self._mission = dataclasses.replace(core.mission, geofence=kept[0], home=kept[1])
 
     def _items(self, mission_type: int) -> list[Item]:
         if mission_type == MISSION:
@@ -636,10 +643,14 @@ class MavlinkVehicle:
 
     def _load(self, link: GcsLink, src: tuple[int, int], mtype: int, items: list[Item], t: float,
               clear: bool = False) -> None:
-        """A whole upload (or a clear): checked as a ``.plan`` and posted as the ``mission`` event."""
+        """A whole upload (or a clear: of the route, which keeps the fence and home for the next route,
+        or of ALL) checked as a ``.plan`` and posted as the ``mission`` event."""
         core = self.core
         source = f"MAVLink upload (link {link.index})"
-        if clear and mtype == MISSION:
+        if clear and mtype in (MISSION, M.MAV_MISSION_TYPE_ALL):
+            home = mission_items(self._mission)[0]
+            self._kept_by_clear = ((self._mission.geofence, (home.lat, home.lon) if home.lat or home.lon else None)
+                                   if mtype == MISSION else None)
             core.post_event("mission", {"clear": True, "source": source}, origin=f"gcs link {link.index}")
             self._pending.append(_Pending(link, "mission", 0, ["mission"], core.supervisor.chart.active, src,
                                           len(core.refusals), core.mission_version, mtype))
@@ -671,6 +682,7 @@ class MavlinkVehicle:
             self._track_mission()
             self._mission_ack(p.link, p.src, M.MAV_MISSION_ACCEPTED, p.extra, None)
         else:
+            self._kept_by_clear = None
             self._mission_ack(p.link, p.src, M.MAV_MISSION_DENIED, p.extra,
                               f"mission refused: {', '.join(reasons) or 'not taken'}", announce=not reasons)
 
@@ -680,15 +692,18 @@ class MavlinkVehicle:
         state = self.core.supervisor.chart.active
         if state not in REST_STATES:
             self._mission_ack(link, src, M.MAV_MISSION_DENIED, mtype, f"mission clear refused: in {state}")
-        elif mtype == MISSION:
-            self._load(link, src, MISSION, [], t, clear=True)
+        elif mtype in (MISSION, M.MAV_MISSION_TYPE_ALL):  # ALL: the route, the fence (and no rally points)
+            self._load(link, src, mtype, [], t, clear=True)
         elif mtype == FENCE:
-            if not self._mission.waypoints:
+            if not self._mission.waypoints:  # no route: the fence kept for the next one goes
+                self._mission = dataclasses.replace(self._mission, geofence=())
                 self._mission_ack(link, src, M.MAV_MISSION_ACCEPTED, mtype, None)
             else:
                 self._load(link, src, FENCE, [], t)
-        else:
+        elif mtype == RALLY:
             self._mission_ack(link, src, M.MAV_MISSION_ACCEPTED, mtype, None)  # no rally points: nothing to clear
+        else:
+            self._mission_ack(link, src, M.MAV_MISSION_UNSUPPORTED, mtype, f"mission clear: type {mtype}?")
 
     def _on_set_current(self, link: GcsLink, msg: Any, t: float) -> None:
         self._set_current(link, (msg.get_srcSystem(), msg.get_srcComponent()), msg.seq, t, 0)
