@@ -836,3 +836,32 @@ def test_clearing_the_mission_keeps_the_fence_and_home_and_clearing_all_clears_b
         (M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_ALL)]
     assert rig.core.supervisor.path.waypoints == () and rig.core.supervisor.geofence is None
     assert _count(rig, M.MAV_MISSION_TYPE_FENCE) == 0
+
+
+def test_a_retried_command_whose_state_is_already_there_is_accepted_as_ardupilot_does(rig: Rig) -> None:
+    rig.run(1)
+    rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0)  # disarm when disarmed
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_ACCEPTED and rig.state == "Idle"
+    rig.ready_to_start()
+    rig.gcs.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 1, 0, 0, 0, 0, 0, 0)  # a retry
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_ACCEPTED and rig.state == "Armed"
+    rig.command(M.MAV_CMD_MISSION_START)
+    rig.run(2)
+    assert rig.ack(M.MAV_CMD_MISSION_START) == M.MAV_RESULT_ACCEPTED and rig.state == "InitialHeading"
+    transitions = len(rig.core.transitions)
+    rig.gcs.mav.command_long_send(1, 1, M.MAV_CMD_MISSION_START, 1, 0, 0, 0, 0, 0, 0, 0)  # a retry
+    rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    rig.tick(2)
+    acks = {a.command: a.result for a in rig.take("COMMAND_ACK")}
+    assert acks == {M.MAV_CMD_MISSION_START: M.MAV_RESULT_ACCEPTED, M.MAV_CMD_COMPONENT_ARM_DISARM: M.MAV_RESULT_ACCEPTED}
+    assert rig.state == "InitialHeading" and len(rig.core.transitions) == transitions
+
+
+def test_mission_start_at_rest_says_to_arm_first(rig: Rig) -> None:
+    rig.run(1)
+    rig.command(M.MAV_CMD_MISSION_START)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_MISSION_START) == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert any("arm first" in t for t in rig.texts())

@@ -322,8 +322,12 @@ class MavlinkVehicle:
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
             if p[1] == FORCE_DISARM_MAGIC and p[0] != 1:
                 self._command_events(link, src, cmd, [("estop", None)], t)
+            elif p[0] == 1 and self.core.supervisor.armed:  # a retry: what it asks is done (as ArduPilot)
+                self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED, "already armed")
             elif p[0] == 1:
                 self._command_events(link, src, cmd, [("arm", None)], t)
+            elif p[0] == 0 and state in REST_STATES:
+                self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED, "already disarmed")
             elif p[0] == 0:
                 self._command_events(link, src, cmd, [("disarm", None)], t)
             else:
@@ -340,14 +344,8 @@ class MavlinkVehicle:
                              "the base and custom modes are needed")
             else:
                 self._set_mode(link, src, cmd, base, custom, t)
-        elif cmd == M.MAV_CMD_MISSION_START:
-            if state == "Armed":
-                self._command_events(link, src, cmd, [("mode", {"mode": "tracking"}), ("start", None)], t)
-            elif state == "Hold":
-                self._command_events(link, src, cmd, [("mode", {"mode": "tracking"}), ("resume", None)], t)
-            else:
-                self._refuse(link, src, cmd, M.MAV_RESULT_TEMPORARILY_REJECTED,
-                             f"mission start: in {state} (arm first; the mission starts from Armed)")
+        elif cmd == M.MAV_CMD_MISSION_START:  # AUTO: start from Armed, resume from Hold, nothing to do under way
+            self._set_mode(link, src, cmd, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, rover.AUTO, t)
         elif cmd == M.MAV_CMD_DO_PAUSE_CONTINUE:
             self._command_events(link, src, cmd, [("resume", None)] if p[0] >= 0.5 else [("hold", None)], t)
         elif cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
