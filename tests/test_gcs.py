@@ -865,3 +865,23 @@ def test_mission_start_at_rest_says_to_arm_first(rig: Rig) -> None:
     rig.tick(2)
     assert rig.ack(M.MAV_CMD_MISSION_START) == M.MAV_RESULT_TEMPORARILY_REJECTED
     assert any("arm first" in t for t in rig.texts())
+
+
+def test_a_flood_of_unsupported_commands_is_each_answered_but_said_once_a_second_and_kept_bounded(rig: Rig) -> None:
+    from hil.core.gcs.vehicle import OUTCOMES_KEPT
+
+    rig.run(1)
+    rig.texts()
+    n = OUTCOMES_KEPT + 50
+    for k in range(n):
+        rig.command(31337)
+        if k % 50 == 49:
+            rig.tick(1)
+    rig.tick(2)
+    assert [a.result for a in rig.take("COMMAND_ACK")] == [M.MAV_RESULT_UNSUPPORTED] * n
+    assert sum("not supported" in t for t in rig.texts()) == 1  # all within a second
+    assert rig.vehicle.commands["31337 UNSUPPORTED"] == n and len(rig.vehicle.outcomes) == OUTCOMES_KEPT
+    rig.tick(100)
+    rig.command(31337)
+    rig.tick(2)
+    assert sum("not supported" in t for t in rig.texts()) == 1

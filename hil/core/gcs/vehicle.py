@@ -38,7 +38,7 @@ import math
 import sys
 import time
 from functools import partial
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -74,6 +74,8 @@ ITEM_TIMEOUT_S = 1.5  # an upload's wait for the next item before asking again
 ITEM_RETRIES = 5
 PARAMS_PER_TICK = 20  # a parameter list streams at most this many PARAM_VALUEs a tick
 STATUSTEXT_CHARS = 50
+OUTCOMES_KEPT = 200  # the last commands' outcomes kept for the summary (all are counted and logged)
+UNSUPPORTED_SAID_S = 1.0  # an unsupported command's STATUSTEXT, at most once a second per command
 # The operator's events that make the boat move (or change how it moves): they need the ground
 # station's recent HEARTBEAT, and its heartbeats are the operator's presence from then on.
 MOVING_EVENTS = frozenset({"arm", "start", "resume", "mode"})
@@ -158,7 +160,8 @@ class MavlinkVehicle:
         self.in_command: int | None = None  # the link of the ground station in command
         self.commander: GcsId | None = None  # that ground station (its heartbeats are the operator's presence)
         self.commands: Counter[str] = Counter()  # outcomes, "COMMAND RESULT"
-        self.outcomes: list[dict[str, Any]] = []  # every command's outcome (also /events/gcs)
+        self.outcomes: deque[dict[str, Any]] = deque(maxlen=OUTCOMES_KEPT)  # the last outcomes (all: /events/gcs)
+        self._unsupported_said: dict[int, float] = {}  # when each unsupported command was last said
         self.internal_errors: list[str] = []
         self._sent_transitions = len(core.transitions)
         self._sent_failsafes = len(core.failsafe_events)
@@ -237,7 +240,7 @@ class MavlinkVehicle:
 
     def summary(self) -> dict[str, Any]:
         t = self.core.state.t
-        return {"links": self.snapshot(t), "commands": dict(self.commands), "outcomes": self.outcomes[-200:],
+        return {"links": self.snapshot(t), "commands": dict(self.commands), "outcomes": list(self.outcomes),
                 "internal_errors": self.internal_errors}
 
     # ------------------------------------------------------------ internals
@@ -375,8 +378,11 @@ class MavlinkVehicle:
             self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED)
             self._answer(link, self._send_home, src)
         else:
-            name = M.enums["MAV_CMD"][cmd].name if cmd in M.enums["MAV_CMD"] else str(cmd)
-            self._refuse(link, src, cmd, M.MAV_RESULT_UNSUPPORTED, f"{name.removeprefix('MAV_CMD_')}: not supported")
+            why = f"{_cmd_name(cmd)}: not supported"
+            self._ack(link, src, cmd, M.MAV_RESULT_UNSUPPORTED, why)  # every one answered, said once a second
+            if t - self._unsupported_said.get(cmd, -math.inf) >= UNSUPPORTED_SAID_S:
+                self._unsupported_said[cmd] = t
+                self._status(why, M.MAV_SEVERITY_WARNING, link, src)
 
     def _on_set_mode(self, link: GcsLink, msg: Any, t: float) -> None:
         self._set_mode(link, (msg.get_srcSystem(), msg.get_srcComponent()), M.MAV_CMD_DO_SET_MODE, msg.base_mode,
