@@ -885,3 +885,58 @@ def test_a_flood_of_unsupported_commands_is_each_answered_but_said_once_a_second
     rig.command(31337)
     rig.tick(2)
     assert sum("not supported" in t for t in rig.texts()) == 1
+
+
+def test_recovery_still_shows_the_boat_armed_while_its_servos_are_driven(rig: Rig) -> None:
+    rig.ready_to_start()
+    rig.command(M.MAV_CMD_MISSION_START)
+    rig.run(2)
+    rig.command(M.MAV_CMD_DO_FLIGHTTERMINATION, 1)
+    rig.tick(120)
+    assert rig.state == "Recovery"
+    assert rig.received("HEARTBEAT")[-1].base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def test_mission_current_total_leaves_out_home(rig: Rig) -> None:
+    rig.run(2)
+    assert rig.received("MISSION_CURRENT")[-1].total == len(mission_items(rig.mission)) - 1
+
+
+def test_message_intervals_only_for_what_is_sent_and_heartbeats_never_off(rig: Rig) -> None:
+    rig.run(1)
+    rig.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT, -1)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_SET_MESSAGE_INTERVAL) == M.MAV_RESULT_DENIED
+    rig.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_RC_CHANNELS, 1e5)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_SET_MESSAGE_INTERVAL) == M.MAV_RESULT_UNSUPPORTED
+    rig.take("HEARTBEAT")
+    rig.run(2)
+    assert len(rig.take("HEARTBEAT")) >= 2
+    rig.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, -1)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_SET_MESSAGE_INTERVAL) == M.MAV_RESULT_ACCEPTED
+
+
+def test_a_legacy_upload_is_asked_for_with_mission_request(rig: Rig) -> None:
+    items = mission_items(rig.mission)
+    rig.run(1)
+    rig.gcs.mav.mission_count_send(1, 1, len(items), 0)
+    asked = []
+    for _ in range(200):
+        rig.tick()
+        for r in rig.take("MISSION_REQUEST_INT") + rig.take("MISSION_REQUEST"):
+            asked.append(r.get_type())
+            it = items[r.seq]
+            rig.gcs.mav.mission_item_send(1, 1, r.seq, it.frame, it.command, 0, 1, *it.params, it.lat, it.lon, 0.0, 0)
+        if rig.take("MISSION_ACK"):
+            break
+    assert asked == ["MISSION_REQUEST_INT"] + ["MISSION_REQUEST"] * (len(items) - 1)
+    assert rig.core.mission_version == 1
+
+
+def test_a_parameter_index_out_of_range_is_named(rig: Rig) -> None:
+    rig.run(1)
+    rig.gcs.mav.param_request_read_send(1, 1, b"", 999)
+    rig.tick(2)
+    assert any("999" in t for t in rig.texts())

@@ -19,7 +19,7 @@ HEARTBEAT ``custom_mode`` (Rover's number) by the chart's state and the selected
     =================================  ===============  =====================================
 
 ``base_mode``: CUSTOM_MODE_ENABLED always, SAFETY_ARMED while the servos are driven (the chart's
-Operating states but Idle), AUTO_ENABLED | GUIDED_ENABLED in AUTO.  ``system_status``: STANDBY at
+Operating states but Idle, and Recovery), AUTO_ENABLED | GUIDED_ENABLED in AUTO.  ``system_status``: STANDBY at
 rest (Idle, Armed, Done, Safe), ACTIVE under way, CRITICAL in Hold, EMERGENCY in Recovery.
 
 Setting a mode from a ground station (SET_MODE, MAV_CMD_DO_SET_MODE):
@@ -58,7 +58,7 @@ def rover_mode(state: str, selected_mode: str) -> int:
 
 def base_mode(state: str, armed: bool, mode: int) -> int:
     flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    if armed:
+    if armed or state == "Recovery":  # Recovery drives the throttle arm to neutral
         flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     if mode == AUTO:
         flags |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED

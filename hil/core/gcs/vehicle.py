@@ -362,6 +362,10 @@ class MavlinkVehicle:
             if msg_id is None or not math.isfinite(p[1]):
                 self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"message interval: params 1, 2 {p[0]}, {p[1]}: "
                              "a message id and an interval are needed")
+            elif msg_id not in DEFAULT_INTERVALS_S:
+                self._refuse(link, src, cmd, M.MAV_RESULT_UNSUPPORTED, f"message {msg_id}: not sent by this vehicle")
+            elif msg_id == M.MAVLINK_MSG_ID_HEARTBEAT and p[1] < 0:
+                self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, "HEARTBEAT: never turned off")
             else:
                 self._set_interval(link, msg_id, p[1])
                 self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED)
@@ -600,7 +604,10 @@ class MavlinkVehicle:
         seq = len(up.items)
         up.asked_t = t
         src = up.src
-        self._answer(link, lambda lk: lk.mav.mission_request_int_send(src[0], src[1], seq, up.mission_type), src)
+        if up.use_int:
+            self._answer(link, lambda lk: lk.mav.mission_request_int_send(src[0], src[1], seq, up.mission_type), src)
+        else:  # the ground station uploads MISSION_ITEM: asked the same way
+            self._answer(link, lambda lk: lk.mav.mission_request_send(src[0], src[1], seq, up.mission_type), src)
 
     def _service_upload(self, link: GcsLink, t: float) -> None:
         up = self._state[link.index].upload
@@ -625,7 +632,8 @@ class MavlinkVehicle:
             link.stats.errors["mission_item_out_of_sequence"] += 1
             self._ask_item(link, up, t)
             return
-        if msg.get_type() == "MISSION_ITEM_INT":
+        up.use_int = msg.get_type() == "MISSION_ITEM_INT"
+        if up.use_int:
             lat, lon = msg.x / 1e7, msg.y / 1e7
         else:
             lat, lon = float(msg.x), float(msg.y)
@@ -739,7 +747,9 @@ class MavlinkVehicle:
             self._answer(link, partial(self._send_param, idx=idx), src)
         else:
             link.stats.errors["unknown_param"] += 1
-            self._status(f"unknown parameter {_param_id(msg.param_id)!r}", M.MAV_SEVERITY_WARNING, link, src)
+            what = (f"parameter index {msg.param_index} (0-{len(self.params) - 1})" if msg.param_index >= 0
+                    else f"parameter {_param_id(msg.param_id)!r}")
+            self._status(f"unknown {what}", M.MAV_SEVERITY_WARNING, link, src)
 
     def _on_param_set(self, link: GcsLink, msg: Any, t: float) -> None:
         name = _param_id(msg.param_id)
@@ -974,7 +984,7 @@ class MavlinkVehicle:
             mstate = M.MISSION_STATE_PAUSED
         else:
             mstate = M.MISSION_STATE_NOT_STARTED
-        link.mav.mission_current_send(self._current_seq(items), len(items), mstate,
+        link.mav.mission_current_send(self._current_seq(items), len(items) - 1, mstate,  # total: without home
                                       1 if sup.mode_name == "tracking" else 0)
 
     def _send_servo(self, link: GcsLink) -> None:
