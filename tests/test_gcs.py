@@ -743,6 +743,9 @@ def test_resuming_needs_the_ground_stations_heartbeat_and_holding_does_not(rig: 
         assert [a.result for a in _drain(silent, "COMMAND_ACK") if a.command == cmd] == [
             M.MAV_RESULT_TEMPORARILY_REJECTED]
         assert rig.state == "Hold" and rig.vehicle.commander == (255, 190)
+        silent.mav.command_long_send(1, 1, M.MAV_CMD_DO_PAUSE_CONTINUE, 0, 0, 0, 0, 0, 0, 0, 0)  # already holding
+        rig.tick(3)
+        assert [a.result for a in _drain(silent, "COMMAND_ACK")] == [M.MAV_RESULT_ACCEPTED]
         # Stopping never waits for a heartbeat.
         rig.run(1)
         rig.command(M.MAV_CMD_DO_PAUSE_CONTINUE, 1)

@@ -350,7 +350,10 @@ class MavlinkVehicle:
         elif cmd == M.MAV_CMD_MISSION_START:  # AUTO: start from Armed, resume from Hold, nothing to do under way
             self._set_mode(link, src, cmd, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, rover.AUTO, t)
         elif cmd == M.MAV_CMD_DO_PAUSE_CONTINUE:
-            self._command_events(link, src, cmd, [("resume", None)] if p[0] >= 0.5 else [("hold", None)], t)
+            if p[0] < 0.5 and state == "Hold":
+                self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED, "already holding")
+            else:
+                self._command_events(link, src, cmd, [("resume", None)] if p[0] >= 0.5 else [("hold", None)], t)
         elif cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
             seq = _whole(p[0])
             if seq is None:
