@@ -663,8 +663,8 @@ class MavlinkVehicle:
         core = self.core
         source = f"MAVLink upload (link {link.index})"
         if clear and mtype in (MISSION, M.MAV_MISSION_TYPE_ALL):
-            home = mission_items(self._mission)[0]
-            self._kept_by_clear = ((self._mission.geofence, (home.lat, home.lon) if home.lat or home.lon else None)
+            first = mission_items(self._mission)[0]  # home
+            self._kept_by_clear = ((self._mission.geofence, (first.lat, first.lon) if first.lat or first.lon else None)
                                    if mtype == MISSION else None)
             core.post_event("mission", {"clear": True, "source": source}, origin=f"gcs link {link.index}")
             self._pending.append(_Pending(link, "mission", 0, ["mission"], core.supervisor.chart.active, src,
