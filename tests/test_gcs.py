@@ -560,3 +560,388 @@ def test_a_fence_polygon_uploads_with_the_route_kept_and_a_fence_circle_is_refus
     rig.gcs.mav.mission_request_list_send(1, 1, M.MAV_MISSION_TYPE_FENCE)
     rig.tick(1)
     assert rig.take("MISSION_COUNT")[-1].count == 4
+
+
+# ---------------------------------------------------------------- one bad message never drops the rest
+NAN = float("nan")
+
+
+def _packed(rig: Rig, *msgs) -> bytes:
+    return b"".join(m.pack(rig.gcs.mav) for m in msgs)
+
+
+def _long(rig: Rig, cmd: int, *params: float):
+    p = list(params) + [0.0] * (7 - len(params))
+    return rig.gcs.mav.command_long_encode(1, 1, cmd, 0, *p)
+
+
+def test_an_e_stop_behind_messages_that_fail_in_the_same_datagram_is_taken_and_every_command_answered(
+        rig: Rig) -> None:
+    rig.ready_to_start()
+    rig.command(M.MAV_CMD_MISSION_START)
+    rig.run(2)
+    rig.take("COMMAND_ACK")
+    rig.gcs.write(_packed(rig, _long(rig, M.MAV_CMD_REQUEST_MESSAGE, 300),  # PROTOCOL_VERSION, as QGC asks
+                          _long(rig, M.MAV_CMD_DO_SET_MODE, NAN, HOLD),
+                          _long(rig, M.MAV_CMD_DO_FLIGHTTERMINATION, 1)))
+    rig.tick(1)
+    assert rig.state == "Recovery"
+    rig.tick(1)
+    acks = {a.command: a.result for a in rig.take("COMMAND_ACK")}
+    assert acks == {M.MAV_CMD_REQUEST_MESSAGE: M.MAV_RESULT_UNSUPPORTED, M.MAV_CMD_DO_SET_MODE: M.MAV_RESULT_DENIED,
+                    M.MAV_CMD_DO_FLIGHTTERMINATION: M.MAV_RESULT_ACCEPTED}
+    assert rig.vehicle.internal_errors == []
+
+
+def test_a_handler_that_raises_is_answered_failed_counted_and_the_rest_of_the_batch_handled(
+        rig: Rig, monkeypatch: pytest.MonkeyPatch) -> None:
+    def broken(*args, **kwargs):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(rig.vehicle, "_request_message", broken)
+    rig.ready_to_start()
+    rig.command(M.MAV_CMD_MISSION_START)
+    rig.run(2)
+    rig.take("COMMAND_ACK")
+    rig.gcs.write(_packed(rig, _long(rig, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_SYS_STATUS),
+                          _long(rig, M.MAV_CMD_DO_FLIGHTTERMINATION, 1)))
+    rig.tick(1)
+    assert rig.state == "Recovery"
+    rig.tick(1)
+    acks = {a.command: a.result for a in rig.take("COMMAND_ACK")}
+    assert acks == {M.MAV_CMD_REQUEST_MESSAGE: M.MAV_RESULT_FAILED, M.MAV_CMD_DO_FLIGHTTERMINATION: M.MAV_RESULT_ACCEPTED}
+    assert rig.vehicle.internal_errors == ["RuntimeError: a bug"]
+    assert rig.vehicle.commands["REQUEST_MESSAGE FAILED"] == 1
+
+
+@pytest.mark.parametrize("cmd,params,result", [
+    (M.MAV_CMD_COMPONENT_ARM_DISARM, (NAN, 0), M.MAV_RESULT_DENIED),
+    (M.MAV_CMD_DO_SET_MODE, (NAN, HOLD), M.MAV_RESULT_DENIED),
+    (M.MAV_CMD_DO_SET_MODE, (1, NAN), M.MAV_RESULT_DENIED),
+    (M.MAV_CMD_SET_MESSAGE_INTERVAL, (NAN, 1e6), M.MAV_RESULT_DENIED),
+    (M.MAV_CMD_SET_MESSAGE_INTERVAL, (M.MAVLINK_MSG_ID_ATTITUDE, NAN), M.MAV_RESULT_DENIED),
+    (M.MAV_CMD_REQUEST_MESSAGE, (NAN,), M.MAV_RESULT_DENIED),
+    (M.MAV_CMD_DO_SET_MISSION_CURRENT, (NAN,), M.MAV_RESULT_DENIED),
+    (M.MAV_CMD_DO_SET_MISSION_CURRENT, (1e12,), M.MAV_RESULT_DENIED),
+])
+def test_nan_and_absurd_command_parameters_are_answered_never_raised(rig: Rig, cmd: int, params: tuple,
+                                                                     result: int) -> None:
+    rig.run(1)
+    rig.command(cmd, *params)
+    rig.tick(2)
+    assert rig.ack(cmd) == result
+    assert rig.vehicle.internal_errors == [] and rig.state == "Idle"
+
+
+def test_a_nan_second_parameter_of_a_disarm_is_not_the_forced_disarm(rig: Rig) -> None:
+    rig.ready_to_start()
+    rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, NAN)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_ACCEPTED and rig.state == "Idle"
+    assert rig.vehicle.internal_errors == []
+
+
+# ---------------------------------------------------------------- a UDP datagram is parsed on its own
+def test_a_short_garbled_datagram_does_not_make_the_link_deaf(rig: Rig) -> None:
+    rig.run(1)
+    rig.gcs.write(b"\xfd\xff")  # a MAVLink 2 start and a length of 255, nothing more
+    rig.command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES)  # the next datagram, in the same tick
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES) == M.MAV_RESULT_ACCEPTED
+    assert sum(rig.vehicle.links[0].stats.errors.values()) >= 1
+
+
+@pytest.mark.parametrize("junk", [pytest.param(10, id="the start of the same frame"),
+                                  pytest.param(b"\xfd\xff", id="a start that claims 255 bytes")])
+def test_a_frame_cut_short_before_a_whole_one_in_a_datagram_still_yields_the_whole_one(rig: Rig, junk) -> None:
+    rig.run(1)
+    good = _packed(rig, _long(rig, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES))
+    rig.gcs.write((good[:junk] if isinstance(junk, int) else junk) + good)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES) == M.MAV_RESULT_ACCEPTED
+
+
+def test_a_serial_link_still_parses_a_stream_a_frame_split_over_two_reads() -> None:
+    from hil.core.gcs.links import GcsLink, parse_endpoint
+
+    frame = M.MAVLink(None, 255, 190).command_long_encode(1, 1, 520, 0, 1, 0, 0, 0, 0, 0, 0).pack(
+        M.MAVLink(None, 255, 190))
+
+    class Radio:
+        chunks = [frame[:7], frame[7:]]
+
+        def recv(self):
+            return [(self.chunks.pop(0), None)] if self.chunks else []
+
+    link = GcsLink(0, parse_endpoint("serial:/dev/null:57600"), 1, 1)
+    link._transport = Radio()
+    assert link.receive(0.0)[1] == []
+    _, msgs = link.receive(0.01)
+    assert [m.get_type() for m in msgs] == ["COMMAND_LONG"]
+
+
+# ---------------------------------------------------------------- where the boat answers (udpin)
+def test_with_signing_a_refused_packet_does_not_take_the_reply_address(tmp_path: Path) -> None:
+    key_file = tmp_path / "gcs.key"
+    passphrase = write_key(key_file)
+    r = Rig(key=str(key_file), gcs_key=passphrase)
+    intruder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    intruder.bind(("127.0.0.1", 0))
+    intruder.setblocking(False)
+    unsigned = M.MAVLink(None, 250, 190)
+    try:
+        r.run(1)
+        r.take("HEARTBEAT")
+        for _ in range(30):
+            intruder.sendto(b"junk", ("127.0.0.1", r.port))
+            intruder.sendto(unsigned.heartbeat_encode(M.MAV_TYPE_GCS, 8, 0, 0, 0).pack(unsigned), ("127.0.0.1", r.port))
+            r.tick(10)
+        assert len(r.take("HEARTBEAT")) >= 2  # the signed ground station still hears the boat
+        with pytest.raises(BlockingIOError):
+            intruder.recv(4096)
+    finally:
+        intruder.close()
+        r.close()
+
+
+# ---------------------------------------------------------------- presence: the ground station in command
+def _other_gcs(rig: Rig, system: int = 200):
+    return mavutil.mavlink_connection(f"udpout:127.0.0.1:{rig.port}", source_system=system, source_component=190,
+                                      dialect="ardupilotmega")
+
+
+def _drain(conn, kind: str) -> list:
+    out = []
+    while (m := conn.recv_match(blocking=False)) is not None:
+        if m.get_type() == kind:
+            out.append(m)
+    return out
+
+
+def _holding(rig: Rig) -> None:
+    rig.ready_to_start()
+    rig.command(M.MAV_CMD_MISSION_START)
+    rig.run(2)
+    rig.command(M.MAV_CMD_DO_PAUSE_CONTINUE, 0)
+    rig.run(1)
+    assert rig.state == "Hold"
+
+
+@pytest.mark.parametrize("how", ["pause_continue", "mission_start", "set_mode_auto"])
+def test_resuming_needs_the_ground_stations_heartbeat_and_holding_does_not(rig: Rig, how: str) -> None:
+    _holding(rig)
+    silent = _other_gcs(rig)
+    try:
+        if how == "pause_continue":
+            cmd = M.MAV_CMD_DO_PAUSE_CONTINUE
+            silent.mav.command_long_send(1, 1, cmd, 0, 1, 0, 0, 0, 0, 0, 0)
+        elif how == "mission_start":
+            cmd = M.MAV_CMD_MISSION_START
+            silent.mav.command_long_send(1, 1, cmd, 0, 0, 0, 0, 0, 0, 0, 0)
+        else:
+            cmd = M.MAV_CMD_DO_SET_MODE
+            silent.mav.set_mode_send(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, AUTO)
+        rig.tick(3)
+        assert [a.result for a in _drain(silent, "COMMAND_ACK") if a.command == cmd] == [
+            M.MAV_RESULT_TEMPORARILY_REJECTED]
+        assert rig.state == "Hold" and rig.vehicle.commander == (255, 190)
+        silent.mav.command_long_send(1, 1, M.MAV_CMD_DO_PAUSE_CONTINUE, 0, 0, 0, 0, 0, 0, 0, 0)  # already holding
+        rig.tick(3)
+        assert [a.result for a in _drain(silent, "COMMAND_ACK")] == [M.MAV_RESULT_ACCEPTED]
+        # Stopping never waits for a heartbeat.
+        rig.run(1)
+        rig.command(M.MAV_CMD_DO_PAUSE_CONTINUE, 1)
+        rig.tick(2)
+        assert rig.state == "InitialHeading"
+        silent.mav.command_long_send(1, 1, M.MAV_CMD_DO_PAUSE_CONTINUE, 0, 0, 0, 0, 0, 0, 0, 0)
+        rig.tick(3)
+        assert [a.result for a in _drain(silent, "COMMAND_ACK")] == [M.MAV_RESULT_ACCEPTED] and rig.state == "Hold"
+        assert rig.vehicle.commander == (255, 190)
+    finally:
+        silent.close()
+
+
+def test_presence_is_the_ground_stations_in_command_not_anothers_on_the_same_link(rig: Rig) -> None:
+    other = _other_gcs(rig)
+    try:
+        rig.ready_to_start()
+        rig.command(M.MAV_CMD_MISSION_START)
+        rig.run(2)
+        assert rig.vehicle.commander == (255, 190)
+        # The other ground station speaks: it gets its own answers, the one in command keeps the telemetry.
+        rig.take("HEARTBEAT"), rig.take("COMMAND_ACK")
+        other.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        other.mav.command_long_send(1, 1, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 0, 1, 0, 0, 0, 0, 0, 0)
+        rig.run(2)
+        assert [a.result for a in _drain(other, "COMMAND_ACK")] == [M.MAV_RESULT_ACCEPTED]
+        assert len(rig.take("HEARTBEAT")) >= 2 and rig.take("COMMAND_ACK") == []
+        # The one in command goes silent; the other's heartbeats are not the operator's presence.
+        for _ in range(int(rig.core.cfg.supervisor.failsafe.operator_timeout_s) + 2):
+            other.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            rig.tick(int(round(1 / DT)))
+        assert rig.state == "Recovery"
+        assert any(f["condition"] == "operator_lost" for f in rig.core.failsafe_events)
+    finally:
+        other.close()
+
+
+def test_what_is_addressed_to_another_component_of_our_system_is_not_ours(rig: Rig) -> None:
+    rig.run(1)
+    eta = rig.core.cfg.supervisor.heading.eta
+    rig.gcs.mav.command_long_send(1, 154, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    rig.gcs.mav.param_set_send(1, 154, b"HDG_ETA", 0.05, M.MAV_PARAM_TYPE_REAL32)
+    rig.gcs.mav.mission_clear_all_send(1, 154, 0)
+    rig.run(1)
+    assert rig.take("COMMAND_ACK") == [] and rig.take("MISSION_ACK") == [] and rig.take("PARAM_VALUE") == []
+    assert rig.state == "Idle" and rig.core.cfg.supervisor.heading.eta == eta and rig.core.mission_version == 0
+    assert rig.vehicle.links[0].stats.errors["not_for_us"] == 3
+    rig.gcs.mav.command_long_send(1, 0, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 0, 1, 0, 0, 0, 0, 0, 0)  # any
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES) == M.MAV_RESULT_ACCEPTED
+
+
+def _fence_around_first_waypoint(rig: Rig) -> list:
+    from hil.core.gcs.missions import FENCE_INCLUSION, Item
+
+    wp = rig.mission.waypoints[0]
+    d = 0.01
+    corners = [(wp.latitude_deg - d, wp.longitude_deg - d), (wp.latitude_deg - d, wp.longitude_deg + d),
+               (wp.latitude_deg + d, wp.longitude_deg + d), (wp.latitude_deg + d, wp.longitude_deg - d)]
+    return [Item(k, FENCE_INCLUSION, 0, (4.0, 0.0, 0.0, 0.0), lat, lon) for k, (lat, lon) in enumerate(corners)]
+
+
+def _count(rig: Rig, mission_type: int) -> int:
+    rig.gcs.mav.mission_request_list_send(1, 1, mission_type)
+    rig.tick(1)
+    return rig.take("MISSION_COUNT")[-1].count
+
+
+def test_clearing_the_mission_keeps_the_fence_and_home_and_clearing_all_clears_both(rig: Rig) -> None:
+    route = mission_items(rig.mission)
+    home = route[0]
+    rig.run(1)
+    assert [a.type for a in rig.upload(_fence_around_first_waypoint(rig), mission_type=M.MAV_MISSION_TYPE_FENCE)] == [
+        M.MAV_MISSION_ACCEPTED]
+    rig.gcs.mav.mission_clear_all_send(1, 1, M.MAV_MISSION_TYPE_MISSION)
+    rig.tick(2)
+    assert [(a.type, a.mission_type) for a in rig.take("MISSION_ACK")] == [(M.MAV_MISSION_ACCEPTED, 0)]
+    assert rig.core.supervisor.path.waypoints == ()
+    assert _count(rig, M.MAV_MISSION_TYPE_MISSION) == 1 and _count(rig, M.MAV_MISSION_TYPE_FENCE) == 4
+    rig.command(M.MAV_CMD_GET_HOME_POSITION)
+    rig.tick(2)
+    pos = rig.take("HOME_POSITION")[-1]
+    assert (pos.latitude, pos.longitude) == (round(home.lat * 1e7), round(home.lon * 1e7))
+    # The fence is back with the next route.
+    assert [a.type for a in rig.upload(route)] == [M.MAV_MISSION_ACCEPTED]
+    rig.tick(1)
+    assert len(rig.core.supervisor.geofence.polygons) == 1
+    rig.gcs.mav.mission_clear_all_send(1, 1, M.MAV_MISSION_TYPE_ALL)
+    rig.tick(2)
+    assert [(a.type, a.mission_type) for a in rig.take("MISSION_ACK")] == [
+        (M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_ALL)]
+    assert rig.core.supervisor.path.waypoints == () and rig.core.supervisor.geofence is None
+    assert _count(rig, M.MAV_MISSION_TYPE_FENCE) == 0
+
+
+def test_a_retried_command_whose_state_is_already_there_is_accepted_as_ardupilot_does(rig: Rig) -> None:
+    rig.run(1)
+    rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0)  # disarm when disarmed
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_ACCEPTED and rig.state == "Idle"
+    rig.ready_to_start()
+    rig.gcs.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 1, 0, 0, 0, 0, 0, 0)  # a retry
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_ACCEPTED and rig.state == "Armed"
+    rig.command(M.MAV_CMD_MISSION_START)
+    rig.run(2)
+    assert rig.ack(M.MAV_CMD_MISSION_START) == M.MAV_RESULT_ACCEPTED and rig.state == "InitialHeading"
+    transitions = len(rig.core.transitions)
+    rig.gcs.mav.command_long_send(1, 1, M.MAV_CMD_MISSION_START, 1, 0, 0, 0, 0, 0, 0, 0)  # a retry
+    rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    rig.tick(2)
+    acks = {a.command: a.result for a in rig.take("COMMAND_ACK")}
+    assert acks == {M.MAV_CMD_MISSION_START: M.MAV_RESULT_ACCEPTED, M.MAV_CMD_COMPONENT_ARM_DISARM: M.MAV_RESULT_ACCEPTED}
+    assert rig.state == "InitialHeading" and len(rig.core.transitions) == transitions
+
+
+def test_mission_start_at_rest_says_to_arm_first(rig: Rig) -> None:
+    rig.run(1)
+    rig.command(M.MAV_CMD_MISSION_START)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_MISSION_START) == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert any("arm first" in t for t in rig.texts())
+
+
+def test_a_flood_of_unsupported_commands_is_each_answered_but_said_once_a_second_and_kept_bounded(rig: Rig) -> None:
+    from hil.core.gcs.vehicle import OUTCOMES_KEPT
+
+    rig.run(1)
+    rig.texts()
+    n = OUTCOMES_KEPT + 50
+    for k in range(n):
+        rig.command(31337)
+        if k % 50 == 49:
+            rig.tick(1)
+    rig.tick(2)
+    assert [a.result for a in rig.take("COMMAND_ACK")] == [M.MAV_RESULT_UNSUPPORTED] * n
+    assert sum("not supported" in t for t in rig.texts()) == 1  # all within a second
+    assert rig.vehicle.commands["31337 UNSUPPORTED"] == n and len(rig.vehicle.outcomes) == OUTCOMES_KEPT
+    rig.tick(100)
+    rig.command(31337)
+    rig.tick(2)
+    assert sum("not supported" in t for t in rig.texts()) == 1
+
+
+def test_recovery_still_shows_the_boat_armed_while_its_servos_are_driven(rig: Rig) -> None:
+    rig.ready_to_start()
+    rig.command(M.MAV_CMD_MISSION_START)
+    rig.run(2)
+    rig.command(M.MAV_CMD_DO_FLIGHTTERMINATION, 1)
+    rig.tick(120)
+    assert rig.state == "Recovery"
+    assert rig.received("HEARTBEAT")[-1].base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def test_mission_current_total_leaves_out_home(rig: Rig) -> None:
+    rig.run(2)
+    assert rig.received("MISSION_CURRENT")[-1].total == len(mission_items(rig.mission)) - 1
+
+
+def test_message_intervals_only_for_what_is_sent_and_heartbeats_never_off(rig: Rig) -> None:
+    rig.run(1)
+    rig.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT, -1)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_SET_MESSAGE_INTERVAL) == M.MAV_RESULT_DENIED
+    rig.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_RC_CHANNELS, 1e5)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_SET_MESSAGE_INTERVAL) == M.MAV_RESULT_UNSUPPORTED
+    rig.take("HEARTBEAT")
+    rig.run(2)
+    assert len(rig.take("HEARTBEAT")) >= 2
+    rig.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, -1)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_SET_MESSAGE_INTERVAL) == M.MAV_RESULT_ACCEPTED
+
+
+def test_a_legacy_upload_is_asked_for_with_mission_request(rig: Rig) -> None:
+    items = mission_items(rig.mission)
+    rig.run(1)
+    rig.gcs.mav.mission_count_send(1, 1, len(items), 0)
+    asked = []
+    for _ in range(200):
+        rig.tick()
+        for r in rig.take("MISSION_REQUEST_INT") + rig.take("MISSION_REQUEST"):
+            asked.append(r.get_type())
+            it = items[r.seq]
+            rig.gcs.mav.mission_item_send(1, 1, r.seq, it.frame, it.command, 0, 1, *it.params, it.lat, it.lon, 0.0, 0)
+        if rig.take("MISSION_ACK"):
+            break
+    assert asked == ["MISSION_REQUEST_INT"] + ["MISSION_REQUEST"] * (len(items) - 1)
+    assert rig.core.mission_version == 1
+
+
+def test_a_parameter_index_out_of_range_is_named(rig: Rig) -> None:
+    rig.run(1)
+    rig.gcs.mav.param_request_read_send(1, 1, b"", 999)
+    rig.tick(2)
+    assert any("999" in t for t in rig.texts())

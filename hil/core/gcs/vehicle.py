@@ -6,7 +6,9 @@ events, consumed by this tick's update: a termination read in tick k puts the co
 tick k, as F9 does), ``after_tick(t)`` after its update (the answers: COMMAND_ACK, MISSION_ACK,
 PARAM_VALUE, then STATUSTEXT for every new transition, failsafe and refusal, then the telemetry that
 is due).  Nothing a ground station sends can raise into the loop: garbled packets are counted by
-reason, a handler's bug is counted and reported once.
+reason; each message is handled on its own, so a handler's bug (counted, reported once, the command
+answered FAILED) never drops the messages after it in the same tick (an e-stop among them).  A
+command's parameter that is NaN (MAVLink's 'unused') where a number is needed is refused (DENIED).
 
 What a ground station asks is done through the same doors as the cockpit's keys, with the same
 rules: the operator's events (``Core.post_event``, recorded and replayed), a mission as the text of
@@ -16,10 +18,14 @@ the tick that took it: ACCEPTED when it did what it asks, TEMPORARILY_REJECTED w
 failed (a STATUSTEXT names each), DENIED when the state cannot take it, UNSUPPORTED when the boat
 does not know it.
 
-Operator presence: the link whose ground station last armed, started or changed the mode of the
-boat is *in command*; its HEARTBEATs are the operator's presence (``Core.operator_seen``), so
-losing them for ``supervisor.failsafe.operator_timeout_s`` is the ``operator_lost`` failsafe.  A
-cockpit attached at the same time is a presence source of its own.
+Operator presence belongs to a ground station (its system and component ids), not to a link: a
+command that makes the boat move (arm, start, resume, a mode change: ``MOVING_EVENTS``) needs that
+ground station's HEARTBEAT within ``supervisor.failsafe.operator_timeout_s`` and puts it *in
+command*; its HEARTBEATs, and no other's, are then the operator's presence (``Core.operator_seen``),
+so losing them is the ``operator_lost`` failsafe however many other ground stations are heard.
+Holding, disarming and the e-stop never wait for a heartbeat.  On a udpin link the telemetry goes to
+the ground station in command and every answer to the one that asked.  A cockpit attached at the
+same time is a presence source of its own.
 
 All traffic, both ways, goes into the field log (``/raw/gcs``), each command's outcome into
 ``/events/gcs``; replay reproduces the commands' effects from the operator's events.
@@ -27,11 +33,12 @@ All traffic, both ways, goes into the field log (``/raw/gcs``), each command's o
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
 from functools import partial
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -40,7 +47,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from common.signals import psi_to_compass_deg
 from hil.core.gcs import rover
-from hil.core.gcs.links import GcsLink
+from hil.core.gcs.links import GcsId, GcsLink
 from hil.core.gcs.missions import (
     FENCE,
     MAX_ITEMS,
@@ -67,6 +74,11 @@ ITEM_TIMEOUT_S = 1.5  # an upload's wait for the next item before asking again
 ITEM_RETRIES = 5
 PARAMS_PER_TICK = 20  # a parameter list streams at most this many PARAM_VALUEs a tick
 STATUSTEXT_CHARS = 50
+OUTCOMES_KEPT = 200  # the last commands' outcomes kept for the summary (all are counted and logged)
+UNSUPPORTED_SAID_S = 1.0  # an unsupported command's STATUSTEXT, at most once a second per command
+# The operator's events that make the boat move (or change how it moves): they need the ground
+# station's recent HEARTBEAT, and its heartbeats are the operator's presence from then on.
+MOVING_EVENTS = frozenset({"arm", "start", "resume", "mode"})
 
 # Telemetry and its default interval (s); SET_MESSAGE_INTERVAL / REQUEST_DATA_STREAM change it per link.
 DEFAULT_INTERVALS_S: dict[int, float] = {
@@ -124,6 +136,7 @@ class _LinkState:
     intervals: dict[int, float | None] = field(default_factory=lambda: dict(DEFAULT_INTERVALS_S))
     due: dict[int, float] = field(default_factory=dict)
     params_to_send: list[int] = field(default_factory=list)
+    params_for: GcsId | None = None  # who asked for the list
     upload: _Upload | None = None
 
 
@@ -140,12 +153,15 @@ class MavlinkVehicle:
         self._state = {link.index: _LinkState() for link in links}
         self._mission = mission
         self._mission_version = core.mission_version
+        self._kept_by_clear: tuple[tuple[Any, ...], tuple[float, float] | None] | None = None  # fence, home
         self.params = ParamTable(core.cfg)
         self._pending: list[_Pending] = []
-        self._answers: list[tuple[GcsLink, Callable[[GcsLink], None]]] = []
-        self.in_command: int | None = None
+        self._answers: list[tuple[GcsLink, Callable[[GcsLink], None], GcsId | None]] = []
+        self.in_command: int | None = None  # the link of the ground station in command
+        self.commander: GcsId | None = None  # that ground station (its heartbeats are the operator's presence)
         self.commands: Counter[str] = Counter()  # outcomes, "COMMAND RESULT"
-        self.outcomes: list[dict[str, Any]] = []  # every command's outcome (also /events/gcs)
+        self.outcomes: deque[dict[str, Any]] = deque(maxlen=OUTCOMES_KEPT)  # the last outcomes (all: /events/gcs)
+        self._unsupported_said: dict[int, float] = {}  # when each unsupported command was last said
         self.internal_errors: list[str] = []
         self._sent_transitions = len(core.transitions)
         self._sent_failsafes = len(core.failsafe_events)
@@ -174,10 +190,18 @@ class MavlinkVehicle:
                 data, msgs = link.receive(t)
                 if data and self.log is not None:
                     self._record_traffic(t, link, "rx", data)
-                for msg in msgs:
-                    self._handle(link, msg, t)
-                self._service_upload(link, t)
             except Exception as exc:  # noqa: BLE001 - a bug here must not stop the boat's loop
+                self._internal(exc)
+                continue
+            for msg in msgs:  # each on its own: one that fails never drops the next (an e-stop)
+                try:
+                    self._handle(link, msg, t)
+                except Exception as exc:  # noqa: BLE001
+                    self._internal(exc)
+                    self._answer_failed(link, msg)
+            try:
+                self._service_upload(link, t)
+            except Exception as exc:  # noqa: BLE001
                 self._internal(exc)
 
     def after_tick(self, t: float) -> None:
@@ -187,8 +211,9 @@ class MavlinkVehicle:
                 link.sync_signing_clock()
             self._track_mission()
             self._resolve(t)
-            for link, answer in self._answers:
-                answer(link)
+            for link, answer, to in self._answers:
+                with link.addressed_to(to):
+                    answer(link)
             self._answers.clear()
             self._status_texts()
             for link in self.links:
@@ -215,7 +240,7 @@ class MavlinkVehicle:
 
     def summary(self) -> dict[str, Any]:
         t = self.core.state.t
-        return {"links": self.snapshot(t), "commands": dict(self.commands), "outcomes": self.outcomes[-200:],
+        return {"links": self.snapshot(t), "commands": dict(self.commands), "outcomes": list(self.outcomes),
                 "internal_errors": self.internal_errors}
 
     # ------------------------------------------------------------ internals
@@ -225,6 +250,12 @@ class MavlinkVehicle:
             self._say(f"gcs: {msg} (counted; the loop goes on)")
         if len(self.internal_errors) < 100:
             self.internal_errors.append(msg)
+
+    def _answer_failed(self, link: GcsLink, msg: Any) -> None:
+        """A command whose handler raised is still answered once: FAILED, and counted."""
+        if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
+            self._ack(link, (msg.get_srcSystem(), msg.get_srcComponent()), msg.command, M.MAV_RESULT_FAILED,
+                      self.internal_errors[-1] if self.internal_errors else "internal error")
 
     def _record_traffic(self, t: float, link: GcsLink, direction: str, data: bytes) -> None:
         assert self._write_traffic is not None
@@ -243,8 +274,10 @@ class MavlinkVehicle:
         if (msg.get_srcSystem(), msg.get_srcComponent()) == (cfg.system_id, cfg.component_id):
             return  # our own packets, echoed
         target = getattr(msg, "target_system", None)
-        if target is not None and target not in (0, cfg.system_id):
-            link.stats.errors["not_for_us"] += 1
+        component = getattr(msg, "target_component", None)
+        if (target is not None and target not in (0, cfg.system_id)
+                or component is not None and component not in (0, cfg.component_id)):
+            link.stats.errors["not_for_us"] += 1  # another system's, or another component's of ours
             return
         handler = _HANDLERS.get(kind)
         if handler is None:
@@ -255,14 +288,30 @@ class MavlinkVehicle:
     def _on_heartbeat(self, link: GcsLink, msg: Any, t: float) -> None:
         if msg.type != M.MAV_TYPE_GCS:
             return
+        gcs = (msg.get_srcSystem(), msg.get_srcComponent())
         link.last_heartbeat_t = t
-        link.gcs_system = msg.get_srcSystem()
-        if self.in_command == link.index:
+        link.gcs_system = gcs[0]
+        link.heartbeats[gcs] = t
+        if self.in_command == link.index and self.commander == gcs:
             self.core.operator_seen(t)
 
-    def _heard_recently(self, link: GcsLink, t: float) -> bool:
+    def _heard_recently(self, link: GcsLink, gcs: GcsId, t: float) -> bool:
+        """Whether ground station ``gcs`` sent a HEARTBEAT on ``link`` within the operator timeout."""
         timeout = self.core.cfg.supervisor.failsafe.operator_timeout_s
-        return link.last_heartbeat_t is not None and t - link.last_heartbeat_t <= timeout
+        heard_t = link.heartbeats.get(gcs)
+        return heard_t is not None and t - heard_t <= timeout
+
+    def _take_command(self, link: GcsLink, gcs: GcsId, t: float) -> None:
+        """``gcs`` on ``link`` is in command: its heartbeats, and no other's, are the operator's presence."""
+        self.in_command, self.commander = link.index, gcs
+        for lk in self.links:
+            lk.set_commander(gcs if lk is link else None)
+        self.core.operator_seen(t)
+
+    def _answer(self, link: GcsLink, answer: Callable[[GcsLink], None], to: GcsId | None = None) -> None:
+        """``answer`` packs its message after the tick's update, sent to ground station ``to`` (udpin), or
+        to the link's peer (the ground station in command) when None."""
+        self._answers.append((link, answer, to))
 
     # ------------------------------------------------------------ commands
     def _on_command(self, link: GcsLink, msg: Any, t: float) -> None:
@@ -274,47 +323,73 @@ class MavlinkVehicle:
             p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
         state = self.core.supervisor.chart.active
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            if p[0] >= 0.5:
-                self._command_events(link, src, cmd, [("arm", None)], t, needs_presence=True)
-            elif int(p[1]) == FORCE_DISARM_MAGIC:
+            if p[1] == FORCE_DISARM_MAGIC and p[0] != 1:
                 self._command_events(link, src, cmd, [("estop", None)], t)
-            else:
+            elif p[0] == 1 and self.core.supervisor.armed:  # a retry: what it asks is done (as ArduPilot)
+                self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED, "already armed")
+            elif p[0] == 1:
+                self._command_events(link, src, cmd, [("arm", None)], t)
+            elif p[0] == 0 and state in REST_STATES:
+                self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED, "already disarmed")
+            elif p[0] == 0:
                 self._command_events(link, src, cmd, [("disarm", None)], t)
+            else:
+                self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"{_cmd_name(cmd)}: param 1 is {p[0]}, not 0 or 1")
         elif cmd == M.MAV_CMD_DO_FLIGHTTERMINATION:
             if p[0] >= 0.5:
                 self._command_events(link, src, cmd, [("estop", None)], t)
             else:
                 self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED, "terminate off: nothing to do")
         elif cmd == M.MAV_CMD_DO_SET_MODE:
-            self._set_mode(link, src, cmd, int(p[0]), int(p[1]), t)
-        elif cmd == M.MAV_CMD_MISSION_START:
-            if state == "Armed":
-                self._command_events(link, src, cmd, [("mode", {"mode": "tracking"}), ("start", None)], t,
-                                     needs_presence=True)
-            elif state == "Hold":
-                self._command_events(link, src, cmd, [("mode", {"mode": "tracking"}), ("resume", None)], t,
-                                     needs_presence=True)
+            base, custom = _whole(p[0]), _whole(p[1])
+            if base is None or custom is None:
+                self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"{_cmd_name(cmd)}: params 1, 2 {p[0]}, {p[1]}: "
+                             "the base and custom modes are needed")
             else:
-                self._refuse(link, src, cmd, M.MAV_RESULT_TEMPORARILY_REJECTED,
-                             f"mission start: in {state} (arm first; the mission starts from Armed)")
+                self._set_mode(link, src, cmd, base, custom, t)
+        elif cmd == M.MAV_CMD_MISSION_START:  # AUTO: start from Armed, resume from Hold, nothing to do under way
+            self._set_mode(link, src, cmd, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, rover.AUTO, t)
         elif cmd == M.MAV_CMD_DO_PAUSE_CONTINUE:
-            self._command_events(link, src, cmd, [("resume", None)] if p[0] >= 0.5 else [("hold", None)], t)
+            if p[0] < 0.5 and state == "Hold":
+                self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED, "already holding")
+            else:
+                self._command_events(link, src, cmd, [("resume", None)] if p[0] >= 0.5 else [("hold", None)], t)
         elif cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
-            self._set_current(link, src, int(p[0]), t, cmd)
+            seq = _whole(p[0])
+            if seq is None:
+                self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"set current: param 1 is {p[0]}, not an item")
+            else:
+                self._set_current(link, src, seq, t, cmd)
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            self._set_interval(link, int(p[0]), p[1])
-            self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED)
+            msg_id = _whole(p[0])
+            if msg_id is None or not math.isfinite(p[1]):
+                self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"message interval: params 1, 2 {p[0]}, {p[1]}: "
+                             "a message id and an interval are needed")
+            elif msg_id not in DEFAULT_INTERVALS_S:
+                self._refuse(link, src, cmd, M.MAV_RESULT_UNSUPPORTED, f"message {msg_id}: not sent by this vehicle")
+            elif msg_id == M.MAVLINK_MSG_ID_HEARTBEAT and p[1] < 0:
+                self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, "HEARTBEAT: never turned off")
+            else:
+                self._set_interval(link, msg_id, p[1])
+                self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED)
         elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
-            self._request_message(link, src, cmd, int(p[0]))
+            msg_id = _whole(p[0])
+            if msg_id is None:
+                self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"request message: param 1 is {p[0]}, not a message id")
+            else:
+                self._request_message(link, src, cmd, msg_id)
         elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED)
-            self._answers.append((link, self._send_autopilot_version))
+            self._answer(link, self._send_autopilot_version, src)
         elif cmd == M.MAV_CMD_GET_HOME_POSITION:
             self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED)
-            self._answers.append((link, self._send_home))
+            self._answer(link, self._send_home, src)
         else:
-            name = M.enums["MAV_CMD"][cmd].name if cmd in M.enums["MAV_CMD"] else str(cmd)
-            self._refuse(link, src, cmd, M.MAV_RESULT_UNSUPPORTED, f"{name.removeprefix('MAV_CMD_')}: not supported")
+            why = f"{_cmd_name(cmd)}: not supported"
+            self._ack(link, src, cmd, M.MAV_RESULT_UNSUPPORTED, why)  # every one answered, said once a second
+            if t - self._unsupported_said.get(cmd, -math.inf) >= UNSUPPORTED_SAID_S:
+                self._unsupported_said[cmd] = t
+                self._status(why, M.MAV_SEVERITY_WARNING, link, src)
 
     def _on_set_mode(self, link: GcsLink, msg: Any, t: float) -> None:
         self._set_mode(link, (msg.get_srcSystem(), msg.get_srcComponent()), M.MAV_CMD_DO_SET_MODE, msg.base_mode,
@@ -331,12 +406,14 @@ class MavlinkVehicle:
         elif not events:
             self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED)
         else:
-            self._command_events(link, src, cmd, events, t, needs_presence=True)
+            self._command_events(link, src, cmd, events, t)
 
     def _command_events(self, link: GcsLink, src: tuple[int, int], cmd: int, events: list[tuple[str, dict | None]],
-                        t: float, needs_presence: bool = False) -> None:
+                        t: float) -> None:
         """Post ``events`` now (answered after the update), or refuse at once when the chart cannot
-        take them in its state (never half-done)."""
+        take them in its state (never half-done).  Events that make the boat move (``MOVING_EVENTS``)
+        need the ground station's recent HEARTBEAT and put it in command."""
+        needs_presence = any(name in MOVING_EVENTS for name, _ in events)
         sup = self.core.supervisor
         state = sup.chart.active
         if not state:
@@ -347,15 +424,14 @@ class MavlinkVehicle:
         if missing:
             self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"{_cmd_name(cmd)}: {missing[0]} not possible in {state}")
             return
-        if needs_presence and not self._heard_recently(link, t):
+        if needs_presence and not self._heard_recently(link, src, t):
             self._refuse(link, src, cmd, M.MAV_RESULT_TEMPORARILY_REJECTED,
                          f"{_cmd_name(cmd)}: no HEARTBEAT from this ground station (it must be present to command)")
             return
         for name, args in events:
             self.core.post_event(name, args, origin=f"gcs link {link.index}")
         if needs_presence:
-            self.in_command = link.index
-            self.core.operator_seen(t)
+            self._take_command(link, src, t)
         self._pending.append(_Pending(link, "command", cmd, [n for n, _ in events], state, src, len(self.core.refusals)))
 
     def _resolve(self, t: float) -> None:
@@ -372,8 +448,8 @@ class MavlinkVehicle:
                 continue
             if p.kind == "set_current":
                 if reasons:
-                    self._status(f"waypoint refused: {', '.join(reasons)}", M.MAV_SEVERITY_WARNING, p.link)
-                self._answers.append((p.link, lambda link: self._send_mission_current(link)))
+                    self._status(f"waypoint refused: {', '.join(reasons)}", M.MAV_SEVERITY_WARNING, p.link, p.src)
+                self._answer(p.link, self._send_mission_current, p.src)
                 if p.command:
                     self._ack(p.link, p.src, p.command, M.MAV_RESULT_DENIED if reasons else M.MAV_RESULT_ACCEPTED,
                               None, record=True)
@@ -390,13 +466,13 @@ class MavlinkVehicle:
 
     def _ack(self, link: GcsLink, src: tuple[int, int], cmd: int, result: int, note: str | None = None,
              record: bool = True) -> None:
-        self._answers.append((link, lambda lk: lk.mav.command_ack_send(cmd, result, 0, 0, src[0], src[1])))
+        self._answer(link, lambda lk: lk.mav.command_ack_send(cmd, result, 0, 0, src[0], src[1]), src)
         if record:
             self._outcome(link, _cmd_name(cmd), result, note)
 
     def _refuse(self, link: GcsLink, src: tuple[int, int], cmd: int, result: int, why: str) -> None:
         self._ack(link, src, cmd, result, why)
-        self._status(why, M.MAV_SEVERITY_WARNING, link)
+        self._status(why, M.MAV_SEVERITY_WARNING, link, src)
 
     def _outcome(self, link: GcsLink, what: str, result: int, reason: str | None) -> None:
         name = M.enums["MAV_RESULT"][result].name.removeprefix("MAV_RESULT_") if result in M.enums["MAV_RESULT"] \
@@ -413,9 +489,9 @@ class MavlinkVehicle:
             self.log.put("/events/gcs", self.core.state.t, entry)
 
     # ------------------------------------------------------------ status texts
-    def _status(self, text: str, severity: int, link: GcsLink | None = None) -> None:
+    def _status(self, text: str, severity: int, link: GcsLink | None = None, to: GcsId | None = None) -> None:
         """A STATUSTEXT (split into MAVLink 2 chunks when longer than 50 characters), to ``link``
-        or to every link."""
+        (ground station ``to`` on it) or to every link."""
         data = text.encode("utf-8", "replace")
         chunks = [data[i:i + STATUSTEXT_CHARS] for i in range(0, len(data), STATUSTEXT_CHARS)] or [b""]
         text_id = 0
@@ -424,10 +500,10 @@ class MavlinkVehicle:
             text_id = self._text_id
         for link_ in [link] if link is not None else self.links:
             for k, chunk in enumerate(chunks):
-                self._answers.append((link_, partial(_send_statustext, severity=severity, text=chunk, text_id=text_id, seq=k)))
+                self._answer(link_, partial(_send_statustext, severity=severity, text=chunk, text_id=text_id, seq=k), to)
             if len(chunks) > 1 and len(data) % STATUSTEXT_CHARS == 0:  # a last empty chunk ends the text
-                self._answers.append((link_, partial(_send_statustext, severity=severity, text=b"", text_id=text_id,
-                                                     seq=len(chunks))))
+                self._answer(link_, partial(_send_statustext, severity=severity, text=b"", text_id=text_id,
+                                            seq=len(chunks)), to)
 
     def _status_texts(self) -> None:
         core = self.core
@@ -452,6 +528,9 @@ class MavlinkVehicle:
             self._mission_version = core.mission_version
             if core.mission is not None:
                 self._mission = core.mission
+                kept, self._kept_by_clear = self._kept_by_clear, None
+                if kept is not None and not core.mission.waypoints:  # the route cleared: fence and home stay
+                    self._mission = dataclasses.replace(core.mission, geofence=kept[0], home=kept[1])
 
     def _items(self, mission_type: int) -> list[Item]:
         if mission_type == MISSION:
@@ -464,7 +543,7 @@ class MavlinkVehicle:
         mtype = getattr(msg, "mission_type", MISSION)
         n = len(self._items(mtype))
         src = (msg.get_srcSystem(), msg.get_srcComponent())
-        self._answers.append((link, lambda lk: lk.mav.mission_count_send(src[0], src[1], n, mtype)))
+        self._answer(link, lambda lk: lk.mav.mission_count_send(src[0], src[1], n, mtype), src)
 
     def _on_request_item(self, link: GcsLink, msg: Any, t: float) -> None:
         mtype = getattr(msg, "mission_type", MISSION)
@@ -475,8 +554,8 @@ class MavlinkVehicle:
         items = self._items(mtype)
         seq = msg.seq
         if not 0 <= seq < len(items):
-            self._answers.append((link, lambda lk: lk.mav.mission_ack_send(src[0], src[1], M.MAV_MISSION_INVALID_SEQUENCE,
-                                                                          mtype)))
+            self._answer(link, lambda lk: lk.mav.mission_ack_send(src[0], src[1], M.MAV_MISSION_INVALID_SEQUENCE, mtype),
+                         src)
             return
         it = items[seq]
         as_int = msg.get_type() == "MISSION_REQUEST_INT"
@@ -489,19 +568,19 @@ class MavlinkVehicle:
             else:
                 lk.mav.mission_item_send(src[0], src[1], it.seq, it.frame, it.command, current, 1, *it.params,
                                          it.lat, it.lon, it.alt, mtype)
-        self._answers.append((link, send))
+        self._answer(link, send, src)
 
     def _current_seq(self, items: list[Item]) -> int:
         return item_seq(items, self.core.supervisor.current_waypoint)
 
     def _mission_ack(self, link: GcsLink, src: tuple[int, int], result: int, mtype: int, why: str | None,
                      announce: bool = True) -> None:
-        self._answers.append((link, lambda lk: lk.mav.mission_ack_send(src[0], src[1], result, mtype)))
+        self._answer(link, lambda lk: lk.mav.mission_ack_send(src[0], src[1], result, mtype), src)
         name = M.enums["MAV_MISSION_RESULT"][result].name.removeprefix("MAV_MISSION_") \
             if result in M.enums["MAV_MISSION_RESULT"] else str(result)
         self._record_outcome(link, "MISSION_UPLOAD", name, why)
         if why and announce:
-            self._status(why, M.MAV_SEVERITY_WARNING, link)
+            self._status(why, M.MAV_SEVERITY_WARNING, link, src)
 
     def _on_count(self, link: GcsLink, msg: Any, t: float) -> None:
         mtype = getattr(msg, "mission_type", MISSION)
@@ -528,7 +607,10 @@ class MavlinkVehicle:
         seq = len(up.items)
         up.asked_t = t
         src = up.src
-        self._answers.append((link, lambda lk: lk.mav.mission_request_int_send(src[0], src[1], seq, up.mission_type)))
+        if up.use_int:
+            self._answer(link, lambda lk: lk.mav.mission_request_int_send(src[0], src[1], seq, up.mission_type), src)
+        else:  # the ground station uploads MISSION_ITEM: asked the same way
+            self._answer(link, lambda lk: lk.mav.mission_request_send(src[0], src[1], seq, up.mission_type), src)
 
     def _service_upload(self, link: GcsLink, t: float) -> None:
         up = self._state[link.index].upload
@@ -553,7 +635,8 @@ class MavlinkVehicle:
             link.stats.errors["mission_item_out_of_sequence"] += 1
             self._ask_item(link, up, t)
             return
-        if msg.get_type() == "MISSION_ITEM_INT":
+        up.use_int = msg.get_type() == "MISSION_ITEM_INT"
+        if up.use_int:
             lat, lon = msg.x / 1e7, msg.y / 1e7
         else:
             lat, lon = float(msg.x), float(msg.y)
@@ -575,10 +658,14 @@ class MavlinkVehicle:
 
     def _load(self, link: GcsLink, src: tuple[int, int], mtype: int, items: list[Item], t: float,
               clear: bool = False) -> None:
-        """A whole upload (or a clear): checked as a ``.plan`` and posted as the ``mission`` event."""
+        """A whole upload (or a clear: of the route, which keeps the fence and home for the next route,
+        or of ALL) checked as a ``.plan`` and posted as the ``mission`` event."""
         core = self.core
         source = f"MAVLink upload (link {link.index})"
-        if clear and mtype == MISSION:
+        if clear and mtype in (MISSION, M.MAV_MISSION_TYPE_ALL):
+            first = mission_items(self._mission)[0]  # home
+            self._kept_by_clear = ((self._mission.geofence, (first.lat, first.lon) if first.lat or first.lon else None)
+                                   if mtype == MISSION else None)
             core.post_event("mission", {"clear": True, "source": source}, origin=f"gcs link {link.index}")
             self._pending.append(_Pending(link, "mission", 0, ["mission"], core.supervisor.chart.active, src,
                                           len(core.refusals), core.mission_version, mtype))
@@ -610,6 +697,7 @@ class MavlinkVehicle:
             self._track_mission()
             self._mission_ack(p.link, p.src, M.MAV_MISSION_ACCEPTED, p.extra, None)
         else:
+            self._kept_by_clear = None
             self._mission_ack(p.link, p.src, M.MAV_MISSION_DENIED, p.extra,
                               f"mission refused: {', '.join(reasons) or 'not taken'}", announce=not reasons)
 
@@ -619,15 +707,18 @@ class MavlinkVehicle:
         state = self.core.supervisor.chart.active
         if state not in REST_STATES:
             self._mission_ack(link, src, M.MAV_MISSION_DENIED, mtype, f"mission clear refused: in {state}")
-        elif mtype == MISSION:
-            self._load(link, src, MISSION, [], t, clear=True)
+        elif mtype in (MISSION, M.MAV_MISSION_TYPE_ALL):  # ALL: the route, the fence (and no rally points)
+            self._load(link, src, mtype, [], t, clear=True)
         elif mtype == FENCE:
-            if not self._mission.waypoints:
+            if not self._mission.waypoints:  # no route: the fence kept for the next one goes
+                self._mission = dataclasses.replace(self._mission, geofence=())
                 self._mission_ack(link, src, M.MAV_MISSION_ACCEPTED, mtype, None)
             else:
                 self._load(link, src, FENCE, [], t)
-        else:
+        elif mtype == RALLY:
             self._mission_ack(link, src, M.MAV_MISSION_ACCEPTED, mtype, None)  # no rally points: nothing to clear
+        else:
+            self._mission_ack(link, src, M.MAV_MISSION_UNSUPPORTED, mtype, f"mission clear: type {mtype}?")
 
     def _on_set_current(self, link: GcsLink, msg: Any, t: float) -> None:
         self._set_current(link, (msg.get_srcSystem(), msg.get_srcComponent()), msg.seq, t, 0)
@@ -638,7 +729,7 @@ class MavlinkVehicle:
             if cmd:
                 self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"set current: no waypoint at item {seq}")
             else:
-                self._status(f"set current: no waypoint at item {seq}", M.MAV_SEVERITY_WARNING, link)
+                self._status(f"set current: no waypoint at item {seq}", M.MAV_SEVERITY_WARNING, link, src)
             return
         self.core.post_event("waypoint", {"index": index}, origin=f"gcs link {link.index}")
         self._pending.append(_Pending(link, "set_current", cmd, ["waypoint"], self.core.supervisor.chart.active, src,
@@ -646,17 +737,22 @@ class MavlinkVehicle:
 
     # ------------------------------------------------------------ parameters
     def _on_param_request_list(self, link: GcsLink, msg: Any, t: float) -> None:
-        self._state[link.index].params_to_send = list(range(len(self.params)))
+        st = self._state[link.index]
+        st.params_to_send = list(range(len(self.params)))
+        st.params_for = (msg.get_srcSystem(), msg.get_srcComponent())
 
     def _on_param_request_read(self, link: GcsLink, msg: Any, t: float) -> None:
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
         idx = msg.param_index
         if idx < 0:
             idx = self.params.index.get(_param_id(msg.param_id), -1)
         if 0 <= idx < len(self.params):
-            self._answers.append((link, lambda lk: self._send_param(lk, idx)))
+            self._answer(link, partial(self._send_param, idx=idx), src)
         else:
             link.stats.errors["unknown_param"] += 1
-            self._status(f"unknown parameter {_param_id(msg.param_id)!r}", M.MAV_SEVERITY_WARNING, link)
+            what = (f"parameter index {msg.param_index} (0-{len(self.params) - 1})" if msg.param_index >= 0
+                    else f"parameter {_param_id(msg.param_id)!r}")
+            self._status(f"unknown {what}", M.MAV_SEVERITY_WARNING, link, src)
 
     def _on_param_set(self, link: GcsLink, msg: Any, t: float) -> None:
         name = _param_id(msg.param_id)
@@ -664,7 +760,7 @@ class MavlinkVehicle:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if param is None:
             link.stats.errors["unknown_param"] += 1
-            self._status(f"unknown parameter {name!r}", M.MAV_SEVERITY_WARNING, link)
+            self._status(f"unknown parameter {name!r}", M.MAV_SEVERITY_WARNING, link, src)
             self._outcome(link, f"PARAM_SET {name}", M.MAV_RESULT_DENIED, "unknown parameter")
             return
         idx = self.params.index[name]
@@ -677,9 +773,9 @@ class MavlinkVehicle:
         if why is None and state not in REST_STATES:
             why = f"{name}: set only while disarmed ({' or '.join(REST_STATES)}), not in {state}"
         if why is not None:
-            self._status(why, M.MAV_SEVERITY_WARNING, link)
+            self._status(why, M.MAV_SEVERITY_WARNING, link, src)
             self._outcome(link, f"PARAM_SET {name}", M.MAV_RESULT_DENIED, why)
-            self._answers.append((link, lambda lk: self._send_param(lk, idx)))
+            self._answer(link, partial(self._send_param, idx=idx), src)
             return
         self.core.post_event("param", {"values": {param.key: value}, "source": f"MAVLink PARAM_SET {name}"},
                              origin=f"gcs link {link.index}")
@@ -691,11 +787,11 @@ class MavlinkVehicle:
         if self.core.params_version > p.version_before:
             self._outcome(p.link, f"PARAM_SET {name}", M.MAV_RESULT_ACCEPTED, None)
             for link in self.links:  # every ground station learns the new value
-                self._answers.append((link, partial(self._send_param, idx=p.extra)))
+                self._answer(link, partial(self._send_param, idx=p.extra), p.src if link is p.link else None)
         else:
             why = f"{name} refused: {', '.join(reasons) or 'not taken'}"  # the refusal's STATUSTEXT: _status_texts
             self._outcome(p.link, f"PARAM_SET {name}", M.MAV_RESULT_DENIED, why)
-            self._answers.append((p.link, partial(self._send_param, idx=p.extra)))
+            self._answer(p.link, partial(self._send_param, idx=p.extra), p.src)
 
     def _send_param(self, link: GcsLink, idx: int) -> None:
         p = self.params.params[idx]
@@ -703,11 +799,13 @@ class MavlinkVehicle:
                                   len(self.params), idx)
 
     def _stream_params(self, link: GcsLink, t: float) -> None:
-        todo = self._state[link.index].params_to_send
+        st = self._state[link.index]
+        todo = st.params_to_send
         n = 0
-        while todo and n < PARAMS_PER_TICK and link.may_send(t, 37):
-            self._send_param(link, todo.pop(0))
-            n += 1
+        with link.addressed_to(st.params_for):
+            while todo and n < PARAMS_PER_TICK and link.may_send(t, 37):
+                self._send_param(link, todo.pop(0))
+                n += 1
 
     # ------------------------------------------------------------ telemetry
     def _set_interval(self, link: GcsLink, msg_id: int, interval_us: float) -> None:
@@ -735,13 +833,11 @@ class MavlinkVehicle:
             sender = self._send_autopilot_version
         elif msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
             sender = self._send_home
-        elif msg_id == M.MAVLINK_MSG_ID_PROTOCOL_VERSION:
-            sender = self._send_protocol_version
         if sender is None:
             self._refuse(link, src, cmd, M.MAV_RESULT_UNSUPPORTED, f"message {msg_id}: not sent by this vehicle")
             return
         self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED, record=False)
-        self._answers.append((link, sender))
+        self._answer(link, sender, src)
 
     def _senders(self) -> dict[int, Callable[[GcsLink], None]]:
         return {
@@ -891,7 +987,7 @@ class MavlinkVehicle:
             mstate = M.MISSION_STATE_PAUSED
         else:
             mstate = M.MISSION_STATE_NOT_STARTED
-        link.mav.mission_current_send(self._current_seq(items), len(items), mstate,
+        link.mav.mission_current_send(self._current_seq(items), len(items) - 1, mstate,  # total: without home
                                       1 if sup.mode_name == "tracking" else 0)
 
     def _send_servo(self, link: GcsLink) -> None:
@@ -912,9 +1008,6 @@ class MavlinkVehicle:
                 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
                 | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
         link.mav.autopilot_version_send(caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
-
-    def _send_protocol_version(self, link: GcsLink) -> None:
-        link.mav.protocol_version_send(200, 100, 200, [0] * 8, [0] * 8)
 
 
 def _send_statustext(link: GcsLink, *, severity: int, text: bytes, text_id: int, seq: int) -> None:
@@ -945,6 +1038,14 @@ def _param_id(raw: Any) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", "replace")
     return str(raw).split("\x00", 1)[0]
+
+
+def _whole(v: float) -> int | None:
+    """A command's float parameter as the whole number it carries; None for NaN (MAVLink's 'unused'),
+    an infinity or a fraction."""
+    if not math.isfinite(v) or v != int(v):
+        return None
+    return int(v)
 
 
 def _i16(v: float) -> int:
