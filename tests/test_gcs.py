@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import socket
+import struct
 import subprocess
 import sys
 from collections import Counter
@@ -659,6 +660,25 @@ def test_a_frame_cut_short_before_a_whole_one_in_a_datagram_still_yields_the_who
     rig.gcs.write((good[:junk] if isinstance(junk, int) else junk) + good)
     rig.tick(2)
     assert rig.ack(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES) == M.MAV_RESULT_ACCEPTED
+
+
+def test_an_e_stop_behind_a_frame_that_fails_its_crc_and_holds_start_bytes_is_taken(rig: Rig) -> None:
+    # The bad frame's params are full of 0xFD (a MAVLink 2 start, then a length of 253): every false
+    # start inside it claims the rest of the datagram.  The e-stop behind it is still read.
+    rig.ready_to_start()
+    rig.command(M.MAV_CMD_MISSION_START)
+    rig.run(2)
+    rig.take("COMMAND_ACK")
+    fd = struct.unpack("<f", b"\xfd\xfd\xfd\xfd")[0]
+    bad = bytearray(_packed(rig, _long(rig, M.MAV_CMD_DO_SET_MODE, fd, fd, fd, fd, fd, fd, fd)))
+    bad[-1] ^= 0xFF  # its CRC
+    rig.gcs.write(bytes(bad) + _packed(rig, _long(rig, M.MAV_CMD_DO_FLIGHTTERMINATION, 1)))
+    rig.tick(1)
+    assert rig.state == "Recovery"
+    rig.tick(1)
+    acks = {a.command: a.result for a in rig.take("COMMAND_ACK")}
+    assert acks == {M.MAV_CMD_DO_FLIGHTTERMINATION: M.MAV_RESULT_ACCEPTED}
+    assert rig.vehicle.links[0].stats.errors  # the bad bytes counted
 
 
 def test_a_serial_link_still_parses_a_stream_a_frame_split_over_two_reads() -> None:

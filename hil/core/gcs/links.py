@@ -45,7 +45,7 @@ REOPEN_S = 2.0
 RECV_MAX_BYTES = 65536  # per link per tick
 UDP_BYTES_PER_S = 1_000_000.0  # the budget of what may wait, on a UDP link
 SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink 2 signing timestamps count 10 us from 2015-01-01
-MAX_RESYNCS = 4  # a datagram's bad frames searched for another frame's start, at most
+MAX_FALSE_STARTS = 1024  # frame start bytes in one datagram that give no frame, at most (a flood's cost bound)
 FRAME_STARTS = (mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2)
 
 Address = tuple[str, int]
@@ -180,13 +180,18 @@ def open_transport(ep: Endpoint) -> _Udp | _Serial:
 
 
 # ---------------------------------------------------------------- the link
-def _bad_frame(m: Any) -> bool:
-    """A refused frame that may hide another frame's start (not junk before a frame, not a refused
-    signature: that frame was whole)."""
-    if m.get_type() != "BAD_DATA":
-        return False
-    data = m.get_msgbuf()
-    return bool(data) and data[0] in FRAME_STARTS and "signature" not in str(m.reason)
+def _frame_length(data: bytes, start: int) -> int | None:
+    """The length of the frame whose start byte is ``data[start]``, from its header (MAVLink 2:
+    10 header bytes, the payload, 2 of CRC and 13 of signature when its incompat flags say signed;
+    MAVLink 1: 6, the payload, 2); None when the header is cut short."""
+    if data[start] == mavlink.PROTOCOL_MARKER_V2:
+        if start + 3 > len(data):
+            return None
+        signed = data[start + 2] & mavlink.MAVLINK_IFLAG_SIGNED
+        return 10 + data[start + 1] + 2 + (mavlink.MAVLINK_SIGNATURE_BLOCK_LEN if signed else 0)
+    if start + 2 > len(data):
+        return None
+    return 6 + data[start + 1] + 2
 
 
 def _frame_start(data: bytes, lo: int, hi: int) -> int | None:
@@ -287,31 +292,36 @@ class GcsLink:
         return b"".join(data for data, _ in datagrams), msgs
 
     def _parse_datagram(self, data: bytes) -> list[Any]:
-        """Every frame of one UDP datagram (it holds whole frames): the parser starts empty, and a
-        frame that fails its CRC or is cut short by the datagram's end is searched for the start of
-        another frame inside it (at most ``MAX_RESYNCS`` times), so a truncated frame followed by a
-        whole one still yields the whole one."""
+        """Every frame of one UDP datagram (it holds whole frames), each parsed on its own from its
+        start byte with the length its header gives.  A start that does not give a whole frame with
+        a good CRC (garbage, a frame cut short, a false start inside another frame) is passed over
+        one byte at a time, as ArduPilot's parser resyncs, so bad bytes never hide a whole frame
+        behind them; each run of them is one ``BAD_DATA``.  A refused signature is a whole frame.
+        After ``MAX_FALSE_STARTS`` false starts in one datagram its rest is one ``BAD_DATA``."""
         out: list[Any] = []
-        start = 0
-        for _ in range(MAX_RESYNCS + 1):
-            self._reset_parser()
-            got = self.mav.parse_buffer(data[start:]) or []
-            pos, resync = start, None
-            for m in got:
-                frame = m.get_msgbuf()
-                out.append(m)
-                if _bad_frame(m):
-                    resync = _frame_start(data, pos + 1, pos + len(frame))
-                    if resync is not None:
-                        break
-                pos += len(frame)
-            if resync is None and self.mav.buf_len() > 0:  # a frame cut short by the datagram's end
-                pos = len(data) - self.mav.buf_len()
-                out.append(mavlink.MAVLink_bad_data(data[pos:], "truncated frame"))
-                resync = _frame_start(data, pos + 1, len(data))
-            if resync is None:
+        n = len(data)
+        pos = garbage = 0  # the next byte to look at; where the bad bytes not yet reported began
+        false_starts = 0
+        while pos < n:
+            start = _frame_start(data, pos, n)
+            if start is None:
                 break
-            start = resync
+            length = _frame_length(data, start)
+            if length is not None and start + length <= n:
+                self._reset_parser()
+                got = self.mav.parse_buffer(data[start:start + length]) or []
+                if len(got) == 1 and (got[0].get_type() != "BAD_DATA" or "signature" in str(got[0].reason)):
+                    if garbage < start:
+                        out.append(mavlink.MAVLink_bad_data(data[garbage:start], "bad bytes before a frame"))
+                    out.append(got[0])
+                    pos = garbage = start + length
+                    continue
+            false_starts += 1
+            if false_starts > MAX_FALSE_STARTS:
+                break
+            pos = start + 1
+        if garbage < n:
+            out.append(mavlink.MAVLink_bad_data(data[garbage:], "bad bytes or a frame cut short"))
         self._reset_parser()
         return out
 
