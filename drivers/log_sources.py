@@ -157,7 +157,8 @@ def _count_complaints(text: str, into: Counter[str]) -> None:
 @contextlib.contextmanager
 def _output_kept() -> Iterator[io.StringIO]:
     """What is printed meanwhile, on Python's streams and on the process's own fds 1 and 2
-    (pymavlink's C indexer prints there), kept in the StringIO yielded, not shown."""
+    (pymavlink's C indexer prints there), kept in the StringIO yielded, not shown.  The fds are
+    the process's: for the main thread of a command-line import, never around the control loop."""
     kept = io.StringIO()
     sys.stdout.flush()
     sys.stderr.flush()
@@ -233,6 +234,7 @@ class DataFlashLog:
         self.counts.clear()
         self.rejected.clear()
         self.corrupt.clear()
+        said = io.StringIO()
         try:
             with _output_kept() as said:  # the reader's complaints, counted, never printed
                 log = DFReader.DFReader_binary(str(self.path))
@@ -472,6 +474,8 @@ class CanLogFrames:
                 actual = p.stat().st_size
                 if isinstance(declared, int) and actual < declared:
                     self._stop(EOFError(f"cut short: {actual} bytes of the {declared} its header declares"))
+        except LogSourceError:
+            raise
         except ValueError as exc:
             if self.frames == 0 and "unknown log format" in str(exc):
                 raise LogSourceError(p, f"not a CAN log format python-can reads ({p.suffix or 'no suffix'})") from None

@@ -414,6 +414,12 @@ def test_a_blf_cut_at_an_object_boundary_says_so_from_its_headers_file_size(tmp_
     log = CanLogFrames(cut)
     assert len(list(log)) == expected
     assert log.stopped is not None and "cut short" in log.stopped
+    header_only = tmp_path / "header.blf"
+    header_only.write_bytes(data[:144])  # the file header alone: not one frame
+    with pytest.raises(LogSourceError) as refused:
+        list(CanLogFrames(header_only))
+    message = str(refused.value)
+    assert message.count("corrupt CAN log") == 1 and "cut short" in message, message
 
 
 def test_garbled_candump_lines_are_skipped_and_counted_every_good_frame_read(tmp_path):
