@@ -95,7 +95,7 @@ def _parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     sim.add_argument("--seed", type=_seed, default=None, help=f"0..{SEED_RANGE[1]} (default scenario.seed)")
     sim.add_argument("--sea-state", type=int, choices=range(0, 5), default=None, metavar="0..4")
     sim.add_argument("--duration", type=float, default=None, metavar="SECONDS",
-                     help="stop after this long (default: when the mission ends, under a ceiling of 3x the route at cruise speed)")
+                     help="stop after this long (default: when the mission ends, under a ceiling of 3x the planned path's time)")
     sim.add_argument("--summary-json", type=Path, default=None, metavar="FILE")
     sim.add_argument("--realtime", action="store_true", help="run on the wall clock instead of lockstep time")
     sim.add_argument(
@@ -448,8 +448,8 @@ def _print_brief(s: dict) -> None:
         lines.append(f"planned path: cross-track rms={tr['path_cross_track_rms_m']} max={tr['path_cross_track_max_m']} m, "
                      f"turn overshoot max={tr['turn_overshoot_max_m']} m")
     if s.get("stopped_by") == "ceiling":
-        lines.append(f"STOPPED BY THE CEILING: {s['duration_limit_s']} s (3x the route at cruise speed plus a "
-                     "margin) ran out before the mission ended")
+        lines.append(f"STOPPED BY THE CEILING: {s['duration_limit_s']} s (3x the planned path's time plus a "
+                     "margin) ran out before the mission ended; --duration sets another")
     elif s.get("stopped_by") == "duration":
         lines.append(f"stopped by --duration {s['duration_limit_s']} s before the mission ended")
     for name, o in obs.items():
