@@ -623,6 +623,8 @@ def test_a_handler_that_raises_is_answered_failed_counted_and_the_rest_of_the_ba
     (M.MAV_CMD_SET_MESSAGE_INTERVAL, (M.MAVLINK_MSG_ID_ATTITUDE, NAN), M.MAV_RESULT_DENIED),
     (M.MAV_CMD_REQUEST_MESSAGE, (NAN,), M.MAV_RESULT_DENIED),
     (M.MAV_CMD_DO_SET_MISSION_CURRENT, (NAN,), M.MAV_RESULT_DENIED),
+    (M.MAV_CMD_DO_FLIGHTTERMINATION, (NAN,), M.MAV_RESULT_DENIED),
+    (M.MAV_CMD_DO_PAUSE_CONTINUE, (NAN,), M.MAV_RESULT_DENIED),
     (M.MAV_CMD_DO_SET_MISSION_CURRENT, (1e12,), M.MAV_RESULT_DENIED),
 ])
 def test_nan_and_absurd_command_parameters_are_answered_never_raised(rig: Rig, cmd: int, params: tuple,

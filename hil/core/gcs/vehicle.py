@@ -76,6 +76,7 @@ PARAMS_PER_TICK = 20  # a parameter list streams at most this many PARAM_VALUEs 
 STATUSTEXT_CHARS = 50
 OUTCOMES_KEPT = 200  # the last commands' outcomes kept for the summary (all are counted and logged)
 UNSUPPORTED_SAID_S = 1.0  # an unsupported command's STATUSTEXT, at most once a second per command
+_UINT16_MAX = 0xFFFF  # MISSION_CURRENT.total when there is no mission (0 means "not supported")
 # The operator's events that make the boat move (or change how it moves): they need the ground
 # station's recent HEARTBEAT, and its heartbeats are the operator's presence from then on.
 MOVING_EVENTS = frozenset({"arm", "start", "resume", "mode"})
@@ -336,7 +337,9 @@ class MavlinkVehicle:
             else:
                 self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"{_cmd_name(cmd)}: param 1 is {p[0]}, not 0 or 1")
         elif cmd == M.MAV_CMD_DO_FLIGHTTERMINATION:
-            if p[0] >= 0.5:
+            if math.isnan(p[0]):
+                self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, "terminate: param 1 is NaN (1 terminates)")
+            elif p[0] >= 0.5:
                 self._command_events(link, src, cmd, [("estop", None)], t)
             else:
                 self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED, "terminate off: nothing to do")
@@ -349,11 +352,13 @@ class MavlinkVehicle:
                 self._set_mode(link, src, cmd, base, custom, t)
         elif cmd == M.MAV_CMD_MISSION_START:  # AUTO: start from Armed, resume from Hold, nothing to do under way
             self._set_mode(link, src, cmd, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, rover.AUTO, t)
-        elif cmd == M.MAV_CMD_DO_PAUSE_CONTINUE:
-            if p[0] < 0.5 and state == "Hold":
-                self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED, "already holding")
+        elif cmd == M.MAV_CMD_DO_PAUSE_CONTINUE:  # pause: HOLD's mode change; continue: resume a Hold
+            if math.isnan(p[0]):
+                self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, "pause/continue: param 1 is NaN (0 pauses, 1 continues)")
+            elif p[0] < 0.5:
+                self._set_mode(link, src, cmd, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, rover.HOLD, t)
             else:
-                self._command_events(link, src, cmd, [("resume", None)] if p[0] >= 0.5 else [("hold", None)], t)
+                self._command_events(link, src, cmd, [("resume", None)], t)
         elif cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
             seq = _whole(p[0])
             if seq is None:
@@ -987,7 +992,8 @@ class MavlinkVehicle:
             mstate = M.MISSION_STATE_PAUSED
         else:
             mstate = M.MISSION_STATE_NOT_STARTED
-        link.mav.mission_current_send(self._current_seq(items), len(items) - 1, mstate,  # total: without home
+        total = len(items) - 1 if len(items) > 1 else _UINT16_MAX  # without home; UINT16_MAX: no mission
+        link.mav.mission_current_send(self._current_seq(items), total, mstate,
                                       1 if sup.mode_name == "tracking" else 0)
 
     def _send_servo(self, link: GcsLink) -> None:
