@@ -15,7 +15,10 @@ layout and scaling (docs/drivers.md).  This module adds the project's own parts:
   is refused (``EncoderAngleTracker.update`` gives None): its counts are older than the sample
   already given, and it is not 255 lost frames.  A frame that comes after a later one was
   counted lost when the later one came (a swapped pair: one lost, one late).  After a silence
-  (the driver: the encoders stale) any step is forward, the node may have restarted;
+  (the driver: the encoders stale) any step is forward, the node may have restarted; and the
+  third of refused frames in a row that are in sequence with each other (``RESYNC_AFTER_REFUSED``:
+  a node restarted within the stale time, its sequence begun again) is taken, the sequence
+  followed from it;
 * DAC commands clamped to +-10 V before encoding;
 * every decoder takes only the frame the DBC declares: a classic CAN data frame of its length
   (an error, remote, CAN FD, shorter or longer frame is a ``CanDecodeError`` by reason).
@@ -435,6 +438,9 @@ def signed_count_delta(new: int, old: int) -> int:
     return d - COUNTER_MODULUS if d > HALF_COUNTER else d
 
 
+RESYNC_AFTER_REFUSED = 3  # refused frames in a row, each the one after the other: the sequence began again
+
+
 def sequence_step(new: int, last: int) -> int:
     """Step of the 8-bit frame sequence from ``last`` to ``new``, in (-128, 128]: > 0 forward (the
     frames between lost), 0 the same frame again, < 0 a frame older than the last (late)."""
@@ -461,13 +467,17 @@ class EncoderAngleTracker:
         self.lost_frames = 0
         self.wraps = 0
         self.refusal = ""  # why ``update`` last gave None: "out_of_order" or "duplicate_frame"
+        self.refused_in_row = 0  # refused frames in a row, each in sequence with the one before
+        self._refused_sequence = -1  # the last refused frame's sequence number (-1: none)
+        self.resyncs = 0  # times the sequence was taken up again after RESYNC_AFTER_REFUSED refusals
 
     def update(self, counts: EncoderCounts, in_order: bool = True) -> tuple[float, float] | None:
         """The angles after this frame; None for a frame refused (``refusal`` says why), nothing changed.
 
         ``in_order``: the frames come in sequence (the driver: while the encoders are fresh), so a
-        step back (``sequence_step`` < 0) is a late frame and 0 a repeated one.  False (after a
-        silence): every frame is taken, the step forward modulo 256 minus one counted lost."""
+        step back (``sequence_step`` < 0) is a late frame and 0 a repeated one, refused unless it is
+        the ``RESYNC_AFTER_REFUSED``-th in a row (then taken: the sequence began again).  False
+        (after a silence): every frame is taken, the step forward modulo 256 minus one counted lost."""
         last = self._last
         if last is None:
             if self.zero_counts is None:
@@ -480,8 +490,15 @@ class EncoderAngleTracker:
             if in_order:
                 step = sequence_step(counts.sequence, last.sequence)
                 if step <= 0:
-                    self.refusal = "out_of_order" if step else "duplicate_frame"
-                    return None
+                    follows = (self._refused_sequence >= 0
+                               and sequence_step(counts.sequence, self._refused_sequence) == 1)
+                    self.refused_in_row = self.refused_in_row + 1 if follows else 1
+                    self._refused_sequence = counts.sequence
+                    if self.refused_in_row < RESYNC_AFTER_REFUSED:
+                        self.refusal = "out_of_order" if step else "duplicate_frame"
+                        return None
+                    self.resyncs += 1
+                    step = 1  # taken up again from this frame: nothing counted lost
             else:
                 step = (counts.sequence - last.sequence) % SEQUENCE_MODULUS
             if step > 1:
@@ -499,4 +516,5 @@ class EncoderAngleTracker:
                 self.wraps += 1
             pulses[1] += delta
         self._last = counts
+        self.refused_in_row, self._refused_sequence = 0, -1
         return self._pulses[0] * self.throttle_deg_per_pulse, self._pulses[1] * self.steering_deg_per_pulse

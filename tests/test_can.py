@@ -312,6 +312,21 @@ def test_tracker_refuses_a_late_frame_without_counting_255_lost_and_keeps_its_an
     assert tr.lost_frames == 128
 
 
+def test_tracker_takes_up_a_sequence_begun_again_at_its_third_frame():
+    """A node restarted within the stale time: its frames 0, 1, 2... step back from the last one
+    taken; the first two are refused, the third (each the one after the other) is taken."""
+    tr = EncoderAngleTracker(DEG_PER_PULSE)
+    tr.update(EncoderCounts(100, 0, 110))
+    assert tr.update(EncoderCounts(100, 0, 0)) is None and tr.update(EncoderCounts(101, 0, 1)) is None
+    assert tr.update(EncoderCounts(102, 0, 2)) == pytest.approx((2 * DEG_PER_PULSE, 0.0))
+    assert tr.resyncs == 1 and tr.lost_frames == 0
+    assert tr.update(EncoderCounts(103, 0, 3)) == pytest.approx((3 * DEG_PER_PULSE, 0.0))
+    # Late frames that are not a sequence of their own are refused however many come.
+    for seq in (1, 0, 2, 1):
+        assert tr.update(EncoderCounts(103, 0, seq)) is None
+    assert tr.resyncs == 1
+
+
 def test_tracker_out_of_sequence_takes_any_step_forward_as_after_a_silence():
     tr = EncoderAngleTracker(DEG_PER_PULSE)
     tr.update(EncoderCounts(100, 0, 200))
