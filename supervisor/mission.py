@@ -98,7 +98,7 @@ _RALLY_POINTS_KEYS = frozenset({"version", "points"})
 
 MAX_PLAN_BYTES = 64 << 20  # a plan file larger than this is refused unread (QGC's are kilobytes)
 MIN_FENCE_AREA_M2 = 1.0  # a polygon enclosing less is a line or a point: no boat fits inside
-MAX_FENCE_VERTICES = 1000  # per polygon (its self-intersection check is quadratic)
+MAX_FENCE_VERTICES = 1000  # per polygon
 
 _COMMAND_NAMES = {
     16: "NAV_WAYPOINT",
@@ -502,8 +502,15 @@ def _self_crossing(vertices: tuple[tuple[float, float], ...]) -> tuple[int, int]
     neighbours that fold back over each other; None for a simple polygon."""
     n = len(vertices)
     edges = [(vertices[k], vertices[(k + 1) % n]) for k in range(n)]
-    for a in range(n):
-        for b in range(a + 1, n):
+    # A sweep over x: only edges whose x extents overlap can touch (neighbours always do, at their
+    # shared vertex), so each edge is checked against those still open when it opens.
+    x_lo = [min(e[0][0], e[1][0]) for e in edges]
+    x_hi = [max(e[0][0], e[1][0]) for e in edges]
+    open_edges: list[int] = []
+    for k in sorted(range(n), key=lambda i: (x_lo[i], i)):
+        open_edges = [j for j in open_edges if x_hi[j] >= x_lo[k]]
+        for j in open_edges:
+            a, b = (j, k) if j < k else (k, j)
             neighbours = b == a + 1 or (a == 0 and b == n - 1)
             (p1, p2), (q1, q2) = edges[a], edges[b]
             if neighbours:
@@ -512,6 +519,7 @@ def _self_crossing(vertices: tuple[tuple[float, float], ...]) -> tuple[int, int]
                     return a, b  # the two edges run back along each other
             elif _segments_touch(p1, p2, q1, q2):
                 return a, b
+        open_edges.append(k)
     return None
 
 

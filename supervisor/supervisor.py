@@ -54,6 +54,7 @@ staying in Recovery: the operator uses the engine's kill switch).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Final, Literal
 
@@ -94,7 +95,7 @@ from supervisor.guidance import (
     start_path_guidance,
 )
 from supervisor.initial_heading import HeadingFit, HeadingFitGate, TrendResidual, fit_heading
-from supervisor.mission import LocalPath
+from supervisor.mission import LocalPath, LocalWaypoint
 from supervisor.path_planner import PlannedPath, TurnLimits, plan_path
 from supervisor.modes import MODE_STATES, MODES, TRACKING, ModeError, ModeRequest, mode_request
 
@@ -186,6 +187,15 @@ def turn_limits(p: "SupervisorParams") -> TurnLimits:
                       radius_margin=g.turn_radius_margin, min_radius_margin=g.turn_radius_margin_min,
                       v_cruise_mps=g.v_cruise_mps,
                       v_maneuver_mps=g.v_maneuver_mps, slow_turn_rad=math.radians(g.slow_turn_deg))
+
+
+def planned_paths(p: "SupervisorParams", waypoints: Sequence[LocalWaypoint],
+                  start: tuple[float, float] | None = None) -> tuple[PlannedPath, PlannedPath]:
+    """The path planned through ``waypoints`` with the calm turn limits and with the rough-water
+    profile's (the supervisor takes one of them at the initial-heading leg): what a bound that
+    must hold either way (a run's duration, a geofence's margin) is taken over."""
+    return (plan_path(waypoints, turn_limits(p), start=start),
+            plan_path(waypoints, turn_limits(rough_water_profile(p)), start=start))
 
 
 def steerage_floor(wheel_setpoint_deg: float, p: "SupervisorParams") -> float | None:

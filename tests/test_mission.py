@@ -719,3 +719,30 @@ def test_a_qgc_wpl_text_mission_is_named_not_called_bad_json() -> None:
     text = "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t42.43\t-82.77\t0\t1\n"
     with pytest.raises(MissionError, match=r"w\.waypoints: file: QGC WPL 110 text missions are not supported: save it as a \.plan"):
         parse_plan(text, "w.waypoints")
+
+
+def test_a_fence_of_a_thousand_vertices_is_checked_for_crossings_in_milliseconds_not_seconds() -> None:
+    # A MAVLink upload parses the plan at rest inside the loop: the crossing check is a sweep over
+    # x, not every pair of edges.  Counted in edge pairs compared, not timed.
+    import math as _math
+
+    from supervisor import mission as _mission
+
+    n = 1000
+    circle = tuple((100 * _math.cos(2 * _math.pi * k / n), 100 * _math.sin(2 * _math.pi * k / n)) for k in range(n))
+    compared = 0
+    touch = _mission._segments_touch
+
+    def counting(*args):  # type: ignore[no-untyped-def]
+        nonlocal compared
+        compared += 1
+        return touch(*args)
+
+    _mission._segments_touch = counting
+    try:
+        assert _mission._self_crossing(circle) is None
+        bow = ((0.0, 0.0), (10.0, 10.0), (10.0, 0.0), (0.0, 10.0))
+        assert _mission._self_crossing(bow) is not None
+    finally:
+        _mission._segments_touch = touch
+    assert 0 < compared < n * (n - 1) // 2 // 20, compared  # (the bow: at least one pair compared)

@@ -27,8 +27,8 @@ from hil.sim.harness import SimHarness, build_sim_core
 from hil.sim.metrics import RunMetrics
 from supervisor.mission import Mission
 from supervisor.modes import MODE_STATES
-from supervisor.path_planner import PathElement, plan_path
-from supervisor.supervisor import rough_water_profile, turn_limits
+from supervisor.path_planner import PathElement
+from supervisor.supervisor import planned_paths
 
 if TYPE_CHECKING:
     from hil.sim.faults import Injection
@@ -259,8 +259,7 @@ def duration_ceiling_s(cfg: SimConfig, mission: Mission, start_xy: tuple[float, 
         length += math.hypot(wps[0].x - start_xy[0], wps[0].y - start_xy[1])
     speeds = [w.cruise_speed_mps for w in wps if w.cruise_speed_mps is not None] or [g.v_cruise_mps]
     route_s = length / min(speeds)
-    for params in (sup, rough_water_profile(sup)):
-        plan = plan_path(wps, turn_limits(params), start=start_xy)
+    for plan in planned_paths(sup, wps, start=start_xy):
         route_s = max(route_s, sum(el.length / _planned_speed(el) for el in plan.elements))
     route_s += sup.initial_heading_duration_s * sup.initial_heading_speed_mps / min(speeds)
     sc = cfg.scenario

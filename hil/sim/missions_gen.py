@@ -38,6 +38,7 @@ DEFAULT_ORIGIN = (42.4293938, -82.7713515)
 MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_TYPE_SURFACE_BOAT = 11
+DEFAULT_FENCE_MARGIN_M = 100.0  # the inclusion fence around a generated route (--fence-margin)
 
 
 class GenerateError(ValueError):
@@ -247,7 +248,7 @@ KINDS: dict[str, KindSpec] = {
 
 
 def plan_document(route: Route, *, speed_mps: float = 2.0, acceptance_m: float = 0.0,
-                  fence_margin_m: float = 100.0) -> dict[str, Any]:
+                  fence_margin_m: float = DEFAULT_FENCE_MARGIN_M) -> dict[str, Any]:
     """The QGroundControl ``.plan`` JSON of ``route`` (mission version 2, SimpleItems)."""
     items = []
     for i, (lat, lon) in enumerate(route.waypoints):
@@ -306,7 +307,7 @@ def plan_text(route: Route, source: str, **plan_opts: Any) -> str:
         mission = parse_plan(text, source)
     except MissionError as exc:  # a generator defect, not the user's: say so plainly
         raise GenerateError(f"generated plan does not load ({exc})") from None
-    margin = plan_opts.get("fence_margin_m", 100.0)
+    margin = plan_opts.get("fence_margin_m", DEFAULT_FENCE_MARGIN_M)
     if margin > 0:
         check_fence_margin(mission, margin)
     return text
@@ -316,16 +317,14 @@ def check_fence_margin(mission: Mission, margin_m: float) -> None:
     """Refuse a ``--fence-margin`` the boat's own path breaches: the path the supervisor plans through the
     waypoints (default config, calm and rough-water turn margins) reaches beyond the waypoints' box by
     its excursion, and the fence must hold that plus ``FENCE_TRACK_ALLOWANCE_M``."""
-    from supervisor.path_planner import plan_path
-    from supervisor.supervisor import SupervisorParams, rough_water_profile, turn_limits
+    from supervisor.supervisor import SupervisorParams, planned_paths
 
     wps = mission.to_local().waypoints
     x0, x1 = min(w.x for w in wps), max(w.x for w in wps)
     y0, y1 = min(w.y for w in wps), max(w.y for w in wps)
-    params = SupervisorParams()
     excursion = 0.0
-    for p in (params, rough_water_profile(params)):
-        for x, y in plan_path(wps, turn_limits(p)).points():
+    for plan in planned_paths(SupervisorParams(), wps):
+        for x, y in plan.points():
             excursion = max(excursion, x0 - x, x - x1, y0 - y, y - y1)
     needed = excursion + FENCE_TRACK_ALLOWANCE_M
     if margin_m < needed:
@@ -411,7 +410,8 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
         k.add_argument("--acceptance", type=_checked(float, lambda v: math.isfinite(v) and v >= 0, ">= 0"),
                        default=0.0, metavar="M", help="acceptance radius (0: the stack's default)")
         k.add_argument("--fence-margin", type=_checked(float, lambda v: math.isfinite(v) and v >= 0, ">= 0"),
-                       default=100.0, metavar="M", help="inclusion geofence this far around the route (0: none)")
+                       default=DEFAULT_FENCE_MARGIN_M, metavar="M",
+                       help="inclusion geofence this far around the route (0: none)")
         for opt, (default, help_text, check) in spec.options.items():
             k.add_argument(f"--{opt.replace('_', '-')}", dest=opt, type=_checked(type(default), check, help_text),
                            default=None, help=f"{help_text} (default {default})")
