@@ -746,3 +746,10 @@ def test_a_fence_of_a_thousand_vertices_is_checked_for_crossings_in_milliseconds
     finally:
         _mission._segments_touch = touch
     assert 0 < compared < n * (n - 1) // 2 // 20, compared  # (the bow: at least one pair compared)
+
+
+def test_the_fastest_mission_speed_is_one_the_simulated_hull_reaches() -> None:
+    from hil.sim.hull import HullParams
+    from supervisor.mission import MAX_SPEED_MPS, MIN_SPEED_MPS
+
+    assert MIN_SPEED_MPS < MAX_SPEED_MPS <= HullParams().top_speed_mps
