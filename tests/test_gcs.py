@@ -127,6 +127,12 @@ class Rig:
         assert self.ack(M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_ACCEPTED
         self.run(6)
 
+    def under_way(self) -> None:
+        """Armed and started by MISSION_START, two seconds into its run."""
+        self.ready_to_start()
+        self.command(M.MAV_CMD_MISSION_START)
+        self.run(2)
+
     def upload(self, items: list, mission_type: int = 0, drop: int | None = None, max_ticks: int = 2000) -> list:
         """The ground station's side of an upload; returns the MISSION_ACKs."""
         self.gcs.mav.mission_count_send(1, 1, len(items), mission_type)
@@ -319,9 +325,7 @@ def test_out_of_range_coordinates_are_refused_with_their_parameter(rig: Rig, lat
 
 
 def test_a_mission_upload_during_tracking_is_denied_with_the_reason(rig: Rig) -> None:
-    rig.ready_to_start()
-    rig.command(M.MAV_CMD_MISSION_START)
-    rig.run(2)
+    rig.under_way()
     acks = rig.upload(mission_items(rig.mission))
     assert [a.type for a in acks] == [M.MAV_MISSION_DENIED]
     assert any("InitialHeading" in t for t in rig.texts())
@@ -461,9 +465,7 @@ def test_random_bytes_on_the_link_never_crash_nor_command_the_boat(rig: Rig, jun
 
 
 def test_cockpit_and_ground_station_e_stops_in_the_same_tick(rig: Rig) -> None:
-    rig.ready_to_start()
-    rig.command(M.MAV_CMD_MISSION_START)
-    rig.run(2)
+    rig.under_way()
     rig.take("COMMAND_ACK")
     rig.core.post_event("estop")  # F9
     rig.command(M.MAV_CMD_DO_FLIGHTTERMINATION, 1)
@@ -475,9 +477,7 @@ def test_cockpit_and_ground_station_e_stops_in_the_same_tick(rig: Rig) -> None:
 
 
 def test_a_ground_station_in_command_that_disappears_is_the_operator_lost_failsafe(rig: Rig) -> None:
-    rig.ready_to_start()
-    rig.command(M.MAV_CMD_MISSION_START)
-    rig.run(2)
+    rig.under_way()
     assert rig.state == "InitialHeading" and rig.vehicle.in_command == 0
     rig.tick(int(rig.core.cfg.supervisor.failsafe.operator_timeout_s / DT) + 50)  # no more heartbeats
     assert rig.state == "Recovery"
@@ -578,9 +578,7 @@ def _long(rig: Rig, cmd: int, *params: float):
 
 def test_an_e_stop_behind_messages_that_fail_in_the_same_datagram_is_taken_and_every_command_answered(
         rig: Rig) -> None:
-    rig.ready_to_start()
-    rig.command(M.MAV_CMD_MISSION_START)
-    rig.run(2)
+    rig.under_way()
     rig.take("COMMAND_ACK")
     rig.gcs.write(_packed(rig, _long(rig, M.MAV_CMD_REQUEST_MESSAGE, 300),  # PROTOCOL_VERSION, as QGC asks
                           _long(rig, M.MAV_CMD_DO_SET_MODE, NAN, HOLD),
@@ -600,9 +598,7 @@ def test_a_handler_that_raises_is_answered_failed_counted_and_the_rest_of_the_ba
         raise RuntimeError("a bug")
 
     monkeypatch.setattr(rig.vehicle, "_request_message", broken)
-    rig.ready_to_start()
-    rig.command(M.MAV_CMD_MISSION_START)
-    rig.run(2)
+    rig.under_way()
     rig.take("COMMAND_ACK")
     rig.gcs.write(_packed(rig, _long(rig, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_SYS_STATUS),
                           _long(rig, M.MAV_CMD_DO_FLIGHTTERMINATION, 1)))
@@ -667,9 +663,7 @@ def test_a_frame_cut_short_before_a_whole_one_in_a_datagram_still_yields_the_who
 def test_an_e_stop_behind_a_frame_that_fails_its_crc_and_holds_start_bytes_is_taken(rig: Rig) -> None:
     # The bad frame's params are full of 0xFD (a MAVLink 2 start, then a length of 253): every false
     # start inside it claims the rest of the datagram.  The e-stop behind it is still read.
-    rig.ready_to_start()
-    rig.command(M.MAV_CMD_MISSION_START)
-    rig.run(2)
+    rig.under_way()
     rig.take("COMMAND_ACK")
     fd = struct.unpack("<f", b"\xfd\xfd\xfd\xfd")[0]
     bad = bytearray(_packed(rig, _long(rig, M.MAV_CMD_DO_SET_MODE, fd, fd, fd, fd, fd, fd, fd)))
@@ -741,9 +735,7 @@ def _drain(conn, kind: str) -> list:
 
 
 def _holding(rig: Rig) -> None:
-    rig.ready_to_start()
-    rig.command(M.MAV_CMD_MISSION_START)
-    rig.run(2)
+    rig.under_way()
     rig.command(M.MAV_CMD_DO_PAUSE_CONTINUE, 0)
     rig.run(1)
     assert rig.state == "Hold"
@@ -786,9 +778,7 @@ def test_resuming_needs_the_ground_stations_heartbeat_and_holding_does_not(rig: 
 def test_presence_is_the_ground_stations_in_command_not_anothers_on_the_same_link(rig: Rig) -> None:
     other = _other_gcs(rig)
     try:
-        rig.ready_to_start()
-        rig.command(M.MAV_CMD_MISSION_START)
-        rig.run(2)
+        rig.under_way()
         assert rig.vehicle.commander == (255, 190)
         # The other ground station speaks: it gets its own answers, the one in command keeps the telemetry.
         rig.take("HEARTBEAT"), rig.take("COMMAND_ACK")
@@ -915,9 +905,7 @@ def test_a_flood_of_unsupported_commands_is_each_answered_but_said_once_a_second
 
 
 def test_recovery_still_shows_the_boat_armed_while_its_servos_are_driven(rig: Rig) -> None:
-    rig.ready_to_start()
-    rig.command(M.MAV_CMD_MISSION_START)
-    rig.run(2)
+    rig.under_way()
     rig.command(M.MAV_CMD_DO_FLIGHTTERMINATION, 1)
     rig.tick(120)
     assert rig.state == "Recovery"

@@ -63,11 +63,6 @@ class LogIntegrity:
     damaged_chunks: list[DamagedChunk] = field(default_factory=list)
     undecodable: dict[str, int] = field(default_factory=dict)
 
-    @property
-    def sound(self) -> bool:
-        """Nothing was skipped (a log cut short by a crash is sound up to where it ends)."""
-        return not self.damaged_chunks and not self.undecodable
-
     def describe(self) -> str | None:
         """One line on what was not read, or None when the log was read whole."""
         parts: list[str] = []
