@@ -98,6 +98,7 @@ from typing import Any, Final
 
 from drivers.nmea import REJECT_REASONS, GpsSample, NmeaDecoder, NmeaFramer
 from common.signals import GpsFix, GpsHeading, GpsVelocity
+from hil.record.log_reader import MCAP_MAGIC
 
 __all__ = [
     "EXIT_BAD_INPUT",
@@ -162,7 +163,7 @@ _LOGGER_RE: Final = re.compile(rb"^\d{4}-\d\d-\d\d[ T]\d\d:\d\d:\d\d[^ ]*? .*? -
 NMEA_LINE_RE: Final = re.compile(rb"[$!](?:[A-Z0-9]{5}|P[A-Z0-9]{3,4}),")
 """Bytes that look like an NMEA sentence's start: ``$GPGGA,``, ``!AIVDM,``, proprietary ``$PUBX,``."""
 BINARY_MAGICS: Final[tuple[tuple[bytes, str], ...]] = (
-    (b"\x89MCAP", "an MCAP file, a field log: hil replay reads it"),
+    (MCAP_MAGIC[:5], "an MCAP file, a field log: hil replay reads it"),
     (b"\xa3\x95", "an ArduPilot DataFlash log"),
     (b"LOGG", "a BLF CAN log"),
     (b"MDF ", "an MF4 measurement file"),

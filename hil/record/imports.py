@@ -130,6 +130,7 @@ from drivers.log_sources import (
 from drivers.log_transports import ReplayByteSource, ReplayCanBus
 from drivers.nmea import NmeaDecoder, NmeaFramer
 from common.signals import GpsFix, GpsHeading, GpsVelocity, GyroSample, compass_deg_to_psi
+from hil.record.log_reader import looks_like_mcap
 from hil.record.check_nmea import NMEA_LINE_RE, CaptureInfo, InputError, iter_capture, scan_capture
 from hil.core.config import Config
 from hil.core.estimation import Estimation
@@ -204,7 +205,7 @@ def detect_kind(path: str | os.PathLike[str]) -> Kind:
     if not head:
         raise FieldImportError(p, "empty file")
     suffix = p.suffix.lower()
-    if head[:5] == b"\x89MCAP":
+    if looks_like_mcap(head):
         raise FieldImportError(p, "an MCAP field log of this stack, not an import: replay it with hil.record.replay")
     if head.startswith(DATAFLASH_MAGIC):
         return "dataflash"
@@ -1132,7 +1133,7 @@ def is_import(path: str | os.PathLike[str]) -> bool:
     """True when ``path`` is not an MCAP field log (``hil replay`` hands it to :func:`replay_import`)."""
     try:
         with Path(path).open("rb") as f:
-            return f.read(5) != b"\x89MCAP"
+            return not looks_like_mcap(f.read(5))
     except OSError:
         return False
 

@@ -34,8 +34,18 @@ from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Channel, Chunk, Footer, Message, Schema
 from mcap.stream_reader import StreamReader, get_chunk_data_stream
+from mcap.writer import MCAP0_MAGIC
 
 from hil.record.codecs import SignalCodec, codec_from_schema, decode_legacy_json, signal_codec
+
+
+MCAP_MAGIC: Final = MCAP0_MAGIC
+"""A field log's first (and last) 8 bytes: MCAP's magic, ``\\x89MCAP0\\r\\n``."""
+
+
+def looks_like_mcap(head: bytes) -> bool:
+    """True when ``head``, a file's first bytes, starts as an MCAP file of any version does."""
+    return head[:5] == MCAP_MAGIC[:5]
 
 
 class LogReadError(ValueError):
@@ -130,7 +140,7 @@ def open_log(path: Path) -> BinaryIO:
         raise LogReadError(f"{path}: no such log") from None
     except OSError as exc:
         raise LogReadError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    if f.read(5) != b"\x89MCAP":
+    if not looks_like_mcap(f.read(5)):
         f.close()
         raise LogReadError(f"{path}: not an MCAP log")
     f.seek(0)

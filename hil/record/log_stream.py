@@ -33,9 +33,9 @@ from typing import IO, Any
 import numpy as np
 
 from hil.record.codecs import SignalCodec
-from hil.record.log_reader import Frame, LogIntegrity, LogMessage, LogReadError, decoded, open_log, read_batches
+from hil.record.log_reader import (MCAP_MAGIC, Frame, LogIntegrity, LogMessage, LogReadError, decoded, open_log,
+                                   read_batches)
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 _OP_FOOTER, _OP_MESSAGE, _OP_CHUNK, _OP_DATA_END = 0x02, 0x05, 0x06, 0x0F
 DEFAULT_MAX_POINTS = 4000
 
