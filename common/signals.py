@@ -1,7 +1,8 @@
 """Typed samples that cross the device ports.
 
-Every part of the stack talks through these small frozen dataclasses of named
-signals, never through each other's internals (docs/drivers.md, "The data flow of one tick").
+Every part of the stack talks through these small immutable records of named signals
+(``common.records.Record``: why they are not dataclasses is in its docstring), never through
+each other's internals (docs/drivers.md, "The data flow of one tick").
 
 Frame convention everywhere: ENU. ``x`` is the UTM easting and ``y``
 the UTM northing of the mission's fixed zone, in metres; heading ``psi`` is

@@ -109,7 +109,7 @@ Bias
 ----
 
 The gyro's constant bias is the mean rate over a window at rest (while Armed), estimated by
-:class:`GyroBiasEstimator` (window ``drivers.gyro_bias_window_s`` in the config) and
+:class:`GyroBiasEstimator` (window ``drivers.gyro.bias_window_s`` in the config) and
 removed by whoever integrates (``observers/heading_reference.py``).
 """
 

@@ -22,8 +22,8 @@ rule                   action    condition
 estop                  RECOVERY  e-stop from the UI key, the remote command (``hil estop``)
                                  or the hardware input line (DAC_STATUS.estop_input)
 software_fault         RECOVERY  an exception escaped the control cycle
-throttle_envelope      RECOVERY  throttle arm outside [theta_min, theta_max] (Sec. 4.1.4)
-steering_envelope      RECOVERY  steering wheel outside [theta_min, theta_max] (Sec. 4.1.4)
+throttle_envelope      RECOVERY  throttle arm outside [theta_min, theta_max] (Secs. 4.1.1, 4.1.4)
+steering_envelope      RECOVERY  steering wheel outside [theta_min, theta_max] (Secs. 4.1.1, 4.1.4)
 dac_silent             RECOVERY  no DAC_STATUS acknowledging the commands for ``dac_ack_timeout_s``
 encoder_stale          RECOVERY  no encoder frame for ``encoder_stale_s``
 encoder_implausible    RECOVERY  an angle step faster than the servo can move
@@ -63,7 +63,7 @@ class Action(IntEnum):
 
 @dataclass(frozen=True, slots=True)
 class EnvelopeParams:
-    """Safe operating envelopes (deg) of Sec. 4.1.1: [theta_min, theta_max] per axis."""
+    """Safe operating envelopes (deg) of Secs. 4.1.1 and 4.1.4: [theta_min, theta_max] per axis."""
 
     throttle_min_deg: float = -20.0
     throttle_max_deg: float = 57.0
@@ -177,14 +177,14 @@ RULES: tuple[Rule, ...] = (
         Action.RECOVERY,
         lambda i, p: _outside(i.throttle_deg, p.envelope.throttle_min_deg, p.envelope.throttle_max_deg),
         lambda p: p.envelope_hold_s,
-        doc="throttle arm outside [theta_min, theta_max] (Sec. 4.1.4)",
+        doc="throttle arm outside [theta_min, theta_max] (Secs. 4.1.1, 4.1.4)",
     ),
     Rule(
         "steering_envelope",
         Action.RECOVERY,
         lambda i, p: _outside(i.steering_deg, p.envelope.steering_min_deg, p.envelope.steering_max_deg),
         lambda p: p.envelope_hold_s,
-        doc="steering wheel outside [theta_min, theta_max] (Sec. 4.1.4)",
+        doc="steering wheel outside [theta_min, theta_max] (Secs. 4.1.1, 4.1.4)",
     ),
     Rule("dac_silent", Action.RECOVERY, lambda i, p: i.armed and i.dac_ack_age_s > p.dac_ack_timeout_s,
          doc="the DAC node does not acknowledge the commands"),

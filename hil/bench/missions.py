@@ -1,4 +1,4 @@
-"""Sweep the default mission over sea states and seeds and print the table the README quotes.
+"""Sweep the default mission over sea states and seeds and print its tracking, observer and speed table.
 
     python -m hil.bench.missions [--seeds 1 2 3 4 5] [--sea-states 0 1 2 3] [--config FILE]
                                  [--mission FILE] [--json FILE] [--jobs N] [--repeat N]
