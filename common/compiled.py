@@ -30,6 +30,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 MANIFEST = ROOT / "build" / "compiled.json"
 PURE_ENV = "HIL_PURE_PYTHON"
+QUIET_ENV = "HIL_COMPILED_QUIET"  # set for the project's own child processes (the log's writer): the parent said it
 GROUP = "hil.native"  # the shared library: hil/native__mypyc
 PACKAGES = ("common", "drivers", "observers", "supervisor", "hil")  # the project's top-level packages
 
@@ -131,7 +132,7 @@ def install() -> None:
     _why = why = _why_pure()
     sys.meta_path.insert(0, _SourceFinder(pure=why is not None))
     if why is not None:
-        if why not in (f"{PURE_ENV} is set", "not built"):
+        if why not in (f"{PURE_ENV} is set", "not built") and not os.environ.get(QUIET_ENV):
             print(f"hil: the compiled modules are not used ({why}); running the pure Python "
                   "(`make install` rebuilds them)", file=sys.stderr)
 

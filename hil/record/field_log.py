@@ -54,6 +54,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from common.compiled import QUIET_ENV
 from hil.core.config import REPO_ROOT
 from hil.core.recording import LogStatus, Write
 from hil.record.codecs import FRAME, SignalCodec, encode_json, event_schema, signal_codec
@@ -104,7 +105,7 @@ class LogWriter:
             self._proc = subprocess.Popen(
                 [sys.executable, "-m", "hil.record.mcap_writer", str(fd)], stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE, pass_fds=(fd,), start_new_session=True, bufsize=0,
-                cwd=REPO_ROOT)
+                cwd=REPO_ROOT, env={**os.environ, QUIET_ENV: "1"})
         except OSError as exc:
             self._fail(f"cannot start the log writer for {self.path}: {exc.strerror or exc}")
             return
