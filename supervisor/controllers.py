@@ -128,7 +128,7 @@ def _bounds_problem(b_min: float, b_max: float, u_min: float, u_max: float) -> s
 
 @dataclass(frozen=True, slots=True)
 class SurgeSmcParams:
-    lambda_s: float = field(default=0.15, metadata={"range": (0.0, 100.0)})
+    lambda_s: float = field(default=0.15, metadata={"range": (0.0, 100.0), "unit": "1/s"})
     eta: float = field(default=0.02, metadata={"range": (0.0, 100.0)})
     model_error_bound: float = field(default=0.1, metadata={"range": (0.0, 100.0)})  # F_s
     b_min: float = 0.03
@@ -206,7 +206,7 @@ class HeadingSmcParams:
     was measured to track the turns better (scheduling b_hat with speed^2 was tried and did not).
     """
 
-    lambda_h: float = field(default=0.3, metadata={"range": (0.0, 100.0)})
+    lambda_h: float = field(default=0.3, metadata={"range": (0.0, 100.0), "unit": "1/s"})
     eta: float = field(default=0.01, metadata={"range": (0.0, 100.0)})
     model_error_bound: float = field(default=0.03, metadata={"range": (0.0, 100.0)})  # F_h
     b_min: float = 0.0008
@@ -281,7 +281,7 @@ class GenericSmcParams:
     alone leaves the gearhead stuck by static friction (~6 deg), so no dead zone is left.
     """
 
-    lambda_gen: float = field(default=3.0, metadata={"range": (0.0, 1000.0)})
+    lambda_gen: float = field(default=3.0, metadata={"range": (0.0, 1000.0), "unit": "1/s"})
     eta: float = field(default=10.0, metadata={"range": (0.0, 1e6)})
     model_error_bound: float = field(default=300.0, metadata={"range": (0.0, 1e6)})  # F_gen, deg/s^2
     b_min: float = 200.0  # deg/s^2 per volt
@@ -393,7 +393,7 @@ def rate_limited_profile(
 class HeadingReferenceParams:
     """Second-order reference model for psi_d with rate and acceleration limits (Fossen 2021, Sec. 12.1)."""
 
-    natural_frequency: float = field(default=0.6, metadata={"range": (0.01, 20.0)})
+    natural_frequency: float = field(default=0.6, metadata={"range": (0.01, 20.0), "unit": "rad/s"})
     damping_ratio: float = field(default=1.0, metadata={"range": (0.1, 5.0)})
     max_rate_deg_s: float = field(default=15.0, metadata={"range": (0.1, 360.0)})
     max_accel_deg_s2: float = field(default=10.0, metadata={"range": (0.1, 3600.0)})

@@ -168,7 +168,7 @@ class RoughWaterParams:
 
     detect: Literal["never", "auto", "always"] = "never"
     leg_heading_rms_deg: float = field(default=2.5, metadata={"range": (0.0, 90.0)})
-    lambda_h: float = field(default=0.45, metadata={"range": (0.0, 100.0)})
+    lambda_h: float = field(default=0.45, metadata={"range": (0.0, 100.0), "unit": "1/s"})
     turn_radius_margin: float = field(default=2.0, metadata={"range": (1.0, 5.0)})
 
 

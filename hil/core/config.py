@@ -8,7 +8,9 @@ output rate, the encoders' scale, a serial line's baud rate) lives here, under `
 
 ``load_config(path, schema)`` reads a TOML file (following its ``base`` chain) with
 ``hil.core.configuration``'s strict rules into ``schema`` (``Config`` or an extension of it).
-The shipped ``configs/default.toml`` documents every field, its unit and its source.
+Every field, its TOML key, type, default, unit and range, is listed in docs/config.md, generated
+from this schema by ``python -m hil.sim.config_reference``; configs/boat.toml (the boat) and
+configs/default.toml (the simulation) set and comment only some of them.
 ``upgrade_config`` rewrites the keys of older layouts (a field log's recorded config) onto this one.
 """
 

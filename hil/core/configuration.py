@@ -3,14 +3,16 @@
 A config file is read with ``tomllib`` and mapped onto a tree of frozen
 dataclasses (the schema, ``hil.core.config``).  Every key must be known, every
 value must have the declared type, and every numeric field may declare a range
-with ``field(metadata={"range": (lo, hi)})``.  A mistake raises ``ConfigError``
+with ``field(metadata={"range": (lo, hi)})``; ``"unit"`` and ``"doc"`` in the metadata, where a
+key's suffix or comment does not say it, go into the reference (docs/config.md,
+``hil.sim.config_reference``).  A mistake raises ``ConfigError``
 whose one-line message names the file and the dotted key, e.g.::
 
     configs/boat.toml: observers.smo.xy.phi: expected a number, got 'abc'
 
 A config file may name a ``base`` file (relative to itself); its tables are
 merged over the base's, key by key, so a field-day config only states what
-differs from ``configs/default.toml``.
+differs from its base (``configs/boat.toml``, or ``configs/default.toml`` for a simulation).
 """
 
 from __future__ import annotations

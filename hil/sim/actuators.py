@@ -38,7 +38,7 @@ COUNTER_MODULUS = 1 << 24
 class ServoAxisParams:
     """One servo axis at the gearhead output.  Values are estimates unless marked."""
 
-    torque_per_volt_nm: float = field(default=2.0, metadata={"range": (0.01, 100.0)})
+    torque_per_volt_nm: float = field(default=2.0, metadata={"range": (0.01, 100.0), "unit": "N m/V"})
     inertia_kg_m2: float = field(default=0.27, metadata={"range": (1e-4, 100.0)})  # 1.25e-6 kg m^2 x 415^2 + linkage
     no_load_speed_deg_s: float = field(default=100.0, metadata={"range": (1.0, 2000.0)})
     viscous_nm_s_per_rad: float = field(default=0.5, metadata={"range": (0.0, 100.0)})
