@@ -12,7 +12,7 @@ COMPILED := build/compiled.json
 COMPILED_SOURCES := $(shell HIL_PURE_PYTHON=1 $(PYTHON) -c 'import sys; sys.path.insert(0, "."); \
 	from common.compiled import MODULES, source_path; print(" ".join(str(source_path(m)) for m in MODULES))')
 
-.PHONY: install run test sim bench bench-acceptance bench-acceptance-spread bench-drivers bench-logs bench-observers bench-ui bench-failsafes bench-chart \
+.PHONY: install run test bench bench-acceptance bench-acceptance-spread bench-drivers bench-logs bench-observers bench-ui bench-failsafes bench-chart \
 	bench-initial-heading bench-rough-water bench-actuators bench-gcs bench-speed bench-platform bench-sweep bench-turns instructions clean
 
 install: $(STAMP) $(COMPILED)
@@ -79,7 +79,6 @@ bench-initial-heading: install
 bench-rough-water: install
 	$(BIN)/python -m hil.bench.rough_water
 
-# Throttle-arm and wheel activity in Tracking (rate, direction changes, travel), SS 2, seed 2.
 # Speed and real time in one run: simulation and replay speed, log size, lateness at 100 Hz and 1 kHz
 # alone and with a CPU load, observer and NMEA costs (docs/benchmarks.md). 4 x MINUTES of wall clock + ~4 min.
 MINUTES ?= 10
@@ -125,6 +124,8 @@ bench-acceptance-spread: install
 	$(BIN)/python -m hil.bench.acceptance --no-suite --random $(RANDOM) --random-from 11 --spread \
 		-o logs/acceptance --section acceptance-spread
 
+# Throttle-arm and wheel activity in Tracking (rate, direction changes, travel), SS 2, seed 2; again with the
+# surge SMC fed the unfiltered speed (section actuators-unfiltered).
 bench-actuators: install
 	$(BIN)/python -m hil.bench.actuators --seeds 2 --sea-state 2
 	$(BIN)/python -m hil.bench.actuators --seeds 2 --sea-state 2 --config configs/controllers/surge_speed_unfiltered.toml --section actuators-unfiltered
