@@ -62,3 +62,35 @@ def test_every_listed_section_names_a_benchmark_module(name: str) -> None:
     base = name.split("-")[0] if name.endswith(("-link", "-unfiltered", "-polyline", "-ss4")) else name
     module = Path(publish.__file__).with_name(base.replace("-", "_") + ".py")
     assert module.exists(), module
+
+
+def _argparse_bench(argv: list[str] | None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m hil.bench.chart")
+    ap.add_argument("--ticks", type=int, default=1)
+    ap.parse_args(argv)
+    print("ran")
+    return 0
+
+
+@pytest.mark.parametrize("flag", ["--help", "-h"])
+def test_help_lists_the_benchmark_options_then_section_and_no_publish_and_writes_nothing(
+    flag: str, tmp_path: Path, monkeypatch, capsys
+) -> None:
+    doc = tmp_path / "benchmarks.md"
+    monkeypatch.setattr(publish, "BENCHMARKS_MD", doc)
+    assert publish.run_published("chart", _argparse_bench, [flag]) == 0
+    out = capsys.readouterr().out
+    assert "--ticks" in out and "ran" not in out
+    assert out.index("--ticks") < out.index("--section NAME") < out.index("--no-publish")
+    assert "(default: chart)" in out
+    assert not doc.exists()
+
+
+def test_every_published_benchmark_goes_through_run_published() -> None:
+    """So that every one's --help shows --section and --no-publish (heading_errors only prints)."""
+    for module in sorted(Path(publish.__file__).parent.glob("*.py")):
+        if module.stem in ("__init__", "publish", "heading_errors"):
+            continue
+        assert "run_published(" in module.read_text(encoding="utf-8"), module.name

@@ -6,7 +6,8 @@ replaced by that output, headed by the command as typed, the commit (and whether
 uncommitted changes), the interpreter, the machine and the date.  The other sections are left
 as they are, so the file gathers the latest run of every benchmark.  ``--section NAME`` names
 another section (two runs of one benchmark, e.g. on the link and on the boat); ``--no-publish``
-runs the benchmark without touching the file.  Nobody edits the file by hand.
+runs the benchmark without touching the file.  Nobody edits the file by hand.  ``--help`` shows
+the benchmark's own options and then these two (``PUBLISH_HELP``), for every benchmark alike.
 """
 
 from __future__ import annotations
@@ -54,6 +55,12 @@ Do not edit by hand; run the command again (`make bench`, `make bench-drivers`, 
 Accuracy figures are deterministic for a commit; speeds and latencies depend on the machine and
 its load at the time.
 """
+
+PUBLISH_HELP = """
+publishing (hil/bench/publish.py, the same for every benchmark):
+  --section NAME  write the output into section NAME of docs/benchmarks.md (default: {name})
+  --no-publish    run without touching docs/benchmarks.md
+A run that exits 0 without --no-publish replaces its section of docs/benchmarks.md."""
 
 _SECTION = re.compile(r"<!-- section: (?P<name>[\w-]+) -->\n.*?<!-- end: (?P=name) -->\n", re.S)
 
@@ -139,6 +146,13 @@ def run_published(name: str, main: Callable[[list[str] | None], int], argv: list
             return 2
         section = args[i + 1]
         del args[i : i + 2]
+    if "-h" in args or "--help" in args:
+        try:
+            rc = main(args)
+        except SystemExit as exc:  # argparse has printed the benchmark's own options
+            rc = exc.code if isinstance(exc.code, int) else 0
+        print(PUBLISH_HELP.format(name=section))
+        return rc
     if not keep:
         return main(args)
     tee = _Tee(sys.stdout)
