@@ -124,12 +124,13 @@ def source_comments(cls: type) -> dict[str, str]:
                     for tok in tokenize.generate_tokens(io.StringIO("\n".join(lines) + "\n").readline)
                     if tok.type == tokenize.COMMENT}
         for item in _class_nodes(path)[base.__name__].body:
-            if isinstance(item, ast.AnnAssign) and hasattr(item.target, "id"):
-                row = item.lineno
-                above = []
-                while row - 1 - len(above) in comments and lines[row - 2 - len(above)].lstrip().startswith("#"):
-                    above.insert(0, comments[row - 1 - len(above)])
-                text = comments.get(item.end_lineno or row) or " ".join(above)
+            if isinstance(item, ast.AnnAssign) and isinstance(item.target, ast.Name):
+                above: list[str] = []
+                row = item.lineno - 1  # the lines above the field that are comments only
+                while row in comments and lines[row - 1].lstrip().startswith("#"):
+                    above.insert(0, comments[row])
+                    row -= 1
+                text = comments.get(item.end_lineno or item.lineno) or " ".join(above)
                 if text:
                     out[item.target.id] = text
     return out
@@ -161,7 +162,7 @@ def tables(obj: Any, key: str = "") -> typing.Iterator[tuple[str, Any]]:
 
 
 def render_table(key: str, obj: Any, shipped: dict[str, Any], comments: dict[str, str]) -> list[str]:
-    cls = type(obj)
+    cls: type = type(obj)
     leaves = [f for f in dataclasses.fields(obj) if not dataclasses.is_dataclass(getattr(obj, f.name))]
     if not leaves:
         return []
