@@ -29,6 +29,7 @@ from hil.sim.beams import (
     eigenfunction,
     natural_frequency_closed_form,
     pinned_free_model,
+    simulate,
 )
 from supervisor.beam_control import (
     ActiveDampingGains,
@@ -289,6 +290,11 @@ REPRODUCED = [
     "ch2.ad_0.8",
     "ch2.ad_0.2.torque_peak",
     "ch2.ad_0.2.torque_dc",
+    "ch2.smc_0.2.sampled_10khz",
+    "ch2.smc_0.8.gminus.sampled_1khz",
+    "ch2.smc_0.8.gminus.sampled_10khz",
+    "ch2.ad_0.2.sampled_1khz",
+    "ch2.ad_0.2.sampled_10khz",
 ]
 # id -> the phrase of the claim's reason that says why it does not reproduce (checked below)
 NOT_REPRODUCED = {
@@ -309,6 +315,7 @@ NOT_REPRODUCED = {
     "ch2.ad_0.2.oscillation_opposite": "the gains are nearly, not exactly, the mode shapes at 0.2",
     "ch2.ad_0.2.rigid": "Eq. 2-24 does not act on the rotation",
     "ch2.smc_rigid_0.8.gminus": "the dissertation's remedy g_PF = -1 rests on the elastic-only model",
+    "ch2.smc_0.2.sampled_1khz": "the dissertation's runs are continuous, noiseless and unlimited",
 }
 NOT_COMPARABLE = ["ch2.pf3.regions", "ch2.pf3.low_frequency"]
 
@@ -422,3 +429,50 @@ def test_the_cli_declares_reproduce() -> None:
     args = _parser(["reproduce", "chapter2", "-o", "x"]).parse_args(["reproduce", "chapter2", "-o", "x"])
     assert (args.command, args.chapter, args.output) == ("reproduce", "chapter2", Path("x"))
     assert set(command.CHAPTERS) >= {"chapter2", "chapter3", "chapter4"}
+
+
+# --------------------------------------------------------------------------- the sampled-data runs
+def test_the_zero_order_hold_is_the_continuous_run_with_the_torque_held() -> None:
+    model = pinned_free_model(2, source="appendix")
+    a_d, b_d = model.zero_order_hold(1e-3)
+    x = np.array([0.01, 0.0, 0.0, 0.0])
+    for _ in range(50):
+        x = a_d @ x + b_d * 0.3  # 0.3 N m held for 50 ms
+    run = simulate(model, lambda _q, _qd: 0.3, np.array([0.01, 0.0]), 0.05, 1e-3, rtol=1e-10)
+    assert x == pytest.approx(np.concatenate([run.q[:, -1], run.q_dot[:, -1]]), rel=1e-6, abs=1e-10)
+    with pytest.raises(ValueError):
+        model.zero_order_hold(0.0)
+
+
+def test_the_rigs_sensor_is_quantised_clipped_and_noisy() -> None:
+    rig = chapter2.Rig(1000.0)
+    assert rig.lsb_m == pytest.approx(50e-3 / 65536)
+    reading = rig.read(1.234567e-3, 0.0)
+    assert reading / rig.lsb_m == pytest.approx(round(reading / rig.lsb_m), abs=1e-9)
+    assert abs(reading - 1.234567e-3) <= rig.lsb_m / 2
+    assert rig.read(1.0, 0.0) == pytest.approx(25e-3, abs=rig.lsb_m)  # clipped to the range
+    assert rig.read(0.0, 2.0) == pytest.approx(2 * rig.noise_m, abs=rig.lsb_m)
+    assert chapter2.Rig(1000.0, ideal=True).read(1.234567e-3, 2.0) == 1.234567e-3
+    assert rig.limit(-50.0) == -rig.torque_limit_nm and chapter2.Rig(1e3, ideal=True).limit(-50.0) == -50.0
+
+
+def test_a_sampled_run_is_seeded_and_keeps_the_torque_limit() -> None:
+    model = pinned_free_model(2, source="appendix")
+    rig = chapter2.Rig(1000.0)
+    a = chapter2.sampled_run(model, 0.2, "smc", rig, run_s=0.2)
+    b = chapter2.sampled_run(model, 0.2, "smc", rig, run_s=0.2)
+    other = chapter2.sampled_run(model, 0.2, "ad", chapter2.Rig(1000.0, seed=2), run_s=0.2)
+    assert np.array_equal(a.u, b.u) and np.array_equal(a.w, b.w) and len(a.t) == 200
+    assert np.max(np.abs(a.u)) == pytest.approx(rig.torque_limit_nm) and np.max(np.abs(other.u)) <= 2.0
+    ideal = chapter2.sampled_run(model, 0.2, "smc", chapter2.Rig(1000.0, ideal=True), run_s=0.2)
+    assert np.max(np.abs(ideal.u)) > 100.0  # the unlimited SMC asks for ~1e3 N m
+    with pytest.raises(ValueError):
+        chapter2.sampled_run(model, 0.2, "pid", rig)
+
+
+def test_the_sampled_active_damping_needs_its_torque_limit(chapter: chapter2.Chapter2) -> None:
+    # Eq. 2-25's -22447 1/s pole is beyond a 10 kHz loop: with exact q' and no limit it diverges
+    model = chapter.models["pf2"]
+    ideal = chapter2.sampled_run(model, 0.2, "ad", chapter2.Rig(10000.0, ideal=True), run_s=0.1)
+    assert ideal.diverged
+    assert not chapter.sampled["ad_0.2_10000"].diverged

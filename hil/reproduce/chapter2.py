@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.linalg import solve_discrete_are
 from scipy.optimize import brentq
 
 from hil.reproduce.claims import ChapterResult, Claim, Status, Value, within
@@ -269,6 +270,130 @@ def _initial(model: ModalModel) -> np.ndarray:
     return q0
 
 
+# ------------------------------------------------------------------------------ sampled-data runs
+@dataclass(frozen=True, slots=True)
+class Rig:
+    """How a real rig would run the controllers: the assumptions of the ``.sampled_*`` rows (the
+    project's own, not the dissertation's; docs/chapter2.md, "What is idealised").
+
+    * the controller is stepped at ``rate_hz`` and its torque held between steps (zero-order
+      hold; the plant between samples is discretised exactly, ``ModalModel.zero_order_hold``);
+    * the pin motor gives at most ``torque_limit_nm``: 2 N m bends the 6.35 mm rod at the pin to
+      T c / I = 80 MPa, under a third of 6061-T6's yield (276 MPa, reached at 6.9 N m); a small
+      direct-drive motor of the size the 85 g rod carries;
+    * w(x*) is read by a laser triangulation sensor: 50 mm range, a 16-bit converter
+      (LSB 50 mm / 65536 = 0.76 um), white noise ``noise_m`` RMS (seeded), clipped to the range;
+    * the SMC's w' is the backward difference of the reading through a first-order low-pass
+      at ``rate_filter_rad_s`` (2000 rad/s: 6.7 deg of lag at 235 rad/s);
+    * active damping's q_i' (Eq. 2-24), which one deflection sensor does not give, come from a
+      steady-state Kalman filter on the controller's own two-mode model, the measured w and the
+      applied torque, with ``unmodelled_torque_nm`` RMS of process noise (friction, cogging).
+      Its model is the plant's: no spillover, by construction.
+
+    ``ideal``: exact w, w' (or q') at the samples and no torque limit: the zero-order hold alone."""
+
+    rate_hz: float
+    torque_limit_nm: float = 2.0
+    noise_m: float = 5e-6
+    range_m: float = 50e-3
+    bits: int = 16
+    rate_filter_rad_s: float = 2000.0
+    unmodelled_torque_nm: float = 0.05
+    seed: int = 1
+    ideal: bool = False
+
+    @property
+    def lsb_m(self) -> float:
+        return self.range_m / 2**self.bits
+
+    def read(self, w: float, noise_draw: float) -> float:
+        """The sensor's reading of w (m): noise, clipped to +-range / 2, quantised to the LSB."""
+        if self.ideal:
+            return w
+        half = self.range_m / 2
+        return self.lsb_m * round(min(half, max(-half, w + self.noise_m * noise_draw)) / self.lsb_m)
+
+    def limit(self, torque: float) -> float:
+        if self.ideal:
+            return torque
+        return min(self.torque_limit_nm, max(-self.torque_limit_nm, torque))
+
+
+@dataclass(frozen=True)
+class SampledRun:
+    """A sampled-data run: the state at the samples (t_k = k dt), the torque held over [t_k, t_k+1)."""
+
+    t: np.ndarray
+    w: np.ndarray  # the true w(x*, t_k)
+    q: np.ndarray  # (n, m)
+    u: np.ndarray
+    diverged: bool
+
+
+def sampled_run(
+    model: ModalModel,
+    xi: float,
+    law: str,
+    rig: Rig,
+    sign: int = 1,
+    run_s: float = 2.0,
+    smc_gains: SlidingModeGains = TABLE_2_2_SMC,
+    ad_gains: ActiveDampingGains = TABLE_2_2_ACTIVE_DAMPING,
+) -> SampledRun:
+    """The SMC (``law="smc"``, Eqs. 2-19..2-23 with g_PF = ``sign``) or active damping (``"ad"``,
+    Eq. 2-24 / 2-26) on ``model`` (elastic only) with the sensor at x*/L = ``xi``, run as ``rig``
+    says, from x_PF(0) = [0.01 0 0 0]; stops as diverged when any |q_i| > 1 m."""
+    if law not in ("smc", "ad"):
+        raise ValueError(f"law is 'smc' or 'ad', got {law!r}")
+    dt = 1.0 / rig.rate_hz
+    ad_, bd = model.zero_order_hold(dt)
+    n = model.n
+    c = np.concatenate([model.shapes(np.array([xi]))[:, 0], np.zeros(n)])
+    steps = round(run_s * rig.rate_hz)
+    draws = np.random.default_rng(rig.seed).standard_normal(steps)
+    x = np.concatenate([_initial(model), np.zeros(n)])
+    if law == "ad":
+        shapes = c[:n]
+        sensor_gains = active_damping_sensor_gains(ad_gains, tuple(float(p) for p in shapes))
+        r = rig.noise_m**2 + rig.lsb_m**2 / 12
+        process = rig.unmodelled_torque_nm**2 * np.outer(bd, bd) + 1e-20 * np.eye(2 * n)
+        p = solve_discrete_are(ad_.T, c[:, None], process, np.array([[r]]))
+        gain = p @ c / (c @ p @ c + r)  # the filter's correction x_hat += gain (y - C x_hat)
+        x_hat = np.zeros(2 * n)
+    a = math.exp(-rig.rate_filter_rad_s * dt)
+    w_prev, w_dot = None, 0.0
+    ws, qs, us = np.empty(steps), np.empty((n, steps)), np.empty(steps)
+    diverged = False
+    for k in range(steps):
+        w = float(c @ x)
+        y = rig.read(w, float(draws[k]))
+        if law == "smc":
+            if rig.ideal:
+                w_dot = float(c[:n] @ x[n:])
+            elif w_prev is not None:
+                w_dot = a * w_dot + (1.0 - a) * (y - w_prev) / dt
+            w_prev = y
+            torque = sliding_mode_torque(y, w_dot, smc_gains, sign).torque
+        else:
+            if rig.ideal:
+                velocities = x[n:]
+            else:
+                x_hat = x_hat + gain * (y - float(c @ x_hat))
+                velocities = x_hat[n:]
+            torque = active_damping_torque(
+                tuple(float(shapes[i] * velocities[i]) for i in range(n)), sensor_gains
+            )
+        torque = rig.limit(torque)
+        ws[k], qs[:, k], us[k] = w, x[:n], torque
+        x = ad_ @ x + bd * torque
+        if law == "ad" and not rig.ideal:
+            x_hat = ad_ @ x_hat + bd * torque
+        if float(np.max(np.abs(x[:n]))) > 1.0:
+            diverged, steps = True, k + 1
+            break
+    return SampledRun(np.arange(steps) * dt, ws[:steps], qs[:, :steps], us[:steps], diverged)
+
+
 def envelope_ratio(signal: np.ndarray, diverged: bool) -> float:
     """max |signal| over the last tenth of the run / max |signal| over the first tenth (inf if the
     run diverged)."""
@@ -378,6 +503,7 @@ class Chapter2:
     models: dict[str, ModalModel] = field(default_factory=dict)
     regions: dict[str, list[SensorRegion]] = field(default_factory=dict)
     runs: dict[str, ControlRun] = field(default_factory=dict)
+    sampled: dict[str, SampledRun] = field(default_factory=dict)  # the .sampled_* rows' rig runs
     claims: list[Claim] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     timings_s: dict[str, float] = field(default_factory=dict)
@@ -1017,6 +1143,76 @@ def _control_claims(ch: Chapter2, pf: ModalModel, pf3: ModalModel, rigid: ModalM
         f"rotation: the torque's impulse ({impulse:.3g} N m s) leaves the beam turning at {turn_rate:.3g} "
         "rad/s, so w(x*) = x* theta + ... drifts; the dissertation's runs use the elastic-only model",
     )
+    _sampled_claims(ch, pf)
+
+
+SAMPLED = (  # (run key, claim id, x*/L, law, g_PF, figure, what)
+    ("smc_0.2", "ch2.smc_0.2", 0.2, "smc", +1, "Fig. 2-9", "SMC (Eq. 2-20) at x*/L = 0.2"),
+    ("smc_0.8_minus", "ch2.smc_0.8.gminus", 0.8, "smc", -1, "Fig. 2-15", "SMC with g_PF = -1 at x*/L = 0.8"),
+    ("ad_0.2", "ch2.ad_0.2", 0.2, "ad", +1, "Figs. 2-16, 2-17", "active damping at x*/L = 0.2"),
+)
+SAMPLE_RATES_HZ = (1000.0, 10000.0)
+
+
+def _sampled_claims(ch: Chapter2, pf: ModalModel) -> None:
+    """The project's own rows: the stable runs of Figs. 2-9, 2-15, 2-16 as a rig would run them
+    (``Rig``), each beside the zero-order hold alone; the dissertation's verdicts are continuous-time."""
+    t0 = time.perf_counter()
+    fastest = float(min(active_damping_poles(pf, TABLE_2_2_ACTIVE_DAMPING).real))
+    for key, base, xi, law, sign, fig, what in SAMPLED:
+        for rate in SAMPLE_RATES_HZ:
+            runs = {
+                ideal: sampled_run(pf, xi, law, Rig(rate, ideal=ideal), sign, ch.res.run_s)
+                for ideal in (False, True)
+            }
+            ch.sampled[f"{key}_{rate:.0f}"] = runs[False]
+
+            def judged(r: SampledRun) -> tuple[str, float]:
+                sig = r.w if law == "smc" else np.max(np.abs(r.q), axis=0)
+                ratio = envelope_ratio(sig, r.diverged)
+                return verdict(ratio), ratio
+
+            def torque(r: SampledRun) -> str:
+                if r.diverged:
+                    return f"diverged (|q| > 1 m) at t = {r.t[-1] + 1 / rate:.4f} s"
+                last = r.u[r.t >= r.t[-1] - 1.0]
+                return (
+                    f"envelope ratio {judged(r)[1]:.3g}, |T| peak {np.max(np.abs(r.u)):.3g} N m, RMS over "
+                    f"the last second {np.sqrt(np.mean(last**2)):.3g} N m"
+                )
+
+            got, _ = judged(runs[False])
+            real = runs[False]
+            at_limit = float(np.mean(np.abs(real.u) >= Rig(rate).torque_limit_nm * (1 - 1e-12)))
+            tail = real.w[-max(len(real.w) // 10, 1) :]
+            khz = f"{rate / 1000:.0f}khz"
+            continuous = ch.runs[key].run.u
+            ch.add(
+                f"{base}.sampled_{khz}",
+                f"{fig} (sampled, {rate / 1000:.0f} kHz)",
+                f"{what} as a rig would run it (stepped at {rate / 1000:.0f} kHz, torque held, |T| <= "
+                f"{Rig(rate).torque_limit_nm:g} N m, w from a noisy quantised laser sensor): stable",
+                "stable",
+                got,
+                _same(got, "stable"),
+                f"the project's own row (Rig): {torque(real)}, {at_limit:.0%} of the samples at the limit, "
+                f"max |w(x*)| over the last tenth {np.max(np.abs(tail)) * 1e3:.3g} mm"
+                + ("" if law == "smc" else " (q_i' from a Kalman filter on the plant's own model)")
+                + "; the zero-order hold alone (exact "
+                + ("w, w'" if law == "smc" else "q'")
+                + f" at the samples, no limit): {judged(runs[True])[0]}, {torque(runs[True])}"
+                + (
+                    ""
+                    if law == "smc"
+                    else f" (Eq. 2-25's fastest pole, {fastest:.0f} 1/s, is beyond any 1-10 kHz loop; the "
+                    "torque limit is what keeps the sampled loop from diverging)"
+                )
+                + "; the "
+                f"continuous run ({base}): |T| peak {np.max(np.abs(continuous)):.3g} N m; rule: verdict() "
+                "on " + ("w(x*, t_k)" if law == "smc" else "max_i |q_i(t_k)|") + "; the dissertation's runs "
+                "are continuous, noiseless and unlimited",
+            )
+    ch.timings_s["sampled runs"] = time.perf_counter() - t0
 
 
 def z02_of(model: ModalModel) -> float:

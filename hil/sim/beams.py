@@ -38,6 +38,9 @@ K_f = 3 E_pe [(h + h_pe)^2 - h^2] / (2 [E_pe ((h + h_pe)^3 - h^3) + E h^3]).  ``
 adds the patches' mass and bending stiffness over [x_1, x_2] (one patch on each face, the beam's
 width), a more physical model than the text's.  The patches' place x_1 is not in the text.
 
+``ModalModel.zero_order_hold`` is the exact discretisation of the state equation with the input
+held between samples (the sampled-data runs of ``hil.reproduce.chapter2``).
+
 Everything is deterministic: the same arguments give the same arrays, bit for bit.
 """
 
@@ -53,6 +56,7 @@ from typing import Literal
 import numpy as np
 from numpy.polynomial import polynomial as poly
 from scipy.integrate import solve_ivp
+from scipy.linalg import expm
 from scipy.optimize import brentq
 
 BeamKind = Literal["pinned_free", "clamped_free"]
@@ -203,6 +207,18 @@ class ModalModel:
 
     def poles(self) -> np.ndarray:
         return np.linalg.eigvals(self.a)
+
+    def zero_order_hold(self, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(A_d, B_d) of x[k+1] = A_d x[k] + B_d u[k] with u held constant over each dt_s: the exact
+        discretisation of Eq. 2-8 / 2-14 between a sampled controller's updates,
+        A_d = e^(A dt), B_d = int_0^dt e^(A s) ds B (from the exponential of [[A, B], [0, 0]] dt)."""
+        if not dt_s > 0.0:
+            raise ValueError(f"dt_s must be > 0, got {dt_s!r}")
+        m = 2 * self.n
+        block = np.zeros((m + 1, m + 1))
+        block[:m, :m], block[:m, m] = self.a, self.b
+        e = expm(block * dt_s)
+        return e[:m, :m], e[:m, m]
 
     def natural_frequencies(self) -> np.ndarray:
         """sqrt of the eigenvalues of M^-1 K, rad/s, ascending (0 for a rigid-body coordinate)."""
