@@ -403,7 +403,9 @@ def test_reproduce_writes_the_report_and_names_a_missing_chapter(
 ) -> None:
     args = argparse.Namespace(chapter="all", output=tmp_path / "out", quick=True)
     assert command.run(args) == command.EXIT_OK
-    rows = json.loads((tmp_path / "out" / "claims.json").read_text())
+    written = json.loads((tmp_path / "out" / "claims.json").read_text())
+    assert written["quick"] is True and written["command"] == "hil reproduce all --quick"
+    rows = written["claims"]
     assert rows == [
         {
             "id": "x.one",
@@ -421,6 +423,91 @@ def test_reproduce_writes_the_report_and_names_a_missing_chapter(
     assert "chapter8: not in the project yet" in page
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "chapter8: not in the project yet" in err and "Traceback" not in err
+
+
+def _reproduce(output: Path, quick: bool = False) -> int:
+    return command.run(argparse.Namespace(chapter="all", output=output, quick=quick))
+
+
+def _one_line_error(capsys: pytest.CaptureFixture[str], *phrases: str) -> None:
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    for phrase in phrases:
+        assert phrase in err, err
+
+
+def test_reproduce_refuses_a_file_as_dir_before_computing(
+    tmp_path: Path, fake_chapter: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "afile").write_text("")
+    assert _reproduce(tmp_path / "afile") == command.EXIT_BAD_INPUT
+    _one_line_error(capsys, "afile: not a directory")
+
+
+def test_reproduce_refuses_a_file_in_the_way_of_a_chapter(
+    tmp_path: Path, fake_chapter: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "chapter9").write_text("")
+    assert _reproduce(tmp_path) == command.EXIT_BAD_INPUT
+    _one_line_error(capsys, "chapter9: not a directory")
+    assert not (tmp_path / "claims.json").exists() and not (tmp_path / "index.html").exists()
+
+
+@pytest.mark.parametrize("name", ["claims.json", "index.html"])
+def test_reproduce_refuses_a_folder_named_like_the_report_before_computing(
+    tmp_path: Path, fake_chapter: str, capsys: pytest.CaptureFixture[str], name: str
+) -> None:
+    (tmp_path / name).mkdir()
+    assert _reproduce(tmp_path) == command.EXIT_BAD_INPUT
+    _one_line_error(capsys, f"{name}: is a directory")
+    assert not (tmp_path / "chapter9").exists()  # nothing was computed
+
+
+def test_reproduce_names_an_unwritable_folder(
+    tmp_path: Path, fake_chapter: str, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # as root chmod does not stop a write, so the probe is made to fail the way a read-only folder does
+    def refuse(folder: Path) -> None:
+        raise PermissionError(13, "Permission denied", str(folder))
+
+    monkeypatch.setattr(command, "_probe", refuse)
+    assert _reproduce(tmp_path / "ro") == command.EXIT_BAD_INPUT
+    _one_line_error(capsys, "ro: cannot write into it (Permission denied)")
+
+
+def test_reproduce_turns_a_write_error_and_ctrl_c_into_one_line(
+    tmp_path: Path, fake_chapter: str, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    module = sys.modules[fake_chapter]
+
+    def full(out_dir: Path) -> ChapterResult:
+        raise OSError(28, "No space left on device", str(out_dir / "f.png"))
+
+    monkeypatch.setattr(module, "reproduce", full)
+    assert _reproduce(tmp_path / "a") == command.EXIT_BAD_INPUT
+    _one_line_error(capsys, "f.png: No space left on device")
+
+    def interrupted(out_dir: Path) -> ChapterResult:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(module, "reproduce", interrupted)
+    assert _reproduce(tmp_path / "b") == command.EXIT_INTERRUPTED == 130
+    _one_line_error(capsys, "interrupted")
+
+
+def test_reproduce_refuses_an_empty_dir_and_documents_its_exit_codes(capsys: pytest.CaptureFixture[str]) -> None:
+    from hil.cli import _parser
+
+    argv = ["reproduce", "chapter2", "-o", ""]
+    with pytest.raises(SystemExit) as stop:
+        _parser(argv).parse_args(argv)
+    assert stop.value.code == 2
+    _one_line_error(capsys, "empty DIR")
+    with pytest.raises(SystemExit):
+        _parser(["reproduce", "--help"]).parse_args(["reproduce", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "exit codes: 0 written; 2" in out and "130 interrupted" in out
+    assert "Chapter 3's ch3.exp.* values change" in out
 
 
 def test_the_cli_declares_reproduce() -> None:

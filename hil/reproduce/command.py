@@ -7,6 +7,11 @@ its notes, its claims table and its figures) and ``DIR/claims.json`` (every clai
 of ``hil.reproduce.claims.Claim``).  A chapter whose module is not in the project yet is named in
 one line of the report (and on stderr), not a traceback.  Adding a chapter is one line in
 ``CHAPTERS``.
+
+Before computing anything the command checks that it can write DIR, DIR/<chapter>/,
+DIR/claims.json and DIR/index.html (``preflight``).  Exit codes (also in ``--help``):
+0 written; 2 the output cannot be written (one line naming the path and what is wrong);
+130 interrupted (Ctrl+C).  ``claims.json`` is ``{"command", "quick", "claims": [rows]}``.
 """
 
 from __future__ import annotations
@@ -17,7 +22,9 @@ import importlib
 import importlib.util
 import inspect
 import json
+import os
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,7 +36,13 @@ CHAPTERS: dict[str, str] = {
     "chapter3": "hil.reproduce.chapter3",
     "chapter4": "hil.reproduce.chapter4",
 }
-EXIT_OK, EXIT_BAD_INPUT = 0, 2
+EXIT_OK, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 2, 130
+REPORT_FILES = ("claims.json", "index.html")
+EPILOG = (
+    "exit codes: 0 written; 2 DIR, DIR/<chapter>/, DIR/claims.json or DIR/index.html cannot be "
+    "written (checked before computing); 130 interrupted (Ctrl+C: DIR may then hold a part of the "
+    "figures beside an older report)"
+)
 _STYLE = (
     "body{font-family:sans-serif;max-width:1200px;margin:auto}"
     "table{border-collapse:collapse;font-size:13px}"
@@ -64,8 +77,58 @@ def run_chapters(names: list[str], out_dir: Path, quick: bool = False) -> list[C
     return outcomes
 
 
-def claims_json(outcomes: list[ChapterOutcome]) -> list[dict[str, object]]:
-    return [c.to_json() for o in outcomes if o.result for c in o.result.claims]
+def claims_json(outcomes: list[ChapterOutcome], command: str = "", quick: bool = False) -> dict[str, object]:
+    """``DIR/claims.json``: the command, whether it ran ``--quick`` (Chapter 3's ch3.exp.* rows
+    depend on it) and every claim row."""
+    return {
+        "command": command,
+        "quick": quick,
+        "claims": [c.to_json() for o in outcomes if o.result for c in o.result.claims],
+    }
+
+
+class OutputError(Exception):
+    """The output cannot be written: the message names the path and what is wrong."""
+
+
+def _probe(folder: Path) -> None:
+    """Raise OSError unless a file can be created (and removed) in ``folder``."""
+    with tempfile.TemporaryFile(dir=folder):
+        pass
+
+
+def preflight(out_dir: Path, names: list[str]) -> None:
+    """Make ``out_dir`` and check that the command can write into it, into each ``out_dir/<name>``
+    and over ``claims.json`` and ``index.html``; raise ``OutputError`` with one line if not."""
+
+    def why(path: Path, exc: OSError) -> OutputError:
+        return OutputError(f"{path}: {exc.strerror or exc}")
+
+    if out_dir.exists() and not out_dir.is_dir():
+        raise OutputError(f"{out_dir}: not a directory")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise why(out_dir, exc) from None
+    try:
+        _probe(out_dir)
+    except OSError as exc:
+        raise OutputError(f"{out_dir}: cannot write into it ({exc.strerror or exc})") from None
+    for name in names:
+        sub = out_dir / name
+        if sub.exists() and not sub.is_dir():
+            raise OutputError(f"{sub}: not a directory (a file is in the way of the chapter's figures)")
+        if sub.is_dir():
+            try:
+                _probe(sub)
+            except OSError as exc:
+                raise OutputError(f"{sub}: cannot write into it ({exc.strerror or exc})") from None
+    for name in REPORT_FILES:
+        path = out_dir / name
+        if path.is_dir():
+            raise OutputError(f"{path}: is a directory (the report writes a file there)")
+        if path.exists() and not os.access(path, os.W_OK):
+            raise OutputError(f"{path}: not writable")
 
 
 def _cell(value: object) -> str:
@@ -129,35 +192,57 @@ def write_report(outcomes: list[ChapterOutcome], out_dir: Path, elapsed_s: float
     (out_dir / "index.html").write_text("\n".join(parts) + "\n", encoding="utf-8")
 
 
+def _output_dir(text: str) -> Path:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty DIR (it would write into the current folder)")
+    return Path(text)
+
+
 def configure_parser(p: argparse.ArgumentParser) -> None:
+    p.epilog = EPILOG
     p.add_argument("chapter", choices=[*CHAPTERS, "all"], help="which chapter (or all)")
     p.add_argument(
         "-o",
         "--output",
-        type=Path,
+        type=_output_dir,
         required=True,
         metavar="DIR",
-        help="write index.html, claims.json and the figures into DIR (created if needed)",
+        help="write index.html, claims.json and the figures into DIR (created if needed; not empty)",
     )
-    p.add_argument("--quick", action="store_true", help="coarse maps (the claims do not depend on them)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="coarse maps and, for chapter3, shorter ch3.exp.* runs: Chapter 2's claims are the same, "
+        "Chapter 3's ch3.exp.* values change (their statuses do not); claims.json records it",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    """The ``reproduce`` subcommand: 0 written; 2 the output folder cannot be made."""
+    """The ``reproduce`` subcommand: 0 written; 2 the output cannot be written (checked before
+    computing, and any OSError while writing); 130 interrupted."""
     names = list(CHAPTERS) if args.chapter == "all" else [args.chapter]
-    try:
-        args.output.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f"hil reproduce: {args.output}: {exc.strerror}", file=sys.stderr)
+    if not str(args.output).strip():
+        print("hil reproduce: an empty DIR", file=sys.stderr)
         return EXIT_BAD_INPUT
-    start = time.perf_counter()
-    outcomes = run_chapters(names, args.output, quick=args.quick)
-    elapsed = time.perf_counter() - start
-    command = "hil reproduce " + args.chapter + (" --quick" if args.quick else "")
-    write_report(outcomes, args.output, elapsed, command)
-    (args.output / "claims.json").write_text(
-        json.dumps(claims_json(outcomes), indent=1, allow_nan=False) + "\n", encoding="utf-8"
-    )
+    try:
+        preflight(args.output, names)
+        start = time.perf_counter()
+        outcomes = run_chapters(names, args.output, quick=args.quick)
+        elapsed = time.perf_counter() - start
+        command = "hil reproduce " + args.chapter + (" --quick" if args.quick else "")
+        rows = claims_json(outcomes, command, bool(args.quick))
+        (args.output / "claims.json").write_text(json.dumps(rows, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+        write_report(outcomes, args.output, elapsed, command)
+    except OutputError as exc:
+        print(f"hil reproduce: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as exc:
+        where = exc.filename if exc.filename is not None else args.output
+        print(f"hil reproduce: {where}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"hil reproduce: interrupted ({args.output} may hold a part of the figures)", file=sys.stderr)
+        return EXIT_INTERRUPTED
     for o in outcomes:
         if o.result is None:
             print(f"hil reproduce: {o.missing}", file=sys.stderr)
