@@ -563,3 +563,33 @@ def test_the_sampled_active_damping_needs_its_torque_limit(chapter: chapter2.Cha
     ideal = chapter2.sampled_run(model, 0.2, "ad", chapter2.Rig(10000.0, ideal=True), run_s=0.1)
     assert ideal.diverged
     assert not chapter.sampled["ad_0.2_10000"].diverged
+
+
+# --------------------------------------------------------------------------- the docs
+def _docs_claims_table() -> list[list[str]]:
+    text = (Path(__file__).resolve().parents[1] / "docs" / "chapter2.md").read_text(encoding="utf-8")
+    lines = text.split("\n")
+    start = lines.index("| id | figure | dissertation | project | status |") + 2
+    rows = []
+    for line in lines[start:]:
+        if not line.startswith("|"):
+            break
+        rows.append([cell.strip() for cell in line.strip("|").split(" | ")])
+    return rows
+
+
+def test_the_docs_claims_table_is_the_computed_one(chapter: chapter2.Chapter2) -> None:
+    # Chapter 2's claims do not depend on the maps' resolution, so the QUICK build is the command's
+    computed = [
+        [f"`{c.id}`", c.figure, command._cell(c.dissertation), command._cell(c.project), c.status]
+        for c in chapter.claims
+    ]
+    documented = _docs_claims_table()
+    assert [r[0] for r in documented] == [r[0] for r in computed]
+    for doc_row, row in zip(documented, computed):
+        assert [doc_row[0], *doc_row[2:]] == [row[0], *row[2:]]
+
+
+def test_residues_print_below_their_floor() -> None:
+    assert chapter2._residue(-7.81e-11) == "< 1e-10" and chapter2._residue(2.64e-12) == "< 1e-10"
+    assert chapter2._residue(-3.456e-7) == -3.46e-7

@@ -491,6 +491,15 @@ def _agree(project: float, printed: str) -> Status:
     return within(project, float(printed), abs_=_half_unit(printed))
 
 
+RESIDUE_FLOOR = 1e-10
+
+
+def _residue(value: float) -> Value:
+    """A rounding-level residue as a claim prints it: "< 1e-10" below RESIDUE_FLOOR (its digits
+    change with the numpy / BLAS build), else to 3 digits.  The status is computed from the value."""
+    return f"< {RESIDUE_FLOOR:.0e}" if abs(value) < RESIDUE_FLOOR else float(f"{value:.2e}")
+
+
 def _same(project: str, dissertation: str) -> Status:
     return "reproduced" if project == dissertation else "not reproduced"
 
@@ -660,9 +669,9 @@ def _appendix_claims(ch: Chapter2) -> None:
             f"Appendix {appendix_letter}'s A_{name} couples the modes (|a_{name}32| = {printed} EI / (rho A "
             "L^4))",
             float(printed),
-            float(f"{cross:.2e}"),
+            _residue(cross),
             _agree(abs(cross), printed),
-            f"int_0^1 Phi_1'' Phi_2'' dxi = {cross:.1e} (Gauss-Legendre, 64 points): the eigenfunctions are "
+            f"int_0^1 Phi_1'' Phi_2'' dxi = {_residue(cross)} (Gauss-Legendre, 64 points): the eigenfunctions are "
             "orthogonal, so the printed cross terms are quadrature residue; the appendix's model and the "
             f"computed one have the same poles to {drift:.1e} (relative); rule: half a unit in the printed "
             "last digit",
@@ -741,7 +750,7 @@ def _map_claims(ch: Chapter2, pf: ModalModel, pf3: ModalModel, rigid: ModalModel
         "Sec. 2.2, Fig. 2-3",
         "the loci PF-1, PF-2 cross the natural-frequency lines at the modes' nodes",
         0.0,
-        float(f"{node_gap:.2e}"),
+        _residue(node_gap),
         within(node_gap, 0.0, abs_=1e-6),
         "largest |x where a zero equals omega_i - node of mode i|; rule: <= 1e-6 L",
     )
@@ -895,7 +904,7 @@ def _map_claims(ch: Chapter2, pf: ModalModel, pf3: ModalModel, rigid: ModalModel
         "Sec. 2.2, Fig. 2-7",
         "the loci CF-1, CF-2 cross the natural-frequency lines at the modes' nodes",
         0.0,
-        float(f"{gap:.2e}"),
+        _residue(gap),
         within(gap, 0.0, abs_=1e-6),
         "largest |x where a zero equals omega_i - node of mode i| (Appendix B's model; its small cross "
         "terms make the nodes those of the model's eigenvectors); rule: <= 1e-6 L",
@@ -907,7 +916,7 @@ def _map_claims(ch: Chapter2, pf: ModalModel, pf3: ModalModel, rigid: ModalModel
             fig,
             f"with n = 3, {loci} cross the natural-frequency lines omega_1..omega_3 at the modes' nodes",
             0.0,
-            float(f"{gap3:.2e}"),
+            _residue(gap3),
             within(gap3, 0.0, abs_=1e-6),
             "largest |x where a zero equals omega_i - node of mode i| over the three modes; rule: <= 1e-6 L",
         )
@@ -1062,7 +1071,8 @@ def _control_claims(ch: Chapter2, pf: ModalModel, pf3: ModalModel, rigid: ModalM
         f"Hann-windowed FFT of T over {smc.run.t[-1] - 0.1:.1f} s (bin {spec.bin:.2f} rad/s), peak "
         f"interpolated; it sits on the zero at x*/L = 0.2 ({z02_of(pf):.3f} rad/s); the record's choice: "
         f"from the last {smc.run.t[-1] / 2:.1f} s alone "
-        f"{torque_spectrum(smc, skip_s=smc.run.t[-1] / 2).peak:.3f} rad/s; rule: +-0.05 rad/s",
+        f"{torque_spectrum(smc, skip_s=smc.run.t[-1] / 2).peak:.3f} rad/s; rule: +-0.05 rad/s (a 'peaks at' "
+        "frequency, to its printed precision; ch2.ad_0.2.torque_peak's 'smeared around' has the peak's width)",
     )
     for xi, figs in ((0.2, "Figs. 2-16, 2-17"), (0.6, "Fig. 2-19"), (0.8, "Figs. 2-20, 2-21")):
         got, _, detail = run_verdict(f"ad_{xi}", "q")
@@ -1113,7 +1123,8 @@ def _control_claims(ch: Chapter2, pf: ModalModel, pf3: ModalModel, rigid: ModalM
         round(spec_ad.peak, 3),
         within(spec_ad.peak, 235.8, abs_=spec_ad.half_width),
         f"peak {spec_ad.peak:.2f} rad/s, half -3 dB width {spec_ad.half_width:.2f} rad/s (the 'smearing'); "
-        "rule: 235.8 inside the peak's half width",
+        "rule: 235.8 inside the peak's half width (Fig. 2-18's spectrum is 'smeared around' it; the SMC's "
+        "'peaks at', ch2.smc_0.2.torque_peak, is held to +-0.05 rad/s)",
     )
     dc_ratio = float(spec_ad.magnitude[0] / np.interp(spec_ad.peak, spec_ad.omega, spec_ad.magnitude))
     dc = "DC above the peak" if dc_ratio > 1.0 else "DC below the peak"
