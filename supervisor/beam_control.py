@@ -19,6 +19,9 @@ w_i'(x*, t) = Phi_i(x*) q_i'(t):
     K_i = K_bar_i / |Phi_i(x*)| sgn(Phi_i(x*))                                         (2-26)
 with K_bar_1 < 0, K_bar_2 > 0 (the Routh-Hurwitz ranges).  With Eq. 2-26, K_i Phi_i(x*) = K_bar_i
 whatever x* is: the closed loop (Eq. 2-25) does not depend on the sensor's place.
+
+The gains are checked when made (phi, lambda, B_2min, B_2max > 0, B_2min <= B_2max, F_2, eta >= 0;
+one K_bar_i per mode): a ValueError names the field.
 """
 
 from __future__ import annotations
@@ -40,6 +43,23 @@ class SlidingModeGains:
     lam: float = 5.0  # lambda_PF, 1/s
     eta: float = 100.0
     phi: float = 0.001  # boundary layer, m/s
+
+    def __post_init__(self) -> None:
+        for name, low, strict in (
+            ("b2_min", 0.0, True),
+            ("b2_max", 0.0, True),
+            ("lam", 0.0, True),
+            ("phi", 0.0, True),
+            ("f2_bound", 0.0, False),
+            ("eta", 0.0, False),
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and (value > low if strict else value >= low)):
+                raise ValueError(f"SlidingModeGains.{name} must be {'>' if strict else '>='} 0, got {value!r}")
+        if not math.isfinite(self.f2_hat):
+            raise ValueError(f"SlidingModeGains.f2_hat must be finite, got {self.f2_hat!r}")
+        if self.b2_min > self.b2_max:
+            raise ValueError(f"SlidingModeGains.b2_min ({self.b2_min:g}) must be <= b2_max ({self.b2_max:g})")
 
     @property
     def b2_hat(self) -> float:
@@ -77,11 +97,20 @@ class ActiveDampingGains:
 
     k_bar: tuple[float, ...] = (-96.0, 140.0)
 
+    def __post_init__(self) -> None:
+        if not self.k_bar or not all(math.isfinite(k) for k in self.k_bar):
+            raise ValueError(f"ActiveDampingGains.k_bar must be one or more finite gains, got {self.k_bar!r}")
+
 
 def active_damping_sensor_gains(
     gains: ActiveDampingGains, mode_shapes_at_sensor: tuple[float, ...]
 ) -> tuple[float, ...]:
     """K_i of Eq. 2-26 from K_bar_i and Phi_i(x*); a sensor on a node of mode i cannot see it."""
+    if len(mode_shapes_at_sensor) != len(gains.k_bar):
+        raise ValueError(
+            f"mode_shapes_at_sensor: {len(mode_shapes_at_sensor)} shapes for {len(gains.k_bar)} gains "
+            "(ActiveDampingGains.k_bar): one Phi_i(x*) per gain"
+        )
     if any(p == 0.0 for p in mode_shapes_at_sensor):
         raise ValueError("the sensor is on a node of a mode it must damp")
     return tuple(kb / abs(p) * math.copysign(1.0, p) for kb, p in zip(gains.k_bar, mode_shapes_at_sensor))
@@ -91,4 +120,9 @@ def active_damping_torque(
     modal_velocities_at_sensor: tuple[float, ...], sensor_gains: tuple[float, ...]
 ) -> float:
     """Eq. 2-24: T = -sum_i K_i w_i'(x*, t)."""
+    if len(modal_velocities_at_sensor) != len(sensor_gains):
+        raise ValueError(
+            f"modal_velocities_at_sensor: {len(modal_velocities_at_sensor)} velocities for "
+            f"{len(sensor_gains)} sensor_gains"
+        )
     return -sum(k * v for k, v in zip(sensor_gains, modal_velocities_at_sensor))

@@ -24,6 +24,7 @@ from hil.sim import flexible_link
 from hil.sim.beams import (
     CLAMPED_FREE_BEAM,
     PINNED_FREE_BEAM,
+    BeamSection,
     PiezoPatches,
     clamped_free_model,
     eigenfunction,
@@ -593,3 +594,39 @@ def test_the_docs_claims_table_is_the_computed_one(chapter: chapter2.Chapter2) -
 def test_residues_print_below_their_floor() -> None:
     assert chapter2._residue(-7.81e-11) == "< 1e-10" and chapter2._residue(2.64e-12) == "< 1e-10"
     assert chapter2._residue(-3.456e-7) == -3.46e-7
+
+
+# --------------------------------------------------------------------------- the parameters are checked
+@pytest.mark.parametrize(
+    ("make", "field"),
+    [
+        (lambda: BeamSection(length_m=-1.0, area_m2=1e-5, inertia_m4=1e-11), "BeamSection.length_m"),
+        (lambda: BeamSection(length_m=1.0, area_m2=0.0, inertia_m4=1e-11), "BeamSection.area_m2"),
+        (lambda: BeamSection(length_m=1.0, area_m2=1e-5, inertia_m4=float("nan")), "BeamSection.inertia_m4"),
+        (lambda: BeamSection(1.0, 1e-5, 1e-11, damping_n_s_m=-5.0), "BeamSection.damping_n_s_m"),
+        (lambda: PiezoPatches(x1_m=-0.1), "PiezoPatches.x1_m"),
+        (lambda: PiezoPatches(length_m=0.0), "PiezoPatches.length_m"),
+        (lambda: PiezoPatches(thickness_m=-1e-3), "PiezoPatches.thickness_m"),
+        (lambda: PiezoPatches(d31_m_per_v=0.0), "PiezoPatches.d31_m_per_v"),
+        (lambda: clamped_free_model(2, patches=PiezoPatches(x1_m=2.0)), "PiezoPatches.x1_m"),
+        (lambda: SlidingModeGains(phi=0.0), "SlidingModeGains.phi"),
+        (lambda: SlidingModeGains(phi=-1.0), "SlidingModeGains.phi"),
+        (lambda: SlidingModeGains(b2_min=0.0), "SlidingModeGains.b2_min"),
+        (lambda: SlidingModeGains(b2_min=500.0, b2_max=10.0), "SlidingModeGains.b2_min"),
+        (lambda: SlidingModeGains(lam=-5.0), "SlidingModeGains.lam"),
+        (lambda: SlidingModeGains(eta=-1.0), "SlidingModeGains.eta"),
+        (lambda: SlidingModeGains(f2_bound=float("inf")), "SlidingModeGains.f2_bound"),
+        (lambda: ActiveDampingGains(k_bar=()), "ActiveDampingGains.k_bar"),
+        (lambda: active_damping_sensor_gains(ActiveDampingGains((-96.0,)), (0.5, 1.0, 2.0)), "mode_shapes_at_sensor"),
+        (lambda: active_damping_torque((1.0,), (1.0, 2.0)), "modal_velocities_at_sensor"),
+    ],
+)
+def test_bad_parameters_raise_a_value_error_naming_the_field(make, field: str) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+        make()
+
+
+def test_good_edge_parameters_are_accepted() -> None:
+    assert BeamSection(1.0, 1e-5, 1e-11, damping_n_s_m=0.0).damping_n_s_m == 0.0  # the undamped maps
+    assert SlidingModeGains(b2_min=10.0, b2_max=10.0).beta == 1.0
+    assert clamped_free_model(2, patches=PiezoPatches(x1_m=0.95)).n == 2  # the patches end at the tip

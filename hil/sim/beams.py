@@ -60,6 +60,13 @@ from scipy.linalg import expm
 from scipy.optimize import brentq
 
 BeamKind = Literal["pinned_free", "clamped_free"]
+
+
+def _check(owner: str, name: str, value: float, low: float = 0.0, strict: bool = True) -> None:
+    """ValueError naming ``owner.name`` unless value is finite and > low (>= low if not strict)."""
+    ok = math.isfinite(value) and (value > low if strict else value >= low)
+    if not ok:
+        raise ValueError(f"{owner}.{name} must be {'>' if strict else '>='} {low:g}, got {value!r}")
 ModelSource = Literal["appendix", "computed"]
 
 
@@ -73,6 +80,11 @@ class BeamSection:
     youngs_pa: float = 70e9
     density_kg_m3: float = 2700.0
     damping_n_s_m: float = 0.001  # c_1 = c_2 (Eq. 2-6); 0 for the undamped maps
+
+    def __post_init__(self) -> None:
+        for name in ("length_m", "area_m2", "inertia_m4", "youngs_pa", "density_kg_m3"):
+            _check("BeamSection", name, getattr(self, name))
+        _check("BeamSection", "damping_n_s_m", self.damping_n_s_m, strict=False)
 
     @property
     def ei(self) -> float:
@@ -100,6 +112,13 @@ class PiezoPatches:
     youngs_pa: float = 63e9
     density_kg_m3: float = 7650.0
     include_inertia: bool = False  # add the patches' mass and stiffness to M and K (Appendix B does not)
+
+    def __post_init__(self) -> None:
+        _check("PiezoPatches", "x1_m", self.x1_m, strict=False)
+        for name in ("length_m", "thickness_m", "youngs_pa", "density_kg_m3"):
+            _check("PiezoPatches", name, getattr(self, name))
+        if not (math.isfinite(self.d31_m_per_v) and self.d31_m_per_v != 0.0):
+            raise ValueError(f"PiezoPatches.d31_m_per_v must be finite and non-zero, got {self.d31_m_per_v!r}")
 
     @property
     def x2_m(self) -> float:
@@ -374,6 +393,11 @@ def clamped_free_model(
 ) -> ModalModel:
     """The clamped-free beam with the two PZT patches' voltage v_c as input (Eqs. 2-11..2-16)."""
     L, rho_a = section.length_m, section.rho_a
+    if patches.x2_m > L:
+        raise ValueError(
+            f"PiezoPatches.x1_m: the patches end at x_1 + length = {patches.x2_m:g} m, beyond the beam "
+            f"(L = {L:g} m)"
+        )
 
     def slope(x: float) -> np.ndarray:
         return np.array([float(eigenfunction("clamped_free", i, x / L, 1)) / L for i in range(n)])
