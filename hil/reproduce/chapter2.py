@@ -20,6 +20,11 @@ controllers):
 * the same for the more physical models where they change a result: the pinned-free beam with
   its rigid rotation about the pin, the clamped-free beam with the patches' own mass and
   stiffness (the dissertation's numbers come from the models of Appendices A and B).
+* the project's own sampled-data rows (``.sampled_1khz``, ``.sampled_10khz``): the stable runs of
+  Figs. 2-9, 2-15 and 2-16 as a rig would run them (``Rig``, ``sampled_run``): the controller
+  stepped at 1 or 10 kHz with a zero-order hold, a 2 N m torque limit, a noisy quantised laser
+  deflection sensor, w' by a filtered difference, active damping's q_i' (Eq. 2-24) from a
+  Kalman filter; each beside the zero-order hold alone.
 
 Claim status rule (``_agree``): a number reproduces when it agrees with the dissertation's to the
 precision the dissertation prints (half a unit in its last digit) unless the claim states another
