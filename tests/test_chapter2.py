@@ -24,11 +24,13 @@ from hil.sim import flexible_link
 from hil.sim.beams import (
     CLAMPED_FREE_BEAM,
     PINNED_FREE_BEAM,
+    BeamSection,
     PiezoPatches,
     clamped_free_model,
     eigenfunction,
     natural_frequency_closed_form,
     pinned_free_model,
+    simulate,
 )
 from supervisor.beam_control import (
     ActiveDampingGains,
@@ -289,6 +291,11 @@ REPRODUCED = [
     "ch2.ad_0.8",
     "ch2.ad_0.2.torque_peak",
     "ch2.ad_0.2.torque_dc",
+    "ch2.smc_0.2.sampled_10khz",
+    "ch2.smc_0.8.gminus.sampled_1khz",
+    "ch2.smc_0.8.gminus.sampled_10khz",
+    "ch2.ad_0.2.sampled_1khz",
+    "ch2.ad_0.2.sampled_10khz",
 ]
 # id -> the phrase of the claim's reason that says why it does not reproduce (checked below)
 NOT_REPRODUCED = {
@@ -309,6 +316,7 @@ NOT_REPRODUCED = {
     "ch2.ad_0.2.oscillation_opposite": "the gains are nearly, not exactly, the mode shapes at 0.2",
     "ch2.ad_0.2.rigid": "Eq. 2-24 does not act on the rotation",
     "ch2.smc_rigid_0.8.gminus": "the dissertation's remedy g_PF = -1 rests on the elastic-only model",
+    "ch2.smc_0.2.sampled_1khz": "the dissertation's runs are continuous, noiseless and unlimited",
 }
 NOT_COMPARABLE = ["ch2.pf3.regions", "ch2.pf3.low_frequency"]
 
@@ -396,7 +404,9 @@ def test_reproduce_writes_the_report_and_names_a_missing_chapter(
 ) -> None:
     args = argparse.Namespace(chapter="all", output=tmp_path / "out", quick=True)
     assert command.run(args) == command.EXIT_OK
-    rows = json.loads((tmp_path / "out" / "claims.json").read_text())
+    written = json.loads((tmp_path / "out" / "claims.json").read_text())
+    assert written["quick"] is True and written["command"] == "hil reproduce all --quick"
+    rows = written["claims"]
     assert rows == [
         {
             "id": "x.one",
@@ -416,9 +426,207 @@ def test_reproduce_writes_the_report_and_names_a_missing_chapter(
     assert err.count("\n") == 1 and "chapter8: not in the project yet" in err and "Traceback" not in err
 
 
+def _reproduce(output: Path, quick: bool = False) -> int:
+    return command.run(argparse.Namespace(chapter="all", output=output, quick=quick))
+
+
+def _one_line_error(capsys: pytest.CaptureFixture[str], *phrases: str) -> None:
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    for phrase in phrases:
+        assert phrase in err, err
+
+
+def test_reproduce_refuses_a_file_as_dir_before_computing(
+    tmp_path: Path, fake_chapter: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "afile").write_text("")
+    assert _reproduce(tmp_path / "afile") == command.EXIT_BAD_INPUT
+    _one_line_error(capsys, "afile: not a directory")
+
+
+def test_reproduce_refuses_a_file_in_the_way_of_a_chapter(
+    tmp_path: Path, fake_chapter: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "chapter9").write_text("")
+    assert _reproduce(tmp_path) == command.EXIT_BAD_INPUT
+    _one_line_error(capsys, "chapter9: not a directory")
+    assert not (tmp_path / "claims.json").exists() and not (tmp_path / "index.html").exists()
+
+
+@pytest.mark.parametrize("name", ["claims.json", "index.html"])
+def test_reproduce_refuses_a_folder_named_like_the_report_before_computing(
+    tmp_path: Path, fake_chapter: str, capsys: pytest.CaptureFixture[str], name: str
+) -> None:
+    (tmp_path / name).mkdir()
+    assert _reproduce(tmp_path) == command.EXIT_BAD_INPUT
+    _one_line_error(capsys, f"{name}: is a directory")
+    assert not (tmp_path / "chapter9").exists()  # nothing was computed
+
+
+def test_reproduce_names_an_unwritable_folder(
+    tmp_path: Path, fake_chapter: str, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # as root chmod does not stop a write, so the probe is made to fail the way a read-only folder does
+    def refuse(folder: Path) -> None:
+        raise PermissionError(13, "Permission denied", str(folder))
+
+    monkeypatch.setattr(command, "_probe", refuse)
+    assert _reproduce(tmp_path / "ro") == command.EXIT_BAD_INPUT
+    _one_line_error(capsys, "ro: cannot write into it (Permission denied)")
+
+
+def test_reproduce_turns_a_write_error_and_ctrl_c_into_one_line(
+    tmp_path: Path, fake_chapter: str, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    module = sys.modules[fake_chapter]
+
+    def full(out_dir: Path) -> ChapterResult:
+        raise OSError(28, "No space left on device", str(out_dir / "f.png"))
+
+    monkeypatch.setattr(module, "reproduce", full)
+    assert _reproduce(tmp_path / "a") == command.EXIT_BAD_INPUT
+    _one_line_error(capsys, "f.png: No space left on device")
+
+    def interrupted(out_dir: Path) -> ChapterResult:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(module, "reproduce", interrupted)
+    assert _reproduce(tmp_path / "b") == command.EXIT_INTERRUPTED == 130
+    _one_line_error(capsys, "interrupted")
+
+
+def test_reproduce_refuses_an_empty_dir_and_documents_its_exit_codes(capsys: pytest.CaptureFixture[str]) -> None:
+    from hil.cli import _parser
+
+    argv = ["reproduce", "chapter2", "-o", ""]
+    with pytest.raises(SystemExit) as stop:
+        _parser(argv).parse_args(argv)
+    assert stop.value.code == 2
+    _one_line_error(capsys, "empty DIR")
+    with pytest.raises(SystemExit):
+        _parser(["reproduce", "--help"]).parse_args(["reproduce", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "exit codes: 0 written; 2" in out and "130 interrupted" in out
+    assert "Chapter 3's ch3.exp.* values change" in out
+
+
 def test_the_cli_declares_reproduce() -> None:
     from hil.cli import _parser
 
     args = _parser(["reproduce", "chapter2", "-o", "x"]).parse_args(["reproduce", "chapter2", "-o", "x"])
     assert (args.command, args.chapter, args.output) == ("reproduce", "chapter2", Path("x"))
     assert set(command.CHAPTERS) >= {"chapter2", "chapter3", "chapter4"}
+
+
+# --------------------------------------------------------------------------- the sampled-data runs
+def test_the_zero_order_hold_is_the_continuous_run_with_the_torque_held() -> None:
+    model = pinned_free_model(2, source="appendix")
+    a_d, b_d = model.zero_order_hold(1e-3)
+    x = np.array([0.01, 0.0, 0.0, 0.0])
+    for _ in range(50):
+        x = a_d @ x + b_d * 0.3  # 0.3 N m held for 50 ms
+    run = simulate(model, lambda _q, _qd: 0.3, np.array([0.01, 0.0]), 0.05, 1e-3, rtol=1e-10)
+    assert x == pytest.approx(np.concatenate([run.q[:, -1], run.q_dot[:, -1]]), rel=1e-6, abs=1e-10)
+    with pytest.raises(ValueError):
+        model.zero_order_hold(0.0)
+
+
+def test_the_rigs_sensor_is_quantised_clipped_and_noisy() -> None:
+    rig = chapter2.Rig(1000.0)
+    assert rig.lsb_m == pytest.approx(50e-3 / 65536)
+    reading = rig.read(1.234567e-3, 0.0)
+    assert reading / rig.lsb_m == pytest.approx(round(reading / rig.lsb_m), abs=1e-9)
+    assert abs(reading - 1.234567e-3) <= rig.lsb_m / 2
+    assert rig.read(1.0, 0.0) == pytest.approx(25e-3, abs=rig.lsb_m)  # clipped to the range
+    assert rig.read(0.0, 2.0) == pytest.approx(2 * rig.noise_m, abs=rig.lsb_m)
+    assert chapter2.Rig(1000.0, ideal=True).read(1.234567e-3, 2.0) == 1.234567e-3
+    assert rig.limit(-50.0) == -rig.torque_limit_nm and chapter2.Rig(1e3, ideal=True).limit(-50.0) == -50.0
+
+
+def test_a_sampled_run_is_seeded_and_keeps_the_torque_limit() -> None:
+    model = pinned_free_model(2, source="appendix")
+    rig = chapter2.Rig(1000.0)
+    a = chapter2.sampled_run(model, 0.2, "smc", rig, run_s=0.2)
+    b = chapter2.sampled_run(model, 0.2, "smc", rig, run_s=0.2)
+    other = chapter2.sampled_run(model, 0.2, "ad", chapter2.Rig(1000.0, seed=2), run_s=0.2)
+    assert np.array_equal(a.u, b.u) and np.array_equal(a.w, b.w) and len(a.t) == 200
+    assert np.max(np.abs(a.u)) == pytest.approx(rig.torque_limit_nm) and np.max(np.abs(other.u)) <= 2.0
+    ideal = chapter2.sampled_run(model, 0.2, "smc", chapter2.Rig(1000.0, ideal=True), run_s=0.2)
+    assert np.max(np.abs(ideal.u)) > 100.0  # the unlimited SMC asks for ~1e3 N m
+    with pytest.raises(ValueError):
+        chapter2.sampled_run(model, 0.2, "pid", rig)
+
+
+def test_the_sampled_active_damping_needs_its_torque_limit(chapter: chapter2.Chapter2) -> None:
+    # Eq. 2-25's -22447 1/s pole is beyond a 10 kHz loop: with exact q' and no limit it diverges
+    model = chapter.models["pf2"]
+    ideal = chapter2.sampled_run(model, 0.2, "ad", chapter2.Rig(10000.0, ideal=True), run_s=0.1)
+    assert ideal.diverged
+    assert not chapter.sampled["ad_0.2_10000"].diverged
+
+
+# --------------------------------------------------------------------------- the docs
+def _docs_claims_table() -> list[list[str]]:
+    text = (Path(__file__).resolve().parents[1] / "docs" / "chapter2.md").read_text(encoding="utf-8")
+    lines = text.split("\n")
+    start = lines.index("| id | figure | dissertation | project | status |") + 2
+    rows = []
+    for line in lines[start:]:
+        if not line.startswith("|"):
+            break
+        rows.append([cell.strip() for cell in line.strip("|").split(" | ")])
+    return rows
+
+
+def test_the_docs_claims_table_is_the_computed_one(chapter: chapter2.Chapter2) -> None:
+    # Chapter 2's claims do not depend on the maps' resolution, so the QUICK build is the command's
+    computed = [
+        [f"`{c.id}`", c.figure, command._cell(c.dissertation), command._cell(c.project), c.status]
+        for c in chapter.claims
+    ]
+    documented = _docs_claims_table()
+    assert [r[0] for r in documented] == [r[0] for r in computed]
+    for doc_row, row in zip(documented, computed):
+        assert [doc_row[0], *doc_row[2:]] == [row[0], *row[2:]]
+
+
+def test_residues_print_below_their_floor() -> None:
+    assert chapter2._residue(-7.81e-11) == "< 1e-10" and chapter2._residue(2.64e-12) == "< 1e-10"
+    assert chapter2._residue(-3.456e-7) == -3.46e-7
+
+
+# --------------------------------------------------------------------------- the parameters are checked
+@pytest.mark.parametrize(
+    ("make", "field"),
+    [
+        (lambda: BeamSection(length_m=-1.0, area_m2=1e-5, inertia_m4=1e-11), "BeamSection.length_m"),
+        (lambda: BeamSection(length_m=1.0, area_m2=0.0, inertia_m4=1e-11), "BeamSection.area_m2"),
+        (lambda: BeamSection(length_m=1.0, area_m2=1e-5, inertia_m4=float("nan")), "BeamSection.inertia_m4"),
+        (lambda: BeamSection(1.0, 1e-5, 1e-11, damping_n_s_m=-5.0), "BeamSection.damping_n_s_m"),
+        (lambda: PiezoPatches(x1_m=-0.1), "PiezoPatches.x1_m"),
+        (lambda: PiezoPatches(length_m=0.0), "PiezoPatches.length_m"),
+        (lambda: PiezoPatches(thickness_m=-1e-3), "PiezoPatches.thickness_m"),
+        (lambda: PiezoPatches(d31_m_per_v=0.0), "PiezoPatches.d31_m_per_v"),
+        (lambda: clamped_free_model(2, patches=PiezoPatches(x1_m=2.0)), "PiezoPatches.x1_m"),
+        (lambda: SlidingModeGains(phi=0.0), "SlidingModeGains.phi"),
+        (lambda: SlidingModeGains(phi=-1.0), "SlidingModeGains.phi"),
+        (lambda: SlidingModeGains(b2_min=0.0), "SlidingModeGains.b2_min"),
+        (lambda: SlidingModeGains(b2_min=500.0, b2_max=10.0), "SlidingModeGains.b2_min"),
+        (lambda: SlidingModeGains(lam=-5.0), "SlidingModeGains.lam"),
+        (lambda: SlidingModeGains(eta=-1.0), "SlidingModeGains.eta"),
+        (lambda: SlidingModeGains(f2_bound=float("inf")), "SlidingModeGains.f2_bound"),
+        (lambda: ActiveDampingGains(k_bar=()), "ActiveDampingGains.k_bar"),
+        (lambda: active_damping_sensor_gains(ActiveDampingGains((-96.0,)), (0.5, 1.0, 2.0)), "mode_shapes_at_sensor"),
+        (lambda: active_damping_torque((1.0,), (1.0, 2.0)), "modal_velocities_at_sensor"),
+    ],
+)
+def test_bad_parameters_raise_a_value_error_naming_the_field(make, field: str) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+        make()
+
+
+def test_good_edge_parameters_are_accepted() -> None:
+    assert BeamSection(1.0, 1e-5, 1e-11, damping_n_s_m=0.0).damping_n_s_m == 0.0  # the undamped maps
+    assert SlidingModeGains(b2_min=10.0, b2_max=10.0).beta == 1.0
+    assert clamped_free_model(2, patches=PiezoPatches(x1_m=0.95)).n == 2  # the patches end at the tip

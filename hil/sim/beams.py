@@ -38,6 +38,9 @@ K_f = 3 E_pe [(h + h_pe)^2 - h^2] / (2 [E_pe ((h + h_pe)^3 - h^3) + E h^3]).  ``
 adds the patches' mass and bending stiffness over [x_1, x_2] (one patch on each face, the beam's
 width), a more physical model than the text's.  The patches' place x_1 is not in the text.
 
+``ModalModel.zero_order_hold`` is the exact discretisation of the state equation with the input
+held between samples (the sampled-data runs of ``hil.reproduce.chapter2``).
+
 Everything is deterministic: the same arguments give the same arrays, bit for bit.
 """
 
@@ -53,9 +56,17 @@ from typing import Literal
 import numpy as np
 from numpy.polynomial import polynomial as poly
 from scipy.integrate import solve_ivp
+from scipy.linalg import expm
 from scipy.optimize import brentq
 
 BeamKind = Literal["pinned_free", "clamped_free"]
+
+
+def _check(owner: str, name: str, value: float, low: float = 0.0, strict: bool = True) -> None:
+    """ValueError naming ``owner.name`` unless value is finite and > low (>= low if not strict)."""
+    ok = math.isfinite(value) and (value > low if strict else value >= low)
+    if not ok:
+        raise ValueError(f"{owner}.{name} must be {'>' if strict else '>='} {low:g}, got {value!r}")
 ModelSource = Literal["appendix", "computed"]
 
 
@@ -69,6 +80,11 @@ class BeamSection:
     youngs_pa: float = 70e9
     density_kg_m3: float = 2700.0
     damping_n_s_m: float = 0.001  # c_1 = c_2 (Eq. 2-6); 0 for the undamped maps
+
+    def __post_init__(self) -> None:
+        for name in ("length_m", "area_m2", "inertia_m4", "youngs_pa", "density_kg_m3"):
+            _check("BeamSection", name, getattr(self, name))
+        _check("BeamSection", "damping_n_s_m", self.damping_n_s_m, strict=False)
 
     @property
     def ei(self) -> float:
@@ -96,6 +112,13 @@ class PiezoPatches:
     youngs_pa: float = 63e9
     density_kg_m3: float = 7650.0
     include_inertia: bool = False  # add the patches' mass and stiffness to M and K (Appendix B does not)
+
+    def __post_init__(self) -> None:
+        _check("PiezoPatches", "x1_m", self.x1_m, strict=False)
+        for name in ("length_m", "thickness_m", "youngs_pa", "density_kg_m3"):
+            _check("PiezoPatches", name, getattr(self, name))
+        if not (math.isfinite(self.d31_m_per_v) and self.d31_m_per_v != 0.0):
+            raise ValueError(f"PiezoPatches.d31_m_per_v must be finite and non-zero, got {self.d31_m_per_v!r}")
 
     @property
     def x2_m(self) -> float:
@@ -203,6 +226,18 @@ class ModalModel:
 
     def poles(self) -> np.ndarray:
         return np.linalg.eigvals(self.a)
+
+    def zero_order_hold(self, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(A_d, B_d) of x[k+1] = A_d x[k] + B_d u[k] with u held constant over each dt_s: the exact
+        discretisation of Eq. 2-8 / 2-14 between a sampled controller's updates,
+        A_d = e^(A dt), B_d = int_0^dt e^(A s) ds B (from the exponential of [[A, B], [0, 0]] dt)."""
+        if not dt_s > 0.0:
+            raise ValueError(f"dt_s must be > 0, got {dt_s!r}")
+        m = 2 * self.n
+        block = np.zeros((m + 1, m + 1))
+        block[:m, :m], block[:m, m] = self.a, self.b
+        e = expm(block * dt_s)
+        return e[:m, :m], e[:m, m]
 
     def natural_frequencies(self) -> np.ndarray:
         """sqrt of the eigenvalues of M^-1 K, rad/s, ascending (0 for a rigid-body coordinate)."""
@@ -358,6 +393,11 @@ def clamped_free_model(
 ) -> ModalModel:
     """The clamped-free beam with the two PZT patches' voltage v_c as input (Eqs. 2-11..2-16)."""
     L, rho_a = section.length_m, section.rho_a
+    if patches.x2_m > L:
+        raise ValueError(
+            f"PiezoPatches.x1_m: the patches end at x_1 + length = {patches.x2_m:g} m, beyond the beam "
+            f"(L = {L:g} m)"
+        )
 
     def slope(x: float) -> np.ndarray:
         return np.array([float(eigenfunction("clamped_free", i, x / L, 1)) / L for i in range(n)])
