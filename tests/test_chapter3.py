@@ -153,6 +153,64 @@ def test_impulse_scenario_starts_at_the_static_deflection_and_the_tap_excites_bo
     assert np.ptp(run.q[after, 0]) > 0.01 and np.ptp(run.q[after, 1]) > 1e-4
 
 
+# ------------------------------------------------------------- the spillover truth
+def test_third_mode_frequency_is_the_clamped_free_beams():
+    """Without the payload the assumed modes are the beam's own: f_i = beta_i^2 / (2 pi l^2) sqrt(EI / rho A)."""
+    p = fl.LinkParams(payload_kg=0.0)
+    got = fl.natural_frequencies_hz(p, 0.9, 3)
+    for b, f in zip(fl.BETA3, got):
+        assert f == pytest.approx(b * b / (2 * math.pi * 0.81) * math.sqrt(p.ei / p.rho_a), rel=1e-9)
+    assert fl.BETA3[2] == pytest.approx(7.854757, abs=1e-6)
+    z = fl.damping_ratios(fl.LinkParams(), 0.9, 3)
+    assert z[2] == pytest.approx(z[1], rel=0.01)  # the default third-mode damping: the second mode's ratio
+
+
+def test_two_mode_truth_is_unchanged_by_the_three_mode_code():
+    """The third mode at rest and uncoupled (no payload, no gravity) leaves the first two as the two-mode model."""
+    p = fl.LinkParams(payload_kg=0.0, g=0.0, strain_noise=0.0)
+    two = fl.simulate(p, "free", 1, 0.3)
+    three = fl.simulate(dataclasses.replace(p, truth_modes=3), "free", 1, 0.3)
+    assert np.max(np.abs(three.q - two.q)) < 1e-9 and np.max(np.abs(three.q_third)) < 1e-12
+    assert np.max(np.abs(three.q_measured - two.q_measured)) < 1e-8
+
+
+def test_third_mode_leaks_into_q_m_and_offsets_shift_it():
+    p = fl.LinkParams(strain_noise=0.0)
+    run = fl.simulate(p, "free", 1, 0.2)
+    length, rng = run.length, np.random.default_rng(0)
+    q3 = np.zeros((len(length), 2))
+    q3[:, 0] = 1e-4  # the third mode out of plane only
+    leak = fl.measure(p, run.q, length, rng, q3) - fl.measure(p, run.q, length, rng)
+    c = fl.curvature_matrices(p, length[:1])[0]
+    want = np.linalg.solve(c, fl.third_mode_curvatures(p, length[:1])[0] * 1e-4)
+    assert leak[:, :2] == pytest.approx(np.tile(want, (len(length), 1)), rel=1e-9)
+    assert np.all(leak[:, 2:] == 0.0)
+    bias = (5e-6, -5e-6, 0.0, 0.0)
+    shift = fl.measure(dataclasses.replace(p, gauge_bias_strain=bias), run.q, length, rng) - fl.measure(p, run.q, length, rng)
+    assert shift[:, :2] == pytest.approx(np.tile(np.linalg.solve(c, np.array(bias[:2]) / p.radius_m), (len(length), 1)),
+                                         rel=1e-6)
+
+
+def test_adc_quantises_and_saturates():
+    p = fl.LinkParams(adc_bits=4, adc_full_scale_strain=8e-3)  # LSB 1e-3 strain
+    out = fl.adc(p, np.array([0.0014, -0.0016, 0.5, -0.5]))
+    assert out.tolist() == pytest.approx([0.001, -0.002, 0.007, -0.008])
+    assert fl.adc(fl.LinkParams(), np.array([1.234e-7]))[0] == 1.234e-7  # no ADC: read exactly
+
+
+def test_spillover_changes_the_free_run_only_through_the_third_mode(runs):
+    """The offsets and the ADC alone leave the rates as on the two-mode truth; the third mode alone is what
+    breaks Eq. 3-15 and the rates (docs/chapter3.md), and the offsets do not ramp in the integrated rates."""
+    notes = c3.spillover_notes(runs)
+    third = next(n for n in notes if "third mode alone" in n)
+    offsets = next(n for n in notes if "gauge offsets alone" in n)
+    assert float(third.split("q_1m ")[1].split(",")[0]) > 0.1
+    two = c3.rate_error(runs.free, runs.obs["free"]["smo"].trace, 0)
+    assert f"SMO q_1' {two:.3f}" in offsets
+    b, drift = c3.rate_drift(runs.free, runs.obs["free"]["sto"].trace, 0)
+    assert abs(drift) < 1e-3 and abs(b) < 1e-3
+
+
 # ------------------------------------------------------------------------ the claims
 @pytest.fixture(scope="module")
 def runs() -> c3.Runs:
@@ -191,6 +249,13 @@ NOT_REPRODUCED = {
     "ch3.sim.smo_q3_rate": "the in-plane q_3' is small against the gauge noise the SMO passes",
     "ch3.alike.exp_convergence": "from Eq. 3-38 the STO takes about 4 times the SMO's time to converge",
     "ch3.exp.higher_modes_near_b_c": "not comparable: the models carry two modes per plane",
+    # the spillover truth (third mode, gauge offsets, ADC): the project's rows
+    "ch3.eq315.two_gauges_q1.spillover": "the third mode's strain leaks into q_1m through the two-mode Eq. 3-15",
+    "ch3.eq315.two_gauges_q2.spillover": "the third mode's strain leaks into q_2m through the two-mode Eq. 3-15",
+    "ch3.free.sto_q1_rate.spillover": "the STO passes the third mode's spillover into q_1'",
+    "ch3.free.sto_q2_rate.spillover": "the STO passes the third mode's spillover into q_2'",
+    "ch3.free.smo_q1_rate.spillover": "the SMO passes the third mode's spillover into q_1'",
+    "ch3.free.smo_q2_rate.spillover": "the SMO passes the third mode's spillover into q_2'",
 }
 REPRODUCED = (
     "ch3.model.f1_extended", "ch3.model.f2_extended", "ch3.model.f1_retracted", "ch3.model.f2_retracted",
@@ -204,6 +269,11 @@ REPRODUCED = (
     "ch3.exp.sto_q1_integrated", "ch3.exp.sto_q3_integrated", "ch3.exp.smo_q1_integrated",
     "ch3.exp.smo_q3_integrated", "ch3.alike.exp_accuracy",
     "ch3.sim.second_mode_not_excited", "ch3.sim.sag_increases_at_b",
+    # the spillover truth: after the 40 Hz filter, against q_m (which carries the spillover)
+    "ch3.impulse.sto_q1.spillover", "ch3.impulse.sto_q2.spillover", "ch3.impulse.smo_q1.spillover",
+    "ch3.impulse.smo_q2.spillover", "ch3.impulse.sto_q1_integrated.spillover",
+    "ch3.impulse.sto_q2_integrated.spillover", "ch3.impulse.smo_q1_integrated.spillover",
+    "ch3.impulse.smo_q2_integrated.spillover",
 )
 ROWS = [pytest.param(cid, id=cid) for cid in REPRODUCED] + [
     pytest.param(cid, id=cid, marks=pytest.mark.xfail(strict=True, reason=why)) for cid, why in NOT_REPRODUCED.items()]

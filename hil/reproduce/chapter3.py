@@ -72,6 +72,16 @@ ALIKE_FACTOR = 1.5  # "alike": the larger of two numbers <= 1.5 x the smaller
 TRACKING_FRACTION = 0.01  # "good tracking": peak joint error <= 1 % of the joint's range over the maneuver
 SECOND_MODE_FRACTION = 0.05  # "not excited": RMS of q_2's motion about its sag <= 5 % of q_1's
 SAG_RATIO = 2.0  # "significant increase in the sagging": tip sag at B >= 2 x at A
+# The spillover truth (the project's rows ``*.spillover``, docs/chapter3.md): the link with a third mode per plane
+# (``LinkParams.truth_modes``), a constant offset on each gauge and a 16-bit ADC over +-2000 microstrain, read
+# through Eq. 3-15 and the observers built on the two-mode model, as they would be on the real rod.
+GAUGE_BIAS = (5e-6, -5e-6, 5e-6, -5e-6)  # strain: 5 microstrain, gauges a, b out of plane, a, b in plane
+ADC_BITS = 16
+ADC_FULL_SCALE = 2e-3  # +- strain: LSB 6.1e-8, an eighth of the gauge noise's RMS
+SPILLOVER = {"truth_modes": 3, "gauge_bias_strain": GAUGE_BIAS, "adc_bits": ADC_BITS,
+             "adc_full_scale_strain": ADC_FULL_SCALE}
+SPILLOVER_CHOICE = ("truth with a third mode per plane, 5 microstrain gauge offsets, 16-bit ADC over +-2000 "
+                    "microstrain; Eq. 3-15 and the observers on two modes")
 
 
 # ------------------------------------------------------------------------------ runs
@@ -95,6 +105,7 @@ class Runs:
     smooth: arm.ArmRun  # the nonlinear arm with Table 3-5 from Eq. 3-36 (no chattering): the model check
     obs: dict[str, dict[str, ObserverRun]] = field(default_factory=dict)  # run name -> observer -> result
     elapsed_s: dict[str, float] = field(default_factory=dict)
+    spillover: dict[str, fl.LinkRun] = field(default_factory=dict)  # "free", "impulse" on the spillover truth
 
 
 def durations(quick: bool) -> dict[str, float | None]:
@@ -144,7 +155,12 @@ def run_all(quick: bool = False) -> Runs:
         timed("smooth maneuver", lambda: arm.simulate(arm.ArmParams(smc=TABLE_3_5, start="eq_3_36"), SEED,
                                                       d["check"])),  # type: ignore[arg-type]
     )
+    for name, pl in (("free", p), ("impulse", pexp)):
+        runs.spillover[name] = timed(f"{name} spillover", lambda pl=pl, name=name: fl.simulate(  # type: ignore[misc]
+            replace(pl, **SPILLOVER), name, SEED, d[name]))  # type: ignore[arg-type]
     t0 = time.perf_counter()
+    runs.obs["free.spillover"] = observe(runs.spillover["free"], warm=False)
+    runs.obs["impulse.spillover"] = observe(runs.spillover["impulse"], warm=False)
     runs.obs["free"] = observe(runs.free, warm=True)
     runs.obs["free_tip_load"] = observe(runs.free_tip_load, warm=False)
     runs.obs["impulse"] = observe(runs.impulse, warm=False)
@@ -406,12 +422,98 @@ def claims(runs: Runs) -> list[Claim]:
     else:
         add("ch3.sim.sag_increases_at_b", "Fig. 3-16", "the sag increases significantly from A to B", "significant",
             None, "not comparable", f"{basis}: the run ends before B")
+    spillover_claims(runs, add)
     modes = runs.free.q.shape[1] // 2
     add("ch3.exp.higher_modes_near_b_c", "Sec. 3.7 (Figs. 3-41, 3-42)",
         "high-frequency components appear in q_1e', q_3e' near B and C (higher-order dynamics)", "appear", None,
         "not comparable" if modes < 3 else "reproduced",
         f"the models carry {modes} modes per plane (Eqs. 3-10, 3-11), so there are no higher-order dynamics to show")
     return out
+
+
+def spillover_claims(runs: Runs, add: Callable[..., None]) -> None:
+    """The project's rows ``*.spillover``: the same claims, rules and dissertation's words as the rows they copy,
+    on the spillover truth (``SPILLOVER``); each reason gives the two-mode truth's number beside it."""
+    fs, fr = runs.spillover["free"], runs.free
+    sel = scored(fs)
+    for i in range(2):
+        e, e2 = rel_error(fs.q_measured[:, i], fs.q[:, i], sel), rel_error(fr.q_measured[:, i], fr.q[:, i], scored(fr))
+        add(f"ch3.eq315.two_gauges_q{i + 1}.spillover", f"Fig. 3-{3 + i} (spillover truth)",
+            f"Eq. 3-15 gives q_{i + 1}m close to q_{i + 1} (two gauges per plane) when the truth has a third mode, gauge "
+            "offsets and an ADC", "accurate (no number)", _sig(e), _ok(e <= TRACK_REL),
+            f"the rule of ch3.eq315.two_gauges_q{i + 1} (<= {TRACK_REL}); two-mode truth {e2:.3g}: there Eq. 3-15 "
+            f"inverts the matrix that made the strains, here the third mode's strain leaks into q_m ({SPILLOVER_CHOICE})")
+    fo, f2 = runs.obs["free.spillover"], runs.obs["free"]
+    for name in OBSERVERS:
+        for i in range(2):
+            e, e2 = rate_error(fs, fo[name].trace, i), rate_error(fr, f2[name].trace, i)
+            add(f"ch3.free.{name}_q{i + 1}_rate.spillover", f"Fig. 3-{7 + i + (4 if name == 'smo' else 0)} (spillover truth)",
+                f"the {name.upper()} estimates q_{i + 1}' accurately (free vibration) when the truth has a third mode, "
+                "gauge offsets and an ADC", "accurate (no number)", _sig(e), _ok(e <= RATE_REL),
+                f"the rule of ch3.free.{name}_q{i + 1}_rate (<= {RATE_REL}); two-mode truth {e2:.3g} ({SPILLOVER_CHOICE})")
+    im, i2 = runs.spillover["impulse"], runs.impulse
+    io, io2 = runs.obs["impulse.spillover"], runs.obs["impulse"]
+    for name, first in (("sto", 25), ("smo", 31)):
+        for i in range(2):
+            e, e2 = tracking_error(im, io[name].trace, i), tracking_error(i2, io2[name].trace, i)
+            add(f"ch3.impulse.{name}_q{i + 1}.spillover", f"Fig. 3-{first + i} (spillover truth)",
+                f"the {name.upper()}'s q_{i + 1}e accurately estimates q_{i + 1}m after an impulsive force, the truth "
+                "with a third mode, gauge offsets and an ADC", "accurate (no number)", _sig(e), _ok(e <= TRACK_REL),
+                f"the rule of ch3.impulse.{name}_q{i + 1} (<= {TRACK_REL}); two-mode truth {e2:.3g} ({SPILLOVER_CHOICE}; "
+                f"{IMPULSE_CHOICE})")
+            e, e2 = integral_error(im, io[name].trace, i), integral_error(i2, io2[name].trace, i)
+            add(f"ch3.impulse.{name}_q{i + 1}_integrated.spillover", f"Fig. 3-{first + 4 + i} (spillover truth)",
+                f"q_{i + 1}m is reconstructed by integrating the {name.upper()}'s q_{i + 1}e', the truth with a third "
+                "mode, gauge offsets and an ADC", "reconstructed (no number)", _sig(e), _ok(e <= INTEGRAL_REL),
+                f"the rule of ch3.impulse.{name}_q{i + 1}_integrated (<= {INTEGRAL_REL}); two-mode truth {e2:.3g} "
+                f"({SPILLOVER_CHOICE}; {IMPULSE_CHOICE})")
+
+
+def rate_drift(run: fl.LinkRun, trace: Trace, i: int) -> tuple[float, float]:
+    """The mean of q_e' - q' over the scored samples, and the integrated rate's error against the truth's motion
+    at the end of the run, (q_e(t0) + int q_e' dt) - q(t) with the integral from t0 = LINK_SCORE_FROM_S: a mean
+    rate bias b makes the latter a ramp b (t - t0)."""
+    sel = scored(run)
+    k0 = int(np.argmax(sel))
+    drift = integrated_rate(run, trace, i)[-1] - run.q_measured[k0, i] - (run.q[-1, i] - run.q[k0, i])
+    return float(np.mean(trace.rates[sel, i] - run.q_dot[sel, i])), float(drift)
+
+
+def spillover_notes(runs: Runs) -> list[str]:
+    """What each part of the spillover truth does on the free run (the third mode, the offsets, the ADC alone;
+    the same motion, 3 s, no warm start) and whether the offsets ramp in the integrated rates."""
+    p = fl.LinkParams()
+    parts = {"third mode alone": {"truth_modes": 3}, "gauge offsets alone": {"gauge_bias_strain": GAUGE_BIAS},
+             "16-bit ADC alone": {"adc_bits": ADC_BITS, "adc_full_scale_strain": ADC_FULL_SCALE}}
+    notes = []
+    two = runs.free
+    f3 = fl.natural_frequencies_hz(p, p.max_protrusion_m, 3)
+    z3 = fl.damping_ratios(p, p.max_protrusion_m, 3)
+    notes.append(f"spillover truth: the link's true modes with three assumed modes per plane at l = 0.9 m: "
+                 + ", ".join(f"{f:.2f} Hz (zeta {z:.4f})" for f, z in zip(f3, z3))
+                 + f"; the third mode's RMS on the free run {_rms(runs.spillover['free'].q_third[:, 0] - runs.spillover['free'].q_third[:, 0].mean()):.3g} "  # type: ignore[index]
+                 f"(q_1's {_rms(two.q[:, 0] - two.q[:, 0].mean()):.3g})")
+    for label, kw in parts.items():
+        run = two if "truth_modes" not in kw else fl.simulate(replace(p, **kw), "free", SEED, two.t[-1])
+        if "truth_modes" not in kw:  # the same motion, measured through the changed chain, the same noise draw
+            run = replace(two, q_measured=fl.measure(replace(p, **kw), two.q, two.length, np.random.default_rng(SEED)))
+        o = observe(run, warm=False)
+        sel = scored(run)
+        eq = [rel_error(run.q_measured[:, i], run.q[:, i], sel) for i in range(2)]
+        txt = [f"free run, {label}: Eq. 3-15 q_1m {eq[0]:.3g}, q_2m {eq[1]:.3g}"]
+        for name in OBSERVERS:
+            tr = o[name].trace
+            b, drift = rate_drift(run, tr, 0)
+            txt.append(f"{name.upper()} q_1' {rate_error(run, tr, 0):.3f}, q_2' {rate_error(run, tr, 1):.3f}, "
+                       f"integrated q_1 {integral_error(run, tr, 0):.4f}, mean q_1' error {b:.2e} 1/s, integrated q_1 "
+                       f"off the truth's motion by {drift:.2e} at {run.t[-1]:.0f} s")
+        notes.append("; ".join(txt))
+    for name in OBSERVERS:
+        tr = runs.obs["free"][name].trace
+        b, drift = rate_drift(two, tr, 0)
+        notes.append(f"free run, two-mode truth, {name.upper()}: mean q_1' error {b:.2e} 1/s, integrated q_1 off the "
+                     f"truth's motion by {drift:.2e} at {two.t[-1]:.0f} s")
+    return notes
 
 
 # --------------------------------------------------------------------------- figures
@@ -596,6 +698,8 @@ CHOICES = (
     "the desired joints: Fig. 3-13 by inverse kinematics with quintic legs, a 1 s joint-space quintic from the start",
     f"rules: tracking of q_m <= {TRACK_REL}, rates <= {RATE_REL}, integrated rates <= {INTEGRAL_REL} (relative RMS), "
     f"convergence <= {CONVERGED_S} s, alike within x{ALIKE_FACTOR}, joints within {TRACKING_FRACTION:.0%} of range",
+    f"the rows *.spillover (the project's): {SPILLOVER_CHOICE}; the third mode released from 0 in the free run "
+    "(Eq. 3-34 gives two modes), from the three-mode sag in the impulse run; its damping ratio that of the second mode",
 )
 
 
@@ -604,7 +708,7 @@ def reproduce(out_dir: Path, quick: bool = False) -> ChapterResult:
     t0 = time.perf_counter()
     runs = run_all(quick)
     result = ChapterResult(CHAPTER, claims(runs), figures(runs, Path(out_dir)))
-    result.notes = [*CHOICES, model_check_note(runs), *sensitivity(quick)]
+    result.notes = [*CHOICES, model_check_note(runs), *spillover_notes(runs), *sensitivity(quick)]
     result.notes.append("run times (s): " + ", ".join(f"{k} {v:.1f}" for k, v in runs.elapsed_s.items()))
     result.elapsed_s = round(time.perf_counter() - t0, 1)
     return result
