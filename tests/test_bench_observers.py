@@ -194,3 +194,35 @@ def test_estimator_names():
     assert names["sto_literal_4_25"]().params.channels[0].reading == "literal_4_25"
     assert isinstance(names["sto"]().params.channels[0], StoChannelParams)
     assert math.isclose(names["smo_table_4_3"]().params.channels[0].k_rate, 33.0)
+
+
+@pytest.mark.parametrize("duration", ["-1", "0", "nan", "inf", "0.05"])
+def test_link_bad_duration_is_one_line_and_exit_2(duration, capsys):
+    assert bo.main(["--plant", "link", "--scenario", "free", "--seeds", "1", "--no-cost", "--duration", duration]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--duration" in err
+
+
+def test_link_config_is_the_observers_preset(tmp_path, capsys):
+    """``--config`` for the link is applied (the observers' preset) or refused in one line, never ignored."""
+    missing = tmp_path / "missing.toml"
+    assert bo.main(["--plant", "link", "--scenario", "free", "--seeds", "1", "--no-cost", "--duration", "0.2",
+                    "--config", str(missing)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "missing.toml" in err and "file not found" in err
+    bad = tmp_path / "bad.toml"
+    bad.write_text((REPO_ROOT / "configs/observers/link_tables_3_2_3_3.toml").read_text().replace("[sto]", "[sto]\netaa = 1", 1))
+    assert bo.main(["--plant", "link", "--scenario", "free", "--seeds", "1", "--no-cost", "--duration", "0.2",
+                    "--config", str(bad)]) == 2
+    assert "etaa" in capsys.readouterr().err
+    # applied: a preset whose SMO has a 100 times wider boundary layer gives a different SMO row
+    base = (REPO_ROOT / "configs/observers/link_tables_3_2_3_3.toml").read_text()
+    assert base.count("phi = 0.001\n") == 1
+    rows = []
+    for name, text in (("same", base), ("wide", base.replace("phi = 0.001\n", "phi = 0.1\n"))):
+        cfg, out = tmp_path / f"{name}.toml", tmp_path / f"{name}.json"
+        cfg.write_text(text)
+        assert bo.main(["--plant", "link", "--scenario", "free", "--seeds", "1", "--no-cost", "--duration", "0.2",
+                        "--config", str(cfg), "--json", str(out)]) == 0
+        rows.append(json.loads(out.read_text())["scenarios"]["free"]["smo"])
+    assert rows[1]["q1_rmse"] > 10 * rows[0]["q1_rmse"]

@@ -289,3 +289,42 @@ def test_claim(claims, cid):
     c = claims[cid]
     assert c.chapter == 3 and c.reason
     assert c.status == "reproduced", f"{c.claim}: dissertation {c.dissertation}, project {c.project} ({c.reason})"
+
+
+# ------------------------------------------------------------- the parameters are checked
+@pytest.mark.parametrize("kw, field", [
+    ({"strain_noise": 5.0}, "strain_noise"), ({"strain_noise": -1e-6}, "strain_noise"),
+    ({"payload_kg": -0.1}, "payload_kg"), ({"damping": (0.1, -1.0, 0.1, 1.0)}, "damping"),
+    ({"sample_hz": 10.0}, "sample_hz"), ({"sample_hz": math.nan}, "sample_hz"),
+    ({"gauge_from_tip_m": (1.2, 0.3)}, "gauge_from_tip_m"), ({"gauge_from_tip_m": (0.3, 0.3)}, "gauge_from_tip_m"),
+    ({"strain_filter_hz": 6000.0}, "strain_filter_hz"), ({"truth_modes": 4}, "truth_modes"),
+    ({"adc_bits": 1}, "adc_bits"), ({"radius_m": 0.0}, "radius_m"),
+])
+def test_link_params_refuse_bad_values_naming_the_field(kw, field):
+    with pytest.raises(ValueError, match=rf"^LinkParams\.{field}: "):
+        fl.LinkParams(**kw)
+
+
+def test_a_run_refuses_a_gauge_inside_the_second_link_and_a_too_slow_sample_rate():
+    # 0.62 m from the tip: on the link fully protruded (0.9 m), inside the second link on the maneuver (l = 0.61 m at A)
+    p = fl.LinkParams(gauge_from_tip_m=(0.62, 0.3))
+    fl.simulate(p, "free", 1, 0.01)  # fully protruded: fine
+    with pytest.raises(ValueError, match=r"^LinkParams\.gauge_from_tip_m: .*inside the second link"):
+        fl.simulate(p, "maneuver", 1, 0.01)
+    with pytest.raises(ValueError, match=r"^LinkParams\.sample_hz: .*highest mode"):
+        fl.simulate(fl.LinkParams(sample_hz=100.0), "maneuver", 1, 0.5)  # 55.8 Hz at l = 0.61 m
+    fl.simulate(fl.LinkParams(sample_hz=200.0), "maneuver", 1, 0.05)
+    with pytest.raises(ValueError, match=r"^LinkParams\.sample_hz: .*fewer than 3 samples"):
+        fl.simulate(fl.LinkParams(sample_hz=100.0), "free", 1, 0.01)
+    for bad in (-1.0, 0.0, math.nan):
+        with pytest.raises(ValueError, match=r"^duration_s: "):
+            fl.simulate(fl.LinkParams(), "free", 1, bad)
+
+
+@pytest.mark.parametrize("kw, field", [
+    ({"hub_inertia_kg_m2": -1.0}, "hub_inertia_kg_m2"), ({"control_hz": 0.0}, "control_hz"),
+    ({"control_hz": 3000.0}, "control_hz"), ({"link": fl.LinkParams(truth_modes=3)}, "link.truth_modes"),
+])
+def test_arm_params_refuse_bad_values_naming_the_field(kw, field):
+    with pytest.raises(ValueError, match=rf"^ArmParams\.{field}: "):
+        arm.ArmParams(**kw)

@@ -1,7 +1,7 @@
 """``hil bench observers``: the STO, the SMO and the baselines on the same simulated runs, against truth.
 
     hil bench observers [--plant boat|link] [--scenario NAME|all] [--seeds N] [--json FILE]
-                        [--duration S] [--no-cost]
+                        [--duration S] [--config FILE] [--no-cost]
     python -m hil.bench.observers ...                      (the same, on its own)
 
 Boat (``--plant boat``, the default).  Each scenario runs the foundation's lockstep
@@ -42,7 +42,8 @@ with the pure-Python observers and the numpy variants of this module (``numpy_sm
 Link (``--plant link``): ``hil.sim.flexible_link``, scenarios ``free`` (Eq. 3-34,
 link fully protruded) and ``maneuver`` (Fig. 3-13 from Eq. 3-36), q_m from the strain
 gauges (Eq. 3-15) at 10 kHz, every estimator from zero (Eq. 3-35) with Tables 3-2 / 3-3
-(``configs/observers/link_tables_3_2_3_3.toml``) and fhat = 0; scored on q_1..q_4 and
+(``configs/observers/link_tables_3_2_3_3.toml``, or the preset ``--config`` names: a bad one is one line and
+exit 2) and fhat = 0; scored on q_1..q_4 and
 their rates from t = 0.1 s on; convergence: the time until the q_1' estimate of the run from zero stays
 within 5 % of the true q_1' RMS of a run started at the true q(0) (10 ms running mean); none if
 the q_1' RMSE exceeds half the true q_1' RMS.
@@ -77,7 +78,7 @@ import numpy as np
 from common.signals import GpsVelocity, wrap_pi
 from hil.core.config import DEFAULT_MISSION, REPO_ROOT
 from hil.sim.config import SimConfig, load_config
-from hil.core.configuration import build, read_toml
+from hil.core.configuration import ConfigError, build, read_toml
 from hil.core.loop import LockstepClock, Loop
 from hil.core.estimation import build_smo
 from hil.sim.harness import build_sim_core
@@ -790,8 +791,9 @@ def run_boat(scenarios: list[str], seeds: list[int], duration_s: float | None, c
 
 
 def run_link(scenarios: list[str], seeds: list[int], cost: bool, duration_s: float | None = None,
-             log: Callable[[str], None] = print) -> dict[str, Any]:
-    preset = load_link_preset()
+             log: Callable[[str], None] = print, preset_path: Path | None = None) -> dict[str, Any]:
+    """The link's table; ``preset_path``: the observers' preset (default ``link_tables_3_2_3_3.toml``)."""
+    preset = load_link_preset() if preset_path is None else load_link_preset(preset_path)
     params = flexible_link.LinkParams()
     out: dict[str, Any] = {"plant": "link", "seeds": seeds, "scenarios": {}}
     for scenario in scenarios:
@@ -826,7 +828,9 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="end the runs after S simulated seconds (default: the mission, as hil sim; link: 3 s free, "
                         "the whole maneuver)")
-    p.add_argument("--config", type=Path, default=None, help="boat: the base config (default configs/default.toml)")
+    p.add_argument("--config", type=Path, default=None,
+                   help="boat: the base config (default configs/default.toml); link: the observers' preset "
+                        "(default configs/observers/link_tables_3_2_3_3.toml)")
     p.add_argument("--no-cost", action="store_true", help="skip the per-step cost measurement")
 
 
@@ -840,11 +844,24 @@ def run(args: argparse.Namespace) -> int:
     if args.seeds < 1:
         print("hil: --seeds must be at least 1", file=sys.stderr)
         return 2
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0.0):
+        print(f"hil: --duration must be a positive number of seconds, got {args.duration}", file=sys.stderr)
+        return 2
+    if args.plant == "link" and args.duration is not None and args.duration <= LINK_SCORE_FROM_S:
+        print(f"hil: --duration for the link must exceed {LINK_SCORE_FROM_S} s (the errors are scored from there on)",
+              file=sys.stderr)
+        return 2
     seeds = list(range(1, args.seeds + 1))
     if args.plant == "boat":
         result = run_boat(scenarios, seeds, args.duration, not args.no_cost, args.config)
     else:
-        result = run_link(scenarios, seeds, not args.no_cost, args.duration)
+        if args.config is not None:
+            try:
+                load_link_preset(args.config)
+            except ConfigError as exc:
+                print(f"hil: --config for the link (the observers' preset): {exc}", file=sys.stderr)
+                return 2
+        result = run_link(scenarios, seeds, not args.no_cost, args.duration, preset_path=args.config)
     if args.json is not None:
         args.json.write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
     return 0

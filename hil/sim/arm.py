@@ -65,6 +65,24 @@ class ArmParams:
     # the desired joints: Fig. 3-13's maneuver, or ``free``: held at theta_1 = 0, l = 0.9 m
     reference: fl.LinkScenario = "maneuver"
 
+    def __post_init__(self) -> None:
+        """The fields' ranges, ``control_hz`` dividing the link's ``sample_hz``, a two-mode link (``ValueError``
+        naming the field)."""
+        fl.check_fields(self, "ArmParams")
+        if not isinstance(self.link, fl.LinkParams):
+            raise ValueError(f"ArmParams.link: a LinkParams, got {type(self.link).__name__}")
+        every = int(round(self.link.sample_hz / self.control_hz))
+        if every < 1 or abs(every * self.control_hz - self.link.sample_hz) > 1e-6 * self.link.sample_hz:
+            raise ValueError(f"ArmParams.control_hz: {self.control_hz!r} Hz must divide the link's sample_hz "
+                             f"({self.link.sample_hz!r} Hz)")
+        if self.link.truth_modes != 2:
+            raise ValueError("ArmParams.link.truth_modes: the nonlinear arm carries two modes per plane (a third "
+                             "mode is the reduced model's, hil.sim.flexible_link)")
+        if self.start not in ("eq_3_34", "eq_3_36", "eq_3_38"):
+            raise ValueError(f"ArmParams.start: eq_3_34, eq_3_36 or eq_3_38, got {self.start!r}")
+        if self.reference not in ("free", "maneuver"):
+            raise ValueError(f"ArmParams.reference: free or maneuver, got {self.reference!r}")
+
 
 @dataclass(frozen=True, slots=True)
 class _Integrals:
@@ -323,11 +341,10 @@ def simulate(p: ArmParams, seed: int = 1, duration_s: float | None = None) -> Ar
     lp = p.link
     man = fl.Maneuver(lp, p.reference)
     dur = duration_s if duration_s is not None else man.duration
+    fl.check_run(lp, man, dur)
     n = int(round(dur * lp.sample_hz)) + 1
     dt = 1.0 / lp.sample_hz
-    every = int(round(lp.sample_hz / p.control_hz))
-    if every < 1 or abs(every * p.control_hz - lp.sample_hz) > 1e-6 * lp.sample_hz:
-        raise ValueError(f"control_hz ({p.control_hz}) must divide sample_hz ({lp.sample_hz})")
+    every = int(round(lp.sample_hz / p.control_hz))  # an integer: ArmParams checks it
     model = ArmModel(p)
     acc = model.accel
     xs = np.empty((n, 12))
