@@ -1,7 +1,7 @@
 """Chapter 3 reproduced: the observers on the flexible spherical arm, its rigid-body SMC, the claims.
 
-Mastory, C. G., "Theoretical and experimental validation of nonlinear robust observers" (PhD
-dissertation, Wayne State University, 2014), Chapter 3.  ``reproduce(out_dir)`` runs the chapter
+Mastory, C. G., *Non-Linear Robust Observers for Systems with Non-Collocated Sensors and Actuators*
+(PhD dissertation, Wayne State University, 2014), Chapter 3.  ``reproduce(out_dir)`` runs the chapter
 on the project's models and observers, writes the figures it can reproduce into ``out_dir``
 (``fig_3_NN.png``, same quantities and axes as the dissertation's) and returns the claims
 (``hil.reproduce.claims``), each with the dissertation's number, the project's and a status that
@@ -23,6 +23,12 @@ The runs (seed 1; ``quick`` shortens them for the tests):
   gauges filtered at 40 Hz.
 * the reduced model's ``maneuver`` (the joints follow the trajectory exactly), against the
   nonlinear arm of the sim maneuver (a model check, not a claim).
+* ``free`` and ``impulse`` again on the spillover truth (``SPILLOVER``: a third clamped-free mode per plane,
+  5 microstrain gauge offsets, a 16-bit ADC over +-2000 microstrain), read through the two-mode Eq. 3-15
+  and observed by the same two-mode observers: the project's rows ``*.spillover`` (the same claims and
+  rules, the two-mode truth's number in each reason) and ``spillover_notes`` (each part alone).
+
+The rate figures draw the simulated truth over the estimate and add a panel with the error.
 
 The observers are ``hil.bench.observers``' (``link_estimators`` with Tables 3-2 / 3-3, replayed
 and scored by ``replay_link`` / ``score_link``).  ``sensitivity`` runs the choices the
@@ -521,17 +527,27 @@ _STYLES = (("#0072B2", "-"), ("#D55E00", "--"), ("#009E73", ":"), ("#CC79A7", "-
 
 
 def _plot(path: Path, t: np.ndarray, series: list[tuple[np.ndarray, str]], ylabel: str, title: str,
-          max_points: int = 6000) -> None:
-    fig = Figure(figsize=(6.4, 3.6), dpi=110)
-    ax = fig.add_subplot()
+          max_points: int = 6000, error: tuple[np.ndarray, np.ndarray, str] | None = None) -> None:
+    """One figure; with ``error`` = (estimate, truth, label) the first series (the truth) is drawn over the others
+    and a second panel shows estimate - truth, so the truth stays visible under a noisy estimate."""
+    fig = Figure(figsize=(6.4, 4.8 if error else 3.6), dpi=110)
+    axes = fig.subplots(2, 1, sharex=True, height_ratios=(2, 1)) if error else [fig.add_subplot()]
+    ax = axes[0]
     step = max(1, len(t) // max_points)
-    for (y, label), (colour, ls) in zip(series, _STYLES):
-        ax.plot(t[::step], y[::step], color=colour, linestyle=ls, linewidth=1.0, label=label)
-    ax.set_xlabel("Time (s)")
+    for k, ((y, label), (colour, ls)) in enumerate(zip(series, _STYLES)):
+        ax.plot(t[::step], y[::step], color=colour, linestyle=ls, linewidth=1.0, label=label,
+                zorder=3 if (error and k == 0) else 2)
     ax.set_ylabel(ylabel)
     ax.set_title(textwrap.fill(title, 80), fontsize=8)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, loc="best")
+    if error:
+        est, ref, label = error
+        axes[1].plot(t[::step], (est - ref)[::step], color="#D55E00", linewidth=0.8, label=label)
+        axes[1].set_ylabel("error")
+        axes[1].grid(True, alpha=0.3)
+        axes[1].legend(fontsize=8, loc="best")
+    axes[-1].set_xlabel("Time (s)")
     fig.tight_layout()
     fig.savefig(path)
 
@@ -540,9 +556,10 @@ def figures(runs: Runs, out_dir: Path) -> list[FigureRef]:
     out_dir.mkdir(parents=True, exist_ok=True)
     refs: list[FigureRef] = []
 
-    def fig(num: str, t: np.ndarray, series: list[tuple[np.ndarray, str]], ylabel: str, caption: str) -> None:
+    def fig(num: str, t: np.ndarray, series: list[tuple[np.ndarray, str]], ylabel: str, caption: str,
+            error: tuple[np.ndarray, np.ndarray, str] | None = None) -> None:
         name = f"fig_3_{num.replace('-', '_').replace(' ', '_')}.png"
-        _plot(out_dir / name, t, series, ylabel, f"Fig. 3-{num}: {caption}")
+        _plot(out_dir / name, t, series, ylabel, f"Fig. 3-{num}: {caption}", error=error)
         refs.append(FigureRef(f"Fig. 3-{num}", name, caption))
 
     fr, fo = runs.free, runs.obs["free"]
@@ -552,6 +569,10 @@ def figures(runs: Runs, out_dir: Path) -> list[FigureRef]:
             f"q{n} and q{n}m (Eq. 3-15, two gauges), free vibration from Eq. 3-34")
         fig(f"{3 + i} single gauge", fr.t, [(fr.q[:, i], f"q{n}(t)"), (runs.free_tip_load.q_measured[:, i], f"q{n}m(t)")],
             f"q{n}", f"q{n} and q{n}m from one gauge per plane (the dissertation's Eq. 3-15)")
+        sp = runs.spillover["free"]
+        fig(f"{3 + i} spillover", sp.t, [(sp.q[:, i], f"q{n}(t)"), (sp.q_measured[:, i], f"q{n}m(t)")], f"q{n}",
+            f"q{n} and q{n}m (two gauges) on the spillover truth: {SPILLOVER_CHOICE}",
+            error=(sp.q_measured[:, i], sp.q[:, i], f"q{n}m - q{n}"))
     for name, first in (("sto", 5), ("smo", 9)):
         tr = fo[name].trace
         for i in range(2):
@@ -559,7 +580,8 @@ def figures(runs: Runs, out_dir: Path) -> list[FigureRef]:
             fig(f"{first + i}", fr.t, [(fr.q_measured[:, i], f"q{n}m(t)"), (tr.positions[:, i], f"q{n}e(t)")], f"q{n}",
                 f"q{n}m and the {name.upper()}'s q{n}e, free vibration")
             fig(f"{first + 2 + i}", fr.t, [(fr.q_dot[:, i], f"q{n}'(t) (simulated)"), (tr.rates[:, i], f"q{n}e'(t)")],
-                f"dq{n}/dt (1/s)", f"q{n}' and the {name.upper()}'s q{n}e', free vibration")
+                f"dq{n}/dt (1/s)", f"q{n}' and the {name.upper()}'s q{n}e', free vibration",
+                error=(tr.rates[:, i], fr.q_dot[:, i], f"q{n}e' - q{n}'"))
 
     sim, p = runs.sim, fl.LinkParams()
     x = (p.second_link_m + sim.link.length) * np.cos(sim.link.theta)
@@ -591,7 +613,8 @@ def figures(runs: Runs, out_dir: Path) -> list[FigureRef]:
             fig(f"{first + k}", L.t, [(L.q_measured[:, i], f"q{n}m(t)"), (tr.positions[:, i], f"q{n}e(t)")], f"q{n}",
                 f"q{n}m and the {name.upper()}'s q{n}e during the tracking maneuver (Table 3-4)")
             fig(f"{first + 2 + k}", L.t, [(L.q_dot[:, i], f"q{n}'(t) (simulated)"), (tr.rates[:, i], f"q{n}e'(t)")],
-                f"dq{n}/dt (1/s)", f"q{n}' and the {name.upper()}'s q{n}e' during the tracking maneuver (Table 3-4)")
+                f"dq{n}/dt (1/s)", f"q{n}' and the {name.upper()}'s q{n}e' during the tracking maneuver (Table 3-4)",
+                error=(tr.rates[:, i], L.q_dot[:, i], f"q{n}e' - q{n}'"))
     red, L, sm = runs.reduced, sim.link, runs.smooth.link
     n_common = min(len(red.t), len(L.t), len(sm.t))
     for i in (0, 2):
@@ -613,8 +636,9 @@ def figures(runs: Runs, out_dir: Path) -> list[FigureRef]:
                 n = i + 1
                 fig(f"{first + k}", t, [(q_m[:, i], f"q{n}m(t)"), (tr.positions[:, i], f"q{n}e(t)")],
                     f"q{n}", f"q{n}m and the {name.upper()}'s q{n}e {what}")
-                fig(f"{first + 2 + k}", t, [(tr.rates[:, i], f"q{n}e'(t)")], f"dq{n}e/dt (1/s)",
-                    f"the {name.upper()}'s q{n}e' {what}")
+                fig(f"{first + 2 + k}", t, [(link_run.q_dot[:, i], f"q{n}'(t) (simulated; the experiment had none)"),
+                                            (tr.rates[:, i], f"q{n}e'(t)")], f"dq{n}e/dt (1/s)",
+                    f"the {name.upper()}'s q{n}e' {what}", error=(tr.rates[:, i], link_run.q_dot[:, i], f"q{n}e' - q{n}'"))
                 fig(f"{first + 4 + k}", t, [(q_m[:, i], f"q{n}m(t)"),
                                             (integrated_rate(link_run, tr, i), f"integral of q{n}e' dt")],
                     f"q{n}", f"integral of the {name.upper()}'s q{n}e' against q{n}m {what}")
