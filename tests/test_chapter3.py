@@ -328,3 +328,27 @@ def test_a_run_refuses_a_gauge_inside_the_second_link_and_a_too_slow_sample_rate
 def test_arm_params_refuse_bad_values_naming_the_field(kw, field):
     with pytest.raises(ValueError, match=rf"^ArmParams\.{field}: "):
         arm.ArmParams(**kw)
+
+
+# ------------------------------------------------------------- docs/chapter3.md's table
+QUICK_DEPENDENT = ("ch3.exp.", "ch3.alike.exp_")  # the rows of the Table 3-5 maneuver, 3 s in the quick runs
+
+
+def test_the_docs_claims_table_is_what_the_chapter_computes(claims):
+    """Every row of docs/chapter3.md's claims table has the computed id and status, and (but for the Table 3-5
+    maneuver's rows, which the quick runs shorten) the computed number as ``claims.json`` prints it."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "chapter3.md").read_text(encoding="utf-8")
+    rows = {}
+    for line in text.splitlines():
+        if line.startswith("| `ch3."):
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            rows[cells[0].strip("`")] = cells
+    assert set(rows) == set(claims)
+    for cid, cells in rows.items():
+        c = claims[cid]
+        assert cells[-1] == c.status, cid
+        assert cells[3] == str(c.dissertation), cid
+        if not cid.startswith(QUICK_DEPENDENT):
+            assert cells[4] == str(c.project), (cid, cells[4], c.project)
