@@ -513,6 +513,11 @@ def spillover_notes(runs: Runs) -> list[str]:
             txt.append(f"{name.upper()} q_1' {rate_error(run, tr, 0):.3f}, q_2' {rate_error(run, tr, 1):.3f}, "
                        f"integrated q_1 {integral_error(run, tr, 0):.4f}, mean q_1' error {b:.2e} 1/s, integrated q_1 "
                        f"off the truth's motion by {drift:.2e} at {run.t[-1]:.0f} s")
+        if "truth_modes" in kw:  # the released third mode rings at 82 Hz for ~0.4 s: the rates after it
+            late = run.t >= 1.0
+            txt.append("from 1 s on: Eq. 3-15 q_1m " + f"{rel_error(run.q_measured[:, 0], run.q[:, 0], late):.3g}, "
+                       + ", ".join(f"{n.upper()} q_1' {rel_error(o[n].trace.rates[:, 0], run.q_dot[:, 0], late, False):.3f}"
+                                   for n in OBSERVERS))
         notes.append("; ".join(txt))
     for name in OBSERVERS:
         tr = runs.obs["free"][name].trace
