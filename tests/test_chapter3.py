@@ -153,6 +153,64 @@ def test_impulse_scenario_starts_at_the_static_deflection_and_the_tap_excites_bo
     assert np.ptp(run.q[after, 0]) > 0.01 and np.ptp(run.q[after, 1]) > 1e-4
 
 
+# ------------------------------------------------------------- the spillover truth
+def test_third_mode_frequency_is_the_clamped_free_beams():
+    """Without the payload the assumed modes are the beam's own: f_i = beta_i^2 / (2 pi l^2) sqrt(EI / rho A)."""
+    p = fl.LinkParams(payload_kg=0.0)
+    got = fl.natural_frequencies_hz(p, 0.9, 3)
+    for b, f in zip(fl.BETA3, got):
+        assert f == pytest.approx(b * b / (2 * math.pi * 0.81) * math.sqrt(p.ei / p.rho_a), rel=1e-9)
+    assert fl.BETA3[2] == pytest.approx(7.854757, abs=1e-6)
+    z = fl.damping_ratios(fl.LinkParams(), 0.9, 3)
+    assert z[2] == pytest.approx(z[1], rel=0.01)  # the default third-mode damping: the second mode's ratio
+
+
+def test_two_mode_truth_is_unchanged_by_the_three_mode_code():
+    """The third mode at rest and uncoupled (no payload, no gravity) leaves the first two as the two-mode model."""
+    p = fl.LinkParams(payload_kg=0.0, g=0.0, strain_noise=0.0)
+    two = fl.simulate(p, "free", 1, 0.3)
+    three = fl.simulate(dataclasses.replace(p, truth_modes=3), "free", 1, 0.3)
+    assert np.max(np.abs(three.q - two.q)) < 1e-9 and np.max(np.abs(three.q_third)) < 1e-12
+    assert np.max(np.abs(three.q_measured - two.q_measured)) < 1e-8
+
+
+def test_third_mode_leaks_into_q_m_and_offsets_shift_it():
+    p = fl.LinkParams(strain_noise=0.0)
+    run = fl.simulate(p, "free", 1, 0.2)
+    length, rng = run.length, np.random.default_rng(0)
+    q3 = np.zeros((len(length), 2))
+    q3[:, 0] = 1e-4  # the third mode out of plane only
+    leak = fl.measure(p, run.q, length, rng, q3) - fl.measure(p, run.q, length, rng)
+    c = fl.curvature_matrices(p, length[:1])[0]
+    want = np.linalg.solve(c, fl.third_mode_curvatures(p, length[:1])[0] * 1e-4)
+    assert leak[:, :2] == pytest.approx(np.tile(want, (len(length), 1)), rel=1e-9)
+    assert np.all(leak[:, 2:] == 0.0)
+    bias = (5e-6, -5e-6, 0.0, 0.0)
+    shift = fl.measure(dataclasses.replace(p, gauge_bias_strain=bias), run.q, length, rng) - fl.measure(p, run.q, length, rng)
+    assert shift[:, :2] == pytest.approx(np.tile(np.linalg.solve(c, np.array(bias[:2]) / p.radius_m), (len(length), 1)),
+                                         rel=1e-6)
+
+
+def test_adc_quantises_and_saturates():
+    p = fl.LinkParams(adc_bits=4, adc_full_scale_strain=8e-3)  # LSB 1e-3 strain
+    out = fl.adc(p, np.array([0.0014, -0.0016, 0.5, -0.5]))
+    assert out.tolist() == pytest.approx([0.001, -0.002, 0.007, -0.008])
+    assert fl.adc(fl.LinkParams(), np.array([1.234e-7]))[0] == 1.234e-7  # no ADC: read exactly
+
+
+def test_spillover_changes_the_free_run_only_through_the_third_mode(runs):
+    """The offsets and the ADC alone leave the rates as on the two-mode truth; the third mode alone is what
+    breaks Eq. 3-15 and the rates (docs/chapter3.md), and the offsets do not ramp in the integrated rates."""
+    notes = c3.spillover_notes(runs)
+    third = next(n for n in notes if "third mode alone" in n)
+    offsets = next(n for n in notes if "gauge offsets alone" in n)
+    assert float(third.split("q_1m ")[1].split(",")[0]) > 0.1
+    two = c3.rate_error(runs.free, runs.obs["free"]["smo"].trace, 0)
+    assert f"SMO q_1' {two:.3f}" in offsets
+    b, drift = c3.rate_drift(runs.free, runs.obs["free"]["sto"].trace, 0)
+    assert abs(drift) < 1e-3 and abs(b) < 1e-3
+
+
 # ------------------------------------------------------------------------ the claims
 @pytest.fixture(scope="module")
 def runs() -> c3.Runs:
@@ -191,6 +249,13 @@ NOT_REPRODUCED = {
     "ch3.sim.smo_q3_rate": "the in-plane q_3' is small against the gauge noise the SMO passes",
     "ch3.alike.exp_convergence": "from Eq. 3-38 the STO takes about 4 times the SMO's time to converge",
     "ch3.exp.higher_modes_near_b_c": "not comparable: the models carry two modes per plane",
+    # the spillover truth (third mode, gauge offsets, ADC): the project's rows
+    "ch3.eq315.two_gauges_q1.spillover": "the third mode's strain leaks into q_1m through the two-mode Eq. 3-15",
+    "ch3.eq315.two_gauges_q2.spillover": "the third mode's strain leaks into q_2m through the two-mode Eq. 3-15",
+    "ch3.free.sto_q1_rate.spillover": "the STO passes the third mode's spillover into q_1'",
+    "ch3.free.sto_q2_rate.spillover": "the STO passes the third mode's spillover into q_2'",
+    "ch3.free.smo_q1_rate.spillover": "the SMO passes the third mode's spillover into q_1'",
+    "ch3.free.smo_q2_rate.spillover": "the SMO passes the third mode's spillover into q_2'",
 }
 REPRODUCED = (
     "ch3.model.f1_extended", "ch3.model.f2_extended", "ch3.model.f1_retracted", "ch3.model.f2_retracted",
@@ -204,6 +269,11 @@ REPRODUCED = (
     "ch3.exp.sto_q1_integrated", "ch3.exp.sto_q3_integrated", "ch3.exp.smo_q1_integrated",
     "ch3.exp.smo_q3_integrated", "ch3.alike.exp_accuracy",
     "ch3.sim.second_mode_not_excited", "ch3.sim.sag_increases_at_b",
+    # the spillover truth: after the 40 Hz filter, against q_m (which carries the spillover)
+    "ch3.impulse.sto_q1.spillover", "ch3.impulse.sto_q2.spillover", "ch3.impulse.smo_q1.spillover",
+    "ch3.impulse.smo_q2.spillover", "ch3.impulse.sto_q1_integrated.spillover",
+    "ch3.impulse.sto_q2_integrated.spillover", "ch3.impulse.smo_q1_integrated.spillover",
+    "ch3.impulse.smo_q2_integrated.spillover",
 )
 ROWS = [pytest.param(cid, id=cid) for cid in REPRODUCED] + [
     pytest.param(cid, id=cid, marks=pytest.mark.xfail(strict=True, reason=why)) for cid, why in NOT_REPRODUCED.items()]
@@ -219,3 +289,66 @@ def test_claim(claims, cid):
     c = claims[cid]
     assert c.chapter == 3 and c.reason
     assert c.status == "reproduced", f"{c.claim}: dissertation {c.dissertation}, project {c.project} ({c.reason})"
+
+
+# ------------------------------------------------------------- the parameters are checked
+@pytest.mark.parametrize("kw, field", [
+    ({"strain_noise": 5.0}, "strain_noise"), ({"strain_noise": -1e-6}, "strain_noise"),
+    ({"payload_kg": -0.1}, "payload_kg"), ({"damping": (0.1, -1.0, 0.1, 1.0)}, "damping"),
+    ({"sample_hz": 10.0}, "sample_hz"), ({"sample_hz": math.nan}, "sample_hz"),
+    ({"gauge_from_tip_m": (1.2, 0.3)}, "gauge_from_tip_m"), ({"gauge_from_tip_m": (0.3, 0.3)}, "gauge_from_tip_m"),
+    ({"strain_filter_hz": 6000.0}, "strain_filter_hz"), ({"truth_modes": 4}, "truth_modes"),
+    ({"adc_bits": 1}, "adc_bits"), ({"radius_m": 0.0}, "radius_m"),
+])
+def test_link_params_refuse_bad_values_naming_the_field(kw, field):
+    with pytest.raises(ValueError, match=rf"^LinkParams\.{field}: "):
+        fl.LinkParams(**kw)
+
+
+def test_a_run_refuses_a_gauge_inside_the_second_link_and_a_too_slow_sample_rate():
+    # 0.62 m from the tip: on the link fully protruded (0.9 m), inside the second link on the maneuver (l = 0.61 m at A)
+    p = fl.LinkParams(gauge_from_tip_m=(0.62, 0.3))
+    fl.simulate(p, "free", 1, 0.01)  # fully protruded: fine
+    with pytest.raises(ValueError, match=r"^LinkParams\.gauge_from_tip_m: .*inside the second link"):
+        fl.simulate(p, "maneuver", 1, 0.01)
+    with pytest.raises(ValueError, match=r"^LinkParams\.sample_hz: .*highest mode"):
+        fl.simulate(fl.LinkParams(sample_hz=100.0), "maneuver", 1, 0.5)  # 55.8 Hz at l = 0.61 m
+    fl.simulate(fl.LinkParams(sample_hz=200.0), "maneuver", 1, 0.05)
+    with pytest.raises(ValueError, match=r"^LinkParams\.sample_hz: .*fewer than 3 samples"):
+        fl.simulate(fl.LinkParams(sample_hz=100.0), "free", 1, 0.01)
+    for bad in (-1.0, 0.0, math.nan):
+        with pytest.raises(ValueError, match=r"^duration_s: "):
+            fl.simulate(fl.LinkParams(), "free", 1, bad)
+
+
+@pytest.mark.parametrize("kw, field", [
+    ({"hub_inertia_kg_m2": -1.0}, "hub_inertia_kg_m2"), ({"control_hz": 0.0}, "control_hz"),
+    ({"control_hz": 3000.0}, "control_hz"), ({"link": fl.LinkParams(truth_modes=3)}, "link.truth_modes"),
+])
+def test_arm_params_refuse_bad_values_naming_the_field(kw, field):
+    with pytest.raises(ValueError, match=rf"^ArmParams\.{field}: "):
+        arm.ArmParams(**kw)
+
+
+# ------------------------------------------------------------- docs/chapter3.md's table
+QUICK_DEPENDENT = ("ch3.exp.", "ch3.alike.exp_")  # the rows of the Table 3-5 maneuver, 3 s in the quick runs
+
+
+def test_the_docs_claims_table_is_what_the_chapter_computes(claims):
+    """Every row of docs/chapter3.md's claims table has the computed id and status, and (but for the Table 3-5
+    maneuver's rows, which the quick runs shorten) the computed number as ``claims.json`` prints it."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "chapter3.md").read_text(encoding="utf-8")
+    rows = {}
+    for line in text.splitlines():
+        if line.startswith("| `ch3."):
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            rows[cells[0].strip("`")] = cells
+    assert set(rows) == set(claims)
+    for cid, cells in rows.items():
+        c = claims[cid]
+        assert cells[-1] == c.status, cid
+        assert cells[3] == str(c.dissertation), cid
+        if not cid.startswith(QUICK_DEPENDENT):
+            assert cells[4] == str(c.project), (cid, cells[4], c.project)

@@ -1,7 +1,7 @@
 """Chapter 3 reproduced: the observers on the flexible spherical arm, its rigid-body SMC, the claims.
 
-Mastory, C. G., "Theoretical and experimental validation of nonlinear robust observers" (PhD
-dissertation, Wayne State University, 2014), Chapter 3.  ``reproduce(out_dir)`` runs the chapter
+Mastory, C. G., *Non-Linear Robust Observers for Systems with Non-Collocated Sensors and Actuators*
+(PhD dissertation, Wayne State University, 2014), Chapter 3.  ``reproduce(out_dir)`` runs the chapter
 on the project's models and observers, writes the figures it can reproduce into ``out_dir``
 (``fig_3_NN.png``, same quantities and axes as the dissertation's) and returns the claims
 (``hil.reproduce.claims``), each with the dissertation's number, the project's and a status that
@@ -23,6 +23,12 @@ The runs (seed 1; ``quick`` shortens them for the tests):
   gauges filtered at 40 Hz.
 * the reduced model's ``maneuver`` (the joints follow the trajectory exactly), against the
   nonlinear arm of the sim maneuver (a model check, not a claim).
+* ``free`` and ``impulse`` again on the spillover truth (``SPILLOVER``: a third clamped-free mode per plane,
+  5 microstrain gauge offsets, a 16-bit ADC over +-2000 microstrain), read through the two-mode Eq. 3-15
+  and observed by the same two-mode observers: the project's rows ``*.spillover`` (the same claims and
+  rules, the two-mode truth's number in each reason) and ``spillover_notes`` (each part alone).
+
+The rate figures draw the simulated truth over the estimate and add a panel with the error.
 
 The observers are ``hil.bench.observers``' (``link_estimators`` with Tables 3-2 / 3-3, replayed
 and scored by ``replay_link`` / ``score_link``).  ``sensitivity`` runs the choices the
@@ -72,6 +78,16 @@ ALIKE_FACTOR = 1.5  # "alike": the larger of two numbers <= 1.5 x the smaller
 TRACKING_FRACTION = 0.01  # "good tracking": peak joint error <= 1 % of the joint's range over the maneuver
 SECOND_MODE_FRACTION = 0.05  # "not excited": RMS of q_2's motion about its sag <= 5 % of q_1's
 SAG_RATIO = 2.0  # "significant increase in the sagging": tip sag at B >= 2 x at A
+# The spillover truth (the project's rows ``*.spillover``, docs/chapter3.md): the link with a third mode per plane
+# (``LinkParams.truth_modes``), a constant offset on each gauge and a 16-bit ADC over +-2000 microstrain, read
+# through Eq. 3-15 and the observers built on the two-mode model, as they would be on the real rod.
+GAUGE_BIAS = (5e-6, -5e-6, 5e-6, -5e-6)  # strain: 5 microstrain, gauges a, b out of plane, a, b in plane
+ADC_BITS = 16
+ADC_FULL_SCALE = 2e-3  # +- strain: LSB 6.1e-8, an eighth of the gauge noise's RMS
+SPILLOVER = {"truth_modes": 3, "gauge_bias_strain": GAUGE_BIAS, "adc_bits": ADC_BITS,
+             "adc_full_scale_strain": ADC_FULL_SCALE}
+SPILLOVER_CHOICE = ("truth with a third mode per plane, 5 microstrain gauge offsets, 16-bit ADC over +-2000 "
+                    "microstrain; Eq. 3-15 and the observers on two modes")
 
 
 # ------------------------------------------------------------------------------ runs
@@ -95,6 +111,7 @@ class Runs:
     smooth: arm.ArmRun  # the nonlinear arm with Table 3-5 from Eq. 3-36 (no chattering): the model check
     obs: dict[str, dict[str, ObserverRun]] = field(default_factory=dict)  # run name -> observer -> result
     elapsed_s: dict[str, float] = field(default_factory=dict)
+    spillover: dict[str, fl.LinkRun] = field(default_factory=dict)  # "free", "impulse" on the spillover truth
 
 
 def durations(quick: bool) -> dict[str, float | None]:
@@ -144,7 +161,12 @@ def run_all(quick: bool = False) -> Runs:
         timed("smooth maneuver", lambda: arm.simulate(arm.ArmParams(smc=TABLE_3_5, start="eq_3_36"), SEED,
                                                       d["check"])),  # type: ignore[arg-type]
     )
+    for name, pl in (("free", p), ("impulse", pexp)):
+        runs.spillover[name] = timed(f"{name} spillover", lambda pl=pl, name=name: fl.simulate(  # type: ignore[misc]
+            replace(pl, **SPILLOVER), name, SEED, d[name]))  # type: ignore[arg-type]
     t0 = time.perf_counter()
+    runs.obs["free.spillover"] = observe(runs.spillover["free"], warm=False)
+    runs.obs["impulse.spillover"] = observe(runs.spillover["impulse"], warm=False)
     runs.obs["free"] = observe(runs.free, warm=True)
     runs.obs["free_tip_load"] = observe(runs.free_tip_load, warm=False)
     runs.obs["impulse"] = observe(runs.impulse, warm=False)
@@ -406,6 +428,7 @@ def claims(runs: Runs) -> list[Claim]:
     else:
         add("ch3.sim.sag_increases_at_b", "Fig. 3-16", "the sag increases significantly from A to B", "significant",
             None, "not comparable", f"{basis}: the run ends before B")
+    spillover_claims(runs, add)
     modes = runs.free.q.shape[1] // 2
     add("ch3.exp.higher_modes_near_b_c", "Sec. 3.7 (Figs. 3-41, 3-42)",
         "high-frequency components appear in q_1e', q_3e' near B and C (higher-order dynamics)", "appear", None,
@@ -414,22 +437,122 @@ def claims(runs: Runs) -> list[Claim]:
     return out
 
 
+def spillover_claims(runs: Runs, add: Callable[..., None]) -> None:
+    """The project's rows ``*.spillover``: the same claims, rules and dissertation's words as the rows they copy,
+    on the spillover truth (``SPILLOVER``); each reason gives the two-mode truth's number beside it."""
+    fs, fr = runs.spillover["free"], runs.free
+    sel = scored(fs)
+    for i in range(2):
+        e, e2 = rel_error(fs.q_measured[:, i], fs.q[:, i], sel), rel_error(fr.q_measured[:, i], fr.q[:, i], scored(fr))
+        add(f"ch3.eq315.two_gauges_q{i + 1}.spillover", f"Fig. 3-{3 + i} (spillover truth)",
+            f"Eq. 3-15 gives q_{i + 1}m close to q_{i + 1} (two gauges per plane) when the truth has a third mode, gauge "
+            "offsets and an ADC", "accurate (no number)", _sig(e), _ok(e <= TRACK_REL),
+            f"the rule of ch3.eq315.two_gauges_q{i + 1} (<= {TRACK_REL}); two-mode truth {e2:.3g}: there Eq. 3-15 "
+            f"inverts the matrix that made the strains, here the third mode's strain leaks into q_m ({SPILLOVER_CHOICE})")
+    fo, f2 = runs.obs["free.spillover"], runs.obs["free"]
+    for name in OBSERVERS:
+        for i in range(2):
+            e, e2 = rate_error(fs, fo[name].trace, i), rate_error(fr, f2[name].trace, i)
+            add(f"ch3.free.{name}_q{i + 1}_rate.spillover", f"Fig. 3-{7 + i + (4 if name == 'smo' else 0)} (spillover truth)",
+                f"the {name.upper()} estimates q_{i + 1}' accurately (free vibration) when the truth has a third mode, "
+                "gauge offsets and an ADC", "accurate (no number)", _sig(e), _ok(e <= RATE_REL),
+                f"the rule of ch3.free.{name}_q{i + 1}_rate (<= {RATE_REL}); two-mode truth {e2:.3g} ({SPILLOVER_CHOICE})")
+    im, i2 = runs.spillover["impulse"], runs.impulse
+    io, io2 = runs.obs["impulse.spillover"], runs.obs["impulse"]
+    for name, first in (("sto", 25), ("smo", 31)):
+        for i in range(2):
+            e, e2 = tracking_error(im, io[name].trace, i), tracking_error(i2, io2[name].trace, i)
+            add(f"ch3.impulse.{name}_q{i + 1}.spillover", f"Fig. 3-{first + i} (spillover truth)",
+                f"the {name.upper()}'s q_{i + 1}e accurately estimates q_{i + 1}m after an impulsive force, the truth "
+                "with a third mode, gauge offsets and an ADC", "accurate (no number)", _sig(e), _ok(e <= TRACK_REL),
+                f"the rule of ch3.impulse.{name}_q{i + 1} (<= {TRACK_REL}); two-mode truth {e2:.3g} ({SPILLOVER_CHOICE}; "
+                f"{IMPULSE_CHOICE})")
+            e, e2 = integral_error(im, io[name].trace, i), integral_error(i2, io2[name].trace, i)
+            add(f"ch3.impulse.{name}_q{i + 1}_integrated.spillover", f"Fig. 3-{first + 4 + i} (spillover truth)",
+                f"q_{i + 1}m is reconstructed by integrating the {name.upper()}'s q_{i + 1}e', the truth with a third "
+                "mode, gauge offsets and an ADC", "reconstructed (no number)", _sig(e), _ok(e <= INTEGRAL_REL),
+                f"the rule of ch3.impulse.{name}_q{i + 1}_integrated (<= {INTEGRAL_REL}); two-mode truth {e2:.3g} "
+                f"({SPILLOVER_CHOICE}; {IMPULSE_CHOICE})")
+
+
+def rate_drift(run: fl.LinkRun, trace: Trace, i: int) -> tuple[float, float]:
+    """The mean of q_e' - q' over the scored samples, and the integrated rate's error against the truth's motion
+    at the end of the run, (q_e(t0) + int q_e' dt) - q(t) with the integral from t0 = LINK_SCORE_FROM_S: a mean
+    rate bias b makes the latter a ramp b (t - t0)."""
+    sel = scored(run)
+    k0 = int(np.argmax(sel))
+    drift = integrated_rate(run, trace, i)[-1] - run.q_measured[k0, i] - (run.q[-1, i] - run.q[k0, i])
+    return float(np.mean(trace.rates[sel, i] - run.q_dot[sel, i])), float(drift)
+
+
+def spillover_notes(runs: Runs) -> list[str]:
+    """What each part of the spillover truth does on the free run (the third mode, the offsets, the ADC alone;
+    the same motion, 3 s, no warm start) and whether the offsets ramp in the integrated rates."""
+    p = fl.LinkParams()
+    parts = {"third mode alone": {"truth_modes": 3}, "gauge offsets alone": {"gauge_bias_strain": GAUGE_BIAS},
+             "16-bit ADC alone": {"adc_bits": ADC_BITS, "adc_full_scale_strain": ADC_FULL_SCALE}}
+    notes = []
+    two = runs.free
+    f3 = fl.natural_frequencies_hz(p, p.max_protrusion_m, 3)
+    z3 = fl.damping_ratios(p, p.max_protrusion_m, 3)
+    notes.append(f"spillover truth: the link's true modes with three assumed modes per plane at l = 0.9 m: "
+                 + ", ".join(f"{f:.2f} Hz (zeta {z:.4f})" for f, z in zip(f3, z3))
+                 + f"; the third mode's RMS on the free run {_rms(runs.spillover['free'].q_third[:, 0] - runs.spillover['free'].q_third[:, 0].mean()):.3g} "  # type: ignore[index]
+                 f"(q_1's {_rms(two.q[:, 0] - two.q[:, 0].mean()):.3g})")
+    for label, kw in parts.items():
+        run = two if "truth_modes" not in kw else fl.simulate(replace(p, **kw), "free", SEED, two.t[-1])
+        if "truth_modes" not in kw:  # the same motion, measured through the changed chain, the same noise draw
+            run = replace(two, q_measured=fl.measure(replace(p, **kw), two.q, two.length, np.random.default_rng(SEED)))
+        o = observe(run, warm=False)
+        sel = scored(run)
+        eq = [rel_error(run.q_measured[:, i], run.q[:, i], sel) for i in range(2)]
+        txt = [f"free run, {label}: Eq. 3-15 q_1m {eq[0]:.3g}, q_2m {eq[1]:.3g}"]
+        for name in OBSERVERS:
+            tr = o[name].trace
+            b, drift = rate_drift(run, tr, 0)
+            txt.append(f"{name.upper()} q_1' {rate_error(run, tr, 0):.3f}, q_2' {rate_error(run, tr, 1):.3f}, "
+                       f"integrated q_1 {integral_error(run, tr, 0):.4f}, mean q_1' error {b:.2e} 1/s, integrated q_1 "
+                       f"off the truth's motion by {drift:.2e} at {run.t[-1]:.0f} s")
+        if "truth_modes" in kw:  # the released third mode rings at 82 Hz for ~0.4 s: the rates after it
+            late = run.t >= 1.0
+            txt.append("from 1 s on: Eq. 3-15 q_1m " + f"{rel_error(run.q_measured[:, 0], run.q[:, 0], late):.3g}, "
+                       + ", ".join(f"{n.upper()} q_1' {rel_error(o[n].trace.rates[:, 0], run.q_dot[:, 0], late, False):.3f}"
+                                   for n in OBSERVERS))
+        notes.append("; ".join(txt))
+    for name in OBSERVERS:
+        tr = runs.obs["free"][name].trace
+        b, drift = rate_drift(two, tr, 0)
+        notes.append(f"free run, two-mode truth, {name.upper()}: mean q_1' error {b:.2e} 1/s, integrated q_1 off the "
+                     f"truth's motion by {drift:.2e} at {two.t[-1]:.0f} s")
+    return notes
+
+
 # --------------------------------------------------------------------------- figures
 _STYLES = (("#0072B2", "-"), ("#D55E00", "--"), ("#009E73", ":"), ("#CC79A7", "-."))
 
 
 def _plot(path: Path, t: np.ndarray, series: list[tuple[np.ndarray, str]], ylabel: str, title: str,
-          max_points: int = 6000) -> None:
-    fig = Figure(figsize=(6.4, 3.6), dpi=110)
-    ax = fig.add_subplot()
+          max_points: int = 6000, error: tuple[np.ndarray, np.ndarray, str] | None = None) -> None:
+    """One figure; with ``error`` = (estimate, truth, label) the first series (the truth) is drawn over the others
+    and a second panel shows estimate - truth, so the truth stays visible under a noisy estimate."""
+    fig = Figure(figsize=(6.4, 4.8 if error else 3.6), dpi=110)
+    axes = fig.subplots(2, 1, sharex=True, height_ratios=(2, 1)) if error else [fig.add_subplot()]
+    ax = axes[0]
     step = max(1, len(t) // max_points)
-    for (y, label), (colour, ls) in zip(series, _STYLES):
-        ax.plot(t[::step], y[::step], color=colour, linestyle=ls, linewidth=1.0, label=label)
-    ax.set_xlabel("Time (s)")
+    for k, ((y, label), (colour, ls)) in enumerate(zip(series, _STYLES)):
+        ax.plot(t[::step], y[::step], color=colour, linestyle=ls, linewidth=1.0, label=label,
+                zorder=3 if (error and k == 0) else 2)
     ax.set_ylabel(ylabel)
     ax.set_title(textwrap.fill(title, 80), fontsize=8)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, loc="best")
+    if error:
+        est, ref, label = error
+        axes[1].plot(t[::step], (est - ref)[::step], color="#D55E00", linewidth=0.8, label=label)
+        axes[1].set_ylabel("error")
+        axes[1].grid(True, alpha=0.3)
+        axes[1].legend(fontsize=8, loc="best")
+    axes[-1].set_xlabel("Time (s)")
     fig.tight_layout()
     fig.savefig(path)
 
@@ -438,9 +561,10 @@ def figures(runs: Runs, out_dir: Path) -> list[FigureRef]:
     out_dir.mkdir(parents=True, exist_ok=True)
     refs: list[FigureRef] = []
 
-    def fig(num: str, t: np.ndarray, series: list[tuple[np.ndarray, str]], ylabel: str, caption: str) -> None:
+    def fig(num: str, t: np.ndarray, series: list[tuple[np.ndarray, str]], ylabel: str, caption: str,
+            error: tuple[np.ndarray, np.ndarray, str] | None = None) -> None:
         name = f"fig_3_{num.replace('-', '_').replace(' ', '_')}.png"
-        _plot(out_dir / name, t, series, ylabel, f"Fig. 3-{num}: {caption}")
+        _plot(out_dir / name, t, series, ylabel, f"Fig. 3-{num}: {caption}", error=error)
         refs.append(FigureRef(f"Fig. 3-{num}", name, caption))
 
     fr, fo = runs.free, runs.obs["free"]
@@ -450,6 +574,10 @@ def figures(runs: Runs, out_dir: Path) -> list[FigureRef]:
             f"q{n} and q{n}m (Eq. 3-15, two gauges), free vibration from Eq. 3-34")
         fig(f"{3 + i} single gauge", fr.t, [(fr.q[:, i], f"q{n}(t)"), (runs.free_tip_load.q_measured[:, i], f"q{n}m(t)")],
             f"q{n}", f"q{n} and q{n}m from one gauge per plane (the dissertation's Eq. 3-15)")
+        sp = runs.spillover["free"]
+        fig(f"{3 + i} spillover", sp.t, [(sp.q[:, i], f"q{n}(t)"), (sp.q_measured[:, i], f"q{n}m(t)")], f"q{n}",
+            f"q{n} and q{n}m (two gauges) on the spillover truth: {SPILLOVER_CHOICE}",
+            error=(sp.q_measured[:, i], sp.q[:, i], f"q{n}m - q{n}"))
     for name, first in (("sto", 5), ("smo", 9)):
         tr = fo[name].trace
         for i in range(2):
@@ -457,7 +585,8 @@ def figures(runs: Runs, out_dir: Path) -> list[FigureRef]:
             fig(f"{first + i}", fr.t, [(fr.q_measured[:, i], f"q{n}m(t)"), (tr.positions[:, i], f"q{n}e(t)")], f"q{n}",
                 f"q{n}m and the {name.upper()}'s q{n}e, free vibration")
             fig(f"{first + 2 + i}", fr.t, [(fr.q_dot[:, i], f"q{n}'(t) (simulated)"), (tr.rates[:, i], f"q{n}e'(t)")],
-                f"dq{n}/dt (1/s)", f"q{n}' and the {name.upper()}'s q{n}e', free vibration")
+                f"dq{n}/dt (1/s)", f"q{n}' and the {name.upper()}'s q{n}e', free vibration",
+                error=(tr.rates[:, i], fr.q_dot[:, i], f"q{n}e' - q{n}'"))
 
     sim, p = runs.sim, fl.LinkParams()
     x = (p.second_link_m + sim.link.length) * np.cos(sim.link.theta)
@@ -489,7 +618,8 @@ def figures(runs: Runs, out_dir: Path) -> list[FigureRef]:
             fig(f"{first + k}", L.t, [(L.q_measured[:, i], f"q{n}m(t)"), (tr.positions[:, i], f"q{n}e(t)")], f"q{n}",
                 f"q{n}m and the {name.upper()}'s q{n}e during the tracking maneuver (Table 3-4)")
             fig(f"{first + 2 + k}", L.t, [(L.q_dot[:, i], f"q{n}'(t) (simulated)"), (tr.rates[:, i], f"q{n}e'(t)")],
-                f"dq{n}/dt (1/s)", f"q{n}' and the {name.upper()}'s q{n}e' during the tracking maneuver (Table 3-4)")
+                f"dq{n}/dt (1/s)", f"q{n}' and the {name.upper()}'s q{n}e' during the tracking maneuver (Table 3-4)",
+                error=(tr.rates[:, i], L.q_dot[:, i], f"q{n}e' - q{n}'"))
     red, L, sm = runs.reduced, sim.link, runs.smooth.link
     n_common = min(len(red.t), len(L.t), len(sm.t))
     for i in (0, 2):
@@ -511,8 +641,9 @@ def figures(runs: Runs, out_dir: Path) -> list[FigureRef]:
                 n = i + 1
                 fig(f"{first + k}", t, [(q_m[:, i], f"q{n}m(t)"), (tr.positions[:, i], f"q{n}e(t)")],
                     f"q{n}", f"q{n}m and the {name.upper()}'s q{n}e {what}")
-                fig(f"{first + 2 + k}", t, [(tr.rates[:, i], f"q{n}e'(t)")], f"dq{n}e/dt (1/s)",
-                    f"the {name.upper()}'s q{n}e' {what}")
+                fig(f"{first + 2 + k}", t, [(link_run.q_dot[:, i], f"q{n}'(t) (simulated; the experiment had none)"),
+                                            (tr.rates[:, i], f"q{n}e'(t)")], f"dq{n}e/dt (1/s)",
+                    f"the {name.upper()}'s q{n}e' {what}", error=(tr.rates[:, i], link_run.q_dot[:, i], f"q{n}e' - q{n}'"))
                 fig(f"{first + 4 + k}", t, [(q_m[:, i], f"q{n}m(t)"),
                                             (integrated_rate(link_run, tr, i), f"integral of q{n}e' dt")],
                     f"q{n}", f"integral of the {name.upper()}'s q{n}e' against q{n}m {what}")
@@ -596,6 +727,8 @@ CHOICES = (
     "the desired joints: Fig. 3-13 by inverse kinematics with quintic legs, a 1 s joint-space quintic from the start",
     f"rules: tracking of q_m <= {TRACK_REL}, rates <= {RATE_REL}, integrated rates <= {INTEGRAL_REL} (relative RMS), "
     f"convergence <= {CONVERGED_S} s, alike within x{ALIKE_FACTOR}, joints within {TRACKING_FRACTION:.0%} of range",
+    f"the rows *.spillover (the project's): {SPILLOVER_CHOICE}; the third mode released from 0 in the free run "
+    "(Eq. 3-34 gives two modes), from the three-mode sag in the impulse run; its damping ratio that of the second mode",
 )
 
 
@@ -604,7 +737,7 @@ def reproduce(out_dir: Path, quick: bool = False) -> ChapterResult:
     t0 = time.perf_counter()
     runs = run_all(quick)
     result = ChapterResult(CHAPTER, claims(runs), figures(runs, Path(out_dir)))
-    result.notes = [*CHOICES, model_check_note(runs), *sensitivity(quick)]
+    result.notes = [*CHOICES, model_check_note(runs), *spillover_notes(runs), *sensitivity(quick)]
     result.notes.append("run times (s): " + ", ".join(f"{k} {v:.1f}" for k, v in runs.elapsed_s.items()))
     result.elapsed_s = round(time.perf_counter() - t0, 1)
     return result
