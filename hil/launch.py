@@ -133,7 +133,7 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
             summary = run_boat(cfg, mission, core, log, duration, lifetime.stop_requested,
                                spec.get("command", "hil run"), hooks, after_tick)
     finally:
-        server.close()
+        server.close(f"core stopped: {lifetime.reason}" if lifetime.reason else "core stopped")
         if vehicle is not None:
             vehicle.close()
     stats = process_stats(summary, server, cfg.loop.rate_hz, time.process_time())

@@ -171,3 +171,87 @@ def test_new_client_gets_history_once(served):
     assert [m["data"]["to"] for m in msgs if m["type"] == "transition"] == ["Armed"]
     c.close()
     c2.close()
+
+
+def _result(c: SyncClient, tick, msg_id):
+    return _pump_until(c, tick, lambda m: m["type"] == "result" and m.get("id") == msg_id)
+
+
+def test_a_mode_change_reports_its_own_result_never_a_stale_arm_refusal(served):
+    core, srv, tick = served
+    core.fail_arm = ("gps_fresh", "gps_fix")
+    c = _client(srv, tick)
+    c.event("arm", id=1)
+    res = _result(c, tick, 1)
+    assert not res["accepted"] and res["refused"] == ["gps_fresh", "gps_fix"]
+    assert core.supervisor.refused == ("gps_fresh", "gps_fix")  # the supervisor keeps it
+    c.event("mode", {"mode": "point_to_point", "throttle_deg": 15.0, "steering_deg": 5.0}, id=2)
+    res = _result(c, tick, 2)
+    assert res["accepted"] and res["refused"] == []  # not the arm's old checks
+    assert core.supervisor.mode_name == "point_to_point"
+    c.event("mode", {"mode": "los_fixed_throttle", "throttle_deg": 70.0}, id=3)
+    res = _result(c, tick, 3)
+    assert not res["accepted"] and "outside the envelope" in res["refused"][0]
+    assert core.supervisor.mode_name == "point_to_point"
+    c.close()
+
+
+def test_a_mode_change_in_recovery_is_refused_with_the_reason(served):
+    core, srv, tick = served
+    core.encoders_stale = True  # Recovery stays
+    c = _client(srv, tick)
+    c.event("estop", id=1)
+    _result(c, tick, 1)
+    c.event("mode", {"mode": "tracking"}, id=2)
+    res = _result(c, tick, 2)
+    assert not res["accepted"] and res["refused"] == ["in_recovery"]
+    c.close()
+
+
+def test_an_estop_names_its_sender_and_a_queued_one_says_so(served):
+    core, srv, tick = served
+    a = _client(srv, tick)
+    b = SyncClient(srv.path, role="ui")
+    tick(2)
+    hello_a = _pump_until(a, tick, lambda m: m["type"] == "hello")
+    hello_b = _pump_until(b, tick, lambda m: m["type"] == "hello")
+    assert hello_a["instance"] == hello_b["instance"] == srv.instance and hello_a["client"] != hello_b["client"]
+    b.event("estop", id="estop-retry", queued=True)
+    msg = _pump_until(a, tick, lambda m: m["type"] == "estop")
+    assert msg["client"] == hello_b["client"] and msg["role"] == "ui" and msg["queued"] is True
+    a.close()
+    b.close()
+
+
+def test_a_failsafe_is_sent_before_the_transition_it_caused(served):
+    core, srv, tick = served
+    c = _client(srv, tick)
+    core.trip("gps_lost")
+    _pump_until(c, tick, lambda m: m["type"] == "transition")
+    kinds = [m["type"] for m in c.messages if m["type"] in ("failsafe", "transition")]
+    assert kinds[:2] == ["failsafe", "transition"]
+    c2 = SyncClient(srv.path)  # the history a new client gets: in the same order
+    tick(5)
+    _pump_until(c2, tick, lambda m: m["type"] == "transition")
+    kinds = [m["type"] for m in c2.messages if m["type"] in ("failsafe", "transition")]
+    assert kinds[:2] == ["failsafe", "transition"]
+    c.close()
+    c2.close()
+
+
+def test_closing_says_bye_with_the_reason():
+    with tempfile.TemporaryDirectory() as d:
+        srv = CoreServer(FakeCore(), Path(d) / "core.sock")
+        srv.start()
+        c = SyncClient(srv.path)
+        for _ in range(3):
+            srv.poll(0.0)
+        srv.close("core stopped: SIGTERM")
+        msgs = []
+        try:
+            for _ in range(5):
+                msgs += c.pump(0.2)
+        except ConnectionError:
+            pass
+        assert any(m["type"] == "bye" and m["reason"] == "core stopped: SIGTERM" for m in msgs)
+        c.close()

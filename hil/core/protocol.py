@@ -6,19 +6,25 @@ reachable from the network nor from other users.
 
 Core -> UI:
 
-* ``hello``: ``{"v", "type": "hello", "core": "sim"|"boat", "rate_hz", "mission": {...}, "pid"}``
+* ``hello``: ``{"v", "type": "hello", "core": "sim"|"boat", "rate_hz", "mission": {...}, "pid",
+  "instance" (this core's identity: a UI attaches to one core only), "client" (this connection's number)}``,
+  then the recent failsafe events and transitions in time order
 * ``snapshot``: ``{"type": "snapshot", "data": Core.snapshot(t)}`` at about 20 Hz
-* ``transition`` / ``failsafe``: one chart transition / failsafe event (``data``), never dropped
+* ``transition`` / ``failsafe``: one chart transition / failsafe event (``data``), never dropped; a
+  failsafe is sent before the transition it caused
 * ``result``: what became of an event the client sent (``id``, ``event``, ``state_before``,
-  ``state``, ``refused`` (the failed checks of a refused arm or mode), ``accepted``)
+  ``state``, ``refused`` (the reasons the supervisor refused *this* event with: an arm's failed
+  checks, a mode's error, ``not_in_<state>``), ``accepted``)
 * ``estop``: an e-stop was acted on (``recv_mono_ns``, ``recovery_mono_ns``, ``pressed_mono_ns``,
-  ``state``); sent to every client
+  ``state``, ``client`` and ``role`` of the sender, ``queued``: sent after the sender's link came
+  back); sent to every client
+* ``bye``: the core is closing (``reason``, e.g. ``core stopped: SIGTERM``), its last message
 * ``error``: a client's message was refused (``error``: why); the connection stays open
 
 UI -> core:
 
 * ``heartbeat``: the operator's UI is alive (the core's operator-presence failsafe watches it)
-* ``event``: ``{"type": "event", "name", "args"?, "id"?, "pressed_mono_ns"?}`` (``OPERATOR_EVENTS``)
+* ``event``: ``{"type": "event", "name", "args"?, "id"?, "pressed_mono_ns"?, "queued"?}`` (``OPERATOR_EVENTS``)
 * ``load_mission``: ``{"type": "load_mission", "path", "id"?}``
 * ``hello``: optional, ``{"type": "hello", "role": "ui"|"monitor"|"estop"}``
 

@@ -472,7 +472,8 @@ class Core:
         failed checks of the last refused arm, or of a refused mode change); ``failsafes``
         (active rule -> action); ``command`` (servo volts); ``throttle_deg``/``steering_deg`` and
         their setpoints; ``envelope``; ``gps`` (the last accepted fix: x, y, lat, lon, fix_quality,
-        satellites, hdop, t); ``measured`` (x, y from the GPS, psi from the heading reference);
+        satellites, hdop, t); ``gps_status`` (the receiver's latest word: "ok", "no_fix", "low_quality",
+        so a lost fix shows while ``gps`` still holds the last good one); ``measured`` (x, y from the GPS, psi from the heading reference);
         ``estimates`` (per observer: x, y, psi, vx, vy, r); ``guidance`` (psi_d, speed, speed_d,
         cross_track_m, segment); ``heading_known``; ``health`` (per port); ``operator_age_s``;
         ``transitions`` / ``failsafe_events`` (counts: read the lists for the new ones)."""
@@ -501,6 +502,7 @@ class Core:
             "steering_setpoint_deg": out.steering_setpoint_deg if out else None,
             "envelope": {"throttle_min_deg": env.throttle_min_deg, "throttle_max_deg": env.throttle_max_deg,
                          "steering_min_deg": env.steering_min_deg, "steering_max_deg": env.steering_max_deg},
+            "gps_status": self.gps_status,
             "gps": None if fix is None else {
                 "t": fix.t, "x": fix.x, "y": fix.y, "lat": fix.latitude_deg, "lon": fix.longitude_deg,
                 "fix_quality": fix.fix_quality, "satellites": fix.satellites, "hdop": fix.hdop},

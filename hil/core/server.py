@@ -20,6 +20,7 @@ import os
 import socket
 import sys
 import time
+import uuid
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -59,6 +60,8 @@ class _Pending:
     tick: int
     recv_mono_ns: int
     pressed_mono_ns: int | None = None
+    refusals_before: int | None = None  # len(supervisor.refusals) when posted: its own refusals follow
+    queued: bool = False  # an e-stop the client queued while its link was down
 
 
 class CoreServer:
@@ -79,6 +82,7 @@ class CoreServer:
         self.estops: list[dict[str, Any]] = []  # every e-stop acted on (the benchmark reads them)
         self.snapshots_sent = 0
         self._sock: socket.socket | None = None
+        self.instance = uuid.uuid4().hex[:12]  # this server's identity in its hello (a pid can be reused)
         self._ids = 0
         self._tick = 0
         self._pending: list[_Pending] = []
@@ -105,7 +109,9 @@ class CoreServer:
         s.setblocking(False)
         self._sock = s
 
-    def close(self) -> None:
+    def close(self, reason: str | None = None) -> None:
+        """Stop serving; every client is told first (``bye`` with ``reason``) that the core is closing."""
+        self._broadcast(encode_safe("bye", reason=reason or "the core is stopping"))
         for c in list(self.clients):
             self._flush(c)
             self._drop(c)
@@ -196,11 +202,12 @@ class CoreServer:
         except Exception as exc:  # the core's API not there yet: the UI draws no mission
             mission = {"waypoints": [], "geofence": None, "error": str(exc)}
         c.out += encode_safe("hello", core=self.kind, rate_hz=self.rate_hz, pid=os.getpid(), client=c.cid,
-                             mission=mission)
-        for tr in core.transitions[-HISTORY:]:
-            c.out += encode_safe("transition", data=tr)
-        for ev in core.failsafe_events[-HISTORY:]:
-            c.out += encode_safe("failsafe", data=ev)
+                             instance=self.instance, mission=mission)
+        # In time order; a failsafe before the transition it caused on the same tick.
+        history = ([(float(ev.get("t") or 0.0), 0, "failsafe", ev) for ev in core.failsafe_events[-HISTORY:]]
+                   + [(float(tr.get("t") or 0.0), 1, "transition", tr) for tr in core.transitions[-HISTORY:]])
+        for _, _, kind, data in sorted(history, key=lambda h: (h[0], h[1])):
+            c.out += encode_safe(kind, data=data)
 
     def _read(self, c: _Client, t: float) -> None:
         try:
@@ -257,10 +264,12 @@ class CoreServer:
             self._refuse(c, "bad_args", "a mode event needs args {\"mode\": NAME, ...}", msg_id)
             return
         pressed = msg.get("pressed_mono_ns")
+        refusals = getattr(self.core.supervisor, "refusals", None)
         self.core.post_event(name, args)
         self._pending.append(_Pending(
             c, name, msg_id, self.core.supervisor.chart.active, self._tick, time.monotonic_ns(),
-            pressed if isinstance(pressed, int) else None))
+            pressed if isinstance(pressed, int) else None,
+            len(refusals) if isinstance(refusals, list) else None, msg.get("queued") is True))
 
     def _load_mission(self, c: _Client, msg: dict[str, Any], msg_id: Any) -> None:
         loader = getattr(self.core, "load_mission", None)
@@ -289,17 +298,30 @@ class CoreServer:
             if p.name == "estop":
                 rec = {"recv_mono_ns": p.recv_mono_ns, "recovery_mono_ns": now, "pressed_mono_ns": p.pressed_mono_ns,
                        "state_before": p.state_before, "state": state, "stamped": "after_update" if final else "next_tick",
-                       "t": self.core.state.t}
+                       "t": self.core.state.t, "client": p.client.cid if p.client else None,
+                       "role": p.client.role if p.client else None, "queued": p.queued}
                 self.estops.append(rec)
                 self._broadcast(encode_safe("estop", **rec))
             if p.client is not None and not p.client.closed:
-                refused = list(getattr(sup, "refused", ()) or ())
+                refused = self._refusals_of(p)
                 changed = state != p.state_before
                 p.client.out += encode_safe(
                     "result", id=p.msg_id, event=p.name, state_before=p.state_before, state=state,
-                    accepted=changed or p.name in ("mode", "estop") and not refused,
-                    refused=[] if changed else refused)
+                    accepted=not refused and (changed or p.name in ("mode", "estop")), refused=refused)
         self._pending.clear()
+
+    def _refusals_of(self, p: _Pending) -> list[str]:
+        """The reasons the supervisor refused this event with on the tick that consumed it (its
+        ``refusals`` entries since the event was posted), never another event's (``refused`` is the
+        last refused arm's checks, and it stays)."""
+        refusals = getattr(self.core.supervisor, "refusals", None)
+        if p.refusals_before is None or not isinstance(refusals, list):
+            return list(getattr(self.core.supervisor, "refused", ()) or ()) if p.name == "arm" else []
+        out: list[str] = []
+        for r in refusals[p.refusals_before:]:
+            if r.get("event") == p.name:
+                out.extend(str(x) for x in r.get("reasons") or ())
+        return list(dict.fromkeys(out))
 
     def _broadcast(self, line: bytes) -> None:
         for c in self.clients:
@@ -322,12 +344,12 @@ class CoreServer:
                 else:
                     c.out += line
             self.snapshots_sent += 1
+        for ev in core.failsafe_events[self._sent_failsafes:]:  # before the transitions they caused
+            self._broadcast(encode_safe("failsafe", data=ev))
+        self._sent_failsafes = len(core.failsafe_events)
         for tr in core.transitions[self._sent_transitions:]:
             self._broadcast(encode_safe("transition", data=tr))
         self._sent_transitions = len(core.transitions)
-        for ev in core.failsafe_events[self._sent_failsafes:]:
-            self._broadcast(encode_safe("failsafe", data=ev))
-        self._sent_failsafes = len(core.failsafe_events)
 
     def _flush(self, c: _Client) -> None:
         if c.closed or not c.out:

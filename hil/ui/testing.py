@@ -1,6 +1,8 @@
 """A stand-in core for the UI's tests (and a demo without the simulator): the operator-facing chart
-(Idle -> Armed -> InitialHeading -> Tracking; e-stop -> Recovery -> Safe -> reset -> Idle), arm
-checks that can be made to fail, and ``Core.snapshot``'s keys with fixed, deterministic values.
+(Idle -> Armed -> InitialHeading -> Tracking; e-stop or another failsafe (``trip``) -> Recovery ->
+Safe -> reset -> Idle), arm checks that can be made to fail, mode changes checked as the supervisor
+does (refused in Recovery and outside the envelope, in ``refusals``), encoders that can go stale
+(Recovery then never reaches Safe), and ``Core.snapshot``'s keys with fixed, deterministic values.
 
 ``ThreadedLoop`` runs a ``CoreServer`` on it at a fixed rate in a thread, standing in for the loop
 process (the real one is ``hil.ui.launch.run_core``).  ``fixed_cockpit_state`` and ``FixedSource``
@@ -18,9 +20,9 @@ from hil.core.server import CoreServer
 from hil.ui.state import CockpitState
 
 EVENTS_BY_STATE = {
-    "Idle": ["arm", "mode", "estop"], "Armed": ["disarm", "start", "mode", "estop"],
+    "Idle": ["arm", "mode", "mission", "estop"], "Armed": ["disarm", "start", "mode", "estop"],
     "InitialHeading": ["stop", "estop"], "Tracking": ["stop", "mode", "estop"], "Done": ["disarm", "estop"],
-    "Recovery": [], "Safe": ["reset"],
+    "Recovery": ["estop"], "Safe": ["reset", "mode", "mission", "estop"],
 }
 
 
@@ -28,7 +30,8 @@ class FakeCore:
     """The parts of ``hil.core.runtime.Core`` the server and the UI use."""
 
     def __init__(self) -> None:
-        self.supervisor = SimpleNamespace(chart=SimpleNamespace(active="Idle"), refused=(), mode_name="tracking")
+        self.supervisor = SimpleNamespace(chart=SimpleNamespace(active="Idle"), refused=(), mode_name="tracking",
+                                          refusals=[])
         self.state = SimpleNamespace(t=0.0)
         self.transitions: list[dict[str, Any]] = []
         self.failsafe_events: list[dict[str, Any]] = []
@@ -36,11 +39,25 @@ class FakeCore:
         self.posted: list[tuple[str, dict[str, Any] | None]] = []
         self.heartbeats = 0
         self.gps_age = 0.05
+        self.gps_status = "ok"  # the receiver's word on its fix ("no_fix": it has none)
+        self.encoders_stale = False  # the encoders stop: a Recovery cannot reach Safe
+        self.failsafes: dict[str, str] = {}  # the active failsafe rules (the snapshot's ``failsafes``)
+        self._trips: list[str] = []
         self._pending: list[tuple[str, dict[str, Any] | None]] = []
 
     def post_event(self, name: str, args: dict[str, Any] | None = None) -> None:
         self._pending.append((name, args))
         self.posted.append((name, args))
+
+    def trip(self, condition: str) -> None:
+        """A failsafe asking for recovery fires at the next update (``gps_lost``, ``encoder_stale``)."""
+        self._trips.append(condition)
+
+    def _refuse(self, t: float, event: str, reasons: list[str]) -> None:
+        sup = self.supervisor
+        if event == "arm":
+            sup.refused = tuple(reasons)  # as the supervisor: the last refused arm's, never cleared
+        sup.refusals.append({"t": round(t, 6), "event": event, "reasons": list(reasons)})
 
     def operator_seen(self, t: float) -> None:
         self.heartbeats += 1
@@ -55,33 +72,60 @@ class FakeCore:
         sup = self.supervisor
         events = self._pending
         self._pending = []
+        for cond in self._trips:
+            self.failsafes[cond] = "recovery"
+            self.failsafe_events.append({"t": round(t, 6), "condition": cond, "action": "recovery"})
+            if sup.chart.active not in ("Recovery", "Safe"):
+                self._go(t, "Recovery", "failsafe")
+        self._trips = []
         for name, args in events:
             s = sup.chart.active
             if name == "estop" and s not in ("Recovery", "Safe"):
+                self.failsafes["estop"] = "recovery"
                 self.failsafe_events.append({"t": round(t, 6), "condition": "estop", "action": "recovery"})
                 self._go(t, "Recovery", "failsafe")
             elif name == "arm" and s == "Idle":
-                sup.refused = self.fail_arm
-                if not self.fail_arm:
+                if self.fail_arm:
+                    self._refuse(t, "arm", list(self.fail_arm))
+                else:
                     self._go(t, "Armed", "operator arm")
+            elif name == "arm":
+                self._refuse(t, "arm", [f"not_in_{s}"])
             elif name == "disarm" and s in ("Armed", "Done"):
                 self._go(t, "Idle", "operator disarm")
             elif name == "start" and s == "Armed":
                 self._go(t, "InitialHeading", "operator start")
             elif name == "reset" and s == "Safe":
+                self.failsafes.clear()
                 self._go(t, "Idle", "operator reset")
             elif name == "mode" and args:
-                sup.mode_name = args.get("mode")
-        if sup.chart.active == "Recovery" and self.transitions and t - self.transitions[-1]["t"] >= 0.05:
+                thr = args.get("throttle_deg")
+                if s == "Recovery":
+                    self._refuse(t, "mode", ["in_recovery"])
+                elif isinstance(thr, (int, float)) and not -5.0 <= thr <= 45.0:
+                    self._refuse(t, "mode", [f"mode {args.get('mode')}: throttle angle {thr:g} deg is outside the "
+                                             "envelope [-5, 45]"])
+                else:
+                    sup.mode_name = args.get("mode")
+        if (sup.chart.active == "Recovery" and not self.encoders_stale and self.transitions
+                and t - self.transitions[-1]["t"] >= 0.05):
             self._go(t, "Safe", "throttle arm at neutral")
+            self.failsafes = {k: v for k, v in self.failsafes.items() if k == "estop"}  # the e-stop latch stays
 
     def mission_snapshot(self) -> dict[str, Any]:
         return {"waypoints": [[0.0, 0.0, 6.0], [120.0, 0.0, 6.0], [120.0, 80.0, 6.0], [0.0, 80.0, 6.0]],
                 "geofence": None}
 
     def snapshot(self, t: float) -> dict[str, Any]:
-        return fixed_snapshot(t, self.supervisor.chart.active, mode=self.supervisor.mode_name,
+        snap = fixed_snapshot(t, self.supervisor.chart.active, mode=self.supervisor.mode_name,
                               refused=list(self.supervisor.refused), gps_age=self.gps_age)
+        snap["failsafes"] = dict(self.failsafes)
+        snap["gps_status"] = self.gps_status
+        if self.encoders_stale:
+            snap["health"]["encoders"] = {"state": "stale", "age_s": 14.8, "accepted": 1000, "rejected": {},
+                                          "error": None}
+            snap["throttle_deg"] = 27.0  # the last value the dead encoders gave
+        return snap
 
 
 def fixed_snapshot(t: float, state: str = "Tracking", *, mode: str = "tracking", refused: list[str] | None = None,
