@@ -15,7 +15,7 @@ import pytest
 from textual.command import CommandPalette
 from textual.widgets import Input
 
-from hil.ui.app import CockpitApp, ConfirmScreen, LiveSource, TextPromptScreen, screen_text
+from hil.ui.app import CockpitApp, ConfirmScreen, LiveSource, TextPromptScreen, alert_text, screen_text
 from hil.ui.replay_source import ReplaySource
 from hil.ui.state import CockpitState
 from hil.ui.testing import FakeCore, ThreadedLoop, fixed_snapshot
@@ -92,11 +92,14 @@ def test_estop_with_a_text_input_focused(sock_path, key):
     async def body(app, pilot, core):
         await pilot.press("m")
         await until(pilot, lambda: isinstance(app.screen, TextPromptScreen))
-        assert isinstance(app.focused, Input)
+        inp = app.focused
+        assert isinstance(inp, Input)
         await pilot.press("x")
         await _estop_reaches_core(app, pilot, core, key)
-        assert isinstance(app.focused, Input)
-        assert "e" not in app.focused.value[len("tracking"):]  # ctrl+e is not the input's "end"+e
+        assert "e" not in inp.value[len("tracking"):]  # ctrl+e is not the input's "end"+e
+        # the prompt was for the state before the e-stop: it closes, nothing is sent from it
+        await until(pilot, lambda: not isinstance(app.screen, TextPromptScreen))
+        assert not any(name == "mode" for name, _ in core.posted)
     run(_live(sock_path, body))
 
 
@@ -358,3 +361,247 @@ def test_ground_station_links_and_their_commands_are_shown():
             await pilot.pause()
             assert "gcs0* STALE 5.0s" in screen_text(app).splitlines()[0]
     run(main())
+
+
+# ------------------------------------------------------------------ the exploratory test's findings
+def _status(app) -> str:
+    return "\n".join(screen_text(app).splitlines()[:3])
+
+
+def test_recovery_with_stale_encoders_points_at_the_kill_switch(sock_path):
+    core = FakeCore()
+
+    async def body(app, pilot, core):
+        core.encoders_stale = True  # the encoders die: Recovery cannot reach Safe (0 V, the arm stays)
+        await pilot.press("f9")
+        await until(pilot, lambda: app.state.state_name == "Recovery" and app.state.get("throttle_deg") == 27.0)
+        await pilot.pause(0.3)
+        assert core.supervisor.chart.active == "Recovery"
+        app.redraw_all()
+        await pilot.pause(0.1)
+        text = screen_text(app)
+        top = text.splitlines()[0]
+        assert "disarmed" not in top and "THROTTLE ARM NOT AT NEUTRAL" in top
+        assert "FAILSAFE estop:recovery" in top
+        assert "USE THE ENGINE KILL SWITCH: RECOVERY CANNOT REACH SAFE" in text
+        thr = next(line for line in text.splitlines() if "thr " in line and "thr V" not in line)
+        assert "STALE 14." in thr and "27.0" not in thr  # the dead encoders' last angle is not shown as current
+    run(_live(sock_path, body, core=core))
+
+
+def test_the_failsafe_field_shows_why_recovery_happened_until_reset(sock_path):
+    async def body(app, pilot, core):
+        core.trip("gps_lost")
+        await until(pilot, lambda: app.state.state_name == "Safe")
+        app.redraw_all()
+        await pilot.pause()
+        assert app.state.get("failsafes") == {}  # the rule has cleared at the core
+        assert "FAILSAFE gps_lost:recovery" in screen_text(app).splitlines()[0]
+        await pilot.press("r")
+        await until(pilot, lambda: app.state.state_name == "Idle")
+        app.redraw_all()
+        await pilot.pause()
+        assert "FAILSAFE" not in screen_text(app).splitlines()[0]
+    run(_live(sock_path, body))
+
+
+def test_a_queued_estop_goes_only_to_its_core_and_a_new_core_is_not_adopted(sock_path):
+    async def main():
+        app = CockpitApp(LiveSource(sock_path))
+        async with app.run_test(size=(100, 30)) as pilot:
+            with ThreadedLoop(sock_path):
+                await until(pilot, lambda: app.state.snapshot is not None and app.state.connected)
+            await until(pilot, lambda: not app.state.connected)  # its core is gone
+            await pilot.press("f9")
+            app.redraw_all()
+            await pilot.pause(0.1)
+            assert "E-STOP PENDING" in _status(app) and "KILL SWITCH" in _status(app)
+            with ThreadedLoop(sock_path) as other:  # another operator's core on the same socket
+                await until(pilot, lambda: app.state.foreign_core is not None)
+                await pilot.pause(0.5)
+                assert ("estop", None) not in other.core.posted and other.core.heartbeats == 0
+                assert other.core.supervisor.chart.active == "Idle"
+                app.redraw_all()
+                await pilot.pause(0.1)
+                assert "ANOTHER CORE" in _status(app) and not app.state.connected
+                assert any("queued E-STOP dropped" in line for line in app.state.events)
+    run(main())
+
+
+def test_a_queued_estop_expires_and_shows_its_age():
+    src = LiveSource(Path("/nonexistent/core.sock"))
+    assert not src.estop(123)
+    assert src.estop_pending_age is not None and src.estop_pending_age < 1.0
+    assert "E-STOP PENDING 0." in alert_text(src.state, src).plain
+    src._estop_pending_at -= 6.0
+    assert "E-STOP PENDING 6." in alert_text(src.state, src).plain
+    src.tick()
+    assert src.estop_pending_age is None and any("dropped" in line for line in src.state.events)
+
+
+def test_estops_are_labelled_with_their_sender():
+    st = CockpitState()
+    st.ingest({"type": "hello", "core": "sim", "pid": 1, "client": 3, "mission": {}})
+    st.ingest({"type": "estop", "t": 1.0, "client": 3, "role": "ui", "queued": False,
+               "state_before": "Tracking", "state": "Recovery"})
+    st.ingest({"type": "estop", "t": 2.0, "client": 5, "role": "ui", "queued": True,
+               "state_before": "Idle", "state": "Recovery"})
+    st.ingest({"type": "estop", "t": 3.0, "client": 7, "role": "estop", "queued": False,
+               "state_before": "Safe", "state": "Safe"})
+    lines = list(st.events)[-3:]
+    assert "E-STOP from this UI:" in lines[0]
+    assert "REMOTE: ui #5, queued" in lines[1]
+    assert "REMOTE: estop #7" in lines[2]
+
+
+def test_a_refused_mode_says_why_and_an_accepted_one_is_not_refused(sock_path):
+    core = FakeCore()
+    core.fail_arm = ("gps_fresh", "gps_fix")
+
+    async def body(app, pilot, core):
+        await pilot.press("a")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen))
+        await pilot.press("y")
+        await until(pilot, lambda: app.state.last_refused == ["gps_fresh", "gps_fix"])
+        app.send_mode("point_to_point", {"throttle_deg": 15.0, "steering_deg": 5.0})
+        await until(pilot, lambda: any(line == "mode point_to_point:throttle_deg=15,steering_deg=5 accepted"
+                                       for line in app.state.events))
+        assert not any("MODE REFUSED" in n.message for n in app._notifications)
+        app.send_mode("los_fixed_throttle", {"throttle_deg": 70.0})  # (the prompt pre-checks; the core too)
+        await until(pilot, lambda: any("MODE REFUSED" in n.message for n in app._notifications))
+        note = next(n.message for n in app._notifications if "MODE REFUSED" in n.message)
+        assert "outside the envelope" in note and "gps_fresh" not in note
+    run(_live(sock_path, body, core=core))
+
+
+def test_the_mode_prompt_prechecks_the_envelope():
+    src = _StaticSource()
+    src.state.ingest({"type": "snapshot", "data": fixed_snapshot(1.0, "Idle")}, now=src.now)
+    app = CockpitApp(src, timers=False)
+    assert "outside" in (app.check_mode("los_fixed_throttle", {"throttle_deg": 70.0}) or "")
+    assert app.check_mode("los_fixed_throttle", {"throttle_deg": 20.0}) is None
+
+
+def test_the_refused_line_goes_after_a_successful_arm(sock_path):
+    core = FakeCore()
+    core.fail_arm = ("gps_fresh",)
+
+    async def body(app, pilot, core):
+        await pilot.press("a")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen))
+        await pilot.press("y")
+        await until(pilot, lambda: app.state.last_refused == ["gps_fresh"])
+        core.fail_arm = ()
+        await pilot.press("a")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen))
+        await pilot.press("y")
+        await until(pilot, lambda: app.state.state_name == "Armed")
+        app.redraw_all()
+        await pilot.pause()
+        assert "refused" not in screen_text(app)
+        assert core.supervisor.refused == ("gps_fresh",)  # the core's field stays: the UI no longer shows it
+    run(_live(sock_path, body, core=core))
+
+
+def test_a_lost_fix_is_shown_as_nofix_not_as_the_last_fix():
+    async def main():
+        src = _StaticSource()
+        app = CockpitApp(src, timers=False)
+        async with app.run_test(size=(100, 30)) as pilot:
+            snap = fixed_snapshot(10.0, gps_age=2.1, gps_state="stale")
+            snap["gps_status"] = "no_fix"
+            src.state.ingest({"type": "snapshot", "data": snap}, now=src.now)
+            app.redraw_all()
+            await pilot.pause()
+            line = screen_text(app).splitlines()[1]
+            assert line.split()[:2] == ["fix", "NOFIX"] and "(last RTK 14 sat" in line and "gps STALE 2.1s" in line
+            snap["gps_status"] = "ok"  # the receiver still says nothing new: the fix is as old as the gps
+            src.state.ingest({"type": "snapshot", "data": snap}, now=src.now)
+            app.redraw_all()
+            await pilot.pause()
+            assert screen_text(app).splitlines()[1].split()[:3] == ["fix", "STALE", "2.1s"]
+    run(main())
+
+
+def test_link_down_ages_grow_the_kill_switch_line_stands_and_live_keys_go():
+    async def main():
+        src = _StaticSource()
+        st = src.state
+        app = CockpitApp(src, timers=False)
+        async with app.run_test(size=(100, 30)) as pilot:
+            st.ingest({"type": "hello", "core": "sim", "pid": 9, "mission": {"waypoints": []}}, now=src.now)
+            st.ingest({"type": "snapshot", "data": fixed_snapshot(10.0, "Idle")}, now=src.now)
+            app.redraw_all()
+            await pilot.pause()
+            assert "a Arm" in screen_text(app).splitlines()[-1]
+            st.ingest({"type": "bye", "reason": "core stopped: SIGTERM"}, now=src.now)
+            st.connected = False
+            src.now += 6.0
+            app.redraw_all()
+            await pilot.pause(0.1)
+            text = screen_text(app)
+            assert "LINK DOWN: USE THE ENGINE KILL SWITCH (core stopped: SIGTERM)" in text
+            assert "gps STALE 6.0s" in text and "gyro STALE 6.0s" in text  # 0.05 / 0.01 s + 6 s: not frozen
+            footer = text.splitlines()[-1]
+            assert "E-STOP" in footer and "Arm" not in footer and "Mode" not in footer
+            await pilot.press("a")
+            await pilot.pause()
+            assert not isinstance(app.screen, ConfirmScreen)
+    run(main())
+
+
+def test_the_confirm_button_shows_its_key(sock_path):
+    async def body(app, pilot, core):
+        await pilot.press("a")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen))
+        await pilot.pause(0.1)
+        assert "Confirm [y]" in screen_text(app)
+    run(_live(sock_path, body))
+
+
+def test_the_palette_closes_on_a_state_change(sock_path):
+    async def body(app, pilot, core):
+        await pilot.press("ctrl+p")
+        await until(pilot, lambda: isinstance(app.screen, CommandPalette))
+        await pilot.pause(0.2)
+        core.post_event("estop")  # the state changes underneath it
+        await until(pilot, lambda: not isinstance(app.screen, CommandPalette))
+        assert any("palette closed" in n.message for n in app._notifications)
+    run(_live(sock_path, body))
+
+
+def test_load_mission_is_offered_in_idle_and_safe_only():
+    src = _StaticSource()
+    app = CockpitApp(src, timers=False)
+    for state, offered in (("Idle", True), ("Safe", True), ("Armed", False), ("Tracking", False)):
+        src.state.connected = True
+        src.state.ingest({"type": "snapshot", "data": fixed_snapshot(1.0, state)}, now=src.now)
+        assert bool(app.check_action("load_mission", ())) is offered, state
+        assert any(t == "Load mission..." for t, _, _ in app.available_commands()) is offered, state
+
+
+def test_start_modal_says_what_the_selected_mode_does(sock_path):
+    async def body(app, pilot, core):
+        app.send_mode("point_to_point", {"throttle_deg": 10.0, "steering_deg": 0.0})
+        await until(pilot, lambda: app.state.get("mode") == "point_to_point")
+        await pilot.press("a")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen))
+        await pilot.press("y")
+        await until(pilot, lambda: app.state.state_name == "Armed")
+        await pilot.press("s")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen))
+        await pilot.pause(0.1)
+        text = screen_text(app)
+        assert "START point_to_point?" in text and "initial-heading" not in text
+        assert text.splitlines()[0].count("ARMED") == 1
+    run(_live(sock_path, body))
+
+
+def test_mission_loaded_only_when_a_mission_was_loaded():
+    st = CockpitState()
+    m = FakeCore().mission_snapshot()
+    st.ingest({"type": "hello", "core": "sim", "pid": 1, "mission": m})
+    st.ingest({"type": "mission", "data": {**m, "planned_path": [[0, 0], [1, 1]]}})  # replanned at start
+    assert not any("mission loaded" in line for line in st.events)
+    st.ingest({"type": "mission", "data": {"waypoints": [[5.0, 5.0, 3.0]], "geofence": None}})
+    assert any("mission loaded (1 waypoints)" in line for line in st.events)

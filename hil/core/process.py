@@ -97,8 +97,9 @@ def running_core(sock: Path, timeout_s: float = 2.0) -> dict[str, Any] | None:
 def already_running(hello: dict[str, Any], sock: Path) -> str:
     """The one line a second ``hil sim`` / ``hil run`` prints instead of starting."""
     kind = "the boat's" if hello.get("core") == "boat" else "a simulated boat's"
+    opt = "" if Path(sock) == DEFAULT_SOCKET else f" --socket {sock}"  # the commands as they would find it
     return (f"hil: {kind} core is already running (pid {hello.get('pid')}, socket {sock}): "
-            f"attach a UI with 'hil ui', stop it with 'hil stop'")
+            f"attach a UI with 'hil ui{opt}', stop it with 'hil stop{opt}'")
 
 
 # ---------------------------------------------------------------- how the process ends
@@ -133,7 +134,7 @@ class Lifetime:
         if self.lifeline_fd is not None and t >= self._next_check_t:
             self._next_check_t = t + LIFELINE_CHECK_S
             if _closed(self.lifeline_fd):
-                self.reason = "its UI is gone (the UI that started it exited)"
+                self.reason = "its UI is gone: the UI that started it exited or was killed"
         return self.reason is not None
 
 

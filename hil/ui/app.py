@@ -10,7 +10,15 @@ input or the command palette sees the key, needs no confirmation, and is sent on
 once (in replay it stops playback; nothing is ever sent to hardware from a replay).  Arm, start and
 resume go through ``ConfirmScreen`` (focus on Cancel, confirm with ``y``, which opens nothing); it
 cancels itself when the chart state or the allowed events change underneath it.  Every action is
-offered (footer, palette) only when the core says the current state allows it (``available``).
+offered (footer, palette) only when the core says the current state allows it (``available``)
+and the link to it is up; the command palette and the mode prompt close on a chart state change.
+
+The live source attaches to one core: the one it started (its pid), or else the first that
+answers; another core on the same socket later is not adopted (``LiveSource``).  An e-stop
+pressed with the link down is queued for that same core for ``ESTOP_QUEUE_S`` and shown with its
+age.  A standing alert line says what the operator must do when the cockpit cannot help: the
+link down, a pending e-stop, a Recovery that cannot reach Safe (stale encoders): the engine kill
+switch.
 """
 
 from __future__ import annotations
@@ -21,11 +29,12 @@ from functools import partial
 from pathlib import Path
 from typing import Any, Protocol
 
+from rich.markup import escape
 from rich.text import Text
 from textual import on
 from textual.app import App, ComposeResult
 from textual.binding import Binding
-from textual.command import DiscoveryHit, Hit, Hits, Provider
+from textual.command import CommandPalette, DiscoveryHit, Hit, Hits, Provider
 from textual.containers import Grid, Horizontal, Vertical
 from textual.screen import ModalScreen
 from textual.widgets import Button, Footer, Input, Label, Static, TabbedContent, TabPane
@@ -50,6 +59,14 @@ STATE_STYLE = {"RECOVERY": f"bold reverse {VERMILLION}", "SAFE": f"bold reverse 
                "TRACKING": f"bold reverse {GREEN}", "INITIALHEADING": f"bold reverse {GREEN}",
                "ARMED": f"bold reverse {YELLOW}", "IDLE": "bold reverse", "DONE": f"bold reverse {BLUE}"}
 CONFIRM_KEY = "y"
+ESTOP_QUEUE_S = 5.0  # an e-stop pressed with the link down is sent on reconnect within this, else dropped
+START_DETAIL = {
+    "tracking": "The boat runs the initial-heading leg, then the mission.",
+    "point_to_point": "The throttle arm and the wheel go to the mode's fixed angles (no heading leg, no mission).",
+    "prescribed": "The throttle arm and the wheel follow the mode's profile (no heading leg, no mission).",
+    "los_fixed_throttle": "The initial-heading leg, then LOS steering along the mission at the mode's throttle.",
+    "speed_heading_hold": "The boat holds the mode's speed and heading (a heading leg first if it needs one).",
+}
 
 
 class Source(Protocol):
@@ -76,13 +93,21 @@ class LiveSource:
 
     replay = False
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, core_pid: int | None = None) -> None:
         self.path = Path(path)
         self.state = CockpitState(source="live")
         self.link: LiveLink | None = None
         self.app: CockpitApp | None = None
         self._ids = 0
+        self.core_pid = core_pid  # the core this UI started (None: the first core that answers)
+        self._core: tuple[Any, Any] | None = None  # (pid, instance) of the core this UI is attached to
+        self._verified = False  # this connection's hello named that core
         self._estop_pending: int | None = None  # pressed while the link was down: sent on reconnect
+        self._estop_pending_at: float | None = None  # (monotonic s)
+
+    @property
+    def estop_pending_age(self) -> float | None:
+        return None if self._estop_pending_at is None else time.monotonic() - self._estop_pending_at
 
     def start(self, app: CockpitApp) -> None:
         self.app = app
@@ -94,29 +119,67 @@ class LiveSource:
             await self.link.stop()
 
     def tick(self) -> None:
-        if self.link is not None and self.link.connected:
+        age = self.estop_pending_age
+        if age is not None and age > ESTOP_QUEUE_S:
+            self._estop_pending = self._estop_pending_at = None
+            self.state.log(f"queued E-STOP dropped: not sent within {ESTOP_QUEUE_S:g} s")
+        if self.link is not None and self.link.connected and self._verified:
             self.link.send("heartbeat")
 
     def _on_message(self, msg: dict[str, Any]) -> None:
-        self.state.ingest(msg)
+        st = self.state
+        if msg.get("type") == "hello":
+            ident = (msg.get("pid"), msg.get("instance"))
+            want = self._core or ((self.core_pid, None) if self.core_pid is not None else None)
+            if want is not None and (ident[0] != want[0] or (want[1] is not None and ident[1] != want[1])):
+                self._foreign(msg)
+                return
+            self._core, self._verified = ident, True
+        elif not self._verified:
+            return  # nothing from a core before its hello says it is ours
+        st.ingest(msg)
+        if msg.get("type") == "hello":
+            self._send_queued_estop()
         if self.app is not None:
             self.app.on_core_message(msg)
+
+    def _foreign(self, msg: dict[str, Any]) -> None:
+        """Another core answers on the socket: this UI does not attach to it (its e-stop, its
+        heartbeat, its operator are not this UI's); it stops reconnecting and says so."""
+        st = self.state
+        mine = self._core[0] if self._core else self.core_pid
+        st.foreign_core = (f"ANOTHER CORE (pid {msg.get('pid')}) SERVES THE SOCKET: NOT ATTACHED (this UI's core, "
+                           f"pid {mine}, is gone). Quit; 'hil ui' attaches to the new one")
+        st.log(f"a different core (pid {msg.get('pid')}) answered on {self.path}: not attached, not reconnecting")
+        if self._estop_pending is not None:
+            st.log("queued E-STOP dropped: it was for the core that is gone")
+            self._estop_pending = self._estop_pending_at = None
+        self._verified = False
+        st.connected = False
+        st.version += 1
+        if self.link is not None:
+            self.link.abandon()
+
+    def _send_queued_estop(self) -> None:
+        if self._estop_pending is None or self.link is None:
+            return
+        pressed, age = self._estop_pending, self.estop_pending_age or 0.0
+        self._estop_pending = self._estop_pending_at = None
+        if self.link.send("event", name="estop", id="estop-retry", pressed_mono_ns=pressed, queued=True):
+            self.state.log(f"E-STOP pressed {age:.1f}s ago while the link was down: sent now")
 
     def _on_status(self, ok: bool, why: str | None) -> None:
         st = self.state
         was = st.connected
-        st.connected = ok
+        self._verified = False  # until this connection's hello
+        st.connected = False  # connected once this connection's hello names the core
         st.link_error = why
         if not ok and was:
-            st.log(f"LINK LOST: {why}")
-        if ok and self._estop_pending is not None and self.link is not None:
-            pressed, self._estop_pending = self._estop_pending, None
-            self.link.send("event", name="estop", id="estop-retry", pressed_mono_ns=pressed)
-            st.log("E-STOP pressed while the link was down: sent now")
+            st.log(f"LINK LOST: {st.bye or why}")
         st.version += 1
 
     def send_event(self, name: str, args: dict[str, Any] | None = None, **extra: Any) -> bool:
-        if self.link is None:
+        if self.link is None or not self._verified:
             return False
         self._ids += 1
         fields: dict[str, Any] = {"name": name, "id": self._ids, **extra}
@@ -126,12 +189,13 @@ class LiveSource:
 
     def estop(self, pressed_mono_ns: int) -> bool:
         ok = self.send_event("estop", pressed_mono_ns=pressed_mono_ns)
-        if not ok:
+        if not ok and self.state.foreign_core is None:  # (for the core that is gone: never sent)
             self._estop_pending = pressed_mono_ns
+            self._estop_pending_at = time.monotonic()
         return ok
 
     def load_mission(self, path: str) -> bool:
-        if self.link is None:
+        if self.link is None or not self._verified:
             return False
         self._ids += 1
         return self.link.send("load_mission", path=path, id=self._ids)
@@ -155,7 +219,7 @@ class ConfirmScreen(ModalScreen[bool]):
             yield Label(self.detail, id="confirm-detail")
             with Horizontal(id="confirm-buttons"):
                 yield Button("Cancel", id="cancel", variant="primary")
-                yield Button(f"Confirm [{CONFIRM_KEY}]", id="confirm", variant="warning")
+                yield Button(escape(f"Confirm [{CONFIRM_KEY}]"), id="confirm", variant="warning")
 
     def on_mount(self) -> None:
         self.query_one("#cancel", Button).focus()
@@ -163,7 +227,10 @@ class ConfirmScreen(ModalScreen[bool]):
 
     def _watch_state(self) -> None:
         st = self.app.state  # type: ignore[attr-defined]
-        if st.state_name != self.opened_state or self.event not in st.available:
+        if st.source == "live" and not st.connected:
+            self.app.notify(f"{self.event} cancelled: the link to the core is down", severity="warning")
+            self.dismiss(False)
+        elif st.state_name != self.opened_state or self.event not in st.available:
             self.app.notify(f"{self.event} cancelled: the state changed to {str(st.state_name).upper()}",
                             severity="warning")
             self.dismiss(False)
@@ -184,9 +251,12 @@ class TextPromptScreen(ModalScreen[str | None]):
 
     BINDINGS = [Binding("escape", "cancel", "Cancel")]
 
-    def __init__(self, title: str, help_text: str, value: str = "", placeholder: str = "") -> None:
+    def __init__(self, title: str, help_text: str, value: str = "", placeholder: str = "",
+                 purpose: str = "") -> None:
         super().__init__()
         self.title_text, self.help_text, self.value, self.placeholder = title, help_text, value, placeholder
+        self.purpose = purpose  # "mode", "mission": closed when the chart state changes (CockpitApp)
+        self.opened_state: str | None = None  # the chart state it was opened in (set by the app)
 
     def compose(self) -> ComposeResult:
         with Vertical(id="prompt-box"):
@@ -229,9 +299,12 @@ class CoreCommands(Provider):
             spec = q[5:].strip()
             parsed = app.parse_mode(spec)
             if isinstance(parsed, tuple):
+                parsed = app.check_mode(*parsed) or parsed
+            if isinstance(parsed, tuple):
                 yield Hit(1.0, f"Set mode {spec}", partial(app.send_mode, *parsed), help="send this mode to the core")
             else:
-                yield Hit(0.5, f"mode {spec}: {parsed}", lambda: None, help="not a valid mode spec")
+                text = parsed if parsed.startswith("mode ") else f"mode {spec}: {parsed}"  # (no prefix twice)
+                yield Hit(0.5, text, lambda: None, help="not a valid mode spec (not sent)")
 
 
 # ------------------------------------------------------------------ the app
@@ -269,12 +342,13 @@ class CockpitApp(App[int]):
         self.source = source
         self.state = source.state
         self._use_timers = timers
-        self._available: tuple[str, ...] = ()
+        self._available: tuple[Any, ...] = ()
         self._panels: dict[str, TextView] = {}
 
     # ---------------------------------------------------------- layout
     def compose(self) -> ComposeResult:
         yield TextView(id="status")
+        yield TextView(id="alert")
         with TabbedContent(initial="overview", id="tabs"):
             with TabPane("1 Overview", id="overview"):
                 with Horizontal():
@@ -325,13 +399,21 @@ class CockpitApp(App[int]):
         if action in self.LIVE_ONLY:  # offered only when the core says the state allows it
             if self.source.replay:
                 return False
+            if not self.live_ok():
+                return False  # nothing can reach the core: the keys are withdrawn
             if action == "load_mission":
-                return self.state.state_name == "Idle"
+                return "mission" in self.state.available  # the chart's MISSION_LOAD_STATES (Idle, Safe)
             return action in self.state.available
         return True
 
+    def live_ok(self) -> bool:
+        """The core can hear this UI and what it offers is current: connected, snapshot fresh."""
+        st = self.state
+        age = st.snapshot_age()
+        return st.connected and age is not None and age <= LINK_STALE_S
+
     def available_commands(self) -> list[tuple[str, Callable[[], Any], str]]:
-        av = self.state.available
+        av = self.state.available if self.live_ok() else []
         out: list[tuple[str, Callable[[], Any], str]] = []
         names = {"arm": ("Arm...", "confirm, then arm (checks run in the core)"),
                  "start": ("Start mission...", "confirm, then the initial-heading leg and the mission"),
@@ -344,7 +426,7 @@ class CockpitApp(App[int]):
         if "mode" in av:
             for m in self.mode_names():
                 out.append((f"Mode: {m}", partial(self.prompt_mode, m), MODE_HELP.get(m, "")))
-        if not self.source.replay and self.state.state_name == "Idle":
+        if not self.source.replay and "mission" in av:
             out.append(("Load mission...", partial(self.do_action, "load_mission"), "a QGroundControl .plan file"))
         out.append(("E-STOP", self.action_estop, "F9 / Ctrl+E, any time"))
         return out
@@ -385,6 +467,27 @@ class CockpitApp(App[int]):
         name, args = parsed
         return name, dict(args)
 
+    def check_mode(self, name: str, args: dict[str, Any]) -> str | None:
+        """What the core would refuse in this mode request against the envelope the core sent
+        (``supervisor.modes.mode_request``); None if it passes.  The core's answer is the truth."""
+        env = self.state.get("envelope") or {}
+        try:
+            from supervisor.failsafe import EnvelopeParams
+            from supervisor.modes import ModeError, mode_request
+        except ImportError:
+            return None
+        try:
+            envelope = EnvelopeParams(**{k: float(v) for k, v in env.items()}) if env else None
+        except (TypeError, ValueError):
+            envelope = None
+        try:
+            mode_request({"mode": name, **args}, envelope)
+        except ModeError as exc:
+            return str(exc)
+        except Exception:  # noqa: BLE001 - the pre-check is a courtesy; the core checks anyway
+            return None
+        return None
+
     # ---------------------------------------------------------- actions
     def action_estop(self) -> None:
         pressed = time.monotonic_ns()
@@ -405,7 +508,9 @@ class CockpitApp(App[int]):
         self._confirm("arm", "ARM the boat?", "Holds both axes at neutral and measures the gyro bias.")
 
     def action_start(self) -> None:
-        self._confirm("start", "START the mission?", "The boat runs the initial-heading leg, then the mission.")
+        mode = str(self.state.get("mode") or "tracking")
+        title = "START the mission?" if mode == "tracking" else f"START {mode}?"
+        self._confirm("start", title, START_DETAIL.get(mode, f"The boat runs {mode}."))
 
     def action_resume(self) -> None:
         self._confirm("resume", "RESUME?", "The boat moves again.")
@@ -459,26 +564,38 @@ class CockpitApp(App[int]):
             if spec is None:
                 return
             parsed = self.parse_mode(spec)
+            if isinstance(parsed, tuple):
+                parsed = self.check_mode(*parsed) or parsed
             if isinstance(parsed, str):
                 self.notify(f"mode not sent: {parsed}", severity="error")
                 return
             self.send_mode(*parsed)
 
-        self.push_screen(TextPromptScreen("Mode  NAME[:key=value,...]", help_text, value=name), done)
+        self._prompt(TextPromptScreen("Mode  NAME[:key=value,...]", help_text, value=name, purpose="mode"), done)
 
     def send_mode(self, name: str, args: dict[str, Any]) -> None:
+        text = f"mode {name}" + (":" + ",".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
+                                                for k, v in args.items()) if args else "")
         if self.source.send_event("mode", {"mode": name, **args}):
-            self.state.log(f"mode {name} {args or ''} sent")
+            msg_id = getattr(self.source, "_ids", None)
+            if msg_id is not None:
+                self.state.sent[msg_id] = text
+            self.state.log(f"{text} sent")
         else:
             self.notify("mode NOT sent: no link to the core", severity="error")
+
+    def _prompt(self, screen: TextPromptScreen, done: Callable[[str | None], None]) -> None:
+        screen.opened_state = self.state.state_name
+        self.push_screen(screen, done)
 
     def action_load_mission(self) -> None:
         def done(path: str | None) -> None:
             if path and not self.source.load_mission(path):
                 self.notify("mission NOT sent: no link to the core", severity="error")
 
-        self.push_screen(TextPromptScreen("Load mission (.plan)", "a path the core can read", placeholder="missions/x.plan"),
-                         done)
+        self._prompt(TextPromptScreen("Load mission (.plan)",
+                                      "a QGroundControl .plan the core can read (relative: to the core's directory)",
+                                      placeholder="configs/missions/default.plan", purpose="mission"), done)
 
     def action_play_pause(self) -> None:
         getattr(self.source, "play_pause", lambda: None)()
@@ -495,7 +612,8 @@ class CockpitApp(App[int]):
     # ---------------------------------------------------------- core messages
     def on_core_message(self, msg: dict[str, Any]) -> None:
         if msg.get("type") == "result" and msg.get("refused") and not msg.get("accepted"):
-            self.notify(f"{str(msg.get('event')).upper()} REFUSED: failed checks: {', '.join(msg['refused'])}",
+            what = "failed checks: " if msg.get("event") == "arm" else ""
+            self.notify(f"{str(msg.get('event')).upper()} REFUSED: {what}{', '.join(msg['refused'])}",
                         severity="error", timeout=15)
         elif msg.get("type") == "error":
             self.notify(f"core: {msg.get('error')}", severity="error", timeout=8)
@@ -519,12 +637,20 @@ class CockpitApp(App[int]):
         st = self.state
         if hasattr(self.source, "tick_replay"):
             self.source.tick_replay()
-        av = tuple(st.available)
+        av = (tuple(st.available), self.live_ok())
         if av != self._available and self.screen_stack:  # (an app being torn down has no screen left)
             self._available = av
             self.refresh_bindings()
+        self._close_stale_prompts()
         try:
             self._show("#status", status_text(st))
+            alert = alert_text(st, self.source)
+            bar = self.query_one("#alert", TextView)
+            rows = len(alert.plain.splitlines())
+            bar.display = rows > 0
+            if rows and bar.styles.height != rows:
+                bar.styles.height = rows
+            self._show("#alert", alert)
             if every_tab or self._active_tab() == "overview":  # hidden, they are drawn when shown
                 self._show("#numbers", numbers_text(st))
                 self._show("#actuators", actuators_text(st, self.query_one("#actuators").size.width))
@@ -537,6 +663,22 @@ class CockpitApp(App[int]):
                 self._show("#replaybar", self.source.bar_text())  # type: ignore[attr-defined]
         except Exception:  # not mounted yet / being torn down
             pass
+
+    def _close_stale_prompts(self) -> None:
+        """The command palette and the mode / mission prompt offer what the state they were opened
+        in allowed: a chart state change closes them (as ``ConfirmScreen`` cancels itself)."""
+        name = self.state.state_name
+        if not self.screen_stack:
+            return
+        screen = self.screen
+        if not (isinstance(screen, CommandPalette) or (isinstance(screen, TextPromptScreen) and screen.purpose)):
+            return
+        if not hasattr(screen, "opened_state"):
+            screen.opened_state = name  # type: ignore[attr-defined]  # (the palette: first seen now)
+        if name != screen.opened_state and screen.is_mounted:  # (one being mounted: at the next refresh)
+            what = "command palette" if isinstance(screen, CommandPalette) else f"{screen.purpose} prompt"
+            self.notify(f"{what} closed: the state changed to {str(name).upper()}", severity="warning")
+            screen.dismiss(None)
 
     def refresh_plots(self) -> None:
         """The visible tab's plots and map (each repaints only if what it shows changed)."""
@@ -569,12 +711,68 @@ class CockpitApp(App[int]):
 # ------------------------------------------------------------------ text panels
 def _sensor(st: CockpitState, name: str) -> tuple[str, str]:
     h = (st.get("health") or {}).get(name) or {}
-    state = h.get("state")
-    age = h.get("age_s")
     if h.get("error"):
         return f"ERROR {h['error']}"[:24], f"bold {VERMILLION}"
-    text = fmt_age(age, state == "stale")
-    return text, (f"bold {VERMILLION}" if state == "stale" else "")
+    age, stale = st.sensor_age(name)  # (grows with the snapshot's age: never frozen at a fresh value)
+    return fmt_age(age, stale), (f"bold {VERMILLION}" if stale else "")
+
+
+def encoders_lost(st: CockpitState) -> bool:
+    """The throttle-arm / wheel angles come from encoders that are stale or failing (or the rule says so)."""
+    h = (st.get("health") or {}).get("encoders") or {}
+    return h.get("state") == "stale" or bool(h.get("error")) or "encoder_stale" in (st.get("failsafes") or {})
+
+
+def alert_text(st: CockpitState, source: Any) -> Text:
+    """The standing alert line (empty when all is well): what the operator must do when the cockpit
+    cannot help.  The engine kill switch, in capitals, is the answer to each."""
+    t = Text(no_wrap=True, overflow="ellipsis")
+    if st.source != "live":
+        return t
+    parts: list[str] = []
+    pending = getattr(source, "estop_pending_age", None)
+    if st.foreign_core:
+        parts.append(st.foreign_core)
+    if isinstance(pending, (int, float)):
+        parts.append(f"E-STOP PENDING {pending:.1f}s: NOT SENT (no link; dropped after {ESTOP_QUEUE_S:g}s). "
+                     "USE THE ENGINE KILL SWITCH")
+    if st.snapshot is not None and not st.connected and not st.foreign_core:
+        why = f" ({st.bye})" if st.bye else ""
+        parts.append(f"LINK DOWN: USE THE ENGINE KILL SWITCH{why}")
+    elif st.snapshot is not None and st.connected and (st.snapshot_age() or 0.0) > LINK_STALE_S:
+        parts.append(f"NO DATA FROM THE CORE FOR {st.snapshot_age():.1f}s: USE THE ENGINE KILL SWITCH")
+    elif st.state_name == "Recovery" and encoders_lost(st):
+        thr = st.get("throttle_deg")
+        last = f" HELD AT {thr:.0f} DEG" if isinstance(thr, (int, float)) else " NOT AT NEUTRAL"
+        parts.append(f"USE THE ENGINE KILL SWITCH: RECOVERY CANNOT REACH SAFE (ENCODERS STALE, THROTTLE ARM{last})")
+    for k, part in enumerate(parts):  # one line each (the bar is as tall as it needs)
+        t.append(("\n" if k else "") + f" {part} ", f"bold reverse {VERMILLION}")
+    return t
+
+
+def _armed_field(st: CockpitState, t: Text) -> None:
+    """Whether the servos are driven, said truthfully: Recovery is not "disarmed"; in ARMED the
+    state already says it."""
+    name, armed = st.state_name, st.get("armed")
+    if name == "Recovery":
+        if encoders_lost(st):
+            t.append("  THROTTLE ARM NOT AT NEUTRAL? (enc stale)", f"bold {VERMILLION}")
+        else:
+            t.append("  throttle arm to neutral", f"bold {ORANGE}")
+        return
+    if name == "Armed" and armed:
+        return
+    t.append("  ")
+    t.append("--" if armed is None else ("ARMED" if armed else "disarmed"), f"bold {YELLOW}" if armed else "")
+
+
+def _failsafe_field(st: CockpitState) -> str:
+    """The active failsafe rules; in Recovery / Safe also what sent the chart there (the e-stop's
+    latch stays active, a gps_lost rule clears: both are shown until the reset or the next arm)."""
+    fs: dict[str, str] = dict(st.get("failsafes") or {})
+    for cause in st.recovery_causes():
+        fs.setdefault(cause, "recovery")
+    return ",".join(f"{k}:{v}" for k, v in fs.items())
 
 
 def status_text(st: CockpitState) -> Text:
@@ -591,12 +789,10 @@ def status_text(st: CockpitState) -> Text:
     t.append(str(mode) if mode is not None else "--")
     if st.get("rough_water"):
         t.append(" ROUGH", f"bold {ORANGE}")  # the supervisor's rough-water profile is in force
-    armed = st.get("armed")
-    t.append("  ")
-    t.append("--" if armed is None else ("ARMED" if armed else "disarmed"), f"bold {YELLOW}" if armed else "")
-    fs = st.get("failsafes") or {}
+    _armed_field(st, t)
+    fs = _failsafe_field(st)
     if fs:
-        t.append("  FAILSAFE " + ",".join(f"{k}:{v}" for k, v in fs.items()), f"bold {VERMILLION}")
+        t.append("  FAILSAFE " + fs, f"bold {VERMILLION}")
     if st.source == "replay":
         t.append("  REPLAY (no commands)", f"bold {ORANGE}")
     else:
@@ -611,15 +807,28 @@ def status_text(st: CockpitState) -> Text:
     t.append("\n")
     gps = st.get("gps") or {}
     t.append(" fix ", "dim")
+    gps_age, gps_stale = st.sensor_age("gps")
+    status = st.get("gps_status")  # the receiver's latest word ("no_fix", "low_quality"); gps is the last accepted fix
+    if status == "no_fix":
+        t.append("NOFIX", f"bold {VERMILLION}")
+    elif status == "low_quality":
+        t.append("LOWQ", f"bold {VERMILLION}")
+    elif gps and gps_stale:
+        t.append(fmt_age(gps_age, True), f"bold {VERMILLION}")
     if not gps:
-        t.append("--")
+        if status not in ("no_fix", "low_quality"):
+            t.append("--")
     else:
         q = gps.get("fix_quality")
-        t.append(_FIX.get(q, f"q{q}") if q is not None else "--")
         sats = gps.get("satellites")
         hdop = gps.get("hdop")
-        t.append(f" {sats if sats is not None else '--'} sat HDOP {hdop:.1f}" if hdop is not None
-                 else f" {sats if sats is not None else '--'} sat HDOP --")
+        text = (_FIX.get(q, f"q{q}") if q is not None else "--") + (
+            f" {sats if sats is not None else '--'} sat HDOP {hdop:.1f}" if hdop is not None
+            else f" {sats if sats is not None else '--'} sat HDOP --")
+        if status in ("no_fix", "low_quality") or gps_stale:
+            t.append(f" (last {text})", "dim")  # the last accepted fix, not the receiver's state now
+        else:
+            t.append(text)
     for name_, short in (("gps", "gps"), ("gyro", "gyro"), ("encoders", "enc"), ("servo", "servo")):
         text, style = _sensor(st, name_)
         t.append(f"  {short} ", "dim")
@@ -671,7 +880,7 @@ def numbers_text(st: CockpitState) -> Text:
         t.append(f" {b:>5} ", "dim")
         t.append(f"{vb:>10}")
         t.append(f" {unit}", "dim")
-    refused = st.get("refused") or []
+    refused = st.last_refused  # this UI's last refused event, until accepted or the state changes
     if refused:
         t.append("\nrefused: " + ", ".join(refused), f"bold {VERMILLION}")
     return t
@@ -684,6 +893,10 @@ def actuators_text(st: CockpitState, width: int) -> Text:
     cmd = st.get("command") or {}
     bar_w = max(8, width - 20)
     t = Text("Actuators", "bold", no_wrap=True, overflow="crop")
+    enc_age, enc_stale = st.sensor_age("encoders")
+    # The angles are the encoders' readings: as old as the encoders' last good sample.
+    ang_age = enc_age if enc_stale and enc_age is not None else age
+    ang_stale = f"STALE {ang_age:.1f}s" if enc_stale and ang_age is not None else stale
     for label, key, lo_k, hi_k, sp_key in (("thr", "throttle_deg", "throttle_min_deg", "throttle_max_deg",
                                             "throttle_setpoint_deg"),
                                            ("whl", "steering_deg", "steering_min_deg", "steering_max_deg",
@@ -691,10 +904,12 @@ def actuators_text(st: CockpitState, width: int) -> Text:
         v = st.get(key)
         lo, hi = env.get(lo_k), env.get(hi_k)
         t.append(f"\n{label} ", "dim")
-        t.append(f"{fmt_value(v, '6.1f', age):>10} ")
+        shown = ang_stale if (ang_stale and v is not None) else fmt_value(v, '6.1f', age)
+        t.append(f"{shown:>10} ", f"bold {VERMILLION}" if ang_stale and v is not None else "")
         if lo is not None and hi is not None:
             margin = (hi - lo) * 0.25
-            t.append_text(gauge(v, lo - margin, hi + margin, bar_w, env=(lo, hi), setpoint=st.get(sp_key), stale=stale))
+            t.append_text(gauge(v, lo - margin, hi + margin, bar_w, env=(lo, hi), setpoint=st.get(sp_key),
+                                stale=ang_stale))
         else:
             t.append("--")
     for label, key in (("thr V", "throttle_volts"), ("whl V", "steering_volts")):

@@ -3,7 +3,8 @@
 
 The heartbeat comes from the UI's own event loop on purpose: a UI that freezes stops sending it,
 and the core's operator-presence failsafe notices.  ``LiveLink.send`` writes at once (an e-stop
-does not wait for a timer); it never raises: a dead core is shown, not thrown.
+does not wait for a timer); it never raises: a dead core is shown, not thrown.  ``abandon`` ends
+the reconnecting (``hil.ui.app.LiveSource`` does when another core answers on the socket).
 """
 
 from __future__ import annotations
@@ -47,6 +48,13 @@ class LiveLink:
             except (asyncio.CancelledError, Exception):
                 pass
         self._close_writer()
+
+    def abandon(self) -> None:
+        """Close the connection and stop reconnecting (the core that answered is not this UI's);
+        no status is reported for it: the caller says why."""
+        self._close_writer()
+        if self._task is not None:
+            self._task.cancel()
 
     @property
     def connected(self) -> bool:

@@ -13,7 +13,8 @@ and safety.  The UI quitting stops it (SIGTERM: the actuators to 0 V, the ports 
 closed).  A simulated boat's core also holds the read end of a lifeline pipe from this process,
 so it ends when the UI dies or its terminal closes (SIGHUP) and says why in its log; the boat's
 core does not: its operator's heartbeat stops and the operator-presence failsafe takes it to
-Recovery.  Its output goes to ``core.out`` beside the socket, since the UI owns the terminal.
+Recovery.  Its output goes to ``core.out`` beside the socket, since the UI owns the terminal (the
+previous core's is kept as ``core.out.prev``).  The UI attaches to the core it started only.
 """
 
 from __future__ import annotations
@@ -53,6 +54,8 @@ def spawn_core(spec: dict[str, Any], *, stats_path: Path | None = None, output: 
         raise CoreRunning(already_running(hello, sock))
     prepare_socket_dir(sock)
     out_path = output or sock.with_name("core.out")
+    if out_path.exists():  # the previous core's log (its last line says why it stopped) is kept once
+        out_path.replace(out_path.with_name(out_path.name + ".prev"))
     spec_path = sock.with_name(f"core-spec-{os.getpid()}.json")
     spec_path.write_text(json.dumps(spec), encoding="utf-8")
     cmd = [sys.executable, "-m", "hil.launch", "core", "--spec", str(spec_path)]
@@ -136,7 +139,7 @@ def _main_with_core(args: argparse.Namespace, kind: str) -> int:
         return 2
     code = 0
     try:
-        code = _run_app(CockpitApp(LiveSource(Path(spec["socket"]))))
+        code = _run_app(CockpitApp(LiveSource(Path(spec["socket"]), core_pid=proc.pid)))  # that core only
     finally:
         stop_core(proc)
         tail = out_path.read_text(errors="replace").strip().splitlines()

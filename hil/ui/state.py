@@ -5,7 +5,12 @@ them as messages arrive, a replay (``hil.ui.replay_source``) from a log's topics
 only read it.  Histories are bounded (``HISTORY_S`` at the snapshot rate) and keyed by name.
 
 Ages: ``link_age(now)`` is the time since the last message from the core (monotonic), and every
-value the core sends is as old as its snapshot.  ``sensor_age`` is the core's own sample age.
+value the core sends is as old as its snapshot.  A sensor's age is the core's own sample age plus
+the snapshot's (``sensor_age``): with the link down it keeps growing instead of freezing.
+
+The core's identity (its ``hello``: pid and instance) is kept: the live source attaches to one
+core only (``hil.ui.app.LiveSource``).  ``recovery_causes`` says why the chart went to Recovery
+(the failsafes of that tick, or the transition's cause), for as long as it is in Recovery or Safe.
 """
 
 from __future__ import annotations
@@ -98,7 +103,16 @@ class CockpitState:
     track: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=HISTORY_POINTS))
     events: deque[str] = field(default_factory=lambda: deque(maxlen=EVENT_LINES))
     estops: list[dict[str, Any]] = field(default_factory=list)
-    last_refused: list[str] = field(default_factory=list)
+    last_refused: list[str] = field(default_factory=list)  # this UI's last refused event's reasons
+    last_refused_event: str | None = None
+    core_pid: int | None = None  # from the core's hello
+    core_instance: str | None = None
+    client_id: int | None = None  # this connection's number at the core (its hello's ``client``)
+    foreign_core: str | None = None  # another core answered on the socket: this UI did not attach
+    bye: str | None = None  # why the core said it was closing (its ``bye``), until the next hello
+    failsafe_history: deque[dict[str, Any]] = field(default_factory=lambda: deque(maxlen=200))
+    last_recovery: dict[str, Any] | None = None  # the last transition into Recovery
+    sent: dict[Any, str] = field(default_factory=dict)  # message id -> what this UI sent (mode changes)
     version: int = 0  # bumped by every ingest (the screens skip redraws when it has not moved)
     last_rx: float | None = None  # monotonic time of the last message of any kind
     clock: Any = time.monotonic  # replaced by a replay's play clock
@@ -117,14 +131,26 @@ class CockpitState:
         elif kind == "hello":
             self.core_kind = msg.get("core")
             self.mission = msg.get("mission") or self.mission
+            self.core_pid = msg.get("pid")
+            self.core_instance = msg.get("instance")
+            self.client_id = msg.get("client")
             self.connected = True
             self.link_error = None
+            self.bye = None
             self.log(f"connected to the core ({self.core_kind}, pid {msg.get('pid')})")
         elif kind == "mission":
-            self.mission = msg.get("data") or self.mission
-            self.log("mission loaded")
+            new = msg.get("data") or self.mission
+            old = self.mission
+            self.mission = new
+            # The core sends the map again when it replans the path (each start, each resume):
+            # that is not a new mission.
+            if (new.get("waypoints"), new.get("geofence")) != (old.get("waypoints"), old.get("geofence")):
+                self.log(f"mission loaded ({len(new.get('waypoints') or [])} waypoints)")
         elif kind == "estop":
             self.estops.append(msg)
+            self.log(self._estop_line(msg))
+        elif kind == "bye":
+            self.bye = str(msg.get("reason") or "no reason given")
         elif kind == "result":
             self.ingest_result(msg)
         elif kind == "error":
@@ -150,19 +176,45 @@ class CockpitState:
             if m.get("y") is not None:
                 self.track.append((m["x"], m["y"]))
 
+    def _estop_line(self, msg: dict[str, Any]) -> str:
+        """Where an e-stop the core acted on came from: this UI (pressed, or queued while the link
+        was down), another client (role and number), and the state it found."""
+        cid, role = msg.get("client"), msg.get("role")
+        if cid is not None and cid == self.client_id:
+            who = "this UI, queued while the link was down" if msg.get("queued") else "this UI"
+        elif cid is None:
+            who = "unknown client"
+        else:
+            who = f"REMOTE: {role or 'client'} #{cid}" + (", queued while its link was down" if msg.get("queued") else "")
+        return (f"{_t(msg.get('t'))} E-STOP from {who}: {str(msg.get('state_before')).upper()} -> "
+                f"{str(msg.get('state')).upper()}")
+
     def ingest_transition(self, tr: dict[str, Any]) -> None:
+        if tr.get("to") == "Recovery":
+            self.last_recovery = tr
+        if tr.get("to") != tr.get("from"):
+            self.last_refused, self.last_refused_event = [], None  # a refusal is of the state it was made in
         origin = f" [{tr['origin']}]" if tr.get("origin") else ""  # a ground station's command
         self.log(f"{_t(tr.get('t'))} {str(tr.get('from', '?')).upper()} -> {str(tr.get('to', '?')).upper()}"
                  f"  ({tr.get('cause', '')}){origin}")
 
     def ingest_failsafe(self, ev: dict[str, Any]) -> None:
+        self.failsafe_history.append(ev)
         self.log(f"{_t(ev.get('t'))} FAILSAFE {ev.get('condition')}: {ev.get('action')}")
 
     def ingest_result(self, msg: dict[str, Any]) -> None:
         refused = msg.get("refused") or []
+        event = msg.get("event")
         if refused and not msg.get("accepted"):
-            self.last_refused = list(refused)
-            self.log(f"{msg.get('event')} REFUSED: {', '.join(refused)}")
+            self.last_refused, self.last_refused_event = list(refused), event
+            self.log(f"{event} REFUSED: {', '.join(refused)}")
+        elif msg.get("accepted"):
+            if event == self.last_refused_event:
+                self.last_refused, self.last_refused_event = [], None
+            if event == "mode":
+                self.log(f"{self.sent.pop(msg.get('id'), 'mode')} accepted")
+        if not msg.get("accepted"):
+            self.sent.pop(msg.get("id"), None)
 
     def log(self, line: str) -> None:
         self.events.append(line)
@@ -172,6 +224,8 @@ class CockpitState:
         self.series.clear()
         self.track.clear()
         self.events.clear()
+        self.failsafe_history.clear()
+        self.last_recovery = None
         self.snapshot = None
         self.snapshot_rx = None
         self.version += 1
@@ -194,6 +248,32 @@ class CockpitState:
                 return None
             cur = cur.get(p)
         return cur
+
+    def sensor_age(self, name: str, now: float | None = None) -> tuple[float | None, bool]:
+        """A sensor's age now (its age at the core plus the snapshot's) and whether it is stale
+        (the core says so, or the snapshot itself is old)."""
+        h = (self.get("health") or {}).get(name) or {}
+        age = h.get("age_s")
+        snap = self.snapshot_age(now)
+        snap_stale = snap is not None and snap > LINK_STALE_S
+        if age is None:
+            return None, snap_stale
+        return age + (snap or 0.0), h.get("state") == "stale" or bool(h.get("error")) or snap_stale
+
+    def recovery_causes(self) -> list[str]:
+        """Why the chart is in Recovery / Safe now: the failsafes that fired on the tick of the last
+        transition into Recovery (or that transition's cause); [] outside Recovery and Safe."""
+        if self.state_name not in ("Recovery", "Safe") or self.last_recovery is None:
+            return []
+        tr = self.last_recovery
+        t = tr.get("t")
+        if tr.get("cause") == "failsafe" and isinstance(t, (int, float)):
+            names = [ev.get("condition") for ev in self.failsafe_history
+                     if ev.get("action") == "recovery" and isinstance(ev.get("t"), (int, float))
+                     and t - 0.5 <= ev["t"] <= t + 1e-6]
+            if names:
+                return list(dict.fromkeys(str(n) for n in names))
+        return [str(tr.get("cause") or "?")]
 
     @property
     def state_name(self) -> str | None:
