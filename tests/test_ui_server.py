@@ -255,3 +255,11 @@ def test_closing_says_bye_with_the_reason():
             pass
         assert any(m["type"] == "bye" and m["reason"] == "core stopped: SIGTERM" for m in msgs)
         c.close()
+
+
+def test_already_running_names_the_socket_option_the_other_commands_need():
+    from hil.core.process import already_running
+
+    line = already_running({"core": "sim", "pid": 42}, Path("/tmp/x/core.sock"))
+    assert "'hil ui --socket /tmp/x/core.sock'" in line and "'hil stop --socket /tmp/x/core.sock'" in line
+    assert "--socket" not in already_running({"core": "sim", "pid": 42}, DEFAULT_SOCKET)
