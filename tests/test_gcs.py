@@ -884,6 +884,66 @@ def test_mission_start_at_rest_says_to_arm_first(rig: Rig) -> None:
     assert any("arm first" in t for t in rig.texts())
 
 
+def test_set_current_to_the_waypoint_already_current_or_to_home_never_resets_the_guidance(rig: Rig) -> None:
+    """MAVSDK resends MISSION_SET_CURRENT(0) on every MISSION_CURRENT that is not 0: the boat answers
+    each (item 0, home, is the route's first waypoint, as in ArduPilot) and leaves the guidance be."""
+    from hil.core.gcs.missions import item_seq
+
+    rig.under_way()
+    for _ in range(30):
+        if rig.state == "Tracking":
+            break
+        rig.run(1)
+    sup = rig.core.supervisor
+    assert rig.state == "Tracking" and sup.current_waypoint == 0
+    guidance = sup._guidance
+    rig.take("MISSION_CURRENT")
+    for _ in range(30):
+        rig.gcs.mav.mission_set_current_send(1, 1, 0)
+        rig.tick(1)
+    rig.command(M.MAV_CMD_DO_SET_MISSION_CURRENT, item_seq(mission_items(rig.mission), 0))
+    rig.tick(2)
+    assert sup._guidance is guidance  # not planned again
+    assert rig.ack(M.MAV_CMD_DO_SET_MISSION_CURRENT) == M.MAV_RESULT_ACCEPTED
+    first = item_seq(mission_items(rig.mission), 0)
+    assert [m.seq for m in rig.take("MISSION_CURRENT")][:30] == [first] * 30
+
+
+def test_refusal_texts_a_flood_of_requests_causes_are_said_once_a_second_with_their_count(rig: Rig) -> None:
+    """In Recovery every MISSION_SET_CURRENT is refused: each answered, its text said once a second."""
+    from hil.core.gcs.missions import item_seq
+
+    rig.under_way()
+    rig.command(M.MAV_CMD_DO_FLIGHTTERMINATION, 1)
+    rig.tick(5)
+    assert rig.state == "Recovery"
+    rig.texts()
+    rig.take("MISSION_CURRENT")
+    seq = item_seq(mission_items(rig.mission), 2)
+    for _ in range(80):  # 0.8 s, one a tick
+        rig.gcs.mav.mission_set_current_send(1, 1, seq)
+        rig.tick(1)
+    texts = [t for t in rig.texts() if "waypoint refused" in t]
+    assert len(texts) == 1 and "(x" not in texts[0]
+    assert len(rig.take("MISSION_CURRENT")) >= 79  # every request still answered
+    rig.tick(40)
+    said = "".join(rig.texts())  # (its chunks)
+    assert said.count("waypoint refused") == 1 and "(x79 in the last 1.0 s)" in said, said
+    rig.tick(200)
+    assert not any("waypoint refused" in t for t in rig.texts())
+
+
+def test_many_different_refusal_texts_are_capped_per_second(rig: Rig) -> None:
+    from hil.core.gcs.vehicle import TEXTS_PER_S
+
+    rig.run(1)
+    rig.texts()
+    for k in range(50):
+        rig.gcs.mav.param_request_read_send(1, 1, f"NOPE{k}".encode(), -1)
+    rig.tick(2)
+    assert sum("unknown parameter" in t for t in rig.texts()) == TEXTS_PER_S
+
+
 def test_a_flood_of_unsupported_commands_is_each_answered_but_said_once_a_second_and_kept_bounded(rig: Rig) -> None:
     from hil.core.gcs.vehicle import OUTCOMES_KEPT
 
@@ -899,9 +959,12 @@ def test_a_flood_of_unsupported_commands_is_each_answered_but_said_once_a_second
     assert sum("not supported" in t for t in rig.texts()) == 1  # all within a second
     assert rig.vehicle.commands["31337 UNSUPPORTED"] == n and len(rig.vehicle.outcomes) == OUTCOMES_KEPT
     rig.tick(100)
+    said = [t for t in rig.texts() if "not supported" in t]  # the repeats, counted
+    assert len(said) == 1 and f"(x{n - 1} in the last" in said[0], said
+    rig.tick(100)
     rig.command(31337)
     rig.tick(2)
-    assert sum("not supported" in t for t in rig.texts()) == 1
+    assert [t for t in rig.texts() if "not supported" in t] == ["31337: not supported"]
 
 
 def test_recovery_still_shows_the_boat_armed_while_its_servos_are_driven(rig: Rig) -> None:

@@ -75,7 +75,11 @@ ITEM_RETRIES = 5
 PARAMS_PER_TICK = 20  # a parameter list streams at most this many PARAM_VALUEs a tick
 STATUSTEXT_CHARS = 50
 OUTCOMES_KEPT = 200  # the last commands' outcomes kept for the summary (all are counted and logged)
-UNSUPPORTED_SAID_S = 1.0  # an unsupported command's STATUSTEXT, at most once a second per command
+# The STATUSTEXTs a ground station's request causes (refusals, warnings: not transitions nor
+# failsafes) go through one limit: the same text at most once per TEXT_REPEAT_S (its repeats counted
+# and said once, "... (x37 in the last 1.0 s)"), and at most TEXTS_PER_S of them a second in all.
+TEXT_REPEAT_S = 1.0
+TEXTS_PER_S = 10
 _UINT16_MAX = 0xFFFF  # MISSION_CURRENT.total when there is no mission (0 means "not supported")
 # The operator's events that make the boat move (or change how it moves): they need the ground
 # station's recent HEARTBEAT, and its heartbeats are the operator's presence from then on.
@@ -122,6 +126,18 @@ class _Pending:
 
 
 @dataclass
+class _Said:
+    """A rate-limited text: when it was last said (or first held back), how many since were not said,
+    and where the last of them was going."""
+
+    t: float
+    held: int
+    severity: int
+    link: GcsLink | None
+    to: GcsId | None
+
+
+@dataclass
 class _Upload:
     mission_type: int
     count: int
@@ -162,7 +178,9 @@ class MavlinkVehicle:
         self.commander: GcsId | None = None  # that ground station (its heartbeats are the operator's presence)
         self.commands: Counter[str] = Counter()  # outcomes, "COMMAND RESULT"
         self.outcomes: deque[dict[str, Any]] = deque(maxlen=OUTCOMES_KEPT)  # the last outcomes (all: /events/gcs)
-        self._unsupported_said: dict[int, float] = {}  # when each unsupported command was last said
+        self._said: dict[str, _Said] = {}  # the rate-limited texts said (or held back) within TEXT_REPEAT_S
+        self._texts_window: tuple[float, int] = (-math.inf, 0)  # the limit's second: its start, texts said in it
+        self.texts_collapsed = 0  # rate-limited texts not said on their own (counted in a later one)
         self.internal_errors: list[str] = []
         self._sent_transitions = len(core.transitions)
         self._sent_failsafes = len(core.failsafe_events)
@@ -390,11 +408,8 @@ class MavlinkVehicle:
             self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED)
             self._answer(link, self._send_home, src)
         else:
-            why = f"{_cmd_name(cmd)}: not supported"
-            self._ack(link, src, cmd, M.MAV_RESULT_UNSUPPORTED, why)  # every one answered, said once a second
-            if t - self._unsupported_said.get(cmd, -math.inf) >= UNSUPPORTED_SAID_S:
-                self._unsupported_said[cmd] = t
-                self._status(why, M.MAV_SEVERITY_WARNING, link, src)
+            # every one answered; its text rate-limited as every refusal's
+            self._refuse(link, src, cmd, M.MAV_RESULT_UNSUPPORTED, f"{_cmd_name(cmd)}: not supported")
 
     def _on_set_mode(self, link: GcsLink, msg: Any, t: float) -> None:
         self._set_mode(link, (msg.get_srcSystem(), msg.get_srcComponent()), M.MAV_CMD_DO_SET_MODE, msg.base_mode,
@@ -451,9 +466,7 @@ class MavlinkVehicle:
             if p.kind == "mission":
                 self._finish_mission(p, reasons)
                 continue
-            if p.kind == "set_current":
-                if reasons:
-                    self._status(f"waypoint refused: {', '.join(reasons)}", M.MAV_SEVERITY_WARNING, p.link, p.src)
+            if p.kind == "set_current":  # a refusal's STATUSTEXT goes to every link (_status_texts)
                 self._answer(p.link, self._send_mission_current, p.src)
                 if p.command:
                     self._ack(p.link, p.src, p.command, M.MAV_RESULT_DENIED if reasons else M.MAV_RESULT_ACCEPTED,
@@ -494,9 +507,54 @@ class MavlinkVehicle:
             self.log.put("/events/gcs", self.core.state.t, entry)
 
     # ------------------------------------------------------------ status texts
-    def _status(self, text: str, severity: int, link: GcsLink | None = None, to: GcsId | None = None) -> None:
+    def _status(self, text: str, severity: int, link: GcsLink | None = None, to: GcsId | None = None,
+                limited: bool = True) -> None:
         """A STATUSTEXT (split into MAVLink 2 chunks when longer than 50 characters), to ``link``
-        (ground station ``to`` on it) or to every link."""
+        (ground station ``to`` on it) or to every link.  ``limited`` (every text a request causes):
+        through the rate limit (``TEXT_REPEAT_S``, ``TEXTS_PER_S``)."""
+        if limited:
+            said = self._said.get(text)
+            if said is None:
+                said = self._said[text] = _Said(-math.inf, 0, severity, link, to)
+            said.held += 1
+            said.severity, said.link, said.to = severity, link, to
+            if not self._say_held(text, said, self.core.state.t):
+                self.texts_collapsed += 1
+            return
+        self._send_text(text, severity, link, to)
+
+    def _text_allowed(self, t: float) -> bool:
+        """Whether one more rate-limited text fits this second's ``TEXTS_PER_S`` (counted when it does)."""
+        start, n = self._texts_window
+        if t - start >= 1.0:
+            start, n = t, 0
+        if n >= TEXTS_PER_S:
+            return False
+        self._texts_window = (start, n + 1)
+        return True
+
+    def _say_held(self, text: str, said: _Said, t: float) -> bool:
+        """Say ``text`` when its ``TEXT_REPEAT_S`` is over and this second has room: on its own for
+        one, with its count for more ("... (x37 in the last 1.0 s)"); whether it was said."""
+        if not said.held or t - said.t < TEXT_REPEAT_S or not self._text_allowed(t):
+            return False
+        if said.held > 1:
+            since = f" in the last {t - said.t:.1f} s" if math.isfinite(said.t) else ""
+            text = f"{text} (x{said.held}{since})"
+        self._send_text(text, said.severity, said.link, said.to)
+        said.t, said.held = t, 0
+        return True
+
+    def _said_again(self, t: float) -> None:
+        """The rate-limited texts held back: each said once its ``TEXT_REPEAT_S`` is over, with its
+        count; a text not repeated within it is forgotten."""
+        for text, said in list(self._said.items()):
+            if not said.held and t - said.t >= TEXT_REPEAT_S:
+                del self._said[text]
+            else:
+                self._say_held(text, said, t)
+
+    def _send_text(self, text: str, severity: int, link: GcsLink | None, to: GcsId | None) -> None:
         data = text.encode("utf-8", "replace")
         chunks = [data[i:i + STATUSTEXT_CHARS] for i in range(0, len(data), STATUSTEXT_CHARS)] or [b""]
         text_id = 0
@@ -515,16 +573,17 @@ class MavlinkVehicle:
         for tr in core.transitions[self._sent_transitions:]:
             sev = (M.MAV_SEVERITY_CRITICAL if tr["to"] == "Recovery" else M.MAV_SEVERITY_NOTICE if tr["to"] == "Hold"
                    else M.MAV_SEVERITY_INFO)
-            self._status(f"{tr['from']} -> {tr['to']}: {tr['cause']}", sev)
+            self._status(f"{tr['from']} -> {tr['to']}: {tr['cause']}", sev, limited=False)
         self._sent_transitions = len(core.transitions)
         for ev in core.failsafe_events[self._sent_failsafes:]:
             sev = M.MAV_SEVERITY_CRITICAL if ev["action"] == "recovery" else M.MAV_SEVERITY_WARNING
-            self._status(f"failsafe {ev['condition']}: {ev['action']}", sev)
+            self._status(f"failsafe {ev['condition']}: {ev['action']}", sev, limited=False)
         self._sent_failsafes = len(core.failsafe_events)
         for r in core.refusals[self._sent_refusals:]:  # the cockpit's and the ground stations' alike
             self._status(f"{r['event']} refused: {', '.join(str(x) for x in r.get('reasons', []))}",
                          M.MAV_SEVERITY_WARNING)
         self._sent_refusals = len(core.refusals)
+        self._said_again(core.state.t)
 
     # ------------------------------------------------------------ missions
     def _track_mission(self) -> None:
@@ -729,12 +788,21 @@ class MavlinkVehicle:
         self._set_current(link, (msg.get_srcSystem(), msg.get_srcComponent()), msg.seq, t, 0)
 
     def _set_current(self, link: GcsLink, src: tuple[int, int], seq: int, t: float, cmd: int) -> None:
+        """The waypoint the guidance heads for.  Item 0 (home) is the route's first waypoint (as in
+        ArduPilot, whose ``set_current_cmd(0)`` restarts the mission at item 1: MISSION_CURRENT then
+        gives that waypoint's item).  The waypoint already current is answered and left alone: a
+        retried request never resets the guidance."""
         index = waypoint_index(mission_items(self._mission), max(1, seq))
         if index is None:
             if cmd:
                 self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"set current: no waypoint at item {seq}")
             else:
                 self._status(f"set current: no waypoint at item {seq}", M.MAV_SEVERITY_WARNING, link, src)
+            return
+        if index == self.core.supervisor.current_waypoint:
+            self._answer(link, self._send_mission_current, src)
+            if cmd:
+                self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED, "already current")
             return
         self.core.post_event("waypoint", {"index": index}, origin=f"gcs link {link.index}")
         self._pending.append(_Pending(link, "set_current", cmd, ["waypoint"], self.core.supervisor.chart.active, src,
