@@ -304,6 +304,26 @@ def test_rearm_after_estop_needs_a_fresh_arm_and_then_runs_again() -> None:
     assert s["failsafes"] == [{"t": 10.0, "condition": "estop", "action": "recovery"}]
 
 
+def test_a_second_safe_after_a_rearm_waits_its_own_settling_time_before_the_run_stops() -> None:
+    mission = load_plan(DEFAULT_MISSION)
+    harness = build_sim_core(CFG, mission, 1, 1)
+    core = harness.core
+
+    def operator(t: float) -> None:
+        if abs(t - 20.0) < 1e-9:
+            core.post_event("arm")  # in Safe since about 14.5 s
+        if abs(t - 24.0) < 1e-9:
+            core.post_event("estop")
+
+    s = run_headless(CFG, mission, seed=1, sea_state=1, duration_s=80.0, harness=harness,
+                     injections=parse_injections(["estop@10"]), hooks=[operator])
+    to = [(e["to"], e["t"]) for e in s["events"]]
+    assert [x for x, _ in to][-3:] == ["Armed", "Recovery", "Safe"]
+    second_safe = to[-1][1]
+    assert s["stopped_by"] == "safe"
+    assert s["sim_time_s"] == pytest.approx(second_safe + CFG.scenario.stop_after_done_s, abs=0.05)
+
+
 def test_the_hardware_estop_line_on_the_dac_node_reaches_recovery_and_blocks_the_rearm() -> None:
     """The switch wired to the DAC node: its level rides on DAC_STATUS; pressed at 30 s."""
     mission = load_plan(DEFAULT_MISSION)

@@ -151,6 +151,8 @@ def run_headless(
             if t - done_since[0] >= cfg.scenario.stop_after_done_s:
                 stopped_by.append("done" if state == "Done" else "safe")
                 return True
+        elif done_since:  # left Done/Safe (a re-arm): the next Done/Safe waits its own time
+            done_since.clear()
         return False
 
     clock = WallClock() if realtime else LockstepClock()
