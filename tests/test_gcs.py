@@ -797,6 +797,34 @@ def test_presence_is_the_ground_stations_in_command_not_anothers_on_the_same_lin
         other.close()
 
 
+def test_every_ground_station_heard_on_a_udpin_link_gets_the_heartbeat_and_telemetry(rig: Rig) -> None:
+    other = _other_gcs(rig)
+    try:
+        rig.under_way()
+        assert rig.vehicle.commander == (255, 190)
+        _drain(other, "HEARTBEAT")
+        other.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        rig.run(3)
+        got = []
+        while (m := other.recv_match(blocking=False)) is not None:
+            got.append(m.get_type())
+        assert got.count("HEARTBEAT") >= 2 and got.count("GLOBAL_POSITION_INT") >= 8 and "SYS_STATUS" in got
+        assert len(rig.take("HEARTBEAT")) >= 3  # the one in command keeps its own
+        # Answers still go to the one that asked only.
+        rig.take("COMMAND_ACK")
+        rig.command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES)
+        rig.tick(2)
+        assert rig.ack(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES) == M.MAV_RESULT_ACCEPTED
+        assert _drain(other, "COMMAND_ACK") == []
+        # A ground station not heard for the operator timeout gets nothing more.
+        rig.run(int(rig.core.cfg.supervisor.failsafe.operator_timeout_s) + 1)
+        _drain(other, "HEARTBEAT")
+        rig.run(2)
+        assert _drain(other, "HEARTBEAT") == []
+    finally:
+        other.close()
+
+
 def test_what_is_addressed_to_another_component_of_our_system_is_not_ours(rig: Rig) -> None:
     rig.run(1)
     eta = rig.core.cfg.supervisor.heading.eta

@@ -4,7 +4,8 @@ Endpoints are written as pymavlink and MAVProxy write them:
 
 * ``udpin:HOST:PORT``: the core listens (``udp:`` means the same).  What it sends goes to the ground
   station in command (``GcsLink.commander``), or, while none is, to the address last heard from;
-  an answer goes to the ground station that asked.  Only a packet the codec accepted (a whole frame,
+  an answer goes to the ground station that asked; the vehicle sends its heartbeat and telemetry to
+  every ground station heard lately (``GcsLink.peers``, ``GcsLink.to_each``).  Only a packet the codec accepted (a whole frame,
   signed when signing is on) tells where a ground station is.  ``udpin:0.0.0.0:14550`` is reachable
   from the network, ``udpin:127.0.0.1:...`` not.
 * ``udpout:HOST:PORT``: the core sends to a ground station listening there (QGroundControl listens on
@@ -209,7 +210,11 @@ class _Sink:
         self.link = link
 
     def write(self, data: bytes) -> None:
-        self.link._out.append((self.link._dest, bytes(data)))
+        link = self.link
+        if link._dests:  # packed once, sent to each
+            link._out.extend((dest, bytes(data)) for dest in link._dests)
+        else:
+            link._out.append((link._dest, bytes(data)))
 
 
 @dataclass
@@ -240,6 +245,7 @@ class GcsLink:
             self.mav.signing.allow_unsigned_callback = lambda mav, msg_id: msg_id == mavlink.MAVLINK_MSG_ID_RADIO_STATUS
         self._out: list[tuple[Address | None, bytes]] = []  # what the codec packed, with its destination
         self._dest: Address | None = None  # where what is packed now goes (None: the peer)
+        self._dests: list[Address] | None = None  # or to each of these (udpin: every ground station heard)
         self._transport: _Udp | _Serial | None = None
         self._next_open_t = 0.0
         self.error: str | None = None
@@ -358,19 +364,41 @@ class GcsLink:
         finally:
             self._dest = None
 
+    def peers(self, t: float, within_s: float, cap: int) -> list[Address]:
+        """udpin: where the ground stations are whose HEARTBEAT came within ``within_s`` (the peer, the
+        one in command's or the last heard, first; the most recently heard next), at most ``cap``;
+        [] on other links (one peer)."""
+        if self.ep.kind != "udpin" or not isinstance(self._transport, _Udp):
+            return []
+        out: list[Address] = [self._transport.peer] if self._transport.peer is not None else []
+        for gcs, heard_t in sorted(self.heartbeats.items(), key=lambda kv: -kv[1]):
+            if len(out) >= cap:
+                break
+            addr = self.addresses.get(gcs)
+            if t - heard_t <= within_s and addr is not None and addr not in out:
+                out.append(addr)
+        return out
+
+    @contextmanager
+    def to_each(self, addresses: list[Address]) -> Iterator[None]:
+        """What is packed inside (once) goes to each of ``addresses`` (udpin), or to the peer when
+        there are fewer than two."""
+        self._dests = list(addresses) if len(addresses) > 1 else None
+        try:
+            yield
+        finally:
+            self._dests = None
+
     def flush(self, t: float) -> bytes:
         """Send what the codec packed this tick; returns the bytes handed to the OS."""
         if not self._out:
             return b""
-        groups: list[tuple[Address | None, list[bytes]]] = []  # consecutive packets to one destination
+        by_dest: dict[Address | None, list[bytes]] = {}  # one datagram per destination, in order
         for dest, packet in self._out:
-            if groups and groups[-1][0] == dest:
-                groups[-1][1].append(packet)
-            else:
-                groups.append((dest, [packet]))
+            by_dest.setdefault(dest, []).append(packet)
         self._out.clear()
         sent: list[bytes] = []
-        for dest, packets in groups:
+        for dest, packets in by_dest.items():
             data = b"".join(packets)
             if self._transport is None:
                 self.stats.tx_dropped_bytes += len(data)

@@ -23,8 +23,9 @@ command that makes the boat move (arm, start, resume, a mode change: ``MOVING_EV
 ground station's HEARTBEAT within ``supervisor.failsafe.operator_timeout_s`` and puts it *in
 command*; its HEARTBEATs, and no other's, are then the operator's presence (``Core.operator_seen``),
 so losing them is the ``operator_lost`` failsafe however many other ground stations are heard.
-Holding, disarming and the e-stop never wait for a heartbeat.  On a udpin link the telemetry goes to
-the ground station in command and every answer to the one that asked.  A cockpit attached at the
+Holding, disarming and the e-stop never wait for a heartbeat.  On a udpin link the heartbeat, the
+telemetry and the status texts go to every ground station whose HEARTBEAT came within the operator
+timeout (at most ``MAX_PEERS``; packed once), and every answer to the one that asked.  A cockpit attached at the
 same time is a presence source of its own.
 
 All traffic, both ways, goes into the field log (``/raw/gcs``), each command's outcome into
@@ -80,6 +81,7 @@ OUTCOMES_KEPT = 200  # the last commands' outcomes kept for the summary (all are
 # and said once, "... (x37 in the last 1.0 s)"), and at most TEXTS_PER_S of them a second in all.
 TEXT_REPEAT_S = 1.0
 TEXTS_PER_S = 10
+MAX_PEERS = 8  # udpin: the ground stations (heard within the operator timeout) the telemetry goes to
 _UINT16_MAX = 0xFFFF  # MISSION_CURRENT.total when there is no mission (0 means "not supported")
 # The operator's events that make the boat move (or change how it moves): they need the ground
 # station's recent HEARTBEAT, and its heartbeats are the operator's presence from then on.
@@ -230,13 +232,20 @@ class MavlinkVehicle:
                 link.sync_signing_clock()
             self._track_mission()
             self._resolve(t)
-            for link, answer, to in self._answers:
-                with link.addressed_to(to):
-                    answer(link)
-            self._answers.clear()
+            timeout = self.core.cfg.supervisor.failsafe.operator_timeout_s
+            peers = {link.index: link.peers(t, timeout, MAX_PEERS) for link in self.links}
             self._status_texts()
+            for link, answer, to in self._answers:
+                if to is None:  # for every ground station (a status text, a new parameter value)
+                    with link.to_each(peers[link.index]):
+                        answer(link)
+                else:
+                    with link.addressed_to(to):
+                        answer(link)
+            self._answers.clear()
             for link in self.links:
-                self._telemetry(link, t)
+                with link.to_each(peers[link.index]):
+                    self._telemetry(link, t)
                 self._stream_params(link, t)
         except Exception as exc:  # noqa: BLE001
             self._internal(exc)
