@@ -6,6 +6,7 @@ pymavlink connection over loopback UDP, so every byte goes through sockets, the 
 
 from __future__ import annotations
 
+import math
 import os
 import socket
 import struct
@@ -1001,6 +1002,23 @@ def test_recovery_still_shows_the_boat_armed_while_its_servos_are_driven(rig: Ri
     rig.tick(120)
     assert rig.state == "Recovery"
     assert rig.received("HEARTBEAT")[-1].base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def test_no_heading_is_reported_before_the_heading_is_known(rig: Rig) -> None:
+    rig.run(2)
+    assert not rig.core.heading.known
+    assert rig.take("ATTITUDE") == [] and rig.take("VFR_HUD") == []
+    assert rig.take("GLOBAL_POSITION_INT")[-1].hdg == 65535
+    rig.under_way()
+    for _ in range(30):
+        if rig.core.heading.known:
+            break
+        rig.run(1)
+    rig.take("ATTITUDE"), rig.take("VFR_HUD"), rig.take("GLOBAL_POSITION_INT")
+    rig.run(1)
+    att, hud, pos = rig.take("ATTITUDE")[-1], rig.take("VFR_HUD")[-1], rig.take("GLOBAL_POSITION_INT")[-1]
+    assert abs((math.degrees(att.yaw) - pos.hdg / 100 + 180) % 360 - 180) < 1.0
+    assert abs((hud.heading - pos.hdg / 100 + 180) % 360 - 180) < 1.0
 
 
 def test_mission_current_total_leaves_out_home(rig: Rig) -> None:

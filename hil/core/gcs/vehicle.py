@@ -1020,7 +1020,7 @@ class MavlinkVehicle:
 
     def _send_attitude(self, link: GcsLink) -> None:
         est = self._estimate()
-        if est is None:
+        if est is None or not self.core.heading.known:  # no yaw to report (ATTITUDE has no 'unknown')
             return
         yaw = math.radians(psi_to_compass_deg(est.positions[2]))
         yaw = yaw - 2 * math.pi if yaw > math.pi else yaw
@@ -1028,6 +1028,8 @@ class MavlinkVehicle:
 
     def _send_vfr_hud(self, link: GcsLink) -> None:
         est = self._estimate()
+        if not self.core.heading.known:  # its heading has no 'unknown' either; the speeds: GLOBAL_POSITION_INT
+            return
         speed = math.hypot(est.rates[0], est.rates[1]) if est is not None else 0.0
         heading = int(round(psi_to_compass_deg(est.positions[2]))) % 360 if est is not None else 0
         env = self.core.cfg.supervisor.failsafe.envelope
