@@ -305,6 +305,24 @@ def test_an_uploaded_mission_is_the_same_mission_as_its_plan_file_and_downloads_
     assert [g.param2 for g in got[1:]] == [it.params[1] for it in route[1:]]
 
 
+def test_an_uploaded_item_0_is_ignored_as_ardupilot_does_home_stays(rig: Rig) -> None:
+    """ArduPilot stores item 0 but always reads home back in its place (AP_Mission::read_cmd_from_storage)."""
+    import dataclasses
+
+    items = mission_items(rig.mission)
+    home = items[0]
+    far = dataclasses.replace(home, lat=home.lat + 0.001, lon=home.lon + 0.001, frame=6)
+    rig.run(1)
+    assert [a.type for a in rig.upload([far] + items[1:])] == [M.MAV_MISSION_ACCEPTED]
+    rig.tick(2)
+    assert rig.core.mission.home == rig.mission.home
+    assert len(rig.core.mission.waypoints) == len(rig.mission.waypoints)
+    rig.command(M.MAV_CMD_GET_HOME_POSITION)
+    rig.tick(2)
+    pos = rig.take("HOME_POSITION")[-1]
+    assert (pos.latitude, pos.longitude) == (round(home.lat * 1e7), round(home.lon * 1e7))
+
+
 def test_an_upload_with_a_missing_item_times_out_and_changes_nothing(rig: Rig) -> None:
     items = mission_items(rig.mission)
     rig.run(1)

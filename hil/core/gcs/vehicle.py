@@ -744,9 +744,8 @@ class MavlinkVehicle:
                                           len(core.refusals), core.mission_version, mtype))
             return
         current = self._mission
-        if mtype == MISSION:
-            home = (items[0].lat, items[0].lon) if items[0].lat or items[0].lon else None
-            route, fence = items[1:], fence_items(current.geofence)
+        if mtype == MISSION:  # item 0 is home's place, ignored as ArduPilot does: home stays the boat's
+            home, route, fence = current.home, items[1:], fence_items(current.geofence)
         else:
             why = fence_polygons_ok(items)
             if why is not None:
