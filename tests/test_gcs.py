@@ -1060,6 +1060,17 @@ def test_message_intervals_only_for_what_is_sent_and_heartbeats_never_off(rig: R
     assert rig.ack(M.MAV_CMD_SET_MESSAGE_INTERVAL) == M.MAV_RESULT_ACCEPTED
 
 
+def test_home_position_is_streamed_and_its_interval_can_be_set(rig: Rig) -> None:
+    rig.run(6)
+    assert len(rig.take("HOME_POSITION")) >= 1  # never asked for
+    rig.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HOME_POSITION, 5e5)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_SET_MESSAGE_INTERVAL) == M.MAV_RESULT_ACCEPTED
+    rig.take("HOME_POSITION")
+    rig.run(2)
+    assert len(rig.take("HOME_POSITION")) >= 3
+
+
 def test_a_legacy_upload_is_asked_for_with_mission_request(rig: Rig) -> None:
     items = mission_items(rig.mission)
     rig.run(1)

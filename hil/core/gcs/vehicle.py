@@ -92,7 +92,7 @@ DEFAULT_INTERVALS_S: dict[int, float] = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_SYS_STATUS: 1.0, M.MAVLINK_MSG_ID_GPS_RAW_INT: 0.5,
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.25, M.MAVLINK_MSG_ID_ATTITUDE: 0.25, M.MAVLINK_MSG_ID_VFR_HUD: 0.25,
     M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: 0.5, M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
-    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 0.5,
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 0.5, M.MAVLINK_MSG_ID_HOME_POSITION: 5.0,
 }
 # REQUEST_DATA_STREAM's groups (ArduPilot's), for ground stations that still ask that way.
 STREAM_GROUPS: dict[int, tuple[int, ...]] = {
@@ -912,8 +912,6 @@ class MavlinkVehicle:
         sender = self._senders().get(msg_id)
         if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             sender = self._send_autopilot_version
-        elif msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
-            sender = self._send_home
         if sender is None:
             self._refuse(link, src, cmd, M.MAV_RESULT_UNSUPPORTED, f"message {msg_id}: not sent by this vehicle")
             return
@@ -927,6 +925,7 @@ class MavlinkVehicle:
             M.MAVLINK_MSG_ID_ATTITUDE: self._send_attitude, M.MAVLINK_MSG_ID_VFR_HUD: self._send_vfr_hud,
             M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: self._send_nav, M.MAVLINK_MSG_ID_MISSION_CURRENT:
             self._send_mission_current, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._send_servo,
+            M.MAVLINK_MSG_ID_HOME_POSITION: self._send_home,
         }
 
     def _telemetry(self, link: GcsLink, t: float) -> None:
