@@ -421,6 +421,29 @@ def test_parameters_are_not_set_while_armed(rig: Rig) -> None:
     assert any("disarmed" in t for t in rig.texts())
 
 
+@pytest.mark.parametrize("value", [-1.0, 0.07])  # out of range (refused here), in range but armed (by the core)
+def test_a_refused_parameter_retried_is_answered_each_time_with_the_old_value_and_said_once(rig: Rig,
+                                                                                          value: float) -> None:
+    """MAVSDK retries a PARAM_SET whose PARAM_VALUE is not the value it asked for: each retry gets the
+    value in force, the refusal's text is said once (its repeats counted once, a second later)."""
+    if value > 0:
+        rig.ready_to_start()
+    else:
+        rig.run(1)
+    eta = rig.core.cfg.supervisor.heading.eta
+    rig.texts()
+    for _ in range(5):  # 5 attempts in 0.75 s
+        rig.gcs.mav.param_set_send(1, 1, b"HDG_ETA", value, M.MAV_PARAM_TYPE_REAL32)
+        rig.tick(15)
+    values = [p.param_value for p in rig.take("PARAM_VALUE") if p.param_id == "HDG_ETA"]
+    assert values == [pytest.approx(eta)] * 5 and rig.core.cfg.supervisor.heading.eta == eta
+    said = "".join(rig.texts())
+    assert said.count("HDG_ETA") == 1, said
+    rig.tick(40)
+    said = "".join(rig.texts())
+    assert said.count("HDG_ETA") == 1 and "(x4 in the last" in said, said
+
+
 def test_parameter_names_are_unique_and_fit_mavlink() -> None:
     table = ParamTable(load_config())
     assert len(table) > 50
