@@ -1062,6 +1062,19 @@ def test_no_heading_is_reported_before_the_heading_is_known(rig: Rig) -> None:
     assert abs((hud.heading - pos.hdg / 100 + 180) % 360 - 180) < 1.0
 
 
+def test_autopilot_version_gives_the_projects_version_and_battery_voltage_is_unknown(rig: Rig) -> None:
+    from importlib.metadata import version
+
+    rig.run(1)
+    rig.command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES)
+    rig.tick(2)
+    v = rig.take("AUTOPILOT_VERSION")[-1].flight_sw_version
+    assert ".".join(str(v >> s & 0xFF) for s in (24, 16, 8)) == version("boat-hil")
+    assert v & 0xFF == M.FIRMWARE_VERSION_TYPE_DEV
+    sys_status = rig.take("SYS_STATUS")[-1]  # no battery measured: the spec's 'unknown' values
+    assert (sys_status.voltage_battery, sys_status.current_battery, sys_status.battery_remaining) == (65535, -1, -1)
+
+
 def test_mission_current_total_leaves_out_home(rig: Rig) -> None:
     rig.run(2)
     assert rig.received("MISSION_CURRENT")[-1].total == len(mission_items(rig.mission)) - 1

@@ -1090,7 +1090,21 @@ class MavlinkVehicle:
         caps = (M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
                 | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
-        link.mav.autopilot_version_send(caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
+        link.mav.autopilot_version_send(caps, _software_version(), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
+
+
+def _software_version() -> int:
+    """The project's version (``boat-hil``'s) as AUTOPILOT_VERSION's ``flight_sw_version``: major,
+    minor, patch, then FIRMWARE_VERSION_TYPE_DEV, a byte each (ArduPilot's layout); 0 when unknown."""
+    try:
+        from importlib.metadata import version
+
+        parts = [int(x) for x in version("boat-hil").split(".")[:3]]
+    except Exception:  # noqa: BLE001 - not installed, or not plain numbers
+        return 0
+    major, minor, patch = (parts + [0, 0, 0])[:3]
+    return ((major & 0xFF) << 24 | (minor & 0xFF) << 16 | (patch & 0xFF) << 8
+            | M.FIRMWARE_VERSION_TYPE_DEV)
 
 
 def _send_statustext(link: GcsLink, *, severity: int, text: bytes, text_id: int, seq: int) -> None:
