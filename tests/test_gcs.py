@@ -171,9 +171,10 @@ def test_the_boat_introduces_itself_as_an_ardupilot_rover_boat_holding_at_rest(r
     assert hb.custom_mode == HOLD and hb.system_status == M.MAV_STATE_STANDBY
     assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED and hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     kinds = Counter(m.get_type() for m in rig.received())
-    for kind in ("SYS_STATUS", "GPS_RAW_INT", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "MISSION_CURRENT",
-                 "SERVO_OUTPUT_RAW"):
+    for kind in ("SYS_STATUS", "GPS_RAW_INT", "GLOBAL_POSITION_INT", "MISSION_CURRENT", "SERVO_OUTPUT_RAW",
+                 "HOME_POSITION"):
         assert kinds[kind] >= 1, kind
+    assert kinds["ATTITUDE"] == kinds["VFR_HUD"] == 0  # at rest the heading is not known yet
     gps = rig.received("GPS_RAW_INT")[-1]
     fix = rig.core.state.last_fix
     assert gps.fix_type >= M.GPS_FIX_TYPE_3D_FIX and gps.satellites_visible == fix.satellites
