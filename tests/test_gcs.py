@@ -6,6 +6,7 @@ pymavlink connection over loopback UDP, so every byte goes through sockets, the 
 
 from __future__ import annotations
 
+import math
 import os
 import socket
 import struct
@@ -170,9 +171,10 @@ def test_the_boat_introduces_itself_as_an_ardupilot_rover_boat_holding_at_rest(r
     assert hb.custom_mode == HOLD and hb.system_status == M.MAV_STATE_STANDBY
     assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED and hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     kinds = Counter(m.get_type() for m in rig.received())
-    for kind in ("SYS_STATUS", "GPS_RAW_INT", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "MISSION_CURRENT",
-                 "SERVO_OUTPUT_RAW"):
+    for kind in ("SYS_STATUS", "GPS_RAW_INT", "GLOBAL_POSITION_INT", "MISSION_CURRENT", "SERVO_OUTPUT_RAW",
+                 "HOME_POSITION"):
         assert kinds[kind] >= 1, kind
+    assert kinds["ATTITUDE"] == kinds["VFR_HUD"] == 0  # at rest the heading is not known yet
     gps = rig.received("GPS_RAW_INT")[-1]
     fix = rig.core.state.last_fix
     assert gps.fix_type >= M.GPS_FIX_TYPE_3D_FIX and gps.satellites_visible == fix.satellites
@@ -304,6 +306,24 @@ def test_an_uploaded_mission_is_the_same_mission_as_its_plan_file_and_downloads_
     assert [g.param2 for g in got[1:]] == [it.params[1] for it in route[1:]]
 
 
+def test_an_uploaded_item_0_is_ignored_as_ardupilot_does_home_stays(rig: Rig) -> None:
+    """ArduPilot stores item 0 but always reads home back in its place (AP_Mission::read_cmd_from_storage)."""
+    import dataclasses
+
+    items = mission_items(rig.mission)
+    home = items[0]
+    far = dataclasses.replace(home, lat=home.lat + 0.001, lon=home.lon + 0.001, frame=6)
+    rig.run(1)
+    assert [a.type for a in rig.upload([far] + items[1:])] == [M.MAV_MISSION_ACCEPTED]
+    rig.tick(2)
+    assert rig.core.mission.home == rig.mission.home
+    assert len(rig.core.mission.waypoints) == len(rig.mission.waypoints)
+    rig.command(M.MAV_CMD_GET_HOME_POSITION)
+    rig.tick(2)
+    pos = rig.take("HOME_POSITION")[-1]
+    assert (pos.latitude, pos.longitude) == (round(home.lat * 1e7), round(home.lon * 1e7))
+
+
 def test_an_upload_with_a_missing_item_times_out_and_changes_nothing(rig: Rig) -> None:
     items = mission_items(rig.mission)
     rig.run(1)
@@ -400,6 +420,29 @@ def test_parameters_are_not_set_while_armed(rig: Rig) -> None:
     assert rig.core.cfg.supervisor.heading.eta == eta
     assert rig.take("PARAM_VALUE")[-1].param_value == pytest.approx(eta)
     assert any("disarmed" in t for t in rig.texts())
+
+
+@pytest.mark.parametrize("value", [-1.0, 0.07])  # out of range (refused here), in range but armed (by the core)
+def test_a_refused_parameter_retried_is_answered_each_time_with_the_old_value_and_said_once(rig: Rig,
+                                                                                          value: float) -> None:
+    """MAVSDK retries a PARAM_SET whose PARAM_VALUE is not the value it asked for: each retry gets the
+    value in force, the refusal's text is said once (its repeats counted once, a second later)."""
+    if value > 0:
+        rig.ready_to_start()
+    else:
+        rig.run(1)
+    eta = rig.core.cfg.supervisor.heading.eta
+    rig.texts()
+    for _ in range(5):  # 5 attempts in 0.75 s
+        rig.gcs.mav.param_set_send(1, 1, b"HDG_ETA", value, M.MAV_PARAM_TYPE_REAL32)
+        rig.tick(15)
+    values = [p.param_value for p in rig.take("PARAM_VALUE") if p.param_id == "HDG_ETA"]
+    assert values == [pytest.approx(eta)] * 5 and rig.core.cfg.supervisor.heading.eta == eta
+    said = "".join(rig.texts())
+    assert said.count("HDG_ETA") == 1, said
+    rig.tick(40)
+    said = "".join(rig.texts())
+    assert said.count("HDG_ETA") == 1 and "(x4 in the last" in said, said
 
 
 def test_parameter_names_are_unique_and_fit_mavlink() -> None:
@@ -797,6 +840,34 @@ def test_presence_is_the_ground_stations_in_command_not_anothers_on_the_same_lin
         other.close()
 
 
+def test_every_ground_station_heard_on_a_udpin_link_gets_the_heartbeat_and_telemetry(rig: Rig) -> None:
+    other = _other_gcs(rig)
+    try:
+        rig.under_way()
+        assert rig.vehicle.commander == (255, 190)
+        _drain(other, "HEARTBEAT")
+        other.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        rig.run(3)
+        got = []
+        while (m := other.recv_match(blocking=False)) is not None:
+            got.append(m.get_type())
+        assert got.count("HEARTBEAT") >= 2 and got.count("GLOBAL_POSITION_INT") >= 8 and "SYS_STATUS" in got
+        assert len(rig.take("HEARTBEAT")) >= 3  # the one in command keeps its own
+        # Answers still go to the one that asked only.
+        rig.take("COMMAND_ACK")
+        rig.command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES)
+        rig.tick(2)
+        assert rig.ack(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES) == M.MAV_RESULT_ACCEPTED
+        assert _drain(other, "COMMAND_ACK") == []
+        # A ground station not heard for the operator timeout gets nothing more.
+        rig.run(int(rig.core.cfg.supervisor.failsafe.operator_timeout_s) + 1)
+        _drain(other, "HEARTBEAT")
+        rig.run(2)
+        assert _drain(other, "HEARTBEAT") == []
+    finally:
+        other.close()
+
+
 def test_what_is_addressed_to_another_component_of_our_system_is_not_ours(rig: Rig) -> None:
     rig.run(1)
     eta = rig.core.cfg.supervisor.heading.eta
@@ -884,6 +955,66 @@ def test_mission_start_at_rest_says_to_arm_first(rig: Rig) -> None:
     assert any("arm first" in t for t in rig.texts())
 
 
+def test_set_current_to_the_waypoint_already_current_or_to_home_never_resets_the_guidance(rig: Rig) -> None:
+    """MAVSDK resends MISSION_SET_CURRENT(0) on every MISSION_CURRENT that is not 0: the boat answers
+    each (item 0, home, is the route's first waypoint, as in ArduPilot) and leaves the guidance be."""
+    from hil.core.gcs.missions import item_seq
+
+    rig.under_way()
+    for _ in range(30):
+        if rig.state == "Tracking":
+            break
+        rig.run(1)
+    sup = rig.core.supervisor
+    assert rig.state == "Tracking" and sup.current_waypoint == 0
+    guidance = sup._guidance
+    rig.take("MISSION_CURRENT")
+    for _ in range(30):
+        rig.gcs.mav.mission_set_current_send(1, 1, 0)
+        rig.tick(1)
+    rig.command(M.MAV_CMD_DO_SET_MISSION_CURRENT, item_seq(mission_items(rig.mission), 0))
+    rig.tick(2)
+    assert sup._guidance is guidance  # not planned again
+    assert rig.ack(M.MAV_CMD_DO_SET_MISSION_CURRENT) == M.MAV_RESULT_ACCEPTED
+    first = item_seq(mission_items(rig.mission), 0)
+    assert [m.seq for m in rig.take("MISSION_CURRENT")][:30] == [first] * 30
+
+
+def test_refusal_texts_a_flood_of_requests_causes_are_said_once_a_second_with_their_count(rig: Rig) -> None:
+    """In Recovery every MISSION_SET_CURRENT is refused: each answered, its text said once a second."""
+    from hil.core.gcs.missions import item_seq
+
+    rig.under_way()
+    rig.command(M.MAV_CMD_DO_FLIGHTTERMINATION, 1)
+    rig.tick(5)
+    assert rig.state == "Recovery"
+    rig.texts()
+    rig.take("MISSION_CURRENT")
+    seq = item_seq(mission_items(rig.mission), 2)
+    for _ in range(80):  # 0.8 s, one a tick
+        rig.gcs.mav.mission_set_current_send(1, 1, seq)
+        rig.tick(1)
+    texts = [t for t in rig.texts() if "waypoint refused" in t]
+    assert len(texts) == 1 and "(x" not in texts[0]
+    assert len(rig.take("MISSION_CURRENT")) >= 79  # every request still answered
+    rig.tick(40)
+    said = "".join(rig.texts())  # (its chunks)
+    assert said.count("waypoint refused") == 1 and "(x79 in the last 1.0 s)" in said, said
+    rig.tick(200)
+    assert not any("waypoint refused" in t for t in rig.texts())
+
+
+def test_many_different_refusal_texts_are_capped_per_second(rig: Rig) -> None:
+    from hil.core.gcs.vehicle import TEXTS_PER_S
+
+    rig.run(1)
+    rig.texts()
+    for k in range(50):
+        rig.gcs.mav.param_request_read_send(1, 1, f"NOPE{k}".encode(), -1)
+    rig.tick(2)
+    assert sum("unknown parameter" in t for t in rig.texts()) == TEXTS_PER_S
+
+
 def test_a_flood_of_unsupported_commands_is_each_answered_but_said_once_a_second_and_kept_bounded(rig: Rig) -> None:
     from hil.core.gcs.vehicle import OUTCOMES_KEPT
 
@@ -899,9 +1030,12 @@ def test_a_flood_of_unsupported_commands_is_each_answered_but_said_once_a_second
     assert sum("not supported" in t for t in rig.texts()) == 1  # all within a second
     assert rig.vehicle.commands["31337 UNSUPPORTED"] == n and len(rig.vehicle.outcomes) == OUTCOMES_KEPT
     rig.tick(100)
+    said = [t for t in rig.texts() if "not supported" in t]  # the repeats, counted
+    assert len(said) == 1 and f"(x{n - 1} in the last" in said[0], said
+    rig.tick(100)
     rig.command(31337)
     rig.tick(2)
-    assert sum("not supported" in t for t in rig.texts()) == 1
+    assert [t for t in rig.texts() if "not supported" in t] == ["31337: not supported"]
 
 
 def test_recovery_still_shows_the_boat_armed_while_its_servos_are_driven(rig: Rig) -> None:
@@ -910,6 +1044,36 @@ def test_recovery_still_shows_the_boat_armed_while_its_servos_are_driven(rig: Ri
     rig.tick(120)
     assert rig.state == "Recovery"
     assert rig.received("HEARTBEAT")[-1].base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def test_no_heading_is_reported_before_the_heading_is_known(rig: Rig) -> None:
+    rig.run(2)
+    assert not rig.core.heading.known
+    assert rig.take("ATTITUDE") == [] and rig.take("VFR_HUD") == []
+    assert rig.take("GLOBAL_POSITION_INT")[-1].hdg == 65535
+    rig.under_way()
+    for _ in range(30):
+        if rig.core.heading.known:
+            break
+        rig.run(1)
+    rig.take("ATTITUDE"), rig.take("VFR_HUD"), rig.take("GLOBAL_POSITION_INT")
+    rig.run(1)
+    att, hud, pos = rig.take("ATTITUDE")[-1], rig.take("VFR_HUD")[-1], rig.take("GLOBAL_POSITION_INT")[-1]
+    assert abs((math.degrees(att.yaw) - pos.hdg / 100 + 180) % 360 - 180) < 1.0
+    assert abs((hud.heading - pos.hdg / 100 + 180) % 360 - 180) < 1.0
+
+
+def test_autopilot_version_gives_the_projects_version_and_battery_voltage_is_unknown(rig: Rig) -> None:
+    from importlib.metadata import version
+
+    rig.run(1)
+    rig.command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES)
+    rig.tick(2)
+    v = rig.take("AUTOPILOT_VERSION")[-1].flight_sw_version
+    assert ".".join(str(v >> s & 0xFF) for s in (24, 16, 8)) == version("boat-hil")
+    assert v & 0xFF == M.FIRMWARE_VERSION_TYPE_DEV
+    sys_status = rig.take("SYS_STATUS")[-1]  # no battery measured: the spec's 'unknown' values
+    assert (sys_status.voltage_battery, sys_status.current_battery, sys_status.battery_remaining) == (65535, -1, -1)
 
 
 def test_mission_current_total_leaves_out_home(rig: Rig) -> None:
@@ -931,6 +1095,17 @@ def test_message_intervals_only_for_what_is_sent_and_heartbeats_never_off(rig: R
     rig.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, -1)
     rig.tick(2)
     assert rig.ack(M.MAV_CMD_SET_MESSAGE_INTERVAL) == M.MAV_RESULT_ACCEPTED
+
+
+def test_home_position_is_streamed_and_its_interval_can_be_set(rig: Rig) -> None:
+    rig.run(6)
+    assert len(rig.take("HOME_POSITION")) >= 1  # never asked for
+    rig.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HOME_POSITION, 5e5)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_SET_MESSAGE_INTERVAL) == M.MAV_RESULT_ACCEPTED
+    rig.take("HOME_POSITION")
+    rig.run(2)
+    assert len(rig.take("HOME_POSITION")) >= 3
 
 
 def test_a_legacy_upload_is_asked_for_with_mission_request(rig: Rig) -> None:

@@ -23,8 +23,9 @@ command that makes the boat move (arm, start, resume, a mode change: ``MOVING_EV
 ground station's HEARTBEAT within ``supervisor.failsafe.operator_timeout_s`` and puts it *in
 command*; its HEARTBEATs, and no other's, are then the operator's presence (``Core.operator_seen``),
 so losing them is the ``operator_lost`` failsafe however many other ground stations are heard.
-Holding, disarming and the e-stop never wait for a heartbeat.  On a udpin link the telemetry goes to
-the ground station in command and every answer to the one that asked.  A cockpit attached at the
+Holding, disarming and the e-stop never wait for a heartbeat.  On a udpin link the heartbeat, the
+telemetry and the status texts go to every ground station whose HEARTBEAT came within the operator
+timeout (at most ``MAX_PEERS``; packed once), and every answer to the one that asked.  A cockpit attached at the
 same time is a presence source of its own.
 
 All traffic, both ways, goes into the field log (``/raw/gcs``), each command's outcome into
@@ -75,7 +76,12 @@ ITEM_RETRIES = 5
 PARAMS_PER_TICK = 20  # a parameter list streams at most this many PARAM_VALUEs a tick
 STATUSTEXT_CHARS = 50
 OUTCOMES_KEPT = 200  # the last commands' outcomes kept for the summary (all are counted and logged)
-UNSUPPORTED_SAID_S = 1.0  # an unsupported command's STATUSTEXT, at most once a second per command
+# The STATUSTEXTs a ground station's request causes (refusals, warnings: not transitions nor
+# failsafes) go through one limit: the same text at most once per TEXT_REPEAT_S (its repeats counted
+# and said once, "... (x37 in the last 1.0 s)"), and at most TEXTS_PER_S of them a second in all.
+TEXT_REPEAT_S = 1.0
+TEXTS_PER_S = 10
+MAX_PEERS = 8  # udpin: the ground stations (heard within the operator timeout) the telemetry goes to
 _UINT16_MAX = 0xFFFF  # MISSION_CURRENT.total when there is no mission (0 means "not supported")
 # The operator's events that make the boat move (or change how it moves): they need the ground
 # station's recent HEARTBEAT, and its heartbeats are the operator's presence from then on.
@@ -86,7 +92,7 @@ DEFAULT_INTERVALS_S: dict[int, float] = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_SYS_STATUS: 1.0, M.MAVLINK_MSG_ID_GPS_RAW_INT: 0.5,
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.25, M.MAVLINK_MSG_ID_ATTITUDE: 0.25, M.MAVLINK_MSG_ID_VFR_HUD: 0.25,
     M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: 0.5, M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
-    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 0.5,
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 0.5, M.MAVLINK_MSG_ID_HOME_POSITION: 5.0,
 }
 # REQUEST_DATA_STREAM's groups (ArduPilot's), for ground stations that still ask that way.
 STREAM_GROUPS: dict[int, tuple[int, ...]] = {
@@ -119,6 +125,18 @@ class _Pending:
     refusals_before: int
     version_before: int = 0
     extra: Any = None
+
+
+@dataclass
+class _Said:
+    """A rate-limited text: when it was last said (or first held back), how many since were not said,
+    and where the last of them was going."""
+
+    t: float
+    held: int
+    severity: int
+    link: GcsLink | None
+    to: GcsId | None
 
 
 @dataclass
@@ -162,7 +180,9 @@ class MavlinkVehicle:
         self.commander: GcsId | None = None  # that ground station (its heartbeats are the operator's presence)
         self.commands: Counter[str] = Counter()  # outcomes, "COMMAND RESULT"
         self.outcomes: deque[dict[str, Any]] = deque(maxlen=OUTCOMES_KEPT)  # the last outcomes (all: /events/gcs)
-        self._unsupported_said: dict[int, float] = {}  # when each unsupported command was last said
+        self._said: dict[str, _Said] = {}  # the rate-limited texts said (or held back) within TEXT_REPEAT_S
+        self._texts_window: tuple[float, int] = (-math.inf, 0)  # the limit's second: its start, texts said in it
+        self.texts_collapsed = 0  # rate-limited texts not said on their own (counted in a later one)
         self.internal_errors: list[str] = []
         self._sent_transitions = len(core.transitions)
         self._sent_failsafes = len(core.failsafe_events)
@@ -212,13 +232,20 @@ class MavlinkVehicle:
                 link.sync_signing_clock()
             self._track_mission()
             self._resolve(t)
-            for link, answer, to in self._answers:
-                with link.addressed_to(to):
-                    answer(link)
-            self._answers.clear()
+            timeout = self.core.cfg.supervisor.failsafe.operator_timeout_s
+            peers = {link.index: link.peers(t, timeout, MAX_PEERS) for link in self.links}
             self._status_texts()
+            for link, answer, to in self._answers:
+                if to is None:  # for every ground station (a status text, a new parameter value)
+                    with link.to_each(peers[link.index]):
+                        answer(link)
+                else:
+                    with link.addressed_to(to):
+                        answer(link)
+            self._answers.clear()
             for link in self.links:
-                self._telemetry(link, t)
+                with link.to_each(peers[link.index]):
+                    self._telemetry(link, t)
                 self._stream_params(link, t)
         except Exception as exc:  # noqa: BLE001
             self._internal(exc)
@@ -390,11 +417,8 @@ class MavlinkVehicle:
             self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED)
             self._answer(link, self._send_home, src)
         else:
-            why = f"{_cmd_name(cmd)}: not supported"
-            self._ack(link, src, cmd, M.MAV_RESULT_UNSUPPORTED, why)  # every one answered, said once a second
-            if t - self._unsupported_said.get(cmd, -math.inf) >= UNSUPPORTED_SAID_S:
-                self._unsupported_said[cmd] = t
-                self._status(why, M.MAV_SEVERITY_WARNING, link, src)
+            # every one answered; its text rate-limited as every refusal's
+            self._refuse(link, src, cmd, M.MAV_RESULT_UNSUPPORTED, f"{_cmd_name(cmd)}: not supported")
 
     def _on_set_mode(self, link: GcsLink, msg: Any, t: float) -> None:
         self._set_mode(link, (msg.get_srcSystem(), msg.get_srcComponent()), M.MAV_CMD_DO_SET_MODE, msg.base_mode,
@@ -451,9 +475,7 @@ class MavlinkVehicle:
             if p.kind == "mission":
                 self._finish_mission(p, reasons)
                 continue
-            if p.kind == "set_current":
-                if reasons:
-                    self._status(f"waypoint refused: {', '.join(reasons)}", M.MAV_SEVERITY_WARNING, p.link, p.src)
+            if p.kind == "set_current":  # a refusal's STATUSTEXT goes to every link (_status_texts)
                 self._answer(p.link, self._send_mission_current, p.src)
                 if p.command:
                     self._ack(p.link, p.src, p.command, M.MAV_RESULT_DENIED if reasons else M.MAV_RESULT_ACCEPTED,
@@ -494,9 +516,54 @@ class MavlinkVehicle:
             self.log.put("/events/gcs", self.core.state.t, entry)
 
     # ------------------------------------------------------------ status texts
-    def _status(self, text: str, severity: int, link: GcsLink | None = None, to: GcsId | None = None) -> None:
+    def _status(self, text: str, severity: int, link: GcsLink | None = None, to: GcsId | None = None,
+                limited: bool = True) -> None:
         """A STATUSTEXT (split into MAVLink 2 chunks when longer than 50 characters), to ``link``
-        (ground station ``to`` on it) or to every link."""
+        (ground station ``to`` on it) or to every link.  ``limited`` (every text a request causes):
+        through the rate limit (``TEXT_REPEAT_S``, ``TEXTS_PER_S``)."""
+        if limited:
+            said = self._said.get(text)
+            if said is None:
+                said = self._said[text] = _Said(-math.inf, 0, severity, link, to)
+            said.held += 1
+            said.severity, said.link, said.to = severity, link, to
+            if not self._say_held(text, said, self.core.state.t):
+                self.texts_collapsed += 1
+            return
+        self._send_text(text, severity, link, to)
+
+    def _text_allowed(self, t: float) -> bool:
+        """Whether one more rate-limited text fits this second's ``TEXTS_PER_S`` (counted when it does)."""
+        start, n = self._texts_window
+        if t - start >= 1.0:
+            start, n = t, 0
+        if n >= TEXTS_PER_S:
+            return False
+        self._texts_window = (start, n + 1)
+        return True
+
+    def _say_held(self, text: str, said: _Said, t: float) -> bool:
+        """Say ``text`` when its ``TEXT_REPEAT_S`` is over and this second has room: on its own for
+        one, with its count for more ("... (x37 in the last 1.0 s)"); whether it was said."""
+        if not said.held or t - said.t < TEXT_REPEAT_S or not self._text_allowed(t):
+            return False
+        if said.held > 1:
+            since = f" in the last {t - said.t:.1f} s" if math.isfinite(said.t) else ""
+            text = f"{text} (x{said.held}{since})"
+        self._send_text(text, said.severity, said.link, said.to)
+        said.t, said.held = t, 0
+        return True
+
+    def _said_again(self, t: float) -> None:
+        """The rate-limited texts held back: each said once its ``TEXT_REPEAT_S`` is over, with its
+        count; a text not repeated within it is forgotten."""
+        for text, said in list(self._said.items()):
+            if not said.held and t - said.t >= TEXT_REPEAT_S:
+                del self._said[text]
+            else:
+                self._say_held(text, said, t)
+
+    def _send_text(self, text: str, severity: int, link: GcsLink | None, to: GcsId | None) -> None:
         data = text.encode("utf-8", "replace")
         chunks = [data[i:i + STATUSTEXT_CHARS] for i in range(0, len(data), STATUSTEXT_CHARS)] or [b""]
         text_id = 0
@@ -515,16 +582,17 @@ class MavlinkVehicle:
         for tr in core.transitions[self._sent_transitions:]:
             sev = (M.MAV_SEVERITY_CRITICAL if tr["to"] == "Recovery" else M.MAV_SEVERITY_NOTICE if tr["to"] == "Hold"
                    else M.MAV_SEVERITY_INFO)
-            self._status(f"{tr['from']} -> {tr['to']}: {tr['cause']}", sev)
+            self._status(f"{tr['from']} -> {tr['to']}: {tr['cause']}", sev, limited=False)
         self._sent_transitions = len(core.transitions)
         for ev in core.failsafe_events[self._sent_failsafes:]:
             sev = M.MAV_SEVERITY_CRITICAL if ev["action"] == "recovery" else M.MAV_SEVERITY_WARNING
-            self._status(f"failsafe {ev['condition']}: {ev['action']}", sev)
+            self._status(f"failsafe {ev['condition']}: {ev['action']}", sev, limited=False)
         self._sent_failsafes = len(core.failsafe_events)
         for r in core.refusals[self._sent_refusals:]:  # the cockpit's and the ground stations' alike
             self._status(f"{r['event']} refused: {', '.join(str(x) for x in r.get('reasons', []))}",
                          M.MAV_SEVERITY_WARNING)
         self._sent_refusals = len(core.refusals)
+        self._said_again(core.state.t)
 
     # ------------------------------------------------------------ missions
     def _track_mission(self) -> None:
@@ -676,9 +744,8 @@ class MavlinkVehicle:
                                           len(core.refusals), core.mission_version, mtype))
             return
         current = self._mission
-        if mtype == MISSION:
-            home = (items[0].lat, items[0].lon) if items[0].lat or items[0].lon else None
-            route, fence = items[1:], fence_items(current.geofence)
+        if mtype == MISSION:  # item 0 is home's place, ignored as ArduPilot does: home stays the boat's
+            home, route, fence = current.home, items[1:], fence_items(current.geofence)
         else:
             why = fence_polygons_ok(items)
             if why is not None:
@@ -729,12 +796,21 @@ class MavlinkVehicle:
         self._set_current(link, (msg.get_srcSystem(), msg.get_srcComponent()), msg.seq, t, 0)
 
     def _set_current(self, link: GcsLink, src: tuple[int, int], seq: int, t: float, cmd: int) -> None:
+        """The waypoint the guidance heads for.  Item 0 (home) is the route's first waypoint (as in
+        ArduPilot, whose ``set_current_cmd(0)`` restarts the mission at item 1: MISSION_CURRENT then
+        gives that waypoint's item).  The waypoint already current is answered and left alone: a
+        retried request never resets the guidance."""
         index = waypoint_index(mission_items(self._mission), max(1, seq))
         if index is None:
             if cmd:
                 self._refuse(link, src, cmd, M.MAV_RESULT_DENIED, f"set current: no waypoint at item {seq}")
             else:
                 self._status(f"set current: no waypoint at item {seq}", M.MAV_SEVERITY_WARNING, link, src)
+            return
+        if index == self.core.supervisor.current_waypoint:
+            self._answer(link, self._send_mission_current, src)
+            if cmd:
+                self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED, "already current")
             return
         self.core.post_event("waypoint", {"index": index}, origin=f"gcs link {link.index}")
         self._pending.append(_Pending(link, "set_current", cmd, ["waypoint"], self.core.supervisor.chart.active, src,
@@ -836,8 +912,6 @@ class MavlinkVehicle:
         sender = self._senders().get(msg_id)
         if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             sender = self._send_autopilot_version
-        elif msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
-            sender = self._send_home
         if sender is None:
             self._refuse(link, src, cmd, M.MAV_RESULT_UNSUPPORTED, f"message {msg_id}: not sent by this vehicle")
             return
@@ -851,6 +925,7 @@ class MavlinkVehicle:
             M.MAVLINK_MSG_ID_ATTITUDE: self._send_attitude, M.MAVLINK_MSG_ID_VFR_HUD: self._send_vfr_hud,
             M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: self._send_nav, M.MAVLINK_MSG_ID_MISSION_CURRENT:
             self._send_mission_current, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._send_servo,
+            M.MAVLINK_MSG_ID_HOME_POSITION: self._send_home,
         }
 
     def _telemetry(self, link: GcsLink, t: float) -> None:
@@ -943,7 +1018,7 @@ class MavlinkVehicle:
 
     def _send_attitude(self, link: GcsLink) -> None:
         est = self._estimate()
-        if est is None:
+        if est is None or not self.core.heading.known:  # no yaw to report (ATTITUDE has no 'unknown')
             return
         yaw = math.radians(psi_to_compass_deg(est.positions[2]))
         yaw = yaw - 2 * math.pi if yaw > math.pi else yaw
@@ -951,6 +1026,8 @@ class MavlinkVehicle:
 
     def _send_vfr_hud(self, link: GcsLink) -> None:
         est = self._estimate()
+        if not self.core.heading.known:  # its heading has no 'unknown' either; the speeds: GLOBAL_POSITION_INT
+            return
         speed = math.hypot(est.rates[0], est.rates[1]) if est is not None else 0.0
         heading = int(round(psi_to_compass_deg(est.positions[2]))) % 360 if est is not None else 0
         env = self.core.cfg.supervisor.failsafe.envelope
@@ -1013,7 +1090,21 @@ class MavlinkVehicle:
         caps = (M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
                 | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
-        link.mav.autopilot_version_send(caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
+        link.mav.autopilot_version_send(caps, _software_version(), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
+
+
+def _software_version() -> int:
+    """The project's version (``boat-hil``'s) as AUTOPILOT_VERSION's ``flight_sw_version``: major,
+    minor, patch, then FIRMWARE_VERSION_TYPE_DEV, a byte each (ArduPilot's layout); 0 when unknown."""
+    try:
+        from importlib.metadata import version
+
+        parts = [int(x) for x in version("boat-hil").split(".")[:3]]
+    except Exception:  # noqa: BLE001 - not installed, or not plain numbers
+        return 0
+    major, minor, patch = (parts + [0, 0, 0])[:3]
+    return ((major & 0xFF) << 24 | (minor & 0xFF) << 16 | (patch & 0xFF) << 8
+            | M.FIRMWARE_VERSION_TYPE_DEV)
 
 
 def _send_statustext(link: GcsLink, *, severity: int, text: bytes, text_id: int, seq: int) -> None:
