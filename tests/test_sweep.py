@@ -162,7 +162,7 @@ def test_generated_seeds_are_1_to_n_or_a_range() -> None:
 
 @pytest.mark.parametrize("args, message", [
     (["--seeds", "1-100000000"], r"--seeds: the sweep would plan 100000000 runs, more than the 1000000"),
-    (["--seeds", "1-1000", "--sea-states", "0", "1", "2", "3", "--set", "scenario.seed=1,2,3,4,5,6,7,8,9,10,11,12,"
+    (["--seeds", "1-1000", "--sea-states", "0", "1", "2", "3", "--set", "scenario.duration_s=1,2,3,4,5,6,7,8,9,10,11,12,"
       "13,14,15,16,17,18,19,20,21,22,23,24,25,26,27,28,29,30,31,32,33,34,35,36,37,38,39,40,41,42,43,44,45,46,47,48,"
       "49,50,51,52,53,54,55,56,57,58,59,60,61,62,63,64,65,66,67,68,69,70,71,72,73,74,75,76,77,78,79,80,81,82,83,84,"
       "85,86,87,88,89,90,91,92,93,94,95,96,97,98,99,100,101,102,103,104,105,106,107,108,109,110,111,112,113,114,115,"
@@ -265,7 +265,9 @@ def test_joining_no_cluster_is_bad_input(tmp_path: Path, short_plan: Path) -> No
 @pytest.mark.parametrize("args,needle", [
     (["--set", "supervisor.heading.lambda_q=1,2"], "supervisor.heading.lambda_q: unknown key"),
     (["--set", "supervisor.heading.lambda_h=0.5,abc"], "expected a number, got 'abc'"),
-    (["--set", "scenario.sea_state=2,9"], "outside the allowed range"),
+    (["--set", "loop.rate_hz=100,5000"], "outside the allowed range"),
+    (["--set", "scenario.seed=1,2"], "scenario.seed is swept with --seeds, not --set"),
+    (["--set", "scenario.sea_state=1,2"], "scenario.sea_state is swept with --sea-states, not --set"),
     (["--set", "scenario.duration_s"], "expected KEY=V1,V2"),
     (["--set", "scenario.duration_s=10,"], "an empty value"),
     (["--seeds", "5-2"], "empty range"),
@@ -283,7 +285,23 @@ def test_bad_input_exits_2_with_one_line_before_anything_runs(tmp_path: Path, ar
     assert not out.exists()
 
 
-def _misbehave(cfg, text, source, seed, sea_state, timeout_s):  # shipped to the workers by value
+def test_a_worker_running_other_code_answers_the_row_without_running_it(short_plan: Path) -> None:
+    """A worker of another checkout, or of the other build (compiled / pure Python), must not run a
+    row: its records would not unpickle, or its numbers would be labelled with the client's code."""
+    import pickle
+
+    from hil.sim.config import load_config
+    from hil.sweep.task import row_code, run_row
+
+    version, is_compiled = row_code()
+    config = pickle.dumps(load_config())
+    for other in ((version, not is_compiled), ("0" * 12, is_compiled)):
+        out = run_row(config, other, short_plan.read_text(), str(short_plan), 1, 0, None)
+        assert out["status"] == "other_code" and out["summary"] is None and out["exit_code"] == 1
+        assert "this worker runs other code" in out["error"] and "pure Python" in out["error"]
+
+
+def _misbehave(config, code, text, source, seed, sea_state, timeout_s):  # shipped to the workers by value
     if seed == 1:  # hangs without ticking: only the sweep's hard limit ends it
         time.sleep(3600)
     if seed == 2:  # takes its worker process down

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import pickle
 import shlex
 import sys
 import time
@@ -22,7 +23,7 @@ from hil.sweep.engines import ENGINES, EngineError, start
 from hil.sweep.grid import (GridError, MissionFile, Row, build_rows, check_rows, load_missions, parse_seeds,
                             parse_sets, seed_range)
 from hil.sweep.table import Journal, make_row, write_tables
-from hil.sweep.task import run_row
+from hil.sweep.task import row_code, run_row
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 HARD_GRACE_S = 30.0  # beyond twice the timeout (a queued row waits at most one run): the run is hung
@@ -139,6 +140,8 @@ def execute(rows: list[Row], engine_name: str, address: str | None, jobs: int | 
     """Run ``rows`` on the engine (``fn``: ``run_row``, or a stand-in in the tests), each finished row
     into the journal at once; a run with no answer in ``2 timeout_s + grace_s`` is killed."""
     engine = start(engine_name, address, jobs)
+    code = row_code()
+    config_bytes = {row.key: pickle.dumps(row.config) for row in rows}
     try:
         queue = list(rows)
         in_flight: dict[Any, tuple[Row, float]] = {}
@@ -147,8 +150,8 @@ def execute(rows: list[Row], engine_name: str, address: str | None, jobs: int | 
         while queue or in_flight:
             while queue and len(in_flight) < limit:
                 row = queue.pop(0)
-                handle = engine.submit(fn, row.config, row.mission.text, row.mission.path, row.seed,
-                                       row.sea_state, timeout_s)
+                handle = engine.submit(fn, config_bytes[row.key], code, row.mission.text, row.mission.path,
+                                       row.seed, row.sea_state, timeout_s)
                 in_flight[handle] = (row, time.monotonic())
             for handle in engine.wait(list(in_flight), timeout_s=1.0):
                 row, _ = in_flight.pop(handle)
@@ -199,6 +202,7 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     journal = Journal(out)
     retry = {"crashed", "timeout", "hung"} if args.retry_errors else set()
+    retry.add("other_code")  # never ran: a worker of other code refused it
     todo = [r for r in rows if r.key not in journal.rows or journal.rows[r.key]["status"] in retry]
     summaries = out / "summaries" if args.keep_summaries else None
     if summaries is not None:

@@ -19,7 +19,7 @@ import shlex
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 from hil.core.config import DEFAULT_MISSION, ConfigError
 from hil.core.configuration import parse_value, with_values
@@ -155,6 +155,10 @@ def split_values(text: str) -> list[str]:
     return out
 
 
+SWEPT_BY_OPTION: Final = {"scenario.seed": "--seeds", "scenario.sea_state": "--sea-states"}
+"""Config keys a row takes from its own columns: a ``--set`` of them would change nothing a run does."""
+
+
 def parse_sets(items: list[str]) -> list[tuple[str, list[str]]]:
     """``KEY=V1,V2,...`` -> [(key, [values as typed])]."""
     out: list[tuple[str, list[str]]] = []
@@ -168,6 +172,8 @@ def parse_sets(items: list[str]) -> list[tuple[str, list[str]]]:
             raise GridError(f"--set: {key}: an empty value in {values!r}")
         if key in (k for k, _ in out):
             raise GridError(f"--set: {key} is given twice")
+        if key in SWEPT_BY_OPTION:
+            raise GridError(f"--set: {key} is swept with {SWEPT_BY_OPTION[key]}, not --set")
         out.append((key, vals))
     return out
 

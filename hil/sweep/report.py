@@ -101,7 +101,7 @@ def write_report(path: Path, rows: list[dict[str, Any]], set_keys: list[str]) ->
     x = list(range(len(groups)))
     done = [sum(r["exit_code"] == 0 for r in g) for g in groups.values()]
     fs = [sum(bool(r.get("failsafe_count")) for r in g) for g in groups.values()]
-    err = [sum(r["status"] in ("crashed", "timeout", "hung") for r in g) for g in groups.values()]
+    err = [sum(r["status"] in ("crashed", "timeout", "hung", "other_code") for r in g) for g in groups.values()]
     ax.bar([i - 0.27 for i in x], done, 0.27, label="completed")
     ax.bar(x, fs, 0.27, label="with a failsafe")
     ax.bar([i + 0.27 for i in x], err, 0.27, label="crashed / timed out")
