@@ -295,10 +295,10 @@ def test_a_worker_running_other_code_answers_the_row_without_running_it(short_pl
 
     version, is_compiled = row_code()
     config = pickle.dumps(load_config())
-    for other in ((version, not is_compiled), ("0" * 12, is_compiled)):
+    for other, named in (((version, not is_compiled), "pure Python"), (("0" * 12, is_compiled), "code 000000000000")):
         out = run_row(config, other, short_plan.read_text(), str(short_plan), 1, 0, None)
         assert out["status"] == "other_code" and out["summary"] is None and out["exit_code"] == 1
-        assert "this worker runs other code" in out["error"] and "pure Python" in out["error"]
+        assert "this worker runs other code" in out["error"] and named in out["error"], out["error"]
 
 
 def _misbehave(config, code, text, source, seed, sea_state, timeout_s):  # shipped to the workers by value

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import pickle
 import shutil
 import socket
 import subprocess
@@ -40,7 +41,7 @@ from hil.core.config import DEFAULT_MISSION
 from hil.core.configuration import with_values
 from hil.sim.config import load_config
 from hil.sweep.engines import WORKER_ENV, start
-from hil.sweep.task import run_row
+from hil.sweep.task import row_code, run_row
 
 
 def _load() -> str:
@@ -85,7 +86,8 @@ def _timed_batch(engine, rows: list[tuple]) -> tuple[float, float]:
 def engine_part(runs: int, duration: float, repeat: int) -> None:
     cfg = with_values(load_config(None), {"scenario.duration_s": duration}, "bench")
     text = Path(DEFAULT_MISSION).read_text()
-    rows = [(cfg, text, str(DEFAULT_MISSION), seed, 2, None) for seed in range(1, runs + 1)]
+    config, code = pickle.dumps(cfg), row_code()
+    rows = [(config, code, text, str(DEFAULT_MISSION), seed, 2, None) for seed in range(1, runs + 1)]
     cores = os.cpu_count() or 1
     print(f"## Engines: {runs} runs of the default mission, sea state 2, {duration:g} simulated s each; "
           f"each batch {repeat} times, the fastest kept ({_load()})")
@@ -154,7 +156,7 @@ def big_part(n: int, duration: float) -> None:
     k = 8
     t0 = time.perf_counter()
     for seed in range(1, k + 1):
-        run_row(cfg, text, str(DEFAULT_MISSION), seed, seed % 4, None)
+        run_row(pickle.dumps(cfg), row_code(), text, str(DEFAULT_MISSION), seed, seed % 4, None)
     per = (time.perf_counter() - t0) / k
     print(f"\n## hil sweep: {cmd_rows} runs (default mission, seeds 1-{seeds} x sea states 0-3, {duration:g} simulated s each)")
     print(f"a run in a sequential loop here: {per * 1000:.0f} ms (mean of {k}); {cmd_rows} of them: {cmd_rows * per:.0f} s")

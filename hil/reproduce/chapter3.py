@@ -44,6 +44,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -162,8 +163,10 @@ def run_all(quick: bool = False) -> Runs:
                                                       d["check"])),  # type: ignore[arg-type]
     )
     for name, pl in (("free", p), ("impulse", pexp)):
-        runs.spillover[name] = timed(f"{name} spillover", lambda pl=pl, name=name: fl.simulate(  # type: ignore[misc]
-            replace(pl, **SPILLOVER), name, SEED, d[name]))  # type: ignore[arg-type]
+        run = timed(f"{name} spillover", lambda pl=pl, name=name: fl.simulate(  # type: ignore[misc]
+            replace(pl, **SPILLOVER), name, SEED, d[name]))
+        assert isinstance(run, fl.LinkRun)
+        runs.spillover[name] = run
     t0 = time.perf_counter()
     runs.obs["free.spillover"] = observe(runs.spillover["free"], warm=False)
     runs.obs["impulse.spillover"] = observe(runs.spillover["impulse"], warm=False)
@@ -489,7 +492,7 @@ def spillover_notes(runs: Runs) -> list[str]:
     """What each part of the spillover truth does on the free run (the third mode, the offsets, the ADC alone;
     the same motion, 3 s, no warm start) and whether the offsets ramp in the integrated rates."""
     p = fl.LinkParams()
-    parts = {"third mode alone": {"truth_modes": 3}, "gauge offsets alone": {"gauge_bias_strain": GAUGE_BIAS},
+    parts: dict[str, dict[str, Any]] = {"third mode alone": {"truth_modes": 3}, "gauge offsets alone": {"gauge_bias_strain": GAUGE_BIAS},
              "16-bit ADC alone": {"adc_bits": ADC_BITS, "adc_full_scale_strain": ADC_FULL_SCALE}}
     notes = []
     two = runs.free

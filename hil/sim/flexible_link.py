@@ -525,7 +525,7 @@ def measure(p: LinkParams, q: np.ndarray, length: np.ndarray, rng: np.random.Gen
     return out
 
 
-def _piecewise(rhs: Callable[[float, np.ndarray], list[float]], x0: np.ndarray, t: np.ndarray,
+def _piecewise(rhs: Callable[[float, np.ndarray], list[float] | np.ndarray], x0: np.ndarray, t: np.ndarray,
                breaks: list[float], pulse_step: float) -> np.ndarray:
     """DOP853 over [0, b_0], [b_0, b_1] (max_step ``pulse_step``), [b_1, end], sampled at ``t``."""
     edges = [0.0] + [b for b in breaks if 0.0 < b < t[-1]] + [float(t[-1])]

@@ -674,8 +674,8 @@ class CockpitApp(App[int]):
         if not (isinstance(screen, CommandPalette) or (isinstance(screen, TextPromptScreen) and screen.purpose)):
             return
         if not hasattr(screen, "opened_state"):
-            screen.opened_state = name  # type: ignore[attr-defined]  # (the palette: first seen now)
-        if name != screen.opened_state and screen.is_mounted:  # (one being mounted: at the next refresh)
+            setattr(screen, "opened_state", name)  # (the palette: first seen now)
+        if name != getattr(screen, "opened_state") and screen.is_mounted:  # (one being mounted: at the next refresh)
             what = "command palette" if isinstance(screen, CommandPalette) else f"{screen.purpose} prompt"
             self.notify(f"{what} closed: the state changed to {str(name).upper()}", severity="warning")
             screen.dismiss(None)
