@@ -16,7 +16,7 @@ once; ``stop`` ends the mode (Done); ``hold`` pauses it (Hold); ``resume`` leave
 Hold once no hold-level failsafe is active; ``waypoint`` makes another waypoint
 the current target (at the next start, or at once while tracking).  A refused event (failed arming checks, a mode that cannot
 be run, a resume while the hold's cause persists) names its reasons in
-``refused`` and in the ``refusals`` list.
+``refused`` and in ``refusals`` (a ``common.history.History``: bounded, however often a client repeats a refused request).
 
 What each state commands (Sec. 4.1, 4.1.4):
 
@@ -58,6 +58,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Final, Literal
 
+from common.history import History
 from common.records import Record
 from common.signals import ServoCommand, compass_deg_to_psi, wrap_pi
 from supervisor.chart import Chart, StateSpec, TransitionRecord, TransitionSpec
@@ -533,7 +534,7 @@ class Supervisor:
         self.estop_latched = False
         self.fault_latched = False
         self.refused: tuple[str, ...] = ()
-        self.refusals: list[dict[str, Any]] = []  # every refused event of the run
+        self.refusals: History[dict[str, Any]] = History()  # the refused events of the run (bounded)
         self._refused_now: list[dict[str, Any]] = []
         self._command = ServoCommand.zero()
         self._outputs: dict[str, float | None] = {}

@@ -111,3 +111,16 @@ def test_unknown_and_misplaced_events_are_refused_and_named() -> None:
     assert reasons["launch"] == ["unknown_event"]
     assert reasons["start"] == ["not_in_Idle"]
     assert out.state == "Idle"
+
+
+def test_a_client_repeating_a_refused_event_leaves_the_supervisors_memory_bounded() -> None:
+    """A resume sent every tick for 20 000 ticks while Idle (a ground-station library retrying):
+    every refusal is counted, a bounded number kept, and the latest is the last one kept."""
+    sup = Supervisor(CFG, PATH, FENCE)
+    for k in range(20_000):
+        sup.step(good(k * 0.01, events=frozenset({"resume"})))
+    assert sup.refusals.total == 20_000
+    kept = list(sup.refusals)
+    assert len(kept) == 1000 and len(sup.refusals.first(20_000)) == 100
+    assert kept[-1] == {"t": 199.99, "event": "resume", "reasons": ["not_in_Idle"]} == sup.refusals[-1]
+    assert sup.refusals.since(sup.refusals.total - 2) == kept[-2:]

@@ -21,6 +21,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from common.geo import UtmProjection
+from common.history import History
 from common.signals import EncoderAngles, GpsFix, GyroSample, ServoCommand
 from drivers.gps import GpsSample
 from drivers.gyro import GyroBiasEstimator
@@ -91,7 +92,7 @@ class Core:
         self.rest_bias: float | None = None
         self.transitions: list[dict[str, object]] = []
         self.failsafe_events: list[dict[str, object]] = []
-        self.refusals: list[dict[str, Any]] = []  # operator events the supervisor refused, with reasons
+        self.refusals: History[dict[str, Any]] = History()  # operator events refused, with reasons (bounded)
         self.heading_fits: list[dict[str, Any]] = []  # every initial-heading leg's fit, failed ones too
         self.faults: list[dict[str, object]] = []
         self.log_events: list[dict[str, object]] = []  # the field log's trouble (disk full...), once

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from common.history import History
 from hil.core.protocol import OPERATOR_EVENTS, LineBuffer, ProtocolError, decode_line, encode_safe, prepare_socket_dir
 
 RECV_BYTES = 65536
@@ -60,7 +61,7 @@ class _Pending:
     tick: int
     recv_mono_ns: int
     pressed_mono_ns: int | None = None
-    refusals_before: int | None = None  # len(supervisor.refusals) when posted: its own refusals follow
+    refusals_before: int | None = None  # supervisor.refusals.total when posted: its own refusals follow
     queued: bool = False  # an e-stop the client queued while its link was down
 
 
@@ -269,7 +270,7 @@ class CoreServer:
         self._pending.append(_Pending(
             c, name, msg_id, self.core.supervisor.chart.active, self._tick, time.monotonic_ns(),
             pressed if isinstance(pressed, int) else None,
-            len(refusals) if isinstance(refusals, list) else None, msg.get("queued") is True))
+            refusals.total if isinstance(refusals, History) else None, msg.get("queued") is True))
 
     def _load_mission(self, c: _Client, msg: dict[str, Any], msg_id: Any) -> None:
         loader = getattr(self.core, "load_mission", None)
@@ -315,10 +316,10 @@ class CoreServer:
         ``refusals`` entries since the event was posted), never another event's (``refused`` is the
         last refused arm's checks, and it stays)."""
         refusals = getattr(self.core.supervisor, "refusals", None)
-        if p.refusals_before is None or not isinstance(refusals, list):
+        if p.refusals_before is None or not isinstance(refusals, History):
             return list(getattr(self.core.supervisor, "refused", ()) or ()) if p.name == "arm" else []
         out: list[str] = []
-        for r in refusals[p.refusals_before:]:
+        for r in refusals.since(p.refusals_before):
             if r.get("event") == p.name:
                 out.extend(str(x) for x in r.get("reasons") or ())
         return list(dict.fromkeys(out))

@@ -197,7 +197,8 @@ def run_headless(
         "mode": core.supervisor.mode_name,
         "failsafes": core.failsafe_events,
         "recovery": recovery.summary(),
-        "refusals": core.refusals[:100],
+        "refusals": core.refusals.first(100),
+        "refusal_count": core.refusals.total,
         "heading_fits": core.heading_fits,
         "rough_water": {"detect": sup.configured.rough_water.detect, "active": sup.rough_water,
                         "leg_heading_rms_deg": None if sup.leg_heading_rms_deg is None

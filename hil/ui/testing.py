@@ -16,6 +16,7 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
+from common.history import History
 from hil.core.server import CoreServer
 from hil.ui.state import CockpitState
 
@@ -31,7 +32,7 @@ class FakeCore:
 
     def __init__(self) -> None:
         self.supervisor = SimpleNamespace(chart=SimpleNamespace(active="Idle"), refused=(), mode_name="tracking",
-                                          refusals=[])
+                                          refusals=History())
         self.state = SimpleNamespace(t=0.0)
         self.transitions: list[dict[str, Any]] = []
         self.failsafe_events: list[dict[str, Any]] = []

@@ -186,7 +186,7 @@ class MavlinkVehicle:
         self.internal_errors: list[str] = []
         self._sent_transitions = len(core.transitions)
         self._sent_failsafes = len(core.failsafe_events)
-        self._sent_refusals = len(core.refusals)
+        self._sent_refusals = core.refusals.total
         self._text_id = 0
         self._cpu: tuple[float, float | None] = (time.process_time(), None)
         self.load_permille = 0
@@ -461,13 +461,13 @@ class MavlinkVehicle:
             self.core.post_event(name, args, origin=f"gcs link {link.index}")
         if needs_presence:
             self._take_command(link, src, t)
-        self._pending.append(_Pending(link, "command", cmd, [n for n, _ in events], state, src, len(self.core.refusals)))
+        self._pending.append(_Pending(link, "command", cmd, [n for n, _ in events], state, src, self.core.refusals.total))
 
     def _resolve(self, t: float) -> None:
         core = self.core
         state = core.supervisor.chart.active
         for p in self._pending:
-            refusals = [r for r in core.refusals[p.refusals_before:] if r.get("event") in p.events]
+            refusals = [r for r in core.refusals.since(p.refusals_before) if r.get("event") in p.events]
             reasons = [str(x) for r in refusals for x in r.get("reasons", [])]
             if p.kind == "param":
                 self._finish_param(p, reasons)
@@ -588,10 +588,10 @@ class MavlinkVehicle:
             sev = M.MAV_SEVERITY_CRITICAL if ev["action"] == "recovery" else M.MAV_SEVERITY_WARNING
             self._status(f"failsafe {ev['condition']}: {ev['action']}", sev, limited=False)
         self._sent_failsafes = len(core.failsafe_events)
-        for r in core.refusals[self._sent_refusals:]:  # the cockpit's and the ground stations' alike
+        for r in core.refusals.since(self._sent_refusals):  # the cockpit's and the ground stations' alike
             self._status(f"{r['event']} refused: {', '.join(str(x) for x in r.get('reasons', []))}",
                          M.MAV_SEVERITY_WARNING)
-        self._sent_refusals = len(core.refusals)
+        self._sent_refusals = core.refusals.total
         self._said_again(core.state.t)
 
     # ------------------------------------------------------------ missions
@@ -741,7 +741,7 @@ class MavlinkVehicle:
                                    if mtype == MISSION else None)
             core.post_event("mission", {"clear": True, "source": source}, origin=f"gcs link {link.index}")
             self._pending.append(_Pending(link, "mission", 0, ["mission"], core.supervisor.chart.active, src,
-                                          len(core.refusals), core.mission_version, mtype))
+                                          core.refusals.total, core.mission_version, mtype))
             return
         current = self._mission
         if mtype == MISSION:  # item 0 is home's place, ignored as ArduPilot does: home stays the boat's
@@ -762,7 +762,7 @@ class MavlinkVehicle:
             self._mission_ack(link, src, M.MAV_MISSION_INVALID, mtype, f"mission refused: {exc}")
             return
         self._pending.append(_Pending(link, "mission", 0, ["mission"], core.supervisor.chart.active, src,
-                                      len(core.refusals), core.mission_version, mtype))
+                                      core.refusals.total, core.mission_version, mtype))
 
     def _finish_mission(self, p: _Pending, reasons: list[str]) -> None:
         if self.core.mission_version > p.version_before:
@@ -814,7 +814,7 @@ class MavlinkVehicle:
             return
         self.core.post_event("waypoint", {"index": index}, origin=f"gcs link {link.index}")
         self._pending.append(_Pending(link, "set_current", cmd, ["waypoint"], self.core.supervisor.chart.active, src,
-                                      len(self.core.refusals)))
+                                      self.core.refusals.total))
 
     # ------------------------------------------------------------ parameters
     def _on_param_request_list(self, link: GcsLink, msg: Any, t: float) -> None:
@@ -860,7 +860,7 @@ class MavlinkVehicle:
             return
         self.core.post_event("param", {"values": {param.key: value}, "source": f"MAVLink PARAM_SET {name}"},
                              origin=f"gcs link {link.index}")
-        self._pending.append(_Pending(link, "param", 0, ["param"], state, src, len(self.core.refusals),
+        self._pending.append(_Pending(link, "param", 0, ["param"], state, src, self.core.refusals.total,
                                       self.core.params_version, idx))
 
     def _finish_param(self, p: _Pending, reasons: list[str]) -> None:
