@@ -351,3 +351,13 @@ def test_report_tells_apart_missions_that_share_a_file_name() -> None:
     assert labels["d1/other.plan"] == "other"
     assert mission_labels(rows[:2]) == {"d1/same.plan": "d1/same", "d2/same.plan": "d2/same"}
     assert labels["x/d1/same.plan"] == "same-dddd4444"
+
+
+def test_a_torn_last_journal_line_does_not_swallow_the_next_row(tmp_path: Path) -> None:
+    first = {"key": "a", "status": "ok", "exit_code": 0}
+    (tmp_path / "rows.jsonl").write_text(json.dumps(first) + "\n" + json.dumps({"key": "b", "status": "ok"})[:-9])
+    journal = Journal(tmp_path)
+    assert set(journal.rows) == {"a"}  # the torn line is skipped
+    journal.add({"key": "c", "status": "ok", "exit_code": 0})
+    journal.close()
+    assert set(Journal(tmp_path).rows) == {"a", "c"}

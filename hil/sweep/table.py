@@ -62,7 +62,10 @@ class Journal:
 
     def add(self, row: dict[str, Any]) -> None:
         if self._file is None:
+            torn = self.path.exists() and self.path.stat().st_size > 0 and not self.path.read_bytes().endswith(b"\n")
             self._file = self.path.open("a", encoding="utf-8")
+            if torn:  # end the line a crash cut short, or the next row would join it and be lost too
+                self._file.write("\n")
         self._file.write(json.dumps(row, allow_nan=True) + "\n")
         self._file.flush()
         os.fsync(self._file.fileno())
