@@ -258,8 +258,64 @@ def test_a_sweep_through_address_on_a_cluster_started_by_dask_itself(embedded, s
 def test_joining_no_cluster_is_bad_input(tmp_path: Path, short_plan: Path) -> None:
     proc = hil("sweep", "--missions", str(short_plan), "--address", f"tcp://127.0.0.1:{_free_port()}",
                "--no-progress", "-o", str(tmp_path / "x"), timeout=120)
-    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 2, proc.stderr  # the plan line + the error
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr  # before the plan line
     assert "cannot reach the Dask scheduler" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def _listener(answer: bytes | None) -> tuple[socket.socket, int]:
+    """A TCP listener on a free port that is no Dask scheduler: it sends ``answer`` to each
+    connection (an HTTP reply, garbage), or nothing at all (None), and keeps it open."""
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(8)
+    kept: list[socket.socket] = []
+
+    def serve() -> None:
+        while True:
+            try:
+                conn, _ = srv.accept()
+            except OSError:
+                return
+            kept.append(conn)
+            if answer is not None:
+                try:
+                    conn.recv(65536)
+                    conn.sendall(answer)
+                except OSError:
+                    pass
+
+    threading.Thread(target=serve, daemon=True).start()
+    return srv, srv.getsockname()[1]
+
+
+@pytest.mark.parametrize("kind", ["notanaddress", "http", "silent", "http-server", "garbage"])
+def test_an_address_that_is_no_dask_scheduler_is_one_line_and_exit_2(tmp_path: Path, short_plan: Path,
+                                                                       kind: str) -> None:
+    answers = {"silent": None, "http-server": b"HTTP/1.0 400 Bad Request\r\nContent-Length: 0\r\n\r\n",
+               "garbage": bytes(range(256)) * 64}
+    srv, port = _listener(answers[kind]) if kind in answers else (None, _free_port())
+    address = {"notanaddress": "notanaddress", "http": f"http://127.0.0.1:{port}"}.get(kind, f"tcp://127.0.0.1:{port}")
+    try:  # the subprocess's timeout is the bound: a hang fails the test
+        proc = hil("sweep", "--missions", str(short_plan), "--address", address, "--no-progress",
+                   "-o", str(tmp_path / "x"), timeout=90)
+    finally:
+        if srv is not None:
+            srv.close()
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"hil: --address {address}: ") and "Traceback" not in proc.stderr, proc.stderr
+    said = lines[0].split(": ", 2)[2]
+    assert said.startswith("not a Dask address" if kind in ("notanaddress", "http") else
+                           ("something listens there but does not answer", "what answers there is not a Dask")), said
+    assert not (tmp_path / "x").exists()
+
+
+def test_jobs_with_address_is_refused(tmp_path: Path) -> None:
+    proc = hil("sweep", "--jobs", "2", "--address", "tcp://127.0.0.1:8786", "-o", str(tmp_path / "x"), timeout=60)
+    assert proc.returncode == 2 and "--jobs sizes the embedded cluster" in proc.stderr and not (tmp_path / "x").exists()
 
 
 @pytest.mark.parametrize("args,needle", [

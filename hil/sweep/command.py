@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, TextIO
 
-from hil.sweep.engines import ENGINES, EngineError, start
+from hil.sweep.engines import ENGINES, EngineError, preflight, start
 from hil.sweep.grid import (GridError, MissionFile, Row, build_rows, check_rows, load_missions, parse_seeds,
                             parse_sets, seed_range)
 from hil.sweep.table import Journal, make_row, write_tables
@@ -183,18 +183,21 @@ def run(args: argparse.Namespace) -> int:
             raise GridError(f"-o {out}: exists and is not a directory")
         if args.jobs is not None and args.jobs < 1:
             raise GridError(f"--jobs must be at least 1, got {args.jobs}")
+        if args.jobs is not None and args.address is not None:
+            raise GridError("--jobs sizes the embedded cluster: with --address the cluster's own workers run the rows")
         if not args.timeout > 0:
             raise GridError(f"--timeout must be positive, got {args.timeout}")
         seeds = parse_seeds(args.seeds)
         sets = parse_sets(args.sets)
         missions = load_missions(args.missions) + _generated(args.generate, out)
         rows = list({r.key: r for r in build_rows(args.config, missions, seeds, args.sea_states, sets)}.values())
+        preflight(args.engine, args.address)
         out.mkdir(parents=True, exist_ok=True)
         for m in missions:
             if m.path.startswith(str(out / "missions")):
                 Path(m.path).parent.mkdir(exist_ok=True)
                 Path(m.path).write_text(m.text, encoding="utf-8")
-    except GridError as exc:
+    except (GridError, EngineError) as exc:
         print(f"hil: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except OSError as exc:

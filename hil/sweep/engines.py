@@ -52,6 +52,72 @@ def _processing_on(dask_scheduler: Any, key: str) -> str | None:  # runs on the 
     return ts.processing_on.address if ts is not None and ts.processing_on is not None else None
 
 
+HANDSHAKE_S = 5.0  # --address: the connection, then the scheduler's answer, each within this
+
+
+async def _dask_identity(address: str, timeout_s: float) -> dict[str, Any]:
+    """What answers at ``address``: Dask's handshake, then its ``identity`` (raises ``OSError`` for
+    nothing listening, ``TimeoutError`` for a listener that does not answer in Dask's protocol)."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    comm = await asyncio.wait_for(connect(address, timeout=timeout_s), timeout_s + 3)
+    try:
+        await asyncio.wait_for(comm.write({"op": "identity", "reply": True}), timeout_s)
+        answer = await asyncio.wait_for(comm.read(), timeout_s)
+    finally:
+        comm.abort()
+    return answer if isinstance(answer, dict) else {}
+
+
+def check_dask_address(address: str, timeout_s: float = HANDSHAKE_S) -> None:
+    """Refuse, in one line, an ``--address`` that is no Dask scheduler: a bad form (no port, another
+    scheme), nothing listening, or a listener that does not answer Dask's handshake within a bounded
+    time (an HTTP server, the dashboard's port, a silent or garbage-sending one)."""
+    import asyncio
+
+    from distributed.comm.addressing import get_address_host_port, parse_address
+    from distributed.comm.registry import get_backend
+
+    try:
+        scheme, _ = parse_address(address)
+        get_backend(scheme)
+        get_address_host_port(address)
+    except ValueError as exc:
+        raise EngineError(f"--address {address}: not a Dask address ({exc}); expected tcp://HOST:PORT") from None
+    try:
+        identity = asyncio.run(_dask_identity(address, timeout_s))
+    except asyncio.TimeoutError:  # (an OSError: first)
+        raise EngineError(f"--address {address}: something listens there but does not answer as a Dask scheduler "
+                          f"within {timeout_s:g} s (the dashboard's port? the scheduler's is 8786 by default)") from None
+    except OSError as exc:
+        raise EngineError(f"--address {address}: cannot reach the Dask scheduler ({' '.join(str(exc).split())[:200]})") from None
+    except Exception as exc:  # noqa: BLE001 - whatever the listener sent could not be read as Dask's protocol
+        raise EngineError(f"--address {address}: what answers there is not a Dask scheduler "
+                          f"({type(exc).__name__}: {' '.join(str(exc).split())[:120]})") from None
+    kind = identity.get("type")
+    if kind != "Scheduler":
+        raise EngineError(f"--address {address}: a Dask {kind or 'peer'} answers there, not the scheduler")
+
+
+def preflight(name: str, address: str | None) -> None:
+    """What can be checked before the sweep's directory is made: the engine is installed, and
+    ``--address`` is one of its schedulers (``EngineError``, one line)."""
+    if name == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise EngineError("ray is not installed: pip install -e '.[sweep-ray]'") from None
+        return
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise EngineError("dask distributed is not installed: pip install -e '.[sweep]'") from None
+    if address is not None:
+        check_dask_address(address)
+
+
 class DaskEngine:
     name = "dask"
 
@@ -70,8 +136,9 @@ class DaskEngine:
                 self.client = Client(self._cluster)
             else:
                 self.client = Client(address, timeout="5s")
-        except OSError as exc:
-            raise EngineError(f"--address {address}: cannot reach the Dask scheduler ({exc})") from None
+        except Exception as exc:  # noqa: BLE001 - any failure to start or join is one line
+            where = f"--address {address}: cannot join the Dask scheduler" if address else "cannot start the Dask cluster"
+            raise EngineError(f"{where} ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})") from None
         self.slots = max(1, sum(self.client.nthreads().values()))
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
