@@ -122,6 +122,11 @@ def test_a_row_that_times_out_is_a_row_with_its_error(tmp_path: Path) -> None:
     (row,) = rows_of(tmp_path / "sweep")
     assert row["status"] == "timeout" and row["exit_code"] == 1 and "timeout" in row["error"]
     assert 0 < row["sim_time_s"] < 4000
+    assert "1 runs timed out, crashed or hung: --retry-errors reruns them" in proc.stderr, proc.stderr
+    again = hil("sweep", "--missions", str(long_plan), "--seeds", "1", "--timeout", "30", "--no-progress",
+                "-o", str(tmp_path / "sweep"))  # nothing to run: the row is the journal's
+    assert again.returncode == 1 and "1 already in" in again.stderr
+    assert "(1 of them in an earlier run into" in again.stderr and "--retry-errors reruns them" in again.stderr, again.stderr
 
 
 def test_generated_missions_are_rows_and_files(tmp_path: Path) -> None:
@@ -417,3 +422,106 @@ def test_a_torn_last_journal_line_does_not_swallow_the_next_row(tmp_path: Path) 
     journal.add({"key": "c", "status": "ok", "exit_code": 0})
     journal.close()
     assert set(Journal(tmp_path).rows) == {"a", "c"}
+
+
+def test_reused_rows_take_this_sweeps_names_and_twin_files_are_both_listed(tmp_path: Path, short_plan: Path) -> None:
+    missions = tmp_path / "m"
+    missions.mkdir()
+    (missions / "old-name.plan").write_text(short_plan.read_text())
+    out = tmp_path / "out"
+    first = hil("sweep", "--missions", str(missions), "--seeds", "1", "--sea-states", "1", *SHORT, "--no-progress",
+                "-o", str(out))
+    assert first.returncode == 0, first.stderr
+    (missions / "old-name.plan").rename(missions / "new-name.plan")
+    (missions / "twin.plan").write_text(short_plan.read_text())
+    again = hil("sweep", "--missions", str(missions), "--seeds", "1", "--sea-states", "1", *SHORT, "--no-progress",
+                "-o", str(out))
+    assert again.returncode == 0, again.stderr
+    assert "2 runs, 2 already in" in again.stderr and "0 to run" in again.stderr and journal_lines(out) == 1
+    assert "are the same mission" in again.stderr
+    rows = rows_of(out)
+    assert sorted(r["mission"] for r in rows) == ["new-name", "twin"] and len({r["key"] for r in rows}) == 1
+    for r in rows:  # the names, paths and commands of this sweep; the numbers of the one run
+        assert r["mission_path"] == str(missions / f"{r['mission']}.plan") and f"--mission {r['mission_path']}" in r["command"]
+        assert r["tracking.cross_track_rms_m"] == rows[0]["tracking.cross_track_rms_m"]
+    with (out / "runs.csv").open() as f:
+        assert [t["mission"] for t in csv.DictReader(f)] == [r["mission"] for r in rows]
+    assert "old-name" not in (out / "report.html").read_text()
+
+
+def test_ctrl_c_writes_the_tables_of_the_rows_finished_and_exits_130(tmp_path: Path, short_plan: Path) -> None:
+    import signal
+
+    out = tmp_path / "out"
+    args = ["sweep", "--missions", str(short_plan), "--seeds", "1-40", "--sea-states", "1", *SHORT, "--no-progress",
+            "-o", str(out)]
+    # A new session: the SIGINT goes to the whole process group, as a terminal's Ctrl+C does (the workers too).
+    proc = subprocess.Popen([sys.executable, "-m", "hil", *args], cwd=REPO, env=ENV, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        t0 = time.monotonic()
+        while not ((out / "rows.jsonl").exists() and journal_lines(out) >= 1) and proc.poll() is None:
+            assert time.monotonic() - t0 < 180, "no row finished"
+            time.sleep(0.2)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err, err
+    done = journal_lines(out)
+    assert 1 <= done < 40 and len(rows_of(out)) == done and (out / "runs.csv").is_file() and (out / "report.html").is_file()
+    assert f"{done} of 40 rows in the tables" in err, err
+    again = hil("sweep", *args[1:-2], "--seeds", "1-2", "-o", str(out))  # resume: what finished is not run again
+    assert again.returncode == 0 and f"{2 - min(done, 2)} to run" in again.stderr, again.stderr
+
+
+def test_a_cluster_without_workers_stops_the_sweep_and_leaves_its_rows_for_the_next(tmp_path: Path, short_plan: Path) -> None:
+    from hil.sweep import command
+    from hil.sweep.grid import build_rows, load_missions
+
+    port = _free_port()
+    sched = subprocess.Popen([str(Path(sys.executable).parent / "dask"), "scheduler", "--host", "127.0.0.1", "--port",
+                              str(port), "--no-dashboard"], env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        _wait_for_port(port)
+        rows = build_rows(None, load_missions([short_plan]), [1, 2], [1], [])
+        journal = Journal(tmp_path)
+        # a 1 s timeout: without the no-worker stop, the rows would be "hung" 2 x 1 + 1 s after submission
+        complete = command.execute(rows, "dask", f"tcp://127.0.0.1:{port}", None, 1.0, journal, None,
+                                   command.Progress(2, sys.stderr, False), grace_s=1.0, no_workers_s=4.0)
+        journal.close()
+    finally:
+        sched.terminate()
+        sched.wait(timeout=30)
+    assert complete is False
+    assert Journal(tmp_path).rows == {}  # no row recorded: the next run runs them
+
+
+def test_progress_is_redrawn_each_second_on_a_terminal_and_each_minute_in_a_pipe() -> None:
+    import io
+
+    from hil.sweep.command import Progress
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    now = [0.0]
+    tty = Tty()
+    p = Progress(10, tty, True, clock=lambda: now[0])
+    for t in (0.5, 1.0, 1.6, 2.7):  # nothing finishes: the line still moves, once a second at most
+        now[0] = t
+        p.tick(waiting=t > 2)
+    frames = tty.getvalue().split("\r\x1b[K")[1:]  # each frame clears the line it redraws
+    assert len(frames) == 3 and "elapsed 0m02s" in frames[-1] and "waiting for workers" in frames[-1], frames
+    assert "waiting" not in frames[1]
+    pipe = io.StringIO()
+    p = Progress(10, pipe, True, clock=lambda: now[0])
+    for t in range(3, 200, 1):
+        now[0] = float(t)
+        p.tick()
+    lines = pipe.getvalue().splitlines()
+    assert len(lines) == 3 and all("\x1b" not in line and "0/10" in line for line in lines), lines

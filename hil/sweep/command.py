@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import pickle
 import shlex
 import sys
@@ -94,30 +95,56 @@ def _generated(specs: list[str], directory: Path) -> list[MissionFile]:
 
 
 class Progress:
-    """``[#####.....] 120/1000  3.2 runs/s  12 failed  ETA 4m35s`` on stderr (a line a minute off a terminal)."""
+    """``[#####.....] 120/1000  3.20 runs/s  12 failed  elapsed 6m15s  ETA 4m35s`` on stderr: redrawn
+    in place every second on a terminal (``waiting for workers`` while the cluster has none), a line
+    a minute otherwise (and at the end), whether or not a run finished in that minute."""
 
-    def __init__(self, total: int, out: TextIO, enabled: bool) -> None:
-        self.total, self.out, self.enabled = total, out, enabled
+    TTY_EVERY_S, PIPE_EVERY_S = 1.0, 60.0
+
+    def __init__(self, total: int, out: TextIO, enabled: bool, clock: Callable[[], float] = time.monotonic) -> None:
+        self.total, self.out, self.enabled, self.clock = total, out, enabled, clock
         self.tty = out.isatty()
-        self.t0 = time.monotonic()
-        self.last = 0.0
+        self.t0 = clock()
+        self.last = -math.inf if self.tty else self.t0  # off a terminal: the first line a minute in
         self.done = self.failed = 0
+        self.waiting = False
+        self.drawn = False
 
     def step(self, failed: bool) -> None:
         self.done += 1
         self.failed += failed
-        now = time.monotonic()
-        if self.enabled and (self.tty or now - self.last >= 60 or self.done == self.total):
-            self.last = now
-            rate = self.done / max(now - self.t0, 1e-9)
-            left = (self.total - self.done) / rate if rate > 0 else 0.0
-            bar = "#" * int(30 * self.done / self.total)
-            line = (f"[{bar:.<30}] {self.done}/{self.total}  {rate:.2f} runs/s  {self.failed} failed  "
-                    f"ETA {int(left // 60)}m{int(left % 60):02d}s")
-            self.out.write(("\r" + line) if self.tty else line + "\n")
-            if self.tty and self.done == self.total:
-                self.out.write("\n")
+        self.tick(self.waiting, force=self.done == self.total)
+
+    def line(self, now: float) -> str:
+        elapsed = now - self.t0
+        rate = self.done / elapsed if elapsed > 0 else 0.0
+        eta = f"ETA {_mmss((self.total - self.done) / rate)}" if rate > 0 else "ETA -"
+        bar = "#" * int(30 * self.done / self.total)
+        return (f"[{bar:.<30}] {self.done}/{self.total}  {rate:.2f} runs/s  {self.failed} failed  "
+                f"elapsed {_mmss(elapsed)}  {'waiting for workers' if self.waiting else eta}")
+
+    def tick(self, waiting: bool = False, force: bool = False) -> None:
+        """Redraw if its time has come (each second on a terminal, each minute off one)."""
+        self.waiting = waiting
+        now = self.clock()
+        if not self.enabled or not (force or now - self.last >= (self.TTY_EVERY_S if self.tty else self.PIPE_EVERY_S)):
+            return
+        self.last = now
+        self.out.write(("\r\x1b[K" + self.line(now)) if self.tty else self.line(now) + "\n")
+        self.drawn = True
+        self.out.flush()
+
+    def finish(self) -> None:
+        """End the terminal's redrawn line, so what follows starts on a line of its own."""
+        if self.enabled and self.tty and self.drawn:
+            self.out.write("\n")
             self.out.flush()
+            self.drawn = False
+
+
+def _mmss(seconds: float) -> str:
+    seconds = max(0.0, seconds)
+    return f"{int(seconds // 60)}m{int(seconds % 60):02d}s"
 
 
 def _table_row(row: Row, outcome: dict[str, Any]) -> dict[str, Any]:
@@ -134,21 +161,28 @@ def _error_row(row: Row, status: str, error: str) -> dict[str, Any]:
     return make_row(row.identity(), {"exit_code": EXIT_FAILED, "status": status, "error": error})
 
 
+NO_WORKERS_S = 60.0  # a cluster without a worker this long stops the sweep
+
+
 def execute(rows: list[Row], engine_name: str, address: str | None, jobs: int | None, timeout_s: float,
             journal: Journal, summaries: Path | None, progress: Progress, *,
-            fn: Callable[..., dict[str, Any]] = run_row, grace_s: float = HARD_GRACE_S) -> None:
+            fn: Callable[..., dict[str, Any]] = run_row, grace_s: float = HARD_GRACE_S,
+            no_workers_s: float = NO_WORKERS_S) -> bool:
     """Run ``rows`` on the engine (``fn``: ``run_row``, or a stand-in in the tests), each finished row
-    into the journal at once; a run with no answer in ``2 timeout_s + grace_s`` is killed."""
+    into the journal at once; a run with no answer in ``2 timeout_s + grace_s`` (not counting the
+    time the cluster had no worker) is killed.  False if the cluster had no worker for
+    ``no_workers_s``: the sweep stopped there, the unfinished rows left out of the journal."""
     engine = start(engine_name, address, jobs)
     code = row_code()
     config_bytes = {row.key: pickle.dumps(row.config) for row in rows}
+    in_flight: dict[Any, tuple[Row, float]] = {}
     try:
         queue = list(rows)
-        in_flight: dict[Any, tuple[Row, float]] = {}
-        limit = 2 * engine.slots  # a row waits at most one run on the engine, so its hard limit holds
         hard_s = 2 * timeout_s + grace_s
+        polled = -math.inf
+        idle_since: float | None = None
         while queue or in_flight:
-            while queue and len(in_flight) < limit:
+            while queue and len(in_flight) < 2 * engine.slots:  # a row waits at most one run: its hard limit holds
                 row = queue.pop(0)
                 handle = engine.submit(fn, config_bytes[row.key], code, row.mission.text, row.mission.path,
                                        row.seed, row.sea_state, timeout_s)
@@ -166,14 +200,37 @@ def execute(rows: list[Row], engine_name: str, address: str | None, jobs: int | 
                 journal.add(result)
                 progress.step(result["exit_code"] != 0 or bool(result.get("failsafe_count")))
             now = time.monotonic()
+            if now - polled >= 1.0:  # the cluster's workers, once a second
+                idle = engine.workers() == 0
+                if idle and idle_since is not None:  # no run can be hung while none can run
+                    in_flight = {h: (r, t + now - polled) for h, (r, t) in in_flight.items()}
+                idle_since = (idle_since or now) if idle else None
+                polled = now
+                if idle_since is not None and now - idle_since >= no_workers_s:
+                    progress.finish()
+                    print(f"hil sweep: the cluster has had no worker for {no_workers_s:g} s: stopping; "
+                          f"{len(queue) + len(in_flight)} runs not done are left for the next run", file=sys.stderr)
+                    return False
+                progress.tick(waiting=idle_since is not None)
             for handle, (row, t_sub) in list(in_flight.items()):
                 if now - t_sub > hard_s:
                     engine.kill(handle)
                     del in_flight[handle]
                     journal.add(_error_row(row, "hung", f"no answer in {hard_s:g} s: the run was killed"))
                     progress.step(True)
+        return True
     finally:
+        for handle in in_flight:  # stopped early (no workers, Ctrl+C): nothing is left running for us
+            try:
+                engine.cancel(handle)
+            except Exception:  # noqa: BLE001,S110 - the engine may already be gone
+                pass
+        progress.finish()
         engine.close()
+
+
+EXIT_INTERRUPTED = 130  # Ctrl+C: the shell's convention
+ERRORS = ("crashed", "timeout", "hung")  # rows kept like the others: --retry-errors reruns them
 
 
 def run(args: argparse.Namespace) -> int:
@@ -190,7 +247,9 @@ def run(args: argparse.Namespace) -> int:
         seeds = parse_seeds(args.seeds)
         sets = parse_sets(args.sets)
         missions = load_missions(args.missions) + _generated(args.generate, out)
-        rows = list({r.key: r for r in build_rows(args.config, missions, seeds, args.sea_states, sets)}.values())
+        # Every row as asked, in order; rows of one key (two mission files of the same content, say)
+        # are one run, listed under each of their names.
+        rows = build_rows(args.config, missions, seeds, args.sea_states, sets)
         preflight(args.engine, args.address)
         out.mkdir(parents=True, exist_ok=True)
         for m in missions:
@@ -204,24 +263,36 @@ def run(args: argparse.Namespace) -> int:
         print(f"hil: {out}: {exc.strerror}", file=sys.stderr)
         return EXIT_BAD_INPUT
     journal = Journal(out)
-    retry = {"crashed", "timeout", "hung"} if args.retry_errors else set()
+    retry = set(ERRORS) if args.retry_errors else set()
     retry.add("other_code")  # never ran: a worker of other code refused it
-    todo = [r for r in rows if r.key not in journal.rows or journal.rows[r.key]["status"] in retry]
+    runs = list({r.key: r for r in rows}.values())
+    todo = [r for r in runs if r.key not in journal.rows or journal.rows[r.key]["status"] in retry]
     summaries = out / "summaries" if args.keep_summaries else None
     if summaries is not None:
         summaries.mkdir(exist_ok=True)
     print(f"hil sweep: {len(rows)} runs, {len(rows) - len(todo)} already in {out}, {len(todo)} to run "
           f"on {args.engine}{' at ' + args.address if args.address else ''}", file=sys.stderr)
+    same: dict[str, list[str]] = {}
+    for m in missions:
+        same.setdefault(m.sha, []).append(m.path)
+    for paths in same.values():
+        if len(paths) > 1:
+            print(f"hil sweep: {', '.join(paths)} are the same mission: each run once, listed under each name",
+                  file=sys.stderr)
     progress = Progress(len(todo), sys.stderr, enabled=not args.no_progress and bool(todo))
+    complete, interrupted = True, False
     try:
         if todo:
-            execute(todo, args.engine, args.address, args.jobs, args.timeout, journal, summaries, progress)
+            complete = execute(todo, args.engine, args.address, args.jobs, args.timeout, journal, summaries, progress)
     except EngineError as exc:
         print(f"hil: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        interrupted = True
     finally:
         journal.close()
-    table = [journal.rows[r.key] for r in rows]
+    # The numbers from the journal, what was run (mission name and path, commands) from this sweep.
+    table = [{**journal.rows[r.key], **r.identity()} for r in rows if r.key in journal.rows]
     write_tables(out, table)
     from hil.sweep.report import write_report
 
@@ -229,4 +300,16 @@ def run(args: argparse.Namespace) -> int:
     bad = [r for r in table if r["exit_code"] != 0 or r.get("failsafe_count")]
     print(f"hil sweep: {len(table) - len(bad)}/{len(table)} runs completed their mission without a failsafe; "
           f"{out / 'runs.parquet'}, {out / 'runs.csv'}, {out / 'report.html'}", file=sys.stderr)
+    errors = [r for r in table if r["status"] in ERRORS]
+    if errors:
+        ran = {t.key for t in todo}
+        earlier = sum(r["key"] not in ran for r in errors)
+        print(f"hil sweep: {len(errors)} runs timed out, crashed or hung"
+              + (f" ({earlier} of them in an earlier run into {out}, kept whatever --timeout is now)" if earlier else "")
+              + ": --retry-errors reruns them", file=sys.stderr)
+    if interrupted or not complete:
+        left = len({r.key for r in rows} - journal.rows.keys())
+        print(f"hil sweep: {'interrupted' if interrupted else 'stopped'}: {len(table)} of {len(rows)} rows in the "
+              f"tables; the same command runs the {left} left", file=sys.stderr)
+        return EXIT_INTERRUPTED if interrupted else EXIT_FAILED
     return EXIT_OK if not bad else EXIT_FAILED

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
+import threading
 from typing import Any, Callable, Protocol
 
 
@@ -32,6 +34,10 @@ DASK_CONFIG: dict[str, object] = {
 WORKER_ENV = {"DASK_" + k.upper().replace(".", "__"): str(v) for k, v in DASK_CONFIG.items()}
 
 
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
 class EngineError(RuntimeError):
     """The engine cannot be started or joined (one line for the command line)."""
 
@@ -44,6 +50,8 @@ class Engine(Protocol):
     def wait(self, handles: list[Any], timeout_s: float) -> list[Any]: ...
     def result(self, handle: Any) -> Any: ...
     def kill(self, handle: Any) -> None: ...
+    def cancel(self, handle: Any) -> None: ...
+    def workers(self) -> int: ...
     def close(self) -> None: ...
 
 
@@ -131,8 +139,16 @@ class DaskEngine:
         try:
             if address is None:
                 dask.config.set(DASK_CONFIG)
-                self._cluster = LocalCluster(n_workers=jobs or os.cpu_count() or 1, threads_per_worker=1,
-                                             processes=True, dashboard_address=None, silence_logs=logging.ERROR)
+                # The worker processes start with SIGINT ignored (inherited), so a Ctrl+C in a terminal,
+                # which reaches the whole process group, interrupts the sweep and not them (their
+                # tracebacks); the sweep then closes them.
+                previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
+                try:
+                    self._cluster = LocalCluster(n_workers=jobs or os.cpu_count() or 1, threads_per_worker=1,
+                                                 processes=True, dashboard_address=None, silence_logs=logging.ERROR)
+                finally:
+                    if previous is not None:
+                        signal.signal(signal.SIGINT, previous)
                 self.client = Client(self._cluster)
             else:
                 self.client = Client(address, timeout="5s")
@@ -164,6 +180,14 @@ class DaskEngine:
                 self.client.restart_workers([where], timeout=60)
         except Exception:  # noqa: BLE001 - a worker without a nanny cannot be restarted; the row is recorded anyway
             handle.cancel()
+
+    def cancel(self, handle: Any) -> None:
+        handle.cancel()
+
+    def workers(self) -> int:
+        nthreads = self.client.nthreads()
+        self.slots = max(1, sum(nthreads.values()))  # workers that join later get rows too
+        return len(nthreads)
 
     def close(self) -> None:
         self.client.close()
@@ -209,6 +233,12 @@ class RayEngine:
 
     def kill(self, handle: Any) -> None:
         self._ray.cancel(handle, force=True)
+
+    def cancel(self, handle: Any) -> None:
+        self._ray.cancel(handle)
+
+    def workers(self) -> int:
+        return sum(1 for node in self._ray.nodes() if node.get("Alive") and node.get("Resources", {}).get("CPU"))
 
     def close(self) -> None:
         self._ray.shutdown()
