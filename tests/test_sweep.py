@@ -525,3 +525,32 @@ def test_progress_is_redrawn_each_second_on_a_terminal_and_each_minute_in_a_pipe
         p.tick()
     lines = pipe.getvalue().splitlines()
     assert len(lines) == 3 and all("\x1b" not in line and "0/10" in line for line in lines), lines
+
+
+def test_a_worker_that_cannot_import_the_project_says_why_in_the_row(tmp_path: Path, short_plan: Path) -> None:
+    from hil.sweep import command
+    from hil.sweep.grid import build_rows, load_missions
+
+    broken = tmp_path / "broken" / "hil"
+    broken.mkdir(parents=True)
+    (broken / "__init__.py").write_text('raise ImportError("this hil is broken")\n')
+    bin_dir, port = Path(sys.executable).parent, _free_port()
+    procs = [subprocess.Popen([str(bin_dir / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--no-dashboard"], env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        _wait_for_port(port)
+        procs.append(subprocess.Popen([str(bin_dir / "dask"), "worker", f"tcp://127.0.0.1:{port}", "--nthreads", "1",
+                                       "--no-dashboard"], env={**ENV, "PYTHONPATH": str(broken.parent)}, cwd=tmp_path,
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        rows = build_rows(None, load_missions([short_plan]), [1], [1], [])
+        journal = Journal(tmp_path)
+        assert command.execute(rows, "dask", f"tcp://127.0.0.1:{port}", None, 60.0, journal, None,
+                               command.Progress(1, sys.stderr, False), no_workers_s=60.0)
+        journal.close()
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=30)
+    (row,) = journal.rows.values()
+    assert row["status"] == "other_code" and "ImportError: this hil is broken" in row["error"], row["error"]

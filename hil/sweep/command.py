@@ -161,6 +161,25 @@ def _error_row(row: Row, status: str, error: str) -> dict[str, Any]:
     return make_row(row.identity(), {"exit_code": EXIT_FAILED, "status": status, "error": error})
 
 
+def _unable(engine: Any) -> tuple[dict[str, str], int]:
+    return engine.unable() if hasattr(engine, "unable") else ({}, 0)
+
+
+def _crashed_row(engine: Any, row: Row, exc: Exception) -> dict[str, Any]:
+    """A row whose worker died under it; when a worker cannot import this project (Dask's
+    ``KilledWorker`` then hides the cause), the row's error says which and why, and if none of
+    the workers can, the row never ran: ``other_code``, retried by the next run."""
+    error = f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}"
+    if type(exc).__name__ != "KilledWorker":
+        return _error_row(row, "crashed", error)
+    bad, answered = _unable(engine)
+    if not bad:
+        return _error_row(row, "crashed", error)
+    why = "; ".join(f"{w}: {' '.join(e.split())[:200]}" for w, e in sorted(bad.items()))
+    status = "other_code" if len(bad) == answered else "crashed"
+    return _error_row(row, status, f"a worker cannot import this project ({why}); {error}")
+
+
 NO_WORKERS_S = 60.0  # a cluster without a worker this long stops the sweep
 
 
@@ -177,6 +196,9 @@ def execute(rows: list[Row], engine_name: str, address: str | None, jobs: int | 
     config_bytes = {row.key: pickle.dumps(row.config) for row in rows}
     in_flight: dict[Any, tuple[Row, float]] = {}
     try:
+        for worker, error in sorted(_unable(engine)[0].items()):
+            print(f"hil sweep: worker {worker} cannot import this project: {' '.join(error.split())[:200]}",
+                  file=sys.stderr)
         queue = list(rows)
         hard_s = 2 * timeout_s + grace_s
         polled = -math.inf
@@ -192,7 +214,7 @@ def execute(rows: list[Row], engine_name: str, address: str | None, jobs: int | 
                 try:
                     outcome = engine.result(handle)
                 except Exception as exc:  # noqa: BLE001 - the worker died under the run: a row with its error
-                    result = _error_row(row, "crashed", f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}")
+                    result = _crashed_row(engine, row, exc)
                 else:
                     if summaries is not None and outcome.get("summary") is not None:
                         (summaries / f"{row.key}.json").write_text(json.dumps(outcome["summary"], indent=1) + "\n")

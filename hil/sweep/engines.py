@@ -126,6 +126,26 @@ def preflight(name: str, address: str | None) -> None:
         check_dask_address(address)
 
 
+# Run on each worker by value (its module is not importable there, so cloudpickle ships its code):
+# it must work where the project does not import, to say why.
+_PROBE_SOURCE = """
+def probe():
+    import sys
+    try:
+        from hil.sweep.task import row_code
+        row_code()
+        return None
+    except BaseException as exc:
+        return f"{type(exc).__name__}: {exc} (python {sys.version.split()[0]})"
+"""
+
+
+def _probe() -> Callable[[], str | None]:
+    namespace: dict[str, Any] = {"__name__": "hil_sweep_worker_probe"}
+    exec(_PROBE_SOURCE, namespace)  # noqa: S102 - our own constant source
+    return namespace["probe"]
+
+
 class DaskEngine:
     name = "dask"
 
@@ -136,6 +156,7 @@ class DaskEngine:
         except ImportError:
             raise EngineError("dask distributed is not installed: pip install -e '.[sweep]'") from None
         self._cluster = None
+        self._unable: tuple[dict[str, str], int] = ({}, 0)
         try:
             if address is None:
                 dask.config.set(DASK_CONFIG)
@@ -183,6 +204,26 @@ class DaskEngine:
 
     def cancel(self, handle: Any) -> None:
         handle.cancel()
+
+    def unable(self) -> tuple[dict[str, str], int]:
+        """The workers that cannot import this project, with their exception; and how many answered
+        (while none answers, a dead worker being restarted, the last answer)."""
+        answers: dict[str, Any] = {}
+        for attempt in range(2):
+            try:
+                if attempt:  # a worker that died is being restarted: wait for it a little
+                    self.client.wait_for_workers(1, timeout=10)
+                answers = self.client.run(_probe(), on_error="return")
+            except Exception:  # noqa: BLE001,S112 - a diagnosis only
+                continue
+            if answers:
+                break
+        if not answers:
+            return self._unable
+        bad = {w: str(a) if not isinstance(a, Exception) else f"{type(a).__name__}: {a}"
+               for w, a in answers.items() if a is not None}
+        self._unable = bad, len(answers)
+        return self._unable
 
     def workers(self) -> int:
         nthreads = self.client.nthreads()
