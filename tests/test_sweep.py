@@ -554,3 +554,13 @@ def test_a_worker_that_cannot_import_the_project_says_why_in_the_row(tmp_path: P
             p.wait(timeout=30)
     (row,) = journal.rows.values()
     assert row["status"] == "other_code" and "ImportError: this hil is broken" in row["error"], row["error"]
+
+
+def test_text_columns_are_text_in_parquet_even_when_all_empty(tmp_path: Path) -> None:
+    import pyarrow as pa
+
+    from hil.sweep.table import write_tables
+
+    write_tables(tmp_path, [{"key": "a", "exit_code": 0, "status": "ok", "error": None, "stopped_by": None}])
+    schema = pq.read_schema(tmp_path / "runs.parquet")
+    assert schema.field("error").type == pa.string() and schema.field("stopped_by").type == pa.string()

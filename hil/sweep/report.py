@@ -138,7 +138,7 @@ def write_report(path: Path, rows: list[dict[str, Any]], set_keys: list[str]) ->
     worst = sorted(rows, key=badness, reverse=True)[:WORST]
     cells = "".join(
         f"<tr><td>{html.escape(_label(r, labels_of))}</td><td>{r['sea_state']}</td><td>{r['seed']}</td>"
-        f"<td>{html.escape(str(r['status']))}</td><td>{r.get('failsafe_count') or 0}</td>"
+        f"<td>{html.escape(str(r['status']))}</td><td>{'' if r.get('failsafe_count') is None else r['failsafe_count']}</td>"
         f"<td>{'' if (v := _value(r, CROSS_TRACK)) is None else f'{v:.3f}'}</td>"
         f"<td>{html.escape(str(r.get('error') or ''))}</td><td><code>{html.escape(reproduction(r))}</code></td></tr>"
         for r in worst)

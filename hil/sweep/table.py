@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import IO, Any, Iterable
 
 JOURNAL = "rows.jsonl"
+TEXT_COLUMNS = frozenset({"error", "final_state", "stopped_by", "mission_command", "command", "mission", "mission_path"})
 
 
 def flatten_numeric(summary: dict[str, Any], prefix: str = "") -> dict[str, float | int | bool | None]:
@@ -96,7 +97,8 @@ def write_tables(directory: Path, rows: list[dict[str, Any]]) -> tuple[Path, Pat
             values = [None if v is None else float(v) for v in values]
         elif len(kinds) > 1:  # mixed kinds (never expected): keep the text
             values = [None if v is None else str(v) for v in values]
-        data[c] = pa.array(values)
+        # text columns typed as text even when every value is empty (so two sweeps' tables concatenate)
+        data[c] = pa.array(values, type=pa.string() if c in TEXT_COLUMNS and not kinds - {str} else None)
     parquet, csv_path = directory / "runs.parquet", directory / "runs.csv"
     pq.write_table(pa.table(data), parquet)
     with csv_path.open("w", newline="", encoding="utf-8") as f:
