@@ -128,20 +128,22 @@ def _bounds_problem(b_min: float, b_max: float, u_min: float, u_max: float) -> s
 
 @dataclass(frozen=True, slots=True)
 class SurgeSmcParams:
+    # lambda_s of the surface s_1 (Eq. 4-6a)
     lambda_s: float = field(default=0.15, metadata={"range": (0.0, 100.0), "unit": "1/s"})
-    eta: float = field(default=0.02, metadata={"range": (0.0, 100.0)})
+    eta: float = field(default=0.02, metadata={"range": (0.0, 100.0)})  # eta_s of k_1, Eq. 4-9a (m/s^2)
     model_error_bound: float = field(default=0.1, metadata={"range": (0.0, 100.0)})  # F_s
     b_min: float = 0.03
-    b_max: float = 0.09
+    b_max: float = 0.09  # upper bound of the input gain b_1 (Eq. 4-3a), units of b_min
+    # boundary layer Phi_1 of sat(s_1 / Phi_1), m/s (widened by boundary_layer_bandwidth_per_s)
     phi: float = field(default=1.0, metadata={"range": (1e-6, 100.0)})
-    f_hat: float = 0.0
+    f_hat: float = 0.0  # constant part of the nominal model fhat_s (Eq. 4-8a), m/s^2
     # Nominal drag: fhat_s = f_hat - c xbar_dot |xbar_dot| (quadratic hull resistance over mass, 1/m),
     # so the throttle that holds a speed comes from u_eq rather than from the integrators alone.
     # 0 gives fhat_s = f_hat, as in the dissertation.
     drag_coefficient_per_m: float = field(default=0.05, metadata={"range": (0.0, 10.0)})
     output_offset: float = 0.0  # added to u (e.g. the throttle dead band in the cascade)
-    output_min: float = -10.0
-    output_max: float = 10.0
+    output_min: float = -10.0  # lower limit of u (throttle deg in the cascade, volts in the direct structure)
+    output_max: float = 10.0  # upper limit of u (throttle deg in the cascade, volts in the direct structure)
     # First-order low-pass (time constant, s) on the measured speed before the law: the observer's
     # speed steps at each 10 Hz fix, and the law's gain of ~10 throttle deg per m/s of speed error
     # (2 lambda_s / b_hat from u_eq plus k / (b_hat phi)) turned those steps into throttle-arm
@@ -206,13 +208,14 @@ class HeadingSmcParams:
     was measured to track the turns better (scheduling b_hat with speed^2 was tried and did not).
     """
 
+    # lambda_h of the surface s_2 (Eq. 4-6b, or the integral surface)
     lambda_h: float = field(default=0.3, metadata={"range": (0.0, 100.0), "unit": "1/s"})
-    eta: float = field(default=0.01, metadata={"range": (0.0, 100.0)})
+    eta: float = field(default=0.01, metadata={"range": (0.0, 100.0)})  # eta_h of k_2, Eq. 4-9b (rad/s^2)
     model_error_bound: float = field(default=0.03, metadata={"range": (0.0, 100.0)})  # F_h
     b_min: float = 0.0008
-    b_max: float = 0.0033
+    b_max: float = 0.0033  # upper bound of the input gain b_2 (Eq. 4-3b), units of b_min
     phi: float = field(default=0.1, metadata={"range": (1e-6, 100.0)})
-    f_hat: float = 0.0
+    f_hat: float = 0.0  # constant part of the nominal model fhat_h (Eq. 4-8b), rad/s^2
     # Nominal yaw model on the reference: fhat_h = f_hat - psi_d' / T (first-order Nomoto, T the
     # yaw time constant), so a steady turn gets its wheel angle from u_eq instead of from an error.
     # 0 disables it (fhat_h = f_hat, as in the dissertation).
@@ -222,9 +225,10 @@ class HeadingSmcParams:
     # with a steady heading error.  The integral runs only while |x~_h| < integral_window_deg (not in
     # the middle of a turn) and the output is not saturated.
     integral_surface: bool = True
+    # the integral of x~_h runs only while |x~_h| is below this
     integral_window_deg: float = field(default=15.0, metadata={"range": (0.0, 180.0)})
-    output_min: float = -10.0
-    output_max: float = 10.0
+    output_min: float = -10.0  # lower limit of u (wheel deg in the cascade, volts in the direct structure)
+    output_max: float = 10.0  # upper limit of u (wheel deg in the cascade, volts in the direct structure)
 
     def validate(self) -> str | None:
         return _bounds_problem(self.b_min, self.b_max, self.output_min, self.output_max)
@@ -281,23 +285,26 @@ class GenericSmcParams:
     alone leaves the gearhead stuck by static friction (~6 deg), so no dead zone is left.
     """
 
+    # lambda of the surface s (Eq. 4-13, or the integral surface)
     lambda_gen: float = field(default=3.0, metadata={"range": (0.0, 1000.0), "unit": "1/s"})
-    eta: float = field(default=10.0, metadata={"range": (0.0, 1e6)})
+    eta: float = field(default=10.0, metadata={"range": (0.0, 1e6)})  # eta of k, Eq. 4-18 (deg/s^2)
     model_error_bound: float = field(default=300.0, metadata={"range": (0.0, 1e6)})  # F_gen, deg/s^2
     b_min: float = 200.0  # deg/s^2 per volt
-    b_max: float = 600.0
+    b_max: float = 600.0  # upper bound of the input gain b (Eq. 4-12a/b), deg/s^2 per volt
     phi: float = field(default=140.0, metadata={"range": (1e-6, 1e6)})  # deg/s
-    f_hat: float = 0.0
+    f_hat: float = 0.0  # constant part of the nominal model fhat (Eq. 4-16), deg/s^2
     # Nominal Coulomb friction of the gearhead: fhat_gen = f_hat - c sgn(theta_d') while the profile
     # moves (deg/s^2), so a slow profile (the recovery's) does not stick and then lurch.  0 disables it.
     coulomb_friction_deg_s2: float = field(default=200.0, metadata={"range": (0.0, 1e5)})
     # Nominal centering load (the outboard's steering torque on the wheel): fhat_gen -= c theta, in
     # deg/s^2 per deg (1/s^2).  0 disables it.
     centering_per_s2: float = field(default=0.0, metadata={"range": (0.0, 1e4)})
+    # s = x~' + 2 lambda x~ + lambda^2 integral x~ (Eq. 4-6a's form) in place of Eq. 4-13
     integral_surface: bool = True
+    # the integral of x~ runs only while |x~| is below this
     integral_window_deg: float = field(default=8.0, metadata={"range": (0.0, 360.0)})
-    output_min: float = -10.0
-    output_max: float = 10.0
+    output_min: float = -10.0  # servo volts
+    output_max: float = 10.0  # servo volts
 
     def validate(self) -> str | None:
         return _bounds_problem(self.b_min, self.b_max, self.output_min, self.output_max)
@@ -393,10 +400,11 @@ def rate_limited_profile(
 class HeadingReferenceParams:
     """Second-order reference model for psi_d with rate and acceleration limits (Fossen 2021, Sec. 12.1)."""
 
-    natural_frequency: float = field(default=0.6, metadata={"range": (0.01, 20.0), "unit": "rad/s"})
-    damping_ratio: float = field(default=1.0, metadata={"range": (0.1, 5.0)})
+    natural_frequency: float = field(default=0.6, metadata={"range": (0.01, 20.0), "unit": "rad/s"})  # w_n
+    damping_ratio: float = field(default=1.0, metadata={"range": (0.1, 5.0)})  # zeta
+    # limit on psi_d' (also the path planner's turn-rate limit, supervisor.turn_limits)
     max_rate_deg_s: float = field(default=15.0, metadata={"range": (0.1, 360.0)})
-    max_accel_deg_s2: float = field(default=10.0, metadata={"range": (0.1, 3600.0)})
+    max_accel_deg_s2: float = field(default=10.0, metadata={"range": (0.1, 3600.0)})  # limit on psi_d''
     # The boat cannot turn tighter than this at full lock (about 9 m on the simulated hull at any
     # speed), so the reference never asks for a yaw rate above speed / radius.
     min_turn_radius_m: float = field(default=10.0, metadata={"range": (0.0, 1000.0)})
