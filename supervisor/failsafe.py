@@ -65,10 +65,10 @@ class Action(IntEnum):
 class EnvelopeParams:
     """Safe operating envelopes (deg) of Secs. 4.1.1 and 4.1.4: [theta_min, theta_max] per axis."""
 
-    throttle_min_deg: float = -20.0
-    throttle_max_deg: float = 57.0
-    steering_min_deg: float = -130.0
-    steering_max_deg: float = 130.0
+    throttle_min_deg: float = -20.0  # throttle arm's theta_min; must be below neutral (0)
+    throttle_max_deg: float = 57.0  # throttle arm's theta_max; must be above neutral (0)
+    steering_min_deg: float = -130.0  # steering wheel's theta_min
+    steering_max_deg: float = 130.0  # steering wheel's theta_max
 
     def validate(self) -> str | None:
         if self.throttle_min_deg >= self.throttle_max_deg or self.steering_min_deg >= self.steering_max_deg:
@@ -92,6 +92,7 @@ class FailsafeParams:
     encoder_stale_s: float = field(default=0.2, metadata={"range": (0.01, 60.0)})
     # The servos' no-load speed is about 100 deg/s: a faster step between two frames is not motion.
     encoder_max_rate_deg_s: float = field(default=250.0, metadata={"range": (1.0, 1e5)})
+    # Added to encoder_max_rate_deg_s x the frame interval: the largest step not counted as a jump.
     encoder_jump_margin_deg: float = field(default=1.0, metadata={"range": (0.0, 360.0)})
     # A seized servo: driven hard (static friction is about 0.65 V worth of torque) and not moving.
     servo_stall_volts: float = field(default=3.0, metadata={"range": (0.1, 10.0)})

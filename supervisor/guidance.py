@@ -120,8 +120,10 @@ class LosParams:
     radius_gain: float = 1.5
     v_cruise_mps: float = 3.0
     v_maneuver_mps: float = 1.5
-    accel_mps2: float = 0.3
-    decel_mps2: float = 0.3
+    accel_mps2: float = 0.3  # the speed profile's acceleration a (Fig. 4-3)
+    decel_mps2: float = 0.3  # the speed profile's deceleration d to V_maneu at each waypoint (Fig. 4-3)
+    # Polyline turns: the next segment also starts once xbar passes the segment's length, not only
+    # inside the circle of acceptance (the fillet path always counts a waypoint passed at its mark).
     switch_on_passing: bool = True
     # "fillet": follow the path of supervisor.path_planner (lines joined by turns the boat can make);
     # "polyline": the dissertation's segments between the waypoints (Fig. 4-2).

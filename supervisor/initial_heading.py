@@ -30,8 +30,10 @@ from dataclasses import dataclass, field
 
 @dataclass(frozen=True, slots=True)
 class HeadingFitGate:
-    min_fixes: int = field(default=20, metadata={"range": (2, 100000)})
+    min_fixes: int = field(default=20, metadata={"range": (2, 100000)})  # fewer fixes in the fit: it fails
+    # The fixes' extent along the fitted line shorter than this: the fit fails.
     min_distance_m: float = field(default=10.0, metadata={"range": (0.0, 10000.0)})
+    # The fixes' RMS distance from the fitted line larger than this: the fit fails.
     max_residual_rms_m: float = field(default=1.5, metadata={"range": (0.0, 1000.0)})
     # Fixes taken while the boat is still slower than this are left out of the fit: at a crawl the
     # current's drift, not the heading, sets the course over ground.

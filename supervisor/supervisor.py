@@ -125,7 +125,9 @@ def _heading_cascade() -> HeadingSmcParams:
 class AxisMotionParams:
     """Limits of the setpoint profiles handed to the generic SMC (deg/s, deg/s^2)."""
 
+    # The setpoint profile's rate limit.
     max_rate_deg_s: float = field(default=60.0, metadata={"range": (0.1, 1000.0)})
+    # The setpoint profile's acceleration limit.
     max_accel_deg_s2: float = field(default=400.0, metadata={"range": (0.1, 1e5)})
 
 
@@ -223,19 +225,23 @@ class SupervisorParams:
     # the segment switches, and the SMC then opens the throttle in the middle of the turn.
     # "heading_axis" projects the velocity on the boat's heading instead (its surge speed over ground).
     surge_speed_source: Literal["heading_axis", "along_track"] = "heading_axis"
+    # The initial-heading leg's length (Sec. 4.1.1, Fig. 4-1): its fixes are fitted when it is up.
     initial_heading_duration_s: float = field(default=10.0, metadata={"range": (2.0, 120.0)})
+    # The speed the surge SMC ramps up to on the initial-heading leg.
     initial_heading_speed_mps: float = field(default=3.0, metadata={"range": (0.3, 8.0)})
+    # That ramp's acceleration; also SpeedHeadingHold's ramp to its commanded speed.
     initial_heading_accel_mps2: float = field(default=0.5, metadata={"range": (0.01, 5.0)})
     heading_fit_gate: HeadingFitGate = field(default_factory=HeadingFitGate)
     # A leg whose fit fails its gate: run it again (up to heading_fit_retries times), or Recovery.
     heading_fit_on_fail: Literal["retry", "recovery"] = "retry"
-    heading_fit_retries: int = field(default=2, metadata={"range": (0, 20)})
+    heading_fit_retries: int = field(default=2, metadata={"range": (0, 20)})  # legs run again before Recovery
     # A Hold the operator does not resume (or stop) within this long ends in Recovery.
     hold_timeout_s: float = field(default=120.0, metadata={"range": (1.0, 3600.0)})
     # The geofence: the mission's .plan geoFence polygons, and/or this polygon ([lat, lon] vertices,
     # an inclusion fence) from the config.  "none" turns the geofence off.
     geofence_source: Literal["mission", "config", "both", "none"] = "mission"
     geofence_polygon: tuple[tuple[float, float], ...] = ()
+    # The throttle arm counts as at neutral (Recovery -> Safe, Done -> Idle) within this of 0 deg.
     neutral_tolerance_deg: float = field(default=1.0, metadata={"range": (0.01, 20.0)})
     surge: SurgeSmcParams = field(default_factory=_surge_cascade)
     heading: HeadingSmcParams = field(default_factory=_heading_cascade)
