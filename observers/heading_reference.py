@@ -47,11 +47,17 @@ from common.signals import DEG_PER_RAD, RAD_PER_DEG, GpsHeading, GpsVelocity, Gy
 @dataclass(frozen=True, slots=True)
 class HeadingAidingParams:
     aiding: Literal["none", "hdt", "cog", "auto"] = "auto"  # auto: HDT when fresh, else COG
+    # the complementary filter's bandwidth w while HDT is the reference
     hdt_bandwidth_rad_s: float = field(default=0.4, metadata={"range": (1e-4, 10.0)})
+    # w while the course over ground is the reference (low: the course is off by the drift angle)
     cog_bandwidth_rad_s: float = field(default=0.02, metadata={"range": (1e-4, 10.0)})
+    # the filter's zeta: k_1 = 2 zeta w, k_2 = w^2
     damping_ratio: float = field(default=0.8, metadata={"range": (0.1, 5.0)})
+    # auto: HDT this recent keeps the COG from aiding
     hdt_stale_s: float = field(default=1.0, metadata={"range": (0.05, 60.0)})
+    # COG aids only at least this fast ...
     cog_min_speed_mps: float = field(default=1.5, metadata={"range": (0.0, 20.0)})
+    # ... and while the gyro's yaw rate is at most this (running straight)
     cog_max_yaw_rate_deg_s: float = field(default=2.0, metadata={"range": (0.0, 180.0)})
     max_innovation_deg: float = field(default=30.0, metadata={"range": (0.1, 180.0)})  # larger: rejected (glitch)
 

@@ -39,7 +39,7 @@ from observers.sliding import RateLaw, step_channels
 class SmoChannelParams:
     """One channel's design values, named as in Table 4-3."""
 
-    eta: float = field(default=0.01, metadata={"range": (0.0, 1e6)})
+    eta: float = field(default=0.01, metadata={"range": (0.0, 1e6)})  # eta_i of K_i (Eq. 4-24), rate units
     rate_error_upper_bound: float = field(default=0.1, metadata={"range": (0.0, 1e6)})  # |x~_{i+N}|_upper bound
     rate_error_desired: float = field(default=0.001, metadata={"range": (1e-9, 1e6)})  # |x~_{i+N}|_desired accuracy
     model_error_bound: float = field(default=0.3, metadata={"range": (0.0, 1e6)})  # F_{i+N}

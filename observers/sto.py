@@ -128,11 +128,12 @@ class StoChannelParams:
     phi: float = field(default=1e-4, metadata={"range": (1e-9, 1e6)})  # boundary-layer thickness phi_j
     f_hat: float = 0.0  # nominal fhat_{j+N}; 0 as in Tables 3-2, 4-2
     rules: int = field(default=3, metadata={"range": (1, 15)})  # m
-    rule_input: RuleInput = "rate"
-    rule_center: float = 0.0
+    rule_input: RuleInput = "rate"  # the rules' input: the rate estimate xhat_{j+N} or the position xhat_j
+    rule_center: float = 0.0  # z_j = (input - rule_center) / rule_span, clipped to [-1, 1]
     rule_span: float = field(default=1.0, metadata={"range": (1e-9, 1e9)})
     learning_fraction: float = field(default=0.111, metadata={"range": (1e-6, 0.99)})  # rho < 1 (Routh)
     learned_bound: float | None = None  # U; None: F
+    # how gamma of Eqs. 4-21b/4-25 is read: derived | literal_4_25 | literal_constant (module docstring)
     reading: StoReading = "derived"
 
     # ------------------------------------------------------------------ derived gains
@@ -519,7 +520,8 @@ class StoBoatConfig:
     psi: StoChannelParams = field(default_factory=_sto_psi_tuned)
     measurement_policy: MeasurementPolicy = "new"
     nominal_model: Literal["zero", "coordinated_turn"] = "zero"
-    substeps: int = field(default=1, metadata={"range": (1, 1000)})
+    substeps: int = field(default=1, metadata={"range": (1, 1000)})  # Euler substeps a step (hold, predict)
+    # new policy: the longest time since the previous fix that a fix's switching terms integrate over
     max_update_gap_s: float = field(default=0.5, metadata={"range": (0.01, 10.0)})
 
 

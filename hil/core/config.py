@@ -64,7 +64,8 @@ class SmoConfig:
     psi: SmoChannelParams = field(default_factory=_smo_psi_tuned)
     measurement_policy: MeasurementPolicy = "new"
     nominal_model: Literal["zero", "coordinated_turn"] = "coordinated_turn"
-    substeps: int = field(default=1, metadata={"range": (1, 1000)})
+    substeps: int = field(default=1, metadata={"range": (1, 1000)})  # Euler substeps a step (hold, predict)
+    # new policy: the longest time since the previous fix that a fix's switching terms integrate over
     max_update_gap_s: float = field(default=0.5, metadata={"range": (0.01, 10.0)})
 
 
