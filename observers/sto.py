@@ -520,7 +520,8 @@ class StoBoatConfig:
     psi: StoChannelParams = field(default_factory=_sto_psi_tuned)
     measurement_policy: MeasurementPolicy = "new"
     nominal_model: Literal["zero", "coordinated_turn"] = "zero"
-    substeps: int = field(default=1, metadata={"range": (1, 1000)})  # Euler substeps a step (hold, predict)
+    # explicit-Euler substeps per observer step (the hold and predict policies; new ignores it)
+    substeps: int = field(default=1, metadata={"range": (1, 1000)})
     # new policy: the longest time since the previous fix that a fix's switching terms integrate over
     max_update_gap_s: float = field(default=0.5, metadata={"range": (0.01, 10.0)})
 

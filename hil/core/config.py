@@ -38,12 +38,13 @@ DEFAULT_MISSION = REPO_ROOT / "configs" / "missions" / "default.plan"
 @dataclass(frozen=True, slots=True)
 class LoopParams:
     rate_hz: float = field(default=100.0, metadata={"range": (1.0, 2000.0)})
+    # Read by no code (a late tick warns by [supervisor.failsafe] loop_late_s).
     overrun_warn_s: float = field(default=0.005, metadata={"range": (0.0, 1.0)})
     # On the wall clock (hil.core.realtime): SCHED_FIFO priority (0: none), the CPU the loop is pinned
     # to (-1: none; the default, None, the last one), memory locked.  Refused ones: one line, and without.
     priority: int = field(default=50, metadata={"range": (0, 99)})
-    cpu: int | None = None
-    lock_memory: bool = True
+    cpu: int | None = None  # the CPU the loop is pinned to (-1: none; unset: the last one)
+    lock_memory: bool = True  # mlockall the process's memory, so no page fault lands in a tick
 
 
 def _smo_xy_tuned() -> SmoChannelParams:
@@ -64,7 +65,8 @@ class SmoConfig:
     psi: SmoChannelParams = field(default_factory=_smo_psi_tuned)
     measurement_policy: MeasurementPolicy = "new"
     nominal_model: Literal["zero", "coordinated_turn"] = "coordinated_turn"
-    substeps: int = field(default=1, metadata={"range": (1, 1000)})  # Euler substeps a step (hold, predict)
+    # explicit-Euler substeps per observer step (the hold and predict policies; new ignores it)
+    substeps: int = field(default=1, metadata={"range": (1, 1000)})
     # new policy: the longest time since the previous fix that a fix's switching terms integrate over
     max_update_gap_s: float = field(default=0.5, metadata={"range": (0.01, 10.0)})
 
@@ -112,7 +114,9 @@ class EncodersConfig:
     """The encoder node on the actuator bus: ENCODER_COUNTS frames and the encoders' scale."""
 
     rate_hz: float = field(default=100.0, metadata={"range": (1.0, 1000.0)})  # frames a second
+    # the throttle-arm encoder's scale (Table 4-1)
     throttle_deg_per_pulse: float = field(default=ENCODER_DEG_PER_PULSE, metadata={"range": (1e-6, 1.0)})
+    # the steering-wheel encoder's scale (Table 4-1)
     steering_deg_per_pulse: float = field(default=ENCODER_DEG_PER_PULSE, metadata={"range": (1e-6, 1.0)})
 
 
@@ -135,11 +139,11 @@ class SerialPortConfig:
     """A serial line (pyserial).  ``device`` may be any pyserial URL (``/dev/serial/by-id/...``,
     ``/dev/ttyUSB0``, ``loop://``); a by-id path survives re-plugging, so reconnects find the device."""
 
-    device: str = ""
-    baudrate: int = field(default=19200, metadata={"range": (300, 4_000_000)})
-    bytesize: int = field(default=8, metadata={"range": (5, 8)})
-    parity: Literal["N", "E", "O", "M", "S"] = "N"
-    stopbits: Literal[1, 2] = 1
+    device: str = ""  # the serial device or pyserial URL
+    baudrate: int = field(default=19200, metadata={"range": (300, 4_000_000)})  # bits a second
+    bytesize: int = field(default=8, metadata={"range": (5, 8)})  # data bits a character
+    parity: Literal["N", "E", "O", "M", "S"] = "N"  # none, even, odd, mark, space
+    stopbits: Literal[1, 2] = 1  # stop bits a character
 
 
 def _gps_serial() -> SerialPortConfig:
@@ -174,7 +178,7 @@ class CanPortConfig:
 
     interface: Literal["socketcan", "slcan", "virtual"] = "socketcan"
     channel: str = "can0"  # socketcan: the netdev; slcan: the serial device of the adapter
-    bitrate: int = field(default=500_000, metadata={"range": (10_000, 1_000_000)})
+    bitrate: int = field(default=500_000, metadata={"range": (10_000, 1_000_000)})  # bit/s (virtual: unused)
 
 
 @dataclass(frozen=True, slots=True)
@@ -189,8 +193,8 @@ class GcsPortConfig:
     from the network is refused."""
 
     links: tuple[str, ...] = ()
-    system_id: int = field(default=1, metadata={"range": (1, 255)})
-    component_id: int = field(default=1, metadata={"range": (1, 255)})
+    system_id: int = field(default=1, metadata={"range": (1, 255)})  # the core's MAVLink system id
+    component_id: int = field(default=1, metadata={"range": (1, 255)})  # the core's MAVLink component id
     signing_key_file: str = ""
 
     def validate(self) -> str | None:
