@@ -38,12 +38,16 @@ COUNTER_MODULUS = 1 << 24
 class ServoAxisParams:
     """One servo axis at the gearhead output.  Values are estimates unless marked."""
 
+    # k_v: gearhead-output torque per amplifier volt (current mode)
     torque_per_volt_nm: float = field(default=2.0, metadata={"range": (0.01, 100.0), "unit": "N m/V"})
     inertia_kg_m2: float = field(default=0.27, metadata={"range": (1e-4, 100.0)})  # 1.25e-6 kg m^2 x 415^2 + linkage
+    # omega_0: the back-EMF limit, where the available torque falls to zero
     no_load_speed_deg_s: float = field(default=100.0, metadata={"range": (1.0, 2000.0)})
-    viscous_nm_s_per_rad: float = field(default=0.5, metadata={"range": (0.0, 100.0)})
-    coulomb_nm: float = field(default=1.0, metadata={"range": (0.0, 100.0)})
+    viscous_nm_s_per_rad: float = field(default=0.5, metadata={"range": (0.0, 100.0)})  # b: viscous friction
+    coulomb_nm: float = field(default=1.0, metadata={"range": (0.0, 100.0)})  # Coulomb friction while moving
+    # at rest the axis stays stuck while the drive torque is at most this
     static_nm: float = field(default=1.3, metadata={"range": (0.0, 100.0)})
+    # k_load: a load spring toward 0 deg (the - k_load theta term)
     load_spring_nm_per_rad: float = field(default=0.0, metadata={"range": (0.0, 1000.0)})
     min_deg: float = -60.0  # end stop
     max_deg: float = 60.0  # end stop
@@ -58,13 +62,18 @@ class ServoAxisParams:
 class OutboardParams:
     """Throttle-arm angle -> thrust and wheel angle -> outboard angle.  Estimates."""
 
+    # no thrust while |throttle arm| is within this (the shift detent)
     dead_band_deg: float = field(default=10.0, metadata={"range": (0.0, 45.0)})
+    # the throttle-arm angle of full thrust ([sim.hull] max_thrust_n)
     full_forward_deg: float = field(default=55.0, metadata={"range": (1.0, 90.0)})
+    # thrust = max x ((|arm| - dead band) / (full - dead band))^exponent
     thrust_exponent: float = field(default=1.3, metadata={"range": (0.5, 3.0)})
+    # reverse thrust as a fraction of forward at the same arm angle
     reverse_fraction: float = field(default=0.4, metadata={"range": (0.0, 1.0)})
+    # time constant of the first-order engine/propeller lag (0: none)
     engine_lag_s: float = field(default=0.4, metadata={"range": (0.0, 5.0)})
     wheel_to_outboard_ratio: float = field(default=4.0, metadata={"range": (0.5, 50.0)})  # wheel deg per outboard deg
-    max_outboard_deg: float = field(default=30.0, metadata={"range": (1.0, 60.0)})
+    max_outboard_deg: float = field(default=30.0, metadata={"range": (1.0, 60.0)})  # outboard angle limit
 
 
 class ServoAxis:

@@ -39,12 +39,16 @@ SEED_RANGE = (0, 2**63 - 1)  # what the simulation's PCG64 takes (hil.sim.random
 class ScenarioConfig:
     """The headless run's operator script and defaults."""
 
+    # the [disturbances] sea state simulated (hil sim --sea-state overrides it)
     sea_state: int = field(default=2, metadata={"range": (0, 4)})
+    # the simulation's random seed (hil sim --seed)
     seed: int = field(default=1, metadata={"range": SEED_RANGE})
+    # the headless operator arms at this sim time
     arm_at_s: float = field(default=1.0, metadata={"range": (0.0, 3600.0)})
     start_after_armed_s: float = field(default=6.0, metadata={"range": (0.0, 3600.0)})
     # None: until the mission ends (Done, Safe), under the route's ceiling (hil.sim.headless.duration_ceiling_s)
     duration_s: float | None = field(default=None, metadata={"range": (1.0, 86400.0)})
+    # the run ends this long after the chart reaches Done or Safe
     stop_after_done_s: float = field(default=10.0, metadata={"range": (0.0, 3600.0)})
 
 

@@ -50,33 +50,41 @@ class GpsSimParams:
     """How the simulated receiver errs and delays (its rate and the line's baud rate are the boat's
     hardware settings: ``drivers.gps.rate_hz``, ``ports.gps.serial.baudrate``)."""
 
+    # white position noise, per axis
     white_sigma_m: float = field(default=0.1, metadata={"range": (0.0, 100.0)})
+    # the position bias's Gauss-Markov sigma, per axis
     bias_sigma_m: float = field(default=0.5, metadata={"range": (0.0, 100.0)})
-    bias_tau_s: float = field(default=60.0, metadata={"range": (0.1, 1e5)})
+    bias_tau_s: float = field(default=60.0, metadata={"range": (0.1, 1e5)})  # the bias's time constant
+    # chance a fix carries a multipath spike (a jump in a random direction)
     spike_probability: float = field(default=0.002, metadata={"range": (0.0, 1.0)})
+    # a spike's size: uniform from this
     spike_min_m: float = field(default=3.0, metadata={"range": (0.0, 1000.0)})
-    spike_max_m: float = field(default=8.0, metadata={"range": (0.0, 1000.0)})
+    spike_max_m: float = field(default=8.0, metadata={"range": (0.0, 1000.0)})  # ... to this
+    # velocity noise (RMC/VTG speed and course), per axis
     doppler_sigma_mps: float = field(default=0.05, metadata={"range": (0.0, 10.0)})
     heading_sigma_deg: float = field(default=0.3, metadata={"range": (0.0, 90.0)})  # V101 class GPS compass, estimate
-    emit_hdt: bool = True
+    emit_hdt: bool = True  # send HDT (the GPS compass's heading) with each fix
+    # chance an epoch is lost
     dropout_probability: float = field(default=0.001, metadata={"range": (0.0, 1.0)})
+    # an epoch's sentences start out this long after it (then the serial line's baud rate)
     latency_s: float = field(default=0.05, metadata={"range": (0.0, 2.0)})
-    satellites: int = field(default=11, metadata={"range": (0, 64)})
-    hdop: float = field(default=0.9, metadata={"range": (0.1, 99.0)})
-    minute_decimals: int = field(default=5, metadata={"range": (3, 7)})
-    talker: str = "GP"
-    start_utc: str = "2024-06-15T14:00:00+00:00"
+    satellites: int = field(default=11, metadata={"range": (0, 64)})  # satellites in use, in GGA
+    hdop: float = field(default=0.9, metadata={"range": (0.1, 99.0)})  # HDOP in GGA
+    minute_decimals: int = field(default=5, metadata={"range": (3, 7)})  # decimals of the lat/lon minutes
+    talker: str = "GP"  # the NMEA talker id of GGA, RMC, VTG
+    start_utc: str = "2024-06-15T14:00:00+00:00"  # the UTC of sim time 0 (ISO 8601)
 
 
 @dataclass(frozen=True, slots=True)
 class GyroSimParams:
     """How the simulated gyro errs and delays (its rate is ``drivers.gyro.rate_hz``)."""
 
-    noise_sigma_deg_s: float = field(default=0.05, metadata={"range": (0.0, 10.0)})
+    noise_sigma_deg_s: float = field(default=0.05, metadata={"range": (0.0, 10.0)})  # white rate noise
+    # a constant bias drawn uniformly in +- this
     bias_max_deg_s: float = field(default=0.2, metadata={"range": (0.0, 10.0)})
     lsb_deg_s: float = field(default=0.01, metadata={"range": (0.0, 1.0)})  # 16-bit ADC over +-327 deg/s
-    latency_s: float = field(default=0.002, metadata={"range": (0.0, 1.0)})
-    phase_s: float = field(default=0.004, metadata={"range": (0.0, 1.0)})
+    latency_s: float = field(default=0.002, metadata={"range": (0.0, 1.0)})  # delay to the line
+    phase_s: float = field(default=0.004, metadata={"range": (0.0, 1.0)})  # the first sample's time
     dropout_probability: float = field(default=1e-4, metadata={"range": (0.0, 1.0)})  # a message lost on the line
 
 
@@ -84,16 +92,18 @@ class GyroSimParams:
 class EncoderNodeParams:
     """How the simulated encoder node errs (its rate and the encoders' scale are ``drivers.encoders``)."""
 
+    # chance an ENCODER_COUNTS frame is lost
     frame_loss_probability: float = field(default=1e-4, metadata={"range": (0.0, 1.0)})
-    phase_s: float = field(default=0.002, metadata={"range": (0.0, 1.0)})
+    phase_s: float = field(default=0.002, metadata={"range": (0.0, 1.0)})  # the first frame's time
     random_counter_start: bool = True  # counters power up at an arbitrary value, sometimes near the wrap
 
 
 @dataclass(frozen=True, slots=True)
 class DacNodeParams:
-    latency_s: float = field(default=0.001, metadata={"range": (0.0, 0.1)})
+    latency_s: float = field(default=0.001, metadata={"range": (0.0, 0.1)})  # a command frame to its output
+    # both outputs to 0 V when no command frame has come for this long
     watchdog_s: float = field(default=0.2, metadata={"range": (0.01, 5.0)})
-    bits: int = field(default=16, metadata={"range": (8, 24)})
+    bits: int = field(default=16, metadata={"range": (8, 24)})  # DAC resolution over +-10 V
 
 
 class SimGps:

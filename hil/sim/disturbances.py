@@ -27,19 +27,25 @@ RHO_AIR = 1.225
 
 @dataclass(frozen=True, slots=True)
 class SeaStateParams:
-    current_mean_mps: float = field(default=0.0, metadata={"range": (0.0, 3.0)})
+    current_mean_mps: float = field(default=0.0, metadata={"range": (0.0, 3.0)})  # the current's mean speed
+    # the current speed's Gauss-Markov sigma about the mean
     current_sigma_mps: float = field(default=0.0, metadata={"range": (0.0, 1.0)})
     current_direction_deg: float = 0.0  # direction the current flows toward, compass deg
+    # the current direction's Gauss-Markov sigma about current_direction_deg
     current_direction_sigma_deg: float = field(default=0.0, metadata={"range": (0.0, 180.0)})
+    # time constant of the current's speed and direction processes
     current_tau_s: float = field(default=300.0, metadata={"range": (1.0, 1e5)})
-    wind_mean_mps: float = field(default=0.0, metadata={"range": (0.0, 40.0)})
+    wind_mean_mps: float = field(default=0.0, metadata={"range": (0.0, 40.0)})  # the wind's mean speed
+    # the gusts' Gauss-Markov sigma
     wind_gust_sigma_mps: float = field(default=0.0, metadata={"range": (0.0, 20.0)})
-    wind_gust_tau_s: float = field(default=5.0, metadata={"range": (0.1, 1000.0)})
+    wind_gust_tau_s: float = field(default=5.0, metadata={"range": (0.1, 1000.0)})  # the gusts' time constant
     wind_direction_deg: float = 0.0  # direction the wind blows FROM, compass deg
+    # the wave filters' 2 pi / w0
     wave_peak_period_s: float = field(default=3.0, metadata={"range": (0.5, 30.0)})
-    wave_damping_ratio: float = field(default=0.1, metadata={"range": (0.01, 1.0)})
+    wave_damping_ratio: float = field(default=0.1, metadata={"range": (0.01, 1.0)})  # the wave filters' zeta
     wave_surge_force_n: float = field(default=0.0, metadata={"range": (0.0, 1e5)})  # RMS of the filtered force
-    wave_sway_force_n: float = field(default=0.0, metadata={"range": (0.0, 1e5)})
+    wave_sway_force_n: float = field(default=0.0, metadata={"range": (0.0, 1e5)})  # RMS of the filtered force
+    # RMS of the filtered moment
     wave_yaw_moment_nm: float = field(default=0.0, metadata={"range": (0.0, 1e6)})
 
 
@@ -47,9 +53,9 @@ class SeaStateParams:
 class WindageParams:
     frontal_area_m2: float = field(default=1.4, metadata={"range": (0.0, 100.0)})  # estimate: hull + console + crew
     lateral_area_m2: float = field(default=3.0, metadata={"range": (0.0, 500.0)})  # estimate
-    cx: float = 0.7
-    cy: float = 0.9
-    cn: float = 0.1
+    cx: float = 0.7  # C_X: X = -q A_F C_X cos(g)
+    cy: float = 0.9  # C_Y: Y = q A_L C_Y sin(g)
+    cn: float = 0.1  # C_N: N = q A_L L C_N sin(2g)
 
 
 class _GaussMarkov:

@@ -53,6 +53,7 @@ class HullParams:
     surge_linear_damping: float = field(default=50.0, metadata={"range": (0.0, 1e4)})  # Xu, N s/m, estimate
     thruster_x_m: float = field(default=-2.45, metadata={"range": (-20.0, 0.0)})  # x_p = -L/2 (the issue)
     crossflow_drag_coefficient: float = field(default=1.0, metadata={"range": (0.0, 3.0)})  # Fossen 6.4, estimate
+    # floor of U in the speed-scaled sway/yaw damping N(U), so the boat at rest keeps some
     min_damping_speed_mps: float = field(default=0.5, metadata={"range": (0.0, 5.0)})
 
 

@@ -51,7 +51,7 @@ def _steering_axis_default() -> ServoAxisParams:
 
 @dataclass(frozen=True, slots=True)
 class SimParams:
-    physics_dt_s: float = field(default=0.002, metadata={"range": (1e-4, 0.05)})
+    physics_dt_s: float = field(default=0.002, metadata={"range": (1e-4, 0.05)})  # the physics sub-step
     hull: HullParams = field(default_factory=HullParams)
     throttle_axis: ServoAxisParams = field(default_factory=_throttle_axis_default)
     steering_axis: ServoAxisParams = field(default_factory=_steering_axis_default)
@@ -64,6 +64,7 @@ class SimParams:
     # psi at start (deg, CCW from east).  None: the operator has pointed the boat roughly at waypoint 0,
     # within +-start_heading_spread_deg, drawn from the seed.
     start_heading_deg: float | None = None
+    # start_heading_deg unset: the start heading is the bearing to waypoint 0 +- up to this
     start_heading_spread_deg: float = field(default=20.0, metadata={"range": (0.0, 180.0)})
     start_offset_m: float = field(default=40.0, metadata={"range": (0.0, 10000.0)})  # from wp 0 when no home
 
