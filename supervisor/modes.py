@@ -236,7 +236,9 @@ def _check_envelope(r: ModeRequest, env: Any) -> None:
 
 
 def parse_mode_spec(text: str) -> dict[str, Any]:
-    """``NAME[:key=value,...]`` -> a ``mode`` event's arguments, checked (``ModeError`` if not).
+    """``NAME[:key=value,...]`` -> a ``mode`` event's arguments, checked (``ModeError`` if not; a
+    key given twice is refused, not the last one taken).  The cockpit's prompt and palette and
+    ``hil sim --mode`` all parse here.
 
     The profile file is read here, so the event (and the field log) carries the points."""
     name, _, rest = text.strip().partition(":")
@@ -246,7 +248,11 @@ def parse_mode_spec(text: str) -> dict[str, Any]:
             key, eq, value = item.partition("=")
             if not eq or not key.strip():
                 raise ModeError(f"mode spec {text!r}: {item!r} is not key=value")
-            args[key.strip()] = value.strip()
+            key = key.strip()
+            if key in args:  # the last would win silently: the operator meant one of them
+                given = "the mode's name" if key == "mode" else f"{args[key]!r}"
+                raise ModeError(f"mode spec {text!r}: {key} is given twice ({given} and {value.strip()!r})")
+            args[key] = value.strip()
     if "points" in args:  # inline profile: t/throttle/steering;t/throttle/steering;...
         if "profile" in args or "profile_file" in args:
             raise ModeError(f"mode spec {text!r}: give one of points, profile_file")

@@ -41,6 +41,8 @@ def test_specs_parse_into_event_arguments() -> None:
     ("prescribed:points=0/0", "is not \\[t, throttle_deg, steering_deg\\]"),
     ("prescribed:profile_file=/no/such/profile.csv", "cannot read the profile"),
     ("point_to_point:throttle_deg", "is not key=value"),
+    ("point_to_point:throttle_deg=10,throttle_deg=20,steering_deg=0", "throttle_deg is given twice \\('10' and '20'\\)"),
+    ("tracking:mode=prescribed", "mode is given twice"),
 ])
 def test_bad_specs_name_what_is_wrong(spec: str, message: str) -> None:
     with pytest.raises(ModeError, match=message):
