@@ -464,13 +464,15 @@ def test_a_refused_mode_says_why_and_an_accepted_one_is_not_refused(sock_path):
         await pilot.press("y")
         await until(pilot, lambda: app.state.last_refused == ["gps_fresh", "gps_fix"])
         app.send_mode("point_to_point", {"throttle_deg": 15.0, "steering_deg": 5.0})
-        await until(pilot, lambda: any(line == "mode point_to_point:throttle_deg=15,steering_deg=5 accepted"
+        await until(pilot, lambda: any(line == "mode point_to_point throttle_deg=15 steering_deg=5 accepted"
                                        for line in app.state.events))
         assert not any("MODE REFUSED" in n.message for n in app._notifications)
         app.send_mode("los_fixed_throttle", {"throttle_deg": 70.0})  # (the prompt pre-checks; the core too)
         await until(pilot, lambda: any("MODE REFUSED" in n.message for n in app._notifications))
         note = next(n.message for n in app._notifications if "MODE REFUSED" in n.message)
         assert "outside the envelope" in note and "gps_fresh" not in note
+        assert any(line.startswith("mode los_fixed_throttle throttle_deg=70 REFUSED: ") for line in app.state.events)
+        assert not any("{" in line for line in app.state.events)  # no dict repr
     run(_live(sock_path, body, core=core))
 
 
@@ -605,3 +607,33 @@ def test_mission_loaded_only_when_a_mission_was_loaded():
     assert not any("mission loaded" in line for line in st.events)
     st.ingest({"type": "mission", "data": {"waypoints": [[5.0, 5.0, 3.0]], "geofence": None}})
     assert any("mission loaded (1 waypoints)" in line for line in st.events)
+
+
+def test_the_mode_line_is_name_and_key_value_pairs():
+    from hil.ui.app import mode_line
+
+    assert mode_line("point_to_point", {"throttle_deg": 10.0, "steering_deg": -5.0}) == \
+        "mode point_to_point throttle_deg=10 steering_deg=-5"
+    assert mode_line("tracking", {}) == "mode tracking"
+    assert mode_line("prescribed", {"profile": [[0.0, 0.0, 0.0], [5.0, 20.0, -5.0]]}) == \
+        "mode prescribed profile=(2 points, 0-5 s)"
+
+
+def test_a_key_given_twice_is_refused_in_the_palette_and_the_prompt():
+    src = _StaticSource()
+    src.state.ingest({"type": "snapshot", "data": fixed_snapshot(1.0, "Idle")}, now=src.now)
+    app = CockpitApp(src, timers=False)
+    parsed = app.parse_mode("point_to_point:throttle_deg=10,throttle_deg=20,steering_deg=0")
+    assert isinstance(parsed, str) and "throttle_deg is given twice" in parsed
+
+
+def test_the_palette_shows_a_key_given_twice_and_sends_nothing(sock_path):
+    async def body(app, pilot, core):
+        await pilot.press("ctrl+p")
+        await until(pilot, lambda: isinstance(app.screen, CommandPalette))
+        app.screen.query_one(Input).value = "mode point_to_point:throttle_deg=10,throttle_deg=20,steering_deg=0"
+        await until(pilot, lambda: "given twice" in screen_text(app))
+        await pilot.press("enter")
+        await pilot.pause(0.2)
+        assert not any(name == "mode" for name, _ in core.posted)
+    run(_live(sock_path, body, size=(160, 40)))

@@ -574,8 +574,7 @@ class CockpitApp(App[int]):
         self._prompt(TextPromptScreen("Mode  NAME[:key=value,...]", help_text, value=name, purpose="mode"), done)
 
     def send_mode(self, name: str, args: dict[str, Any]) -> None:
-        text = f"mode {name}" + (":" + ",".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
-                                                for k, v in args.items()) if args else "")
+        text = mode_line(name, args)
         if self.source.send_event("mode", {"mode": name, **args}):
             msg_id = getattr(self.source, "_ids", None)
             if msg_id is not None:
@@ -709,6 +708,22 @@ class CockpitApp(App[int]):
 
 
 # ------------------------------------------------------------------ text panels
+def mode_line(name: str, args: dict[str, Any]) -> str:
+    """A mode request as the event log says it: ``mode NAME key=value ...`` (a profile as its
+    number of points and its span, not the points)."""
+    parts = [f"mode {name}"]
+    for k, v in args.items():
+        if k == "profile" and isinstance(v, (list, tuple)):
+            times = [p[0] for p in v if isinstance(p, (list, tuple)) and p and isinstance(p[0], (int, float))]
+            span = f", {times[0]:g}-{times[-1]:g} s" if times else ""
+            parts.append(f"profile=({len(v)} points{span})")
+        elif isinstance(v, float):
+            parts.append(f"{k}={v:g}")
+        else:
+            parts.append(f"{k}={v}")
+    return " ".join(parts)
+
+
 def _sensor(st: CockpitState, name: str) -> tuple[str, str]:
     h = (st.get("health") or {}).get(name) or {}
     if h.get("error"):

@@ -207,7 +207,8 @@ class CockpitState:
         event = msg.get("event")
         if refused and not msg.get("accepted"):
             self.last_refused, self.last_refused_event = list(refused), event
-            self.log(f"{event} REFUSED: {', '.join(refused)}")
+            what = self.sent.get(msg.get("id"), event) if event == "mode" else event  # the mode line sent
+            self.log(f"{what} REFUSED: {', '.join(refused)}")
         elif msg.get("accepted"):
             if event == self.last_refused_event:
                 self.last_refused, self.last_refused_event = [], None
