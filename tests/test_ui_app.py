@@ -303,7 +303,7 @@ def test_stale_when_a_sensor_stops():
             await pilot.pause()
             text = screen_text(app)
             assert "STALE 4.0s" in text.splitlines()[0]
-            assert "STALE 4.0s" in text.split("Tracking", 1)[1]
+            assert "STALE 4.0s" in text.split("Actuators", 1)[0].split("TRACKING", 2)[2]
     run(main())
 
 
@@ -637,3 +637,17 @@ def test_the_palette_shows_a_key_given_twice_and_sends_nothing(sock_path):
         await pilot.pause(0.2)
         assert not any(name == "mode" for name, _ in core.posted)
     run(_live(sock_path, body, size=(160, 40)))
+
+
+def test_the_numbers_panel_is_titled_by_its_state_and_mode():
+    from hil.ui.app import numbers_text
+
+    st = CockpitState(source="live")
+    for state, mode, title in (("Tracking", "tracking", "TRACKING"), ("PointToPoint", "point_to_point", "POINTTOPOINT"),
+                               ("Recovery", "tracking", "RECOVERY  mode tracking"),
+                               ("Safe", "point_to_point", "SAFE  mode point_to_point"),
+                               ("Idle", "tracking", "IDLE  mode tracking")):
+        st.ingest({"type": "snapshot", "data": fixed_snapshot(1.0, state, mode=mode)})
+        first = numbers_text(st).plain.splitlines()[0]
+        assert first == title, (state, first)
+        assert "Tracking" not in first

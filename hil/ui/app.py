@@ -869,6 +869,16 @@ def _gcs_links(t: Text, st: CockpitState) -> None:
 _FIX = {0: "NOFIX", 1: "GPS", 2: "DGPS", 4: "RTK", 5: "FLOAT", 6: "DR"}
 
 
+def _numbers_title(st: CockpitState, t: Text) -> None:
+    """The numbers panel's title: the chart state it shows and the selected mode (once when the
+    state is the mode's own, as TRACKING or POINTTOPOINT)."""
+    name, mode = st.state_name, st.get("mode")
+    t.append("--" if name is None else str(name).upper(), "bold")
+    if mode is not None and str(mode).replace("_", "").lower() != str(name).lower():
+        t.append("  mode ", "dim")
+        t.append(str(mode), "bold")
+
+
 def numbers_text(st: CockpitState) -> Text:
     age = st.snapshot_age()
     ests = st.get("estimates") or {}
@@ -886,7 +896,7 @@ def numbers_text(st: CockpitState) -> Text:
         ("r", fmt_value(d(e.get("r")), "7.1f", age), "xte", fmt_value(g.get("cross_track_m"), "7.1f", age), "deg/s m"),
     ]
     t = Text(no_wrap=True, overflow="crop")
-    t.append("Tracking", "bold")
+    _numbers_title(st, t)
     if st.get("heading_known") is False:
         t.append("  heading not known yet", f"{ORANGE}")
     for a, va, b, vb, unit in rows:
