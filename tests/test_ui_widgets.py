@@ -154,3 +154,27 @@ def test_replay_mode_from_the_recorded_mode_events(monkeypatch):
     monkeypatch.setattr(replay_source, "read_log", lambda path, topics: iter(log))
     frames, _, _ = replay_source.load_frames("unused.mcap")  # type: ignore[arg-type]
     assert [f["mode"] for f in frames] == ["tracking", "tracking", "point_to_point", "point_to_point"]
+
+
+def test_plot_headers_and_the_overview_agree_after_recovery():
+    """One rule: the value now.  In Recovery the guidance has no desired speed or heading: the
+    Plots headers say ``--`` as the Overview does, not the last value before."""
+    from hil.ui.widgets import LinePlot
+
+    st = CockpitState(source="live", clock=lambda: 100.0)
+    for k in range(20):
+        st.ingest({"type": "snapshot", "data": fixed_snapshot(0.1 * k)}, now=100.0)
+    snap = fixed_snapshot(2.0, "Recovery")
+    snap["guidance"] = {"speed": 1.5}
+    snap["throttle_setpoint_deg"] = None
+    st.ingest({"type": "snapshot", "data": snap}, now=100.0)
+    speed = LinePlot("Surge speed", [("speed", "u", SKY), ("speed_d", "u_d", GREEN)], unit="m/s")
+    heading = LinePlot("Heading", [("smo.psi", "psi", SKY), ("psi_d", "psi_d", GREEN)], unit="deg",
+                       scale=57.29577951308232, wrap_deg=True)
+    thr = LinePlot("Throttle arm", [("throttle_deg", "angle", SKY), ("throttle_setpoint_deg", "set", GREEN)])
+    head = lambda p: "".join(text for text, _ in p.plot_lines(st, 60, 10)[0])  # noqa: E731
+    assert "u 1.50" in head(speed) and "u_d --" in head(speed)
+    assert "psi_d --" in head(heading)
+    assert "angle 18.00" in head(thr) and "set --" in head(thr)
+    numbers = numbers_text(st).plain
+    assert "u_d         --" in numbers and "psi_d         --" in numbers

@@ -282,8 +282,8 @@ class LinePlot(StripView):
         return self.show(self.plot_lines(state, w, h))
 
     def plot_lines(self, state: CockpitState, w: int, h: int) -> list[Line]:
-        """The plot at ``w`` x ``h`` cells: a legend line with the last values, then the canvas
-        with the axis range on the left."""
+        """The plot at ``w`` x ``h`` cells: a legend line with each series' value now (the latest
+        sample's, ``--`` for a gap, as the Overview), then the canvas with the axis range on the left."""
         age = state.snapshot_age()
         head: list[Run] = [(self.title, "bold")]
         if self.unit:
@@ -304,9 +304,10 @@ class LinePlot(StripView):
                 v = v * scale
             if wrap:
                 v = np.remainder(v + 180.0, 360.0) - 180.0  # Python's % on floats, elementwise
-            ok = np.flatnonzero(~np.isnan(v))
             data.append((t, v, colour))
-            last = float(v[ok[-1]]) if len(ok) else None
+            # The value now, as the Overview shows it: the latest sample (a gap, e.g. no desired
+            # speed in Recovery, is `--`), not the last one that had a value.
+            last = float(v[-1]) if len(v) and not np.isnan(v[-1]) else None
             head += [("  ", ""), (f"{label} ", colour), (fmt_value(last, ".2f", age), "")]
         lines: list[Line] = [tuple(head)]
         body_h = h - 1
