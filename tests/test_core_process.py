@@ -143,10 +143,15 @@ def test_port_watch_says_each_change_once_and_a_silent_port_after_its_grace() ->
     ]
 
 
-@pytest.mark.parametrize("how", ["exit", "kill"])
-def test_a_simulated_core_ends_with_the_ui_that_started_it(tmp_path: Path, how: str) -> None:
-    """The UI process (here a stand-in that starts the core as ``hil sim`` does, then exits or is
-    killed with SIGKILL): its lifeline closes and the core stops within a second, saying why."""
+@pytest.mark.parametrize("how, why", [
+    ("exit", "core: stopped (its UI exited)"),
+    ("kill", "core: stopped (its UI was killed: its lifeline closed without a word"),
+    ("hup", "core: stopped (its UI's terminal closed: SIGHUP to the UI)"),
+])
+def test_a_simulated_core_ends_with_the_ui_that_started_it(tmp_path: Path, how: str, why: str) -> None:
+    """The UI process (here a stand-in that starts the core as ``hil sim`` does, then exits, is
+    killed with SIGKILL, or loses its terminal: SIGHUP): its lifeline closes and the core stops
+    within a second, saying which."""
     sock = tmp_path / "sim" / "core.sock"
     ui = textwrap.dedent(f"""
         import sys, time
@@ -168,6 +173,8 @@ def test_a_simulated_core_ends_with_the_ui_that_started_it(tmp_path: Path, how: 
         assert hello is not None and hello["pid"] == core_pid and hello["core"] == "sim"
         if how == "kill":
             parent.kill()
+        elif how == "hup":
+            parent.send_signal(signal.SIGHUP)
         parent.wait(timeout=30)
 
         def core_gone() -> bool:  # ended: no such process, or a zombie nobody has reaped yet
@@ -180,7 +187,7 @@ def test_a_simulated_core_ends_with_the_ui_that_started_it(tmp_path: Path, how: 
         _wait_for(lambda: running_core(sock, timeout_s=0.2) is None, 10.0, "the core to stop serving")
         _wait_for(core_gone, 10.0, "the core process to end")
         log = (sock.with_name("core.out")).read_text()
-        assert "core: stopped (its UI is gone" in log, log
+        assert why in log, log
     finally:
         if parent.poll() is None:
             parent.kill()

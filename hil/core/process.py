@@ -11,7 +11,8 @@ core process's own rules, whatever it drives:
 * ``Lifetime``: when the process ends.  SIGTERM and SIGINT end it (the actuators to 0 V, the ports
   and the log closed).  A simulated boat's core ends with its UI: the UI holds the write end of a
   pipe (the *lifeline*) and the core sees it close when the UI exits, is killed or loses its
-  terminal; SIGHUP ends it too.  The boat's core keeps running when its UI goes (the
+  terminal; SIGHUP ends it too.  The UI writes one byte on it as it goes (exit, SIGHUP, SIGTERM:
+  ``LIFELINE_WORDS``), so the core's log tells a closed terminal from a killed UI.  The boat's core keeps running when its UI goes (the
   operator-presence failsafe takes the boat to Recovery) and ignores SIGHUP, so a closed terminal
   never stops the boat's loop; ``hil ui`` attaches a new UI, ``hil stop`` ends it.
 * ``PortWatch``: a line on the core's log when a device port goes down (naming the device and
@@ -112,6 +113,7 @@ class Lifetime:
     lifeline_fd: int | None = None  # the read end of the UI's pipe (simulation only)
     reason: str | None = None
     _next_check_t: float = field(default=0.0, repr=False)
+    _words: list[bytes] = field(default_factory=list, repr=False)  # what the UI wrote on its lifeline
 
     def install(self, say: Callable[[str], None]) -> None:
         self._say = say
@@ -133,18 +135,41 @@ class Lifetime:
             return True
         if self.lifeline_fd is not None and t >= self._next_check_t:
             self._next_check_t = t + LIFELINE_CHECK_S
-            if _closed(self.lifeline_fd):
-                self.reason = "its UI is gone: the UI that started it exited or was killed"
+            word = _lifeline_word(self.lifeline_fd, self._words)
+            if word is not None:
+                self.reason = word
         return self.reason is not None
 
 
-def _closed(fd: int) -> bool:
-    """The pipe's write end is closed (select says readable, and there is nothing to read)."""
+# What the UI writes on its lifeline as it goes (``hil.ui.launch``), and what the core's log then
+# says; a lifeline that closes without a word is a UI killed with SIGKILL (or one that died as hard).
+LIFELINE_WORDS = {
+    b"H": "its UI's terminal closed: SIGHUP to the UI",
+    b"T": "its UI was terminated: SIGTERM to the UI",
+    b"X": "its UI exited",
+}
+LIFELINE_SILENT = "its UI was killed: its lifeline closed without a word (SIGKILL, or a crash as hard)"
+
+
+def _lifeline_word(fd: int, words: list[bytes]) -> str | None:
+    """Why the UI is gone, once the pipe's write end is closed (None while it is open): the last
+    word it wrote (``LIFELINE_WORDS``), or ``LIFELINE_SILENT``.  ``words`` keeps what was read
+    before the close."""
     try:
-        readable, _, _ = select.select([fd], [], [], 0)
-        return bool(readable) and os.read(fd, 1) == b""
+        while True:
+            readable, _, _ = select.select([fd], [], [], 0)
+            if not readable:
+                return None
+            data = os.read(fd, 64)
+            if data == b"":
+                break
+            words.extend(data[i:i + 1] for i in range(len(data)))
     except OSError:
-        return True
+        pass
+    for w in reversed(words):
+        if w in LIFELINE_WORDS:
+            return LIFELINE_WORDS[w]
+    return LIFELINE_SILENT
 
 
 def say(line: str) -> None:

@@ -11,7 +11,8 @@
 The core process is ``python -m hil.launch core --spec FILE`` (``spawn_core``): it owns the loop
 and safety.  The UI quitting stops it (SIGTERM: the actuators to 0 V, the ports closed, the log
 closed).  A simulated boat's core also holds the read end of a lifeline pipe from this process,
-so it ends when the UI dies or its terminal closes (SIGHUP) and says why in its log; the boat's
+so it ends when the UI dies or its terminal closes (SIGHUP) and says why in its log (this process
+writes why on the lifeline as it goes: exit, SIGHUP, SIGTERM; a kill -9 says nothing); the boat's
 core does not: its operator's heartbeat stops and the operator-presence failsafe takes it to
 Recovery.  Its output goes to ``core.out`` beside the socket, since the UI owns the terminal (the
 previous core's is kept as ``core.out.prev``).  The UI attaches to the core it started only.
@@ -20,6 +21,7 @@ previous core's is kept as ``core.out.prev``).  The UI attaches to the core it s
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
 import os
 import signal
@@ -42,6 +44,39 @@ class CoreRunning(RuntimeError):
 
 # The write ends of the lifelines of the cores this process started: open for as long as it runs.
 _LIFELINES: list[int] = []
+_WORDS_INSTALLED = False
+
+
+def _say_on_lifelines(word: bytes) -> None:
+    """One byte on every lifeline (``hil.core.process.LIFELINE_WORDS``): why this process goes."""
+    for fd in _LIFELINES:
+        try:
+            os.write(fd, word)
+        except OSError:
+            pass
+
+
+def _on_fatal_signal(signum: int, frame: object) -> None:
+    """SIGHUP (the terminal closed) or SIGTERM: say which on the lifelines, then die of it as before."""
+    _say_on_lifelines(b"H" if signum == signal.SIGHUP else b"T")
+    signal.signal(signum, signal.SIG_DFL)
+    os.kill(os.getpid(), signum)
+
+
+def _install_lifeline_words() -> None:
+    """The first time this process starts a simulated core: its exit, SIGHUP and SIGTERM are said on
+    the lifeline, so the core's log tells them from a kill -9 (which says nothing)."""
+    global _WORDS_INSTALLED
+    if _WORDS_INSTALLED:
+        return
+    _WORDS_INSTALLED = True
+    atexit.register(_say_on_lifelines, b"X")
+    try:
+        for sig in (signal.SIGHUP, signal.SIGTERM):
+            if signal.getsignal(sig) in (signal.SIG_DFL, None):
+                signal.signal(sig, _on_fatal_signal)
+    except ValueError:  # not the main thread: the exit is still said
+        pass
 
 
 def spawn_core(spec: dict[str, Any], *, stats_path: Path | None = None, output: Path | None = None,
@@ -77,6 +112,7 @@ def spawn_core(spec: dict[str, Any], *, stats_path: Path | None = None, output: 
         if keep:
             os.close(keep[0])
             _LIFELINES.append(write_end)
+            _install_lifeline_words()
     deadline = time.monotonic() + timeout
     while True:
         if proc.poll() is not None:
