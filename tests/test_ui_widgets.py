@@ -178,3 +178,42 @@ def test_plot_headers_and_the_overview_agree_after_recovery():
     assert "angle 18.00" in head(thr) and "set --" in head(thr)
     numbers = numbers_text(st).plain
     assert "u_d         --" in numbers and "psi_d         --" in numbers
+
+
+def _utm_state(mission: bool) -> CockpitState:
+    st = CockpitState(source="live", clock=lambda: 100.0)
+    if mission:
+        st.ingest({"type": "hello", "core": "sim", "pid": 1,
+                   "mission": {"waypoints": [[354000.0, 4698900.0, 5.0], [354400.0, 4699000.0, 5.0]]}}, now=100.0)
+    for k in range(100):
+        snap = fixed_snapshot(0.5 * k)
+        for d in [snap["measured"], *snap["estimates"].values()]:
+            d["x"] += 354250.0
+            d["y"] += 4698950.0
+        st.ingest({"type": "snapshot", "data": snap}, now=100.0)
+    return st
+
+
+def test_observer_x_y_are_offsets_from_a_named_reference_with_a_time_axis():
+    from hil.ui.widgets import LinePlot
+
+    plot = LinePlot("X", [("meas.x", "meas", YELLOW), ("smo.x", "SMO", SKY)], unit="m", offset="x")
+    lines = plot.plot_lines(_utm_state(mission=True), 70, 12)
+    text = ["".join(t for t, _ in line) for line in lines]
+    assert text[0].startswith("X [m from H]")
+    assert "meas 389.30" in text[0]  # 354250 + 40 + 2 * 49.5 + 0.3 - 354000
+    assert not any("e+0" in line for line in text)
+    top, bottom = text[1].split()[0], text[-2].split()[0]
+    assert top != bottom and float(top) > float(bottom)  # the scale can be read
+    assert "-60s" in text[-1] and "-30s" in text[-1] and "0s t=49.5" in text[-1]
+    y = LinePlot("Y", [("meas.y", "meas", YELLOW)], unit="m", offset="y").plot_lines(_utm_state(mission=False), 70, 12)
+    assert "".join(t for t, _ in y[0]).startswith("Y [m from 1st fix]")
+    assert "meas 24.75" in "".join(t for t, _ in y[0])  # 0.5 m/s for 49.5 s since the first fix
+
+
+def test_a_small_plot_says_its_span_in_the_title():
+    from hil.ui.widgets import LinePlot
+
+    lines = LinePlot("X'", [("smo.vx", "SMO", SKY)], unit="m/s").plot_lines(_utm_state(mission=True), 60, 5)
+    assert "".join(t for t, _ in lines[0]).startswith("X' [m/s] last 60 s")
+    assert len(lines) == 5

@@ -376,7 +376,8 @@ class CockpitApp(App[int]):
                         series = [(f"smo.{key}", "SMO", SMO), (f"sto.{key}", "STO", STO)]
                         if key in ("x", "y", "psi"):
                             series.insert(0, (f"meas.{key}", "meas", MEASURED))
-                        yield LinePlot(title, series, unit=unit, scale=scale, wrap_deg=wrap, id=f"o-{key}")
+                        yield LinePlot(title, series, unit=unit, scale=scale, wrap_deg=wrap,
+                                       offset=key if key in ("x", "y") else None, id=f"o-{key}")
         if self.source.replay:
             yield TextView(id="replaybar")
         yield Footer()

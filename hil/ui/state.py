@@ -113,6 +113,7 @@ class CockpitState:
     failsafe_history: deque[dict[str, Any]] = field(default_factory=lambda: deque(maxlen=200))
     last_recovery: dict[str, Any] | None = None  # the last transition into Recovery
     sent: dict[Any, str] = field(default_factory=dict)  # message id -> what this UI sent (mode changes)
+    first_fix: tuple[float, float] | None = None  # the first measured position (x, y) this UI saw
     version: int = 0  # bumped by every ingest (the screens skip redraws when it has not moved)
     last_rx: float | None = None  # monotonic time of the last message of any kind
     clock: Any = time.monotonic  # replaced by a replay's play clock
@@ -168,6 +169,10 @@ class CockpitState:
             if ser is None:
                 ser = self.series[name] = Series()
             ser.add(t, v)
+        if self.first_fix is None:
+            m = snap.get("measured") or {}
+            if isinstance(m.get("x"), (int, float)) and isinstance(m.get("y"), (int, float)):
+                self.first_fix = (float(m["x"]), float(m["y"]))
         est = (snap.get("estimates") or {}).get("smo") or next(iter((snap.get("estimates") or {}).values()), None)
         if est and est.get("x") is not None and est.get("y") is not None:
             self.track.append((est["x"], est["y"]))
@@ -275,6 +280,16 @@ class CockpitState:
             if names:
                 return list(dict.fromkeys(str(n) for n in names))
         return [str(tr.get("cause") or "?")]
+
+    def plot_origin(self) -> tuple[tuple[float, float], str] | None:
+        """The reference the X / Y plots are drawn from, and its name for the axis title: the
+        mission's first waypoint (``H`` on the map), else the first fix this UI saw."""
+        wps = self.mission.get("waypoints") or []
+        if wps and len(wps[0]) >= 2 and all(isinstance(v, (int, float)) for v in wps[0][:2]):
+            return (float(wps[0][0]), float(wps[0][1])), "H"
+        if self.first_fix is not None:
+            return self.first_fix, "1st fix"
+        return None
 
     @property
     def state_name(self) -> str | None:

@@ -269,10 +269,12 @@ class LinePlot(StripView):
     DEFAULT_CSS = "LinePlot { height: 1fr; min-height: 5; }"
 
     def __init__(self, title: str, series: Sequence[tuple[str, str, str]], *, unit: str = "",
-                 scale: float = 1.0, span_s: float = 60.0, wrap_deg: bool = False, id: str | None = None) -> None:
+                 scale: float = 1.0, span_s: float = 60.0, wrap_deg: bool = False, offset: str | None = None,
+                 id: str | None = None) -> None:
         super().__init__(id=id)
         self.title, self.series_spec, self.unit = title, list(series), unit
         self.scale, self.span_s, self.wrap_deg = scale, span_s, wrap_deg
+        self.from_origin = offset  # "x" / "y": drawn from ``CockpitState.plot_origin`` (the title says which)
 
     def draw(self, state: CockpitState) -> bool:
         """Redraw from ``state``; False if too small or nothing changed on screen."""
@@ -286,7 +288,12 @@ class LinePlot(StripView):
         sample's, ``--`` for a gap, as the Overview), then the canvas with the axis range on the left."""
         age = state.snapshot_age()
         head: list[Run] = [(self.title, "bold")]
-        if self.unit:
+        ref = 0.0
+        origin = state.plot_origin() if self.from_origin in ("x", "y") else None
+        if origin is not None:
+            ref = origin[0][0 if self.from_origin == "x" else 1]
+            head.append((f" [{self.unit or '-'} from {origin[1]}]", "dim"))
+        elif self.unit:
             head.append((f" [{self.unit}]", "dim"))
         data = []
         t_end = None
@@ -302,6 +309,8 @@ class LinePlot(StripView):
             v = np.array(vs, dtype=float)  # None (a gap) -> NaN
             if scale != 1.0:
                 v = v * scale
+            if ref:
+                v = v - ref
             if wrap:
                 v = np.remainder(v + 180.0, 360.0) - 180.0  # Python's % on floats, elementwise
             data.append((t, v, colour))
@@ -309,8 +318,11 @@ class LinePlot(StripView):
             # speed in Recovery, is `--`), not the last one that had a value.
             last = float(v[-1]) if len(v) and not np.isnan(v[-1]) else None
             head += [("  ", ""), (f"{label} ", colour), (fmt_value(last, ".2f", age), "")]
+        axis = h >= 6  # a time axis row under the canvas when there is room, else the span in the title
+        if not axis:
+            head.insert(2 if len(head) > 1 and head[1][1] == "dim" else 1, (f" last {self.span_s:g} s", "dim"))
         lines: list[Line] = [tuple(head)]
-        body_h = h - 1
+        body_h = h - 1 - (1 if axis else 0)
         plot_w = w - 8
         finite = [v[~np.isnan(v)] for _, v, _ in data]
         finite = [f for f in finite if len(f)]
@@ -331,7 +343,27 @@ class LinePlot(StripView):
         for i, row in enumerate(rows):
             label = _fmt_axis(hi) if i == 0 else _fmt_axis(lo) if i == len(rows) - 1 else ""
             lines.append(((f"{label:>7} ", "dim"),) + row)
+        if axis:
+            lines.append(((" " * 8 + _time_axis(self.span_s, plot_w, t_end), "dim"),))
         return lines
+
+
+def _time_axis(span_s: float, width: int, t_end: float) -> str:
+    """The plot's time axis, ``width`` cells: the window's start, middle and end in seconds before
+    the latest sample (``-60s`` ... ``-30s`` ... ``0s t=123.4``)."""
+    cells = [" "] * width
+    right = f"0s t={t_end:.1f}"
+    if len(right) > width // 3:
+        right = "0s"
+    marks = [(0, f"-{span_s:g}s"), ((width - 1) // 2, f"-{span_s / 2:g}s"), (width - len(right), right)]
+    end = 0
+    for pos, text in marks:
+        pos = max(pos, end)
+        if pos + len(text) > width:
+            break
+        cells[pos:pos + len(text)] = list(text)
+        end = pos + len(text) + 1
+    return "".join(cells)
 
 
 def _trace(cv: BrailleCanvas, xs: np.ndarray, ys: np.ndarray, colour: str, near_x: float,
