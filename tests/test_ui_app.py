@@ -651,3 +651,39 @@ def test_the_numbers_panel_is_titled_by_its_state_and_mode():
         first = numbers_text(st).plain.splitlines()[0]
         assert first == title, (state, first)
         assert "Tracking" not in first
+
+
+def test_a_long_event_wraps_whole_in_the_event_panel():
+    """A mission file's refusal keeps its reasons readable after the toast: the event panel wraps
+    each line (indenting its continuation) instead of cutting it at the panel's width."""
+    async def main():
+        src = _StaticSource()
+        st = src.state
+        app = CockpitApp(src, timers=False)
+        async with app.run_test(size=(100, 30)) as pilot:
+            st.ingest({"type": "snapshot", "data": fixed_snapshot(1.0, "Idle")}, now=src.now)
+            err = ("/work/scratch/explore2/ui/no_such_dir/mission.plan: not a QGroundControl plan: item 3 has no "
+                   "coordinate; item 7 is outside the geofence; the geofence has 2 vertices")
+            st.ingest({"type": "error", "error": err}, now=src.now)
+            app.redraw_all()
+            await pilot.pause()
+            panel = app.query_one("#events")
+            x = panel.region.x
+            shown = [line[x:x + panel.size.width].strip() for line in screen_text(app).splitlines()]
+            start = next(i for i, line in enumerate(shown) if line.startswith("core refused:"))
+            joined = "".join(shown[start:start + 6])  # (the path is longer than the panel: it breaks)
+            assert "".join(err.split()) in "".join(joined.split())
+            assert "…" not in joined
+    run(main())
+
+
+def test_the_event_panel_is_wider_on_a_wide_terminal():
+    async def main():
+        src = _StaticSource()
+        app = CockpitApp(src, timers=False)
+        async with app.run_test(size=(160, 40)) as pilot:
+            await pilot.pause()
+            assert app.query_one("#events").size.width >= 50
+        async with CockpitApp(_StaticSource(), timers=False).run_test(size=(80, 24)) as pilot:
+            assert pilot.app.query_one("#events").size.width == 42
+    run(main())

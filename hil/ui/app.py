@@ -344,6 +344,7 @@ class CockpitApp(App[int]):
         self._use_timers = timers
         self._available: tuple[Any, ...] = ()
         self._panels: dict[str, TextView] = {}
+        self._events_key: tuple[int, int, int] | None = None
 
     # ---------------------------------------------------------- layout
     def compose(self) -> ComposeResult:
@@ -655,10 +656,10 @@ class CockpitApp(App[int]):
                 self._show("#numbers", numbers_text(st))
                 self._show("#actuators", actuators_text(st, self.query_one("#actuators").size.width))
                 ev = self.query_one("#events", TextView)
-                n = max(1, ev.size.height - 1)
-                events = Text("Events\n", "bold") + Text("\n".join(list(st.events)[-n:]))
-                events.no_wrap, events.overflow = True, "ellipsis"  # a long event ends in …
-                self._show("#events", events)
+                key = (st.events_logged, ev.size.width, ev.size.height)
+                if key != self._events_key:  # (wrapping the lines again only when they changed)
+                    self._events_key = key
+                    self._show("#events", events_text(st, ev.size.width, ev.size.height))
             if self.source.replay:
                 self._show("#replaybar", self.source.bar_text())  # type: ignore[attr-defined]
         except Exception:  # not mounted yet / being torn down
@@ -909,6 +910,29 @@ def numbers_text(st: CockpitState) -> Text:
     refused = st.last_refused  # this UI's last refused event, until accepted or the state changes
     if refused:
         t.append("\nrefused: " + ", ".join(refused), f"bold {VERMILLION}")
+    return t
+
+
+def events_text(st: CockpitState, width: int, height: int) -> Text:
+    """The event panel: a title, then the newest events that fit, each wrapped whole to ``width``
+    (continuation lines indented), so a long one (a mission file's refusal and its reasons) stays
+    readable after its toast is gone.  When the newest alone is taller than the panel its start
+    is what is cut."""
+    import textwrap
+
+    width = max(10, width)
+    rows: list[str] = []
+    room = max(1, height - 1)
+    for line in reversed(st.events):
+        wrapped = textwrap.wrap(line, width, subsequent_indent="  ", break_long_words=True,
+                                break_on_hyphens=False) or [""]
+        rows[:0] = wrapped
+        if len(rows) >= room:
+            rows = rows[-room:]
+            break
+    t = Text("Events", "bold", no_wrap=True, overflow="crop")
+    if rows:
+        t.append("\n" + "\n".join(rows), "")
     return t
 
 

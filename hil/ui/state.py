@@ -113,6 +113,7 @@ class CockpitState:
     failsafe_history: deque[dict[str, Any]] = field(default_factory=lambda: deque(maxlen=200))
     last_recovery: dict[str, Any] | None = None  # the last transition into Recovery
     sent: dict[Any, str] = field(default_factory=dict)  # message id -> what this UI sent (mode changes)
+    events_logged: int = 0  # lines ever logged (the event panel redraws when it moves)
     first_fix: tuple[float, float] | None = None  # the first measured position (x, y) this UI saw
     version: int = 0  # bumped by every ingest (the screens skip redraws when it has not moved)
     last_rx: float | None = None  # monotonic time of the last message of any kind
@@ -224,12 +225,14 @@ class CockpitState:
 
     def log(self, line: str) -> None:
         self.events.append(line)
+        self.events_logged += 1
 
     def reset_history(self) -> None:
         """Forget the histories and events (a replay seeking backwards)."""
         self.series.clear()
         self.track.clear()
         self.events.clear()
+        self.events_logged += 1  # (what the event panel shows changed)
         self.failsafe_history.clear()
         self.last_recovery = None
         self.snapshot = None
