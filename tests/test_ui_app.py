@@ -687,3 +687,27 @@ def test_the_event_panel_is_wider_on_a_wide_terminal():
         async with CockpitApp(_StaticSource(), timers=False).run_test(size=(80, 24)) as pilot:
             assert pilot.app.query_one("#events").size.width == 42
     run(main())
+
+
+@pytest.mark.parametrize("width", [40, 30, 20])
+def test_a_narrow_footer_keeps_the_estop_whole_and_the_keys_work(width):
+    async def main():
+        src = _StaticSource()
+        src.state.connected = True
+        src.state.ingest({"type": "snapshot", "data": fixed_snapshot(1.0, "Armed")}, now=src.now)
+        app = CockpitApp(src, timers=False)
+        async with app.run_test(size=(width, 10)) as pilot:
+            app.redraw_all()
+            await pilot.pause(0.2)
+            footer = screen_text(app).splitlines()[-1]
+            assert footer.split()[:2] == ["F9", "E-STOP"], footer
+            words = footer.split()
+            assert all(w in ("F9", "E-STOP", "s", "Start", "d", "Disarm", "m", "Mode") for w in words), footer
+            assert "palette" not in footer
+            await pilot.press("d")  # dropped from the footer at 20 columns, still a key
+            await pilot.pause()
+            assert ("disarm", None) in src.sent
+            await pilot.press("f9")
+            await pilot.pause()
+            assert ("estop", None) in src.sent
+    run(main())

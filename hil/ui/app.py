@@ -38,6 +38,7 @@ from textual.command import CommandPalette, DiscoveryHit, Hit, Hits, Provider
 from textual.containers import Grid, Horizontal, Vertical
 from textual.screen import ModalScreen
 from textual.widgets import Button, Footer, Input, Label, Static, TabbedContent, TabPane
+from textual.widgets._footer import FooterKey
 
 from hil.ui.client import LiveLink
 from hil.ui.state import LINK_STALE_S, CockpitState, fmt_age, fmt_value
@@ -307,6 +308,41 @@ class CoreCommands(Provider):
                 yield Hit(0.5, text, lambda: None, help="not a valid mode spec (not sent)")
 
 
+# ------------------------------------------------------------------ the footer
+NARROW_COLS = 40  # at this width and less the footer keeps the e-stop whole and drops what does not fit
+
+
+class CockpitFooter(Footer):
+    """Textual's footer, except on a narrow terminal (``NARROW_COLS`` and less): there the e-stop
+    comes first as ``F9 E-STOP``, whole, and the other keys follow only as far as they fit whole
+    (the palette's key is left out); every key still works."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._narrow: bool | None = None
+
+    def on_resize(self) -> None:
+        narrow = self.app.size.width <= NARROW_COLS
+        if narrow != self._narrow:
+            self._narrow = narrow
+            self.refresh(recompose=True)
+
+    def compose(self) -> ComposeResult:
+        items = list(super().compose())
+        if self.app.size.width > NARROW_COLS:
+            yield from items
+            return
+        keys = [w for w in items if isinstance(w, FooterKey) and w.action != "command_palette"]
+        keys.sort(key=lambda k: k.action != "estop")  # (stable: the rest keep their order)
+        room = self.app.size.width
+        for k in keys:
+            cells = len(k.key_display) + len(k.description) + 3  # " key desc " and a space between
+            if k.action != "estop" and cells > room:
+                break
+            room -= cells
+            yield k
+
+
 # ------------------------------------------------------------------ the app
 class CockpitApp(App[int]):
     """The cockpit on a ``Source`` (the live core or a replayed log)."""
@@ -381,7 +417,7 @@ class CockpitApp(App[int]):
                                        offset=key if key in ("x", "y") else None, id=f"o-{key}")
         if self.source.replay:
             yield TextView(id="replaybar")
-        yield Footer()
+        yield CockpitFooter()
 
     def on_mount(self) -> None:
         self.source.start(self)
@@ -395,6 +431,11 @@ class CockpitApp(App[int]):
         await self.source.stop()
 
     # ---------------------------------------------------------- bindings
+    def get_key_display(self, binding: Binding) -> str:
+        if binding.action == "estop" and self.size.width <= NARROW_COLS:
+            return "F9"  # (Ctrl+E still works) the label stays whole on a narrow terminal
+        return super().get_key_display(binding)
+
     def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
         if action in self.REPLAY_ONLY:
             return self.source.replay
