@@ -217,3 +217,42 @@ def test_a_small_plot_says_its_span_in_the_title():
     lines = LinePlot("X'", [("smo.vx", "SMO", SKY)], unit="m/s").plot_lines(_utm_state(mission=True), 60, 5)
     assert "".join(t for t, _ in lines[0]).startswith("X' [m/s] last 60 s")
     assert len(lines) == 5
+
+
+def _lines_per_cell(cv: BrailleCanvas, style: str = "") -> list:
+    """``BrailleCanvas.lines`` the plain way: every cell visited."""
+    pre = style + " " if style else ""
+    out = []
+    for r in range(cv.h):
+        runs, text, cur = [], [], None
+        for i in range(r * cv.w, r * cv.w + cv.w):
+            if i in cv.chars:
+                ch, st = cv.chars[i]
+                st = pre + st if st else style
+            elif cv.dots[i]:
+                ch = chr(0x2800 + cv.dots[i])
+                st = pre + cv.colour[i] if cv.colour[i] else style
+            else:
+                ch, st = " ", style
+            if st != cur:
+                if text:
+                    runs.append(("".join(text), cur or ""))
+                text, cur = [ch], st
+            else:
+                text.append(ch)
+        if text:
+            runs.append(("".join(text), cur or ""))
+        out.append(tuple(runs))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_canvas_lines_visit_only_the_drawn_cells_and_give_the_same_runs(seed):
+    rng = random.Random(seed)
+    cv = BrailleCanvas(rng.randint(1, 90), rng.randint(1, 30))
+    for _ in range(rng.choice([0, 1, 5, 60, 600])):
+        cv.dot(rng.uniform(-2, cv.px + 2), rng.uniform(-2, cv.py + 2), rng.choice([SKY, YELLOW, GREEN, None]))
+    for _ in range(rng.choice([0, 1, 4])):
+        cv.char(rng.uniform(0, cv.px), rng.uniform(0, cv.py), rng.choice("Ho@"), rng.choice(["bold", ""]))
+    for style in ("", "dim"):
+        assert cv.lines(style) == _lines_per_cell(cv, style)

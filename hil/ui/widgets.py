@@ -99,30 +99,58 @@ class BrailleCanvas:
             self.chars[yi * self.w + xi] = (ch, style)
 
     def lines(self, style: str = "") -> list[Line]:
-        """Each row as runs of one style (``style`` under every cell, as a Rich ``Text``'s own style)."""
+        """Each row as runs of one style (``style`` under every cell, as a Rich ``Text``'s own style).
+
+        Only the cells with dots or a character are visited (found with numpy), the blanks between
+        them go in as one run each: a wide map or plot is mostly blank, and visiting every cell in
+        Python was most of the UI's time on a big terminal."""
         pre = style + " " if style else ""
+        w, chars, dots, colour = self.w, self.chars, self.dots, self.colour
+        marked = np.flatnonzero(np.fromiter(dots, dtype=np.uint8, count=len(dots))).tolist()
+        if chars:
+            marked = sorted(set(marked).union(chars))
+        by_row: dict[int, list[int]] = {}
+        for i in marked:
+            by_row.setdefault(i // w, []).append(i)
+        blank: Line = ((" " * w, style or ""),)
         out: list[Line] = []
-        dots, colour, chars, w = self.dots, self.colour, self.chars, self.w
         for r in range(self.h):
+            cells = by_row.get(r)
+            if cells is None:
+                out.append(blank)
+                continue
             runs: list[Run] = []
             text: list[str] = []
             cur: str | None = None
-            for i in range(r * w, r * w + w):
+            col, base = 0, r * w
+            for i in cells:
+                c = i - base
+                if c > col:  # the blank cells before this one
+                    if cur != style:
+                        if text:
+                            runs.append(("".join(text), cur or ""))
+                        text, cur = [], style
+                    text.append(" " * (c - col))
                 if i in chars:
                     ch, st = chars[i]
                     st = pre + st if st else style
-                elif dots[i]:
-                    ch = chr(0x2800 + dots[i])
-                    c = colour[i]
-                    st = pre + c if c else style
                 else:
-                    ch, st = " ", style
+                    ch = chr(0x2800 + dots[i])
+                    k = colour[i]
+                    st = pre + k if k else style
                 if st != cur:
                     if text:
                         runs.append(("".join(text), cur or ""))
                     text, cur = [ch], st
                 else:
                     text.append(ch)
+                col = c + 1
+            if col < w:
+                if cur != style:
+                    if text:
+                        runs.append(("".join(text), cur or ""))
+                    text, cur = [], style
+                text.append(" " * (w - col))
             if text:
                 runs.append(("".join(text), cur or ""))
             out.append(tuple(runs))
