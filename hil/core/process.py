@@ -148,7 +148,7 @@ LIFELINE_WORDS = {
     b"T": "its UI was terminated: SIGTERM to the UI",
     b"X": "its UI exited",
 }
-LIFELINE_SILENT = "its UI was killed: its lifeline closed without a word (SIGKILL, or a crash as hard)"
+LIFELINE_SILENT = "its UI was killed: its lifeline closed without a word, as after a kill -9"
 
 
 def _lifeline_word(fd: int, words: list[bytes]) -> str | None:
