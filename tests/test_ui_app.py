@@ -303,7 +303,7 @@ def test_stale_when_a_sensor_stops():
             await pilot.pause()
             text = screen_text(app)
             assert "STALE 4.0s" in text.splitlines()[0]
-            assert "STALE 4.0s" in text.split("Tracking", 1)[1]
+            assert "STALE 4.0s" in text.split("Actuators", 1)[0].split("TRACKING", 2)[2]
     run(main())
 
 
@@ -464,13 +464,15 @@ def test_a_refused_mode_says_why_and_an_accepted_one_is_not_refused(sock_path):
         await pilot.press("y")
         await until(pilot, lambda: app.state.last_refused == ["gps_fresh", "gps_fix"])
         app.send_mode("point_to_point", {"throttle_deg": 15.0, "steering_deg": 5.0})
-        await until(pilot, lambda: any(line == "mode point_to_point:throttle_deg=15,steering_deg=5 accepted"
+        await until(pilot, lambda: any(line == "mode point_to_point throttle_deg=15 steering_deg=5 accepted"
                                        for line in app.state.events))
         assert not any("MODE REFUSED" in n.message for n in app._notifications)
         app.send_mode("los_fixed_throttle", {"throttle_deg": 70.0})  # (the prompt pre-checks; the core too)
         await until(pilot, lambda: any("MODE REFUSED" in n.message for n in app._notifications))
         note = next(n.message for n in app._notifications if "MODE REFUSED" in n.message)
         assert "outside the envelope" in note and "gps_fresh" not in note
+        assert any(line.startswith("mode los_fixed_throttle throttle_deg=70 REFUSED: ") for line in app.state.events)
+        assert not any("{" in line for line in app.state.events)  # no dict repr
     run(_live(sock_path, body, core=core))
 
 
@@ -605,3 +607,107 @@ def test_mission_loaded_only_when_a_mission_was_loaded():
     assert not any("mission loaded" in line for line in st.events)
     st.ingest({"type": "mission", "data": {"waypoints": [[5.0, 5.0, 3.0]], "geofence": None}})
     assert any("mission loaded (1 waypoints)" in line for line in st.events)
+
+
+def test_the_mode_line_is_name_and_key_value_pairs():
+    from hil.ui.app import mode_line
+
+    assert mode_line("point_to_point", {"throttle_deg": 10.0, "steering_deg": -5.0}) == \
+        "mode point_to_point throttle_deg=10 steering_deg=-5"
+    assert mode_line("tracking", {}) == "mode tracking"
+    assert mode_line("prescribed", {"profile": [[0.0, 0.0, 0.0], [5.0, 20.0, -5.0]]}) == \
+        "mode prescribed profile=(2 points, 0-5 s)"
+
+
+def test_a_key_given_twice_is_refused_in_the_palette_and_the_prompt():
+    src = _StaticSource()
+    src.state.ingest({"type": "snapshot", "data": fixed_snapshot(1.0, "Idle")}, now=src.now)
+    app = CockpitApp(src, timers=False)
+    parsed = app.parse_mode("point_to_point:throttle_deg=10,throttle_deg=20,steering_deg=0")
+    assert isinstance(parsed, str) and "throttle_deg is given twice" in parsed
+
+
+def test_the_palette_shows_a_key_given_twice_and_sends_nothing(sock_path):
+    async def body(app, pilot, core):
+        await pilot.press("ctrl+p")
+        await until(pilot, lambda: isinstance(app.screen, CommandPalette))
+        app.screen.query_one(Input).value = "mode point_to_point:throttle_deg=10,throttle_deg=20,steering_deg=0"
+        await until(pilot, lambda: "given twice" in screen_text(app))
+        await pilot.press("enter")
+        await pilot.pause(0.2)
+        assert not any(name == "mode" for name, _ in core.posted)
+    run(_live(sock_path, body, size=(160, 40)))
+
+
+def test_the_numbers_panel_is_titled_by_its_state_and_mode():
+    from hil.ui.app import numbers_text
+
+    st = CockpitState(source="live")
+    for state, mode, title in (("Tracking", "tracking", "TRACKING"), ("PointToPoint", "point_to_point", "POINTTOPOINT"),
+                               ("Recovery", "tracking", "RECOVERY  mode tracking"),
+                               ("Safe", "point_to_point", "SAFE  mode point_to_point"),
+                               ("Idle", "tracking", "IDLE  mode tracking")):
+        st.ingest({"type": "snapshot", "data": fixed_snapshot(1.0, state, mode=mode)})
+        first = numbers_text(st).plain.splitlines()[0]
+        assert first == title, (state, first)
+        assert "Tracking" not in first
+
+
+def test_a_long_event_wraps_whole_in_the_event_panel():
+    """A mission file's refusal keeps its reasons readable after the toast: the event panel wraps
+    each line (indenting its continuation) instead of cutting it at the panel's width."""
+    async def main():
+        src = _StaticSource()
+        st = src.state
+        app = CockpitApp(src, timers=False)
+        async with app.run_test(size=(100, 30)) as pilot:
+            st.ingest({"type": "snapshot", "data": fixed_snapshot(1.0, "Idle")}, now=src.now)
+            err = ("/work/scratch/explore2/ui/no_such_dir/mission.plan: not a QGroundControl plan: item 3 has no "
+                   "coordinate; item 7 is outside the geofence; the geofence has 2 vertices")
+            st.ingest({"type": "error", "error": err}, now=src.now)
+            app.redraw_all()
+            await pilot.pause()
+            panel = app.query_one("#events")
+            x = panel.region.x
+            shown = [line[x:x + panel.size.width].strip() for line in screen_text(app).splitlines()]
+            start = next(i for i, line in enumerate(shown) if line.startswith("core refused:"))
+            joined = "".join(shown[start:start + 6])  # (the path is longer than the panel: it breaks)
+            assert "".join(err.split()) in "".join(joined.split())
+            assert "…" not in joined
+    run(main())
+
+
+def test_the_event_panel_is_wider_on_a_wide_terminal():
+    async def main():
+        src = _StaticSource()
+        app = CockpitApp(src, timers=False)
+        async with app.run_test(size=(160, 40)) as pilot:
+            await pilot.pause()
+            assert app.query_one("#events").size.width >= 50
+        async with CockpitApp(_StaticSource(), timers=False).run_test(size=(80, 24)) as pilot:
+            assert pilot.app.query_one("#events").size.width == 42
+    run(main())
+
+
+@pytest.mark.parametrize("width", [40, 30, 20])
+def test_a_narrow_footer_keeps_the_estop_whole_and_the_keys_work(width):
+    async def main():
+        src = _StaticSource()
+        src.state.connected = True
+        src.state.ingest({"type": "snapshot", "data": fixed_snapshot(1.0, "Armed")}, now=src.now)
+        app = CockpitApp(src, timers=False)
+        async with app.run_test(size=(width, 10)) as pilot:
+            app.redraw_all()
+            await pilot.pause(0.2)
+            footer = screen_text(app).splitlines()[-1]
+            assert footer.split()[:2] == ["F9", "E-STOP"], footer
+            words = footer.split()
+            assert all(w in ("F9", "E-STOP", "s", "Start", "d", "Disarm", "m", "Mode") for w in words), footer
+            assert "palette" not in footer
+            await pilot.press("d")  # dropped from the footer at 20 columns, still a key
+            await pilot.pause()
+            assert ("disarm", None) in src.sent
+            await pilot.press("f9")
+            await pilot.pause()
+            assert ("estop", None) in src.sent
+    run(main())

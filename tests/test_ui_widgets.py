@@ -154,3 +154,105 @@ def test_replay_mode_from_the_recorded_mode_events(monkeypatch):
     monkeypatch.setattr(replay_source, "read_log", lambda path, topics: iter(log))
     frames, _, _ = replay_source.load_frames("unused.mcap")  # type: ignore[arg-type]
     assert [f["mode"] for f in frames] == ["tracking", "tracking", "point_to_point", "point_to_point"]
+
+
+def test_plot_headers_and_the_overview_agree_after_recovery():
+    """One rule: the value now.  In Recovery the guidance has no desired speed or heading: the
+    Plots headers say ``--`` as the Overview does, not the last value before."""
+    from hil.ui.widgets import LinePlot
+
+    st = CockpitState(source="live", clock=lambda: 100.0)
+    for k in range(20):
+        st.ingest({"type": "snapshot", "data": fixed_snapshot(0.1 * k)}, now=100.0)
+    snap = fixed_snapshot(2.0, "Recovery")
+    snap["guidance"] = {"speed": 1.5}
+    snap["throttle_setpoint_deg"] = None
+    st.ingest({"type": "snapshot", "data": snap}, now=100.0)
+    speed = LinePlot("Surge speed", [("speed", "u", SKY), ("speed_d", "u_d", GREEN)], unit="m/s")
+    heading = LinePlot("Heading", [("smo.psi", "psi", SKY), ("psi_d", "psi_d", GREEN)], unit="deg",
+                       scale=57.29577951308232, wrap_deg=True)
+    thr = LinePlot("Throttle arm", [("throttle_deg", "angle", SKY), ("throttle_setpoint_deg", "set", GREEN)])
+    head = lambda p: "".join(text for text, _ in p.plot_lines(st, 60, 10)[0])  # noqa: E731
+    assert "u 1.50" in head(speed) and "u_d --" in head(speed)
+    assert "psi_d --" in head(heading)
+    assert "angle 18.00" in head(thr) and "set --" in head(thr)
+    numbers = numbers_text(st).plain
+    assert "u_d         --" in numbers and "psi_d         --" in numbers
+
+
+def _utm_state(mission: bool) -> CockpitState:
+    st = CockpitState(source="live", clock=lambda: 100.0)
+    if mission:
+        st.ingest({"type": "hello", "core": "sim", "pid": 1,
+                   "mission": {"waypoints": [[354000.0, 4698900.0, 5.0], [354400.0, 4699000.0, 5.0]]}}, now=100.0)
+    for k in range(100):
+        snap = fixed_snapshot(0.5 * k)
+        for d in [snap["measured"], *snap["estimates"].values()]:
+            d["x"] += 354250.0
+            d["y"] += 4698950.0
+        st.ingest({"type": "snapshot", "data": snap}, now=100.0)
+    return st
+
+
+def test_observer_x_y_are_offsets_from_a_named_reference_with_a_time_axis():
+    from hil.ui.widgets import LinePlot
+
+    plot = LinePlot("X", [("meas.x", "meas", YELLOW), ("smo.x", "SMO", SKY)], unit="m", offset="x")
+    lines = plot.plot_lines(_utm_state(mission=True), 70, 12)
+    text = ["".join(t for t, _ in line) for line in lines]
+    assert text[0].startswith("X [m from H]")
+    assert "meas 389.30" in text[0]  # 354250 + 40 + 2 * 49.5 + 0.3 - 354000
+    assert not any("e+0" in line for line in text)
+    top, bottom = text[1].split()[0], text[-2].split()[0]
+    assert top != bottom and float(top) > float(bottom)  # the scale can be read
+    assert "-60s" in text[-1] and "-30s" in text[-1] and "0s t=49.5" in text[-1]
+    y = LinePlot("Y", [("meas.y", "meas", YELLOW)], unit="m", offset="y").plot_lines(_utm_state(mission=False), 70, 12)
+    assert "".join(t for t, _ in y[0]).startswith("Y [m from 1st fix]")
+    assert "meas 24.75" in "".join(t for t, _ in y[0])  # 0.5 m/s for 49.5 s since the first fix
+
+
+def test_a_small_plot_says_its_span_in_the_title():
+    from hil.ui.widgets import LinePlot
+
+    lines = LinePlot("X'", [("smo.vx", "SMO", SKY)], unit="m/s").plot_lines(_utm_state(mission=True), 60, 5)
+    assert "".join(t for t, _ in lines[0]).startswith("X' [m/s] last 60 s")
+    assert len(lines) == 5
+
+
+def _lines_per_cell(cv: BrailleCanvas, style: str = "") -> list:
+    """``BrailleCanvas.lines`` the plain way: every cell visited."""
+    pre = style + " " if style else ""
+    out = []
+    for r in range(cv.h):
+        runs, text, cur = [], [], None
+        for i in range(r * cv.w, r * cv.w + cv.w):
+            if i in cv.chars:
+                ch, st = cv.chars[i]
+                st = pre + st if st else style
+            elif cv.dots[i]:
+                ch = chr(0x2800 + cv.dots[i])
+                st = pre + cv.colour[i] if cv.colour[i] else style
+            else:
+                ch, st = " ", style
+            if st != cur:
+                if text:
+                    runs.append(("".join(text), cur or ""))
+                text, cur = [ch], st
+            else:
+                text.append(ch)
+        if text:
+            runs.append(("".join(text), cur or ""))
+        out.append(tuple(runs))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_canvas_lines_visit_only_the_drawn_cells_and_give_the_same_runs(seed):
+    rng = random.Random(seed)
+    cv = BrailleCanvas(rng.randint(1, 90), rng.randint(1, 30))
+    for _ in range(rng.choice([0, 1, 5, 60, 600])):
+        cv.dot(rng.uniform(-2, cv.px + 2), rng.uniform(-2, cv.py + 2), rng.choice([SKY, YELLOW, GREEN, None]))
+    for _ in range(rng.choice([0, 1, 4])):
+        cv.char(rng.uniform(0, cv.px), rng.uniform(0, cv.py), rng.choice("Ho@"), rng.choice(["bold", ""]))
+    for style in ("", "dim"):
+        assert cv.lines(style) == _lines_per_cell(cv, style)

@@ -38,6 +38,7 @@ from textual.command import CommandPalette, DiscoveryHit, Hit, Hits, Provider
 from textual.containers import Grid, Horizontal, Vertical
 from textual.screen import ModalScreen
 from textual.widgets import Button, Footer, Input, Label, Static, TabbedContent, TabPane
+from textual.widgets._footer import FooterKey
 
 from hil.ui.client import LiveLink
 from hil.ui.state import LINK_STALE_S, CockpitState, fmt_age, fmt_value
@@ -307,6 +308,41 @@ class CoreCommands(Provider):
                 yield Hit(0.5, text, lambda: None, help="not a valid mode spec (not sent)")
 
 
+# ------------------------------------------------------------------ the footer
+NARROW_COLS = 40  # at this width and less the footer keeps the e-stop whole and drops what does not fit
+
+
+class CockpitFooter(Footer):
+    """Textual's footer, except on a narrow terminal (``NARROW_COLS`` and less): there the e-stop
+    comes first as ``F9 E-STOP``, whole, and the other keys follow only as far as they fit whole
+    (the palette's key is left out); every key still works."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._narrow: bool | None = None
+
+    def on_resize(self) -> None:
+        narrow = self.app.size.width <= NARROW_COLS
+        if narrow != self._narrow:
+            self._narrow = narrow
+            self.refresh(recompose=True)
+
+    def compose(self) -> ComposeResult:
+        items = list(super().compose())
+        if self.app.size.width > NARROW_COLS:
+            yield from items
+            return
+        keys = [w for w in items if isinstance(w, FooterKey) and w.action != "command_palette"]
+        keys.sort(key=lambda k: k.action != "estop")  # (stable: the rest keep their order)
+        room = self.app.size.width
+        for k in keys:
+            cells = len(k.key_display) + len(k.description) + 3  # " key desc " and a space between
+            if k.action != "estop" and cells > room:
+                break
+            room -= cells
+            yield k
+
+
 # ------------------------------------------------------------------ the app
 class CockpitApp(App[int]):
     """The cockpit on a ``Source`` (the live core or a replayed log)."""
@@ -344,6 +380,7 @@ class CockpitApp(App[int]):
         self._use_timers = timers
         self._available: tuple[Any, ...] = ()
         self._panels: dict[str, TextView] = {}
+        self._events_key: tuple[int, int, int] | None = None
 
     # ---------------------------------------------------------- layout
     def compose(self) -> ComposeResult:
@@ -376,10 +413,11 @@ class CockpitApp(App[int]):
                         series = [(f"smo.{key}", "SMO", SMO), (f"sto.{key}", "STO", STO)]
                         if key in ("x", "y", "psi"):
                             series.insert(0, (f"meas.{key}", "meas", MEASURED))
-                        yield LinePlot(title, series, unit=unit, scale=scale, wrap_deg=wrap, id=f"o-{key}")
+                        yield LinePlot(title, series, unit=unit, scale=scale, wrap_deg=wrap,
+                                       offset=key if key in ("x", "y") else None, id=f"o-{key}")
         if self.source.replay:
             yield TextView(id="replaybar")
-        yield Footer()
+        yield CockpitFooter()
 
     def on_mount(self) -> None:
         self.source.start(self)
@@ -393,6 +431,11 @@ class CockpitApp(App[int]):
         await self.source.stop()
 
     # ---------------------------------------------------------- bindings
+    def get_key_display(self, binding: Binding) -> str:
+        if binding.action == "estop" and self.size.width <= NARROW_COLS:
+            return "F9"  # (Ctrl+E still works) the label stays whole on a narrow terminal
+        return super().get_key_display(binding)
+
     def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
         if action in self.REPLAY_ONLY:
             return self.source.replay
@@ -574,8 +617,7 @@ class CockpitApp(App[int]):
         self._prompt(TextPromptScreen("Mode  NAME[:key=value,...]", help_text, value=name, purpose="mode"), done)
 
     def send_mode(self, name: str, args: dict[str, Any]) -> None:
-        text = f"mode {name}" + (":" + ",".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
-                                                for k, v in args.items()) if args else "")
+        text = mode_line(name, args)
         if self.source.send_event("mode", {"mode": name, **args}):
             msg_id = getattr(self.source, "_ids", None)
             if msg_id is not None:
@@ -655,10 +697,10 @@ class CockpitApp(App[int]):
                 self._show("#numbers", numbers_text(st))
                 self._show("#actuators", actuators_text(st, self.query_one("#actuators").size.width))
                 ev = self.query_one("#events", TextView)
-                n = max(1, ev.size.height - 1)
-                events = Text("Events\n", "bold") + Text("\n".join(list(st.events)[-n:]))
-                events.no_wrap, events.overflow = True, "ellipsis"  # a long event ends in …
-                self._show("#events", events)
+                key = (st.events_logged, ev.size.width, ev.size.height)
+                if key != self._events_key:  # (wrapping the lines again only when they changed)
+                    self._events_key = key
+                    self._show("#events", events_text(st, ev.size.width, ev.size.height))
             if self.source.replay:
                 self._show("#replaybar", self.source.bar_text())  # type: ignore[attr-defined]
         except Exception:  # not mounted yet / being torn down
@@ -709,6 +751,22 @@ class CockpitApp(App[int]):
 
 
 # ------------------------------------------------------------------ text panels
+def mode_line(name: str, args: dict[str, Any]) -> str:
+    """A mode request as the event log says it: ``mode NAME key=value ...`` (a profile as its
+    number of points and its span, not the points)."""
+    parts = [f"mode {name}"]
+    for k, v in args.items():
+        if k == "profile" and isinstance(v, (list, tuple)):
+            times = [p[0] for p in v if isinstance(p, (list, tuple)) and p and isinstance(p[0], (int, float))]
+            span = f", {times[0]:g}-{times[-1]:g} s" if times else ""
+            parts.append(f"profile=({len(v)} points{span})")
+        elif isinstance(v, float):
+            parts.append(f"{k}={v:g}")
+        else:
+            parts.append(f"{k}={v}")
+    return " ".join(parts)
+
+
 def _sensor(st: CockpitState, name: str) -> tuple[str, str]:
     h = (st.get("health") or {}).get(name) or {}
     if h.get("error"):
@@ -854,6 +912,16 @@ def _gcs_links(t: Text, st: CockpitState) -> None:
 _FIX = {0: "NOFIX", 1: "GPS", 2: "DGPS", 4: "RTK", 5: "FLOAT", 6: "DR"}
 
 
+def _numbers_title(st: CockpitState, t: Text) -> None:
+    """The numbers panel's title: the chart state it shows and the selected mode (once when the
+    state is the mode's own, as TRACKING or POINTTOPOINT)."""
+    name, mode = st.state_name, st.get("mode")
+    t.append("--" if name is None else str(name).upper(), "bold")
+    if mode is not None and str(mode).replace("_", "").lower() != str(name).lower():
+        t.append("  mode ", "dim")
+        t.append(str(mode), "bold")
+
+
 def numbers_text(st: CockpitState) -> Text:
     age = st.snapshot_age()
     ests = st.get("estimates") or {}
@@ -871,7 +939,7 @@ def numbers_text(st: CockpitState) -> Text:
         ("r", fmt_value(d(e.get("r")), "7.1f", age), "xte", fmt_value(g.get("cross_track_m"), "7.1f", age), "deg/s m"),
     ]
     t = Text(no_wrap=True, overflow="crop")
-    t.append("Tracking", "bold")
+    _numbers_title(st, t)
     if st.get("heading_known") is False:
         t.append("  heading not known yet", f"{ORANGE}")
     for a, va, b, vb, unit in rows:
@@ -883,6 +951,29 @@ def numbers_text(st: CockpitState) -> Text:
     refused = st.last_refused  # this UI's last refused event, until accepted or the state changes
     if refused:
         t.append("\nrefused: " + ", ".join(refused), f"bold {VERMILLION}")
+    return t
+
+
+def events_text(st: CockpitState, width: int, height: int) -> Text:
+    """The event panel: a title, then the newest events that fit, each wrapped whole to ``width``
+    (continuation lines indented), so a long one (a mission file's refusal and its reasons) stays
+    readable after its toast is gone.  When the newest alone is taller than the panel its start
+    is what is cut."""
+    import textwrap
+
+    width = max(10, width)
+    rows: list[str] = []
+    room = max(1, height - 1)
+    for line in reversed(st.events):
+        wrapped = textwrap.wrap(line, width, subsequent_indent="  ", break_long_words=True,
+                                break_on_hyphens=False) or [""]
+        rows[:0] = wrapped
+        if len(rows) >= room:
+            rows = rows[-room:]
+            break
+    t = Text("Events", "bold", no_wrap=True, overflow="crop")
+    if rows:
+        t.append("\n" + "\n".join(rows), "")
     return t
 
 

@@ -113,6 +113,8 @@ class CockpitState:
     failsafe_history: deque[dict[str, Any]] = field(default_factory=lambda: deque(maxlen=200))
     last_recovery: dict[str, Any] | None = None  # the last transition into Recovery
     sent: dict[Any, str] = field(default_factory=dict)  # message id -> what this UI sent (mode changes)
+    events_logged: int = 0  # lines ever logged (the event panel redraws when it moves)
+    first_fix: tuple[float, float] | None = None  # the first measured position (x, y) this UI saw
     version: int = 0  # bumped by every ingest (the screens skip redraws when it has not moved)
     last_rx: float | None = None  # monotonic time of the last message of any kind
     clock: Any = time.monotonic  # replaced by a replay's play clock
@@ -168,6 +170,10 @@ class CockpitState:
             if ser is None:
                 ser = self.series[name] = Series()
             ser.add(t, v)
+        if self.first_fix is None:
+            m = snap.get("measured") or {}
+            if isinstance(m.get("x"), (int, float)) and isinstance(m.get("y"), (int, float)):
+                self.first_fix = (float(m["x"]), float(m["y"]))
         est = (snap.get("estimates") or {}).get("smo") or next(iter((snap.get("estimates") or {}).values()), None)
         if est and est.get("x") is not None and est.get("y") is not None:
             self.track.append((est["x"], est["y"]))
@@ -207,7 +213,8 @@ class CockpitState:
         event = msg.get("event")
         if refused and not msg.get("accepted"):
             self.last_refused, self.last_refused_event = list(refused), event
-            self.log(f"{event} REFUSED: {', '.join(refused)}")
+            what = self.sent.get(msg.get("id"), event) if event == "mode" else event  # the mode line sent
+            self.log(f"{what} REFUSED: {', '.join(refused)}")
         elif msg.get("accepted"):
             if event == self.last_refused_event:
                 self.last_refused, self.last_refused_event = [], None
@@ -218,12 +225,14 @@ class CockpitState:
 
     def log(self, line: str) -> None:
         self.events.append(line)
+        self.events_logged += 1
 
     def reset_history(self) -> None:
         """Forget the histories and events (a replay seeking backwards)."""
         self.series.clear()
         self.track.clear()
         self.events.clear()
+        self.events_logged += 1  # (what the event panel shows changed)
         self.failsafe_history.clear()
         self.last_recovery = None
         self.snapshot = None
@@ -274,6 +283,16 @@ class CockpitState:
             if names:
                 return list(dict.fromkeys(str(n) for n in names))
         return [str(tr.get("cause") or "?")]
+
+    def plot_origin(self) -> tuple[tuple[float, float], str] | None:
+        """The reference the X / Y plots are drawn from, and its name for the axis title: the
+        mission's first waypoint (``H`` on the map), else the first fix this UI saw."""
+        wps = self.mission.get("waypoints") or []
+        if wps and len(wps[0]) >= 2 and all(isinstance(v, (int, float)) for v in wps[0][:2]):
+            return (float(wps[0][0]), float(wps[0][1])), "H"
+        if self.first_fix is not None:
+            return self.first_fix, "1st fix"
+        return None
 
     @property
     def state_name(self) -> str | None:

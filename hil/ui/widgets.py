@@ -99,30 +99,58 @@ class BrailleCanvas:
             self.chars[yi * self.w + xi] = (ch, style)
 
     def lines(self, style: str = "") -> list[Line]:
-        """Each row as runs of one style (``style`` under every cell, as a Rich ``Text``'s own style)."""
+        """Each row as runs of one style (``style`` under every cell, as a Rich ``Text``'s own style).
+
+        Only the cells with dots or a character are visited (found with numpy), the blanks between
+        them go in as one run each: a wide map or plot is mostly blank, and visiting every cell in
+        Python was most of the UI's time on a big terminal."""
         pre = style + " " if style else ""
+        w, chars, dots, colour = self.w, self.chars, self.dots, self.colour
+        marked = np.flatnonzero(np.fromiter(dots, dtype=np.uint8, count=len(dots))).tolist()
+        if chars:
+            marked = sorted(set(marked).union(chars))
+        by_row: dict[int, list[int]] = {}
+        for i in marked:
+            by_row.setdefault(i // w, []).append(i)
+        blank: Line = ((" " * w, style or ""),)
         out: list[Line] = []
-        dots, colour, chars, w = self.dots, self.colour, self.chars, self.w
         for r in range(self.h):
+            cells = by_row.get(r)
+            if cells is None:
+                out.append(blank)
+                continue
             runs: list[Run] = []
             text: list[str] = []
             cur: str | None = None
-            for i in range(r * w, r * w + w):
+            col, base = 0, r * w
+            for i in cells:
+                c = i - base
+                if c > col:  # the blank cells before this one
+                    if cur != style:
+                        if text:
+                            runs.append(("".join(text), cur or ""))
+                        text, cur = [], style
+                    text.append(" " * (c - col))
                 if i in chars:
                     ch, st = chars[i]
                     st = pre + st if st else style
-                elif dots[i]:
-                    ch = chr(0x2800 + dots[i])
-                    c = colour[i]
-                    st = pre + c if c else style
                 else:
-                    ch, st = " ", style
+                    ch = chr(0x2800 + dots[i])
+                    k = colour[i]
+                    st = pre + k if k else style
                 if st != cur:
                     if text:
                         runs.append(("".join(text), cur or ""))
                     text, cur = [ch], st
                 else:
                     text.append(ch)
+                col = c + 1
+            if col < w:
+                if cur != style:
+                    if text:
+                        runs.append(("".join(text), cur or ""))
+                    text, cur = [], style
+                text.append(" " * (w - col))
             if text:
                 runs.append(("".join(text), cur or ""))
             out.append(tuple(runs))
@@ -269,10 +297,12 @@ class LinePlot(StripView):
     DEFAULT_CSS = "LinePlot { height: 1fr; min-height: 5; }"
 
     def __init__(self, title: str, series: Sequence[tuple[str, str, str]], *, unit: str = "",
-                 scale: float = 1.0, span_s: float = 60.0, wrap_deg: bool = False, id: str | None = None) -> None:
+                 scale: float = 1.0, span_s: float = 60.0, wrap_deg: bool = False, offset: str | None = None,
+                 id: str | None = None) -> None:
         super().__init__(id=id)
         self.title, self.series_spec, self.unit = title, list(series), unit
         self.scale, self.span_s, self.wrap_deg = scale, span_s, wrap_deg
+        self.from_origin = offset  # "x" / "y": drawn from ``CockpitState.plot_origin`` (the title says which)
 
     def draw(self, state: CockpitState) -> bool:
         """Redraw from ``state``; False if too small or nothing changed on screen."""
@@ -282,11 +312,16 @@ class LinePlot(StripView):
         return self.show(self.plot_lines(state, w, h))
 
     def plot_lines(self, state: CockpitState, w: int, h: int) -> list[Line]:
-        """The plot at ``w`` x ``h`` cells: a legend line with the last values, then the canvas
-        with the axis range on the left."""
+        """The plot at ``w`` x ``h`` cells: a legend line with each series' value now (the latest
+        sample's, ``--`` for a gap, as the Overview), then the canvas with the axis range on the left."""
         age = state.snapshot_age()
         head: list[Run] = [(self.title, "bold")]
-        if self.unit:
+        ref = 0.0
+        origin = state.plot_origin() if self.from_origin in ("x", "y") else None
+        if origin is not None:
+            ref = origin[0][0 if self.from_origin == "x" else 1]
+            head.append((f" [{self.unit or '-'} from {origin[1]}]", "dim"))
+        elif self.unit:
             head.append((f" [{self.unit}]", "dim"))
         data = []
         t_end = None
@@ -302,14 +337,20 @@ class LinePlot(StripView):
             v = np.array(vs, dtype=float)  # None (a gap) -> NaN
             if scale != 1.0:
                 v = v * scale
+            if ref:
+                v = v - ref
             if wrap:
                 v = np.remainder(v + 180.0, 360.0) - 180.0  # Python's % on floats, elementwise
-            ok = np.flatnonzero(~np.isnan(v))
             data.append((t, v, colour))
-            last = float(v[ok[-1]]) if len(ok) else None
+            # The value now, as the Overview shows it: the latest sample (a gap, e.g. no desired
+            # speed in Recovery, is `--`), not the last one that had a value.
+            last = float(v[-1]) if len(v) and not np.isnan(v[-1]) else None
             head += [("  ", ""), (f"{label} ", colour), (fmt_value(last, ".2f", age), "")]
+        axis = h >= 6  # a time axis row under the canvas when there is room, else the span in the title
+        if not axis:
+            head.insert(2 if len(head) > 1 and head[1][1] == "dim" else 1, (f" last {self.span_s:g} s", "dim"))
         lines: list[Line] = [tuple(head)]
-        body_h = h - 1
+        body_h = h - 1 - (1 if axis else 0)
         plot_w = w - 8
         finite = [v[~np.isnan(v)] for _, v, _ in data]
         finite = [f for f in finite if len(f)]
@@ -330,7 +371,27 @@ class LinePlot(StripView):
         for i, row in enumerate(rows):
             label = _fmt_axis(hi) if i == 0 else _fmt_axis(lo) if i == len(rows) - 1 else ""
             lines.append(((f"{label:>7} ", "dim"),) + row)
+        if axis:
+            lines.append(((" " * 8 + _time_axis(self.span_s, plot_w, t_end), "dim"),))
         return lines
+
+
+def _time_axis(span_s: float, width: int, t_end: float) -> str:
+    """The plot's time axis, ``width`` cells: the window's start, middle and end in seconds before
+    the latest sample (``-60s`` ... ``-30s`` ... ``0s t=123.4``)."""
+    cells = [" "] * width
+    right = f"0s t={t_end:.1f}"
+    if len(right) > width // 3:
+        right = "0s"
+    marks = [(0, f"-{span_s:g}s"), ((width - 1) // 2, f"-{span_s / 2:g}s"), (width - len(right), right)]
+    end = 0
+    for pos, text in marks:
+        pos = max(pos, end)
+        if pos + len(text) > width:
+            break
+        cells[pos:pos + len(text)] = list(text)
+        end = pos + len(text) + 1
+    return "".join(cells)
 
 
 def _trace(cv: BrailleCanvas, xs: np.ndarray, ys: np.ndarray, colour: str, near_x: float,
