@@ -1130,3 +1130,31 @@ def test_a_parameter_index_out_of_range_is_named(rig: Rig) -> None:
     rig.gcs.mav.param_request_read_send(1, 1, b"", 999)
     rig.tick(2)
     assert any("999" in t for t in rig.texts())
+
+
+# ---------------------------------------------------------------- what MAVSDK showed (the recheck)
+def test_a_refused_upload_names_the_items_the_client_sent_not_the_plan_files_paths(rig: Rig) -> None:
+    import dataclasses
+
+    from hil.core.gcs.missions import FENCE_INCLUSION, Item
+
+    items = mission_items(rig.mission)
+    speed = next(it for it in items if it.command == M.MAV_CMD_DO_CHANGE_SPEED)
+    fast = [dataclasses.replace(it, params=(1.0, 10.0, -1.0, 0.0)) if it is speed else it for it in items]
+    rig.run(1)
+    assert [a.type for a in rig.upload(fast)] == [M.MAV_MISSION_INVALID]
+    rig.tick(2)
+    said = "".join(rig.texts())  # MAVLink 2 chunks of 50 characters
+    assert f"mission refused: item {speed.seq} param 2: speed 10" in said, said
+    assert "mission.items" not in said and "MAVLink upload" not in said
+    # A fence that leaves home outside: its items and home's item 0, as the client numbers them.
+    wp = rig.mission.waypoints[0]
+    d = 0.0001
+    corners = [(wp.latitude_deg - d, wp.longitude_deg - d), (wp.latitude_deg - d, wp.longitude_deg + d),
+               (wp.latitude_deg + d, wp.longitude_deg + d), (wp.latitude_deg + d, wp.longitude_deg - d)]
+    fence = [Item(k, FENCE_INCLUSION, 0, (4.0, 0.0, 0.0, 0.0), lat, lon) for k, (lat, lon) in enumerate(corners)]
+    assert [a.type for a in rig.upload(fence, mission_type=M.MAV_MISSION_TYPE_FENCE)] == [M.MAV_MISSION_INVALID]
+    rig.tick(2)
+    said = "".join(rig.texts())
+    assert "mission refused: fence items 0..3: the planned home (item 0) is outside" in said, said
+    assert "geoFence" not in said and "plannedHomePosition" not in said

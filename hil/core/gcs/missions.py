@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -109,6 +110,53 @@ def plan_text(route: list[Item], fence: list[Item], home: tuple[float, float] | 
            "geoFence": {"version": 2, "polygons": polygons, "circles": []},
            "rallyPoints": {"version": 2, "points": []}}
     return json.dumps(doc, indent=1)
+
+
+_PLAN_PARAM = {4: "x (latitude)", 5: "y (longitude)", 6: "z"}
+_ITEM_PATH = re.compile(r"mission\.items\[(\d+)\](?:\.params\[(\d+)\])?(.*)")
+_POLYGON_PATH = re.compile(r"geoFence\.polygons\[(\d+)\](?:\.polygon(?:\[(\d+)\])?)?(.*)")
+
+
+def mavlink_where(where: str, route: list[Item], fence: list[Item]) -> str:
+    """A ``.plan`` path of the parser's refusal (``mission.items[0].params[1]``,
+    ``geoFence.polygons[0].polygon[2]``, ``mission.plannedHomePosition``) as the MAVLink items the
+    client sent (``item 2 param 2``, ``fence item 2``, ``item 0 (home)``): ``route`` and ``fence`` are
+    the items the ``.plan`` was made of (``plan_text``), each with its client's seq."""
+    m = _ITEM_PATH.fullmatch(where)
+    if m is not None:
+        k = int(m.group(1))
+        if k >= len(route):
+            return where
+        out = f"item {route[k].seq}"
+        if m.group(2) is not None:
+            j = int(m.group(2))
+            out += f" param {j + 1}" if j < 4 else f" {_PLAN_PARAM.get(j, f'params[{j}]')}"
+        return out + m.group(3)
+    m = _POLYGON_PATH.fullmatch(where)
+    if m is not None:
+        j, start, k = int(m.group(1)), 0, 0
+        while start < len(fence) and k < j:  # the polygons as plan_text cut them
+            start += max(1, int(fence[start].params[0]))
+            k += 1
+        if start >= len(fence):
+            return where
+        n = max(1, int(fence[start].params[0]))
+        last = min(start + n, len(fence)) - 1
+        if m.group(2) is not None and start + int(m.group(2)) <= last:
+            rest = {"[0]": " x (latitude)", "[1]": " y (longitude)"}.get(m.group(3), m.group(3))
+            return f"fence item {fence[start + int(m.group(2))].seq}{rest}"
+        return f"fence items {fence[start].seq}..{fence[last].seq}{m.group(3)}"
+    if where == "mission.plannedHomePosition":
+        return "item 0 (home)"
+    if where == "mission.items":
+        return "the route (items 1 onwards; item 0 is home)"
+    return where
+
+
+def mavlink_refusal(where: str, message: str, route: list[Item], fence: list[Item]) -> str:
+    """The parser's refusal of an upload's ``.plan`` said in the client's MAVLink item numbers."""
+    message = message.replace("(mission.plannedHomePosition)", "(item 0)")
+    return f"{mavlink_where(where, route, fence)}: {message}"
 
 
 def fence_polygons_ok(fence: list[Item]) -> str | None:

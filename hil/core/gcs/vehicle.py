@@ -60,6 +60,7 @@ from hil.core.gcs.missions import (
     fence_items,
     fence_polygons_ok,
     item_seq,
+    mavlink_refusal,
     mission_items,
     plan_text,
     waypoint_index,
@@ -758,8 +759,9 @@ class MavlinkVehicle:
         text = plan_text(list(route), list(fence), home)
         try:
             core.post_mission_text(text, source, origin=f"gcs link {link.index}")
-        except MissionError as exc:
-            self._mission_ack(link, src, M.MAV_MISSION_INVALID, mtype, f"mission refused: {exc}")
+        except MissionError as exc:  # said in the client's item numbers, not the .plan's paths
+            why = mavlink_refusal(exc.where, exc.message, list(route), list(fence))
+            self._mission_ack(link, src, M.MAV_MISSION_INVALID, mtype, f"mission refused: {why}")
             return
         self._pending.append(_Pending(link, "mission", 0, ["mission"], core.supervisor.chart.active, src,
                                       core.refusals.total, core.mission_version, mtype))
