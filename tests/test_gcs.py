@@ -1158,3 +1158,62 @@ def test_a_refused_upload_names_the_items_the_client_sent_not_the_plan_files_pat
     said = "".join(rig.texts())
     assert "mission refused: fence items 0..3: the planned home (item 0) is outside" in said, said
     assert "geoFence" not in said and "plannedHomePosition" not in said
+
+
+def test_boolean_parameters_are_int8_as_ardupilots_ap_int8_and_set_with_either_type(rig: Rig) -> None:
+    """MAVSDK lists and reads no UINT8 parameter; ArduPilot sends its flags (AP_Int8) as INT8."""
+    table = ParamTable(rig.core.cfg)
+    flags = [p for p in table.params if p.kind is bool]
+    assert len(flags) == 4
+    rig.run(1)
+    rig.gcs.mav.param_request_list_send(1, 1)
+    rig.tick(20)
+    values = {m.param_id: m for m in rig.take("PARAM_VALUE")}
+    assert {values[p.name].param_type for p in flags} == {M.MAV_PARAM_TYPE_INT8}
+    assert {m.param_type for m in values.values()} == {M.MAV_PARAM_TYPE_REAL32, M.MAV_PARAM_TYPE_INT32,
+                                                       M.MAV_PARAM_TYPE_INT8}
+    flag = flags[0]
+    was = ParamTable.value(rig.core.cfg, flag)
+    for value, ptype in ((1.0 - was, M.MAV_PARAM_TYPE_INT8), (was, M.MAV_PARAM_TYPE_UINT8),
+                         (1.0 - was, M.MAV_PARAM_TYPE_INT32)):
+        rig.gcs.mav.param_set_send(1, 1, flag.name.encode(), value, ptype)
+        rig.tick(2)
+        assert ParamTable.value(rig.core.cfg, flag) == value
+        back = rig.take("PARAM_VALUE")[-1]
+        assert (back.param_id, back.param_value, back.param_type) == (flag.name, value, M.MAV_PARAM_TYPE_INT8)
+
+
+def _e_stopped_to_safe(rig: Rig) -> None:
+    rig.under_way()
+    rig.command(M.MAV_CMD_DO_FLIGHTTERMINATION, 1)
+    for _ in range(30):
+        rig.run(1)
+        if rig.state == "Safe":
+            break
+    assert rig.state == "Safe"
+    rig.run(2)
+
+
+def test_in_safe_the_prearm_bit_says_what_a_re_arm_gets_and_the_re_arm_carries_its_origin(rig: Rig) -> None:
+    """MAVSDK's health().is_armable is SYS_STATUS's PREARM_CHECK health bit (ArduPilot's way)."""
+    _e_stopped_to_safe(rig)
+    rig.take("SYS_STATUS")
+    rig.run(2)
+    assert rig.take("SYS_STATUS")[-1].onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+    rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_ACCEPTED
+    assert rig.state == "Armed"
+    last = rig.core.transitions[-1]
+    assert (last["from"], last["to"], last.get("origin")) == ("Safe", "Armed", "gcs link 0")
+
+
+def test_in_safe_without_a_route_the_prearm_bit_is_clear_and_a_re_arm_refused(rig: Rig) -> None:
+    _e_stopped_to_safe(rig)
+    rig.gcs.mav.mission_clear_all_send(1, 1, M.MAV_MISSION_TYPE_MISSION)
+    rig.run(3)
+    assert not rig.take("SYS_STATUS")[-1].onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+    rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert rig.state == "Safe"

@@ -43,8 +43,10 @@ class Param:
 
     @property
     def mav_type(self) -> int:
+        """REAL32, INT32, and INT8 for a flag: ArduPilot's flags are AP_Int8 (MAVSDK lists no UINT8).
+        A PARAM_SET is taken whatever type it names: its value is what counts."""
         return mavlink.MAV_PARAM_TYPE_REAL32 if self.kind is float else (
-            mavlink.MAV_PARAM_TYPE_UINT8 if self.kind is bool else mavlink.MAV_PARAM_TYPE_INT32)
+            mavlink.MAV_PARAM_TYPE_INT8 if self.kind is bool else mavlink.MAV_PARAM_TYPE_INT32)
 
     def from_float(self, value: float) -> float | int | bool:
         """A PARAM_SET's float as this parameter's type; ValueError when it is not one."""
