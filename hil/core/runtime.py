@@ -47,6 +47,10 @@ RUNTIME_SETTABLE: tuple[str, ...] = (
     "observers.smo.xy.", "observers.smo.psi.", "observers.sto.xy.", "observers.sto.psi.",
 )
 
+# An operator transition's cause names its event ("operator start", "operator resume tracking"),
+# except these: the word in the cause -> the event (Safe -> Armed, "operator re-arm", is an ``arm``).
+_CAUSE_EVENTS: dict[str, str] = {"re-arm": "arm"}
+
 
 @dataclass
 class CoreState:
@@ -368,7 +372,8 @@ class Core:
         if out.transition is not None:
             tr = out.transition
             self.transitions.append({"t": round(tr.t, 6), "from": tr.source, "to": tr.target, "cause": tr.cause})
-            event = (tr.cause.split()[1] if tr.cause.startswith("operator ")
+            word = tr.cause.split()[1] if tr.cause.startswith("operator ") else None
+            event = (_CAUSE_EVENTS.get(word, word) if word is not None
                      else "estop" if tr.target == "Recovery" and "estop" in events else None)
             origin = origins.get(event) if event is not None else None
             if origin is not None:

@@ -970,8 +970,8 @@ class MavlinkVehicle:
             if port.health.update(t) == "ok":
                 healthy |= bit
         sup = core.supervisor
-        try:
-            if sup._inputs is not None and not sup.arming_failures():
+        try:  # PREARM_CHECK healthy: an arm now would pass (MAVSDK's health().is_armable reads this bit)
+            if sup._inputs is not None and not _arm_failures(sup):
                 healthy |= M.MAV_SYS_STATUS_PREARM_CHECK
         except Exception:  # noqa: BLE001 - before the first tick there is nothing to check
             pass
@@ -1107,6 +1107,15 @@ def _software_version() -> int:
     major, minor, patch = (parts + [0, 0, 0])[:3]
     return ((major & 0xFF) << 24 | (minor & 0xFF) << 16 | (patch & 0xFF) << 8
             | M.FIRMWARE_VERSION_TYPE_DEV)
+
+
+def _arm_failures(sup: Any) -> list[str]:
+    """The arming checks an arm now would fail.  In Safe the e-stop latch does not count: the arm
+    itself clears it (a fresh arm after Recovery), unless the e-stop line is still held."""
+    failed = sup.arming_failures()
+    if sup.chart.in_state("Safe") and not sup._inputs.estop_line:
+        failed = [f for f in failed if f != "estop_released"]
+    return failed
 
 
 def _send_statustext(link: GcsLink, *, severity: int, text: bytes, text_id: int, seq: int) -> None:
