@@ -1217,3 +1217,20 @@ def test_in_safe_without_a_route_the_prearm_bit_is_clear_and_a_re_arm_refused(ri
     rig.tick(2)
     assert rig.ack(M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_TEMPORARILY_REJECTED
     assert rig.state == "Safe"
+
+
+def test_repeats_of_a_set_current_in_one_tick_get_one_mission_current(rig: Rig) -> None:
+    """MAVSDK resends MISSION_SET_CURRENT on each MISSION_CURRENT: one answer per repeat each tick
+    made a loop at the round trip (~2500/s on loopback); one per tick answers them all."""
+    from hil.core.gcs.missions import item_seq
+
+    rig.run(1)
+    first = item_seq(mission_items(rig.mission), 0)
+    rig.tick(1)
+    rig.take("MISSION_CURRENT")
+    for _ in range(20):
+        rig.gcs.mav.mission_set_current_send(1, 1, first)
+    rig.tick(1)
+    answers = [m.seq for m in rig.take("MISSION_CURRENT")]
+    assert answers and set(answers) == {first} and len(answers) <= 2, answers  # the answer (and the 1 Hz stream's)
+    assert rig.vehicle.links[0].stats.rx_packets >= 20

@@ -810,7 +810,11 @@ class MavlinkVehicle:
                 self._status(f"set current: no waypoint at item {seq}", M.MAV_SEVERITY_WARNING, link, src)
             return
         if index == self.core.supervisor.current_waypoint:
-            self._answer(link, self._send_mission_current, src)
+            # One MISSION_CURRENT a tick answers every repeat of it (as ArduPilot's queued message
+            # does): a client resending on each answer (MAVSDK waiting for a seq it never gets)
+            # then loops at the tick rate, not at the link's round trip.
+            if (link, self._send_mission_current, src) not in self._answers:
+                self._answer(link, self._send_mission_current, src)
             if cmd:
                 self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED, "already current")
             return
