@@ -1130,3 +1130,107 @@ def test_a_parameter_index_out_of_range_is_named(rig: Rig) -> None:
     rig.gcs.mav.param_request_read_send(1, 1, b"", 999)
     rig.tick(2)
     assert any("999" in t for t in rig.texts())
+
+
+# ---------------------------------------------------------------- what MAVSDK showed (the recheck)
+def test_a_refused_upload_names_the_items_the_client_sent_not_the_plan_files_paths(rig: Rig) -> None:
+    import dataclasses
+
+    from hil.core.gcs.missions import FENCE_INCLUSION, Item
+
+    items = mission_items(rig.mission)
+    speed = next(it for it in items if it.command == M.MAV_CMD_DO_CHANGE_SPEED)
+    fast = [dataclasses.replace(it, params=(1.0, 10.0, -1.0, 0.0)) if it is speed else it for it in items]
+    rig.run(1)
+    assert [a.type for a in rig.upload(fast)] == [M.MAV_MISSION_INVALID]
+    rig.tick(2)
+    said = "".join(rig.texts())  # MAVLink 2 chunks of 50 characters
+    assert f"mission refused: item {speed.seq} param 2: speed 10" in said, said
+    assert "mission.items" not in said and "MAVLink upload" not in said
+    # A fence that leaves home outside: its items and home's item 0, as the client numbers them.
+    wp = rig.mission.waypoints[0]
+    d = 0.0001
+    corners = [(wp.latitude_deg - d, wp.longitude_deg - d), (wp.latitude_deg - d, wp.longitude_deg + d),
+               (wp.latitude_deg + d, wp.longitude_deg + d), (wp.latitude_deg + d, wp.longitude_deg - d)]
+    fence = [Item(k, FENCE_INCLUSION, 0, (4.0, 0.0, 0.0, 0.0), lat, lon) for k, (lat, lon) in enumerate(corners)]
+    assert [a.type for a in rig.upload(fence, mission_type=M.MAV_MISSION_TYPE_FENCE)] == [M.MAV_MISSION_INVALID]
+    rig.tick(2)
+    said = "".join(rig.texts())
+    assert "mission refused: fence items 0..3: the planned home (item 0) is outside" in said, said
+    assert "geoFence" not in said and "plannedHomePosition" not in said
+
+
+def test_boolean_parameters_are_int8_as_ardupilots_ap_int8_and_set_with_either_type(rig: Rig) -> None:
+    """MAVSDK lists and reads no UINT8 parameter; ArduPilot sends its flags (AP_Int8) as INT8."""
+    table = ParamTable(rig.core.cfg)
+    flags = [p for p in table.params if p.kind is bool]
+    assert len(flags) == 4
+    rig.run(1)
+    rig.gcs.mav.param_request_list_send(1, 1)
+    rig.tick(20)
+    values = {m.param_id: m for m in rig.take("PARAM_VALUE")}
+    assert {values[p.name].param_type for p in flags} == {M.MAV_PARAM_TYPE_INT8}
+    assert {m.param_type for m in values.values()} == {M.MAV_PARAM_TYPE_REAL32, M.MAV_PARAM_TYPE_INT32,
+                                                       M.MAV_PARAM_TYPE_INT8}
+    flag = flags[0]
+    was = ParamTable.value(rig.core.cfg, flag)
+    for value, ptype in ((1.0 - was, M.MAV_PARAM_TYPE_INT8), (was, M.MAV_PARAM_TYPE_UINT8),
+                         (1.0 - was, M.MAV_PARAM_TYPE_INT32)):
+        rig.gcs.mav.param_set_send(1, 1, flag.name.encode(), value, ptype)
+        rig.tick(2)
+        assert ParamTable.value(rig.core.cfg, flag) == value
+        back = rig.take("PARAM_VALUE")[-1]
+        assert (back.param_id, back.param_value, back.param_type) == (flag.name, value, M.MAV_PARAM_TYPE_INT8)
+
+
+def _e_stopped_to_safe(rig: Rig) -> None:
+    rig.under_way()
+    rig.command(M.MAV_CMD_DO_FLIGHTTERMINATION, 1)
+    for _ in range(30):
+        rig.run(1)
+        if rig.state == "Safe":
+            break
+    assert rig.state == "Safe"
+    rig.run(2)
+
+
+def test_in_safe_the_prearm_bit_says_what_a_re_arm_gets_and_the_re_arm_carries_its_origin(rig: Rig) -> None:
+    """MAVSDK's health().is_armable is SYS_STATUS's PREARM_CHECK health bit (ArduPilot's way)."""
+    _e_stopped_to_safe(rig)
+    rig.take("SYS_STATUS")
+    rig.run(2)
+    assert rig.take("SYS_STATUS")[-1].onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+    rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_ACCEPTED
+    assert rig.state == "Armed"
+    last = rig.core.transitions[-1]
+    assert (last["from"], last["to"], last.get("origin")) == ("Safe", "Armed", "gcs link 0")
+
+
+def test_in_safe_without_a_route_the_prearm_bit_is_clear_and_a_re_arm_refused(rig: Rig) -> None:
+    _e_stopped_to_safe(rig)
+    rig.gcs.mav.mission_clear_all_send(1, 1, M.MAV_MISSION_TYPE_MISSION)
+    rig.run(3)
+    assert not rig.take("SYS_STATUS")[-1].onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+    rig.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    rig.tick(2)
+    assert rig.ack(M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert rig.state == "Safe"
+
+
+def test_repeats_of_a_set_current_in_one_tick_get_one_mission_current(rig: Rig) -> None:
+    """MAVSDK resends MISSION_SET_CURRENT on each MISSION_CURRENT: one answer per repeat each tick
+    made a loop at the round trip (~2500/s on loopback); one per tick answers them all."""
+    from hil.core.gcs.missions import item_seq
+
+    rig.run(1)
+    first = item_seq(mission_items(rig.mission), 0)
+    rig.tick(1)
+    rig.take("MISSION_CURRENT")
+    for _ in range(20):
+        rig.gcs.mav.mission_set_current_send(1, 1, first)
+    rig.tick(1)
+    answers = [m.seq for m in rig.take("MISSION_CURRENT")]
+    assert answers and set(answers) == {first} and len(answers) <= 2, answers  # the answer (and the 1 Hz stream's)
+    assert rig.vehicle.links[0].stats.rx_packets >= 20

@@ -60,6 +60,7 @@ from hil.core.gcs.missions import (
     fence_items,
     fence_polygons_ok,
     item_seq,
+    mavlink_refusal,
     mission_items,
     plan_text,
     waypoint_index,
@@ -758,8 +759,9 @@ class MavlinkVehicle:
         text = plan_text(list(route), list(fence), home)
         try:
             core.post_mission_text(text, source, origin=f"gcs link {link.index}")
-        except MissionError as exc:
-            self._mission_ack(link, src, M.MAV_MISSION_INVALID, mtype, f"mission refused: {exc}")
+        except MissionError as exc:  # said in the client's item numbers, not the .plan's paths
+            why = mavlink_refusal(exc.where, exc.message, list(route), list(fence))
+            self._mission_ack(link, src, M.MAV_MISSION_INVALID, mtype, f"mission refused: {why}")
             return
         self._pending.append(_Pending(link, "mission", 0, ["mission"], core.supervisor.chart.active, src,
                                       core.refusals.total, core.mission_version, mtype))
@@ -808,7 +810,11 @@ class MavlinkVehicle:
                 self._status(f"set current: no waypoint at item {seq}", M.MAV_SEVERITY_WARNING, link, src)
             return
         if index == self.core.supervisor.current_waypoint:
-            self._answer(link, self._send_mission_current, src)
+            # One MISSION_CURRENT a tick answers every repeat of it (as ArduPilot's queued message
+            # does): a client resending on each answer (MAVSDK waiting for a seq it never gets)
+            # then loops at the tick rate, not at the link's round trip.
+            if (link, self._send_mission_current, src) not in self._answers:
+                self._answer(link, self._send_mission_current, src)
             if cmd:
                 self._ack(link, src, cmd, M.MAV_RESULT_ACCEPTED, "already current")
             return
@@ -968,8 +974,8 @@ class MavlinkVehicle:
             if port.health.update(t) == "ok":
                 healthy |= bit
         sup = core.supervisor
-        try:
-            if sup._inputs is not None and not sup.arming_failures():
+        try:  # PREARM_CHECK healthy: an arm now would pass (MAVSDK's health().is_armable reads this bit)
+            if sup._inputs is not None and not _arm_failures(sup):
                 healthy |= M.MAV_SYS_STATUS_PREARM_CHECK
         except Exception:  # noqa: BLE001 - before the first tick there is nothing to check
             pass
@@ -1105,6 +1111,15 @@ def _software_version() -> int:
     major, minor, patch = (parts + [0, 0, 0])[:3]
     return ((major & 0xFF) << 24 | (minor & 0xFF) << 16 | (patch & 0xFF) << 8
             | M.FIRMWARE_VERSION_TYPE_DEV)
+
+
+def _arm_failures(sup: Any) -> list[str]:
+    """The arming checks an arm now would fail.  In Safe the e-stop latch does not count: the arm
+    itself clears it (a fresh arm after Recovery), unless the e-stop line is still held."""
+    failed = sup.arming_failures()
+    if sup.chart.in_state("Safe") and not sup._inputs.estop_line:
+        failed = [f for f in failed if f != "estop_released"]
+    return failed
 
 
 def _send_statustext(link: GcsLink, *, severity: int, text: bytes, text_id: int, seq: int) -> None:
