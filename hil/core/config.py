@@ -38,6 +38,9 @@ DEFAULT_MISSION = REPO_ROOT / "configs" / "missions" / "default.plan"
 @dataclass(frozen=True, slots=True)
 class LoopParams:
     rate_hz: float = field(default=100.0, metadata={"range": (1.0, 2000.0)})
+    # Retired: read by no code (a late tick is [supervisor.failsafe] loop_late_s); kept so that the
+    # configs and the field logs that state it still load and replay.
+    overrun_warn_s: float = field(default=0.005, metadata={"range": (0.0, 1.0)})
     # On the wall clock (hil.core.realtime): SCHED_FIFO priority (0: none), the CPU the loop is pinned
     # to (-1: none; the default, None, the last one), memory locked.  Refused ones: one line, and without.
     priority: int = field(default=50, metadata={"range": (0, 99)})

@@ -463,7 +463,11 @@ class Core:
         if t >= self._next_health_t:
             self._next_health_t = t + 1.0
             log.put("/health", t, {"t": t, **self.health_snapshot(t)})
-        error = getattr(log, "error", None)
+        self.note_log_error(t, getattr(log, "error", None))
+
+    def note_log_error(self, t: float, error: str | None) -> None:
+        """The field log's trouble in ``log_events``, once: on the first tick that sees it, else
+        when the log is closed (a writer that fails on its first write may say so only then)."""
         if error is not None and not self._log_error_reported:
             self._log_error_reported = True
             self.log_events.append({"t": round(t, 6), "error": error})

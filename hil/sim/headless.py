@@ -172,6 +172,8 @@ def run_headless(
     finally:
         harness.close()
         log_status = log.close() if log is not None else None
+        if log_status is not None and not log_status.ok:
+            core.note_log_error(core.state.t, log_status.error)
     wall = time.perf_counter() - wall0
     sim_time = stats.ticks / cfg.loop.rate_hz
     if not stopped_by:
