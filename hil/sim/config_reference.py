@@ -112,6 +112,12 @@ def toml_comments(path: Path) -> dict[str, str]:
 
 
 @functools.cache
+def class_docstring(cls: type) -> str:
+    """The class's docstring as its source has it (a compiled class may not carry ``__doc__``, and a
+    dataclass without one gets a generated signature there): the same reference either way."""
+    return ast.get_docstring(_class_nodes(source_path(cls.__module__))[cls.__name__]) or ""
+
+
 def source_comments(cls: type) -> dict[str, str]:
     """Field name -> the comment on its line in the class's source, else the comment lines just above it."""
     out: dict[str, str] = {}
@@ -166,8 +172,8 @@ def render_table(key: str, obj: Any, shipped: dict[str, Any], comments: dict[str
     leaves = [f for f in dataclasses.fields(obj) if not dataclasses.is_dataclass(getattr(obj, f.name))]
     if not leaves:
         return []
-    doc = cls.__doc__ or ""
-    doc = "" if doc.startswith(cls.__name__ + "(") else " ".join(doc.strip().split("\n\n")[0].split())
+    doc = class_docstring(cls)
+    doc = " ".join(doc.strip().split("\n\n")[0].split())
     lines = [f"### `[{key}]`", "", f"`{cls.__module__}.{cls.__name__}`" + (f": {doc}" if doc else "")]
     if comments.get(key):
         lines += ["", f"In the shipped config: {comments[key]}"]
