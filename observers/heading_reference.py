@@ -74,6 +74,7 @@ class HeadingReference:
         self.integrating = False
         self.psi_rel = 0.0
         self.offset: float | None = None
+        self._gaps_at_fix = 0  # ``gaps`` when the offset was set
         self.last_rate = 0.0
         self.last_t = float("-inf")
         self._last_device_t: float | None = None
@@ -124,7 +125,12 @@ class HeadingReference:
 
     # ------------------------------------------------------------------ integration
     def start(self, bias: float) -> None:
-        """Start integrating (beginning of the initial-heading leg) with the measured bias."""
+        """Start integrating (beginning of the initial-heading leg, or of a mode that needs none)
+        with the measured bias.  psi_rel restarts from 0 at the start; a heading already known (a
+        start after a re-arm: the gyro was integrated through Recovery and Safe) carries over, its
+        offset taking in what psi_rel had, so psi is the same before and after."""
+        if self.offset is not None:
+            self.offset = self.psi
         self.bias = bias
         self.integrating = True
         self.psi_rel = 0.0
@@ -150,6 +156,16 @@ class HeadingReference:
     def set_initial_heading(self, psi0: float) -> None:
         """psi at the start of the leg (psi_rel = 0 there), from the leg's fit."""
         self.offset = psi0
+        self._gaps_at_fix = self.gaps
+
+    def forget_if_gapped(self) -> bool:
+        """At a re-arm: forget the heading when the gyro had a gap since it was fixed (what the boat
+        turned in the gap is not in psi), so that the next start flies the initial-heading leg
+        again; whether it was forgotten."""
+        if self.offset is not None and self.gaps > self._gaps_at_fix:
+            self.offset = None
+            return True
+        return False
 
     # ------------------------------------------------------------------ aiding
     def _correct(self, psi_ref: float, bandwidth: float, dt: float) -> None:

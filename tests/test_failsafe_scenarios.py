@@ -381,3 +381,50 @@ def test_a_hold_not_resumed_times_out_into_recovery() -> None:
     assert rec["cause"] == "hold timed out (no resume)"
     assert rec["t"] == pytest.approx(hold["t"] + 3.0, abs=1e-6)
     assert s["final_state"] == "Safe"
+
+
+def test_a_start_after_a_rearm_keeps_the_heading_the_gyro_carried_through_safe() -> None:
+    """E-stop while tracking (the heading known, the boat turned since its leg), Safe, a fresh arm
+    and a start: the start needs no leg (the heading is known) and the heading must stay the
+    boat's, not jump back to the one it had at the first leg's start."""
+    mission = load_plan(DEFAULT_MISSION)
+    harness = build_sim_core(CFG, mission, 1, 1)
+    core = harness.core
+    errors: list[float] = []
+
+    def operator(t: float) -> None:
+        if abs(t - 170.0) < 1e-9:
+            core.post_event("arm")
+        if abs(t - 176.0) < 1e-9:
+            core.post_event("start")
+        if t > 176.5 and core.heading.known:
+            errors.append(abs(math.degrees(math.remainder(core.heading.psi - harness.world.truth().psi, math.tau))))
+
+    s = run_headless(CFG, mission, seed=1, sea_state=1, duration_s=200.0, harness=harness,
+                     injections=parse_injections(["estop@150"]), hooks=[operator], stop_when_done=False)
+    to = [x["to"] for x in s["events"]]
+    assert to[-4:] == ["Recovery", "Safe", "Armed", "Tracking"], to  # no second leg: the heading is known
+    assert errors and max(errors) < 5.0, max(errors)
+
+
+def test_a_rearm_after_a_gyro_gap_flies_the_initial_heading_leg_again() -> None:
+    """The gyro stale for 3 s while tracking: what the boat turned then is not in the integrated
+    heading, so the re-arm forgets it and the start flies the leg again, ending on the true heading."""
+    mission = load_plan(DEFAULT_MISSION)
+    harness = build_sim_core(CFG, mission, 1, 1)
+    core = harness.core
+    errors: list[float] = []
+
+    def operator(t: float) -> None:
+        if abs(t - 170.0) < 1e-9:
+            core.post_event("arm")
+        if abs(t - 176.0) < 1e-9:
+            core.post_event("start")
+        if t > 176.5 and core.heading.known:
+            errors.append(abs(math.degrees(math.remainder(core.heading.psi - harness.world.truth().psi, math.tau))))
+
+    s = run_headless(CFG, mission, seed=1, sea_state=1, duration_s=240.0, harness=harness,
+                     injections=parse_injections(["gyro-stale@150+3"]), hooks=[operator], stop_when_done=False)
+    to = [x["to"] for x in s["events"]]
+    assert to[-5:] == ["Recovery", "Safe", "Armed", "InitialHeading", "Tracking"], to
+    assert errors and max(errors) < 5.0, max(errors)

@@ -381,6 +381,7 @@ class Core:
             if tr.target == "Armed":
                 self.bias.reset()
                 self.heading.clear_rest()
+                self.heading.forget_if_gapped()
             elif tr.source == "Armed" and tr.target != "Idle":
                 # The boat starts moving (the leg, or a mode that needs no leg): the gyro's integration
                 # starts here, from the bias at rest: against HDT when the GPS is a compass, else the
