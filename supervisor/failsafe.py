@@ -305,19 +305,26 @@ class GpsJumpDetector:
 
 
 class AngleJumpDetector:
-    """An encoder angle step between two frames faster than the servo can move (a miscount)."""
+    """An encoder angle step between two frames faster than the servo can move (a miscount).
 
-    def __init__(self, max_rate_deg_s: float, margin_deg: float) -> None:
-        self.max_rate, self.margin = max_rate_deg_s, margin_deg
-        self._last: tuple[float, float, float] | None = None
+    The time between two frames is the larger of their receive times' difference and, with the
+    frames' 8-bit ``sequence`` and the node's ``frame_period_s``, the frames' own interval: an
+    adapter hands frames over in batches, so two read on one tick were sent a period apart."""
+
+    def __init__(self, max_rate_deg_s: float, margin_deg: float, frame_period_s: float = 0.0) -> None:
+        self.max_rate, self.margin, self.frame_period = max_rate_deg_s, margin_deg, frame_period_s
+        self._last: tuple[float, float, float, int | None] | None = None
         self.jumps = 0
 
-    def add(self, t: float, throttle_deg: float, steering_deg: float) -> bool:
+    def add(self, t: float, throttle_deg: float, steering_deg: float, sequence: int | None = None) -> bool:
         last = self._last
-        self._last = (t, throttle_deg, steering_deg)
+        self._last = (t, throttle_deg, steering_deg, sequence)
         if last is None:
             return False
-        limit = self.max_rate * max(t - last[0], 0.0) + self.margin
+        dt = max(t - last[0], 0.0)
+        if sequence is not None and last[3] is not None:
+            dt = max(dt, ((sequence - last[3]) & 0xFF) * self.frame_period)
+        limit = self.max_rate * dt + self.margin
         if abs(throttle_deg - last[1]) > limit or abs(steering_deg - last[2]) > limit:
             self.jumps += 1
             return True

@@ -330,6 +330,23 @@ def test_angle_jump_detector_allows_the_servo_speed_only():
     assert d.add(0.04, 24.4, 10.0)  # on the steering axis too
 
 
+def test_two_encoder_frames_read_on_one_tick_are_a_frame_period_apart():
+    """An adapter batches frames: two read on the same tick (the same receive time) were sent one
+    period apart (their sequence numbers say so), so a wheel slewing at 108 deg/s is no jump."""
+    d = AngleJumpDetector(max_rate_deg_s=150.0, margin_deg=1.0, frame_period_s=0.01)
+    assert not d.add(1.0, 0.0, 0.0, 0x7E)
+    assert not d.add(1.0, 0.0, 1.08, 0x7F)  # the same tick: 1.08 deg in one 10 ms frame period
+    assert not d.add(1.02, 0.0, 2.16 + 1.5, 0x81)  # a frame lost: two periods, 3.0 deg allowed + margin
+    assert not d.add(1.02, 0.0, 2.16 + 1.5 + 1.4, 0x82 & 0xFF)
+    assert d.add(1.02, 0.0, 30.0, 0x83)  # a miscount is still one
+    wrap = AngleJumpDetector(max_rate_deg_s=150.0, margin_deg=1.0, frame_period_s=0.01)
+    assert not wrap.add(2.0, 5.0, 0.0, 0xFF)
+    assert not wrap.add(2.0, 6.4, 0.0, 0x00)  # the sequence wraps: still one period
+    legacy = AngleJumpDetector(max_rate_deg_s=150.0, margin_deg=1.0)  # without the period: receive times only
+    assert not legacy.add(1.0, 0.0, 0.0, 1)
+    assert legacy.add(1.0, 0.0, 1.08, 2)
+
+
 def test_geofence_inclusion_and_exclusion():
     square = ((0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (0.0, 10.0))
     hole = ((4.0, 4.0), (6.0, 4.0), (6.0, 6.0), (4.0, 6.0))

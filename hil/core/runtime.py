@@ -79,7 +79,8 @@ class Core:
         self.supervisor = Supervisor(cfg.supervisor, path, geofence)
         fs = cfg.supervisor.failsafe
         self.gps_jumps = GpsJumpDetector(fs.gps_jump_m)
-        self.encoder_jumps = AngleJumpDetector(fs.encoder_max_rate_deg_s, fs.encoder_jump_margin_deg)
+        self.encoder_jumps = AngleJumpDetector(fs.encoder_max_rate_deg_s, fs.encoder_jump_margin_deg,
+                                               1.0 / cfg.drivers.encoders.rate_hz)
         self._gyro_max_rate = math.radians(fs.gyro_max_rate_deg_s)
         self._gps_rejects_seen = {"no_fix": 0, "low_quality": 0}
         self.gps_status = "ok"  # the receiver's latest word: "ok", "no_fix", "low_quality"
@@ -318,7 +319,7 @@ class Core:
             st.steering_deg = e.steering_deg
             self.throttle_rate.update(e.t, e.throttle_deg)
             self.steering_rate.update(e.t, e.steering_deg)
-            if self.encoder_jumps.add(e.t, e.throttle_deg, e.steering_deg):
+            if self.encoder_jumps.add(e.t, e.throttle_deg, e.steering_deg, e.sequence):
                 encoder_implausible = True
 
         # Observers: all run on the same measurements (X, Y from GPS, psi from the gyro).
