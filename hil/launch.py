@@ -25,6 +25,7 @@ from typing import Any
 
 from hil.core.config import DEFAULT_MISSION, Config, ConfigError
 from hil.core.config import load_config as load_boat_config
+from hil.core.configuration import parse_overrides, with_values
 from hil.core.gcs import build_vehicle, gcs_settings
 from hil.core.ports import build_core, open_boat_ports
 from hil.core.process import (
@@ -62,6 +63,9 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
     config_path = Path(spec["config"]) if spec.get("config") else None
     # The boat's config has no simulator sections (configs/boat.toml); the simulation's adds them.
     sim_cfg = load_config(config_path) if sim else None
+    overrides = parse_overrides(list(spec.get("overrides") or [])) if spec.get("overrides") else None
+    if sim_cfg is not None and overrides:  # (checked by the command line before the core was started)
+        sim_cfg = with_values(sim_cfg, overrides, "--set")
     cfg: Config = sim_cfg if sim_cfg is not None else load_boat_config(config_path, Config)
     mission = load_plan(Path(spec["mission"]) if spec.get("mission") else DEFAULT_MISSION)
     injections = parse_injections(list(spec.get("inject") or []))

@@ -191,3 +191,22 @@ def test_a_simulated_core_ends_with_the_ui_that_started_it(tmp_path: Path, how: 
     finally:
         if parent.poll() is None:
             parent.kill()
+
+
+def test_a_simulated_core_started_for_the_cockpit_takes_the_command_lines_set(tmp_path: Path) -> None:
+    """``hil sim --set KEY=VALUE`` with the cockpit: the core process runs the overridden config
+    (it was dropped on the way to the core: a 100 Hz core for ``--set loop.rate_hz=50``)."""
+    from hil.ui.launch import spawn_core
+
+    sock = tmp_path / "sim" / "core.sock"
+    spec = {"kind": "sim", "config": None, "mission": None, "seed": 1, "sea_state": 0, "duration": None,
+            "wire": False, "link_dir": None, "mode": None, "log": None, "no_log": True, "inject": [],
+            "overrides": ["loop.rate_hz=50"], "socket": str(sock), "command": "hil sim --set loop.rate_hz=50"}
+    proc, _out = spawn_core(spec)
+    try:
+        _wait_for(lambda: running_core(sock, timeout_s=0.2) is not None, 30.0, "the core to serve")
+        hello = running_core(sock)
+        assert hello is not None and hello["rate_hz"] == 50.0
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)

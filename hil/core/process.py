@@ -62,7 +62,7 @@ def core_spec(args: argparse.Namespace, kind: str) -> dict[str, Any]:
         "sea_state": getattr(args, "sea_state", None), "duration": getattr(args, "duration", None),
         "wire": bool(getattr(args, "wire", False)), "link_dir": p("link_dir"), "mode": getattr(args, "mode", None),
         "log": p("log"), "no_log": bool(getattr(args, "no_log", False)), "inject": list(getattr(args, "inject", []) or []),
-        "gcs": list(getattr(args, "gcs", []) or []),
+        "gcs": list(getattr(args, "gcs", []) or []), "overrides": list(getattr(args, "overrides", []) or []),
         "socket": str(socket_path(args)), "command": " ".join(["hil", *sys.argv[1:]]) if sys.argv else f"hil {kind}",
     }
 
