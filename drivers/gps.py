@@ -56,12 +56,18 @@ class GpsDriver(PortBase):
         )
         self.health = Health("gps", stale_after_s)
         self.latest_fix: GpsFix | None = None
+        # Bytes read, and the count and the decoder's accepted sentences at the last accepted fix: what
+        # came since (the core's log: bytes but no good sample is a wrong baud rate, not a dead GPS).
+        self.bytes_in = 0
+        self.bytes_at_good = 0
+        self.sentences_at_good = 0
         self._decoder_rejects_seen: Counter[str] = Counter()
 
     def read(self, t: float) -> list[GpsSample]:
         data = self._read_source(self.source, t)
         out: list[GpsSample] = []
         if data:
+            self.bytes_in += len(data)
             decoder = self.decoder
             counters = decoder.counters
             rejected_before = counters.total_rejected
@@ -73,6 +79,8 @@ class GpsDriver(PortBase):
                 if isinstance(sample, GpsFix):
                     self.latest_fix = sample
                     self.health.good(t)
+                    self.bytes_at_good = self.bytes_in
+                    self.sentences_at_good = counters.total_accepted
         self.health.update(t)
         return out
 

@@ -565,6 +565,7 @@ class GyroDriver(PortBase):
         self.source, self.codec = source, codec
         self.health = Health("gyro", stale_after_s)
         self.bytes_in = 0
+        self.bytes_at_good = 0  # bytes_in at the last good sample (the core's log: what came since)
         self._seen = (0, 0)
         self._codec_seen: dict[str, int] = {}
 
@@ -603,6 +604,7 @@ class GyroDriver(PortBase):
             if out:
                 self.health.accepted += len(out)
                 self.health.last_good_t = t
+                self.bytes_at_good = self.bytes_in
         self.health.update(t)
         return out
 
