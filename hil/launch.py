@@ -29,13 +29,14 @@ from hil.core.configuration import parse_overrides, with_values
 from hil.core.gcs import build_vehicle, gcs_settings
 from hil.core.ports import build_core, open_boat_ports
 from hil.core.process import (
+    ChartWatch,
+    CoreLog,
     Lifetime,
     PortWatch,
     already_running,
     process_stats,
     run_boat,
     running_core,
-    say,
     write_stats,
 )
 from hil.core.runtime import build_geofence
@@ -70,6 +71,7 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
     mission = load_plan(Path(spec["mission"]) if spec.get("mission") else DEFAULT_MISSION)
     injections = parse_injections(list(spec.get("inject") or []))
     gcs = gcs_settings(cfg, list(spec.get("gcs") or []))  # checked before anything opens
+    say = CoreLog()  # the core's log: each line with the core's t and the UTC time of day
     log = None
     if not spec.get("no_log"):
         log = LogWriter(Path(spec["log"]) if spec.get("log") else default_log_path(), backpressure=False)
@@ -95,6 +97,7 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
         # (a ReconnectingCanBus is python-can's bus as the drivers use it: recv, send, shutdown)
         core = build_core(cfg, mission.to_local(projection), projection, gps, gyro, bus,  # type: ignore[arg-type]
                           log=log, geofence=build_geofence(cfg, mission, projection))
+    say.t_source = lambda: core.state.t
     if spec.get("mode"):
         try:
             core.post_event("mode", parse_mode_spec(spec["mode"]))
@@ -104,7 +107,7 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
     server = CoreServer(core, sock, kind=spec["kind"], rate_hz=cfg.loop.rate_hz,
                         publish_every=max(1, round(cfg.loop.rate_hz / 20.0)))
     hooks = [server.poll] + ([vehicle.poll] if vehicle is not None else [])
-    after_tick: list[Callable[[float], None]] = [server.after_update, PortWatch(core, say)]
+    after_tick: list[Callable[[float], None]] = [server.after_update, ChartWatch(core, say), PortWatch(core, say)]
     if vehicle is not None:
         after_tick.append(vehicle.after_tick)
     lifetime = Lifetime(spec["kind"], lifeline_fd if sim else None)
@@ -135,7 +138,7 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
                 stop=lambda: lifetime.stop_requested(core.state.t), stop_when_done=False)
         else:
             summary = run_boat(cfg, mission, core, log, duration, lifetime.stop_requested,
-                               spec.get("command", "hil run"), hooks, after_tick)
+                               spec.get("command", "hil run"), hooks, after_tick, say=say)
     finally:
         server.close(f"core stopped: {lifetime.reason}" if lifetime.reason else "core stopped")
         if vehicle is not None:

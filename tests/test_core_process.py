@@ -6,6 +6,7 @@ core ends with the process that started it (its UI) and says why in its log."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -16,10 +17,18 @@ from pathlib import Path
 
 import pytest
 
-from hil.core.process import PortWatch, running_core
+from hil.core.process import ChartWatch, CoreLog, PortWatch, running_core
 
 REPO = Path(__file__).resolve().parents[1]
 BOAT = REPO / "configs" / "boat.toml"
+STAMP = re.compile(r"^t=\d+\.\d\d \d\d:\d\d:\d\d\.\d\dZ ")  # the core's t and the UTC time of day
+
+
+def _unstamped(out: str) -> list[str]:
+    """The core's log lines without their time (every line has one)."""
+    lines = out.splitlines()
+    assert all(STAMP.match(line) for line in lines), out
+    return [STAMP.sub("", line) for line in lines]
 
 
 def _wait_for(what: Callable[[], bool], timeout_s: float, label: str) -> None:
@@ -94,7 +103,7 @@ def test_the_boats_core_says_which_ports_are_down_and_why(boat_core) -> None:
     time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=15)
-    lines = out.splitlines()
+    lines = _unstamped(out)
     gps = [line for line in lines if line.startswith("core: gps: down: ")]
     assert len(gps) == 1, out  # said once, not at every reopening
     assert "usb-Hemisphere_V101-if00-port0" in gps[0] and gps[0].endswith("No such file or directory"), gps[0]
@@ -210,3 +219,95 @@ def test_a_simulated_core_started_for_the_cockpit_takes_the_command_lines_set(tm
     finally:
         proc.terminate()
         proc.wait(timeout=30)
+
+
+def test_each_core_log_line_starts_with_the_cores_time_and_the_utc_time_of_day() -> None:
+    said: list[str] = []
+    now = {"t": 123.456}
+    log = CoreLog(said.append, utc=lambda: 1_766_668_753.219)  # 2025-12-25 13:19:13.219 UTC
+    log("hil: before the core")
+    log.t_source = lambda: now["t"]
+    log("core: gps: down: unplugged")
+    CoreLog(said.append, wall_clock=False)("core: lockstep")
+    assert said == ["t=- 13:19:13.21Z hil: before the core", "t=123.46 13:19:13.21Z core: gps: down: unplugged",
+                    "t=- core: lockstep"]
+
+
+class _Chart:
+    def __init__(self) -> None:
+        self.transitions: list[dict[str, object]] = []
+        self.failsafe_events: list[dict[str, object]] = []
+
+
+def test_chart_transitions_and_failsafes_are_said_on_the_tick_they_happen() -> None:
+    core, said = _Chart(), []
+    watch = ChartWatch(core, lambda line: said.append(f"{t:.2f} {line}"))  # type: ignore[arg-type]
+    t = 0.0
+    for tick in range(300):
+        t = tick / 100.0
+        if tick == 101:
+            core.transitions.append({"t": t, "from": "Armed", "to": "Tracking", "cause": "operator start",
+                                     "origin": "ui"})
+        if tick == 237:
+            core.failsafe_events.append({"t": t, "condition": "encoder_stale", "action": "recovery"})
+            core.transitions.append({"t": t, "from": "Tracking", "to": "Recovery", "cause": "failsafe"})
+        watch(t)
+    assert said == ["1.01 core: ARMED -> TRACKING (operator start, from ui)",
+                    "2.37 core: failsafe encoder_stale: recovery",
+                    "2.37 core: TRACKING -> RECOVERY (failsafe)"]
+
+
+class _GpsCore:
+    """A core with a real GPS driver on an in-memory link (health_snapshot as the core's)."""
+
+    def __init__(self) -> None:
+        from common.geo import UtmProjection
+        from drivers.gps import GpsDriver
+        from drivers.transports import MemoryByteLink
+
+        self.link = MemoryByteLink()
+        self.gps = GpsDriver(self.link, UtmProjection.for_origin(41.5, -93.7), stale_after_s=0.5)
+
+    def health_snapshot(self, t: float) -> dict[str, object]:
+        return {"gps": self.gps.health.snapshot(t)}
+
+
+def _gga(t: float) -> bytes:
+    from datetime import UTC, datetime, timedelta
+
+    from drivers.nmea import format_gga
+
+    return (format_gga(datetime(2026, 12, 25, 13, 0, tzinfo=UTC) + timedelta(seconds=t), 41.5, -93.7)
+            + "\r\n").encode()
+
+
+def _run_gps(feed: Callable[[float], bytes], until_s: float, silent_after_s: float = 5.0) -> list[str]:
+    core, said = _GpsCore(), []
+    watch = PortWatch(core, said.append, silent_after_s=silent_after_s)  # type: ignore[arg-type]
+    for tick in range(int(until_s * 100)):
+        t = tick / 100.0
+        data = feed(t)
+        if data:
+            core.link.write(data, t)
+        core.gps.read(t)
+        watch(t)
+    return said
+
+
+def test_a_gps_sending_garbage_is_said_to_receive_bytes_but_no_sentence() -> None:
+    garbage = bytes(range(0x80, 0xC0)) * 2 + b"\r\n"  # a wrong baud rate: high bytes, the odd line end
+    good = _run_gps(lambda t: _gga(t) if round(t * 100) % 10 == 0 else b"", 3.0)
+    assert good == []
+    said = _run_gps(lambda t: (_gga(t) if t < 1.0 else garbage) if round(t * 100) % 10 == 0 else b"", 3.0)
+    assert len(said) == 1, said
+    assert re.fullmatch(r"core: gps: stale: no good sample for 1\.\d+ s \(\d\.\d kB received since then; "
+                        r"0 sentences accepted: wrong baud rate, or not NMEA\?\)",
+                        said[0]), said[0]
+    # Unplugged (nothing comes after the last fix): the plain line, no bytes claimed.
+    dead = _run_gps(lambda t: _gga(t) if t < 1.0 and round(t * 100) % 10 == 0 else b"", 3.0)
+    assert dead == ["core: gps: stale: no good sample for 1.0 s"] or (
+        len(dead) == 1 and re.fullmatch(r"core: gps: stale: no good sample for [\d.]+ s", dead[0])), dead
+    # Garbage from the start: not "nothing received".
+    never = _run_gps(lambda t: garbage if round(t * 100) % 10 == 0 else b"", 2.0, silent_after_s=1.0)
+    assert len(never) == 1 and never[0].startswith("core: gps: no good sample 1 s after the start ("), never
+    assert "wrong baud rate, or not NMEA?" in never[0]

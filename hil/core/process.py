@@ -31,7 +31,8 @@ import select
 import signal
 import socket
 import sys
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
@@ -180,14 +181,80 @@ def say(line: str) -> None:
         pass
 
 
+class CoreLog:
+    """The core's log as its lines are said: each starts with the core's time, the run's ``t`` (the
+    core's tick time, ``t_source``; ``t=-`` before there is a core), then, on the wall clock, the UTC
+    time of day the line was said: ``t=123.45 13:19:13.21Z core: gps: stale: ...``.  The time is
+    read only when a line is said (lines are rare): nothing is done per tick."""
+
+    def __init__(self, write: Callable[[str], None] = say, wall_clock: bool = True,
+                 utc: Callable[[], float] = time.time) -> None:
+        self._write, self._utc = write, (utc if wall_clock else None)
+        self.t_source: Callable[[], float] | None = None
+
+    def __call__(self, line: str) -> None:
+        self._write(f"{self.stamp()} {line}")
+
+    def stamp(self) -> str:
+        t = None if self.t_source is None else self.t_source()
+        head = "t=-" if t is None else f"t={t:.2f}"
+        if self._utc is not None:
+            now = self._utc()
+            head += f" {time.strftime('%H:%M:%S', time.gmtime(now))}.{int(now % 1.0 * 100.0):02d}Z"
+        return head
+
+
+# ---------------------------------------------------------------- the chart on the core's log
+class ChartWatch:
+    """An ``after_tick`` hook: a line on the core's log on the tick the chart changes state
+    (``core: TRACKING -> RECOVERY (failsafe)``, the cause as the chart gives it, and where an
+    operator's event came from) and on the tick a failsafe rule fires (``core: failsafe
+    encoder_stale: recovery``), failsafes first (they are the cause).  It reads the core's
+    ``transitions`` and ``failsafe_events`` lists: a tick where nothing happened costs two length
+    comparisons."""
+
+    def __init__(self, core: Core, say: Callable[[str], None]) -> None:
+        self._core, self._say = core, say
+        self._transitions = len(core.transitions)
+        self._failsafes = len(core.failsafe_events)
+
+    def __call__(self, t: float) -> None:
+        core = self._core
+        if len(core.failsafe_events) != self._failsafes:
+            for ev in core.failsafe_events[self._failsafes:]:
+                self._say(f"core: failsafe {ev['condition']}: {ev['action']}")
+            self._failsafes = len(core.failsafe_events)
+        if len(core.transitions) != self._transitions:
+            for tr in core.transitions[self._transitions:]:
+                origin = f", from {tr['origin']}" if tr.get("origin") else ""
+                self._say(f"core: {str(tr['from']).upper()} -> {str(tr['to']).upper()} ({tr['cause']}{origin})")
+            self._transitions = len(core.transitions)
+
+
 # ---------------------------------------------------------------- ports on the core's log
+# What a port that receives but gives no good sample is most likely fed, by port (the stale line's hint).
+_FRAMING_REJECTS = {"gps": {"no_checksum", "bad_checksum", "malformed"}}
+_WRONG_FEED = {"gps": "wrong baud rate, or not NMEA?", "gyro": "wrong baud rate, or not the gyro's protocol?"}
+
+
+def _size(n: int) -> str:
+    return f"{n} B" if n < 1000 else f"{n / 1000:.1f} kB"
+
+
 class PortWatch:
     """An ``after_tick`` hook: once a second, compares each port's health (``Core.health_snapshot``)
     with what it last said and says the changes in one line each: ``down`` with the transport's
     error (the device and the OS's reason), ``back``, ``stale`` (no good sample for longer than the
     port allows) and ``ok`` again, and ``nothing received`` once when a port that has neither sent
     a good sample nor failed is still connecting ``silent_after_s`` after the start.  The health itself (counters, ages) is in the field log's
-    /health and the cockpit; this is the headless operator's view of it."""
+    /health and the cockpit; this is the headless operator's view of it.
+
+    A stale port, or one still connecting at ``silent_after_s``, that has received bytes since its
+    last good sample says what came (``_received``): the bytes (the driver's ``bytes_in`` less its
+    ``bytes_at_good``; GPS and gyro), the sentences accepted (GPS), the frames from other CAN ids
+    (encoders) and the rejects by reason since the last once-a-second look at which the port was
+    ok (so a second's worth of old rejects may be among them); and, when nothing framed, the
+    likely cause (a wrong baud rate), so a GPS fed garbage is not taken for a dead one."""
 
     def __init__(self, core: Core, say: Callable[[str], None], every_s: float = 1.0,
                  silent_after_s: float = 5.0) -> None:
@@ -197,6 +264,7 @@ class PortWatch:
         self._start_t = 0.0
         self._said: dict[str, tuple[str, str | None]] = {}
         self._silent_said: set[str] = set()
+        self._base: dict[str, tuple[dict[str, int], int]] = {}  # at the last look while ok: rejects, other frames
 
     def __call__(self, t: float) -> None:
         if self._next_t is None:
@@ -211,13 +279,49 @@ class PortWatch:
             if (state, error) != said:
                 line = self._change(name, said[0], state, error, health["age_s"])
                 if line is not None:
-                    self._say(line)
+                    self._say(line + (self._received(name, health) if state == "stale" else ""))
                 self._said[name] = (state, None if error is None else str(error))
             if state != "connecting":
                 self._silent_said.add(name)  # heard from, or said down: never "nothing received"
             elif name not in self._silent_said and t - self._start_t >= self._silent_after_s:
                 self._silent_said.add(name)
-                self._say(f"core: {name}: nothing received {t - self._start_t:.0f} s after the start")
+                came = self._received(name, health)
+                what = "no good sample" if came else "nothing received"
+                self._say(f"core: {name}: {what} {t - self._start_t:.0f} s after the start{came}")
+            if state == "ok":
+                self._base[name] = (dict(cast(Mapping[str, int], health.get("rejected") or {})),
+                                    int(getattr(getattr(self._core, name, None), "other_frames", 0)))
+
+    def _received(self, name: str, health: Mapping[str, object]) -> str:
+        """`` (27.0 kB received since then; rejected no_checksum 4; 0 sentences accepted: wrong baud rate,
+        or not NMEA?)``: what the port received since its last good sample, or "" when nothing."""
+        port = getattr(self._core, name, None)
+        base_rejects, base_other = self._base.get(name, ({}, 0))
+        rejects = {reason: n - base_rejects.get(reason, 0)
+                   for reason, n in cast(Mapping[str, int], health.get("rejected") or {}).items()
+                   if n > base_rejects.get(reason, 0)}
+        parts: list[str] = []
+        bytes_in = getattr(port, "bytes_in", None)
+        got = 0 if bytes_in is None else int(bytes_in) - int(getattr(port, "bytes_at_good", 0))
+        if got > 0:
+            parts.append(f"{_size(got)} received since then")
+        other = int(getattr(port, "other_frames", 0)) - base_other
+        if other > 0:
+            parts.append(f"{other} frames from other CAN ids")
+        if not parts and not rejects:
+            return ""
+        if rejects:
+            parts.append("rejected " + ", ".join(f"{reason} {n}" for reason, n in sorted(rejects.items())))
+        decoder = getattr(port, "decoder", None)
+        if got > 0 and decoder is not None:
+            sentences = int(decoder.counters.total_accepted) - int(getattr(port, "sentences_at_good", 0))
+            parts.append(f"{sentences} sentences accepted")
+        else:
+            sentences = 0
+        framing = _FRAMING_REJECTS.get(name)
+        if got > 0 and sentences == 0 and name in _WRONG_FEED and (framing is None or set(rejects) <= framing):
+            parts[-1] += f": {_WRONG_FEED[name]}"
+        return f" ({'; '.join(parts)})"
 
     @staticmethod
     def _change(name: str, was: str, state: str, error: object, age_s: object) -> str | None:
@@ -235,10 +339,10 @@ class PortWatch:
 # ---------------------------------------------------------------- the boat
 def run_boat(cfg: Any, mission: Mission, core: Core, log: RunLog | None, duration_s: float,
              stop: Callable[[float], bool], command: str, hooks: list[Callable[[float], None]],
-             after_tick: list[Callable[[float], None]]) -> dict[str, Any]:
+             after_tick: list[Callable[[float], None]], say: Callable[[str], None] = say) -> dict[str, Any]:
     """The boat: the core on its real ports on the wall clock (no simulated world, no truth);
     ``hooks`` run before each tick's read (the UI server's and the ground stations' polls),
-    ``after_tick`` after its update."""
+    ``after_tick`` after its update; ``say``: the core's log (the real-time setup's lines)."""
     if log is not None:
         record_run_header(log, cfg, mission, command=command, seed=None, sea_state=None,
                           start_utc=wall_clock_utc())
