@@ -233,7 +233,8 @@ class ChartWatch:
 
 # ---------------------------------------------------------------- ports on the core's log
 # What a port that receives but gives no good sample is most likely fed, by port (the stale line's hint).
-_FRAMING_REJECTS = {"gps": {"no_checksum", "bad_checksum", "malformed"}}
+_FRAMING_REJECTS = {"gps": {"no_checksum", "bad_checksum", "malformed"},
+                    "gyro": {"bad_crc", "garbage", "malformed", "unknown_message", "lost_messages"}}
 _WRONG_FEED = {"gps": "wrong baud rate, or not NMEA?", "gyro": "wrong baud rate, or not the gyro's protocol?"}
 
 
@@ -319,7 +320,7 @@ class PortWatch:
         else:
             sentences = 0
         framing = _FRAMING_REJECTS.get(name)
-        if got > 0 and sentences == 0 and name in _WRONG_FEED and (framing is None or set(rejects) <= framing):
+        if got > 0 and sentences == 0 and name in _WRONG_FEED and framing is not None and set(rejects) <= framing:
             parts[-1] += f": {_WRONG_FEED[name]}"
         return f" ({'; '.join(parts)})"
 
