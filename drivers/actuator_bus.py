@@ -17,7 +17,11 @@ with DAC_STATUS (the sequence it acknowledges, its watchdog, the hardware e-stop
 input line); the encoder driver, which reads the shared bus, hands those frames
 to ``ServoDriver.take_status`` (one that does not decode is counted
 ``status_<reason>``: ``status_fd_frame``, ``status_short_frame``...), and ``ack_age`` tells how long ago the node last
-acknowledged one of the recent commands (the ``dac_silent`` failsafe).
+acknowledged one of the recent commands (the ``dac_silent`` failsafe).  The servo's health says
+the same: its age and its state (``ok``, ``stale`` after ``stale_after_s``, ``connecting`` before
+the first acknowledgement) are the node's last acknowledgement's, not the last command sent, so a
+dead or stopped node shows stale however well the commands go out; ``accepted`` counts the
+commands sent.
 
 Faults never leave either driver.  A bus that raises is counted (``bus_error``;
 ``garbled`` for a line the interface could not parse, which python-can's slcan
@@ -160,7 +164,7 @@ class ServoDriver(PortBase):
             if health.error is None:  # the bus is up (or reports nothing): say what failed
                 health.error = f"{type(exc).__name__}: {exc}"
             return
-        health.good(t)
+        health.accepted += 1  # sent; the age is the node's acknowledgement's (take_status)
         health.error = None
         self._sync_transport(self.bus)
         self.last_sent = ServoCommand(tv, sv)
@@ -184,6 +188,7 @@ class ServoDriver(PortBase):
         self._status_fields = fields
         if (self.sequence - fields[2]) % 256 < self.ACK_WINDOW:  # fields[2]: acked_sequence
             self.last_ack_t = t
+            self.health.last_good_t = t  # the health's age and state: the node's, not the sending's
 
     @property
     def last_status(self) -> DacStatus | None:

@@ -428,3 +428,26 @@ def test_a_rearm_after_a_gyro_gap_flies_the_initial_heading_leg_again() -> None:
     to = [x["to"] for x in s["events"]]
     assert to[-5:] == ["Recovery", "Safe", "Armed", "InitialHeading", "Tracking"], to
     assert errors and max(errors) < 5.0, max(errors)
+
+
+def test_the_servo_health_is_the_dac_nodes_acknowledgement_not_the_last_command_sent() -> None:
+    """Field finding 3: with the DAC node silent the commands still go out; the servo's health
+    (the cockpit's ``servo`` age, /health's ``servo.age_s``) must show the node stale."""
+    mission = load_plan(DEFAULT_MISSION)
+    harness = build_sim_core(CFG, mission, 2, 1)
+    core = harness.core
+    seen: dict[float, dict[str, Any]] = {}
+
+    def probed(t: float) -> None:
+        for at in (29.5, 31.0):
+            if at not in seen and t >= at - 1e-9:
+                seen[at] = {**core.health_snapshot(t)["servo"], "ack": core.servo.last_ack_t, "t": t}
+
+    summary = run_headless(CFG, mission, seed=1, sea_state=2, duration_s=31.5, harness=harness,
+                           injections=parse_injections(["dac-silent@30"]), after_tick=[probed])
+    before, after = seen[29.5], seen[31.0]
+    assert before["state"] == "ok" and before["age_s"] <= FS.dac_ack_timeout_s
+    assert after["state"] == "stale"
+    assert after["age_s"] == pytest.approx(after["t"] - after["ack"], abs=1e-3) and after["age_s"] > 0.9
+    assert after["accepted"] > before["accepted"]  # the commands kept going out
+    assert summary["health"]["servo"]["state"] == "stale"

@@ -106,7 +106,8 @@ def build_ports(
         codec = actuator_codec(cfg)
         tracker = EncoderAngleTracker((d.encoders.throttle_deg_per_pulse, d.encoders.steering_deg_per_pulse))
         if servo:
-            ports.servo = ServoDriver(bus, codec, slew_limit_v_per_s=d.servo.slew_v_per_s)
+            ports.servo = ServoDriver(bus, codec, slew_limit_v_per_s=d.servo.slew_v_per_s,
+                                      stale_after_s=fs.dac_ack_timeout_s)  # stale: as dac_silent
         ports.encoders = EncoderDriver(bus, codec, tracker, stale_after_s=fs.encoder_stale_s,
                                        on_status=ports.servo.take_status if ports.servo is not None else None)
     for port in (ports.gps, ports.gyro, ports.encoders, ports.servo):
