@@ -143,6 +143,28 @@ def test_port_watch_says_each_change_once_and_a_silent_port_after_its_grace() ->
     ]
 
 
+def test_port_watch_says_a_silent_dac_node_in_one_line() -> None:
+    """Field finding 3: the DAC node stops acknowledging (the commands still go out); the core's
+    log says so once, as for any port gone stale, and once more when it answers again."""
+    from hil.core.config import DEFAULT_MISSION
+    from hil.sim.config import load_config
+    from hil.sim.faults import parse_injections
+    from hil.sim.harness import build_sim_core
+    from hil.sim.headless import run_headless
+    from supervisor.mission import load_plan
+
+    cfg, mission = load_config(), load_plan(DEFAULT_MISSION)
+    harness = build_sim_core(cfg, mission, 2, 1)
+    said: list[str] = []
+    run_headless(cfg, mission, seed=1, sea_state=2, duration_s=24.0, harness=harness,
+                 injections=parse_injections(["dac-silent@20+2"]),
+                 after_tick=[PortWatch(harness.core, said.append)])
+    servo = [line for line in said if line.startswith("core: servo: ")]
+    assert len(servo) == 2, said
+    assert servo[0].startswith("core: servo: stale: no DAC_STATUS for ") and servo[1] == "core: servo: ok again"
+    assert "nothing received" not in " ".join(said)
+
+
 @pytest.mark.parametrize("how, why", [
     ("exit", "core: stopped (its UI exited)"),
     ("kill", "core: stopped (its UI was killed: its lifeline closed without a word"),

@@ -185,7 +185,7 @@ class PortWatch:
     """An ``after_tick`` hook: once a second, compares each port's health (``Core.health_snapshot``)
     with what it last said and says the changes in one line each: ``down`` with the transport's
     error (the device and the OS's reason), ``back``, ``stale`` (no good sample for longer than the
-    port allows) and ``ok`` again, and ``nothing received`` once when a port that has neither sent
+    port allows; for the servo, no DAC_STATUS acknowledging the commands) and ``ok`` again, and ``nothing received`` once when a port that has neither sent
     a good sample nor failed is still connecting ``silent_after_s`` after the start.  The health itself (counters, ages) is in the field log's
     /health and the cockpit; this is the headless operator's view of it."""
 
@@ -226,6 +226,8 @@ class PortWatch:
         if was == "error":
             return f"core: {name}: back ({state})"
         if state == "stale":
+            if name == "servo":  # its age is the DAC node's acknowledgement's (drivers.actuator_bus)
+                return f"core: servo: stale: no DAC_STATUS for {age_s} s"
             return f"core: {name}: stale: no good sample for {age_s} s"
         if state == "ok" and was == "stale":
             return f"core: {name}: ok again"
