@@ -25,6 +25,7 @@ software_fault         RECOVERY  an exception escaped the control cycle
 throttle_envelope      RECOVERY  throttle arm outside [theta_min, theta_max] (Secs. 4.1.1, 4.1.4)
 steering_envelope      RECOVERY  steering wheel outside [theta_min, theta_max] (Secs. 4.1.1, 4.1.4)
 dac_silent             RECOVERY  no DAC_STATUS acknowledging the commands for ``dac_ack_timeout_s``
+                                 (evaluated in Recovery too: recorded, the kill switch shown)
 encoder_stale          RECOVERY  no encoder frame for ``encoder_stale_s``
 encoder_implausible    RECOVERY  an angle step faster than the servo can move
 servo_stalled          RECOVERY  an axis driven with at least ``servo_stall_volts`` that does not
@@ -43,8 +44,13 @@ loop_late              WARN      a tick late by more than ``loop_late_s``
 =====================  ========  =====================================================
 
 The rules on sensors, the operator and the loop apply while the boat is armed
-(``armed``: any state that drives the servos); e-stop, software fault and the
-envelopes apply always.
+(``armed``: an Operating state but Idle); e-stop, software fault and the
+envelopes apply always.  Recovery drives the servos too (the throttle arm to
+neutral) but is not armed: there only ``dac_silent`` applies as well
+(``in_recovery``), since a DAC node that does not acknowledge means the commands
+bringing the throttle to neutral are not arriving and Recovery cannot reach Safe:
+the event is recorded and the operator told to use the kill switch (the chart
+is already in Recovery, so no action changes).
 """
 
 from __future__ import annotations
@@ -118,6 +124,7 @@ class FailsafeInputs:
     gyro_age_s: float
     encoder_age_s: float
     armed: bool  # the rules on sensors apply once the boat is armed
+    in_recovery: bool  # dac_silent applies in Recovery too (the commands to neutral must arrive)
     software_fault: bool  # an exception escaped the control cycle
     gps_status: str  # "ok", "no_fix" (receiver has none), "low_quality" (quality / HDOP rejected)
     gps_glitch_age_s: float  # since the last position jump
@@ -135,6 +142,7 @@ class FailsafeInputs:
         gps_status: str = "ok", gps_glitch_age_s: float = float("inf"), gyro_implausible: bool = False,
         encoder_implausible: bool = False, servo_stalled: bool = False, dac_ack_age_s: float = 0.0,
         operator_age_s: float | None = None, outside_geofence: bool = False, lateness_s: float = 0.0,
+        in_recovery: bool = False,
     ) -> None:
         self.t = t
         self.estop = estop
@@ -144,6 +152,7 @@ class FailsafeInputs:
         self.gyro_age_s = gyro_age_s
         self.encoder_age_s = encoder_age_s
         self.armed = armed
+        self.in_recovery = in_recovery
         self.software_fault = software_fault
         self.gps_status = gps_status
         self.gps_glitch_age_s = gps_glitch_age_s
@@ -187,8 +196,9 @@ RULES: tuple[Rule, ...] = (
         lambda p: p.envelope_hold_s,
         doc="steering wheel outside [theta_min, theta_max] (Secs. 4.1.1, 4.1.4)",
     ),
-    Rule("dac_silent", Action.RECOVERY, lambda i, p: i.armed and i.dac_ack_age_s > p.dac_ack_timeout_s,
-         doc="the DAC node does not acknowledge the commands"),
+    Rule("dac_silent", Action.RECOVERY,
+         lambda i, p: (i.armed or i.in_recovery) and i.dac_ack_age_s > p.dac_ack_timeout_s,
+         doc="the DAC node does not acknowledge the commands (in Recovery too)"),
     Rule("encoder_stale", Action.RECOVERY, lambda i, p: i.armed and i.encoder_age_s > p.encoder_stale_s,
          doc="no encoder frames"),
     Rule("encoder_implausible", Action.RECOVERY, lambda i, p: i.armed and i.encoder_implausible,

@@ -1013,6 +1013,7 @@ class Supervisor:
                 gyro_age_s=i.gyro_age_s,
                 encoder_age_s=i.encoder_age_s,
                 armed=self.armed,
+                in_recovery=self.chart.in_state("Recovery"),
                 software_fault=self.fault_latched,
                 gps_status=i.gps_status,
                 gps_glitch_age_s=i.gps_glitch_age_s,

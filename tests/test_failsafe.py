@@ -139,6 +139,19 @@ def test_sensor_operator_and_loop_rules_only_when_armed(field, value, rule, acti
     assert next(e.action for e in ev_a if e.condition == rule) == action.name.lower()
 
 
+@pytest.mark.parametrize(
+    "field, value, rule",
+    [("gps_age_s", 5.5, "gps_lost"), ("gyro_age_s", 0.3, "gyro_stale"), ("encoder_age_s", 0.3, "encoder_stale"),
+     ("operator_age_s", 3.5, "operator_lost"), ("outside_geofence", True, "geofence"), ("lateness_s", 0.1, "loop_overrun"),
+     ("dac_ack_age_s", 0.3, "dac_silent")],
+)
+def test_in_recovery_only_a_silent_dac_is_recorded(field, value, rule):
+    """Recovery is not armed; a DAC that stops acknowledging there is a failsafe event all the same
+    (the commands to neutral are not arriving): no other sensor rule changes."""
+    _, events = monitor().update(inputs(0.0, armed=False, in_recovery=True, **{field: value}))
+    assert [e.condition for e in events] == (["dac_silent"] if rule == "dac_silent" else [])
+
+
 def test_stale_thresholds_are_strict_greater_than():
     act, _ = monitor(gps_stale_s=1.0).update(inputs(0.0, gps_age_s=1.0))
     assert act is Action.NONE

@@ -451,3 +451,15 @@ def test_the_servo_health_is_the_dac_nodes_acknowledgement_not_the_last_command_
     assert after["age_s"] == pytest.approx(after["t"] - after["ack"], abs=1e-3) and after["age_s"] > 0.9
     assert after["accepted"] > before["accepted"]  # the commands kept going out
     assert summary["health"]["servo"]["state"] == "stale"
+
+
+def test_a_dac_that_goes_silent_in_recovery_is_a_failsafe_event() -> None:
+    """Field finding 3: the e-stop at 30 s, the DAC node silent from 30.5 s while Recovery brings
+    the throttle to neutral: dac_silent is recorded (the cockpit then points at the kill switch)."""
+    r = run(["estop@30", "dac-silent@30.5"], duration_s=36.0)
+    f = r.failsafe("dac_silent")
+    assert f["action"] == "recovery"
+    last = r.before(f["t"]).ack_last
+    assert last is not None and FS.dac_ack_timeout_s < f["t"] - last <= FS.dac_ack_timeout_s + TICK + 1e-9
+    assert next(row for row in r.rows if row.t >= f["t"] - 1e-9).state == "Recovery"
+    assert r.states() == ["Idle", "Armed", "InitialHeading", "Tracking", "Recovery", "Safe"]  # (the sim's node drives on)
