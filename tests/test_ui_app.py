@@ -389,6 +389,27 @@ def test_recovery_with_stale_encoders_points_at_the_kill_switch(sock_path):
     run(_live(sock_path, body, core=core))
 
 
+def test_recovery_with_a_silent_dac_points_at_the_kill_switch(sock_path):
+    """Field finding 3: the DAC node dies in Recovery: the commands to neutral are not arriving."""
+    core = FakeCore()
+
+    async def body(app, pilot, core):
+        core.dac_silent = True  # the node dies as Recovery begins: 0 V from its watchdog, the arm stays
+        await pilot.press("f9")
+        await until(pilot, lambda: app.state.state_name == "Recovery"
+                    and "dac_silent" in (app.state.get("failsafes") or {}))
+        await pilot.pause(0.3)
+        assert core.supervisor.chart.active == "Recovery"
+        app.redraw_all()
+        await pilot.pause(0.1)
+        text = screen_text(app)
+        top = text.splitlines()[0]
+        assert "disarmed" not in top and "THROTTLE ARM NOT AT NEUTRAL? (DAC silent)" in top
+        assert "USE THE ENGINE KILL SWITCH: RECOVERY CANNOT REACH SAFE (DAC SILENT, THROTTLE ARM" in text
+        assert "servo STALE" in top or "servo STALE" in text
+    run(_live(sock_path, body, core=core))
+
+
 def test_the_failsafe_field_shows_why_recovery_happened_until_reset(sock_path):
     async def body(app, pilot, core):
         core.trip("gps_lost")

@@ -17,7 +17,7 @@ The live source attaches to one core: the one it started (its pid), or else the 
 answers; another core on the same socket later is not adopted (``LiveSource``).  An e-stop
 pressed with the link down is queued for that same core for ``ESTOP_QUEUE_S`` and shown with its
 age.  A standing alert line says what the operator must do when the cockpit cannot help: the
-link down, a pending e-stop, a Recovery that cannot reach Safe (stale encoders): the engine kill
+link down, a pending e-stop, a Recovery that cannot reach Safe (stale encoders, silent DAC): the engine kill
 switch.
 """
 
@@ -781,6 +781,13 @@ def encoders_lost(st: CockpitState) -> bool:
     return h.get("state") == "stale" or bool(h.get("error")) or "encoder_stale" in (st.get("failsafes") or {})
 
 
+def dac_lost(st: CockpitState) -> bool:
+    """The DAC node does not acknowledge the commands (its health stale or failing, or the rule
+    says so): the commands to the servos are not arriving."""
+    h = (st.get("health") or {}).get("servo") or {}
+    return h.get("state") == "stale" or bool(h.get("error")) or "dac_silent" in (st.get("failsafes") or {})
+
+
 def alert_text(st: CockpitState, source: Any) -> Text:
     """The standing alert line (empty when all is well): what the operator must do when the cockpit
     cannot help.  The engine kill switch, in capitals, is the answer to each."""
@@ -799,10 +806,11 @@ def alert_text(st: CockpitState, source: Any) -> Text:
         parts.append(f"LINK DOWN: USE THE ENGINE KILL SWITCH{why}")
     elif st.snapshot is not None and st.connected and (st.snapshot_age() or 0.0) > LINK_STALE_S:
         parts.append(f"NO DATA FROM THE CORE FOR {st.snapshot_age():.1f}s: USE THE ENGINE KILL SWITCH")
-    elif st.state_name == "Recovery" and encoders_lost(st):
+    elif st.state_name == "Recovery" and (encoders_lost(st) or dac_lost(st)):
         thr = st.get("throttle_deg")
         last = f" HELD AT {thr:.0f} DEG" if isinstance(thr, (int, float)) else " NOT AT NEUTRAL"
-        parts.append(f"USE THE ENGINE KILL SWITCH: RECOVERY CANNOT REACH SAFE (ENCODERS STALE, THROTTLE ARM{last})")
+        why = " / ".join(w for w, lost in (("ENCODERS STALE", encoders_lost(st)), ("DAC SILENT", dac_lost(st))) if lost)
+        parts.append(f"USE THE ENGINE KILL SWITCH: RECOVERY CANNOT REACH SAFE ({why}, THROTTLE ARM{last})")
     for k, part in enumerate(parts):  # one line each (the bar is as tall as it needs)
         t.append(("\n" if k else "") + f" {part} ", f"bold reverse {VERMILLION}")
     return t
@@ -813,8 +821,9 @@ def _armed_field(st: CockpitState, t: Text) -> None:
     state already says it."""
     name, armed = st.state_name, st.get("armed")
     if name == "Recovery":
-        if encoders_lost(st):
-            t.append("  THROTTLE ARM NOT AT NEUTRAL? (enc stale)", f"bold {VERMILLION}")
+        if encoders_lost(st) or dac_lost(st):
+            why = "enc stale" if encoders_lost(st) else "DAC silent"
+            t.append(f"  THROTTLE ARM NOT AT NEUTRAL? ({why})", f"bold {VERMILLION}")
         else:
             t.append("  throttle arm to neutral", f"bold {ORANGE}")
         return

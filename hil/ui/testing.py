@@ -42,6 +42,7 @@ class FakeCore:
         self.gps_age = 0.05
         self.gps_status = "ok"  # the receiver's word on its fix ("no_fix": it has none)
         self.encoders_stale = False  # the encoders stop: a Recovery cannot reach Safe
+        self.dac_silent = False  # the DAC node stops acknowledging: a Recovery cannot reach Safe either
         self.failsafes: dict[str, str] = {}  # the active failsafe rules (the snapshot's ``failsafes``)
         self._trips: list[str] = []
         self._pending: list[tuple[str, dict[str, Any] | None]] = []
@@ -108,7 +109,7 @@ class FakeCore:
                                              "envelope [-5, 45]"])
                 else:
                     sup.mode_name = args.get("mode")
-        if (sup.chart.active == "Recovery" and not self.encoders_stale and self.transitions
+        if (sup.chart.active == "Recovery" and not self.encoders_stale and not self.dac_silent and self.transitions
                 and t - self.transitions[-1]["t"] >= 0.05):
             self._go(t, "Safe", "throttle arm at neutral")
             self.failsafes = {k: v for k, v in self.failsafes.items() if k == "estop"}  # the e-stop latch stays
@@ -126,6 +127,10 @@ class FakeCore:
             snap["health"]["encoders"] = {"state": "stale", "age_s": 14.8, "accepted": 1000, "rejected": {},
                                           "error": None}
             snap["throttle_deg"] = 27.0  # the last value the dead encoders gave
+        if self.dac_silent:
+            snap["health"]["servo"] = {"state": "stale", "age_s": 3.2, "accepted": 1000, "rejected": {},
+                                       "error": None}
+            snap["failsafes"]["dac_silent"] = "recovery"
         return snap
 
 
