@@ -273,7 +273,7 @@ from pathlib import Path  # noqa: E402
 import serial  # noqa: E402
 
 from drivers.actuator_bus import EncoderDriver, ServoDriver  # noqa: E402
-from drivers.can_codec import ActuatorBusCodec, EncoderAngleTracker, EncoderCounts  # noqa: E402
+from drivers.can_codec import ActuatorBusCodec, DacStatus, EncoderAngleTracker, EncoderCounts  # noqa: E402
 from drivers.can_link import ReconnectingCanBus  # noqa: E402
 from common.geo import UtmProjection  # noqa: E402
 from drivers.gps import GpsDriver  # noqa: E402
@@ -931,7 +931,9 @@ def test_drivers_sharing_a_reconnecting_bus_both_show_its_faults_and_never_raise
     factory.fail = False
     clock.advance(0.25)
     servo.write(0.32, ServoCommand(1.0, 1.0))
-    assert servo.health.update(0.32) == "ok" and servo.health.error is None
+    assert servo.health.error is None and servo.health.update(0.32) != "error"  # sent again
+    servo.take_status(0.33, codec.encode_dac_status(DacStatus(1.0, 1.0, servo.sequence, False, False)))
+    assert servo.health.update(0.33) == "ok"  # and the node acknowledges it: the servo's health is the node's
     peer.send(codec.encode_encoder_counts(EncoderCounts(1, 2, 2)))
     assert len(encoders.read(0.33)) == 1 and encoders.health.update(0.33) == "ok"
 
