@@ -683,7 +683,7 @@ def test_a_long_event_wraps_whole_in_the_event_panel():
         app = CockpitApp(src, timers=False)
         async with app.run_test(size=(100, 30)) as pilot:
             st.ingest({"type": "snapshot", "data": fixed_snapshot(1.0, "Idle")}, now=src.now)
-            err = ("/work/scratch/explore2/ui/no_such_dir/mission.plan: not a QGroundControl plan: item 3 has no "
+            err = ("/data/trials/no_such_dir/mission.plan: not a QGroundControl plan: item 3 has no "
                    "coordinate; item 7 is outside the geofence; the geofence has 2 vertices")
             st.ingest({"type": "error", "error": err}, now=src.now)
             app.redraw_all()
