@@ -2,8 +2,11 @@
 
 * ``common.signals``: the typed samples, estimates and commands that cross the ports (ENU frame,
   psi counter-clockwise from east) and the angle helpers (``wrap_pi``, compass <-> psi);
-* ``common.records``: ``@record``, how the value types built every tick are declared;
-* ``common.geo``: WGS-84 <-> UTM in the mission's fixed zone.
+* ``common.records``: ``Record``, the base the value types built every tick are declared on;
+* ``common.geo``: WGS-84 <-> UTM in the mission's fixed zone;
+* ``common.history``: ``History``, a run's events kept in bounded memory (the refusals);
+* ``common.generated_doc``: the command that writes, or checks, a document the code renders;
+* ``common.compiled``: whether the loop's modules run compiled (mypyc) or as their Python.
 
 Every package may import these; they import nothing of the project's.
 """

@@ -7,15 +7,15 @@
 
 from __future__ import annotations
 
-import argparse
 import importlib
-import sys
 from pathlib import Path
 
+from common import generated_doc
 from supervisor.chart import StateSpec, TransitionSpec
 
 DOC_PATH = Path(__file__).resolve().parent.parent / "docs" / "supervisor_chart.md"
 REGENERATE = "python -m supervisor.diagram"
+STALE = "supervisor.supervisor.STATES/TRANSITIONS"
 
 
 def _cell(value: object) -> str:
@@ -95,32 +95,12 @@ def render_mermaid() -> str:
 
 def check(path: Path = DOC_PATH) -> str | None:
     """None if ``path`` holds what ``render_mermaid()`` renders now, else the reason it does not."""
-    if not path.exists():
-        return f"{path} does not exist; generate it with `{REGENERATE}`"
-    if path.read_text(encoding="utf-8") != render_mermaid():
-        return (
-            f"{path} is out of date with supervisor.supervisor.STATES/TRANSITIONS; "
-            f"regenerate it with `{REGENERATE}` and commit it"
-        )
-    return None
+    return generated_doc.check(path, render_mermaid, REGENERATE, STALE)
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=REGENERATE, description="Write (or check) the chart's Markdown/Mermaid document.")
-    ap.add_argument("--check", action="store_true", help="exit 1 if the committed document is out of date")
-    ap.add_argument("--output", type=Path, default=DOC_PATH, help=f"the document (default {DOC_PATH})")
-    args = ap.parse_args(argv)
-    if args.check:
-        problem = check(args.output)
-        if problem:
-            print(problem, file=sys.stderr)
-            return 1
-        print(f"{args.output} is up to date")
-        return 0
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(render_mermaid(), encoding="utf-8")
-    print(f"wrote {args.output}")
-    return 0
+    return generated_doc.main(argv, path=DOC_PATH, render=render_mermaid, regenerate=REGENERATE, stale=STALE,
+                              description="Write (or check) the chart's Markdown/Mermaid document.")
 
 
 if __name__ == "__main__":

@@ -19,18 +19,17 @@ as ``python -m supervisor.diagram`` does for the chart.
 
 from __future__ import annotations
 
-import argparse
 import ast
 import dataclasses
 import functools
 import io
-import sys
 import tokenize
 import types
 import typing
 from pathlib import Path
 from typing import Any
 
+from common import generated_doc
 from common.compiled import source_path
 from hil.core.config import BOAT_CONFIG, DEFAULT_CONFIG, REPO_ROOT, SIMULATOR_SECTIONS, Config, load_config
 from hil.core.configuration import _class_nodes, field_types
@@ -39,6 +38,7 @@ from hil.sim.config import load_config as load_sim
 
 DOC_PATH = REPO_ROOT / "docs" / "config.md"
 REGENERATE = "python -m hil.sim.config_reference"
+STALE = "the config schema"
 
 # Key suffix -> unit, longest first (a key is matched by the first suffix it ends with).
 SUFFIX_UNITS = (
@@ -237,29 +237,12 @@ def render() -> str:
 
 def check(path: Path = DOC_PATH) -> str | None:
     """None if ``path`` holds what ``render()`` renders now, else the reason it does not."""
-    if not path.exists():
-        return f"{path} does not exist; generate it with `{REGENERATE}`"
-    if path.read_text(encoding="utf-8") != render():
-        return f"{path} is out of date with the config schema; regenerate it with `{REGENERATE}` and commit it"
-    return None
+    return generated_doc.check(path, render, REGENERATE, STALE)
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=REGENERATE, description="Write (or check) docs/config.md, the configuration reference.")
-    ap.add_argument("--check", action="store_true", help="exit 1 if the committed reference is out of date")
-    ap.add_argument("--output", type=Path, default=DOC_PATH, help=f"the reference (default {DOC_PATH})")
-    args = ap.parse_args(argv)
-    if args.check:
-        problem = check(args.output)
-        if problem:
-            print(problem, file=sys.stderr)
-            return 1
-        print(f"{args.output} is up to date")
-        return 0
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(render(), encoding="utf-8")
-    print(f"wrote {args.output}")
-    return 0
+    return generated_doc.main(argv, path=DOC_PATH, render=render, regenerate=REGENERATE, stale=STALE,
+                              description="Write (or check) docs/config.md, the configuration reference.")
 
 
 if __name__ == "__main__":
