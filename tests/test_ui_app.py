@@ -378,7 +378,7 @@ def test_recovery_with_stale_encoders_points_at_the_kill_switch(sock_path):
         await pilot.pause(0.3)
         assert core.supervisor.chart.active == "Recovery"
         app.redraw_all()
-        await pilot.pause(0.1)
+        await until(pilot, lambda: "THROTTLE ARM NOT AT NEUTRAL" in screen_text(app).splitlines()[0])
         text = screen_text(app)
         top = text.splitlines()[0]
         assert "disarmed" not in top and "THROTTLE ARM NOT AT NEUTRAL" in top
@@ -401,7 +401,7 @@ def test_recovery_with_a_silent_dac_points_at_the_kill_switch(sock_path):
         await pilot.pause(0.3)
         assert core.supervisor.chart.active == "Recovery"
         app.redraw_all()
-        await pilot.pause(0.1)
+        await until(pilot, lambda: "(DAC silent)" in screen_text(app).splitlines()[0])
         text = screen_text(app)
         top = text.splitlines()[0]
         assert "disarmed" not in top and "THROTTLE ARM NOT AT NEUTRAL? (DAC silent)" in top
@@ -435,7 +435,7 @@ def test_a_queued_estop_goes_only_to_its_core_and_a_new_core_is_not_adopted(sock
             await until(pilot, lambda: not app.state.connected)  # its core is gone
             await pilot.press("f9")
             app.redraw_all()
-            await pilot.pause(0.1)
+            await until(pilot, lambda: "E-STOP PENDING" in _status(app))
             assert "E-STOP PENDING" in _status(app) and "KILL SWITCH" in _status(app)
             with ThreadedLoop(sock_path) as other:  # another operator's core on the same socket
                 await until(pilot, lambda: app.state.foreign_core is not None)
@@ -443,7 +443,7 @@ def test_a_queued_estop_goes_only_to_its_core_and_a_new_core_is_not_adopted(sock
                 assert ("estop", None) not in other.core.posted and other.core.heartbeats == 0
                 assert other.core.supervisor.chart.active == "Idle"
                 app.redraw_all()
-                await pilot.pause(0.1)
+                await until(pilot, lambda: "ANOTHER CORE" in _status(app))
                 assert "ANOTHER CORE" in _status(app) and not app.state.connected
                 assert any("queued E-STOP dropped" in line for line in app.state.events)
     run(main())
@@ -561,7 +561,7 @@ def test_link_down_ages_grow_the_kill_switch_line_stands_and_live_keys_go():
             st.connected = False
             src.now += 6.0
             app.redraw_all()
-            await pilot.pause(0.1)
+            await until(pilot, lambda: "LINK DOWN: USE THE ENGINE KILL SWITCH" in screen_text(app))
             text = screen_text(app)
             assert "LINK DOWN: USE THE ENGINE KILL SWITCH (core stopped: SIGTERM)" in text
             assert "gps STALE 6.0s" in text and "gyro STALE 6.0s" in text  # 0.05 / 0.01 s + 6 s: not frozen
@@ -577,8 +577,7 @@ def test_the_confirm_button_shows_its_key(sock_path):
     async def body(app, pilot, core):
         await pilot.press("a")
         await until(pilot, lambda: isinstance(app.screen, ConfirmScreen))
-        await pilot.pause(0.1)
-        assert "Confirm [y]" in screen_text(app)
+        await until(pilot, lambda: "Confirm [y]" in screen_text(app))
     run(_live(sock_path, body))
 
 
@@ -613,7 +612,7 @@ def test_start_modal_says_what_the_selected_mode_does(sock_path):
         await until(pilot, lambda: app.state.state_name == "Armed")
         await pilot.press("s")
         await until(pilot, lambda: isinstance(app.screen, ConfirmScreen))
-        await pilot.pause(0.1)
+        await until(pilot, lambda: "START point_to_point?" in screen_text(app))
         text = screen_text(app)
         assert "START point_to_point?" in text and "initial-heading" not in text
         assert text.splitlines()[0].count("ARMED") == 1
@@ -719,16 +718,14 @@ def test_a_narrow_footer_keeps_the_estop_whole_and_the_keys_work(width):
         app = CockpitApp(src, timers=False)
         async with app.run_test(size=(width, 10)) as pilot:
             app.redraw_all()
-            await pilot.pause(0.2)
+            await until(pilot, lambda: screen_text(app).splitlines()[-1].split()[:2] == ["F9", "E-STOP"])
             footer = screen_text(app).splitlines()[-1]
             assert footer.split()[:2] == ["F9", "E-STOP"], footer
             words = footer.split()
             assert all(w in ("F9", "E-STOP", "s", "Start", "d", "Disarm", "m", "Mode") for w in words), footer
             assert "palette" not in footer
             await pilot.press("d")  # dropped from the footer at 20 columns, still a key
-            await pilot.pause()
-            assert ("disarm", None) in src.sent
+            await until(pilot, lambda: ("disarm", None) in src.sent)
             await pilot.press("f9")
-            await pilot.pause()
-            assert ("estop", None) in src.sent
+            await until(pilot, lambda: ("estop", None) in src.sent)
     run(main())
