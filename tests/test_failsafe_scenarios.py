@@ -383,33 +383,9 @@ def test_a_hold_not_resumed_times_out_into_recovery() -> None:
     assert s["final_state"] == "Safe"
 
 
-def test_a_start_after_a_rearm_keeps_the_heading_the_gyro_carried_through_safe() -> None:
-    """E-stop while tracking (the heading known, the boat turned since its leg), Safe, a fresh arm
-    and a start: the start needs no leg (the heading is known) and the heading must stay the
-    boat's, not jump back to the one it had at the first leg's start."""
-    mission = load_plan(DEFAULT_MISSION)
-    harness = build_sim_core(CFG, mission, 1, 1)
-    core = harness.core
-    errors: list[float] = []
-
-    def operator(t: float) -> None:
-        if abs(t - 170.0) < 1e-9:
-            core.post_event("arm")
-        if abs(t - 176.0) < 1e-9:
-            core.post_event("start")
-        if t > 176.5 and core.heading.known:
-            errors.append(abs(math.degrees(math.remainder(core.heading.psi - harness.world.truth().psi, math.tau))))
-
-    s = run_headless(CFG, mission, seed=1, sea_state=1, duration_s=200.0, harness=harness,
-                     injections=parse_injections(["estop@150"]), hooks=[operator], stop_when_done=False)
-    to = [x["to"] for x in s["events"]]
-    assert to[-4:] == ["Recovery", "Safe", "Armed", "Tracking"], to  # no second leg: the heading is known
-    assert errors and max(errors) < 5.0, max(errors)
-
-
-def test_a_rearm_after_a_gyro_gap_flies_the_initial_heading_leg_again() -> None:
-    """The gyro stale for 3 s while tracking: what the boat turned then is not in the integrated
-    heading, so the re-arm forgets it and the start flies the leg again, ending on the true heading."""
+def _rearm_after(fault: str) -> tuple[list[str], list[float]]:
+    """The default mission with ``fault`` while tracking, a fresh arm at 170 s and a start at 176 s:
+    the chart's states and the heading's error against the truth (deg) from the start on."""
     mission = load_plan(DEFAULT_MISSION)
     harness = build_sim_core(CFG, mission, 1, 1)
     core = harness.core
@@ -424,12 +400,25 @@ def test_a_rearm_after_a_gyro_gap_flies_the_initial_heading_leg_again() -> None:
             errors.append(abs(math.degrees(math.remainder(core.heading.psi - harness.world.truth().psi, math.tau))))
 
     s = run_headless(CFG, mission, seed=1, sea_state=1, duration_s=240.0, harness=harness,
-                     injections=parse_injections(["gyro-stale@150+3"]), hooks=[operator], stop_when_done=False)
-    to = [x["to"] for x in s["events"]]
-    assert to[-5:] == ["Recovery", "Safe", "Armed", "InitialHeading", "Tracking"], to
+                     injections=parse_injections([fault]), hooks=[operator], stop_when_done=False)
+    return [x["to"] for x in s["events"]], errors
+
+
+def test_a_start_after_a_rearm_keeps_the_heading_the_gyro_carried_through_safe() -> None:
+    """E-stop while tracking (the heading known, the boat turned since its leg), Safe, a fresh arm
+    and a start: the start needs no leg (the heading is known) and the heading must stay the
+    boat's, not jump back to the one it had at the first leg's start."""
+    to, errors = _rearm_after("estop@150")
+    assert to[-4:] == ["Recovery", "Safe", "Armed", "Tracking"], to  # no second leg: the heading is known
     assert errors and max(errors) < 5.0, max(errors)
 
 
+def test_a_rearm_after_a_gyro_gap_flies_the_initial_heading_leg_again() -> None:
+    """The gyro stale for 3 s while tracking: what the boat turned then is not in the integrated
+    heading, so the re-arm forgets it and the start flies the leg again, ending on the true heading."""
+    to, errors = _rearm_after("gyro-stale@150+3")
+    assert to[-5:] == ["Recovery", "Safe", "Armed", "InitialHeading", "Tracking"], to
+    assert errors and max(errors) < 5.0, max(errors)
 def test_the_servo_health_is_the_dac_nodes_acknowledgement_not_the_last_command_sent() -> None:
     """Field finding 3: with the DAC node silent the commands still go out; the servo's health
     (the cockpit's ``servo`` age, /health's ``servo.age_s``) must show the node stale."""

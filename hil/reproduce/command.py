@@ -110,19 +110,19 @@ def preflight(out_dir: Path, names: list[str]) -> None:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise why(out_dir, exc) from None
-    try:
-        _probe(out_dir)
-    except OSError as exc:
-        raise OutputError(f"{out_dir}: cannot write into it ({exc.strerror or exc})") from None
+    def writable(d: Path) -> None:
+        try:
+            _probe(d)
+        except OSError as exc:
+            raise OutputError(f"{d}: cannot write into it ({exc.strerror or exc})") from None
+
+    writable(out_dir)
     for name in names:
         sub = out_dir / name
         if sub.exists() and not sub.is_dir():
             raise OutputError(f"{sub}: not a directory (a file is in the way of the chapter's figures)")
         if sub.is_dir():
-            try:
-                _probe(sub)
-            except OSError as exc:
-                raise OutputError(f"{sub}: cannot write into it ({exc.strerror or exc})") from None
+            writable(sub)
     for name in REPORT_FILES:
         path = out_dir / name
         if path.is_dir():
