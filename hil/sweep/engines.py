@@ -163,10 +163,13 @@ class DaskEngine:
                 # The worker processes start with SIGINT ignored (inherited), so a Ctrl+C in a terminal,
                 # which reaches the whole process group, interrupts the sweep and not them (their
                 # tracebacks); the sweep then closes them.
+                # The workers log nothing to the sweep's terminal: a row's failure comes back as its row,
+                # and at close a worker's heartbeat in flight logs a traceback at ERROR that means nothing.
                 previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
                 try:
                     self._cluster = LocalCluster(n_workers=jobs or os.cpu_count() or 1, threads_per_worker=1,
-                                                 processes=True, dashboard_address=None, silence_logs=logging.ERROR)
+                                                 processes=True, dashboard_address=None,
+                                                 silence_logs=logging.CRITICAL)
                 finally:
                     if previous is not None:
                         signal.signal(signal.SIGINT, previous)
