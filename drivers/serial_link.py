@@ -3,7 +3,10 @@
 ``SerialByteLink`` opens a port through ``serial.serial_for_url`` (a device path such
 as ``/dev/ttyUSB0``, ``/dev/serial/by-id/...`` or a pty's ``/dev/pts/N``, or a pyserial
 URL such as ``loop://``) with a zero read timeout, and ``read(now)`` returns whatever
-bytes are waiting (at most ``max_read_bytes``) in one non-blocking call.
+bytes are waiting (at most ``max_read_bytes``) in one non-blocking call.  The port is
+opened exclusively (pyserial's ``exclusive=True``: an ``flock`` on it), so a second
+process cannot open it and steal its bytes; a port another process holds fails to open
+with ``DeviceInUse`` (``faults["in_use"]``, retried with the back-off as below).
 
 Faults: when the port goes away (an unplugged USB adapter, a pty whose master
 closed) pyserial reports it on the next read -- EIO, or "ready to read but returned no
@@ -37,7 +40,7 @@ from typing import Callable
 
 import serial
 
-from drivers.transports import Reconnecting, write_nonblocking
+from drivers.transports import DeviceInUse, Reconnecting, write_nonblocking
 
 _PARITY = {
     "N": serial.PARITY_NONE,
@@ -169,14 +172,17 @@ class SerialByteLink(Reconnecting):
             parity=self.parity,
             stopbits=self.stopbits,
             timeout=0,
+            exclusive=True,
             do_not_open=True,
         )
         try:
-            ser.open()  # posix: os.open(O_NONBLOCK) + termios, never waits for the device
+            ser.open()  # posix: os.open(O_NONBLOCK), flock(LOCK_NB), termios: never waits for the device
         except serial.SerialException as exc:
             # pyserial's text repeats the port's name twice around the OS's reason; the reason alone
             # (the link's name already names the port).
             reason = exc.__context__
+            if isinstance(reason, BlockingIOError):  # the flock: another process has the port open
+                raise DeviceInUse(self.port) from exc
             if isinstance(reason, OSError) and reason.strerror:
                 raise OSError(reason.errno, reason.strerror) from exc
             raise

@@ -19,6 +19,12 @@ the shared bookkeeping of the two reconnecting transports (serial and CAN):
 state, error, counters, and an exponential back-off between open attempts so a
 missing device is retried without hammering it and without blocking the loop.
 
+A device is opened exclusively: the serial link with pyserial's ``exclusive=True``
+and the SLCAN adapter with ``lock_exclusive`` on its fd, the same advisory ``flock``,
+so a second process (another core) cannot open it.  A device another process holds
+raises ``DeviceInUse``; ``Reconnecting`` counts it as ``faults["in_use"]``, sets
+``in_use`` and retries with the back-off like any failed open.
+
 CAN has its own module, ``drivers.can_link`` (python-can buses, opened
 non-blocking, and the reconnecting bus).  ``write_nonblocking`` is the one
 non-blocking ``os.write`` used by every fd writer (serial link, SLCAN, simulated
@@ -28,6 +34,7 @@ wire devices).
 from __future__ import annotations
 
 import errno
+import fcntl
 import os
 from collections import Counter, deque
 from typing import Callable, Protocol
@@ -101,6 +108,25 @@ def write_nonblocking(fd: int, data: bytes | bytearray | memoryview) -> int:
         raise
 
 
+class DeviceInUse(OSError):
+    """The device's exclusive lock is held by another process (another core on the same device?)."""
+
+    def __init__(self, device: str) -> None:
+        super().__init__(errno.EBUSY, "in use by another process")
+        self.device = device
+
+    def __str__(self) -> str:
+        return "in use by another process"
+
+
+def lock_exclusive(fd: int, device: str) -> None:
+    """Take the lock pyserial's ``exclusive=True`` takes (``flock``, not waiting); ``DeviceInUse`` if it is held."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError as exc:
+        raise DeviceInUse(device) from exc
+
+
 class Backoff:
     """Exponential back-off between attempts: ``initial_s``, doubling, capped at ``max_s``."""
 
@@ -136,8 +162,10 @@ class Reconnecting:
     reopening on later calls once the back-off allows), ``closed`` (by ``close()``;
     only ``open()`` reopens).  ``error``: why it is down, naming the device, or
     ``None`` while ok.  ``faults``: counts by reason (``open_failed`` and the
-    subclass's reasons).  ``reconnects``: successful opens after the open device
-failed (not the first open, however many attempts it took, nor ``open()`` after ``close()``).
+    subclass's reasons; ``in_use`` for a device another process holds, when ``in_use``
+    is also True until an open succeeds).  ``reconnects``: successful opens after the
+    open device failed (not the first open, however many attempts it took, nor
+    ``open()`` after ``close()``).
     """
 
     def __init__(self, name: str, backoff_initial_s: float, backoff_max_s: float, clock: Callable[[], float]) -> None:
@@ -151,6 +179,7 @@ failed (not the first open, however many attempts it took, nor ``open()`` after 
         self.opens = 0
         self.reconnects = 0
         self.open_failures = 0
+        self.in_use = False
         self._had_fault = False
 
     @property
@@ -184,9 +213,11 @@ failed (not the first open, however many attempts it took, nor ``open()`` after 
         except Exception as exc:  # noqa: BLE001 - any open failure is a reason to retry later, never to raise
             self._do_close()
             self.open_failures += 1
-            self.faults["open_failed"] += 1
+            self.in_use = isinstance(exc, DeviceInUse)
+            self.faults["in_use" if self.in_use else "open_failed"] += 1
             self._down(f"{self.name}: cannot open: {exc}")
             return False
+        self.in_use = False
         self.opens += 1
         if self._had_fault:
             self.reconnects += 1
@@ -224,5 +255,6 @@ failed (not the first open, however many attempts it took, nor ``open()`` after 
             "opens": self.opens,
             "reconnects": self.reconnects,
             "open_failures": self.open_failures,
+            "in_use": self.in_use,
             "retry_in_s": max(0.0, round(self.backoff.next_attempt_at - self.clock(), 3)) if self.state == ERROR else None,
         }
