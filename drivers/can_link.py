@@ -23,7 +23,19 @@ Faults:
   timeout or a full transmit buffer is counted (``send_timeouts``) and raised, but it
   is not a reason to reconnect.
 * A line python-can cannot parse (slcan raises ``ValueError``/``IndexError`` on a
-  garbled line) is counted as ``faults["garbled"]`` and skipped.
+  garbled line, and ``NonBlockingSlcanBus`` ``GarbledLine`` on one that is not
+  ASCII, e.g. line noise ``\\xff\\r``) is counted as ``faults["garbled"]`` and
+  skipped: the bus stays up.
+* A bus that has carried frames and then hears none for ``silent_reopen_s``
+  (``SILENT_REOPEN_S``, 1 s) is reopened through the same path
+  (``faults["silent"]``): an adapter whose channel was closed under it (its ``C``
+  command from elsewhere, a firmware reset) sends nothing until it is opened
+  again.  On the boat's bus the encoders alone send 100 frames a second, and the
+  ``encoder_stale``/``dac_silent`` failsafes (0.2 s, 0.25 s) have acted long before
+  1 s; a reopened bus is reopened for silence again only once it has carried a
+  frame, so a bus with no node on it is not reopened over and over.
+* A device another process holds (``drivers.transports.DeviceInUse``, another core
+  on the same adapter) fails to open: ``faults["in_use"]`` and ``in_use``.
 * ``bus.state`` is read every ``state_poll_s`` (interfaces without error-state
   support always say ACTIVE): ERROR (bus-off) counts ``faults["bus_off"]`` and
   restarts the bus, as a CAN controller needs after bus-off; entering PASSIVE
@@ -40,6 +52,12 @@ on this 2-core machine, 7 of 15 runs of 240 sends hit it, about one send in 500)
 non-blocking ``os.write`` (the rest of a partial write goes out on the next send or
 recv); when more than ``max_tx_bytes`` are waiting the send raises
 ``can.CanTimeoutError`` (a transient: counted in ``send_timeouts``, no reconnect).
+It also opens the adapter exclusively: before the first line goes to the adapter it
+takes the lock pyserial's ``exclusive=True`` takes (``flock``) on python-can's serial
+port, so a second process neither opens the adapter nor writes its ``C``/``O``
+commands to it (``DeviceInUse``); and a received line that is not ASCII raises
+``GarbledLine`` (a ``ValueError``) with the line dropped, where python-can raises
+``CanOperationError``, its error for a failed port, and keeps the bytes.
 ``open_can_bus("slcan", ...)`` builds this class.  Everything else -- the commands on
 open and close, the parsing of received lines -- is python-can's.
 
@@ -48,7 +66,10 @@ python-can's slcan returns ``None`` from ``recv`` for every line that is not a f
 would wait one tick; ``recv`` therefore retries (a bounded number of times)
 while the serial port still has bytes waiting.
 
-Filters given to ``set_filters`` are re-applied on every reopen.
+Filters given to ``set_filters`` are re-applied on every reopen.  ``shutdown`` (the
+owner's, after the drivers' last frame: the servo's 0 V) shuts python-can's bus down,
+so it closes the adapter's channel and port and never warns that it "was not properly
+shut down".
 """
 
 from __future__ import annotations
@@ -60,7 +81,7 @@ import can
 import serial
 from can.interfaces.slcan import slcanBus
 
-from drivers.transports import OK, Reconnecting, write_nonblocking
+from drivers.transports import OK, DeviceInUse, Reconnecting, lock_exclusive, write_nonblocking
 
 
 # python-can's slcan interface sleeps 2 s after opening the port (for adapters that reset on open) and
@@ -84,6 +105,8 @@ def open_can_bus(interface: str, channel: str, bitrate: int | None = None, **kwa
         if bitrate is not None and interface != "virtual":
             return can.Bus(interface=interface, channel=channel, bitrate=bitrate, **kwargs)
         return can.Bus(interface=interface, channel=channel, **kwargs)
+    except DeviceInUse:
+        raise
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         raise OSError(f"CAN interface {interface!r} channel {channel!r}: {exc}") from exc
 
@@ -91,6 +114,7 @@ def open_can_bus(interface: str, channel: str, bitrate: int | None = None, **kwa
 BusFactory = Callable[..., can.BusABC]
 
 MAX_SKIPS_PER_RECV = 64  # garbled lines / non-frame lines skipped in one recv call
+SILENT_REOPEN_S = 1.0  # a bus that carried frames and then none for this long is reopened (module docstring)
 
 
 class ReconnectingCanBus(Reconnecting):
@@ -107,6 +131,7 @@ class ReconnectingCanBus(Reconnecting):
         clock: Callable[[], float] = time.monotonic,
         send_timeout_s: float = 0.005,
         state_poll_s: float = 0.25,
+        silent_reopen_s: float = SILENT_REOPEN_S,
         bus_factory: BusFactory = open_can_bus,
         **bus_kwargs: Any,
     ) -> None:
@@ -115,6 +140,7 @@ class ReconnectingCanBus(Reconnecting):
         self.channel_info = f"reconnecting {interface} channel {channel!r}"
         self.send_timeout_s = send_timeout_s
         self.state_poll_s = state_poll_s
+        self.silent_reopen_s = silent_reopen_s
         self._factory = bus_factory
         self._kwargs = bus_kwargs
         self._filters: can.typechecking.CanFilters | None = bus_kwargs.pop("can_filters", None)
@@ -125,6 +151,7 @@ class ReconnectingCanBus(Reconnecting):
         self.error_frames = 0
         self.send_timeouts = 0
         self._next_state_poll = 0.0
+        self._last_frame_t: float | None = None  # since the last open; None until it carried one
 
     # -- the BusABC subset the drivers use --------------------------------------------------
 
@@ -151,11 +178,13 @@ class ReconnectingCanBus(Reconnecting):
                 self.frames_received += 1
                 if msg.is_error_frame:
                     self.error_frames += 1
+                self._last_frame_t = self.clock()
                 self._proven()
                 return msg
             if not _bytes_waiting(bus):
-                return None
+                break
             wait = 0.0
+        self._check_silence()
         return None
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
@@ -219,6 +248,7 @@ class ReconnectingCanBus(Reconnecting):
             bus.set_filters(self._filters)
         self.bus_state = "active"
         self._next_state_poll = self.clock() + self.state_poll_s
+        self._last_frame_t = None
 
     def _do_close(self) -> None:
         bus, self.bus, self.bus_state = self.bus, None, None
@@ -235,6 +265,13 @@ class ReconnectingCanBus(Reconnecting):
                     pass
 
     # -- internals --------------------------------------------------------------------------
+
+    def _check_silence(self) -> None:
+        if self._last_frame_t is None or self.state != OK:
+            return
+        silent_s = self.clock() - self._last_frame_t
+        if silent_s > self.silent_reopen_s:
+            self._fault("silent", f"no frame for {silent_s:.1f} s (the adapter's channel closed?): reopening")
 
     def _poll_bus_state(self) -> None:
         if self.state != OK or self.bus is None:
@@ -270,28 +307,51 @@ def _bytes_waiting(bus: can.BusABC) -> bool:
 
 
 def _is_timeout(exc: BaseException) -> bool:
+    return _caused_by(exc, (TimeoutError, can.CanTimeoutError, serial.SerialTimeoutException)) is not None
+
+
+def _caused_by(exc: BaseException, kinds: tuple[type[BaseException], ...]) -> BaseException | None:
+    """The first of ``exc`` and its causes (python-can wraps errors in its own) that is one of ``kinds``."""
     seen: BaseException | None = exc
     while seen is not None:
-        if isinstance(seen, (TimeoutError, can.CanTimeoutError, serial.SerialTimeoutException)):
-            return True
+        if isinstance(seen, kinds):
+            return seen
         seen = seen.__cause__
-    return False
+    return None
+
+
+class GarbledLine(ValueError):
+    """A received slcan line that is not ASCII (line noise): dropped, as any line python-can cannot parse."""
 
 
 class NonBlockingSlcanBus(slcanBus):
-    """python-can's slcan bus whose line writes never block (see the module docstring)."""
+    """python-can's slcan bus, opened exclusively, whose line writes never block and whose
+    non-ASCII lines are garbled lines (see the module docstring)."""
 
     def __init__(self, channel: str, *args: Any, max_tx_bytes: int = 4096, **kwargs: Any) -> None:
         self._tx = bytearray()
         self.max_tx_bytes = max_tx_bytes
         self.tx_dropped = 0
-        super().__init__(channel, *args, **kwargs)
+        self._locked = False
+        try:
+            super().__init__(channel, *args, **kwargs)
+        except Exception as exc:
+            port = getattr(self, "serialPortOrig", None)  # python-can leaves it open when its set-up fails
+            if port is not None:
+                port.close()
+            in_use = _caused_by(exc, (DeviceInUse,))
+            if in_use is not None:
+                raise in_use from None
+            raise
 
     def _write(self, string: str) -> None:
         fd = getattr(self.serialPortOrig, "fd", None)
         if not isinstance(fd, int):  # a pyserial URL handler (loop://...): python-can's own write
             super()._write(string)
             return
+        if not self._locked:  # python-can's first write, right after it opened the port
+            lock_exclusive(fd, str(self.serialPortOrig.port))
+            self._locked = True
         self._flush_tx()
         line = string.encode() + self.LINE_TERMINATOR
         if len(self._tx) + len(line) > self.max_tx_bytes:
@@ -316,6 +376,16 @@ class NonBlockingSlcanBus(slcanBus):
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         self._flush_tx()
         return super()._recv_internal(timeout)
+
+    def _read(self, timeout: float | None) -> str | None:
+        try:
+            return super()._read(timeout)
+        except can.CanOperationError as exc:
+            if not isinstance(exc.__cause__, UnicodeDecodeError):
+                raise
+            line = bytes(self._buffer)
+            self._buffer.clear()  # python-can decodes before clearing: the bytes would start the next line
+            raise GarbledLine(f"not an slcan line: {line[:32]!r}") from exc
 
     @property
     def tx_pending(self) -> int:
