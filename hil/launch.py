@@ -9,6 +9,10 @@ core process's own rules (signals, lifeline, one core a socket) are ``hil.core.p
 The simulated boat runs through ``hil.sim.headless.run_headless`` with no scripted operator (the
 UI is the operator; the server polled before each tick's read, told after each tick), so the
 interactive run records, injects faults and summarises exactly as the headless one does.
+
+The boat's core opens its devices before anything else (the field log, the drivers): a device
+another process holds (another core, on another socket) is one line naming it and exit 2, with
+nothing commanded; at the end it closes them after the core's own close (the servo's 0 V).
 """
 
 from __future__ import annotations
@@ -23,6 +27,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from drivers.can_link import ReconnectingCanBus
+from drivers.transports import ByteSource, Reconnecting
 from hil.core.config import DEFAULT_MISSION, Config, ConfigError
 from hil.core.config import load_config as load_boat_config
 from hil.core.configuration import parse_overrides, with_values
@@ -46,6 +52,8 @@ from hil.sim.config import load_config
 from hil.sim.faults import parse_injections
 from supervisor.mission import MissionError, load_plan
 from supervisor.modes import parse_mode_spec
+
+BoatDevices = tuple[ByteSource, ByteSource, ReconnectingCanBus]  # open_boat_ports: gps, gyro, can
 
 
 def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: int | None = None,
@@ -71,6 +79,13 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
     mission = load_plan(Path(spec["mission"]) if spec.get("mission") else DEFAULT_MISSION)
     injections = parse_injections(list(spec.get("inject") or []))
     gcs = gcs_settings(cfg, list(spec.get("gcs") or []))  # checked before anything opens
+    devices = None if sim else open_boat_ports(cfg)
+    if devices is not None:  # before the log and the drivers: nothing is recorded or commanded on refusal
+        held = device_in_use(devices)
+        if held is not None:
+            close_devices(devices)
+            print(held, file=sys.stderr)
+            return 2
     say = CoreLog()  # the core's log: each line with the core's t and the UTC time of day
     log = None
     if not spec.get("no_log"):
@@ -92,8 +107,9 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
             harness = build_sim_core(sim_cfg, mission, sea, seed, log=log)
         core = harness.core
     else:
+        assert devices is not None
         projection = mission.projection()
-        gps, gyro, bus = open_boat_ports(cfg)
+        gps, gyro, bus = devices
         # (a ReconnectingCanBus is python-can's bus as the drivers use it: recv, send, shutdown)
         core = build_core(cfg, mission.to_local(projection), projection, gps, gyro, bus,  # type: ignore[arg-type]
                           log=log, geofence=build_geofence(cfg, mission, projection))
@@ -121,6 +137,8 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
             harness.close()
         else:
             core.close()
+        if devices is not None:
+            close_devices(devices)
         if vehicle is not None:
             vehicle.close()
         if log is not None:
@@ -140,6 +158,8 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
             summary = run_boat(cfg, mission, core, log, duration, lifetime.stop_requested,
                                spec.get("command", "hil run"), hooks, after_tick, say=say)
     finally:
+        if devices is not None:  # after run_boat's core.close(): the servo's 0 V went out first
+            close_devices(devices)
         server.close(f"core stopped: {lifetime.reason}" if lifetime.reason else "core stopped")
         if vehicle is not None:
             vehicle.close()
@@ -153,6 +173,22 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
     if stats_path is not None:
         write_stats(stats_path, stats)
     return 0
+
+
+def device_in_use(devices: BoatDevices) -> str | None:
+    """Open the boat's devices; the one line for the first that another process holds, else None."""
+    for role, device in zip(("gps", "gyro", "can"), devices):
+        if isinstance(device, Reconnecting) and not device.open() and device.in_use:
+            return f"hil: {device.name} ({role}) is in use by another process: is another core running on it?"
+    return None
+
+
+def close_devices(devices: BoatDevices) -> None:
+    """Close the boat's transports (the CAN bus's shuts python-can's bus down properly); never raises."""
+    for device in devices:
+        closer = getattr(device, "close", None)
+        if callable(closer):
+            closer()
 
 
 def main(argv: list[str] | None = None) -> int:

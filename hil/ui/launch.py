@@ -39,7 +39,7 @@ CORE_START_TIMEOUT_S = 60.0
 
 
 class CoreRunning(RuntimeError):
-    """A core already serves the socket (the message is the one line to print)."""
+    """A core already serves the socket, or the core refused to start (the message is the one line to print)."""
 
 
 # The write ends of the lifelines of the cores this process started: open for as long as it runs.
@@ -116,6 +116,9 @@ def spawn_core(spec: dict[str, Any], *, stats_path: Path | None = None, output: 
     deadline = time.monotonic() + timeout
     while True:
         if proc.poll() is not None:
+            said = out_path.read_text(errors="replace").strip().splitlines()
+            if proc.returncode == 2 and said and said[-1].startswith("hil: "):  # its one line (a device in use...)
+                raise CoreRunning(said[-1])
             raise RuntimeError(f"the core exited ({proc.returncode}) before serving; see {out_path}:\n"
                                + out_path.read_text(errors="replace")[-2000:])
         if _serving(sock, proc.pid, out_path):
