@@ -108,6 +108,7 @@ def write_nonblocking(fd: int, data: bytes | bytearray | memoryview) -> int:
         raise
 
 
+@mypyc_attr(native_class=False)  # mypyc compiles no subclass of a builtin exception as a native class
 class DeviceInUse(OSError):
     """The device's exclusive lock is held by another process (another core on the same device?)."""
 
