@@ -5,7 +5,7 @@ On pseudo-terminals (a pty is a real serial port to pyserial and python-can):
 * the serial link and the slcan bus open their device exclusively: a second opener is refused
   (``in use by another process``) and writes nothing to the adapter, and retries with the back-off;
 * ``hil run`` on a device another process holds prints one line naming it and exits 2, with
-  nothing written to the actuator bus;
+  nothing written to the actuator bus (headless; with the cockpit, the same line before any UI);
 * ``hil run`` ends with the servo's 0 V frame and then python-can's close of the channel, and
   python-can never says the bus "was not properly shut down";
 * a non-ASCII line on the slcan line is a garbled line, counted, with the bus kept up;
@@ -14,6 +14,7 @@ On pseudo-terminals (a pty is a real serial port to pyserial and python-can):
 
 from __future__ import annotations
 
+import argparse
 import gc
 import logging
 import os
@@ -25,11 +26,15 @@ from pathlib import Path
 
 import pytest
 
+from common.geo import UtmProjection
 from drivers.can_codec import ActuatorBusCodec
 from drivers.can_link import SILENT_REOPEN_S, ReconnectingCanBus
+from drivers.gps import GpsDriver
 from drivers.serial_link import SerialByteLink
+from hil.core.process import core_spec
 from hil.sim.slcan_adapter import parse_frame
 from hil.sim.wire_links import open_raw_pty
+from hil.ui.launch import CoreRunning, spawn_core
 from test_transports import FakeClock
 
 REPO = Path(__file__).resolve().parents[1]
@@ -89,6 +94,24 @@ def test_a_second_serial_link_on_a_port_is_refused_and_retries_until_the_first_c
         second.close()
 
 
+def test_a_gps_port_taken_by_another_process_while_unplugged_is_down_in_use_in_its_health(pty) -> None:
+    _, path = pty
+    clock = FakeClock()
+    driver = GpsDriver(SerialByteLink(path, 38400, clock=clock), UtmProjection(17, True), stale_after_s=1.0)
+    other = SerialByteLink(path, 38400)
+    try:
+        assert other.open()  # e.g. another core, started while the adapter was out
+        driver.open()
+        driver.read(clock())
+        driver.health.update(clock())
+        assert driver.health.state == "error"
+        assert driver.health.error == f"serial port {path}: cannot open: in use by another process"
+        assert driver.health.rejected["in_use"] >= 1
+    finally:
+        driver.close()
+        other.close()
+
+
 def test_a_second_slcan_bus_on_an_adapter_is_refused_and_writes_nothing_to_it(pty) -> None:
     master, path = pty
     first = ReconnectingCanBus("slcan", path, 500_000)
@@ -139,6 +162,24 @@ def test_hil_run_on_a_gps_port_another_process_holds_says_so_in_one_line_and_com
             f"hil: serial port {gps} (gps) is in use by another process: is another core running on it?"]
         assert _drain(can_master) == b""  # the actuator bus was never opened, let alone commanded
         assert not (tmp_path / "run.mcap").exists()
+    finally:
+        holder.close()
+        for master, _ in ptys:
+            os.close(master)
+
+
+def test_the_cockpits_hil_run_on_a_port_another_process_holds_is_the_cores_one_line(tmp_path) -> None:
+    ptys = [open_raw_pty() for _ in range(3)]
+    (_, gps), (_, gyro), (_, can) = ptys
+    holder = SerialByteLink(gyro, 115200)
+    try:
+        assert holder.open()
+        args = argparse.Namespace(config=_boat_config(tmp_path, gps, gyro, can), socket=tmp_path / "run" / "core.sock",
+                                  duration=5, no_log=True)
+        with pytest.raises(CoreRunning) as refused:  # what hil run prints, exit 2, instead of starting the UI
+            spawn_core(core_spec(args, "boat"), timeout=120)
+        assert str(refused.value) == (
+            f"hil: serial port {gyro} (gyro) is in use by another process: is another core running on it?")
     finally:
         holder.close()
         for master, _ in ptys:
