@@ -59,15 +59,15 @@ BoatDevices = tuple[ByteSource, ByteSource, ReconnectingCanBus]  # open_boat_por
 def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: int | None = None,
              note: str | None = None) -> int:
     """The core's loop on the wall clock, serving the UI socket, until it is told to stop
-    (``hil.core.process.Lifetime``) or the duration ends; exit 2 when a core already serves the socket.
-    ``note``: a line for stderr once that check has passed (why the core runs headless)."""
+    (``hil.core.process.Lifetime``) or the duration ends; exit 2 when a core already serves the socket
+    or another process holds one of the boat's devices.
+    ``note``: a line for stderr once the checks have passed (the socket, the config, the boat's devices:
+    a refusal is its one line alone), saying why the core runs headless."""
     sock = Path(spec["socket"])
     hello = running_core(sock)
     if hello is not None:
         print(already_running(hello, sock), file=sys.stderr)
         return 2
-    if note is not None:
-        print(note, file=sys.stderr)
     sim = spec["kind"] == "sim"
     config_path = Path(spec["config"]) if spec.get("config") else None
     # The boat's config has no simulator sections (configs/boat.toml); the simulation's adds them.
@@ -86,6 +86,8 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
             close_devices(devices)
             print(held, file=sys.stderr)
             return 2
+    if note is not None:
+        print(note, file=sys.stderr)
     say = CoreLog()  # the core's log: each line with the core's t and the UTC time of day
     log = None
     if not spec.get("no_log"):

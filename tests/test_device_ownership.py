@@ -143,7 +143,7 @@ def _boat_config(tmp_path: Path, gps: str, gyro: str, can: str) -> Path:
 
 def _hil_run(cfg: Path, tmp_path: Path, *args: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        [sys.executable, "-m", "hil", "run", "--headless", "--config", str(cfg), "--socket",
+        [sys.executable, "-m", "hil", "run", "--config", str(cfg), "--socket",
          str(tmp_path / "run" / "core.sock"), "--log", str(tmp_path / "run.mcap"), *args],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
@@ -155,7 +155,7 @@ def test_hil_run_on_a_gps_port_another_process_holds_says_so_in_one_line_and_com
     holder = SerialByteLink(gps, 38400)  # another core's GPS port
     try:
         assert holder.open()
-        proc = _hil_run(_boat_config(tmp_path, gps, gyro, can), tmp_path, "--duration", "5")
+        proc = _hil_run(_boat_config(tmp_path, gps, gyro, can), tmp_path, "--headless", "--duration", "5")
         out, err = proc.communicate(timeout=120)
         assert proc.returncode == 2, (out, err)
         assert err.splitlines() == [
@@ -193,6 +193,7 @@ def test_hil_run_on_an_slcan_adapter_another_process_holds_leaves_its_channel_op
     try:
         assert holder.open()
         _drain(can_master)
+        # without --headless and without a terminal: headless, and the refusal is still one line alone
         proc = _hil_run(_boat_config(tmp_path, gps, gyro, can), tmp_path, "--duration", "5")
         out, err = proc.communicate(timeout=120)
         assert proc.returncode == 2, (out, err)
@@ -210,7 +211,7 @@ def test_hil_run_ends_with_zero_volts_then_closes_the_slcan_channel_without_a_wa
     ptys = [open_raw_pty() for _ in range(3)]
     (_, gps), (_, gyro), (can_master, can) = ptys
     try:
-        proc = _hil_run(_boat_config(tmp_path, gps, gyro, can), tmp_path, "--duration", "1", "--no-log")
+        proc = _hil_run(_boat_config(tmp_path, gps, gyro, can), tmp_path, "--headless", "--duration", "1", "--no-log")
         sent = bytearray()
         while proc.poll() is None:  # keep the pty's buffer from filling
             if select.select([can_master], [], [], 0.1)[0]:
