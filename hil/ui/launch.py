@@ -82,7 +82,9 @@ def _install_lifeline_words() -> None:
 def spawn_core(spec: dict[str, Any], *, stats_path: Path | None = None, output: Path | None = None,
                timeout: float = CORE_START_TIMEOUT_S) -> tuple[subprocess.Popen[bytes], Path]:
     """Start the core process and wait until its socket accepts; (process, its output file).
-    A simulated boat's core gets the read end of a lifeline: it ends when this process does."""
+    A simulated boat's core gets the read end of a lifeline: it ends when this process does.
+    A core that refuses to start in one line (exit 2: a device another process holds...) raises
+    ``CoreRunning`` with that line."""
     sock = Path(spec["socket"])
     hello = running_core(sock)
     if hello is not None:
