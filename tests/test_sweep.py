@@ -564,3 +564,85 @@ def test_text_columns_are_text_in_parquet_even_when_all_empty(tmp_path: Path) ->
     write_tables(tmp_path, [{"key": "a", "exit_code": 0, "status": "ok", "error": None, "stopped_by": None}])
     schema = pq.read_schema(tmp_path / "runs.parquet")
     assert schema.field("error").type == pa.string() and schema.field("stopped_by").type == pa.string()
+
+
+def _grpc_like_listener() -> tuple[socket.socket, int]:
+    """A listener that answers HTTP/2's preface with a SETTINGS frame, as a gRPC server (Ray's head) does."""
+    return _listener(bytes([0, 0, 0, 4, 0, 0, 0, 0, 0]))
+
+
+@pytest.mark.parametrize("kind", ["notanaddress", "http", "nothing", "silent", "http-server", "grpc"])
+def test_a_ray_address_is_checked_before_ray_is_asked(kind: str) -> None:
+    from hil.sweep.engines import EngineError, check_ray_address
+
+    answers = {"silent": None, "http-server": b"HTTP/1.0 400 Bad Request\r\nContent-Length: 0\r\n\r\n"}
+    srv, port = (_grpc_like_listener() if kind == "grpc" else _listener(answers[kind]) if kind in answers
+                 else (None, _free_port()))
+    address = {"notanaddress": "notanaddress", "http": f"http://127.0.0.1:{port}"}.get(kind, f"127.0.0.1:{port}")
+    try:
+        if kind == "grpc":
+            check_ray_address(address, timeout_s=5.0)  # a head's GCS port: accepted
+            return
+        with pytest.raises(EngineError) as caught:
+            check_ray_address(address, timeout_s=0.5)
+    finally:
+        if srv is not None:
+            srv.close()
+    said = str(caught.value)
+    assert said.startswith(f"--address {address}: ") and "\n" not in said, said
+    expected = {"notanaddress": "not a Ray address", "http": "not a Ray address", "nothing": "cannot reach the Ray head",
+                "silent": "does not answer as a Ray head", "http-server": "is not a Ray head"}[kind]
+    assert expected in said, said
+
+
+class _GoneEngine:
+    """An engine whose cluster goes away after its first run: every later handle fails for that."""
+
+    name = "ray"
+    slots = 1
+
+    class ClusterGone(Exception):
+        pass
+
+    def __init__(self, address: str | None, jobs: int | None) -> None:
+        self.submitted = 0
+
+    def submit(self, fn, *args):
+        self.submitted += 1
+        return self.submitted
+
+    def wait(self, handles, timeout_s):
+        return handles[:1]
+
+    def result(self, handle):
+        if handle > 1:
+            raise self.ClusterGone("the local raylet died")
+        return {"exit_code": 0, "summary": None}
+
+    def kill(self, handle) -> None: ...
+    def cancel(self, handle) -> None: ...
+
+    def workers(self) -> int:
+        return 1
+
+    def gone(self, exc: BaseException) -> str | None:
+        return f"{type(exc).__name__}: {exc}" if isinstance(exc, self.ClusterGone) else None
+
+    def close(self) -> None: ...
+
+
+def test_a_cluster_that_goes_away_stops_the_sweep_and_leaves_its_runs_for_the_next(
+        tmp_path: Path, short_plan: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    from hil.sweep import command, engines
+    from hil.sweep.grid import build_rows, load_missions
+
+    monkeypatch.setitem(engines.ENGINES, "ray", _GoneEngine)
+    monkeypatch.setattr(command, "_table_row", lambda row, outcome: {"key": row.key, "exit_code": 0, "status": "ok"})
+    rows = build_rows(None, load_missions([short_plan]), [1, 2, 3, 4], [1], [])
+    journal = Journal(tmp_path)
+    complete = command.execute(rows, "ray", None, None, 60.0, journal, None, command.Progress(4, sys.stderr, False))
+    journal.close()
+    assert complete is False
+    assert list(journal.rows) == [rows[0].key]  # the one run that finished; the others not recorded as crashed
+    err = capsys.readouterr().err
+    assert "the ray cluster is gone (ClusterGone: the local raylet died): stopping; 3 runs not done" in err, err

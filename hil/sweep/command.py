@@ -190,7 +190,8 @@ def execute(rows: list[Row], engine_name: str, address: str | None, jobs: int | 
     """Run ``rows`` on the engine (``fn``: ``run_row``, or a stand-in in the tests), each finished row
     into the journal at once; a run with no answer in ``2 timeout_s + grace_s`` (not counting the
     time the cluster had no worker) is killed.  False if the cluster had no worker for
-    ``no_workers_s``: the sweep stopped there, the unfinished rows left out of the journal."""
+    ``no_workers_s``, or the engine itself is lost (``Engine.gone``): the sweep stopped there, the
+    unfinished rows left out of the journal."""
     engine = start(engine_name, address, jobs)
     code = row_code()
     config_bytes = {row.key: pickle.dumps(row.config) for row in rows}
@@ -214,6 +215,13 @@ def execute(rows: list[Row], engine_name: str, address: str | None, jobs: int | 
                 try:
                     outcome = engine.result(handle)
                 except Exception as exc:  # noqa: BLE001 - the worker died under the run: a row with its error
+                    why = engine.gone(exc)
+                    if why is not None:  # not the run's doing: it and the rest are left for the next run
+                        progress.finish()
+                        print(f"hil sweep: the {engine.name} cluster is gone ({why}): stopping; "
+                              f"{len(queue) + len(in_flight) + 1} runs not done are left for the next run",
+                              file=sys.stderr)
+                        return False
                     result = _crashed_row(engine, row, exc)
                 else:
                     if summaries is not None and outcome.get("summary") is not None:

@@ -52,6 +52,9 @@ class Engine(Protocol):
     def kill(self, handle: Any) -> None: ...
     def cancel(self, handle: Any) -> None: ...
     def workers(self) -> int: ...
+    def gone(self, exc: BaseException) -> str | None:
+        """Why the engine itself is lost, when a handle's ``result`` raised ``exc`` for that reason
+        and not for the run's own (None: the run crashed, a row with its error)."""
     def close(self) -> None: ...
 
 
@@ -109,6 +112,44 @@ def check_dask_address(address: str, timeout_s: float = HANDSHAKE_S) -> None:
         raise EngineError(f"--address {address}: a Dask {kind or 'peer'} answers there, not the scheduler")
 
 
+# HTTP/2's client preface and an empty SETTINGS frame: a gRPC server (Ray's head, its GCS) answers
+# with a SETTINGS frame of its own (RFC 9113, Sec. 3.4); an HTTP/1 server, or anything else, does not.
+_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+_H2_SETTINGS = 4
+
+
+def check_ray_address(address: str, timeout_s: float = HANDSHAKE_S) -> None:
+    """Refuse, in one line, an ``--address`` that is no Ray head: a bad form, nothing listening, or a
+    listener that does not answer as a gRPC server within a bounded time (``ray.init`` itself
+    retries such an address without end).  ``auto`` and ``ray://`` (Ray Client) are Ray's to check."""
+    import socket
+
+    if address == "auto" or address.startswith("ray://"):
+        return
+    host, sep, port_text = address.rpartition(":")
+    if not sep or not host or "/" in address or not port_text.isdigit() or not 0 < int(port_text) < 65536:
+        raise EngineError(f"--address {address}: not a Ray address; expected HOST:PORT, the head's GCS port "
+                          "(`ray start --head` says it; 6379 by default)")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port_text)), timeout=timeout_s) as conn:
+            conn.settimeout(timeout_s)
+            conn.sendall(_H2_PREFACE)
+            header = b""
+            while len(header) < 9:
+                chunk = conn.recv(9 - len(header))
+                if not chunk:
+                    break
+                header += chunk
+    except socket.timeout:
+        raise EngineError(f"--address {address}: something listens there but does not answer as a Ray head "
+                          f"within {timeout_s:g} s (the dashboard's port? the head's GCS port is 6379 by default)") from None
+    except OSError as exc:
+        raise EngineError(f"--address {address}: cannot reach the Ray head ({' '.join(str(exc).split())[:200]})") from None
+    if len(header) < 9 or header[3] != _H2_SETTINGS:
+        raise EngineError(f"--address {address}: what answers there is not a Ray head (no gRPC); the head's GCS "
+                          "port is 6379 by default")
+
+
 def preflight(name: str, address: str | None) -> None:
     """What can be checked before the sweep's directory is made: the engine is installed, and
     ``--address`` is one of its schedulers (``EngineError``, one line)."""
@@ -117,6 +158,8 @@ def preflight(name: str, address: str | None) -> None:
             import ray  # noqa: F401
         except ImportError:
             raise EngineError("ray is not installed: pip install -e '.[sweep-ray]'") from None
+        if address is not None:
+            check_ray_address(address)
         return
     try:
         import distributed  # noqa: F401
@@ -233,6 +276,9 @@ class DaskEngine:
         self.slots = max(1, sum(nthreads.values()))  # workers that join later get rows too
         return len(nthreads)
 
+    def gone(self, exc: BaseException) -> str | None:
+        return None  # a scheduler that went away leaves no worker: the no-worker stop (command.execute)
+
     def close(self) -> None:
         self.client.close()
         if self._cluster is not None:
@@ -282,7 +328,16 @@ class RayEngine:
         self._ray.cancel(handle)
 
     def workers(self) -> int:
+        self.slots = max(1, int(self._ray.cluster_resources().get("CPU", 1)))  # nodes that join later get rows too
         return sum(1 for node in self._ray.nodes() if node.get("Alive") and node.get("Resources", {}).get("CPU"))
+
+    def gone(self, exc: BaseException) -> str | None:
+        # This process's own raylet, or the head, is gone: every handle fails so, run or not.
+        # (A NodeDiedError or WorkerCrashedError is one run's: its node or worker died under it.)
+        errors = self._ray.exceptions
+        if isinstance(exc, (errors.LocalRayletDiedError, errors.RaySystemError)):
+            return f"{type(exc).__name__}: {' '.join(str(exc).split())[:160]}"
+        return None
 
     def close(self) -> None:
         self._ray.shutdown()
