@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -286,6 +287,11 @@ def test_an_unwritable_log_folder_and_a_full_disk_leave_the_run_going(tmp_path: 
         assert summary["sim_time_s"] == 30.0 and summary["final_state"] == "Tracking"  # the run went on
         assert summary["log"]["ok"] is False and str(target) in summary["log"]["error"]
         assert summary["log_events"] and str(target) in summary["log_events"][0]["error"]
+        said = [line for line in proc.stderr.splitlines() if str(target) in line]
+        assert len(said) == 1, proc.stderr  # said once, where it happened
+        if target == Path("/dev/full"):  # a write that fails mid-run: said on the tick it is seen, not at the end
+            at = re.search(r"t=([0-9.]+) s: FIELD LOG FAILED", said[0])
+            assert at is not None and float(at.group(1)) < 5.0, said[0]
 
 
 def test_a_run_logs_into_the_repositorys_logs_folder_unless_told_otherwise(monkeypatch, tmp_path: Path) -> None:

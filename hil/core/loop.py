@@ -196,3 +196,15 @@ def percentile(values: list[float], q: float) -> float:
 
 def median(values: list[float]) -> float:
     return statistics.median(values) if values else math.nan
+
+
+UNBOUNDED_TICKS = 1 << 62
+
+
+def ticks_for(duration_s: float, rate_hz: float) -> int:
+    """The ticks a run of ``duration_s`` makes: as many as fit in it (a run never lasts longer than
+    asked; 1e-9 of a tick forgives the decimal's rounding, so 900 s at 100 Hz is 90 000 ticks), at
+    least one; unbounded for an infinite duration."""
+    if not math.isfinite(duration_s):
+        return UNBOUNDED_TICKS
+    return max(1, math.floor(duration_s * rate_hz + 1e-9))

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import select
 import signal
@@ -37,7 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
 
-from hil.core.loop import Loop, WallClock, loop_summary
+from hil.core.loop import Loop, WallClock, loop_summary, ticks_for
 from hil.core.protocol import DEFAULT_SOCKET, LineBuffer, ProtocolError, decode_line
 from hil.core.realtime import SlackCollector, realtime_process
 from hil.core.recording import RunLog, record_run_header, wall_clock_utc
@@ -359,7 +358,7 @@ def run_boat(cfg: Any, mission: Mission, core: Core, log: RunLog | None, duratio
     loop = Loop(cfg.loop.rate_hz, clock, core)
     loop.on_lateness = core.set_lateness
     loop.before_read.extend(hooks)
-    max_ticks = int(round(duration_s * cfg.loop.rate_hz)) if math.isfinite(duration_s) else 1 << 62
+    max_ticks = ticks_for(duration_s, cfg.loop.rate_hz)
     try:
         with realtime_process(cfg.loop.priority, cfg.loop.cpu, cfg.loop.lock_memory, say) as rt_status:
             clock.slack = SlackCollector(rt_status)

@@ -101,6 +101,8 @@ class Core:
         self.heading_fits: list[dict[str, Any]] = []  # every initial-heading leg's fit, failed ones too
         self.faults: list[dict[str, object]] = []
         self.log_events: list[dict[str, object]] = []  # the field log's trouble (disk full...), once
+        # Told the field log's trouble once, on the tick that sees it (t, error): the run's own line.
+        self.on_log_error: Callable[[float, str], None] | None = None
         self._pending_events: list[str] = []  # the operator's (recorded as such, replayed)
         self._pending_args: dict[str, dict[str, Any]] = {}  # arguments of this tick's events (mode)
         self._pending_origins: dict[str, str] = {}  # who asked, when not the cockpit (a ground station)
@@ -473,6 +475,8 @@ class Core:
         if error is not None and not self._log_error_reported:
             self._log_error_reported = True
             self.log_events.append({"t": round(t, 6), "error": error})
+            if self.on_log_error is not None:
+                self.on_log_error(t, error)
 
     def snapshot(self, t: float) -> dict[str, Any]:
         """What the operator is shown at time ``t``: plain JSON-able data (``hil.ui`` sends it over
@@ -530,6 +534,7 @@ class Core:
             "operator_age_s": None if self.operator_last_seen_t is None else t - self.operator_last_seen_t,
             "transitions": len(self.transitions),
             "failsafe_events": len(self.failsafe_events),
+            "log_error": str(self.log_events[0]["error"]) if self.log_events else None,
             "gcs": self.links_snapshot(t) if self.links_snapshot is not None else [],
         }
 

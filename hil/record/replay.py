@@ -413,7 +413,7 @@ def replay_log(
         out_log.put("/mission", 0.0, mission_doc)
 
     n_ticks = 0
-    t_first = t_last = 0.0
+    t_first = t_last = last_period = 0.0
     integrity = LogIntegrity()
     wall0 = time.perf_counter()
     recorded_transitions = 0
@@ -453,7 +453,7 @@ def replay_log(
             if on_tick is not None:
                 on_tick(core, t)
             n_ticks += 1
-            t_last = t
+            t_last, last_period = t, tick.period
             if speed is not None and speed > 0:
                 ahead = (t_last - t_first) / speed - (time.perf_counter() - wall0)
                 if ahead > 0:
@@ -462,7 +462,7 @@ def replay_log(
         core.close()  # (the servo's safe commands)
         _record_sent(bus, write_can, core.ports.tick.now)
     wall = time.perf_counter() - wall0
-    span = t_last - t_first
+    span = t_last - t_first + last_period if n_ticks else 0.0  # the run's time: its last tick lasts a period too
     divergence.ticks_compared = n_ticks
     sup = core.supervisor
     return {

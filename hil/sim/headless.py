@@ -18,7 +18,7 @@ import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable
 
-from hil.core.loop import LockstepClock, Loop, WallClock, loop_summary
+from hil.core.loop import LockstepClock, Loop, WallClock, loop_summary, ticks_for
 from hil.core.realtime import SlackCollector, realtime_process
 from hil.core.recording import RunLog, record_run_header, wall_clock_utc
 from hil.core.runtime import Core
@@ -112,6 +112,8 @@ def run_headless(
         start_utc = wall_clock_utc() if realtime else cfg.sim.gps.start_utc
         record_run_header(log, cfg, mission, command=command, seed=seed, sea_state=sea_state, start_utc=start_utc)
         write_truth = log.writer("/truth")
+        if log.error is None:  # (one that cannot be created was said when it was opened)
+            core.on_log_error = _say_log_failed
     metrics = RunMetrics()
     script = OperatorScript(cfg.scenario.arm_at_s, cfg.scenario.start_after_armed_s, mode) if scripted_operator else None
     faults = None
@@ -159,7 +161,7 @@ def run_headless(
     loop = Loop(cfg.loop.rate_hz, clock, core)
     loop.on_lateness = core.set_lateness
     loop.before_read.append(before_read)
-    max_ticks = int(round(duration_s * cfg.loop.rate_hz)) if math.isfinite(duration_s) else 1 << 62
+    max_ticks = ticks_for(duration_s, cfg.loop.rate_hz)
     wall0 = time.perf_counter()
     rt_status = None
     try:
@@ -191,7 +193,7 @@ def run_headless(
                  **({"realtime": rt_status.as_dict()} if rt_status is not None else {})},
         "sim_time_s": round(sim_time, 6),
         "stopped_by": stopped_by[0],
-        "duration_limit_s": round(duration_s, 3) if math.isfinite(duration_s) else None,
+        "duration_limit_s": round(duration_s, 6) if math.isfinite(duration_s) else None,
         "duration_limit_source": "ceiling" if ceiling else "duration",
         "wall_time_s": round(wall, 3),
         "realtime_factor": round(sim_time / wall, 2) if wall > 0 else None,
@@ -239,6 +241,11 @@ def run_headless(
 
 def _say(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
+
+
+def _say_log_failed(t: float, error: str) -> None:
+    """The field log's trouble, on the tick it is seen (the summary repeats it at the end)."""
+    _say(f"hil: t={t:.2f} s: FIELD LOG FAILED: {error}; the run goes on, NOT RECORDED from here")
 
 
 def duration_ceiling_s(cfg: SimConfig, mission: Mission, start_xy: tuple[float, float]) -> float:
