@@ -170,3 +170,12 @@ def test_output_cut_short_by_its_reader_ends_quietly() -> None:
                           cwd=REPO, capture_output=True, text=True, timeout=120)
     assert proc.stdout.startswith("mode=") and len(proc.stdout.splitlines()) == 1
     assert "Traceback" not in proc.stderr and "BrokenPipeError" not in proc.stderr, proc.stderr
+
+
+def test_ticks_for_a_duration_fit_in_it() -> None:
+    from hil.core.loop import UNBOUNDED_TICKS, ticks_for
+
+    assert ticks_for(900.0, 100.0) == 90_000 and ticks_for(0.3, 10.0) == 3  # decimals that are not exact in binary
+    assert ticks_for(97.375, 100.0) == 9737 and ticks_for(0.015, 100.0) == 1  # never longer than asked...
+    assert ticks_for(0.005, 100.0) == 1  # ...but at least one tick
+    assert ticks_for(float("inf"), 100.0) == ticks_for(1e308, 100.0) == UNBOUNDED_TICKS

@@ -205,6 +205,7 @@ def ticks_for(duration_s: float, rate_hz: float) -> int:
     """The ticks a run of ``duration_s`` makes: as many as fit in it (a run never lasts longer than
     asked; 1e-9 of a tick forgives the decimal's rounding, so 900 s at 100 Hz is 90 000 ticks), at
     least one; unbounded for an infinite duration."""
-    if not math.isfinite(duration_s):
+    ticks = duration_s * rate_hz
+    if not math.isfinite(ticks) or ticks >= UNBOUNDED_TICKS:
         return UNBOUNDED_TICKS
-    return max(1, math.floor(duration_s * rate_hz + 1e-9))
+    return max(1, math.floor(ticks + 1e-9))
