@@ -303,17 +303,21 @@ def _run_sim(args: argparse.Namespace) -> int:
         harness = harness or build_sim_core(cfg, mission, sea, seed, log=log)
         vehicle = build_vehicle(harness.core, gcs, mission, log=log)
     try:
-        summary = run_headless(
-            cfg, mission, seed=seed, sea_state=sea, duration_s=duration, realtime=realtime, harness=harness,
-            log=log, command=" ".join(["hil", *sys.argv[1:]]) if sys.argv else "hil sim", mode=mode,
-            injections=injections, scripted_operator=args.operator == "script",
-            hooks=[vehicle.poll] if vehicle is not None else None,
-            after_tick=[vehicle.after_tick] if vehicle is not None else None,
-        )
+        with _StopOnSignals() as stopped:
+            summary = run_headless(
+                cfg, mission, seed=seed, sea_state=sea, duration_s=duration, realtime=realtime, harness=harness,
+                log=log, command=" ".join(["hil", *sys.argv[1:]]) if sys.argv else "hil sim", mode=mode,
+                injections=injections, scripted_operator=args.operator == "script",
+                hooks=[vehicle.poll] if vehicle is not None else None,
+                after_tick=[vehicle.after_tick] if vehicle is not None else None, stop=stopped.asked,
+            )
     finally:
         if vehicle is not None:
             gcs_summary = vehicle.summary()
             vehicle.close()
+    if stopped.signal_name is not None:
+        print(f"hil: {stopped.signal_name}: the run stopped at t={summary['sim_time_s']:g} s; its summary and "
+              f"field log are whole", file=sys.stderr)
     if vehicle is not None:
         summary["gcs"] = gcs_summary
     if not _write_summary(args.summary_json, summary):
@@ -495,6 +499,36 @@ def _make_gcs_key(path: Path) -> int:
 
 def _sigterm(signum: int, frame: object) -> None:
     raise KeyboardInterrupt  # unwinds through the loop's finally: actuators to 0 V, ports closed
+
+
+class _StopOnSignals:
+    """While a headless run goes: SIGINT, SIGTERM or SIGHUP (a closed ssh session) ends it after the
+    tick in progress, with its summary and the field log finished as at any other end; a second
+    signal interrupts at once (``KeyboardInterrupt``)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+    def __init__(self) -> None:
+        self.signal_name: str | None = None
+        self._previous: dict[int, Any] = {}
+
+    def asked(self) -> bool:
+        return self.signal_name is not None
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        if self.signal_name is not None:
+            raise KeyboardInterrupt
+        self.signal_name = signal.Signals(signum).name
+
+    def __enter__(self) -> _StopOnSignals:
+        for sig in self.SIGNALS:
+            if signal.getsignal(sig) is not signal.SIG_IGN:  # (nohup's SIGHUP, a background job's SIGINT stay ignored)
+                self._previous[sig] = signal.signal(sig, self._on_signal)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
 
 
 def _has_terminal() -> bool:

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -179,3 +181,26 @@ def test_ticks_for_a_duration_fit_in_it() -> None:
     assert ticks_for(97.375, 100.0) == 9737 and ticks_for(0.015, 100.0) == 1  # never longer than asked...
     assert ticks_for(0.005, 100.0) == 1  # ...but at least one tick
     assert ticks_for(float("inf"), 100.0) == ticks_for(1e308, 100.0) == UNBOUNDED_TICKS
+
+
+@pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGTERM])
+def test_a_headless_run_ended_by_a_signal_writes_its_summary_and_says_so(tmp_path: Path, sig: signal.Signals) -> None:
+    summary, log = tmp_path / "s.json", tmp_path / "run.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "hil", "sim", "--headless", "--realtime", "--duration", "120",
+                             "--summary-json", str(summary), "--log", str(log)],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not (log.exists() and log.stat().st_size > 0) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(1.0)  # into the run
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1 and "Traceback" not in err, err
+    s = json.loads(summary.read_text())
+    assert s["stopped_by"] == "stop" and 0 < s["sim_time_s"] < 120
+    assert f"hil: {sig.name}: the run stopped at t=" in err, err
+    assert s["log"]["ok"] is True
