@@ -112,13 +112,38 @@ class GyroDriverConfig:
 
 @dataclass(frozen=True, slots=True)
 class EncodersConfig:
-    """The encoder node on the actuator bus: ENCODER_COUNTS frames and the encoders' scale."""
+    """The encoder node on the actuator bus: ENCODER_COUNTS frames, the encoders' scale and zero."""
 
     rate_hz: float = field(default=100.0, metadata={"range": (1.0, 1000.0)})  # frames a second
     # the throttle-arm encoder's scale (Table 4-1)
     throttle_deg_per_pulse: float = field(default=ENCODER_DEG_PER_PULSE, metadata={"range": (1e-6, 1.0)})
     # the steering-wheel encoder's scale (Table 4-1)
     steering_deg_per_pulse: float = field(default=ENCODER_DEG_PER_PULSE, metadata={"range": (1e-6, 1.0)})
+    # The zero (counts at throttle neutral / wheel centred) of a node whose counters are calibrated
+    # once; unset: kept from the core that ran before while the node's counters continue, else
+    # taken from the first frame (docs/drivers.md, "The encoders' zero").  Both or neither.
+    throttle_zero_count: int | None = field(default=None, metadata={
+        "range": (0, (1 << 24) - 1), "doc": "the throttle counter at neutral, calibrated (unset: kept or first frame)"})
+    steering_zero_count: int | None = field(default=None, metadata={
+        "range": (0, (1 << 24) - 1), "doc": "the steering counter with the wheel centred, calibrated (unset: kept or first frame)"})
+    # Each axis's travel, end stop to end stop: a first frame further than this from the zero or the
+    # last counts a core recorded is a node whose counters began again (the zero is not kept).
+    throttle_travel_deg: float = field(default=120.0, metadata={
+        "range": (1.0, 3600.0), "doc": "the throttle arm's travel, end stop to end stop (the kept zero's check)"})
+    steering_travel_deg: float = field(default=280.0, metadata={
+        "range": (1.0, 3600.0), "doc": "the steering wheel's travel, end stop to end stop (the kept zero's check)"})
+
+    def validate(self) -> str | None:
+        if (self.throttle_zero_count is None) != (self.steering_zero_count is None):
+            return "throttle_zero_count and steering_zero_count are set together (a calibrated zero) or not at all"
+        return None
+
+    @property
+    def calibrated_zero(self) -> tuple[int, int] | None:
+        """The config's zero counts (throttle, steering), or None."""
+        if self.throttle_zero_count is None or self.steering_zero_count is None:
+            return None
+        return self.throttle_zero_count, self.steering_zero_count
 
 
 @dataclass(frozen=True, slots=True)
