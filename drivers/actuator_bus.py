@@ -8,7 +8,8 @@ sequence are counted ``lost_frames``; a late or repeated frame (a step back of u
 to 127 in the 8-bit sequence, or none) is refused, ``out_of_order`` or
 ``duplicate_frame``, while the encoders are fresh (a frame taken within
 ``stale_after_s``); after a longer silence the next frame is taken whatever its
-sequence (``drivers.can_codec.EncoderAngleTracker``).
+sequence (``drivers.can_codec.EncoderAngleTracker``).  With an ``EncoderZero`` it says where the
+zero came from and keeps the state file that lets a restarted core keep it (``drivers.encoder_zero``).
 
 ``ServoDriver`` sends one DAC_COMMAND per tick (it is also the DAC node's
 watchdog heartbeat), clamped to +-10 V with an optional slew limit, and sends 0 V
@@ -43,6 +44,7 @@ import can
 from collections.abc import Callable
 
 from drivers.can_codec import ActuatorBusCodec, CanDecodeError, DacStatus, EncoderAngleTracker
+from drivers.encoder_zero import EncoderZero
 from drivers.ports import Health, PortBase
 from common.signals import EncoderAngles, ServoCommand
 
@@ -59,9 +61,11 @@ class EncoderDriver(PortBase):
         tracker: EncoderAngleTracker,
         stale_after_s: float = 0.1,
         on_status: Callable[[float, can.Message], None] | None = None,
+        zero: EncoderZero | None = None,
     ) -> None:
         super().__init__()
         self.bus, self.codec, self.tracker = bus, codec, tracker
+        self.zero = zero  # says where the zero came from and keeps it for the next core (None: neither)
         self.health = Health("encoders", stale_after_s)
         self.other_frames = 0
         self.latest: EncoderAngles | None = None
@@ -112,10 +116,16 @@ class EncoderDriver(PortBase):
             health.error = None
             out.append(EncoderAngles(t, throttle_deg, steering_deg, counts.sequence))
         if out:
-            self.latest = out[-1]
+            latest = self.latest = out[-1]
+            if self.zero is not None:
+                self.zero.note(t, tracker, (latest.throttle_deg, latest.steering_deg))
         self._sync_transport(bus)
         health.update(t)
         return out
+
+    def _close(self) -> None:
+        if self.zero is not None:
+            self.zero.write(self.tracker)  # the latest counts, for the next core
 
 
 class ServoDriver(PortBase):

@@ -7,8 +7,10 @@ layout and scaling (docs/drivers.md).  This module adds the project's own parts:
   signed difference between successive counts modulo 2^24, so the angle stays
   continuous when the counter wraps in either direction (Sec. 4.3: "24-bit
   up/down counters"); 0.008675 deg/pulse by default (Table 4-1).
-* the zero reference (counts at throttle neutral / wheel centred), taken from the
-  first frame (the power-up procedure puts both there) or given in the config;
+* the zero reference (counts at throttle neutral / wheel centred): given (the config's
+  calibrated zero), chosen at the first frame (``first_zero``: ``drivers.encoder_zero`` keeps
+  the zero of the core that ran before while the node's counters continue), or taken from the
+  first frame (the power-up procedure puts both there);
 * the frame sequence counter (8 bits), so lost frames are counted and late ones refused: the
   step from the last frame taken, in (-128, 128], is forward for 1..128 (step - 1 frames lost),
   a repeat for 0 and a late frame for -127..-1 (``sequence_step``).  A late or repeated frame
@@ -38,6 +40,7 @@ python-can Messages by their slots (checked against the constructor at import).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
@@ -452,16 +455,20 @@ class EncoderAngleTracker:
     """Counts -> continuous angles (deg) with wrap handling, zero reference, lost-frame counting and
     late or repeated frames refused (the module docstring).
 
-    ``deg_per_pulse``: the encoders' scale, one value for both or (throttle, steering)."""
+    ``deg_per_pulse``: the encoders' scale, one value for both or (throttle, steering);
+    ``zero_counts``: the zero, given; else ``first_zero(throttle_count, steering_count)`` gives it at
+    the first frame (``drivers.encoder_zero.EncoderZero.choose``), else the first frame's counts."""
 
     def __init__(
         self,
         deg_per_pulse: float | tuple[float, float],
         zero_counts: tuple[int, int] | None = None,
+        first_zero: Callable[[int, int], tuple[int, int]] | None = None,
     ) -> None:
         scale = deg_per_pulse if isinstance(deg_per_pulse, tuple) else (deg_per_pulse, deg_per_pulse)
         self.throttle_deg_per_pulse, self.steering_deg_per_pulse = scale
         self.zero_counts = zero_counts
+        self.first_zero = first_zero
         self._last: EncoderCounts | None = None
         self._pulses = [0, 0]
         self.lost_frames = 0
@@ -481,7 +488,9 @@ class EncoderAngleTracker:
         last = self._last
         if last is None:
             if self.zero_counts is None:
-                self.zero_counts = (counts.throttle_count, counts.steering_count)
+                first_zero = self.first_zero
+                self.zero_counts = ((counts.throttle_count, counts.steering_count) if first_zero is None
+                                    else first_zero(counts.throttle_count, counts.steering_count))
             self._pulses = [
                 signed_count_delta(counts.throttle_count, self.zero_counts[0]),
                 signed_count_delta(counts.steering_count, self.zero_counts[1]),
@@ -518,3 +527,8 @@ class EncoderAngleTracker:
         self._last = counts
         self.refused_in_row, self._refused_sequence = 0, -1
         return self._pulses[0] * self.throttle_deg_per_pulse, self._pulses[1] * self.steering_deg_per_pulse
+
+    @property
+    def last_counts(self) -> EncoderCounts | None:
+        """The last frame taken (None before the first)."""
+        return self._last

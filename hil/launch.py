@@ -27,7 +27,7 @@ from hil.core.config import DEFAULT_MISSION, Config, ConfigError
 from hil.core.config import load_config as load_boat_config
 from hil.core.configuration import parse_overrides, with_values
 from hil.core.gcs import build_vehicle, gcs_settings
-from hil.core.ports import build_core, open_boat_ports
+from hil.core.ports import build_core, kept_zero_file, open_boat_ports
 from hil.core.process import (
     ChartWatch,
     CoreLog,
@@ -96,7 +96,8 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
         gps, gyro, bus = open_boat_ports(cfg)
         # (a ReconnectingCanBus is python-can's bus as the drivers use it: recv, send, shutdown)
         core = build_core(cfg, mission.to_local(projection), projection, gps, gyro, bus,  # type: ignore[arg-type]
-                          log=log, geofence=build_geofence(cfg, mission, projection))
+                          log=log, geofence=build_geofence(cfg, mission, projection),
+                          zero_file=kept_zero_file(cfg), say=say)  # the encoders' zero, kept across restarts
     say.t_source = lambda: core.state.t
     if spec.get("mode"):
         try:

@@ -7,6 +7,8 @@
   logs/ (``hil.record.field_log.default_log_path`` reads ``HIL_LOGS_DIR``).
 * The default core socket (``hil.core.protocol``, under ``XDG_RUNTIME_DIR``) is the session's own,
   so the suite never meets a core the user is running, nor another session's (``-n 2``).
+* So is ``XDG_STATE_HOME``, where the boat's cores keep the encoders' zero
+  (``drivers.encoder_zero``): a test's ``hil run`` never reads or writes the user's.
 """
 
 from __future__ import annotations
@@ -22,6 +24,9 @@ import pytest
 _RUNTIME_DIR = tempfile.mkdtemp(prefix="hil-test-runtime-")
 os.environ["XDG_RUNTIME_DIR"] = _RUNTIME_DIR
 atexit.register(shutil.rmtree, _RUNTIME_DIR, ignore_errors=True)
+_STATE_DIR = tempfile.mkdtemp(prefix="hil-test-state-")
+os.environ["XDG_STATE_HOME"] = _STATE_DIR
+atexit.register(shutil.rmtree, _STATE_DIR, ignore_errors=True)
 
 
 @pytest.fixture(autouse=True, scope="session")

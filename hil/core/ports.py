@@ -14,6 +14,7 @@ thresholds the ports' health reports against.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import can
@@ -22,6 +23,7 @@ from common.geo import UtmProjection
 from drivers.actuator_bus import EncoderDriver, ServoDriver
 from drivers.can_codec import ActuatorBusCodec, EncoderAngleTracker
 from drivers.can_link import ReconnectingCanBus
+from drivers.encoder_zero import LOG_TOPIC as KEPT_ZERO_TOPIC, EncoderZero, RecordedZero, ZeroFile
 from drivers.gps import GpsDriver
 from drivers.gyro import GyroCodec, GyroDriver, LineGyroCodec, MavlinkGyroCodec
 from drivers.log_transports import TapByteSource, TapCanBus
@@ -79,11 +81,15 @@ def build_ports(
     servo: bool = True,
     log: Recorder | None = None,
     tick: TickTime | None = None,
+    zero_file: ZeroFile | None = None,
+    recorded_zero: RecordedZero | None = None,
+    say: Callable[[str], None] | None = None,
 ) -> Ports:
     """The drivers on the given transports, opened.  ``gps`` needs ``projection`` (the run's UTM
     zone); ``gyro_decoder`` replaces the configured protocol's codec; ``servo=False`` leaves the
     servo driver out (nothing is commanded: an import); ``tick``: the clock of the tick being run,
-    when ports built apart share one."""
+    when ports built apart share one.  The encoders' zero (``drivers.encoder_zero``): ``zero_file``
+    is read and kept (the boat), ``recorded_zero`` is what it held (a replay), ``say`` the core's log."""
     fs = cfg.supervisor.failsafe
     d = cfg.drivers
     ports = Ports(tick=tick if tick is not None else TickTime())
@@ -104,16 +110,28 @@ def build_ports(
         if log is not None:
             bus = TapCanBus(bus, log.writer("/raw/can"), tick)  # type: ignore[assignment]
         codec = actuator_codec(cfg)
-        tracker = EncoderAngleTracker((d.encoders.throttle_deg_per_pulse, d.encoders.steering_deg_per_pulse))
+        e = d.encoders
+        scale = (e.throttle_deg_per_pulse, e.steering_deg_per_pulse)
+        zero = EncoderZero.build(scale, (e.throttle_travel_deg, e.steering_travel_deg), e.calibrated_zero,
+                                 zero_file=zero_file, recorded=recorded_zero, say=say)
+        if zero is not None and zero.recorded is not None and log is not None:
+            log.put(KEPT_ZERO_TOPIC, 0.0, zero.recorded.as_dict())  # what a replay chooses from (hil.record.replay)
+        tracker = EncoderAngleTracker(scale, e.calibrated_zero, zero.choose if zero is not None else None)
         if servo:
             ports.servo = ServoDriver(bus, codec, slew_limit_v_per_s=d.servo.slew_v_per_s,
                                       stale_after_s=fs.dac_ack_timeout_s)  # stale: as dac_silent
         ports.encoders = EncoderDriver(bus, codec, tracker, stale_after_s=fs.encoder_stale_s,
-                                       on_status=ports.servo.take_status if ports.servo is not None else None)
+                                       on_status=ports.servo.take_status if ports.servo is not None else None,
+                                       zero=zero)
     for port in (ports.gps, ports.gyro, ports.encoders, ports.servo):
         if port is not None:
             port.open()
     return ports
+
+
+def kept_zero_file(cfg: Config) -> ZeroFile:
+    """The state file in which the boat's cores keep the encoders' zero for the next (its CAN channel's)."""
+    return ZeroFile.for_channel(cfg.ports.can.interface, cfg.ports.can.channel)
 
 
 def open_boat_ports(cfg: Config) -> tuple[ByteSource, ByteSource, ReconnectingCanBus]:
@@ -139,11 +157,15 @@ def _serial(c: SerialPortConfig) -> SerialByteLink:
 
 def build_core(
     cfg: Config, path: LocalPath, projection: UtmProjection, gps_source: ByteSource, gyro_source: ByteSource,
-    bus: can.BusABC, log: Recorder | None = None, geofence: Geofence | None = None,
+    bus: can.BusABC, log: Recorder | None = None, geofence: Geofence | None = None, *,
+    zero_file: ZeroFile | None = None, recorded_zero: RecordedZero | None = None,
+    say: Callable[[str], None] | None = None,
 ) -> Core:
     """The core on the drivers on the given transports: the same code on the boat, in the lockstep
-    simulation (in-memory links), on the wire (pseudo-terminals, SLCAN, UDP) and in replay."""
-    ports = build_ports(cfg, projection, gps=gps_source, gyro=gyro_source, bus=bus, log=log)
+    simulation (in-memory links), on the wire (pseudo-terminals, SLCAN, UDP) and in replay; the
+    encoders' zero as ``build_ports`` says."""
+    ports = build_ports(cfg, projection, gps=gps_source, gyro=gyro_source, bus=bus, log=log,
+                        zero_file=zero_file, recorded_zero=recorded_zero, say=say)
     core = Core(cfg, path, ports, geofence)
     core.projection = projection
     core.log = log

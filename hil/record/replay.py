@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
+from drivers.encoder_zero import LOG_TOPIC as KEPT_ZERO_TOPIC, RecordedZero
 from drivers.log_transports import FrameWrite, ReplayByteSource, ReplayCanBus, frame_from_dict, write_frame
 from hil.core.config import Config, upgrade_config
 from hil.core.configuration import ConfigError, build
@@ -348,9 +349,9 @@ def read_header(path: Path) -> dict[str, dict[str, Any]]:
     header: dict[str, dict[str, Any]] = {}
     integrity = LogIntegrity()
     for m in read_log(path, integrity=integrity):
-        if m.topic in HEADER_TOPICS:
+        if m.topic in HEADER_TOPICS or m.topic == KEPT_ZERO_TOPIC:  # (the kept zero: before /run, if any)
             header[m.topic] = m.payload
-        if len(header) == len(HEADER_TOPICS) or m.topic == "/tick":
+        if all(topic in header for topic in HEADER_TOPICS) or m.topic == "/tick":
             break
     else:
         if "/config" not in header and (integrity.ended is not None or integrity.damaged_chunks):
@@ -398,15 +399,22 @@ def replay_log(
     projection = mission.projection()
     path_local = mission.to_local(projection)
     gps_src, gyro_src, bus = ReplayByteSource(), ReplayByteSource(), ReplayCanBus()
+    kept_zero = header.get(KEPT_ZERO_TOPIC)  # the encoders' zero the boat's core read (drivers.encoder_zero)
+    try:
+        recorded_zero = RecordedZero.from_dict(kept_zero) if kept_zero is not None else None
+    except ValueError as exc:
+        raise ReplayError(f"{p}: its {KEPT_ZERO_TOPIC} does not load ({exc})") from None
     # No taps on the transports: the replay's own log takes the raw traffic received as the log
     # holds it (``_copy_inputs``), and the servo's frames from the replay bus after each tick.
     core = build_core(cfg, path_local, projection, gps_src, gyro_src, bus,  # type: ignore[arg-type]
-                      geofence=build_geofence(cfg, mission, projection))
+                      geofence=build_geofence(cfg, mission, projection), recorded_zero=recorded_zero)
     divergence = Divergence()
     recorder = ReplayRecorder(divergence, out_log)
     core.log = recorder
     write_can = out_log.writer("/raw/can") if out_log is not None else None
     if out_log is not None:
+        if kept_zero is not None:
+            out_log.put(KEPT_ZERO_TOPIC, 0.0, kept_zero)
         run = dict(header.get("/run") or {})
         out_log.put("/run", 0.0, {**run, "command": f"hil replay {p}", "replay_of": str(p)})
         out_log.put("/config", 0.0, dataclasses.asdict(cfg))
