@@ -4,7 +4,7 @@
 encoder and DAC nodes behind a simulated SLCAN adapter; ``hil run --headless --config FILE`` is the
 boat's command with only the device names changed in its config.  A client on the core's socket
 arms the boat, ``hil estop`` (the remote e-stop) stops it, and the field log ``hil run`` wrote
-replays exactly.  Real time: waits are on conditions with generous timeouts.
+replays exactly; a second ``hil run`` on the still-powered devices keeps the first's encoder zero.  Real time: waits are on conditions with generous timeouts.
 """
 
 from __future__ import annotations
@@ -39,7 +39,8 @@ def _serving(sock: Path) -> bool:
         return False
 
 
-def test_hil_run_on_served_devices_arms_takes_a_remote_estop_and_its_log_replays(tmp_path: Path) -> None:
+def test_hil_run_on_served_devices_arms_takes_a_remote_estop_and_its_log_replays_and_a_restart_keeps_the_zero(
+        tmp_path: Path) -> None:
     link_dir = tmp_path / "dev"
     devices = subprocess.Popen(
         [sys.executable, "-m", "hil", "sim", "--headless", "--wire", "--devices-only", "--duration", "60",
@@ -85,6 +86,17 @@ def test_hil_run_on_served_devices_arms_takes_a_remote_estop_and_its_log_replays
         out, _ = core.communicate(timeout=30)
         assert core.returncode == 0, out
         assert "final state" in out
+        assert ("encoders: zero taken from the first frame (no zero kept for this CAN channel): the throttle arm "
+                "must be at neutral and the wheel centred now") in out
+        # A core started again while the encoder node stays powered keeps the first one's zero.
+        restarted = subprocess.run(
+            [sys.executable, "-m", "hil", "run", "--headless", "--config", str(cfg), "--socket", str(sock),
+             "--log", str(tmp_path / "restarted.mcap"), "--duration", "3"],
+            cwd=REPO, capture_output=True, text=True, timeout=60,
+        )
+        assert restarted.returncode == 0, restarted.stdout + restarted.stderr
+        assert "encoders: zero kept from the core that ran until " in restarted.stdout, restarted.stdout
+        assert "(the node's counters continue): throttle arm at 0.0 deg, wheel 0.0 deg" in restarted.stdout
     finally:
         for proc in (core, devices):
             if proc is not None and proc.poll() is None:
@@ -94,3 +106,4 @@ def test_hil_run_on_served_devices_arms_takes_a_remote_estop_and_its_log_replays
     assert [e["to"] for e in result["events"]][:2] == ["Armed", "Recovery"]
     assert result["divergence"]["exact"] is True, result["divergence"]
     assert not os.path.exists(sock)  # the core removed its socket
+    assert replay_log(tmp_path / "restarted.mcap")["divergence"]["exact"] is True  # with the kept zero
