@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -222,7 +223,13 @@ def _core(cfg: SimConfig, channel: str, gps: MemoryByteLink, gyro: MemoryByteLin
 def _hold_arm(world: SimWorld, throttle_deg: float, steering_deg: float) -> None:
     """The throttle arm and the wheel put there and held (a hand; the engine in gear)."""
     for axis, deg in ((world.throttle, throttle_deg), (world.steering, steering_deg)):
-        axis.theta, axis.omega, axis.stuck = deg / 57.29577951308232, 0.0, True
+        axis.theta, axis.omega, axis.stuck = math.radians(deg), 0.0, True
+
+
+def _neutral_counts(world: SimWorld) -> tuple[int, int]:
+    """The simulated node's counts with the arm at neutral and the wheel centred (where it powered up)."""
+    throttle, steering = world.encoders.encoders
+    return throttle.count(0.0), steering.count(0.0)
 
 
 def _run(world: SimWorld, core: Core, ticks: range) -> None:
@@ -252,30 +259,24 @@ def test_a_core_restarted_against_the_same_encoder_node_keeps_the_angle(tmp_path
     assert len(second) == 1 and second[0].startswith("encoders: zero kept from the core that ran until ")
     assert second[0].endswith("(the node's counters continue): throttle arm at 24.0 deg, wheel 45.0 deg")
     restarted.close()
-    assert json.loads(store.path.read_text(encoding="utf-8"))["zero"] == list(first_zero(world))
-
-
-def first_zero(world: SimWorld) -> tuple[int, int]:
-    """The simulated node's counts at neutral and centred (where it powered up)."""
-    throttle, steering = world.encoders.encoders
-    return throttle.count(0.0), steering.count(0.0)
+    assert json.loads(store.path.read_text(encoding="utf-8"))["zero"] == list(_neutral_counts(world))
 
 
 def test_a_power_cycled_node_is_not_taken_for_the_one_that_ran_on(tmp_path: Path) -> None:
     store = ZeroFile(tmp_path / "encoders.json")
     cfg, channel, world, gps, gyro, path, projection = _sim()
-    store.save(RecordedZero(first_zero(world), first_zero(world), 0.0))  # another node's counters
+    store.save(RecordedZero(_neutral_counts(world), _neutral_counts(world), 0.0))  # another node's counters
     cfg, channel, world, gps, gyro, path, projection = _sim(seed=4)  # the node powered up again, at other counts
     lines: list[str] = []
     core = _core(cfg, channel, gps, gyro, path, projection, store, lines)
     _run(world, core, range(0, 20))
-    assert core.encoders.tracker.zero_counts == first_zero(world)
+    assert core.encoders.tracker.zero_counts == _neutral_counts(world)
     assert "the node was restarted" in lines[0]
 
 
 def test_a_boat_log_with_a_kept_zero_replays_exactly(tmp_path: Path) -> None:
     cfg, channel, world, gps, gyro, path, projection = _sim()
-    neutral = first_zero(world)
+    neutral = _neutral_counts(world)
     _hold_arm(world, 24.0, 45.0)  # where the core that crashed left them
     throttle, steering = world.encoders.encoders
     store = ZeroFile(tmp_path / "encoders.json")
