@@ -206,7 +206,8 @@ class EncoderZero:
             return (f"encoders: zero kept from the core that ran until {self.recorded.until_text} "
                     f"(the node's counters continue): {at}")
         why = f" ({self._why_first})" if self._why_first else ""
-        return f"encoders: zero taken from the first frame{why}: the throttle arm must be at neutral and the wheel centred now"
+        return (f"encoders: zero taken from the first frame{why}: "
+                "the throttle arm must be at neutral and the wheel centred now")
 
     def write(self, tracker: EncoderAngleTracker) -> None:
         """This core's zero and latest counts into the state file; a failure is said once, never raised."""

@@ -4,7 +4,8 @@
 encoder and DAC nodes behind a simulated SLCAN adapter; ``hil run --headless --config FILE`` is the
 boat's command with only the device names changed in its config.  A client on the core's socket
 arms the boat, ``hil estop`` (the remote e-stop) stops it, and the field log ``hil run`` wrote
-replays exactly; a second ``hil run`` on the still-powered devices keeps the first's encoder zero.  Real time: waits are on conditions with generous timeouts.
+replays exactly; a second ``hil run`` on the still-powered devices keeps the first's encoder zero.
+Real time: waits are on conditions with generous timeouts.
 """
 
 from __future__ import annotations

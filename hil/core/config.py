@@ -123,9 +123,11 @@ class EncodersConfig:
     # once; unset: kept from the core that ran before while the node's counters continue, else
     # taken from the first frame (docs/drivers.md, "The encoders' zero").  Both or neither.
     throttle_zero_count: int | None = field(default=None, metadata={
-        "range": (0, (1 << 24) - 1), "doc": "the throttle counter at neutral, calibrated (unset: kept or first frame)"})
+        "range": (0, (1 << 24) - 1),
+        "doc": "the throttle counter at neutral, calibrated (unset: kept or first frame)"})
     steering_zero_count: int | None = field(default=None, metadata={
-        "range": (0, (1 << 24) - 1), "doc": "the steering counter with the wheel centred, calibrated (unset: kept or first frame)"})
+        "range": (0, (1 << 24) - 1),
+        "doc": "the steering counter with the wheel centred, calibrated (unset: kept or first frame)"})
     # Each axis's travel, end stop to end stop: a first frame further than this from the zero or the
     # last counts a core recorded is a node whose counters began again (the zero is not kept).
     throttle_travel_deg: float = field(default=120.0, metadata={
