@@ -82,7 +82,7 @@ class Chart:
     states: tuple[StateSpec, ...]
     transitions: tuple[TransitionSpec, ...]
     initial: str
-    active: str = ""
+    active: str = ""  # the active leaf; "" until ``start``, when the chart is in no state
     entered_at: dict[str, float] = field(default_factory=dict)
     _by_name: dict[str, StateSpec] = field(default_factory=dict)
     _lineages: dict[str, list[str]] = field(default_factory=dict)
@@ -125,12 +125,18 @@ class Chart:
             spec = self._by_name[spec.initial]
         return spec.name
 
+    def active_lineage(self) -> list[str]:
+        """The active leaf and its ancestors; [] before ``start`` (a ground station's command can
+        come in before the chart's first step)."""
+        return self.lineage(self.active) if self.active else []
+
     def in_state(self, name: str) -> bool:
-        return name in self.lineage(self.active)
+        """Whether ``name`` is the active leaf or one of its ancestors (False before ``start``)."""
+        return name in self.active_lineage()
 
     def available_events(self) -> list[str]:
         """The events some transition of the active lineage listens to (guards not evaluated)."""
-        lineage = self.lineage(self.active)
+        lineage = self.active_lineage()
         out: list[str] = []
         for tr in self.transitions:
             if tr.event is not None and tr.source in lineage and tr.event not in out:

@@ -445,3 +445,23 @@ def test_transition_to_the_grandparent_composite_re_enters_it():
     chart.step(2.0, ev("to_grandparent"), ctx)
     assert chart.active == "A"
     assert ctx.log == ["exit_B", "exit_P", "exit_R", "enter_R", "enter_P", "enter_A"]
+
+
+# -------------------------------------------------------------------- before the first step
+def test_before_start_the_chart_is_in_no_state():
+    chart = Chart(SMALL_STATES, SMALL_TRANSITIONS, initial="P")
+    assert chart.active == ""
+    assert not chart.in_state("P") and not chart.in_state("A")
+    assert chart.available_events() == []
+
+
+def test_the_supervisor_is_not_armed_before_its_first_step():
+    """A ground station's ARM can be polled before tick 0's chart step (it raised KeyError: '')."""
+    from hil.sim.config import load_config
+    from supervisor.mission import LocalPath, LocalWaypoint
+    from supervisor.supervisor import Supervisor
+
+    path = LocalPath((LocalWaypoint(100.0, 0.0, 5.0, None), LocalWaypoint(200.0, 0.0, 5.0, None)))
+    sup = Supervisor(load_config().supervisor, path, None)
+    assert sup.armed is False
+    assert "arm" not in sup.available_events() and "estop" in sup.available_events()
