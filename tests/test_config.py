@@ -114,12 +114,12 @@ def test_unknown_top_level_table(tmp_path):
 
 def test_wrong_type_expected_a_number(tmp_path):
     p = write(tmp_path / "c.toml", '[observers.smo.xy]\nphi = "abc"\n')
-    assert str(load_error(p)) == f"{p}: observers.smo.xy.phi: expected a number, got 'abc'"
+    assert str(load_error(p)) == f'{p}: observers.smo.xy.phi: expected a number, got a string "abc"'
 
 
 def test_bool_is_not_a_number(tmp_path):
     err = load_error(write(tmp_path / "c.toml", "[loop]\nrate_hz = true\n"))
-    assert err.message == "expected a number, got True"
+    assert err.message == "expected a number, got a boolean true"
 
 
 def test_integer_is_accepted_for_a_number_and_becomes_float(tmp_path):
@@ -130,25 +130,25 @@ def test_integer_is_accepted_for_a_number_and_becomes_float(tmp_path):
 
 def test_float_is_not_an_integer(tmp_path):
     err = load_error(write(tmp_path / "c.toml", "[observers.smo]\nsubsteps = 2.0\n"))
-    assert (err.where, err.message) == ("observers.smo.substeps", "expected an integer, got 2.0")
+    assert (err.where, err.message) == ("observers.smo.substeps", "expected an integer, got a float 2.0")
 
 
 def test_wrong_type_for_bool_and_string(tmp_path):
     err = load_error(write(tmp_path / "a.toml", "[supervisor.heading]\nintegral_surface = 1\n"))
-    assert err.message == "expected true or false, got 1"
+    assert err.message == "expected true or false, got an integer 1"
     err = load_error(write(tmp_path / "b.toml", "[drivers]\ndbc = 3\n"))
-    assert err.message == "expected a string, got 3"
+    assert err.message == "expected a string, got an integer 3"
 
 
 def test_scalar_where_a_table_is_expected(tmp_path):
     err = load_error(write(tmp_path / "c.toml", "loop = 5\n"))
-    assert (err.where, err.message) == ("loop", "expected a table, got 5")
+    assert (err.where, err.message) == ("loop", "expected a table, got an integer 5")
 
 
 def test_literal_choice(tmp_path):
     err = load_error(write(tmp_path / "c.toml", '[observers.smo]\nmeasurement_policy = "sometimes"\n'))
     assert err.where == "observers.smo.measurement_policy"
-    assert err.message == "expected one of 'hold', 'new', 'predict', got 'sometimes'"
+    assert err.message == 'expected one of "hold", "new", "predict", got a string "sometimes"'
 
 
 def test_out_of_range_number(tmp_path):
@@ -293,24 +293,24 @@ def test_base_loop_is_an_error(tmp_path):
     write(tmp_path / "b.toml", 'base = "a.toml"\n')
     err = load_error(a)
     assert err.where == "base"
-    assert err.message == "the base chain loops back to this file"
-    assert err.source.endswith("a.toml")
+    assert err.message == '"a.toml" loops back to a file of the base chain'
+    assert err.source.endswith("b.toml")  # the file whose base key closes the loop
 
 
 def test_base_pointing_to_itself_is_a_loop(tmp_path):
     a = write(tmp_path / "a.toml", 'base = "a.toml"\n')
-    assert load_error(a).message == "the base chain loops back to this file"
+    assert load_error(a).message == '"a.toml" loops back to a file of the base chain'
 
 
-def test_missing_base_names_the_base_file(tmp_path):
+def test_missing_base_names_the_file_with_the_base_key(tmp_path):
     leaf = write(tmp_path / "leaf.toml", 'base = "gone.toml"\n')
     err = load_error(leaf)
-    assert str(err) == f"{tmp_path / 'gone.toml'}: file not found"
+    assert str(err) == f"{leaf}: base: \"gone.toml\" ({tmp_path / 'gone.toml'}): file not found"
 
 
 def test_base_must_be_a_string(tmp_path):
     err = load_error(write(tmp_path / "leaf.toml", "base = 5\n"))
-    assert (err.where, err.message) == ("base", "expected a file name, got 5")
+    assert (err.where, err.message) == ("base", "expected a file name, got an integer 5")
 
 
 def test_invalid_toml_in_base_names_the_base(tmp_path):
@@ -326,3 +326,78 @@ def test_wrong_value_in_the_base_file_is_reported_against_the_base(tmp_path):
     err = load_error(leaf)
     assert err.where == "loop.rate_hz"
     assert err.source == str(root)
+
+
+# ----------------------------------------------------- files that are not config files, values shown
+def _fifo(path: Path) -> Path:
+    import os
+
+    os.mkfifo(path)
+    return path
+
+
+def _loop(path: Path) -> Path:
+    path.symlink_to(path.name)
+    return path
+
+
+@pytest.mark.parametrize(
+    "make, reason",
+    [
+        (_fifo, "is a named pipe (FIFO), not a regular file"),  # opened without blocking
+        (_loop, "a symlink loop (too many levels of symbolic links)"),
+        (lambda p: p.mkdir() or p, "is a directory, not a config file"),
+    ],
+)
+def test_a_path_that_is_not_a_config_file_is_one_line(tmp_path, make, reason):
+    p = make(tmp_path / "c.toml")
+    assert str(load_error(p)) == f"{p}: {reason}"
+
+
+def test_a_device_is_refused_unread():
+    assert str(load_error(Path("/dev/zero"))) == "/dev/zero: is a device, not a regular file"
+
+
+def test_a_config_larger_than_the_limit_is_refused_unread(tmp_path):
+    from hil.core.configuration import MAX_CONFIG_BYTES
+
+    p = tmp_path / "huge.toml"
+    with p.open("wb") as f:
+        f.truncate(MAX_CONFIG_BYTES + 1)  # sparse: nothing is written
+    assert str(load_error(p)) == f"{p}: larger than 16 MiB: not a config file"
+
+
+@pytest.mark.parametrize(
+    "base, reason",
+    [
+        ("fifo", "is a named pipe (FIFO), not a regular file"),
+        ("loop", "a symlink loop (too many levels of symbolic links)"),
+        ("/dev/zero", "is a device, not a regular file"),
+        (".", "is a directory, not a config file"),
+    ],
+)
+def test_a_base_that_cannot_be_read_names_the_file_with_the_base_key(tmp_path, base, reason):
+    _fifo(tmp_path / "fifo")
+    _loop(tmp_path / "loop")
+    leaf = write(tmp_path / "leaf.toml", f'base = "{base}"\n')
+    err = load_error(leaf)
+    assert (err.source, err.where) == (str(leaf), "base")
+    assert err.message == f'"{base}" ({tmp_path / base}): {reason}'
+
+
+def test_a_base_with_a_nul_byte_is_one_line(tmp_path):
+    leaf = write(tmp_path / "leaf.toml", 'base = "boat.toml\\u0000x"\n')
+    assert str(load_error(leaf)) == (
+        f'{leaf}: base: "boat.toml\\u0000x" ({tmp_path}/boat.toml\\u0000x): the file name holds a NUL byte')
+
+
+def test_a_long_value_is_clipped_and_typed_in_words(tmp_path):
+    p = write(tmp_path / "c.toml", f'[observers.smo.xy]\nphi = "{"A" * 100_000}"\n')
+    message = load_error(p).message
+    assert message.startswith('expected a number, got a string "AAAA')
+    assert message.endswith("... (100002 characters)") and len(message) < 120
+
+
+def test_a_date_is_shown_as_toml_writes_it(tmp_path):
+    p = write(tmp_path / "c.toml", "[observers.smo.xy]\nphi = 1979-05-27\n")
+    assert load_error(p).message == "expected a number, got a date 1979-05-27"

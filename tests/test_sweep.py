@@ -325,7 +325,7 @@ def test_jobs_with_address_is_refused(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("args,needle", [
     (["--set", "supervisor.heading.lambda_q=1,2"], "supervisor.heading.lambda_q: unknown key"),
-    (["--set", "supervisor.heading.lambda_h=0.5,abc"], "expected a number, got 'abc'"),
+    (["--set", "supervisor.heading.lambda_h=0.5,abc"], 'expected a number, got a string "abc"'),
     (["--set", "loop.rate_hz=100,5000"], "outside the allowed range"),
     (["--set", "scenario.seed=1,2"], "scenario.seed is swept with --seeds, not --set"),
     (["--set", "scenario.sea_state=1,2"], "scenario.sea_state is swept with --sea-states, not --set"),

@@ -8,11 +8,16 @@ key's suffix or comment does not say it, go into the reference (docs/config.md,
 ``hil.sim.config_reference``).  A mistake raises ``ConfigError``
 whose one-line message names the file and the dotted key, e.g.::
 
-    configs/boat.toml: observers.smo.xy.phi: expected a number, got 'abc'
+    configs/boat.toml: observers.smo.xy.phi: expected a number, got a string "abc"
+
+A value is shown with its TOML type in words and clipped (``common.user_input.show_value``).
 
 A config file may name a ``base`` file (relative to itself); its tables are
 merged over the base's, key by key, so a field-day config only states what
 differs from its base (``configs/boat.toml``, or ``configs/default.toml`` for a simulation).
+A config file is read as ``common.user_input.read_user_file`` reads a user's file: a regular file
+of at most ``MAX_CONFIG_BYTES``, else one line saying what it is (a directory, a pipe, a device, a
+symlink loop...); a ``base`` that cannot be read is reported on the file whose ``base`` key names it.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import ast
 import dataclasses
 import functools
 import math
+import os
 import sys
 import tomllib
 import types
@@ -29,8 +35,11 @@ from pathlib import Path
 from typing import Any, TypeVar, get_args, get_origin, get_type_hints
 
 from common.compiled import source_path
+from common.user_input import UserFileError, clip, read_user_file, show_path, show_value, toml_text
 
 T = TypeVar("T")
+
+MAX_CONFIG_BYTES = 16 << 20  # a config file larger than this is refused unread (ours are kilobytes)
 
 
 class ConfigError(ValueError):
@@ -38,7 +47,7 @@ class ConfigError(ValueError):
 
     def __init__(self, source: str, where: str, message: str) -> None:
         self.source = source
-        self.where = where
+        self.where = where = clip(where)  # a --set item without "=" is echoed here
         self.message = message
         super().__init__(f"{source}: {where}: {message}" if where else f"{source}: {message}")
 
@@ -77,12 +86,13 @@ def _convert(
     if origin is typing.Literal:
         allowed = get_args(tp)
         if value not in allowed:
-            raise ConfigError(source, where, f"expected one of {', '.join(repr(a) for a in allowed)}, got {value!r}")
+            raise ConfigError(source, where, f"expected one of {', '.join(toml_text(a) for a in allowed)}, "
+                                             f"got {show_value(value)}")
         return value
     if origin is tuple:
         args = get_args(tp)
         if not isinstance(value, list):
-            raise ConfigError(source, where, f"expected a list, got {value!r}")
+            raise ConfigError(source, where, f"expected a list, got {show_value(value)}")
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_convert(v, args[0], f"{where}[{i}]", source, meta) for i, v in enumerate(value))
         if len(value) != len(args):
@@ -90,28 +100,28 @@ def _convert(
         return tuple(_convert(v, a, f"{where}[{i}]", source, meta) for i, (v, a) in enumerate(zip(value, args)))
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
-            raise ConfigError(source, where, f"expected a table, got {value!r}")
+            raise ConfigError(source, where, f"expected a table, got {show_value(value)}")
         return build(tp, value, source, where, default, origins)  # type: ignore[arg-type]
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(source, where, f"expected a number, got {value!r}")
+            raise ConfigError(source, where, f"expected a number, got {show_value(value)}")
         value = float(value)
         if not math.isfinite(value):
-            raise ConfigError(source, where, f"expected a finite number, got {value!r}")
+            raise ConfigError(source, where, f"expected a finite number, got {toml_text(value)}")
     elif tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(source, where, f"expected an integer, got {value!r}")
+            raise ConfigError(source, where, f"expected an integer, got {show_value(value)}")
     elif tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(source, where, f"expected true or false, got {value!r}")
+            raise ConfigError(source, where, f"expected true or false, got {show_value(value)}")
     elif tp is str:
         if not isinstance(value, str):
-            raise ConfigError(source, where, f"expected a string, got {value!r}")
+            raise ConfigError(source, where, f"expected a string, got {show_value(value)}")
     rng = meta.get("range")
     if rng is not None and isinstance(value, (int, float)):
         lo, hi = rng
         if (lo is not None and value < lo) or (hi is not None and value > hi):
-            raise ConfigError(source, where, f"{value!r} is outside the allowed range [{lo}, {hi}]")
+            raise ConfigError(source, where, f"{toml_text(value)} is outside the allowed range [{lo}, {hi}]")
     return value
 
 
@@ -221,34 +231,58 @@ def _record_origins(data: dict[str, Any], source: str, origins: Origins, prefix:
             _record_origins(value, source, origins, path)
 
 
-def read_toml(path: Path, _seen: tuple[Path, ...] = (), origins: Origins | None = None) -> dict[str, Any]:
+def read_toml(path: Path, origins: Origins | None = None) -> dict[str, Any]:
     """Read a TOML file, following its ``base`` chain; errors name the file.
 
     ``origins``, when given, is filled with the file that set each dotted key (the last one in the
     chain wins, as the merge does).
     """
-    source = str(path)
-    if path.resolve() in _seen:
-        raise ConfigError(source, "base", "the base chain loops back to this file")
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(source, "", "file not found") from None
-    except OSError as exc:
-        raise ConfigError(source, "", f"cannot read the file ({exc.strerror})") from None
+        return _read_chain(path, (), origins)
+    except UserFileError as exc:
+        raise ConfigError(exc.path, "", exc.reason) from None
+
+
+FileId = tuple[int, int]  # (st_dev, st_ino): a file however its path is spelt
+
+
+def _read_chain(path: Path, seen: tuple[FileId, ...], origins: Origins | None) -> dict[str, Any]:
+    """``read_toml`` of one file of the chain, ``seen`` the files that named it; ``UserFileError``
+    when ``path`` itself cannot be read."""
+    source = show_path(path)
+    raw = read_user_file(path, MAX_CONFIG_BYTES, "config file")
+    st = os.stat(path)
+    here = (st.st_dev, st.st_ino)
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:
         raise ConfigError(source, "", "the file is not UTF-8 text") from None
-    try:
-        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(source, "", f"not valid TOML: {exc}") from None
     base = data.pop("base", None)
-    if base is not None and not isinstance(base, str):
-        raise ConfigError(source, "base", f"expected a file name, got {base!r}")
-    parent = read_toml((path.parent / base), _seen + (path.resolve(),), origins) if base is not None else {}
+    parent: dict[str, Any] = {}
+    if base is not None:
+        if not isinstance(base, str):
+            raise ConfigError(source, "base", f"expected a file name, got {show_value(base)}")
+        base_path = path.parent / base
+        try:
+            if _file_id(base_path) in seen + (here,):
+                raise ConfigError(source, "base", f"{toml_text(base)} loops back to a file of the base chain")
+            parent = _read_chain(base_path, seen + (here,), origins)
+        except UserFileError as exc:
+            raise ConfigError(source, "base", f"{clip(toml_text(base))} ({exc.path}): {exc.reason}") from None
     if origins is not None:
         _record_origins(data, source, origins)
     return deep_merge(parent, data) if parent else data
+
+
+def _file_id(path: Path) -> FileId | None:
+    """The file at ``path``, or None when it cannot be stat'ed (reading it then says why)."""
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError):
+        return None
+    return st.st_dev, st.st_ino
 
 
 def with_values(obj: T, values: dict[str, Any], source: str) -> T:
