@@ -15,7 +15,7 @@ means something other than what the file says):
 * ``mission.items``: ``SimpleItem`` s with
 
   - command 16, ``MAV_CMD_NAV_WAYPOINT``: ``params[1]`` acceptance radius (m;
-    0 or null -> the default), ``params[4]`` latitude, ``params[5]``
+    0 or null -> the default; at most ``MAX_ACCEPTANCE_RADIUS_M``), ``params[4]`` latitude, ``params[5]``
     longitude.  Hold time (``params[0]``), pass radius (``params[2]``), yaw
     (``params[3]``) and altitude (``params[6]``) mean nothing to a surface
     boat and are ignored.  ``frame`` must be a global frame.
@@ -46,6 +46,9 @@ other than QGroundControl's (plan 1, mission 2, geoFence 2, polygon 1, rallyPoin
 rather than ignored.  (Mission items' own extra keys are not checked: each field this parser reads
 is.)
 
+A plan file is read by ``common.user_input.read_user_file``: a regular file of at most
+``MAX_PLAN_BYTES`` (a pipe, a device, a directory or a symlink loop is one line, unread).
+
 This module does file I/O (``load_plan``) and validation only; the guidance
 (:mod:`supervisor.guidance`) works on the :class:`LocalPath` it produces.
 """
@@ -54,19 +57,21 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import stat
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from common.geo import UtmProjection
+from common.user_input import UserFileError, clip, read_user_file
 from supervisor.failsafe import point_in_polygon
 
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_DO_CHANGE_SPEED = 178
 
 DEFAULT_ACCEPTANCE_RADIUS_M = 5.0
+# A waypoint's acceptance radius is at most this: ArduPilot Rover's WP_RADIUS range (0-100 m).  A
+# larger circle is no waypoint (9.2e18 m counted it reached from anywhere).
+MAX_ACCEPTANCE_RADIUS_M = 100.0
 # The speeds the boat can fly (docs/supervisor.md, "Mission speeds"): below MIN_SPEED_MPS the outboard
 # at idle has no steerage way (the heading fit and the turns' yaw rates assume the boat moves); above
 # MAX_SPEED_MPS, the hull's top speed (hil.sim.hull.HullParams.top_speed_mps), the surge loop
@@ -210,30 +215,16 @@ def load_plan(path: str | Path, default_acceptance_radius_m: float = DEFAULT_ACC
 
 
 def read_plan_text(path: str | Path) -> str:
-    """The text of a plan file: a regular file of at most ``MAX_PLAN_BYTES`` (never read whole before
-    that is known: ``/dev/zero`` is refused, not read), UTF-8 with or without a BOM.  Raises
-    :class:`MissionError`."""
-    source = str(path)
+    """The text of a plan file (``read_user_file``: a regular file of at most ``MAX_PLAN_BYTES``,
+    refused unread otherwise), UTF-8 with or without a BOM.  Raises :class:`MissionError`."""
     try:
-        with open(path, "rb") as f:
-            st = os.fstat(f.fileno())
-            if stat.S_ISDIR(st.st_mode):
-                raise MissionError(source, "file", "is a directory, not a plan file")
-            if not stat.S_ISREG(st.st_mode):
-                raise MissionError(source, "file", "is not a regular file (a device, a pipe or a socket)")
-            data = f.read(MAX_PLAN_BYTES + 1)
-    except FileNotFoundError:
-        raise MissionError(source, "file", "no such file") from None
-    except IsADirectoryError:
-        raise MissionError(source, "file", "is a directory, not a plan file") from None
-    except OSError as exc:
-        raise MissionError(source, "file", f"cannot read: {exc.strerror or exc}") from None
-    if len(data) > MAX_PLAN_BYTES:
-        raise MissionError(source, "file", f"larger than {MAX_PLAN_BYTES // (1 << 20)} MiB: not a plan file")
+        data = read_user_file(path, MAX_PLAN_BYTES, "plan file")
+    except UserFileError as exc:
+        raise MissionError(exc.path, "file", exc.reason) from None
     try:
         return data.decode("utf-8-sig")  # tolerate a BOM
     except UnicodeDecodeError as exc:
-        raise MissionError(source, "file", f"not UTF-8 text (byte {exc.start})") from None
+        raise MissionError(str(path), "file", f"not UTF-8 text (byte {exc.start})") from None
 
 
 def parse_plan(
@@ -330,10 +321,10 @@ def _parse_items(p: "_Parser", mission: dict[str, Any], default_radius: float) -
                 radius_m = default_radius
             else:
                 radius_m = float(radius)
-                if not math.isfinite(radius_m) or radius_m < 0.0:
+                if not (math.isfinite(radius_m) and 0.0 <= radius_m <= MAX_ACCEPTANCE_RADIUS_M):
                     p.fail(
                         f"{where}.params[1]",
-                        f"acceptance radius {_show(radius)} m must be a finite number >= 0 (0: default)",
+                        f"acceptance radius {_show(radius)} m is outside [0, {MAX_ACCEPTANCE_RADIUS_M:g}] m (0: default)",
                     )
             waypoints.append(Waypoint(lat, lon, radius_m, speed))
         elif command == MAV_CMD_DO_CHANGE_SPEED:
@@ -645,5 +636,4 @@ def _show(value: Any) -> str:
         return "null"
     if isinstance(value, bool):
         return "true" if value else "false"
-    text = json.dumps(value) if isinstance(value, (str, list, dict)) else repr(value)
-    return text if len(text) <= 40 else text[:37] + "..."
+    return clip(json.dumps(value) if isinstance(value, (str, list, dict)) else repr(value))

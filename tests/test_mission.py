@@ -385,7 +385,7 @@ def test_missing_file_raises_mission_error_naming_the_file(tmp_path: Path) -> No
     missing = tmp_path / "nope.plan"
     with pytest.raises(MissionError) as info:
         load_plan(missing)
-    assert str(info.value) == f"{missing}: file: no such file"
+    assert str(info.value) == f"{missing}: file: file not found"
 
 
 def test_directory_instead_of_file_raises_mission_error(tmp_path: Path) -> None:
@@ -503,6 +503,23 @@ def test_negative_acceptance_radius_is_rejected() -> None:
     items = [waypoint_item(42.43, -82.77, -3), waypoint_item(42.431, -82.77)]
     with pytest.raises(MissionError, match=r"items\[0\]\.params\[1\]: acceptance radius -3 m"):
         parse(make_plan(items))
+
+
+@pytest.mark.parametrize("radius", [100.5, 9223372036854775808, 1e300])
+def test_an_acceptance_radius_beyond_the_bound_is_rejected(radius: float) -> None:
+    """9.2e18 m counted the waypoint reached from anywhere; the bound is Rover's WP_RADIUS range."""
+    items = [waypoint_item(42.43, -82.77), waypoint_item(42.431, -82.77, radius)]
+    with pytest.raises(MissionError) as info:
+        parse(make_plan(items))
+    assert str(info.value) == (f"test.plan: mission.items[1].params[1]: acceptance radius {radius!r} m is outside "
+                               "[0, 100] m (0: default)")
+
+
+def test_an_acceptance_radius_at_the_bound_is_accepted() -> None:
+    from supervisor.mission import MAX_ACCEPTANCE_RADIUS_M
+
+    items = [waypoint_item(42.43, -82.77), waypoint_item(42.431, -82.77, MAX_ACCEPTANCE_RADIUS_M)]
+    assert parse(make_plan(items)).waypoints[1].acceptance_radius_m == MAX_ACCEPTANCE_RADIUS_M
 
 
 @pytest.mark.parametrize("speed", [12.0, -2.0, 10.5])
@@ -667,7 +684,7 @@ def test_plan_sections_the_parser_does_not_read_are_refused(edit: Any, where: st
 def test_a_plan_file_that_is_not_a_regular_small_file_is_refused_unread(tmp_path: Path) -> None:
     from supervisor.mission import MAX_PLAN_BYTES, load_plan
 
-    with pytest.raises(MissionError, match=r"/dev/zero: file: is not a regular file"):
+    with pytest.raises(MissionError, match=r"/dev/zero: file: is a device, not a regular file"):
         load_plan("/dev/zero")
     huge = tmp_path / "huge.plan"
     with open(huge, "wb") as f:
@@ -676,6 +693,22 @@ def test_a_plan_file_that_is_not_a_regular_small_file_is_refused_unread(tmp_path
         load_plan(huge)
     with pytest.raises(MissionError, match=r"file: is a directory"):
         load_plan(tmp_path)
+
+
+def test_a_plan_path_that_is_a_pipe_or_a_loop_is_refused_at_once(tmp_path: Path) -> None:
+    """A FIFO is opened without blocking (it waited for a writer forever)."""
+    import os
+
+    from supervisor.mission import load_plan
+
+    fifo, loop = tmp_path / "fifo.plan", tmp_path / "loop.plan"
+    os.mkfifo(fifo)
+    loop.symlink_to(loop.name)
+    for path, reason in ((fifo, "is a named pipe (FIFO), not a regular file"),
+                         (loop, "a symlink loop (too many levels of symbolic links)")):
+        with pytest.raises(MissionError) as info:
+            load_plan(path)
+        assert str(info.value) == f"{path}: file: {reason}"
 
 
 @pytest.mark.parametrize("lat", [84.0, 83.995, -80.0, -79.995])
