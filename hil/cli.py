@@ -323,6 +323,7 @@ def _run_sim(args: argparse.Namespace) -> int:
 
 
 def _run_replay(args: argparse.Namespace) -> int:
+    from common.user_input import UserFileError, open_user_file
     from hil.record.log_reader import LogReadError
     from hil.record.replay import ReplayError, replay_log
 
@@ -330,9 +331,10 @@ def _run_replay(args: argparse.Namespace) -> int:
         print(f"hil: --speed must be positive, got {args.speed}", file=sys.stderr)
         return EXIT_BAD_INPUT
     cfg = load_config(args.config) if args.config is not None else None
-    if not args.log_file.is_file():
-        what = "a directory, not a log" if args.log_file.is_dir() else "no such log"
-        print(f"hil: {args.log_file}: {what}", file=sys.stderr)
+    try:  # a pipe, a device, a directory, a symlink loop: one line, never a blocked open
+        open_user_file(args.log_file, what="log").close()
+    except UserFileError as exc:
+        print(f"hil: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if not args.no_log and args.log is not None and _same_file(args.log, args.log_file):
         print(f"hil: --log {args.log} is the log being replayed: give the replay's own log another path",

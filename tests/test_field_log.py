@@ -296,7 +296,7 @@ def test_a_run_logs_into_the_repositorys_logs_folder_unless_told_otherwise(monke
 
 
 def test_a_missing_or_foreign_file_is_a_clear_error(tmp_path: Path) -> None:
-    with pytest.raises(LogReadError, match="no such log"):
+    with pytest.raises(LogReadError, match="file not found"):
         list(read_log(tmp_path / "nope.mcap"))
     foreign = tmp_path / "foreign.mcap"
     foreign.write_bytes(b"$GPGGA,not an mcap file\r\n")
@@ -325,3 +325,11 @@ def test_replay_draws_a_progress_bar_on_a_terminal_and_replays_the_same(recorded
     result = replay_log(path, progress=True)
     assert result["divergence"]["exact"]
     assert "hil replay [" in terminal.getvalue() and "100.0%" in terminal.getvalue()
+
+
+def test_a_file_where_the_logs_folder_would_be_is_named_as_not_a_directory(tmp_path: Path) -> None:
+    blocker = tmp_path / "afile"
+    blocker.write_text("x")
+    log = LogWriter(blocker / "run.mcap")
+    log.close()
+    assert log.error == f"cannot create the log {blocker / 'run.mcap'}: {blocker} is a file, not a directory"

@@ -10,7 +10,9 @@ Both encodings read the same: CDR signals through the layout the log's own schem
 (``channel_codec``: a log written when a signal's fields were other types reads as it was written),
 JSON events and the JSON signals of logs from before CDR (``hil.record.codecs.decode_legacy_json``).
 A crashed run's file, without a footer and cut inside a chunk, reads up to its last complete
-record.  A chunk whose data fails its CRC (``uncompressed_crc``) or does not decompress is
+record; one that ends (or is damaged) before its first chunk is complete, where the run's header
+is, holds nothing to read and raises ``LogReadError`` (replay, report and export say the same
+line).  A chunk whose data fails its CRC (``uncompressed_crc``) or does not decompress is
 skipped whole and the reading goes on with the next one; a message whose payload does not decode
 is skipped.  What a read skipped, and whether it reached the footer, it says in a
 ``LogIntegrity`` the caller passes (``integrity.describe`` is its one line).  Inside a chunk the records are split here, one ``unpack_from`` per header (the ``mcap``
@@ -36,6 +38,7 @@ from mcap.records import Channel, Chunk, Footer, Message, Schema
 from mcap.stream_reader import StreamReader, get_chunk_data_stream
 from mcap.writer import MCAP0_MAGIC
 
+from common.user_input import UserFileError, open_user_file
 from hil.record.codecs import SignalCodec, codec_from_schema, decode_legacy_json, signal_codec
 
 
@@ -133,18 +136,26 @@ Frame = tuple[LogChannel, int, bytes]  # a message undecoded: its channel, log t
 
 def open_log(path: Path) -> BinaryIO:
     """The log opened for reading at its start, after checking it is MCAP; ``LogReadError`` (one
-    line naming the file) when it is missing, unreadable or something else."""
+    line naming the file) when it is missing, not a regular file (``open_user_file``: a pipe, a
+    device, a directory, a symlink loop), unreadable, empty or something else."""
     try:
-        f = open(path, "rb")  # noqa: SIM115 - the caller closes it
-    except FileNotFoundError:
-        raise LogReadError(f"{path}: no such log") from None
-    except OSError as exc:
-        raise LogReadError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    if not looks_like_mcap(f.read(5)):
+        f = open_user_file(path, what="log")  # the caller closes it
+    except UserFileError as exc:
+        raise LogReadError(str(exc)) from None
+    head = f.read(5)
+    if not looks_like_mcap(head):
         f.close()
-        raise LogReadError(f"{path}: not an MCAP log")
+        raise LogReadError(f"{path}: empty file" if not head else f"{path}: not an MCAP log")
     f.seek(0)
     return f
+
+
+def cut_before_header(path: Path | str, integrity: LogIntegrity) -> LogReadError:
+    """The one line for a log that ends or is damaged before its first chunk, the run's header, is
+    read: nothing of it can be replayed, reported or exported."""
+    why = "damaged" if integrity.damaged_chunks else "cut short"
+    return LogReadError(f"{path}: the log is {why} before the end of its first chunk, which holds the run's "
+                        "header: nothing to read (a run killed as it started?)")
 
 
 def channel_codec(channel: Channel, schema: Schema | None) -> SignalCodec:
@@ -290,11 +301,13 @@ def read_batches(
         wanted = channels.wanted
         reader = StreamReader(f, skip_magic=False, emit_chunks=True)
         batch: list[Frame] = []
+        read_any = False  # a chunk or a message read: the log's header was
         try:
             for record in reader.records:
                 if isinstance(record, Chunk):
                     try:
                         _chunk_records(_chunk_data(record), channels, batch)
+                        read_any = True
                     except LogReadError:
                         raise
                     except (_DamagedChunk, ValueError, struct.error) as exc:
@@ -305,11 +318,12 @@ def read_batches(
                             raise LogReadError(f"{p}: damaged chunk at log time "
                                                f"{record.message_start_time / 1e9:.2f} s ({exc})") from None
                         if batch:
+                            read_any = True
                             yield batch
                             batch = []
                         if stop_at_damage:
                             found.stopped_at_damage = True
-                            return
+                            break
                         continue
                     if batch:
                         yield batch
@@ -317,6 +331,7 @@ def read_batches(
                 elif isinstance(record, (Schema, Channel)):
                     channels.define(record)
                 elif isinstance(record, Message):
+                    read_any = True
                     channel = wanted.get(record.channel_id)
                     if channel is not None:
                         yield [(channel, record.log_time, record.data)]
@@ -328,9 +343,12 @@ def read_batches(
             found.ended = ("cut short" if isinstance(exc, (EOFError, EndOfFile)) or not str(exc)
                            else f"damaged framing: {exc}")
             if batch:  # a chunk's complete records before the damage
+                read_any = True
                 yield batch
             if strict:
                 raise LogReadError(f"{p}: truncated or damaged log ({exc})") from None
+        if not read_any and (found.ended is not None or found.damaged_chunks):
+            raise cut_before_header(p, found)
 
 
 def read_frames(
