@@ -98,6 +98,9 @@ class LogWriter:
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        except FileExistsError:  # mkdir's word for a file where the log's folder would be
+            self._fail(f"cannot create the log {self.path}: {self.path.parent} is a file, not a directory")
+            return
         except OSError as exc:
             self._fail(f"cannot create the log {self.path}: {exc.strerror or exc}")
             return
