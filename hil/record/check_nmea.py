@@ -76,7 +76,12 @@ saying when it is not named ``LOG.chk``); the report names its lines by its own 
 
 Exit codes: 0 everything agrees (or is explained), 1 disagreements (or a stale note
 entry), 2 bad input (a missing or unreadable file, not an NMEA capture, a malformed check
-or note file): one line on stderr naming the file, no traceback.
+or note file): one line on stderr naming the file, no traceback.  Every file is opened by
+``common.user_input.open_user_file``: a pipe, a device, a directory or a symlink loop is said to
+be one; the capture, held whole for the comparison, may be at most ``MAX_CHECK_BYTES``, the
+check file and the note ``MAX_NOTE_BYTES``.  A run of bytes without a line end is handed to the
+framer in pieces of ``MAX_LINE_BYTES`` (no NMEA line is near it; 16 MB of NUL bytes took
+quadratic time as one line).
 """
 
 from __future__ import annotations
@@ -94,10 +99,11 @@ from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, BinaryIO, Final
 
 from drivers.nmea import REJECT_REASONS, GpsSample, NmeaDecoder, NmeaFramer
 from common.signals import GpsFix, GpsHeading, GpsVelocity
+from common.user_input import UserFileError, open_user_file, read_user_file
 from hil.record.log_reader import MCAP_MAGIC
 
 __all__ = [
@@ -224,17 +230,26 @@ class CaptureInfo:
 
 
 READ_BLOCK = 1 << 16  # 64 KiB: the lines of one block are all that is held at once
+MAX_LINE_BYTES = 1 << 20  # bytes without a line end are handed on in pieces of this (NMEA: 82 a line)
+MAX_CHECK_BYTES = 256 << 20  # check-nmea holds the capture whole; an import streams any size
+MAX_NOTE_BYTES = 64 << 20  # a gpsd check file, a known-differences note
+
+
+def _open(path: Path, limit: int | None, what: str) -> BinaryIO:
+    """``open_user_file``'s file, or InputError naming the file and why not."""
+    try:
+        return open_user_file(path, limit, what)
+    except UserFileError as e:
+        raise InputError(str(e)) from None
 
 
 def physical_lines(path: Path) -> Iterator[bytes]:
     """The file's lines with their own ends, as ``bytes.splitlines(keepends=True)`` splits them
-    (CR, LF, CRLF), read a block at a time: memory stays flat however long the capture."""
-    try:
-        f = path.open("rb")
-    except OSError as e:
-        raise InputError(f"{path}: cannot read the capture ({e.strerror or e})") from None
-    with f:
-        pending = b""
+    (CR, LF, CRLF), read a block at a time: memory stays flat however long the capture (a line
+    longer than ``MAX_LINE_BYTES`` comes in pieces of it)."""
+    with _open(path, None, "capture file") as f:
+        pending: list[bytes] = []  # a line not ended yet, in pieces (joined once: linear time)
+        held = 0
         while True:
             try:
                 block = f.read(READ_BLOCK)
@@ -242,12 +257,20 @@ def physical_lines(path: Path) -> Iterator[bytes]:
                 raise InputError(f"{path}: cannot read the capture ({e.strerror or e})") from None
             if not block:
                 break
-            lines = (pending + block).splitlines(keepends=True)
+            if b"\n" not in block and b"\r" not in block:  # the line goes on
+                pending.append(block)
+                held += len(block)
+                if held >= MAX_LINE_BYTES:
+                    yield b"".join(pending)
+                    pending, held = [], 0
+                continue
+            lines = (b"".join(pending) + block).splitlines(keepends=True)
             # The last piece may continue in the next block (no end yet, or a CR whose LF follows).
-            pending = lines.pop() if lines and (lines[-1][-1:] != b"\n") else b""
+            tail = lines.pop() if lines and (lines[-1][-1:] != b"\n") else b""
+            pending, held = ([tail], len(tail)) if tail else ([], 0)
             yield from lines
         if pending:
-            yield pending
+            yield b"".join(pending)
 
 
 def scan_capture(path: Path) -> CaptureInfo:
@@ -382,9 +405,9 @@ class CheckItem:
 def read_gpsd_check(path: Path) -> tuple[CheckItem, ...]:
     """gpsd's output for a log (SOURCES.md): echoed sentences and JSON reports, in order."""
     try:
-        text = path.read_text(encoding="ascii", errors="replace")
-    except OSError as e:
-        raise InputError(f"{path}: cannot read the gpsd check file ({e.strerror or e})") from None
+        text = read_user_file(path, MAX_NOTE_BYTES, "gpsd check file").decode("ascii", errors="replace")
+    except UserFileError as e:
+        raise InputError(str(e)) from None
     items: list[CheckItem] = []
     for number, line in enumerate(text.splitlines(), 1):
         line = line.rstrip("\r")
@@ -447,10 +470,11 @@ _KNOWN_KEYS: Final = frozenset({"file", "sentence", "fields", "ours", "after", "
 def load_known(path: Path) -> tuple[KnownDifference, ...]:
     """Read a known-differences note; InputError names the file and the entry that is wrong."""
     try:
-        with path.open("rb") as f:
-            doc = tomllib.load(f)
-    except OSError as e:
-        raise InputError(f"{path}: cannot read the known-differences note ({e.strerror or e})") from None
+        doc = tomllib.loads(read_user_file(path, MAX_NOTE_BYTES, "known-differences note").decode("utf-8"))
+    except UserFileError as e:
+        raise InputError(str(e)) from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not UTF-8 text") from None
     except tomllib.TOMLDecodeError as e:
         raise InputError(f"{path}: not valid TOML ({e})") from None
     entries = doc.get("difference", [])
@@ -983,11 +1007,11 @@ def format_report(report: dict[str, Any], comparison: Comparison | None) -> str:
 
 def _check_is_nmea(log: Path) -> None:
     """InputError when the file starts as a known binary format (``BINARY_MAGICS``)."""
-    try:
-        with log.open("rb") as f:
+    with _open(log, MAX_CHECK_BYTES, "capture file") as f:
+        try:
             head = f.read(8)
-    except OSError as e:
-        raise InputError(f"{log}: cannot read the capture ({e.strerror or e})") from None
+        except OSError as e:
+            raise InputError(f"{log}: cannot read the capture ({e.strerror or e})") from None
     for magic, what in BINARY_MAGICS:
         if head.startswith(magic):
             raise InputError(f"{log}: not an NMEA capture: {what}")
@@ -1037,13 +1061,12 @@ def run(args: argparse.Namespace) -> int:
     log: Path = args.log
     chk: Path | None = args.chk
     try:
-        if not log.is_file():
-            raise InputError(f"{log}: no such capture file")
+        _open(log, MAX_CHECK_BYTES, "capture file").close()
         if chk is None:
             default = log.with_name(log.name + ".chk")
             chk = default if default.is_file() else None
-        elif not chk.is_file():
-            raise InputError(f"{chk}: no such gpsd check file")
+        else:
+            _open(chk, MAX_NOTE_BYTES, "gpsd check file").close()
         known = load_known(args.known) if getattr(args, "known", None) is not None else ()
         decoded, comparison = check(log, chk, known)
         report = report_dict(decoded, comparison)
