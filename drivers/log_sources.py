@@ -43,7 +43,9 @@ CAN logs (ASC, BLF, TRC, candump ``.log``, and whatever else ``can.LogReader`` r
     (seconds; ASC relative to the measurement start, BLF/candump/TRC as recorded).  A text
     log goes to python-can's reader line by line: a line it refuses is skipped and counted
     (``garbled_lines``, the first in ``first_garbled``) and a new reader goes on after it,
-    given the log's header lines again; a binary log (BLF, MF4) that fails mid-file gives the
+    given the log's header lines again.  What python-can's readers log about a record they drop
+    (TRCReader logs the raw line, binary bytes and all) is kept off the terminal and counted the
+    same way (``garbled_lines``).  A binary log (BLF, MF4) that fails mid-file gives the
     frames before it and says where it stopped (``stopped``), also a BLF cut at an object
     boundary (python-can ends there without an error; its header's file size says more).  :class:`EncoderLog` feeds them through
     :meth:`drivers.can_codec.ActuatorBusCodec.decode_encoder_counts` (``configs/boat.dbc``)
@@ -52,7 +54,8 @@ CAN logs (ASC, BLF, TRC, candump ``.log``, and whatever else ``can.LogReader`` r
     not decode in ``rejected`` by the codec's reason (``error_frame``, ``remote_frame``, ``fd_frame``,
     ``short_frame``, ``long_frame``; ``malformed`` for anything else).
 
-Bad input: a file that is missing, not a regular file, unreadable, empty where the format
+Bad input: a file that is missing, not a regular file (``common.user_input.open_user_file``
+says which: a directory, a pipe, a device, a symlink loop), unreadable, empty where the format
 cannot be, not of its format, or corrupt past what the reader can skip raises
 :class:`LogSourceError` with one line naming the file (``"<path>: <what is wrong>"``), a
 user error for the CLI to print without a traceback (a CAN log: only when not one frame could
@@ -66,13 +69,14 @@ import contextlib
 import ctypes
 import gzip
 import io
+import logging
 import math
 import os
 import re
 import sys
 import tempfile
 from collections import Counter, deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Final
@@ -83,6 +87,7 @@ from can.io.player import MESSAGE_READERS
 
 from drivers.can_codec import ActuatorBusCodec, CanDecodeError, EncoderCounts
 from common.geo import ProjectionError, UtmProjection
+from common.user_input import UserFileError, clip, open_user_file
 from drivers.gyro import MAX_RATE_RAD_S
 from common.signals import GpsFix, GpsVelocity, GyroSample
 
@@ -101,28 +106,26 @@ class LogSourceError(ValueError):
         super().__init__(f"{self.path}: {message}")
 
 
+def _open(path: str | os.PathLike[str]) -> io.BufferedReader:
+    """``open_user_file``'s file (regular, readable, opened without blocking), or LogSourceError."""
+    try:
+        return open_user_file(path, what="log")  # type: ignore[return-value]
+    except UserFileError as exc:
+        raise LogSourceError(exc.path, exc.reason) from None
+
+
 def _check_file(path: str | os.PathLike[str]) -> Path:
     """The path of a regular, readable file, or LogSourceError saying what it is not."""
-    p = Path(path)
-    try:
-        p.stat()
-    except FileNotFoundError:
-        raise LogSourceError(p, "file not found") from None
-    except OSError as exc:
-        raise LogSourceError(p, f"cannot read the file ({exc.strerror or exc})") from None
-    if not p.is_file():
-        raise LogSourceError(p, "not a regular file")
-    if not os.access(p, os.R_OK):
-        raise LogSourceError(p, "cannot read the file (permission denied)")
-    return p
+    _open(path).close()
+    return Path(path)
 
 
 def _head(p: Path, n: int) -> bytes:
-    try:
-        with p.open("rb") as f:
+    with _open(p) as f:
+        try:
             return f.read(n)
-    except OSError as exc:
-        raise LogSourceError(p, f"cannot read the file ({exc.strerror or exc})") from None
+        except OSError as exc:
+            raise LogSourceError(p, f"cannot read the file ({exc.strerror or exc})") from None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -395,6 +398,34 @@ class _LineFeed:
         """The reader's ``stop``: the file stays open for the next reader."""
 
 
+_FIRST_GARBLED_CHARS: Final = 120  # the first garbled line's reason is cut to this
+
+
+class _Complaints(logging.Handler):
+    """python-can's readers' log records, handed to a function instead of the terminal."""
+
+    def __init__(self, on_record: Callable[[logging.LogRecord], None]) -> None:
+        super().__init__(logging.WARNING)
+        self._on_record = on_record
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self._on_record(record)
+
+
+@contextlib.contextmanager
+def _reader_logs_kept(on_record: Callable[[logging.LogRecord], None]) -> Iterator[None]:
+    """Meanwhile python-can's readers' warnings (logger ``can.io``) go to ``on_record``, not shown."""
+    logger = logging.getLogger("can.io")
+    handler, propagate = _Complaints(on_record), logger.propagate
+    logger.addHandler(handler)
+    logger.propagate = False
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.propagate = propagate
+
+
 class CanLogFrames:
     """Every frame of a CAN log as ``(timestamp s, can.Message)``, read by python-can's readers.
 
@@ -414,6 +445,7 @@ class CanLogFrames:
         self.garbled_lines = 0
         self.first_garbled: str | None = None
         self.stopped: str | None = None
+        self._feed: _LineFeed | None = None  # the text log being read
 
     def __iter__(self) -> Iterator[tuple[float, can.Message]]:
         self.frames = self.garbled_lines = 0
@@ -423,18 +455,27 @@ class CanLogFrames:
         gz = bool(suffixes) and suffixes[-1] == ".gz"
         real = suffixes[-2] if gz and len(suffixes) == 2 else (suffixes[-1] if suffixes and not gz else "")
         reader_cls = MESSAGE_READERS.get(real)
-        if reader_cls is not None and issubclass(reader_cls, TextIOMessageReader):
-            yield from self._text(reader_cls, gz)
-        else:
-            yield from self._binary()
+        with _reader_logs_kept(self._complaint):
+            if reader_cls is not None and issubclass(reader_cls, TextIOMessageReader):
+                yield from self._text(reader_cls, gz)
+            else:
+                yield from self._binary()
+
+    def _complaint(self, record: logging.LogRecord) -> None:
+        """A record python-can's reader dropped and logged: counted as garbled, never printed."""
+        where = f"line {self._feed.number}" if self._feed is not None else f"after frame {self.frames}"
+        self._garbled(f"{where}: python-can: {record.getMessage()}")
+
+    def _garbled(self, what: str) -> None:
+        self.garbled_lines += 1
+        if self.first_garbled is None:
+            self.first_garbled = clip(ascii(what)[1:-1], _FIRST_GARBLED_CHARS)  # binary bytes escaped
 
     def _text(self, reader_cls: type[TextIOMessageReader], gz: bool) -> Iterator[tuple[float, can.Message]]:
         p = self.path
-        try:
-            f: gzip.GzipFile | io.BufferedReader = gzip.open(p, "rb") if gz else p.open("rb")  # closed below
-        except OSError as exc:
-            raise LogSourceError(p, f"cannot read the file ({exc.strerror or exc})") from None
-        feed = _LineFeed(iter(f))
+        raw = _open(p)  # closed below
+        f: gzip.GzipFile | io.BufferedReader = gzip.GzipFile(fileobj=raw, mode="rb") if gz else raw
+        feed = self._feed = _LineFeed(iter(f))
         try:
             while True:
                 taken = feed.number
@@ -452,12 +493,12 @@ class CanLogFrames:
                     if feed.number == taken:  # the header alone fails: nothing after it can be read
                         self._stop(exc)
                         break
-                    self.garbled_lines += 1
-                    if self.first_garbled is None:
-                        self.first_garbled = f"line {feed.number}: {type(exc).__name__}: {exc}"
+                    self._garbled(f"line {feed.number}: {type(exc).__name__}: {exc}")
                     feed.restart()
         finally:
+            self._feed = None
             f.close()
+            raw.close()
         if self.frames == 0 and (self.garbled_lines or feed.not_text):
             what = (f"{self.garbled_lines} garbled lines, the first at {self.first_garbled}" if self.garbled_lines
                     else f"{feed.not_text} lines not text")

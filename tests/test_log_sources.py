@@ -184,7 +184,7 @@ def test_directory_empty_file_and_other_format_are_refused(tmp_path):
     empty.write_bytes(b"")
     text = tmp_path / "text.BIN"
     text.write_text("2017-10-29 12:47:13.71: FMT {Type : 128}\n")
-    for p, what in ((tmp_path, "not a regular file"), (empty, "empty file"), (text, "not an ArduPilot DataFlash log")):
+    for p, what in ((tmp_path, "is a directory, not a log"), (empty, "empty file"), (text, "not an ArduPilot DataFlash log")):
         with pytest.raises(LogSourceError, match=what) as e:
             DataFlashLog(p)
         _one_line_naming(e.value, p)
@@ -222,8 +222,11 @@ def test_a_corrupted_stretch_is_counted_silently_and_the_samples_around_it_kept(
 def test_unreadable_file_is_refused(tmp_path, monkeypatch):
     p = tmp_path / "locked.BIN"
     p.write_bytes(b"\xa3\x95\x80")
-    monkeypatch.setattr("drivers.log_sources.os.access", lambda path, mode: False)  # as for a 0600 file of another user
-    with pytest.raises(LogSourceError, match="permission denied") as e:
+    def denied(*args, **kwargs):  # as for a 0600 file of another user (the tests may run as root)
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr("common.user_input.os.open", denied)
+    with pytest.raises(LogSourceError, match=r"cannot read \(Permission denied\)") as e:
         DataFlashLog(p)
     _one_line_naming(e.value, p)
 
@@ -348,7 +351,7 @@ def test_encoder_frames_recorded_by_python_can_writers_decode_with_their_times(t
 def test_can_log_missing_unknown_format_and_directory_are_one_line_errors(tmp_path):
     unknown = tmp_path / "x.unknown"
     unknown.write_text("hello\n")
-    cases = [(tmp_path / "nope.asc", "file not found"), (unknown, "not a CAN log format"), (tmp_path, "not a regular file")]
+    cases = [(tmp_path / "nope.asc", "file not found"), (unknown, "not a CAN log format"), (tmp_path, "is a directory, not a log")]
     for p, what in cases:
         with pytest.raises(LogSourceError, match=what) as e:
             list(can_log_frames(p))
@@ -447,3 +450,19 @@ def test_a_garbled_asc_line_is_skipped_and_the_header_holds_after_it(tmp_path):
     got = [(t, m.arbitration_id, bytes(m.data)) for t, m in log]
     assert got == [(0.01, 100, bytes([1, 2])), (0.03, 102, bytes([10, 20]))]
     assert log.garbled_lines == 1 and log.first_garbled is not None and log.first_garbled.startswith("line 7: ")
+
+
+def test_what_pythoncans_trc_reader_logs_is_counted_not_printed(tmp_path, capfd):
+    """TRCReader logs a line it cannot split (raw bytes and all) and drops it: counted here instead."""
+    corpus = Path(__file__).parent / "data" / "corpus" / "can" / "test_CanMessage_V1_1.trc"
+    lines = corpus.read_bytes().splitlines(keepends=True)
+    header = [ln for ln in lines if ln.startswith(b";")]
+    body = [ln for ln in lines if b" Tx " in ln][:3]
+    p = tmp_path / "garbled.trc"
+    p.write_bytes(b"".join(header + body[:1] + [b"\x8f\xff\x01 bad\n"] + body[1:]))
+    log = CanLogFrames(p)
+    frames = list(log)
+    assert len(frames) == 3
+    assert log.garbled_lines == 1 and log.first_garbled is not None and "python-can: TRCReader" in log.first_garbled
+    assert "\n" not in log.first_garbled and log.first_garbled.isascii()
+    assert capfd.readouterr().err == ""
