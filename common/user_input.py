@@ -165,4 +165,6 @@ def type_in_words(value: Any) -> str:
 
 def show_value(value: Any) -> str:
     """A value in a message: its type in words and its TOML text clipped (``a string "abc"``)."""
+    if isinstance(value, str) and len(value) > SHOWN_CHARS:  # the count is the string's own
+        return f"a string {toml_text(value[:SHOWN_CHARS - 3])}... ({len(value)} characters)"
     return f"{type_in_words(value)} {clip(toml_text(value))}"

@@ -395,7 +395,7 @@ def test_a_long_value_is_clipped_and_typed_in_words(tmp_path):
     p = write(tmp_path / "c.toml", f'[observers.smo.xy]\nphi = "{"A" * 100_000}"\n')
     message = load_error(p).message
     assert message.startswith('expected a number, got a string "AAAA')
-    assert message.endswith("... (100002 characters)") and len(message) < 120
+    assert message.endswith("... (100000 characters)") and len(message) < 120
 
 
 def test_a_date_is_shown_as_toml_writes_it(tmp_path):
