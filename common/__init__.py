@@ -6,6 +6,8 @@
 * ``common.geo``: WGS-84 <-> UTM in the mission's fixed zone;
 * ``common.history``: ``History``, a run's events kept in bounded memory (the refusals);
 * ``common.generated_doc``: the command that writes, or checks, a document the code renders;
+* ``common.user_input``: the one reader of a user's file (a pipe, a device, a loop refused in one
+  line, never blocking) and how a user's value is shown in a message;
 * ``common.compiled``: whether the loop's modules run compiled (mypyc) or as their Python.
 
 Every package may import these; they import nothing of the project's.
