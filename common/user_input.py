@@ -24,6 +24,7 @@ import stat
 from typing import Any, BinaryIO
 
 SHOWN_CHARS = 60  # a value echoed in a message is cut to this many characters
+_SHOWN_ITEMS = 8  # and a list or table to its first items
 
 
 class UserFileError(ValueError):
@@ -133,11 +134,15 @@ def toml_text(value: Any) -> str:
     if isinstance(value, (datetime.date, datetime.time)):
         return value.isoformat()
     if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(toml_text(v) for v in value[:8]) + (", ..." if len(value) > 8 else "") + "]"
+        return "[" + _joined([toml_text(v) for v in value[:_SHOWN_ITEMS]], len(value)) + "]"
     if isinstance(value, dict):
-        items = list(value.items())[:8]
-        return "{" + ", ".join(f"{k} = {toml_text(v)}" for k, v in items) + (", ..." if len(value) > 8 else "") + "}"
+        shown = [f"{k} = {toml_text(v)}" for k, v in list(value.items())[:_SHOWN_ITEMS]]
+        return "{" + _joined(shown, len(value)) + "}"
     return repr(value)
+
+
+def _joined(parts: list[str], total: int) -> str:
+    return ", ".join(parts) + (", ..." if total > len(parts) else "")
 
 
 def type_in_words(value: Any) -> str:

@@ -324,7 +324,8 @@ def _parse_items(p: "_Parser", mission: dict[str, Any], default_radius: float) -
                 if not (math.isfinite(radius_m) and 0.0 <= radius_m <= MAX_ACCEPTANCE_RADIUS_M):
                     p.fail(
                         f"{where}.params[1]",
-                        f"acceptance radius {_show(radius)} m is outside [0, {MAX_ACCEPTANCE_RADIUS_M:g}] m (0: default)",
+                        f"acceptance radius {_show(radius)} m is outside [0, {MAX_ACCEPTANCE_RADIUS_M:g}] m "
+                        "(0: default)",
                     )
             waypoints.append(Waypoint(lat, lon, radius_m, speed))
         elif command == MAV_CMD_DO_CHANGE_SPEED:

@@ -110,7 +110,8 @@ COMMANDS = {
 @pytest.mark.parametrize("kind, reason", [("fifo", FIFO), ("loop", LOOP)])
 def test_every_reader_refuses_a_pipe_and_a_loop_at_once(odd_files, tmp_path, command, kind, reason) -> None:
     path = odd_files[kind]
-    assert_one_line(run_hil(*COMMANDS[command](path, tmp_path / "out")), f"{path}: ", reason)  # (mission: "file: ")
+    proc = run_hil(*COMMANDS[command](path, tmp_path / "out"))
+    assert_one_line(proc, f"{path}: ", reason)  # (the mission's line has "file: " between them)
 
 
 @pytest.mark.parametrize("command", ["config", "replay", "check-nmea"])
@@ -122,18 +123,21 @@ def test_a_device_is_refused_unread(tmp_path, command) -> None:
 @pytest.mark.parametrize("command, what", [("replay", "log"), ("check-nmea", "capture file")])
 def test_a_directory_is_named_as_one(odd_files, tmp_path, command, what) -> None:
     folder = odd_files["folder"]
-    assert_one_line(run_hil(*COMMANDS[command](folder, tmp_path / "out")), f"{folder}: is a directory, not a {what}")
+    proc = run_hil(*COMMANDS[command](folder, tmp_path / "out"))
+    assert_one_line(proc, f"{folder}: is a directory, not a {what}")
 
 
 def test_a_base_that_is_a_pipe_names_the_config_holding_the_base_key(odd_files, tmp_path) -> None:
     leaf = tmp_path / "leaf.toml"
     leaf.write_text('base = "fifo"\n')
-    assert_one_line(run_hil(*SIM, "--config", str(leaf)), f'{leaf}: base: "fifo" ({odd_files["fifo"]}): {FIFO}')
+    proc = run_hil(*SIM, "--config", str(leaf))
+    assert_one_line(proc, f'{leaf}: base: "fifo" ({odd_files["fifo"]}): {FIFO}')
 
 
 def test_a_long_set_value_is_clipped(tmp_path) -> None:
-    line = assert_one_line(run_hil(*SIM, "--set", "observers.smo.psi.eta=" + "A" * 100_000),
-                           "observers.smo.psi.eta", 'expected a number, got a string "AAAA', "(100000 characters)")
+    proc = run_hil(*SIM, "--set", "observers.smo.psi.eta=" + "A" * 100_000)
+    line = assert_one_line(proc, "observers.smo.psi.eta", 'expected a number, got a string "AAAA',
+                           "(100000 characters)")
     assert len(line) < 200
 
 
@@ -158,6 +162,7 @@ def short_logs(tmp_path_factory) -> dict[str, Path]:
 ])
 def test_replay_report_and_export_give_one_cause_the_same_line(short_logs, tmp_path, kind, reason) -> None:
     path = short_logs[kind]
-    said = {command: assert_one_line(run_hil(*COMMANDS[command](path, tmp_path / command)), f"{path}: {reason}")
-            for command in ("replay", "report", "export")}
+    said = {}
+    for command in ("replay", "report", "export"):
+        said[command] = assert_one_line(run_hil(*COMMANDS[command](path, tmp_path / command)), f"{path}: {reason}")
     assert len({line.split(": ", 1)[1] for line in said.values()}) == 1  # the same after "hil report: " etc.
