@@ -477,3 +477,34 @@ def nmea_checksum_ok_here(line: str) -> bool:
     for ch in body.encode("ascii"):
         x ^= ch
     return f"{x:02X}" == hh
+
+
+def test_bytes_without_a_line_end_come_in_bounded_pieces(tmp_path):
+    """16 MB of NUL bytes as one line took quadratic time; now pieces of MAX_LINE_BYTES, every byte kept."""
+    from hil.record.check_nmea import MAX_LINE_BYTES, physical_lines
+
+    data = b"$GPGGA,1\r\n" + bytes(3 * MAX_LINE_BYTES + 5) + b"\r\n$GPRMC,2\n"
+    p = tmp_path / "zeros.log"
+    p.write_bytes(data)
+    lines = list(physical_lines(p))
+    assert b"".join(lines) == data
+    assert lines[0] == b"$GPGGA,1\r\n" and lines[-1] == b"$GPRMC,2\n"
+    assert all(len(line) <= MAX_LINE_BYTES + 64 * 1024 for line in lines)
+
+
+@pytest.mark.parametrize("kind", ["fifo", "loop", "folder"])
+def test_a_capture_path_that_is_no_file_is_one_line(tmp_path, capsys, kind):
+    import os
+
+    from hil.record.check_nmea import run
+
+    p = tmp_path / "x.log"
+    if kind == "fifo":
+        os.mkfifo(p)
+    elif kind == "loop":
+        p.symlink_to(p.name)
+    else:
+        p.mkdir()
+    assert run(argparse.Namespace(log=p, chk=None, known=None, json=None)) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"hil check-nmea: {p}: ")
