@@ -35,6 +35,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from common.user_input import UserFileError, read_user_file
+
 MODES: tuple[str, ...] = ("tracking", "point_to_point", "prescribed", "los_fixed_throttle", "speed_heading_hold")
 
 # The chart state each mode runs in (supervisor.supervisor).
@@ -59,6 +61,7 @@ _ARGS: dict[str, dict[str, tuple[type, bool]]] = {
     "speed_heading_hold": {"speed_mps": (float, True), "heading_deg": (float, False)},
 }
 
+MAX_PROFILE_BYTES = 4 << 20  # a profile file: a table of points (larger is not one)
 MAX_SPEED_MPS = 8.0  # the hull's speed range (about 6 m/s) with margin: a larger request is a typo
 
 
@@ -153,10 +156,12 @@ def profile_from_points(points: Any, where: str = "profile") -> Profile:
 def load_profile(path: str | Path) -> Profile:
     """A profile file: CSV (header t,throttle_deg,steering_deg) or TOML (points = [...])."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as exc:
-        raise ModeError(f"{path}: cannot read the profile ({exc.strerror or exc})") from None
+    try:  # never blocking (a pipe, a device: refused unread), never more than a profile's size
+        text = read_user_file(path, MAX_PROFILE_BYTES, "profile").decode("utf-8-sig")
+    except UserFileError as exc:
+        raise ModeError(f"{exc.path}: cannot read the profile ({exc.reason})") from None
+    except UnicodeDecodeError as exc:
+        raise ModeError(f"{path}: not UTF-8 text (byte {exc.start})") from None
     if path.suffix.lower() == ".toml":
         try:
             data = tomllib.loads(text)

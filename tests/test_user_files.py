@@ -166,3 +166,26 @@ def test_replay_report_and_export_give_one_cause_the_same_line(short_logs, tmp_p
     for command in ("replay", "report", "export"):
         said[command] = assert_one_line(run_hil(*COMMANDS[command](path, tmp_path / command)), f"{path}: {reason}")
     assert len({line.split(": ", 1)[1] for line in said.values()}) == 1  # the same after "hil report: " etc.
+
+
+def test_the_core_refuses_a_mission_or_a_profile_that_is_a_pipe_without_waiting(odd_files: dict[str, Path]) -> None:
+    """The cockpit's `l` key and its `mode prescribed:profile_file=...` reach the running core: a pipe
+    there must not stop the loop (it waited for a writer, with the amplifiers enabled)."""
+    from hil.sim.config import load_config
+    from hil.sim.harness import build_sim_core
+    from supervisor.mission import MissionError, load_plan
+    from supervisor.modes import ModeError, load_profile
+
+    cfg = load_config(None)
+    harness = build_sim_core(cfg, load_plan(REPO / "configs" / "missions" / "default.plan"), 1, 1)
+    try:
+        with pytest.raises(MissionError, match="named pipe"):
+            harness.core.load_mission(odd_files["fifo"])
+    finally:
+        harness.close()
+    with pytest.raises(ModeError, match="named pipe"):
+        load_profile(odd_files["fifo"])
+    garbled = odd_files["folder"] / "profile.csv"
+    garbled.write_bytes(b"t,throttle_deg,steering_deg\n0,\xff,0\n")
+    with pytest.raises(ModeError, match="not UTF-8 text"):
+        load_profile(garbled)

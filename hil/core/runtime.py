@@ -167,17 +167,17 @@ class Core:
                           path: str | Path | None = None) -> None:
         """A mission as the text of a ``.plan`` (a file's, or a ground station's upload): checked now
         (``MissionError``: the parse, the chart at rest, the run's UTM zone), taken at the next tick."""
-        from supervisor.mission import load_plan, parse_plan
+        from supervisor.mission import parse_plan, read_plan_text
         from supervisor.supervisor import MISSION_LOAD_STATES
 
-        mission = load_plan(path) if path is not None else parse_plan(text or "", source)
+        if path is not None:  # read once, never blocking (a pipe, a device: refused unread)
+            text = read_plan_text(path)
+        mission = parse_plan(text or "", str(path) if path is not None else source)
         if self.supervisor.chart.active not in MISSION_LOAD_STATES:
             raise MissionError(source, "load", f"a mission can be loaded in {' or '.join(MISSION_LOAD_STATES)} "
                                f"only, not in {self.supervisor.chart.active}")
         self._check_zone(mission, source)
-        if text is None:
-            text = Path(path).read_text(encoding="utf-8-sig") if path is not None else ""
-        self.post_event("mission", {"source": source, "text": text}, origin=origin)
+        self.post_event("mission", {"source": source, "text": text or ""}, origin=origin)
 
     def _check_zone(self, mission: Mission, where: str) -> None:
         if self.projection is not None and mission.projection() != self.projection:
