@@ -33,9 +33,9 @@ means something other than what the file says):
   circles and a breach return point are not supported and are rejected rather than dropped, and
   so is QGroundControl's older version-1 fence (``"polygon": [...]``), which QGroundControl itself
   no longer reads.  A polygon must enclose an area (at least ``MIN_FENCE_AREA_M2``) without
-  crossing itself; an inclusion polygon must contain at least one waypoint and the planned home,
-  an exclusion polygon must not contain the planned home: a fence no route could keep to is
-  refused at load rather than breached at the start.
+  crossing itself; every waypoint and the planned home must be inside each inclusion polygon and
+  outside each exclusion polygon: a fence the route cannot keep to is refused at load (naming the
+  item) rather than breached under way.
 * ``rallyPoints`` version 2 with no points (rally points mean nothing here: a failsafe ends in
   Recovery, there is no return to a rally point).
 
@@ -254,18 +254,20 @@ def parse_plan(
     mission = p.obj(p.required(top, "mission", ""), "mission")
     p.keys(mission, _MISSION_KEYS, "mission")
     p.version(mission, "mission", MISSION_VERSION, required=False)
-    waypoints = _parse_items(p, mission, default_acceptance_radius_m)
+    waypoints, items_of = _parse_items(p, mission, default_acceptance_radius_m)
     home = _parse_home(p, mission)
     _parse_rally_points(p, top)
     geofence = _parse_geofence(p, top)
     projection = UtmProjection.for_origin(waypoints[0].latitude_deg, waypoints[0].longitude_deg)
     if home is not None:
         _check_home(p, home, projection, waypoints[0])
-    _check_geofence(p, geofence, waypoints, home, projection)
+    _check_geofence(p, geofence, waypoints, items_of, home, projection)
     return Mission(waypoints=waypoints, geofence=geofence, home=home, source=source)
 
 
-def _parse_items(p: "_Parser", mission: dict[str, Any], default_radius: float) -> tuple[Waypoint, ...]:
+def _parse_items(p: "_Parser", mission: dict[str, Any],
+                 default_radius: float) -> tuple[tuple[Waypoint, ...], tuple[str, ...]]:
+    """The waypoints, and the item each came from (``mission.items[i]``, for the checks that follow)."""
     speed: float | None = None
     if mission.get("cruiseSpeed") is not None:
         speed = p.speed(mission["cruiseSpeed"], "mission.cruiseSpeed")
@@ -275,6 +277,7 @@ def _parse_items(p: "_Parser", mission: dict[str, Any], default_radius: float) -
         p.fail("mission.items", f"must be a list of mission items, got {_kind(items)}")
 
     waypoints: list[Waypoint] = []
+    items_of: list[str] = []
     for i, raw in enumerate(items):
         where = f"mission.items[{i}]"
         item = p.obj(raw, where)
@@ -328,6 +331,7 @@ def _parse_items(p: "_Parser", mission: dict[str, Any], default_radius: float) -
                         "(0: default)",
                     )
             waypoints.append(Waypoint(lat, lon, radius_m, speed))
+            items_of.append(where)
         elif command == MAV_CMD_DO_CHANGE_SPEED:
             speed_type = params[0]
             if speed_type is not None and speed_type not in (0, 1):
@@ -351,7 +355,7 @@ def _parse_items(p: "_Parser", mission: dict[str, Any], default_radius: float) -
     if len(waypoints) < 2:
         found = len(waypoints)
         p.fail("mission.items", f"a mission needs at least 2 waypoints (NAV_WAYPOINT), found {found}")
-    return tuple(waypoints)
+    return tuple(waypoints), tuple(items_of)
 
 
 def _parse_home(p: "_Parser", mission: dict[str, Any]) -> tuple[float, float] | None:
@@ -442,11 +446,11 @@ def _parse_rally_points(p: "_Parser", top: dict[str, Any]) -> None:
 
 
 def _check_geofence(
-    p: "_Parser", fence: tuple[GeofencePolygon, ...], waypoints: tuple[Waypoint, ...],
+    p: "_Parser", fence: tuple[GeofencePolygon, ...], waypoints: tuple[Waypoint, ...], items_of: tuple[str, ...],
     home: tuple[float, float] | None, projection: UtmProjection,
 ) -> None:
-    """Refuse a polygon no route could keep to: no area, crossing itself, an inclusion polygon around
-    none of the waypoints, or the planned home (where the boat starts) on the wrong side of one."""
+    """Refuse a polygon no route could keep to: no area, crossing itself, a waypoint (the item named)
+    or the planned home (where the boat starts) on the wrong side of it."""
     points = [projection.to_xy(w.latitude_deg, w.longitude_deg) for w in waypoints]
     home_xy = projection.to_xy(*home) if home is not None else None
     for i, poly in enumerate(fence):
@@ -459,12 +463,14 @@ def _check_geofence(
         if area < MIN_FENCE_AREA_M2:
             p.fail(where, f"encloses no area ({area:.3g} m^2): its vertices lie on a line or a point")
         kind = "inclusion" if poly.inclusion else "exclusion"
-        if poly.inclusion and not any(point_in_polygon(x, y, vertices) for x, y in points):
-            p.fail(where, "the inclusion fence contains none of the waypoints: the route cannot keep inside it")
+        side = "outside" if poly.inclusion else "inside"
         if home_xy is not None and point_in_polygon(home_xy[0], home_xy[1], vertices) != poly.inclusion:
-            side = "outside" if poly.inclusion else "inside"
             p.fail(where, f"the planned home (mission.plannedHomePosition) is {side} this {kind} fence: "
                    "the boat would start in breach")
+        for (x, y), item, w in zip(points, items_of, waypoints):
+            if point_in_polygon(x, y, vertices) != poly.inclusion:
+                p.fail(item, f"the waypoint ({w.latitude_deg:.6f}, {w.longitude_deg:.6f}) is {side} {kind} fence "
+                       f"{i + 1} of {len(fence)}: the boat would breach it")
 
 
 def _distinct_vertices(vertices: tuple[tuple[float, float], ...]) -> tuple[tuple[float, float], ...]:

@@ -642,11 +642,22 @@ def test_geofence_the_parser_does_not_read_is_refused(fence: dict[str, Any], whe
     ([[42.4293938, -82.7713515]] * 4, r"encloses no area"),
     ([[42.42, -82.78], [42.44, -82.76], [42.42, -82.78]], r"encloses no area"),
     ([[42.428, -82.772], [42.432, -82.768], [42.428, -82.768], [42.432, -82.772]], r"crosses itself"),
-    ([[42.40, -82.80], [42.401, -82.80], [42.40, -82.799]], r"the inclusion fence contains none of the waypoints"),
 ])
 def test_fence_no_route_could_keep_to_is_refused(polygon: list[list[float]], message: str) -> None:
     with pytest.raises(MissionError, match=r"geoFence\.polygons\[0\]\.polygon: " + message):
         parse(fenced([{"inclusion": True, "polygon": polygon, "version": 1}]))
+
+
+def test_a_waypoint_on_the_wrong_side_of_a_fence_is_refused_naming_its_item() -> None:
+    far = [[42.40, -82.80], [42.401, -82.80], [42.40, -82.799]]  # around none of the waypoints
+    with pytest.raises(MissionError, match=r"mission\.items\[\d+\]: the waypoint \(.*\) is outside inclusion fence "
+                                           r"1 of 1: the boat would breach it"):
+        parse(fenced([{"inclusion": True, "polygon": far, "version": 1}]))
+    doc = fenced([{"inclusion": True, "polygon": AROUND_ROUTE, "version": 1}])
+    first = next(i for i, it in enumerate(doc["mission"]["items"]) if it["command"] == 16)
+    doc["mission"]["items"][first]["params"][4] = 42.50  # 8 km north, out of the fence around the route
+    with pytest.raises(MissionError, match=rf"mission\.items\[{first}\]: the waypoint \(42\.500000, .*\) is outside"):
+        parse(doc)
 
 
 def test_home_on_the_wrong_side_of_a_fence_is_refused() -> None:
