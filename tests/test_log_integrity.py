@@ -96,6 +96,31 @@ def test_a_damaged_chunk_ends_a_replay_where_it_starts_and_report_and_export_rea
     assert proc.returncode == 0 and "1 damaged chunk(s) skipped" in proc.stdout, proc.stdout + proc.stderr
 
 
+
+def test_a_damaged_record_header_between_chunks_is_stepped_over_by_the_summary(recorded: Path, tmp_path: Path) -> None:
+    """A flipped opcode where a chunk record starts: the framing cannot go on from it, but the log's
+    footer and summary are whole, so the reading goes on at the next chunk the summary indexes."""
+    chunks = _chunks(recorded)
+    damaged = tmp_path / "opcode.mcap"
+    data = bytearray(recorded.read_bytes())
+    offset, _, start_ns, _ = chunks[3]
+    assert data[offset] == 0x06  # a Chunk record's opcode
+    data[offset:offset + 9] = bytes(9)  # its opcode and length gone
+    damaged.write_bytes(bytes(data))
+    ticks_all = _ticks_between(recorded, 0, 2**63 - 1)
+    last_ns = chunks[-1][3]
+
+    integrity = LogIntegrity()
+    ticks = [m.log_time_ns for m in read_log(damaged, {"/tick"}, integrity=integrity)]
+    assert integrity.complete and integrity.ended is None  # not taken for a crashed run's cut-short log
+    assert len(integrity.damaged_chunks) == 1 and integrity.damaged_chunks[0].start_ns == start_ns
+    assert ticks[-1] == last_ns and ticks_all - 100 <= len(ticks) < ticks_all  # read on to the end
+
+    summary = replay_log(damaged)  # a replay stops at the damage, as at a damaged chunk
+    assert summary["integrity"]["stopped_at_damage"] and summary["divergence"]["exact"]
+    assert _ticks_between(recorded, 0, start_ns - 1) == summary["ticks"]
+
+
 def test_a_log_cut_short_says_so_and_one_cut_inside_its_first_chunk_is_one_line(recorded: Path, tmp_path: Path) -> None:
     chunks = _chunks(recorded)
     cut = tmp_path / "cut.mcap"

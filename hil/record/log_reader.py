@@ -35,6 +35,7 @@ import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Channel, Chunk, Footer, Message, Schema
+from mcap.reader import SeekingReader
 from mcap.stream_reader import StreamReader, get_chunk_data_stream
 from mcap.writer import MCAP0_MAGIC
 
@@ -299,56 +300,97 @@ def read_batches(
     with open_log(p) as f:
         channels = _Channels(topics, codecs)
         wanted = channels.wanted
-        reader = StreamReader(f, skip_magic=False, emit_chunks=True)
+        reader: StreamReader | None = StreamReader(f, skip_magic=False, emit_chunks=True)
         batch: list[Frame] = []
         read_any = False  # a chunk or a message read: the log's header was
-        try:
-            for record in reader.records:
-                if isinstance(record, Chunk):
-                    try:
-                        _chunk_records(_chunk_data(record), channels, batch)
-                        read_any = True
-                    except LogReadError:
-                        raise
-                    except (_DamagedChunk, ValueError, struct.error) as exc:
-                        # (a CRC that passes over records that do not parse: the complete ones are kept)
-                        found.damaged_chunks.append(
-                            DamagedChunk(record.message_start_time, record.message_end_time, str(exc)))
-                        if strict:
-                            raise LogReadError(f"{p}: damaged chunk at log time "
-                                               f"{record.message_start_time / 1e9:.2f} s ({exc})") from None
-                        if batch:
+        read_to = 0  # the file offset after the last chunk read
+        while reader is not None:  # again after each damaged record the summary lets it step over
+            try:
+                for record in reader.records:
+                    if isinstance(record, Chunk):
+                        read_to = f.tell()
+                        try:
+                            _chunk_records(_chunk_data(record), channels, batch)
                             read_any = True
+                        except LogReadError:
+                            raise
+                        except (_DamagedChunk, ValueError, struct.error) as exc:
+                            # (a CRC that passes over records that do not parse: the complete ones are kept)
+                            found.damaged_chunks.append(
+                                DamagedChunk(record.message_start_time, record.message_end_time, str(exc)))
+                            if strict:
+                                raise LogReadError(f"{p}: damaged chunk at log time "
+                                                   f"{record.message_start_time / 1e9:.2f} s ({exc})") from None
+                            if batch:
+                                read_any = True
+                                yield batch
+                                batch = []
+                            if stop_at_damage:
+                                found.stopped_at_damage = True
+                                break
+                            continue
+                        if batch:
                             yield batch
                             batch = []
-                        if stop_at_damage:
-                            found.stopped_at_damage = True
-                            break
-                        continue
-                    if batch:
-                        yield batch
-                        batch = []
-                elif isinstance(record, (Schema, Channel)):
-                    channels.define(record)
-                elif isinstance(record, Message):
+                    elif isinstance(record, (Schema, Channel)):
+                        channels.define(record)
+                    elif isinstance(record, Message):
+                        read_any = True
+                        channel = wanted.get(record.channel_id)
+                        if channel is not None:
+                            yield [(channel, record.log_time, record.data)]
+                    elif isinstance(record, Footer):
+                        found.complete = True
+                reader = None
+            except LogReadError:
+                raise
+            except (McapError, EOFError, ValueError, struct.error) as exc:
+                damaged_at = f.tell()
+                ended = ("cut short" if isinstance(exc, (EOFError, EndOfFile)) or not str(exc)
+                         else f"damaged framing: {exc}")
+                if batch:  # a chunk's complete records before the damage
                     read_any = True
-                    channel = wanted.get(record.channel_id)
-                    if channel is not None:
-                        yield [(channel, record.log_time, record.data)]
-                elif isinstance(record, Footer):
-                    found.complete = True
-        except LogReadError:
-            raise
-        except (McapError, EOFError, ValueError, struct.error) as exc:
-            found.ended = ("cut short" if isinstance(exc, (EOFError, EndOfFile)) or not str(exc)
-                           else f"damaged framing: {exc}")
-            if batch:  # a chunk's complete records before the damage
-                read_any = True
-                yield batch
-            if strict:
-                raise LogReadError(f"{p}: truncated or damaged log ({exc})") from None
+                    yield batch
+                    batch = []
+                if strict:
+                    raise LogReadError(f"{p}: truncated or damaged log ({exc})") from None
+                reader = _step_over(f, read_to, damaged_at, ended, channels, found)
+                if reader is None:
+                    found.ended = ended
+                elif stop_at_damage:
+                    found.stopped_at_damage = True
+                    reader = None
         if not read_any and (found.ended is not None or found.damaged_chunks):
             raise cut_before_header(p, found)
+
+
+def _step_over(f: BinaryIO, read_to: int, damaged_at: int, reason: str, channels: _Channels,
+               found: LogIntegrity) -> StreamReader | None:
+    """After a damaged record between chunks (its opcode or length, where the reading cannot go on
+    from it): when the log's footer and summary are whole, the reader that goes on at the next
+    chunk the summary indexes past the damage, the chunks skipped recorded as one damaged span
+    (the summary's schemas and channels defined, in case their records were in it).  None for a
+    log without them (a crashed run's, cut short): it ends there."""
+    try:
+        f.seek(0)  # (the reader checks the magic where it starts)
+        summary = SeekingReader(f).get_summary()
+    except Exception:  # noqa: BLE001 - no whole footer or summary: the log ends at the damage
+        return None
+    if summary is None:
+        return None
+    indexes = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    skipped = [c for c in indexes if read_to <= c.chunk_start_offset < damaged_at]
+    after = [c for c in indexes if c.chunk_start_offset >= damaged_at]
+    for record in (*summary.schemas.values(), *summary.channels.values()):
+        channels.define(record)
+    if skipped:
+        found.damaged_chunks.append(DamagedChunk(min(c.message_start_time for c in skipped),
+                                                 max(c.message_end_time for c in skipped), reason))
+    if not after:  # the damage was after the last chunk: the summary and footer are read
+        found.complete = True
+        return None
+    f.seek(after[0].chunk_start_offset)
+    return StreamReader(f, skip_magic=True, emit_chunks=True)
 
 
 def read_frames(
