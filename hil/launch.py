@@ -33,6 +33,7 @@ from hil.core.process import (
     CoreLog,
     Lifetime,
     PortWatch,
+    StallWatch,
     already_running,
     process_stats,
     run_boat,
@@ -107,7 +108,8 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
     server = CoreServer(core, sock, kind=spec["kind"], rate_hz=cfg.loop.rate_hz,
                         publish_every=max(1, round(cfg.loop.rate_hz / 20.0)))
     hooks = [server.poll] + ([vehicle.poll] if vehicle is not None else [])
-    after_tick: list[Callable[[float], None]] = [server.after_update, ChartWatch(core, say), PortWatch(core, say)]
+    after_tick: list[Callable[[float], None]] = [server.after_update, ChartWatch(core, say), PortWatch(core, say),
+                                                 StallWatch(core, say)]
     if vehicle is not None:
         after_tick.append(vehicle.after_tick)
     lifetime = Lifetime(spec["kind"], lifeline_fd if sim else None)

@@ -16,6 +16,13 @@ How the loop waits is a ``Clock`` policy:
   by ``hil.core.realtime`` (real-time priority, locked memory, one CPU, the
   garbage collector in the slack between ticks).
 
+A stall on the wall clock (the process stopped, the laptop suspended, a swap
+storm) is not caught up: a tick that ends with the next deadline more than one
+period in the past skips the deadlines missed, to the first one of the grid
+still in the future, instead of running them back to back on stale data.  The
+skipped ticks and the longest stall are in the summary, and ``on_stall`` is told
+of each stall (the core's log says it).  Lockstep time never stalls.
+
 Hooks run before ``read`` (the simulated world advances its physics there).
 The loop measures each cycle's cost (read + update + write, not the hooks) with
 ``perf_counter_ns``.
@@ -53,6 +60,10 @@ class Cycle(Protocol):
 class Clock(Protocol):
     def start(self) -> None: ...
 
+    def now(self) -> float:
+        """The run time now."""
+        ...
+
     def wait_until(self, t: float) -> float:
         """Block until run time ``t``; return the actual run time."""
         ...
@@ -61,10 +72,17 @@ class Clock(Protocol):
 class LockstepClock:
     """Simulated time: returns immediately, time is what the loop says."""
 
+    def __init__(self) -> None:
+        self._t = 0.0
+
     def start(self) -> None:
-        pass
+        self._t = 0.0
+
+    def now(self) -> float:
+        return self._t
 
     def wait_until(self, t: float) -> float:
+        self._t = t
         return t
 
 
@@ -101,14 +119,17 @@ class WallClock:
 
 @dataclass
 class LoopStats:
-    ticks: int
+    ticks: int  # ticks run
     cost_us: array  # per-tick cycle cost
     lateness_us: array  # per-tick start lateness (0 in lockstep)
     wall_time_s: float
+    ticks_skipped: int = 0  # deadlines skipped after stalls (wall clock): ticks + ticks_skipped is the run's length
+    longest_stall_s: float = 0.0
 
 
 class Loop:
-    """Runs ``cycle`` at ``rate_hz`` until ``should_stop(t)`` or ``max_ticks``."""
+    """Runs ``cycle`` at ``rate_hz`` until ``should_stop(t)`` or ``max_ticks`` periods (the grid's
+    length: ticks skipped after a stall count toward it, so a duration keeps its meaning)."""
 
     def __init__(self, rate_hz: float, clock: Clock, cycle: Cycle, max_consecutive_faults: int = 100) -> None:
         self.period = 1.0 / rate_hz
@@ -117,6 +138,8 @@ class Loop:
         self.before_read: list[Callable[[float], None]] = []
         # Told each tick's lateness (s, 0 in lockstep) before the hooks: the core's overrun failsafe.
         self.on_lateness: Callable[[float], None] | None = None
+        # Told of each stall (its length in s, the ticks skipped) at the end of the tick that saw it.
+        self.on_stall: Callable[[float, int], None] | None = None
         self.max_consecutive_faults = max_consecutive_faults
         self.faults = 0
 
@@ -131,7 +154,10 @@ class Loop:
         wall0 = time.perf_counter()
         clock.start()
         last_t = 0.0
-        k = 0
+        k = 0  # the next tick's place on the grid of deadlines
+        ran = 0
+        skipped = 0
+        longest_stall = 0.0
         consecutive = 0
         while k < max_ticks:
             scheduled = k * self.period
@@ -158,14 +184,27 @@ class Loop:
             cost_append((perf() - c0) * 1e-3)
             last_t = t
             k += 1
+            ran += 1
             if should_stop(t):
                 break
-        return LoopStats(k, cost, late, time.perf_counter() - wall0)
+            if not lockstep:
+                now = clock.now()
+                if now - k * self.period > self.period:
+                    # Stalled: on to the first deadline still in the future, on the same grid.
+                    resume = max(k + 1, math.floor(now / self.period) + 1)
+                    stall = now - scheduled  # how far past its deadline this tick ended
+                    skipped += resume - k
+                    longest_stall = max(longest_stall, stall)
+                    if self.on_stall is not None:
+                        self.on_stall(stall, resume - k)
+                    k = resume
+        return LoopStats(ran, cost, late, time.perf_counter() - wall0, skipped, longest_stall)
 
 
 def loop_summary(stats: LoopStats, rate_hz: float) -> dict[str, object]:
-    """The loop's tick cost and lateness (us).  The first tick's lateness is the start-up on the wall
-    clock (imports, first reads): reported apart, not mixed into the others."""
+    """The loop's tick cost and lateness (us), and the ticks skipped after stalls (wall clock).  The
+    first tick's lateness is the start-up on the wall clock (imports, first reads): reported apart,
+    not mixed into the others."""
     lateness = list(stats.lateness_us)
     first_late = lateness[0] if lateness else 0.0
     steady = lateness[1:] if len(lateness) > 1 else lateness
@@ -181,6 +220,8 @@ def loop_summary(stats: LoopStats, rate_hz: float) -> dict[str, object]:
         "lateness_us_max": round(max(steady), 2) if steady else 0.0,
         "ticks_late_over_1ms": sum(1 for x in steady if x > 1000.0),
         "lateness_us_first_tick": round(first_late, 2),
+        "ticks_skipped": stats.ticks_skipped,
+        "longest_stall_s": round(stats.longest_stall_s, 3),
         "compiled": compiled(),  # the loop's modules compiled by mypyc, or their pure Python
     }
 

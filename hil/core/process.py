@@ -18,6 +18,8 @@ core process's own rules, whatever it drives:
 * ``PortWatch``: a line on the core's log when a device port goes down (naming the device and
   why), comes back, goes stale, or has sent nothing some seconds after the start, so a headless
   core on the boat says at once that a cable is out.
+* ``StallWatch``: a line on the core's log on the tick after the loop stalled (the process stopped
+  or starved of the CPU: the ticks it skipped), at most one a second.
 * ``run_boat``: the boat's loop on its real ports on the wall clock.
 """
 
@@ -231,6 +233,35 @@ class ChartWatch:
             self._transitions = len(core.transitions)
 
 
+# ---------------------------------------------------------------- the loop on the core's log
+class StallWatch:
+    """An ``after_tick`` hook: on the tick after the loop stalled (``Core.note_stall``, told by the
+    loop when it skips the deadlines it missed), ``loop: stalled 5.01 s (the process was stopped or
+    starved of the CPU): 500 ticks skipped``.  At most one line each ``every_s``: the stalls of a
+    loop that keeps falling behind are said together (how many, the longest, the ticks skipped)."""
+
+    def __init__(self, core: Core, say: Callable[[str], None], every_s: float = 1.0) -> None:
+        self._core, self._say, self._every_s = core, say, every_s
+        self._seen = core.stalls
+        self._next_t = -math.inf
+        self._pending: tuple[int, float, int] = (0, 0.0, 0)  # stalls not said yet: count, longest, ticks skipped
+
+    def __call__(self, t: float) -> None:
+        core = self._core
+        if core.stalls != self._seen:  # at most one stall a tick (the loop skips once, at a tick's end)
+            self._seen = core.stalls
+            n, longest, skipped = self._pending
+            stall_s, ticks = core.last_stall
+            self._pending = (n + 1, max(longest, stall_s), skipped + ticks)
+        n, longest, skipped = self._pending
+        if n == 0 or t < self._next_t:
+            return
+        self._next_t = t + self._every_s
+        self._pending = (0, 0.0, 0)
+        what = f"stalled {longest:.2f} s" if n == 1 else f"stalled {n} times, the longest {longest:.2f} s"
+        self._say(f"loop: {what} (the process was stopped or starved of the CPU): {skipped} ticks skipped")
+
+
 # ---------------------------------------------------------------- ports on the core's log
 # What a port that receives but gives no good sample is most likely fed, by port (the stale line's hint).
 _FRAMING_REJECTS = {"gps": {"no_checksum", "bad_checksum", "malformed"},
@@ -358,6 +389,7 @@ def run_boat(cfg: Any, mission: Mission, core: Core, log: RunLog | None, duratio
     clock = WallClock()
     loop = Loop(cfg.loop.rate_hz, clock, core)
     loop.on_lateness = core.set_lateness
+    loop.on_stall = core.note_stall
     loop.before_read.extend(hooks)
     max_ticks = int(round(duration_s * cfg.loop.rate_hz)) if math.isfinite(duration_s) else 1 << 62
     try:

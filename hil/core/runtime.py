@@ -10,6 +10,10 @@ Operator events (arm, start, resume, mode, estop, reset, disarm) arrive through
 ``Core.post_event``; they are consumed at the next tick's update, so an e-stop
 posted before a tick's read is acted on in that tick.  ``Core.snapshot`` is what
 a UI (``hil.ui``) or any other client is shown: plain JSON-able data.
+
+After a stall on the wall clock the observers propagate over the whole measured
+gap, but the supervisor's controllers, profiles and reference models are given
+at most ``CONTROL_DT_MAX_PERIODS`` periods a tick, so nothing jumps by the stall.
 """
 
 from __future__ import annotations
@@ -46,6 +50,11 @@ RUNTIME_SETTABLE: tuple[str, ...] = (
     "supervisor.steering_smc.", "supervisor.guidance.", "supervisor.steerage.", "supervisor.failsafe.",
     "observers.smo.xy.", "observers.smo.psi.", "observers.sto.xy.", "observers.sto.psi.",
 )
+
+# The largest dt (in nominal periods) the supervisor's control laws take in one tick: after a stall
+# they move as if one or two ticks had passed, not the whole gap (a profile at 8 deg/s would jump 40
+# deg after a 5 s stall).  Lockstep ticks are one period: unchanged.
+CONTROL_DT_MAX_PERIODS = 2.0
 
 # An operator transition's cause names its event ("operator start", "operator resume tracking"),
 # except these: the word in the cause -> the event (Safe -> Armed, "operator re-arm", is an ``arm``).
@@ -88,6 +97,10 @@ class Core:
         # fault injection adds (hil.sim.faults); recorded, and replayed from the log.
         self.lateness_s = 0.0
         self.injected_lateness_s = 0.0
+        self._control_dt_max = CONTROL_DT_MAX_PERIODS / cfg.loop.rate_hz
+        # The loop's stalls on the wall clock (``hil.core.loop.Loop.on_stall``): how many, the last one.
+        self.stalls = 0
+        self.last_stall: tuple[float, int] = (0.0, 0)  # its length (s), the ticks it skipped
         self.injected_geofence_breach = False
         self.bias = GyroBiasEstimator(cfg.drivers.gyro.bias_window_s)
         self.throttle_rate = RateEstimator()
@@ -260,6 +273,11 @@ class Core:
         """How late this tick started (``hil.core.loop.Loop.on_lateness``)."""
         self.lateness_s = lateness_s
 
+    def note_stall(self, stall_s: float, skipped: int) -> None:
+        """The loop stalled ``stall_s`` and skipped ``skipped`` ticks (``hil.core.loop.Loop.on_stall``)."""
+        self.stalls += 1
+        self.last_stall = (stall_s, skipped)
+
     def replay_tick_inputs(self, t: float, late_s: float, operator_age_s: float | None, geofence_breach: bool) -> None:
         """A replayed tick's inputs that are not in the raw traffic (``hil.record.replay``): its lateness,
         the operator's link age, an injected geofence breach, as recorded in its /tick."""
@@ -283,7 +301,7 @@ class Core:
 
     def read(self, t: float, period: float) -> None:
         self.ports.tick.now = t
-        if self._write_tick is not None:
+        if self._write_tick is not None:  # the measured period, as the loop gave it (a replay feeds it back)
             self._write_tick(t, period, self.lateness_s + self.injected_lateness_s,
                              self.operator_age_s(t) if self.operator_link_expected else None,
                              self.injected_geofence_breach)
@@ -322,7 +340,8 @@ class Core:
             if self.encoder_jumps.add(e.t, e.throttle_deg, e.steering_deg, e.sequence):
                 encoder_implausible = True
 
-        # Observers: all run on the same measurements (X, Y from GPS, psi from the gyro).
+        # Observers: all run on the same measurements (X, Y from GPS, psi from the gyro), over the
+        # measured period: they propagate over a stall's whole gap.
         est = self.estimation.step_observers(t, period).get(self.feed)
 
         operator_events = list(self._pending_events)
@@ -339,7 +358,9 @@ class Core:
             self._apply_params(event_args.get("param"))
         inputs = SupervisorInputs(
             t=t,
-            dt=period,
+            # Capped: the profiles, the SMCs (arm and wheel, surge, heading), the heading reference
+            # model, the guidance's drift integrator and the speed ramps move at most the cap a tick.
+            dt=min(period, self._control_dt_max),
             events=events,
             position=(est.positions[0], est.positions[1]) if est else None,
             velocity=(est.rates[0], est.rates[1]) if est else None,

@@ -158,6 +158,7 @@ def run_headless(
     clock = WallClock() if realtime else LockstepClock()
     loop = Loop(cfg.loop.rate_hz, clock, core)
     loop.on_lateness = core.set_lateness
+    loop.on_stall = core.note_stall
     loop.before_read.append(before_read)
     max_ticks = int(round(duration_s * cfg.loop.rate_hz)) if math.isfinite(duration_s) else 1 << 62
     wall0 = time.perf_counter()
@@ -175,7 +176,7 @@ def run_headless(
         if log_status is not None and not log_status.ok:
             core.note_log_error(core.state.t, log_status.error)
     wall = time.perf_counter() - wall0
-    sim_time = stats.ticks / cfg.loop.rate_hz
+    sim_time = (stats.ticks + stats.ticks_skipped) / cfg.loop.rate_hz
     if not stopped_by:
         stopped_by.append("ceiling" if ceiling else "duration")
     sup = core.supervisor
