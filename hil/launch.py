@@ -31,6 +31,7 @@ from hil.core.ports import build_core, open_boat_ports
 from hil.core.process import (
     ChartWatch,
     CoreLog,
+    KillSwitchWatch,
     Lifetime,
     PortWatch,
     StallWatch,
@@ -109,7 +110,7 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
                         publish_every=max(1, round(cfg.loop.rate_hz / 20.0)))
     hooks = [server.poll] + ([vehicle.poll] if vehicle is not None else [])
     after_tick: list[Callable[[float], None]] = [server.after_update, ChartWatch(core, say), PortWatch(core, say),
-                                                 StallWatch(core, say)]
+                                                 StallWatch(core, say), KillSwitchWatch(core, say)]
     if vehicle is not None:
         after_tick.append(vehicle.after_tick)
     lifetime = Lifetime(spec["kind"], lifeline_fd if sim else None)

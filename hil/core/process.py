@@ -20,6 +20,8 @@ core process's own rules, whatever it drives:
   core on the boat says at once that a cable is out.
 * ``StallWatch``: a line on the core's log on the tick after the loop stalled (the process stopped
   or starved of the CPU: the ticks it skipped), at most one a second.
+* ``KillSwitchWatch``: a line on the core's log when Recovery cannot reach Safe (the encoders
+  stale or the DAC silent: the cockpit's kill-switch alert) and when that ends.
 * ``run_boat``: the boat's loop on its real ports on the wall clock.
 """
 
@@ -43,7 +45,7 @@ from hil.core.loop import Loop, WallClock, loop_summary
 from hil.core.protocol import DEFAULT_SOCKET, LineBuffer, ProtocolError, decode_line
 from hil.core.realtime import SlackCollector, realtime_process
 from hil.core.recording import RunLog, record_run_header, wall_clock_utc
-from hil.core.runtime import Core
+from hil.core.runtime import Core, kill_switch_text
 from hil.core.server import CoreServer
 from supervisor.mission import Mission
 
@@ -233,7 +235,7 @@ class ChartWatch:
             self._transitions = len(core.transitions)
 
 
-# ---------------------------------------------------------------- the loop on the core's log
+# ---------------------------------------------------------------- the loop and Recovery on the core's log
 class StallWatch:
     """An ``after_tick`` hook: on the tick after the loop stalled (``Core.note_stall``, told by the
     loop when it skips the deadlines it missed), ``loop: stalled 5.01 s (the process was stopped or
@@ -260,6 +262,29 @@ class StallWatch:
         self._pending = (0, 0.0, 0)
         what = f"stalled {longest:.2f} s" if n == 1 else f"stalled {n} times, the longest {longest:.2f} s"
         self._say(f"loop: {what} (the process was stopped or starved of the CPU): {skipped} ticks skipped")
+
+
+class KillSwitchWatch:
+    """An ``after_tick`` hook: a line on the core's log when Recovery cannot reach Safe
+    (``Core.safe_unreachable``: the cockpit's alert, ``hil.core.runtime.kill_switch_text``), again
+    when its reasons change, and one when it ends."""
+
+    def __init__(self, core: Core, say: Callable[[str], None]) -> None:
+        self._core, self._say = core, say
+        self._said: tuple[str, ...] = ()
+
+    def __call__(self, t: float) -> None:
+        core = self._core
+        reasons = core.safe_unreachable
+        if reasons == self._said:
+            return
+        self._said = reasons
+        if reasons:
+            self._say(f"core: {kill_switch_text(reasons, core.state.throttle_deg)}")
+        else:
+            state = core.supervisor.chart.active
+            self._say("core: Recovery can reach Safe again" if state == "Recovery"
+                      else f"core: Recovery cannot reach Safe: over ({state.upper()})")
 
 
 # ---------------------------------------------------------------- ports on the core's log

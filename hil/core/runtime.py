@@ -14,6 +14,11 @@ a UI (``hil.ui``) or any other client is shown: plain JSON-able data.
 After a stall on the wall clock the observers propagate over the whole measured
 gap, but the supervisor's controllers, profiles and reference models are given
 at most ``CONTROL_DT_MAX_PERIODS`` periods a tick, so nothing jumps by the stall.
+
+``safe_unreachable`` is the one definition of "Recovery cannot reach Safe" (the
+encoders stale or the DAC silent: use the engine kill switch), read from the
+snapshot's fields by the cockpit and from the ports' health by the core
+(``Core.safe_unreachable``, said on the core's log and to the ground stations).
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from collections.abc import Callable
+from collections.abc import Callable, Collection, Mapping
 from typing import TYPE_CHECKING, Any
 
 from common.geo import UtmProjection
@@ -59,6 +64,40 @@ CONTROL_DT_MAX_PERIODS = 2.0
 # An operator transition's cause names its event ("operator start", "operator resume tracking"),
 # except these: the word in the cause -> the event (Safe -> Armed, "operator re-arm", is an ``arm``).
 _CAUSE_EVENTS: dict[str, str] = {"re-arm": "arm"}
+
+
+def encoders_lost(health: Mapping[str, Mapping[str, object]], failsafes: Collection[str]) -> bool:
+    """The throttle-arm / wheel angles come from encoders that are stale or failing (or the rule says
+    so).  ``health``: by port, a ``Health.snapshot`` (``state``, ``error``); ``failsafes``: the active
+    rules' names."""
+    h = health.get("encoders") or {}
+    return h.get("state") == "stale" or bool(h.get("error")) or "encoder_stale" in failsafes
+
+
+def dac_lost(health: Mapping[str, Mapping[str, object]], failsafes: Collection[str]) -> bool:
+    """The DAC node does not acknowledge the commands (its health stale or failing, or the rule says
+    so): the commands to the servos are not arriving."""
+    h = health.get("servo") or {}
+    return h.get("state") == "stale" or bool(h.get("error")) or "dac_silent" in failsafes
+
+
+def safe_unreachable(state: str | None, health: Mapping[str, Mapping[str, object]],
+                     failsafes: Collection[str]) -> tuple[str, ...]:
+    """Why Recovery cannot reach Safe ("encoders stale", "DAC silent"), or () when it can or the chart
+    is not in Recovery: at 0 V the throttle arm stays where it is, and the engine's kill switch is the
+    way out."""
+    if state != "Recovery":
+        return ()
+    return tuple(why for why, lost in (("encoders stale", encoders_lost(health, failsafes)),
+                                       ("DAC silent", dac_lost(health, failsafes))) if lost)
+
+
+def kill_switch_text(reasons: Collection[str], throttle_deg: float | None) -> str:
+    """What the operator is told while ``safe_unreachable`` gives ``reasons``: the cockpit's alert,
+    the core's log line and the ground stations' STATUSTEXT."""
+    held = f" HELD AT {throttle_deg:.0f} DEG" if throttle_deg is not None else " NOT AT NEUTRAL"
+    why = " / ".join(r.upper() for r in reasons)
+    return f"USE THE ENGINE KILL SWITCH: RECOVERY CANNOT REACH SAFE ({why}, THROTTLE ARM{held})"
 
 
 @dataclass
@@ -101,6 +140,8 @@ class Core:
         # The loop's stalls on the wall clock (``hil.core.loop.Loop.on_stall``): how many, the last one.
         self.stalls = 0
         self.last_stall: tuple[float, int] = (0.0, 0)  # its length (s), the ticks it skipped
+        # Why Recovery cannot reach Safe, as of the last update (``safe_unreachable``; () when it can).
+        self.safe_unreachable: tuple[str, ...] = ()
         self.injected_geofence_breach = False
         self.bias = GyroBiasEstimator(cfg.drivers.gyro.bias_window_s)
         self.throttle_rate = RateEstimator()
@@ -427,6 +468,10 @@ class Core:
                                       "rough_water": self.supervisor.rough_water})
         if out.initial_psi_offset is not None:
             self.estimation.set_initial_heading(out.initial_psi_offset)
+        state = self.supervisor.chart.active
+        self.safe_unreachable = () if state != "Recovery" else safe_unreachable(  # (the health read in Recovery only)
+            state, {"encoders": self.encoders.health.snapshot(t), "servo": self.servo.health.snapshot(t)},
+            self.supervisor.failsafes.active)
 
         if self.log is not None:
             self._record(t, operator_events, event_args, origins)

@@ -40,6 +40,7 @@ from textual.screen import ModalScreen
 from textual.widgets import Button, Footer, Input, Label, Static, TabbedContent, TabPane
 from textual.widgets._footer import FooterKey
 
+from hil.core.runtime import kill_switch_text, safe_unreachable as core_safe_unreachable
 from hil.ui.client import LiveLink
 from hil.ui.state import LINK_STALE_S, CockpitState, fmt_age, fmt_value
 from hil.ui.widgets import (ACTUAL, BLUE, DESIRED, GREEN, MEASURED, ORANGE, SMO, STO, VERMILLION, YELLOW,
@@ -775,17 +776,10 @@ def _sensor(st: CockpitState, name: str) -> tuple[str, str]:
     return fmt_age(age, stale), (f"bold {VERMILLION}" if stale else "")
 
 
-def encoders_lost(st: CockpitState) -> bool:
-    """The throttle-arm / wheel angles come from encoders that are stale or failing (or the rule says so)."""
-    h = (st.get("health") or {}).get("encoders") or {}
-    return h.get("state") == "stale" or bool(h.get("error")) or "encoder_stale" in (st.get("failsafes") or {})
-
-
-def dac_lost(st: CockpitState) -> bool:
-    """The DAC node does not acknowledge the commands (its health stale or failing, or the rule
-    says so): the commands to the servos are not arriving."""
-    h = (st.get("health") or {}).get("servo") or {}
-    return h.get("state") == "stale" or bool(h.get("error")) or "dac_silent" in (st.get("failsafes") or {})
+def safe_unreachable(st: CockpitState) -> tuple[str, ...]:
+    """Why Recovery cannot reach Safe, from the snapshot (``hil.core.runtime.safe_unreachable``, the
+    core's own definition): () when it can."""
+    return core_safe_unreachable(st.state_name, st.get("health") or {}, st.get("failsafes") or {})
 
 
 def alert_text(st: CockpitState, source: Any) -> Text:
@@ -806,11 +800,9 @@ def alert_text(st: CockpitState, source: Any) -> Text:
         parts.append(f"LINK DOWN: USE THE ENGINE KILL SWITCH{why}")
     elif st.snapshot is not None and st.connected and (st.snapshot_age() or 0.0) > LINK_STALE_S:
         parts.append(f"NO DATA FROM THE CORE FOR {st.snapshot_age():.1f}s: USE THE ENGINE KILL SWITCH")
-    elif st.state_name == "Recovery" and (encoders_lost(st) or dac_lost(st)):
+    elif reasons := safe_unreachable(st):
         thr = st.get("throttle_deg")
-        last = f" HELD AT {thr:.0f} DEG" if isinstance(thr, (int, float)) else " NOT AT NEUTRAL"
-        why = " / ".join(w for w, lost in (("ENCODERS STALE", encoders_lost(st)), ("DAC SILENT", dac_lost(st))) if lost)
-        parts.append(f"USE THE ENGINE KILL SWITCH: RECOVERY CANNOT REACH SAFE ({why}, THROTTLE ARM{last})")
+        parts.append(kill_switch_text(reasons, float(thr) if isinstance(thr, (int, float)) else None))
     for k, part in enumerate(parts):  # one line each (the bar is as tall as it needs)
         t.append(("\n" if k else "") + f" {part} ", f"bold reverse {VERMILLION}")
     return t
@@ -821,9 +813,9 @@ def _armed_field(st: CockpitState, t: Text) -> None:
     state already says it."""
     name, armed = st.state_name, st.get("armed")
     if name == "Recovery":
-        if encoders_lost(st) or dac_lost(st):
-            why = "enc stale" if encoders_lost(st) else "DAC silent"
-            t.append(f"  THROTTLE ARM NOT AT NEUTRAL? ({why})", f"bold {VERMILLION}")
+        reasons = safe_unreachable(st)
+        if reasons:
+            t.append(f"  THROTTLE ARM NOT AT NEUTRAL? ({reasons[0]})", f"bold {VERMILLION}")
         else:
             t.append("  throttle arm to neutral", f"bold {ORANGE}")
         return

@@ -4,7 +4,8 @@
 runs before the tick's read (what the links brought is handled, commands become the operator's
 events, consumed by this tick's update: a termination read in tick k puts the core in Recovery in
 tick k, as F9 does), ``after_tick(t)`` after its update (the answers: COMMAND_ACK, MISSION_ACK,
-PARAM_VALUE, then STATUSTEXT for every new transition, failsafe and refusal, then the telemetry that
+PARAM_VALUE, then STATUSTEXT for every new transition, failsafe and refusal, and the kill-switch text
+at CRITICAL while Recovery cannot reach Safe, every ``KILL_SWITCH_REPEAT_S``; then the telemetry that
 is due).  Nothing a ground station sends can raise into the loop: garbled packets are counted by
 reason; each message is handled on its own, so a handler's bug (counted, reported once, the command
 answered FAILED) never drops the messages after it in the same tick (an e-stop among them).  A
@@ -67,6 +68,7 @@ from hil.core.gcs.missions import (
 )
 from hil.core.gcs.params import ParamTable
 from hil.core.recording import Recorder
+from hil.core.runtime import kill_switch_text
 from supervisor.mission import Mission, MissionError
 from supervisor.supervisor import MISSION_LOAD_STATES as REST_STATES
 
@@ -82,6 +84,8 @@ OUTCOMES_KEPT = 200  # the last commands' outcomes kept for the summary (all are
 # and said once, "... (x37 in the last 1.0 s)"), and at most TEXTS_PER_S of them a second in all.
 TEXT_REPEAT_S = 1.0
 TEXTS_PER_S = 10
+# Recovery cannot reach Safe: the kill-switch text is said again this often while it lasts.
+KILL_SWITCH_REPEAT_S = 10.0
 MAX_PEERS = 8  # udpin: the ground stations (heard within the operator timeout) the telemetry goes to
 _UINT16_MAX = 0xFFFF  # MISSION_CURRENT.total when there is no mission (0 means "not supported")
 # The operator's events that make the boat move (or change how it moves): they need the ground
@@ -188,6 +192,7 @@ class MavlinkVehicle:
         self._sent_transitions = len(core.transitions)
         self._sent_failsafes = len(core.failsafe_events)
         self._sent_refusals = core.refusals.total
+        self._kill_switch_said_t = -math.inf  # when the kill-switch text was last said (-inf: not yet, this time)
         self._text_id = 0
         self._cpu: tuple[float, float | None] = (time.process_time(), None)
         self.load_permille = 0
@@ -593,7 +598,18 @@ class MavlinkVehicle:
             self._status(f"{r['event']} refused: {', '.join(str(x) for x in r.get('reasons', []))}",
                          M.MAV_SEVERITY_WARNING)
         self._sent_refusals = core.refusals.total
+        self._kill_switch_text(core.state.t)
         self._said_again(core.state.t)
+
+    def _kill_switch_text(self, t: float) -> None:
+        """While Recovery cannot reach Safe (``Core.safe_unreachable``), the cockpit's kill-switch alert
+        at CRITICAL: when it starts, then every ``KILL_SWITCH_REPEAT_S``."""
+        reasons = self.core.safe_unreachable
+        if not reasons:
+            self._kill_switch_said_t = -math.inf
+        elif t - self._kill_switch_said_t >= KILL_SWITCH_REPEAT_S:
+            self._kill_switch_said_t = t
+            self._status(kill_switch_text(reasons, self.core.state.throttle_deg), M.MAV_SEVERITY_CRITICAL)
 
     # ------------------------------------------------------------ missions
     def _track_mission(self) -> None:
