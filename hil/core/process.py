@@ -440,6 +440,7 @@ def process_stats(summary: dict[str, Any], server: CoreServer, rate_hz: float, c
         "lateness_us": {"median": loop["lateness_us_median"], "p99": loop["lateness_us_p99"],
                         "max": loop["lateness_us_max"], "first_tick": loop["lateness_us_first_tick"]},
         "tick_cost_us": {"median": loop["tick_us_median"], "p99": loop["tick_us_p99"]},
+        "ticks_skipped": loop["ticks_skipped"], "longest_stall_s": loop["longest_stall_s"],
         "realtime": loop.get("realtime"),
         "final_state": summary["final_state"], "transitions": summary["events"], "failsafes": summary["failsafes"],
         "estops": server.estops, "server_errors": dict(server.errors), "server_internal_errors": server.internal_errors,
