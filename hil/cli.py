@@ -469,12 +469,12 @@ def _print_brief(s: dict) -> None:
     if line is not None:
         lines.append(line)
     lp = s["loop"]
+    stalled = (f"; {lp['ticks_skipped']} ticks skipped after stalls, the longest {lp['longest_stall_s']} s"
+               if lp.get("ticks_skipped") else "")
     lines.append(
         f"loop: {lp['ticks']} ticks at {lp['rate_hz']} Hz, tick {lp['tick_us_median']} us median / "
         f"{lp['tick_us_p99']} us p99; sim {s['sim_time_s']} s in {s['wall_time_s']} s = {s['realtime_factor']}x real time"
-        f" ({'compiled' if lp.get('compiled') else 'pure Python'})"
-        + (f"; stalled: {lp['ticks_skipped']} ticks skipped, the longest stall {lp['longest_stall_s']} s"
-           if lp.get("ticks_skipped") else "")
+        f"{stalled} ({'compiled' if lp.get('compiled') else 'pure Python'})"
     )
     print("\n".join(lines))
 

@@ -30,7 +30,9 @@ from hil.core.gcs.links import signing_key
 from hil.core.gcs.missions import mission_items
 from hil.core.gcs.params import ParamTable
 from hil.core.gcs.rover import AUTO, HOLD
+from hil.core.gcs.vehicle import KILL_SWITCH_REPEAT_S
 from hil.sim.config import load_config
+from hil.sim.faults import FaultPlan, parse_injections
 from hil.sim.harness import build_sim_core
 from supervisor.mission import load_plan
 
@@ -68,6 +70,7 @@ class Rig:
             self.gcs.setup_signing(signing_key(gcs_key), sign_outgoing=True)
         self.k = 0
         self.inbox: list = []
+        self.faults: FaultPlan | None = None  # injected faults (hil.sim.faults), as a headless run applies them
 
     @property
     def state(self) -> str:
@@ -77,7 +80,11 @@ class Rig:
         core, v, h = self.core, self.vehicle, self.harness
         for _ in range(n):
             t = self.k * DT
+            if self.faults is not None:
+                self.faults.before_advance(t)
             h.advance_to(t)
+            if self.faults is not None:
+                self.faults.before_tick(t)
             v.poll(t)
             core.read(t, DT)
             core.update(t, DT)
@@ -203,6 +210,23 @@ def test_arm_start_and_terminate_by_command_the_termination_taken_on_the_tick_th
     rig.tick(1)
     assert rig.ack(M.MAV_CMD_DO_FLIGHTTERMINATION) == M.MAV_RESULT_ACCEPTED
     assert any("Recovery" in text for text in rig.texts())
+
+
+def test_recovery_that_cannot_reach_safe_is_said_at_critical_when_it_starts_and_every_ten_seconds(rig: Rig) -> None:
+    """The encoders stale in Recovery: the arm is held where it is (the kill switch is the way out)."""
+    rig.under_way()  # ~9 s in, on the initial-heading leg (the throttle arm well off neutral)
+    rig.faults = FaultPlan(parse_injections(["encoder-stale@12+25"]), rig.harness)
+    rig.take("STATUSTEXT")
+    said_at: list[float] = []  # the end of each second of the run in which the text's first chunk came
+    for _ in range(30):  # the encoders stale from 12 s to 37 s: Recovery from ~12.2 s, held there
+        rig.run(1)
+        for m in rig.take("STATUSTEXT"):
+            if m.chunk_seq == 0 and m.text.startswith("USE THE ENGINE KILL SWITCH"):
+                assert m.severity == M.MAV_SEVERITY_CRITICAL
+                said_at.append(round(rig.k * 0.01, 2))
+    assert said_at[0] == pytest.approx(13.02)  # in the second Recovery began (12.2 s)
+    assert said_at == pytest.approx([said_at[0] + k * KILL_SWITCH_REPEAT_S for k in range(3)])
+    assert rig.state == "Recovery" and rig.core.safe_unreachable == ()  # the encoders are back: on to Safe
 
 
 def test_a_forced_disarm_is_the_e_stop_and_a_plain_disarm_under_way_is_refused(rig: Rig) -> None:

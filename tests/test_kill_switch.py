@@ -1,8 +1,9 @@
 """Recovery that cannot reach Safe (the encoders stale or the DAC silent: at 0 V the throttle arm stays
 where it is) is said where a headless operator looks: one line on the core's log when it starts and
 one when it ends (``hil.core.process.KillSwitchWatch``), and a STATUSTEXT at CRITICAL to the ground
-stations when it starts and every ``KILL_SWITCH_REPEAT_S`` while it lasts.  The cockpit's alert is
-the same definition (``hil.core.runtime.safe_unreachable``; its screen: tests/test_ui_app.py).
+stations when it starts and every ``KILL_SWITCH_REPEAT_S`` while it lasts (tests/test_gcs.py).  The
+cockpit's alert is the same definition (``hil.core.runtime.safe_unreachable``; its screen:
+tests/test_ui_app.py).
 
 Lockstep runs of the simulated boat (sea state 1, seed 1) with a fault injected (``hil.sim.faults``).
 """
@@ -10,18 +11,15 @@ Lockstep runs of the simulated boat (sea state 1, seed 1) with a fault injected 
 from __future__ import annotations
 
 import pytest
-from pymavlink.dialects.v20 import ardupilotmega as M
 
 from hil.core.config import DEFAULT_MISSION
-from hil.core.gcs.vehicle import KILL_SWITCH_REPEAT_S
 from hil.core.process import KillSwitchWatch
 from hil.core.runtime import safe_unreachable
 from hil.sim.config import load_config
-from hil.sim.faults import FaultPlan, parse_injections
+from hil.sim.faults import parse_injections
 from hil.sim.harness import build_sim_core
 from hil.sim.headless import run_headless
 from supervisor.mission import load_plan
-from tests.test_gcs import Rig
 
 KILL = "USE THE ENGINE KILL SWITCH: RECOVERY CANNOT REACH SAFE"
 
@@ -64,37 +62,3 @@ def test_outside_recovery_nothing_is_unreachable() -> None:
     ok = {"encoders": {"state": "ok", "error": None}, "servo": {"state": "ok", "error": None}}
     assert safe_unreachable("Recovery", ok, {"dac_silent": "recovery"}) == ("DAC silent",)
     assert safe_unreachable("Recovery", ok, {}) == ()
-
-
-@pytest.fixture
-def rig():
-    r = Rig()
-    yield r
-    r.close()
-
-
-def test_ground_stations_get_it_at_critical_when_it_starts_and_every_ten_seconds(rig: Rig) -> None:
-    rig.under_way()  # ~9 s in, on the initial-heading leg (the throttle arm well off neutral)
-    faults = FaultPlan(parse_injections(["encoder-stale@12+25"]), rig.harness)
-    tick = rig.tick
-
-    def tick_with_faults(n: int = 1) -> None:
-        for _ in range(n):
-            t = rig.k * 0.01
-            faults.before_advance(t)
-            rig.harness.advance_to(t)
-            faults.before_tick(t)
-            tick(1)
-
-    rig.tick = tick_with_faults  # type: ignore[method-assign]
-    rig.take("STATUSTEXT")
-    said_at: list[float] = []  # the end of each second of the run in which the text's first chunk came
-    for _ in range(30):  # the encoders stale from 12 s to 37 s: Recovery from ~12.2 s, held there
-        rig.run(1)
-        for m in rig.take("STATUSTEXT"):
-            if m.chunk_seq == 0 and m.text.startswith("USE THE ENGINE KILL SWITCH"):
-                assert m.severity == M.MAV_SEVERITY_CRITICAL
-                said_at.append(round(rig.k * 0.01, 2))
-    assert said_at[0] == pytest.approx(13.02)  # in the second Recovery began (12.2 s)
-    assert said_at == pytest.approx([said_at[0] + k * KILL_SWITCH_REPEAT_S for k in range(3)])
-    assert rig.state == "Recovery" and rig.core.safe_unreachable == ()  # the encoders are back: on to Safe
