@@ -18,6 +18,10 @@ core process's own rules, whatever it drives:
 * ``PortWatch``: a line on the core's log when a device port goes down (naming the device and
   why), comes back, goes stale, or has sent nothing some seconds after the start, so a headless
   core on the boat says at once that a cable is out.
+* ``StallWatch``: a line on the core's log on the tick after the loop stalled (the process stopped
+  or starved of the CPU: the ticks it skipped), at most one a second.
+* ``KillSwitchWatch``: a line on the core's log when Recovery cannot reach Safe (the encoders
+  stale or the DAC silent: the cockpit's kill-switch alert) and when that ends.
 * ``run_boat``: the boat's loop on its real ports on the wall clock.
 """
 
@@ -40,7 +44,7 @@ from hil.core.loop import Loop, WallClock, loop_summary, ticks_for
 from hil.core.protocol import DEFAULT_SOCKET, LineBuffer, ProtocolError, decode_line
 from hil.core.realtime import SlackCollector, realtime_process
 from hil.core.recording import RunLog, record_run_header, wall_clock_utc
-from hil.core.runtime import Core
+from hil.core.runtime import Core, kill_switch_text
 from hil.core.server import CoreServer
 from supervisor.mission import Mission
 
@@ -230,6 +234,58 @@ class ChartWatch:
             self._transitions = len(core.transitions)
 
 
+# ---------------------------------------------------------------- the loop and Recovery on the core's log
+class StallWatch:
+    """An ``after_tick`` hook: on the tick after the loop stalled (``Core.note_stall``, told by the
+    loop when it skips the deadlines it missed), ``loop: stalled 5.01 s (the process was stopped or
+    starved of the CPU): 500 ticks skipped``.  At most one line each ``every_s``: the stalls of a
+    loop that keeps falling behind are said together (how many, the longest, the ticks skipped)."""
+
+    def __init__(self, core: Core, say: Callable[[str], None], every_s: float = 1.0) -> None:
+        self._core, self._say, self._every_s = core, say, every_s
+        self._seen = core.stalls
+        self._next_t = -math.inf
+        self._pending: tuple[int, float, int] = (0, 0.0, 0)  # stalls not said yet: count, longest, ticks skipped
+
+    def __call__(self, t: float) -> None:
+        core = self._core
+        if core.stalls != self._seen:  # at most one stall a tick (the loop skips once, at a tick's end)
+            self._seen = core.stalls
+            n, longest, skipped = self._pending
+            stall_s, ticks = core.last_stall
+            self._pending = (n + 1, max(longest, stall_s), skipped + ticks)
+        n, longest, skipped = self._pending
+        if n == 0 or t < self._next_t:
+            return
+        self._next_t = t + self._every_s
+        self._pending = (0, 0.0, 0)
+        what = f"stalled {longest:.2f} s" if n == 1 else f"stalled {n} times, the longest {longest:.2f} s"
+        self._say(f"loop: {what} (the process was stopped or starved of the CPU): {skipped} ticks skipped")
+
+
+class KillSwitchWatch:
+    """An ``after_tick`` hook: a line on the core's log when Recovery cannot reach Safe
+    (``Core.safe_unreachable``: the cockpit's alert, ``hil.core.runtime.kill_switch_text``), again
+    when its reasons change, and one when it ends."""
+
+    def __init__(self, core: Core, say: Callable[[str], None]) -> None:
+        self._core, self._say = core, say
+        self._said: tuple[str, ...] = ()
+
+    def __call__(self, t: float) -> None:
+        core = self._core
+        reasons = core.safe_unreachable
+        if reasons == self._said:
+            return
+        self._said = reasons
+        if reasons:
+            self._say(f"core: {kill_switch_text(reasons, core.state.throttle_deg)}")
+        else:
+            state = core.supervisor.chart.active
+            self._say("core: Recovery can reach Safe again" if state == "Recovery"
+                      else f"core: Recovery cannot reach Safe: over ({state.upper()})")
+
+
 # ---------------------------------------------------------------- ports on the core's log
 # What a port that receives but gives no good sample is most likely fed, by port (the stale line's hint).
 _FRAMING_REJECTS = {"gps": {"no_checksum", "bad_checksum", "malformed"},
@@ -357,6 +413,7 @@ def run_boat(cfg: Any, mission: Mission, core: Core, log: RunLog | None, duratio
     clock = WallClock()
     loop = Loop(cfg.loop.rate_hz, clock, core)
     loop.on_lateness = core.set_lateness
+    loop.on_stall = core.note_stall
     loop.before_read.extend(hooks)
     max_ticks = ticks_for(duration_s, cfg.loop.rate_hz)
     try:
@@ -382,6 +439,7 @@ def process_stats(summary: dict[str, Any], server: CoreServer, rate_hz: float, c
         "lateness_us": {"median": loop["lateness_us_median"], "p99": loop["lateness_us_p99"],
                         "max": loop["lateness_us_max"], "first_tick": loop["lateness_us_first_tick"]},
         "tick_cost_us": {"median": loop["tick_us_median"], "p99": loop["tick_us_p99"]},
+        "ticks_skipped": loop["ticks_skipped"], "longest_stall_s": loop["longest_stall_s"],
         "realtime": loop.get("realtime"),
         "final_state": summary["final_state"], "transitions": summary["events"], "failsafes": summary["failsafes"],
         "estops": server.estops, "server_errors": dict(server.errors), "server_internal_errors": server.internal_errors,

@@ -10,6 +10,15 @@ Operator events (arm, start, resume, mode, estop, reset, disarm) arrive through
 ``Core.post_event``; they are consumed at the next tick's update, so an e-stop
 posted before a tick's read is acted on in that tick.  ``Core.snapshot`` is what
 a UI (``hil.ui``) or any other client is shown: plain JSON-able data.
+
+After a stall on the wall clock the observers propagate over the whole measured
+gap, but the supervisor's controllers, profiles and reference models are given
+at most ``CONTROL_DT_MAX_PERIODS`` periods a tick, so nothing jumps by the stall.
+
+``safe_unreachable`` is the one definition of "Recovery cannot reach Safe" (the
+encoders stale or the DAC silent: use the engine kill switch), read from the
+snapshot's fields by the cockpit and from the ports' health by the core
+(``Core.safe_unreachable``, said on the core's log and to the ground stations).
 """
 
 from __future__ import annotations
@@ -17,7 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from collections.abc import Callable
+from collections.abc import Callable, Collection, Mapping
 from typing import TYPE_CHECKING, Any
 
 from common.geo import UtmProjection
@@ -47,9 +56,48 @@ RUNTIME_SETTABLE: tuple[str, ...] = (
     "observers.smo.xy.", "observers.smo.psi.", "observers.sto.xy.", "observers.sto.psi.",
 )
 
+# The largest dt (in nominal periods) the supervisor's control laws take in one tick: after a stall
+# they move as if one or two ticks had passed, not the whole gap (a profile at 8 deg/s would jump 40
+# deg after a 5 s stall).  Lockstep ticks are one period: unchanged.
+CONTROL_DT_MAX_PERIODS = 2.0
+
 # An operator transition's cause names its event ("operator start", "operator resume tracking"),
 # except these: the word in the cause -> the event (Safe -> Armed, "operator re-arm", is an ``arm``).
 _CAUSE_EVENTS: dict[str, str] = {"re-arm": "arm"}
+
+
+def encoders_lost(health: Mapping[str, Mapping[str, object]], failsafes: Collection[str]) -> bool:
+    """The throttle-arm / wheel angles come from encoders that are stale or failing (or the rule says
+    so).  ``health``: by port, a ``Health.snapshot`` (``state``, ``error``); ``failsafes``: the active
+    rules' names."""
+    h = health.get("encoders") or {}
+    return h.get("state") == "stale" or bool(h.get("error")) or "encoder_stale" in failsafes
+
+
+def dac_lost(health: Mapping[str, Mapping[str, object]], failsafes: Collection[str]) -> bool:
+    """The DAC node does not acknowledge the commands (its health stale or failing, or the rule says
+    so): the commands to the servos are not arriving."""
+    h = health.get("servo") or {}
+    return h.get("state") == "stale" or bool(h.get("error")) or "dac_silent" in failsafes
+
+
+def safe_unreachable(state: str | None, health: Mapping[str, Mapping[str, object]],
+                     failsafes: Collection[str]) -> tuple[str, ...]:
+    """Why Recovery cannot reach Safe ("encoders stale", "DAC silent"), or () when it can or the chart
+    is not in Recovery: at 0 V the throttle arm stays where it is, and the engine's kill switch is the
+    way out."""
+    if state != "Recovery":
+        return ()
+    return tuple(why for why, lost in (("encoders stale", encoders_lost(health, failsafes)),
+                                       ("DAC silent", dac_lost(health, failsafes))) if lost)
+
+
+def kill_switch_text(reasons: Collection[str], throttle_deg: float | None) -> str:
+    """What the operator is told while ``safe_unreachable`` gives ``reasons``: the cockpit's alert,
+    the core's log line and the ground stations' STATUSTEXT."""
+    held = f" HELD AT {throttle_deg:.0f} DEG" if throttle_deg is not None else " NOT AT NEUTRAL"
+    why = " / ".join(r.upper() for r in reasons)
+    return f"USE THE ENGINE KILL SWITCH: RECOVERY CANNOT REACH SAFE ({why}, THROTTLE ARM{held})"
 
 
 @dataclass
@@ -88,6 +136,12 @@ class Core:
         # fault injection adds (hil.sim.faults); recorded, and replayed from the log.
         self.lateness_s = 0.0
         self.injected_lateness_s = 0.0
+        self._control_dt_max = CONTROL_DT_MAX_PERIODS / cfg.loop.rate_hz
+        # The loop's stalls on the wall clock (``hil.core.loop.Loop.on_stall``): how many, the last one.
+        self.stalls = 0
+        self.last_stall: tuple[float, int] = (0.0, 0)  # its length (s), the ticks it skipped
+        # Why Recovery cannot reach Safe, as of the last update (``safe_unreachable``; () when it can).
+        self.safe_unreachable: tuple[str, ...] = ()
         self.injected_geofence_breach = False
         self.bias = GyroBiasEstimator(cfg.drivers.gyro.bias_window_s)
         self.throttle_rate = RateEstimator()
@@ -262,6 +316,11 @@ class Core:
         """How late this tick started (``hil.core.loop.Loop.on_lateness``)."""
         self.lateness_s = lateness_s
 
+    def note_stall(self, stall_s: float, skipped: int) -> None:
+        """The loop stalled ``stall_s`` and skipped ``skipped`` ticks (``hil.core.loop.Loop.on_stall``)."""
+        self.stalls += 1
+        self.last_stall = (stall_s, skipped)
+
     def replay_tick_inputs(self, t: float, late_s: float, operator_age_s: float | None, geofence_breach: bool) -> None:
         """A replayed tick's inputs that are not in the raw traffic (``hil.record.replay``): its lateness,
         the operator's link age, an injected geofence breach, as recorded in its /tick."""
@@ -285,7 +344,7 @@ class Core:
 
     def read(self, t: float, period: float) -> None:
         self.ports.tick.now = t
-        if self._write_tick is not None:
+        if self._write_tick is not None:  # the measured period, as the loop gave it (a replay feeds it back)
             self._write_tick(t, period, self.lateness_s + self.injected_lateness_s,
                              self.operator_age_s(t) if self.operator_link_expected else None,
                              self.injected_geofence_breach)
@@ -324,7 +383,8 @@ class Core:
             if self.encoder_jumps.add(e.t, e.throttle_deg, e.steering_deg, e.sequence):
                 encoder_implausible = True
 
-        # Observers: all run on the same measurements (X, Y from GPS, psi from the gyro).
+        # Observers: all run on the same measurements (X, Y from GPS, psi from the gyro), over the
+        # measured period: they propagate over a stall's whole gap.
         est = self.estimation.step_observers(t, period).get(self.feed)
 
         operator_events = list(self._pending_events)
@@ -341,7 +401,9 @@ class Core:
             self._apply_params(event_args.get("param"))
         inputs = SupervisorInputs(
             t=t,
-            dt=period,
+            # Capped: the profiles, the SMCs (arm and wheel, surge, heading), the heading reference
+            # model, the guidance's drift integrator and the speed ramps move at most the cap a tick.
+            dt=min(period, self._control_dt_max),
             events=events,
             position=(est.positions[0], est.positions[1]) if est else None,
             velocity=(est.rates[0], est.rates[1]) if est else None,
@@ -408,6 +470,10 @@ class Core:
                                       "rough_water": self.supervisor.rough_water})
         if out.initial_psi_offset is not None:
             self.estimation.set_initial_heading(out.initial_psi_offset)
+        state = self.supervisor.chart.active
+        self.safe_unreachable = () if state != "Recovery" else safe_unreachable(  # (the health read in Recovery only)
+            state, {"encoders": self.encoders.health.snapshot(t), "servo": self.servo.health.snapshot(t)},
+            self.supervisor.failsafes.active)
 
         if self.log is not None:
             self._record(t, operator_events, event_args, origins)
