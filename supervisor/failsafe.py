@@ -36,6 +36,7 @@ gps_lost               RECOVERY  no accepted fix for ``gps_lost_s``
 operator_lost          RECOVERY  no heartbeat from the operator's UI for ``operator_timeout_s``
 geofence               RECOVERY  the boat's position outside the geofence
 loop_overrun           RECOVERY  ticks late by more than ``loop_overrun_s`` for ``loop_overrun_hold_s``
+                                 (at once for one tick late by more than ``loop_stall_s``: a stall)
 gps_stale              HOLD      no accepted fix for ``gps_stale_s``
 gps_fix_lost           HOLD      the receiver reports no fix (GGA quality 0, RMC status V)
 gps_quality            HOLD      fixes rejected for quality below / HDOP above the configured limits
@@ -109,6 +110,8 @@ class FailsafeParams:
     loop_late_s: float = field(default=0.01, metadata={"range": (0.0, 10.0)})
     loop_overrun_s: float = field(default=0.05, metadata={"range": (0.0, 10.0)})
     loop_overrun_hold_s: float = field(default=0.02, metadata={"range": (0.0, 10.0)})
+    # One tick this late is loop_overrun at once (a stall: the DAC node's 200 ms watchdog has cut the outputs)
+    loop_stall_s: float = field(default=0.2, metadata={"range": (0.0, 10.0)})
     envelope_hold_s: float = field(default=0.0, metadata={"range": (0.0, 10.0)})
     envelope: EnvelopeParams = field(default_factory=EnvelopeParams)
 
@@ -173,6 +176,8 @@ class Rule:
     hold_s: Callable[[FailsafeParams], float] = lambda p: 0.0
     clear_s: float = 1.0
     doc: str = ""
+    # How long the condition had been true already when a tick first sees it (None: from that tick)
+    true_for_s: Callable[[FailsafeInputs, FailsafeParams], float] | None = None
 
 
 def _outside(value: float | None, lo: float, hi: float) -> bool:
@@ -214,8 +219,10 @@ RULES: tuple[Rule, ...] = (
          lambda i, p: i.armed and i.operator_age_s is not None and i.operator_age_s > p.operator_timeout_s,
          doc="no heartbeat from the operator's UI"),
     Rule("geofence", Action.RECOVERY, lambda i, p: i.armed and i.outside_geofence, doc="outside the geofence"),
+    # One tick later than loop_stall_s (the loop stalled): the hold counts as served.
     Rule("loop_overrun", Action.RECOVERY, lambda i, p: i.armed and i.lateness_s > p.loop_overrun_s,
-         lambda p: p.loop_overrun_hold_s, doc="the control loop is not keeping its rate"),
+         lambda p: p.loop_overrun_hold_s, doc="the control loop is not keeping its rate",
+         true_for_s=lambda i, p: p.loop_overrun_hold_s if i.lateness_s > p.loop_stall_s else 0.0),
     Rule("gps_stale", Action.HOLD, lambda i, p: i.armed and i.gps_age_s > p.gps_stale_s, doc="no GPS fix"),
     Rule("gps_fix_lost", Action.HOLD, lambda i, p: i.armed and i.gps_status == "no_fix",
          lambda p: p.gps_quality_hold_s, doc="the receiver reports no fix"),
@@ -259,7 +266,9 @@ class FailsafeMonitor:
             if rule.condition(inputs, params):
                 if clear_since:
                     clear_since.pop(name, None)
-                start = since.setdefault(name, t)
+                start = since.get(name)
+                if start is None:
+                    start = since[name] = t - rule.true_for_s(inputs, params) if rule.true_for_s is not None else t
                 if name not in active and t - start >= holds[name] - 1e-9:
                     active[name] = rule.action
                     events.append(FailsafeEvent(t, name, rule.action.name.lower()))

@@ -382,3 +382,13 @@ def test_clear_s_releases_exactly_clear_s_after_clearing_on_a_tick_grid():
     m.update(inputs(16 * 0.01))  # clear from t = 0.16
     act, _ = m.update(inputs(116 * 0.01))  # exactly clear_s = 1.0 later on the 100 Hz grid
     assert act is Action.NONE
+
+
+def test_one_tick_later_than_a_stall_is_loop_overrun_at_once():
+    m = monitor(loop_late_s=0.01, loop_overrun_s=0.05, loop_overrun_hold_s=0.02, loop_stall_s=0.2)
+    act, events = m.update(inputs(0.0, lateness_s=0.15))  # a hiccup: late, not yet an overrun
+    assert act is Action.WARN and [e.condition for e in events] == ["loop_late"]
+    m.update(inputs(0.01))  # on time again
+    m = monitor(loop_late_s=0.01, loop_overrun_s=0.05, loop_overrun_hold_s=0.02, loop_stall_s=0.2)
+    act, events = m.update(inputs(5.0, lateness_s=5.0))  # the first tick after a 5 s stall
+    assert act is Action.RECOVERY and "loop_overrun" in [e.condition for e in events]

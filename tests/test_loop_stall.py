@@ -124,10 +124,11 @@ def test_a_stall_in_tracking_skips_the_missed_ticks_and_sends_no_full_scale_puls
     summary = loop_summary(r.stats, 1.0 / period)
     assert summary["ticks_skipped"] == r.stats.ticks_skipped
     assert summary["longest_stall_s"] == pytest.approx(1.5, abs=0.011)
-    # Still tracking, and the wheel's command after the stall is no larger than it was in the 5 s
-    # before it (it went to full scale, -10 V, with the whole 1.5 s as the SMC's dt).
+    # Recovery from the first tick after the stall (loop_overrun: one tick later than loop_stall_s),
+    # and the wheel's command after it no larger than in the 5 s before it (it went to full scale,
+    # -10 V, with the whole 1.5 s as the SMC's dt).
     after = [row for row in r.rows_after(35.0) if row.t < 37.0]
-    assert {row.state for row in after} == {"Tracking"}
+    assert {row.state for row in after} == {"Recovery"}
     before = max(abs(row.steering_volts) for row in r.rows if 30.0 <= row.t <= 35.0)
     assert max(abs(row.steering_volts) for row in after) <= before + 1.0
     # The core's log says it once, on the tick after the stall.

@@ -137,6 +137,7 @@ class Core:
         self.lateness_s = 0.0
         self.injected_lateness_s = 0.0
         self._control_dt_max = CONTROL_DT_MAX_PERIODS / cfg.loop.rate_hz
+        self._nominal_period = 1.0 / cfg.loop.rate_hz
         # The loop's stalls on the wall clock (``hil.core.loop.Loop.on_stall``): how many, the last one.
         self.stalls = 0
         self.last_stall: tuple[float, int] = (0.0, 0)  # its length (s), the ticks it skipped
@@ -427,7 +428,9 @@ class Core:
             dac_ack_age_s=self.servo.ack_age(t),
             estop_line=self.servo.estop_input,
             operator_age_s=self.operator_age_s(t),
-            lateness_s=self.lateness_s + self.injected_lateness_s,
+            # Late against this tick's deadline, or the gap since the last tick beyond a period: a
+            # stall inside the last tick starts this one on time, after the deadlines it skipped.
+            lateness_s=max(self.lateness_s + self.injected_lateness_s, period - self._nominal_period),
             heading_known=self.heading.known,
             geofence_breach=self.injected_geofence_breach,
         )

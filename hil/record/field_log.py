@@ -48,6 +48,7 @@ import fcntl
 import json
 import math
 import os
+import stat
 import subprocess
 import sys
 from datetime import datetime, timezone
@@ -97,6 +98,9 @@ class LogWriter:
         self._pipe = -1
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
+            if stat.S_ISFIFO(os.stat(self.path).st_mode) if self.path.exists() else False:
+                self._fail(f"cannot create the log {self.path}: a named pipe (FIFO), not a file")
+                return
             fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         except FileExistsError:  # mkdir's word for a file where the log's folder would be
             self._fail(f"cannot create the log {self.path}: {self.path.parent} is a file, not a directory")

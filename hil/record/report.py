@@ -1165,6 +1165,9 @@ def run(args: argparse.Namespace) -> int:
     if args.max_points < 10:
         print(f"hil report: --max-points {args.max_points}: must be at least 10", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if not 10 <= args.dpi <= 1200:
+        print(f"hil report: --dpi {args.dpi}: must be 10 to 1200", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         summary = make_report(args.log_file, args.output, max_points=args.max_points, dpi=args.dpi)
     except (LogReadError, OutputDirError, ReportError) as exc:
