@@ -4,6 +4,8 @@
   psi counter-clockwise from east) and the angle helpers (``wrap_pi``, compass <-> psi);
 * ``common.records``: ``Record``, the base the value types built every tick are declared on;
 * ``common.geo``: WGS-84 <-> UTM in the mission's fixed zone;
+* ``common.numeric``: ``ordered_sum``, the float sum that gives the same double on every Python,
+  compiled or not;
 * ``common.history``: ``History``, a run's events kept in bounded memory (the refusals);
 * ``common.generated_doc``: the command that writes, or checks, a document the code renders;
 * ``common.user_input``: the one reader of a user's file (a pipe, a device, a loop refused in one

@@ -39,7 +39,7 @@ PACKAGES = ("common", "drivers", "observers", "supervisor", "hil")  # the projec
 # run's metrics, the log's packing and writing, and a replay's reading and comparing of the log
 # (docs/speed.md).
 MODULES: tuple[str, ...] = (
-    "common.geo", "common.records", "common.signals",
+    "common.geo", "common.numeric", "common.records", "common.signals",
     "drivers.actuator_bus", "drivers.can_codec", "drivers.gps", "drivers.gyro", "drivers.log_transports",
     "drivers.memory_can", "drivers.nmea", "drivers.ports", "drivers.transports",
     "observers.common", "observers.heading_reference", "observers.nominal_models", "observers.sliding",
