@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from typing import Final, Literal, Protocol
 
+from common.numeric import ordered_sum
 from common.records import Record
 from common.signals import wrap_pi
 
@@ -83,4 +84,4 @@ class Observer(Protocol):
 
 
 def rms(values: list[float]) -> float:
-    return math.sqrt(sum((v * v for v in values), 0.0) / len(values)) if values else math.nan
+    return math.sqrt(ordered_sum(v * v for v in values) / len(values)) if values else math.nan

@@ -41,6 +41,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from common.numeric import ordered_sum
 from common.signals import DEG_PER_RAD, RAD_PER_DEG, GpsHeading, GpsVelocity, GyroSample, compass_deg_to_psi, wrap_pi
 
 
@@ -116,12 +117,12 @@ class HeadingReference:
         if len(pts) < 0.8 * window_s * expected_rate_hz or len(pts) < 3:
             return None
         n = len(pts)
-        mt = sum((p[0] for p in pts), 0.0) / n
-        md = sum((p[1] - p[2] for p in pts), 0.0) / n
-        stt = sum(((p[0] - mt) ** 2 for p in pts), 0.0)
+        mt = ordered_sum(p[0] for p in pts) / n
+        md = ordered_sum(p[1] - p[2] for p in pts) / n
+        stt = ordered_sum((p[0] - mt) ** 2 for p in pts)
         if stt <= 0.0:
             return None
-        return sum(((p[0] - mt) * (p[1] - p[2] - md) for p in pts), 0.0) / stt
+        return ordered_sum((p[0] - mt) * (p[1] - p[2] - md) for p in pts) / stt
 
     # ------------------------------------------------------------------ integration
     def start(self, bias: float) -> None:

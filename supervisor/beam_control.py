@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from common.numeric import ordered_sum
 from observers.common import sat
 
 
@@ -125,4 +126,4 @@ def active_damping_torque(
             f"modal_velocities_at_sensor: {len(modal_velocities_at_sensor)} velocities for "
             f"{len(sensor_gains)} sensor_gains"
         )
-    return -sum(k * v for k, v in zip(sensor_gains, modal_velocities_at_sensor))
+    return -ordered_sum(k * v for k, v in zip(sensor_gains, modal_velocities_at_sensor))

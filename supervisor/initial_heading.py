@@ -27,6 +27,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from common.numeric import ordered_sum
+
 
 @dataclass(frozen=True, slots=True)
 class HeadingFitGate:
@@ -60,20 +62,20 @@ def fit_heading(
     n = len(xs)
     if n < 2:
         return HeadingFit(math.nan, n, 0.0, math.nan, ("min_fixes",))
-    mx, my, mt = sum(xs, 0.0) / n, sum(ys, 0.0) / n, sum(times, 0.0) / n
-    sxx = sum(((x - mx) ** 2 for x in xs), 0.0)
-    syy = sum(((y - my) ** 2 for y in ys), 0.0)
-    sxy = sum(((x - mx) * (y - my) for x, y in zip(xs, ys)), 0.0)
+    mx, my, mt = ordered_sum(xs) / n, ordered_sum(ys) / n, ordered_sum(times) / n
+    sxx = ordered_sum((x - mx) ** 2 for x in xs)
+    syy = ordered_sum((y - my) ** 2 for y in ys)
+    sxy = ordered_sum((x - mx) * (y - my) for x, y in zip(xs, ys))
     angle = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
     ux, uy = math.cos(angle), math.sin(angle)
     # Sense of travel: the along-line coordinate should grow with time.
-    trend = sum(((t - mt) * ((x - mx) * ux + (y - my) * uy) for t, x, y in zip(times, xs, ys)), 0.0)
+    trend = ordered_sum((t - mt) * ((x - mx) * ux + (y - my) * uy) for t, x, y in zip(times, xs, ys))
     if trend < 0.0:
         ux, uy, angle = -ux, -uy, angle + math.pi
     along = [(x - mx) * ux + (y - my) * uy for x, y in zip(xs, ys)]
     perp = [-(x - mx) * uy + (y - my) * ux for x, y in zip(xs, ys)]
     distance = max(along) - min(along)
-    resid = math.sqrt(sum((p * p for p in perp), 0.0) / n)
+    resid = math.sqrt(ordered_sum(p * p for p in perp) / n)
     failed = []
     if n < gate.min_fixes:
         failed.append("min_fixes")

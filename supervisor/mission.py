@@ -62,6 +62,7 @@ from pathlib import Path
 from typing import Any
 
 from common.geo import UtmProjection
+from common.numeric import ordered_sum
 from common.user_input import UserFileError, clip, read_user_file
 from supervisor.failsafe import point_in_polygon
 
@@ -178,7 +179,7 @@ class LocalPath:
     def total_length_m(self) -> float:
         """Sum of the leg lengths from the first waypoint to the last."""
         wps = self.waypoints
-        return sum(math.hypot(b.x - a.x, b.y - a.y) for a, b in zip(wps, wps[1:]))
+        return ordered_sum(math.hypot(b.x - a.x, b.y - a.y) for a, b in zip(wps, wps[1:]))
 
 
 @dataclass(frozen=True, slots=True)

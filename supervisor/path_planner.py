@@ -69,6 +69,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Literal
 
+from common.numeric import ordered_sum
 from common.signals import wrap_pi
 from supervisor.mission import LocalWaypoint
 
@@ -201,7 +202,7 @@ class PlannedPath:
 
     @property
     def length_m(self) -> float:
-        return sum((el.length for el in self.elements), 0.0)
+        return ordered_sum(el.length for el in self.elements)
 
     def points(self, step_m: float = 2.0) -> list[tuple[float, float]]:
         """The path sampled every ``step_m`` or finer (arcs at least every 10 deg), for drawing."""
@@ -294,7 +295,8 @@ def _approach(
                 if min(distance_to(el, w0.x, w0.y) for el in els) > r_acc + _EPS:
                     continue
                 held = best_looped if loops else best
-                if held is None or sum((el.length for el in els), 0.0) < sum((el.length for el in held), 0.0):
+                length = ordered_sum(el.length for el in els)
+                if held is None or length < ordered_sum(el.length for el in held):
                     if loops:
                         best_looped = els
                     else:
@@ -489,7 +491,7 @@ def _plan_from(
             pieces = (_uturn(cv[k], hdg[k - 1], cv[k2], hdg[k2], r, _sign(theta[k]), short_leg(k)) if k2 != k
                       else _ccc(cv[k], hdg[k - 1], cv[k2], hdg[k2], r, -_sign(theta[k])))
             assert pieces is not None  # a keyhole (from W back to W) always exists; a U-turn was checked
-            total = sum((r * sweep if turn else sweep for _, turn, sweep, _ in pieces), 0.0)
+            total = ordered_sum(r * sweep if turn else sweep for _, turn, sweep, _ in pieces)
             between = [i for _, ks in through[k] for i in ks] if k2 != k else []  # collinear on the short leg
             marks = [(0.0, i) for i in carry + cg[k] + between] + ([(total, i) for i in cg[k2]] if k2 != k else [])
             carry.clear()
@@ -570,7 +572,7 @@ def _uturn(
     best_len = math.inf
     for pieces in (_ccc(p0, h0, p1, h1, r, -turn), _csc(p0, h0, p1, h1, r, turn, turn) if csc else None):
         if pieces is not None:
-            length = sum((r * sweep if t else sweep for _, t, sweep, _ in pieces), 0.0)
+            length = ordered_sum(r * sweep if t else sweep for _, t, sweep, _ in pieces)
             if length < best_len - 1e-9:
                 best, best_len = pieces, length
     return best
@@ -638,7 +640,7 @@ def _ccc(
             if sweep > 2.0 * math.pi - 1e-9:
                 sweep = 0.0
             arcs.append((centre, turn, sweep, a_from))
-        length = r * sum((a[2] for a in arcs), 0.0)
+        length = r * ordered_sum(a[2] for a in arcs)
         if length < best_len - 1e-9:
             best, best_len = arcs, length
     return best

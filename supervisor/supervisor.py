@@ -59,6 +59,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Final, Literal
 
 from common.history import History
+from common.numeric import ordered_sum
 from common.records import Record
 from common.signals import ServoCommand, compass_deg_to_psi, wrap_pi
 from supervisor.chart import Chart, StateSpec, TransitionRecord, TransitionSpec
@@ -860,7 +861,7 @@ class Supervisor:
                 fit = fit_heading(
                     list(times), [x - x0 for x in xs], [y - y0 for y in ys], self.p.heading_fit_gate
                 )
-                mean_rel = sum(rels, 0.0) / len(rels)
+                mean_rel = ordered_sum(rels) / len(rels)
                 self._psi_offset = wrap_pi(fit.heading - mean_rel) if fit.ok else None
             else:
                 fit = fit_heading([], [], [], self.p.heading_fit_gate)

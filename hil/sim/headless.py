@@ -18,6 +18,7 @@ import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable
 
+from common.numeric import ordered_sum
 from hil.core.loop import LockstepClock, Loop, WallClock, loop_summary, ticks_for
 from hil.core.realtime import SlackCollector, realtime_process
 from hil.core.recording import RunLog, record_run_header, wall_clock_utc
@@ -272,7 +273,7 @@ def duration_ceiling_s(cfg: SimConfig, mission: Mission, start_xy: tuple[float, 
     speeds = [w.cruise_speed_mps for w in wps if w.cruise_speed_mps is not None] or [g.v_cruise_mps]
     route_s = length / min(speeds)
     for plan in planned_paths(sup, wps, start=start_xy):
-        route_s = max(route_s, sum(el.length / _planned_speed(el) for el in plan.elements))
+        route_s = max(route_s, ordered_sum(el.length / _planned_speed(el) for el in plan.elements))
     route_s += sup.initial_heading_duration_s * sup.initial_heading_speed_mps / min(speeds)
     sc = cfg.scenario
     margin = sc.arm_at_s + sc.start_after_armed_s + sup.initial_heading_duration_s + sc.stop_after_done_s

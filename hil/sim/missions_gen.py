@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from common.geo import ProjectionError, UtmProjection, check_latlon
+from common.numeric import ordered_sum
 from supervisor.mission import MAV_CMD_NAV_WAYPOINT, MAX_SPEED_MPS, MIN_SPEED_MPS, Mission, MissionError, parse_plan
 
 # The default mission's first waypoint (Lake St. Clair): the origin when none is given.
@@ -149,7 +150,7 @@ def _route_from(kind: str, origin: tuple[float, float], offsets: Offsets, params
             wps.append((round(lat, 8), round(lon, 8)))
     except ProjectionError as exc:
         raise GenerateError(f"the route leaves the UTM range: {exc}") from None
-    length = sum(math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in zip(offsets, offsets[1:]))
+    length = ordered_sum(math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in zip(offsets, offsets[1:]))
     return Route(kind, tuple(wps), params, length)
 
 

@@ -17,6 +17,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from common.numeric import ordered_sum
 from hil.sweep.grid import reproduction
 
 # The path-following error when the summary has it (supervisor.guidance's path metrics), else the
@@ -122,7 +123,7 @@ def write_report(path: Path, rows: list[dict[str, Any]], set_keys: list[str]) ->
         for j, yv in enumerate(ys):
             for i, xv in enumerate(xs):
                 vals = [v for r in rows if r[a] == xv and r[b] == yv if (v := _value(r, CROSS_TRACK)) is not None]
-                grid[j][i] = sum(vals) / len(vals) if vals else math.nan
+                grid[j][i] = ordered_sum(vals) / len(vals) if vals else math.nan
         fig, ax = plt.subplots(figsize=(1.0 * len(xs) + 3, 0.6 * len(ys) + 2))
         im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
         ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs], fontsize=7)
