@@ -245,7 +245,7 @@ class DataFlashLog:
             raise LogSourceError(self.path, f"not a readable DataFlash log ({type(exc).__name__}: {exc})") from None
         finally:
             _count_complaints(said.getvalue(), self.corrupt)
-        if not sum(getattr(log, "counts", None) or [1]):  # the reader's index found no record at all
+        if not sum(getattr(log, "counts", None) or [1], 0):  # the reader's index found no record at all
             log.close()
             raise LogSourceError(self.path, "not a readable DataFlash log (no valid record)")
         wanted = set(self.GPS_NAMES + self.IMU_NAMES)
@@ -256,9 +256,8 @@ class DataFlashLog:
                     with contextlib.redirect_stdout(said), contextlib.redirect_stderr(said):  # its parser's
                         msg = log.recv_match(type=wanted)
                 except Exception as exc:  # noqa: BLE001
-                    raise LogSourceError(
-                        self.path, f"corrupt DataFlash log after {sum(self.counts.values())} samples ({exc})"
-                    ) from None
+                    samples = sum(self.counts.values(), 0)
+                    raise LogSourceError(self.path, f"corrupt DataFlash log after {samples} samples ({exc})") from None
                 if said.tell():
                     _count_complaints(said.getvalue(), self.corrupt)
                     said.seek(0)

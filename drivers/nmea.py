@@ -319,11 +319,11 @@ class DecoderCounters:
 
     @property
     def total_accepted(self) -> int:
-        return sum(self.accepted.values())
+        return sum(self.accepted.values(), 0)
 
     @property
     def total_rejected(self) -> int:
-        return sum(self.rejected.values())
+        return sum(self.rejected.values(), 0)
 
 
 _HEX_DIGITS: Final = frozenset("0123456789ABCDEFabcdef")

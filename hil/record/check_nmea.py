@@ -964,7 +964,7 @@ def format_report(report: dict[str, Any], comparison: Comparison | None) -> str:
     lines.append(f"rejected {dec['rejected_total']}:")
     for reason, by_type in dec["rejected"].items():
         detail = ", ".join(f"{t} {n}" for t, n in sorted(by_type.items(), key=lambda kv: (-kv[1], kv[0])))
-        lines.append(f"  {reason} {sum(by_type.values())}: {detail}")
+        lines.append(f"  {reason} {sum(by_type.values(), 0)}: {detail}")
     g = report["gpsd"]
     if g is None or comparison is None:
         lines.append("gpsd: no check file, nothing compared")

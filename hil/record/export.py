@@ -242,7 +242,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"hil export: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     files = result.files
-    rows = sum(f.rows for f in files)
+    rows = sum((f.rows for f in files), 0)
     note = result.integrity.describe()
     tail = "" if note is None else f" ({note})"
     print(f"hil export: {len(files)} CSV files, {rows} rows, in {args.csv_dir}{tail}")

@@ -87,7 +87,7 @@ class LogIntegrity:
             else:
                 parts.append(f"{len(self.damaged_chunks)} damaged chunk(s) skipped, the first at {where}")
         if self.undecodable:
-            total = sum(self.undecodable.values())
+            total = sum(self.undecodable.values(), 0)
             topics = ", ".join(sorted(self.undecodable)[:3])
             parts.append(f"{total} message(s) that do not decode skipped ({topics})")
         if not self.complete and not self.stopped_at_damage:

@@ -690,7 +690,7 @@ def build_summary(col: _Collector, extent: LogExtent) -> dict[str, Any]:
             "integrity": col.integrity.as_dict(),
             "integrity_note": col.integrity.describe(),
             "chunks": extent.chunks,
-            "messages": sum(col.counts.values()),
+            "messages": sum(col.counts.values(), 0),
             "messages_per_topic": dict(sorted(col.counts.items())),
             "bytes_per_minute": round(extent.size_bytes / (duration / 60.0)) if duration > 0 else None,
         },

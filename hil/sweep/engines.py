@@ -222,7 +222,7 @@ class DaskEngine:
         except Exception as exc:  # noqa: BLE001 - any failure to start or join is one line
             where = f"--address {address}: cannot join the Dask scheduler" if address else "cannot start the Dask cluster"
             raise EngineError(f"{where} ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})") from None
-        self.slots = max(1, sum(self.client.nthreads().values()))
+        self.slots = max(1, sum(self.client.nthreads().values(), 0))
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
         return self.client.submit(fn, *args, pure=False)
@@ -273,7 +273,7 @@ class DaskEngine:
 
     def workers(self) -> int:
         nthreads = self.client.nthreads()
-        self.slots = max(1, sum(nthreads.values()))  # workers that join later get rows too
+        self.slots = max(1, sum(nthreads.values(), 0))  # workers that join later get rows too
         return len(nthreads)
 
     def gone(self, exc: BaseException) -> str | None:

@@ -990,7 +990,7 @@ class MavlinkVehicle:
         if last_wall is not None and wall > last_wall:
             self.load_permille = min(1000, int(1000 * (cpu - last_cpu) / (wall - last_wall)))
         self._cpu = (cpu, wall)
-        errors = sum(sum(lk.stats.errors.values()) for lk in self.links)
+        errors = sum(sum(lk.stats.errors.values(), 0) for lk in self.links)
         enabled = present if log is not None else present & ~M.MAV_SYS_STATUS_LOGGING
         link.mav.sys_status_send(present, enabled, healthy & enabled, self.load_permille, 65535, -1, -1, 0,
                                  min(errors, 65535), 0, 0, 0, 0)
