@@ -119,6 +119,7 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
                           log=log, geofence=build_geofence(cfg, mission, projection),
                           zero_file=kept_zero_file(cfg), say=say)  # the encoders' zero, kept across restarts
     say.t_source = lambda: core.state.t
+    core.on_log_error = lambda t, error: say(f"core: FIELD LOG FAILED: {error}; the run goes on, NOT RECORDED from here")
     if spec.get("mode"):
         try:
             core.post_event("mode", parse_mode_spec(spec["mode"]))
@@ -175,7 +176,9 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
     why = f" ({lifetime.reason})" if lifetime.reason else ""
     say(f"core: stopped{why} after {stats['ticks']} ticks; lateness median {stats['lateness_us']['median']} us, "
         f"p99 {stats['lateness_us']['p99']} us, max {stats['lateness_us']['max']} us; final state "
-        f"{stats['final_state']}; field log {stats['log_path']}")
+        f"{stats['final_state']}; field log {stats['log_path']}"
+        + (f" FAILED at t={stats['log_events'][0]['t']:.2f} s: {stats['log_events'][0]['error']}"
+           if stats["log_events"] else ""))
     if stats_path is not None:
         write_stats(stats_path, stats)
     return 0

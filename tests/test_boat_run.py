@@ -108,3 +108,45 @@ def test_hil_run_on_served_devices_arms_takes_a_remote_estop_and_its_log_replays
     assert result["divergence"]["exact"] is True, result["divergence"]
     assert not os.path.exists(sock)  # the core removed its socket
     assert replay_log(tmp_path / "restarted.mcap")["divergence"]["exact"] is True  # with the kept zero
+
+
+def test_hil_run_says_when_its_field_log_fails_and_names_it_in_its_last_line(tmp_path: Path) -> None:
+    """A log that cannot be written further (here a file-size limit; on the boat a full disk): one
+    line on the tick it happens, and the last line says the log failed, not that it is whole."""
+    import resource
+
+    link_dir = tmp_path / "dev"
+    devices = subprocess.Popen(
+        [sys.executable, "-m", "hil", "sim", "--headless", "--wire", "--devices-only", "--duration", "40",
+         "--link-dir", str(link_dir)],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        assert devices.stdout is not None
+        names = dict(devices.stdout.readline().split()[:2] for _ in range(3))
+        cfg = tmp_path / "boat.toml"
+        cfg.write_text(
+            f'base = "{REPO / "configs" / "boat.toml"}"\n'
+            f'[ports.gps.serial]\ndevice = "{names["gps"]}"\n'
+            f'[ports.gyro.serial]\ndevice = "{names["gyro"]}"\n'
+            f'[ports.can]\ninterface = "slcan"\nchannel = "{names["can"]}"\n',
+            encoding="utf-8",
+        )
+        limit = 100 * 1024  # a few seconds of an idle boat's log
+
+        def small_files() -> None:
+            resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+        core = subprocess.run(
+            [sys.executable, "-m", "hil", "run", "--headless", "--config", str(cfg), "--socket",
+             str(tmp_path / "run" / "core.sock"), "--log", str(tmp_path / "boat.mcap"), "--duration", "15"],
+            cwd=REPO, capture_output=True, text=True, timeout=120, preexec_fn=small_files,
+        )
+    finally:
+        devices.kill()
+        devices.wait()
+    out = core.stdout + core.stderr
+    failed = [line for line in out.splitlines() if "core: FIELD LOG FAILED:" in line]
+    assert len(failed) == 1 and "File too large" in failed[0], out
+    last = [line for line in out.splitlines() if "core: stopped" in line][-1]
+    assert "FAILED at t=" in last and "File too large" in last, out

@@ -229,6 +229,16 @@ def test_recovery_that_cannot_reach_safe_is_said_at_critical_when_it_starts_and_
     assert rig.state == "Recovery" and rig.core.safe_unreachable == ()  # the encoders are back: on to Safe
 
 
+
+def test_a_field_log_that_fails_is_said_to_the_ground_stations_once(rig: Rig) -> None:
+    rig.run(1)
+    rig.take("STATUSTEXT")
+    rig.core.note_log_error(rig.core.state.t, "cannot write the log: No space left on device (run.mcap)")
+    rig.run(2)
+    texts = [m for m in rig.take("STATUSTEXT") if m.chunk_seq == 0 and m.text.startswith("FIELD LOG FAILED")]
+    assert len(texts) == 1 and texts[0].severity == M.MAV_SEVERITY_ERROR
+
+
 def test_a_forced_disarm_is_the_e_stop_and_a_plain_disarm_under_way_is_refused(rig: Rig) -> None:
     rig.ready_to_start()
     rig.command(M.MAV_CMD_MISSION_START)

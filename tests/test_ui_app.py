@@ -729,3 +729,16 @@ def test_a_narrow_footer_keeps_the_estop_whole_and_the_keys_work(width):
             await pilot.press("f9")
             await until(pilot, lambda: ("estop", None) in src.sent)
     run(main())
+
+
+def test_a_field_log_that_stopped_recording_stands_in_the_alert_line():
+    from hil.ui.state import CockpitState
+    from hil.ui.testing import fixed_snapshot
+
+    st = CockpitState(source="live", clock=lambda: 10.0)
+    st.ingest({"type": "hello", "core": "sim", "mission": {"waypoints": []}}, now=10.0)
+    st.ingest({"type": "snapshot", "data": fixed_snapshot(10.0)}, now=10.0)
+    assert "FIELD LOG" not in alert_text(st, None).plain
+    st.ingest({"type": "snapshot", "data": {**fixed_snapshot(10.1),
+                                            "log_error": "cannot write the log: No space left on device"}}, now=10.1)
+    assert "FIELD LOG FAILED: NOT RECORDING (cannot write the log: No space left on device)" in alert_text(st, None).plain

@@ -424,6 +424,8 @@ def run_boat(cfg: Any, mission: Mission, core: Core, log: RunLog | None, duratio
     finally:
         core.close()
         log_status = log.close() if log is not None else None
+        if log_status is not None and not log_status.ok:  # (a writer that failed at the end says so only then)
+            core.note_log_error(core.state.t, log_status.error)
     return {
         "loop": {**loop_summary(stats, cfg.loop.rate_hz), "realtime": rt_status.as_dict()},
         "wall_time_s": round(stats.wall_time_s, 3), "final_state": core.supervisor.chart.active,
@@ -445,6 +447,7 @@ def process_stats(summary: dict[str, Any], server: CoreServer, rate_hz: float, c
         "final_state": summary["final_state"], "transitions": summary["events"], "failsafes": summary["failsafes"],
         "estops": server.estops, "server_errors": dict(server.errors), "server_internal_errors": server.internal_errors,
         "snapshots_sent": server.snapshots_sent, "log_path": summary["log_path"], "cpu_s": round(cpu_s, 3),
+        "log_events": list(server.core.log_events),
     }
 
 

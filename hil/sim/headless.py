@@ -113,8 +113,8 @@ def run_headless(
         start_utc = wall_clock_utc() if realtime else cfg.sim.gps.start_utc
         record_run_header(log, cfg, mission, command=command, seed=seed, sea_state=sea_state, start_utc=start_utc)
         write_truth = log.writer("/truth")
-        if log.error is None:  # (one that cannot be created was said when it was opened)
-            core.on_log_error = _say_log_failed
+        if log.error is None and core.on_log_error is None:  # (one not created was said when opened; a
+            core.on_log_error = _say_log_failed                  # core process says it in its own log)
     metrics = RunMetrics()
     script = OperatorScript(cfg.scenario.arm_at_s, cfg.scenario.start_after_armed_s, mode) if scripted_operator else None
     faults = None

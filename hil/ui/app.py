@@ -784,7 +784,8 @@ def safe_unreachable(st: CockpitState) -> tuple[str, ...]:
 
 def alert_text(st: CockpitState, source: Any) -> Text:
     """The standing alert line (empty when all is well): what the operator must do when the cockpit
-    cannot help.  The engine kill switch, in capitals, is the answer to each."""
+    cannot help (the engine kill switch, in capitals, is the answer to each), and a field log that
+    has stopped recording (a full disk: what is run from then on is not in it)."""
     t = Text(no_wrap=True, overflow="ellipsis")
     if st.source != "live":
         return t
@@ -803,6 +804,8 @@ def alert_text(st: CockpitState, source: Any) -> Text:
     elif reasons := safe_unreachable(st):
         thr = st.get("throttle_deg")
         parts.append(kill_switch_text(reasons, float(thr) if isinstance(thr, (int, float)) else None))
+    if st.snapshot is not None and (log_error := st.get("log_error")):
+        parts.append(f"FIELD LOG FAILED: NOT RECORDING ({log_error})")
     for k, part in enumerate(parts):  # one line each (the bar is as tall as it needs)
         t.append(("\n" if k else "") + f" {part} ", f"bold reverse {VERMILLION}")
     return t

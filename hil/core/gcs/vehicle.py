@@ -192,6 +192,7 @@ class MavlinkVehicle:
         self._sent_transitions = len(core.transitions)
         self._sent_failsafes = len(core.failsafe_events)
         self._sent_refusals = core.refusals.total
+        self._sent_log_events = len(core.log_events)
         self._kill_switch_said_t = -math.inf  # when the kill-switch text was last said (-inf: not yet, this time)
         self._text_id = 0
         self._cpu: tuple[float, float | None] = (time.process_time(), None)
@@ -598,6 +599,10 @@ class MavlinkVehicle:
             self._status(f"{r['event']} refused: {', '.join(str(x) for x in r.get('reasons', []))}",
                          M.MAV_SEVERITY_WARNING)
         self._sent_refusals = core.refusals.total
+        for ev in core.log_events[self._sent_log_events:]:  # the field log's trouble (a full disk), once
+            self._status(f"FIELD LOG FAILED: {ev['error']}; NOT RECORDED from here", M.MAV_SEVERITY_ERROR,
+                         limited=False)
+        self._sent_log_events = len(core.log_events)
         self._kill_switch_text(core.state.t)
         self._said_again(core.state.t)
 
