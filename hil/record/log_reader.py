@@ -381,8 +381,10 @@ def _step_over(f: BinaryIO, read_to: int, damaged_at: int, reason: str, channels
     indexes = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
     skipped = [c for c in indexes if read_to <= c.chunk_start_offset < damaged_at]
     after = [c for c in indexes if c.chunk_start_offset >= damaged_at]
-    for record in (*summary.schemas.values(), *summary.channels.values()):
-        channels.define(record)
+    for schema in summary.schemas.values():
+        channels.define(schema)
+    for channel in summary.channels.values():
+        channels.define(channel)
     if skipped:
         found.damaged_chunks.append(DamagedChunk(min(c.message_start_time for c in skipped),
                                                  max(c.message_end_time for c in skipped), reason))
