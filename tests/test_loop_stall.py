@@ -10,6 +10,7 @@ late).  Lockstep time never skips.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 
@@ -153,11 +154,7 @@ def test_a_stall_in_recovery_does_not_jump_the_throttle_profile(inside_tick: boo
     assert all(row.steering_volts == 0.0 for row in recovery)
 
 
-def test_lockstep_never_skips_whatever_the_clock_says() -> None:
-    class FarAhead(LockstepClock):
-        def now(self) -> float:
-            return 1e9  # were it read, every deadline would be long past
-
+def test_lockstep_never_skips_however_long_a_tick_takes() -> None:
     class Cycle:
         def __init__(self) -> None:
             self.ticks: list[tuple[float, float]] = []
@@ -166,7 +163,8 @@ def test_lockstep_never_skips_whatever_the_clock_says() -> None:
             self.ticks.append((t, period))
 
         def update(self, t: float, period: float) -> None:
-            pass
+            if len(self.ticks) % 100 == 50:
+                time.sleep(0.05)  # five periods of the wall clock: lockstep time does not see them
 
         def write(self, t: float, period: float) -> None:
             pass
@@ -175,10 +173,11 @@ def test_lockstep_never_skips_whatever_the_clock_says() -> None:
             raise AssertionError(exc)
 
     cycle = Cycle()
-    loop = Loop(100.0, FarAhead(), cycle)
+    loop = Loop(100.0, LockstepClock(), cycle)
     stats = loop.run(lambda t: False, 500)
     assert stats.ticks == 500 and stats.ticks_skipped == 0 and stats.longest_stall_s == 0.0
     assert [t for t, _ in cycle.ticks] == [k * 0.01 for k in range(500)]
+    assert all(abs(p - 0.01) < 1e-12 for _, p in cycle.ticks)  # no tick saw the sleeps as a gap
 
 
 def test_stalls_within_a_second_are_said_together() -> None:
