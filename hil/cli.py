@@ -38,6 +38,7 @@ import re
 import os
 import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
@@ -297,19 +298,23 @@ def _run_sim(args: argparse.Namespace) -> int:
         harness, devices, _ = wire.build_wire_harness(cfg, mission, sea, seed, link_dir=args.link_dir, log=log)
         _print_ports(devices.names(cfg), cfg)
     vehicle = None
-    if realtime and gcs.ports.links:
+    after_tick: list[Callable[[float], None]] = []
+    if realtime:  # on the wall clock: a stall of the process is said when the loop sees it
+        from hil.core.process import StallWatch
         from hil.sim.harness import build_sim_core
 
         harness = harness or build_sim_core(cfg, mission, sea, seed, log=log)
-        vehicle = build_vehicle(harness.core, gcs, mission, log=log)
+        after_tick.append(StallWatch(harness.core, lambda line: print(f"hil: {line}", file=sys.stderr, flush=True)))
+        if gcs.ports.links:
+            vehicle = build_vehicle(harness.core, gcs, mission, log=log)
+            after_tick.append(vehicle.after_tick)
     try:
         with _StopOnSignals() as stopped:
             summary = run_headless(
                 cfg, mission, seed=seed, sea_state=sea, duration_s=duration, realtime=realtime, harness=harness,
                 log=log, command=" ".join(["hil", *sys.argv[1:]]) if sys.argv else "hil sim", mode=mode,
                 injections=injections, scripted_operator=args.operator == "script",
-                hooks=[vehicle.poll] if vehicle is not None else None,
-                after_tick=[vehicle.after_tick] if vehicle is not None else None, stop=stopped.asked,
+                hooks=[vehicle.poll] if vehicle is not None else None, after_tick=after_tick, stop=stopped.asked,
             )
     finally:
         if vehicle is not None:

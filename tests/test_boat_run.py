@@ -40,27 +40,36 @@ def _serving(sock: Path) -> bool:
         return False
 
 
-def test_hil_run_on_served_devices_arms_takes_a_remote_estop_and_its_log_replays_and_a_restart_keeps_the_zero(
-        tmp_path: Path) -> None:
-    link_dir = tmp_path / "dev"
+def _serve_devices(tmp_path: Path, duration_s: float) -> tuple[subprocess.Popen[str], Path]:
+    """The simulated devices served by another process, and a boat config naming their ports."""
     devices = subprocess.Popen(
-        [sys.executable, "-m", "hil", "sim", "--headless", "--wire", "--devices-only", "--duration", "60",
-         "--link-dir", str(link_dir)],
+        [sys.executable, "-m", "hil", "sim", "--headless", "--wire", "--devices-only", "--duration", f"{duration_s:g}",
+         "--link-dir", str(tmp_path / "dev")],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
-    core = None
     try:
         assert devices.stdout is not None
         names = dict(devices.stdout.readline().split()[:2] for _ in range(3))
         assert set(names) == {"gps", "gyro", "can"}
-        cfg = tmp_path / "boat.toml"
-        cfg.write_text(
-            f'base = "{REPO / "configs" / "boat.toml"}"\n'
-            f'[ports.gps.serial]\ndevice = "{names["gps"]}"\n'
-            f'[ports.gyro.serial]\ndevice = "{names["gyro"]}"\n'
-            f'[ports.can]\ninterface = "slcan"\nchannel = "{names["can"]}"\n',
-            encoding="utf-8",
-        )
+    except BaseException:
+        devices.kill()
+        raise
+    cfg = tmp_path / "boat.toml"
+    cfg.write_text(
+        f'base = "{REPO / "configs" / "boat.toml"}"\n'
+        f'[ports.gps.serial]\ndevice = "{names["gps"]}"\n'
+        f'[ports.gyro.serial]\ndevice = "{names["gyro"]}"\n'
+        f'[ports.can]\ninterface = "slcan"\nchannel = "{names["can"]}"\n',
+        encoding="utf-8",
+    )
+    return devices, cfg
+
+
+def test_hil_run_on_served_devices_arms_takes_a_remote_estop_and_its_log_replays_and_a_restart_keeps_the_zero(
+        tmp_path: Path) -> None:
+    devices, cfg = _serve_devices(tmp_path, 60)
+    core = None
+    try:
         sock, log = tmp_path / "run" / "core.sock", tmp_path / "boat.mcap"
         core = subprocess.Popen(
             [sys.executable, "-m", "hil", "run", "--headless", "--config", str(cfg), "--socket", str(sock),
@@ -115,23 +124,8 @@ def test_hil_run_says_when_its_field_log_fails_and_names_it_in_its_last_line(tmp
     line on the tick it happens, and the last line says the log failed, not that it is whole."""
     import resource
 
-    link_dir = tmp_path / "dev"
-    devices = subprocess.Popen(
-        [sys.executable, "-m", "hil", "sim", "--headless", "--wire", "--devices-only", "--duration", "40",
-         "--link-dir", str(link_dir)],
-        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )
+    devices, cfg = _serve_devices(tmp_path, 40)
     try:
-        assert devices.stdout is not None
-        names = dict(devices.stdout.readline().split()[:2] for _ in range(3))
-        cfg = tmp_path / "boat.toml"
-        cfg.write_text(
-            f'base = "{REPO / "configs" / "boat.toml"}"\n'
-            f'[ports.gps.serial]\ndevice = "{names["gps"]}"\n'
-            f'[ports.gyro.serial]\ndevice = "{names["gyro"]}"\n'
-            f'[ports.can]\ninterface = "slcan"\nchannel = "{names["can"]}"\n',
-            encoding="utf-8",
-        )
         limit = 100 * 1024  # a few seconds of an idle boat's log
 
         def small_files() -> None:
