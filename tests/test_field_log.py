@@ -292,7 +292,8 @@ def test_an_unwritable_log_folder_and_a_full_disk_leave_the_run_going(tmp_path: 
         if target == Path("/dev/full"):  # a write that fails mid-run: said on the tick it is seen, not at the end
             at = re.search(r"t=([0-9.]+) s: FIELD LOG FAILED", said[0])
             assert at is not None and float(at.group(1)) == pytest.approx(summary["log_events"][0]["t"], abs=0.01)
-            assert float(at.group(1)) < summary["sim_time_s"] - 1.0, said[0]  # (the writer's buffer: a few s in)
+            # (lockstep outruns the writer process: its report comes some simulated seconds after the failure)
+            assert float(at.group(1)) < summary["sim_time_s"] - 1.0, said[0]
 
 
 def test_a_run_logs_into_the_repositorys_logs_folder_unless_told_otherwise(monkeypatch, tmp_path: Path) -> None:
