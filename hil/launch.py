@@ -34,6 +34,7 @@ from hil.core.config import load_config as load_boat_config
 from hil.core.configuration import parse_overrides, with_values
 from hil.core.gcs import build_vehicle, gcs_settings
 from hil.core.ports import build_core, kept_zero_file, open_boat_ports
+from hil.core.recording import log_failed_text
 from hil.core.process import (
     ChartWatch,
     CoreLog,
@@ -119,7 +120,7 @@ def run_core(spec: dict[str, Any], stats_path: Path | None = None, lifeline_fd: 
                           log=log, geofence=build_geofence(cfg, mission, projection),
                           zero_file=kept_zero_file(cfg), say=say)  # the encoders' zero, kept across restarts
     say.t_source = lambda: core.state.t
-    core.on_log_error = lambda t, error: say(f"core: FIELD LOG FAILED: {error}; the run goes on, NOT RECORDED from here")
+    core.on_log_error = lambda t, error: say(f"core: {log_failed_text(error)}")
     if spec.get("mode"):
         try:
             core.post_event("mode", parse_mode_spec(spec["mode"]))

@@ -49,6 +49,16 @@ def pty():  # type: ignore[no-untyped-def]
     os.close(master)
 
 
+@pytest.fixture
+def boat_ptys():  # type: ignore[no-untyped-def]
+    """Three ptys standing for the GPS, the gyro and the CAN adapter: (master fd, slave path) each,
+    the masters closed afterwards."""
+    ptys = [open_raw_pty() for _ in range(3)]
+    yield ptys
+    for master, _ in ptys:
+        os.close(master)
+
+
 def _drain(master: int) -> bytes:
     """What the host has written to the pty so far."""
     out = bytearray()
@@ -149,9 +159,9 @@ def _hil_run(cfg: Path, tmp_path: Path, *args: str) -> subprocess.Popen[str]:
     )
 
 
-def test_hil_run_on_a_gps_port_another_process_holds_says_so_in_one_line_and_commands_nothing(tmp_path) -> None:
-    ptys = [open_raw_pty() for _ in range(3)]
-    (_, gps), (_, gyro), (can_master, can) = ptys
+def test_hil_run_on_a_gps_port_another_process_holds_says_so_in_one_line_and_commands_nothing(
+        tmp_path, boat_ptys) -> None:
+    (_, gps), (_, gyro), (can_master, can) = boat_ptys
     holder = SerialByteLink(gps, 38400)  # another core's GPS port
     try:
         assert holder.open()
@@ -164,13 +174,11 @@ def test_hil_run_on_a_gps_port_another_process_holds_says_so_in_one_line_and_com
         assert not (tmp_path / "run.mcap").exists()
     finally:
         holder.close()
-        for master, _ in ptys:
-            os.close(master)
 
 
-def test_the_cockpits_hil_run_on_a_port_another_process_holds_is_the_cores_one_line(tmp_path) -> None:
-    ptys = [open_raw_pty() for _ in range(3)]
-    (_, gps), (_, gyro), (_, can) = ptys
+def test_the_cockpits_hil_run_on_a_port_another_process_holds_is_the_cores_one_line(
+        tmp_path, boat_ptys) -> None:
+    (_, gps), (_, gyro), (_, can) = boat_ptys
     holder = SerialByteLink(gyro, 115200)
     try:
         assert holder.open()
@@ -182,13 +190,11 @@ def test_the_cockpits_hil_run_on_a_port_another_process_holds_is_the_cores_one_l
             f"hil: serial port {gyro} (gyro) is in use by another process: is another core running on it?")
     finally:
         holder.close()
-        for master, _ in ptys:
-            os.close(master)
 
 
-def test_hil_run_on_an_slcan_adapter_another_process_holds_leaves_its_channel_open(tmp_path) -> None:
-    ptys = [open_raw_pty() for _ in range(3)]
-    (_, gps), (_, gyro), (can_master, can) = ptys
+def test_hil_run_on_an_slcan_adapter_another_process_holds_leaves_its_channel_open(
+        tmp_path, boat_ptys) -> None:
+    (_, gps), (_, gyro), (can_master, can) = boat_ptys
     holder = ReconnectingCanBus("slcan", can, 500_000)  # another core's actuator bus
     try:
         assert holder.open()
@@ -203,32 +209,26 @@ def test_hil_run_on_an_slcan_adapter_another_process_holds_leaves_its_channel_op
         assert _feed(holder, can_master, FRAME) is not None
     finally:
         holder.close()
-        for master, _ in ptys:
-            os.close(master)
 
 
-def test_hil_run_ends_with_zero_volts_then_closes_the_slcan_channel_without_a_warning(tmp_path) -> None:
-    ptys = [open_raw_pty() for _ in range(3)]
-    (_, gps), (_, gyro), (can_master, can) = ptys
-    try:
-        proc = _hil_run(_boat_config(tmp_path, gps, gyro, can), tmp_path, "--headless", "--duration", "1", "--no-log")
-        sent = bytearray()
-        while proc.poll() is None:  # keep the pty's buffer from filling
-            if select.select([can_master], [], [], 0.1)[0]:
-                sent += _drain(can_master)
-        out, err = proc.communicate(timeout=60)
-        sent += _drain(can_master)
-        assert proc.returncode == 0, (out, err)
-        assert "not properly shut down" not in err + out
-        lines = bytes(sent).split(b"\r")
-        assert lines[-2:] == [b"C", b""]  # the channel closed last...
-        frames = [parse_frame(line) for line in lines if line.startswith(b"t")]
-        codec = ActuatorBusCodec(REPO / "configs" / "boat.dbc")
-        last = codec.decode_dac_command_fields(frames[-1])  # ... after the servo's 0 V, disabled
-        assert (last[0], last[1], last[3]) == (0.0, 0.0, False)
-    finally:
-        for master, _ in ptys:
-            os.close(master)
+def test_hil_run_ends_with_zero_volts_then_closes_the_slcan_channel_without_a_warning(
+        tmp_path, boat_ptys) -> None:
+    (_, gps), (_, gyro), (can_master, can) = boat_ptys
+    proc = _hil_run(_boat_config(tmp_path, gps, gyro, can), tmp_path, "--headless", "--duration", "1", "--no-log")
+    sent = bytearray()
+    while proc.poll() is None:  # keep the pty's buffer from filling
+        if select.select([can_master], [], [], 0.1)[0]:
+            sent += _drain(can_master)
+    out, err = proc.communicate(timeout=60)
+    sent += _drain(can_master)
+    assert proc.returncode == 0, (out, err)
+    assert "not properly shut down" not in err + out
+    lines = bytes(sent).split(b"\r")
+    assert lines[-2:] == [b"C", b""]  # the channel closed last...
+    frames = [parse_frame(line) for line in lines if line.startswith(b"t")]
+    codec = ActuatorBusCodec(REPO / "configs" / "boat.dbc")
+    last = codec.decode_dac_command_fields(frames[-1])  # ... after the servo's 0 V, disabled
+    assert (last[0], last[1], last[3]) == (0.0, 0.0, False)
 
 
 def test_a_shut_down_slcan_bus_is_not_reported_as_not_properly_shut_down(pty, caplog) -> None:

@@ -158,6 +158,11 @@ class RunLog(Recorder, Protocol):
         ...
 
 
+def log_failed_text(error: str) -> str:
+    """What the operator is told, once, when the field log fails mid-run (every route says the same)."""
+    return f"FIELD LOG FAILED: {error}; the run goes on, NOT RECORDED from here"
+
+
 def wall_clock_utc() -> str:
     """Now, as ``/run``'s ``start_utc`` of a run on the wall clock."""
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any, Callable
 from common.numeric import ordered_sum
 from hil.core.loop import LockstepClock, Loop, WallClock, loop_summary, ticks_for
 from hil.core.realtime import SlackCollector, realtime_process
-from hil.core.recording import RunLog, record_run_header, wall_clock_utc
+from hil.core.recording import RunLog, log_failed_text, record_run_header, wall_clock_utc
 from hil.core.runtime import Core
 from hil.sim.config import SimConfig
 from hil.sim.harness import SimHarness, build_sim_core
@@ -247,7 +247,7 @@ def _say(line: str) -> None:
 
 def _say_log_failed(t: float, error: str) -> None:
     """The field log's trouble, on the tick it is seen (the summary repeats it at the end)."""
-    _say(f"hil: t={t:.2f} s: FIELD LOG FAILED: {error}; the run goes on, NOT RECORDED from here")
+    _say(f"hil: t={t:.2f} s: {log_failed_text(error)}")
 
 
 def duration_ceiling_s(cfg: SimConfig, mission: Mission, start_xy: tuple[float, float]) -> float:

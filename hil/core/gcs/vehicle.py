@@ -67,7 +67,7 @@ from hil.core.gcs.missions import (
     waypoint_index,
 )
 from hil.core.gcs.params import ParamTable
-from hil.core.recording import Recorder
+from hil.core.recording import Recorder, log_failed_text
 from hil.core.runtime import kill_switch_text
 from supervisor.mission import Mission, MissionError
 from supervisor.supervisor import MISSION_LOAD_STATES as REST_STATES
@@ -600,7 +600,7 @@ class MavlinkVehicle:
                          M.MAV_SEVERITY_WARNING)
         self._sent_refusals = core.refusals.total
         for ev in core.log_events[self._sent_log_events:]:  # the field log's trouble (a full disk), once
-            self._status(f"FIELD LOG FAILED: {ev['error']}; NOT RECORDED from here", M.MAV_SEVERITY_ERROR,
+            self._status(log_failed_text(str(ev["error"])), M.MAV_SEVERITY_ERROR,
                          limited=False)
         self._sent_log_events = len(core.log_events)
         self._kill_switch_text(core.state.t)
